@@ -1,0 +1,107 @@
+"""The project's own exceptions.
+
+Every error the library raises on bad input or a failed solve is an
+:class:`AllocatorError`. The CLI turns any of them into one readable line and
+exit code 2.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+
+class AllocatorError(Exception):
+    """Base class of every error raised by allocator."""
+
+
+class ScenarioError(AllocatorError):
+    """A scenario file is malformed, incomplete or inconsistent.
+
+    ``path`` is the file, ``key`` the dotted key (``arms[2].torque_limit``) and
+    ``why`` what is wrong with it.
+    """
+
+    def __init__(self, path: str, key: str, why: str) -> None:
+        self.path, self.key, self.why = str(path), key, why
+        where = f"{self.path}: " if self.path else ""
+        super().__init__(f"{where}{key}: {why}" if key else f"{where}{why}")
+
+
+class FrameNotFound(AllocatorError):
+    """A frame named in a scenario does not exist in the robot model."""
+
+    def __init__(self, robot: str, frame: str, available: Sequence[str]) -> None:
+        self.robot, self.frame, self.available = robot, frame, list(available)
+        super().__init__(
+            f"frame '{frame}' not found in {robot}; frames are: {', '.join(self.available)}"
+        )
+
+
+class JointNotFound(AllocatorError):
+    """A joint named in a scenario does not exist in the robot model."""
+
+    def __init__(self, robot: str, joint: str, available: Sequence[str]) -> None:
+        self.robot, self.joint, self.available = robot, joint, list(available)
+        super().__init__(
+            f"joint '{joint}' not found in {robot}; joints are: {', '.join(self.available)}"
+        )
+
+
+class Unreachable(AllocatorError):
+    """Inverse kinematics found no configuration for an arm's grasp target."""
+
+    def __init__(self, arm: str, t: float, distance: float) -> None:
+        self.arm, self.t, self.distance = arm, t, distance
+        super().__init__(
+            f"arm '{arm}' cannot reach its grasp at t = {t:.4f} s: "
+            f"closest pose is {distance:.3g} away (position [m] and rotation [rad] error)"
+        )
+
+
+class JointLimitViolated(AllocatorError):
+    """The trajectory drives a joint outside its position limits."""
+
+    def __init__(
+        self, arm: str, joint: str, t: float, value: float, lower: float, upper: float
+    ) -> None:
+        self.arm, self.joint, self.t = arm, joint, t
+        self.value, self.lower, self.upper = value, lower, upper
+        super().__init__(
+            f"arm '{arm}' joint '{joint}' leaves its limits at t = {t:.4f} s: "
+            f"q = {value:.4f} rad, limits [{lower:.4f}, {upper:.4f}] rad"
+        )
+
+
+class SingularConfiguration(AllocatorError):
+    """An arm's grasp Jacobian is (near) singular, so joint rates are not defined."""
+
+    def __init__(self, arm: str, t: float, condition: float) -> None:
+        self.arm, self.t, self.condition = arm, t, condition
+        super().__init__(
+            f"arm '{arm}' is near a singularity at t = {t:.4f} s: "
+            f"Jacobian condition number {condition:.3g}"
+        )
+
+
+class Infeasible(AllocatorError):
+    """A program has no feasible point, e.g. an arm cannot move itself."""
+
+
+class SolverNotFound(AllocatorError):
+    """The requested solver backend is unknown or not installed."""
+
+    def __init__(self, name: str, installed: Sequence[str], hint: str = "") -> None:
+        self.name, self.installed = name, list(installed)
+        msg = f"solver '{name}' is not available; installed: {', '.join(self.installed) or 'none'}"
+        super().__init__(msg + (f" ({hint})" if hint else ""))
+
+
+class SolverFailed(AllocatorError):
+    """A backend did not return an optimal solution.
+
+    Keeps the program it was given and the backend's raw status.
+    """
+
+    def __init__(self, solver: str, status: str, program: Any = None, why: str = "") -> None:
+        self.solver, self.status, self.program = solver, str(status), program
+        super().__init__(f"{solver} failed with status '{status}'" + (f": {why}" if why else ""))

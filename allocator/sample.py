@@ -1,0 +1,97 @@
+"""Array data shared by every program: one instant (`Sample`) or a whole run (`Samples`).
+
+These are the inputs of the core. They hold no robot model and no file: any
+library that produces Jacobians and bias torques can fill them.
+
+Task space: planar ``d = 3`` (world x–z plane, wrench ``(f_x, f_z, t_y)``) or
+spatial ``d = 6`` (wrench ``(f, t)``). Every quantity is in world axes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+PLANAR_ROWS = (0, 2, 4)  # x, z, ω_y of a 6-D world-aligned twist or wrench
+
+
+@dataclass(frozen=True)
+class Sample:
+    """Everything the programs need at one instant.
+
+    Attributes:
+        wrench_object: h_o^d, shape (d,) [N, N·m], wrench the arms must apply
+            to the object about its CoM.
+        grasp_offsets: r_i, shape (N, 3) [m], grasp point minus CoM, world axes.
+        jacobians: J_i, each (d, n_i), world-aligned grasp-frame Jacobian rows
+            of the task space.
+        tau_bias: τ'_i, each (n_i,) [N·m], torque arm i needs to move itself.
+        tau_max: each (n_i,) [N·m], symmetric torque limits.
+        t: time [s], for messages only.
+    """
+
+    wrench_object: np.ndarray
+    grasp_offsets: np.ndarray
+    jacobians: tuple[np.ndarray, ...]
+    tau_bias: tuple[np.ndarray, ...]
+    tau_max: tuple[np.ndarray, ...]
+    t: float = 0.0
+
+    @property
+    def d(self) -> int:
+        """Task-space dimension, 3 (planar) or 6 (spatial)."""
+        return int(self.wrench_object.shape[0])
+
+    @property
+    def n_arms(self) -> int:
+        return len(self.jacobians)
+
+
+@dataclass(frozen=True)
+class Samples:
+    """A whole trajectory, stacked over S samples.
+
+    Attributes:
+        t: shape (S,) [s].
+        wrench_object: shape (S, d) [N, N·m].
+        grasp_offsets: shape (S, N, 3) [m].
+        jacobians: per arm, shape (S, d, n_i).
+        tau_bias: per arm, shape (S, n_i) [N·m].
+        tau_max: per arm, shape (n_i,) [N·m].
+        arm_names: per arm.
+        q, dq, ddq: per arm joint states, shape (S, n_i) [rad, rad/s, rad/s²],
+            kept for checks; empty when the samples were not made from robots.
+    """
+
+    t: np.ndarray
+    wrench_object: np.ndarray
+    grasp_offsets: np.ndarray
+    jacobians: tuple[np.ndarray, ...]
+    tau_bias: tuple[np.ndarray, ...]
+    tau_max: tuple[np.ndarray, ...]
+    arm_names: tuple[str, ...]
+    q: tuple[np.ndarray, ...] = field(default=())
+    dq: tuple[np.ndarray, ...] = field(default=())
+    ddq: tuple[np.ndarray, ...] = field(default=())
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+    @property
+    def d(self) -> int:
+        return int(self.wrench_object.shape[1])
+
+    @property
+    def n_arms(self) -> int:
+        return len(self.jacobians)
+
+    def __getitem__(self, k: int) -> Sample:
+        return Sample(
+            wrench_object=self.wrench_object[k],
+            grasp_offsets=self.grasp_offsets[k],
+            jacobians=tuple(J[k] for J in self.jacobians),
+            tau_bias=tuple(b[k] for b in self.tau_bias),
+            tau_max=self.tau_max,
+            t=float(self.t[k]),
+        )
