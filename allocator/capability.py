@@ -36,7 +36,7 @@ def scale_limit(bias: np.ndarray, rate: np.ndarray, tau_max: np.ndarray) -> np.n
     """
     bias, rate = np.asarray(bias, float), np.asarray(rate, float)
     active = np.abs(rate) > RATE_EPS
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         ratio = np.where(active, (tau_max - np.sign(rate) * bias) / np.abs(rate), np.inf)
     k = ratio.min(axis=-1)
     infeasible = np.any(np.abs(bias) > tau_max * (1 + 1e-12), axis=-1)
@@ -105,8 +105,7 @@ class Rule:
 RULES: dict[str, Rule] = {r.name: r for r in (
     Rule("prop", "prop", "beta", "β ∝ k from P0 and α = β (the default K1)"),
     Rule("prop_alpha_uniform", "prop", "uniform", "β ∝ k from P0, α uniform"),
-    Rule("uniform", "uniform", "uniform", "β uniform and α uniform"),
-    Rule("uniform_alpha_beta", "uniform", "beta", "β uniform and α = β (same as uniform)"),
+    Rule("uniform", "uniform", "uniform", "β uniform and α uniform (= α = β)"),
 )}
 DEFAULT_RULE = "prop"
 
@@ -125,3 +124,21 @@ def capability_k1(samples: Samples, rule: str = DEFAULT_RULE,
     k0 = capability_p0(samples) if k0 is None else k0
     alpha, beta = rule_coefficients(rule, k0)
     return capability_p1(samples, alpha, beta)
+
+
+def check_self_support(samples: Samples) -> None:
+    """Raise :class:`Infeasible` at the first sample where an arm cannot move itself.
+
+    P0 and P1 are infeasible when |τ'_i| > τ_max,i at k = 0; that is reported,
+    never turned into k = 0.
+    """
+    from .errors import Infeasible
+
+    for name, bias, tau_max in zip(samples.arm_names, samples.tau_bias, samples.tau_max):
+        over = np.abs(bias) - tau_max
+        if np.any(over > 0):
+            k, j = np.unravel_index(np.argmax(over > 0), over.shape)
+            raise Infeasible(
+                f"arm '{name}' cannot move itself at t = {samples.t[k]:.4f} s: joint {j} needs "
+                f"|τ'| = {abs(bias[k, j]):.4g} N·m > τ_max = {tau_max[j]:.4g} N·m"
+            )

@@ -1,0 +1,67 @@
+"""Files out: every file is written to a temporary name and renamed into place,
+so an interrupted run never leaves a truncated CSV, JSON or PNG."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+
+
+@contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; rename it onto ``path`` on success."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_text(path: str | Path, text: str) -> None:
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+
+
+def write_json(path: str | Path, data: Any) -> None:
+    write_text(path, json.dumps(data, indent=2, sort_keys=False, allow_nan=False) + "\n")
+
+
+def format_number(x: float) -> str:
+    """Shortest text that reads back as the same float; 'nan'/'inf' spelled out."""
+    return repr(float(x)) if np.isfinite(x) else str(float(x))
+
+
+def write_csv(path: str | Path, columns: dict[str, np.ndarray]) -> None:
+    """One header row, then one row per sample; numbers round-trip exactly."""
+    names = list(columns)
+    data = [np.asarray(columns[n]) for n in names]
+    lines = [",".join(names)]
+    for row in zip(*data):
+        lines.append(",".join(v if isinstance(v, str) else format_number(v) for v in row))
+    write_text(path, "\n".join(lines) + "\n")
+
+
+def read_csv(path: str | Path) -> dict[str, np.ndarray]:
+    """Read a file written by :func:`write_csv` (numeric columns only)."""
+    lines = Path(path).read_text(encoding="utf-8").splitlines()
+    names = lines[0].split(",")
+    rows = [line.split(",") for line in lines[1:]]
+    out = {}
+    for j, n in enumerate(names):
+        col = [r[j] for r in rows]
+        try:
+            out[n] = np.array([float(x) for x in col])
+        except ValueError:
+            out[n] = np.array(col)
+    return out

@@ -1,0 +1,115 @@
+"""What every backend returns (`Solution`) and how a backend is described (`Backend`).
+
+A backend is one function ``solve(program, time_limit=None, max_iter=None, **raw)``
+that builds its own form of a `Program`, runs, and returns a `Solution`. It never
+raises for a non-optimal status: it returns ``found = False`` with the raw status,
+and `allocator.solve.solve` turns that into `SolverFailed`. Exceptions of the
+wrapped package are re-raised as `SolverFailed` from the original.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from time import perf_counter
+from typing import Any, Callable
+
+import numpy as np
+
+from ..programs import Program, Residuals
+
+KINDS = ("LP", "QP", "SOCP")
+
+
+@dataclass
+class Solution:
+    """The result of one backend on one program.
+
+    Attributes:
+        program: the program solved.
+        solver: backend name.
+        found: True only for an optimal solution.
+        status: the backend's raw status.
+        x: the primal solution (None if not found).
+        objective: the program's value in its own sense (λ*, u*, Σk), including c0.
+        build_time: [s] to turn the program into the backend's form.
+        solve_time: [s] wall time of the backend's solve call.
+        extras: backend-specific data (iterations, solver-reported time, duals).
+    """
+
+    program: Program
+    solver: str
+    found: bool
+    status: str
+    x: np.ndarray | None = None
+    objective: float | None = None
+    build_time: float = 0.0
+    solve_time: float = 0.0
+    extras: dict[str, Any] = field(default_factory=dict)
+
+    def part(self, name: str) -> np.ndarray:
+        """Variable ``name`` of the program (``"h"``, ``"lam"``, ``"k"``, ...) at x."""
+        return self.program.part(self._x(), name)
+
+    def residuals(self) -> Residuals:
+        """Largest violation of each constraint family at x."""
+        return self.program.residuals(self._x())
+
+    def max_violation(self) -> float:
+        return self.program.max_violation(self._x())
+
+    def _x(self) -> np.ndarray:
+        if self.x is None:
+            from ..errors import SolverFailed
+
+            raise SolverFailed(self.solver, self.status, self.program, "no solution")
+        return self.x
+
+
+@dataclass(frozen=True)
+class Backend:
+    """A registered solver backend.
+
+    Attributes:
+        name: the ``solver=`` name.
+        kinds: program classes it solves (subset of LP, QP, SOCP).
+        solve: ``solve(program, time_limit=None, max_iter=None, **raw) -> Solution``.
+        install: what to install to get it.
+    """
+
+    name: str
+    kinds: frozenset[str]
+    solve: Callable[..., Solution]
+    install: str
+
+
+def finish(program: Program, solver: str, ok: bool, status: Any, x: Any,
+           min_objective: float | None, t_build: float, t_solve: float,
+           **extras: Any) -> Solution:
+    """Assemble a Solution from a backend's raw outputs.
+
+    ``min_objective`` is the backend's value of ½xᵀPx + cᵀx (without c0); it is
+    converted to the program's sense here.
+    """
+    if not ok or x is None:
+        return Solution(program, solver, False, str(status), None, None, t_build, t_solve,
+                        extras)
+    x = np.asarray(x, float).reshape(-1)
+    f = program.minimised(x) if min_objective is None else float(min_objective) + program.c0
+    value = -f if program.sense == "max" else f
+    return Solution(program, solver, True, str(status), x, value, t_build, t_solve, extras)
+
+
+class Timer:
+    """``with Timer() as t: ...; t.seconds``."""
+
+    def __enter__(self) -> Timer:
+        self._t0 = perf_counter()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.seconds = perf_counter() - self._t0
+
+
+def finite_bounds(program: Program) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of finite lower and upper bounds."""
+    return np.flatnonzero(np.isfinite(program.lb)), np.flatnonzero(np.isfinite(program.ub))

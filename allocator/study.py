@@ -1,0 +1,83 @@
+"""The study: every metric at every sample of a scenario's trajectory.
+
+A study is a table: one row per sample, one column per metric. Each metric is
+computed by a provider, a function of the `Samples`; the paper's K0 and K1
+come first, and later programs add their columns the same way.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from .capability import RULES, capability_k1, capability_p0, check_self_support
+from .sample import Samples
+from .scenario import Scenario
+from .states import build_samples
+
+Columns = dict[str, np.ndarray]
+Provider = Callable[[Samples, Columns], Columns]
+
+
+def paper_metrics(samples: Samples, columns: Columns) -> Columns:
+    """K0, K1 (default rule), k0_<arm>, k1_<arm>, and K1_<rule> for every named rule."""
+    k0 = capability_p0(samples)
+    out: Columns = {"K0": k0.sum(axis=1)}
+    k1_by_rule = {r: capability_k1(samples, r, k0) for r in RULES}
+    out["K1"] = k1_by_rule["prop"].sum(axis=1)
+    for i, name in enumerate(samples.arm_names):
+        out[f"k0_{name}"] = k0[:, i]
+    for i, name in enumerate(samples.arm_names):
+        out[f"k1_{name}"] = k1_by_rule["prop"][:, i]
+    for r, k1 in k1_by_rule.items():
+        out[f"K1_{r}"] = k1.sum(axis=1)
+    return out
+
+
+PROVIDERS: list[Provider] = [paper_metrics]
+
+
+@dataclass(frozen=True)
+class StudyResult:
+    """Columns over time, and which of them are headline metrics for the summary."""
+
+    scenario: str
+    t: np.ndarray
+    columns: Columns
+    metrics: tuple[str, ...]
+    samples: Samples | None = field(default=None, repr=False, compare=False)
+
+    def summary(self) -> dict[str, dict[str, float]]:
+        """{metric: {min, mean, max, t_at_min}} over the samples where it is finite."""
+        out = {}
+        for name in self.metrics:
+            v = self.columns[name]
+            ok = np.isfinite(v)
+            if not ok.any():
+                out[name] = {"min": None, "mean": None, "max": None, "t_at_min": None}
+                continue
+            k = int(np.flatnonzero(ok)[np.argmin(v[ok])])
+            out[name] = {"min": float(v[k]), "mean": float(v[ok].mean()),
+                         "max": float(v[ok].max()), "t_at_min": float(self.t[k])}
+        return out
+
+
+def is_metric(name: str) -> bool:
+    """Headline metrics start with a capital letter or are named programs; per-arm columns
+    (k0_arm1 …) and status columns are not."""
+    return name[:1].isupper() or name in ("lambda_opt", "u_opt")
+
+
+def run_study(scenario: Scenario, rate: float | None = None,
+              providers: list[Provider] | None = None,
+              samples: Samples | None = None) -> StudyResult:
+    """Every metric of ``providers`` (default: all registered) at every sample."""
+    samples = samples if samples is not None else build_samples(scenario, rate)
+    check_self_support(samples)
+    columns: Columns = {}
+    for provider in providers or PROVIDERS:
+        columns.update(provider(samples, columns))
+    metrics = tuple(n for n in columns if is_metric(n))
+    return StudyResult(scenario.name, samples.t, columns, metrics, samples)

@@ -1,0 +1,52 @@
+"""The CLI: `allocator study` writes its three files; bad input is one line and exit 2."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from allocator.cli import main
+from allocator.outputs import read_csv
+
+from .conftest import PAPER
+
+
+def test_study_writes_timeseries_summary_and_figure(tmp_path, capsys):
+    assert main(["study", str(PAPER), "--out", str(tmp_path), "--rate", "50"]) == 0
+    printed = capsys.readouterr().out
+    assert "K0" in printed and "K1" in printed
+    cols = read_csv(tmp_path / "timeseries.csv")
+    arms = ["arm1", "arm2", "arm3", "arm4"]
+    for name in ["t", "K0", "K1"] + [f"k0_{a}" for a in arms] + [f"k1_{a}" for a in arms]:
+        assert name in cols, name
+    assert len(cols["t"]) == 501 and np.isclose(cols["t"][-1], 10.0)
+    assert np.allclose(cols["K0"], sum(cols[f"k0_{a}"] for a in arms), atol=1e-12)
+    assert np.allclose(cols["K1"], sum(cols[f"k1_{a}"] for a in arms), atol=1e-12)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    for name in ("K0", "K1"):
+        m = summary["metrics"][name]
+        assert set(m) == {"min", "mean", "max", "t_at_min"}
+        assert m["min"] == cols[name].min() and m["max"] == cols[name].max()
+        assert cols["t"][np.argmin(cols[name])] == m["t_at_min"]
+    png = (tmp_path / "capability.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+    assert not list(tmp_path.glob(".*.part"))
+
+
+def test_paper_k0_within_one_percent_of_published(paper_samples):
+    """The foundation's acceptance figure: min K0 within 1 % of the paper's 0.9955."""
+    from allocator.capability import capability_p0
+
+    k0_min = capability_p0(paper_samples).sum(axis=1).min()
+    assert abs(k0_min - 0.9955) / 0.9955 < 0.01
+
+
+def test_bad_scenario_is_one_line_and_exit_2(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(PAPER.read_text().replace("mass = 2.0", "mass = -2.0"))
+    out = tmp_path / "out"
+    assert main(["study", str(bad), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "object.mass" in err and "Traceback" not in err
+    assert not out.exists()
