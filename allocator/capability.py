@@ -5,8 +5,9 @@ P1: k_i = max k s.t. |τ'_i + k J_iᵀ h_o^d + α_i J_iᵀ h_Δ| ≤ τ_max,i, k
     with h_Δ = (0, −t_Δ), t_Δ = Δ × f_o, Δ = Σ β_i r_i; K1 = Σ k_i.
 
 A one-dimensional LP max k s.t. |b + k a| ≤ τ, k ≥ 0 has the closed form
-k = min over joints with a_j ≠ 0 of (τ_j − sign(a_j) b_j) / |a_j|, which is
-+inf when every a_j = 0, and infeasible (NaN, flagged) when some |b_j| > τ_j.
+k = min over joints with a_j ≠ 0 of (τ_j − sign(a_j) b_j) / |a_j| when that is at
+least every joint's lower end (see `scale_limit`); it is +inf when every a_j = 0,
+and infeasible (NaN, flagged by the study) when no k ≥ 0 satisfies every joint.
 """
 
 from __future__ import annotations
@@ -25,22 +26,32 @@ RATE_EPS = 1e-12  # |a_j| below which a joint does not limit k [N·m]
 def scale_limit(bias: np.ndarray, rate: np.ndarray, tau_max: np.ndarray) -> np.ndarray:
     """max k ≥ 0 with |bias + k·rate| ≤ tau_max, over the last axis.
 
+    Each joint allows an interval of k; for rate_j ≠ 0 it is
+    [(−τ_j − sign(a_j) b_j)/|a_j|, (τ_j − sign(a_j) b_j)/|a_j|], and for rate_j = 0
+    all k or none (|b_j| ≤ τ_j). The program is feasible iff the upper end
+    k_hi = min_j upper_j is at least k_lo = max(0, max_j lower_j); then k = k_hi.
+    The feasible set can exclude k = 0 (an arm that cannot move itself alone
+    may be helped by the task wrench), so k = 0 is never assumed feasible.
+
     Args:
         bias: (..., n) [N·m].
         rate: (..., n) [N·m per unit k].
         tau_max: (n,) [N·m].
 
     Returns:
-        (...,) the largest k; +inf if unbounded; NaN where k = 0 is already
-        infeasible (some |bias_j| > tau_max_j).
+        (...,) the largest k; +inf if unbounded; NaN where no k ≥ 0 is feasible.
     """
     bias, rate = np.asarray(bias, float), np.asarray(rate, float)
     active = np.abs(rate) > RATE_EPS
+    shifted = np.sign(rate) * bias
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        ratio = np.where(active, (tau_max - np.sign(rate) * bias) / np.abs(rate), np.inf)
-    k = ratio.min(axis=-1)
-    infeasible = np.any(np.abs(bias) > tau_max * (1 + 1e-12), axis=-1)
-    return np.where(infeasible, np.nan, np.maximum(k, 0.0))
+        upper = np.where(active, (tau_max - shifted) / np.abs(rate), np.inf)
+        lower = np.where(active, (-tau_max - shifted) / np.abs(rate), -np.inf)
+    k_hi = upper.min(axis=-1)
+    k_lo = np.maximum(lower.max(axis=-1), 0.0)
+    idle_violated = np.any(~active & (np.abs(bias) > tau_max * (1 + 1e-12)), axis=-1)
+    feasible = (k_hi >= k_lo) & ~idle_violated
+    return np.where(feasible, k_hi, np.nan)
 
 
 def torque_rates(samples: Samples, wrench: np.ndarray) -> list[np.ndarray]:

@@ -55,6 +55,15 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_validate(args: argparse.Namespace) -> int:
+    from .mujoco_check import validate
+    from .scenario import load_scenario
+
+    report = validate(load_scenario(args.scenario), samples=args.samples, rate=args.rate)
+    print(report.summary())
+    return 0 if report.passed else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="allocator", description=(
         "Task capability and load distribution for teams of arms carrying one object."))
@@ -65,6 +74,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", help="output directory (default: out/<scenario name>)")
     s.add_argument("--rate", type=float, help="sample rate [Hz] (default: the scenario's)")
     s.set_defaults(run=cmd_study)
+
+    v = sub.add_parser("validate", help="check the plan's accelerations in MuJoCo")
+    v.add_argument("scenario", help="scenario TOML file")
+    v.add_argument("--samples", type=int, default=5, help="samples checked (default 5)")
+    v.add_argument("--rate", type=float, help="sample rate [Hz] (default: the scenario's)")
+    v.set_defaults(run=cmd_validate)
 
     r = sub.add_parser("reproduce", help="regenerate docs/reproduction.md from the paper study")
     r.add_argument("scenario", nargs="?", default="problems/paper_omx4.toml")

@@ -1,4 +1,4 @@
-"""Where bundled and packaged robot models live on disk."""
+"""Where packaged robot models live on disk."""
 
 from __future__ import annotations
 
@@ -7,21 +7,26 @@ from pathlib import Path
 
 from .errors import AllocatorError
 
-PROBLEMS = Path(__file__).resolve().parent.parent / "problems"
 
+def example_robot_data_file(relative: str) -> Path:
+    """A file of the ``example-robot-data`` package, by its path under ``robots/``.
 
-def example_robot_urdf(robot: str = "panda", variant: str | None = None) -> Path:
-    """Path of a URDF shipped by the ``example-robot-data`` package.
-
-    ``example_robot_urdf("panda")`` is ``…/robots/panda_description/urdf/panda.urdf``.
+    E.g. ``example_robot_data_file("panda_description/urdf/panda.urdf")``.
     """
-    name = f"{robot}_description/urdf/{variant or robot}.urdf"
+    suffix = f"example-robot-data/robots/{relative}"
     try:
         dist = metadata.distribution("example-robot-data")
     except metadata.PackageNotFoundError:
         raise AllocatorError("example-robot-data is not installed: "
                              "pip install example-robot-data") from None
     for f in dist.files or ():
-        if str(f).replace("\\", "/").endswith(f"robots/{name}"):
-            return Path(str(dist.locate_file(f))).resolve()
-    raise AllocatorError(f"example-robot-data has no {name}")
+        if str(f).replace("\\", "/").endswith(suffix):
+            path = Path(str(dist.locate_file(f))).resolve()
+            if path.is_file():
+                return path
+    raise AllocatorError(f"example-robot-data {dist.version} has no robots/{relative}")
+
+
+def example_robot_urdf(robot: str = "panda") -> Path:
+    """``example_robot_urdf("panda")`` is ``…/robots/panda_description/urdf/panda.urdf``."""
+    return example_robot_data_file(f"{robot}_description/urdf/{robot}.urdf")

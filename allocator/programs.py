@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any, Literal, NamedTuple
 
 import numpy as np
 
-from .capability import capability_p0, disturbance_moment, rule_coefficients, DEFAULT_RULE
+from .capability import DEFAULT_RULE, capability_p0, disturbance_moment, rule_coefficients
 from .errors import AllocatorError, SolverFailed
 from .sample import Sample, Samples
 from .wrench import force_part, grasp_matrix, moment_wrench
@@ -47,6 +47,7 @@ class Residuals(NamedTuple):
 
     @property
     def worst(self) -> float:
+        """The largest of the four."""
         return max(self)
 
 
@@ -110,7 +111,7 @@ class Program:
         out = [""] * self.n
         for key, (sl, shape) in self.layout.items():
             idx = list(np.ndindex(*shape)) if shape else [()]
-            for j, ix in zip(range(sl.start, sl.stop), idx):
+            for j, ix in zip(range(sl.start, sl.stop), idx, strict=True):
                 out[j] = key + (f"[{','.join(map(str, ix))}]" if ix else "")
         return tuple(out)
 
@@ -178,16 +179,16 @@ def _layout(*blocks: tuple[str, tuple[int, ...]]) -> tuple[dict, int]:
 
 def _joint_rows(sample: Sample) -> list[slice]:
     ends = np.cumsum([b.shape[0] for b in sample.tau_bias])
-    return [slice(int(e - b.shape[0]), int(e)) for e, b in zip(ends, sample.tau_bias)]
+    return [slice(int(e - b.shape[0]), int(e)) for e, b in zip(ends, sample.tau_bias, strict=True)]
 
 
 def _torque_rows(T: np.ndarray, bias: np.ndarray, tau_max: np.ndarray,
-                 scale: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                 scale: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Rows of |bias + T x| ≤ tau_max (or ≤ u·tau_max, when ``scale`` is u's column)."""
     A = np.vstack([T, -T])
     if scale is None:
         return A, np.concatenate([tau_max - bias, tau_max + bias])
-    A[:, scale] -= np.concatenate([tau_max, tau_max])[:, None]
+    A[:, scale] -= np.concatenate([tau_max, tau_max])
     return A, np.concatenate([-bias, bias])
 
 
@@ -231,7 +232,9 @@ def _stack(sample: Sample) -> tuple[np.ndarray, np.ndarray, list[slice]]:
 def build_p1(sample: Sample, alpha: np.ndarray, beta: np.ndarray) -> Program:
     """P1 for all arms at once: max Σ k_i s.t. |τ'_i + k_i a_i + α_i J_iᵀ h_Δ| ≤ τ_max,i, k ≥ 0.
 
-    The program is separable, so each k_i at the optimum is arm i's P1 value.
+    The program is separable, so each k_i at the optimum is arm i's P1 value. α is
+    taken as given (it need not sum to 1; α = 0 gives P0). Unlike the closed form
+    (capability.capability_p1), the LP also finds k_i > 0 when k = 0 is infeasible.
     Variables: ``k`` (N,).
     """
     N = sample.n_arms
@@ -242,7 +245,7 @@ def build_p1(sample: Sample, alpha: np.ndarray, beta: np.ndarray) -> Program:
     bias, tmax, rows = _stack(sample)
     T = np.zeros((bias.size, n))
     bias = bias.copy()
-    for i, (J, sl) in enumerate(zip(sample.jacobians, rows)):
+    for i, (J, sl) in enumerate(zip(sample.jacobians, rows, strict=True)):
         T[sl, i] = J.T @ sample.wrench_object
         bias[sl] += alpha[i] * (J.T @ h_delta)
     A_ub, b_ub = _torque_rows(T, bias, tmax)
@@ -258,21 +261,23 @@ def build_p0(sample: Sample, arm: int) -> Program:
                    np.zeros(1), np.full(1, np.inf), {"k": (slice(0, 1), ())}, meta={"arm": arm})
 
 
-def build_p2(sample: Sample, beta: np.ndarray, alpha_nonneg: bool = True) -> Program:
+def build_p2(sample: Sample, beta: np.ndarray | None = None,
+             alpha_nonneg: bool = True) -> Program:
     """P2, joint α: max Σ k_i over k ≥ 0 and α.
 
     s.t. |τ'_i + k_i J_iᵀ h_o^d + α_i J_iᵀ h_Δ| ≤ τ_max,i for every arm, Σ α_i = 1,
     and α ≥ 0 when ``alpha_nonneg`` (else α free: opposing internal moments allowed).
-    β is fixed (e.g. `rule_beta`). Variables: ``k`` (N,), ``alpha`` (N,).
+    β is fixed; None takes the default rule (β ∝ k from P0, `rule_beta`).
+    Variables: ``k`` (N,), ``alpha`` (N,).
     """
     N = sample.n_arms
-    beta = _coefficients(beta, N, "beta")
+    beta = _coefficients(rule_beta(sample) if beta is None else beta, N, "beta")
     td = t_delta(sample, beta)
     h_delta = moment_wrench(-td, sample.d)
     layout, n = _layout(("k", (N,)), ("alpha", (N,)))
     bias, tmax, rows = _stack(sample)
     T = np.zeros((bias.size, n))
-    for i, (J, sl) in enumerate(zip(sample.jacobians, rows)):
+    for i, (J, sl) in enumerate(zip(sample.jacobians, rows, strict=True)):
         T[sl, i] = J.T @ sample.wrench_object
         T[sl, N + i] = J.T @ h_delta
     A_ub, b_ub = _torque_rows(T, bias, tmax)
@@ -311,7 +316,7 @@ def build_p3_lp(sample: Sample, alpha_nonneg: bool = False, sign: int = 1) -> Pr
     layout, n = _layout(("k", (N,)), ("m", (N,) if p == 1 else (N, 3)), ("beta", (N,)))
     bias, tmax, rows = _stack(sample)
     T = np.zeros((bias.size, n))
-    for i, (J, sl) in enumerate(zip(sample.jacobians, rows)):
+    for i, (J, sl) in enumerate(zip(sample.jacobians, rows, strict=True)):
         T[sl, i] = J.T @ sample.wrench_object
         T[sl, N + p * i:N + p * (i + 1)] = J[mom_rows].T
     A_ub, b_ub = _torque_rows(T, bias, tmax)
@@ -380,21 +385,21 @@ def p3_exact(sample: Sample, alpha_nonneg: bool = True, solver: str = "highs",
     plane = sample.d == 3
     progs = ([build_p3_lp(sample, True, s) for s in (1, -1)] if alpha_nonneg and plane
              else [build_p3_lp(sample, False)])
-    sols, failed, first = [], {}, None
+    sols: list[Solution] = []
+    errors: list[SolverFailed] = []
     for prog in progs:
         try:
             sols.append(solve(prog, solver=solver, **options))
         except SolverFailed as e:
-            failed[prog.name] = e.status
-            first = first or e
+            errors.append(e)
     if not sols:
-        raise first  # type: ignore[misc]
-    best = max(sols, key=lambda s: s.objective)
-    prog = best.program
-    k, m, beta = (prog.part(best.x, key) for key in ("k", "m", "beta"))
+        raise errors[0]
+    best = max(sols, key=lambda s: float(s.objective or -np.inf))
+    k, m, beta = (best.part(key) for key in ("k", "m", "beta"))
     td = t_delta(sample, beta)
-    return P3Result(best.objective, k, beta, m, td, _recover_alpha(m, td, sample.d), plane,
-                    best, failed)
+    return P3Result(float(best.objective or np.nan), k, beta, m, td,
+                    _recover_alpha(m, td, sample.d), plane, best,
+                    {e.program.name: e.status for e in errors})
 
 
 # --- P4, P5: load distributions -------------------------------------------------------
@@ -416,17 +421,20 @@ def _wrench_program(sample: Sample, scalar: str | None, grasp_box: np.ndarray | 
     layout, n = _layout(*blocks, *([("z", (N, 3))] if space_cone else []))
     bias, tmax, rows = _stack(sample)
     T = np.zeros((bias.size, n))
-    for i, (J, sl) in enumerate(zip(sample.jacobians, rows)):
+    for i, (J, sl) in enumerate(zip(sample.jacobians, rows, strict=True)):
         T[sl, i * d:(i + 1) * d] = J.T
     A_eq = np.zeros((d, n))
     A_eq[:, :N * d] = np.hstack([grasp_matrix(r, d) for r in sample.grasp_offsets])
     lb, ub = np.full(n, -np.inf), np.full(n, np.inf)
     if grasp_box is not None:
-        box = np.broadcast_to(np.asarray(grasp_box, float), (N, d))
-        if np.any(box < 0) or np.any(np.isnan(box)):
-            raise AllocatorError(f"grasp box must be non-negative magnitudes, got {box}")
-        lb[:N * d], ub[:N * d] = -box.reshape(-1), box.reshape(-1)
-    fr_A, fr_eq, cones = np.zeros((0, n)), np.zeros((0, n)), []
+        box = np.asarray(grasp_box, float)
+        if box.shape not in ((), (d,), (N, d)) or np.any(box < 0) or np.any(np.isnan(box)):
+            raise AllocatorError(f"grasp box must be non-negative magnitudes of shape (), "
+                                 f"({d},) or ({N}, {d}), got {box}")
+        box = np.broadcast_to(box, (N, d)).reshape(-1)
+        lb[:N * d], ub[:N * d] = -box, box
+    fr_A, fr_eq = np.zeros((0, n)), np.zeros((0, n))
+    cones: list[np.ndarray] = []
     if friction is not None:
         fr_A, fr_eq, cones = _friction_rows(sample, friction, n, layout)
     return dict(layout=layout, n=n, T=T, bias=bias, tmax=tmax, A_eq=A_eq, lb=lb, ub=ub,
@@ -486,10 +494,10 @@ def build_p4(sample: Sample, grasp_box: np.ndarray | None = None,
 
 def build_p5_lp(sample: Sample, grasp_box: np.ndarray | None = None,
                 friction: Friction | None = None) -> Program:
-    """P5 LP, minimum utilisation: u* = min u s.t. Σ G_i h_i = h_o^d,
-    |τ'_i + J_iᵀ h_i| ≤ u τ_max,i, u ≥ 0 (grasp limits as in `build_p4`).
+    """P5 LP, minimum utilisation u*.
 
-    Variables: ``h`` (N, d), ``u``, and ``z`` with friction in space.
+    u* = min u s.t. Σ G_i h_i = h_o^d, |τ'_i + J_iᵀ h_i| ≤ u τ_max,i, u ≥ 0, with
+    grasp limits as in `build_p4`. Variables: ``h`` (N, d), ``u``, and ``z`` with friction in space.
     """
     w = _wrench_program(sample, "u", grasp_box, friction)
     n, u = w["n"], w["layout"]["u"][0].start
@@ -502,8 +510,10 @@ def build_p5_lp(sample: Sample, grasp_box: np.ndarray | None = None,
 
 def build_p5_qp(sample: Sample, limits: bool = True, grasp_box: np.ndarray | None = None,
                 friction: Friction | None = None) -> Program:
-    """P5 QP, torque-minimal distribution: min Σ_i ‖(τ'_i + J_iᵀ h_i) / τ_max,i‖²
-    s.t. Σ G_i h_i = h_o^d and, if ``limits``, |τ'_i + J_iᵀ h_i| ≤ τ_max,i.
+    """P5 QP, the torque-minimal distribution at the nominal load.
+
+    min Σ_i ‖(τ'_i + J_iᵀ h_i) / τ_max,i‖² s.t. Σ G_i h_i = h_o^d and, if ``limits``,
+    |τ'_i + J_iᵀ h_i| ≤ τ_max,i (grasp limits as in `build_p4`).
 
     Stored as ½ xᵀ P x + cᵀ x + c0 with P = 2 Tᵀ W² T, c = 2 Tᵀ W² τ', c0 = ‖W τ'‖²,
     W = diag(1/τ_max). Variables: ``h`` (N, d) [, ``z``].

@@ -9,8 +9,15 @@ orientation.
 
 from __future__ import annotations
 
+import os
+import sys
+import tempfile
 import warnings
+import xml.etree.ElementTree as ET
+from contextlib import contextmanager
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterator
 
 import numpy as np
 import pinocchio as pin
@@ -22,7 +29,12 @@ from .scenario import ArmSpec, rpy_matrix
 IK_TOL = 1e-11  # ‖log6‖ at which IK stops [m, rad]
 IK_ACCEPT = 1e-9  # largest ‖log6‖ accepted as reached
 SINGULAR_CONDITION = 1e6  # cond(J) above which joint rates are refused
+WARN_CONDITION = 1e3  # cond(J) above which a ConditioningWarning is given
 LIMIT_SLACK = 1e-9  # [rad]
+
+
+class ConditioningWarning(UserWarning):
+    """An arm's grasp Jacobian is ill-conditioned (cond J > WARN_CONDITION) but usable."""
 
 
 @dataclass(frozen=True)
@@ -35,30 +47,37 @@ class JointState:
 
 
 class ArmModel:
-    """A reduced Pinocchio model of one arm with its base pose in the world."""
+    """A reduced Pinocchio model of one arm with its base pose in the world.
 
-    def __init__(self, spec: ArmSpec) -> None:
+    ``path`` and ``where`` (the scenario file and the arm's key, ``arms[2]``) only
+    make error messages point at the file; without them errors name the arm.
+    """
+
+    def __init__(self, spec: ArmSpec, *, path: str = "", where: str = "") -> None:
         self.spec = spec
         self.name = spec.name
-        try:
-            full = pin.buildModelFromUrdf(str(spec.urdf))
-        except (ValueError, RuntimeError) as e:
-            raise ScenarioError("", f"arm '{spec.name}' urdf", f"Pinocchio cannot read "
-                                f"{spec.urdf}: {e}") from e
+        self._path, self._where = str(path), where
+        label = f"arm '{spec.name}' ({spec.urdf.name})"
+        full = _read_urdf(spec.urdf, lambda why: self._fail("urdf", why))
         joint_names = list(full.names)[1:]
         for j in spec.locked_joints:
             if j not in joint_names:
-                raise JointNotFound(spec.urdf.name, j, joint_names)
+                raise JointNotFound(label, j, joint_names)
         for link in spec.massless_links:
             if not full.existBodyName(link):
-                raise FrameNotFound(spec.urdf.name, link, [f.name for f in full.frames])
+                raise FrameNotFound(label, link, [f.name for f in full.frames
+                                                  if f.type == pin.FrameType.BODY])
             full.inertias[full.frames[full.getBodyId(link)].parentJoint] = pin.Inertia.Zero()
         q_lock = pin.neutral(full)
         for j, v in spec.locked_joints.items():
             jm = full.joints[full.getJointId(j)]
-            if jm.nq != 1:
-                raise ScenarioError("", f"arm '{spec.name}' locked_joints.{j}",
-                                    "only one-DoF joints can be locked")
+            if jm.nq != 1 or jm.nv != 1:
+                raise self._fail(f"locked_joints.{j}", "only one-DoF joints (revolute, prismatic) "
+                                 f"can be locked, '{j}' has nq = {jm.nq}, nv = {jm.nv}")
+            lo, hi = full.lowerPositionLimit[jm.idx_q], full.upperPositionLimit[jm.idx_q]
+            if not lo - LIMIT_SLACK <= v <= hi + LIMIT_SLACK:
+                raise self._fail(f"locked_joints.{j}", f"{v:.4g} is outside the joint's limits "
+                                 f"[{lo:.4g}, {hi:.4g}]")
             q_lock[jm.idx_q] = v
         lock_ids = [full.getJointId(j) for j in spec.locked_joints]
         self.model = pin.buildReducedModel(full, lock_ids, q_lock) if lock_ids else full
@@ -66,38 +85,46 @@ class ArmModel:
             self.model.damping[:] = 0.0
         self.data = self.model.createData()
         if not self.model.existFrame(spec.ee_frame):
-            raise FrameNotFound(spec.urdf.name, spec.ee_frame,
-                                [f.name for f in self.model.frames])
+            raise FrameNotFound(label, spec.ee_frame,
+                                list(dict.fromkeys(f.name for f in self.model.frames)))
         self.frame_id = self.model.getFrameId(spec.ee_frame)
         self.n = self.model.nv
         if self.model.nq != self.model.nv:
-            raise ScenarioError("", f"arm '{spec.name}' urdf",
-                                "only joints with nq == nv (revolute, prismatic) are supported")
+            raise self._fail("urdf", "only joints with nq == nv (revolute, prismatic) are "
+                                     "supported; lock the others")
         self.joint_names = tuple(self.model.names[1:])
         self.lower = self.model.lowerPositionLimit.copy()
         self.upper = self.model.upperPositionLimit.copy()
         tl = np.asarray(spec.torque_limit, dtype=float)
         if tl.ndim and tl.size != self.n:
-            raise ScenarioError("", f"arm '{spec.name}' torque_limit",
-                                f"has {tl.size} entries, the arm has {self.n} free joints "
-                                f"({', '.join(self.joint_names)})")
+            raise self._fail("torque_limit", f"has {tl.size} entries, arm '{self.name}' has "
+                             f"{self.n} free joints ({', '.join(self.joint_names)})")
         self.tau_max = np.broadcast_to(tl, (self.n,)).astype(float)  # [N·m]
         self.rotation_base_to_world = rpy_matrix(spec.base_rpy_deg)
         self.position_base_in_world = self._base_position(spec)
+
+    def _fail(self, key: str, why: str) -> ScenarioError:
+        where = f"{self._where}.{key}" if self._where else f"arm '{self.name}' {key}"
+        return ScenarioError(self._path, where, why)
 
     def _base_position(self, spec: ArmSpec) -> np.ndarray:
         R = self.rotation_base_to_world
         if spec.placement_joint is None:
             return np.asarray(spec.position, float)
+        if spec.placement_joint in spec.locked_joints:
+            raise self._fail("placement.joint", f"'{spec.placement_joint}' is locked; name a "
+                             f"free joint: {', '.join(self.joint_names)}")
         if spec.placement_joint not in self.joint_names:
-            raise JointNotFound(spec.urdf.name, spec.placement_joint, self.joint_names)
+            raise JointNotFound(f"arm '{self.name}' ({spec.urdf.name})", spec.placement_joint,
+                                self.joint_names)
         pin.forwardKinematics(self.model, self.data, pin.neutral(self.model))
         jid = self.model.getJointId(spec.placement_joint)
         # The joint's origin does not depend on its own angle, only on its parents'.
         if self.model.parents[jid] != 0:
-            raise ScenarioError("", f"arm '{spec.name}' placement.joint",
-                                f"'{spec.placement_joint}' must be the first free joint of the "
-                                f"reduced model, so its origin is fixed in the base frame")
+            raise self._fail("placement.joint",
+                             f"'{spec.placement_joint}' must be the first free joint of the "
+                             f"reduced model ({self.joint_names[0]}), so its origin is fixed in "
+                             f"the base frame")
         joint_in_base = self.data.oMi[jid].translation
         return np.asarray(spec.position, float) - R @ joint_in_base
 
@@ -132,6 +159,8 @@ class ArmModel:
         for _ in range(300):
             pin.framesForwardKinematics(m, d, q)
             err = pin.log6(d.oMf[fid].actInv(target)).vector
+            if not np.all(np.isfinite(err)):
+                break
             if np.linalg.norm(err) < IK_TOL and not redundant:
                 break
             J = pin.computeFrameJacobian(m, d, q, fid, pin.LOCAL)
@@ -146,9 +175,36 @@ class ArmModel:
             q = pin.integrate(m, q, step)
         dist = float(np.linalg.norm(err))
         if not np.isfinite(dist) or dist > IK_ACCEPT:
-            raise Unreachable(self.name, t, float(np.linalg.norm(err[:3])) if np.isfinite(
-                dist) else float("inf"))
+            raise Unreachable(self.name, t, self._pose_gap(q_start, target_in_world))
         return self._wrap_into_limits(q)
+
+    def _pose_gap(self, q_start: np.ndarray, target_in_world: pin.SE3) -> float:
+        """How far an unreachable target is: ‖(Δp [m], Δθ [rad])‖ at the closest pose.
+
+        The closest pose is found from ``q_start`` by Gauss–Newton with the
+        rotation weighted ×10 and steps capped at 0.2 rad, so it keeps the grasp
+        orientation where it can and Δp is the position shortfall. inf if undefined.
+        """
+        m, d, fid = self.model, self.data, self.frame_id
+        target = self.base_to_world().actInv(target_in_world)
+        w = np.array([1.0, 1.0, 1.0, 10.0, 10.0, 10.0])
+        q = np.array(q_start, dtype=float)
+        for _ in range(200):
+            pin.framesForwardKinematics(m, d, q)
+            err = w * pin.log6(d.oMf[fid].actInv(target)).vector
+            if not np.all(np.isfinite(err)):
+                return float("inf")
+            J = w[:, None] * pin.computeFrameJacobian(m, d, q, fid, pin.LOCAL)
+            step = J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(6), err)
+            size = float(np.linalg.norm(step))
+            if size < 1e-12:
+                break
+            q = pin.integrate(m, q, step * min(1.0, 0.2 / size))
+        reached = self.grasp_pose_in_world(q)
+        dp = float(np.linalg.norm(target_in_world.translation - reached.translation))
+        dth = float(np.linalg.norm(pin.log3(reached.rotation.T @ target_in_world.rotation)))
+        gap = float(np.hypot(dp, dth))
+        return gap if np.isfinite(gap) else float("inf")
 
     def _wrap_into_limits(self, q: np.ndarray) -> np.ndarray:
         q = q.copy()
@@ -166,32 +222,44 @@ class ArmModel:
                 raise JointLimitViolated(self.name, self.joint_names[k], t, float(q[k]),
                                          float(self.lower[k]), float(self.upper[k]))
 
+    def condition_number(self, q: np.ndarray, rows: tuple[int, ...]) -> float:
+        """cond of the task rows of J(q): σ_max / σ_min, inf if rank deficient or undefined."""
+        return _condition(self.jacobian_in_world(q)[list(rows)])
+
     def joint_rates(self, q: np.ndarray, twist_in_world: np.ndarray,
-                    accel_in_world: np.ndarray, rows: tuple[int, ...], t: float = 0.0
-                    ) -> tuple[np.ndarray, np.ndarray]:
+                    accel_in_world: np.ndarray, rows: tuple[int, ...], t: float = 0.0,
+                    warn: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Exact q̇ and q̈ from the grasp frame's twist and classical acceleration.
 
         J q̇ = v and J q̈ = a − J̇ q̇, with J̇ q̇ Pinocchio's classical acceleration
         at q̈ = 0. Only the task ``rows`` (of the 6-D world-aligned twist) are
         solved; the rest must follow, or the arm leaves the task space.
+
+        Raises :class:`SingularConfiguration` (with cond J) when cond J >
+        ``SINGULAR_CONDITION`` or the arm has fewer joints than task rows; warns
+        (:class:`ConditioningWarning`) above ``WARN_CONDITION`` if ``warn``.
         """
-        m, d, fid = self.model, self.data, self.frame_id
-        J = self.jacobian_in_world(q)
-        Jt = J[list(rows)]
-        sv = np.linalg.svd(Jt, compute_uv=False)
-        cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
-        if len(sv) < len(rows) or cond > SINGULAR_CONDITION:
-            raise SingularConfiguration(self.name, t, cond if len(sv) >= len(rows) else np.inf)
-        if cond > 1e3:
+        dq, ddq, cond = self._joint_rates(q, twist_in_world, accel_in_world, rows, t)
+        if warn and cond > WARN_CONDITION:
             warnings.warn(f"arm '{self.name}' at t = {t:.4f} s: Jacobian condition number "
-                          f"{cond:.3g}", stacklevel=2)
+                          f"{cond:.3g}", ConditioningWarning, stacklevel=2)
+        return dq, ddq
+
+    def _joint_rates(self, q: np.ndarray, twist_in_world: np.ndarray,
+                     accel_in_world: np.ndarray, rows: tuple[int, ...], t: float
+                     ) -> tuple[np.ndarray, np.ndarray, float]:
+        m, d, fid = self.model, self.data, self.frame_id
+        Jt = self.jacobian_in_world(q)[list(rows)]
+        cond = _condition(Jt)
+        if not cond <= SINGULAR_CONDITION:
+            raise SingularConfiguration(self.name, t, cond)
         dq = np.linalg.lstsq(Jt, twist_in_world[list(rows)], rcond=None)[0]
         pin.forwardKinematics(m, d, q, dq, np.zeros(self.n))
         R = self.rotation_base_to_world
         drift_base = pin.getFrameClassicalAcceleration(m, d, fid, pin.LOCAL_WORLD_ALIGNED)
         drift = np.concatenate([R @ drift_base.linear, R @ drift_base.angular])
         ddq = np.linalg.lstsq(Jt, (accel_in_world - drift)[list(rows)], rcond=None)[0]
-        return dq, ddq
+        return dq, ddq, cond
 
     # --- dynamics -------------------------------------------------------------------
     def bias_torque(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
@@ -209,3 +277,68 @@ class ArmModel:
                           gravity_in_world: np.ndarray) -> np.ndarray:
         self.model.gravity.linear = self.rotation_base_to_world.T @ gravity_in_world
         return pin.nonLinearEffects(self.model, self.data, q, dq)
+
+
+def _one_line(text: str) -> str:
+    """Native messages on one line, without urdfdom's source locations and "Error:" prefixes."""
+    lines = (line.strip().removeprefix("Error:").strip() for line in text.splitlines())
+    return "; ".join(x for x in lines if x and not x.startswith("at line "))
+
+
+@contextmanager
+def _stderr_captured() -> Iterator[list[str]]:
+    """Collect what native code writes to file descriptor 2 (urdfdom, tinyxml) while inside.
+
+    The text is appended to the yielded list on exit. If fd 2 cannot be
+    duplicated, nothing is captured.
+    """
+    out: list[str] = []
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError, AttributeError):
+        yield out
+        return
+    with tempfile.TemporaryFile() as sink:
+        os.dup2(sink.fileno(), 2)
+        try:
+            yield out
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            sink.seek(0)
+            out.append(sink.read().decode("utf-8", "replace"))
+
+
+def _read_urdf(urdf: Path, fail: Callable[[str], ScenarioError]) -> pin.Model:
+    """The full Pinocchio model of a URDF; any problem with the file is a ScenarioError."""
+    try:
+        root = ET.parse(urdf).getroot()
+    except ET.ParseError as e:
+        raise fail(f"{urdf} is not valid XML: {e}") from e
+    except OSError as e:
+        raise fail(f"cannot read {urdf}: {e}") from e
+    if root.tag != "robot":
+        raise fail(f"{urdf} is not a URDF: its root element is <{root.tag}>, not <robot>")
+    with _stderr_captured() as said:
+        try:
+            model = pin.buildModelFromUrdf(str(urdf))
+        except (ValueError, RuntimeError) as e:
+            err: Exception | None = e
+        else:
+            err = None
+    native = _one_line("".join(said))
+    if err is not None:
+        raise fail(f"Pinocchio cannot read {urdf}: {_one_line(str(err))}"
+                   + (f" ({native})" if native else "")) from err
+    if native:
+        print(native, file=sys.stderr)
+    return model
+
+
+def _condition(J: np.ndarray) -> float:
+    """σ_max / σ_min of a d×n matrix; inf when n < d, when σ_min = 0 or J is not finite."""
+    if J.shape[1] < J.shape[0] or not np.all(np.isfinite(J)):
+        return float("inf")
+    sv = np.linalg.svd(J, compute_uv=False)
+    return float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")

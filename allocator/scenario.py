@@ -18,6 +18,8 @@ import numpy as np
 
 from .errors import ScenarioError
 
+MAX_SAMPLES = 10_000_000  # largest duration × sample_rate accepted
+
 
 @dataclass(frozen=True)
 class ObjectSpec:
@@ -110,10 +112,16 @@ class _Reader:
     def raw(self, name: str, default: Any = ...) -> Any:
         if name not in self.table:
             if default is ...:
-                raise self.fail(name, "missing")
+                raise self.fail(name, "missing" + self._typo_of(name))
             return default
         self.used.add(name)
         return self.table[name]
+
+    def _typo_of(self, name: str) -> str:
+        import difflib
+
+        close = difflib.get_close_matches(name, [str(k) for k in self.table], n=1)
+        return f" (is '{close[0]}' a misspelling?)" if close else ""
 
     def number(self, name: str, default: Any = ..., positive: bool = False,
                nonnegative: bool = False) -> float:
@@ -122,7 +130,7 @@ class _Reader:
             return v
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise self.fail(name, f"must be a number, got {_kind(v)}")
-        v = float(v)
+        v = _to_float(v)
         if not math.isfinite(v):
             raise self.fail(name, f"must be finite, got {v}")
         if positive and v <= 0:
@@ -139,10 +147,12 @@ class _Reader:
             raise self.fail(name, f"must be a list of numbers, got {_kind(v)}")
         if n is not None and len(v) != n:
             raise self.fail(name, f"must have {n} entries, got {len(v)}")
+        if n is None and not v:
+            raise self.fail(name, "must not be empty")
         for x in v:
             if isinstance(x, bool) or not isinstance(x, (int, float)):
                 raise self.fail(name, f"must hold numbers only, got {_kind(x)}")
-        a = np.array(v, dtype=float)
+        a = np.array([_to_float(x) for x in v], dtype=float)
         if not np.all(np.isfinite(a)):
             raise self.fail(name, "must be finite (no nan or inf)")
         return a
@@ -170,6 +180,14 @@ class _Reader:
             raise self.fail(extra[0], "unknown key" + _suggest(extra[0], self.known))
 
     known: tuple[str, ...] = ()
+
+
+def _to_float(v: int | float) -> float:
+    """float(v), with integers too large for a float read as inf (then refused as not finite)."""
+    try:
+        return float(v)
+    except OverflowError:
+        return math.inf if v > 0 else -math.inf
 
 
 def _kind(v: Any) -> str:
@@ -210,10 +228,18 @@ def parse_scenario(data: dict[str, Any], base_dir: Path | str = ".", path: str =
     """Validate a scenario already read into a dict (see :func:`load_scenario`)."""
     top = _Reader(path, data, "")
     name = top.string("name", default=Path(path).stem if path else "scenario")
+    if not name or name[0] == "." or any(c in name for c in '/\\\0'):
+        raise top.fail("name", f"must be a plain file name (it names the output directory), "
+                               f"got {name!r}")
     task_space = top.string("task_space", choices=("planar", "spatial"))
     gravity = top.vector("gravity")
     obj = _object(top.sub("object"))
     traj = _trajectory(top.sub("trajectory"))
+    n_samples = traj.duration * traj.sample_rate
+    if n_samples > MAX_SAMPLES:
+        raise ScenarioError(path, "trajectory.sample_rate",
+                            f"duration × sample_rate = {n_samples:.3g} samples, more than "
+                            f"{MAX_SAMPLES:.0e}")
     arms_raw = top.raw("arms")
     if not isinstance(arms_raw, list) or not arms_raw:
         raise top.fail("arms", "must be a non-empty array of tables ([[arms]])")
@@ -240,20 +266,25 @@ def _object(r: _Reader) -> ObjectSpec:
         if np.any(size_a <= 0):
             raise r.fail("box", f"every side must be > 0, got {size_a.tolist()}")
         lx, ly, lz = size_a
-        inertia = mass / 12.0 * np.diag([ly**2 + lz**2, lx**2 + lz**2, lx**2 + ly**2])
+        with np.errstate(over="ignore"):
+            inertia = mass / 12.0 * np.diag([ly**2 + lz**2, lx**2 + lz**2, lx**2 + ly**2])
+        if not np.all(np.isfinite(inertia)):
+            raise r.fail("box", f"gives an inertia too large for a float: mass {mass} kg, "
+                                f"box {size_a.tolist()} m")
         size = (float(lx), float(ly), float(lz))
     elif r.has("inertia"):
         rows = r.raw("inertia")
         if not (isinstance(rows, list) and len(rows) == 3 and all(
                 isinstance(x, list) and len(x) == 3 for x in rows)):
             raise r.fail("inertia", "must be a 3×3 list of lists [kg·m²]")
-        try:
-            inertia = np.array(rows, dtype=float)
-        except (TypeError, ValueError):
-            raise r.fail("inertia", "must hold numbers only") from None
+        if any(isinstance(x, bool) or not isinstance(x, (int, float)) for row in rows for x in row):
+            raise r.fail("inertia", "must hold numbers only")
+        inertia = np.array([[_to_float(x) for x in row] for row in rows], dtype=float)
         if not np.all(np.isfinite(inertia)):
             raise r.fail("inertia", "must be finite (no nan or inf)")
-        if not np.allclose(inertia, inertia.T) or np.linalg.eigvalsh(inertia).min() <= 0:
+        scale = float(np.abs(inertia).max())
+        if scale == 0 or not np.allclose(inertia / scale, inertia.T / scale) or \
+                np.linalg.eigvalsh(inertia / scale).min() <= 1e-12:
             raise r.fail("inertia", "must be symmetric positive definite")
     else:
         raise r.fail("box", "missing (give box or inertia)")
@@ -299,17 +330,23 @@ def _arm(r: _Reader, base_dir: Path) -> ArmSpec:
     name = r.string("name")
     if not name or not name.replace("_", "").replace("-", "").isalnum():
         raise r.fail("name", f"must be letters, digits, '_' or '-', got '{name}'")
-    urdf = (base_dir / r.string("urdf")).resolve()
-    if not urdf.is_file():
+    urdf_text = r.string("urdf")
+    try:
+        urdf = (base_dir / urdf_text).resolve()
+        found = urdf.is_file()
+    except (OSError, ValueError) as e:
+        raise r.fail("urdf", f"not a usable path {urdf_text!r}: {e}") from e
+    if not found:
         raise r.fail("urdf", f"file not found: {urdf}")
     locked_raw = r.raw("locked_joints", default={})
     if not isinstance(locked_raw, dict):
         raise r.fail("locked_joints", "must be a table of joint name = value [rad]")
     locked = {}
     for j, v in locked_raw.items():
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or \
+                not math.isfinite(_to_float(v)):
             raise r.fail(f"locked_joints.{j}", f"must be a finite number, got {v!r}")
-        locked[j] = float(v)
+        locked[j] = _to_float(v)
     p = r.sub("placement")
     placement_joint = p.string("joint", default=None) if p.has("joint") else None
     position = p.vector("position")

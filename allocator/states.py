@@ -8,16 +8,34 @@ acceleration.
 
 from __future__ import annotations
 
+import math
+import warnings
+from typing import Callable
+
 import numpy as np
 import pinocchio as pin
 
-from .robot import ArmModel, JointState
+from .errors import AllocatorError, ScenarioError, Unreachable
+from .progress import progress_bar
+from .robot import WARN_CONDITION, ArmModel, ConditioningWarning, JointState
 from .sample import PLANAR_ROWS, Samples
-from .scenario import Scenario, rpy_matrix
+from .scenario import MAX_SAMPLES, Scenario, rpy_matrix
 from .trajectory import ObjectMotion, object_motion
 from .wrench import object_wrench
 
 BRANCH_JUMP = 0.5  # largest accepted change of any joint between samples [rad]
+
+
+class BranchJump(Unreachable):
+    """IK, warm-started from the previous sample, landed on another branch (a joint jumped)."""
+
+    def __init__(self, arm: str, joint: str, t_from: float, t: float, jump: float) -> None:
+        self.arm, self.t, self.distance = arm, t, jump
+        self.joint, self.t_from = joint, t_from
+        AllocatorError.__init__(
+            self, f"arm '{arm}' cannot follow its grasp continuously: joint '{joint}' jumps "
+            f"{jump:.3g} rad between t = {t_from:.4f} s and t = {t:.4f} s (more than "
+            f"{BRANCH_JUMP} rad); raise the sample rate or check ik_seed")
 
 
 def task_rows(scenario: Scenario) -> tuple[int, ...]:
@@ -25,7 +43,22 @@ def task_rows(scenario: Scenario) -> tuple[int, ...]:
 
 
 def load_arms(scenario: Scenario) -> tuple[ArmModel, ...]:
-    return tuple(ArmModel(a) for a in scenario.arms)
+    """One :class:`ArmModel` per arm, each checked against the task space and its ik_seed."""
+    arms = []
+    for i, spec in enumerate(scenario.arms):
+        arm = ArmModel(spec, path=scenario.path, where=f"arms[{i}]")
+        if arm.n < scenario.d:
+            raise ScenarioError(
+                scenario.path, f"arms[{i}].locked_joints",
+                f"arm '{arm.name}' has {arm.n} free joints ({', '.join(arm.joint_names)}), "
+                f"a {scenario.task_space} task needs at least {scenario.d}")
+        if spec.ik_seed is not None and len(spec.ik_seed) != arm.n:
+            raise ScenarioError(
+                scenario.path, f"arms[{i}].ik_seed",
+                f"has {len(spec.ik_seed)} entries, arm '{arm.name}' has {arm.n} free joints "
+                f"({', '.join(arm.joint_names)})")
+        arms.append(arm)
+    return tuple(arms)
 
 
 def grasp_targets(arm: ArmModel, motion: ObjectMotion, k: int
@@ -41,57 +74,108 @@ def grasp_targets(arm: ArmModel, motion: ObjectMotion, k: int
     return pose, twist, accel, r
 
 
-def track(arm: ArmModel, motion: ObjectMotion, rows: tuple[int, ...]) -> list[JointState]:
-    """Joint states of one arm at every sample of ``motion``."""
+def track(arm: ArmModel, motion: ObjectMotion, rows: tuple[int, ...],
+          tick: Callable[[int], object] | None = None) -> list[JointState]:
+    """Joint states of one arm at every sample of ``motion``.
+
+    Raises :class:`Unreachable` (or its :class:`BranchJump`),
+    :class:`JointLimitViolated` or :class:`SingularConfiguration` at the first
+    sample that fails; gives one :class:`ConditioningWarning` per arm with the
+    worst condition number above ``WARN_CONDITION``. ``tick(1)`` is called after
+    every sample (a progress bar's update).
+    """
     seed = arm.spec.ik_seed
     if seed is not None and len(seed) != arm.n:
-        from .errors import ScenarioError
-
         raise ScenarioError("", f"arm '{arm.name}' ik_seed",
                             f"has {len(seed)} entries, the arm has {arm.n} free joints")
     q_ref = None if seed is None else np.asarray(seed, float)
     q = pin.neutral(arm.model) if seed is None else q_ref.copy()
     out = []
+    worst, t_worst = 0.0, 0.0
     for k, t in enumerate(motion.t):
         pose, twist, accel, _ = grasp_targets(arm, motion, k)
         q_new = arm.inverse_kinematics(pose, q, t=float(t), q_reference=q_ref)
-        if k and np.max(np.abs(q_new - q)) > BRANCH_JUMP:
-            from .errors import Unreachable
-
-            raise Unreachable(arm.name, float(t), float(np.max(np.abs(q_new - q))))
+        if k:
+            jump = np.abs(q_new - q)
+            if jump.max() > BRANCH_JUMP:
+                j = int(np.argmax(jump))
+                raise BranchJump(arm.name, arm.joint_names[j], float(motion.t[k - 1]), float(t),
+                                 float(jump[j]))
         q = q_new
         arm.check_limits(q, float(t))
-        dq, ddq = arm.joint_rates(q, twist, accel, rows, t=float(t))
+        dq, ddq, cond = arm._joint_rates(q, twist, accel, rows, float(t))
+        if cond > worst:
+            worst, t_worst = cond, float(t)
         out.append(JointState(q, dq, ddq))
+        if tick is not None:
+            tick(1)
+    if worst > WARN_CONDITION:
+        warnings.warn(f"arm '{arm.name}' is ill-conditioned: Jacobian condition number up to "
+                      f"{worst:.3g} (at t = {t_worst:.4f} s)", ConditioningWarning, stacklevel=2)
     return out
 
 
+def check_rate(rate: float | None) -> None:
+    """A sample-rate override must be a finite number > 0 [Hz]."""
+    if rate is None:
+        return
+    if isinstance(rate, bool) or not isinstance(rate, (int, float)) or \
+            not math.isfinite(rate) or rate <= 0:
+        raise ScenarioError("", "rate", f"must be a finite number > 0 [Hz], got {rate!r}")
+
+
 def build_samples(scenario: Scenario, rate: float | None = None,
-                  arms: tuple[ArmModel, ...] | None = None) -> Samples:
-    """Everything the programs need, at every sample of the scenario's trajectory."""
+                  arms: tuple[ArmModel, ...] | None = None, progress: bool = False) -> Samples:
+    """Everything the programs need, at every sample of the scenario's trajectory.
+
+    Args:
+        scenario: the study.
+        rate: sample rate [Hz] overriding the scenario's.
+        arms: the arms' models, if already built (default: :func:`load_arms`).
+        progress: show a progress bar over the IK on a terminal (stderr a TTY,
+            tqdm installed); nothing otherwise.
+    """
+    check_rate(rate)
+    if rate is not None and scenario.trajectory.duration * rate > MAX_SAMPLES:
+        raise ScenarioError("", "rate", f"{rate:g} Hz over {scenario.trajectory.duration:g} s "
+                            f"is more than {MAX_SAMPLES:.0e} samples")
     arms = arms or load_arms(scenario)
     motion = object_motion(scenario.trajectory, rate)
     rows, d = task_rows(scenario), scenario.d
     S = motion.t.size
-    inertia_world = motion.rotation @ scenario.object.inertia @ motion.rotation.transpose(0, 2, 1)
-    wrench = object_wrench(scenario.object.mass, inertia_world, motion.accel, motion.omega,
-                           motion.alpha, scenario.gravity, d)
+    with np.errstate(over="ignore", invalid="ignore"):
+        inertia_world = motion.rotation @ scenario.object.inertia @ \
+            motion.rotation.transpose(0, 2, 1)
+        wrench = object_wrench(scenario.object.mass, inertia_world, motion.accel, motion.omega,
+                               motion.alpha, scenario.gravity, d)
+    _check_finite(scenario, motion.t, "object wrench h_o^d", wrench)
     offsets = np.einsum("sij,nj->sni", motion.rotation,
                         np.array([a.spec.grasp_point for a in arms]))
     jac, bias, qs, dqs, ddqs = [], [], [], [], []
-    for arm in arms:
-        states = track(arm, motion, rows)
-        J = np.empty((S, d, arm.n))
-        b = np.empty((S, arm.n))
-        for k, st in enumerate(states):
-            J[k] = arm.jacobian_in_world(st.q)[list(rows)]
-            b[k] = arm.bias_torque(st.q, st.dq, st.ddq, scenario.gravity)
-        jac.append(J)
-        bias.append(b)
-        qs.append(np.array([s.q for s in states]))
-        dqs.append(np.array([s.dq for s in states]))
-        ddqs.append(np.array([s.ddq for s in states]))
+    with progress_bar(len(arms) * S, "arm states", enabled=progress) as tick:
+        for arm in arms:
+            states = track(arm, motion, rows, tick=tick)
+            J = np.empty((S, d, arm.n))
+            b = np.empty((S, arm.n))
+            for k, st in enumerate(states):
+                J[k] = arm.jacobian_in_world(st.q)[list(rows)]
+                b[k] = arm.bias_torque(st.q, st.dq, st.ddq, scenario.gravity)
+            _check_finite(scenario, motion.t, f"arm '{arm.name}' torque τ'", b)
+            jac.append(J)
+            bias.append(b)
+            qs.append(np.array([s.q for s in states]))
+            dqs.append(np.array([s.dq for s in states]))
+            ddqs.append(np.array([s.ddq for s in states]))
     return Samples(t=motion.t, wrench_object=wrench, grasp_offsets=offsets, jacobians=tuple(jac),
                    tau_bias=tuple(bias), tau_max=tuple(a.tau_max for a in arms),
                    arm_names=tuple(a.name for a in arms), q=tuple(qs), dq=tuple(dqs),
                    ddq=tuple(ddqs))
+
+
+def _check_finite(scenario: Scenario, t: np.ndarray, what: str, values: np.ndarray) -> None:
+    bad = ~np.all(np.isfinite(values.reshape(values.shape[0], -1)), axis=1)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise ScenarioError(scenario.path, "", f"{what} is not finite at t = {t[k]:.4f} s: the "
+                            "inputs overflow (check the magnitudes of gravity, mass, inertia "
+                            "and trajectory)")

@@ -24,15 +24,14 @@ The functions are SX functions; call them with SX, MX or numbers.
 
 from __future__ import annotations
 
-import importlib.metadata
+from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Callable, NamedTuple
+from typing import NamedTuple
 
 import casadi as cs
 import numpy as np
 
-from .errors import ScenarioError, SolverNotFound
+from .errors import SolverNotFound
 from .robot import ArmModel
 from .scenario import ArmSpec, Scenario
 
@@ -98,6 +97,7 @@ class SymbolicArm:
 
     @property
     def n(self) -> int:
+        """Number of free joints."""
         return len(self.joint_names)
 
 
@@ -150,8 +150,8 @@ def symbolic_arms(scenario: Scenario, backend: str | None = None,
     return tuple(symbolic_arm(a, scenario.gravity, backend) for a in arms)
 
 
-def rpy_matrix_sx(rpy_rad: cs.SX | cs.MX) -> cs.SX | cs.MX:
-    """R = Rz(yaw) Ry(pitch) Rx(roll), as ``scenario.rpy_matrix`` but in radians."""
+def rpy_matrix_sx(rpy_rad: cs.SX) -> cs.SX:
+    """R = Rz(yaw) Ry(pitch) Rx(roll), as ``scenario.rpy_matrix`` but in radians (SX or MX)."""
     r, p, y = rpy_rad[0], rpy_rad[1], rpy_rad[2]
     cr, sr, cp, sp, cy, sy = cs.cos(r), cs.sin(r), cs.cos(p), cs.sin(p), cs.cos(y), cs.sin(y)
     Rx = cs.vertcat(cs.horzcat(1, 0, 0), cs.horzcat(0, cr, -sr), cs.horzcat(0, sr, cr))
@@ -175,25 +175,3 @@ def grasp_pose_function() -> cs.Function:
                        ["position_object_in_world", "rotation_object_to_world",
                         "grasp_point_in_object", "grasp_rpy_rad"],
                        ["position_in_world", "rotation_to_world"])
-
-
-def example_robot_data_urdf(relative: str) -> Path:
-    """A file of the ``example-robot-data`` distribution, by its path under ``robots/``.
-
-    E.g. ``example_robot_data_urdf("panda_description/urdf/panda.urdf")``.
-
-    Raises:
-        ScenarioError: the distribution or the file is not installed.
-    """
-    suffix = f"share/example-robot-data/robots/{relative}"
-    try:
-        dist = importlib.metadata.distribution("example-robot-data")
-    except importlib.metadata.PackageNotFoundError as e:
-        raise ScenarioError("", "urdf", "example-robot-data is not installed "
-                            "(pip install example-robot-data)") from e
-    for f in dist.files or ():
-        if str(f).endswith(suffix):
-            path = Path(str(dist.locate_file(f)))
-            if path.is_file():
-                return path
-    raise ScenarioError("", "urdf", f"example-robot-data {dist.version} has no robots/{relative}")

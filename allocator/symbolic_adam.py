@@ -83,6 +83,9 @@ def reduced_urdf(arm: ArmModel) -> str:
             _zero_inertial(root.find(f"link[@name='{name}']"))
     for j, value in spec.locked_joints.items():
         _lock(root, joints[j], value)
+    for dynamics in root.iter("dynamics"):  # e.g. the Panda's D, K, mu_*: unknown to URDF
+        for key in set(dynamics.attrib) - {"damping", "friction"}:
+            del dynamics.attrib[key]
     return ET.tostring(root, encoding="unicode")
 
 
@@ -117,7 +120,7 @@ def _zero_inertial(link: ET.Element | None) -> None:
 
 def _lock(root: ET.Element, joint: ET.Element, value: float) -> None:
     """Turn ``joint`` into fixed joint(s) that put its child where the joint at ``value`` does."""
-    kind, name = joint.get("type"), joint.get("name")
+    kind, name = joint.get("type"), str(joint.get("name"))
     axis_el = joint.find("axis")
     axis = np.array([1.0, 0.0, 0.0]) if axis_el is None else _floats(axis_el.get("xyz"))
     axis = axis / np.linalg.norm(axis)
@@ -135,12 +138,14 @@ def _lock(root: ET.Element, joint: ET.Element, value: float) -> None:
     if value == 0.0:
         return
     child = joint.find("child")
+    if child is None:
+        raise ScenarioError("", f"locked joint '{name}'", "has no <child> link")
     moved = f"{name}__at_locked_value"
     ET.SubElement(root, "link", name=moved)
     motion = ET.SubElement(root, "joint", name=f"{name}__motion", type="fixed")
     ET.SubElement(motion, "origin", xyz=_text(xyz), rpy=_text(_rpy(rotation, name)))
     ET.SubElement(motion, "parent", link=moved)
-    ET.SubElement(motion, "child", link=child.get("link"))
+    ET.SubElement(motion, "child", link=str(child.get("link")))
     child.set("link", moved)
 
 

@@ -56,23 +56,36 @@ def test_p1_closed_form_equals_lp_on_the_paper(paper_samples):
 finite = st.floats(-2.0, 2.0, allow_nan=False)
 
 
+def lp_scale_or_nan(bias, rate, tau_max):
+    k = cp.Variable()
+    prob = cp.Problem(cp.Maximize(k), [k >= 0, cp.abs(bias + k * rate) <= tau_max])
+    prob.solve(solver=cp.CLARABEL, tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10)
+    return float(k.value) if prob.status == cp.OPTIMAL else np.nan
+
+
 @settings(max_examples=60, deadline=None)
 @given(st.lists(st.tuples(finite, finite), min_size=1, max_size=6))
 def test_scale_limit_equals_lp_on_random_rows(rows):
-    bias = np.array([b for b, _ in rows]) * 0.45  # |bias| < τ_max: feasible at k = 0
+    bias = np.array([b for b, _ in rows])  # |bias| up to 2 τ_max: k = 0 may be infeasible
     rate = np.array([a if abs(a) > 1e-2 else 0.0 for _, a in rows])
     tau = np.ones(len(rows)) * 1.0
     k = float(scale_limit(bias, rate, tau))
     if np.all(np.abs(rate) <= 1e-12):
-        assert k == np.inf
+        assert k == np.inf if np.all(np.abs(bias) <= 1) else np.isnan(k)
+        return
+    lp = lp_scale_or_nan(bias, rate, tau)
+    if np.isnan(lp):
+        assert np.isnan(k)
     else:
-        assert abs(k - lp_scale(bias, rate, tau)) < TOL * max(1.0, k)
+        assert abs(k - lp) < TOL * max(1.0, k)
 
 
 def test_arm_that_cannot_move_itself_is_infeasible_not_zero():
     bias = np.array([[1.2, 0.0]])
     k = scale_limit(bias, np.array([[0.5, 0.1]]), np.array([1.0, 1.0]))
-    assert np.isnan(k[0])
+    assert np.isnan(k[0])  # the task wrench only adds to the overloaded joint
+    helped = scale_limit(bias, np.array([[-0.5, 0.1]]), np.array([1.0, 1.0]))
+    assert helped[0] == pytest.approx(min(2.2 / 0.5, 1.0 / 0.1))  # k ∈ [0.4, 4.4] ∩ [−10, 10]
     S = Samples(t=np.array([0.25]), wrench_object=np.array([[0.0, 19.6, 0.0]]),
                 grasp_offsets=np.zeros((1, 1, 3)), jacobians=(np.eye(3)[None, :, :2],),
                 tau_bias=(bias,), tau_max=(np.ones(2),), arm_names=("weak",))

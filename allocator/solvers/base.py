@@ -9,9 +9,13 @@ wrapped package are re-raised as `SolverFailed` from the original.
 
 from __future__ import annotations
 
+import os
+import sys
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from time import perf_counter
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -30,7 +34,7 @@ class Solution:
         found: True only for an optimal solution.
         status: the backend's raw status.
         x: the primal solution (None if not found).
-        objective: the program's value in its own sense (λ*, u*, Σk), including c0.
+        objective: the program's value at x in its own sense (λ*, u*, Σk), c0 included.
         build_time: [s] to turn the program into the backend's form.
         solve_time: [s] wall time of the backend's solve call.
         extras: backend-specific data (iterations, solver-reported time, duals).
@@ -55,6 +59,7 @@ class Solution:
         return self.program.residuals(self._x())
 
     def max_violation(self) -> float:
+        """The worst of `residuals`."""
         return self.program.max_violation(self._x())
 
     def _x(self) -> np.ndarray:
@@ -87,16 +92,20 @@ def finish(program: Program, solver: str, ok: bool, status: Any, x: Any,
            **extras: Any) -> Solution:
     """Assemble a Solution from a backend's raw outputs.
 
-    ``min_objective`` is the backend's value of ½xᵀPx + cᵀx (without c0); it is
-    converted to the program's sense here.
+    ``objective`` is the program's value at x (`Program.value`), so every backend
+    is judged on the same formula. The backend's own figure, ``min_objective``
+    (½xᵀPx + cᵀx without c0), goes to ``extras["solver_objective"]`` in the
+    program's sense; some solvers include a regularisation term in it.
     """
     if not ok or x is None:
         return Solution(program, solver, False, str(status), None, None, t_build, t_solve,
                         extras)
     x = np.asarray(x, float).reshape(-1)
-    f = program.minimised(x) if min_objective is None else float(min_objective) + program.c0
-    value = -f if program.sense == "max" else f
-    return Solution(program, solver, True, str(status), x, value, t_build, t_solve, extras)
+    if min_objective is not None:
+        f = float(min_objective) + program.c0
+        extras["solver_objective"] = -f if program.sense == "max" else f
+    return Solution(program, solver, True, str(status), x, program.value(x), t_build, t_solve,
+                    extras)
 
 
 class Timer:
@@ -113,3 +122,22 @@ class Timer:
 def finite_bounds(program: Program) -> tuple[np.ndarray, np.ndarray]:
     """Indices of finite lower and upper bounds."""
     return np.flatnonzero(np.isfinite(program.lb)), np.flatnonzero(np.isfinite(program.ub))
+
+
+@contextmanager
+def quiet_stdout() -> Iterator[None]:
+    """Silence C-level stdout (the banners qpOASES and HiGHS print when built)."""
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):  # no real file descriptor: nothing to hide
+        yield
+        return
+    sys.stdout.flush()
+    saved = os.dup(fd)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), fd)
+            yield
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)

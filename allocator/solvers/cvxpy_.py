@@ -7,10 +7,10 @@ our own Clarabel data against cvxpy's canonicalisation.
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import cvxpy as cp
-import numpy as np
 
 from ..errors import SolverFailed
 from ..programs import Program
@@ -51,7 +51,9 @@ def solve(program: Program, time_limit: float | None = None, max_iter: int | Non
         opts["max_iter"] = int(max_iter)
     with Timer() as ts:
         try:
-            prob.solve(solver=solver, **opts)
+            with warnings.catch_warnings():  # an inaccurate result is reported by its status
+                warnings.simplefilter("ignore", UserWarning)
+                prob.solve(solver=solver, **opts)
         except cp.error.SolverError as e:
             raise SolverFailed(NAME, "SolverError", program, str(e)) from e
     ok = prob.status == cp.OPTIMAL and x.value is not None

@@ -14,7 +14,7 @@ import scipy.sparse as sp
 
 from ..errors import SolverFailed
 from ..programs import Program
-from .base import Backend, Solution, Timer, finish
+from .base import Backend, Solution, Timer, finish, quiet_stdout
 
 NAME = "highs"
 
@@ -45,7 +45,8 @@ def solve(program: Program, time_limit: float | None = None, max_iter: int | Non
           **raw: Any) -> Solution:
     """Solve an LP or QP with HiGHS; ``raw`` are HiGHS options (e.g. ``presolve="off"``)."""
     with Timer() as tb:
-        h = highspy.Highs()
+        with quiet_stdout():  # the first Highs() prints a banner
+            h = highspy.Highs()
         h.setOptionValue("output_flag", False)
         opts: dict[str, Any] = dict(raw)
         if time_limit is not None:
@@ -54,7 +55,8 @@ def solve(program: Program, time_limit: float | None = None, max_iter: int | Non
             for key in ("simplex_iteration_limit", "ipm_iteration_limit", "qp_iteration_limit"):
                 opts[key] = int(max_iter)
         for key, val in opts.items():
-            h.setOptionValue(key, val)
+            if h.setOptionValue(key, val) != highspy.HighsStatus.kOk:
+                raise SolverFailed(NAME, "invalid option", program, f"{key} = {val!r}")
         lp, hess = _model(program)
         h.passModel(lp)
         if hess is not None:

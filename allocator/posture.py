@@ -1,0 +1,172 @@
+"""The posture rule of redundant arms, with its exact time derivatives.
+
+A redundant arm (n > 6 joints for a 6-D grasp) has a self-motion: the grasp
+pose does not fix q. The rule that picks q is
+
+    q(t) = argmin_q ½‖q − q_ref‖²  s.t.  grasp pose(q) = target(t),
+
+which is what :meth:`ArmModel.inverse_kinematics` with ``q_reference`` converges
+to (Levenberg–Marquardt with a null-space pull). Its first-order condition is
+
+    q − q_ref = J(q)ᵀ μ,   J the 6×n world-aligned grasp Jacobian, μ ∈ R⁶,
+
+with μ = J⁺ᵀ (q − q_ref) at the converged IK. Write g(q, μ) = J(q)ᵀ μ and
+g_q = ∂g/∂q (μ fixed). Differentiating the condition and J q̇ = v once gives
+
+    [I − g_q  −Jᵀ] [q̇]   [0]
+    [J         0 ] [μ̇] = [v],
+
+and once more, with a = J q̈ + J̇ q̇ the grasp frame's classical acceleration,
+
+    [I − g_q  −Jᵀ] [q̈]   [g_qq(q̇, q̇) + 2 J̇(q̇)ᵀ μ̇]
+    [J         0 ] [μ̈] = [a − J̇(q̇) q̇             ],
+
+where g_qq(q̇, q̇) = ∂(g_q q̇)/∂q q̇ and J̇(q̇) = ∂(J q̇)/∂q (the directional
+derivative of J along q̇). Every term is built by CasADi's AD on the symbolic
+Jacobian of :mod:`allocator.symbolic`, so the rates are exact: they are the
+time derivatives of the IK's q(t), not the minimum-norm q̇ = J⁺v.
+
+For a non-redundant arm (n = 6) the same system gives q̇ = J⁻¹v and
+q̈ = J⁻¹(a − J̇q̇), whatever q_ref is.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import casadi as cs
+import numpy as np
+
+from .errors import AllocatorError, SingularConfiguration
+from .symbolic import SymbolicArm
+
+KKT_CONDITION = 1e10  # cond of the KKT matrix above which the rates are refused
+
+
+class PostureRates(NamedTuple):
+    """q̇ [rad/s], q̈ [rad/s²] and the multiplier μ with its rates (world-aligned wrench units)."""
+
+    dq: np.ndarray
+    ddq: np.ndarray
+    mu: np.ndarray
+    dmu: np.ndarray
+    ddmu: np.ndarray
+
+
+@dataclass(frozen=True)
+class PostureRule:
+    """CasADi functions of the posture rule of one arm (build with :func:`posture_rule`).
+
+    Attributes:
+        name: the arm.
+        n: number of free joints.
+        kkt: (q, μ) -> K = [[I − g_q, −Jᵀ], [J, 0]], (n + 6) × (n + 6).
+        velocity_rhs: (q, μ, q̇, μ̇) -> (g_qq(q̇, q̇) + 2 J̇(q̇)ᵀ μ̇ (n,), J̇(q̇) q̇ (6,)).
+        residuals: (q, q_ref, μ, q̇, μ̇, q̈, μ̈, v, a) -> the stacked residuals of the
+            stationarity (n), velocity (n + 6) and acceleration (n + 6) equations;
+            zero on the rule. SX function, for use inside design programs.
+    """
+
+    name: str
+    n: int
+    jacobian: cs.Function
+    kkt: cs.Function
+    velocity_rhs: cs.Function
+    residuals: cs.Function
+
+    def multiplier(self, q: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
+        """μ = J⁺ᵀ (q − q_ref), the least-squares multiplier of the stationarity condition."""
+        J = np.asarray(self.jacobian(q))
+        return np.linalg.lstsq(J.T, np.asarray(q, float) - q_ref, rcond=None)[0]
+
+    def rates(self, q: np.ndarray, q_ref: np.ndarray, twist_in_world: np.ndarray,
+              accel_in_world: np.ndarray, t: float = 0.0) -> PostureRates:
+        """Exact q̇, q̈ of the rule at a converged posture q (see the module docstring).
+
+        Args:
+            q: (n,) [rad], on the rule for ``q_ref`` (IK with the pull, converged).
+            q_ref: (n,) [rad], the reference posture.
+            twist_in_world: (6,) grasp frame (v [m/s], ω [rad/s]), world axes.
+            accel_in_world: (6,) its classical acceleration (a [m/s²], ω̇ [rad/s²]).
+            t: time [s], for messages only.
+
+        Raises:
+            SingularConfiguration: the KKT matrix is singular (J rank deficient,
+                or q is a degenerate stationary point).
+        """
+        q = np.asarray(q, float)
+        n = self.n
+        mu = self.multiplier(q, np.asarray(q_ref, float))
+        K = np.asarray(self.kkt(q, mu))
+        cond = float(np.linalg.cond(K))
+        if not cond <= KKT_CONDITION:
+            raise SingularConfiguration(self.name, t, cond)
+        v = np.asarray(twist_in_world, float)
+        x = np.linalg.solve(K, np.concatenate([np.zeros(n), v]))
+        dq, dmu = x[:n], x[n:]
+        top, drift = (np.asarray(e).ravel() for e in self.velocity_rhs(q, mu, dq, dmu))
+        y = np.linalg.solve(K, np.concatenate([top, np.asarray(accel_in_world, float) - drift]))
+        return PostureRates(dq, y[:n], mu, dmu, y[n:])
+
+
+_CACHE: dict[int, tuple[cs.Function, PostureRule]] = {}
+
+
+def posture_rule(arm: SymbolicArm) -> PostureRule:
+    """The posture rule's CasADi functions for one symbolic arm (cached per arm)."""
+    hit = _CACHE.get(id(arm.jacobian))
+    if hit is not None and hit[0] is arm.jacobian:
+        return hit[1]
+    n = arm.n
+    q, q_ref = cs.SX.sym("q", n), cs.SX.sym("q_ref", n)
+    dq, ddq = cs.SX.sym("dq", n), cs.SX.sym("ddq", n)
+    mu, dmu, ddmu = cs.SX.sym("mu", 6), cs.SX.sym("dmu", 6), cs.SX.sym("ddmu", 6)
+    v, a = cs.SX.sym("twist", 6), cs.SX.sym("accel", 6)
+    J = arm.jacobian(q)
+    g = cs.mtimes(J.T, mu)  # J(q)ᵀ μ
+    g_q = cs.jacobian(g, q)  # n × n
+    g_qq = cs.jtimes(cs.mtimes(g_q, dq), q, dq)  # ∂(g_q q̇)/∂q q̇
+    Jdot_dq = cs.jtimes(cs.mtimes(J, dq), q, dq)  # J̇(q̇) q̇
+    Jdot_T_dmu = cs.jtimes(cs.mtimes(J.T, dmu), q, dq)  # J̇(q̇)ᵀ μ̇
+    A = cs.SX.eye(n) - g_q
+    K = cs.vertcat(cs.horzcat(A, -J.T), cs.horzcat(J, cs.SX.zeros(6, 6)))
+    top = g_qq + 2 * Jdot_T_dmu
+    residuals = cs.vertcat(
+        q - q_ref - g,
+        cs.mtimes(A, dq) - cs.mtimes(J.T, dmu), cs.mtimes(J, dq) - v,
+        cs.mtimes(A, ddq) - cs.mtimes(J.T, ddmu) - top, cs.mtimes(J, ddq) + Jdot_dq - a,
+    )
+    opts = {"cse": True}
+    rule = PostureRule(
+        name=arm.name, n=n, jacobian=arm.jacobian,
+        kkt=cs.Function(f"{arm.name}_posture_kkt", [q, mu], [K], ["q", "mu"], ["K"], opts),
+        velocity_rhs=cs.Function(f"{arm.name}_posture_rhs", [q, mu, dq, dmu], [top, Jdot_dq],
+                                 ["q", "mu", "dq", "dmu"], ["top", "Jdot_dq"], opts),
+        residuals=cs.Function(f"{arm.name}_posture_residuals",
+                              [q, q_ref, mu, dq, dmu, ddq, ddmu, v, a], [residuals],
+                              ["q", "q_ref", "mu", "dq", "dmu", "ddq", "ddmu", "twist", "accel"],
+                              ["residuals"], opts),
+    )
+    _CACHE[id(arm.jacobian)] = (arm.jacobian, rule)
+    return rule
+
+
+def posture_rates(arm: SymbolicArm | PostureRule, q: np.ndarray, q_ref: np.ndarray,
+                  twist_in_world: np.ndarray, accel_in_world: np.ndarray,
+                  t: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Exact (q̇ [rad/s], q̈ [rad/s²]) of the posture rule at a converged posture q.
+
+    See :meth:`PostureRule.rates`; this returns only q̇ and q̈.
+
+    Raises:
+        AllocatorError: q or q_ref has the wrong length.
+        SingularConfiguration: see :meth:`PostureRule.rates`.
+    """
+    rule = arm if isinstance(arm, PostureRule) else posture_rule(arm)
+    for what, x in (("q", q), ("q_ref", q_ref)):
+        if np.shape(x) != (rule.n,):
+            raise AllocatorError(f"arm '{rule.name}': {what} must have {rule.n} entries, "
+                                 f"got shape {np.shape(x)}")
+    r = rule.rates(q, q_ref, twist_in_world, accel_in_world, t)
+    return r.dq, r.ddq

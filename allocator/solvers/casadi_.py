@@ -1,0 +1,87 @@
+"""CasADi's ``conic`` interface for LPs and QPs (IPOPT for the NLPs lives elsewhere).
+
+``conic`` solves min ½xᵀHx + gᵀx s.t. lba ≤ A x ≤ uba, lbx ≤ x ≤ ubx; rows are
+[A_eq; A_ub]. The plugin defaults to qpOASES (dense active set, handles LPs with
+H = 0); ``plugin="highs"`` uses the HiGHS bundled with CasADi. Patterns are dense,
+so one built solver serves every program of the same shape (it is cached).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ..errors import SolverFailed
+from ..programs import Program
+from .base import Backend, Solution, Timer, finish, quiet_stdout
+
+NAME = "casadi"
+PLUGINS = ("qpoases", "highs")  # plugins whose limits we map; others take raw ``opts``
+
+
+def _options(plugin: str, time_limit: float | None, max_iter: int | None) -> dict[str, Any]:
+    opts: dict[str, Any] = {"error_on_fail": False}
+    if plugin == "qpoases":
+        opts.update(printLevel="none", sparse=False)
+        if max_iter is not None:
+            opts["nWSR"] = int(max_iter)
+        if time_limit is not None:
+            opts["CPUtime"] = float(time_limit)
+    elif plugin == "highs":
+        hopts: dict[str, Any] = {"output_flag": False}
+        if max_iter is not None:
+            hopts["simplex_iteration_limit"] = hopts["qp_iteration_limit"] = int(max_iter)
+        if time_limit is not None:
+            hopts["time_limit"] = float(time_limit)
+        opts["highs"] = hopts
+    return opts
+
+
+_CACHE: dict[tuple, ca.Function] = {}
+CACHE_SIZE = 32  # built solvers kept, keyed by plugin, shape and options
+
+
+def _solver(plugin: str, program: Program, opts: dict[str, Any]) -> ca.Function:
+    n, m = program.n, program.b_eq.size + program.b_ub.size
+    key = (plugin, n, m, program.P is not None, repr(sorted(opts.items())))
+    if key not in _CACHE:
+        if len(_CACHE) >= CACHE_SIZE:
+            _CACHE.pop(next(iter(_CACHE)))
+        h = ca.Sparsity.dense(n, n) if program.P is not None else ca.Sparsity(n, n)
+        with quiet_stdout():
+            _CACHE[key] = ca.conic("allocator_conic", plugin,
+                                   {"h": h, "a": ca.Sparsity.dense(m, n)}, opts)
+    return _CACHE[key]
+
+
+def solve(program: Program, time_limit: float | None = None, max_iter: int | None = None,
+          plugin: str = "qpoases", opts: dict[str, Any] | None = None) -> Solution:
+    """Solve an LP or QP with CasADi ``conic``; ``opts`` are extra plugin options."""
+    with Timer() as tb:
+        options = {**_options(plugin, time_limit, max_iter), **(opts or {})}
+        try:
+            f = _solver(plugin, program, options)
+        except RuntimeError as e:
+            raise SolverFailed(NAME, "init error", program, f"plugin {plugin}: {e}") from e
+        A = np.vstack([program.A_eq, program.A_ub])
+        args = dict(g=program.c, a=A, lbx=program.lb, ubx=program.ub,
+                    lba=np.concatenate([program.b_eq, np.full(program.b_ub.size, -np.inf)]),
+                    uba=np.concatenate([program.b_eq, program.b_ub]))
+        if program.P is not None:
+            args["h"] = program.P
+    with Timer() as ts:
+        try:
+            out = f(**args)
+        except RuntimeError as e:
+            raise SolverFailed(NAME, "runtime error", program, f"plugin {plugin}: {e}") from e
+    stats = f.stats()
+    ok = bool(stats.get("success", False))
+    x = np.array(out["x"]).ravel() if ok else None
+    return finish(program, NAME, ok, stats.get("return_status", "unknown"), x,
+                  float(out["cost"]) if ok else None, tb.seconds, ts.seconds, plugin=plugin,
+                  iterations=stats.get("iter_count"))
+
+
+BACKEND = Backend(NAME, frozenset({"LP", "QP"}), solve, "pip install casadi")
