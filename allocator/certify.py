@@ -24,7 +24,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .capability import DEFAULT_RULE, capability_p0, capability_p1, disturbance_moment, rule_coefficients
+from .capability import (
+    DEFAULT_RULE,
+    capability_p0,
+    capability_p1,
+    disturbance_moment,
+    rule_coefficients,
+)
 from .errors import AllocatorError
 from .sample import Samples
 from .wrench import force_part, moment_wrench
@@ -96,10 +102,12 @@ class Certification:
 
     @property
     def n_claimed(self) -> int:
+        """Number of samples where the method claims feasibility."""
         return int(self.claimed.sum())
 
     @property
     def n_certified(self) -> int:
+        """Number of samples where the claim is a certificate."""
         return int(self.certified.sum())
 
     @property
@@ -118,7 +126,7 @@ def net_wrench(samples: Samples, wrenches: np.ndarray) -> np.ndarray:
 def joint_torques(samples: Samples, wrenches: np.ndarray) -> tuple[np.ndarray, ...]:
     """τ_i = τ'_i + J_iᵀ h_i per arm, each (S, n_i) [N·m], for wrenches (S, N, d)."""
     return tuple(b + np.einsum("sdn,sd->sn", J, wrenches[:, i])
-                 for i, (J, b) in enumerate(zip(samples.jacobians, samples.tau_bias)))
+                 for i, (J, b) in enumerate(zip(samples.jacobians, samples.tau_bias, strict=True)))
 
 
 def allocation_from_coefficients(samples: Samples, alpha: np.ndarray | None,
@@ -155,7 +163,7 @@ def certify_wrenches(samples: Samples, wrenches: np.ndarray, value: np.ndarray,
         raise AllocatorError("torque limits τ_max must be positive")
     torques = joint_torques(samples, wrenches)
     util = np.stack([np.max(np.abs(tau) / tm, axis=1)
-                     for tau, tm in zip(torques, samples.tau_max)], axis=1)  # (S, N)
+                     for tau, tm in zip(torques, samples.tau_max, strict=True)], axis=1)  # (S, N)
     worst = util.max(axis=1)
     residual = np.linalg.norm(net_wrench(samples, wrenches) - samples.wrench_object, axis=1)
     scale = np.maximum(1.0, np.linalg.norm(samples.wrench_object, axis=1))

@@ -11,6 +11,8 @@ import warnings
 from pathlib import Path
 from typing import Callable, Sequence
 
+import numpy as np
+
 from .errors import AllocatorError
 
 Command = Callable[[argparse.Namespace], int]
@@ -47,6 +49,88 @@ def cmd_study(args: argparse.Namespace) -> int:
     return 0
 
 
+def _samples_until(scenario, t: float):
+    """Samples from 0 to t (IK warm-started along the way, so the branch is the study's)."""
+    import dataclasses
+
+    from .states import build_samples
+
+    if not t >= 0 or t > scenario.trajectory.duration:
+        from .errors import ScenarioError
+
+        raise ScenarioError(scenario.path, "--t", f"must be in [0, "
+                            f"{scenario.trajectory.duration}] s, got {t}")
+    rate = scenario.trajectory.sample_rate
+    n = max(1, int(np.ceil(t * rate)))
+    traj = dataclasses.replace(scenario.trajectory, duration=max(t, 1e-9),
+                               sample_rate=n / max(t, 1e-9))
+    return build_samples(dataclasses.replace(scenario, trajectory=traj))
+
+
+def cmd_solve(args: argparse.Namespace) -> int:
+    from .methods import METHODS, certify_method, evaluate
+    from .scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    samples = _samples_until(scenario, args.t)
+    sample = samples[len(samples) - 1]
+    methods = METHODS if args.method == "all" else (args.method,)
+    rows = []
+    for m in methods:
+        r = evaluate(sample, m, args.solver)
+        c = certify_method(sample, m, r)[0]
+        rows.append([m, f"{r.value:.6f}", f"{c.worst_utilisation:.4f}", f"{c.residual:.2e}",
+                     "yes" if c.claimed else "no", "yes" if c.certified else "no"])
+        if len(methods) == 1 or m == args.detail:
+            detail = (m, r, c)
+    print(f"{scenario.name} at t = {sample.t:.4f} s (solver {args.solver})")
+    print(_table(rows, ["method", "value", "worst util", "residual", "claims", "certified"]))
+    m, r, c = detail
+    print(f"\nallocation of {m} at the nominal load:")
+    wrench_names = ["f_x [N]", "f_z [N]", "t_y [N·m]"] if sample.d == 3 else \
+        ["f_x [N]", "f_y [N]", "f_z [N]", "t_x [N·m]", "t_y [N·m]", "t_z [N·m]"]
+    arows = []
+    for i, name in enumerate(samples.arm_names):
+        arows.append([name] + [f"{x:+.4f}" for x in r.wrenches[i]] +
+                     [" ".join(f"{x:+.4f}" for x in c.torques[i]), f"{c.utilisation[i]:.4f}"])
+    print(_table(arows, ["arm"] + wrench_names + ["τ [N·m]", "util"]))
+    verdict = "is certified" if c.certified else ("is NOT certified" if c.claimed else
+                                                  "claims nothing")
+    print(f"{m} = {r.value:.6f} {verdict}: worst utilisation {c.worst_utilisation:.4f}, "
+          f"object-wrench residual {c.residual:.2e}")
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from .compare import compare
+    from .outputs import write_csv, write_json
+    from .scenario import load_scenario
+    from .states import build_samples
+
+    scenario = load_scenario(args.scenario)
+    samples = build_samples(scenario, rate=args.rate)
+    n = len(samples)
+    result = compare(samples)
+    summary = {m: mc.summary(n) for m, mc in result.items()}
+    rows = []
+    for m, s in summary.items():
+        for solver, v in s["solvers"].items():
+            rows.append([m, solver, f"{v['min']:.6f}", f"{v['mean']:.6f}",
+                         f"{s['max_disagreement']:.1e}", f"{v['ms_per_sample']:.3f}"])
+    print(f"{scenario.name}: {n} samples")
+    print(_table(rows, ["method", "solver", "min", "mean", "max disagreement", "ms/sample"]))
+    out = Path(args.out or Path("out") / scenario.name)
+    write_json(out / "compare.json", {"scenario": scenario.name, "n_samples": n,
+                                      "methods": summary})
+    cols: dict[str, np.ndarray] = {"t": samples.t}
+    for m, mc in result.items():
+        for solver, v in mc.values.items():
+            cols[f"{m}__{solver}"] = v
+    write_csv(out / "compare.csv", cols)
+    print(f"wrote {out / 'compare.json'}, {out / 'compare.csv'}")
+    return 0
+
+
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from .report import write_reproduction
 
@@ -74,6 +158,21 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", help="output directory (default: out/<scenario name>)")
     s.add_argument("--rate", type=float, help="sample rate [Hz] (default: the scenario's)")
     s.set_defaults(run=cmd_study)
+
+    so = sub.add_parser("solve", help="every method at one instant, with its allocation")
+    so.add_argument("scenario", help="scenario TOML file")
+    so.add_argument("--t", type=float, required=True, help="time [s]")
+    so.add_argument("--method", default="all", help="one method, or all (default)")
+    so.add_argument("--detail", default="lambda_opt",
+                    help="method whose allocation is printed when --method is all")
+    so.add_argument("--solver", default="highs", help="LP backend (default highs)")
+    so.set_defaults(run=cmd_solve)
+
+    c = sub.add_parser("compare", help="every method on every installed solver")
+    c.add_argument("scenario", help="scenario TOML file")
+    c.add_argument("--out", help="output directory (default: out/<scenario name>)")
+    c.add_argument("--rate", type=float, help="sample rate [Hz] (default: the scenario's)")
+    c.set_defaults(run=cmd_compare)
 
     v = sub.add_parser("validate", help="check the plan's accelerations in MuJoCo")
     v.add_argument("scenario", help="scenario TOML file")

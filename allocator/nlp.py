@@ -14,6 +14,7 @@ Each NLP is built once per shape (joints per arm, task dimension, variant) as a
 CasADi ``nlpsol``; a sample's numbers enter as its parameter vector, so
 re-solving at another sample costs one IPOPT call per start. The torque rows are
 divided by τ_max, so every row reads −1 ≤ g ≤ 1 (dimensionless utilisation).
+α free is boxed, |α_i| ≤ `ALPHA_FREE_BOX`, to keep IPOPT's iterates finite.
 
 IPOPT finds local optima. `solve_p3` runs it from several deterministic starts
 and keeps the best; the exact LP of `allocator.programs.p3_exact` certifies it
@@ -24,7 +25,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from time import perf_counter
-from typing import Literal, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -36,7 +37,7 @@ from .sample import Sample, Samples
 from .wrench import force_part
 
 SOLVER = "ipopt"
-IPOPT_OPTIONS: dict[str, object] = {
+IPOPT_OPTIONS: dict[str, Any] = {
     "ipopt.print_level": 0,
     "ipopt.sb": "yes",
     "ipopt.tol": 1e-10,
@@ -93,6 +94,7 @@ class Nlp:
 
     @property
     def n_arms(self) -> int:
+        """Number of arms N."""
         return len(self.n_joints)
 
 
@@ -338,8 +340,11 @@ class NlpSeries:
 
 def solve_series(samples: Samples, kind: Kind = "P3", alpha_nonneg: bool = True,
                  every: int = 1, n_random: int = 2, seed: int = 0) -> NlpSeries:
-    """`solve_p3` (``kind="P3"``) or `solve_p3_consistent` (``"P3c"``) at every
-    ``every``-th sample. Raises `SolverFailed` at the first sample where no start succeeds."""
+    """`solve_p3` (``kind="P3"``) or `solve_p3_consistent` (``"P3c"``) at every ``every``-th sample.
+
+    Raises:
+        SolverFailed: at the first sample where no start succeeds.
+    """
     index = np.arange(0, len(samples), max(int(every), 1))
     runs = []
     for s in index:

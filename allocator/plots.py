@@ -31,3 +31,23 @@ def save_figure(fig: Any, path: str) -> None:
 
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight")
+
+
+def plot_certificates(ax: Any, t: np.ndarray, columns: dict[str, np.ndarray],
+                      methods: tuple[str, ...]) -> Any:
+    """Each method's value over time; samples where it claims ≥ 1 without a
+    certificate are marked with crosses."""
+    for name in methods:
+        v = columns[name]
+        (line,) = ax.plot(t, v, lw=1.2, label=name)
+        cert = columns.get(f"certified_{name}")
+        if cert is not None:
+            bad = (v >= 1.0) & (cert < 0.5) if name != "u_opt" else (v <= 1.0) & (cert < 0.5)
+            ax.plot(t[bad], v[bad], "x", ms=3, color=line.get_color())
+    ax.axhline(1.0, color="k", ls="--", lw=1.0)
+    ax.set_xlabel("time t [s]")
+    ax.set_ylabel("value [-]")
+    ax.set_title("crosses: claims ≥ 1 (u* ≤ 1) without a certificate", fontsize="small")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize="x-small", ncol=2)
+    return ax

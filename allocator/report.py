@@ -14,7 +14,7 @@ import numpy as np
 from .capability import RULES
 from .outputs import write_csv, write_json, write_text
 from .scenario import Scenario, load_scenario
-from .study import StudyResult, run_study
+from .study import PAPER_ONLY, StudyResult, run_study
 
 PUBLISHED = {"K0_min": 0.9955, "K1_min": 1.0586, "improvement_percent": 5.86}
 
@@ -36,12 +36,35 @@ def write_study(result: StudyResult, out: Path, scenario: Scenario) -> None:
         "n_samples": int(result.t.size),
         "sample_rate_hz": float(1.0 / (result.t[1] - result.t[0])) if result.t.size > 1 else None,
         "metrics": result.summary(),
+        "certificates": certificate_counts(result),
     })
     fig, ax = plt.subplots(figsize=(7, 3.6))
     plot_capability(ax, result.t, {"K0": result.columns["K0"], "K1": result.columns["K1"]},
                     title=f"{scenario.name}: task capability")
     save_figure(fig, str(out / "capability.png"))
     plt.close(fig)
+    methods = tuple(m for m in result.metrics if f"certified_{m}" in result.columns)
+    if methods:
+        from .plots import plot_certificates
+
+        fig, ax = plt.subplots(figsize=(8, 4.2))
+        plot_certificates(ax, result.t, result.columns, methods)
+        save_figure(fig, str(out / "certificates.png"))
+        plt.close(fig)
+
+
+def certificate_counts(result: StudyResult) -> dict[str, dict[str, int]]:
+    """Per method: at how many samples it claims feasibility, and how many are certified."""
+    out = {}
+    for m in result.metrics:
+        cert = result.columns.get(f"certified_{m}")
+        if cert is None:
+            continue
+        v = result.columns[m]
+        claimed = (v <= 1.0) if m == "u_opt" else (v >= 1.0)
+        out[m] = {"samples": int(v.size), "claimed": int(claimed.sum()),
+                  "certified": int((cert > 0.5).sum())}
+    return out
 
 
 # --- assumptions the paper leaves open ------------------------------------------------
@@ -100,7 +123,7 @@ def reproduction_markdown(scenario_path: str | Path) -> str:
     res = run_study(base)
     summ = res.summary()
     K0, K1 = res.columns["K0"], res.columns["K1"]
-    hi = run_study(base, rate=1000.0).summary()
+    hi = run_study(base, rate=1000.0, providers=PAPER_ONLY).summary()
     P = PUBLISHED
     lines = [
         "# Reproducing Patra, Sinha and Guha",
@@ -182,12 +205,68 @@ def reproduction_markdown(scenario_path: str | Path) -> str:
         f"{summ['K1']['min']:.4f} | {_pct(summ['K1']['min'], P['K1_min'])} |",
     ]
     for name, (doc, f) in VARIANTS.items():
-        v = run_study(f(base)).summary()
+        v = run_study(f(base), providers=PAPER_ONLY).summary()
         lines.append(f"| {doc} | {v['K0']['min']:.4f} | {_pct(v['K0']['min'], P['K0_min'])} | "
                      f"{v['K1']['min']:.4f} | {_pct(v['K1']['min'], P['K1_min'])} |")
+    lines += _optimised_section(res)
     lines += ["", "Numbers are computed by the toolkit when this file is regenerated; none is "
               "typed in by hand except the paper's.", ""]
     return "\n".join(lines)
+
+
+OPTIMISED_DOC = {
+    "K0": "P0, the paper's K0",
+    "K1": "P1, the paper's K1 (β ∝ k, α = β)",
+    "K_alpha": "P2, joint α ≥ 0, β ∝ k",
+    "K_alpha_free": "P2, joint α free, β ∝ k",
+    "K_alpha_beta": "P3, joint α ≥ 0 and β (exact LP)",
+    "K_beta_consistent": "P3′, β = k / Σk, α ≥ 0 (IPOPT)",
+    "lambda_opt": "P4, optimal load distribution λ*",
+    "u_opt": "P5, minimum utilisation u* (claims when ≤ 1)",
+}
+
+
+def _optimised_section(res: StudyResult) -> list[str]:
+    summ, counts = res.summary(), certificate_counts(res)
+    lines = [
+        "",
+        "## Optimised allocations and what each number proves",
+        "",
+        "Every method implies an allocation at the nominal load. The toolkit builds it and "
+        "evaluates it: joint torques against the limits, and the net wrench on the object. A "
+        "method's \"≥ 1\" is a certificate only where that allocation is within every limit "
+        "and balances the object (FORMULATIONS.md, \"certify every method\").",
+        "",
+        "| method | program | min | mean | t at min [s] | samples claiming | certified |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for m, doc in OPTIMISED_DOC.items():
+        if m not in summ:
+            continue
+        c = counts.get(m, {"claimed": 0, "certified": 0})
+        lines.append(f"| `{m}` | {doc} | {summ[m]['min']:.4f} | {summ[m]['mean']:.4f} | "
+                     f"{summ[m]['t_at_min']:.2f} | {c['claimed']} | {c['certified']} |")
+    col = res.columns
+    lines += [
+        "",
+        f"- λ* is the exact capability under the rigid-grasp model: min λ* = "
+        f"{summ['lambda_opt']['min']:.4f}, {summ['lambda_opt']['min'] / summ['K1']['min']:.2f}× "
+        "the paper's K1 at its worst instant. No allocation rule can carry more.",
+        f"- K0's allocation is never exact: it leaves the disturbance moment unbalanced "
+        f"(largest residual {col['residual_K0'].max():.3f} N·m).",
+        f"- K1 with β ∝ k balances the object but overloads a joint where β_i > k_i "
+        f"(worst utilisation {col['util_K1'].max():.3f}).",
+        f"- Σk of P2 (α free) and P3 is not a load the team can carry: P3 (α ≥ 0) claims "
+        f"≥ 1 at every sample yet its allocation reaches utilisation "
+        f"{col['util_K_alpha_beta'].max():.2f}. P3′ ties β to k and is certified wherever "
+        f"it claims ({counts.get('K_beta_consistent', {}).get('certified', 0)} samples).",
+    ]
+    above = col["K_alpha_free"] > col["lambda_opt"] + 1e-9
+    lines.append(f"- P2 with α free exceeds λ* at {int(above.sum())} of {above.size} samples: "
+                 "an ordering one might expect (Σk ≤ λ*) does not hold.")
+    lines += ["", "Regenerate the per-solver comparison with "
+              "`allocator compare problems/paper_omx4.toml`."]
+    return lines
 
 
 def write_reproduction(scenario_path: str | Path, out: str | Path) -> Path:

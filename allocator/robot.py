@@ -181,25 +181,33 @@ class ArmModel:
     def _pose_gap(self, q_start: np.ndarray, target_in_world: pin.SE3) -> float:
         """How far an unreachable target is: ‖(Δp [m], Δθ [rad])‖ at the closest pose.
 
-        The closest pose is found from ``q_start`` by Gauss–Newton with the
-        rotation weighted ×10 and steps capped at 0.2 rad, so it keeps the grasp
-        orientation where it can and Δp is the position shortfall. inf if undefined.
+        The closest pose minimises ‖W log6‖², rotation weighted ×10 so the grasp
+        orientation is kept where it can be and Δp is the position shortfall, by
+        Levenberg–Marquardt with a descent test from ``q_start``. inf if undefined.
         """
         m, d, fid = self.model, self.data, self.frame_id
         target = self.base_to_world().actInv(target_in_world)
         w = np.array([1.0, 1.0, 1.0, 10.0, 10.0, 10.0])
-        q = np.array(q_start, dtype=float)
-        for _ in range(200):
+
+        def residual(q: np.ndarray) -> tuple[np.ndarray, float]:
             pin.framesForwardKinematics(m, d, q)
-            err = w * pin.log6(d.oMf[fid].actInv(target)).vector
-            if not np.all(np.isfinite(err)):
-                return float("inf")
-            J = w[:, None] * pin.computeFrameJacobian(m, d, q, fid, pin.LOCAL)
-            step = J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(6), err)
-            size = float(np.linalg.norm(step))
-            if size < 1e-12:
+            e = w * pin.log6(d.oMf[fid].actInv(target)).vector
+            return e, float(e @ e)
+
+        q = np.array(q_start, dtype=float)
+        e, cost = residual(q)
+        lam = 1e-3
+        for _ in range(500):
+            if not np.isfinite(cost) or lam > 1e8:
                 break
-            q = pin.integrate(m, q, step * min(1.0, 0.2 / size))
+            J = w[:, None] * pin.computeFrameJacobian(m, d, q, fid, pin.LOCAL)
+            q_try = pin.integrate(m, q, np.linalg.solve(J.T @ J + lam * np.eye(self.n), J.T @ e))
+            e_try, cost_try = residual(q_try)
+            if cost_try < cost:
+                q, e, cost, lam = q_try, e_try, cost_try, max(lam / 3, 1e-12)
+            else:
+                lam *= 4
+                residual(q)  # restore the frames at q for the Jacobian
         reached = self.grasp_pose_in_world(q)
         dp = float(np.linalg.norm(target_in_world.translation - reached.translation))
         dth = float(np.linalg.norm(pin.log3(reached.rotation.T @ target_in_world.rotation)))
@@ -329,8 +337,7 @@ def _read_urdf(urdf: Path, fail: Callable[[str], ScenarioError]) -> pin.Model:
             err = None
     native = _one_line("".join(said))
     if err is not None:
-        raise fail(f"Pinocchio cannot read {urdf}: {_one_line(str(err))}"
-                   + (f" ({native})" if native else "")) from err
+        raise fail(f"Pinocchio cannot read {urdf}: {native or _one_line(str(err))}") from err
     if native:
         print(native, file=sys.stderr)
     return model

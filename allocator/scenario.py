@@ -383,15 +383,19 @@ def _check_grasps_on_object(s: Scenario) -> None:
     """A grasp point must lie on or inside the object's box (1 mm slack)."""
     if s.object.size is None:
         return
-    half = np.array(s.object.size) / 2 + 1e-3
+    half = np.array(s.object.size) / 2  # [m]
     for i, a in enumerate(s.arms):
-        outside = np.abs(a.grasp_point) - half
-        if np.any(outside > 0):
+        outside = np.abs(a.grasp_point) - half  # [m], > 0 outside along that axis
+        if np.any(outside > 1e-3):
             raise ScenarioError(
                 s.path, f"arms[{i}].grasp.point",
-                f"arm '{a.name}' grasps {a.grasp_point.tolist()} m, outside the object's "
-                f"box of half-size {(half - 1e-3).tolist()} m by {outside.max():.4g} m",
+                f"arm '{a.name}' grasps {_fmt(a.grasp_point)} m, outside the object's box of "
+                f"half-size {_fmt(half)} m by {outside.max():.4g} m",
             )
+
+
+def _fmt(v: np.ndarray) -> str:
+    return "[" + ", ".join(f"{x:.4g}" for x in v) + "]"
 
 
 def rpy_matrix(rpy_deg: np.ndarray) -> np.ndarray:

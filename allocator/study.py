@@ -36,7 +36,14 @@ def paper_metrics(samples: Samples, columns: Columns) -> Columns:
     return out
 
 
-PROVIDERS: list[Provider] = [paper_metrics]
+def _optimised(samples: Samples, columns: Columns) -> Columns:
+    from .methods import optimised_metrics
+
+    return optimised_metrics(samples, columns)
+
+
+PROVIDERS: list[Provider] = [paper_metrics, _optimised]
+PAPER_ONLY: list[Provider] = [paper_metrics]
 
 
 @dataclass(frozen=True)
