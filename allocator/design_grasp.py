@@ -53,10 +53,12 @@ RATE_EPS = 1e-12  # |a_j| below which a joint does not limit k0 [N·m]
 IPOPT_OPTIONS: dict[str, object] = {
     "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
     "ipopt.tol": 1e-9, "ipopt.constr_viol_tol": 1e-9, "ipopt.max_iter": 500,
-    "ipopt.bound_relax_factor": 1e-10, "error_on_fail": False, "expand": True,
+    "ipopt.bound_relax_factor": 1e-10, "error_on_fail": False,
 }
 ACCEPTED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 FEAS_TOL = 1e-7  # largest accepted row or bound violation at an NLP solution
+MAX_CONDITION = 100.0  # largest κ_F(J) = ‖J‖_F / σ_min(J) of a free arm's task Jacobian: keeps
+# the arms off singular (stretched) postures, where the path between samples may leave reach
 LIMIT_MARGIN = 0.01  # [rad] joint limits are tightened by this at the design samples, so
 # that the motion between them stays within the URDF limits
 N_MOTION = 24  # rows of one sample's motion parameters (see `motion_parameters`)
@@ -277,12 +279,13 @@ class GraspEvaluation:
 def evaluate_grasp(scenario: Scenario, design: GraspDesign, z: np.ndarray,
                    ik_seeds: dict[str, np.ndarray] | None = None, rule: str = DEFAULT_RULE,
                    metrics: tuple[str, ...] = METRICS, solver: str = "highs",
-                   limit_margin: float = 0.0) -> GraspEvaluation:
+                   limit_margin: float = 0.0, max_condition: float | None = None
+                   ) -> GraspEvaluation:
     """Apply z, then ``build_samples`` and λ* (P4) / K1 at the scenario's samples.
 
     An arm that cannot follow (unreachable, joint limit, singular, branch jump),
-    or comes within ``limit_margin`` [rad] of a joint limit, makes the evaluation
-    fail, recorded in ``error``.
+    or a free arm that comes within ``limit_margin`` [rad] of a joint limit or has
+    κ_F(J) > ``max_condition``, makes the evaluation fail, recorded in ``error``.
     """
     sc = design.apply(scenario, z, ik_seeds)
     nan = np.full(0, np.nan)
@@ -291,11 +294,16 @@ def evaluate_grasp(scenario: Scenario, design: GraspDesign, z: np.ndarray,
         S = build_samples(sc, arms=models)
     except AllocatorError as e:
         return GraspEvaluation(np.asarray(z, float), sc, None, nan, nan, f"{type(e).__name__}: {e}")
-    for m, q in zip(models, S.q):
+    for e in design.edges:
+        m, q, J = models[e.arm], S.q[e.arm], S.jacobians[e.arm]
+        why = ""
         if np.any(q < m.lower + limit_margin) or np.any(q > m.upper - limit_margin):
-            return GraspEvaluation(np.asarray(z, float), sc, S, nan, nan,
-                                   f"arm '{m.name}' comes within {limit_margin} rad of a "
-                                   f"joint limit")
+            why = f"arm '{m.name}' comes within {limit_margin} rad of a joint limit"
+        elif max_condition is not None and condition_frobenius(J).max() > max_condition:
+            why = (f"arm '{m.name}' has κ_F(J) = {condition_frobenius(J).max():.4g} > "
+                   f"{max_condition:g}")
+        if why:
+            return GraspEvaluation(np.asarray(z, float), sc, S, nan, nan, why)
     lam = capability_series(S, "lambda", solver=solver) if "lambda" in metrics else nan
     k1 = capability_series(S, "K1", rule) if "K1" in metrics else nan
     return GraspEvaluation(np.asarray(z, float), sc, S, lam, k1)
@@ -324,14 +332,16 @@ class GridResult:
 
 def grid_search(scenario: Scenario, design: GraspDesign, points: int = 5,
                 rule: str = DEFAULT_RULE, metrics: tuple[str, ...] = METRICS,
-                solver: str = "highs", limit_margin: float = LIMIT_MARGIN) -> GridResult:
+                solver: str = "highs", limit_margin: float = LIMIT_MARGIN,
+                max_condition: float | None = MAX_CONDITION) -> GridResult:
     """Evaluate every z of a ``points``-per-variable grid over the design's bounds
-    (`evaluate_grasp` at each, with the NLP's joint-limit margin)."""
+    (`evaluate_grasp` at each, with the NLP's joint-limit margin and κ_F bound)."""
     lo, hi = design.bounds()
     t0 = perf_counter()
     grid = np.array(list(itertools.product(*[np.linspace(a, b, points) for a, b in zip(lo, hi)])))
     evals = [evaluate_grasp(scenario, design, z, rule=rule, metrics=metrics, solver=solver,
-                            limit_margin=limit_margin) for z in grid]
+                            limit_margin=limit_margin, max_condition=max_condition)
+             for z in grid]
     return GridResult(grid, np.array([e.value("lambda") if "lambda" in metrics else np.nan
                                       for e in evals]),
                       np.array([e.value("K1") if "K1" in metrics else np.nan for e in evals]),
@@ -418,9 +428,13 @@ class SampleBlock:
 
 def sample_block(scenario: Scenario, free: tuple[int, ...], metric: str = "lambda",
                  rule: str = DEFAULT_RULE, backend: str | None = None,
-                 limit_margin: float = LIMIT_MARGIN) -> SampleBlock:
-    """The constraints of one sample for the free arms ``free`` (indices); their joint
-    angles are bounded by the URDF limits tightened by ``limit_margin`` [rad]."""
+                 limit_margin: float = LIMIT_MARGIN,
+                 max_condition: float | None = MAX_CONDITION) -> SampleBlock:
+    """The constraints of one sample for the free arms ``free`` (indices).
+
+    Their joint angles are bounded by the URDF limits tightened by
+    ``limit_margin`` [rad], and κ_F(J) ≤ ``max_condition`` (`conditioning_rows`).
+    """
     if metric not in METRICS:
         raise AllocatorError(f"metric must be one of {', '.join(METRICS)}, got '{metric}'")
     models = load_arms(scenario)
@@ -440,12 +454,14 @@ def sample_block(scenario: Scenario, free: tuple[int, ...], metric: str = "lambd
     fixed_arms = [i for i in range(N) if i not in free]
     n_fixed = sum(n_joints[i] * (1 + d) + 3 for i in fixed_arms)
     fixed = cs.SX.sym("fixed", n_fixed)
-    taus, Js, rs, eq = [None] * N, [None] * N, [None] * N, []
+    taus, Js, rs, eq, cond = [None] * N, [None] * N, [None] * N, [], []
     for j, i in enumerate(free):
         f = arm_sample_function(symbolic_arm(models[i], scenario.gravity, backend), rows)
         e, tau, J, r = f(x_arm[j], grasp[12 * j:12 * (j + 1)], mo)
         eq.append(e)
         taus[i], Js[i], rs[i] = tau, cs.reshape(J, d, n_joints[i]), r
+        if max_condition is not None:
+            cond.append(conditioning_rows(Js[i], max_condition))
     at = 0
     for i in fixed_arms:
         n = n_joints[i]
@@ -462,20 +478,41 @@ def sample_block(scenario: Scenario, free: tuple[int, ...], metric: str = "lambd
         h = cs.reshape(w, d, N)
         balance = sum(cs.mtimes(_grasp_matrix(rs[i], d), h[:, i]) for i in range(N)) - lam * h_o
         torque = [(taus[i] + cs.mtimes(Js[i].T, h[:, i])) / tmax[i] for i in range(N)]
-        g = cs.vertcat(*eq, balance, *torque)
+        g = cs.vertcat(*eq, balance, *torque, *cond)
         n_eq, n_box, n_ge = sum(e.numel() for e in eq) + d, sum(n_joints), 0
         lbx.append(np.full(N * d, -np.inf))
         ubx.append(np.full(N * d, np.inf))
     else:
         g, n_eq, n_box, n_ge = _k1_rows(eq, taus, Js, rs, tmax, w, lam, h_o, d, rule)
+        g = cs.vertcat(g, *cond)
         lbx.append(np.zeros(N))
         ubx.append(np.full(N, np.inf))
     fn = cs.Function("sample", [cs.vertcat(*x_arm, w), lam, grasp, mo, h_o, fixed], [g],
                      ["x", "lam", "grasp", "motion", "h_o", "fixed"], ["g"])
+    n_ge += sum(c.numel() for c in cond)
     lbg = np.concatenate([np.zeros(n_eq), -np.ones(n_box), np.zeros(n_ge)])
     ubg = np.concatenate([np.zeros(n_eq), np.ones(n_box), np.full(n_ge, np.inf)])
     return SampleBlock(fn, np.concatenate(lbx), np.concatenate(ubx), lbg, ubg, tuple(free),
                        n_joints, n_fixed)
+
+
+def condition_frobenius(J: np.ndarray) -> np.ndarray:
+    """κ_F(J) = ‖J‖_F / σ_min(J) over the last two axes (inf where J is rank deficient)."""
+    sv = np.linalg.svd(J, compute_uv=False)
+    with np.errstate(divide="ignore"):
+        return np.linalg.norm(J, axis=(-2, -1)) / sv[..., -1]
+
+
+def conditioning_rows(J: cs.SX, max_condition: float) -> cs.SX:
+    """Rows ≥ 0 iff κ_F(J) ≤ c: the leading minors of (JᵀJ − ‖J‖_F²/c² I) / ‖J‖_F².
+
+    κ_F ≤ c ⇔ λ_min(JᵀJ) ≥ ‖J‖_F²/c² ⇔ that matrix is PSD; Sylvester's leading
+    minors (≥ 0, here at their positive-definite interior) state it smoothly.
+    """
+    A = cs.mtimes(J.T, J)
+    s = cs.trace(A)
+    M = (A - s / max_condition**2 * cs.SX.eye(A.shape[0])) / s
+    return cs.vertcat(*[cs.det(M[:j, :j]) for j in range(1, A.shape[0] + 1)])
 
 
 def _k1_rows(eq, taus, Js, rs, tmax, k1, t, h_o, d, rule):
@@ -608,7 +645,8 @@ def optimise_grasps(scenario: Scenario, arms: tuple[str, ...] | None = None,
                     angle_max_deg: float | None = None, margin: float = 0.0,
                     grid_points: int | None = 5, grid: GridResult | None = None,
                     n_grid_starts: int = 2, n_random: int = 2, seed: int = 0,
-                    limit_margin: float = LIMIT_MARGIN, backend: str | None = None,
+                    limit_margin: float = LIMIT_MARGIN,
+                    max_condition: float | None = MAX_CONDITION, backend: str | None = None,
                     solver: str = "highs") -> GraspResult:
     """Grasp placement maximising min over the trajectory of λ* (or K1); see the module.
 
@@ -626,6 +664,7 @@ def optimise_grasps(scenario: Scenario, arms: tuple[str, ...] | None = None,
         seed: of the random starts.
         limit_margin: joint limits are tightened by this at the design samples [rad],
             in the NLP and in the grid alike.
+        max_condition: bound on κ_F(J) of the free arms (None: no bound), both alike.
         backend: symbolic backend (allocator.symbolic).
         solver: LP backend of the numeric λ*.
 
@@ -637,7 +676,7 @@ def optimise_grasps(scenario: Scenario, arms: tuple[str, ...] | None = None,
     sc = cycle_scenario(scenario, per_cycle)
     if grid is None and grid_points:
         grid = grid_search(sc, design, grid_points, rule, solver=solver,
-                           limit_margin=limit_margin)
+                           limit_margin=limit_margin, max_condition=max_condition)
     z_before = design.of(scenario)
     lo, hi = design.bounds()
     rng = np.random.default_rng(seed)
@@ -649,14 +688,15 @@ def optimise_grasps(scenario: Scenario, arms: tuple[str, ...] | None = None,
                    for j in range(n_random)]
     free = tuple(e.arm for e in design.edges)
     fixed = [i for i in range(len(scenario.arms)) if i not in free]
-    block = sample_block(sc, free, metric, rule, backend, limit_margin)
+    block = sample_block(sc, free, metric, rule, backend, limit_margin, max_condition)
     motion = object_motion(sc.trajectory)
     K = motion.t.size
     nx = block.lbx.size
     z_s, X, lam = cs.MX.sym("z", design.n), cs.MX.sym("X", nx, K), cs.MX.sym("lam")
     grasps = design.symbolic_grasps(sc, z_s)
     evals = {name: evaluate_grasp(sc, design, z0, rule=rule, solver=solver,
-                                  limit_margin=limit_margin) for name, z0 in candidates}
+                                  limit_margin=limit_margin, max_condition=max_condition)
+             for name, z0 in candidates}
     ok = [e for e in evals.values() if not e.error]
     if not ok:
         raise SolverFailed("ipopt", "no start", None, "every start grasp fails the numeric "

@@ -1,29 +1,34 @@
-"""Posture design for redundant arms: the reference postures that maximise λ* (P4).
+"""Posture design for redundant arms: the postures that maximise λ* (P4).
 
 With 7-DoF arms the grasp pose does not fix q. Each arm follows the posture
-rule of :mod:`allocator.posture` (q = argmin ‖q − q_ref,i‖² on the grasp pose),
-so its reference posture q_ref,i, the scenario's ``ik_seed``, decides q, q̇, q̈
-and with them τ'_i and J_i. Over a set 𝒮 of trajectory samples s::
+rule of :mod:`allocator.posture` (q = argmin ‖q − q_ref,i‖² on the grasp pose,
+q_ref,i the scenario's ``ik_seed``), which decides q, q̇, q̈ and with them τ'_i
+and J_i. The design chooses each arm's posture at the first design sample s0,
+and that posture becomes its reference: q_ref,i = q_{s0,i}. So the new
+``ik_seed`` is a posture the arm really takes, and IK pulled toward it lands on
+it exactly at s0. Over the design samples s ∈ 𝒮 = {s0, s1, …}::
 
-    max   z − w Σ_{s, i} ‖q_{s+1,i} − q_{s,i}‖²
-    over  q_ref,i, and per (s, i): q, μ, q̇, μ̇, q̈, μ̈, h; per s: λ_s; and z
-    s.t.  fk_i(q_{s,i}) = grasp target_{s,i}                (IK as equality, symbolic fk)
-          q_{s,i} − q_ref,i = J_i(q_{s,i})ᵀ μ_{s,i}, and the rule's velocity and
-          acceleration equations (exact q̇, q̈; posture.PostureRule.residuals)
-          Σ_i G_i h_{s,i} = λ_s h_o^d(s)                    (P4)
-          |τ'_i(q, q̇, q̈) + J_i(q)ᵀ h_{s,i}| ≤ τ_max,i      (P4)
-          z ≤ λ_s,  λ_s ≥ 0,  q_lower ≤ q_{s,i}, q_ref,i ≤ q_upper.
+    max   z − w Σ_{s > s0, i} ‖q_{s,i} − q_{s−1,i}‖²
+    over  per (s, i): q, μ, q̇, μ̇, q̈, μ̈, h, z_null; per s: λ_s; and z
+    s.t.  fk_i(q_{s,i}) = grasp target_{s,i}                 (IK as equality, symbolic fk)
+          q_{s,i} − q_{s0,i} = J_i(q_{s,i})ᵀ μ_{s,i}, and the rule's velocity and
+          acceleration equations (exact q̇, q̈: posture.PostureRule.residuals)
+          z_nullᵀ (I − g_q) z_null ≥ c,  J_i z_null = 0,  ‖z_null‖ = 1
+                                   (q_{s,i} a strict minimum of the rule, as IK finds)
+          Σ_i G_i h_{s,i} = λ_s h_o^d(s)                     (P4)
+          |τ'_i(q, q̇, q̈) + J_i(q)ᵀ h_{s,i}| ≤ τ_max,i       (P4)
+          z ≤ λ_s,  λ_s ≥ 0,  q_lower ≤ q_{s,i} ≤ q_upper.
 
-With one sample this is the instant design (max λ*, no smoothness term); over
-several it maximises min_s λ*_s, the capability along the trajectory, and the
-smoothness term keeps each arm on one branch between samples. It is a smooth
-non-convex NLP, solved by IPOPT (CasADi, exact Hessian) from several starts.
+With one sample this is the instant design, max λ* at t; over several it
+maximises min_s λ*_s, the capability along the trajectory, and the smoothness
+term keeps each arm on one branch between samples. It is a smooth non-convex
+NLP, solved by IPOPT (CasADi, exact Hessian) from several starts.
 
-Every start and the brute-force baseline come from the numeric pipeline: for a
-q_ref, IK with the null-space pull (:meth:`ArmModel.inverse_kinematics`,
+Every start and the brute-force baseline come from the numeric pipeline: for
+given q_ref, IK with the null-space pull (:meth:`ArmModel.inverse_kinematics`,
 continued from sample to sample), the rule's exact rates, Pinocchio's τ' and J,
 then P4 by `programs.build_p4` and HiGHS. The IPOPT postures are re-evaluated
-by the same pipeline; the design reports that value.
+by the same pipeline, and a design is accepted only where the two agree.
 """
 
 from __future__ import annotations
@@ -37,7 +42,7 @@ import casadi as cs
 import numpy as np
 
 from .errors import AllocatorError, ScenarioError
-from .posture import PostureRule, posture_rule
+from .posture import PostureRule, RuleStates, follow_rule, posture_rule
 from .programs import build_p4
 from .robot import ArmModel
 from .sample import Sample
@@ -61,8 +66,10 @@ IPOPT_OPTIONS: dict[str, object] = {
 }
 ACCEPTED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 AGREE_TOL = 1e-6  # |λ_IPOPT − λ_numeric| accepted at a re-evaluated design
-SMOOTH_WEIGHT = 0.1  # w of the smoothness term [1/rad²]
+SMOOTH_WEIGHT = 1e-3  # w of the smoothness term [1/rad²]
 ROT_TRACE_MIN = 1.0  # trace(R_targetᵀ R) ≥ 1: grasp rotation error below 90°
+POLISH_ROUNDS = 3  # IPOPT runs per start at most (see `_run`)
+MIN_CURVATURE = 0.25  # least zᵀ(I − g_q)z along the self-motion: a strict minimum of the rule
 
 
 @dataclass(frozen=True, eq=False)
@@ -137,18 +144,13 @@ class PostureEvaluation:
 
     Attributes:
         lam: (S,) λ* by P4 and HiGHS.
-        q, mu, dq, dmu, ddq, ddmu: per arm, (S, n) or (S, 6).
+        arms: per arm, its `RuleStates` at the design samples.
         h: (S, N, 6) the optimal grasp wrenches [N, N·m].
         samples: the P4 inputs, one `Sample` per design sample.
     """
 
     lam: np.ndarray
-    q: tuple[np.ndarray, ...]
-    mu: tuple[np.ndarray, ...]
-    dq: tuple[np.ndarray, ...]
-    dmu: tuple[np.ndarray, ...]
-    ddq: tuple[np.ndarray, ...]
-    ddmu: tuple[np.ndarray, ...]
+    arms: tuple[RuleStates, ...]
     h: np.ndarray
     samples: tuple[Sample, ...] = field(repr=False)
 
@@ -157,70 +159,120 @@ class PostureEvaluation:
         """min_s λ*_s."""
         return float(self.lam.min())
 
+    @property
+    def curvature(self) -> float:
+        """The least self-motion curvature over arms and samples (inf without redundancy)."""
+        return float(min(a.curvature.min() for a in self.arms))
+
+
+def _arm_states(case: PostureCase, i: int, q_ref: np.ndarray,
+                q_start: np.ndarray | None = None) -> RuleStates:
+    targets = [case.targets[s][i] for s in range(len(case.indices))]
+    return follow_rule(case.arms[i], case.rules[i], targets, case.times, q_ref,
+                       case.scenario.gravity, q_start)
+
 
 def evaluate(case: PostureCase, q_refs: Sequence[np.ndarray],
-             q_starts: Sequence[np.ndarray] | None = None) -> PostureEvaluation:
+             q_starts: Sequence[np.ndarray] | None = None,
+             states: Sequence[RuleStates] | None = None) -> PostureEvaluation:
     """λ* at every design sample when arm i follows the posture rule for ``q_refs[i]``.
 
     IK with the null-space pull toward q_ref,i starts from ``q_starts[i]`` (default
-    q_ref,i) at the first sample and from the previous sample's q after.
+    q_ref,i) at the first sample and from the previous sample's q after
+    (`posture.follow_rule`). ``states`` skips that step for arms already followed.
 
     Raises:
         Unreachable, JointLimitViolated, SingularConfiguration: from the arms.
         SolverFailed: P4 did not solve (an arm cannot move itself).
     """
-    N, S = len(case.arms), len(case.indices)
-    cols: dict[str, list[list[np.ndarray]]] = {k: [[] for _ in range(N)] for k in
-                                                ("q", "mu", "dq", "dmu", "ddq", "ddmu")}
-    q_prev = [np.asarray(q, float) for q in (q_starts if q_starts is not None else q_refs)]
+    if states is None:
+        states = [_arm_states(case, i, q_refs[i], None if q_starts is None else q_starts[i])
+                  for i in range(len(case.arms))]
+    S, N = len(case.indices), len(case.arms)
     lam, hs, samples = np.empty(S), np.empty((S, N, 6)), []
-    for s, k in enumerate(case.indices):
-        t = float(case.motion.t[k])
-        jac, bias = [], []
-        for i, (arm, rule) in enumerate(zip(case.arms, case.rules)):
-            pose, twist, accel = case.targets[s][i]
-            q_ref = np.asarray(q_refs[i], float)
-            q = arm.inverse_kinematics(pose, q_prev[i], t=t, q_reference=q_ref)
-            arm.check_limits(q, t)
-            r = rule.rates(q, q_ref, twist, accel, t)
-            for key, val in zip(("q", "mu", "dq", "dmu", "ddq", "ddmu"),
-                                (q, r.mu, r.dq, r.dmu, r.ddq, r.ddmu)):
-                cols[key][i].append(val)
-            jac.append(arm.jacobian_in_world(q))
-            bias.append(arm.bias_torque(q, r.dq, r.ddq, case.scenario.gravity))  # [N·m]
-            q_prev[i] = q
-        sample = Sample(case.wrench_object[s], case.grasp_offsets[s], tuple(jac), tuple(bias),
-                        tuple(a.tau_max for a in case.arms), t)
+    for s in range(S):
+        sample = Sample(case.wrench_object[s], case.grasp_offsets[s],
+                        tuple(a.jacobian[s] for a in states), tuple(a.tau_bias[s] for a in states),
+                        tuple(a.tau_max for a in case.arms), float(case.times[s]))
         program = build_p4(sample)
         sol = solve(program, solver="highs")
         lam[s], hs[s] = sol.objective, program.part(sol.x, "h")
         samples.append(sample)
-    stack = {k: tuple(np.array(v) for v in cols[k]) for k in cols}
-    return PostureEvaluation(lam, stack["q"], stack["mu"], stack["dq"], stack["dmu"],
-                             stack["ddq"], stack["ddmu"], hs, tuple(samples))
+    return PostureEvaluation(lam, tuple(states), hs, tuple(samples))
 
 
-def _try_evaluate(case: PostureCase, q_refs: Sequence[np.ndarray],
-                  q_starts: Sequence[np.ndarray] | None = None) -> PostureEvaluation | None:
+def _admissible(case: PostureCase, states: Sequence[RuleStates]) -> PostureEvaluation | None:
+    """`evaluate` of followed arms if the postures are in the NLP's feasible set
+    (strict minima of the rule, curvature ≥ MIN_CURVATURE) and P4 solves; else None."""
+    if min(a.curvature.min() for a in states) < MIN_CURVATURE:
+        return None
     try:
-        return evaluate(case, q_refs, q_starts)
+        return evaluate(case, [a.q[0] for a in states], states=states)
     except AllocatorError:
         return None
 
 
-def random_references(case: PostureCase, count: int, rng: np.random.Generator
-                      ) -> list[list[np.ndarray]]:
-    """``count`` sets of q_ref,i drawn uniformly within each arm's joint limits."""
-    return [[rng.uniform(a.lower, a.upper) for a in case.arms] for _ in range(count)]
+def _try_evaluate(case: PostureCase, q_refs: Sequence[np.ndarray]) -> PostureEvaluation | None:
+    try:
+        states = [_arm_states(case, i, q) for i, q in enumerate(q_refs)]
+    except AllocatorError:
+        return None
+    return _admissible(case, states)
+
+
+def postures_at_anchor(case: PostureCase, q_refs: Sequence[np.ndarray]) -> list[np.ndarray]:
+    """q_{s0,i}: where the rule for ``q_refs`` puts each arm at the anchor (first design) sample.
+
+    Raises:
+        Unreachable: from the arms.
+    """
+    t = float(case.times[0])
+    return [arm.inverse_kinematics(case.targets[0][i][0], q_ref, t=t, q_reference=q_ref)
+            for i, (arm, q_ref) in enumerate(zip(case.arms, q_refs))]
+
+
+def random_postures(case: PostureCase, count: int, rng: np.random.Generator,
+                    tries: int = 50) -> list[list[RuleStates]]:
+    """``count`` random admissible designs: per arm, a self-motion posture at the anchor
+    sample used as its q_ref, followed along the design samples.
+
+    Each arm draws q uniformly within its joint limits, takes IK with the pull
+    from it to the anchor pose, and keeps the posture if the rule from there stays
+    within the joint limits with curvature ≥ MIN_CURVATURE at every sample. Arms
+    are drawn independently, at most ``tries`` draws per kept posture.
+
+    Raises:
+        AllocatorError: an arm found no admissible posture in its draws.
+    """
+    per_arm: list[list[RuleStates]] = []
+    t = float(case.times[0])
+    for i, arm in enumerate(case.arms):
+        kept: list[RuleStates] = []
+        for _ in range(tries * count):
+            if len(kept) == count:
+                break
+            q0 = rng.uniform(arm.lower, arm.upper)
+            try:
+                q = arm.inverse_kinematics(case.targets[0][i][0], q0, t=t, q_reference=q0)
+                st = _arm_states(case, i, q)
+            except AllocatorError:
+                continue
+            if st.curvature.min() >= MIN_CURVATURE:
+                kept.append(st)
+        if not kept:
+            raise AllocatorError(f"arm '{arm.name}': no admissible posture in {tries * count} "
+                                 f"random draws")
+        per_arm.append(kept)
+    return [list(c) for c in zip(*per_arm)]
 
 
 @dataclass(frozen=True)
 class Baseline:
-    """Brute force: the numeric pipeline at random reference postures.
+    """Brute force: the numeric pipeline at random self-motion postures.
 
     Attributes:
-        best: the largest min_s λ*_s found. q_ref: the reference postures that gave it.
-        values: (M,) min_s λ*_s per candidate, NaN where the pipeline failed.
+        best: the largest min_s λ*_s found. q_ref: the postures (ik_seed) that gave it.
+        values: (M,) min_s λ*_s per drawn design, NaN where P4 failed.
         runtime: [s].
     """
 
@@ -231,23 +283,23 @@ class Baseline:
 
 
 def brute_force(case: PostureCase, count: int, seed: int = 1) -> Baseline:
-    """The best of ``count`` random reference postures, by the numeric pipeline.
+    """The best of ``count`` random admissible designs (`random_postures`), numerically.
 
     Raises:
-        AllocatorError: no candidate could be evaluated.
+        AllocatorError: no design could be evaluated.
     """
     t0 = perf_counter()
-    rng = np.random.default_rng(seed)
-    values, best, best_ref = np.full(count, np.nan), -np.inf, None
-    for m, refs in enumerate(random_references(case, count, rng)):
-        ev = _try_evaluate(case, refs)
+    designs = random_postures(case, count, np.random.default_rng(seed))
+    values, best, best_ref = np.full(len(designs), np.nan), -np.inf, None
+    for m, states in enumerate(designs):
+        ev = _admissible(case, states)
         if ev is not None:
             values[m] = ev.worst
             if ev.worst > best:
-                best, best_ref = ev.worst, refs
+                best, best_ref = ev.worst, tuple(a.q[0] for a in states)
     if best_ref is None:
-        raise AllocatorError(f"no random reference posture of {count} could be evaluated")
-    return Baseline(float(best), tuple(best_ref), values, perf_counter() - t0)
+        raise AllocatorError(f"no random design of {count} could be evaluated")
+    return Baseline(float(best), best_ref, values, perf_counter() - t0)
 
 
 # --- the NLP -----------------------------------------------------------------------------
@@ -271,21 +323,38 @@ def _vee(S: cs.SX) -> cs.SX:
 
 
 def _arm_block(sym: SymbolicArm, rule: PostureRule, tau_max: np.ndarray) -> cs.Function:
-    """One arm at one sample: (q, q_ref, μ, q̇, μ̇, q̈, μ̈, h, p_t, R_t, v, a) ->
-    (equalities, (τ' + Jᵀh)/τ_max, trace(R_tᵀ R))."""
+    """One arm at one sample: (q, q_ref, μ, q̇, μ̇, q̈, μ̈, h, z, p_t, R_t, v, a) ->
+    (equalities, (τ' + Jᵀh)/τ_max, trace(R_tᵀ R), zᵀ(I − g_q)z).
+
+    z is a unit vector of the null space of J (J z = 0, zᵀz = 1); zᵀ(I − g_q)z is
+    the curvature of ½‖q − q_ref‖² along the self-motion. For n = 6 there is no
+    self-motion: z is unused and the curvature output is 1.
+
+    Raises:
+        AllocatorError: n > 7 (more than one degree of redundancy).
+    """
     n = sym.n
-    q, q_ref, dq, ddq = (cs.SX.sym(s, n) for s in ("q", "q_ref", "dq", "ddq"))
+    if n > 7:
+        raise AllocatorError(f"arm '{sym.name}' has {n} joints: posture design handles one "
+                             f"degree of redundancy (n ≤ 7)")
+    redundant = n == 7
+    q, q_ref, dq, ddq, z = (cs.SX.sym(s, n) for s in ("q", "q_ref", "dq", "ddq", "z"))
     mu, dmu, ddmu, h = (cs.SX.sym(s, 6) for s in ("mu", "dmu", "ddmu", "h"))
     p_t, R_t = cs.SX.sym("p_target", 3), cs.SX.sym("R_target", 3, 3)
     v, a = cs.SX.sym("twist", 6), cs.SX.sym("accel", 6)
     p, R = sym.fk(q)
+    J = sym.jacobian(q)
     E = cs.mtimes(R_t.T, R)
-    eq = cs.vertcat(p - p_t, 0.5 * _vee(E - E.T),
-                    rule.residuals(q, q_ref, mu, dq, dmu, ddq, ddmu, v, a))
-    tau = sym.tau_bias(q, dq, ddq) + cs.mtimes(sym.jacobian(q).T, h)  # [N·m]
+    A = rule.kkt(q, mu)[:n, :n]  # I − g_q
+    eq = [p - p_t, 0.5 * _vee(E - E.T), rule.residuals(q, q_ref, mu, dq, dmu, ddq, ddmu, v, a)]
+    if redundant:
+        eq += [cs.mtimes(J, z), cs.sumsqr(z) - 1.0]
+    tau = sym.tau_bias(q, dq, ddq) + cs.mtimes(J.T, h)  # [N·m]
+    curvature = cs.mtimes([z.T, A, z]) if redundant else cs.SX(1.0)
     return cs.Function(f"{sym.name}_posture_block",
-                       [q, q_ref, mu, dq, dmu, ddq, ddmu, h, p_t, R_t, v, a],
-                       [eq, tau / cs.DM(tau_max), cs.trace(E)], {"cse": True})
+                       [q, q_ref, mu, dq, dmu, ddq, ddmu, h, z, p_t, R_t, v, a],
+                       [cs.vertcat(*eq), tau / cs.DM(tau_max), cs.trace(E), curvature],
+                       {"cse": True})
 
 
 @dataclass(frozen=True, eq=False)
@@ -305,15 +374,16 @@ def build_posture_nlp(case: PostureCase, smooth_weight: float = SMOOTH_WEIGHT) -
     """The program of the module docstring, as a CasADi ``nlpsol`` (IPOPT)."""
     N, S = len(case.arms), len(case.indices)
     L = _Layout()
-    for i, arm in enumerate(case.arms):
-        L.add(f"q_ref{i}", arm.n)
     for s in range(S):
         for i, arm in enumerate(case.arms):
             for key, size in (("q", arm.n), ("mu", 6), ("dq", arm.n), ("dmu", 6),
-                              ("ddq", arm.n), ("ddmu", 6), ("h", 6)):
+                              ("ddq", arm.n), ("ddmu", 6), ("h", 6), ("z", arm.n)):
+                # at s0, q_ref = q: μ = 0, and the posture is the rule's global minimum
+                if s == 0 and key in ("mu", "z") or key == "z" and arm.n == 6:
+                    continue
                 L.add(f"{key}{s},{i}", size)
         L.add(f"lam{s}", 1)
-    z = L.add("z", 1)
+    worst = L.add("worst", 1)
     x = cs.MX.sym("x", L.n)
     part = {name: x[sl] for name, sl in L.slices.items()}
     blocks = [_arm_block(sy, ru, a.tau_max) for sy, ru, a in zip(case.sym, case.rules, case.arms)]
@@ -327,28 +397,34 @@ def build_posture_nlp(case: PostureCase, smooth_weight: float = SMOOTH_WEIGHT) -
     smooth = 0
     for s in range(S):
         net = -part[f"lam{s}"] * cs.DM(case.wrench_object[s])
-        for i in range(N):
+        for i, arm in enumerate(case.arms):
+            n = arm.n
             pose, twist, accel = case.targets[s][i]
-            args = [part[f"{k}{s},{i}"] for k in ("q",)] + [part[f"q_ref{i}"]] + \
-                [part[f"{k}{s},{i}"] for k in ("mu", "dq", "dmu", "ddq", "ddmu", "h")]
-            eq, tau, trace = blocks[i](*args, cs.DM(pose.translation), cs.DM(pose.rotation),
-                                       cs.DM(twist), cs.DM(accel))
+            mu = part.get(f"mu{s},{i}", cs.DM.zeros(6))
+            z_si = part.get(f"z{s},{i}", cs.DM.zeros(n))
+            eq, tau, trace, curvature = blocks[i](
+                part[f"q{s},{i}"], part[f"q0,{i}"], mu,
+                *(part[f"{k}{s},{i}"] for k in ("dq", "dmu", "ddq", "ddmu", "h")), z_si,
+                cs.DM(pose.translation), cs.DM(pose.rotation), cs.DM(twist), cs.DM(accel))
+            if s == 0:  # stationarity and the null vector hold identically (LICQ needs them out)
+                eq = cs.vertcat(eq[:6], eq[6 + n:6 + n + 2 * (n + 6)])
             rows(eq, 0.0, 0.0)
             rows(tau, -1.0, 1.0)
             rows(trace, ROT_TRACE_MIN, np.inf)
+            if f"z{s},{i}" in part:
+                rows(curvature, MIN_CURVATURE, np.inf)
             net = net + cs.mtimes(cs.DM(grasp_matrix(case.grasp_offsets[s, i], 6)),
                                   part[f"h{s},{i}"])
             if s:
                 dq_s = part[f"q{s},{i}"] - part[f"q{s - 1},{i}"]
                 smooth = smooth + cs.sumsqr(dq_s)
         rows(net, 0.0, 0.0)
-        rows(x[z] - part[f"lam{s}"], -np.inf, 0.0)
-    f = -x[z] + (smooth_weight * smooth if S > 1 else 0)
+        rows(x[worst] - part[f"lam{s}"], -np.inf, 0.0)
+    f = -x[worst] + (smooth_weight * smooth if S > 1 else 0)
     lbx, ubx = np.full(L.n, -np.inf), np.full(L.n, np.inf)
     for i, arm in enumerate(case.arms):
-        names = [f"q_ref{i}"] + [f"q{s},{i}" for s in range(S)]
-        for name in names:
-            lbx[L.slices[name]], ubx[L.slices[name]] = arm.lower, arm.upper
+        for s in range(S):
+            lbx[L.slices[f"q{s},{i}"]], ubx[L.slices[f"q{s},{i}"]] = arm.lower, arm.upper
     lam_rows = np.array([L.slices[f"lam{s}"].start for s in range(S)])
     lbx[lam_rows] = 0.0
     solver = cs.nlpsol("allocator_posture", "ipopt",
@@ -357,21 +433,18 @@ def build_posture_nlp(case: PostureCase, smooth_weight: float = SMOOTH_WEIGHT) -
                       np.concatenate(ubg), lam_rows)
 
 
-def initial_point(nlp: PostureNlp, q_refs: Sequence[np.ndarray], ev: PostureEvaluation
-                  ) -> np.ndarray:
-    """x from a numeric evaluation: a feasible start of the NLP."""
+def initial_point(nlp: PostureNlp, ev: PostureEvaluation) -> np.ndarray:
+    """x from a numeric evaluation at anchored postures: a feasible start of the NLP."""
     x = np.zeros(nlp.lbx.shape[0])
     sl = nlp.layout
-    for i, q_ref in enumerate(q_refs):
-        x[sl[f"q_ref{i}"]] = q_ref
     for s in range(len(ev.lam)):
-        for i in range(len(q_refs)):
-            for key, arr in (("q", ev.q), ("mu", ev.mu), ("dq", ev.dq), ("dmu", ev.dmu),
-                             ("ddq", ev.ddq), ("ddmu", ev.ddmu)):
-                x[sl[f"{key}{s},{i}"]] = arr[i][s]
+        for i, st in enumerate(ev.arms):
+            for key in ("q", "mu", "dq", "dmu", "ddq", "ddmu", "z"):
+                if f"{key}{s},{i}" in sl:
+                    x[sl[f"{key}{s},{i}"]] = getattr(st, key)[s]
             x[sl[f"h{s},{i}"]] = ev.h[s, i]
         x[sl[f"lam{s}"]] = ev.lam[s]
-    x[sl["z"]] = ev.lam.min()
+    x[sl["worst"]] = ev.lam.min()
     return x
 
 
@@ -387,6 +460,7 @@ class StartResult:
     q_ref: tuple[np.ndarray, ...]
     lam_ipopt: np.ndarray
     lam_numeric: np.ndarray | None  # None: the pipeline failed at the IPOPT posture
+    rounds: int  # IPOPT runs (see `_run`)
     runtime: float  # [s]
 
     @property
@@ -403,7 +477,8 @@ class PostureDesign:
     Attributes:
         scenario: the input scenario.
         times: (S,) the design samples [s].
-        q_ref_before, q_ref_after: per arm (n,) [rad]; ``after`` is the new ik_seed.
+        q_ref_before, q_ref_after: per arm (n,) [rad]; ``after`` is the new ik_seed,
+            the designed posture at ``times[0]``.
         lam_before, lam_after: (S,) λ* by the numeric pipeline at the two postures.
         lam_ipopt: (S,) λ_s at IPOPT's optimum (agrees with lam_after to AGREE_TOL).
         starts: every IPOPT run, the chosen one is ``starts[best]``.
@@ -450,7 +525,7 @@ class PostureDesign:
             "lambda_ipopt": float(self.lam_ipopt.min()),
             "baseline_best": None if self.baseline is None else self.baseline.best,
             "baseline_count": None if self.baseline is None else int(self.baseline.values.size),
-            "starts": [{"name": r.name, "status": r.status,
+            "starts": [{"name": r.name, "status": r.status, "rounds": r.rounds,
                         "lambda_ipopt": float(r.lam_ipopt.min()),
                         "lambda_numeric": None if r.lam_numeric is None
                         else float(r.lam_numeric.min())} for r in self.starts],
@@ -471,18 +546,43 @@ def _seeds(scenario: Scenario) -> list[np.ndarray]:
     return out
 
 
-def _run(nlp: PostureNlp, case: PostureCase, name: str, q_refs: Sequence[np.ndarray],
-         ev: PostureEvaluation) -> StartResult:
+def before_postures(case: PostureCase, seeds: Sequence[np.ndarray]) -> list[np.ndarray] | None:
+    """The scenario's postures at the anchor sample (IK pulled toward its ik_seed), or None."""
+    try:
+        return postures_at_anchor(case, seeds)
+    except AllocatorError:
+        return None
+
+
+def _run(nlp: PostureNlp, case: PostureCase, name: str, ev: PostureEvaluation) -> StartResult:
+    """IPOPT from ``ev``, then re-evaluation by the numeric pipeline.
+
+    Where the rule has several strict minima, IPOPT may end a sample on another
+    one than IK's continuation from the sample before; then IPOPT restarts from
+    the pipeline's states at its own q_ref (at most POLISH_ROUNDS rounds), which
+    puts every sample on the continued branch.
+    """
     t0 = perf_counter()
-    sol = nlp.solver(x0=initial_point(nlp, q_refs, ev), lbx=nlp.lbx, ubx=nlp.ubx,
-                     lbg=nlp.lbg, ubg=nlp.ubg)
-    status = str(nlp.solver.stats()["return_status"])
-    x = np.asarray(sol["x"]).ravel()
-    elapsed = perf_counter() - t0
-    q_ref = tuple(x[nlp.layout[f"q_ref{i}"]] for i in range(len(case.arms)))
-    ev_after = _try_evaluate(case, q_ref) if status in ACCEPTED else None
-    return StartResult(name, status, q_ref, x[nlp.lam_rows],
-                       None if ev_after is None else ev_after.lam, elapsed)
+    rounds, status, q_ref, lam_ipopt, lam_numeric = 0, "", (), np.empty(0), None
+    while rounds < POLISH_ROUNDS:
+        rounds += 1
+        sol = nlp.solver(x0=initial_point(nlp, ev), lbx=nlp.lbx, ubx=nlp.ubx,
+                         lbg=nlp.lbg, ubg=nlp.ubg)
+        status = str(nlp.solver.stats()["return_status"])
+        x = np.asarray(sol["x"]).ravel()
+        q_ref = tuple(x[nlp.layout[f"q0,{i}"]] for i in range(len(case.arms)))
+        lam_ipopt, lam_numeric = x[nlp.lam_rows], None
+        if status not in ACCEPTED:
+            break
+        try:
+            ev = evaluate(case, q_ref)
+        except AllocatorError:
+            break
+        lam_numeric = ev.lam
+        if float(np.abs(lam_numeric - lam_ipopt).max()) <= AGREE_TOL:
+            break
+    return StartResult(name, status, q_ref, lam_ipopt, lam_numeric, rounds,
+                       perf_counter() - t0)
 
 
 def design_posture(scenario: Scenario, t: float | Sequence[float] | None = None,
@@ -497,8 +597,8 @@ def design_posture(scenario: Scenario, t: float | Sequence[float] | None = None,
             lowest at the current ik_seed among 11 evenly spaced ones, and None with
             ``samples > 1`` is ``samples`` evenly spaced instants over the trajectory.
         samples: number of design samples when ``t`` is None.
-        starts: random IPOPT starts in addition to the scenario's ik_seed.
-        baseline: number of random reference postures for the brute-force
+        starts: random IPOPT starts in addition to the scenario's own posture.
+        baseline: number of random self-motion postures for the brute-force
             baseline (0: none).
         smooth_weight: w of Σ‖q_{s+1} − q_s‖² [1/rad²].
         seed: of the random starts (the baseline uses ``seed + 1``).
@@ -524,19 +624,17 @@ def design_posture(scenario: Scenario, t: float | Sequence[float] | None = None,
     timer["build"] = perf_counter() - t0
     t0 = perf_counter()
     before = evaluate(case, seeds)
-    candidates: list[tuple[str, list[np.ndarray], PostureEvaluation]] = [
-        ("ik_seed", seeds, before)]
-    rng = np.random.default_rng(seed)
-    tries = 0
-    while len(candidates) < starts + 1 and tries < 20 * (starts + 1):
-        tries += 1
-        refs = random_references(case, 1, rng)[0]
-        ev = _try_evaluate(case, refs)
-        if ev is not None:
-            candidates.append((f"random{len(candidates)}", refs, ev))
+    candidates = []
+    own = before_postures(case, seeds)
+    if own is not None and (ev := _try_evaluate(case, own)) is not None:
+        candidates.append(("ik_seed", ev))
+    if starts:
+        designs = random_postures(case, starts, np.random.default_rng(seed))
+        candidates += [(f"random{m + 1}", ev) for m, st in enumerate(designs)
+                       if (ev := _admissible(case, st)) is not None]
     timer["starts"] = perf_counter() - t0
     t0 = perf_counter()
-    runs = tuple(_run(nlp, case, name, refs, ev) for name, refs, ev in candidates)
+    runs = tuple(_run(nlp, case, name, ev) for name, ev in candidates)
     timer["ipopt"] = perf_counter() - t0
     good = [k for k, r in enumerate(runs) if r.agrees]
     if not good:

@@ -137,11 +137,29 @@ def series(samples: Samples, methods: tuple[str, ...] = LP_METHODS + NLP_METHODS
     for method in methods:
         values, claims = np.empty(S), np.empty(S, bool)
         wrenches = np.empty((S, N, d))
+        previous: MethodValue | None = None
         for s in range(S):
-            r = evaluate(samples[s], method, solver)
+            if method in NLP_METHODS and previous is not None:
+                r = _p3_consistent_continued(samples[s], previous)
+            else:
+                r = evaluate(samples[s], method, solver)
             values[s], claims[s], wrenches[s] = r.value, r.claimed, r.wrenches
+            previous = r
         out[method] = certify_wrenches(samples, wrenches, values, method, claimed=claims)
     return out
+
+
+def _p3_consistent_continued(sample: Sample, previous: MethodValue) -> MethodValue:
+    """P3′ along a trajectory: start from the previous sample's optimum and from the
+    ``prop`` rule (the full multi-start runs at the first sample only)."""
+    from .nlp import Start, default_starts, solve_p3_consistent
+
+    starts = [Start("previous", previous.extras["alpha"], previous.extras["beta"]),
+              default_starts(sample, n_random=0)[0]]
+    res = solve_p3_consistent(sample, starts=starts)
+    return MethodValue(res.value, _coefficient_allocation(sample, res.alpha, res.beta),
+                       res.value >= 1, {"k": res.k, "alpha": res.alpha, "beta": res.beta,
+                                        "statuses": res.statuses})
 
 
 def optimised_metrics(samples: Samples, columns: dict[str, np.ndarray]
@@ -158,3 +176,23 @@ def optimised_metrics(samples: Samples, columns: dict[str, np.ndarray]
         out[f"util_{m}"] = c.worst_utilisation
         out[f"residual_{m}"] = c.residual
     return out
+
+
+def lambda_series(samples: Samples, grasp_box: np.ndarray | None = None,
+                  solver: str = DEFAULT_SOLVER) -> np.ndarray:
+    """λ* (P4) at every sample, optionally with box limits |h_i| ≤ grasp_box [N, N·m]."""
+    return np.array([solve(build_p4(samples[s], grasp_box=grasp_box), solver).objective
+                     for s in range(len(samples))])
+
+
+def grasp_moment_sweep(samples: Samples, moment_limits: np.ndarray,
+                       solver: str = DEFAULT_SOLVER) -> np.ndarray:
+    """min over the samples of λ* when each gripper holds at most t_max [N·m] of moment
+    (forces unlimited), for every t_max in ``moment_limits``; shape (len(moment_limits),)."""
+    box = np.full(samples.d, np.inf)
+    out = []
+    for t_max in np.asarray(moment_limits, float):
+        box_t = box.copy()
+        box_t[2 if samples.d == 3 else slice(3, 6)] = t_max
+        out.append(lambda_series(samples, box_t, solver).min())
+    return np.array(out)

@@ -1,14 +1,18 @@
-"""Files out: every file is written to a temporary name and renamed into place,
-so an interrupted run never leaves a truncated CSV, JSON or PNG."""
+"""Files out, written to a temporary name and renamed into place.
+
+An interrupted run (an error, a full disk, Ctrl-C) never leaves a truncated CSV,
+JSON or PNG, nor a ``.part`` file: the old file, if any, stays as it was.
+"""
 
 from __future__ import annotations
 
 import json
 import os
 import tempfile
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -29,11 +33,13 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
 
 
 def write_text(path: str | Path, text: str) -> None:
+    """Write UTF-8 text atomically."""
     with atomic_path(path) as tmp:
         tmp.write_text(text, encoding="utf-8")
 
 
 def write_json(path: str | Path, data: Any) -> None:
+    """Write JSON atomically; NaN or inf raise ValueError before anything is written."""
     write_text(path, json.dumps(data, indent=2, sort_keys=False, allow_nan=False) + "\n")
 
 
@@ -47,7 +53,7 @@ def write_csv(path: str | Path, columns: dict[str, np.ndarray]) -> None:
     names = list(columns)
     data = [np.asarray(columns[n]) for n in names]
     lines = [",".join(names)]
-    for row in zip(*data):
+    for row in zip(*data, strict=True):
         lines.append(",".join(v if isinstance(v, str) else format_number(v) for v in row))
     write_text(path, "\n".join(lines) + "\n")
 

@@ -39,6 +39,7 @@ import casadi as cs
 import numpy as np
 
 from .errors import AllocatorError, SingularConfiguration
+from .robot import ArmModel
 from .symbolic import SymbolicArm
 
 KKT_CONDITION = 1e10  # cond of the KKT matrix above which the rates are refused
@@ -170,3 +171,72 @@ def posture_rates(arm: SymbolicArm | PostureRule, q: np.ndarray, q_ref: np.ndarr
                                  f"got shape {np.shape(x)}")
     r = rule.rates(q, q_ref, twist_in_world, accel_in_world, t)
     return r.dq, r.ddq
+
+
+def self_motion_curvature(J: np.ndarray, A: np.ndarray) -> tuple[np.ndarray, float]:
+    """(z, c): z a unit null vector of the 6×n J (zeros if n = 6), and c the least
+    eigenvalue of Zᵀ ½(A + Aᵀ) Z over an orthonormal basis Z of the null space
+    (inf if n = 6).
+
+    With A = I − g_q (the top-left block of the KKT matrix), c > 0 means q is a
+    strict local minimum of ‖q − q_ref‖² on the grasp pose: the posture that IK
+    with the pull converges to. c = 1 at q = q_ref.
+    """
+    n = J.shape[1]
+    if n <= J.shape[0]:
+        return np.zeros(n), float("inf")
+    Z = np.linalg.svd(J)[2][J.shape[0]:].T  # (n, n − 6)
+    H = Z.T @ (0.5 * (A + A.T)) @ Z
+    return Z[:, 0].copy(), float(np.linalg.eigvalsh(H).min())
+
+
+@dataclass(frozen=True)
+class RuleStates:
+    """One arm on the posture rule at S instants (numeric).
+
+    Attributes:
+        q, dq, ddq: (S, n) [rad, rad/s, rad/s²]. mu, dmu, ddmu: (S, 6).
+        z: (S, n) unit null vectors of J. curvature: (S,) see `self_motion_curvature`.
+        jacobian: (S, 6, n) world-aligned. tau_bias: (S, n) τ' [N·m].
+    """
+
+    q: np.ndarray
+    dq: np.ndarray
+    ddq: np.ndarray
+    mu: np.ndarray
+    dmu: np.ndarray
+    ddmu: np.ndarray
+    z: np.ndarray
+    curvature: np.ndarray
+    jacobian: np.ndarray
+    tau_bias: np.ndarray
+
+
+def follow_rule(arm: ArmModel, rule: PostureRule, targets: list[tuple], times: np.ndarray,
+                q_ref: np.ndarray, gravity_in_world: np.ndarray,
+                q_start: np.ndarray | None = None) -> RuleStates:
+    """The arm on the rule for ``q_ref`` at each target (pose, twist, accel) in turn.
+
+    IK with the null-space pull starts from ``q_start`` (default q_ref) and then
+    from the previous instant's q; q̇, q̈ are the rule's exact rates; τ' and J come
+    from the numeric model.
+
+    Raises:
+        Unreachable, JointLimitViolated: from the arm.
+        SingularConfiguration: see :meth:`PostureRule.rates`.
+    """
+    q_ref = np.asarray(q_ref, float)
+    q = q_ref.copy() if q_start is None else np.asarray(q_start, float)
+    cols: dict[str, list[np.ndarray]] = {k: [] for k in RuleStates.__dataclass_fields__}
+    for (pose, twist, accel), t in zip(targets, times):
+        q = arm.inverse_kinematics(pose, q, t=float(t), q_reference=q_ref)
+        arm.check_limits(q, float(t))
+        r = rule.rates(q, q_ref, twist, accel, float(t))
+        J = arm.jacobian_in_world(q)
+        z, c = self_motion_curvature(J, np.asarray(rule.kkt(q, r.mu))[:arm.n, :arm.n])
+        values = dict(q=q, dq=r.dq, ddq=r.ddq, mu=r.mu, dmu=r.dmu, ddmu=r.ddmu, z=z,
+                      curvature=c, jacobian=J,
+                      tau_bias=arm.bias_torque(q, r.dq, r.ddq, gravity_in_world))
+        for k, v in values.items():
+            cols[k].append(v)
+    return RuleStates(**{k: np.array(v) for k, v in cols.items()})

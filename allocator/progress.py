@@ -8,8 +8,9 @@ is a no-op, so scripted runs stay quiet.
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from typing import IO, Callable, Iterator
+from typing import IO
 
 Tick = Callable[[int], object]
 

@@ -14,16 +14,22 @@ import sys
 import tempfile
 import warnings
 import xml.etree.ElementTree as ET
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterator
 
 import numpy as np
 import pinocchio as pin
 
-from .errors import (FrameNotFound, JointLimitViolated, JointNotFound, ScenarioError,
-                     SingularConfiguration, Unreachable)
+from .errors import (
+    FrameNotFound,
+    JointLimitViolated,
+    JointNotFound,
+    ScenarioError,
+    SingularConfiguration,
+    Unreachable,
+)
 from .scenario import ArmSpec, rpy_matrix
 
 IK_TOL = 1e-11  # ‖log6‖ at which IK stops [m, rad]
@@ -130,6 +136,7 @@ class ArmModel:
 
     # --- kinematics -----------------------------------------------------------------
     def base_to_world(self) -> pin.SE3:
+        """Pose of the arm's base frame in the world."""
         return pin.SE3(self.rotation_base_to_world, self.position_base_in_world)
 
     def grasp_pose_in_world(self, q: np.ndarray) -> pin.SE3:
@@ -146,11 +153,19 @@ class ArmModel:
 
     def inverse_kinematics(self, target_in_world: pin.SE3, q_start: np.ndarray, t: float = 0.0,
                            q_reference: np.ndarray | None = None) -> np.ndarray:
-        """q with the end-effector frame at ``target_in_world``, from ``q_start``.
+        """Joint angles q with the end-effector frame at ``target_in_world``, from ``q_start``.
 
         Levenberg–Marquardt on log6 in the local frame. For redundant arms the
         null space is pulled toward ``q_reference``. Raises :class:`Unreachable`.
         """
+        with np.errstate(all="ignore"):  # absurd targets end as Unreachable, not warnings
+            q, dist = self._ik(target_in_world, q_start, q_reference)
+            if not np.isfinite(dist) or dist > IK_ACCEPT:
+                raise Unreachable(self.name, t, self._pose_gap(q_start, target_in_world))
+        return self._wrap_into_limits(q)
+
+    def _ik(self, target_in_world: pin.SE3, q_start: np.ndarray,
+            q_reference: np.ndarray | None) -> tuple[np.ndarray, float]:
         target = self.base_to_world().actInv(target_in_world)
         q = np.array(q_start, dtype=float)
         m, d, fid = self.model, self.data, self.frame_id
@@ -165,7 +180,10 @@ class ArmModel:
                 break
             J = pin.computeFrameJacobian(m, d, q, fid, pin.LOCAL)
             lam = 1e-10 + 1e-3 * float(err @ err)
-            step = J.T @ np.linalg.solve(J @ J.T + lam * np.eye(6), err)
+            try:
+                step = J.T @ np.linalg.solve(J @ J.T + lam * np.eye(6), err)
+            except np.linalg.LinAlgError:
+                break
             if redundant:
                 Jp = np.linalg.pinv(J)
                 null_step = (np.eye(self.n) - Jp @ J) @ (0.5 * (q_reference - q))
@@ -173,10 +191,7 @@ class ArmModel:
                 if np.linalg.norm(err) < IK_TOL and np.linalg.norm(null_step) < 1e-10:
                     break
             q = pin.integrate(m, q, step)
-        dist = float(np.linalg.norm(err))
-        if not np.isfinite(dist) or dist > IK_ACCEPT:
-            raise Unreachable(self.name, t, self._pose_gap(q_start, target_in_world))
-        return self._wrap_into_limits(q)
+        return q, float(np.linalg.norm(err))
 
     def _pose_gap(self, q_start: np.ndarray, target_in_world: pin.SE3) -> float:
         """How far an unreachable target is: ‖(Δp [m], Δθ [rad])‖ at the closest pose.
@@ -201,7 +216,11 @@ class ArmModel:
             if not np.isfinite(cost) or lam > 1e8:
                 break
             J = w[:, None] * pin.computeFrameJacobian(m, d, q, fid, pin.LOCAL)
-            q_try = pin.integrate(m, q, np.linalg.solve(J.T @ J + lam * np.eye(self.n), J.T @ e))
+            try:
+                step = np.linalg.solve(J.T @ J + lam * np.eye(self.n), J.T @ e)
+            except np.linalg.LinAlgError:
+                break
+            q_try = pin.integrate(m, q, step)
             e_try, cost_try = residual(q_try)
             if cost_try < cost:
                 q, e, cost, lam = q_try, e_try, cost_try, max(lam / 3, 1e-12)
@@ -231,7 +250,7 @@ class ArmModel:
                                          float(self.lower[k]), float(self.upper[k]))
 
     def condition_number(self, q: np.ndarray, rows: tuple[int, ...]) -> float:
-        """cond of the task rows of J(q): σ_max / σ_min, inf if rank deficient or undefined."""
+        """Condition number σ_max / σ_min of J(q)'s task rows; inf if rank deficient."""
         return _condition(self.jacobian_in_world(q)[list(rows)])
 
     def joint_rates(self, q: np.ndarray, twist_in_world: np.ndarray,
@@ -278,11 +297,13 @@ class ArmModel:
         return tau + self.model.damping * dq
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """M(q), the joint-space inertia matrix [kg·m²], symmetric."""
         M = pin.crba(self.model, self.data, q)
         return np.triu(M) + np.triu(M, 1).T
 
     def nonlinear_effects(self, q: np.ndarray, dq: np.ndarray,
                           gravity_in_world: np.ndarray) -> np.ndarray:
+        """C(q, q̇) q̇ + g(q) [N·m], gravity taken in the base frame (no damping)."""
         self.model.gravity.linear = self.rotation_base_to_world.T @ gravity_in_world
         return pin.nonLinearEffects(self.model, self.data, q, dq)
 

@@ -8,13 +8,16 @@ key.
 
 from __future__ import annotations
 
+import json
 import math
-import tomllib
+import re
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
+import tomllib
 
 from .errors import ScenarioError
 
@@ -87,6 +90,7 @@ class Scenario:
 
     @property
     def d(self) -> int:
+        """Task-space dimension: 3 (planar) or 6 (spatial)."""
         return 3 if self.task_space == "planar" else 6
 
 
@@ -101,6 +105,7 @@ class _Reader:
         self.used: set[str] = set()
 
     def key(self, name: str) -> str:
+        name = _show_key(name)
         return f"{self.where}.{name}" if self.where else name
 
     def fail(self, name: str, why: str) -> ScenarioError:
@@ -162,7 +167,7 @@ class _Reader:
         if not isinstance(v, str):
             raise self.fail(name, f"must be a string, got {_kind(v)}")
         if choices and v not in choices:
-            raise self.fail(name, f"must be one of {', '.join(choices)}, got '{v}'")
+            raise self.fail(name, f"must be one of {', '.join(choices)}, got {v!r}")
         return v
 
     def boolean(self, name: str, default: Any = ...) -> bool:
@@ -171,7 +176,7 @@ class _Reader:
             raise self.fail(name, f"must be true or false, got {_kind(v)}")
         return v
 
-    def sub(self, name: str) -> "_Reader":
+    def sub(self, name: str) -> _Reader:
         return _Reader(self.path, self.raw(name), self.key(name))
 
     def done(self) -> None:
@@ -180,6 +185,12 @@ class _Reader:
             raise self.fail(extra[0], "unknown key" + _suggest(extra[0], self.known))
 
     known: tuple[str, ...] = ()
+
+
+def _show_key(name: Any) -> str:
+    """A key as TOML would spell it: bare if it can be, quoted otherwise."""
+    name = str(name)
+    return name if re.fullmatch(r"[A-Za-z0-9_-]+", name) else json.dumps(name)
 
 
 def _to_float(v: int | float) -> float:
@@ -329,7 +340,7 @@ def _trajectory(r: _Reader) -> TrajectorySpec:
 def _arm(r: _Reader, base_dir: Path) -> ArmSpec:
     name = r.string("name")
     if not name or not name.replace("_", "").replace("-", "").isalnum():
-        raise r.fail("name", f"must be letters, digits, '_' or '-', got '{name}'")
+        raise r.fail("name", f"must be letters, digits, '_' or '-', got {name!r}")
     urdf_text = r.string("urdf")
     try:
         urdf = (base_dir / urdf_text).resolve()
@@ -345,7 +356,8 @@ def _arm(r: _Reader, base_dir: Path) -> ArmSpec:
     for j, v in locked_raw.items():
         if isinstance(v, bool) or not isinstance(v, (int, float)) or \
                 not math.isfinite(_to_float(v)):
-            raise r.fail(f"locked_joints.{j}", f"must be a finite number, got {v!r}")
+            raise ScenarioError(r.path, f"{r.key('locked_joints')}.{_show_key(j)}",
+                                f"must be a finite number, got {v!r}")
         locked[j] = _to_float(v)
     p = r.sub("placement")
     placement_joint = p.string("joint", default=None) if p.has("joint") else None

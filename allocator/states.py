@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 import pinocchio as pin
@@ -39,6 +39,7 @@ class BranchJump(Unreachable):
 
 
 def task_rows(scenario: Scenario) -> tuple[int, ...]:
+    """Rows of a 6-D world-aligned twist or wrench in the task space: (x, z, ω_y) if planar."""
     return PLANAR_ROWS if scenario.task_space == "planar" else (0, 1, 2, 3, 4, 5)
 
 
@@ -63,8 +64,10 @@ def load_arms(scenario: Scenario) -> tuple[ArmModel, ...]:
 
 def grasp_targets(arm: ArmModel, motion: ObjectMotion, k: int
                   ) -> tuple[pin.SE3, np.ndarray, np.ndarray, np.ndarray]:
-    """Grasp frame pose, 6-D twist and classical acceleration (world axes) at sample k,
-    and r_i, the grasp point minus the CoM [m]."""
+    """Grasp frame pose, 6-D twist, classical acceleration (world axes) and r_i at sample k.
+
+    r_i is the grasp point minus the CoM [m], world axes.
+    """
     R_o, p_o = motion.rotation[k], motion.position[k]
     r = R_o @ arm.spec.grasp_point
     pose = pin.SE3(R_o @ rpy_matrix(arm.spec.grasp_rpy_deg), p_o + r)
@@ -140,7 +143,11 @@ def build_samples(scenario: Scenario, rate: float | None = None,
         raise ScenarioError("", "rate", f"{rate:g} Hz over {scenario.trajectory.duration:g} s "
                             f"is more than {MAX_SAMPLES:.0e} samples")
     arms = arms or load_arms(scenario)
-    motion = object_motion(scenario.trajectory, rate)
+    with np.errstate(all="ignore"):
+        motion = object_motion(scenario.trajectory, rate)
+    for what, v in (("object position", motion.position), ("object rotation", motion.rotation),
+                    ("object velocity", motion.velocity), ("object acceleration", motion.accel)):
+        _check_finite(scenario, motion.t, what, v)
     rows, d = task_rows(scenario), scenario.d
     S = motion.t.size
     with np.errstate(over="ignore", invalid="ignore"):

@@ -1,5 +1,6 @@
-"""The corpus of broken scenarios in tests/bad_scenarios/: each file names, in its
-``# expect: Class: fragment`` line, the error it must produce.
+"""The corpus of broken scenarios in tests/bad_scenarios/, each with its expected error.
+
+Each file names, in its ``# expect: Class: fragment`` line, the error it must produce.
 
 The library must raise that :class:`AllocatorError` subclass with the fragment in
 its message; the CLI must print exactly one line, exit with code 2, print no
@@ -9,12 +10,12 @@ traceback and leave no output behind.
 from __future__ import annotations
 
 import math
-import tomllib
 import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
+import tomllib
 
 from allocator import errors
 from allocator.cli import main
@@ -92,8 +93,11 @@ WRIST_TO_GRASP = 0.126  # joint4 → end_effector_link [m]
 
 
 def test_unreachable_says_by_how_much():
-    """Arm 1 at x = 0.9 m: its wrist must be 0.9 − (0.4 + 0.1 + 0.126) m from joint2 at t = 0,
-    more than the reach; the reported distance is that shortfall."""
+    """Unreachable's distance is the shortfall of the reach.
+
+    Arm 1 at x = 0.9 m: its wrist must be 0.9 − (0.4 + 0.1 + 0.126) m from joint2 at
+    t = 0, more than the reach.
+    """
     with pytest.raises(Unreachable) as e:
         build_samples(load_scenario(CORPUS / "out_of_reach_at_start.toml"), rate=RATE)
     wrist_needed = 0.9 - (0.35 + 0.05 + 0.1 + WRIST_TO_GRASP)

@@ -1,0 +1,107 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # Allocation study: the paper's K0 and K1 against the optimised programs
+#
+# The paper's numbers come from fixed rules for sharing the load. The joint programs
+# of `docs/FORMULATIONS.md` optimise the sharing (P2: α; P3: α and β; P3′: β tied to
+# k), and P4 finds the optimal load distribution λ*, which bounds every rule. Each
+# method implies an allocation at the nominal load; we check whether its "≥ 1" is a
+# certificate.
+
+# %%
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from allocator.methods import grasp_moment_sweep
+from allocator.plots import plot_capability, plot_certificates
+from allocator.report import certificate_counts
+from allocator.scenario import load_scenario
+from allocator.study import run_study
+
+root = Path.cwd() if (Path.cwd() / "problems").is_dir() else Path.cwd().parent
+scenario = load_scenario(root / "problems" / "paper_omx4.toml")
+result = run_study(scenario, rate=20.0)
+cols, t = result.columns, result.t
+
+# %% [markdown]
+# ## Capability along the trajectory
+
+# %%
+fig, ax = plt.subplots(figsize=(8, 4))
+plot_capability(ax, t, {m: cols[m] for m in ("K0", "K1", "K_alpha", "K_alpha_beta",
+                                              "K_beta_consistent", "lambda_opt")})
+plt.show()
+for name, s in result.summary().items():
+    if not name.startswith("K1_"):
+        print(f"{name:18s} min {s['min']:.4f}  mean {s['mean']:.4f}")
+
+# %% [markdown]
+# ## Per-arm shares and torque utilisation
+#
+# With the capability-proportional rule, arm i is asked to carry β_i = k_i / K0 of the
+# task. Where β_i > k_i an arm is overloaded, which is why K1 ≥ 1 does not always
+# prove the task feasible.
+
+# %%
+fig, axes = plt.subplots(1, 2, figsize=(11, 3.5))
+K0 = cols["K0"]
+for arm in scenario.arms:
+    axes[0].plot(t, cols[f"k0_{arm.name}"] / K0, label=f"β {arm.name}")
+axes[0].set_xlabel("time t [s]")
+axes[0].set_ylabel("share β_i [-]")
+axes[0].legend(fontsize="small")
+for m in ("K1", "K_alpha", "K_beta_consistent", "lambda_opt", "u_opt"):
+    axes[1].plot(t, cols[f"util_{m}"], label=m)
+axes[1].axhline(1.0, color="k", ls="--")
+axes[1].set_xlabel("time t [s]")
+axes[1].set_ylabel("worst joint utilisation [-]")
+axes[1].legend(fontsize="small")
+plt.show()
+
+# %% [markdown]
+# ## What each number certifies
+
+# %%
+fig, ax = plt.subplots(figsize=(8, 4))
+methods = ("K0", "K1", "K_alpha", "K_alpha_beta", "K_beta_consistent", "lambda_opt")
+plot_certificates(ax, t, cols, methods)
+plt.show()
+for m, c in certificate_counts(result).items():
+    print(f"{m:18s} claims at {c['claimed']:3d} of {c['samples']} samples, "
+          f"certified at {c['certified']:3d}")
+
+# %% [markdown]
+# ## A gripper that can hold only so much moment
+#
+# Real grippers hold a limited moment. Bounding each grasp's moment by t_max keeps
+# P4 an LP. We sweep t_max from 0 (point contacts that transmit force only) to
+# unlimited and report the worst λ* over the trajectory.
+
+# %%
+limits = np.array([0.0, 0.05, 0.1, 0.2, 0.4, 0.8, np.inf])  # [N·m]
+worst = grasp_moment_sweep(result.samples, limits)
+for tm, lam in zip(limits, worst):
+    print(f"t_max = {tm:5.2f} N·m: min λ* = {lam:.4f}")
+fig, ax = plt.subplots(figsize=(6, 3.4))
+finite = np.isfinite(limits)
+ax.plot(limits[finite], worst[finite], "o-", label="min λ* over the trajectory")
+ax.axhline(worst[~finite][0], color="tab:green", ls=":", label="unlimited grasp moment")
+ax.axhline(1.0, color="k", ls="--", label="K = 1")
+ax.set_xlabel("grasp moment limit t_max [N·m]")
+ax.set_ylabel("min λ* [-]")
+ax.legend(fontsize="small")
+plt.show()

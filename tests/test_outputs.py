@@ -1,0 +1,204 @@
+"""Outputs: never half-written, the same bit for bit, Ctrl-C clean, a bar on a TTY only.
+
+Files are written under a temporary name and renamed into place; the same inputs
+give the same bytes in one process and in a fresh one; a Ctrl-C stops with one
+line and code 130; the progress bar is drawn on a terminal and nowhere else.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from allocator.cli import main
+from allocator.outputs import atomic_path, read_csv, write_csv, write_json, write_text
+from allocator.progress import bar_wanted, progress_bar
+from allocator.scenario import load_scenario
+from allocator.states import build_samples
+
+from .conftest import PAPER, ROOT
+
+RATE = 5.0  # [Hz]
+FILES = ("timeseries.csv", "summary.json", "capability.png")
+
+
+@pytest.fixture(scope="module")
+def short_paper(tmp_path_factory) -> pathlib.Path:
+    """The paper's scenario over 1 s (6 samples at 5 Hz), URDF path made absolute."""
+    text = PAPER.read_text(encoding="utf-8")
+    text = text.replace("duration = 10.0 ", "duration = 1.0 ").replace(
+        'urdf = "robots/', f'urdf = "{(PAPER.parent / "robots").as_posix()}/')
+    path = tmp_path_factory.mktemp("short") / "short_paper.toml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def _leftovers(directory: pathlib.Path) -> list[str]:
+    return [p.name for p in directory.rglob("*") if p.name.endswith(".part")]
+
+
+# --- atomic writes -----------------------------------------------------------------
+
+@pytest.mark.parametrize("interrupt", [RuntimeError, KeyboardInterrupt, OSError])
+def test_failed_write_leaves_no_file_and_keeps_the_old_one(tmp_path, interrupt):
+    new, old = tmp_path / "new.csv", tmp_path / "old.csv"
+    old.write_text("t,K0\n0.0,1.0\n")
+    for target in (new, old):
+        with pytest.raises(interrupt):
+            with atomic_path(target) as tmp:
+                tmp.write_text("t,K0\n0.0,")  # half a file
+                assert tmp.parent == target.parent and tmp.name.endswith(".part")
+                raise interrupt("stopped mid-write")
+    assert not new.exists()
+    assert old.read_text() == "t,K0\n0.0,1.0\n"
+    assert _leftovers(tmp_path) == []
+
+
+def test_write_csv_failing_inside_the_write_leaves_nothing(tmp_path, monkeypatch):
+    real = pathlib.Path.write_text
+
+    def half_then_fail(self, text, *args, **kwargs):
+        real(self, text[: len(text) // 2], *args, **kwargs)
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(pathlib.Path, "write_text", half_then_fail)
+    with pytest.raises(OSError):
+        write_csv(tmp_path / "timeseries.csv", {"t": np.arange(100.0), "K0": np.ones(100)})
+    monkeypatch.undo()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_csv_numbers_round_trip_bit_for_bit(tmp_path):
+    rng = np.random.default_rng(1)
+    x = np.concatenate([rng.normal(size=200) * 10.0 ** rng.integers(-300, 300, 200),
+                        [0.0, -0.0, 5e-324, np.nan, np.inf, -np.inf, 1 / 3]])
+    write_csv(tmp_path / "x.csv", {"x": x, "y": x[::-1]})
+    back = read_csv(tmp_path / "x.csv")
+    assert back["x"].tobytes() == x.tobytes() or (
+        np.array_equal(back["x"], x, equal_nan=True)
+        and np.array_equal(np.signbit(back["x"]), np.signbit(x)))
+    assert np.array_equal(back["y"], x[::-1], equal_nan=True)
+
+
+def test_json_with_nan_is_refused_before_anything_is_written(tmp_path):
+    with pytest.raises(ValueError):
+        write_json(tmp_path / "summary.json", {"K0": float("nan")})
+    assert list(tmp_path.iterdir()) == []
+    write_text(tmp_path / "a.txt", "é\n")
+    assert (tmp_path / "a.txt").read_bytes() == "é\n".encode()
+
+
+# --- determinism ---------------------------------------------------------------------
+
+def test_same_inputs_give_the_same_bytes(short_paper, tmp_path):
+    """Twice in this process, once in a fresh one (the CLI): identical CSV, JSON and PNG."""
+    from allocator.report import write_study
+    from allocator.study import run_study
+
+    scenario = load_scenario(short_paper)
+    for run in ("a", "b"):
+        write_study(run_study(scenario, rate=RATE), tmp_path / run, scenario)
+    env = dict(os.environ, PYTHONHASHSEED="12345")
+    done = subprocess.run([sys.executable, "-m", "allocator.cli", "study", str(short_paper),
+                           "--out", str(tmp_path / "c"), "--rate", str(RATE)],
+                          capture_output=True, text=True, env=env, cwd=ROOT, timeout=300)
+    assert done.returncode == 0, done.stderr
+    for name in FILES:
+        a = (tmp_path / "a" / name).read_bytes()
+        assert a == (tmp_path / "b" / name).read_bytes(), name
+        assert a == (tmp_path / "c" / name).read_bytes(), name
+    cols = read_csv(tmp_path / "a" / "timeseries.csv")
+    assert len(cols["t"]) == 6 and np.all(np.isfinite(cols["K0"]))
+    assert json.loads((tmp_path / "a" / "summary.json").read_text())["n_samples"] == 6
+
+
+# --- Ctrl-C --------------------------------------------------------------------------
+
+def test_ctrl_c_while_building_arm_states(short_paper, tmp_path, capfd, monkeypatch):
+    from allocator.robot import ArmModel
+
+    calls = {"n": 0}
+    real = ArmModel.bias_torque
+
+    def interrupted(self, *args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(ArmModel, "bias_torque", interrupted)
+    out = tmp_path / "out"
+    assert main(["study", str(short_paper), "--out", str(out), "--rate", str(RATE)]) == 130
+    err = capfd.readouterr().err.splitlines()
+    assert calls["n"] == 3
+    assert err == ["allocator: interrupted; no output was left half-written"]
+    assert not out.exists()
+
+
+def test_ctrl_c_while_writing_leaves_only_whole_files(short_paper, tmp_path, capfd,
+                                                      monkeypatch):
+    import allocator.report as report
+
+    def interrupted_json(path, data):
+        with atomic_path(path) as tmp:
+            tmp.write_text(json.dumps(data)[:20])
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(report, "write_json", interrupted_json)
+    out = tmp_path / "out"
+    assert main(["study", str(short_paper), "--out", str(out), "--rate", str(RATE)]) == 130
+    assert "interrupted" in capfd.readouterr().err
+    written = sorted(p.name for p in out.iterdir())
+    assert written == ["timeseries.csv"]  # written whole before the interrupt; nothing else
+    assert len(read_csv(out / "timeseries.csv")["t"]) == 6
+
+
+# --- progress bar --------------------------------------------------------------------
+
+class FakeTerminal(io.StringIO):
+    """A text stream that says it is a terminal."""
+
+    def isatty(self) -> bool:  # noqa: D102
+        return True
+
+
+def test_progress_bar_draws_on_a_terminal_only():
+    tty, pipe = FakeTerminal(), io.StringIO()
+    for stream in (tty, pipe):
+        with progress_bar(10, "arm states", stream=stream) as tick:
+            for _ in range(10):
+                tick(1)
+    assert "arm states" in tty.getvalue() and "0/10" in tty.getvalue()
+    assert tty.getvalue().endswith("\r")  # removed when done (leave=False)
+    assert pipe.getvalue() == ""
+    assert bar_wanted(True, tty) and not bar_wanted(False, tty) and not bar_wanted(True, pipe)
+
+
+def test_progress_bar_without_tqdm_is_silent(monkeypatch):
+    monkeypatch.setitem(sys.modules, "tqdm", None)  # import tqdm now raises ImportError
+    tty = FakeTerminal()
+    assert not bar_wanted(True, tty)
+    with progress_bar(5, "arm states", stream=tty) as tick:
+        tick(1)
+    assert tty.getvalue() == ""
+
+
+def test_build_samples_progress_changes_nothing_but_stderr(short_paper, monkeypatch, capsys):
+    scenario = load_scenario(short_paper)
+    quiet = build_samples(scenario, rate=RATE, progress=True)  # stderr captured: not a TTY
+    assert capsys.readouterr().err == ""
+    tty = FakeTerminal()
+    monkeypatch.setattr(sys, "stderr", tty)
+    shown = build_samples(scenario, rate=RATE, progress=True)
+    monkeypatch.undo()
+    assert "arm states" in tty.getvalue() and f"0/{4 * 6}" in tty.getvalue()  # arms × samples
+    for a, b in zip((*quiet.tau_bias, *quiet.jacobians), (*shown.tau_bias, *shown.jacobians),
+                    strict=True):
+        assert a.tobytes() == b.tobytes()
