@@ -24,9 +24,10 @@ Their values equal programs.build_p2 / build_p4 / build_p5_lp solved by any back
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from time import perf_counter
-from typing import Sequence
+from typing import Any
 
 import daqp
 import numpy as np
@@ -169,7 +170,8 @@ class _Rates:
 
     def limit(self, bias: np.ndarray, team: Team) -> np.ndarray:
         """Each joint allows k in [(−τ_j − sign(a_j) b_j)/|a_j|, (τ_j − sign(a_j) b_j)/|a_j|]
-        (all k or none where a_j = 0); k = the upper end if the arm's interval meets k ≥ 0."""
+        (all k or none where a_j = 0); k = the upper end if the arm's interval meets k ≥ 0.
+        """
         shifted = self.sign * bias
         upper = (team.tau_max - shifted) * self.inv
         lower = (-team.tau_max - shifted) * self.inv
@@ -214,10 +216,12 @@ def _beta_rule(rule: str, k0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return beta, beta
 
 
-def closed_forms(st: Stacked, team: Team, rule: str = DEFAULT_RULE) -> ClosedForms:
+def closed_forms(st: Stacked, team: Team, rule: str = DEFAULT_RULE,
+                 with_k1: bool = True) -> ClosedForms:
     """k_i of P0 and of P1 (named rule of capability.RULES) at every sample of ``st``.
 
-    P1's counter-wrench is h_Δ = (0, −t_Δ), t_Δ = (Σ β_i r_i) × f_o.
+    P1's counter-wrench is h_Δ = (0, −t_Δ), t_Δ = (Σ β_i r_i) × f_o. Without
+    ``with_k1`` only what P2 needs is computed (``k1`` is then NaN).
     """
     h = st.wrench_object
     rate = (st.Jt @ h[:, :, None])[:, :, 0]  # a = J_iᵀ h_o^d [N·m]
@@ -237,7 +241,8 @@ def closed_forms(st: Stacked, team: Team, rule: str = DEFAULT_RULE) -> ClosedFor
                        delta[:, 2] * f[:, 0] - delta[:, 0] * f[:, 2],
                        delta[:, 0] * f[:, 1] - delta[:, 1] * f[:, 0]], axis=1)
         counter = -(st.Jt[:, :, 3:] @ td[:, :, None])[:, :, 0]  # c = J_iᵀ (0, −t_Δ)
-    k1 = rates.limit(st.bias + alpha[:, team.arm_of_joint] * counter, team)
+    k1 = (rates.limit(st.bias + alpha[:, team.arm_of_joint] * counter, team) if with_k1
+          else np.full_like(k0, np.nan))
     return ClosedForms(k0, k1, alpha, beta, rate, counter, td)
 
 
@@ -248,17 +253,19 @@ class LPData:
     """One program's DAQP data for S samples: min fᵀx s.t. bl ≤ [x; A x] ≤ bu.
 
     Subclasses set the constant entries once (`__init__`) and write the numbers
-    of each sample in place (`fill`). Attributes: ``f`` (n,), ``A`` (S, m, n),
-    ``bu``, ``bl`` (S, n + m), ``sense`` (n + m,).
+    of each sample in place: `fill` for S samples in stacked form (P4 also has
+    `fill_sample`, one `Sample` into row 0 without stacking: the λ* hot path). Entries
+    are written through flat indices into ``A`` viewed as (S, m·n).
+    Attributes: ``f`` (n,), ``A`` (S, m, n), ``bu``, ``bl`` (S, n + m), ``sense`` (n + m,).
     """
 
     name = ""
-    sense_max = True
 
     def __init__(self, team: Team, n: int, m: int, size: int) -> None:
         self.team, self.n, self.m = team, n, m
         self.f = np.zeros(n)
         self.A = np.zeros((size, m, n))
+        self.A2 = self.A.reshape(size, m * n)  # a view
         self.bu = np.full((size, n + m), np.inf)
         self.bl = np.full((size, n + m), -np.inf)
         self.sense = np.zeros(n + m, dtype=np.intc)
@@ -267,33 +274,49 @@ class LPData:
         self.sense[self.n + rows.start:self.n + rows.stop] = EQUALITY
 
     def grasp_blocks(self, row0: int) -> None:
-        """Constant identity parts of [G_1 … G_N] at rows row0…row0+d, columns of h."""
+        """Constant identity parts of [G_1 … G_N] at rows row0…row0+d, columns of h;
+        flat indices of the r_i-dependent entries.
+        """
         d, N = self.team.d, self.team.n_arms
         for i in range(N):
             self.A[:, row0 + np.arange(d), i * d + np.arange(d)] = 1.0
         ent = _G_ENTRIES[d]
-        self._g_rows = np.array([row0 + e[0] for _ in range(N) for e in ent])
-        self._g_cols = np.array([i * d + e[1] for i in range(N) for e in ent])
-        self._g_arm = np.repeat(np.arange(N), len(ent))
-        self._g_comp = np.tile([e[2] for e in ent], N)
+        rows = np.array([row0 + e[0] for _ in range(N) for e in ent])
+        cols = np.array([i * d + e[1] for i in range(N) for e in ent])
+        self._g_flat = rows * self.n + cols
+        self._g_src = np.repeat(np.arange(N), len(ent)) * 3 + np.tile([e[2] for e in ent], N)
         self._g_sign = np.tile([e[3] for e in ent], N)
 
     def fill_grasp(self, r: np.ndarray, S: int) -> None:
-        self.A[:S, self._g_rows, self._g_cols] = self._g_sign * r[:, self._g_arm, self._g_comp]
+        """G_i's r-dependent entries from r (S, N, 3) [m]."""
+        self.A2[:S, self._g_flat] = self._g_sign * r.reshape(S, -1)[:, self._g_src]
 
-    def jt_index(self, row0: int) -> tuple[np.ndarray, np.ndarray]:
-        """(rows, columns) of the stacked J_iᵀ entries, block-diagonal under the h columns."""
+    def jt_flat(self, row0: int) -> np.ndarray:
+        """Flat indices of the stacked J_iᵀ entries, block-diagonal under the h columns."""
         d, team = self.team.d, self.team
         rows = np.repeat(row0 + np.arange(team.n_total), d)
         cols = (team.arm_of_joint[:, None] * d + np.arange(d)).reshape(-1)
-        return rows, cols
+        return rows * self.n + cols
+
+    def jt_views(self, row0: int) -> list[np.ndarray]:
+        """Views of row 0's A on each arm's J_iᵀ block, for `fill_sample`."""
+        d, team = self.team.d, self.team
+        return [self.A[0, row0 + a:row0 + a + k, i * d:(i + 1) * d]
+                for i, (a, k) in enumerate(zip(team.starts, team.n_joints))]
 
     def fill(self, st: Stacked, cf: ClosedForms | None) -> None:
         raise NotImplementedError
 
-    def value(self, x: np.ndarray) -> np.ndarray:
-        """The program's value, (S,) from x (S, n)."""
+    def dynamic(self) -> np.ndarray:
+        """Flat indices (into A[k] of shape (m, n)) of the entries `fill` writes."""
         raise NotImplementedError
+
+    @property
+    def pattern(self) -> np.ndarray:
+        """(m, n) bool: every entry that can be nonzero (constant ones and those `fill` writes)."""
+        out = self.A[0] != 0
+        out.reshape(-1)[self.dynamic()] = True
+        return out
 
 
 class P2Data(LPData):
@@ -311,18 +334,19 @@ class P2Data(LPData):
         self.bl[:, :N] = 0.0
         if alpha_nonneg:
             self.bl[:, N:2 * N] = 0.0
-        self._rows = 1 + np.arange(J)
-        self._k_cols, self._a_cols = team.arm_of_joint, N + team.arm_of_joint
+        rows = 1 + np.arange(J)
+        self._k_flat = rows * self.n + team.arm_of_joint
+        self._a_flat = rows * self.n + N + team.arm_of_joint
 
     def fill(self, st: Stacked, cf: ClosedForms | None) -> None:
         S, n = len(st), self.n
-        self.A[:S, self._rows, self._k_cols] = cf.rate
-        self.A[:S, self._rows, self._a_cols] = cf.counter
-        self.bu[:S, n + 1:] = self.team.tau_max - st.bias
-        self.bl[:S, n + 1:] = -self.team.tau_max - st.bias
+        self.A2[:S, self._k_flat] = cf.rate
+        self.A2[:S, self._a_flat] = cf.counter
+        np.subtract(self.team.tau_max, st.bias, out=self.bu[:S, n + 1:])
+        np.subtract(-self.team.tau_max, st.bias, out=self.bl[:S, n + 1:])
 
-    def value(self, x: np.ndarray) -> np.ndarray:
-        return x[:, :self.team.n_arms].sum(axis=1)
+    def dynamic(self) -> np.ndarray:
+        return np.concatenate([self._k_flat, self._a_flat])
 
 
 class P4Data(LPData):
@@ -338,25 +362,37 @@ class P4Data(LPData):
         self.equalities(slice(0, d))
         self.bu[:, self.n:self.n + d] = self.bl[:, self.n:self.n + d] = 0.0
         self.bl[:, N * d] = 0.0  # λ ≥ 0
-        self._jr, self._jc = self.jt_index(d)
+        self._j_flat = self.jt_flat(d)
+        self._j_views = self.jt_views(d)
 
     def fill(self, st: Stacked, cf: ClosedForms | None = None) -> None:
         S, n, d = len(st), self.n, self.team.d
         self.fill_grasp(st.grasp_offsets, S)
-        self.A[:S, :d, n - 1] = -st.wrench_object
-        self.A[:S, self._jr, self._jc] = st.Jt.reshape(S, -1)
-        self.bu[:S, n + d:] = self.team.tau_max - st.bias
-        self.bl[:S, n + d:] = -self.team.tau_max - st.bias
+        np.negative(st.wrench_object, out=self.A[:S, :d, n - 1])
+        self.A2[:S, self._j_flat] = st.Jt.reshape(S, -1)
+        np.subtract(self.team.tau_max, st.bias, out=self.bu[:S, n + d:])
+        np.subtract(-self.team.tau_max, st.bias, out=self.bl[:S, n + d:])
 
-    def value(self, x: np.ndarray) -> np.ndarray:
-        return x[:, -1]
+    def dynamic(self) -> np.ndarray:
+        d = self.team.d
+        return np.concatenate([self._g_flat, self._j_flat, np.arange(d) * self.n + self.n - 1])
+
+    def fill_sample(self, sample: Sample) -> None:
+        """One `Sample` into row 0 (its shapes checked by the caller)."""
+        n, d = self.n, self.team.d
+        self.A2[0, self._g_flat] = self._g_sign * sample.grasp_offsets.reshape(-1)[self._g_src]
+        np.negative(sample.wrench_object, out=self.A[0, :d, n - 1])
+        for view, J in zip(self._j_views, sample.jacobians):
+            view[...] = J.T
+        bias = np.concatenate(sample.tau_bias)
+        np.subtract(self.team.tau_max, bias, out=self.bu[0, n + d:])
+        np.subtract(-self.team.tau_max, bias, out=self.bl[0, n + d:])
 
 
 class P5Data(LPData):
     """P5 LP, the minimum utilisation u* at the nominal load (x = [h (N·d), u])."""
 
     name = "P5"
-    sense_max = False
 
     def __init__(self, team: Team, size: int) -> None:
         d, N, J = team.d, team.n_arms, team.n_total
@@ -367,21 +403,19 @@ class P5Data(LPData):
         self.A[:, d:d + J, -1] = -team.tau_max
         self.A[:, d + J:, -1] = team.tau_max
         self.bl[:, N * d] = 0.0  # u ≥ 0
-        r1, c = self.jt_index(d)
-        self._jr = np.concatenate([r1, r1 + J])
-        self._jc = np.concatenate([c, c])
+        self._j_flat = np.concatenate([self.jt_flat(d), self.jt_flat(d + J)])
 
     def fill(self, st: Stacked, cf: ClosedForms | None = None) -> None:
         S, n, d, J = len(st), self.n, self.team.d, self.team.n_total
         self.fill_grasp(st.grasp_offsets, S)
         Jt = st.Jt.reshape(S, -1)
-        self.A[:S, self._jr, self._jc] = np.concatenate([Jt, Jt], axis=1)
+        self.A2[:S, self._j_flat] = np.concatenate([Jt, Jt], axis=1)
         self.bu[:S, n:n + d] = self.bl[:S, n:n + d] = st.wrench_object
-        self.bu[:S, n + d:n + d + J] = -st.bias
-        self.bl[:S, n + d + J:] = -st.bias
+        np.negative(st.bias, out=self.bu[:S, n + d:n + d + J])
+        np.negative(st.bias, out=self.bl[:S, n + d + J:])
 
-    def value(self, x: np.ndarray) -> np.ndarray:
-        return x[:, -1]
+    def dynamic(self) -> np.ndarray:
+        return np.concatenate([self._g_flat, self._j_flat])
 
 
 class Engine:
@@ -390,37 +424,51 @@ class Engine:
     The first solve sets DAQP up; each later one updates A and the bounds in
     place and starts from the previous active set. A failed warm solve is
     retried cold (DAQP's LP mode on fresh data) before `SolverFailed` is raised,
-    and the next solve starts cold.
+    and the next solve starts cold. DAQP is dense: an update of A costs
+    O(m·n²), so this engine is for small programs (`make_engine`).
     """
+
+    backend = "daqp"
 
     def __init__(self, data: LPData, **settings: float) -> None:
         self.data = data
         self.settings = {**DAQP_SETTINGS, **settings}
-        self._model: daqp.Model | None = None
+        self._model: Any = None
         self.iterations = 0
         self.cold_retries = 0
 
-    def _setup(self, k: int) -> None:
+    def reset(self) -> None:
+        """Start the next solve cold."""
+        self._model = None
+
+    def _setup(self, k: int) -> bool:
         dt = self.data
-        self._model = daqp.Model()
-        self._model.setup(np.zeros((dt.n, dt.n)), dt.f, dt.A[k], dt.bu[k], dt.bl[k], dt.sense)
-        s = self._model.settings
+        model = daqp.Model()
+        flag, _ = model.setup(np.zeros((dt.n, dt.n)), dt.f, dt.A[k], dt.bu[k], dt.bl[k],
+                              dt.sense)
+        if flag < 0:  # e.g. a row that no x satisfies: left to the cold solve to report
+            return False
+        s = model.settings
         s.update(self.settings)
-        self._model.settings = s
+        model.settings = s
+        self._model = model
+        return True
 
     def solve(self, k: int = 0, t: float = 0.0) -> np.ndarray:
-        """x of the program held at row k of the data (filled by the caller)."""
+        """X of the program held at row k of the data (filled by the caller)."""
         dt = self.data
+        ready = True
         if self._model is None:
-            self._setup(k)
+            ready = self._setup(k)
         else:
             self._model.update(A=dt.A[k], bupper=dt.bu[k], blower=dt.bl[k])
-        x, _, flag, info = self._model.solve()
-        self.iterations += info["iterations"]
-        if flag == 1:
-            return x
-        self._model = None
-        self.cold_retries += 1
+        if ready:
+            x, _, flag, info = self._model.solve()
+            self.iterations += info["iterations"]
+            if flag == 1:
+                return x
+            self._model = None
+            self.cold_retries += 1
         x, _, flag, info = daqp.solve(None, dt.f, dt.A[k], dt.bu[k], dt.bl[k], dt.sense,
                                       **self.settings)
         if flag == 1:
@@ -429,6 +477,84 @@ class Engine:
 
         raise SolverFailed("daqp", f"{flag} ({EXIT_FLAGS.get(flag, 'unknown')})",
                            why=f"program {dt.name} at t = {t:.4f} s")
+
+
+class HighsEngine:
+    """One persistent HiGHS (dual simplex) for one program, warm-started from the last basis.
+
+    Each solve passes the program's numbers (as arrays, in the fixed sparse pattern
+    of `LPData.pattern`) and restarts from the previous optimal basis (HiGHS' hot
+    start). Sparse: the cost per solve grows with the number of nonzeros, i.e.
+    linearly in the number of arms, but from a floor of ~50 µs per call; it beats
+    DAQP's dense update on large programs.
+    """
+
+    backend = "highs"
+
+    def __init__(self, data: LPData, **options: Any) -> None:
+        import highspy
+
+        from .solvers.base import quiet_stdout
+
+        self.data, self._hs = data, highspy
+        with quiet_stdout():  # the first Highs() prints a banner
+            self._h = highspy.Highs()
+        self._h.setOptionValue("output_flag", False)
+        for key, val in options.items():
+            self._h.setOptionValue(key, val)
+        rows, cols = np.nonzero(data.pattern.T)  # column-major: cols of A are rows here
+        self._start = np.searchsorted(rows, np.arange(data.n + 1)).astype(np.int32)
+        self._index = cols.astype(np.int32)
+        self._flat = cols * data.n + rows  # positions in A[k].reshape(-1), in CSC order
+        self._integrality = np.zeros(data.n, dtype=np.int32)  # all continuous
+        self._colwise = int(highspy.MatrixFormat.kColwise)
+        self._minimise = int(highspy.ObjSense.kMinimize)
+        self._basis: Any = None
+        self.iterations = 0
+        self.cold_retries = 0
+
+    def reset(self) -> None:
+        """Start the next solve without a basis."""
+        self._basis = None
+
+    def solve(self, k: int = 0, t: float = 0.0) -> np.ndarray:
+        """X of the program held at row k of the data (filled by the caller)."""
+        dt, hs, h, n = self.data, self._hs, self._h, self.data.n
+        status = h.passModel(n, dt.m, self._index.size, self._colwise, self._minimise, 0.0, dt.f,
+                             dt.bl[k, :n], dt.bu[k, :n], dt.bl[k, n:], dt.bu[k, n:],
+                             self._start, self._index, dt.A2[k, self._flat], self._integrality)
+        if status == hs.HighsStatus.kError:
+            raise SolverFailed("highs", "passModel error", why=f"program {dt.name} at t = {t:.4f} s")
+        if self._basis is not None:
+            h.setBasis(self._basis)
+        h.run()
+        status = h.getModelStatus()
+        self.iterations += h.getInfo().simplex_iteration_count
+        if status == hs.HighsModelStatus.kOptimal:
+            self._basis = h.getBasis()
+            return np.array(h.getSolution().col_value)
+        self._basis = None
+        raise SolverFailed("highs", h.modelStatusToString(status),
+                           why=f"program {dt.name} at t = {t:.4f} s")
+
+
+DENSE_MAX_VARS = 128  # variables up to which DAQP (dense, O(n³) per update) beats HiGHS
+
+
+def make_engine(data: LPData, backend: str = "auto", **settings: Any) -> Engine | HighsEngine:
+    """The engine for one program: ``"daqp"``, ``"highs"``, or ``"auto"`` (DAQP for
+    programs of at most `DENSE_MAX_VARS` variables, else HiGHS; measured crossover
+    in bench/README.md).
+    """
+    if backend == "auto":
+        backend = "daqp" if data.n <= DENSE_MAX_VARS else "highs"
+    if backend == "daqp":
+        return Engine(data, **settings)
+    if backend == "highs":
+        return HighsEngine(data, **settings)
+    from .errors import SolverNotFound
+
+    raise SolverNotFound(backend, ["auto", "daqp", "highs"], "the fast path's engines")
 
 
 # --- the whole trajectory ---------------------------------------------------------------
@@ -448,7 +574,8 @@ class BatchMetrics:
         certification_lambda, certification_u: the allocations h_i/λ* and u*'s h_i
             evaluated at the nominal load (certify.Certification).
         times: seconds spent per stage.
-        iterations: DAQP iterations per program, summed over samples.
+        iterations: solver iterations per program, summed over samples.
+        backends: the engine used per program.
     """
 
     t: np.ndarray
@@ -469,6 +596,7 @@ class BatchMetrics:
     certification_u: Certification
     times: dict[str, float] = field(default_factory=dict)
     iterations: dict[str, int] = field(default_factory=dict)
+    backends: dict[str, str] = field(default_factory=dict)
 
     @property
     def K0(self) -> np.ndarray:
@@ -489,7 +617,7 @@ class BatchMetrics:
 
 
 def batch_metrics(samples: Samples, rule: str = DEFAULT_RULE, chunk: int = CHUNK,
-                  **settings: float) -> BatchMetrics:
+                  backend: str = "auto", **settings: Any) -> BatchMetrics:
     """k_i, K0, K1, P2, λ*, u* and the certified allocations at every sample.
 
     The closed forms run over all samples at once; the LPs run sample by sample
@@ -500,7 +628,8 @@ def batch_metrics(samples: Samples, rule: str = DEFAULT_RULE, chunk: int = CHUNK
         samples: the trajectory (states.build_samples, or any arrays).
         rule: the K1 rule (capability.RULES); P2's β is the rule's β.
         chunk: samples per fill of the LP data.
-        **settings: DAQP settings overriding `DAQP_SETTINGS`.
+        backend: the LP engine, ``"auto"``, ``"daqp"`` or ``"highs"`` (`make_engine`).
+        **settings: the engine's settings (DAQP's override `DAQP_SETTINGS`).
 
     Raises:
         SolverFailed: an LP failed at some sample (its time is in the message).
@@ -513,7 +642,8 @@ def batch_metrics(samples: Samples, rule: str = DEFAULT_RULE, chunk: int = CHUNK
     cf = closed_forms(st, team, rule)
     times["closed_forms"] = perf_counter() - t0
     S, size = len(st), max(1, min(chunk, len(st)))
-    engines = {D.name: Engine(D(team, size), **settings) for D in (P2Data, P4Data, P5Data)}
+    engines = {D.name: make_engine(D(team, size), backend, **settings)
+               for D in (P2Data, P4Data, P5Data)}
     x = {name: np.empty((S, e.data.n)) for name, e in engines.items()}
     times.update({name: 0.0 for name in engines})
     for start in range(0, S, size):
@@ -538,7 +668,8 @@ def batch_metrics(samples: Samples, rule: str = DEFAULT_RULE, chunk: int = CHUNK
     return BatchMetrics(st.t, team.arm_names, rule, cf.k0, cf.k1, cf.alpha, cf.beta,
                         x["P2"][:, :N].sum(axis=1), x["P2"][:, :N], x["P2"][:, N:], lam, h_lam,
                         u, h_u, cert_lam, cert_u, times,
-                        {name: e.iterations for name, e in engines.items()})
+                        {name: e.iterations for name, e in engines.items()},
+                        {name: e.backend for name, e in engines.items()})
 
 
 def _rows(cf: ClosedForms, sl: slice) -> ClosedForms:

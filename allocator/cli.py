@@ -39,7 +39,7 @@ def cmd_study(args: argparse.Namespace) -> int:
     from .study import run_study
 
     scenario = load_scenario(args.scenario)
-    result = run_study(scenario, rate=args.rate)
+    result = run_study(scenario, rate=args.rate, progress=True)
     out = Path(args.out or Path("out") / scenario.name)
     write_study(result, out, scenario)
     print(f"{scenario.name}: {len(result.t)} samples, {scenario.d}-D task, "
@@ -108,7 +108,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from .states import build_samples
 
     scenario = load_scenario(args.scenario)
-    samples = build_samples(scenario, rate=args.rate)
+    samples = build_samples(scenario, rate=args.rate, progress=True)
     n = len(samples)
     result = compare(samples)
     summary = {m: mc.summary(n) for m, mc in result.items()}
@@ -187,11 +187,16 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    print(f"allocator: warning: {message}", file=sys.stderr)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("default")
+            warnings.showwarning = _one_line_warning
             return int(args.run(args))
     except AllocatorError as e:
         print(f"allocator: error: {e}", file=sys.stderr)

@@ -11,9 +11,13 @@ t_1 … t_K of one cycle::
          J_i(q_ik) q̇_ik = v_ik,  J_i q̈_ik + J̇_i q̇_ik = a_ik   (exact rates)
          τ'_ik = M_i q̈_ik + C_i q̇_ik + g_i + D_i q̇_ik
          Σ_i G_i(r_i(z)) h_ik = λ h_o^d(t_k),  |τ'_ik + J_iᵀ h_ik| ≤ τ_max,i
-         q_lower ≤ q_ik ≤ q_upper,  z within the edges (and ±θ_max)
+         q_lower + m ≤ q_ik ≤ q_upper − m,  κ_F(J_i(q_ik)) ≤ c_max,
+         z within the edges (and ±θ_max)
 
-so λ = min_k λ*_k(z) (P4) at the optimum. With ``metric="K1"`` the wrench rows
+so λ = min_k λ*_k(z) (P4) at the optimum. The joint-limit margin m
+(`LIMIT_MARGIN`) and the bound on κ_F(J) = ‖J‖_F / σ_min(J) (`MAX_CONDITION`)
+keep the motion between the design samples within the limits and the reach;
+the grid applies the same two tests. With ``metric="K1"`` the wrench rows
 are replaced by the paper's K1 (P1 with a named α/β rule, k0 of P0 in its
 closed form, piecewise smooth): max t s.t. Σ_i k1_ik ≥ t, with
 |τ'_ik + α_i J_iᵀ h_Δ + k1_ik J_iᵀ h_o^d| ≤ τ_max,i, k1 ≥ 0.
@@ -32,6 +36,7 @@ import itertools
 import math
 from dataclasses import dataclass
 from time import perf_counter
+from typing import Any
 
 import casadi as cs
 import numpy as np
@@ -50,7 +55,7 @@ from .wrench import object_wrench
 METRICS = ("lambda", "K1")
 ON_FACE_TOL = 1e-6  # |r_j| ≥ (1 − tol) · half_j: the grasp point is on that face
 RATE_EPS = 1e-12  # |a_j| below which a joint does not limit k0 [N·m]
-IPOPT_OPTIONS: dict[str, object] = {
+IPOPT_OPTIONS: dict[str, Any] = {
     "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
     "ipopt.tol": 1e-9, "ipopt.constr_viol_tol": 1e-9, "ipopt.max_iter": 500,
     "ipopt.bound_relax_factor": 1e-10, "error_on_fail": False,
@@ -87,6 +92,24 @@ def cycle_scenario(scenario: Scenario, per_cycle: int) -> Scenario:
     return dataclasses.replace(scenario, trajectory=tr)
 
 
+def distinct_samples(scenario: Scenario) -> Scenario:
+    """The scenario cut to the samples whose points of the path differ.
+
+    A circle with a whole number K of samples per period repeats its sample
+    points every cycle (t_k and t_k + T have the same phase); when it runs at
+    least one cycle, its first K samples hold every point, and this returns
+    `cycle_scenario` (scenario, K). Anything else is returned unchanged.
+    """
+    tr = scenario.trajectory
+    if tr.kind != "circle" or tr.angular_rate == 0:
+        return scenario
+    per = 2 * math.pi / abs(tr.angular_rate) * tr.sample_rate
+    K = int(round(per))
+    if K < 2 or abs(per - K) > 1e-9 * per or round(tr.duration * tr.sample_rate) + 1 < K:
+        return scenario
+    return cycle_scenario(scenario, K)
+
+
 def capability_series(samples: Samples, metric: str = "lambda", rule: str = DEFAULT_RULE,
                       solver: str = "highs") -> np.ndarray:
     """λ* (P4) or K1 (P1 under ``rule``) at every sample, shape (S,); NaN where infeasible."""
@@ -104,7 +127,7 @@ def capability_series(samples: Samples, metric: str = "lambda", rule: str = DEFA
 
 
 def worst(values: np.ndarray) -> float:
-    """min over samples, −inf if any sample is infeasible (NaN)."""
+    """Min over samples, −inf if any sample is infeasible (NaN)."""
     v = np.asarray(values, float)
     return -math.inf if v.size == 0 or np.any(np.isnan(v)) else float(v.min())
 
@@ -135,8 +158,11 @@ class GraspEdge:
 
 @dataclass(frozen=True)
 class GraspDesign:
-    """The grasp variables z: per free arm its slide coordinates [m], then θ_i [rad] if
-    ``angle_max`` (planar only: the grasp frame turns about the object's y axis)."""
+    """The grasp variables z: per free arm its slide coordinates [m], then θ_i [rad].
+
+    θ_i is there only with ``angle_max`` (planar only: the grasp frame turns about
+    the object's y axis).
+    """
 
     edges: tuple[GraspEdge, ...]
     half_size: np.ndarray  # (3,) [m]
@@ -144,13 +170,16 @@ class GraspDesign:
 
     @property
     def per_arm(self) -> int:
+        """Variables per free arm."""
         return len(self.edges[0].slide_axes) + (1 if self.angle_max else 0)
 
     @property
     def n(self) -> int:
+        """Number of variables, the length of z."""
         return self.per_arm * len(self.edges)
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) bounds of z."""
         lo, hi = [], []
         for e in self.edges:
             lo += list(e.lower) + ([-self.angle_max] if self.angle_max else [])
@@ -158,7 +187,7 @@ class GraspDesign:
         return np.array(lo), np.array(hi)
 
     def of(self, scenario: Scenario) -> np.ndarray:
-        """z of the scenario's own grasps (angles 0)."""
+        """Z of the scenario's own grasps (angles 0)."""
         z = []
         for e in self.edges:
             z += [float(scenario.arms[e.arm].grasp_point[a]) for a in e.slide_axes]
@@ -166,6 +195,7 @@ class GraspDesign:
         return np.array(z)
 
     def labels(self) -> tuple[str, ...]:
+        """One label per entry of z, e.g. ``arm1.z [m]``."""
         out = []
         for e in self.edges:
             out += [f"{e.name}.{'xyz'[a]} [m]" for a in e.slide_axes]
@@ -177,7 +207,7 @@ class GraspDesign:
         """The scenario with the grasps z (and, optionally, new IK seeds per arm name)."""
         z = np.asarray(z, float).reshape(len(self.edges), self.per_arm)
         arms = list(scenario.arms)
-        for e, zi in zip(self.edges, z):
+        for e, zi in zip(self.edges, z, strict=True):
             a = arms[e.arm]
             point = a.grasp_point.copy()
             point[e.normal_axis] = e.side * self.half_size[e.normal_axis]
@@ -193,7 +223,7 @@ class GraspDesign:
 
     def symbolic_grasps(self, scenario: Scenario, z: cs.MX) -> cs.MX:
         """(12 · N_free,) per free arm r_i (3) and the grasp rotation in the object frame (9)."""
-        out = []
+        out: list[Any] = []
         zz = cs.reshape(z, self.per_arm, len(self.edges))
         for j, e in enumerate(self.edges):
             a = scenario.arms[e.arm]
@@ -201,7 +231,7 @@ class GraspDesign:
             r[e.normal_axis] = cs.MX(e.side * self.half_size[e.normal_axis])
             for m, ax in enumerate(e.slide_axes):
                 r[ax] = zz[m, j]
-            rpy = cs.MX(np.radians(a.grasp_rpy_deg))
+            rpy: Any = cs.MX(np.radians(a.grasp_rpy_deg))
             if self.angle_max:
                 rpy = rpy + cs.vertcat(0, zz[self.per_arm - 1, j], 0)
             out += [cs.vertcat(*r), cs.vec(rpy_matrix_sx(rpy))]
@@ -237,7 +267,7 @@ def grasp_design(scenario: Scenario, arms: tuple[str, ...] | None = None,
         i = names.index(name)
         a = scenario.arms[i]
         ratio = np.array([abs(a.grasp_point[j]) / half[j] for j in axes])
-        on = [ax for ax, rho in zip(axes, ratio) if rho >= 1 - ON_FACE_TOL]
+        on = [ax for ax, rho in zip(axes, ratio, strict=True) if rho >= 1 - ON_FACE_TOL]
         if len(on) != 1:
             raise AllocatorError(
                 f"arm '{name}' grasps {a.grasp_point.tolist()} m, "
@@ -270,7 +300,7 @@ class GraspEvaluation:
     error: str = ""
 
     def value(self, metric: str) -> float:
-        """min over the samples (−inf if the grasp is unreachable or infeasible somewhere)."""
+        """Min over the samples (−inf if the grasp is unreachable or infeasible somewhere)."""
         if self.error:
             return -math.inf
         return worst(self.lam if metric == "lambda" else self.k1)
@@ -292,8 +322,9 @@ def evaluate_grasp(scenario: Scenario, design: GraspDesign, z: np.ndarray,
     try:
         models = load_arms(sc)
         S = build_samples(sc, arms=models)
-    except AllocatorError as e:
-        return GraspEvaluation(np.asarray(z, float), sc, None, nan, nan, f"{type(e).__name__}: {e}")
+    except AllocatorError as err:
+        return GraspEvaluation(np.asarray(z, float), sc, None, nan, nan,
+                               f"{type(err).__name__}: {err}")
     for e in design.edges:
         m, q, J = models[e.arm], S.q[e.arm], S.jacobians[e.arm]
         why = ""
@@ -319,9 +350,14 @@ class GridResult:
     runtime: float  # [s]
 
     def best(self, metric: str) -> tuple[np.ndarray, float]:
+        """The best z and its min capability."""
         v = self.lam_min if metric == "lambda" else self.k1_min
         j = int(np.argmax(v))
         return self.z[j], float(v[j])
+
+    def feasible(self, metric: str) -> int:
+        """How many grid points the numeric pipeline accepts (finite min capability)."""
+        return int(np.isfinite(self.lam_min if metric == "lambda" else self.k1_min).sum())
 
     def ranked(self, metric: str, count: int) -> np.ndarray:
         """The ``count`` best feasible z, best first."""
@@ -334,11 +370,15 @@ def grid_search(scenario: Scenario, design: GraspDesign, points: int = 5,
                 rule: str = DEFAULT_RULE, metrics: tuple[str, ...] = METRICS,
                 solver: str = "highs", limit_margin: float = LIMIT_MARGIN,
                 max_condition: float | None = MAX_CONDITION) -> GridResult:
-    """Evaluate every z of a ``points``-per-variable grid over the design's bounds
-    (`evaluate_grasp` at each, with the NLP's joint-limit margin and κ_F bound)."""
+    """Evaluate every z of a ``points``-per-variable grid over the design's bounds.
+
+    Each point goes through `evaluate_grasp`, with the NLP's joint-limit margin and
+    κ_F bound.
+    """
     lo, hi = design.bounds()
     t0 = perf_counter()
-    grid = np.array(list(itertools.product(*[np.linspace(a, b, points) for a, b in zip(lo, hi)])))
+    axes = [np.linspace(a, b, points) for a, b in zip(lo, hi, strict=True)]
+    grid = np.array(list(itertools.product(*axes)))
     evals = [evaluate_grasp(scenario, design, z, rule=rule, metrics=metrics, solver=solver,
                             limit_margin=limit_margin, max_condition=max_condition)
              for z in grid]
@@ -454,7 +494,11 @@ def sample_block(scenario: Scenario, free: tuple[int, ...], metric: str = "lambd
     fixed_arms = [i for i in range(N) if i not in free]
     n_fixed = sum(n_joints[i] * (1 + d) + 3 for i in fixed_arms)
     fixed = cs.SX.sym("fixed", n_fixed)
-    taus, Js, rs, eq, cond = [None] * N, [None] * N, [None] * N, [], []
+    taus: list[Any] = [None] * N
+    Js: list[Any] = [None] * N
+    rs: list[Any] = [None] * N
+    eq: list[Any] = []
+    cond: list[Any] = []
     for j, i in enumerate(free):
         f = arm_sample_function(symbolic_arm(models[i], scenario.gravity, backend), rows)
         e, tau, J, r = f(x_arm[j], grasp[12 * j:12 * (j + 1)], mo)
@@ -596,6 +640,7 @@ class StartRecord:
     value: float  # NLP objective; NaN if IPOPT failed or the point is infeasible
     status: str
     seconds: float
+    per_cycle: int = 0  # design samples per cycle of this run
 
 
 @dataclass(frozen=True)
@@ -609,12 +654,15 @@ class GraspResult:
         value: the NLP objective at z (min over the design samples).
         value_numeric: the numeric pipeline at z, same samples (ik seeds from the NLP).
         value_before: the numeric pipeline at z_before, same samples.
-        full_before, full_after: min λ* and min K1 over the scenario's full trajectory.
-        grid: the brute-force baseline (None if not run).
+        full_before, full_after: min λ* and min K1 over the scenario's full trajectory
+            (its distinct sample points, `distinct_samples`).
+        full_error: why the arms cannot follow the full trajectory at z ("" if they can).
+        grid: the brute-force baseline (None if not run), at its own samples.
+        grid_best: the grid's best z evaluated at the final design samples (−inf: none).
         starts: every IPOPT start.
         scenario: the optimised scenario (full trajectory, ik seeds on the NLP's branch).
         q: per free arm name, its joint angles at the design samples (K, n) [rad].
-        per_cycle: design samples per cycle. runtime: [s] of the whole design.
+        per_cycle: design samples per cycle at the end. runtime: [s] of the whole design.
     """
 
     metric: str
@@ -628,16 +676,14 @@ class GraspResult:
     value_before: float
     full_before: dict[str, float]
     full_after: dict[str, float]
+    full_error: str
     grid: GridResult | None
+    grid_best: float
     starts: tuple[StartRecord, ...]
     scenario: Scenario
     q: dict[str, np.ndarray]
     per_cycle: int
     runtime: float
-
-    @property
-    def grid_best(self) -> float:
-        return -math.inf if self.grid is None else self.grid.best(self.metric)[1]
 
 
 def optimise_grasps(scenario: Scenario, arms: tuple[str, ...] | None = None,
@@ -646,9 +692,14 @@ def optimise_grasps(scenario: Scenario, arms: tuple[str, ...] | None = None,
                     grid_points: int | None = 5, grid: GridResult | None = None,
                     n_grid_starts: int = 2, n_random: int = 2, seed: int = 0,
                     limit_margin: float = LIMIT_MARGIN,
-                    max_condition: float | None = MAX_CONDITION, backend: str | None = None,
-                    solver: str = "highs") -> GraspResult:
+                    max_condition: float | None = MAX_CONDITION, refine: int = 2,
+                    backend: str | None = None, solver: str = "highs") -> GraspResult:
     """Grasp placement maximising min over the trajectory of λ* (or K1); see the module.
+
+    The optimum is then checked on the scenario's full trajectory. If the arms
+    cannot follow it there (a joint limit or the reach crossed between design
+    samples), the NLP is solved again on twice as many samples per cycle, from
+    its last optimum, up to ``refine`` times.
 
     Args:
         scenario: the study (a box object).
@@ -656,15 +707,18 @@ def optimise_grasps(scenario: Scenario, arms: tuple[str, ...] | None = None,
         metric: ``"lambda"`` or ``"K1"``.
         per_cycle: design samples per cycle (`cycle_scenario`).
         rule: K1's α/β rule (capability.RULES).
-        angle_max_deg, margin: see `grasp_design`.
-        grid_points: points per variable of the brute-force grid (None: no grid),
-            unless ``grid`` is given (a `grid_search` on the same design samples).
+        angle_max_deg: see `grasp_design`.
+        margin: see `grasp_design`.
+        grid_points: points per variable of the brute-force grid (None: no grid).
+        grid: a `grid_search` already run on the same design samples (then
+            ``grid_points`` is not used).
         n_grid_starts: IPOPT starts from the best grid points.
         n_random: further starts at seeded random z.
         seed: of the random starts.
         limit_margin: joint limits are tightened by this at the design samples [rad],
             in the NLP and in the grid alike.
         max_condition: bound on κ_F(J) of the free arms (None: no bound), both alike.
+        refine: largest number of sample doublings after a failed full-trajectory check.
         backend: symbolic backend (allocator.symbolic).
         solver: LP backend of the numeric λ*.
 
@@ -673,10 +727,10 @@ def optimise_grasps(scenario: Scenario, arms: tuple[str, ...] | None = None,
     """
     t_begin = perf_counter()
     design = grasp_design(scenario, arms, angle_max_deg, margin)
-    sc = cycle_scenario(scenario, per_cycle)
+    opts: dict[str, Any] = dict(rule=rule, solver=solver, limit_margin=limit_margin,
+                                max_condition=max_condition)
     if grid is None and grid_points:
-        grid = grid_search(sc, design, grid_points, rule, solver=solver,
-                           limit_margin=limit_margin, max_condition=max_condition)
+        grid = grid_search(cycle_scenario(scenario, per_cycle), design, grid_points, **opts)
     z_before = design.of(scenario)
     lo, hi = design.bounds()
     rng = np.random.default_rng(seed)
@@ -686,70 +740,105 @@ def optimise_grasps(scenario: Scenario, arms: tuple[str, ...] | None = None,
                        enumerate(grid.ranked(metric, n_grid_starts))]
     candidates += [(f"random#{j + 1}", lo + (hi - lo) * rng.random(design.n))
                    for j in range(n_random)]
+    records: list[StartRecord] = []
+    K = per_cycle
+    whole = distinct_samples(scenario)  # the full trajectory's distinct points
+    full_b = evaluate_grasp(whole, design, z_before, rule=rule, solver=solver)
+    for attempt in range(refine + 1):
+        sc = cycle_scenario(scenario, K)
+        runs, value, z, q = _solve_round(sc, design, candidates, metric, backend, opts)
+        records += runs
+        seeds = {name: qi[0] for name, qi in q.items()}
+        full_a = evaluate_grasp(whole, design, z, seeds, rule=rule, solver=solver)
+        if not full_a.error or attempt == refine:
+            break
+        K *= 2
+        candidates = [(f"refined@{K}", z), ("scenario", z_before)]
+    check = evaluate_grasp(sc, design, z, seeds, rule=rule, solver=solver)
+    before = evaluate_grasp(sc, design, z_before, rule=rule, solver=solver).value(metric)
+    grid_at = -math.inf
+    if grid is not None:
+        grid_at = (grid.best(metric)[1] if K == per_cycle else
+                   evaluate_grasp(sc, design, grid.best(metric)[0], **opts).value(metric))
+    return GraspResult(
+        metric, rule, design, design.labels(), z_before, z, value, check.value(metric), before,
+        {m: full_b.value(m) for m in METRICS}, {m: full_a.value(m) for m in METRICS},
+        full_a.error, grid, grid_at, tuple(records), design.apply(scenario, z, seeds), q, K,
+        perf_counter() - t_begin)
+
+
+def _solve_round(sc: Scenario, design: GraspDesign, candidates: list[tuple[str, np.ndarray]],
+                 metric: str, backend: str | None, opts: dict
+                 ) -> tuple[list[StartRecord], float, np.ndarray, dict[str, np.ndarray]]:
+    """IPOPT from every candidate at the samples of ``sc``.
+
+    Returns (records, best value, best z, q per free arm (K, n)).
+    """
+    rule, solver = opts["rule"], opts["solver"]
+    lo, hi = design.bounds()
     free = tuple(e.arm for e in design.edges)
-    fixed = [i for i in range(len(scenario.arms)) if i not in free]
-    block = sample_block(sc, free, metric, rule, backend, limit_margin, max_condition)
+    fixed = [i for i in range(len(sc.arms)) if i not in free]
+    block = sample_block(sc, free, metric, rule, backend, opts["limit_margin"],
+                         opts["max_condition"])
     motion = object_motion(sc.trajectory)
     K = motion.t.size
     nx = block.lbx.size
     z_s, X, lam = cs.MX.sym("z", design.n), cs.MX.sym("X", nx, K), cs.MX.sym("lam")
-    grasps = design.symbolic_grasps(sc, z_s)
-    evals = {name: evaluate_grasp(sc, design, z0, rule=rule, solver=solver,
-                                  limit_margin=limit_margin, max_condition=max_condition)
-             for name, z0 in candidates}
-    ok = [e for e in evals.values() if not e.error]
+    evals = [evaluate_grasp(sc, design, z0, **opts) for _, z0 in candidates]
+    ok = [e for e in evals if not e.error]
+    if not ok:  # no start the numeric pipeline accepts: try without the margins
+        ok = [e for e in (evaluate_grasp(sc, design, z0, rule=rule, solver=solver)
+                          for _, z0 in candidates) if not e.error]
     if not ok:
         raise SolverFailed("ipopt", "no start", None, "every start grasp fails the numeric "
-                           "pipeline: " + "; ".join(e.error for e in evals.values()))
-    F = fixed_parameters(ok[0].samples, fixed)
-    G = block.fn.map(K)(X, cs.repmat(lam, 1, K), cs.repmat(grasps, 1, K),
-                        motion_parameters(motion), object_wrenches(sc, motion).T, F)
-    nlp = {"x": cs.vertcat(z_s, cs.vec(X), lam), "f": -lam, "g": cs.vec(G)}
+                           "pipeline: " + "; ".join(e.error for e in evals))
+    first = ok[0].samples
+    if first is None:
+        raise AllocatorError("internal: an accepted evaluation without samples")
+    G = block.fn.map(K)(X, cs.repmat(lam, 1, K), cs.repmat(design.symbolic_grasps(sc, z_s), 1, K),
+                        motion_parameters(motion), object_wrenches(sc, motion).T,
+                        fixed_parameters(first, fixed))
+    nlp: dict[str, Any] = {"x": cs.vertcat(z_s, cs.vec(X), lam), "f": -lam, "g": cs.vec(G)}
     ipopt = cs.nlpsol("grasp", "ipopt", nlp, IPOPT_OPTIONS)
     lbx = np.concatenate([lo, np.tile(block.lbx, K), [0.0 if metric == "lambda" else -np.inf]])
     ubx = np.concatenate([hi, np.tile(block.ubx, K), [np.inf]])
     lbg, ubg = np.tile(block.lbg, K), np.tile(block.ubg, K)
     records, best = [], None
-    for name, z0 in candidates:
-        ev = evals[name]
+    for (name, z0), ev in zip(candidates, evals, strict=True):
         v0 = ev.value(metric)
         # a start the numeric pipeline cannot follow starts IPOPT infeasible, from the
-        # joint states of the first start that it can
+        # joint states of the first start that it can follow
         x0 = _start_point(ev if np.isfinite(v0) else ok[0], free, metric, rule, solver, z0)
         t0 = perf_counter()
         x, status, viol = run_ipopt(ipopt, x0, lbx, ubx, lbg, ubg)
         value = float(x[-1]) if status in ACCEPTED and viol <= FEAS_TOL else math.nan
         records.append(StartRecord(name, z0, v0, x[:design.n], value, status,
-                                   perf_counter() - t0))
+                                   perf_counter() - t0, K))
         if np.isfinite(value) and (best is None or value > best[0]):
             best = (value, x)
     if best is None:
         raise SolverFailed("ipopt", records[0].status, nlp, "grasp design: no start reached "
                            "a feasible optimum (" + ", ".join(r.status for r in records) + ")")
     value, x = best
-    z = x[:design.n]
     Xs = x[design.n:-1].reshape(K, nx).T
     q, at = {}, 0
     for i in free:
         n = block.n_joints[i]
-        q[scenario.arms[i].name] = Xs[at:at + n].T.copy()
+        q[sc.arms[i].name] = Xs[at:at + n].T.copy()
         at += 3 * n
-    seeds = {name: qi[0] for name, qi in q.items()}
-    check = evaluate_grasp(sc, design, z, seeds, rule=rule, solver=solver)
-    full_b = evaluate_grasp(scenario, design, z_before, rule=rule, solver=solver)
-    full_a = evaluate_grasp(scenario, design, z, seeds, rule=rule, solver=solver)
-    before = evals["scenario"].value(metric)
-    return GraspResult(
-        metric, rule, design, design.labels(), z_before, z, value, check.value(metric), before,
-        {m: full_b.value(m) for m in METRICS}, {m: full_a.value(m) for m in METRICS}, grid,
-        tuple(records), full_a.scenario, q, per_cycle, perf_counter() - t_begin)
+    return records, value, x[:design.n], q
 
 
 def _start_point(ev: GraspEvaluation, free: tuple[int, ...], metric: str, rule: str,
                  solver: str, z0: np.ndarray) -> np.ndarray:
-    """A feasible NLP point at z0: the numeric joint states, and P4's h scaled to min λ*
-    (or K1's k1 of the closed form)."""
+    """A feasible NLP point at z0 from the numeric pipeline's evaluation ``ev``.
+
+    The joint states are the pipeline's, h is P4's scaled to min λ* (or k1 is K1's
+    closed form).
+    """
     S = ev.samples
+    if S is None:
+        raise AllocatorError(f"no samples to start from: {ev.error}")
     states = arm_states(S, free)
     if metric == "lambda":
         lam_k, h = p4_wrenches(S, solver)

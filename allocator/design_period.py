@@ -27,19 +27,31 @@ import dataclasses
 import math
 from dataclasses import dataclass
 from time import perf_counter
+from typing import Any
 
 import casadi as cs
 import numpy as np
 
 from .capability import DEFAULT_RULE, capability_k1
+from .design_grasp import (
+    ACCEPTED,
+    FEAS_TOL,
+    IPOPT_OPTIONS,
+    arm_states,
+    capability_series,
+    cycle_scenario,
+    motion_parameters,
+    object_wrenches,
+    p4_wrenches,
+    run_ipopt,
+    sample_block,
+    worst,
+)
 from .errors import AllocatorError, Infeasible, SolverFailed
 from .scenario import Scenario, rpy_matrix
 from .states import build_samples
 from .trajectory import object_motion
 from .wrench import object_wrench
-from .design_grasp import (ACCEPTED, FEAS_TOL, IPOPT_OPTIONS, arm_states, capability_series,
-                           cycle_scenario, motion_parameters, object_wrenches, p4_wrenches,
-                           run_ipopt, sample_block, worst)
 
 MAX_STEPS = 40  # halvings / doublings allowed while bracketing T*
 KAPPA_BOUNDS = (1e-3, 1e3)  # speed factors the NLP may take
@@ -56,9 +68,12 @@ def cycle_time(scenario: Scenario) -> float:
 
 
 def time_scaled(scenario: Scenario, period: float) -> Scenario:
-    """The same path run with cycle time ``period`` [s]: velocities ×κ, accelerations ×κ²,
-    κ = T_ref / period; the duration and sample rate scale too, so the samples fall on
-    the same points of the path (same count)."""
+    """The same path run with cycle time ``period`` [s].
+
+    Velocities scale by κ = T_ref / period and accelerations by κ²; the duration and
+    the sample rate scale too, so the samples fall on the same points of the path
+    (same count).
+    """
     if not period > 0 or not math.isfinite(period):
         raise AllocatorError(f"period must be a finite number > 0 [s], got {period}")
     kappa = cycle_time(scenario) / period
@@ -71,8 +86,10 @@ def time_scaled(scenario: Scenario, period: float) -> Scenario:
 
 def min_capability(scenario: Scenario, period: float, metric: str = "lambda",
                    rule: str = DEFAULT_RULE, solver: str = "highs") -> float:
-    """min over the scenario's samples of λ* or K1 at cycle time ``period`` (−inf if
-    infeasible somewhere)."""
+    """Min over the scenario's samples of λ* or K1 at cycle time ``period`` [s].
+
+    −inf if a program is infeasible at some sample.
+    """
     S = build_samples(time_scaled(scenario, period))
     return worst(capability_series(S, metric, rule, solver))
 
@@ -179,6 +196,7 @@ def shortest_period(scenario: Scenario, metric: str = "lambda", per_cycle: int |
         coarse: samples per cycle of the first stage (None: no first stage).
         n_check: points of the monotonicity check, log-spaced from T*/2 to
             2 max(T*, T_ref), plus the final bracket.
+        solver: LP backend of λ*.
 
     Raises:
         Infeasible: c < 1 even at 2^MAX_STEPS times the scenario's cycle time.
@@ -246,9 +264,15 @@ def shortest_period_nlp(scenario: Scenario, metric: str = "lambda", per_cycle: i
     """T* = min T_ref/κ over κ, joint states, wrenches and λ_k ≥ 1 (see the module).
 
     Args:
+        scenario: the study (circle or line).
+        metric: ``"lambda"`` (λ*, P4) or ``"K1"``.
+        per_cycle: samples per cycle (`cycle_scenario`); None: the scenario's own samples.
         start_period: a cycle time [s] where the capability is ≥ 1, where IPOPT
             starts from the numeric pipeline's states and P4's h (default: the
             scenario's own cycle time, doubled until the capability is ≥ 1).
+        rule: K1's α/β rule.
+        backend: symbolic backend (allocator.symbolic).
+        solver: LP backend of the numeric λ*.
 
     Raises:
         Infeasible: the capability is < 1 at ``start_period``.
@@ -290,7 +314,8 @@ def shortest_period_nlp(scenario: Scenario, metric: str = "lambda", per_cycle: i
         order="F")]) for a in sc.arms])
     G = block.fn.map(K)(X, lam_in, cs.repmat(cs.DM(grasps), 1, K), P_kappa, H,
                         cs.DM.zeros(0, K))
-    nlp = {"x": cs.vertcat(kappa, cs.vec(X), cs.vec(L)), "f": T_ref / kappa, "g": cs.vec(G)}
+    nlp: dict[str, Any] = {"x": cs.vertcat(kappa, cs.vec(X), cs.vec(L)), "f": T_ref / kappa,
+                           "g": cs.vec(G)}
     ipopt = cs.nlpsol("period", "ipopt", nlp, IPOPT_OPTIONS)
     n_lam = K if metric == "lambda" else 0
     x0 = np.concatenate([[T_ref / T_start], np.vstack([arm_states(S, free), w0]).T.ravel(),

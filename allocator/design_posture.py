@@ -22,7 +22,8 @@ it exactly at s0. Over the design samples s ∈ 𝒮 = {s0, s1, …}::
 With one sample this is the instant design, max λ* at t; over several it
 maximises min_s λ*_s, the capability along the trajectory, and the smoothness
 term keeps each arm on one branch between samples. It is a smooth non-convex
-NLP, solved by IPOPT (CasADi, exact Hessian) from several starts.
+NLP, solved by IPOPT (CasADi, exact Hessian) from several starts: the
+scenario's own posture and the best of a screen of random admissible postures.
 
 Every start and the brute-force baseline come from the numeric pipeline: for
 given q_ref, IK with the null-space pull (:meth:`ArmModel.inverse_kinematics`,
@@ -63,11 +64,13 @@ IPOPT_OPTIONS: dict[str, object] = {
     "ipopt.bound_relax_factor": 1e-10,  # keep the limits nearly hard (default 1e-8)
     "print_time": False,
     "error_on_fail": False,
+    "expand": True,  # SX: builds and evaluates several times faster than the MX graph here
 }
 ACCEPTED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 AGREE_TOL = 1e-6  # |λ_IPOPT − λ_numeric| accepted at a re-evaluated design
 SMOOTH_WEIGHT = 1e-3  # w of the smoothness term [1/rad²]
 ROT_TRACE_MIN = 1.0  # trace(R_targetᵀ R) ≥ 1: grasp rotation error below 90°
+DIVERSE_GAP = 0.3  # [rad] least anchor-posture difference between two IPOPT starts
 POLISH_ROUNDS = 3  # IPOPT runs per start at most (see `_run`)
 MIN_CURVATURE = 0.25  # least zᵀ(I − g_q)z along the self-motion: a strict minimum of the rule
 
@@ -231,20 +234,19 @@ def postures_at_anchor(case: PostureCase, q_refs: Sequence[np.ndarray]) -> list[
             for i, (arm, q_ref) in enumerate(zip(case.arms, q_refs))]
 
 
-def random_postures(case: PostureCase, count: int, rng: np.random.Generator,
-                    tries: int = 50) -> list[list[RuleStates]]:
-    """``count`` random admissible designs: per arm, a self-motion posture at the anchor
-    sample used as its q_ref, followed along the design samples.
+def posture_pool(case: PostureCase, count: int, rng: np.random.Generator,
+                 tries: int = 50) -> list[list[RuleStates]]:
+    """Per arm, ``count`` random admissible postures followed along the design samples.
 
     Each arm draws q uniformly within its joint limits, takes IK with the pull
-    from it to the anchor pose, and keeps the posture if the rule from there stays
-    within the joint limits with curvature ≥ MIN_CURVATURE at every sample. Arms
-    are drawn independently, at most ``tries`` draws per kept posture.
+    from it to the anchor pose, and keeps that self-motion posture (as its q_ref)
+    if the rule from there stays within the joint limits with curvature ≥
+    MIN_CURVATURE at every sample; at most ``tries`` draws per kept posture.
 
     Raises:
         AllocatorError: an arm found no admissible posture in its draws.
     """
-    per_arm: list[list[RuleStates]] = []
+    pools: list[list[RuleStates]] = []
     t = float(case.times[0])
     for i, arm in enumerate(case.arms):
         kept: list[RuleStates] = []
@@ -262,8 +264,44 @@ def random_postures(case: PostureCase, count: int, rng: np.random.Generator,
         if not kept:
             raise AllocatorError(f"arm '{arm.name}': no admissible posture in {tries * count} "
                                  f"random draws")
-        per_arm.append(kept)
-    return [list(c) for c in zip(*per_arm)]
+        pools.append(kept)
+    return pools
+
+
+def random_postures(case: PostureCase, count: int, rng: np.random.Generator
+                    ) -> list[list[RuleStates]]:
+    """``count`` random admissible designs, each arm drawn independently (`posture_pool`)."""
+    return [list(c) for c in zip(*posture_pool(case, count, rng))]
+
+
+def _screen(case: PostureCase, pool_size: int, combinations: int, rng: np.random.Generator,
+            sweeps: int = 2) -> list[PostureEvaluation]:
+    """Admissible designs from a pool of ``pool_size`` postures per arm, best min λ* first.
+
+    The arms' pooled postures are combined at random (``combinations`` of them, or
+    all if there are fewer); then, from the best combination, coordinate sweeps
+    try every pooled posture of one arm with the others held (``sweeps`` passes),
+    which finds the rare branch one arm needs while the others keep theirs.
+    """
+    pools = posture_pool(case, pool_size, rng)
+    sizes = [len(p) for p in pools]
+    total = int(np.prod(sizes))
+    picks = [np.unravel_index(int(f), sizes) for f in
+             (range(total) if total <= combinations else
+              rng.choice(total, size=combinations, replace=False))]
+    seen: dict[tuple[int, ...], PostureEvaluation | None] = {}
+
+    def score(idx: tuple[int, ...]) -> float:
+        if idx not in seen:
+            seen[idx] = _admissible(case, [pools[i][k] for i, k in enumerate(idx)])
+        ev = seen[idx]
+        return -np.inf if ev is None else ev.worst
+
+    best = max((tuple(int(k) for k in idx) for idx in picks), key=score)
+    for _ in range(sweeps):
+        for i in range(len(pools)):
+            best = max((best[:i] + (k,) + best[i + 1:] for k in range(sizes[i])), key=score)
+    return sorted((ev for ev in seen.values() if ev is not None), key=lambda ev: -ev.worst)
 
 
 @dataclass(frozen=True)
@@ -359,15 +397,25 @@ def _arm_block(sym: SymbolicArm, rule: PostureRule, tau_max: np.ndarray) -> cs.F
 
 @dataclass(frozen=True, eq=False)
 class PostureNlp:
-    """The built NLP: IPOPT over x, its bounds, and where each variable sits in x."""
+    """The built NLP: IPOPT over x, its bounds, and where each variable sits in x.
+
+    Attributes:
+        solver: the ``nlpsol``. constraints: x -> g, the same rows, for checks.
+        layout: variable name (``q{s},{i}``, ``h{s},{i}``, ``lam{s}``, ``worst``, ...)
+            -> slice of x.
+        lbx, ubx, lbg, ubg: bounds. lam_rows: indices of λ_s in x.
+        torque_rows: indices of the rows (τ' + Jᵀh)/τ_max in g.
+    """
 
     solver: cs.Function
+    constraints: cs.Function
     layout: dict[str, slice]
     lbx: np.ndarray
     ubx: np.ndarray
     lbg: np.ndarray
     ubg: np.ndarray
-    lam_rows: np.ndarray  # indices of λ_s in x
+    lam_rows: np.ndarray
+    torque_rows: np.ndarray
 
 
 def build_posture_nlp(case: PostureCase, smooth_weight: float = SMOOTH_WEIGHT) -> PostureNlp:
@@ -387,12 +435,17 @@ def build_posture_nlp(case: PostureCase, smooth_weight: float = SMOOTH_WEIGHT) -
     x = cs.MX.sym("x", L.n)
     part = {name: x[sl] for name, sl in L.slices.items()}
     blocks = [_arm_block(sy, ru, a.tau_max) for sy, ru, a in zip(case.sym, case.rules, case.arms)]
-    g, lbg, ubg = [], [], []
+    g: list[cs.MX] = []
+    lbg: list[np.ndarray] = []
+    ubg: list[np.ndarray] = []
+    torque_rows: list[np.ndarray] = []
 
-    def rows(expr: cs.MX, lo: float | np.ndarray, hi: float | np.ndarray) -> None:
+    def rows(expr: cs.MX, lo: float | np.ndarray, hi: float | np.ndarray) -> np.ndarray:
+        start = sum(e.shape[0] for e in g)
         g.append(expr)
         lbg.append(np.broadcast_to(lo, (expr.shape[0],)))
         ubg.append(np.broadcast_to(hi, (expr.shape[0],)))
+        return np.arange(start, start + expr.shape[0])
 
     smooth = 0
     for s in range(S):
@@ -409,7 +462,7 @@ def build_posture_nlp(case: PostureCase, smooth_weight: float = SMOOTH_WEIGHT) -
             if s == 0:  # stationarity and the null vector hold identically (LICQ needs them out)
                 eq = cs.vertcat(eq[:6], eq[6 + n:6 + n + 2 * (n + 6)])
             rows(eq, 0.0, 0.0)
-            rows(tau, -1.0, 1.0)
+            torque_rows.append(rows(tau, -1.0, 1.0))
             rows(trace, ROT_TRACE_MIN, np.inf)
             if f"z{s},{i}" in part:
                 rows(curvature, MIN_CURVATURE, np.inf)
@@ -427,10 +480,12 @@ def build_posture_nlp(case: PostureCase, smooth_weight: float = SMOOTH_WEIGHT) -
             lbx[L.slices[f"q{s},{i}"]], ubx[L.slices[f"q{s},{i}"]] = arm.lower, arm.upper
     lam_rows = np.array([L.slices[f"lam{s}"].start for s in range(S)])
     lbx[lam_rows] = 0.0
-    solver = cs.nlpsol("allocator_posture", "ipopt",
-                       {"x": x, "f": f, "g": cs.vertcat(*g)}, IPOPT_OPTIONS)
-    return PostureNlp(solver, dict(L.slices), lbx, ubx, np.concatenate(lbg),
-                      np.concatenate(ubg), lam_rows)
+    g_all = cs.vertcat(*g)
+    solver = cs.nlpsol("allocator_posture", "ipopt", {"x": x, "f": f, "g": g_all},
+                       IPOPT_OPTIONS)
+    return PostureNlp(solver, cs.Function("allocator_posture_g", [x], [g_all]),
+                      dict(L.slices), lbx, ubx, np.concatenate(lbg), np.concatenate(ubg),
+                      lam_rows, np.concatenate(torque_rows))
 
 
 def initial_point(nlp: PostureNlp, ev: PostureEvaluation) -> np.ndarray:
@@ -465,9 +520,19 @@ class StartResult:
 
     @property
     def agrees(self) -> bool:
-        """IPOPT's λ_s and the pipeline's agree to AGREE_TOL at every sample."""
-        return self.lam_numeric is not None and \
-            float(np.abs(self.lam_numeric - self.lam_ipopt).max()) <= AGREE_TOL
+        """IPOPT converged and the pipeline confirms it (see `_agree`)."""
+        return self.status in ACCEPTED and self.lam_numeric is not None and \
+            _agree(self.lam_ipopt, self.lam_numeric)
+
+
+def _agree(lam_ipopt: np.ndarray, lam_numeric: np.ndarray) -> bool:
+    """min_s λ agrees to AGREE_TOL, and λ*_s ≥ IPOPT's λ_s − AGREE_TOL at every sample.
+
+    IPOPT maximises min_s λ_s only, so at a sample that does not bind its λ_s is a
+    feasible value, not the maximum; the pipeline's λ*_s must be at least that.
+    """
+    return abs(float(lam_numeric.min() - lam_ipopt.min())) <= AGREE_TOL and \
+        bool(np.all(lam_numeric >= lam_ipopt - AGREE_TOL))
 
 
 @dataclass(frozen=True)
@@ -480,7 +545,8 @@ class PostureDesign:
         q_ref_before, q_ref_after: per arm (n,) [rad]; ``after`` is the new ik_seed,
             the designed posture at ``times[0]``.
         lam_before, lam_after: (S,) λ* by the numeric pipeline at the two postures.
-        lam_ipopt: (S,) λ_s at IPOPT's optimum (agrees with lam_after to AGREE_TOL).
+        lam_ipopt: (S,) λ_s at IPOPT's optimum: their minimum agrees with min lam_after
+            to AGREE_TOL (at a sample that does not bind, λ_s is only a feasible value).
         starts: every IPOPT run, the chosen one is ``starts[best]``.
         baseline: the brute-force result, or None if not run.
         smooth_weight: w [1/rad²].
@@ -535,6 +601,20 @@ class PostureDesign:
         }
 
 
+def _diverse(ranked: list[PostureEvaluation], count: int) -> list[PostureEvaluation]:
+    """The best ``count`` of ``ranked``, skipping any within DIVERSE_GAP (every joint of
+    every arm at the anchor) of one already taken; refilled from the rest if short."""
+    taken: list[PostureEvaluation] = []
+    for ev in ranked:
+        if len(taken) == count:
+            break
+        if all(max(float(np.abs(a.q[0] - b.q[0]).max()) for a, b in zip(ev.arms, t.arms))
+               > DIVERSE_GAP for t in taken):
+            taken.append(ev)
+    rest = [ev for ev in ranked if all(ev is not t for t in taken)]
+    return taken + rest[:count - len(taken)]
+
+
 def _seeds(scenario: Scenario) -> list[np.ndarray]:
     out = []
     for i, a in enumerate(scenario.arms):
@@ -572,21 +652,20 @@ def _run(nlp: PostureNlp, case: PostureCase, name: str, ev: PostureEvaluation) -
         x = np.asarray(sol["x"]).ravel()
         q_ref = tuple(x[nlp.layout[f"q0,{i}"]] for i in range(len(case.arms)))
         lam_ipopt, lam_numeric = x[nlp.lam_rows], None
-        if status not in ACCEPTED:
-            break
         try:
             ev = evaluate(case, q_ref)
         except AllocatorError:
             break
         lam_numeric = ev.lam
-        if float(np.abs(lam_numeric - lam_ipopt).max()) <= AGREE_TOL:
+        if status in ACCEPTED and _agree(lam_ipopt, lam_numeric):
             break
     return StartResult(name, status, q_ref, lam_ipopt, lam_numeric, rounds,
                        perf_counter() - t0)
 
 
 def design_posture(scenario: Scenario, t: float | Sequence[float] | None = None,
-                   samples: int = 1, starts: int = 3, baseline: int = 0,
+                   samples: int = 1, starts: int = 4, pool: int = 24, screen: int = 64,
+                   baseline: int = 0,
                    smooth_weight: float = SMOOTH_WEIGHT, seed: int = 0,
                    backend: str | None = None) -> PostureDesign:
     """Design every arm's reference posture (ik_seed) to maximise λ* (module docstring).
@@ -597,7 +676,12 @@ def design_posture(scenario: Scenario, t: float | Sequence[float] | None = None,
             lowest at the current ik_seed among 11 evenly spaced ones, and None with
             ``samples > 1`` is ``samples`` evenly spaced instants over the trajectory.
         samples: number of design samples when ``t`` is None.
-        starts: random IPOPT starts in addition to the scenario's own posture.
+        starts: IPOPT runs from random postures, in addition to the scenario's own:
+            the best ``starts`` of the screened designs by the numeric pipeline's
+            min λ*, no two within DIVERSE_GAP of each other.
+        pool: random admissible postures drawn per arm for the screen.
+        screen: random combinations of the arms' pooled postures screened (all if
+            there are fewer), before coordinate sweeps over the pool (`_screen`).
         baseline: number of random self-motion postures for the brute-force
             baseline (0: none).
         smooth_weight: w of Σ‖q_{s+1} − q_s‖² [1/rad²].
@@ -629,9 +713,9 @@ def design_posture(scenario: Scenario, t: float | Sequence[float] | None = None,
     if own is not None and (ev := _try_evaluate(case, own)) is not None:
         candidates.append(("ik_seed", ev))
     if starts:
-        designs = random_postures(case, starts, np.random.default_rng(seed))
-        candidates += [(f"random{m + 1}", ev) for m, st in enumerate(designs)
-                       if (ev := _admissible(case, st)) is not None]
+        screened = _screen(case, pool, max(screen, starts), np.random.default_rng(seed))
+        candidates += [(f"random{m + 1}", ev) for m, ev in
+                       enumerate(_diverse(screened, starts))]
     timer["starts"] = perf_counter() - t0
     t0 = perf_counter()
     runs = tuple(_run(nlp, case, name, ev) for name, ev in candidates)

@@ -105,3 +105,24 @@ class SolverFailed(AllocatorError):
     def __init__(self, solver: str, status: str, program: Any = None, why: str = "") -> None:
         self.solver, self.status, self.program = solver, str(status), program
         super().__init__(f"{solver} failed with status '{status}'" + (f": {why}" if why else ""))
+
+
+class BranchJump(Unreachable):
+    """IK, warm-started from the previous sample, landed on another branch (a joint jumped)."""
+
+    def __init__(self, arm: str, joint: str, t_from: float, t: float, jump: float,
+                 limit: float = 0.5) -> None:
+        self.arm, self.t, self.distance = arm, t, jump
+        self.joint, self.t_from, self.limit = joint, t_from, limit
+        AllocatorError.__init__(
+            self, f"arm '{arm}' cannot follow its grasp continuously: joint '{joint}' jumps "
+            f"{jump:.3g} rad between t = {t_from:.4f} s and t = {t:.4f} s (more than "
+            f"{limit} rad); raise the sample rate or check ik_seed")
+
+
+class OutputError(AllocatorError):
+    """A file or directory of the outputs cannot be written (permissions, disk full, …)."""
+
+
+class ConditioningWarning(UserWarning):
+    """An arm's grasp Jacobian is ill-conditioned (see robot.WARN_CONDITION) but usable."""

@@ -125,8 +125,10 @@ def certify_method(sample: Sample, method: str, result: MethodValue) -> Certific
 
 
 def series(samples: Samples, methods: tuple[str, ...] = LP_METHODS + NLP_METHODS,
-           solver: str = DEFAULT_SOLVER) -> dict[str, Certification]:
+           solver: str = DEFAULT_SOLVER, progress: bool = False) -> dict[str, Certification]:
     """Each method at every sample, certified; closed forms are vectorised."""
+    from .progress import progress_bar
+
     out: dict[str, Certification] = {}
     S, N, d = len(samples), samples.n_arms, samples.d
     k0 = capability_p0(samples)
@@ -134,18 +136,20 @@ def series(samples: Samples, methods: tuple[str, ...] = LP_METHODS + NLP_METHODS
     out["K0"] = certify_coefficients(samples, None, beta, k0.sum(axis=1), "K0")
     out["K1"] = certify_coefficients(samples, alpha, beta,
                                      capability_k1(samples, "prop", k0).sum(axis=1), "K1")
-    for method in methods:
-        values, claims = np.empty(S), np.empty(S, bool)
-        wrenches = np.empty((S, N, d))
-        previous: MethodValue | None = None
-        for s in range(S):
-            if method in NLP_METHODS and previous is not None:
-                r = _p3_consistent_continued(samples[s], previous)
-            else:
-                r = evaluate(samples[s], method, solver)
-            values[s], claims[s], wrenches[s] = r.value, r.claimed, r.wrenches
-            previous = r
-        out[method] = certify_wrenches(samples, wrenches, values, method, claimed=claims)
+    with progress_bar(S * len(methods), "programs", enabled=progress) as tick:
+        for method in methods:
+            values, claims = np.empty(S), np.empty(S, bool)
+            wrenches = np.empty((S, N, d))
+            previous: MethodValue | None = None
+            for s in range(S):
+                if method in NLP_METHODS and previous is not None:
+                    r = _p3_consistent_continued(samples[s], previous)
+                else:
+                    r = evaluate(samples[s], method, solver)
+                values[s], claims[s], wrenches[s] = r.value, r.claimed, r.wrenches
+                previous = r
+                tick(1)
+            out[method] = certify_wrenches(samples, wrenches, values, method, claimed=claims)
     return out
 
 
@@ -162,12 +166,12 @@ def _p3_consistent_continued(sample: Sample, previous: MethodValue) -> MethodVal
                                         "statuses": res.statuses})
 
 
-def optimised_metrics(samples: Samples, columns: dict[str, np.ndarray]
-                      ) -> dict[str, np.ndarray]:
+def optimised_metrics(samples: Samples, columns: dict[str, np.ndarray],
+                      progress: bool = False) -> dict[str, np.ndarray]:
     """Study provider: every optimised method's column, and per method its certificate
     (``certified_<m>``: 1 if its claim is certified, ``util_<m>``: worst utilisation,
     ``residual_<m>``: net object-wrench residual [N, N·m])."""
-    certs = series(samples)
+    certs = series(samples, progress=progress)
     out: dict[str, np.ndarray] = {}
     for m in LP_METHODS + NLP_METHODS:
         out[m] = certs[m].value

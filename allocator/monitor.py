@@ -21,13 +21,25 @@ the previous tick's active set. The values equal the reference path
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple, Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
 
-from .batch import (ClosedForms, Engine, P2Data, P4Data, P5Data, Stacked, Team, closed_forms,
-                    stack_one)
+from .batch import (
+    ClosedForms,
+    Engine,
+    HighsEngine,
+    P2Data,
+    P4Data,
+    P5Data,
+    Stacked,
+    Team,
+    closed_forms,
+    make_engine,
+    stack_one,
+)
 from .capability import DEFAULT_RULE
 from .certify import RESIDUAL_TOL, UTIL_TOL
 from .errors import AllocatorError
@@ -128,52 +140,55 @@ class CapabilityMonitor:
         d: task dimension, 3 (planar) or 6 (spatial).
         arm_names: per arm, for messages.
         rule: the K1 rule (capability.RULES); P2's β is the rule's β.
-        **settings: DAQP settings overriding batch.DAQP_SETTINGS.
+        backend: the LP engine per program, ``"auto"`` (DAQP for small programs, HiGHS
+            for large ones, batch.make_engine), ``"daqp"`` or ``"highs"``.
+        **settings: the engine's settings (DAQP's override batch.DAQP_SETTINGS).
     """
 
     def __init__(self, tau_max: Sequence[np.ndarray], d: int,
                  arm_names: Sequence[str] | None = None, rule: str = DEFAULT_RULE,
-                 **settings: float) -> None:
+                 backend: str = "auto", **settings: Any) -> None:
         self.team = Team.of(tau_max, d, arm_names)
         self.rule = rule
-        self.p2 = Engine(P2Data(self.team, 1), **settings)
-        self.p4 = Engine(P4Data(self.team, 1), **settings)
-        self.p5 = Engine(P5Data(self.team, 1), **settings)
+        self.p2 = make_engine(P2Data(self.team, 1), backend, **settings)
+        self.p4 = make_engine(P4Data(self.team, 1), backend, **settings)
+        self.p5 = make_engine(P5Data(self.team, 1), backend, **settings)
         self._robots: _Robots | None = None
+        self._shapes = tuple((self.team.d, n) for n in self.team.n_joints)
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, arms: tuple | None = None,
-                      rule: str = DEFAULT_RULE, **settings: float) -> CapabilityMonitor:
+                      rule: str = DEFAULT_RULE, backend: str = "auto",
+                      **settings: Any) -> CapabilityMonitor:
         """A monitor for a scenario's arms (states.load_arms unless ``arms`` given) and object."""
         from .states import load_arms
 
         arms = load_arms(scenario) if arms is None else tuple(arms)
         mon = cls(tuple(a.tau_max for a in arms), scenario.d, tuple(a.name for a in arms), rule,
-                  **settings)
+                  backend, **settings)
         mon._robots = _Robots(scenario, arms)
         return mon
 
     def reset(self) -> None:
         """Forget the warm starts: solvers start cold, IK from each arm's seed."""
         for eng in (self.p2, self.p4, self.p5):
-            eng._model = None
+            eng.reset()
         if self._robots is not None:
             self._robots.reset()
 
     # --- ticks ------------------------------------------------------------------------
     def tick(self, sample: Sample) -> Metrics:
-        """Every metric at one `Sample`."""
-        return self.tick_stacked(stack_one(sample))
+        """Every metric at one `Sample` (its τ_max is ignored: the monitor's team holds them)."""
+        return self.tick_stacked(self._stack(sample))
 
     def tick_arrays(self, wrench_object: np.ndarray, grasp_offsets: np.ndarray,
                     jacobians: Sequence[np.ndarray], tau_bias: Sequence[np.ndarray],
                     t: float = 0.0) -> Metrics:
         """Every metric from h_o^d (d,), r_i (N, 3) [m], J_i (d, n_i) and τ'_i (n_i,) [N·m]."""
-        return self.tick_stacked(Stacked(
-            np.array([t], float), np.asarray(wrench_object, float)[None],
-            np.asarray(grasp_offsets, float)[None],
-            np.concatenate([np.asarray(J, float).T for J in jacobians])[None],
-            np.concatenate(tau_bias)[None]))
+        return self.tick(Sample(np.asarray(wrench_object, float),
+                                np.asarray(grasp_offsets, float),
+                                tuple(np.asarray(J, float) for J in jacobians),
+                                tuple(np.asarray(b, float) for b in tau_bias), (), t))
 
     def tick_joints(self, q: Sequence[np.ndarray], dq: Sequence[np.ndarray],
                     ddq: Sequence[np.ndarray], obj: ObjectState, t: float = 0.0) -> Metrics:
@@ -213,19 +228,34 @@ class CapabilityMonitor:
 
     def lambda_opt(self, sample: Sample) -> tuple[float, np.ndarray]:
         """λ* of P4 alone and its h_i (N, d) at scale λ*."""
-        st = stack_one(sample)
-        x = self._solve(self.p4, st, None, sample.t)
+        if tuple(J.shape for J in sample.jacobians) != self._shapes:
+            self._check(self._stack(sample))
+        try:
+            self.p4.data.fill_sample(sample)
+        except ValueError as e:  # τ', r or h_o of the wrong shape
+            self._check(self._stack(sample))
+            raise AllocatorError(f"tick data do not fit the team: {e}") from e
+        x = self.p4.solve(0, sample.t)
         return float(x[-1]), x[:-1].reshape(self.team.n_arms, self.team.d)
 
     def k_alpha(self, sample: Sample) -> tuple[float, np.ndarray, np.ndarray]:
         """P2 alone (β from the rule, via P0's closed form): (Σk, k (N,), α (N,))."""
-        st = stack_one(sample)
-        x = self._solve(self.p2, st, closed_forms(st, self.team, self.rule), sample.t)
+        st = self._stack(sample)
+        self._check(st)
+        x = self._solve(self.p2, st, closed_forms(st, self.team, self.rule, with_k1=False),
+                        sample.t)
         N = self.team.n_arms
         return float(x[:N].sum()), x[:N], x[N:]
 
     # --- internals --------------------------------------------------------------------
-    def _solve(self, eng: Engine, st: Stacked, cf: ClosedForms | None, t: float) -> np.ndarray:
+    def _stack(self, sample: Sample) -> Stacked:
+        try:
+            return stack_one(sample)
+        except ValueError as e:  # arms' J_i of different task dimensions
+            raise AllocatorError(f"tick data do not fit the team: {e}") from e
+
+    def _solve(self, eng: Engine | HighsEngine, st: Stacked, cf: ClosedForms | None,
+               t: float) -> np.ndarray:
         eng.data.fill(st, cf)
         return eng.solve(0, t)
 

@@ -16,19 +16,46 @@ from typing import Any
 
 import numpy as np
 
+from .errors import AllocatorError, OutputError
+
+
+
+
+def _cannot(what: Path, e: OSError) -> OutputError:
+    return OutputError(f"cannot write {what}: {e.strerror or e}")
+
+
+def ensure_dir(path: str | Path) -> Path:
+    """Create ``path`` and its parents if needed; OSError becomes :class:`OutputError`."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise _cannot(path, e) from e
+    return path
+
 
 @contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; rename it onto ``path`` on success."""
+    """Yield a temporary path beside ``path``; rename it onto ``path`` on success.
+
+    On any exception (Ctrl-C included) the temporary file is removed and ``path``
+    keeps its old content, if any. An OSError is re-raised as :class:`OutputError`.
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+    ensure_dir(path.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+    except OSError as e:
+        raise _cannot(path, e) from e
     os.close(fd)
     try:
         yield Path(tmp)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         Path(tmp).unlink(missing_ok=True)
+        if isinstance(e, OSError):
+            raise _cannot(path, e) from e
         raise
 
 

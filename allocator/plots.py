@@ -30,7 +30,8 @@ def save_figure(fig: Any, path: str) -> None:
     from .outputs import atomic_path
 
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight")
+        fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight",
+                    metadata={"Software": None})  # same bytes whatever the matplotlib version
 
 
 def plot_certificates(ax: Any, t: np.ndarray, columns: dict[str, np.ndarray],

@@ -12,7 +12,7 @@ from typing import Callable
 import numpy as np
 
 from .capability import RULES
-from .outputs import write_csv, write_json, write_text
+from .outputs import ensure_dir, write_csv, write_json, write_text
 from .scenario import Scenario, load_scenario
 from .study import PAPER_ONLY, StudyResult, run_study
 
@@ -28,7 +28,7 @@ def write_study(result: StudyResult, out: Path, scenario: Scenario) -> None:
 
     from .plots import plot_capability, save_figure
 
-    out.mkdir(parents=True, exist_ok=True)
+    ensure_dir(out)
     write_csv(out / "timeseries.csv", {"t": result.t, **result.columns})
     write_json(out / "summary.json", {
         "scenario": scenario.name,

@@ -23,6 +23,7 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import (
+    ConditioningWarning,
     FrameNotFound,
     JointLimitViolated,
     JointNotFound,
@@ -39,8 +40,6 @@ WARN_CONDITION = 1e3  # cond(J) above which a ConditioningWarning is given
 LIMIT_SLACK = 1e-9  # [rad]
 
 
-class ConditioningWarning(UserWarning):
-    """An arm's grasp Jacobian is ill-conditioned (cond J > WARN_CONDITION) but usable."""
 
 
 @dataclass(frozen=True)

@@ -15,9 +15,10 @@ from collections.abc import Callable
 import numpy as np
 import pinocchio as pin
 
-from .errors import AllocatorError, ScenarioError, Unreachable
+from .errors import AllocatorError, BranchJump, ScenarioError, Unreachable
 from .progress import progress_bar
-from .robot import WARN_CONDITION, ArmModel, ConditioningWarning, JointState
+from .errors import ConditioningWarning
+from .robot import WARN_CONDITION, ArmModel, JointState
 from .sample import PLANAR_ROWS, Samples
 from .scenario import MAX_SAMPLES, Scenario, rpy_matrix
 from .trajectory import ObjectMotion, object_motion
@@ -26,16 +27,6 @@ from .wrench import object_wrench
 BRANCH_JUMP = 0.5  # largest accepted change of any joint between samples [rad]
 
 
-class BranchJump(Unreachable):
-    """IK, warm-started from the previous sample, landed on another branch (a joint jumped)."""
-
-    def __init__(self, arm: str, joint: str, t_from: float, t: float, jump: float) -> None:
-        self.arm, self.t, self.distance = arm, t, jump
-        self.joint, self.t_from = joint, t_from
-        AllocatorError.__init__(
-            self, f"arm '{arm}' cannot follow its grasp continuously: joint '{joint}' jumps "
-            f"{jump:.3g} rad between t = {t_from:.4f} s and t = {t:.4f} s (more than "
-            f"{BRANCH_JUMP} rad); raise the sample rate or check ik_seed")
 
 
 def task_rows(scenario: Scenario) -> tuple[int, ...]:
@@ -103,7 +94,7 @@ def track(arm: ArmModel, motion: ObjectMotion, rows: tuple[int, ...],
             if jump.max() > BRANCH_JUMP:
                 j = int(np.argmax(jump))
                 raise BranchJump(arm.name, arm.joint_names[j], float(motion.t[k - 1]), float(t),
-                                 float(jump[j]))
+                                 float(jump[j]), BRANCH_JUMP)
         q = q_new
         arm.check_limits(q, float(t))
         dq, ddq, cond = arm._joint_rates(q, twist, accel, rows, float(t))

@@ -36,10 +36,10 @@ def paper_metrics(samples: Samples, columns: Columns) -> Columns:
     return out
 
 
-def _optimised(samples: Samples, columns: Columns) -> Columns:
+def _optimised(samples: Samples, columns: Columns, progress: bool = False) -> Columns:
     from .methods import optimised_metrics
 
-    return optimised_metrics(samples, columns)
+    return optimised_metrics(samples, columns, progress=progress)
 
 
 PROVIDERS: list[Provider] = [paper_metrics, _optimised]
@@ -79,12 +79,19 @@ def is_metric(name: str) -> bool:
 
 def run_study(scenario: Scenario, rate: float | None = None,
               providers: list[Provider] | None = None,
-              samples: Samples | None = None) -> StudyResult:
-    """Every metric of ``providers`` (default: all registered) at every sample."""
-    samples = samples if samples is not None else build_samples(scenario, rate)
+              samples: Samples | None = None, progress: bool = False) -> StudyResult:
+    """Every metric of ``providers`` (default: all registered) at every sample.
+
+    ``progress`` draws progress bars on a terminal (never in a pipe).
+    """
+    samples = samples if samples is not None else build_samples(scenario, rate,
+                                                                progress=progress)
     check_self_support(samples)
     columns: Columns = {}
     for provider in providers or PROVIDERS:
-        columns.update(provider(samples, columns))
+        if provider is _optimised:
+            columns.update(_optimised(samples, columns, progress))
+        else:
+            columns.update(provider(samples, columns))
     metrics = tuple(n for n in columns if is_metric(n))
     return StudyResult(scenario.name, samples.t, columns, metrics, samples)

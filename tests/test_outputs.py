@@ -18,7 +18,15 @@ import numpy as np
 import pytest
 
 from allocator.cli import main
-from allocator.outputs import atomic_path, read_csv, write_csv, write_json, write_text
+from allocator.outputs import (
+    OutputError,
+    atomic_path,
+    ensure_dir,
+    read_csv,
+    write_csv,
+    write_json,
+    write_text,
+)
 from allocator.progress import bar_wanted, progress_bar
 from allocator.scenario import load_scenario
 from allocator.states import build_samples
@@ -46,7 +54,7 @@ def _leftovers(directory: pathlib.Path) -> list[str]:
 
 # --- atomic writes -----------------------------------------------------------------
 
-@pytest.mark.parametrize("interrupt", [RuntimeError, KeyboardInterrupt, OSError])
+@pytest.mark.parametrize("interrupt", [RuntimeError, KeyboardInterrupt, ValueError])
 def test_failed_write_leaves_no_file_and_keeps_the_old_one(tmp_path, interrupt):
     new, old = tmp_path / "new.csv", tmp_path / "old.csv"
     old.write_text("t,K0\n0.0,1.0\n")
@@ -69,10 +77,19 @@ def test_write_csv_failing_inside_the_write_leaves_nothing(tmp_path, monkeypatch
         raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(pathlib.Path, "write_text", half_then_fail)
-    with pytest.raises(OSError):
+    with pytest.raises(OutputError, match="timeseries.csv: No space left on device"):
         write_csv(tmp_path / "timeseries.csv", {"t": np.arange(100.0), "K0": np.ones(100)})
     monkeypatch.undo()
     assert list(tmp_path.iterdir()) == []
+
+
+def test_unwritable_place_is_an_output_error(tmp_path):
+    (tmp_path / "afile").write_text("")
+    with pytest.raises(OutputError, match="cannot write"):
+        ensure_dir(tmp_path / "afile" / "out")
+    with pytest.raises(OutputError, match="cannot write"):
+        write_text(tmp_path / "afile" / "x.txt", "x")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
 
 
 def test_csv_numbers_round_trip_bit_for_bit(tmp_path):
@@ -112,11 +129,21 @@ def test_same_inputs_give_the_same_bytes(short_paper, tmp_path):
     assert done.returncode == 0, done.stderr
     for name in FILES:
         a = (tmp_path / "a" / name).read_bytes()
-        assert a == (tmp_path / "b" / name).read_bytes(), name
-        assert a == (tmp_path / "c" / name).read_bytes(), name
+        for other in ("b", "c"):
+            assert a == (tmp_path / other / name).read_bytes(), (name, other, _differing(
+                tmp_path / "a" / name, tmp_path / other / name))
     cols = read_csv(tmp_path / "a" / "timeseries.csv")
     assert len(cols["t"]) == 6 and np.all(np.isfinite(cols["K0"]))
     assert json.loads((tmp_path / "a" / "summary.json").read_text())["n_samples"] == 6
+
+
+def _differing(a: pathlib.Path, b: pathlib.Path) -> dict[str, float]:
+    """Largest |difference| of each CSV column that is not the same (for the message)."""
+    if a.suffix != ".csv":
+        return {}
+    ca, cb = read_csv(a), read_csv(b)
+    return {k: float(np.nanmax(np.abs(ca[k] - cb[k]))) for k in ca
+            if not np.array_equal(ca[k], cb[k], equal_nan=True)}
 
 
 # --- Ctrl-C --------------------------------------------------------------------------

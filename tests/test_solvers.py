@@ -98,8 +98,9 @@ def check_agreement(program: pr.Program) -> None:
     for a in values:
         for b in values:
             tol = max(TOLERANCES[a].objective, TOLERANCES[b].objective)
-            assert abs(values[a] - values[b]) <= tol * max(abs(values[a]), abs(values[b])) \
-                + 1e-9, (program.name, values)
+            # relative, with a floor of 1: capabilities are O(1), and λ* = 0 is common
+            assert abs(values[a] - values[b]) <= tol * max(1.0, abs(values[a]),
+                                                           abs(values[b])), (program.name, values)
 
 
 def test_backends_registered():

@@ -1,0 +1,133 @@
+"""How the cost grows with the number of arms N and with the number of samples.
+
+    python bench/bench_scaling.py [--repeats 5] [--ticks 200]
+
+- per tick, N ∈ {2, 4, 8, 16, 32}, planar ring (d = 3, 3 joints per arm) and spatial
+  (d = 6, 7 joints per arm), synthetic smooth motions at 1 kHz (common.ring_team):
+  every metric (`CapabilityMonitor.tick`) and λ* alone (`.lambda_opt`), with the LP
+  engine ``auto`` (the default), ``daqp`` (dense) and ``highs`` (sparse);
+- per trajectory, S ∈ {100, 1000, 10000, 30000} samples, 4 arms: `batch_metrics`.
+Writes bench/scaling.png (cost against N and against S) and bench/results/scaling.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+from common import HERE, fmt, interleaved, ring_team, save, stats
+
+from allocator.batch import batch_metrics
+from allocator.monitor import CapabilityMonitor
+
+ARMS = (2, 4, 8, 16, 32)
+SAMPLES = (100, 1000, 10000, 30000)
+ENGINES = ("auto", "daqp", "highs")
+
+
+def slopes(ns, costs) -> list[float]:
+    """Local log-log slopes d log(cost) / d log(N) between consecutive points."""
+    return [float(np.log(c2 / c1) / np.log(n2 / n1))
+            for n1, n2, c1, c2 in zip(ns, ns[1:], costs, costs[1:])]
+
+
+def per_tick(d: int, ticks: int, repeats: int) -> dict:
+    out: dict = {}
+    for N in ARMS:
+        samples = ring_team(N, d, ticks, seed=N)
+        seq = [samples[k] for k in range(ticks)]
+        variants = {}
+        for eng in ENGINES:
+            mon = CapabilityMonitor(samples.tau_max, d, backend=eng)
+            variants[f"tick_{eng}"] = (lambda m: lambda: [m.tick(s) for s in seq])(mon)
+            mon2 = CapabilityMonitor(samples.tau_max, d, backend=eng)
+            variants[f"lambda_{eng}"] = (lambda m: lambda: [m.lambda_opt(s) for s in seq])(mon2)
+        times = interleaved(variants, repeats)
+        out[N] = {k: stats(v / ticks) for k, v in times.items()}
+        print(f"  d={d} N={N:2d}: " + ", ".join(
+            f"{k} {s['median'] * 1e6:.0f}" for k, s in out[N].items()) + " µs")
+    return out
+
+
+def per_trajectory(d: int, repeats: int) -> dict:
+    out = {}
+    for S in SAMPLES:
+        samples = ring_team(4, d, S, seed=4)
+        t = interleaved({"batch": lambda: batch_metrics(samples)}, repeats)["batch"]
+        out[S] = stats(t)
+        print(f"  d={d} S={S:6d}: {fmt(out[S], 1, ' s')} ({out[S]['median'] / S * 1e6:.1f} µs/sample)")
+    return out
+
+
+def plot(res: dict, path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
+    colors = {3: "tab:blue", 6: "tab:red"}
+    styles = {"auto": "-", "daqp": "--", "highs": ":"}
+    for d, label in ((3, "planar"), (6, "spatial")):
+        tick = res["per_tick"][d]
+        for what, marker in (("tick", "o"), ("lambda", "s")):
+            for eng in ENGINES:
+                y = [tick[N][f"{what}_{eng}"]["median"] * 1e6 for N in ARMS]
+                lo = [tick[N][f"{what}_{eng}"]["q1"] * 1e6 for N in ARMS]
+                hi = [tick[N][f"{what}_{eng}"]["q3"] * 1e6 for N in ARMS]
+                ax1.plot(ARMS, y, styles[eng], marker=marker, color=colors[d],
+                         alpha=1.0 if eng == "auto" else 0.45, ms=4,
+                         label=f"{label}, {'all metrics' if what == 'tick' else 'λ* only'}, {eng}")
+                ax1.fill_between(ARMS, lo, hi, color=colors[d], alpha=0.08)
+        traj = res["per_trajectory"][d]
+        ax2.plot(SAMPLES, [traj[S]["median"] for S in SAMPLES], "o-", color=colors[d],
+                 label=f"{label}, 4 arms, all metrics")
+    base = res["per_tick"][3][ARMS[0]]["tick_auto"]["median"] * 1e6
+    ax1.plot(ARMS, [base * N / ARMS[0] for N in ARMS], "k-", lw=0.8, alpha=0.5,
+             label="∝ N (linear)")
+    ax1.set(xscale="log", yscale="log", xlabel="arms N", ylabel="cost per tick [µs]",
+            title="per tick (CapabilityMonitor)")
+    ax1.set_xticks(ARMS, [str(n) for n in ARMS])
+    ax1.legend(fontsize=6, ncol=2)
+    s0 = res["per_trajectory"][3][SAMPLES[0]]["median"]
+    ax2.plot(SAMPLES, [s0 * S / SAMPLES[0] for S in SAMPLES], "k-", lw=0.8, alpha=0.5,
+             label="∝ S (linear)")
+    ax2.set(xscale="log", yscale="log", xlabel="samples S", ylabel="cost [s]",
+            title="whole trajectory (batch_metrics)")
+    ax2.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--ticks", type=int, default=200)
+    args = ap.parse_args()
+    res: dict = {"ticks": args.ticks, "repeats": args.repeats, "per_tick": {},
+                 "per_trajectory": {}, "slopes": {}}
+    for d in (3, 6):
+        print(f"per tick, d = {d} (µs, medians of {args.repeats})")
+        res["per_tick"][d] = per_tick(d, args.ticks, args.repeats)
+    for d in (3, 6):
+        print(f"per trajectory, d = {d}")
+        res["per_trajectory"][d] = per_trajectory(d, max(3, args.repeats // 2))
+    for d in (3, 6):
+        for key in ("tick_auto", "lambda_auto", "tick_highs", "lambda_highs", "tick_daqp"):
+            c = [res["per_tick"][d][N][key]["median"] for N in ARMS]
+            res["slopes"][f"d{d}_{key}"] = {
+                "local": slopes(ARMS, c), "cost_per_arm_us": [x / N * 1e6 for x, N in zip(c, ARMS)],
+                "ratio_32_over_2": c[-1] / c[0]}
+        c = [res["per_trajectory"][d][S]["median"] for S in SAMPLES]
+        res["slopes"][f"d{d}_trajectory"] = {"local": slopes(SAMPLES, c)}
+    print("\nlocal log-log slopes between N = 2, 4, 8, 16, 32 (1 = linear)")
+    for key, v in res["slopes"].items():
+        print(f"  {key:20s} " + " ".join(f"{x:5.2f}" for x in v["local"])
+              + ("   cost/N [µs]: " + " ".join(f"{x:.1f}" for x in v["cost_per_arm_us"])
+                 if "cost_per_arm_us" in v else ""))
+    plot(res, HERE / "scaling.png")
+    print(f"written {HERE / 'scaling.png'} and {save('scaling', res)}")
+
+
+if __name__ == "__main__":
+    main()

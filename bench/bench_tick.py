@@ -1,0 +1,236 @@
+"""Per-tick latency of λ* (P4) and of P2 along the paper trajectory, ours against two baselines.
+
+    python bench/bench_tick.py [--repeats 7] [--ticks 1001] [--profile]
+
+Variants, each run over the same ticks (one `Sample` each), interleaved:
+- ``ours``: `CapabilityMonitor.lambda_opt` / `.k_alpha` (fill the program in place,
+  warm-started DAQP, read λ* and h_i; P2 includes P0's closed form for β);
+- ``cvxpy``: one cvxpy problem with Parameters, built once, re-solved each tick by
+  Clarabel (P2's parameters are computed by the same closed form);
+- ``clarabel_raw``: Clarabel's own API on prebuilt per-tick data (setup + solve);
+- ``daqp_cold``: the raw `daqp.solve` call on prebuilt arrays of the same program (the floor);
+- ``daqp_warm``: the raw `daqp.Model.update` + `solve` on prebuilt arrays (the floor with
+  the same warm start as ours).
+Also the full tick (every metric) and the tick from joint states / object states.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import pstats
+import warnings
+
+import numpy as np
+from common import fmt, interleaved, paper_samples, ratio, save, stats
+
+from allocator.batch import DAQP_SETTINGS, P2Data, P4Data, Team, closed_forms, stack, stack_one
+from allocator.monitor import CapabilityMonitor, ObjectState
+
+
+def cvxpy_p4(team: Team):
+    """Max λ s.t. Σ G_i h_i = λ h_o^d, |τ'_i + J_iᵀ h_i| ≤ τ_max,i, λ ≥ 0, with Parameters."""
+    import cvxpy as cp
+
+    N, d = team.n_arms, team.d
+    h = [cp.Variable(d) for _ in range(N)]
+    lam = cp.Variable(nonneg=True)
+    JT = [cp.Parameter((n, d)) for n in team.n_joints]
+    bias = [cp.Parameter(n) for n in team.n_joints]
+    G = [cp.Parameter((d, d)) for _ in range(N)]
+    h_o = cp.Parameter(d)
+    tm = np.split(team.tau_max, team.starts[1:])
+    cons = [sum(G[i] @ h[i] for i in range(N)) == lam * h_o]
+    for i in range(N):
+        cons += [JT[i] @ h[i] <= tm[i] - bias[i], JT[i] @ h[i] >= -tm[i] - bias[i]]
+    prob = cp.Problem(cp.Maximize(lam), cons)
+
+    def set_params(sample):
+        from allocator.wrench import grasp_matrix
+
+        for i in range(N):
+            JT[i].value = sample.jacobians[i].T
+            bias[i].value = sample.tau_bias[i]
+            G[i].value = grasp_matrix(sample.grasp_offsets[i], d)
+        h_o.value = sample.wrench_object
+
+    return prob, set_params, lam
+
+
+def cvxpy_p2(team: Team):
+    """Max Σk s.t. |τ' + a k_i + c α_i| ≤ τ_max, Σα = 1, k, α ≥ 0, with Parameters a, c, τ'."""
+    import cvxpy as cp
+
+    N = team.n_arms
+    k, alpha = cp.Variable(N, nonneg=True), cp.Variable(N, nonneg=True)
+    a = [cp.Parameter(n) for n in team.n_joints]
+    c = [cp.Parameter(n) for n in team.n_joints]
+    bias = [cp.Parameter(n) for n in team.n_joints]
+    tm = np.split(team.tau_max, team.starts[1:])
+    cons = [cp.sum(alpha) == 1]
+    for i in range(N):
+        e = a[i] * k[i] + c[i] * alpha[i]
+        cons += [e <= tm[i] - bias[i], e >= -tm[i] - bias[i]]
+    prob = cp.Problem(cp.Maximize(cp.sum(k)), cons)
+
+    def set_params(sample):
+        st = stack_one(sample)
+        cf = closed_forms(st, team)
+        rate = np.split(cf.rate[0], team.starts[1:])
+        counter = np.split(cf.counter[0], team.starts[1:])
+        for i in range(N):
+            a[i].value, c[i].value, bias[i].value = rate[i], counter[i], sample.tau_bias[i]
+
+    return prob, set_params, k
+
+
+def raw_variants(data, n_ticks):
+    """The floor: DAQP's own calls on arrays prebuilt for every tick."""
+    import daqp
+
+    def cold():
+        for k in range(n_ticks):
+            daqp.solve(None, data.f, data.A[k], data.bu[k], data.bl[k], data.sense,
+                       **DAQP_SETTINGS)
+
+    model = daqp.Model()
+    model.setup(np.zeros((data.n, data.n)), data.f, data.A[0], data.bu[0], data.bl[0],
+                data.sense)
+    s = model.settings
+    s.update(DAQP_SETTINGS)
+    model.settings = s
+
+    def warm():
+        for k in range(n_ticks):
+            model.update(A=data.A[k], bupper=data.bu[k], blower=data.bl[k])
+            model.solve()
+
+    return cold, warm
+
+
+def clarabel_variant(programs):
+    import clarabel
+
+    from allocator.solvers.clarabel_ import data
+
+    prebuilt = [data(p) for p in programs]
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+
+    def run():
+        for P, q, A, b, cones in prebuilt:
+            clarabel.DefaultSolver(P, q, A, b, cones, settings).solve()
+
+    return run
+
+
+def bench_program(name, samples, ticks, repeats):
+    from allocator import programs as pr
+
+    team = Team.of(samples.tau_max, samples.d)
+    seq = [samples[k] for k in range(ticks)]
+    mon = CapabilityMonitor(samples.tau_max, samples.d)
+    st = stack(samples)
+    if name == "P4":
+        prob, set_params, var = cvxpy_p4(team)
+        ours = lambda: [mon.lambda_opt(s) for s in seq]  # noqa: E731
+        data = P4Data(team, ticks)
+        data.fill(st.rows(slice(0, ticks)))
+        programs = [pr.build_p4(s) for s in seq]
+    else:
+        prob, set_params, var = cvxpy_p2(team)
+        ours = lambda: [mon.k_alpha(s) for s in seq]  # noqa: E731
+        data = P2Data(team, ticks)
+        data.fill(st.rows(slice(0, ticks)), closed_forms(st.rows(slice(0, ticks)), team))
+        programs = [pr.build_p2(s) for s in seq]
+
+    def cvx():
+        for s in seq:
+            set_params(s)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                prob.solve(solver="CLARABEL")
+
+    set_params(seq[0])
+    prob.solve(solver="CLARABEL")  # compile once, outside the timing
+    cold, warm = raw_variants(data, ticks)
+    times = interleaved({"ours": ours, "cvxpy": cvx, "clarabel_raw": clarabel_variant(programs),
+                         "daqp_cold": cold, "daqp_warm": warm}, repeats)
+    # agreement of ours with cvxpy on the last tick
+    set_params(seq[-1])
+    prob.solve(solver="CLARABEL")
+    mine = mon.lambda_opt(seq[-1])[0] if name == "P4" else mon.k_alpha(seq[-1])[0]
+    theirs = float(prob.value)
+    per_tick = {k: stats(v / ticks) for k, v in times.items()}
+    out = {"per_tick_s": per_tick,
+           "ratio_cvxpy_over_ours": ratio(times, "cvxpy", "ours"),
+           "ratio_ours_over_daqp_cold": ratio(times, "ours", "daqp_cold"),
+           "ratio_ours_over_daqp_warm": ratio(times, "ours", "daqp_warm"),
+           "ratio_clarabel_raw_over_ours": ratio(times, "clarabel_raw", "ours"),
+           "agreement_last_tick": abs(mine - theirs)}
+    print(f"\n{name} per tick over {ticks} ticks × {repeats} repeats")
+    for k, s in per_tick.items():
+        print(f"  {k:13s} {fmt(s, 1e6, ' µs')}")
+    print(f"  cvxpy / ours        {fmt(out['ratio_cvxpy_over_ours'], 1, '×')}")
+    print(f"  ours / daqp_cold    {fmt(out['ratio_ours_over_daqp_cold'], 1, '×')}")
+    print(f"  ours / daqp_warm    {fmt(out['ratio_ours_over_daqp_warm'], 1, '×')}")
+    print(f"  clarabel_raw / ours {fmt(out['ratio_clarabel_raw_over_ours'], 1, '×')}")
+    print(f"  |ours − cvxpy| at the last tick: {out['agreement_last_tick']:.2e}")
+    return out
+
+
+def bench_full_tick(samples, ticks, repeats):
+    """Every metric per tick: from a Sample, from joint states, from the object's state (IK)."""
+    from common import PAPER
+
+    from allocator.scenario import load_scenario
+    from allocator.trajectory import object_motion
+
+    scenario = load_scenario(PAPER)
+    seq = [samples[k] for k in range(ticks)]
+    mon = CapabilityMonitor.from_scenario(scenario)
+    motion = object_motion(scenario.trajectory)
+    objs = [ObjectState.from_motion(motion, k) for k in range(ticks)]
+    joints = [([q[k] for q in samples.q], [v[k] for v in samples.dq], [a[k] for a in samples.ddq])
+              for k in range(ticks)]
+
+    def by_object():
+        mon.reset()
+        for k, o in enumerate(objs):
+            mon.tick_object(o, float(motion.t[k]))
+
+    times = interleaved({
+        "sample": lambda: [mon.tick(s) for s in seq],
+        "joints": lambda: [mon.tick_joints(*j, o, 0.0) for j, o in zip(joints, objs)],
+        "object_ik": by_object}, repeats)
+    per_tick = {k: stats(v / ticks) for k, v in times.items()}
+    print(f"\nfull tick (every metric) over {ticks} ticks × {repeats} repeats")
+    for k, s in per_tick.items():
+        print(f"  from {k:10s} {fmt(s, 1e6, ' µs')}")
+    return {"per_tick_s": per_tick}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--ticks", type=int, default=1001)
+    ap.add_argument("--profile", action="store_true", help="cProfile our λ* tick and stop")
+    args = ap.parse_args()
+    samples = paper_samples()
+    ticks = min(args.ticks, len(samples))
+    if args.profile:
+        mon = CapabilityMonitor(samples.tau_max, samples.d)
+        seq = [samples[k] for k in range(ticks)]
+        prof = cProfile.Profile()
+        prof.runcall(lambda: [mon.lambda_opt(s) for s in seq * 5])
+        pstats.Stats(prof).sort_stats("tottime").print_stats(12)
+        return
+    res = {"ticks": ticks, "repeats": args.repeats,
+           "P4": bench_program("P4", samples, ticks, args.repeats),
+           "P2": bench_program("P2", samples, ticks, args.repeats),
+           "full_tick": bench_full_tick(samples, ticks, max(3, args.repeats // 2))}
+    print(f"\nwritten {save('tick', res)}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,235 @@
+"""The online monitor gives the reference path's metrics (build_pX + solve, capability.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from allocator import programs as pr
+from allocator.capability import capability_k1, capability_p0, capability_p1
+from allocator.certify import certify_wrenches
+from allocator.errors import AllocatorError, SolverFailed, SolverNotFound
+from allocator.monitor import CapabilityMonitor, ObjectState
+from allocator.sample import Sample
+from allocator.solve import solve
+from allocator.trajectory import object_motion
+
+TOL = {  # one table: what is compared, and to what
+    "closed_form": 1e-12,  # k_i of P0/P1 against capability.py (same formula)
+    "lp": 1e-6,  # K_alpha, λ*, u* against the reference (HiGHS on programs.build_pX)
+    "feasibility": 1e-7,  # constraints of the monitor's own solutions
+    "ik": 1e-8,  # q from the monitor's warm-started IK against states.build_samples [rad]
+}
+STRIDE = 5  # reference LPs at every 5th sample of the paper trajectory
+BACKENDS = ["daqp", "highs"]  # the monitor's LP engines (batch.make_engine)
+PROPERTY = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+def reference(sample: Sample) -> dict[str, float]:
+    """K_alpha, λ*, u* by the reference path: the programs as data, solved by HiGHS."""
+    return {"K_alpha": solve(pr.build_p2(sample)).objective,
+            "lambda_opt": solve(pr.build_p4(sample)).objective,
+            "u_opt": solve(pr.build_p5_lp(sample)).objective}
+
+
+def close(a: float, b: float, tol: float) -> bool:
+    return abs(a - b) <= tol * max(1.0, abs(b))
+
+
+def random_sample(seed: int, n_arms: int, d: int,
+                  tau_max: tuple[np.ndarray, ...] | None = None) -> Sample:
+    """Random J_i (n_i ≥ d joints, unequal), τ' within ±0.6 τ_max, grasp offsets and h_o^d.
+
+    ``tau_max`` fixes the team (joints per arm and limits); by default it is drawn too.
+    """
+    rng = np.random.default_rng(seed)
+    if tau_max is None:
+        tau_max = tuple(rng.uniform(0.5, 2.0, int(rng.integers(d, d + 3)))
+                        for _ in range(n_arms))
+    n = [t.size for t in tau_max]
+    r = rng.uniform(-0.2, 0.2, (n_arms, 3))
+    if d == 3:
+        r[:, 1] = 0.0
+    return Sample(wrench_object=rng.normal(size=d), grasp_offsets=r,
+                  jacobians=tuple(rng.normal(size=(d, k)) for k in n),
+                  tau_bias=tuple(t * rng.uniform(-0.6, 0.6, t.size) for t in tau_max),
+                  tau_max=tau_max, t=float(seed))
+
+
+@pytest.fixture(scope="module")
+def ticks(paper_samples):
+    """The monitor run over every sample of the paper trajectory, in order (warm starts)."""
+    mon = CapabilityMonitor(paper_samples.tau_max, paper_samples.d, paper_samples.arm_names)
+    return [mon.tick(paper_samples[k]) for k in range(len(paper_samples))]
+
+
+@pytest.fixture(scope="module")
+def references(paper_samples):
+    return {k: reference(paper_samples[k]) for k in range(0, len(paper_samples), STRIDE)}
+
+
+def test_closed_forms_equal_capability(paper_samples, ticks):
+    k0, k1 = capability_p0(paper_samples), capability_k1(paper_samples)
+    np.testing.assert_allclose([m.k0 for m in ticks], k0, rtol=TOL["closed_form"], atol=0)
+    np.testing.assert_allclose([m.k1 for m in ticks], k1, rtol=TOL["closed_form"], atol=0)
+    np.testing.assert_allclose([m.K0 for m in ticks], k0.sum(axis=1), rtol=TOL["closed_form"])
+    np.testing.assert_allclose([m.K1 for m in ticks], k1.sum(axis=1), rtol=TOL["closed_form"])
+
+
+def test_lps_equal_reference(ticks, references):
+    for k, ref in references.items():
+        for name, value in ref.items():
+            assert close(getattr(ticks[k], name), value, TOL["lp"]), (k, name)
+
+
+def test_p2_solution_is_p1_at_its_alpha(paper_samples, ticks):
+    """At P2's optimum k_i is arm i's P1 value at the optimal α (α ≥ 0, Σα = 1)."""
+    alpha = np.array([m.alpha_opt for m in ticks])
+    beta = np.array([m.beta for m in ticks])
+    assert alpha.min() >= -TOL["feasibility"]
+    np.testing.assert_allclose(alpha.sum(axis=1), 1.0, atol=TOL["feasibility"])
+    k1 = capability_p1(paper_samples, alpha, beta)
+    np.testing.assert_allclose([m.k_alpha for m in ticks], k1, atol=TOL["lp"])
+    assert all(m.K_alpha >= m.K1 - TOL["lp"] for m in ticks)  # P2 ≥ K1 with α = β
+
+
+def test_allocations_are_evaluated_honestly(paper_samples, ticks):
+    """u*'s allocation has worst utilisation u*, and agrees with certify.certify_wrenches."""
+    for step in range(0, len(paper_samples), STRIDE):
+        m, s = ticks[step], paper_samples[step]
+        a = m.allocation
+        assert close(a.worst_utilisation, m.u_opt, TOL["feasibility"])
+        assert a.residual <= TOL["feasibility"] * max(1.0, np.linalg.norm(s.wrench_object))
+        assert a.certified == (m.u_opt <= 1.0)
+        for alloc, value, claim in ((a, m.u_opt, m.u_opt <= 1.0),
+                                    (m.allocation_lambda, m.lambda_opt, None)):
+            cert = certify_wrenches(pr.as_samples(s), alloc.wrenches[None], np.array([value]),
+                                    claimed=None if claim is None else np.array([claim]))[0]
+            np.testing.assert_allclose(alloc.utilisation, cert.utilisation, rtol=1e-12)
+            for mine, theirs in zip(alloc.torques, cert.torques, strict=True):
+                np.testing.assert_allclose(mine, theirs, rtol=1e-12, atol=1e-15)
+            assert abs(alloc.residual - cert.residual) <= 1e-12
+            assert (alloc.claimed, alloc.certified) == (cert.claimed, cert.certified)
+        lam = m.allocation_lambda
+        assert lam.certified == (m.lambda_opt >= 1.0)  # self-supporting arms: λ* ≥ 1 certifies
+        if m.lambda_opt >= 1.0:
+            assert lam.worst_utilisation <= 1.0 + TOL["feasibility"]
+
+
+@PROPERTY
+@given(st.integers(0, 2**31 - 1), st.integers(1, 4), st.sampled_from([3, 6]),
+       st.sampled_from(BACKENDS))
+def test_random_instances_equal_reference(seed, n_arms, d, backend):
+    """Unrelated instances one after the other: the warm start must never leak a wrong answer."""
+    first = random_sample(seed, n_arms, d)
+    mon = CapabilityMonitor(first.tau_max, d, backend=backend)
+    for k in range(3):
+        s = first if k == 0 else random_sample(seed + k, n_arms, d, first.tau_max)
+        try:
+            ref = reference(s)
+        except SolverFailed:  # the reference finds no optimum: the monitor must raise too
+            with pytest.raises(SolverFailed):
+                mon.tick(s)
+            continue
+        m = mon.tick(s)
+        for name, value in ref.items():
+            assert close(getattr(m, name), value, TOL["lp"]), (name, getattr(m, name), value)
+        np.testing.assert_allclose(m.k0, capability_p0(pr.as_samples(s))[0],
+                                   rtol=TOL["closed_form"])
+
+
+def test_joint_and_object_ticks_match_samples(paper_scenario, paper_samples, ticks):
+    """From joint states or from the object's state (IK warm-started), the same metrics."""
+    mon = CapabilityMonitor.from_scenario(paper_scenario)
+    motion = object_motion(paper_scenario.trajectory)
+    for k in range(0, 120):
+        obj = ObjectState.from_motion(motion, k)
+        t = float(motion.t[k])
+        by_object = mon.tick_object(obj, t)
+        for q, q_ref in zip(mon.joint_states, paper_samples.q, strict=True):
+            np.testing.assert_allclose(q, q_ref[k], atol=TOL["ik"])
+        by_joints = mon.tick_joints([q[k] for q in paper_samples.q],
+                                    [v[k] for v in paper_samples.dq],
+                                    [a[k] for a in paper_samples.ddq], obj, t)
+        for m in (by_object, by_joints):
+            for name in ("K0", "K1", "K_alpha", "lambda_opt", "u_opt"):
+                assert close(getattr(m, name), getattr(ticks[k], name), TOL["lp"])
+
+
+def test_failed_warm_solve_is_retried_cold(paper_samples):
+    mon = CapabilityMonitor(paper_samples.tau_max, paper_samples.d)
+    mon.tick(paper_samples[0])
+
+    class Failing:
+        def update(self, **data):
+            pass
+
+        def solve(self):
+            return np.zeros(mon.p4.data.n), 0.0, -4, {"iterations": 1}
+
+    mon.p4._model = Failing()
+    s = paper_samples[10]
+    lam, _ = mon.lambda_opt(s)
+    assert mon.p4.cold_retries == 1 and mon.p4._model is None
+    assert close(lam, reference(s)["lambda_opt"], TOL["lp"])
+    assert close(mon.lambda_opt(paper_samples[11])[0],
+                 reference(paper_samples[11])["lambda_opt"], TOL["lp"])
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_infeasible_tick_raises_like_the_reference(backend):
+    """One arm that cannot hold itself, with a task wrench it cannot use: P4 has no solution."""
+    s = Sample(wrench_object=np.array([0.0, 1.0, 0.0]), grasp_offsets=np.zeros((1, 3)),
+               jacobians=(np.eye(3),), tau_bias=(np.array([0.0, 0.0, 3.0]),),
+               tau_max=(np.ones(3),))
+    with pytest.raises(SolverFailed):
+        solve(pr.build_p4(s))
+    with pytest.raises(SolverFailed, match="P"):
+        CapabilityMonitor(s.tau_max, 3, backend=backend).tick(s)
+    with pytest.raises(SolverFailed, match="P4"):
+        CapabilityMonitor(s.tau_max, 3, backend=backend).lambda_opt(s)
+
+
+def test_bad_inputs_raise(paper_samples, paper_scenario):
+    mon = CapabilityMonitor(paper_samples.tau_max, paper_samples.d)
+    s = paper_samples[0]
+    with pytest.raises(AllocatorError, match="do not fit"):
+        mon.tick_arrays(s.wrench_object, s.grasp_offsets[:3], s.jacobians[:3], s.tau_bias[:3])
+    with pytest.raises(AllocatorError, match="from_scenario"):
+        mon.tick_object(ObjectState.from_motion(object_motion(paper_scenario.trajectory), 0))
+    with pytest.raises(AllocatorError, match="positive"):
+        CapabilityMonitor((np.array([1.0, -1.0, 1.0]),), 3)
+    with pytest.raises(AllocatorError, match="3 or 6"):
+        CapabilityMonitor(paper_samples.tau_max, 4)
+    with pytest.raises(SolverNotFound, match="daqp"):
+        CapabilityMonitor(paper_samples.tau_max, 3, backend="simplex")
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_reset_restarts_cold_with_the_same_answers(paper_samples, ticks, backend):
+    mon = CapabilityMonitor(paper_samples.tau_max, paper_samples.d, backend=backend)
+    for k in (400, 0, 700):  # out of order, then reset between ticks
+        mon.reset()
+        m = mon.tick(paper_samples[k])
+        assert close(m.lambda_opt, ticks[k].lambda_opt, TOL["lp"])
+        assert close(m.u_opt, ticks[k].u_opt, TOL["lp"])
+
+
+def test_single_program_ticks_equal_the_full_tick(paper_samples, ticks):
+    """`lambda_opt` (P4 filled straight from the Sample) and `k_alpha` alone give the same."""
+    mon = CapabilityMonitor(paper_samples.tau_max, paper_samples.d)
+    for k in range(0, len(paper_samples), 25):
+        lam, h = mon.lambda_opt(paper_samples[k])
+        value, k_i, alpha = mon.k_alpha(paper_samples[k])
+        assert close(lam, ticks[k].lambda_opt, TOL["lp"])
+        assert close(value, ticks[k].K_alpha, TOL["lp"])
+        np.testing.assert_allclose(h / lam, ticks[k].allocation_lambda.wrenches, atol=1e-6)
+    s = paper_samples[0]
+    short = Sample(s.wrench_object, s.grasp_offsets, s.jacobians,
+                   (s.tau_bias[0][:2],) + s.tau_bias[1:], s.tau_max)
+    with pytest.raises(AllocatorError, match="do not fit"):
+        mon.lambda_opt(short)
+    with pytest.raises(AllocatorError, match="do not fit"):
+        mon.k_alpha(short)

@@ -1,0 +1,171 @@
+"""The spatial scenarios: two Pandas carrying a box, three Pandas lifting a tray (d = 6).
+
+Checks that the files load, that the arms reach every grasp within their joint
+limits, that the joint states are the rigid grasp (FK = target, J q̇ = twist,
+J q̈ + J̇ q̇ = acceleration), that the object wrench is Newton–Euler's, and that
+the study (K0/K1 and the joint programs) and the CLI run on them.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from allocator.cli import main
+from allocator.errors import ScenarioError
+from allocator.models import example_robot_data_file
+from allocator.programs import build_p4, build_p5_lp
+from allocator.scenario import Scenario, load_scenario, parse_scenario
+from allocator.solve import solve
+from allocator.states import build_samples, grasp_targets, load_arms, task_rows
+from allocator.study import run_study
+from allocator.trajectory import object_motion
+
+ROOT = Path(__file__).resolve().parents[1]
+SPATIAL = {"dual_panda_box": 2, "tri_panda_tray": 3}  # scenario -> number of arms
+PACKAGE = "package://example-robot-data/robots/"
+RATE = 10.0  # [Hz], a reduced sample rate for the tests
+
+# Tolerances, one table: (quantity, absolute tolerance)
+TOL = {
+    "pose": 1e-9,  # FK(IK) against the grasp target [m, rad]
+    "twist": 1e-9,  # J q̇ − v [m/s, rad/s]
+    "accel": 1e-6,  # J q̈ + J̇ q̇ − a, J̇ q̇ by central differences of J [m/s², rad/s²]
+    "wrench": 1e-9,  # h_o^d against m (a − g), 0 [N, N·m]
+    "lp": 1e-7,  # λ*, u* between solvers; equality residuals [N, N·m]
+}
+FD_STEP = 1e-6  # [s] along q̇ for J̇ q̇
+
+
+def load_spatial(name: str) -> Scenario:
+    """The scenario ``problems/<name>.toml``.
+
+    Its URDFs are ``package://example-robot-data/robots/...``. Where the loader
+    does not resolve that form yet, the path is resolved here and the table is
+    parsed with :func:`parse_scenario`.
+    """
+    path = ROOT / "problems" / f"{name}.toml"
+    try:
+        return load_scenario(path)
+    except ScenarioError as e:
+        if "urdf" not in e.key:
+            raise
+    data = tomllib.loads(path.read_text(encoding="utf-8"))
+    for arm in data["arms"]:
+        if arm["urdf"].startswith(PACKAGE):
+            arm["urdf"] = str(example_robot_data_file(arm["urdf"][len(PACKAGE):]))
+    return parse_scenario(data, base_dir=path.parent, path=str(path))
+
+
+@pytest.fixture(scope="module", params=sorted(SPATIAL))
+def spatial(request):
+    scenario = load_spatial(request.param)
+    return scenario, build_samples(scenario, rate=RATE)
+
+
+@pytest.mark.parametrize("name", sorted(SPATIAL))
+def test_file_loads_with_package_urdf(name):
+    """The files name their URDF as package://example-robot-data/...: the loader
+    should resolve it (requested); until it does, this test is an expected failure."""
+    try:
+        scenario = load_scenario(ROOT / "problems" / f"{name}.toml")
+    except ScenarioError as e:
+        pytest.xfail(f"loader does not resolve package:// URDFs yet: {e}")
+    assert scenario.arms[0].urdf == example_robot_data_file("panda_description/urdf/panda.urdf")
+
+
+@pytest.mark.parametrize("name", sorted(SPATIAL))
+def test_scenario_shape(name):
+    s = load_spatial(name)
+    assert s.task_space == "spatial" and s.d == 6
+    assert len(s.arms) == SPATIAL[name]
+    for arm in load_arms(s):
+        assert arm.n == 7  # redundant: the posture rule matters
+        assert arm.spec.ik_seed is not None and len(arm.spec.ik_seed) == 7
+        # torque limits are the URDF's effort limits
+        np.testing.assert_array_equal(arm.tau_max, arm.model.effortLimit)
+
+
+def test_rigid_grasp(spatial):
+    """FK(q) is the grasp target, J q̇ the grasp twist and J q̈ + J̇ q̇ its acceleration."""
+    scenario, samples = spatial
+    motion = object_motion(scenario.trajectory, RATE)
+    rows = list(task_rows(scenario))
+    for i, arm in enumerate(load_arms(scenario)):
+        for k in range(0, len(samples), 4):
+            q, dq, ddq = samples.q[i][k], samples.dq[i][k], samples.ddq[i][k]
+            pose, twist, accel, r = grasp_targets(arm, motion, k)
+            reached = arm.grasp_pose_in_world(q)
+            assert np.abs(reached.translation - pose.translation).max() < TOL["pose"]
+            assert np.abs(reached.rotation - pose.rotation).max() < TOL["pose"]
+            J = arm.jacobian_in_world(q)
+            np.testing.assert_allclose(J[rows], samples.jacobians[i][k], atol=1e-12)
+            assert np.abs(J @ dq - twist).max() < TOL["twist"]
+            Jdot_dq = (arm.jacobian_in_world(q + FD_STEP * dq)
+                       - arm.jacobian_in_world(q - FD_STEP * dq)) @ dq / (2 * FD_STEP)
+            assert np.abs(J @ ddq + Jdot_dq - accel).max() < TOL["accel"]
+            np.testing.assert_allclose(samples.grasp_offsets[k, i], r, atol=1e-12)
+            assert np.all(q >= arm.lower - 1e-9) and np.all(q <= arm.upper + 1e-9)
+
+
+def test_object_wrench_is_newton_euler(spatial):
+    """The objects only translate: h_o^d = (m (a − g), 0)."""
+    scenario, samples = spatial
+    motion = object_motion(scenario.trajectory, RATE)
+    f = scenario.object.mass * (motion.accel - scenario.gravity)
+    assert np.abs(samples.wrench_object[:, :3] - f).max() < TOL["wrench"]
+    assert np.abs(samples.wrench_object[:, 3:]).max() < TOL["wrench"]
+
+
+def test_study_runs(spatial):
+    """K0, K1 and every registered program, finite at every sample; P4 and P5 agree."""
+    scenario, samples = spatial
+    result = run_study(scenario, samples=samples)
+    for name in ("K0", "K1"):
+        v = result.columns[name]
+        assert v.shape == (len(samples),) and np.all(np.isfinite(v)) and np.all(v > 0)
+    for k in (0, len(samples) // 2, len(samples) - 1):
+        p4, p5 = build_p4(samples[k]), build_p5_lp(samples[k])
+        lam = {sv: solve(p4, sv).objective for sv in ("highs", "clarabel")}
+        u = solve(p5, "highs").objective
+        assert abs(lam["highs"] - lam["clarabel"]) < TOL["lp"] * max(1.0, lam["highs"])
+        # every arm moves itself, so λ* ≥ 1 exactly when u* ≤ 1 (FORMULATIONS.md)
+        assert (lam["highs"] >= 1) == (u <= 1)
+        sol = solve(p4, "highs")
+        assert p4.max_violation(sol.x) < TOL["lp"]
+
+
+def _with_absolute_urdfs(name: str, tmp_path: Path) -> Path:
+    """The scenario file with its package:// URDFs written as absolute paths."""
+    text = (ROOT / "problems" / f"{name}.toml").read_text(encoding="utf-8")
+    robots = str(example_robot_data_file("panda_description/urdf/panda.urdf")).removesuffix(
+        "panda_description/urdf/panda.urdf")
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text.replace(PACKAGE, robots), encoding="utf-8")
+    return path
+
+
+@pytest.mark.parametrize("name", sorted(SPATIAL))
+def test_cli_study(name, tmp_path, capsys):
+    path = _with_absolute_urdfs(name, tmp_path)
+    assert main(["study", str(path), "--rate", "5", "--out", str(tmp_path / "out")]) == 0
+    out = capsys.readouterr().out
+    assert f"6-D task, {SPATIAL[name]} arms" in out
+    assert (tmp_path / "out" / "summary.json").is_file()
+
+
+@pytest.mark.parametrize("name", [
+    "tri_panda_tray",
+    pytest.param("dual_panda_box", marks=pytest.mark.xfail(
+        reason="daqp reports P2_free (α free) unbounded, or a wrong value, where t_Δ ≈ 0 "
+               "(the two symmetric grasps); reported to the solver backends' owner",
+        strict=False)),
+])
+def test_cli_compare(name, tmp_path, capsys):
+    path = _with_absolute_urdfs(name, tmp_path)
+    assert main(["compare", str(path), "--rate", "2", "--out", str(tmp_path / "out")]) == 0
+    out = capsys.readouterr().out
+    assert "lambda_opt" in out and (tmp_path / "out" / "compare.json").is_file()
