@@ -72,7 +72,7 @@ class Team:
     @classmethod
     def of(cls, tau_max: Sequence[np.ndarray], d: int,
            arm_names: Sequence[str] | None = None) -> Team:
-        """The team of arms with limits ``tau_max`` (one (n_i,) array per arm) in task dimension d."""
+        """The team with limits ``tau_max`` (one (n_i,) array per arm) in task dimension d."""
         if d not in (3, 6):
             raise AllocatorError(f"task dimension must be 3 or 6, got {d}")
         tm = [np.asarray(t, float).reshape(-1) for t in tau_max]
@@ -90,6 +90,7 @@ class Team:
 
     @property
     def n_arms(self) -> int:
+        """N."""
         return len(self.n_joints)
 
     @property
@@ -117,6 +118,7 @@ class Stacked:
         return int(self.t.shape[0])
 
     def rows(self, sl: slice) -> Stacked:
+        """The samples ``sl``."""
         return Stacked(self.t[sl], self.wrench_object[sl], self.grasp_offsets[sl], self.Jt[sl],
                        self.bias[sl])
 
@@ -150,7 +152,9 @@ def scale_limit_segments(bias: np.ndarray, rate: np.ndarray, team: Team) -> np.n
     """capability.scale_limit per arm over stacked joints: max k ≥ 0, |bias + k rate| ≤ τ_max.
 
     Args:
-        bias, rate: (S, Σn_i) [N·m], [N·m per unit k].
+        bias: (S, Σn_i) [N·m].
+        rate: (S, Σn_i) [N·m per unit k].
+        team: the arms' joint segments and τ_max.
 
     Returns:
         (S, N): the largest k per arm; +inf if unbounded; NaN where no k ≥ 0 is feasible.
@@ -163,14 +167,16 @@ class _Rates:
 
     def __init__(self, rate: np.ndarray) -> None:
         absr = np.abs(rate)
-        self.all_active = bool(absr.min() > RATE_EPS)
-        self.active = None if self.all_active else absr > RATE_EPS
+        self.active = absr > RATE_EPS
+        self.all_active = bool(self.active.all())
         self.inv = 1.0 / (absr if self.all_active else np.where(self.active, absr, 1.0))
         self.sign = np.sign(rate)
 
     def limit(self, bias: np.ndarray, team: Team) -> np.ndarray:
-        """Each joint allows k in [(−τ_j − sign(a_j) b_j)/|a_j|, (τ_j − sign(a_j) b_j)/|a_j|]
-        (all k or none where a_j = 0); k = the upper end if the arm's interval meets k ≥ 0.
+        """Largest k per arm for ``bias`` (S, Σn_i) [N·m].
+
+        Joint j allows k in [(−τ_j − sign(a_j) b_j)/|a_j|, (τ_j − sign(a_j) b_j)/|a_j|]
+        (all k or none where a_j = 0); k is the upper end if the arm's interval meets k ≥ 0.
         """
         shifted = self.sign * bias
         upper = (team.tau_max - shifted) * self.inv
@@ -271,11 +277,13 @@ class LPData:
         self.sense = np.zeros(n + m, dtype=np.intc)
 
     def equalities(self, rows: slice) -> None:
+        """Mark ``rows`` of A as equalities (bl = bu)."""
         self.sense[self.n + rows.start:self.n + rows.stop] = EQUALITY
 
     def grasp_blocks(self, row0: int) -> None:
-        """Constant identity parts of [G_1 … G_N] at rows row0…row0+d, columns of h;
-        flat indices of the r_i-dependent entries.
+        """Write the constant identity parts of [G_1 … G_N] (rows row0…row0+d, columns of h).
+
+        Also keeps the flat indices of the r_i-dependent entries, for `fill_grasp`.
         """
         d, N = self.team.d, self.team.n_arms
         for i in range(N):
@@ -302,9 +310,10 @@ class LPData:
         """Views of row 0's A on each arm's J_iᵀ block, for `fill_sample`."""
         d, team = self.team.d, self.team
         return [self.A[0, row0 + a:row0 + a + k, i * d:(i + 1) * d]
-                for i, (a, k) in enumerate(zip(team.starts, team.n_joints))]
+                for i, (a, k) in enumerate(zip(team.starts, team.n_joints, strict=True))]
 
     def fill(self, st: Stacked, cf: ClosedForms | None) -> None:
+        """Write the numbers of the samples ``st`` into rows 0…len(st) (P2 needs ``cf``)."""
         raise NotImplementedError
 
     def dynamic(self) -> np.ndarray:
@@ -339,6 +348,9 @@ class P2Data(LPData):
         self._a_flat = rows * self.n + N + team.arm_of_joint
 
     def fill(self, st: Stacked, cf: ClosedForms | None) -> None:
+        """See `LPData.fill`."""
+        if cf is None:
+            raise AllocatorError("P2 needs the closed forms (a = J_iᵀ h_o^d, c = J_iᵀ h_Δ)")
         S, n = len(st), self.n
         self.A2[:S, self._k_flat] = cf.rate
         self.A2[:S, self._a_flat] = cf.counter
@@ -346,6 +358,7 @@ class P2Data(LPData):
         np.subtract(-self.team.tau_max, st.bias, out=self.bl[:S, n + 1:])
 
     def dynamic(self) -> np.ndarray:
+        """See `LPData.dynamic`."""
         return np.concatenate([self._k_flat, self._a_flat])
 
 
@@ -366,6 +379,7 @@ class P4Data(LPData):
         self._j_views = self.jt_views(d)
 
     def fill(self, st: Stacked, cf: ClosedForms | None = None) -> None:
+        """See `LPData.fill`."""
         S, n, d = len(st), self.n, self.team.d
         self.fill_grasp(st.grasp_offsets, S)
         np.negative(st.wrench_object, out=self.A[:S, :d, n - 1])
@@ -374,6 +388,7 @@ class P4Data(LPData):
         np.subtract(-self.team.tau_max, st.bias, out=self.bl[:S, n + d:])
 
     def dynamic(self) -> np.ndarray:
+        """See `LPData.dynamic`."""
         d = self.team.d
         return np.concatenate([self._g_flat, self._j_flat, np.arange(d) * self.n + self.n - 1])
 
@@ -382,7 +397,7 @@ class P4Data(LPData):
         n, d = self.n, self.team.d
         self.A2[0, self._g_flat] = self._g_sign * sample.grasp_offsets.reshape(-1)[self._g_src]
         np.negative(sample.wrench_object, out=self.A[0, :d, n - 1])
-        for view, J in zip(self._j_views, sample.jacobians):
+        for view, J in zip(self._j_views, sample.jacobians, strict=True):
             view[...] = J.T
         bias = np.concatenate(sample.tau_bias)
         np.subtract(self.team.tau_max, bias, out=self.bu[0, n + d:])
@@ -406,6 +421,7 @@ class P5Data(LPData):
         self._j_flat = np.concatenate([self.jt_flat(d), self.jt_flat(d + J)])
 
     def fill(self, st: Stacked, cf: ClosedForms | None = None) -> None:
+        """See `LPData.fill`."""
         S, n, d, J = len(st), self.n, self.team.d, self.team.n_total
         self.fill_grasp(st.grasp_offsets, S)
         Jt = st.Jt.reshape(S, -1)
@@ -415,6 +431,7 @@ class P5Data(LPData):
         np.negative(st.bias, out=self.bl[:S, n + d + J:])
 
     def dynamic(self) -> np.ndarray:
+        """See `LPData.dynamic`."""
         return np.concatenate([self._g_flat, self._j_flat])
 
 
@@ -524,17 +541,18 @@ class HighsEngine:
                              dt.bl[k, :n], dt.bu[k, :n], dt.bl[k, n:], dt.bu[k, n:],
                              self._start, self._index, dt.A2[k, self._flat], self._integrality)
         if status == hs.HighsStatus.kError:
-            raise SolverFailed("highs", "passModel error", why=f"program {dt.name} at t = {t:.4f} s")
+            raise SolverFailed("highs", "passModel error",
+                               why=f"program {dt.name} at t = {t:.4f} s")
         if self._basis is not None:
             h.setBasis(self._basis)
         h.run()
-        status = h.getModelStatus()
+        model_status = h.getModelStatus()
         self.iterations += h.getInfo().simplex_iteration_count
-        if status == hs.HighsModelStatus.kOptimal:
+        if model_status == hs.HighsModelStatus.kOptimal:
             self._basis = h.getBasis()
             return np.array(h.getSolution().col_value)
         self._basis = None
-        raise SolverFailed("highs", h.modelStatusToString(status),
+        raise SolverFailed("highs", h.modelStatusToString(model_status),
                            why=f"program {dt.name} at t = {t:.4f} s")
 
 
@@ -542,9 +560,10 @@ DENSE_MAX_VARS = 128  # variables up to which DAQP (dense, O(n³) per update) be
 
 
 def make_engine(data: LPData, backend: str = "auto", **settings: Any) -> Engine | HighsEngine:
-    """The engine for one program: ``"daqp"``, ``"highs"``, or ``"auto"`` (DAQP for
-    programs of at most `DENSE_MAX_VARS` variables, else HiGHS; measured crossover
-    in bench/README.md).
+    """The engine for one program: ``"daqp"``, ``"highs"``, or ``"auto"``.
+
+    ``"auto"`` takes DAQP for programs of at most `DENSE_MAX_VARS` variables and
+    HiGHS above (the measured crossover is in bench/README.md).
     """
     if backend == "auto":
         backend = "daqp" if data.n <= DENSE_MAX_VARS else "highs"
@@ -600,10 +619,12 @@ class BatchMetrics:
 
     @property
     def K0(self) -> np.ndarray:
+        """Σ k_i of P0, (S,)."""
         return self.k0.sum(axis=1)
 
     @property
     def K1(self) -> np.ndarray:
+        """Σ k_i of P1, (S,)."""
         return self.k1.sum(axis=1)
 
     def columns(self) -> dict[str, np.ndarray]:

@@ -131,6 +131,18 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_design(args: argparse.Namespace) -> int:
+    from .design import design
+    from .scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    out = Path(args.out or Path("out") / scenario.name)
+    result = design(scenario, args.goal, metric=args.metric, out=out)
+    print(result.summary())
+    print(f"wrote {out / (result.after.name + '.toml')} and its _summary.md / _summary.json")
+    return 0
+
+
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from .report import write_reproduction
 
@@ -173,6 +185,15 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--out", help="output directory (default: out/<scenario name>)")
     c.add_argument("--rate", type=float, help="sample rate [Hz] (default: the scenario's)")
     c.set_defaults(run=cmd_compare)
+
+    de = sub.add_parser("design", help="optimise grasps, period or posture; write the new "
+                        "scenario and a before/after summary")
+    de.add_argument("scenario", help="scenario TOML file")
+    de.add_argument("--goal", required=True, choices=("grasp", "period", "posture"))
+    de.add_argument("--metric", default="lambda", choices=("lambda", "K1"),
+                    help="capability to design for: λ* (default) or the paper's K1")
+    de.add_argument("--out", help="output directory (default: out/<scenario name>)")
+    de.set_defaults(run=cmd_design)
 
     v = sub.add_parser("validate", help="check the plan's accelerations in MuJoCo")
     v.add_argument("scenario", help="scenario TOML file")

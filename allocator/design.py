@@ -79,7 +79,10 @@ class DesignResult:
         return "\n".join([title, "", line(head), rule] + [line(r) for r in body])
 
     def write(self, out_dir: Path | str) -> tuple[Path, Path, Path]:
-        """Write ``<after.name>.toml``, ``<after.name>_summary.md`` and ``…_summary.json``."""
+        """Write ``<after.name>.toml``, ``<after.name>_summary.md`` and ``…_summary.json``.
+
+        ``after.name`` is ``<scenario>_<goal>`` (``_K1`` appended for the K1 metric).
+        """
         out = Path(out_dir)
         header = (f"Written by allocator design --goal {self.goal} (metric {self.metric}) from "
                   f"{self.before.path or self.before.name}.\n" +
@@ -202,7 +205,8 @@ def design(scenario: Scenario, goal: str, metric: str = "lambda", out: Path | st
                  "value_before_at_design_samples": details.value_before}
         rows_extra = [SummaryRow(f"min {metric} at the {details.per_cycle} design samples",
                                  _num(details.value_before), _num(details.value_numeric), "-"),
-                      SummaryRow("grid baseline (best)", "", _num(details.grid_best), "-")]
+                      SummaryRow("grid baseline (best)", "", "not run" if details.grid is None
+                                 else _num(details.grid_best), "-")]
     elif goal == "period":
         from .design_period import shortest_period, shortest_period_nlp, time_scaled
 
@@ -237,7 +241,8 @@ def design(scenario: Scenario, goal: str, metric: str = "lambda", out: Path | st
         after = details.optimised_scenario()
         extra = details.summary()
         rows_extra = []
-    after = dataclasses.replace(after, name=f"{scenario.name}_{goal}", path="")
+    suffix = "" if metric == "lambda" else f"_{metric}"
+    after = dataclasses.replace(after, name=f"{scenario.name}_{goal}{suffix}", path="")
     rows, numbers = compare_scenarios(scenario, after, rule)
     numbers |= {"goal": goal, "metric": metric, "rule": rule, "details": extra}
     result = DesignResult(goal, metric, scenario, after, rows + tuple(rows_extra), numbers,

@@ -45,7 +45,7 @@ from .capability import DEFAULT_RULE, RULES, capability_k1
 from .errors import AllocatorError, SolverFailed
 from .programs import build_p4
 from .sample import Samples
-from .scenario import Scenario
+from .scenario import Scenario, rpy_matrix
 from .solve import solve
 from .states import build_samples, load_arms, task_rows
 from .symbolic import SymbolicArm, rpy_matrix_sx, symbolic_arm
@@ -242,6 +242,9 @@ def grasp_design(scenario: Scenario, arms: tuple[str, ...] | None = None,
                  angle_max_deg: float | None = None, margin: float = 0.0) -> GraspDesign:
     """The grasp variables of ``arms`` (default: all), each on the box face it holds now.
 
+    A grasp on a corner belongs to the face its grasp frame's x axis (the
+    approach direction) points into.
+
     Args:
         scenario: needs a box object; in the plane, grasps slide within the x–z plane.
         arms: names of the arms free to move; the others keep their grasps.
@@ -268,10 +271,16 @@ def grasp_design(scenario: Scenario, arms: tuple[str, ...] | None = None,
         a = scenario.arms[i]
         ratio = np.array([abs(a.grasp_point[j]) / half[j] for j in axes])
         on = [ax for ax, rho in zip(axes, ratio, strict=True) if rho >= 1 - ON_FACE_TOL]
+        if len(on) > 1:  # a corner: the face the gripper approaches, against its normal
+            approach = rpy_matrix(a.grasp_rpy_deg)[:, 0]  # grasp frame x axis, object frame
+            dots = np.array([np.sign(a.grasp_point[ax]) * approach[ax] for ax in on])
+            if np.sum(dots <= dots.min() + 1e-6) == 1:
+                on = [on[int(np.argmin(dots))]]
         if len(on) != 1:
             raise AllocatorError(
                 f"arm '{name}' grasps {a.grasp_point.tolist()} m, "
-                + ("not on a face of the box" if not on else "on a corner of the box")
+                + ("not on a face of the box" if not on else "on a corner of the box, and its "
+                   "grasp frame's x axis does not point into one face")
                 + f" (half-size {half.tolist()} m); move it onto one face")
         if angle_max_deg is not None and (a.grasp_rpy_deg[0] != 0 or a.grasp_rpy_deg[2] != 0):
             raise AllocatorError(f"arm '{name}': grasp angles need grasp rpy_deg = [0, p, 0]")

@@ -55,6 +55,7 @@ from .wrench import object_wrench
 
 MAX_STEPS = 40  # halvings / doublings allowed while bracketing T*
 KAPPA_BOUNDS = (1e-3, 1e3)  # speed factors the NLP may take
+QUASI_STATIC = 1e6  # T_ref × this is the cycle time tried first when c(T_ref) < 1
 
 
 def cycle_time(scenario: Scenario) -> float:
@@ -143,6 +144,9 @@ def _bracket(c, T_ref: float, c_ref: float, metric: str) -> tuple[float, float, 
             hi, c_hi = lo, c_lo
         raise AllocatorError(f"{metric} stays ≥ 1 down to T = {hi:.3g} s; no shortest period")
     lo, c_lo = T_ref, c_ref
+    if c(T_ref * QUASI_STATIC) < 1:
+        raise Infeasible(f"{metric} < 1 even at T = {T_ref * QUASI_STATIC:.3g} s (quasi-static): "
+                         f"the task is infeasible at any speed")
     for _ in range(MAX_STEPS):
         hi, c_hi = 2 * lo, c(2 * lo)
         if c_hi >= 1:
@@ -199,7 +203,7 @@ def shortest_period(scenario: Scenario, metric: str = "lambda", per_cycle: int |
         solver: LP backend of λ*.
 
     Raises:
-        Infeasible: c < 1 even at 2^MAX_STEPS times the scenario's cycle time.
+        Infeasible: c < 1 at QUASI_STATIC (or 2^MAX_STEPS) times the scenario's cycle time.
         AllocatorError: c ≥ 1 even at 2^−MAX_STEPS times it.
     """
     t0 = perf_counter()

@@ -35,9 +35,10 @@ by the same pipeline, and a design is accepted only where the two agree.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from time import perf_counter
-from typing import Sequence
+from typing import Any
 
 import casadi as cs
 import numpy as np
@@ -54,13 +55,13 @@ from .symbolic import SymbolicArm, symbolic_arm
 from .trajectory import ObjectMotion, object_motion
 from .wrench import grasp_matrix, object_wrench
 
-IPOPT_OPTIONS: dict[str, object] = {
+IPOPT_OPTIONS: dict[str, Any] = {
     "ipopt.print_level": 0,
     "ipopt.sb": "yes",
     "ipopt.tol": 1e-10,
     "ipopt.acceptable_tol": 1e-8,
     "ipopt.acceptable_iter": 10,
-    "ipopt.max_iter": 500,
+    "ipopt.max_iter": 300,
     "ipopt.bound_relax_factor": 1e-10,  # keep the limits nearly hard (default 1e-8)
     "print_time": False,
     "error_on_fail": False,
@@ -71,7 +72,8 @@ AGREE_TOL = 1e-6  # |λ_IPOPT − λ_numeric| accepted at a re-evaluated design
 SMOOTH_WEIGHT = 1e-3  # w of the smoothness term [1/rad²]
 ROT_TRACE_MIN = 1.0  # trace(R_targetᵀ R) ≥ 1: grasp rotation error below 90°
 DIVERSE_GAP = 0.3  # [rad] least anchor-posture difference between two IPOPT starts
-POLISH_ROUNDS = 3  # IPOPT runs per start at most (see `_run`)
+POLISH_ROUNDS = 6  # IPOPT runs per start at most (see `_run`)
+FOLLOW_TRUST = 0.5  # [rad] per joint, postures after the anchor around the pipeline's (`_run`)
 MIN_CURVATURE = 0.25  # least zᵀ(I − g_q)z along the self-motion: a strict minimum of the rule
 
 
@@ -104,10 +106,10 @@ class PostureCase:
         return self.motion.t[self.indices]
 
 
-def posture_case(scenario: Scenario, times: Sequence[float],
+def posture_case(scenario: Scenario, times: Sequence[float] | np.ndarray,
                  arms: tuple[ArmModel, ...] | None = None, backend: str | None = None
                  ) -> PostureCase:
-    """The targets of every arm at the samples nearest to ``times`` [s].
+    """The targets of every arm at the samples nearest to ``times`` [s], in time order.
 
     Raises:
         AllocatorError: the task is planar, or an arm has fewer than 6 joints.
@@ -199,14 +201,17 @@ def evaluate(case: PostureCase, q_refs: Sequence[np.ndarray],
                         tuple(a.tau_max for a in case.arms), float(case.times[s]))
         program = build_p4(sample)
         sol = solve(program, solver="highs")
-        lam[s], hs[s] = sol.objective, program.part(sol.x, "h")
+        lam[s], hs[s] = sol.objective, program.part(np.asarray(sol.x), "h")
         samples.append(sample)
     return PostureEvaluation(lam, tuple(states), hs, tuple(samples))
 
 
 def _admissible(case: PostureCase, states: Sequence[RuleStates]) -> PostureEvaluation | None:
-    """`evaluate` of followed arms if the postures are in the NLP's feasible set
-    (strict minima of the rule, curvature ≥ MIN_CURVATURE) and P4 solves; else None."""
+    """`evaluate` of followed arms, or None outside the NLP's feasible set.
+
+    Outside means: a posture is not a strict minimum of the rule with curvature
+    ≥ MIN_CURVATURE at some sample, or P4 does not solve.
+    """
     if min(a.curvature.min() for a in states) < MIN_CURVATURE:
         return None
     try:
@@ -231,7 +236,7 @@ def postures_at_anchor(case: PostureCase, q_refs: Sequence[np.ndarray]) -> list[
     """
     t = float(case.times[0])
     return [arm.inverse_kinematics(case.targets[0][i][0], q_ref, t=t, q_reference=q_ref)
-            for i, (arm, q_ref) in enumerate(zip(case.arms, q_refs))]
+            for i, (arm, q_ref) in enumerate(zip(case.arms, q_refs, strict=True))]
 
 
 def posture_pool(case: PostureCase, count: int, rng: np.random.Generator,
@@ -271,7 +276,7 @@ def posture_pool(case: PostureCase, count: int, rng: np.random.Generator,
 def random_postures(case: PostureCase, count: int, rng: np.random.Generator
                     ) -> list[list[RuleStates]]:
     """``count`` random admissible designs, each arm drawn independently (`posture_pool`)."""
-    return [list(c) for c in zip(*posture_pool(case, count, rng))]
+    return [list(c) for c in zip(*posture_pool(case, count, rng), strict=False)]
 
 
 def _screen(case: PostureCase, pool_size: int, combinations: int, rng: np.random.Generator,
@@ -361,8 +366,10 @@ def _vee(S: cs.SX) -> cs.SX:
 
 
 def _arm_block(sym: SymbolicArm, rule: PostureRule, tau_max: np.ndarray) -> cs.Function:
-    """One arm at one sample: (q, q_ref, μ, q̇, μ̇, q̈, μ̈, h, z, p_t, R_t, v, a) ->
-    (equalities, (τ' + Jᵀh)/τ_max, trace(R_tᵀ R), zᵀ(I − g_q)z).
+    """The rows of one arm at one sample, as a CasADi function.
+
+    (q, q_ref, μ, q̇, μ̇, q̈, μ̈, h, z, p_t, R_t, v, a) -> (equalities,
+    (τ' + Jᵀh)/τ_max, trace(R_tᵀ R), zᵀ(I − g_q)z).
 
     z is a unit vector of the null space of J (J z = 0, zᵀz = 1); zᵀ(I − g_q)z is
     the curvature of ½‖q − q_ref‖² along the self-motion. For n = 6 there is no
@@ -420,21 +427,22 @@ class PostureNlp:
 
 def build_posture_nlp(case: PostureCase, smooth_weight: float = SMOOTH_WEIGHT) -> PostureNlp:
     """The program of the module docstring, as a CasADi ``nlpsol`` (IPOPT)."""
-    N, S = len(case.arms), len(case.indices)
+    S = len(case.indices)
     L = _Layout()
     for s in range(S):
         for i, arm in enumerate(case.arms):
             for key, size in (("q", arm.n), ("mu", 6), ("dq", arm.n), ("dmu", 6),
                               ("ddq", arm.n), ("ddmu", 6), ("h", 6), ("z", arm.n)):
                 # at s0, q_ref = q: μ = 0, and the posture is the rule's global minimum
-                if s == 0 and key in ("mu", "z") or key == "z" and arm.n == 6:
+                if (s == 0 and key in ("mu", "z")) or (key == "z" and arm.n == 6):
                     continue
                 L.add(f"{key}{s},{i}", size)
         L.add(f"lam{s}", 1)
     worst = L.add("worst", 1)
     x = cs.MX.sym("x", L.n)
     part = {name: x[sl] for name, sl in L.slices.items()}
-    blocks = [_arm_block(sy, ru, a.tau_max) for sy, ru, a in zip(case.sym, case.rules, case.arms)]
+    blocks = [_arm_block(sy, ru, a.tau_max) for sy, ru, a in
+              zip(case.sym, case.rules, case.arms, strict=True)]
     g: list[cs.MX] = []
     lbg: list[np.ndarray] = []
     ubg: list[np.ndarray] = []
@@ -447,7 +455,7 @@ def build_posture_nlp(case: PostureCase, smooth_weight: float = SMOOTH_WEIGHT) -
         ubg.append(np.broadcast_to(hi, (expr.shape[0],)))
         return np.arange(start, start + expr.shape[0])
 
-    smooth = 0
+    smooth: cs.MX | float = 0.0
     for s in range(S):
         net = -part[f"lam{s}"] * cs.DM(case.wrench_object[s])
         for i, arm in enumerate(case.arms):
@@ -481,15 +489,15 @@ def build_posture_nlp(case: PostureCase, smooth_weight: float = SMOOTH_WEIGHT) -
     lam_rows = np.array([L.slices[f"lam{s}"].start for s in range(S)])
     lbx[lam_rows] = 0.0
     g_all = cs.vertcat(*g)
-    solver = cs.nlpsol("allocator_posture", "ipopt", {"x": x, "f": f, "g": g_all},
-                       IPOPT_OPTIONS)
+    problem: dict[str, Any] = {"x": x, "f": f, "g": g_all}
+    solver = cs.nlpsol("allocator_posture", "ipopt", problem, dict(IPOPT_OPTIONS))
     return PostureNlp(solver, cs.Function("allocator_posture_g", [x], [g_all]),
                       dict(L.slices), lbx, ubx, np.concatenate(lbg), np.concatenate(ubg),
                       lam_rows, np.concatenate(torque_rows))
 
 
 def initial_point(nlp: PostureNlp, ev: PostureEvaluation) -> np.ndarray:
-    """x from a numeric evaluation at anchored postures: a feasible start of the NLP."""
+    """The NLP's x from a numeric evaluation at anchored postures: a feasible start."""
     x = np.zeros(nlp.lbx.shape[0])
     sl = nlp.layout
     for s in range(len(ev.lam)):
@@ -551,6 +559,7 @@ class PostureDesign:
         baseline: the brute-force result, or None if not run.
         smooth_weight: w [1/rad²].
         runtime: [s] per phase: "build", "starts", "ipopt", "baseline".
+        case, nlp: the targets and the built NLP, for checks.
     """
 
     scenario: Scenario
@@ -565,6 +574,8 @@ class PostureDesign:
     baseline: Baseline | None
     smooth_weight: float
     runtime: dict[str, float]
+    case: PostureCase = field(repr=False, compare=False)
+    nlp: PostureNlp = field(repr=False, compare=False)
 
     @property
     def before(self) -> float:
@@ -579,7 +590,7 @@ class PostureDesign:
     def optimised_scenario(self, name: str | None = None) -> Scenario:
         """The scenario with every arm's ik_seed replaced by its designed q_ref."""
         arms = tuple(dataclasses.replace(a, ik_seed=np.array(q, float))
-                     for a, q in zip(self.scenario.arms, self.q_ref_after))
+                     for a, q in zip(self.scenario.arms, self.q_ref_after, strict=True))
         return dataclasses.replace(self.scenario, arms=arms, path="",
                                    name=name or f"{self.scenario.name}_posture")
 
@@ -596,19 +607,23 @@ class PostureDesign:
                         "lambda_numeric": None if r.lam_numeric is None
                         else float(r.lam_numeric.min())} for r in self.starts],
             "ik_seed_after": {a.name: q.tolist() for a, q in
-                              zip(self.scenario.arms, self.q_ref_after)},
+                              zip(self.scenario.arms, self.q_ref_after, strict=True)},
             "runtime_s": dict(self.runtime),
         }
 
 
 def _diverse(ranked: list[PostureEvaluation], count: int) -> list[PostureEvaluation]:
-    """The best ``count`` of ``ranked``, skipping any within DIVERSE_GAP (every joint of
-    every arm at the anchor) of one already taken; refilled from the rest if short."""
+    """The best ``count`` of ``ranked``, spread out.
+
+    A design within DIVERSE_GAP (every joint of every arm, at the anchor) of one
+    already taken is skipped; the rest refill the list if it is short.
+    """
     taken: list[PostureEvaluation] = []
     for ev in ranked:
         if len(taken) == count:
             break
-        if all(max(float(np.abs(a.q[0] - b.q[0]).max()) for a, b in zip(ev.arms, t.arms))
+        if all(max(float(np.abs(a.q[0] - b.q[0]).max()) for a, b in
+                   zip(ev.arms, t.arms, strict=True))
                > DIVERSE_GAP for t in taken):
             taken.append(ev)
     rest = [ev for ev in ranked if all(ev is not t for t in taken)]
@@ -638,16 +653,25 @@ def _run(nlp: PostureNlp, case: PostureCase, name: str, ev: PostureEvaluation) -
     """IPOPT from ``ev``, then re-evaluation by the numeric pipeline.
 
     Where the rule has several strict minima, IPOPT may end a sample on another
-    one than IK's continuation from the sample before; then IPOPT restarts from
-    the pipeline's states at its own q_ref (at most POLISH_ROUNDS rounds), which
-    puts every sample on the continued branch.
+    one than IK's continuation from the sample before. So the postures after the
+    anchor are kept within FOLLOW_TRUST of the pipeline's states at the start,
+    and IPOPT restarts from the pipeline's states at its own q_ref (at most
+    POLISH_ROUNDS runs) until the two agree.
     """
     t0 = perf_counter()
-    rounds, status, q_ref, lam_ipopt, lam_numeric = 0, "", (), np.empty(0), None
+    rounds, status, lam_ipopt = 0, "", np.empty(0)
+    q_ref: tuple[np.ndarray, ...] = ()
+    lam_numeric: np.ndarray | None = None
     while rounds < POLISH_ROUNDS:
         rounds += 1
-        sol = nlp.solver(x0=initial_point(nlp, ev), lbx=nlp.lbx, ubx=nlp.ubx,
-                         lbg=nlp.lbg, ubg=nlp.ubg)
+        lbx, ubx = nlp.lbx.copy(), nlp.ubx.copy()
+        for s in range(1, len(ev.lam)):
+            for i, st in enumerate(ev.arms):
+                sl = nlp.layout[f"q{s},{i}"]
+                lbx[sl] = np.maximum(lbx[sl], st.q[s] - FOLLOW_TRUST)
+                ubx[sl] = np.minimum(ubx[sl], st.q[s] + FOLLOW_TRUST)
+        sol = nlp.solver(x0=initial_point(nlp, ev), lbx=lbx, ubx=ubx, lbg=nlp.lbg,
+                         ubg=nlp.ubg)
         status = str(nlp.solver.stats()["return_status"])
         x = np.asarray(sol["x"]).ravel()
         q_ref = tuple(x[nlp.layout[f"q0,{i}"]] for i in range(len(case.arms)))
@@ -694,16 +718,16 @@ def design_posture(scenario: Scenario, t: float | Sequence[float] | None = None,
     """
     seeds = _seeds(scenario)
     t_all = object_motion(scenario.trajectory).t
-    if t is None:
-        grid = np.linspace(t_all[0], t_all[-1], 11 if samples == 1 else samples)
-        if samples == 1:
-            probe = posture_case(scenario, grid, backend=backend)
-            t = [float(probe.times[int(np.argmin(evaluate(probe, seeds).lam))])]
-        else:
-            t = grid
+    if t is not None:
+        times = np.atleast_1d(np.asarray(t, float))
+    elif samples > 1:
+        times = np.linspace(t_all[0], t_all[-1], samples)
+    else:
+        probe = posture_case(scenario, np.linspace(t_all[0], t_all[-1], 11), backend=backend)
+        times = probe.times[[int(np.argmin(evaluate(probe, seeds).lam))]]
     timer: dict[str, float] = {}
     t0 = perf_counter()
-    case = posture_case(scenario, np.atleast_1d(t), backend=backend)
+    case = posture_case(scenario, times, backend=backend)
     nlp = build_posture_nlp(case, smooth_weight)
     timer["build"] = perf_counter() - t0
     t0 = perf_counter()
@@ -733,4 +757,4 @@ def design_posture(scenario: Scenario, t: float | Sequence[float] | None = None,
     win = runs[best]
     return PostureDesign(scenario, case.times, tuple(seeds), win.q_ref, before.lam,
                          win.lam_numeric, win.lam_ipopt, runs, best, base,  # type: ignore[arg-type]
-                         smooth_weight, timer)
+                         smooth_weight, timer, case, nlp)

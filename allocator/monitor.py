@@ -121,10 +121,12 @@ class Metrics:
 
     @property
     def K0(self) -> float:
+        """Σ k_i of P0."""
         return float(self.k0.sum())
 
     @property
     def K1(self) -> float:
+        """Σ k_i of P1."""
         return float(self.k1.sum())
 
 
@@ -151,7 +153,8 @@ class CapabilityMonitor:
         self.team = Team.of(tau_max, d, arm_names)
         self.rule = rule
         self.p2 = make_engine(P2Data(self.team, 1), backend, **settings)
-        self.p4 = make_engine(P4Data(self.team, 1), backend, **settings)
+        self._p4_data = P4Data(self.team, 1)
+        self.p4 = make_engine(self._p4_data, backend, **settings)
         self.p5 = make_engine(P5Data(self.team, 1), backend, **settings)
         self._robots: _Robots | None = None
         self._shapes = tuple((self.team.d, n) for n in self.team.n_joints)
@@ -231,7 +234,7 @@ class CapabilityMonitor:
         if tuple(J.shape for J in sample.jacobians) != self._shapes:
             self._check(self._stack(sample))
         try:
-            self.p4.data.fill_sample(sample)
+            self._p4_data.fill_sample(sample)
         except ValueError as e:  # τ', r or h_o of the wrong shape
             self._check(self._stack(sample))
             raise AllocatorError(f"tick data do not fit the team: {e}") from e
@@ -316,7 +319,8 @@ class _Robots:
         # pin.neutral of a model of revolute/prismatic joints (robot.py refuses others) is 0
         self.seeds = [None if a.spec.ik_seed is None else np.asarray(a.spec.ik_seed, float)
                       for a in self.arms]
-        self.q = [np.zeros(a.n) if s is None else s.copy() for a, s in zip(self.arms, self.seeds)]
+        self.q = [np.zeros(a.n) if s is None else s.copy()
+                  for a, s in zip(self.arms, self.seeds, strict=True)]
         self.started = False
 
     def _object(self, obj: ObjectState, t: float) -> tuple[np.ndarray, np.ndarray]:
@@ -330,9 +334,9 @@ class _Robots:
     def _stacked(self, q, dq, ddq, obj: ObjectState, t: float) -> Stacked:
         g = self.scenario.gravity
         Jt = np.concatenate([arm.jacobian_in_world(qi)[self.rows].T
-                             for arm, qi in zip(self.arms, q)])
+                             for arm, qi in zip(self.arms, q, strict=True)])
         bias = np.concatenate([arm.bias_torque(qi, dqi, ddqi, g)
-                               for arm, qi, dqi, ddqi in zip(self.arms, q, dq, ddq)])
+                               for arm, qi, dqi, ddqi in zip(self.arms, q, dq, ddq, strict=True)])
         h_o, r = self._object(obj, t)
         return Stacked(np.array([t], float), h_o[None], r[None], Jt[None], bias[None])
 

@@ -33,7 +33,7 @@ q̈ = J⁻¹(a − J̇q̇), whatever q_ref is.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import casadi as cs
 import numpy as np
@@ -174,7 +174,9 @@ def posture_rates(arm: SymbolicArm | PostureRule, q: np.ndarray, q_ref: np.ndarr
 
 
 def self_motion_curvature(J: np.ndarray, A: np.ndarray) -> tuple[np.ndarray, float]:
-    """(z, c): z a unit null vector of the 6×n J (zeros if n = 6), and c the least
+    """The curvature of the rule along the self-motion: (z, c).
+
+    z is a unit null vector of the 6×n J (zeros if n = 6), and c the least
     eigenvalue of Zᵀ ½(A + Aᵀ) Z over an orthonormal basis Z of the null space
     (inf if n = 6).
 
@@ -227,8 +229,8 @@ def follow_rule(arm: ArmModel, rule: PostureRule, targets: list[tuple], times: n
     """
     q_ref = np.asarray(q_ref, float)
     q = q_ref.copy() if q_start is None else np.asarray(q_start, float)
-    cols: dict[str, list[np.ndarray]] = {k: [] for k in RuleStates.__dataclass_fields__}
-    for (pose, twist, accel), t in zip(targets, times):
+    cols: dict[str, list[Any]] = {k: [] for k in RuleStates.__dataclass_fields__}
+    for (pose, twist, accel), t in zip(targets, times, strict=True):
         q = arm.inverse_kinematics(pose, q, t=float(t), q_reference=q_ref)
         arm.check_limits(q, float(t))
         r = rule.rates(q, q_ref, twist, accel, float(t))

@@ -341,14 +341,7 @@ def _arm(r: _Reader, base_dir: Path) -> ArmSpec:
     name = r.string("name")
     if not name or not name.replace("_", "").replace("-", "").isalnum():
         raise r.fail("name", f"must be letters, digits, '_' or '-', got {name!r}")
-    urdf_text = r.string("urdf")
-    try:
-        urdf = (base_dir / urdf_text).resolve()
-        found = urdf.is_file()
-    except (OSError, ValueError) as e:
-        raise r.fail("urdf", f"not a usable path {urdf_text!r}: {e}") from e
-    if not found:
-        raise r.fail("urdf", f"file not found: {urdf}")
+    urdf = _urdf_path(r, base_dir)
     locked_raw = r.raw("locked_joints", default={})
     if not isinstance(locked_raw, dict):
         raise r.fail("locked_joints", "must be a table of joint name = value [rad]")
@@ -389,6 +382,34 @@ def _arm(r: _Reader, base_dir: Path) -> ArmSpec:
     _finish(r, ("name", "urdf", "ee_frame", "locked_joints", "placement", "grasp",
                 "torque_limit", "damping", "ik_seed", "massless_links"))
     return spec
+
+
+PACKAGE_PREFIX = "package://example-robot-data/robots/"
+
+
+def _urdf_path(r: _Reader, base_dir: Path) -> Path:
+    """A path relative to the scenario file, or ``package://example-robot-data/robots/…``
+    for a model shipped by that package."""
+    urdf_text = r.string("urdf")
+    if urdf_text.startswith("package://"):
+        if not urdf_text.startswith(PACKAGE_PREFIX):
+            raise r.fail("urdf", f"unknown package in {urdf_text!r}; only "
+                         f"{PACKAGE_PREFIX}… is known")
+        from .errors import AllocatorError
+        from .models import example_robot_data_file
+
+        try:
+            return example_robot_data_file(urdf_text[len(PACKAGE_PREFIX):])
+        except AllocatorError as e:
+            raise r.fail("urdf", str(e)) from e
+    try:
+        urdf = (base_dir / urdf_text).resolve()
+        found = urdf.is_file()
+    except (OSError, ValueError) as e:
+        raise r.fail("urdf", f"not a usable path {urdf_text!r}: {e}") from e
+    if not found:
+        raise r.fail("urdf", f"file not found: {urdf}")
+    return urdf
 
 
 def _check_grasps_on_object(s: Scenario) -> None:

@@ -1,7 +1,8 @@
 """Scenarios back to TOML: the inverse of :func:`allocator.scenario.load_scenario`.
 
 ``load_scenario(write_scenario(s, path))`` gives a scenario equal to ``s`` (all
-numbers written exactly, URDF paths relative to the new file's folder). Only
+numbers written exactly, URDF paths relative to the new file's folder, or as
+``package://example-robot-data/robots/…`` for that package's models). Only
 keys the loader reads are written: a box object is written as ``box`` (its
 inertia follows from it), a circle's rate as ``angular_rate``.
 """
@@ -37,7 +38,15 @@ def _trajectory(tr: TrajectorySpec) -> dict[str, Any]:
     return out
 
 
+PACKAGES = ("example-robot-data",)  # written as package://<name>/<path> when the URDF is theirs
+
+
 def _urdf(path: Path, base_dir: Path | None) -> str:
+    posix = Path(path).as_posix()
+    for package in PACKAGES:
+        mark = f"/{package}/robots/"
+        if mark in posix:
+            return f"package://{package}/robots/" + posix.split(mark, 1)[1]
     if base_dir is None:
         return str(path)
     try:

@@ -23,10 +23,12 @@ from allocator.solvers.base import quiet_stdout
 
 
 def block_matrix(data: P4Data, S: int) -> sp.csc_matrix:
+    """The block-diagonal constraint matrix of S samples' P4."""
     return sp.block_diag([sp.csr_matrix(data.A[k]) for k in range(S)], format="csc")
 
 
 def block_highs(data: P4Data, S: int) -> np.ndarray:
+    """λ* of S samples as one LP, HiGHS' dual simplex."""
     import highspy
 
     M = block_matrix(data, S)
@@ -44,6 +46,7 @@ def block_highs(data: P4Data, S: int) -> np.ndarray:
 
 
 def block_clarabel(data: P4Data, S: int) -> np.ndarray:
+    """λ* of S samples as one LP, Clarabel (interior point)."""
     import clarabel
 
     n = data.n
@@ -66,11 +69,13 @@ def block_clarabel(data: P4Data, S: int) -> np.ndarray:
 
 
 def many(data: P4Data, S: int, backend: str) -> np.ndarray:
+    """λ* of S samples, one warm-started LP per sample."""
     eng = make_engine(data, backend)
     return np.array([eng.solve(k)[-1] for k in range(S)])
 
 
 def main() -> None:
+    """Run and print the comparison."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--samples", type=int, nargs="+", default=[101, 1001])
@@ -81,13 +86,15 @@ def main() -> None:
     for S in args.samples:
         data = P4Data(team, S)
         data.fill(st.rows(slice(0, S)))
-        results = {}
-        variants = {name: (lambda f, name: lambda: results.__setitem__(name, f()))(f, name)
-                    for name, f in {
-                        "many_daqp": lambda: many(data, S, "daqp"),
-                        "many_highs": lambda: many(data, S, "highs"),
-                        "block_highs": lambda: block_highs(data, S),
-                        "block_clarabel": lambda: block_clarabel(data, S)}.items()}
+        results: dict[str, np.ndarray] = {}
+
+        def variant(name, run, data=data, S=S, results=results):
+            return lambda: results.__setitem__(name, run(data, S))
+
+        variants = {"many_daqp": variant("many_daqp", lambda dt, s: many(dt, s, "daqp")),
+                    "many_highs": variant("many_highs", lambda dt, s: many(dt, s, "highs")),
+                    "block_highs": variant("block_highs", block_highs),
+                    "block_clarabel": variant("block_clarabel", block_clarabel)}
         times = interleaved(variants, args.repeats, warmup=S <= 1001)
         ref = results["many_daqp"]
         out[S] = {"time_s": {k: stats(v) for k, v in times.items()},
@@ -96,9 +103,10 @@ def main() -> None:
                                                 for k, v in results.items()}}
         print(f"\nP4 over {S} samples, {args.repeats} repeats")
         for k in times:
-            print(f"  {k:15s} {fmt(out[S]['time_s'][k], 1, ' s')}  ×{out[S]['ratio_over_many_daqp'][k]['median']:.1f}"
-                  f" of many_daqp, max |Δλ*| {out[S]['max_abs_diff_vs_many_daqp'][k]:.1e}")
-    print(f"\nwritten {save('block', out)}")
+            r = out[S]["ratio_over_many_daqp"][k]["median"]
+            print(f"  {k:15s} {fmt(out[S]['time_s'][k], 1, ' s')}  ×{r:.1f} of many_daqp, "
+                  f"max |Δλ*| {out[S]['max_abs_diff_vs_many_daqp'][k]:.1e}")
+    print(f"\nwritten {save('block_' + '_'.join(map(str, args.samples)), out)}")
 
 
 if __name__ == "__main__":

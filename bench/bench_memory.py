@@ -51,6 +51,7 @@ print(json.dumps(out))
 
 
 def run(mode: str, rate: float, path: str) -> dict:
+    """One measurement in a fresh interpreter."""
     code = CHILD.format(bench=str(HERE))
     res = subprocess.run([sys.executable, "-c", code, mode, str(rate), path], check=True,
                          capture_output=True, text=True)
@@ -58,6 +59,7 @@ def run(mode: str, rate: float, path: str) -> dict:
 
 
 def main() -> None:
+    """Run and print the measurements."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rate", type=float, default=1000.0)
     args = ap.parse_args()

@@ -28,10 +28,11 @@ ENGINES = ("auto", "daqp", "highs")
 def slopes(ns, costs) -> list[float]:
     """Local log-log slopes d log(cost) / d log(N) between consecutive points."""
     return [float(np.log(c2 / c1) / np.log(n2 / n1))
-            for n1, n2, c1, c2 in zip(ns, ns[1:], costs, costs[1:])]
+            for n1, n2, c1, c2 in zip(ns, ns[1:], costs, costs[1:], strict=False)]
 
 
 def per_tick(d: int, ticks: int, repeats: int) -> dict:
+    """Cost per tick of every engine, for each N."""
     out: dict = {}
     for N in ARMS:
         samples = ring_team(N, d, ticks, seed=N)
@@ -39,9 +40,9 @@ def per_tick(d: int, ticks: int, repeats: int) -> dict:
         variants = {}
         for eng in ENGINES:
             mon = CapabilityMonitor(samples.tau_max, d, backend=eng)
-            variants[f"tick_{eng}"] = (lambda m: lambda: [m.tick(s) for s in seq])(mon)
+            variants[f"tick_{eng}"] = lambda m=mon, seq=seq: [m.tick(s) for s in seq]
             mon2 = CapabilityMonitor(samples.tau_max, d, backend=eng)
-            variants[f"lambda_{eng}"] = (lambda m: lambda: [m.lambda_opt(s) for s in seq])(mon2)
+            variants[f"lambda_{eng}"] = lambda m=mon2, seq=seq: [m.lambda_opt(s) for s in seq]
         times = interleaved(variants, repeats)
         out[N] = {k: stats(v / ticks) for k, v in times.items()}
         print(f"  d={d} N={N:2d}: " + ", ".join(
@@ -50,16 +51,19 @@ def per_tick(d: int, ticks: int, repeats: int) -> dict:
 
 
 def per_trajectory(d: int, repeats: int) -> dict:
+    """Cost of `batch_metrics` for each number of samples."""
     out = {}
     for S in SAMPLES:
         samples = ring_team(4, d, S, seed=4)
-        t = interleaved({"batch": lambda: batch_metrics(samples)}, repeats)["batch"]
+        t = interleaved({"batch": lambda s=samples: batch_metrics(s)}, repeats)["batch"]
         out[S] = stats(t)
-        print(f"  d={d} S={S:6d}: {fmt(out[S], 1, ' s')} ({out[S]['median'] / S * 1e6:.1f} µs/sample)")
+        per = out[S]["median"] / S * 1e6
+        print(f"  d={d} S={S:6d}: {fmt(out[S], 1, ' s')} ({per:.1f} µs/sample)")
     return out
 
 
 def plot(res: dict, path) -> None:
+    """bench/scaling.png: cost against N (left) and against samples (right)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -100,6 +104,7 @@ def plot(res: dict, path) -> None:
 
 
 def main() -> None:
+    """Run, print, plot and save."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--ticks", type=int, default=200)
@@ -116,7 +121,8 @@ def main() -> None:
         for key in ("tick_auto", "lambda_auto", "tick_highs", "lambda_highs", "tick_daqp"):
             c = [res["per_tick"][d][N][key]["median"] for N in ARMS]
             res["slopes"][f"d{d}_{key}"] = {
-                "local": slopes(ARMS, c), "cost_per_arm_us": [x / N * 1e6 for x, N in zip(c, ARMS)],
+                "local": slopes(ARMS, c),
+                "cost_per_arm_us": [x / N * 1e6 for x, N in zip(c, ARMS, strict=True)],
                 "ratio_32_over_2": c[-1] / c[0]}
         c = [res["per_trajectory"][d][S]["median"] for S in SAMPLES]
         res["slopes"][f"d{d}_trajectory"] = {"local": slopes(SAMPLES, c)}

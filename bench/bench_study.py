@@ -42,6 +42,7 @@ def per_sample_study(samples, idx, solver):
 
 
 def main() -> None:
+    """Run, print and save."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--stride", type=int, default=50)

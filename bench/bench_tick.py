@@ -109,6 +109,7 @@ def raw_variants(data, n_ticks):
 
 
 def clarabel_variant(programs):
+    """Clarabel's own API on prebuilt per-tick data: setup and solve each tick."""
     import clarabel
 
     from allocator.solvers.clarabel_ import data
@@ -125,6 +126,7 @@ def clarabel_variant(programs):
 
 
 def bench_program(name, samples, ticks, repeats):
+    """Every variant for P4 or P2 over the same ticks."""
     from allocator import programs as pr
 
     team = Team.of(samples.tau_max, samples.d)
@@ -201,7 +203,7 @@ def bench_full_tick(samples, ticks, repeats):
 
     times = interleaved({
         "sample": lambda: [mon.tick(s) for s in seq],
-        "joints": lambda: [mon.tick_joints(*j, o, 0.0) for j, o in zip(joints, objs)],
+        "joints": lambda: [mon.tick_joints(*j, o, 0.0) for j, o in zip(joints, objs, strict=True)],
         "object_ik": by_object}, repeats)
     per_tick = {k: stats(v / ticks) for k, v in times.items()}
     print(f"\nfull tick (every metric) over {ticks} ticks × {repeats} repeats")
@@ -211,6 +213,7 @@ def bench_full_tick(samples, ticks, repeats):
 
 
 def main() -> None:
+    """Run, print and save (or profile with --profile)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--ticks", type=int, default=1001)

@@ -83,11 +83,13 @@ def ratio(times: dict[str, np.ndarray], slow: str, fast: str) -> dict[str, float
 
 
 def fmt(s: dict[str, float], scale: float = 1.0, unit: str = "") -> str:
+    """``median (IQR q1–q3, n)`` of `stats`."""
     return (f"{s['median'] * scale:.3g}{unit} (IQR {s['q1'] * scale:.3g}–"
             f"{s['q3'] * scale:.3g}{unit}, n={s['n']})")
 
 
 def save(name: str, payload: dict) -> Path:
+    """Write bench/results/<name>.json with the machine's description."""
     RESULTS.mkdir(exist_ok=True)
     path = RESULTS / f"{name}.json"
     path.write_text(json.dumps({"machine": machine(), **payload}, indent=2))
@@ -95,6 +97,7 @@ def save(name: str, payload: dict) -> Path:
 
 
 def paper_samples(rate: float | None = None):
+    """The paper scenario's Samples (states.build_samples)."""
     from allocator.scenario import load_scenario
     from allocator.states import build_samples
 

@@ -1,4 +1,4 @@
-"""The whole-trajectory path gives the reference path's metrics (build_pX + solve, capability.py)."""
+"""The whole-trajectory path gives the reference path's metrics (build_pX + solve, capability)."""
 
 from __future__ import annotations
 
@@ -99,7 +99,8 @@ def test_segment_scale_limit_equals_scale_limit(seed, n_arms):
     bias = rng.normal(scale=1.2, size=(S, team.n_total))
     rate = rng.normal(size=(S, team.n_total)) * (rng.random((S, team.n_total)) > 0.3)
     got = scale_limit_segments(bias, rate, team)
-    for i, (a, b) in enumerate(zip(team.starts, np.append(team.starts[1:], team.n_total))):
+    for i, (a, b) in enumerate(zip(team.starts, np.append(team.starts[1:], team.n_total),
+                                   strict=True)):
         want = scale_limit(bias[:, a:b], rate[:, a:b], tau_max[i])
         np.testing.assert_array_equal(np.isnan(got[:, i]), np.isnan(want))
         np.testing.assert_allclose(got[:, i], want, rtol=TOL["closed_form"], atol=0)

@@ -30,8 +30,8 @@ from allocator.design_period import (
     shortest_period_nlp,
     time_scaled,
 )
-from allocator.errors import AllocatorError
-from allocator.scenario import load_scenario, rpy_matrix
+from allocator.errors import AllocatorError, Infeasible
+from allocator.scenario import TrajectorySpec, load_scenario, rpy_matrix
 from allocator.states import build_samples, load_arms, task_rows
 from allocator.symbolic import symbolic_arm
 from allocator.trajectory import object_motion
@@ -72,13 +72,26 @@ def test_grasp_edges_of_the_paper(paper_scenario):
     assert np.array_equal(d.of(moved), [0.01, -0.02, 0.03, -0.04])
 
 
-@pytest.mark.parametrize("point, why", [([0.05, 0.0, 0.0], "not on a face"),
-                                         ([0.1, 0.0, 0.075], "on a corner")])
-def test_grasp_off_an_edge_is_refused(paper_scenario, point, why):
+@pytest.mark.parametrize("point, rpy, why", [([0.05, 0.0, 0.0], [0, 180, 0], "not on a face"),
+                                              ([0.1, 0.0, 0.075], [0, 135, 0], "on a corner")])
+def test_grasp_off_an_edge_is_refused(paper_scenario, point, rpy, why):
     arms = list(paper_scenario.arms)
-    arms[0] = dataclasses.replace(arms[0], grasp_point=np.array(point))
+    arms[0] = dataclasses.replace(arms[0], grasp_point=np.array(point),
+                                  grasp_rpy_deg=np.array(rpy, float))
     with pytest.raises(AllocatorError, match=why):
         grasp_design(dataclasses.replace(paper_scenario, arms=tuple(arms)), ("arm1",))
+
+
+def test_a_corner_grasp_belongs_to_the_face_it_approaches(paper_scenario):
+    """A corner grasp is on the face the gripper approaches.
+
+    arm1 approaches along −x (grasp rpy pitch 180°): at the corner (0.1, 0.075) it holds
+    the right edge and slides along z.
+    """
+    arms = list(paper_scenario.arms)
+    arms[0] = dataclasses.replace(arms[0], grasp_point=np.array([0.1, 0.0, 0.075]))
+    e = grasp_design(dataclasses.replace(paper_scenario, arms=tuple(arms)), ("arm1",)).edges[0]
+    assert (e.normal_axis, e.side, e.slide_axes) == (0, 1.0, (2,))
 
 
 def test_arm_sample_constraints_vanish_on_the_numeric_states(reduced):
@@ -184,6 +197,31 @@ def test_period_bisection_and_casadi_agree(reduced, metric):
     sc = cycle_scenario(reduced, PER_CYCLE)
     assert min_capability(sc, hi, metric) >= 1 > min_capability(sc, lo, metric)
     assert abs(n.value_numeric - 1) < 1e-6  # the NLP's period is on the boundary
+
+
+@pytest.fixture(scope="module")
+def line(reduced):
+    """The paper's arms carrying the plate 7 cm along a diagonal line, 11 samples."""
+    tr = TrajectorySpec(kind="line", duration=2.0, sample_rate=5.0,
+                        start=np.array([0.32, 0.0, 0.33]), end=np.array([0.38, 0.0, 0.37]))
+    return dataclasses.replace(reduced, trajectory=tr)
+
+
+def test_line_duration_bisection_and_casadi_agree(line):
+    b = shortest_period(line, "lambda", per_cycle=11, rtol=1e-8, coarse=None)
+    n = shortest_period_nlp(line, "lambda", per_cycle=11)
+    assert b.monotone and b.period < 2.0
+    assert abs(n.period - b.period) <= TOL["period_rel"] * b.period
+
+
+def test_statically_infeasible_task_has_no_period(line):
+    """K1 < 1 on this line even at rest: no speed is slow enough, and that is reported."""
+    from allocator.design_grasp import capability_series
+
+    S = build_samples(time_scaled(line, 2.0e6))
+    assert capability_series(S, "K1").min() < 1
+    with pytest.raises(Infeasible, match="infeasible at any speed"):
+        shortest_period(line, "K1", per_cycle=11, coarse=None)
 
 
 def test_period_coarse_stage_does_not_change_the_answer(reduced):

@@ -1,5 +1,6 @@
-"""The posture rule of redundant arms (allocator.posture) and the posture design
-(allocator.design_posture), on the Pandas of dual_panda_box.
+"""The posture rule of redundant arms, and the posture design, on dual_panda_box.
+
+allocator.posture gives the rule, allocator.design_posture the design.
 
 The rule's rates are checked against central differences of the IK's own q(t)
 (ArmModel.inverse_kinematics with the pull, run to convergence), and against the
@@ -51,8 +52,10 @@ def left(scenario):
 
 
 def _target(scenario, arm, t):
-    """Grasp pose, twist and acceleration of ``arm`` at time t > 0 [s]: the last sample of
-    a one-interval motion of duration t."""
+    """Grasp pose, twist and acceleration of ``arm`` at time t > 0 [s].
+
+    They are the last sample of a one-interval motion of duration t.
+    """
     motion = object_motion(dataclasses.replace(scenario.trajectory, duration=t,
                                                sample_rate=1.0 / t))
     return grasp_targets(arm, motion, motion.t.size - 1)[:3]
@@ -157,7 +160,7 @@ def test_follow_rule_matches_the_rates(scenario, left):
     targets = [grasp_targets(arm, motion, k)[:3] for k in ks]
     q_ref = np.asarray(arm.spec.ik_seed, float)
     st = follow_rule(arm, rule, targets, motion.t[ks], q_ref, scenario.gravity)
-    for s, (pose, twist, accel) in enumerate(targets):
+    for s, (_, twist, accel) in enumerate(targets):
         dq, ddq = posture_rates(rule, st.q[s], q_ref, twist, accel)
         np.testing.assert_allclose(st.dq[s], dq, atol=1e-12)
         np.testing.assert_allclose(st.tau_bias[s], arm.bias_torque(st.q[s], dq, ddq,
@@ -177,7 +180,8 @@ def instant(scenario):
 @pytest.fixture(scope="module")
 def trajectory(scenario):
     """The trajectory design at two samples (t = 0 and 1 s)."""
-    return dp.design_posture(scenario, t=[0.0, 1.0], starts=1, baseline=8, seed=0)
+    return dp.design_posture(scenario, t=[0.0, 1.0], starts=1, pool=8, screen=16, baseline=8,
+                             seed=0)
 
 
 @pytest.mark.parametrize("which", ["instant", "trajectory"])
@@ -200,15 +204,16 @@ def test_ipopt_agrees_with_the_numeric_pipeline(which, request, scenario):
     ev = dp.evaluate(case, [np.asarray(a.ik_seed) for a in d.optimised_scenario().arms])
     np.testing.assert_allclose(ev.lam, d.lam_after, rtol=0, atol=1e-9)
     # the new ik_seed is the posture the arm takes at the first design sample
-    for arm, states in zip(case.arms, ev.arms):
+    for arm, states in zip(case.arms, ev.arms, strict=True):
         np.testing.assert_allclose(states.q[0], arm.spec.ik_seed, atol=1e-9)
 
 
-def test_nlp_rows_are_the_numeric_pipeline(scenario):
-    """At a start built from the numeric pipeline, every NLP row holds: the symbolic
-    FK, rule and τ' agree with IK, the rule's rates and Pinocchio's RNEA."""
-    case = dp.posture_case(scenario, [0.0, 1.0])
-    nlp = dp.build_posture_nlp(case)
+def test_nlp_rows_are_the_numeric_pipeline(scenario, trajectory):
+    """At a start built from the numeric pipeline, every NLP row holds.
+
+    So the symbolic FK, rule and τ' agree with IK, the rule's rates and RNEA.
+    """
+    case, nlp = trajectory.case, trajectory.nlp
     seeds = [np.asarray(a.ik_seed, float) for a in scenario.arms]
     ev = dp.evaluate(case, dp.postures_at_anchor(case, seeds))
     x0 = dp.initial_point(nlp, ev)

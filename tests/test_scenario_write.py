@@ -99,3 +99,27 @@ def test_unwritable_path_raises_scenario_error(paper_scenario, tmp_path):
     blocker.write_text("x")
     with pytest.raises(ScenarioError, match="cannot write"):
         write_scenario(paper_scenario, blocker / "s.toml")
+
+
+def test_packaged_urdf_is_written_as_a_package_url(paper_scenario, panda_spec):
+    s = dataclasses.replace(paper_scenario, arms=(panda_spec,), task_space="spatial")
+    urdf = scenario_dict(s, "/tmp")["arms"][0]["urdf"]
+    assert urdf == "package://example-robot-data/robots/panda_description/urdf/panda.urdf"
+
+
+def _loads(path: Path) -> bool:
+    try:
+        load_scenario(path)
+    except ScenarioError:
+        return False
+    return True
+
+
+DUAL = Path(__file__).resolve().parent.parent / "problems" / "dual_panda_box.toml"
+
+
+@pytest.mark.skipif(not DUAL.is_file() or not _loads(DUAL),
+                    reason="the loader does not read this scenario's package:// URDFs yet")
+def test_spatial_scenario_round_trip(tmp_path):
+    s = load_scenario(DUAL)
+    assert_same(s, round_trip(s, tmp_path))

@@ -8,11 +8,11 @@ the study (K0/K1 and the joint programs) and the CLI run on them.
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
+import tomllib
 
 from allocator.cli import main
 from allocator.errors import ScenarioError
@@ -68,8 +68,10 @@ def spatial(request):
 
 @pytest.mark.parametrize("name", sorted(SPATIAL))
 def test_file_loads_with_package_urdf(name):
-    """The files name their URDF as package://example-robot-data/...: the loader
-    should resolve it (requested); until it does, this test is an expected failure."""
+    """The files name their URDF as package://example-robot-data/....
+
+    The loader should resolve it (requested); until it does, this is an expected failure.
+    """
     try:
         scenario = load_scenario(ROOT / "problems" / f"{name}.toml")
     except ScenarioError as e:

@@ -129,10 +129,12 @@ def quiet_stdout() -> Iterator[None]:
     """Silence C-level stdout (the banners qpOASES and HiGHS print when built)."""
     try:
         fd = sys.stdout.fileno()
-    except (AttributeError, OSError, ValueError):  # no real file descriptor: nothing to hide
-        yield
-        return
-    sys.stdout.flush()
+    except (AttributeError, OSError, ValueError):  # e.g. a notebook kernel: C writes to fd 1
+        fd = 1
+    try:
+        sys.stdout.flush()
+    except (AttributeError, OSError, ValueError):
+        pass
     saved = os.dup(fd)
     try:
         with open(os.devnull, "w") as null:
