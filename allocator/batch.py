@@ -556,17 +556,27 @@ class HighsEngine:
                            why=f"program {dt.name} at t = {t:.4f} s")
 
 
-DENSE_MAX_VARS = 128  # variables up to which DAQP (dense, O(n³) per update) beats HiGHS
+# Cost model of one warm re-solve on this project's bench machine [µs] (bench/README.md):
+# DAQP refactors its dense data on every update, ≈ DAQP_US_PER_N3 · n³; HiGHS costs
+# ≈ HIGHS_US_FLOOR + HIGHS_US_PER_NZ · nnz(A). "auto" takes the cheaper of the two.
+DAQP_US_PER_N3 = 3.2e-4
+HIGHS_US_FLOOR, HIGHS_US_PER_NZ = 100.0, 0.35
+
+
+def dense_is_cheaper(data: LPData) -> bool:
+    """True if DAQP's estimated re-solve cost is at most HiGHS' (see the cost model above)."""
+    nnz = int(data.pattern.sum())
+    return DAQP_US_PER_N3 * data.n ** 3 <= HIGHS_US_FLOOR + HIGHS_US_PER_NZ * nnz
 
 
 def make_engine(data: LPData, backend: str = "auto", **settings: Any) -> Engine | HighsEngine:
     """The engine for one program: ``"daqp"``, ``"highs"``, or ``"auto"``.
 
-    ``"auto"`` takes DAQP for programs of at most `DENSE_MAX_VARS` variables and
-    HiGHS above (the measured crossover is in bench/README.md).
+    ``"auto"`` takes DAQP where `dense_is_cheaper`, else HiGHS: DAQP for the small
+    programs (the paper's team, up to ~16 arms), HiGHS for large ones.
     """
     if backend == "auto":
-        backend = "daqp" if data.n <= DENSE_MAX_VARS else "highs"
+        backend = "daqp" if dense_is_cheaper(data) else "highs"
     if backend == "daqp":
         return Engine(data, **settings)
     if backend == "highs":

@@ -152,10 +152,11 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
-    from .mujoco_check import validate
+    from .mujoco_check import ALLOCATIONS, validate
     from .scenario import load_scenario
 
-    report = validate(load_scenario(args.scenario), samples=args.samples, rate=args.rate)
+    report = validate(load_scenario(args.scenario), samples=args.samples, rate=args.rate,
+                      allocation=ALLOCATIONS[args.allocation])
     print(report.summary())
     return 0 if report.passed else 1
 
@@ -199,6 +200,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("scenario", help="scenario TOML file")
     v.add_argument("--samples", type=int, default=5, help="samples checked (default 5)")
     v.add_argument("--rate", type=float, help="sample rate [Hz] (default: the scenario's)")
+    v.add_argument("--allocation", default="qp", choices=("qp", "lp", "lstsq"),
+                   help="torques from P5's QP (default), P5's LP, or minimum-norm wrenches")
     v.set_defaults(run=cmd_validate)
 
     r = sub.add_parser("reproduce", help="regenerate docs/reproduction.md from the paper study")

@@ -124,7 +124,7 @@ def evaluate_scenario(scenario: Scenario, rule: str = DEFAULT_RULE,
     −inf where a program is infeasible somewhere; NaN if the arms cannot follow
     the trajectory at all.
     """
-    from .design_grasp import capability_series, distinct_samples, worst
+    from .design_samples import capability_series, distinct_samples, worst
     from .states import build_samples
 
     try:
@@ -141,7 +141,7 @@ def compare_scenarios(before: Scenario, after: Scenario, rule: str = DEFAULT_RUL
 
     They are min λ*, min K1, the cycle time, the grasps and the IK seeds.
     """
-    from .design_period import cycle_time
+    from .design_samples import cycle_time
 
     b, a = evaluate_scenario(before, rule, solver), evaluate_scenario(after, rule, solver)
     rows = [SummaryRow("min λ*", _num(b["lambda"]), _num(a["lambda"]), "-"),
@@ -250,50 +250,3 @@ def design(scenario: Scenario, goal: str, metric: str = "lambda", out: Path | st
     if out is not None:
         result.write(out)
     return result
-
-
-# --- plots (take an ax, return it) -----------------------------------------------------
-
-
-def plot_grasps(ax: Any, before: Scenario, after: Scenario, title: str = "") -> Any:
-    """The box in the object's x–z plane with each arm's grasp before (○) and after (●).
-
-    A short line shows each grasp frame's approach axis (its x axis).
-    """
-    from .scenario import rpy_matrix
-
-    if before.object.size is None:
-        raise AllocatorError("plot_grasps needs a box object")
-    lx, _, lz = before.object.size
-    ax.plot([-lx / 2, lx / 2, lx / 2, -lx / 2, -lx / 2],
-            [-lz / 2, -lz / 2, lz / 2, lz / 2, -lz / 2], color="0.3", lw=1.5)
-    for k, (a, b) in enumerate(zip(before.arms, after.arms, strict=True)):
-        color = f"C{k}"
-        for spec, filled in ((a, False), (b, True)):
-            x, _, z = spec.grasp_point
-            axis = rpy_matrix(spec.grasp_rpy_deg)[:, 0] * 0.03  # approach axis, 3 cm
-            ax.plot([x - axis[0], x], [z - axis[2], z], color=color, lw=1,
-                    ls="-" if filled else ":")
-            ax.plot(x, z, "o", color=color, mfc=color if filled else "none", ms=8,
-                    label=f"{spec.name} {'after' if filled else 'before'}")
-    ax.set_aspect("equal")
-    ax.set_xlabel("object x [m]")
-    ax.set_ylabel("object z [m]")
-    ax.set_title(title)
-    ax.legend(fontsize="small", ncol=2, loc="center")
-    return ax
-
-
-def plot_period_curve(ax: Any, results: dict[str, Any]) -> Any:
-    """Min capability against cycle time for each labelled `PeriodResult`, with T* marked."""
-    for k, (label, r) in enumerate(results.items()):
-        T, c = r.curve
-        ok = np.isfinite(c)
-        ax.plot(T[ok], c[ok], "o-", color=f"C{k}", label=f"{label}: T* = {r.period:.4f} s")
-        ax.axvline(r.period, color=f"C{k}", ls=":")
-    ax.axhline(1.0, color="0.4", lw=1)
-    ax.set_xscale("log")
-    ax.set_xlabel("cycle time T [s]")
-    ax.set_ylabel("min over the cycle [-]")
-    ax.legend(fontsize="small")
-    return ax

@@ -32,21 +32,19 @@ from typing import Any
 import casadi as cs
 import numpy as np
 
-from .capability import DEFAULT_RULE, capability_k1
-from .design_grasp import (
+from .capability import DEFAULT_RULE
+from .design_nlp import (
     ACCEPTED,
     FEAS_TOL,
     IPOPT_OPTIONS,
     arm_states,
-    capability_series,
-    cycle_scenario,
     motion_parameters,
     object_wrenches,
-    p4_wrenches,
     run_ipopt,
     sample_block,
-    worst,
+    start_wrenches,
 )
+from .design_samples import capability_series, cycle_scenario, cycle_time, worst
 from .errors import AllocatorError, Infeasible, SolverFailed
 from .scenario import Scenario, rpy_matrix
 from .states import build_samples
@@ -56,16 +54,6 @@ from .wrench import object_wrench
 MAX_STEPS = 40  # halvings / doublings allowed while bracketing T*
 KAPPA_BOUNDS = (1e-3, 1e3)  # speed factors the NLP may take
 QUASI_STATIC = 1e6  # T_ref × this is the cycle time tried first when c(T_ref) < 1
-
-
-def cycle_time(scenario: Scenario) -> float:
-    """The circle's period 2π/|ω| or the line's duration [s]."""
-    tr = scenario.trajectory
-    if tr.kind == "circle":
-        if tr.angular_rate == 0:
-            raise AllocatorError("a circle with angular_rate 0 has no period")
-        return 2 * math.pi / abs(tr.angular_rate)
-    return tr.duration
 
 
 def time_scaled(scenario: Scenario, period: float) -> Scenario:
@@ -289,12 +277,7 @@ def shortest_period_nlp(scenario: Scenario, metric: str = "lambda", per_cycle: i
     free = tuple(range(len(sc.arms)))
     for step in range(MAX_STEPS):
         S = build_samples(time_scaled(sc, T_start))
-        if metric == "lambda":
-            lam_k, h = p4_wrenches(S, solver)
-            w0, c0 = h.reshape(len(S), -1).T, lam_k
-        else:
-            k1 = capability_k1(S, rule)
-            w0, c0 = k1.T, k1.sum(axis=1)
+        w0, c0 = start_wrenches(S, metric, rule, solver)
         if worst(c0) >= 1:
             break
         if start_period is not None or step == MAX_STEPS - 1:

@@ -70,24 +70,32 @@ IPOPT_OPTIONS: dict[str, Any] = {
 ACCEPTED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 AGREE_TOL = 1e-6  # |λ_IPOPT − λ_numeric| accepted at a re-evaluated design
 SMOOTH_WEIGHT = 1e-3  # w of the smoothness term [1/rad²]
+BRIDGE_DT = 0.1  # [s] between bridge samples of the design path
 ROT_TRACE_MIN = 1.0  # trace(R_targetᵀ R) ≥ 1: grasp rotation error below 90°
 DIVERSE_GAP = 0.3  # [rad] least anchor-posture difference between two IPOPT starts
-POLISH_ROUNDS = 6  # IPOPT runs per start at most (see `_run`)
-FOLLOW_TRUST = 0.5  # [rad] per joint, postures after the anchor around the pipeline's (`_run`)
+POLISH_ROUNDS = 4  # IPOPT runs per start at most (see `_run`)
+ADMISSIBLE_SLACK = 1e-7  # [rad], [-]: slack of the admissibility checks at IPOPT's optimum
 MIN_CURVATURE = 0.25  # least zᵀ(I − g_q)z along the self-motion: a strict minimum of the rule
 
 
 @dataclass(frozen=True, eq=False)
 class PostureCase:
-    """The arms and the targets at the design samples (numbers only, no decision).
+    """The arms and their targets along the design path (numbers only, no decision).
+
+    The path holds the design samples and, between two of them, bridge samples
+    every BRIDGE_DT: at a bridge only the posture rule is kept (no P4), so that
+    the design follows the rule's branch from sample to sample, as IK's
+    continuation does.
 
     Attributes:
         scenario: the study; must be spatial.
         arms: the numeric models. sym: their symbolic twins. rules: their posture rules.
         motion: the object's motion at the scenario's sample rate.
-        indices: (S,) the design samples, indices into ``motion``.
+        path: (P,) indices into ``motion`` of the design and bridge samples, in order.
+        design_at: (S,) positions in ``path`` of the design samples (``design_at[0] = 0``).
         wrench_object: (S, 6) h_o^d [N, N·m]. grasp_offsets: (S, N, 3) r_i [m].
-        targets: per sample, per arm: (pose, twist (6,), accel (6,)) of the grasp frame.
+        targets: per path sample, per arm: (pose, twist (6,), accel (6,)) of the grasp frame.
+        velocity_limit: per arm (n,) [rad/s], from the URDF.
     """
 
     scenario: Scenario
@@ -95,21 +103,36 @@ class PostureCase:
     sym: tuple[SymbolicArm, ...]
     rules: tuple[PostureRule, ...]
     motion: ObjectMotion
-    indices: np.ndarray
+    path: np.ndarray
+    design_at: np.ndarray
     wrench_object: np.ndarray
     grasp_offsets: np.ndarray
     targets: tuple[tuple[tuple, ...], ...]
+    velocity_limit: tuple[np.ndarray, ...]
+
+    @property
+    def indices(self) -> np.ndarray:
+        """(S,) the design samples, indices into ``motion``."""
+        return self.path[self.design_at]
 
     @property
     def times(self) -> np.ndarray:
-        """(S,) [s]."""
+        """(S,) the design samples [s]."""
         return self.motion.t[self.indices]
+
+    @property
+    def path_times(self) -> np.ndarray:
+        """(P,) [s]."""
+        return self.motion.t[self.path]
 
 
 def posture_case(scenario: Scenario, times: Sequence[float] | np.ndarray,
-                 arms: tuple[ArmModel, ...] | None = None, backend: str | None = None
-                 ) -> PostureCase:
-    """The targets of every arm at the samples nearest to ``times`` [s], in time order.
+                 arms: tuple[ArmModel, ...] | None = None, backend: str | None = None,
+                 bridge_dt: float | None = None) -> PostureCase:
+    """The targets of every arm along the design path.
+
+    The design samples are those nearest to ``times`` [s], in time order, with
+    bridge samples every ``bridge_dt`` [s] (default BRIDGE_DT) between them.
 
     Raises:
         AllocatorError: the task is planar, or an arm has fewer than 6 joints.
@@ -130,14 +153,21 @@ def posture_case(scenario: Scenario, times: Sequence[float] | np.ndarray,
         raise AllocatorError(f"design times must lie in [{t_all[0]:g}, {t_all[-1]:g}] s, "
                              f"got {times.tolist()}")
     idx = np.unique(np.abs(t_all[None, :] - times[:, None]).argmin(axis=1))
+    step = max(1, int(round((BRIDGE_DT if bridge_dt is None else bridge_dt)
+                            * scenario.trajectory.sample_rate)))
+    path = [int(idx[0])]
+    for a, b in zip(idx[:-1], idx[1:], strict=True):
+        path += list(range(int(a) + step, int(b) - step // 2, step)) + [int(b)]
+    path_a = np.array(path)
     R = motion.rotation[idx]
     inertia_world = R @ scenario.object.inertia @ R.transpose(0, 2, 1)
     wrench = object_wrench(scenario.object.mass, inertia_world, motion.accel[idx],
                            motion.omega[idx], motion.alpha[idx], scenario.gravity, 6)
     offsets = np.einsum("sij,nj->sni", R, np.array([a.spec.grasp_point for a in arms]))
-    targets = tuple(tuple(grasp_targets(a, motion, int(k))[:3] for a in arms) for k in idx)
-    return PostureCase(scenario, arms, sym, tuple(posture_rule(s) for s in sym), motion, idx,
-                       wrench, offsets, targets)
+    targets = tuple(tuple(grasp_targets(a, motion, int(k))[:3] for a in arms) for k in path_a)
+    return PostureCase(scenario, arms, sym, tuple(posture_rule(s) for s in sym), motion,
+                       path_a, np.searchsorted(path_a, idx), wrench, offsets, targets,
+                       tuple(np.asarray(a.model.velocityLimit, float) for a in arms))
 
 
 # --- the numeric pipeline ---------------------------------------------------------------
@@ -149,7 +179,7 @@ class PostureEvaluation:
 
     Attributes:
         lam: (S,) λ* by P4 and HiGHS.
-        arms: per arm, its `RuleStates` at the design samples.
+        arms: per arm, its `RuleStates` along the path (design and bridge samples).
         h: (S, N, 6) the optimal grasp wrenches [N, N·m].
         samples: the P4 inputs, one `Sample` per design sample.
     """
@@ -172,8 +202,8 @@ class PostureEvaluation:
 
 def _arm_states(case: PostureCase, i: int, q_ref: np.ndarray,
                 q_start: np.ndarray | None = None) -> RuleStates:
-    targets = [case.targets[s][i] for s in range(len(case.indices))]
-    return follow_rule(case.arms[i], case.rules[i], targets, case.times, q_ref,
+    targets = [case.targets[p][i] for p in range(len(case.path))]
+    return follow_rule(case.arms[i], case.rules[i], targets, case.path_times, q_ref,
                        case.scenario.gravity, q_start)
 
 
@@ -183,8 +213,9 @@ def evaluate(case: PostureCase, q_refs: Sequence[np.ndarray],
     """λ* at every design sample when arm i follows the posture rule for ``q_refs[i]``.
 
     IK with the null-space pull toward q_ref,i starts from ``q_starts[i]`` (default
-    q_ref,i) at the first sample and from the previous sample's q after
-    (`posture.follow_rule`). ``states`` skips that step for arms already followed.
+    q_ref,i) at the first sample and from the previous path sample's q after
+    (`posture.follow_rule`, along the whole path). ``states`` skips that step for
+    arms already followed.
 
     Raises:
         Unreachable, JointLimitViolated, SingularConfiguration: from the arms.
@@ -195,9 +226,9 @@ def evaluate(case: PostureCase, q_refs: Sequence[np.ndarray],
                   for i in range(len(case.arms))]
     S, N = len(case.indices), len(case.arms)
     lam, hs, samples = np.empty(S), np.empty((S, N, 6)), []
-    for s in range(S):
+    for s, p in enumerate(case.design_at):
         sample = Sample(case.wrench_object[s], case.grasp_offsets[s],
-                        tuple(a.jacobian[s] for a in states), tuple(a.tau_bias[s] for a in states),
+                        tuple(a.jacobian[p] for a in states), tuple(a.tau_bias[p] for a in states),
                         tuple(a.tau_max for a in case.arms), float(case.times[s]))
         program = build_p4(sample)
         sol = solve(program, solver="highs")
@@ -209,15 +240,25 @@ def evaluate(case: PostureCase, q_refs: Sequence[np.ndarray],
 def _admissible(case: PostureCase, states: Sequence[RuleStates]) -> PostureEvaluation | None:
     """`evaluate` of followed arms, or None outside the NLP's feasible set.
 
-    Outside means: a posture is not a strict minimum of the rule with curvature
-    ≥ MIN_CURVATURE at some sample, or P4 does not solve.
+    Outside means: at some path sample a posture is not a strict minimum of the
+    rule with curvature ≥ MIN_CURVATURE, or a joint moves faster than its
+    velocity limit between two path samples, or P4 does not solve.
     """
-    if min(a.curvature.min() for a in states) < MIN_CURVATURE:
+    if not all(_arm_admissible(case, i, a) for i, a in enumerate(states)):
         return None
     try:
         return evaluate(case, [a.q[0] for a in states], states=states)
     except AllocatorError:
         return None
+
+
+def _arm_admissible(case: PostureCase, i: int, states: RuleStates) -> bool:
+    """Curvature ≥ MIN_CURVATURE at every path sample, and no joint faster than its limit
+    (both to ADMISSIBLE_SLACK, the NLP's feasibility at a solution).
+    """
+    dt = np.diff(case.path_times)[:, None]  # [s]
+    return bool(states.curvature.min() >= MIN_CURVATURE - ADMISSIBLE_SLACK and np.all(
+        np.abs(np.diff(states.q, axis=0)) <= case.velocity_limit[i] * dt + ADMISSIBLE_SLACK))
 
 
 def _try_evaluate(case: PostureCase, q_refs: Sequence[np.ndarray]) -> PostureEvaluation | None:
@@ -245,8 +286,9 @@ def posture_pool(case: PostureCase, count: int, rng: np.random.Generator,
 
     Each arm draws q uniformly within its joint limits, takes IK with the pull
     from it to the anchor pose, and keeps that self-motion posture (as its q_ref)
-    if the rule from there stays within the joint limits with curvature ≥
-    MIN_CURVATURE at every sample; at most ``tries`` draws per kept posture.
+    if the rule from there stays within the joint position and velocity limits
+    with curvature ≥ MIN_CURVATURE along the path; at most ``tries`` draws per
+    kept posture.
 
     Raises:
         AllocatorError: an arm found no admissible posture in its draws.
@@ -264,7 +306,7 @@ def posture_pool(case: PostureCase, count: int, rng: np.random.Generator,
                 st = _arm_states(case, i, q)
             except AllocatorError:
                 continue
-            if st.curvature.min() >= MIN_CURVATURE:
+            if _arm_admissible(case, i, st):
                 kept.append(st)
         if not kept:
             raise AllocatorError(f"arm '{arm.name}': no admissible posture in {tries * count} "
@@ -402,6 +444,29 @@ def _arm_block(sym: SymbolicArm, rule: PostureRule, tau_max: np.ndarray) -> cs.F
                        {"cse": True})
 
 
+def _bridge_block(sym: SymbolicArm, rule: PostureRule) -> cs.Function:
+    """The rows of one arm at a bridge sample: the rule without its rates.
+
+    (q, q_ref, μ, z, p_t, R_t) -> (equalities: pose, q − q_ref − Jᵀμ, [J z, zᵀz − 1];
+    trace(R_tᵀ R); zᵀ(I − g_q)z).
+    """
+    n = sym.n
+    q, q_ref, z = cs.SX.sym("q", n), cs.SX.sym("q_ref", n), cs.SX.sym("z", n)
+    mu = cs.SX.sym("mu", 6)
+    p_t, R_t = cs.SX.sym("p_target", 3), cs.SX.sym("R_target", 3, 3)
+    p, R = sym.fk(q)
+    J = sym.jacobian(q)
+    E = cs.mtimes(R_t.T, R)
+    eq = [p - p_t, 0.5 * _vee(E - E.T), q - q_ref - cs.mtimes(J.T, mu)]
+    redundant = n == 7
+    if redundant:
+        eq += [cs.mtimes(J, z), cs.sumsqr(z) - 1.0]
+    A = rule.kkt(q, mu)[:n, :n]  # I − g_q
+    curvature = cs.mtimes([z.T, A, z]) if redundant else cs.SX(1.0)
+    return cs.Function(f"{sym.name}_posture_bridge", [q, q_ref, mu, z, p_t, R_t],
+                       [cs.vertcat(*eq), cs.trace(E), curvature], {"cse": True})
+
+
 @dataclass(frozen=True, eq=False)
 class PostureNlp:
     """The built NLP: IPOPT over x, its bounds, and where each variable sits in x.
@@ -412,6 +477,7 @@ class PostureNlp:
             -> slice of x.
         lbx, ubx, lbg, ubg: bounds. lam_rows: indices of λ_s in x.
         torque_rows: indices of the rows (τ' + Jᵀh)/τ_max in g.
+        design_at: positions of the design samples in the path.
     """
 
     solver: cs.Function
@@ -423,26 +489,34 @@ class PostureNlp:
     ubg: np.ndarray
     lam_rows: np.ndarray
     torque_rows: np.ndarray
+    design_at: np.ndarray
 
 
 def build_posture_nlp(case: PostureCase, smooth_weight: float = SMOOTH_WEIGHT) -> PostureNlp:
-    """The program of the module docstring, as a CasADi ``nlpsol`` (IPOPT)."""
-    S = len(case.indices)
+    """The program of the module docstring, as a CasADi ``nlpsol`` (IPOPT).
+
+    Variables are named by path sample p and arm i: ``q{p},{i}``, ``mu``, ``z`` at
+    every path sample (not μ, z at the anchor p = 0), ``dq``, ``dmu``, ``ddq``,
+    ``ddmu``, ``h`` at the design samples; ``lam{s}`` per design sample; ``worst``.
+    Between consecutive path samples every joint moves at most v_max Δt (its URDF
+    velocity limit): with the bridges this keeps each arm on the rule's branch.
+    """
+    P, design = len(case.path), {int(p): s for s, p in enumerate(case.design_at)}
     L = _Layout()
-    for s in range(S):
+    for p in range(P):
         for i, arm in enumerate(case.arms):
-            for key, size in (("q", arm.n), ("mu", 6), ("dq", arm.n), ("dmu", 6),
-                              ("ddq", arm.n), ("ddmu", 6), ("h", 6), ("z", arm.n)):
-                # at s0, q_ref = q: μ = 0, and the posture is the rule's global minimum
-                if (s == 0 and key in ("mu", "z")) or (key == "z" and arm.n == 6):
-                    continue
-                L.add(f"{key}{s},{i}", size)
-        L.add(f"lam{s}", 1)
+            keys = ["q"] + ([] if p == 0 else ["mu"] + (["z"] if arm.n > 6 else []))
+            keys += ["dq", "dmu", "ddq", "ddmu", "h"] if p in design else []
+            for key in keys:
+                L.add(f"{key}{p},{i}", 6 if key in ("mu", "dmu", "ddmu", "h") else arm.n)
+        if p in design:
+            L.add(f"lam{design[p]}", 1)
     worst = L.add("worst", 1)
     x = cs.MX.sym("x", L.n)
     part = {name: x[sl] for name, sl in L.slices.items()}
-    blocks = [_arm_block(sy, ru, a.tau_max) for sy, ru, a in
-              zip(case.sym, case.rules, case.arms, strict=True)]
+    full = [_arm_block(sy, ru, a.tau_max) for sy, ru, a in
+            zip(case.sym, case.rules, case.arms, strict=True)]
+    bridge = [_bridge_block(sy, ru) for sy, ru in zip(case.sym, case.rules, strict=True)]
     g: list[cs.MX] = []
     lbg: list[np.ndarray] = []
     ubg: list[np.ndarray] = []
@@ -456,56 +530,68 @@ def build_posture_nlp(case: PostureCase, smooth_weight: float = SMOOTH_WEIGHT) -
         return np.arange(start, start + expr.shape[0])
 
     smooth: cs.MX | float = 0.0
-    for s in range(S):
-        net = -part[f"lam{s}"] * cs.DM(case.wrench_object[s])
+    dt = np.diff(case.path_times)  # [s]
+    for p in range(P):
+        s = design.get(p)
+        net = None if s is None else -part[f"lam{s}"] * cs.DM(case.wrench_object[s])
         for i, arm in enumerate(case.arms):
             n = arm.n
-            pose, twist, accel = case.targets[s][i]
-            mu = part.get(f"mu{s},{i}", cs.DM.zeros(6))
-            z_si = part.get(f"z{s},{i}", cs.DM.zeros(n))
-            eq, tau, trace, curvature = blocks[i](
-                part[f"q{s},{i}"], part[f"q0,{i}"], mu,
-                *(part[f"{k}{s},{i}"] for k in ("dq", "dmu", "ddq", "ddmu", "h")), z_si,
-                cs.DM(pose.translation), cs.DM(pose.rotation), cs.DM(twist), cs.DM(accel))
-            if s == 0:  # stationarity and the null vector hold identically (LICQ needs them out)
+            pose, twist, accel = case.targets[p][i]
+            q, q_ref = part[f"q{p},{i}"], part[f"q0,{i}"]
+            mu = part.get(f"mu{p},{i}", cs.DM.zeros(6))
+            z = part.get(f"z{p},{i}", cs.DM.zeros(n))
+            target = (cs.DM(pose.translation), cs.DM(pose.rotation))
+            if s is None:
+                eq, trace, curvature = bridge[i](q, q_ref, mu, z, *target)
+            else:
+                eq, tau, trace, curvature = full[i](
+                    q, q_ref, mu, *(part[f"{k}{p},{i}"] for k in ("dq", "dmu", "ddq", "ddmu",
+                                                                  "h")),
+                    z, *target, cs.DM(twist), cs.DM(accel))
+                torque_rows.append(rows(tau, -1.0, 1.0))
+                net = net + cs.mtimes(cs.DM(grasp_matrix(case.grasp_offsets[s, i], 6)),
+                                      part[f"h{p},{i}"])
+            if p == 0:  # q_ref = q: μ = 0, stationarity holds identically (LICQ needs it out)
                 eq = cs.vertcat(eq[:6], eq[6 + n:6 + n + 2 * (n + 6)])
             rows(eq, 0.0, 0.0)
-            torque_rows.append(rows(tau, -1.0, 1.0))
             rows(trace, ROT_TRACE_MIN, np.inf)
-            if f"z{s},{i}" in part:
+            if f"z{p},{i}" in part:
                 rows(curvature, MIN_CURVATURE, np.inf)
-            net = net + cs.mtimes(cs.DM(grasp_matrix(case.grasp_offsets[s, i], 6)),
-                                  part[f"h{s},{i}"])
-            if s:
-                dq_s = part[f"q{s},{i}"] - part[f"q{s - 1},{i}"]
-                smooth = smooth + cs.sumsqr(dq_s)
-        rows(net, 0.0, 0.0)
-        rows(x[worst] - part[f"lam{s}"], -np.inf, 0.0)
-    f = -x[worst] + (smooth_weight * smooth if S > 1 else 0)
+            if p:
+                step = q - part[f"q{p - 1},{i}"]
+                bound = case.velocity_limit[i] * dt[p - 1]  # [rad]
+                rows(step, -bound, bound)
+                smooth = smooth + cs.sumsqr(step)
+        if s is not None:
+            rows(net, 0.0, 0.0)
+            rows(x[worst] - part[f"lam{s}"], -np.inf, 0.0)
+    f = -x[worst] + (smooth_weight * smooth if len(design) > 1 else 0)
     lbx, ubx = np.full(L.n, -np.inf), np.full(L.n, np.inf)
     for i, arm in enumerate(case.arms):
-        for s in range(S):
-            lbx[L.slices[f"q{s},{i}"]], ubx[L.slices[f"q{s},{i}"]] = arm.lower, arm.upper
-    lam_rows = np.array([L.slices[f"lam{s}"].start for s in range(S)])
+        for p in range(P):
+            lbx[L.slices[f"q{p},{i}"]], ubx[L.slices[f"q{p},{i}"]] = arm.lower, arm.upper
+    lam_rows = np.array([L.slices[f"lam{s}"].start for s in range(len(design))])
     lbx[lam_rows] = 0.0
     g_all = cs.vertcat(*g)
     problem: dict[str, Any] = {"x": x, "f": f, "g": g_all}
     solver = cs.nlpsol("allocator_posture", "ipopt", problem, dict(IPOPT_OPTIONS))
     return PostureNlp(solver, cs.Function("allocator_posture_g", [x], [g_all]),
                       dict(L.slices), lbx, ubx, np.concatenate(lbg), np.concatenate(ubg),
-                      lam_rows, np.concatenate(torque_rows))
+                      lam_rows, np.concatenate(torque_rows), case.design_at.copy())
 
 
 def initial_point(nlp: PostureNlp, ev: PostureEvaluation) -> np.ndarray:
     """The NLP's x from a numeric evaluation at anchored postures: a feasible start."""
     x = np.zeros(nlp.lbx.shape[0])
     sl = nlp.layout
-    for s in range(len(ev.lam)):
-        for i, st in enumerate(ev.arms):
+    for i, st in enumerate(ev.arms):
+        for p in range(st.q.shape[0]):
             for key in ("q", "mu", "dq", "dmu", "ddq", "ddmu", "z"):
-                if f"{key}{s},{i}" in sl:
-                    x[sl[f"{key}{s},{i}"]] = getattr(st, key)[s]
-            x[sl[f"h{s},{i}"]] = ev.h[s, i]
+                if f"{key}{p},{i}" in sl:
+                    x[sl[f"{key}{p},{i}"]] = getattr(st, key)[p]
+    for s, p in enumerate(nlp.design_at):
+        for i in range(len(ev.arms)):
+            x[sl[f"h{p},{i}"]] = ev.h[s, i]
         x[sl[f"lam{s}"]] = ev.lam[s]
     x[sl["worst"]] = ev.lam.min()
     return x
@@ -516,21 +602,30 @@ def initial_point(nlp: PostureNlp, ev: PostureEvaluation) -> np.ndarray:
 
 @dataclass(frozen=True)
 class StartResult:
-    """One IPOPT run: its start, status, λ_s by IPOPT and by the numeric pipeline."""
+    """One multi-start run (see `_run`).
+
+    Attributes:
+        name: the start. status: IPOPT's status at its last run.
+        q_ref: the run's design (anchor postures). lam_numeric: λ*_s there by the
+            numeric pipeline. lam_ipopt: IPOPT's λ_s at its last run.
+        confirmed: IPOPT's optimum is ``q_ref`` and the pipeline agrees (`_agree`).
+        start_value: min λ* of the start. rounds: IPOPT runs. runtime: [s].
+    """
 
     name: str
     status: str
     q_ref: tuple[np.ndarray, ...]
     lam_ipopt: np.ndarray
-    lam_numeric: np.ndarray | None  # None: the pipeline failed at the IPOPT posture
-    rounds: int  # IPOPT runs (see `_run`)
-    runtime: float  # [s]
+    lam_numeric: np.ndarray
+    confirmed: bool
+    start_value: float
+    rounds: int
+    runtime: float
 
     @property
     def agrees(self) -> bool:
-        """IPOPT converged and the pipeline confirms it (see `_agree`)."""
-        return self.status in ACCEPTED and self.lam_numeric is not None and \
-            _agree(self.lam_ipopt, self.lam_numeric)
+        """IPOPT converged and the pipeline confirms it (`_agree`)."""
+        return self.confirmed
 
 
 def _agree(lam_ipopt: np.ndarray, lam_numeric: np.ndarray) -> bool:
@@ -553,8 +648,11 @@ class PostureDesign:
         q_ref_before, q_ref_after: per arm (n,) [rad]; ``after`` is the new ik_seed,
             the designed posture at ``times[0]``.
         lam_before, lam_after: (S,) λ* by the numeric pipeline at the two postures.
-        lam_ipopt: (S,) λ_s at IPOPT's optimum: their minimum agrees with min lam_after
-            to AGREE_TOL (at a sample that does not bind, λ_s is only a feasible value).
+        lam_ipopt: (S,) λ_s at IPOPT's optimum: if ``confirmed``, their minimum agrees
+            with min lam_after to AGREE_TOL (at a sample that does not bind, λ_s is
+            only a feasible value).
+        confirmed: the chosen design is an IPOPT optimum that the pipeline confirms;
+            False only if no run was confirmed (then the best pipeline value is kept).
         starts: every IPOPT run, the chosen one is ``starts[best]``.
         baseline: the brute-force result, or None if not run.
         smooth_weight: w [1/rad²].
@@ -569,6 +667,7 @@ class PostureDesign:
     lam_before: np.ndarray
     lam_after: np.ndarray
     lam_ipopt: np.ndarray
+    confirmed: bool
     starts: tuple[StartResult, ...]
     best: int
     baseline: Baseline | None
@@ -599,13 +698,13 @@ class PostureDesign:
         return {
             "times": self.times.tolist(),
             "lambda_before": self.before, "lambda_after": self.after,
-            "lambda_ipopt": float(self.lam_ipopt.min()),
+            "lambda_ipopt": float(self.lam_ipopt.min()), "confirmed": self.confirmed,
             "baseline_best": None if self.baseline is None else self.baseline.best,
             "baseline_count": None if self.baseline is None else int(self.baseline.values.size),
             "starts": [{"name": r.name, "status": r.status, "rounds": r.rounds,
+                        "confirmed": r.confirmed, "lambda_start": r.start_value,
                         "lambda_ipopt": float(r.lam_ipopt.min()),
-                        "lambda_numeric": None if r.lam_numeric is None
-                        else float(r.lam_numeric.min())} for r in self.starts],
+                        "lambda_numeric": float(r.lam_numeric.min())} for r in self.starts],
             "ik_seed_after": {a.name: q.tolist() for a, q in
                               zip(self.scenario.arms, self.q_ref_after, strict=True)},
             "runtime_s": dict(self.runtime),
@@ -649,42 +748,57 @@ def before_postures(case: PostureCase, seeds: Sequence[np.ndarray]) -> list[np.n
         return None
 
 
-def _run(nlp: PostureNlp, case: PostureCase, name: str, ev: PostureEvaluation) -> StartResult:
-    """IPOPT from ``ev``, then re-evaluation by the numeric pipeline.
+def _anchored(case: PostureCase, q_from: Sequence[np.ndarray], q_to: Sequence[np.ndarray],
+              alpha: float) -> PostureEvaluation | None:
+    """The admissible design with anchors q_from + α (q_to − q_from), or None.
 
-    Where the rule has several strict minima, IPOPT may end a sample on another
-    one than IK's continuation from the sample before. So the postures after the
-    anchor are kept within FOLLOW_TRUST of the pipeline's states at the start,
-    and IPOPT restarts from the pipeline's states at its own q_ref (at most
-    POLISH_ROUNDS runs) until the two agree.
+    The mixed anchors are put back on the anchor poses by IK with the pull.
+    """
+    mix = [a + alpha * (b - a) for a, b in zip(q_from, q_to, strict=True)]
+    try:
+        return _try_evaluate(case, postures_at_anchor(case, mix))
+    except AllocatorError:
+        return None
+
+
+def _run(nlp: PostureNlp, case: PostureCase, name: str, ev: PostureEvaluation) -> StartResult:
+    """IPOPT from ``ev``, checked and, where needed, repaired by the numeric pipeline.
+
+    Each IPOPT run starts from the best design so far (its pipeline states). Its
+    optimum is confirmed when the pipeline at its anchors gives the same min λ*
+    (`_agree`) and the run ends. Otherwise IPOPT ended some sample on another
+    minimum of the rule than IK's continuation from the sample before; then the
+    anchors are moved from the best design toward IPOPT's by a backtracking step
+    (α = 1, ½, ¼, ⅛), the first one that raises the pipeline's min λ* is taken,
+    and IPOPT runs again (at most POLISH_ROUNDS runs). So the run's value never
+    falls below its start.
     """
     t0 = perf_counter()
-    rounds, status, lam_ipopt = 0, "", np.empty(0)
-    q_ref: tuple[np.ndarray, ...] = ()
-    lam_numeric: np.ndarray | None = None
+    start_value, best = ev.worst, ev
+    status, lam_ipopt, confirmed, rounds = "", np.empty(0), False, 0
     while rounds < POLISH_ROUNDS:
         rounds += 1
-        lbx, ubx = nlp.lbx.copy(), nlp.ubx.copy()
-        for s in range(1, len(ev.lam)):
-            for i, st in enumerate(ev.arms):
-                sl = nlp.layout[f"q{s},{i}"]
-                lbx[sl] = np.maximum(lbx[sl], st.q[s] - FOLLOW_TRUST)
-                ubx[sl] = np.minimum(ubx[sl], st.q[s] + FOLLOW_TRUST)
-        sol = nlp.solver(x0=initial_point(nlp, ev), lbx=lbx, ubx=ubx, lbg=nlp.lbg,
-                         ubg=nlp.ubg)
+        sol = nlp.solver(x0=initial_point(nlp, best), lbx=nlp.lbx, ubx=nlp.ubx,
+                         lbg=nlp.lbg, ubg=nlp.ubg)
         status = str(nlp.solver.stats()["return_status"])
         x = np.asarray(sol["x"]).ravel()
-        q_ref = tuple(x[nlp.layout[f"q0,{i}"]] for i in range(len(case.arms)))
-        lam_ipopt, lam_numeric = x[nlp.lam_rows], None
-        try:
-            ev = evaluate(case, q_ref)
-        except AllocatorError:
+        lam_ipopt = x[nlp.lam_rows]
+        q_new = [x[nlp.layout[f"q0,{i}"]] for i in range(len(case.arms))]
+        q_old = [st.q[0] for st in best.arms]
+        step = _anchored(case, q_old, q_new, 1.0) if status in ACCEPTED else None
+        if step is not None and _agree(lam_ipopt, step.lam) and \
+                step.worst >= best.worst - AGREE_TOL:
+            best, confirmed = step, True
             break
-        lam_numeric = ev.lam
-        if status in ACCEPTED and _agree(lam_ipopt, lam_numeric):
-            break
-    return StartResult(name, status, q_ref, lam_ipopt, lam_numeric, rounds,
-                       perf_counter() - t0)
+        for alpha in (1.0, 0.5, 0.25, 0.125):
+            step = _anchored(case, q_old, q_new, alpha)
+            if step is not None and step.worst > best.worst + AGREE_TOL:
+                best = step
+                break
+        else:
+            break  # no step improves the pipeline's value: keep the best design
+    return StartResult(name, status, tuple(st.q[0] for st in best.arms), lam_ipopt, best.lam,
+                       confirmed, start_value, rounds, perf_counter() - t0)
 
 
 def design_posture(scenario: Scenario, t: float | Sequence[float] | None = None,
@@ -713,8 +827,8 @@ def design_posture(scenario: Scenario, t: float | Sequence[float] | None = None,
         backend: the symbolic backend (default: the first available).
 
     Raises:
-        AllocatorError: no IPOPT run gave a posture that the numeric pipeline
-            confirms, or the scenario's own ik_seed cannot be evaluated.
+        AllocatorError: no start could be evaluated, or the scenario's own ik_seed
+            cannot be evaluated.
     """
     seeds = _seeds(scenario)
     t_all = object_motion(scenario.trajectory).t
@@ -744,17 +858,16 @@ def design_posture(scenario: Scenario, t: float | Sequence[float] | None = None,
     t0 = perf_counter()
     runs = tuple(_run(nlp, case, name, ev) for name, ev in candidates)
     timer["ipopt"] = perf_counter() - t0
-    good = [k for k, r in enumerate(runs) if r.agrees]
-    if not good:
-        raise AllocatorError("posture design: no IPOPT run converged to a posture that the "
-                             "numeric pipeline confirms; statuses: " +
-                             ", ".join(f"{r.name} {r.status}" for r in runs))
-    best = max(good, key=lambda k: float(runs[k].lam_numeric.min()))  # type: ignore[union-attr]
+    if not runs:
+        raise AllocatorError("posture design: no start could be evaluated (the scenario's "
+                             "posture and every screened one failed the numeric pipeline)")
+    confirmed = [k for k, r in enumerate(runs) if r.confirmed]
+    best = max(confirmed or range(len(runs)), key=lambda k: runs[k].lam_numeric.min())
     base = None
     if baseline:
         base = brute_force(case, baseline, seed + 1)
         timer["baseline"] = base.runtime
     win = runs[best]
     return PostureDesign(scenario, case.times, tuple(seeds), win.q_ref, before.lam,
-                         win.lam_numeric, win.lam_ipopt, runs, best, base,  # type: ignore[arg-type]
+                         win.lam_numeric, win.lam_ipopt, win.confirmed, runs, best, base,
                          smooth_weight, timer, case, nlp)

@@ -50,6 +50,30 @@ def least_squares_allocation(sample: Sample) -> np.ndarray:
     return h.reshape(len(r), d)
 
 
+def p5_qp_allocation(sample: Sample) -> np.ndarray:
+    """The torque-minimal allocation at the nominal load (P5's QP), shape (N, d).
+
+    Falls back to nothing: if the QP with limits is infeasible (u* > 1) it raises
+    `SolverFailed`; use `p5_lp_allocation` to check a scenario beyond its limits.
+    """
+    from .programs import build_p5_qp
+    from .solve import solve
+
+    return solve(build_p5_qp(sample), "clarabel").part("h")
+
+
+def p5_lp_allocation(sample: Sample) -> np.ndarray:
+    """The minimum-utilisation allocation at the nominal load (P5's LP), shape (N, d)."""
+    from .programs import build_p5_lp
+    from .solve import solve
+
+    return solve(build_p5_lp(sample), "highs").part("h")
+
+
+ALLOCATIONS: dict[str, Allocation] = {
+    "qp": p5_qp_allocation, "lp": p5_lp_allocation, "lstsq": least_squares_allocation}
+
+
 def joint_torques(sample: Sample, wrenches: np.ndarray) -> tuple[np.ndarray, ...]:
     """τ_i = τ'_i + J_iᵀ h_i [N·m] for wrenches h of shape (N, d)."""
     return tuple(b + J.T @ h
@@ -224,7 +248,7 @@ class ValidationReport:
 
 
 def validate(scenario: Scenario, samples: int = 5, rate: float | None = None,
-             allocation: Allocation = least_squares_allocation,
+             allocation: Allocation = p5_qp_allocation,
              settings: MujocoSettings | None = None,
              tolerance: float = TOLERANCE) -> ValidationReport:
     """Check ``samples`` evenly spaced samples of the trajectory in MuJoCo.
@@ -234,7 +258,8 @@ def validate(scenario: Scenario, samples: int = 5, rate: float | None = None,
         samples: how many samples to check, spread over the whole trajectory.
         rate: sample rate of the plan [Hz]; default the scenario's.
         allocation: maps a :class:`Sample` to grasp wrenches h (N, d) with
-            Σ G_i h_i = h_o^d, e.g. P5's LP or QP. Default minimum norm.
+            Σ G_i h_i = h_o^d: `ALLOCATIONS` has P5's QP (default), P5's LP and
+            the minimum-norm least-squares allocation.
         settings: MuJoCo options.
         tolerance: largest accepted relative error.
     """

@@ -6,6 +6,9 @@ from typing import Any
 
 import numpy as np
 
+from .errors import AllocatorError
+from .scenario import Scenario, rpy_matrix
+
 PAPER_STYLE = {"K0": dict(color="tab:blue", lw=1.6), "K1": dict(color="tab:red", lw=1.6)}
 
 
@@ -36,8 +39,10 @@ def save_figure(fig: Any, path: str) -> None:
 
 def plot_certificates(ax: Any, t: np.ndarray, columns: dict[str, np.ndarray],
                       methods: tuple[str, ...]) -> Any:
-    """Each method's value over time; samples where it claims ≥ 1 without a
-    certificate are marked with crosses."""
+    """Each method's value over time, crosses where it claims without a certificate.
+
+    A claim is value ≥ 1 (u* ≤ 1 for ``u_opt``).
+    """
     for name in methods:
         v = columns[name]
         (line,) = ax.plot(t, v, lw=1.2, label=name)
@@ -51,4 +56,46 @@ def plot_certificates(ax: Any, t: np.ndarray, columns: dict[str, np.ndarray],
     ax.set_title("crosses: claims ≥ 1 (u* ≤ 1) without a certificate", fontsize="small")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize="x-small", ncol=2)
+    return ax
+
+
+def plot_grasps(ax: Any, before: Scenario, after: Scenario, title: str = "") -> Any:
+    """The box in the object's x–z plane with each arm's grasp before (○) and after (●).
+
+    A short line shows each grasp frame's approach axis (its x axis).
+    """
+    if before.object.size is None:
+        raise AllocatorError("plot_grasps needs a box object")
+    lx, _, lz = before.object.size
+    ax.plot([-lx / 2, lx / 2, lx / 2, -lx / 2, -lx / 2],
+            [-lz / 2, -lz / 2, lz / 2, lz / 2, -lz / 2], color="0.3", lw=1.5)
+    for k, (a, b) in enumerate(zip(before.arms, after.arms, strict=True)):
+        color = f"C{k}"
+        for spec, filled in ((a, False), (b, True)):
+            x, _, z = spec.grasp_point
+            axis = rpy_matrix(spec.grasp_rpy_deg)[:, 0] * 0.03  # approach axis, 3 cm
+            ax.plot([x - axis[0], x], [z - axis[2], z], color=color, lw=1,
+                    ls="-" if filled else ":")
+            ax.plot(x, z, "o", color=color, mfc=color if filled else "none", ms=8,
+                    label=f"{spec.name} {'after' if filled else 'before'}")
+    ax.set_aspect("equal")
+    ax.set_xlabel("object x [m]")
+    ax.set_ylabel("object z [m]")
+    ax.set_title(title)
+    ax.legend(fontsize="small", ncol=2, loc="center")
+    return ax
+
+
+def plot_period_curve(ax: Any, results: dict[str, Any]) -> Any:
+    """Min capability against cycle time for each labelled `PeriodResult`, with T* marked."""
+    for k, (label, r) in enumerate(results.items()):
+        T, c = r.curve
+        ok = np.isfinite(c)
+        ax.plot(T[ok], c[ok], "o-", color=f"C{k}", label=f"{label}: T* = {r.period:.4f} s")
+        ax.axvline(r.period, color=f"C{k}", ls=":")
+    ax.axhline(1.0, color="0.4", lw=1)
+    ax.set_xscale("log")
+    ax.set_xlabel("cycle time T [s]")
+    ax.set_ylabel("min over the cycle [-]")
+    ax.legend(fontsize="small")
     return ax

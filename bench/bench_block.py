@@ -7,7 +7,8 @@
 - ``block_highs``: one LP with S independent blocks (block-diagonal constraint matrix,
   objective Σ λ_s) solved once by HiGHS' dual simplex — its optimum is every λ*_s at once;
 - ``block_clarabel``: the same block LP by Clarabel (interior point, sparse KKT).
-Every time includes building the solver's data from the filled arrays.
+Every time includes building the solver's data from the filled arrays. Up to 1001
+samples the scenario's 100 Hz trajectory is used, above it the 1 kHz one.
 """
 
 from __future__ import annotations
@@ -80,7 +81,9 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--samples", type=int, nargs="+", default=[101, 1001])
     args = ap.parse_args()
-    full = paper_samples()
+    full = paper_samples(None if max(args.samples) <= 1001 else 1000.0)  # 1001 or 10,001
+    if max(args.samples) > len(full):
+        raise SystemExit(f"at most {len(full)} samples")
     st, team = stack(full), team_of(full)
     out = {}
     for S in args.samples:

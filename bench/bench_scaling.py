@@ -1,21 +1,24 @@
 """How the cost grows with the number of arms N and with the number of samples.
 
-    python bench/bench_scaling.py [--repeats 5] [--ticks 200]
+    python bench/bench_scaling.py [--repeats 5] [--ticks 200] [--replot]
 
 - per tick, N ∈ {2, 4, 8, 16, 32}, planar ring (d = 3, 3 joints per arm) and spatial
   (d = 6, 7 joints per arm), synthetic smooth motions at 1 kHz (common.ring_team):
   every metric (`CapabilityMonitor.tick`) and λ* alone (`.lambda_opt`), with the LP
   engine ``auto`` (the default), ``daqp`` (dense) and ``highs`` (sparse);
-- per trajectory, S ∈ {100, 1000, 10000, 30000} samples, 4 arms: `batch_metrics`.
+- per trajectory, S ∈ {100, 1000, 10000, 30000} samples, 4 arms: `batch_metrics`;
+- where DAQP's time goes on P4 as N grows (update of the dense data against the solve).
 Writes bench/scaling.png (cost against N and against S) and bench/results/scaling.json.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+from time import perf_counter
 
 import numpy as np
-from common import HERE, fmt, interleaved, ring_team, save, stats
+from common import HERE, RESULTS, fmt, interleaved, ring_team, save, stats
 
 from allocator.batch import batch_metrics
 from allocator.monitor import CapabilityMonitor
@@ -47,6 +50,45 @@ def per_tick(d: int, ticks: int, repeats: int) -> dict:
         out[N] = {k: stats(v / ticks) for k, v in times.items()}
         print(f"  d={d} N={N:2d}: " + ", ".join(
             f"{k} {s['median'] * 1e6:.0f}" for k, s in out[N].items()) + " µs")
+    return out
+
+
+def daqp_split(d: int, ticks: int = 50) -> dict:
+    """Where DAQP's time goes on P4 (the profile behind the dense engine's growth).
+
+    ``update``: daqp.Model.update with the new A and bounds (DAQP refactors its dense
+    data, O(n³)); ``solve``: the warm re-solve after it; ``bounds_only``: an update of
+    the bounds alone, for comparison. µs per call, best of 3 passes.
+    """
+    import daqp  # noqa: F401
+
+    from allocator.batch import Engine, P4Data, stack, team_of
+
+    out = {}
+    for N in ARMS:
+        samples = ring_team(N, d, ticks, seed=N)
+        data = P4Data(team_of(samples), ticks)
+        data.fill(stack(samples))
+        eng = Engine(data)
+        eng.solve(0)
+        m = eng._model
+
+        def best(f):
+            runs = []
+            for _ in range(3):
+                t0 = perf_counter()
+                for k in range(ticks):
+                    f(k)
+                runs.append((perf_counter() - t0) / ticks * 1e6)
+            return min(runs)
+
+        up = best(lambda k, m=m, dt=data: m.update(A=dt.A[k], bupper=dt.bu[k], blower=dt.bl[k]))
+        sol = best(lambda k, m=m: m.solve())
+        bnd = best(lambda k, m=m, dt=data: m.update(bupper=dt.bu[k], blower=dt.bl[k]))
+        out[N] = {"n": data.n, "m": data.m, "update_us": up, "solve_us": sol,
+                  "bounds_only_us": bnd}
+        print(f"  d={d} N={N:2d} (n={data.n}, m={data.m}): update {up:.0f} µs, "
+              f"warm solve {sol:.0f} µs, bounds-only update {bnd:.0f} µs")
     return out
 
 
@@ -82,7 +124,8 @@ def plot(res: dict, path) -> None:
                 ax1.plot(ARMS, y, styles[eng], marker=marker, color=colors[d],
                          alpha=1.0 if eng == "auto" else 0.45, ms=4,
                          label=f"{label}, {'all metrics' if what == 'tick' else 'λ* only'}, {eng}")
-                ax1.fill_between(ARMS, lo, hi, color=colors[d], alpha=0.08)
+                if eng == "auto":  # interquartile range over the repeats
+                    ax1.fill_between(ARMS, lo, hi, color=colors[d], alpha=0.12)
         traj = res["per_trajectory"][d]
         ax2.plot(SAMPLES, [traj[S]["median"] for S in SAMPLES], "o-", color=colors[d],
                  label=f"{label}, 4 arms, all metrics")
@@ -91,6 +134,7 @@ def plot(res: dict, path) -> None:
              label="∝ N (linear)")
     ax1.set(xscale="log", yscale="log", xlabel="arms N", ylabel="cost per tick [µs]",
             title="per tick (CapabilityMonitor)")
+    ax1.minorticks_off()
     ax1.set_xticks(ARMS, [str(n) for n in ARMS])
     ax1.legend(fontsize=6, ncol=2)
     s0 = res["per_trajectory"][3][SAMPLES[0]]["median"]
@@ -103,17 +147,33 @@ def plot(res: dict, path) -> None:
     fig.savefig(path, dpi=130)
 
 
+def _int_keys(obj):
+    """JSON's string keys back to ints where they are numbers."""
+    if isinstance(obj, dict):
+        return {(int(k) if k.isdigit() else k): _int_keys(v) for k, v in obj.items()}
+    return obj
+
+
 def main() -> None:
     """Run, print, plot and save."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--ticks", type=int, default=200)
+    ap.add_argument("--replot", action="store_true",
+                    help="only redraw bench/scaling.png from bench/results/scaling.json")
     args = ap.parse_args()
+    if args.replot:
+        plot(_int_keys(json.loads((RESULTS / "scaling.json").read_text())), HERE / "scaling.png")
+        return
     res: dict = {"ticks": args.ticks, "repeats": args.repeats, "per_tick": {},
                  "per_trajectory": {}, "slopes": {}}
     for d in (3, 6):
         print(f"per tick, d = {d} (µs, medians of {args.repeats})")
         res["per_tick"][d] = per_tick(d, args.ticks, args.repeats)
+    res["daqp_split"] = {}
+    for d in (3, 6):
+        print(f"DAQP on P4, d = {d}: update of A and bounds against the warm solve")
+        res["daqp_split"][d] = daqp_split(d)
     for d in (3, 6):
         print(f"per trajectory, d = {d}")
         res["per_trajectory"][d] = per_trajectory(d, max(3, args.repeats // 2))

@@ -27,10 +27,8 @@ sys.path.insert(0, str(ROOT))
 
 
 def machine() -> dict[str, str | int]:
-    """Cores, CPU model and library versions, recorded with every result."""
-    import daqp  # noqa: F401
-    import highspy
-    import scipy
+    """Cores, CPU model, load and library versions, recorded with every result."""
+    from importlib.metadata import PackageNotFoundError, version
 
     cpu = ""
     try:
@@ -40,19 +38,18 @@ def machine() -> dict[str, str | int]:
                 break
     except OSError:
         pass
+    out: dict[str, str | int] = {"cores": os.cpu_count() or 0, "cpu": cpu,
+                                 "python": platform.python_version()}
+    for pkg in ("numpy", "scipy", "daqp", "highspy", "cvxpy", "clarabel", "pin"):
+        try:
+            out[pkg] = version(pkg)
+        except PackageNotFoundError:
+            out[pkg] = "-"
     try:
-        import cvxpy
-
-        cvx = cvxpy.__version__
-    except ImportError:
-        cvx = "-"
-    try:
-        load = " ".join(f"{x:.2f}" for x in os.getloadavg())
+        out["load_average_at_start"] = " ".join(f"{x:.2f}" for x in os.getloadavg())
     except OSError:
-        load = "-"
-    return {"cores": os.cpu_count() or 0, "cpu": cpu, "python": platform.python_version(),
-            "numpy": np.__version__, "scipy": scipy.__version__, "cvxpy": cvx,
-            "highspy": getattr(highspy, "__version__", "-"), "load_average_at_start": load}
+        out["load_average_at_start"] = "-"
+    return out
 
 
 def interleaved(variants: dict[str, Callable[[], object]], repeats: int,

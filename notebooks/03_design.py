@@ -35,9 +35,11 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 
-from allocator.design import plot_grasps, plot_period_curve
-from allocator.design_grasp import cycle_scenario, grasp_design, grid_search, optimise_grasps
+from allocator.design_grasp import grid_search, optimise_grasps
 from allocator.design_period import shortest_period, shortest_period_nlp
+from allocator.design_samples import cycle_scenario
+from allocator.grasp_variables import grasp_design
+from allocator.plots import plot_grasps, plot_period_curve
 from allocator.scenario import load_scenario
 
 root = Path.cwd() if (Path.cwd() / "problems").is_dir() else Path.cwd().parent

@@ -12,17 +12,13 @@ import numpy as np
 import pytest
 
 from allocator.design import design
-from allocator.design_grasp import (
+from allocator.design_grasp import evaluate_grasp, grid_search, optimise_grasps
+from allocator.design_nlp import (
     arm_sample_function,
     condition_frobenius,
     conditioning_rows,
-    cycle_scenario,
-    evaluate_grasp,
-    grasp_design,
-    grid_search,
     motion_parameters,
     object_wrenches,
-    optimise_grasps,
 )
 from allocator.design_period import (
     min_capability,
@@ -30,7 +26,9 @@ from allocator.design_period import (
     shortest_period_nlp,
     time_scaled,
 )
+from allocator.design_samples import capability_series, cycle_scenario, distinct_samples
 from allocator.errors import AllocatorError, Infeasible
+from allocator.grasp_variables import grasp_design
 from allocator.scenario import TrajectorySpec, load_scenario, rpy_matrix
 from allocator.states import build_samples, load_arms, task_rows
 from allocator.symbolic import symbolic_arm
@@ -216,8 +214,6 @@ def test_line_duration_bisection_and_casadi_agree(line):
 
 def test_statically_infeasible_task_has_no_period(line):
     """K1 < 1 on this line even at rest: no speed is slow enough, and that is reported."""
-    from allocator.design_grasp import capability_series
-
     S = build_samples(time_scaled(line, 2.0e6))
     assert capability_series(S, "K1").min() < 1
     with pytest.raises(Infeasible, match="infeasible at any speed"):
@@ -262,8 +258,6 @@ def test_design_refuses_bad_requests(reduced, goal, metric, why):
 
 
 def test_distinct_samples_hold_every_point_of_a_repeating_circle(reduced):
-    from allocator.design_grasp import capability_series, distinct_samples
-
     one = distinct_samples(reduced)
     assert len(build_samples(one)) == 20
     full, cut = (capability_series(build_samples(s)) for s in (reduced, one))

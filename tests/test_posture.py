@@ -197,7 +197,7 @@ def test_ipopt_agrees_with_the_numeric_pipeline(which, request, scenario):
     """Re-evaluating the designed postures by IK, Pinocchio and HiGHS gives IPOPT's λ."""
     d = request.getfixturevalue(which)
     run = d.starts[d.best]
-    assert run.agrees and run.status in dp.ACCEPTED
+    assert d.confirmed and run.confirmed and run.status in dp.ACCEPTED
     assert abs(d.after - float(d.lam_ipopt.min())) < TOL["agree"]
     # the optimised scenario reproduces it from its own ik_seed
     case = dp.posture_case(d.optimised_scenario(), d.times)
