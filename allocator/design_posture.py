@@ -6,30 +6,33 @@ q_ref,i the scenario's ``ik_seed``), which decides q, q̇, q̈ and with them τ'
 and J_i. The design chooses each arm's posture at the first design sample s0,
 and that posture becomes its reference: q_ref,i = q_{s0,i}. So the new
 ``ik_seed`` is a posture the arm really takes, and IK pulled toward it lands on
-it exactly at s0. Over the design samples s ∈ 𝒮 = {s0, s1, …}::
+it exactly at s0. Along the path p = s0, …: the design samples 𝒮 and, between
+two of them, bridge samples every BRIDGE_DT where only the rule is kept::
 
-    max   z − w Σ_{s > s0, i} ‖q_{s,i} − q_{s−1,i}‖²
-    over  per (s, i): q, μ, q̇, μ̇, q̈, μ̈, h, z_null; per s: λ_s; and z
-    s.t.  fk_i(q_{s,i}) = grasp target_{s,i}                 (IK as equality, symbolic fk)
-          q_{s,i} − q_{s0,i} = J_i(q_{s,i})ᵀ μ_{s,i}, and the rule's velocity and
-          acceleration equations (exact q̇, q̈: posture.PostureRule.residuals)
+    max   z − w Σ_{p > 0, i} ‖q_{p,i} − q_{p−1,i}‖²
+    over  per (p, i): q, μ, z_null; per (s ∈ 𝒮, i): q̇, μ̇, q̈, μ̈, h; per s: λ_s; z
+    s.t.  fk_i(q_{p,i}) = grasp target_{p,i}                 (IK as equality, symbolic fk)
+          q_{p,i} − q_{s0,i} = J_i(q_{p,i})ᵀ μ_{p,i}          (the rule's stationarity)
           z_nullᵀ (I − g_q) z_null ≥ c,  J_i z_null = 0,  ‖z_null‖ = 1
-                                   (q_{s,i} a strict minimum of the rule, as IK finds)
-          Σ_i G_i h_{s,i} = λ_s h_o^d(s)                     (P4)
-          |τ'_i(q, q̇, q̈) + J_i(q)ᵀ h_{s,i}| ≤ τ_max,i       (P4)
-          z ≤ λ_s,  λ_s ≥ 0,  q_lower ≤ q_{s,i} ≤ q_upper.
+                                   (q_{p,i} a strict minimum of the rule, as IK finds)
+          |q_{p,i} − q_{p−1,i}| ≤ v_max,i Δt_p               (URDF velocity limits)
+          at s ∈ 𝒮: the rule's velocity and acceleration equations (exact q̇, q̈:
+          posture.PostureRule.residuals), and P4:
+          Σ_i G_i h_{s,i} = λ_s h_o^d(s),  |τ'_i(q, q̇, q̈) + J_i(q)ᵀ h_{s,i}| ≤ τ_max,i
+          z ≤ λ_s,  λ_s ≥ 0,  q_lower ≤ q_{p,i} ≤ q_upper.
 
 With one sample this is the instant design, max λ* at t; over several it
-maximises min_s λ*_s, the capability along the trajectory, and the smoothness
-term keeps each arm on one branch between samples. It is a smooth non-convex
+maximises min_s λ*_s, the capability along the trajectory. The bridges, the
+velocity limits and the smoothness term keep each arm on the branch of the rule
+that IK's continuation follows from sample to sample. It is a smooth non-convex
 NLP, solved by IPOPT (CasADi, exact Hessian) from several starts: the
 scenario's own posture and the best of a screen of random admissible postures.
 
 Every start and the brute-force baseline come from the numeric pipeline: for
 given q_ref, IK with the null-space pull (:meth:`ArmModel.inverse_kinematics`,
-continued from sample to sample), the rule's exact rates, Pinocchio's τ' and J,
-then P4 by `programs.build_p4` and HiGHS. The IPOPT postures are re-evaluated
-by the same pipeline, and a design is accepted only where the two agree.
+continued along the path), the rule's exact rates, Pinocchio's τ' and J, then
+P4 by `programs.build_p4` and HiGHS. The IPOPT postures are re-evaluated by the
+same pipeline, and a design is confirmed only where the two agree.
 """
 
 from __future__ import annotations
@@ -65,7 +68,7 @@ IPOPT_OPTIONS: dict[str, Any] = {
     "ipopt.bound_relax_factor": 1e-10,  # keep the limits nearly hard (default 1e-8)
     "print_time": False,
     "error_on_fail": False,
-    "expand": True,  # SX: builds and evaluates several times faster than the MX graph here
+    "expand": True,  # SX: builds slower than MX for long paths, but solves 3-10x faster
 }
 ACCEPTED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 AGREE_TOL = 1e-6  # |λ_IPOPT − λ_numeric| accepted at a re-evaluated design
@@ -253,8 +256,10 @@ def _admissible(case: PostureCase, states: Sequence[RuleStates]) -> PostureEvalu
 
 
 def _arm_admissible(case: PostureCase, i: int, states: RuleStates) -> bool:
-    """Curvature ≥ MIN_CURVATURE at every path sample, and no joint faster than its limit
-    (both to ADMISSIBLE_SLACK, the NLP's feasibility at a solution).
+    """Whether arm i's states are in the NLP's feasible set.
+
+    That is curvature ≥ MIN_CURVATURE at every path sample and no joint faster than
+    its limit, both to ADMISSIBLE_SLACK (IPOPT's feasibility at a solution).
     """
     dt = np.diff(case.path_times)[:, None]  # [s]
     return bool(states.curvature.min() >= MIN_CURVATURE - ADMISSIBLE_SLACK and np.all(
@@ -403,6 +408,12 @@ class _Layout:
         return self.slices[name]
 
 
+def _target_part(target: tuple, k: int) -> np.ndarray:
+    """Of a target (pose, twist, accel): 0 position, 1 rotation, 2 twist, 3 accel."""
+    pose, twist, accel = target
+    return (pose.translation, pose.rotation, twist, accel)[k]
+
+
 def _vee(S: cs.SX) -> cs.SX:
     return cs.vertcat(S[2, 1], S[0, 2], S[1, 0])
 
@@ -514,9 +525,34 @@ def build_posture_nlp(case: PostureCase, smooth_weight: float = SMOOTH_WEIGHT) -
     worst = L.add("worst", 1)
     x = cs.MX.sym("x", L.n)
     part = {name: x[sl] for name, sl in L.slices.items()}
-    full = [_arm_block(sy, ru, a.tau_max) for sy, ru, a in
-            zip(case.sym, case.rules, case.arms, strict=True)]
-    bridge = [_bridge_block(sy, ru) for sy, ru in zip(case.sym, case.rules, strict=True)]
+    where = [[p for p in range(P) if p in design], [p for p in range(P) if p not in design]]
+    column = {p: k for group in where for k, p in enumerate(group)}
+    calls: list[list[tuple | None]] = []  # per arm: (full outputs, bridge outputs), mapped
+    for i, (sy, ru, arm) in enumerate(zip(case.sym, case.rules, case.arms, strict=True)):
+        n = arm.n
+
+        def stack(key: str, size: int, ps: list[int], i: int = i) -> cs.MX:
+            return cs.horzcat(*(part.get(f"{key}{p},{i}", cs.DM.zeros(size)) for p in ps))
+
+        def targets(ps: list[int], k: int, i: int = i) -> cs.DM:
+            return cs.horzcat(*(cs.DM(_target_part(case.targets[p][i], k)) for p in ps))
+
+        out: list[tuple | None] = [None, None]
+        for g_i, (ps, block) in enumerate(((where[0], _arm_block(sy, ru, arm.tau_max)),
+                                           (where[1], _bridge_block(sy, ru)))):
+            if not ps:
+                continue
+            common = [stack("q", n, ps), cs.repmat(part[f"q0,{i}"], 1, len(ps)),
+                      stack("mu", 6, ps)]
+            args: list[Any] = list(common)
+            if g_i == 0:
+                args += [stack(k, 6 if k in ("dmu", "ddmu", "h") else n, ps)
+                         for k in ("dq", "dmu", "ddq", "ddmu", "h")]
+                args += [stack("z", n, ps)] + [targets(ps, k) for k in range(4)]
+            else:
+                args += [stack("z", n, ps), targets(ps, 0), targets(ps, 1)]
+            out[g_i] = tuple(block.map(len(ps))(*args))
+        calls.append(out)
     g: list[cs.MX] = []
     lbg: list[np.ndarray] = []
     ubg: list[np.ndarray] = []
@@ -533,21 +569,14 @@ def build_posture_nlp(case: PostureCase, smooth_weight: float = SMOOTH_WEIGHT) -
     dt = np.diff(case.path_times)  # [s]
     for p in range(P):
         s = design.get(p)
-        net = None if s is None else -part[f"lam{s}"] * cs.DM(case.wrench_object[s])
+        net: Any = None if s is None else -part[f"lam{s}"] * cs.DM(case.wrench_object[s])
         for i, arm in enumerate(case.arms):
-            n = arm.n
-            pose, twist, accel = case.targets[p][i]
-            q, q_ref = part[f"q{p},{i}"], part[f"q0,{i}"]
-            mu = part.get(f"mu{p},{i}", cs.DM.zeros(6))
-            z = part.get(f"z{p},{i}", cs.DM.zeros(n))
-            target = (cs.DM(pose.translation), cs.DM(pose.rotation))
+            n, k = arm.n, column[p]
+            q = part[f"q{p},{i}"]
             if s is None:
-                eq, trace, curvature = bridge[i](q, q_ref, mu, z, *target)
+                eq, trace, curvature = (o[:, k] for o in calls[i][1])  # type: ignore[union-attr]
             else:
-                eq, tau, trace, curvature = full[i](
-                    q, q_ref, mu, *(part[f"{k}{p},{i}"] for k in ("dq", "dmu", "ddq", "ddmu",
-                                                                  "h")),
-                    z, *target, cs.DM(twist), cs.DM(accel))
+                eq, tau, trace, curvature = (o[:, k] for o in calls[i][0])  # type: ignore[union-attr]
                 torque_rows.append(rows(tau, -1.0, 1.0))
                 net = net + cs.mtimes(cs.DM(grasp_matrix(case.grasp_offsets[s, i], 6)),
                                       part[f"h{p},{i}"])
@@ -803,7 +832,7 @@ def _run(nlp: PostureNlp, case: PostureCase, name: str, ev: PostureEvaluation) -
 
 def design_posture(scenario: Scenario, t: float | Sequence[float] | None = None,
                    samples: int = 1, starts: int = 4, pool: int = 24, screen: int = 64,
-                   baseline: int = 0,
+                   baseline: int = 0, bridge_dt: float = BRIDGE_DT,
                    smooth_weight: float = SMOOTH_WEIGHT, seed: int = 0,
                    backend: str | None = None) -> PostureDesign:
     """Design every arm's reference posture (ik_seed) to maximise λ* (module docstring).
@@ -814,6 +843,7 @@ def design_posture(scenario: Scenario, t: float | Sequence[float] | None = None,
             lowest at the current ik_seed among 11 evenly spaced ones, and None with
             ``samples > 1`` is ``samples`` evenly spaced instants over the trajectory.
         samples: number of design samples when ``t`` is None.
+        bridge_dt: spacing of the bridge samples between design samples [s].
         starts: IPOPT runs from random postures, in addition to the scenario's own:
             the best ``starts`` of the screened designs by the numeric pipeline's
             min λ*, no two within DIVERSE_GAP of each other.
@@ -841,7 +871,7 @@ def design_posture(scenario: Scenario, t: float | Sequence[float] | None = None,
         times = probe.times[[int(np.argmin(evaluate(probe, seeds).lam))]]
     timer: dict[str, float] = {}
     t0 = perf_counter()
-    case = posture_case(scenario, times, backend=backend)
+    case = posture_case(scenario, times, backend=backend, bridge_dt=bridge_dt)
     nlp = build_posture_nlp(case, smooth_weight)
     timer["build"] = perf_counter() - t0
     t0 = perf_counter()

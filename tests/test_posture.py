@@ -179,9 +179,9 @@ def instant(scenario):
 
 @pytest.fixture(scope="module")
 def trajectory(scenario):
-    """The trajectory design at two samples (t = 0 and 1 s)."""
-    return dp.design_posture(scenario, t=[0.0, 1.0], starts=1, pool=8, screen=16, baseline=8,
-                             seed=0)
+    """The trajectory design at two samples (t = 0 and 0.6 s, a bridge every 0.2 s)."""
+    return dp.design_posture(scenario, t=[0.0, 0.6], bridge_dt=0.2, starts=1, pool=8,
+                             screen=16, baseline=8, seed=0)
 
 
 @pytest.mark.parametrize("which", ["instant", "trajectory"])
@@ -214,6 +214,7 @@ def test_nlp_rows_are_the_numeric_pipeline(scenario, trajectory):
     So the symbolic FK, rule and τ' agree with IK, the rule's rates and RNEA.
     """
     case, nlp = trajectory.case, trajectory.nlp
+    np.testing.assert_allclose(case.path_times, [0.0, 0.2, 0.4, 0.6], atol=1e-12)  # 2 bridges
     seeds = [np.asarray(a.ik_seed, float) for a in scenario.arms]
     ev = dp.evaluate(case, dp.postures_at_anchor(case, seeds))
     x0 = dp.initial_point(nlp, ev)

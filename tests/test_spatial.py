@@ -1,9 +1,10 @@
 """The spatial scenarios: two Pandas carrying a box, three Pandas lifting a tray (d = 6).
 
-Checks that the files load, that the arms reach every grasp within their joint
-limits, that the joint states are the rigid grasp (FK = target, J q̇ = twist,
-J q̈ + J̇ q̇ = acceleration), that the object wrench is Newton–Euler's, and that
-the study (K0/K1 and the joint programs) and the CLI run on them.
+Checks that the files load (URDFs from example-robot-data), that the arms reach
+every grasp within their joint limits, that the joint states are the rigid grasp
+(FK = target, J q̇ = twist, J q̈ + J̇ q̇ = acceleration), that the object wrench is
+Newton–Euler's, and that the study (K0/K1 and the joint programs) and the CLI
+(study, compare) run on them.
 """
 
 from __future__ import annotations
@@ -12,13 +13,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import tomllib
 
 from allocator.cli import main
-from allocator.errors import ScenarioError
 from allocator.models import example_robot_data_file
 from allocator.programs import build_p4, build_p5_lp
-from allocator.scenario import Scenario, load_scenario, parse_scenario
+from allocator.scenario import Scenario, load_scenario
 from allocator.solve import solve
 from allocator.states import build_samples, grasp_targets, load_arms, task_rows
 from allocator.study import run_study
@@ -41,23 +40,8 @@ FD_STEP = 1e-6  # [s] along q̇ for J̇ q̇
 
 
 def load_spatial(name: str) -> Scenario:
-    """The scenario ``problems/<name>.toml``.
-
-    Its URDFs are ``package://example-robot-data/robots/...``. Where the loader
-    does not resolve that form yet, the path is resolved here and the table is
-    parsed with :func:`parse_scenario`.
-    """
-    path = ROOT / "problems" / f"{name}.toml"
-    try:
-        return load_scenario(path)
-    except ScenarioError as e:
-        if "urdf" not in e.key:
-            raise
-    data = tomllib.loads(path.read_text(encoding="utf-8"))
-    for arm in data["arms"]:
-        if arm["urdf"].startswith(PACKAGE):
-            arm["urdf"] = str(example_robot_data_file(arm["urdf"][len(PACKAGE):]))
-    return parse_scenario(data, base_dir=path.parent, path=str(path))
+    """The scenario ``problems/<name>.toml`` (URDFs as package://example-robot-data/...)."""
+    return load_scenario(ROOT / "problems" / f"{name}.toml")
 
 
 @pytest.fixture(scope="module", params=sorted(SPATIAL))
@@ -67,16 +51,12 @@ def spatial(request):
 
 
 @pytest.mark.parametrize("name", sorted(SPATIAL))
-def test_file_loads_with_package_urdf(name):
-    """The files name their URDF as package://example-robot-data/....
-
-    The loader should resolve it (requested); until it does, this is an expected failure.
-    """
-    try:
-        scenario = load_scenario(ROOT / "problems" / f"{name}.toml")
-    except ScenarioError as e:
-        pytest.xfail(f"loader does not resolve package:// URDFs yet: {e}")
-    assert scenario.arms[0].urdf == example_robot_data_file("panda_description/urdf/panda.urdf")
+def test_file_names_the_package_urdf(name):
+    """The files name their URDF as package://example-robot-data/..., which resolves."""
+    text = (ROOT / "problems" / f"{name}.toml").read_text(encoding="utf-8")
+    assert f'urdf = "{PACKAGE}panda_description/urdf/panda.urdf"' in text
+    for arm in load_spatial(name).arms:
+        assert arm.urdf == example_robot_data_file("panda_description/urdf/panda.urdf")
 
 
 @pytest.mark.parametrize("name", sorted(SPATIAL))
@@ -140,19 +120,9 @@ def test_study_runs(spatial):
         assert p4.max_violation(sol.x) < TOL["lp"]
 
 
-def _with_absolute_urdfs(name: str, tmp_path: Path) -> Path:
-    """The scenario file with its package:// URDFs written as absolute paths."""
-    text = (ROOT / "problems" / f"{name}.toml").read_text(encoding="utf-8")
-    robots = str(example_robot_data_file("panda_description/urdf/panda.urdf")).removesuffix(
-        "panda_description/urdf/panda.urdf")
-    path = tmp_path / f"{name}.toml"
-    path.write_text(text.replace(PACKAGE, robots), encoding="utf-8")
-    return path
-
-
 @pytest.mark.parametrize("name", sorted(SPATIAL))
 def test_cli_study(name, tmp_path, capsys):
-    path = _with_absolute_urdfs(name, tmp_path)
+    path = ROOT / "problems" / f"{name}.toml"
     assert main(["study", str(path), "--rate", "5", "--out", str(tmp_path / "out")]) == 0
     out = capsys.readouterr().out
     assert f"6-D task, {SPATIAL[name]} arms" in out
@@ -167,7 +137,7 @@ def test_cli_study(name, tmp_path, capsys):
         strict=False)),
 ])
 def test_cli_compare(name, tmp_path, capsys):
-    path = _with_absolute_urdfs(name, tmp_path)
+    path = ROOT / "problems" / f"{name}.toml"
     assert main(["compare", str(path), "--rate", "2", "--out", str(tmp_path / "out")]) == 0
     out = capsys.readouterr().out
     assert "lambda_opt" in out and (tmp_path / "out" / "compare.json").is_file()
