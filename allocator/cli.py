@@ -137,7 +137,17 @@ def cmd_design(args: argparse.Namespace) -> int:
 
     scenario = load_scenario(args.scenario)
     out = Path(args.out or Path("out") / scenario.name)
-    result = design(scenario, args.goal, metric=args.metric, out=out)
+    options = {}
+    if args.goal == "posture":
+        options = {k: v for k, v in (("t", args.t), ("samples", args.samples),
+                                     ("starts", args.starts), ("baseline", args.baseline))
+                   if v is not None}
+    elif any(v is not None for v in (args.t, args.samples, args.starts, args.baseline)):
+        from .errors import ScenarioError
+
+        raise ScenarioError(scenario.path, "--t/--samples/--starts/--baseline",
+                            "only apply to --goal posture")
+    result = design(scenario, args.goal, metric=args.metric, out=out, **options)
     print(result.summary())
     print(f"wrote {out / (result.after.name + '.toml')} and its _summary.md / _summary.json")
     return 0
@@ -194,6 +204,13 @@ def build_parser() -> argparse.ArgumentParser:
     de.add_argument("--metric", default="lambda", choices=("lambda", "K1"),
                     help="capability to design for: λ* (default) or the paper's K1")
     de.add_argument("--out", help="output directory (default: out/<scenario name>)")
+    de.add_argument("--t", type=float, help="posture: design at this instant [s] "
+                    "(default: the worst instant of the study)")
+    de.add_argument("--samples", type=int, help="posture: number of design samples along "
+                    "the trajectory (default 1)")
+    de.add_argument("--starts", type=int, help="posture: IPOPT starts (default 4)")
+    de.add_argument("--baseline", type=int, help="posture: random postures of the "
+                    "brute-force baseline (default 0: none)")
     de.set_defaults(run=cmd_design)
 
     v = sub.add_parser("validate", help="check the plan's accelerations in MuJoCo")

@@ -56,10 +56,19 @@ class MethodComparison:
     kind: str
     values: dict[str, np.ndarray] = field(default_factory=dict)  # solver → (S,)
     seconds: dict[str, float] = field(default_factory=dict)  # solver → total [s]
-    reference: np.ndarray | None = None  # closed form (K0, K1) where one exists
+    reference: np.ndarray | None = None  # closed form (K0, K1), or the exact LP of P3
+    reference_is_bound: bool = False  # the reference is only an upper bound (P3 in space)
 
     def disagreement(self) -> float:
-        """Largest relative difference between any two solvers (and the closed form)."""
+        """Largest relative difference between any two solvers (and the reference).
+
+        Against a reference that is only an upper bound, the amount by which a solver
+        exceeds it (0 when every value stays below).
+        """
+        if self.reference_is_bound and self.reference is not None:
+            V = np.vstack(list(self.values.values()))
+            excess = (V - self.reference) / np.maximum(1.0, np.abs(self.reference))
+            return float(max(excess.max(), 0.0))
         cols = list(self.values.values()) + ([self.reference] if self.reference is not None
                                              else [])
         if len(cols) < 2:
@@ -70,8 +79,12 @@ class MethodComparison:
 
     def summary(self, n: int) -> dict[str, Any]:
         first = next(iter(self.values.values()))
-        return {"kind": self.kind, "min": float(first.min()), "mean": float(first.mean()),
-                "max_disagreement": self.disagreement(),
+        out: dict[str, Any] = {"kind": self.kind, "min": float(first.min()),
+                               "mean": float(first.mean()),
+                               "max_disagreement": self.disagreement()}
+        if self.reference_is_bound and self.reference is not None:
+            out["below_upper_bound_by"] = float((self.reference - first).max())
+        return {**out,
                 "solvers": {k: {"min": float(v.min()), "mean": float(v.mean()),
                                 "ms_per_sample": 1e3 * self.seconds[k] / n}
                             for k, v in self.values.items()}}
@@ -110,5 +123,6 @@ def compare(samples: Samples, methods: tuple[str, ...] | None = None,
         mc.seconds["ipopt"] = perf_counter() - t0
         if "K_alpha_beta" in out:  # IPOPT's local optima against the exact LP
             mc.reference = next(iter(out["K_alpha_beta"].values.values()))
+            mc.reference_is_bound = samples.d == 6  # in space the LP is an upper bound
         out["K_alpha_beta_ipopt"] = mc
     return out

@@ -24,7 +24,7 @@ import numpy as np
 from .capability import capability_k1, capability_p0, rule_coefficients
 from .certify import (Certification, allocation_from_coefficients, certify_coefficients,
                       certify_wrenches)
-from .programs import as_samples, build_p2, build_p4, build_p5_lp, p3_exact, rule_beta
+from .programs import as_samples, build_p2, build_p4, build_p5_lp, p2_alpha, p3_exact, rule_beta
 from .sample import Sample, Samples
 from .solve import solve
 from .wrench import moment_wrench
@@ -81,7 +81,7 @@ def evaluate(sample: Sample, method: str, solver: str = DEFAULT_SOLVER,
     if method in ("K_alpha", "K_alpha_free"):
         beta = rule_beta(sample)
         sol = solve(build_p2(sample, beta, alpha_nonneg=method == "K_alpha"), solver, **options)
-        alpha = sol.part("alpha")
+        alpha = p2_alpha(sol.program, sol.x)
         return MethodValue(sol.objective, _coefficient_allocation(sample, alpha, beta),
                            sol.objective >= 1, {"k": sol.part("k"), "alpha": alpha,
                                                 "beta": beta, "solution": sol})

@@ -109,6 +109,9 @@ def build_p0(sample: Sample, arm: int) -> Program:
                    np.zeros(1), np.full(1, np.inf), {"k": (slice(0, 1), ())}, meta={"arm": arm})
 
 
+T_DELTA_EPS = 1e-12  # ‖t_Δ‖ [N·m] below which h_Δ = 0 and α has no effect
+
+
 def build_p2(sample: Sample, beta: np.ndarray | None = None,
              alpha_nonneg: bool = True) -> Program:
     """P2, joint α: max Σ k_i over k ≥ 0 and α.
@@ -116,25 +119,48 @@ def build_p2(sample: Sample, beta: np.ndarray | None = None,
     s.t. |τ'_i + k_i J_iᵀ h_o^d + α_i J_iᵀ h_Δ| ≤ τ_max,i for every arm, Σ α_i = 1,
     and α ≥ 0 when ``alpha_nonneg`` (else α free: opposing internal moments allowed).
     β is fixed; None takes the default rule (β ∝ k from P0, `rule_beta`).
-    Variables: ``k`` (N,), ``alpha`` (N,).
+
+    The variables are ``k`` (N,) and ``s`` (N,), s_i = α_i ‖t_Δ‖ [N·m], the moment
+    arm i applies against t_Δ: the counter term is s_i J_iᵀ (0, −t_Δ/‖t_Δ‖) and
+    Σ s_i = ‖t_Δ‖. This is P2 exactly, but scaled: where t_Δ is tiny the α-free
+    optimum needs huge α (internal moments m_i = α_i t_Δ of ordinary size), which
+    leaves α's program ill-conditioned. Read α with `p2_alpha`. Where
+    ‖t_Δ‖ < `T_DELTA_EPS`, h_Δ = 0 and α has no effect; s is fixed at 0 (α = β).
     """
     N = sample.n_arms
     beta = _coefficients(rule_beta(sample) if beta is None else beta, N, "beta")
     td = t_delta(sample, beta)
-    h_delta = moment_wrench(-td, sample.d)
-    layout, n = variable_layout(("k", (N,)), ("alpha", (N,)))
+    t_norm = float(np.linalg.norm(td))
+    active = t_norm >= T_DELTA_EPS
+    h_unit = moment_wrench(-td / t_norm if active else np.zeros(3), sample.d)
+    layout, n = variable_layout(("k", (N,)), ("s", (N,)))
     bias, tmax, rows = stacked_limits(sample)
     T = np.zeros((bias.size, n))
     for i, (J, sl) in enumerate(zip(sample.jacobians, rows, strict=True)):
         T[sl, i] = J.T @ sample.wrench_object
-        T[sl, N + i] = J.T @ h_delta
+        T[sl, N + i] = J.T @ h_unit
     A_ub, b_ub = torque_rows(T, bias, tmax)
     A_eq = np.concatenate([np.zeros(N), np.ones(N)])[None]
-    lb = np.concatenate([np.zeros(N), np.zeros(N) if alpha_nonneg else np.full(N, -np.inf)])
+    if active:
+        lb_s = np.zeros(N) if alpha_nonneg else np.full(N, -np.inf)
+        ub_s = np.full(N, np.inf)
+    else:
+        lb_s = ub_s = np.zeros(N)
+    lb = np.concatenate([np.zeros(N), lb_s])
+    ub = np.concatenate([np.full(N, np.inf), ub_s])
     c = np.concatenate([-np.ones(N), np.zeros(N)])
-    return Program("P2" if alpha_nonneg else "P2_free", "max", c, A_eq, np.ones(1), A_ub, b_ub,
-                   lb, np.full(n, np.inf), layout,
-                   meta={"beta": beta, "t_delta": td, "alpha_nonneg": alpha_nonneg})
+    return Program("P2" if alpha_nonneg else "P2_free", "max", c, A_eq,
+                   np.array([t_norm if active else 0.0]), A_ub, b_ub, lb, ub, layout,
+                   meta={"beta": beta, "t_delta": td, "t_norm": t_norm,
+                         "alpha_nonneg": alpha_nonneg})
+
+
+def p2_alpha(program: Program, x: np.ndarray) -> np.ndarray:
+    """α of a P2 solution: s / ‖t_Δ‖, or β where t_Δ ≈ 0 (α has no effect there)."""
+    t_norm = program.meta["t_norm"]
+    if t_norm < T_DELTA_EPS:
+        return np.asarray(program.meta["beta"], float).copy()
+    return program.part(x, "s") / t_norm
 
 
 # --- P3: joint α and β, exact LP reformulation ----------------------------------------

@@ -9,6 +9,8 @@ Newton–Euler's, and that the study (K0/K1 and the joint programs) and the CLI
 
 from __future__ import annotations
 
+import json
+
 from pathlib import Path
 
 import numpy as np
@@ -131,13 +133,13 @@ def test_cli_study(name, tmp_path, capsys):
 
 @pytest.mark.parametrize("name", [
     "tri_panda_tray",
-    pytest.param("dual_panda_box", marks=pytest.mark.xfail(
-        reason="daqp reports P2_free (α free) unbounded, or a wrong value, where t_Δ ≈ 0 "
-               "(the two symmetric grasps); reported to the solver backends' owner",
-        strict=False)),
+    "dual_panda_box",  # t_Δ ≈ 0 here: P2 is scaled by ‖t_Δ‖ so every backend agrees
 ])
 def test_cli_compare(name, tmp_path, capsys):
     path = ROOT / "problems" / f"{name}.toml"
     assert main(["compare", str(path), "--rate", "2", "--out", str(tmp_path / "out")]) == 0
     out = capsys.readouterr().out
     assert "lambda_opt" in out and (tmp_path / "out" / "compare.json").is_file()
+    data = json.loads((tmp_path / "out" / "compare.json").read_text())
+    for method, summary in data["methods"].items():
+        assert summary["max_disagreement"] < 1e-6, method

@@ -17,6 +17,9 @@ from ..programs import Program
 from .base import Backend, Solution, Timer, finish, quiet_stdout
 
 NAME = "highs"
+# HiGHS regularises QPs by 1e-7 by default, which moves P5's QP optimum by ~1e-5
+# relative on the spatial scenarios; 1e-11 agrees with Clarabel and DAQP to 1e-9.
+QP_DEFAULTS = {"qp_regularization_value": 1e-11}
 
 
 def _model(program: Program) -> tuple[highspy.HighsLp, highspy.HighsHessian | None]:
@@ -48,7 +51,7 @@ def solve(program: Program, time_limit: float | None = None, max_iter: int | Non
         with quiet_stdout():  # the first Highs() prints a banner
             h = highspy.Highs()
         h.setOptionValue("output_flag", False)
-        opts: dict[str, Any] = dict(raw)
+        opts: dict[str, Any] = dict(QP_DEFAULTS if program.P is not None else {}, **raw)
         if time_limit is not None:
             opts["time_limit"] = float(time_limit)
         if max_iter is not None:
