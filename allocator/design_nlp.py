@@ -63,7 +63,7 @@ def object_wrenches(scenario: Scenario, motion: ObjectMotion) -> np.ndarray:
                          scenario.gravity, scenario.d)
 
 
-def _vee(E: cs.SX) -> cs.SX:
+def vee(E: cs.SX) -> cs.SX:
     return 0.5 * cs.vertcat(E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1])
 
 
@@ -88,7 +88,7 @@ def arm_sample_function(sym: SymbolicArm, rows: tuple[int, ...]) -> cs.Function:
     p, R = sym.fk(q)
     J = sym.jacobian(q)
     drift = cs.jtimes(cs.mtimes(J, dq), q, dq)  # J̇ q̇ [m/s², rad/s²]
-    pose = cs.vertcat(p - p_t, _vee(cs.mtimes(R, R_t.T)))
+    pose = cs.vertcat(p - p_t, vee(cs.mtimes(R, R_t.T)))
     rl = list(rows)
     e = cs.vertcat(pose[rl], cs.mtimes(J[rl, :], dq) - twist[rl],
                    cs.mtimes(J[rl, :], ddq) + drift[rl] - accel[rl])

@@ -27,24 +27,13 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from .batch import (
-    ClosedForms,
-    Engine,
-    HighsEngine,
-    P2Data,
-    P4Data,
-    P5Data,
-    Stacked,
-    Team,
-    closed_forms,
-    make_engine,
-    stack_one,
-)
 from .capability import DEFAULT_RULE
 from .certify import RESIDUAL_TOL, UTIL_TOL
 from .errors import AllocatorError
+from .fastlp import Engine, HighsEngine, P2Data, P4Data, P5Data, make_engine
 from .sample import Sample
 from .scenario import Scenario
+from .stacked import ClosedForms, Stacked, Team, closed_forms, stack_one
 from .trajectory import ObjectMotion
 from .wrench import object_wrench
 

@@ -9,6 +9,7 @@ orientation.
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 import tempfile
@@ -38,8 +39,7 @@ IK_ACCEPT = 1e-9  # largest ‖log6‖ accepted as reached
 SINGULAR_CONDITION = 1e6  # cond(J) above which joint rates are refused
 WARN_CONDITION = 1e3  # cond(J) above which a ConditioningWarning is given
 LIMIT_SLACK = 1e-9  # [rad]
-
-
+_EYE6 = np.eye(6)
 
 
 @dataclass(frozen=True)
@@ -60,6 +60,7 @@ class ArmModel:
 
     def __init__(self, spec: ArmSpec, *, path: str = "", where: str = "") -> None:
         self.spec = spec
+        self.cache: dict[str, object] = {}  # objects built once per arm (posture rule)
         self.name = spec.name
         self._path, self._where = str(path), where
         label = f"arm '{spec.name}' ({spec.urdf.name})"
@@ -148,7 +149,7 @@ class ArmModel:
         J = pin.computeFrameJacobian(self.model, self.data, q, self.frame_id,
                                      pin.LOCAL_WORLD_ALIGNED)
         R = self.rotation_base_to_world
-        return np.vstack([R @ J[:3], R @ J[3:]])
+        return np.concatenate([R @ J[:3], R @ J[3:]])
 
     def inverse_kinematics(self, target_in_world: pin.SE3, q_start: np.ndarray, t: float = 0.0,
                            q_reference: np.ndarray | None = None) -> np.ndarray:
@@ -173,21 +174,22 @@ class ArmModel:
         for _ in range(300):
             pin.framesForwardKinematics(m, d, q)
             err = pin.log6(d.oMf[fid].actInv(target)).vector
-            if not np.all(np.isfinite(err)):
+            if not np.isfinite(err).all():
                 break
-            if np.linalg.norm(err) < IK_TOL and not redundant:
+            err_norm = math.sqrt(err.dot(err))  # = np.linalg.norm(err), without its overhead
+            if err_norm < IK_TOL and not redundant:
                 break
             J = pin.computeFrameJacobian(m, d, q, fid, pin.LOCAL)
             lam = 1e-10 + 1e-3 * float(err @ err)
             try:
-                step = J.T @ np.linalg.solve(J @ J.T + lam * np.eye(6), err)
+                step = J.T @ np.linalg.solve(J @ J.T + lam * _EYE6, err)
             except np.linalg.LinAlgError:
                 break
             if redundant:
                 Jp = np.linalg.pinv(J)
                 null_step = (np.eye(self.n) - Jp @ J) @ (0.5 * (q_reference - q))
                 step = step + null_step
-                if np.linalg.norm(err) < IK_TOL and np.linalg.norm(null_step) < 1e-10:
+                if err_norm < IK_TOL and np.linalg.norm(null_step) < 1e-10:
                     break
             q = pin.integrate(m, q, step)
         return q, float(np.linalg.norm(err))
@@ -265,7 +267,7 @@ class ArmModel:
         ``SINGULAR_CONDITION`` or the arm has fewer joints than task rows; warns
         (:class:`ConditioningWarning`) above ``WARN_CONDITION`` if ``warn``.
         """
-        dq, ddq, cond = self._joint_rates(q, twist_in_world, accel_in_world, rows, t)
+        dq, ddq, cond, _ = self._joint_rates(q, twist_in_world, accel_in_world, rows, t)
         if warn and cond > WARN_CONDITION:
             warnings.warn(f"arm '{self.name}' at t = {t:.4f} s: Jacobian condition number "
                           f"{cond:.3g}", ConditioningWarning, stacklevel=2)
@@ -273,19 +275,21 @@ class ArmModel:
 
     def _joint_rates(self, q: np.ndarray, twist_in_world: np.ndarray,
                      accel_in_world: np.ndarray, rows: tuple[int, ...], t: float
-                     ) -> tuple[np.ndarray, np.ndarray, float]:
+                     ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+        """`joint_rates` without the warning: q̇, q̈, cond J and J's task rows (d, n)."""
         m, d, fid = self.model, self.data, self.frame_id
-        Jt = self.jacobian_in_world(q)[list(rows)]
-        cond = _condition(Jt)
-        if not cond <= SINGULAR_CONDITION:
+        idx = list(rows)
+        J = self.jacobian_in_world(q)[idx]
+        cond, pinv = _condition_and_pinv(J)
+        if pinv is None or not cond <= SINGULAR_CONDITION:
             raise SingularConfiguration(self.name, t, cond)
-        dq = np.linalg.lstsq(Jt, twist_in_world[list(rows)], rcond=None)[0]
+        dq = pinv @ twist_in_world[idx]  # the least-squares, least-norm solution
         pin.forwardKinematics(m, d, q, dq, np.zeros(self.n))
         R = self.rotation_base_to_world
         drift_base = pin.getFrameClassicalAcceleration(m, d, fid, pin.LOCAL_WORLD_ALIGNED)
         drift = np.concatenate([R @ drift_base.linear, R @ drift_base.angular])
-        ddq = np.linalg.lstsq(Jt, (accel_in_world - drift)[list(rows)], rcond=None)[0]
-        return dq, ddq, cond
+        ddq = pinv @ (accel_in_world - drift)[idx]
+        return dq, ddq, cond, J
 
     # --- dynamics -------------------------------------------------------------------
     def bias_torque(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
@@ -369,3 +373,17 @@ def _condition(J: np.ndarray) -> float:
         return float("inf")
     sv = np.linalg.svd(J, compute_uv=False)
     return float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
+
+
+def _condition_and_pinv(J: np.ndarray) -> tuple[float, np.ndarray | None]:
+    """`_condition` of a d×n matrix J and its pseudo-inverse J⁺ = V Σ⁻¹ Uᵀ, from one SVD.
+
+    J⁺ b is the least-norm least-squares solution of J x = b (``np.linalg.lstsq``'s,
+    J of full row rank). J⁺ is None where the condition number is inf.
+    """
+    if J.shape[1] < J.shape[0] or not np.isfinite(J).all():
+        return float("inf"), None
+    U, sv, Vt = np.linalg.svd(J, full_matrices=False)
+    if not sv[-1] > 0:
+        return float("inf"), None
+    return float(sv[0] / sv[-1]), (Vt.T / sv) @ U.T

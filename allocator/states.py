@@ -11,13 +11,13 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
 
-from .errors import AllocatorError, BranchJump, ScenarioError, Unreachable
+from .errors import BranchJump, ConditioningWarning, ScenarioError
 from .progress import progress_bar
-from .errors import ConditioningWarning
 from .robot import WARN_CONDITION, ArmModel, JointState
 from .sample import PLANAR_ROWS, Samples
 from .scenario import MAX_SAMPLES, Scenario, rpy_matrix
@@ -25,8 +25,6 @@ from .trajectory import ObjectMotion, object_motion
 from .wrench import object_wrench
 
 BRANCH_JUMP = 0.5  # largest accepted change of any joint between samples [rad]
-
-
 
 
 def task_rows(scenario: Scenario) -> tuple[int, ...]:
@@ -53,19 +51,50 @@ def load_arms(scenario: Scenario) -> tuple[ArmModel, ...]:
     return tuple(arms)
 
 
+class GraspTargets(NamedTuple):
+    """One arm's grasp frame targets at S samples, world axes.
+
+    rotation (S, 3, 3) grasp frame to world; position (S, 3) [m]; twist (S, 6)
+    (v [m/s], ω [rad/s]); accel (S, 6) classical (a [m/s²], α [rad/s²]); offset (S, 3)
+    r_i, the grasp point minus the CoM [m].
+    """
+
+    rotation: np.ndarray
+    position: np.ndarray
+    twist: np.ndarray
+    accel: np.ndarray
+    offset: np.ndarray
+
+
+def grasp_target_arrays(arm: ArmModel, motion: ObjectMotion) -> GraspTargets:
+    """`grasp_targets` at every sample of ``motion`` at once (the same numbers)."""
+    return _targets(arm, motion.rotation, motion.position, motion.velocity, motion.accel,
+                    motion.omega, motion.alpha)
+
+
 def grasp_targets(arm: ArmModel, motion: ObjectMotion, k: int
                   ) -> tuple[pin.SE3, np.ndarray, np.ndarray, np.ndarray]:
     """Grasp frame pose, 6-D twist, classical acceleration (world axes) and r_i at sample k.
 
     r_i is the grasp point minus the CoM [m], world axes.
     """
-    R_o, p_o = motion.rotation[k], motion.position[k]
-    r = R_o @ arm.spec.grasp_point
-    pose = pin.SE3(R_o @ rpy_matrix(arm.spec.grasp_rpy_deg), p_o + r)
-    w, al = motion.omega[k], motion.alpha[k]
-    twist = np.concatenate([motion.velocity[k] + np.cross(w, r), w])
-    accel = np.concatenate([motion.accel[k] + np.cross(al, r) + np.cross(w, np.cross(w, r)), al])
-    return pose, twist, accel, r
+    g = _targets(arm, *(x[k][None] for x in (motion.rotation, motion.position, motion.velocity,
+                                              motion.accel, motion.omega, motion.alpha)))
+    return pin.SE3(g.rotation[0], g.position[0]), g.twist[0], g.accel[0], g.offset[0]
+
+
+def _targets(arm: ArmModel, R_o: np.ndarray, p_o: np.ndarray, v_o: np.ndarray, a_o: np.ndarray,
+             w: np.ndarray, al: np.ndarray) -> GraspTargets:
+    """Grasp frame targets from the object's state at S samples, (S, 3, 3) and (S, 3) arrays.
+
+    v = v_o + ω × r, a = a_o + α × r + ω × (ω × r): rigid-body kinematics of the
+    grasp point, r = R_o r_grasp.
+    """
+    r = R_o @ arm.spec.grasp_point  # [m]
+    rotation = R_o @ rpy_matrix(arm.spec.grasp_rpy_deg)
+    twist = np.concatenate([v_o + np.cross(w, r), w], axis=1)
+    accel = np.concatenate([a_o + np.cross(al, r) + np.cross(w, np.cross(w, r)), al], axis=1)
+    return GraspTargets(rotation, p_o + r, twist, accel, r)
 
 
 def track(arm: ArmModel, motion: ObjectMotion, rows: tuple[int, ...],
@@ -78,6 +107,13 @@ def track(arm: ArmModel, motion: ObjectMotion, rows: tuple[int, ...],
     worst condition number above ``WARN_CONDITION``. ``tick(1)`` is called after
     every sample (a progress bar's update).
     """
+    return _track(arm, motion, rows, tick, stacklevel=3)[0]
+
+
+def _track(arm: ArmModel, motion: ObjectMotion, rows: tuple[int, ...],
+           tick: Callable[[int], object] | None, stacklevel: int
+           ) -> tuple[list[JointState], np.ndarray]:
+    """`track`, and J_i's task rows at every sample, (S, d, n) (the warning at ``stacklevel``)."""
     seed = arm.spec.ik_seed
     if seed is not None and len(seed) != arm.n:
         raise ScenarioError("", f"arm '{arm.name}' ik_seed",
@@ -86,8 +122,11 @@ def track(arm: ArmModel, motion: ObjectMotion, rows: tuple[int, ...],
     q = pin.neutral(arm.model) if seed is None else q_ref.copy()
     out = []
     worst, t_worst = 0.0, 0.0
+    targets = grasp_target_arrays(arm, motion)
+    jacobians = np.empty((motion.t.size, len(rows), arm.n))
+    rule = posture_rule_of(arm) if q_ref is not None and arm.n > len(rows) == 6 else None
     for k, t in enumerate(motion.t):
-        pose, twist, accel, _ = grasp_targets(arm, motion, k)
+        pose = pin.SE3(targets.rotation[k], targets.position[k])
         q_new = arm.inverse_kinematics(pose, q, t=float(t), q_reference=q_ref)
         if k:
             jump = np.abs(q_new - q)
@@ -97,7 +136,15 @@ def track(arm: ArmModel, motion: ObjectMotion, rows: tuple[int, ...],
                                  float(jump[j]), BRANCH_JUMP)
         q = q_new
         arm.check_limits(q, float(t))
-        dq, ddq, cond = arm._joint_rates(q, twist, accel, rows, float(t))
+        if rule is not None:
+            J = arm.jacobian_in_world(q)[list(rows)]
+            cond = arm.condition_number(q, rows)
+            rates = rule.rates(q, q_ref, targets.twist[k], targets.accel[k], float(t))
+            dq, ddq = rates.dq, rates.ddq
+        else:
+            dq, ddq, cond, J = arm._joint_rates(q, targets.twist[k], targets.accel[k], rows,
+                                                float(t))
+        jacobians[k] = J
         if cond > worst:
             worst, t_worst = cond, float(t)
         out.append(JointState(q, dq, ddq))
@@ -105,8 +152,30 @@ def track(arm: ArmModel, motion: ObjectMotion, rows: tuple[int, ...],
             tick(1)
     if worst > WARN_CONDITION:
         warnings.warn(f"arm '{arm.name}' is ill-conditioned: Jacobian condition number up to "
-                      f"{worst:.3g} (at t = {t_worst:.4f} s)", ConditioningWarning, stacklevel=2)
-    return out
+                      f"{worst:.3g} (at t = {t_worst:.4f} s)", ConditioningWarning,
+                      stacklevel=stacklevel)
+    return out, jacobians
+
+
+def posture_rule_of(arm: ArmModel):  # -> posture.PostureRule | None
+    """The posture rule of a redundant arm, built once (see `allocator.posture`).
+
+    A redundant arm's q(t) is IK pulled toward its ``ik_seed``; the rule gives the
+    exact q̇, q̈ of that q(t). It needs the symbolic layer; without it the rates are
+    the minimum-norm ones (J q̇ = v, J q̈ = a − J̇ q̇ hold, but they are not the
+    derivatives of the IK's q(t)), with a warning.
+    """
+    if "posture_rule" not in arm.cache:
+        from .posture import posture_rule
+        from .symbolic import symbolic_arm
+
+        try:
+            arm.cache["posture_rule"] = posture_rule(symbolic_arm(arm, np.zeros(3)))
+        except AllocatorError as e:
+            warnings.warn(f"arm '{arm.name}': no symbolic backend for the posture rule ({e}); "
+                          "using minimum-norm joint rates", ConditioningWarning, stacklevel=3)
+            arm.cache["posture_rule"] = None
+    return arm.cache["posture_rule"]
 
 
 def check_rate(rate: float | None) -> None:
@@ -152,11 +221,9 @@ def build_samples(scenario: Scenario, rate: float | None = None,
     jac, bias, qs, dqs, ddqs = [], [], [], [], []
     with progress_bar(len(arms) * S, "arm states", enabled=progress) as tick:
         for arm in arms:
-            states = track(arm, motion, rows, tick=tick)
-            J = np.empty((S, d, arm.n))
+            states, J = _track(arm, motion, rows, tick, stacklevel=2)
             b = np.empty((S, arm.n))
             for k, st in enumerate(states):
-                J[k] = arm.jacobian_in_world(st.q)[list(rows)]
                 b[k] = arm.bias_torque(st.q, st.dq, st.ddq, scenario.gravity)
             _check_finite(scenario, motion.t, f"arm '{arm.name}' torque τ'", b)
             jac.append(J)

@@ -19,8 +19,9 @@ import numpy as np
 import scipy.sparse as sp
 from common import fmt, interleaved, paper_samples, ratio, save, stats
 
-from allocator.batch import P4Data, make_engine, stack, team_of
+from allocator.fastlp import P4Data, make_engine
 from allocator.solvers.base import quiet_stdout
+from allocator.stacked import stack, team_of
 
 
 def block_matrix(data: P4Data, S: int) -> sp.csc_matrix:

@@ -62,7 +62,8 @@ def daqp_split(d: int, ticks: int = 50) -> dict:
     """
     import daqp  # noqa: F401
 
-    from allocator.batch import Engine, P4Data, stack, team_of
+    from allocator.fastlp import Engine, P4Data
+    from allocator.stacked import stack, team_of
 
     out = {}
     for N in ARMS:

@@ -24,8 +24,9 @@ import warnings
 import numpy as np
 from common import fmt, interleaved, paper_samples, ratio, save, stats
 
-from allocator.batch import DAQP_SETTINGS, P2Data, P4Data, Team, closed_forms, stack, stack_one
+from allocator.fastlp import DAQP_SETTINGS, P2Data, P4Data
 from allocator.monitor import CapabilityMonitor, ObjectState
+from allocator.stacked import Team, closed_forms, stack, stack_one
 
 
 def cvxpy_p4(team: Team):

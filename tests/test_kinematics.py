@@ -89,3 +89,22 @@ def test_joint_limit_is_reported(paper_scenario):
         track(arm, object_motion(bad.trajectory, rate=20.0), task_rows(bad))
     assert e.value.joint == "joint2" and e.value.value < e.value.lower == -1.5
     assert "arm2" in str(e.value) and "joint2" in str(e.value)
+
+
+def test_redundant_arm_rates_are_the_derivatives_of_its_ik(tmp_path):
+    """Pandas (7 DoF): IK pulled toward ik_seed fixes q(t); the posture rule's q̇, q̈
+    are its exact derivatives, not the minimum-norm rates."""
+    pytest.importorskip("adam")
+    from allocator.scenario import load_scenario
+    from allocator.states import build_samples
+
+    from .conftest import ROOT
+
+    s = _short(load_scenario(ROOT / "problems" / "dual_panda_box.toml"), 0.2, 1000.0)
+    S = build_samples(s)
+    h = 1e-3  # [s]
+    for q, dq, ddq in zip(S.q, S.dq, S.ddq):
+        dq_fd = (q[2:] - q[:-2]) / (2 * h)
+        ddq_fd = (q[2:] - 2 * q[1:-1] + q[:-2]) / h**2
+        assert np.max(np.abs(dq_fd - dq[1:-1])) < 1e-5
+        assert np.max(np.abs(ddq_fd - ddq[1:-1])) < 1e-3 * max(1.0, np.abs(ddq).max())
