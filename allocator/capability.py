@@ -12,8 +12,8 @@ and infeasible (NaN, flagged by the study) when no k ≥ 0 satisfies every joint
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -24,7 +24,7 @@ RATE_EPS = 1e-12  # |a_j| below which a joint does not limit k [N·m]
 
 
 def scale_limit(bias: np.ndarray, rate: np.ndarray, tau_max: np.ndarray) -> np.ndarray:
-    """max k ≥ 0 with |bias + k·rate| ≤ tau_max, over the last axis.
+    """Max k ≥ 0 with |bias + k·rate| ≤ tau_max, over the last axis.
 
     Each joint allows an interval of k; for rate_j ≠ 0 it is
     [(−τ_j − sign(a_j) b_j)/|a_j|, (τ_j − sign(a_j) b_j)/|a_j|], and for rate_j = 0

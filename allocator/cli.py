@@ -8,8 +8,8 @@ from __future__ import annotations
 import argparse
 import sys
 import warnings
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Callable, Sequence
 
 import numpy as np
 
@@ -25,6 +25,7 @@ def _table(rows: list[list[str]], header: list[str]) -> str:
 
 
 def summary_table(summary: dict[str, dict[str, float | None]]) -> str:
+    """The study summary as an aligned text table."""
     def f(x: float | None, digits: int = 4) -> str:
         return "—" if x is None else f"{x:.{digits}f}"
 
@@ -34,6 +35,7 @@ def summary_table(summary: dict[str, dict[str, float | None]]) -> str:
 
 
 def cmd_study(args: argparse.Namespace) -> int:
+    """`allocator study`: every metric along the trajectory, three files and a table."""
     from .report import write_study
     from .scenario import load_scenario
     from .study import run_study
@@ -68,6 +70,7 @@ def _samples_until(scenario, t: float):
 
 
 def cmd_solve(args: argparse.Namespace) -> int:
+    """`allocator solve`: every method at one instant, with its allocation."""
     from .methods import METHODS, certify_method, evaluate
     from .scenario import load_scenario
 
@@ -102,6 +105,7 @@ def cmd_solve(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
+    """`allocator compare`: every method on every installed solver."""
     from .compare import compare
     from .outputs import write_csv, write_json
     from .scenario import load_scenario
@@ -132,6 +136,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_design(args: argparse.Namespace) -> int:
+    """`allocator design`: grasp, period or posture optimisation."""
     from .design import design
     from .scenario import load_scenario
 
@@ -154,6 +159,7 @@ def cmd_design(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
+    """`allocator reproduce`: regenerate docs/reproduction.md."""
     from .report import write_reproduction
 
     path = write_reproduction(args.scenario, args.out)
@@ -162,6 +168,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
+    """`allocator validate`: the plan's accelerations checked in MuJoCo."""
     from .mujoco_check import ALLOCATIONS, validate
     from .scenario import load_scenario
 
@@ -172,6 +179,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of every subcommand."""
     p = argparse.ArgumentParser(prog="allocator", description=(
         "Task capability and load distribution for teams of arms carrying one object."))
     sub = p.add_subparsers(dest="command", required=True)
@@ -233,6 +241,7 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; return the exit code (2 for any AllocatorError)."""
     args = build_parser().parse_args(argv)
     try:
         with warnings.catch_warnings():

@@ -1,5 +1,6 @@
-"""Every method on every installed solver along a trajectory: values, the largest
-disagreement between solvers, and the time per sample.
+"""Every method on every installed solver along a trajectory.
+
+Reports values, the largest disagreement between solvers, and the time per sample.
 
 Each LP (P0 per arm, P1, P2 both ways, P3's exact LPs, P4, P5) and the P5 QP is built
 once per sample and handed to every installed backend of its class; P3 is also
@@ -8,15 +9,25 @@ solved as the bilinear NLP by IPOPT, which must not exceed the exact LP.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from time import perf_counter
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
 from .capability import capability_k1, capability_p0
-from .programs import (Program, build_p0, build_p1, build_p2, build_p3_lp, build_p4,
-                       build_p5_lp, build_p5_qp, rule_beta)
+from .programs import (
+    Program,
+    build_p0,
+    build_p1,
+    build_p2,
+    build_p3_lp,
+    build_p4,
+    build_p5_lp,
+    build_p5_qp,
+    rule_beta,
+)
 from .sample import Sample, Samples
 from .solve import installed_solvers, solve
 
@@ -78,6 +89,7 @@ class MethodComparison:
         return float(((V.max(axis=0) - V.min(axis=0)) / scale).max())
 
     def summary(self, n: int) -> dict[str, Any]:
+        """Min, mean, disagreement and per-solver figures over ``n`` samples (JSON-ready)."""
         first = next(iter(self.values.values()))
         out: dict[str, Any] = {"kind": self.kind, "min": float(first.min()),
                                "mean": float(first.mean()),

@@ -64,6 +64,7 @@ def object_wrenches(scenario: Scenario, motion: ObjectMotion) -> np.ndarray:
 
 
 def vee(E: cs.SX) -> cs.SX:
+    """The axial vector of the skew part of E: (E − Eᵀ)/2 = S(vee(E))."""
     return 0.5 * cs.vertcat(E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1])
 
 

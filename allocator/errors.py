@@ -7,7 +7,8 @@ exit code 2.
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 
 class AllocatorError(Exception):

@@ -1,5 +1,6 @@
-"""Every method of FORMULATIONS.md at one instant or along a trajectory, with the
-allocation each implies at the nominal load, certified.
+"""Every method of FORMULATIONS.md at one instant or along a trajectory.
+
+Each method comes with the allocation it implies at the nominal load, certified.
 
 Methods and their column names:
 
@@ -22,8 +23,12 @@ from typing import Any
 import numpy as np
 
 from .capability import capability_k1, capability_p0, rule_coefficients
-from .certify import (Certification, allocation_from_coefficients, certify_coefficients,
-                      certify_wrenches)
+from .certify import (
+    Certification,
+    allocation_from_coefficients,
+    certify_coefficients,
+    certify_wrenches,
+)
 from .programs import as_samples, build_p2, build_p4, build_p5_lp, p2_alpha, p3_exact, rule_beta
 from .sample import Sample, Samples
 from .solve import solve
@@ -154,8 +159,11 @@ def series(samples: Samples, methods: tuple[str, ...] = LP_METHODS + NLP_METHODS
 
 
 def _p3_consistent_continued(sample: Sample, previous: MethodValue) -> MethodValue:
-    """P3′ along a trajectory: start from the previous sample's optimum and from the
-    ``prop`` rule (the full multi-start runs at the first sample only)."""
+    """P3′ along a trajectory, started from the previous sample's optimum.
+
+    The starts are the previous optimum and the ``prop`` rule; the full
+    multi-start runs at the first sample only.
+    """
     from .nlp import Start, default_starts, solve_p3_consistent
 
     starts = [Start("previous", previous.extras["alpha"], previous.extras["beta"]),
@@ -168,9 +176,11 @@ def _p3_consistent_continued(sample: Sample, previous: MethodValue) -> MethodVal
 
 def optimised_metrics(samples: Samples, columns: dict[str, np.ndarray],
                       progress: bool = False) -> dict[str, np.ndarray]:
-    """Study provider: every optimised method's column, and per method its certificate
-    (``certified_<m>``: 1 if its claim is certified, ``util_<m>``: worst utilisation,
-    ``residual_<m>``: net object-wrench residual [N, N·m])."""
+    """Study provider: every optimised method's column and its certificate.
+
+    Per method: ``certified_<m>`` (1 if its claim is certified), ``util_<m>``
+    (worst utilisation) and ``residual_<m>`` (net object-wrench residual [N, N·m]).
+    """
     certs = series(samples, progress=progress)
     out: dict[str, np.ndarray] = {}
     for m in LP_METHODS + NLP_METHODS:
@@ -191,8 +201,10 @@ def lambda_series(samples: Samples, grasp_box: np.ndarray | None = None,
 
 def grasp_moment_sweep(samples: Samples, moment_limits: np.ndarray,
                        solver: str = DEFAULT_SOLVER) -> np.ndarray:
-    """min over the samples of λ* when each gripper holds at most t_max [N·m] of moment
-    (forces unlimited), for every t_max in ``moment_limits``; shape (len(moment_limits),)."""
+    """Worst λ* over the samples when each gripper holds at most t_max of moment.
+
+    Forces are unlimited. One value per t_max [N·m] in ``moment_limits``.
+    """
     box = np.full(samples.d, np.inf)
     out = []
     for t_max in np.asarray(moment_limits, float):

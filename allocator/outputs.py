@@ -16,9 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import AllocatorError, OutputError
-
-
+from .errors import OutputError
 
 
 def _cannot(what: Path, e: OSError) -> OutputError:

@@ -45,6 +45,7 @@ class Sample:
 
     @property
     def n_arms(self) -> int:
+        """Number of arms N."""
         return len(self.jacobians)
 
 
@@ -80,10 +81,12 @@ class Samples:
 
     @property
     def d(self) -> int:
+        """Task-space dimension, 3 (planar) or 6 (spatial)."""
         return int(self.wrench_object.shape[1])
 
     @property
     def n_arms(self) -> int:
+        """Number of arms N."""
         return len(self.jacobians)
 
     def __getitem__(self, k: int) -> Sample:

@@ -388,8 +388,11 @@ PACKAGE_PREFIX = "package://example-robot-data/robots/"
 
 
 def _urdf_path(r: _Reader, base_dir: Path) -> Path:
-    """A path relative to the scenario file, or ``package://example-robot-data/robots/…``
-    for a model shipped by that package."""
+    """The arm's URDF path.
+
+    Relative to the scenario file, or ``package://example-robot-data/robots/…`` for
+    a model shipped by that package.
+    """
     urdf_text = r.string("urdf")
     if urdf_text.startswith("package://"):
         if not urdf_text.startswith(PACKAGE_PREFIX):

@@ -16,7 +16,7 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
-from .errors import BranchJump, ConditioningWarning, ScenarioError
+from .errors import AllocatorError, BranchJump, ConditioningWarning, ScenarioError
 from .progress import progress_bar
 from .robot import WARN_CONDITION, ArmModel, JointState
 from .sample import PLANAR_ROWS, Samples

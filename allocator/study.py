@@ -7,8 +7,8 @@ come first, and later programs add their columns the same way.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
@@ -72,8 +72,11 @@ class StudyResult:
 
 
 def is_metric(name: str) -> bool:
-    """Headline metrics start with a capital letter or are named programs; per-arm columns
-    (k0_arm1 …) and status columns are not."""
+    """Whether a column is a headline metric (for the summary).
+
+    Headline metrics start with a capital letter or are named programs; per-arm
+    columns (k0_arm1 …) and certificate columns are not.
+    """
     return name[:1].isupper() or name in ("lambda_opt", "u_opt")
 
 

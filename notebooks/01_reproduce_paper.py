@@ -24,10 +24,10 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 
+from allocator.plots import plot_capability
 from allocator.report import PUBLISHED
 from allocator.scenario import load_scenario
 from allocator.study import run_study
-from allocator.plots import plot_capability
 
 root = Path.cwd() if (Path.cwd() / "problems").is_dir() else Path.cwd().parent
 scenario = load_scenario(root / "problems" / "paper_omx4.toml")

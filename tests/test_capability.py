@@ -1,5 +1,6 @@
 """P0 and P1 closed forms against LPs solved by cvxpy with Clarabel, identities of the
-rules, and infeasibility reported, never zero."""
+rules, and infeasibility reported, never zero.
+"""
 
 from __future__ import annotations
 
@@ -9,8 +10,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from allocator.capability import (RULES, capability_k1, capability_p0, capability_p1,
-                                  check_self_support, rule_coefficients, scale_limit)
+from allocator.capability import (
+    RULES,
+    capability_k1,
+    capability_p0,
+    capability_p1,
+    check_self_support,
+    rule_coefficients,
+    scale_limit,
+)
 from allocator.errors import Infeasible
 from allocator.sample import Samples
 
@@ -18,7 +26,7 @@ TOL = 1e-7
 
 
 def lp_scale(bias, rate, tau_max):
-    """max k ≥ 0 s.t. |bias + k rate| ≤ tau_max, by cvxpy + Clarabel."""
+    """Max k ≥ 0 s.t. |bias + k rate| ≤ tau_max, by cvxpy + Clarabel."""
     k = cp.Variable()
     prob = cp.Problem(cp.Maximize(k), [k >= 0, cp.abs(bias + k * rate) <= tau_max])
     prob.solve(solver=cp.CLARABEL, tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10)

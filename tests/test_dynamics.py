@@ -1,5 +1,6 @@
 """Dynamics: RNEA against crba and nle, damping, gravity in the base frame, and the
-object's Newton–Euler wrench."""
+object's Newton–Euler wrench.
+"""
 
 from __future__ import annotations
 
@@ -99,7 +100,8 @@ def test_grasp_matrix_moves_wrenches_to_the_com():
 
 def test_paper_samples_are_consistent(paper_samples):
     """The static share: at every sample the arms' J and τ' are finite, and the object
-    wrench carries the plate's weight plus m·a."""
+    wrench carries the plate's weight plus m·a.
+    """
     S = paper_samples
     assert len(S) == 1001 and S.d == 3 and S.n_arms == 4
     assert np.all(np.isfinite(S.wrench_object))

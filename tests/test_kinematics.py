@@ -1,5 +1,6 @@
 """Kinematics along the trajectory: FK(IK) = target, exact q̇ and q̈ against finite
-differences of q, and clear errors for unreachable targets and joint limits."""
+differences of q, and clear errors for unreachable targets and joint limits.
+"""
 
 from __future__ import annotations
 
@@ -93,7 +94,8 @@ def test_joint_limit_is_reported(paper_scenario):
 
 def test_redundant_arm_rates_are_the_derivatives_of_its_ik(tmp_path):
     """Pandas (7 DoF): IK pulled toward ik_seed fixes q(t); the posture rule's q̇, q̈
-    are its exact derivatives, not the minimum-norm rates."""
+    are its exact derivatives, not the minimum-norm rates.
+    """
     pytest.importorskip("adam")
     from allocator.scenario import load_scenario
     from allocator.states import build_samples

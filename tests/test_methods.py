@@ -1,5 +1,6 @@
 """The study's optimised methods: agree with their programs solved directly, certify
-what they claim, and the CLI's solve and compare commands report them."""
+what they claim, and the CLI's solve and compare commands report them.
+"""
 
 from __future__ import annotations
 

@@ -240,8 +240,8 @@ def test_p2_alpha_gives_back_its_value_through_p1(paper_samples):
     beta = pr.rule_beta(s)
     for nonneg in (True, False):
         sol = solve(pr.build_p2(s, beta, nonneg), "highs")
-        assert value(pr.build_p1(s, pr.p2_alpha(sol.program, sol.x), beta)) == pytest.approx(sol.objective,
-                                                                               rel=1e-6)
+        alpha = pr.p2_alpha(sol.program, sol.x)
+        assert value(pr.build_p1(s, alpha, beta)) == pytest.approx(sol.objective, rel=1e-6)
 
 
 def test_p3_in_space_is_flagged_as_a_bound():

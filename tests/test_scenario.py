@@ -1,12 +1,12 @@
 """The scenario loader: valid files load into typed objects, bad ones raise ScenarioError
-naming the key."""
+naming the key.
+"""
 
 from __future__ import annotations
 
-import tomllib
-
 import numpy as np
 import pytest
+import tomllib
 
 from allocator.errors import ScenarioError
 from allocator.scenario import load_scenario, parse_scenario

@@ -10,7 +10,6 @@ Newton–Euler's, and that the study (K0/K1 and the joint programs) and the CLI
 from __future__ import annotations
 
 import json
-
 from pathlib import Path
 
 import numpy as np
