@@ -28,6 +28,7 @@ import numpy as np
 from .capability import DEFAULT_RULE, RATE_EPS, RULES, capability_k1
 from .design_samples import METRICS, p4_wrenches
 from .errors import AllocatorError, SolverFailed
+from .nlp import ACCEPTED, FEAS_TOL  # noqa: F401  IPOPT statuses and violation every NLP accepts
 from .sample import Samples
 from .scenario import Scenario
 from .states import load_arms, task_rows
@@ -40,8 +41,6 @@ IPOPT_OPTIONS: dict[str, Any] = {
     "ipopt.tol": 1e-9, "ipopt.constr_viol_tol": 1e-9, "ipopt.max_iter": 500,
     "ipopt.bound_relax_factor": 1e-10, "error_on_fail": False,
 }
-ACCEPTED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-FEAS_TOL = 1e-7  # largest accepted row or bound violation at an NLP solution
 MAX_CONDITION = 100.0  # largest κ_F(J) = ‖J‖_F / σ_min(J) of a free arm's task Jacobian: keeps
 # the arms off singular (stretched) postures, where the path between samples may leave reach
 LIMIT_MARGIN = 0.01  # [rad] joint limits are tightened by this at the design samples, so

@@ -28,7 +28,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from .capability import DEFAULT_RULE
-from .certify import RESIDUAL_TOL, UTIL_TOL
+from .certify import RESIDUAL_TOL, UTIL_TOL, Certificate
 from .errors import AllocatorError
 from .fastlp import Engine, HighsEngine, P2Data, P4Data, P5Data, make_engine
 from .sample import Sample
@@ -59,27 +59,6 @@ class ObjectState(NamedTuple):
                    motion.omega[k], motion.alpha[k])
 
 
-@dataclass(frozen=True)
-class Allocation:
-    """An allocation at the nominal load, evaluated (certify.py's rules).
-
-    Attributes:
-        method: ``"u_opt"`` or ``"lambda_opt"``.
-        wrenches: (N, d) h_i [N, N·m] arm i applies to the object.
-        torques: per arm (n_i,) τ_i = τ'_i + J_iᵀ h_i [N·m].
-        utilisation: (N,) max_j |τ_ij| / τ_max,ij. worst_utilisation: its max.
-        residual: ‖Σ G_i h_i − h_o^d‖ [N, N·m].
-        claimed: λ* ≥ 1 (or u* ≤ 1). certified: claimed, within limits and balanced.
-    """
-
-    method: str
-    wrenches: np.ndarray
-    torques: tuple[np.ndarray, ...]
-    utilisation: np.ndarray
-    worst_utilisation: float
-    residual: float
-    claimed: bool
-    certified: bool
 
 
 @dataclass(frozen=True)
@@ -105,8 +84,8 @@ class Metrics:
     alpha_opt: np.ndarray
     lambda_opt: float
     u_opt: float
-    allocation: Allocation
-    allocation_lambda: Allocation
+    allocation: Certificate
+    allocation_lambda: Certificate
 
     @property
     def K0(self) -> float:
@@ -214,7 +193,7 @@ class CapabilityMonitor:
         N, d = self.team.n_arms, self.team.d
         lam, u = float(p4[-1]), float(p5[-1])
         h = np.stack([p5[:N * d], p4[:N * d] / lam if lam > 0 else np.full(N * d, np.nan)])
-        a_u, a_lam = self._evaluate(st, h, (u <= 1.0, lam >= 1.0))
+        a_u, a_lam = self._evaluate(st, h, (u, lam), (u <= 1.0, lam >= 1.0))
         return Metrics(t, cf.k0[0], cf.k1[0], cf.alpha[0], cf.beta[0], float(p2[:N].sum()),
                        p2[:N], p2[N:], lam, u, a_u, a_lam)
 
@@ -261,8 +240,8 @@ class CapabilityMonitor:
                 f"d = {team.d}): J stack {st.Jt.shape[1:]}, τ' {st.bias.shape[1:]}, "
                 f"h_o {st.wrench_object.shape[1:]}, r {st.grasp_offsets.shape[1:]}")
 
-    def _evaluate(self, st: Stacked, h: np.ndarray, claimed: tuple[bool, bool]
-                  ) -> tuple[Allocation, Allocation]:
+    def _evaluate(self, st: Stacked, h: np.ndarray, values: tuple[float, float],
+                  claimed: tuple[bool, bool]) -> tuple[Certificate, Certificate]:
         """u*'s and λ*'s allocations h (2, N·d) at the nominal load, evaluated as certify.py does.
 
         Uses this tick's [G_1 … G_N] and block-diagonal J_iᵀ from P5's and P4's data.
@@ -280,9 +259,10 @@ class CapabilityMonitor:
         out = []
         for k, method in enumerate(("u_opt", "lambda_opt")):
             ok = bool(claimed[k] and worst[k] <= 1.0 + UTIL_TOL and residual[k] <= tol)
-            out.append(Allocation(method, h[k].reshape(team.n_arms, d),
-                                  tuple(np.split(tau[k], team.starts[1:])), util[k],
-                                  float(worst[k]), float(residual[k]), bool(claimed[k]), ok))
+            out.append(Certificate(method, float(st.t[0]), float(values[k]),
+                                   h[k].reshape(team.n_arms, d),
+                                   tuple(np.split(tau[k], team.starts[1:])), util[k],
+                                   float(worst[k]), float(residual[k]), bool(claimed[k]), ok))
         return out[0], out[1]
 
     def _need_robots(self) -> _Robots:

@@ -35,6 +35,7 @@ from typing import Any
 import casadi as cs
 import numpy as np
 
+from . import nlp
 from .design_nlp import vee
 from .errors import AllocatorError
 from .posture import PostureRule
@@ -44,15 +45,8 @@ from .symbolic import SymbolicArm
 from .wrench import grasp_matrix
 
 IPOPT_OPTIONS: dict[str, Any] = {
-    "ipopt.print_level": 0,
-    "ipopt.sb": "yes",
-    "ipopt.tol": 1e-10,
-    "ipopt.acceptable_tol": 1e-8,
-    "ipopt.acceptable_iter": 10,
+    **nlp.IPOPT_OPTIONS,  # the allocation NLPs' settings, with fewer iterations
     "ipopt.max_iter": 300,
-    "ipopt.bound_relax_factor": 1e-10,  # keep the limits nearly hard (default 1e-8)
-    "print_time": False,
-    "error_on_fail": False,
     "expand": True,  # SX: builds slower than MX for long paths, but solves 3-10x faster
 }
 SMOOTH_WEIGHT = 1e-3  # w of the smoothness term [1/rad²]

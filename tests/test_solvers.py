@@ -15,6 +15,8 @@ from allocator.errors import SolverFailed, SolverNotFound
 from allocator.sample import Sample
 from allocator.solve import backend, installed_solvers, solve, solve_all
 
+from .test_programs import random_sample
+
 PAPER_STEPS = (0, 137, 250, 611, 873)  # five samples of the paper trajectory
 
 
@@ -38,20 +40,6 @@ TOLERANCES = {  # one table for every backend
     "casadi": Tol(iteration_limit={"max_iter": 1}, time_limit=False, reported=None),
 }
 INFEASIBLE_WORDS = ("infeasib",)  # every backend's raw status for an infeasible LP says so
-
-
-def random_sample(seed: int, n_arms: int, d: int, load: float = 1.0) -> Sample:
-    """Random J (n_i ≥ d joints), τ' within ±60 % of τ_max, grasp offsets, and h_o^d."""
-    rng = np.random.default_rng(seed)
-    n = [int(rng.integers(d, d + 3)) for _ in range(n_arms)]
-    tau_max = tuple(rng.uniform(0.5, 2.0, k) for k in n)
-    r = rng.uniform(-0.2, 0.2, (n_arms, 3))
-    if d == 3:
-        r[:, 1] = 0.0
-    return Sample(wrench_object=load * rng.normal(size=d), grasp_offsets=r,
-                  jacobians=tuple(rng.normal(size=(d, k)) for k in n),
-                  tau_bias=tuple(t * rng.uniform(-0.6, 0.6, t.size) for t in tau_max),
-                  tau_max=tau_max, t=float(seed))
 
 
 def moment_box(d: int, t_max: float) -> np.ndarray:
