@@ -117,7 +117,7 @@ def compare(samples: Samples, methods: tuple[str, ...] | None = None,
             vals = np.empty(S)
             t0 = perf_counter()
             for s in range(S):
-                objs = [solve(p, name).objective for p in progs[s]]
+                objs = [solve(p, name).value for p in progs[s]]
                 vals[s] = sum(objs) if combine == "sum" else max(objs)
             mc.values[name], mc.seconds[name] = vals, perf_counter() - t0
         out[method] = mc

@@ -86,9 +86,9 @@ def evaluate(sample: Sample, method: str, solver: str = DEFAULT_SOLVER,
     if method in ("K_alpha", "K_alpha_free"):
         beta = rule_beta(sample)
         sol = solve(build_p2(sample, beta, alpha_nonneg=method == "K_alpha"), solver, **options)
-        alpha = p2_alpha(sol.program, sol.x)
-        return MethodValue(sol.objective, _coefficient_allocation(sample, alpha, beta),
-                           sol.objective >= 1, {"k": sol.part("k"), "alpha": alpha,
+        alpha = p2_alpha(sol.program, sol.x_found)
+        return MethodValue(sol.value, _coefficient_allocation(sample, alpha, beta),
+                           sol.value >= 1, {"k": sol.part("k"), "alpha": alpha,
                                                 "beta": beta, "solution": sol})
     if method == "K_alpha_beta":
         res = p3_exact(sample, alpha_nonneg=True, solver=solver, **options)
@@ -105,20 +105,22 @@ def evaluate(sample: Sample, method: str, solver: str = DEFAULT_SOLVER,
                             "exact": res.exact, "solution": res.solution})
     if method == "lambda_opt":
         sol = solve(build_p4(sample), solver, **options)
-        lam = sol.objective
+        lam = sol.value
         h = sol.part("h") / lam if lam > 0 else sol.part("h")
         return MethodValue(lam, h, lam >= 1, {"solution": sol, "h_at_lambda": sol.part("h")})
     if method == "u_opt":
         sol = solve(build_p5_lp(sample), solver, **options)
-        return MethodValue(sol.objective, sol.part("h"), sol.objective <= 1,
+        return MethodValue(sol.value, sol.part("h"), sol.value <= 1,
                            {"solution": sol})
     if method == "K_beta_consistent":
         from .nlp import solve_p3_consistent
 
-        res = solve_p3_consistent(sample)
-        return MethodValue(res.value, _coefficient_allocation(sample, res.alpha, res.beta),
-                           res.value >= 1, {"k": res.k, "alpha": res.alpha, "beta": res.beta,
-                                            "statuses": res.statuses})
+        nlp_res = solve_p3_consistent(sample)
+        return MethodValue(nlp_res.value,
+                           _coefficient_allocation(sample, nlp_res.alpha, nlp_res.beta),
+                           nlp_res.value >= 1, {"k": nlp_res.k, "alpha": nlp_res.alpha,
+                                                "beta": nlp_res.beta,
+                                                "statuses": nlp_res.statuses})
     raise ValueError(f"unknown method '{method}'; methods are {', '.join(METHODS)}")
 
 
@@ -195,7 +197,7 @@ def optimised_metrics(samples: Samples, columns: dict[str, np.ndarray],
 def lambda_series(samples: Samples, grasp_box: np.ndarray | None = None,
                   solver: str = DEFAULT_SOLVER) -> np.ndarray:
     """λ* (P4) at every sample, optionally with box limits |h_i| ≤ grasp_box [N, N·m]."""
-    return np.array([solve(build_p4(samples[s], grasp_box=grasp_box), solver).objective
+    return np.array([solve(build_p4(samples[s], grasp_box=grasp_box), solver).value
                      for s in range(len(samples))])
 
 

@@ -107,8 +107,9 @@ VARIANTS: dict[str, tuple[str, Callable[[Scenario], Scenario]]] = {
 }
 
 
-def _pct(ours: float, theirs: float) -> str:
-    return f"{100 * (ours - theirs) / theirs:+.2f} %"
+def _pct(ours: float | None, theirs: float) -> str:
+    """Relative difference in percent; a dash when there is no value."""
+    return "—" if ours is None else f"{100 * (ours - theirs) / theirs:+.2f} %"
 
 
 def _below_intervals(t: np.ndarray, mask: np.ndarray) -> str:
@@ -163,20 +164,21 @@ def reproduction_markdown(scenario_path: str | Path) -> str:
         "where |",
         "|---|---|---|---|---|---|---|",
     ]
-    best = None
+    best: tuple[float, str] | None = None
     for name, rule in RULES.items():
         col = res.columns[f"K1_{name}"]
         below = col < K0 - 1e-12
         gap = abs(col.min() - P["K1_min"])
-        best = min(best or (gap, name), (gap, name))
+        best = (gap, name) if best is None else min(best, (gap, name))
         lines.append(
             f"| `{name}` | {rule.doc} | {col.min():.4f} | {col.mean():.4f} | "
             f"{_pct(col.min(), P['K1_min'])} | {below.sum()} of {len(col)} | "
             f"{_below_intervals(res.t, below)} |")
     worst = int(np.argmax(K0 - K1))
+    gap, closest = best if best is not None else (float("nan"), "none")
     lines += [
         "",
-        f"Closest to the paper: `{best[1]}`, {best[0]:.4f} away from 1.0586. None of the "
+        f"Closest to the paper: `{closest}`, {gap:.4f} away from 1.0586. None of the "
         "rules reproduces the published K1. The paper's claim that the method causes "
         f"\"no reduction\" does not hold here: with the default rule K1 falls below K0 at "
         f"{int((K1 < K0 - 1e-12).sum())} of {len(K1)} samples, by up to "
@@ -252,7 +254,7 @@ def _optimised_section(res: StudyResult) -> list[str]:
     lines += [
         "",
         f"- λ* is the exact capability under the rigid-grasp model: min λ* = "
-        f"{summ['lambda_opt']['min']:.4f}, {summ['lambda_opt']['min'] / summ['K1']['min']:.2f}× "
+        f"{col['lambda_opt'].min():.4f}, {col['lambda_opt'].min() / col['K1'].min():.2f}× "
         "the minimum of K1. No allocation rule can carry more.",
         f"- K0's allocation is never exact: it leaves the disturbance moment unbalanced "
         f"(largest residual {col['residual_K0'].max():.3f} N·m).",

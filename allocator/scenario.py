@@ -323,7 +323,8 @@ def _trajectory(r: _Reader) -> TrajectorySpec:
             angular_rate=rate, plane=r.string("plane", default="xz", choices=("xz", "xy", "yz")),
             phase=r.number("phase", default=0.0), **common,
         )
-        known = ("kind", "duration", "sample_rate", "rpy_deg", "angular_velocity", "centre",
+        known: tuple[str, ...] = ("kind", "duration", "sample_rate", "rpy_deg",
+                                  "angular_velocity", "centre",
                  "radius", "angular_rate", "period", "plane", "phase")
     else:
         spec = TrajectorySpec(
@@ -362,6 +363,7 @@ def _arm(r: _Reader, base_dir: Path) -> ArmSpec:
     grasp_rpy = g.vector("rpy_deg", default=np.zeros(3))
     _finish(g, ("point", "rpy_deg"))
     tl = r.raw("torque_limit")
+    torque: np.ndarray | float
     if isinstance(tl, list):
         torque = r.vector("torque_limit", n=None)
         if np.any(torque <= 0):

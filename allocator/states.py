@@ -119,7 +119,7 @@ def _track(arm: ArmModel, motion: ObjectMotion, rows: tuple[int, ...],
         raise ScenarioError("", f"arm '{arm.name}' ik_seed",
                             f"has {len(seed)} entries, the arm has {arm.n} free joints")
     q_ref = None if seed is None else np.asarray(seed, float)
-    q = pin.neutral(arm.model) if seed is None else q_ref.copy()
+    q = pin.neutral(arm.model) if q_ref is None else q_ref.copy()
     out = []
     worst, t_worst = 0.0, 0.0
     targets = grasp_target_arrays(arm, motion)

@@ -56,9 +56,9 @@ class StudyResult:
     metrics: tuple[str, ...]
     samples: Samples | None = field(default=None, repr=False, compare=False)
 
-    def summary(self) -> dict[str, dict[str, float]]:
+    def summary(self) -> dict[str, dict[str, float | None]]:
         """{metric: {min, mean, max, t_at_min}} over the samples where it is finite."""
-        out = {}
+        out: dict[str, dict[str, float | None]] = {}
         for name in self.metrics:
             v = self.columns[name]
             ok = np.isfinite(v)

@@ -62,6 +62,20 @@ class Solution:
         """The worst of `residuals`."""
         return self.program.max_violation(self._x())
 
+    @property
+    def value(self) -> float:
+        """`objective` of a found solution; raises `SolverFailed` if there is none."""
+        if self.objective is None:
+            from ..errors import SolverFailed
+
+            raise SolverFailed(self.solver, self.status, self.program, "no solution")
+        return self.objective
+
+    @property
+    def x_found(self) -> np.ndarray:
+        """`x` of a found solution; raises `SolverFailed` if there is none."""
+        return self._x()
+
     def _x(self) -> np.ndarray:
         if self.x is None:
             from ..errors import SolverFailed
