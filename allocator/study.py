@@ -97,4 +97,23 @@ def run_study(scenario: Scenario, rate: float | None = None,
         else:
             columns.update(provider(samples, columns))
     metrics = tuple(n for n in columns if is_metric(n))
+    columns.update(status_columns(columns))
     return StudyResult(scenario.name, samples.t, columns, metrics, samples)
+
+
+def status_columns(columns: Columns) -> Columns:
+    """``status_<column>`` for every numeric column that is not finite somewhere.
+
+    NaN means the program has no feasible point at that sample (no k ≥ 0 within
+    the limits); +inf means it is unbounded (the task wrench loads no joint). No
+    non-finite number reaches a file without the column that says why.
+    """
+    out: Columns = {}
+    for name, v in columns.items():
+        if v.dtype.kind != "f" or np.all(np.isfinite(v)):
+            continue
+        status = np.full(v.shape, "ok", dtype=object)
+        status[np.isnan(v)] = "infeasible"
+        status[np.isinf(v)] = "unbounded"
+        out[f"status_{name}"] = status
+    return out

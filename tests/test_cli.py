@@ -50,3 +50,12 @@ def test_bad_scenario_is_one_line_and_exit_2(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "object.mass" in err and "Traceback" not in err
     assert not out.exists()
+
+
+def test_non_finite_values_come_with_a_status_column():
+    from allocator.study import status_columns
+
+    cols = {"K0": np.array([1.0, np.nan, np.inf]), "K1": np.array([1.0, 2.0, 3.0])}
+    status = status_columns(cols)
+    assert list(status) == ["status_K0"]
+    assert status["status_K0"].tolist() == ["ok", "infeasible", "unbounded"]
