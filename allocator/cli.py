@@ -47,7 +47,9 @@ def cmd_study(args: argparse.Namespace) -> int:
     print(f"{scenario.name}: {len(result.t)} samples, {scenario.d}-D task, "
           f"{len(scenario.arms)} arms")
     print(summary_table(result.summary()))
-    print(f"wrote {out / 'timeseries.csv'}, {out / 'summary.json'}, {out / 'capability.png'}")
+    written = [out / n for n in ("timeseries.csv", "summary.json", "capability.png",
+                                 "certificates.png") if (out / n).is_file()]
+    print("wrote " + ", ".join(str(p) for p in written))
     return 0
 
 
