@@ -20,3 +20,14 @@ def test_notebook_executes(path, tmp_path, monkeypatch):
     errors = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])
               if o.get("output_type") == "error"]
     assert not errors
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+def test_notebook_pair_is_in_sync(path):
+    """Each .ipynb holds the same cells as its jupytext .py (regenerate with
+    `jupytext --to ipynb notebooks/<name>.py`)."""
+    jupytext = pytest.importorskip("jupytext")
+    paired = path.with_suffix(".ipynb")
+    assert paired.is_file(), f"{paired.name} is missing"
+    cells = [(c.cell_type, c.source) for c in jupytext.read(path).cells]
+    assert [(c.cell_type, c.source) for c in jupytext.read(paired).cells] == cells
