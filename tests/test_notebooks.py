@@ -25,7 +25,8 @@ def test_notebook_executes(path, tmp_path, monkeypatch):
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
 def test_notebook_pair_is_in_sync(path):
     """Each .ipynb holds the same cells as its jupytext .py (regenerate with
-    `jupytext --to ipynb notebooks/<name>.py`)."""
+    `jupytext --to ipynb notebooks/<name>.py`).
+    """
     jupytext = pytest.importorskip("jupytext")
     paired = path.with_suffix(".ipynb")
     assert paired.is_file(), f"{paired.name} is missing"
