@@ -18,10 +18,10 @@ from .scenario import Scenario
 from .states import build_samples
 
 Columns = dict[str, np.ndarray]
-Provider = Callable[[Samples, Columns], Columns]
+Provider = Callable[[Samples, Columns, bool], Columns]  # (samples, columns so far, progress)
 
 
-def paper_metrics(samples: Samples, columns: Columns) -> Columns:
+def paper_metrics(samples: Samples, columns: Columns, progress: bool = False) -> Columns:
     """K0, K1 (default rule), k0_<arm>, k1_<arm>, and K1_<rule> for every named rule."""
     k0 = capability_p0(samples)
     out: Columns = {"K0": k0.sum(axis=1)}
@@ -36,13 +36,14 @@ def paper_metrics(samples: Samples, columns: Columns) -> Columns:
     return out
 
 
-def _optimised(samples: Samples, columns: Columns, progress: bool = False) -> Columns:
+def optimised(samples: Samples, columns: Columns, progress: bool = False) -> Columns:
+    """Every optimised method and its certificate (`methods.optimised_metrics`)."""
     from .methods import optimised_metrics
 
     return optimised_metrics(samples, columns, progress=progress)
 
 
-PROVIDERS: list[Provider] = [paper_metrics, _optimised]
+PROVIDERS: list[Provider] = [paper_metrics, optimised]
 PAPER_ONLY: list[Provider] = [paper_metrics]
 
 
@@ -92,10 +93,7 @@ def run_study(scenario: Scenario, rate: float | None = None,
     check_self_support(samples)
     columns: Columns = {}
     for provider in providers or PROVIDERS:
-        if provider is _optimised:
-            columns.update(_optimised(samples, columns, progress))
-        else:
-            columns.update(provider(samples, columns))
+        columns.update(provider(samples, columns, progress))
     metrics = tuple(n for n in columns if is_metric(n))
     columns.update(status_columns(columns))
     return StudyResult(scenario.name, samples.t, columns, metrics, samples)
