@@ -7,6 +7,8 @@ backend handles the program's class and raises `SolverFailed` on a non-optimal s
 
 from __future__ import annotations
 
+from importlib import import_module
+
 from .base import KINDS, Backend, Solution
 
 BACKENDS: dict[str, Backend] = {}
@@ -18,39 +20,11 @@ INSTALL: dict[str, str] = {  # every known backend → what to install
     "casadi": "pip install casadi",
 }
 
-try:
-    from .highs_ import BACKEND as _highs
-
-    BACKENDS[_highs.name] = _highs
-except ImportError:
-    pass
-
-try:
-    from .clarabel_ import BACKEND as _clarabel
-
-    BACKENDS[_clarabel.name] = _clarabel
-except ImportError:
-    pass
-
-try:
-    from .daqp_ import BACKEND as _daqp
-
-    BACKENDS[_daqp.name] = _daqp
-except ImportError:
-    pass
-
-try:
-    from .cvxpy_ import BACKEND as _cvxpy
-
-    BACKENDS[_cvxpy.name] = _cvxpy
-except ImportError:
-    pass
-
-try:
-    from .casadi_ import BACKEND as _casadi
-
-    BACKENDS[_casadi.name] = _casadi
-except ImportError:
-    pass
+for _module in ("highs_", "clarabel_", "daqp_", "cvxpy_", "casadi_"):  # preference order
+    try:
+        _backend: Backend = import_module(f".{_module}", __name__).BACKEND
+    except ImportError:  # the wrapped package is not installed: the backend is not offered
+        continue
+    BACKENDS[_backend.name] = _backend
 
 __all__ = ["BACKENDS", "INSTALL", "KINDS", "Backend", "Solution"]
