@@ -36,8 +36,8 @@ def summary_table(summary: dict[str, dict[str, float | None]]) -> str:
 
 def cmd_study(args: argparse.Namespace) -> int:
     """`allocator study`: every metric along the trajectory, three files and a table."""
-    from .report import write_study
-    from .scenario import load_scenario
+    from .report.reproduction import write_study
+    from .scene.scenario import load_scenario
     from .study import run_study
 
     scenario = load_scenario(args.scenario)
@@ -57,7 +57,7 @@ def _samples_until(scenario, t: float):
     """Samples from 0 to t (IK warm-started along the way, so the branch is the study's)."""
     import dataclasses
 
-    from .states import build_samples
+    from .arms.states import build_samples
 
     if not t >= 0 or t > scenario.trajectory.duration:
         from .errors import ScenarioError
@@ -73,8 +73,8 @@ def _samples_until(scenario, t: float):
 
 def cmd_solve(args: argparse.Namespace) -> int:
     """`allocator solve`: every method at one instant, with its allocation."""
-    from .methods import METHODS, certify_method, evaluate
-    from .scenario import load_scenario
+    from .methods.registry import METHODS, certify_method, evaluate
+    from .scene.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
     samples = _samples_until(scenario, args.t)
@@ -108,10 +108,10 @@ def cmd_solve(args: argparse.Namespace) -> int:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     """`allocator compare`: every method on every installed solver."""
-    from .compare import compare
-    from .outputs import write_csv, write_json
-    from .scenario import load_scenario
-    from .states import build_samples
+    from .arms.states import build_samples
+    from .methods.compare import compare
+    from .report.files import write_csv, write_json
+    from .scene.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
     samples = build_samples(scenario, rate=args.rate, progress=True)
@@ -139,8 +139,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def cmd_design(args: argparse.Namespace) -> int:
     """`allocator design`: grasp, period or posture optimisation."""
-    from .design import design
-    from .scenario import load_scenario
+    from .design.goals import design
+    from .scene.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
     out = Path(args.out or Path("out") / scenario.name)
@@ -162,7 +162,7 @@ def cmd_design(args: argparse.Namespace) -> int:
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     """`allocator reproduce`: regenerate docs/reproduction.md."""
-    from .report import write_reproduction
+    from .report.reproduction import write_reproduction
 
     path = write_reproduction(args.scenario, args.out)
     print(f"wrote {path}")
@@ -171,8 +171,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 def cmd_validate(args: argparse.Namespace) -> int:
     """`allocator validate`: the plan's accelerations checked in MuJoCo."""
-    from .mujoco_check import ALLOCATIONS, validate
-    from .scenario import load_scenario
+    from .check.validate import ALLOCATIONS, validate
+    from .scene.scenario import load_scenario
 
     report = validate(load_scenario(args.scenario), samples=args.samples, rate=args.rate,
                       allocation=ALLOCATIONS[args.allocation])

@@ -12,10 +12,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .capability import RULES, capability_k1, capability_p0, check_self_support
+from .arms.states import build_samples
+from .programs.closed_form import RULES, capability_k1, capability_p0, check_self_support
 from .sample import Samples
-from .scenario import Scenario
-from .states import build_samples
+from .scene.scenario import Scenario
 
 Columns = dict[str, np.ndarray]
 Provider = Callable[[Samples, Columns, bool], Columns]  # (samples, columns so far, progress)
@@ -38,7 +38,7 @@ def paper_metrics(samples: Samples, columns: Columns, progress: bool = False) ->
 
 def optimised(samples: Samples, columns: Columns, progress: bool = False) -> Columns:
     """Every optimised method and its certificate (`methods.optimised_metrics`)."""
-    from .methods import optimised_metrics
+    from .methods.registry import optimised_metrics
 
     return optimised_metrics(samples, columns, progress=progress)
 

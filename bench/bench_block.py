@@ -19,9 +19,9 @@ import numpy as np
 import scipy.sparse as sp
 from common import fmt, interleaved, paper_samples, ratio, save, stats
 
-from allocator.fastlp import P4Data, make_engine
+from allocator.fast.lp import P4Data, make_engine
+from allocator.fast.stacked import stack, team_of
 from allocator.solvers.base import quiet_stdout
-from allocator.stacked import stack, team_of
 
 
 def block_matrix(data: P4Data, S: int) -> sp.csc_matrix:

@@ -26,10 +26,10 @@ CHILD = r"""
 import json, pickle, resource, sys, tracemalloc
 sys.path.insert(0, {bench!r})
 import common  # noqa: F401  (puts the repository first on sys.path)
-from allocator.batch import batch_metrics
-from allocator.monitor import CapabilityMonitor  # noqa: F401
-from allocator.scenario import load_scenario
-from allocator.states import build_samples
+from allocator.fast.batch import batch_metrics
+from allocator.fast.monitor import CapabilityMonitor  # noqa: F401
+from allocator.scene.scenario import load_scenario
+from allocator.arms.states import build_samples
 mode, rate, path = sys.argv[1], float(sys.argv[2]), sys.argv[3]
 out = {{}}
 if mode == "study":

@@ -20,8 +20,8 @@ from time import perf_counter
 import numpy as np
 from common import HERE, RESULTS, fmt, interleaved, ring_team, save, stats
 
-from allocator.batch import batch_metrics
-from allocator.monitor import CapabilityMonitor
+from allocator.fast.batch import batch_metrics
+from allocator.fast.monitor import CapabilityMonitor
 
 ARMS = (2, 4, 8, 16, 32)
 SAMPLES = (100, 1000, 10000, 30000)
@@ -62,8 +62,8 @@ def daqp_split(d: int, ticks: int = 50) -> dict:
     """
     import daqp  # noqa: F401
 
-    from allocator.fastlp import Engine, P4Data
-    from allocator.stacked import stack, team_of
+    from allocator.fast.lp import Engine, P4Data
+    from allocator.fast.stacked import stack, team_of
 
     out = {}
     for N in ARMS:

@@ -21,10 +21,10 @@ from time import perf_counter
 import numpy as np
 from common import fmt, interleaved, paper_samples, save, stats
 
-from allocator import programs as pr
-from allocator.batch import batch_metrics
-from allocator.capability import capability_k1, capability_p0
-from allocator.solve import solve
+from allocator.fast.batch import batch_metrics
+from allocator.programs import joint as pr
+from allocator.programs.closed_form import capability_k1, capability_p0
+from allocator.solvers.dispatch import solve
 
 
 def per_sample_study(samples, idx, solver):

@@ -24,9 +24,9 @@ import warnings
 import numpy as np
 from common import fmt, interleaved, paper_samples, ratio, save, stats
 
-from allocator.fastlp import DAQP_SETTINGS, P2Data, P4Data
-from allocator.monitor import CapabilityMonitor, ObjectState
-from allocator.stacked import Team, closed_forms, stack, stack_one
+from allocator.fast.lp import DAQP_SETTINGS, P2Data, P4Data
+from allocator.fast.monitor import CapabilityMonitor, ObjectState
+from allocator.fast.stacked import Team, closed_forms, stack, stack_one
 
 
 def cvxpy_p4(team: Team):
@@ -47,7 +47,7 @@ def cvxpy_p4(team: Team):
     prob = cp.Problem(cp.Maximize(lam), cons)
 
     def set_params(sample):
-        from allocator.wrench import grasp_matrix
+        from allocator.spatial import grasp_matrix
 
         for i in range(N):
             JT[i].value = sample.jacobians[i].T
@@ -128,7 +128,7 @@ def clarabel_variant(programs):
 
 def bench_program(name, samples, ticks, repeats):
     """Every variant for P4 or P2 over the same ticks."""
-    from allocator import programs as pr
+    from allocator.programs import joint as pr
 
     team = Team.of(samples.tau_max, samples.d)
     seq = [samples[k] for k in range(ticks)]
@@ -186,8 +186,8 @@ def bench_full_tick(samples, ticks, repeats):
     """Every metric per tick: from a Sample, from joint states, from the object's state (IK)."""
     from common import PAPER
 
-    from allocator.scenario import load_scenario
-    from allocator.trajectory import object_motion
+    from allocator.scene.scenario import load_scenario
+    from allocator.scene.trajectory import object_motion
 
     scenario = load_scenario(PAPER)
     seq = [samples[k] for k in range(ticks)]

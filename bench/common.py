@@ -95,8 +95,8 @@ def save(name: str, payload: dict) -> Path:
 
 def paper_samples(rate: float | None = None):
     """The paper scenario's Samples (states.build_samples)."""
-    from allocator.scenario import load_scenario
-    from allocator.states import build_samples
+    from allocator.arms.states import build_samples
+    from allocator.scene.scenario import load_scenario
 
     return build_samples(load_scenario(PAPER), rate)
 

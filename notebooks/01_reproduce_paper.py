@@ -24,9 +24,9 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 
-from allocator.plots import plot_capability
-from allocator.report import PUBLISHED
-from allocator.scenario import load_scenario
+from allocator.report.plots import plot_capability
+from allocator.report.reproduction import PUBLISHED
+from allocator.scene.scenario import load_scenario
 from allocator.study import run_study
 
 root = Path.cwd() if (Path.cwd() / "problems").is_dir() else Path.cwd().parent

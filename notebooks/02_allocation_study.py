@@ -26,10 +26,10 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from allocator.methods import grasp_moment_sweep
-from allocator.plots import plot_capability, plot_certificates
-from allocator.report import certificate_counts
-from allocator.scenario import load_scenario
+from allocator.methods.registry import grasp_moment_sweep
+from allocator.report.plots import plot_capability, plot_certificates
+from allocator.report.reproduction import certificate_counts
+from allocator.scene.scenario import load_scenario
 from allocator.study import run_study
 
 root = Path.cwd() if (Path.cwd() / "problems").is_dir() else Path.cwd().parent

@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from allocator.scenario import ArmSpec, load_scenario
-from allocator.states import build_samples
+from allocator.arms.states import build_samples
+from allocator.scene.scenario import ArmSpec, load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "problems" / "paper_omx4.toml"
@@ -26,7 +26,7 @@ def paper_samples(paper_scenario):
 
 @pytest.fixture(scope="session")
 def panda_spec() -> ArmSpec:
-    from allocator.models import example_robot_urdf
+    from allocator.scene.models import example_robot_urdf
 
     return ArmSpec(
         name="panda", urdf=example_robot_urdf("panda"), ee_frame="panda_hand",

@@ -18,11 +18,10 @@ import pytest
 import tomllib
 
 from allocator import errors
+from allocator.arms.states import build_samples, load_arms
 from allocator.cli import main
-from allocator.errors import AllocatorError, SingularConfiguration, Unreachable
-from allocator.robot import ConditioningWarning
-from allocator.scenario import load_scenario, parse_scenario
-from allocator.states import build_samples, load_arms
+from allocator.errors import AllocatorError, ConditioningWarning, SingularConfiguration, Unreachable
+from allocator.scene.scenario import load_scenario, parse_scenario
 from allocator.study import run_study
 
 from .conftest import PAPER

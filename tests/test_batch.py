@@ -7,9 +7,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from allocator import programs as pr
-from allocator.batch import batch_metrics
-from allocator.capability import (
+from allocator.fast.batch import batch_metrics
+from allocator.fast.monitor import CapabilityMonitor
+from allocator.fast.stacked import Team, closed_forms, scale_limit_segments, stack
+from allocator.programs import joint as pr
+from allocator.programs.closed_form import (
     RULES,
     capability_k1,
     capability_p0,
@@ -17,10 +19,8 @@ from allocator.capability import (
     rule_coefficients,
     scale_limit,
 )
-from allocator.monitor import CapabilityMonitor
 from allocator.sample import Samples
-from allocator.solve import solve
-from allocator.stacked import Team, closed_forms, scale_limit_segments, stack
+from allocator.solvers.dispatch import solve
 
 TOL = {  # one table: what is compared, and to what
     "closed_form": 1e-12,  # P0/P1 k_i against capability.py (same formula, other order)
@@ -176,8 +176,8 @@ def test_batch_equals_monitor(paper_samples, paper_batch):
 @pytest.mark.parametrize("d", [3, 6])
 def test_sample_fill_equals_stacked_fill(d):
     """P4's straight-from-Sample fill writes exactly what the stacked fill writes."""
-    from allocator.fastlp import P4Data
-    from allocator.stacked import stack_one
+    from allocator.fast.lp import P4Data
+    from allocator.fast.stacked import stack_one
 
     s = random_samples(11, 3, d, 4)
     team = Team.of(s.tau_max, d)

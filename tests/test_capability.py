@@ -10,7 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from allocator.capability import (
+from allocator.errors import Infeasible
+from allocator.programs.closed_form import (
     RULES,
     capability_k1,
     capability_p0,
@@ -19,7 +20,6 @@ from allocator.capability import (
     rule_coefficients,
     scale_limit,
 )
-from allocator.errors import Infeasible
 from allocator.sample import Samples
 
 TOL = 1e-7

@@ -12,13 +12,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from allocator import certify, nlp
-from allocator.capability import capability_p0, capability_p1, rule_coefficients
 from allocator.errors import AllocatorError
-from allocator.programs import as_samples, build_p4, build_p5_lp
+from allocator.programs import certify, nlp
+from allocator.programs.closed_form import capability_p0, capability_p1, rule_coefficients
+from allocator.programs.joint import as_samples
+from allocator.programs.load import build_p4, build_p5_lp
 from allocator.sample import Sample, Samples
-from allocator.solve import solve
-from allocator.wrench import grasp_matrix
+from allocator.solvers.dispatch import solve
+from allocator.spatial import grasp_matrix
 
 from .test_nlp import random_sample
 

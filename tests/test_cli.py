@@ -7,7 +7,7 @@ import json
 import numpy as np
 
 from allocator.cli import main
-from allocator.outputs import read_csv
+from allocator.report.files import read_csv
 
 from .conftest import PAPER
 
@@ -36,7 +36,7 @@ def test_study_writes_timeseries_summary_and_figure(tmp_path, capsys):
 
 def test_paper_k0_within_one_percent_of_published(paper_samples):
     """The foundation's acceptance figure: min K0 within 1 % of the paper's 0.9955."""
-    from allocator.capability import capability_p0
+    from allocator.programs.closed_form import capability_p0
 
     k0_min = capability_p0(paper_samples).sum(axis=1).min()
     assert abs(k0_min - 0.9955) / 0.9955 < 0.01

@@ -11,28 +11,28 @@ import dataclasses
 import numpy as np
 import pytest
 
-from allocator.design import design
-from allocator.design_grasp import evaluate_grasp, grid_search, optimise_grasps
-from allocator.design_nlp import (
+from allocator.arms.states import build_samples, load_arms, task_rows
+from allocator.arms.symbolic import symbolic_arm
+from allocator.design.goals import design
+from allocator.design.grasp.optimise import evaluate_grasp, grid_search, optimise_grasps
+from allocator.design.grasp.variables import grasp_design
+from allocator.design.nlp import (
     arm_sample_function,
     condition_frobenius,
     conditioning_rows,
     motion_parameters,
     object_wrenches,
 )
-from allocator.design_period import (
+from allocator.design.period import (
     min_capability,
     shortest_period,
     shortest_period_nlp,
     time_scaled,
 )
-from allocator.design_samples import capability_series, cycle_scenario, distinct_samples
+from allocator.design.samples import capability_series, cycle_scenario, distinct_samples
 from allocator.errors import AllocatorError, Infeasible
-from allocator.grasp_variables import grasp_design
-from allocator.scenario import TrajectorySpec, load_scenario, rpy_matrix
-from allocator.states import build_samples, load_arms, task_rows
-from allocator.symbolic import symbolic_arm
-from allocator.trajectory import object_motion
+from allocator.scene.scenario import TrajectorySpec, load_scenario, rpy_matrix
+from allocator.scene.trajectory import object_motion
 
 PER_CYCLE = 10  # design samples per cycle of the reduced problem
 FREE = ("arm1", "arm2")  # arms whose grasps move

@@ -9,9 +9,9 @@ import dataclasses
 import numpy as np
 import pinocchio as pin
 
-from allocator.robot import ArmModel
-from allocator.states import load_arms
-from allocator.wrench import grasp_matrix, net_wrench, object_wrench
+from allocator.arms.model import ArmModel
+from allocator.arms.states import load_arms
+from allocator.spatial import grasp_matrix, net_wrench, object_wrench
 
 G = np.array([0.0, 0.0, -9.8067])
 

@@ -22,9 +22,9 @@ import tomllib
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
+from allocator.arms.states import build_samples
 from allocator.errors import AllocatorError, ScenarioError
-from allocator.scenario import Scenario, parse_scenario
-from allocator.states import build_samples
+from allocator.scene.scenario import Scenario, parse_scenario
 
 from .conftest import PAPER
 
@@ -174,7 +174,7 @@ def test_corrupted_toml_text_raises_scenario_error(data):
     """Byte-level damage to the file: deleted, inserted or replaced characters."""
     import tempfile
 
-    from allocator.scenario import load_scenario
+    from allocator.scene.scenario import load_scenario
 
     text = PAPER.read_text(encoding="utf-8").replace(
         'urdf = "robots/', f'urdf = "{(PAPER.parent / "robots").as_posix()}/')

@@ -10,10 +10,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from allocator.arms.model import ArmModel
+from allocator.arms.states import grasp_targets, load_arms, task_rows, track
 from allocator.errors import JointLimitViolated, Unreachable
-from allocator.robot import ArmModel
-from allocator.states import grasp_targets, load_arms, task_rows, track
-from allocator.trajectory import object_motion
+from allocator.scene.trajectory import object_motion
 
 
 def test_fk_of_ik_is_the_target(paper_scenario):
@@ -97,8 +97,8 @@ def test_redundant_arm_rates_are_the_derivatives_of_its_ik(tmp_path):
     are its exact derivatives, not the minimum-norm rates.
     """
     pytest.importorskip("adam")
-    from allocator.scenario import load_scenario
-    from allocator.states import build_samples
+    from allocator.arms.states import build_samples
+    from allocator.scene.scenario import load_scenario
 
     from .conftest import ROOT
 

@@ -9,12 +9,12 @@ import json
 import numpy as np
 import pytest
 
-from allocator import methods
 from allocator.cli import main
-from allocator.nlp import solve_p3_consistent
-from allocator.programs import build_p4, build_p5_lp
-from allocator.solve import solve
-from allocator.wrench import grasp_matrix
+from allocator.methods import registry as methods
+from allocator.programs.load import build_p4, build_p5_lp
+from allocator.programs.nlp import solve_p3_consistent
+from allocator.solvers.dispatch import solve
+from allocator.spatial import grasp_matrix
 
 from .conftest import PAPER
 

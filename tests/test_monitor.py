@@ -7,14 +7,14 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from allocator import programs as pr
-from allocator.capability import capability_k1, capability_p0, capability_p1
-from allocator.certify import certify_wrenches
 from allocator.errors import AllocatorError, SolverFailed, SolverNotFound
-from allocator.monitor import CapabilityMonitor, ObjectState
+from allocator.fast.monitor import CapabilityMonitor, ObjectState
+from allocator.programs import joint as pr
+from allocator.programs.certify import certify_wrenches
+from allocator.programs.closed_form import capability_k1, capability_p0, capability_p1
 from allocator.sample import Sample
-from allocator.solve import solve
-from allocator.trajectory import object_motion
+from allocator.scene.trajectory import object_motion
+from allocator.solvers.dispatch import solve
 
 TOL = {  # one table: what is compared, and to what
     "closed_form": 1e-12,  # k_i of P0/P1 against capability.py (same formula)

@@ -13,8 +13,10 @@ import pytest
 
 mujoco = pytest.importorskip("mujoco")
 
-from allocator.errors import AllocatorError, ScenarioError  # noqa: E402
-from allocator.mujoco_check import (  # noqa: E402
+from allocator.arms.model import ArmModel  # noqa: E402
+from allocator.arms.states import build_samples  # noqa: E402
+from allocator.check.model import MujocoSettings, build_model  # noqa: E402
+from allocator.check.validate import (
     TOLERANCE,
     forward,
     joint_torques,
@@ -22,11 +24,9 @@ from allocator.mujoco_check import (  # noqa: E402
     set_state,
     validate,
 )
-from allocator.mujoco_model import MujocoSettings, build_model  # noqa: E402
-from allocator.robot import ArmModel  # noqa: E402
-from allocator.states import build_samples  # noqa: E402
-from allocator.trajectory import object_motion  # noqa: E402
-from allocator.wrench import grasp_matrix, net_wrench  # noqa: E402
+from allocator.errors import AllocatorError, ScenarioError  # noqa: E402
+from allocator.scene.trajectory import object_motion  # noqa: E402
+from allocator.spatial import grasp_matrix, net_wrench  # noqa: E402
 
 RATE = 2.0  # [Hz] a coarse plan keeps these tests fast; IK stays on its branch
 
@@ -258,7 +258,7 @@ def _arm6_urdf() -> str:
 @pytest.fixture(scope="module")
 def spatial_scenario(tmp_path_factory):
     """Two 6R arms on either side of a 1 kg box moving on a circle and turning."""
-    from allocator.scenario import parse_scenario
+    from allocator.scene.scenario import parse_scenario
 
     root = tmp_path_factory.mktemp("arm6")
     (root / "arm6.urdf").write_text(_arm6_urdf())

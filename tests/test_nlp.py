@@ -13,12 +13,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linprog
 
-from allocator import nlp
-from allocator.capability import capability_p0, capability_p1, rule_coefficients
 from allocator.errors import AllocatorError, SolverFailed
-from allocator.programs import as_samples, build_p2, p3_exact, rule_beta
+from allocator.methods.exact import p3_exact
+from allocator.programs import nlp
+from allocator.programs.closed_form import capability_p0, capability_p1, rule_coefficients
+from allocator.programs.joint import as_samples, build_p2, rule_beta
 from allocator.sample import Sample
-from allocator.solve import solve
+from allocator.solvers.dispatch import solve
 
 TOL = {  # one table: what each comparison is allowed to miss by
     "ipopt_above_lp": 1e-6,  # IPOPT's Σk may exceed the exact LP by at most this

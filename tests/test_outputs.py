@@ -17,9 +17,11 @@ import sys
 import numpy as np
 import pytest
 
+from allocator.arms.states import build_samples
 from allocator.cli import main
-from allocator.outputs import (
-    OutputError,
+from allocator.errors import OutputError
+from allocator.progress import bar_wanted, progress_bar
+from allocator.report.files import (
     atomic_path,
     ensure_dir,
     read_csv,
@@ -27,9 +29,7 @@ from allocator.outputs import (
     write_json,
     write_text,
 )
-from allocator.progress import bar_wanted, progress_bar
-from allocator.scenario import load_scenario
-from allocator.states import build_samples
+from allocator.scene.scenario import load_scenario
 
 from .conftest import PAPER, ROOT
 
@@ -116,7 +116,7 @@ def test_json_with_nan_is_refused_before_anything_is_written(tmp_path):
 
 def test_same_inputs_give_the_same_bytes(short_paper, tmp_path):
     """Twice in this process, once in a fresh one (the CLI): identical CSV, JSON and PNG."""
-    from allocator.report import write_study
+    from allocator.report.reproduction import write_study
     from allocator.study import run_study
 
     scenario = load_scenario(short_paper)
@@ -149,7 +149,7 @@ def _differing(a: pathlib.Path, b: pathlib.Path) -> dict[str, float]:
 # --- Ctrl-C --------------------------------------------------------------------------
 
 def test_ctrl_c_while_building_arm_states(short_paper, tmp_path, capfd, monkeypatch):
-    from allocator.robot import ArmModel
+    from allocator.arms.model import ArmModel
 
     calls = {"n": 0}
     real = ArmModel.bias_torque
@@ -171,7 +171,7 @@ def test_ctrl_c_while_building_arm_states(short_paper, tmp_path, capfd, monkeypa
 
 def test_ctrl_c_while_writing_leaves_only_whole_files(short_paper, tmp_path, capfd,
                                                       monkeypatch):
-    import allocator.report as report
+    import allocator.report.reproduction as report
 
     def interrupted_json(path, data):
         with atomic_path(path) as tmp:

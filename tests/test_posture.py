@@ -1,6 +1,6 @@
 """The posture rule of redundant arms, and the posture design, on dual_panda_box.
 
-allocator.posture gives the rule, allocator.design_posture the design.
+allocator.arms.posture gives the rule, allocator.design.posture.design the design.
 
 The rule's rates are checked against central differences of the IK's own q(t)
 (ArmModel.inverse_kinematics with the pull, run to convergence), and against the
@@ -16,13 +16,13 @@ import dataclasses
 import numpy as np
 import pytest
 
-from allocator import design_posture as dp
+from allocator.arms.model import ArmModel
+from allocator.arms.posture import follow_rule, posture_rates, posture_rule, self_motion_curvature
+from allocator.arms.states import grasp_targets, load_arms
+from allocator.arms.symbolic import symbolic_arm
+from allocator.design.posture import design as dp
 from allocator.errors import AllocatorError
-from allocator.posture import follow_rule, posture_rates, posture_rule, self_motion_curvature
-from allocator.robot import ArmModel
-from allocator.states import grasp_targets, load_arms
-from allocator.symbolic import symbolic_arm
-from allocator.trajectory import object_motion
+from allocator.scene.trajectory import object_motion
 
 from .test_spatial import load_spatial
 

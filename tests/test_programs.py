@@ -10,12 +10,18 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from allocator import programs as pr
-from allocator.capability import capability_p0, capability_p1, disturbance_moment, scale_limit
 from allocator.errors import AllocatorError, SolverFailed
+from allocator.methods.exact import p3_exact
+from allocator.programs import joint as pr
+from allocator.programs.closed_form import (
+    capability_p0,
+    capability_p1,
+    disturbance_moment,
+    scale_limit,
+)
 from allocator.sample import Sample
-from allocator.solve import solve
-from allocator.wrench import force_part, moment_wrench, net_wrench
+from allocator.solvers.dispatch import solve
+from allocator.spatial import force_part, moment_wrench, net_wrench
 
 TOL = 1e-7  # objective and feasibility tolerance of the checks below (HiGHS)
 STRIDE = 4  # every 4th sample of the paper trajectory in the trajectory-wide checks
@@ -76,7 +82,7 @@ def trajectory(paper_samples):
         rows.append(dict(
             K0=float(np.nansum(capability_p0(pr.as_samples(s)))), K1=k1(s, beta, beta),
             P2=value(pr.build_p2(s, beta, True)), P2_free=value(pr.build_p2(s, beta, False)),
-            P3=pr.p3_exact(s, True).value, P3_free=pr.p3_exact(s, False).value,
+            P3=p3_exact(s, True).value, P3_free=p3_exact(s, False).value,
             lam=value(pr.build_p4(s)), u=value(pr.build_p5_lp(s)), t=s.t))
     return {key: np.array([r[key] for r in rows]) for key in rows[0]}
 
@@ -221,7 +227,7 @@ def test_p5_qp_objective_is_the_sum_of_squared_utilisations(paper_samples):
 @pytest.mark.parametrize("alpha_nonneg", [True, False])
 def test_p3_solution_means_what_p3_says(paper_samples, alpha_nonneg):
     s = paper_samples[611]
-    res = pr.p3_exact(s, alpha_nonneg)
+    res = p3_exact(s, alpha_nonneg)
     assert res.exact and res.beta.min() >= -TOL and res.beta.sum() == pytest.approx(1.0)
     td = disturbance_moment(pr.as_samples(s), res.beta[None])[0]
     assert res.m.sum() == pytest.approx(-td[1], abs=TOL)  # Σ m_i = −t_Δ(β)
@@ -245,7 +251,7 @@ def test_p2_alpha_gives_back_its_value_through_p1(paper_samples):
 
 
 def test_p3_in_space_is_flagged_as_a_bound():
-    res = pr.p3_exact(random_sample(5, 3, 6), alpha_nonneg=True)
+    res = p3_exact(random_sample(5, 3, 6), alpha_nonneg=True)
     assert not res.exact and res.m.shape == (3, 3)
 
 
@@ -290,10 +296,10 @@ def check_orderings(s: Sample) -> None:
         k1v = k1(s, alpha, beta)
         assert np.isnan(k1v) or p2 >= k1v - TOL
     assert p2f >= p2 - TOL
-    p3f = pr.p3_exact(s, False).value
+    p3f = p3_exact(s, False).value
     assert p3f >= p2f - TOL
     if s.d == 3:
-        p3 = pr.p3_exact(s, True).value
+        p3 = p3_exact(s, True).value
         assert p3 >= p2 - TOL and p3f >= p3 - TOL
 
 

@@ -9,7 +9,7 @@ import pytest
 import tomllib
 
 from allocator.errors import ScenarioError
-from allocator.scenario import load_scenario, parse_scenario
+from allocator.scene.scenario import load_scenario, parse_scenario
 
 from .conftest import PAPER
 

@@ -12,8 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from allocator.errors import ScenarioError
-from allocator.scenario import ObjectSpec, Scenario, TrajectorySpec, load_scenario
-from allocator.scenario_write import scenario_dict, scenario_toml, write_scenario
+from allocator.scene.scenario import ObjectSpec, Scenario, TrajectorySpec, load_scenario
+from allocator.scene.write import scenario_dict, scenario_toml, write_scenario
 
 
 def assert_same(a, b, where="scenario"):

@@ -15,14 +15,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from allocator.arms.states import build_samples, grasp_targets, load_arms, task_rows
 from allocator.cli import main
-from allocator.models import example_robot_data_file
-from allocator.programs import build_p4, build_p5_lp
-from allocator.scenario import Scenario, load_scenario
-from allocator.solve import solve
-from allocator.states import build_samples, grasp_targets, load_arms, task_rows
+from allocator.programs.load import build_p4, build_p5_lp
+from allocator.scene.models import example_robot_data_file
+from allocator.scene.scenario import Scenario, load_scenario
+from allocator.scene.trajectory import object_motion
+from allocator.solvers.dispatch import solve
 from allocator.study import run_study
-from allocator.trajectory import object_motion
 
 ROOT = Path(__file__).resolve().parents[1]
 SPATIAL = {"dual_panda_box": 2, "tri_panda_tray": 3}  # scenario -> number of arms

@@ -15,19 +15,19 @@ import casadi as cs
 import numpy as np
 import pytest
 
-from allocator.errors import ScenarioError, SolverNotFound
-from allocator.models import example_robot_urdf
-from allocator.robot import ArmModel
-from allocator.scenario import ArmSpec, load_scenario, rpy_matrix
-from allocator.states import grasp_targets
-from allocator.symbolic import (
+from allocator.arms.model import ArmModel
+from allocator.arms.states import grasp_targets
+from allocator.arms.symbolic import (
     PREFERENCE,
     available_backends,
     grasp_pose_function,
     missing_backends,
     symbolic_arm,
 )
-from allocator.trajectory import object_motion
+from allocator.errors import ScenarioError, SolverNotFound
+from allocator.scene.models import example_robot_urdf
+from allocator.scene.scenario import ArmSpec, load_scenario, rpy_matrix
+from allocator.scene.trajectory import object_motion
 
 ROOT = Path(__file__).resolve().parents[1]
 GRAVITY_TILTED = np.array([0.3, -0.1, -9.81])  # [m/s²], not along any base axis
@@ -249,7 +249,7 @@ def test_adam_refuses_free_prismatic_joint(paper):
 @pytest.mark.skipif("adam" not in available_backends(), reason=missing_backends().get("adam", ""))
 def test_adam_lock_rotation_round_trip():
     """A locked joint's motion becomes an exact fixed-joint rpy, including at pitch ±90°."""
-    from allocator.symbolic_adam import _axis_angle, _rpy
+    from allocator.arms.adam_ import _axis_angle, _rpy
 
     for axis in np.eye(3):
         for angle in (0.3, np.pi / 2, -np.pi / 2, np.pi / 2 - 1e-8, 2.9):

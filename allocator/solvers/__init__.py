@@ -1,7 +1,7 @@
 """Solver backends, one per file, each registered only if its package imports.
 
 ``BACKENDS`` maps a ``solver=`` name to its `Backend` (qpsolvers' pattern). Use
-`allocator.solve.solve` rather than calling a backend directly: it checks that the
+`allocator.solvers.dispatch.solve` rather than calling a backend directly: it checks that the
 backend handles the program's class and raises `SolverFailed` on a non-optimal status.
 """
 

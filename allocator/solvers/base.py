@@ -3,7 +3,7 @@
 A backend is one function ``solve(program, time_limit=None, max_iter=None, **raw)``
 that builds its own form of a `Program`, runs, and returns a `Solution`. It never
 raises for a non-optimal status: it returns ``found = False`` with the raw status,
-and `allocator.solve.solve` turns that into `SolverFailed`. Exceptions of the
+and `allocator.solvers.dispatch.solve` turns that into `SolverFailed`. Exceptions of the
 wrapped package are re-raised as `SolverFailed` from the original.
 """
 
@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from ..programs import Program, Residuals
+from ..programs.form import Program, Residuals
 
 KINDS = ("LP", "QP", "SOCP")
 

@@ -14,7 +14,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import SolverFailed
-from ..programs import Program
+from ..programs.form import Program
 from .base import Backend, Solution, Timer, finish, quiet_stdout
 
 NAME = "casadi"

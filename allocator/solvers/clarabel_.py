@@ -14,7 +14,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import SolverFailed
-from ..programs import Program
+from ..programs.form import Program
 from .base import Backend, Solution, Timer, finish, finite_bounds
 
 NAME = "clarabel"

@@ -13,7 +13,7 @@ from typing import Any
 import cvxpy as cp
 
 from ..errors import SolverFailed
-from ..programs import Program
+from ..programs.form import Program
 from .base import Backend, Solution, Timer, finish, finite_bounds
 
 NAME = "cvxpy"

@@ -13,7 +13,7 @@ import daqp
 import numpy as np
 
 from ..errors import SolverFailed
-from ..programs import Program
+from ..programs.form import Program
 from .base import Backend, Solution, Timer, finish
 
 NAME = "daqp"

@@ -1,0 +1,246 @@
+"""Arm states along the object's trajectory, and the `Samples` the programs take.
+
+Each grasp frame follows the object pose composed with its grasp offset. IK is
+solved per arm and per sample, warm-started from the previous sample so the
+branch stays continuous; q̇ and q̈ follow exactly from the object's twist and
+acceleration.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Callable
+from typing import NamedTuple
+
+import numpy as np
+import pinocchio as pin
+
+from ..errors import AllocatorError, BranchJump, ConditioningWarning, ScenarioError
+from ..progress import progress_bar
+from ..sample import PLANAR_ROWS, Samples
+from ..scene.scenario import MAX_SAMPLES, Scenario, rpy_matrix
+from ..scene.trajectory import ObjectMotion, object_motion
+from ..spatial import object_wrench
+from .model import WARN_CONDITION, ArmModel, JointState
+
+BRANCH_JUMP = 0.5  # largest accepted change of any joint between samples [rad]
+
+
+def task_rows(scenario: Scenario) -> tuple[int, ...]:
+    """Rows of a 6-D world-aligned twist or wrench in the task space: (x, z, ω_y) if planar."""
+    return PLANAR_ROWS if scenario.task_space == "planar" else (0, 1, 2, 3, 4, 5)
+
+
+def load_arms(scenario: Scenario) -> tuple[ArmModel, ...]:
+    """One :class:`ArmModel` per arm, each checked against the task space and its ik_seed."""
+    arms = []
+    for i, spec in enumerate(scenario.arms):
+        arm = ArmModel(spec, path=scenario.path, where=f"arms[{i}]")
+        if arm.n < scenario.d:
+            raise ScenarioError(
+                scenario.path, f"arms[{i}].locked_joints",
+                f"arm '{arm.name}' has {arm.n} free joints ({', '.join(arm.joint_names)}), "
+                f"a {scenario.task_space} task needs at least {scenario.d}")
+        if spec.ik_seed is not None and len(spec.ik_seed) != arm.n:
+            raise ScenarioError(
+                scenario.path, f"arms[{i}].ik_seed",
+                f"has {len(spec.ik_seed)} entries, arm '{arm.name}' has {arm.n} free joints "
+                f"({', '.join(arm.joint_names)})")
+        arms.append(arm)
+    return tuple(arms)
+
+
+class GraspTargets(NamedTuple):
+    """One arm's grasp frame targets at S samples, world axes.
+
+    rotation (S, 3, 3) grasp frame to world; position (S, 3) [m]; twist (S, 6)
+    (v [m/s], ω [rad/s]); accel (S, 6) classical (a [m/s²], α [rad/s²]); offset (S, 3)
+    r_i, the grasp point minus the CoM [m].
+    """
+
+    rotation: np.ndarray
+    position: np.ndarray
+    twist: np.ndarray
+    accel: np.ndarray
+    offset: np.ndarray
+
+
+def grasp_target_arrays(arm: ArmModel, motion: ObjectMotion) -> GraspTargets:
+    """`grasp_targets` at every sample of ``motion`` at once (the same numbers)."""
+    return _targets(arm, motion.rotation, motion.position, motion.velocity, motion.accel,
+                    motion.omega, motion.alpha)
+
+
+def grasp_targets(arm: ArmModel, motion: ObjectMotion, k: int
+                  ) -> tuple[pin.SE3, np.ndarray, np.ndarray, np.ndarray]:
+    """Grasp frame pose, 6-D twist, classical acceleration (world axes) and r_i at sample k.
+
+    r_i is the grasp point minus the CoM [m], world axes.
+    """
+    g = _targets(arm, *(x[k][None] for x in (motion.rotation, motion.position, motion.velocity,
+                                              motion.accel, motion.omega, motion.alpha)))
+    return pin.SE3(g.rotation[0], g.position[0]), g.twist[0], g.accel[0], g.offset[0]
+
+
+def _targets(arm: ArmModel, R_o: np.ndarray, p_o: np.ndarray, v_o: np.ndarray, a_o: np.ndarray,
+             w: np.ndarray, al: np.ndarray) -> GraspTargets:
+    """Grasp frame targets from the object's state at S samples, (S, 3, 3) and (S, 3) arrays.
+
+    v = v_o + ω × r, a = a_o + α × r + ω × (ω × r): rigid-body kinematics of the
+    grasp point, r = R_o r_grasp.
+    """
+    r = R_o @ arm.spec.grasp_point  # [m]
+    rotation = R_o @ rpy_matrix(arm.spec.grasp_rpy_deg)
+    twist = np.concatenate([v_o + np.cross(w, r), w], axis=1)
+    accel = np.concatenate([a_o + np.cross(al, r) + np.cross(w, np.cross(w, r)), al], axis=1)
+    return GraspTargets(rotation, p_o + r, twist, accel, r)
+
+
+def track(arm: ArmModel, motion: ObjectMotion, rows: tuple[int, ...],
+          tick: Callable[[int], object] | None = None) -> list[JointState]:
+    """Joint states of one arm at every sample of ``motion``.
+
+    Raises :class:`Unreachable` (or its :class:`BranchJump`),
+    :class:`JointLimitViolated` or :class:`SingularConfiguration` at the first
+    sample that fails; gives one :class:`ConditioningWarning` per arm with the
+    worst condition number above ``WARN_CONDITION``. ``tick(1)`` is called after
+    every sample (a progress bar's update).
+    """
+    return _track(arm, motion, rows, tick, stacklevel=3)[0]
+
+
+def _track(arm: ArmModel, motion: ObjectMotion, rows: tuple[int, ...],
+           tick: Callable[[int], object] | None, stacklevel: int
+           ) -> tuple[list[JointState], np.ndarray]:
+    """`track`, and J_i's task rows at every sample, (S, d, n) (the warning at ``stacklevel``)."""
+    seed = arm.spec.ik_seed
+    if seed is not None and len(seed) != arm.n:
+        raise ScenarioError("", f"arm '{arm.name}' ik_seed",
+                            f"has {len(seed)} entries, the arm has {arm.n} free joints")
+    q_ref = None if seed is None else np.asarray(seed, float)
+    q = pin.neutral(arm.model) if q_ref is None else q_ref.copy()
+    out = []
+    worst, t_worst = 0.0, 0.0
+    targets = grasp_target_arrays(arm, motion)
+    jacobians = np.empty((motion.t.size, len(rows), arm.n))
+    rule = posture_rule_of(arm) if q_ref is not None and arm.n > len(rows) == 6 else None
+    for k, t in enumerate(motion.t):
+        pose = pin.SE3(targets.rotation[k], targets.position[k])
+        q_new = arm.inverse_kinematics(pose, q, t=float(t), q_reference=q_ref)
+        if k:
+            jump = np.abs(q_new - q)
+            if jump.max() > BRANCH_JUMP:
+                j = int(np.argmax(jump))
+                raise BranchJump(arm.name, arm.joint_names[j], float(motion.t[k - 1]), float(t),
+                                 float(jump[j]), BRANCH_JUMP)
+        q = q_new
+        arm.check_limits(q, float(t))
+        if rule is not None:
+            J = arm.jacobian_in_world(q)[list(rows)]
+            cond = arm.condition_number(q, rows)
+            rates = rule.rates(q, q_ref, targets.twist[k], targets.accel[k], float(t))
+            dq, ddq = rates.dq, rates.ddq
+        else:
+            dq, ddq, cond, J = arm._joint_rates(q, targets.twist[k], targets.accel[k], rows,
+                                                float(t))
+        jacobians[k] = J
+        if cond > worst:
+            worst, t_worst = cond, float(t)
+        out.append(JointState(q, dq, ddq))
+        if tick is not None:
+            tick(1)
+    if worst > WARN_CONDITION:
+        warnings.warn(f"arm '{arm.name}' is ill-conditioned: Jacobian condition number up to "
+                      f"{worst:.3g} (at t = {t_worst:.4f} s)", ConditioningWarning,
+                      stacklevel=stacklevel)
+    return out, jacobians
+
+
+def posture_rule_of(arm: ArmModel):  # -> posture.PostureRule | None
+    """The posture rule of a redundant arm, built once (see `allocator.arms.posture`).
+
+    A redundant arm's q(t) is IK pulled toward its ``ik_seed``; the rule gives the
+    exact q̇, q̈ of that q(t). It needs the symbolic layer; without it the rates are
+    the minimum-norm ones (J q̇ = v, J q̈ = a − J̇ q̇ hold, but they are not the
+    derivatives of the IK's q(t)), with a warning.
+    """
+    if "posture_rule" not in arm.cache:
+        from .posture import posture_rule
+        from .symbolic import symbolic_arm
+
+        try:
+            arm.cache["posture_rule"] = posture_rule(symbolic_arm(arm, np.zeros(3)))
+        except AllocatorError as e:
+            warnings.warn(f"arm '{arm.name}': no symbolic backend for the posture rule ({e}); "
+                          "using minimum-norm joint rates", ConditioningWarning, stacklevel=3)
+            arm.cache["posture_rule"] = None
+    return arm.cache["posture_rule"]
+
+
+def check_rate(rate: float | None) -> None:
+    """A sample-rate override must be a finite number > 0 [Hz]."""
+    if rate is None:
+        return
+    if isinstance(rate, bool) or not isinstance(rate, (int, float)) or \
+            not math.isfinite(rate) or rate <= 0:
+        raise ScenarioError("", "rate", f"must be a finite number > 0 [Hz], got {rate!r}")
+
+
+def build_samples(scenario: Scenario, rate: float | None = None,
+                  arms: tuple[ArmModel, ...] | None = None, progress: bool = False) -> Samples:
+    """Everything the programs need, at every sample of the scenario's trajectory.
+
+    Args:
+        scenario: the study.
+        rate: sample rate [Hz] overriding the scenario's.
+        arms: the arms' models, if already built (default: :func:`load_arms`).
+        progress: show a progress bar over the IK on a terminal (stderr a TTY,
+            tqdm installed); nothing otherwise.
+    """
+    check_rate(rate)
+    if rate is not None and scenario.trajectory.duration * rate > MAX_SAMPLES:
+        raise ScenarioError("", "rate", f"{rate:g} Hz over {scenario.trajectory.duration:g} s "
+                            f"is more than {MAX_SAMPLES:.0e} samples")
+    arms = arms or load_arms(scenario)
+    with np.errstate(all="ignore"):
+        motion = object_motion(scenario.trajectory, rate)
+    for what, v in (("object position", motion.position), ("object rotation", motion.rotation),
+                    ("object velocity", motion.velocity), ("object acceleration", motion.accel)):
+        _check_finite(scenario, motion.t, what, v)
+    rows, d = task_rows(scenario), scenario.d
+    S = motion.t.size
+    with np.errstate(over="ignore", invalid="ignore"):
+        inertia_world = motion.rotation @ scenario.object.inertia @ \
+            motion.rotation.transpose(0, 2, 1)
+        wrench = object_wrench(scenario.object.mass, inertia_world, motion.accel, motion.omega,
+                               motion.alpha, scenario.gravity, d)
+    _check_finite(scenario, motion.t, "object wrench h_o^d", wrench)
+    offsets = np.einsum("sij,nj->sni", motion.rotation,
+                        np.array([a.spec.grasp_point for a in arms]))
+    jac, bias, qs, dqs, ddqs = [], [], [], [], []
+    with progress_bar(len(arms) * S, "arm states", enabled=progress) as tick:
+        for arm in arms:
+            states, J = _track(arm, motion, rows, tick, stacklevel=2)
+            b = np.empty((S, arm.n))
+            for k, st in enumerate(states):
+                b[k] = arm.bias_torque(st.q, st.dq, st.ddq, scenario.gravity)
+            _check_finite(scenario, motion.t, f"arm '{arm.name}' torque τ'", b)
+            jac.append(J)
+            bias.append(b)
+            qs.append(np.array([s.q for s in states]))
+            dqs.append(np.array([s.dq for s in states]))
+            ddqs.append(np.array([s.ddq for s in states]))
+    return Samples(t=motion.t, wrench_object=wrench, grasp_offsets=offsets, jacobians=tuple(jac),
+                   tau_bias=tuple(bias), tau_max=tuple(a.tau_max for a in arms),
+                   arm_names=tuple(a.name for a in arms), q=tuple(qs), dq=tuple(dqs),
+                   ddq=tuple(ddqs))
+
+
+def _check_finite(scenario: Scenario, t: np.ndarray, what: str, values: np.ndarray) -> None:
+    bad = ~np.all(np.isfinite(values.reshape(values.shape[0], -1)), axis=1)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise ScenarioError(scenario.path, "", f"{what} is not finite at t = {t[k]:.4f} s: the "
+                            "inputs overflow (check the magnitudes of gravity, mass, inertia "
+                            "and trajectory)")

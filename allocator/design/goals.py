@@ -1,0 +1,252 @@
+"""The design front door: ``design(scenario, goal) -> DesignResult``.
+
+Goals, each a nonlinear program over the joint states at the design samples
+(see the module of each):
+
+- ``"grasp"`` (:mod:`allocator.design.grasp.optimise`): grasp points on the box's edges
+  maximising min over the trajectory of λ* (or K1);
+- ``"period"`` (:mod:`allocator.design.period`): the shortest cycle time with
+  λ* ≥ 1 (or K1 ≥ 1) throughout, by bisection, checked by CasADi;
+- ``"posture"`` (:mod:`allocator.design.posture.design`): reference postures of
+  redundant arms maximising λ*.
+
+Every result is an optimised scenario plus a before/after summary, in which
+both scenarios are evaluated by the same numeric pipeline over their full
+trajectories (``build_samples``, then λ* by P4 and K1 by P1).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from time import perf_counter
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from ..errors import AllocatorError, ScenarioError
+from ..programs.closed_form import DEFAULT_RULE
+from ..scene.scenario import Scenario
+from ..scene.write import write_scenario
+
+GOALS = ("grasp", "period", "posture")
+
+
+class SummaryRow(NamedTuple):
+    """One line of the before/after summary."""
+
+    quantity: str
+    before: str
+    after: str
+    unit: str = ""
+
+
+@dataclass(frozen=True)
+class DesignResult:
+    """An optimised scenario and how it compares with the input.
+
+    Attributes:
+        goal: ``"grasp"``, ``"period"`` or ``"posture"``. metric: ``"lambda"`` or ``"K1"``.
+        before, after: the input and the optimised scenario.
+        rows: the before/after summary.
+        numbers: the same in plain numbers (for JSON).
+        details: the goal's own result (GraspResult, PeriodResult, PostureDesign).
+        runtime: [s].
+    """
+
+    goal: str
+    metric: str
+    before: Scenario
+    after: Scenario
+    rows: tuple[SummaryRow, ...]
+    numbers: dict[str, Any]
+    details: Any
+    runtime: float
+
+    def summary(self) -> str:
+        """The before/after summary as a Markdown table."""
+        head = ["quantity", "before", "after", "unit"]
+        body = [list(r) for r in self.rows]
+        widths = [max(len(str(x[i])) for x in [head] + body) for i in range(4)]
+        line = lambda cells: "| " + " | ".join(  # noqa: E731
+            str(c).ljust(w) for c, w in zip(cells, widths, strict=True)) + " |"
+        rule = "|" + "|".join("-" * (w + 2) for w in widths) + "|"
+        title = (f"Design '{self.goal}' of {self.before.name} ({self.metric}): "
+                 f"{self.runtime:.1f} s")
+        return "\n".join([title, "", line(head), rule] + [line(r) for r in body])
+
+    def write(self, out_dir: Path | str) -> tuple[Path, Path, Path]:
+        """Write ``<after.name>.toml``, ``<after.name>_summary.md`` and ``…_summary.json``.
+
+        ``after.name`` is ``<scenario>_<goal>`` (``_K1`` appended for the K1 metric).
+        """
+        out = Path(out_dir)
+        header = (f"Written by allocator design --goal {self.goal} (metric {self.metric}) from "
+                  f"{self.before.path or self.before.name}.\n" +
+                  "\n".join(f"{r.quantity}: {r.before} -> {r.after} {r.unit}".rstrip()
+                            for r in self.rows if r.quantity.startswith("min")))
+        toml_path = write_scenario(self.after, out / f"{self.after.name}.toml", header)
+        md, js = out / f"{self.after.name}_summary.md", out / f"{self.after.name}_summary.json"
+        try:
+            md.write_text(self.summary() + "\n", encoding="utf-8")
+            js.write_text(json.dumps(self.numbers, indent=2, default=_plain) + "\n",
+                          encoding="utf-8")
+        except OSError as e:
+            raise ScenarioError(str(out), "", f"cannot write the summary: {e}") from e
+        return toml_path, md, js
+
+
+def _plain(x: Any) -> Any:
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    return str(x)
+
+
+def _num(x: float | None, digits: int = 4) -> str:
+    if x is None or np.isnan(x):
+        return "—"
+    return "infeasible" if x == -math.inf else f"{x:.{digits}f}"
+
+
+def _vec(v: np.ndarray | None, digits: int = 4) -> str:
+    return "—" if v is None else "(" + ", ".join(f"{x:.{digits}f}" for x in v) + ")"
+
+
+def evaluate_scenario(scenario: Scenario, rule: str = DEFAULT_RULE,
+                      solver: str = "highs") -> dict[str, float]:
+    """Min over the full trajectory of λ* and K1 (at its distinct sample points).
+
+    −inf where a program is infeasible somewhere; NaN if the arms cannot follow
+    the trajectory at all.
+    """
+    from ..arms.states import build_samples
+    from .samples import capability_series, distinct_samples, worst
+
+    try:
+        S = build_samples(distinct_samples(scenario))
+    except AllocatorError:
+        return {"lambda": math.nan, "K1": math.nan}
+    return {"lambda": worst(capability_series(S, "lambda", solver=solver)),
+            "K1": worst(capability_series(S, "K1", rule))}
+
+
+def compare_scenarios(before: Scenario, after: Scenario, rule: str = DEFAULT_RULE,
+                      solver: str = "highs") -> tuple[tuple[SummaryRow, ...], dict[str, Any]]:
+    """Rows and numbers of the before/after summary.
+
+    They are min λ*, min K1, the cycle time, the grasps and the IK seeds.
+    """
+    from .samples import cycle_time
+
+    b, a = evaluate_scenario(before, rule, solver), evaluate_scenario(after, rule, solver)
+    rows = [SummaryRow("min λ*", _num(b["lambda"]), _num(a["lambda"]), "-"),
+            SummaryRow(f"min K1 ({rule})", _num(b["K1"]), _num(a["K1"]), "-"),
+            SummaryRow("cycle time", _num(cycle_time(before)), _num(cycle_time(after)), "s")]
+    numbers: dict[str, Any] = {"before": {"min_lambda": b["lambda"], "min_K1": b["K1"],
+                                          "cycle_time_s": cycle_time(before)},
+                               "after": {"min_lambda": a["lambda"], "min_K1": a["K1"],
+                                         "cycle_time_s": cycle_time(after)}, "arms": {}}
+    for ab, aa in zip(before.arms, after.arms, strict=True):
+        rows.append(SummaryRow(f"{ab.name} grasp point", _vec(ab.grasp_point),
+                               _vec(aa.grasp_point), "m"))
+        if not np.array_equal(ab.grasp_rpy_deg, aa.grasp_rpy_deg):
+            rows.append(SummaryRow(f"{ab.name} grasp rpy", _vec(ab.grasp_rpy_deg, 2),
+                                   _vec(aa.grasp_rpy_deg, 2), "deg"))
+        if not np.array_equal(np.asarray(ab.ik_seed), np.asarray(aa.ik_seed)):
+            rows.append(SummaryRow(f"{ab.name} ik_seed", _vec(ab.ik_seed),
+                                   _vec(aa.ik_seed), "rad"))
+        numbers["arms"][ab.name] = {
+            "grasp_point_before": ab.grasp_point, "grasp_point_after": aa.grasp_point,
+            "grasp_rpy_deg_before": ab.grasp_rpy_deg, "grasp_rpy_deg_after": aa.grasp_rpy_deg,
+            "ik_seed_before": ab.ik_seed, "ik_seed_after": aa.ik_seed}
+    return tuple(rows), numbers
+
+
+def design(scenario: Scenario, goal: str, metric: str = "lambda", out: Path | str | None = None,
+           rule: str = DEFAULT_RULE, check: bool = True, **options: Any) -> DesignResult:
+    """Run one design program on ``scenario`` and compare the result with it.
+
+    Args:
+        scenario: the study.
+        goal: ``"grasp"``, ``"period"`` or ``"posture"``.
+        metric: ``"lambda"`` (λ*, P4) or ``"K1"`` (the paper's, under ``rule``);
+            posture designs λ* only.
+        out: if given, write the optimised scenario and the summary there (`DesignResult.write`).
+        rule: K1's α/β rule.
+        check: period only: also run the CasADi formulation at the bisection's
+            samples and record how far it is from the bisection.
+        **options: passed on: `design_grasp.optimise_grasps` (arms, per_cycle,
+            angle_max_deg, grid_points, ...), `design_period.shortest_period`
+            (per_cycle, rtol, ...), or `design_posture.design_posture`.
+
+    Raises:
+        AllocatorError: unknown goal or metric, posture design not available, or
+            the goal's own errors.
+    """
+    if goal not in GOALS:
+        raise AllocatorError(f"goal must be one of {', '.join(GOALS)}, got '{goal}'")
+    if metric not in ("lambda", "K1"):
+        raise AllocatorError(f"metric must be lambda or K1, got '{metric}'")
+    t0 = perf_counter()
+    extra: dict[str, Any] = {}
+    details: Any
+    if goal == "grasp":
+        from .grasp.optimise import optimise_grasps
+
+        details = optimise_grasps(scenario, metric=metric, rule=rule, **options)
+        after = details.scenario
+        extra = {"nlp_value": details.value, "numeric_value": details.value_numeric,
+                 "grid_best": details.grid_best, "design_samples_per_cycle": details.per_cycle,
+                 "value_before_at_design_samples": details.value_before}
+        rows_extra = [SummaryRow(f"min {metric} at the {details.per_cycle} design samples",
+                                 _num(details.value_before), _num(details.value_numeric), "-"),
+                      SummaryRow("grid baseline (best)", "", "not run" if details.grid is None
+                                 else _num(details.grid_best), "-")]
+    elif goal == "period":
+        from .period import shortest_period, shortest_period_nlp, time_scaled
+
+        details = shortest_period(scenario, metric, rule=rule, **options)
+        after = time_scaled(scenario, details.period)
+        extra = {"period_s": details.period, "bracket_s": details.bracket,
+                 "monotone": details.monotone, "samples_per_cycle": details.per_cycle}
+        rows_extra = [SummaryRow("shortest period (bisection)", _num(details.period_before, 6),
+                                 _num(details.period, 6), "s"),
+                      SummaryRow("monotone on the check grid", "", str(details.monotone), "")]
+        if check:
+            try:
+                nlp = shortest_period_nlp(scenario, metric, per_cycle=details.per_cycle,
+                                          rule=rule)
+                extra["period_nlp_s"] = nlp.period
+                rows_extra.append(SummaryRow("shortest period (CasADi)", "",
+                                             _num(nlp.period, 6), "s"))
+            except AllocatorError as e:  # e.g. redundant arms: no CasADi check
+                extra["period_nlp_s"] = None
+                extra["period_nlp_error"] = str(e)
+                rows_extra.append(SummaryRow("shortest period (CasADi)", "",
+                                             f"not run: {e}", ""))
+    else:
+        if metric != "lambda":
+            raise AllocatorError("posture design maximises λ*; use metric 'lambda'")
+        try:
+            from .posture.design import design_posture
+        except ImportError as e:
+            raise AllocatorError(f"goal 'posture' needs allocator.design.posture.design, which does "
+                                 f"not import here: {e}") from e
+        details = design_posture(scenario, **options)
+        after = details.optimised_scenario()
+        extra = details.summary()
+        rows_extra = []
+    suffix = "" if metric == "lambda" else f"_{metric}"
+    after = dataclasses.replace(after, name=f"{scenario.name}_{goal}{suffix}", path="")
+    rows, numbers = compare_scenarios(scenario, after, rule)
+    numbers |= {"goal": goal, "metric": metric, "rule": rule, "details": extra}
+    result = DesignResult(goal, metric, scenario, after, rows + tuple(rows_extra), numbers,
+                          details, perf_counter() - t0)
+    if out is not None:
+        result.write(out)
+    return result

@@ -1,0 +1,104 @@
+"""The design samples of one cycle, and the numeric pipeline on them.
+
+Every design program (grasp placement, time scaling) works on the samples
+t_1 … t_K of one cycle of the scenario's trajectory, and checks its optimum with
+the numeric pipeline (``build_samples``, then λ* = max λ of P4, or K1 of P1 under
+a named α/β rule, at every sample). This module holds both: the sampling
+(`cycle_scenario`, `distinct_samples`) and the capability series with its
+minimum over the samples (`capability_series`, `p4_wrenches`, `worst`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from ..errors import AllocatorError, SolverFailed
+from ..programs.closed_form import DEFAULT_RULE, capability_k1
+from ..programs.load import build_p4
+from ..sample import Samples
+from ..scene.scenario import Scenario
+from ..solvers.dispatch import solve
+
+METRICS = ("lambda", "K1")
+
+
+def cycle_time(scenario: Scenario) -> float:
+    """The circle's period 2π/|ω| or the line's duration [s]."""
+    tr = scenario.trajectory
+    if tr.kind == "circle":
+        if tr.angular_rate == 0:
+            raise AllocatorError("a circle with angular_rate 0 has no period")
+        return 2 * math.pi / abs(tr.angular_rate)
+    return tr.duration
+
+
+def cycle_scenario(scenario: Scenario, per_cycle: int) -> Scenario:
+    """The scenario sampled at ``per_cycle`` instants of one cycle.
+
+    Circle: t_k = k T / K, k = 0 … K − 1, with T = 2π/|ω| the period. Line:
+    K instants from start to end, both included.
+    """
+    if per_cycle < 2:
+        raise AllocatorError(f"per_cycle must be at least 2, got {per_cycle}")
+    tr = scenario.trajectory
+    if tr.kind == "circle":
+        period = cycle_time(scenario)  # [s]
+        tr = dataclasses.replace(tr, duration=period * (per_cycle - 1) / per_cycle,
+                                 sample_rate=per_cycle / period)
+    else:
+        tr = dataclasses.replace(tr, sample_rate=(per_cycle - 1) / tr.duration)
+    return dataclasses.replace(scenario, trajectory=tr)
+
+
+def distinct_samples(scenario: Scenario) -> Scenario:
+    """The scenario cut to the samples whose points of the path differ.
+
+    A circle with a whole number K of samples per period repeats its sample
+    points every cycle (t_k and t_k + T have the same phase); when it runs at
+    least one cycle, its first K samples hold every point, and this returns
+    `cycle_scenario` (scenario, K). Anything else is returned unchanged.
+    """
+    tr = scenario.trajectory
+    if tr.kind != "circle" or tr.angular_rate == 0:
+        return scenario
+    per = cycle_time(scenario) * tr.sample_rate
+    K = int(round(per))
+    if K < 2 or abs(per - K) > 1e-9 * per or round(tr.duration * tr.sample_rate) + 1 < K:
+        return scenario
+    return cycle_scenario(scenario, K)
+
+
+def p4_wrenches(samples: Samples, solver: str = "highs") -> tuple[np.ndarray, np.ndarray]:
+    """λ*_k (S,) and the optimal h (S, N, d) of P4 at every sample.
+
+    λ*_k = max λ s.t. Σ_i G_i h_i = λ h_o^d, |τ'_i + J_iᵀ h_i| ≤ τ_max,i (P4);
+    λ*_k is NaN and h_k zero where P4 is infeasible.
+    """
+    lam = np.full(len(samples), np.nan)
+    h = np.zeros((len(samples), samples.n_arms, samples.d))
+    for k in range(len(samples)):
+        try:
+            sol = solve(build_p4(samples[k]), solver=solver)
+        except SolverFailed:
+            continue
+        lam[k], h[k] = sol.objective, sol.part("h")
+    return lam, h
+
+
+def capability_series(samples: Samples, metric: str = "lambda", rule: str = DEFAULT_RULE,
+                      solver: str = "highs") -> np.ndarray:
+    """λ* (P4) or K1 (P1 under ``rule``) at every sample, shape (S,); NaN where infeasible."""
+    if metric == "K1":
+        return capability_k1(samples, rule).sum(axis=1)
+    if metric != "lambda":
+        raise AllocatorError(f"metric must be one of {', '.join(METRICS)}, got '{metric}'")
+    return p4_wrenches(samples, solver)[0]
+
+
+def worst(values: np.ndarray) -> float:
+    """Min over samples, −inf if any sample is infeasible (NaN)."""
+    v = np.asarray(values, float)
+    return -math.inf if v.size == 0 or np.any(np.isnan(v)) else float(v.min())

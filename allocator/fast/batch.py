@@ -1,0 +1,172 @@
+"""The fast path over a whole trajectory: every metric at every sample.
+
+P0 and P1 run by their closed forms over all samples at once, on the team's joints
+stacked (`allocator.fast.stacked`); P2, P4 and P5 run sample by sample on LP data refilled
+in place and warm-started engines (`allocator.fast.lp`). The online monitor
+(`allocator.fast.monitor`) uses the same pieces one instant at a time.
+
+One block-sparse LP over all samples was measured against these many small ones
+and is slower by two orders of magnitude (bench/bench_block.py), so it is not used.
+
+The names of `allocator.fast.stacked` and `allocator.fast.lp` that were defined here are
+re-exported, so ``from allocator.fast.batch import P4Data`` keeps working.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from time import perf_counter
+from typing import Any
+
+import numpy as np
+
+from ..programs.certify import Certification, certify_wrenches
+from ..programs.closed_form import DEFAULT_RULE
+from ..sample import Samples
+from .lp import (
+    DAQP_SETTINGS,
+    Engine,
+    HighsEngine,
+    LPData,
+    P2Data,
+    P4Data,
+    P5Data,
+    dense_is_cheaper,
+    make_engine,
+)
+from .stacked import (
+    ClosedForms,
+    Stacked,
+    Team,
+    closed_forms,
+    scale_limit_segments,
+    stack,
+    stack_one,
+    team_of,
+)
+
+__all__ = [
+    "CHUNK", "DAQP_SETTINGS", "BatchMetrics", "ClosedForms", "Engine", "HighsEngine", "LPData",
+    "P2Data", "P4Data", "P5Data", "Stacked", "Team", "batch_metrics", "closed_forms",
+    "dense_is_cheaper", "make_engine", "scale_limit_segments", "stack", "stack_one", "team_of",
+]
+
+CHUNK = 2048  # samples whose LP data are held at once by `batch_metrics` (bounds memory)
+
+
+@dataclass(frozen=True)
+class BatchMetrics:
+    """Every metric at every sample (FORMULATIONS.md names; study column names in `columns`).
+
+    Attributes:
+        t: (S,) [s]. arm_names: per arm.
+        k0, k1: (S, N) k_i of P0 and P1 (rule ``rule``). K0, K1: (S,) their sums.
+        alpha, beta: (S, N) the rule's coefficients (β ∝ k from P0 by default).
+        K_alpha: (S,) P2 (α ≥ 0, β from the rule). k_alpha, alpha_opt: (S, N) its k and α.
+        lambda_opt: (S,) λ* of P4. wrenches_lambda: (S, N, d) its h_i at scale λ*.
+        u_opt: (S,) u* of P5. wrenches_u: (S, N, d) its h_i at the nominal load.
+        certification_lambda, certification_u: the allocations h_i/λ* and u*'s h_i
+            evaluated at the nominal load (certify.Certification).
+        times: seconds spent per stage.
+        iterations: solver iterations per program, summed over samples.
+        backends: the engine used per program.
+    """
+
+    t: np.ndarray
+    arm_names: tuple[str, ...]
+    rule: str
+    k0: np.ndarray
+    k1: np.ndarray
+    alpha: np.ndarray
+    beta: np.ndarray
+    K_alpha: np.ndarray
+    k_alpha: np.ndarray
+    alpha_opt: np.ndarray
+    lambda_opt: np.ndarray
+    wrenches_lambda: np.ndarray
+    u_opt: np.ndarray
+    wrenches_u: np.ndarray
+    certification_lambda: Certification
+    certification_u: Certification
+    times: dict[str, float] = field(default_factory=dict)
+    iterations: dict[str, int] = field(default_factory=dict)
+    backends: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def K0(self) -> np.ndarray:
+        """Σ k_i of P0, (S,)."""
+        return self.k0.sum(axis=1)
+
+    @property
+    def K1(self) -> np.ndarray:
+        """Σ k_i of P1, (S,)."""
+        return self.k1.sum(axis=1)
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """Study columns: K0, K1, K_alpha, lambda_opt, u_opt and per-arm k0_/k1_<arm>."""
+        out = {"K0": self.K0, "K1": self.K1, "K_alpha": self.K_alpha,
+               "lambda_opt": self.lambda_opt, "u_opt": self.u_opt}
+        for i, name in enumerate(self.arm_names):
+            out[f"k0_{name}"] = self.k0[:, i]
+            out[f"k1_{name}"] = self.k1[:, i]
+        return out
+
+
+def batch_metrics(samples: Samples, rule: str = DEFAULT_RULE, chunk: int = CHUNK,
+                  backend: str = "auto", **settings: Any) -> BatchMetrics:
+    """k_i, K0, K1, P2, λ*, u* and the certified allocations at every sample.
+
+    The closed forms run over all samples at once; the LPs run sample by sample
+    on warm-started DAQP workspaces, their data filled ``chunk`` samples at a
+    time (so memory stays bounded for long trajectories).
+
+    Args:
+        samples: the trajectory (states.build_samples, or any arrays).
+        rule: the K1 rule (capability.RULES); P2's β is the rule's β.
+        chunk: samples per fill of the LP data.
+        backend: the LP engine, ``"auto"``, ``"daqp"`` or ``"highs"`` (`make_engine`).
+        **settings: the engine's settings (DAQP's override `DAQP_SETTINGS`).
+
+    Raises:
+        SolverFailed: an LP failed at some sample (its time is in the message).
+    """
+    team, times = team_of(samples), {}
+    t0 = perf_counter()
+    st = stack(samples)
+    times["stack"] = perf_counter() - t0
+    t0 = perf_counter()
+    cf = closed_forms(st, team, rule)
+    times["closed_forms"] = perf_counter() - t0
+    S, size = len(st), max(1, min(chunk, len(st)))
+    engines = {D.name: make_engine(D(team, size), backend, **settings)
+               for D in (P2Data, P4Data, P5Data)}
+    x = {name: np.empty((S, e.data.n)) for name, e in engines.items()}
+    times.update({name: 0.0 for name in engines})
+    for start in range(0, S, size):
+        sl = slice(start, min(S, start + size))
+        part, cf_part = st.rows(sl), _rows(cf, sl)
+        for name, eng in engines.items():
+            t0 = perf_counter()
+            eng.data.fill(part, cf_part)
+            out = x[name]
+            for k in range(sl.stop - sl.start):
+                out[start + k] = eng.solve(k, float(part.t[k]))
+            times[name] += perf_counter() - t0
+    t0 = perf_counter()
+    N, d = team.n_arms, team.d
+    lam, u = x["P4"][:, -1], x["P5"][:, -1]
+    h_lam = x["P4"][:, :N * d].reshape(S, N, d)
+    h_u = x["P5"][:, :N * d].reshape(S, N, d)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cert_lam = certify_wrenches(samples, h_lam / lam[:, None, None], lam, "lambda_opt")
+    cert_u = certify_wrenches(samples, h_u, u, "u_opt", claimed=u <= 1.0)
+    times["certify"] = perf_counter() - t0
+    return BatchMetrics(st.t, team.arm_names, rule, cf.k0, cf.k1, cf.alpha, cf.beta,
+                        x["P2"][:, :N].sum(axis=1), x["P2"][:, :N], x["P2"][:, N:], lam, h_lam,
+                        u, h_u, cert_lam, cert_u, times,
+                        {name: e.iterations for name, e in engines.items()},
+                        {name: e.backend for name, e in engines.items()})
+
+
+def _rows(cf: ClosedForms, sl: slice) -> ClosedForms:
+    return ClosedForms(*(getattr(cf, f)[sl] for f in ClosedForms.__dataclass_fields__))

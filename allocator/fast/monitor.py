@@ -1,0 +1,340 @@
+"""Capability at control rate: every metric of one instant, from programs built once.
+
+A `CapabilityMonitor` is built once for a team of arms. Each tick it takes the
+instant's numbers (a `Sample`, or the arms' joint states, or the object's state
+with IK warm-started from the last tick) and returns `Metrics`:
+
+- k_i and K0 (P0), k_i and K1 (P1, default rule β ∝ k from P0, α = β), by their
+  closed forms;
+- K_alpha, P2 with α ≥ 0 and β from the P0-proportional rule;
+- λ* (P4) and u* (P5 LP), the exact capability and the smallest worst-joint
+  utilisation at the nominal load;
+- the allocations they certify, evaluated at the nominal load: u*'s h_i, and
+  λ*'s h_i / λ*, with their joint torques τ_i = τ'_i + J_iᵀ h_i, utilisation and
+  object-wrench residual (certify.py's rules).
+
+The three LPs live in preallocated arrays (batch.LPData) whose numbers are
+rewritten in place each tick, and in one DAQP workspace each, warm-started from
+the previous tick's active set. The values equal the reference path
+(programs.build_p2/build_p4/build_p5_lp + solve, capability.py) to 1e-6.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from ..errors import AllocatorError
+from ..programs.certify import RESIDUAL_TOL, UTIL_TOL, Certificate
+from ..programs.closed_form import DEFAULT_RULE
+from ..sample import Sample
+from ..scene.scenario import Scenario
+from ..scene.trajectory import ObjectMotion
+from ..spatial import object_wrench
+from .lp import Engine, HighsEngine, P2Data, P4Data, P5Data, make_engine
+from .stacked import ClosedForms, Stacked, Team, closed_forms, stack_one
+
+
+class ObjectState(NamedTuple):
+    """The object's CoM state at one instant, world axes.
+
+    rotation (3, 3) object to world; position (3,) [m]; velocity (3,) [m/s];
+    accel (3,) [m/s²]; omega (3,) [rad/s]; alpha (3,) [rad/s²].
+    """
+
+    rotation: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    accel: np.ndarray
+    omega: np.ndarray
+    alpha: np.ndarray
+
+    @classmethod
+    def from_motion(cls, motion: ObjectMotion, k: int) -> ObjectState:
+        """Sample k of a trajectory.object_motion."""
+        return cls(motion.rotation[k], motion.position[k], motion.velocity[k], motion.accel[k],
+                   motion.omega[k], motion.alpha[k])
+
+
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """Every metric at one instant.
+
+    Attributes:
+        t: [s]. k0: (N,) P0's k_i; K0 = Σ k0. k1: (N,) P1's k_i (rule); K1 = Σ k1.
+        alpha, beta: (N,) the rule's coefficients.
+        K_alpha: P2 (α ≥ 0, rule's β). k_alpha, alpha_opt: (N,) its k and α.
+        lambda_opt: λ*. u_opt: u*.
+        allocation: u*'s h_i at the nominal load, evaluated.
+        allocation_lambda: λ*'s h_i / λ*, evaluated.
+    """
+
+    t: float
+    k0: np.ndarray
+    k1: np.ndarray
+    alpha: np.ndarray
+    beta: np.ndarray
+    K_alpha: float
+    k_alpha: np.ndarray
+    alpha_opt: np.ndarray
+    lambda_opt: float
+    u_opt: float
+    allocation: Certificate
+    allocation_lambda: Certificate
+
+    @property
+    def K0(self) -> float:
+        """Σ k_i of P0."""
+        return float(self.k0.sum())
+
+    @property
+    def K1(self) -> float:
+        """Σ k_i of P1."""
+        return float(self.k1.sum())
+
+
+class CapabilityMonitor:
+    """Every metric, one instant at a time, from programs built once (module docstring).
+
+    Build it from arrays (``tau_max`` per arm and the task dimension) for
+    `tick`; `from_scenario` also attaches the arms' models and the object, for
+    `tick_joints` and `tick_object`.
+
+    Args:
+        tau_max: per arm (n_i,) [N·m].
+        d: task dimension, 3 (planar) or 6 (spatial).
+        arm_names: per arm, for messages.
+        rule: the K1 rule (capability.RULES); P2's β is the rule's β.
+        backend: the LP engine per program, ``"auto"`` (DAQP for small programs, HiGHS
+            for large ones, batch.make_engine), ``"daqp"`` or ``"highs"``.
+        **settings: the engine's settings (DAQP's override batch.DAQP_SETTINGS).
+    """
+
+    def __init__(self, tau_max: Sequence[np.ndarray], d: int,
+                 arm_names: Sequence[str] | None = None, rule: str = DEFAULT_RULE,
+                 backend: str = "auto", **settings: Any) -> None:
+        self.team = Team.of(tau_max, d, arm_names)
+        self.rule = rule
+        self.p2 = make_engine(P2Data(self.team, 1), backend, **settings)
+        self._p4_data = P4Data(self.team, 1)
+        self.p4 = make_engine(self._p4_data, backend, **settings)
+        self.p5 = make_engine(P5Data(self.team, 1), backend, **settings)
+        self._robots: _Robots | None = None
+        self._shapes = tuple((self.team.d, n) for n in self.team.n_joints)
+
+    @classmethod
+    def from_scenario(cls, scenario: Scenario, arms: tuple | None = None,
+                      rule: str = DEFAULT_RULE, backend: str = "auto",
+                      **settings: Any) -> CapabilityMonitor:
+        """A monitor for a scenario's arms (states.load_arms unless ``arms`` given) and object."""
+        from ..arms.states import load_arms
+
+        arms = load_arms(scenario) if arms is None else tuple(arms)
+        mon = cls(tuple(a.tau_max for a in arms), scenario.d, tuple(a.name for a in arms), rule,
+                  backend, **settings)
+        mon._robots = _Robots(scenario, arms)
+        return mon
+
+    def reset(self) -> None:
+        """Forget the warm starts: solvers start cold, IK from each arm's seed."""
+        for eng in (self.p2, self.p4, self.p5):
+            eng.reset()
+        if self._robots is not None:
+            self._robots.reset()
+
+    # --- ticks ------------------------------------------------------------------------
+    def tick(self, sample: Sample) -> Metrics:
+        """Every metric at one `Sample` (its τ_max is ignored: the monitor's team holds them)."""
+        return self.tick_stacked(self._stack(sample))
+
+    def tick_arrays(self, wrench_object: np.ndarray, grasp_offsets: np.ndarray,
+                    jacobians: Sequence[np.ndarray], tau_bias: Sequence[np.ndarray],
+                    t: float = 0.0) -> Metrics:
+        """Every metric from h_o^d (d,), r_i (N, 3) [m], J_i (d, n_i) and τ'_i (n_i,) [N·m]."""
+        return self.tick(Sample(np.asarray(wrench_object, float),
+                                np.asarray(grasp_offsets, float),
+                                tuple(np.asarray(J, float) for J in jacobians),
+                                tuple(np.asarray(b, float) for b in tau_bias), (), t))
+
+    def tick_joints(self, q: Sequence[np.ndarray], dq: Sequence[np.ndarray],
+                    ddq: Sequence[np.ndarray], obj: ObjectState, t: float = 0.0) -> Metrics:
+        """Every metric from each arm's (q, q̇, q̈) [rad, rad/s, rad/s²] and the object's state.
+
+        J_i and τ'_i come from the arms' models; h_o^d and r_i from ``obj``.
+        """
+        return self.tick_stacked(self._need_robots().from_joints(q, dq, ddq, obj, t))
+
+    def tick_object(self, obj: ObjectState, t: float = 0.0) -> Metrics:
+        """Every metric from the object's state; each arm's IK starts from its last solution.
+
+        Raises what states.track raises: Unreachable (BranchJump), JointLimitViolated,
+        SingularConfiguration.
+        """
+        return self.tick_stacked(self._need_robots().from_object(obj, t))
+
+    @property
+    def joint_states(self) -> tuple[np.ndarray, ...]:
+        """Each arm's q [rad] at the last `tick_object`."""
+        return tuple(self._need_robots().q)
+
+    def tick_stacked(self, st: Stacked) -> Metrics:
+        """Every metric at one instant in stacked form (batch.Stacked of length 1)."""
+        t = float(st.t[0])
+        self._check(st)
+        cf = closed_forms(st, self.team, self.rule)
+        p2 = self._solve(self.p2, st, cf, t)
+        p4 = self._solve(self.p4, st, cf, t)
+        p5 = self._solve(self.p5, st, cf, t)
+        N, d = self.team.n_arms, self.team.d
+        lam, u = float(p4[-1]), float(p5[-1])
+        h = np.stack([p5[:N * d], p4[:N * d] / lam if lam > 0 else np.full(N * d, np.nan)])
+        a_u, a_lam = self._evaluate(st, h, (u, lam), (u <= 1.0, lam >= 1.0))
+        return Metrics(t, cf.k0[0], cf.k1[0], cf.alpha[0], cf.beta[0], float(p2[:N].sum()),
+                       p2[:N], p2[N:], lam, u, a_u, a_lam)
+
+    def lambda_opt(self, sample: Sample) -> tuple[float, np.ndarray]:
+        """λ* of P4 alone and its h_i (N, d) at scale λ*."""
+        if tuple(J.shape for J in sample.jacobians) != self._shapes:
+            self._check(self._stack(sample))
+        try:
+            self._p4_data.fill_sample(sample)
+        except ValueError as e:  # τ', r or h_o of the wrong shape
+            self._check(self._stack(sample))
+            raise AllocatorError(f"tick data do not fit the team: {e}") from e
+        x = self.p4.solve(0, sample.t)
+        return float(x[-1]), x[:-1].reshape(self.team.n_arms, self.team.d)
+
+    def k_alpha(self, sample: Sample) -> tuple[float, np.ndarray, np.ndarray]:
+        """P2 alone (β from the rule, via P0's closed form): (Σk, k (N,), α (N,))."""
+        st = self._stack(sample)
+        self._check(st)
+        x = self._solve(self.p2, st, closed_forms(st, self.team, self.rule, with_k1=False),
+                        sample.t)
+        N = self.team.n_arms
+        return float(x[:N].sum()), x[:N], x[N:]
+
+    # --- internals --------------------------------------------------------------------
+    def _stack(self, sample: Sample) -> Stacked:
+        try:
+            return stack_one(sample)
+        except ValueError as e:  # arms' J_i of different task dimensions
+            raise AllocatorError(f"tick data do not fit the team: {e}") from e
+
+    def _solve(self, eng: Engine | HighsEngine, st: Stacked, cf: ClosedForms | None,
+               t: float) -> np.ndarray:
+        eng.data.fill(st, cf)
+        return eng.solve(0, t)
+
+    def _check(self, st: Stacked) -> None:
+        team = self.team
+        if st.Jt.shape[1:] != (team.n_total, team.d) or st.bias.shape[1] != team.n_total or \
+                st.wrench_object.shape[1] != team.d or st.grasp_offsets.shape[1:] != (
+                team.n_arms, 3):
+            raise AllocatorError(
+                f"tick data do not fit the team ({team.n_arms} arms, joints {team.n_joints}, "
+                f"d = {team.d}): J stack {st.Jt.shape[1:]}, τ' {st.bias.shape[1:]}, "
+                f"h_o {st.wrench_object.shape[1:]}, r {st.grasp_offsets.shape[1:]}")
+
+    def _evaluate(self, st: Stacked, h: np.ndarray, values: tuple[float, float],
+                  claimed: tuple[bool, bool]) -> tuple[Certificate, Certificate]:
+        """u*'s and λ*'s allocations h (2, N·d) at the nominal load, evaluated as certify.py does.
+
+        Uses this tick's [G_1 … G_N] and block-diagonal J_iᵀ from P5's and P4's data.
+        """
+        team, d, nh = self.team, self.team.d, self.team.n_arms * self.team.d
+        JT = self.p4.data.A[0, d:, :nh]  # block-diagonal J_iᵀ
+        G = self.p5.data.A[0, :d, :nh]  # [G_1 … G_N]
+        tau = st.bias[0] + h @ JT.T  # (2, Σn_i) [N·m]
+        util = np.maximum.reduceat(np.abs(tau) / team.tau_max, team.starts, axis=1)
+        worst = util.max(axis=1)
+        h_o = st.wrench_object[0]
+        res = h @ G.T - h_o
+        residual = np.sqrt((res * res).sum(axis=1))
+        tol = RESIDUAL_TOL * max(1.0, float(np.sqrt(h_o @ h_o)))
+        out = []
+        for k, method in enumerate(("u_opt", "lambda_opt")):
+            ok = bool(claimed[k] and worst[k] <= 1.0 + UTIL_TOL and residual[k] <= tol)
+            out.append(Certificate(method, float(st.t[0]), float(values[k]),
+                                   h[k].reshape(team.n_arms, d),
+                                   tuple(np.split(tau[k], team.starts[1:])), util[k],
+                                   float(worst[k]), float(residual[k]), bool(claimed[k]), ok))
+        return out[0], out[1]
+
+    def _need_robots(self) -> _Robots:
+        if self._robots is None:
+            raise AllocatorError("this monitor has no arm models: build it with "
+                                 "CapabilityMonitor.from_scenario to tick from joint or "
+                                 "object states")
+        return self._robots
+
+
+class _Robots:
+    """The arms' models and the object, turning joint or object states into `Stacked`."""
+
+    def __init__(self, scenario: Scenario, arms: tuple) -> None:
+        from ..arms.states import task_rows
+
+        self.scenario, self.arms = scenario, arms
+        self.rows = list(task_rows(scenario))
+        self.grasp_points = np.array([a.spec.grasp_point for a in arms])  # object frame [m]
+        self.reset()
+
+    def reset(self) -> None:
+        # pin.neutral of a model of revolute/prismatic joints (robot.py refuses others) is 0
+        self.seeds = [None if a.spec.ik_seed is None else np.asarray(a.spec.ik_seed, float)
+                      for a in self.arms]
+        self.q = [np.zeros(a.n) if s is None else s.copy()
+                  for a, s in zip(self.arms, self.seeds, strict=True)]
+        self.started = False
+
+    def _object(self, obj: ObjectState, t: float) -> tuple[np.ndarray, np.ndarray]:
+        sc = self.scenario
+        R = np.asarray(obj.rotation, float)
+        inertia_world = R @ sc.object.inertia @ R.T  # [kg·m²]
+        h_o = object_wrench(sc.object.mass, inertia_world, obj.accel, obj.omega, obj.alpha,
+                            sc.gravity, sc.d)
+        return h_o, self.grasp_points @ R.T
+
+    def _stacked(self, q, dq, ddq, obj: ObjectState, t: float) -> Stacked:
+        g = self.scenario.gravity
+        Jt = np.concatenate([arm.jacobian_in_world(qi)[self.rows].T
+                             for arm, qi in zip(self.arms, q, strict=True)])
+        bias = np.concatenate([arm.bias_torque(qi, dqi, ddqi, g)
+                               for arm, qi, dqi, ddqi in zip(self.arms, q, dq, ddq, strict=True)])
+        h_o, r = self._object(obj, t)
+        return Stacked(np.array([t], float), h_o[None], r[None], Jt[None], bias[None])
+
+    def from_joints(self, q, dq, ddq, obj: ObjectState, t: float) -> Stacked:
+        if not len(q) == len(dq) == len(ddq) == len(self.arms):
+            raise AllocatorError(f"need (q, q̇, q̈) of each of the {len(self.arms)} arms")
+        return self._stacked([np.asarray(v, float) for v in q], [np.asarray(v, float) for v in dq],
+                             [np.asarray(v, float) for v in ddq], obj, t)
+
+    def from_object(self, obj: ObjectState, t: float) -> Stacked:
+        from ..arms.states import BRANCH_JUMP, grasp_targets
+        from ..errors import BranchJump
+
+        motion = ObjectMotion(np.array([t]), *(np.asarray(v, float)[None] for v in (
+            obj.position, obj.rotation, obj.velocity, obj.accel, obj.omega, obj.alpha)))
+        qs, dqs, ddqs = [], [], []
+        for i, arm in enumerate(self.arms):
+            pose, twist, accel, _ = grasp_targets(arm, motion, 0)
+            q = arm.inverse_kinematics(pose, self.q[i], t=t, q_reference=self.seeds[i])
+            if self.started:
+                jump = np.abs(q - self.q[i])
+                if jump.max() > BRANCH_JUMP:
+                    j = int(np.argmax(jump))
+                    raise BranchJump(arm.name, arm.joint_names[j], float("nan"), t,
+                                     float(jump[j]))
+            arm.check_limits(q, t)
+            dq, ddq = arm.joint_rates(q, twist, accel, tuple(self.rows), t, warn=False)
+            qs.append(q)
+            dqs.append(dq)
+            ddqs.append(ddq)
+        self.q, self.started = qs, True
+        return self._stacked(qs, dqs, ddqs, obj, t)

@@ -1,0 +1,132 @@
+"""Every method on every installed solver along a trajectory.
+
+Reports values, the largest disagreement between solvers, and the time per sample.
+
+Each LP (P0 per arm, P1, P2 both ways, P3's exact LPs, P4, P5) and the P5 QP is built
+once per sample and handed to every installed backend of its class; P3 is also
+solved as the bilinear NLP by IPOPT, which must not exceed the exact LP.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from time import perf_counter
+from typing import Any
+
+import numpy as np
+
+from ..programs.closed_form import capability_k1, capability_p0
+from ..programs.form import Program
+from ..programs.joint import build_p0, build_p1, build_p2, build_p3_lp, rule_beta
+from ..programs.load import build_p4, build_p5_lp, build_p5_qp
+from ..sample import Sample, Samples
+from ..solvers.dispatch import installed_solvers, solve
+
+
+def _p0_total(sample: Sample) -> list[Program]:
+    return [build_p0(sample, i) for i in range(sample.n_arms)]
+
+
+def _p1(sample: Sample) -> list[Program]:
+    beta = rule_beta(sample)
+    return [build_p1(sample, beta, beta)]
+
+
+def _p3(sample: Sample) -> list[Program]:
+    return [build_p3_lp(sample, True, s) for s in (1, -1)] if sample.d == 3 else \
+        [build_p3_lp(sample, False)]
+
+
+# name → (builder of the programs whose best (sum for P0) is the value, combine)
+PROGRAMS: dict[str, tuple[Callable[[Sample], list[Program]], str]] = {
+    "K0": (_p0_total, "sum"),
+    "K1": (_p1, "max"),
+    "K_alpha": (lambda s: [build_p2(s, rule_beta(s), True)], "max"),
+    "K_alpha_free": (lambda s: [build_p2(s, rule_beta(s), False)], "max"),
+    "K_alpha_beta": (_p3, "max"),
+    "lambda_opt": (lambda s: [build_p4(s)], "max"),
+    "u_opt": (lambda s: [build_p5_lp(s)], "max"),
+    "P5_qp": (lambda s: [build_p5_qp(s)], "max"),
+}
+
+
+@dataclass
+class MethodComparison:
+    """One method over the samples: value per solver, spread between solvers, timing."""
+
+    method: str
+    kind: str
+    values: dict[str, np.ndarray] = field(default_factory=dict)  # solver → (S,)
+    seconds: dict[str, float] = field(default_factory=dict)  # solver → total [s]
+    reference: np.ndarray | None = None  # closed form (K0, K1), or the exact LP of P3
+    reference_is_bound: bool = False  # the reference is only an upper bound (P3 in space)
+
+    def disagreement(self) -> float:
+        """Largest relative difference between any two solvers (and the reference).
+
+        Against a reference that is only an upper bound, the amount by which a solver
+        exceeds it (0 when every value stays below).
+        """
+        if self.reference_is_bound and self.reference is not None:
+            V = np.vstack(list(self.values.values()))
+            excess = (V - self.reference) / np.maximum(1.0, np.abs(self.reference))
+            return float(max(excess.max(), 0.0))
+        cols = list(self.values.values()) + ([self.reference] if self.reference is not None
+                                             else [])
+        if len(cols) < 2:
+            return 0.0
+        V = np.vstack(cols)
+        scale = np.maximum(1.0, np.abs(V).max(axis=0))
+        return float(((V.max(axis=0) - V.min(axis=0)) / scale).max())
+
+    def summary(self, n: int) -> dict[str, Any]:
+        """Min, mean, disagreement and per-solver figures over ``n`` samples (JSON-ready)."""
+        first = next(iter(self.values.values()))
+        out: dict[str, Any] = {"kind": self.kind, "min": float(first.min()),
+                               "mean": float(first.mean()),
+                               "max_disagreement": self.disagreement()}
+        if self.reference_is_bound and self.reference is not None:
+            out["below_upper_bound_by"] = float((self.reference - first).max())
+        return {**out,
+                "solvers": {k: {"min": float(v.min()), "mean": float(v.mean()),
+                                "ms_per_sample": 1e3 * self.seconds[k] / n}
+                            for k, v in self.values.items()}}
+
+
+def compare(samples: Samples, methods: tuple[str, ...] | None = None,
+            solvers: list[str] | None = None, nlp: bool = True) -> dict[str, MethodComparison]:
+    """Run every method on every installed solver of its class at every sample."""
+    out: dict[str, MethodComparison] = {}
+    S = len(samples)
+    for method in methods or tuple(PROGRAMS):
+        build, combine = PROGRAMS[method]
+        kind = build(samples[0])[0].kind
+        names = [s for s in (solvers or installed_solvers(kind)) if s in installed_solvers(kind)]
+        mc = MethodComparison(method, kind)
+        progs = [build(samples[s]) for s in range(S)]
+        for name in names:
+            vals = np.empty(S)
+            t0 = perf_counter()
+            for s in range(S):
+                objs = [solve(p, name).value for p in progs[s]]
+                vals[s] = sum(objs) if combine == "sum" else max(objs)
+            mc.values[name], mc.seconds[name] = vals, perf_counter() - t0
+        out[method] = mc
+    k0 = capability_p0(samples)
+    if "K0" in out:
+        out["K0"].reference = k0.sum(axis=1)
+    if "K1" in out:
+        out["K1"].reference = capability_k1(samples, "prop", k0).sum(axis=1)
+    if nlp and (methods is None or "K_alpha_beta" in methods):
+        from ..programs.nlp import solve_p3
+
+        mc = MethodComparison("K_alpha_beta_ipopt", "NLP")
+        t0 = perf_counter()
+        mc.values["ipopt"] = np.array([solve_p3(samples[s], True).value for s in range(S)])
+        mc.seconds["ipopt"] = perf_counter() - t0
+        if "K_alpha_beta" in out:  # IPOPT's local optima against the exact LP
+            mc.reference = next(iter(out["K_alpha_beta"].values.values()))
+            mc.reference_is_bound = samples.d == 6  # in space the LP is an upper bound
+        out["K_alpha_beta_ipopt"] = mc
+    return out

@@ -1,0 +1,155 @@
+"""Closed forms of the paper's programs P0 (K0) and P1 (K1), vectorised over samples.
+
+P0: k_i = max k s.t. |τ'_i + k J_iᵀ h_o^d| ≤ τ_max,i, k ≥ 0; K0 = Σ k_i.
+P1: k_i = max k s.t. |τ'_i + k J_iᵀ h_o^d + α_i J_iᵀ h_Δ| ≤ τ_max,i, k ≥ 0,
+    with h_Δ = (0, −t_Δ), t_Δ = Δ × f_o, Δ = Σ β_i r_i; K1 = Σ k_i.
+
+A one-dimensional LP max k s.t. |b + k a| ≤ τ, k ≥ 0 has the closed form
+k = min over joints with a_j ≠ 0 of (τ_j − sign(a_j) b_j) / |a_j| when that is at
+least every joint's lower end (see `scale_limit`); it is +inf when every a_j = 0,
+and infeasible (NaN, flagged by the study) when no k ≥ 0 satisfies every joint.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..sample import Samples
+from ..spatial import force_part, moment_wrench
+
+RATE_EPS = 1e-12  # |a_j| below which a joint does not limit k [N·m]
+
+
+def scale_limit(bias: np.ndarray, rate: np.ndarray, tau_max: np.ndarray) -> np.ndarray:
+    """Max k ≥ 0 with |bias + k·rate| ≤ tau_max, over the last axis.
+
+    Each joint allows an interval of k; for rate_j ≠ 0 it is
+    [(−τ_j − sign(a_j) b_j)/|a_j|, (τ_j − sign(a_j) b_j)/|a_j|], and for rate_j = 0
+    all k or none (|b_j| ≤ τ_j). The program is feasible iff the upper end
+    k_hi = min_j upper_j is at least k_lo = max(0, max_j lower_j); then k = k_hi.
+    The feasible set can exclude k = 0 (an arm that cannot move itself alone
+    may be helped by the task wrench), so k = 0 is never assumed feasible.
+
+    Args:
+        bias: (..., n) [N·m].
+        rate: (..., n) [N·m per unit k].
+        tau_max: (n,) [N·m].
+
+    Returns:
+        (...,) the largest k; +inf if unbounded; NaN where no k ≥ 0 is feasible.
+    """
+    bias, rate = np.asarray(bias, float), np.asarray(rate, float)
+    active = np.abs(rate) > RATE_EPS
+    shifted = np.sign(rate) * bias
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        upper = np.where(active, (tau_max - shifted) / np.abs(rate), np.inf)
+        lower = np.where(active, (-tau_max - shifted) / np.abs(rate), -np.inf)
+    k_hi = upper.min(axis=-1)
+    k_lo = np.maximum(lower.max(axis=-1), 0.0)
+    idle_violated = np.any(~active & (np.abs(bias) > tau_max * (1 + 1e-12)), axis=-1)
+    feasible = (k_hi >= k_lo) & ~idle_violated
+    return np.where(feasible, k_hi, np.nan)
+
+
+def torque_rates(samples: Samples, wrench: np.ndarray) -> list[np.ndarray]:
+    """J_iᵀ w per arm, shape (S, n_i), for a wrench w of shape (S, d) or (S, N, d)."""
+    out = []
+    for i, J in enumerate(samples.jacobians):
+        w = wrench[:, i] if wrench.ndim == 3 else wrench
+        out.append(np.einsum("sdn,sd->sn", J, w))
+    return out
+
+
+def capability_p0(samples: Samples) -> np.ndarray:
+    """k_i of P0 at every sample, shape (S, N)."""
+    rates = torque_rates(samples, samples.wrench_object)
+    return np.stack([scale_limit(b, a, tm) for b, a, tm in
+                     zip(samples.tau_bias, rates, samples.tau_max)], axis=1)
+
+
+def disturbance_moment(samples: Samples, beta: np.ndarray) -> np.ndarray:
+    """t_Δ = (Σ β_i r_i) × f_o, shape (S, 3) [N·m], world axes."""
+    delta = np.einsum("sn,sni->si", beta, samples.grasp_offsets)
+    return np.cross(delta, force_part(samples.wrench_object))
+
+
+def capability_p1(samples: Samples, alpha: np.ndarray, beta: np.ndarray) -> np.ndarray:
+    """k_i of P1 at every sample for coefficients α, β of shape (S, N); returns (S, N)."""
+    h_delta = moment_wrench(-disturbance_moment(samples, beta), samples.d)
+    rate = torque_rates(samples, samples.wrench_object)
+    counter = torque_rates(samples, h_delta)
+    return np.stack([scale_limit(b + alpha[:, [i]] * c, a, tm) for i, (b, a, c, tm) in
+                     enumerate(zip(samples.tau_bias, rate, counter, samples.tau_max))], axis=1)
+
+
+# --- named α/β rules -----------------------------------------------------------------
+
+def _proportional(k0: np.ndarray) -> np.ndarray:
+    total = k0.sum(axis=1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(total > 0, k0 / total, 1.0 / k0.shape[1])
+
+
+def _uniform(k0: np.ndarray) -> np.ndarray:
+    return np.full_like(k0, 1.0 / k0.shape[1])
+
+
+BETA_RULES: dict[str, Callable[[np.ndarray], np.ndarray]] = {
+    "prop": _proportional,  # β_i = k_i / K0 from P0: capability-proportional (default)
+    "uniform": _uniform,  # β_i = 1/N
+}
+
+
+@dataclass(frozen=True)
+class Rule:
+    """A named α/β rule: β from P0's k by ``beta``; α is ``"beta"`` (α = β) or ``"uniform"``."""
+
+    name: str
+    beta: str
+    alpha: str
+    doc: str
+
+
+RULES: dict[str, Rule] = {r.name: r for r in (
+    Rule("prop", "prop", "beta", "β ∝ k from P0 and α = β (the default K1)"),
+    Rule("prop_alpha_uniform", "prop", "uniform", "β ∝ k from P0, α uniform"),
+    Rule("uniform", "uniform", "uniform", "β uniform and α uniform (= α = β)"),
+)}
+DEFAULT_RULE = "prop"
+
+
+def rule_coefficients(rule: str, k0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(α, β), each (S, N), of a named rule, from P0's k of shape (S, N)."""
+    r = RULES[rule]
+    beta = BETA_RULES[r.beta](k0)
+    alpha = beta if r.alpha == "beta" else _uniform(k0)
+    return alpha, beta
+
+
+def capability_k1(samples: Samples, rule: str = DEFAULT_RULE,
+                  k0: np.ndarray | None = None) -> np.ndarray:
+    """k_i of P1 under a named rule, shape (S, N)."""
+    k0 = capability_p0(samples) if k0 is None else k0
+    alpha, beta = rule_coefficients(rule, k0)
+    return capability_p1(samples, alpha, beta)
+
+
+def check_self_support(samples: Samples) -> None:
+    """Raise :class:`Infeasible` at the first sample where an arm cannot move itself.
+
+    P0 and P1 are infeasible when |τ'_i| > τ_max,i at k = 0; that is reported,
+    never turned into k = 0.
+    """
+    from ..errors import Infeasible
+
+    for name, bias, tau_max in zip(samples.arm_names, samples.tau_bias, samples.tau_max):
+        over = np.abs(bias) - tau_max
+        if np.any(over > 0):
+            k, j = np.unravel_index(np.argmax(over > 0), over.shape)
+            raise Infeasible(
+                f"arm '{name}' cannot move itself at t = {samples.t[k]:.4f} s: joint {j} needs "
+                f"|τ'| = {abs(bias[k, j]):.4g} N·m > τ_max = {tau_max[j]:.4g} N·m"
+            )

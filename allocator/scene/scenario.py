@@ -1,0 +1,449 @@
+"""Scenario files: TOML in, typed frozen dataclasses out.
+
+A scenario fixes everything about a study: the task space, gravity, the
+object, its trajectory and the arms. Every key and its unit is documented in
+the README. Any problem with a file raises :class:`ScenarioError` naming the
+key.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import tomllib
+
+from ..errors import ScenarioError
+
+MAX_SAMPLES = 10_000_000  # largest duration × sample_rate accepted
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    """The carried rigid body. ``inertia`` is about the CoM in the object frame [kg·m²]."""
+
+    mass: float  # [kg]
+    inertia: np.ndarray  # (3, 3) [kg·m²]
+    size: tuple[float, float, float] | None = None  # box (l_x, l_y, l_z) [m], if given
+
+
+@dataclass(frozen=True)
+class TrajectorySpec:
+    """The object's CoM path and orientation.
+
+    ``kind`` is ``"circle"`` (centre, radius, angular_rate, plane, phase) or
+    ``"line"`` (start, end, time_law). The object keeps the orientation
+    ``rpy_deg`` and turns at the constant ``angular_velocity``.
+    """
+
+    kind: str
+    duration: float  # [s]
+    sample_rate: float  # [Hz]
+    centre: np.ndarray = field(default_factory=lambda: np.zeros(3))  # [m]
+    radius: float = 0.0  # [m]
+    angular_rate: float = 0.0  # [rad/s]
+    plane: str = "xz"
+    phase: float = 0.0  # [rad]
+    start: np.ndarray = field(default_factory=lambda: np.zeros(3))  # [m]
+    end: np.ndarray = field(default_factory=lambda: np.zeros(3))  # [m]
+    time_law: str = "quintic"
+    rpy_deg: np.ndarray = field(default_factory=lambda: np.zeros(3))  # [deg]
+    angular_velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))  # [rad/s]
+
+
+@dataclass(frozen=True)
+class ArmSpec:
+    """One arm: its model, where it stands and how it holds the object."""
+
+    name: str
+    urdf: Path
+    ee_frame: str
+    locked_joints: dict[str, float]  # [rad] or [m]
+    placement_joint: str | None  # None: ``position`` is the base origin
+    position: np.ndarray  # (3,) [m] world
+    base_rpy_deg: np.ndarray  # (3,) [deg], roll-pitch-yaw about fixed x, y, z
+    grasp_point: np.ndarray  # (3,) [m], object frame, from the CoM
+    grasp_rpy_deg: np.ndarray  # (3,) [deg], grasp frame in the object frame
+    torque_limit: np.ndarray | float  # [N·m], scalar or per joint
+    damping: bool = True
+    ik_seed: np.ndarray | None = None  # [rad]
+    massless_links: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A whole study. ``path`` is the file it came from (``""`` if built in code)."""
+
+    name: str
+    task_space: str  # "planar" (world x–z) or "spatial"
+    gravity: np.ndarray  # (3,) [m/s²], world
+    object: ObjectSpec
+    trajectory: TrajectorySpec
+    arms: tuple[ArmSpec, ...]
+    path: str = ""
+
+    @property
+    def d(self) -> int:
+        """Task-space dimension: 3 (planar) or 6 (spatial)."""
+        return 3 if self.task_space == "planar" else 6
+
+
+class _Reader:
+    """Reads one TOML table, tracking the dotted key for error messages."""
+
+    def __init__(self, path: str, table: Any, where: str) -> None:
+        self.path, self.where = path, where
+        if not isinstance(table, dict):
+            raise ScenarioError(path, where, f"must be a table, got {_kind(table)}")
+        self.table = table
+        self.used: set[str] = set()
+
+    def key(self, name: str) -> str:
+        name = _show_key(name)
+        return f"{self.where}.{name}" if self.where else name
+
+    def fail(self, name: str, why: str) -> ScenarioError:
+        return ScenarioError(self.path, self.key(name), why)
+
+    def has(self, name: str) -> bool:
+        return name in self.table
+
+    def raw(self, name: str, default: Any = ...) -> Any:
+        if name not in self.table:
+            if default is ...:
+                raise self.fail(name, "missing" + self._typo_of(name))
+            return default
+        self.used.add(name)
+        return self.table[name]
+
+    def _typo_of(self, name: str) -> str:
+        import difflib
+
+        close = difflib.get_close_matches(name, [str(k) for k in self.table], n=1)
+        return f" (is '{close[0]}' a misspelling?)" if close else ""
+
+    def number(self, name: str, default: Any = ..., positive: bool = False,
+               nonnegative: bool = False) -> float:
+        v = self.raw(name, default)
+        if v is default and default is not ...:
+            return v
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise self.fail(name, f"must be a number, got {_kind(v)}")
+        v = _to_float(v)
+        if not math.isfinite(v):
+            raise self.fail(name, f"must be finite, got {v}")
+        if positive and v <= 0:
+            raise self.fail(name, f"must be > 0, got {v}")
+        if nonnegative and v < 0:
+            raise self.fail(name, f"must be >= 0, got {v}")
+        return v
+
+    def vector(self, name: str, n: int | None = 3, default: Any = ...) -> np.ndarray:
+        v = self.raw(name, default)
+        if v is default and default is not ...:
+            return v
+        if not isinstance(v, list):
+            raise self.fail(name, f"must be a list of numbers, got {_kind(v)}")
+        if n is not None and len(v) != n:
+            raise self.fail(name, f"must have {n} entries, got {len(v)}")
+        if n is None and not v:
+            raise self.fail(name, "must not be empty")
+        for x in v:
+            if isinstance(x, bool) or not isinstance(x, (int, float)):
+                raise self.fail(name, f"must hold numbers only, got {_kind(x)}")
+        a = np.array([_to_float(x) for x in v], dtype=float)
+        if not np.all(np.isfinite(a)):
+            raise self.fail(name, "must be finite (no nan or inf)")
+        return a
+
+    def string(self, name: str, default: Any = ..., choices: tuple[str, ...] = ()) -> str:
+        v = self.raw(name, default)
+        if not isinstance(v, str):
+            raise self.fail(name, f"must be a string, got {_kind(v)}")
+        if choices and v not in choices:
+            raise self.fail(name, f"must be one of {', '.join(choices)}, got {v!r}")
+        return v
+
+    def boolean(self, name: str, default: Any = ...) -> bool:
+        v = self.raw(name, default)
+        if not isinstance(v, bool):
+            raise self.fail(name, f"must be true or false, got {_kind(v)}")
+        return v
+
+    def sub(self, name: str) -> _Reader:
+        return _Reader(self.path, self.raw(name), self.key(name))
+
+    def done(self) -> None:
+        extra = sorted(set(self.table) - self.used)
+        if extra:
+            raise self.fail(extra[0], "unknown key" + _suggest(extra[0], self.known))
+
+    known: tuple[str, ...] = ()
+
+
+def _show_key(name: Any) -> str:
+    """A key as TOML would spell it: bare if it can be, quoted otherwise."""
+    name = str(name)
+    return name if re.fullmatch(r"[A-Za-z0-9_-]+", name) else json.dumps(name)
+
+
+def _to_float(v: int | float) -> float:
+    """float(v), with integers too large for a float read as inf (then refused as not finite)."""
+    try:
+        return float(v)
+    except OverflowError:
+        return math.inf if v > 0 else -math.inf
+
+
+def _kind(v: Any) -> str:
+    return {dict: "a table", list: "a list", str: "a string", bool: "a boolean"}.get(
+        type(v), type(v).__name__
+    )
+
+
+def _suggest(name: str, known: tuple[str, ...]) -> str:
+    import difflib
+
+    close = difflib.get_close_matches(name, known, n=1)
+    return f" (did you mean '{close[0]}'?)" if close else f"; known keys: {', '.join(known)}"
+
+
+def _finish(reader: _Reader, known: tuple[str, ...]) -> None:
+    reader.known = known
+    reader.done()
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file. Raises :class:`ScenarioError`."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ScenarioError(str(path), "", "file not found") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise ScenarioError(str(path), "", f"cannot read: {e}") from e
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(str(path), "", f"malformed TOML: {e}") from e
+    return parse_scenario(data, base_dir=path.parent, path=str(path))
+
+
+def parse_scenario(data: dict[str, Any], base_dir: Path | str = ".", path: str = "") -> Scenario:
+    """Validate a scenario already read into a dict (see :func:`load_scenario`)."""
+    top = _Reader(path, data, "")
+    name = top.string("name", default=Path(path).stem if path else "scenario")
+    if not name or name[0] == "." or any(c in name for c in '/\\\0'):
+        raise top.fail("name", f"must be a plain file name (it names the output directory), "
+                               f"got {name!r}")
+    task_space = top.string("task_space", choices=("planar", "spatial"))
+    gravity = top.vector("gravity")
+    obj = _object(top.sub("object"))
+    traj = _trajectory(top.sub("trajectory"))
+    n_samples = traj.duration * traj.sample_rate
+    if n_samples > MAX_SAMPLES:
+        raise ScenarioError(path, "trajectory.sample_rate",
+                            f"duration × sample_rate = {n_samples:.3g} samples, more than "
+                            f"{MAX_SAMPLES:.0e}")
+    arms_raw = top.raw("arms")
+    if not isinstance(arms_raw, list) or not arms_raw:
+        raise top.fail("arms", "must be a non-empty array of tables ([[arms]])")
+    arms = tuple(
+        _arm(_Reader(path, a, f"arms[{i}]"), Path(base_dir)) for i, a in enumerate(arms_raw)
+    )
+    names = [a.name for a in arms]
+    for i, n in enumerate(names):
+        if n in names[:i]:
+            raise ScenarioError(path, f"arms[{i}].name", f"duplicate arm name '{n}'")
+    _finish(top, ("name", "task_space", "gravity", "object", "trajectory", "arms"))
+    scenario = Scenario(name, task_space, gravity, obj, traj, arms, path)
+    _check_grasps_on_object(scenario)
+    return scenario
+
+
+def _object(r: _Reader) -> ObjectSpec:
+    mass = r.number("mass", positive=True)
+    size = None
+    if r.has("box") and r.has("inertia"):
+        raise r.fail("inertia", "give either box or inertia, not both")
+    if r.has("box"):
+        size_a = r.vector("box")
+        if np.any(size_a <= 0):
+            raise r.fail("box", f"every side must be > 0, got {size_a.tolist()}")
+        lx, ly, lz = size_a
+        with np.errstate(over="ignore"):
+            inertia = mass / 12.0 * np.diag([ly**2 + lz**2, lx**2 + lz**2, lx**2 + ly**2])
+        if not np.all(np.isfinite(inertia)):
+            raise r.fail("box", f"gives an inertia too large for a float: mass {mass} kg, "
+                                f"box {size_a.tolist()} m")
+        size = (float(lx), float(ly), float(lz))
+    elif r.has("inertia"):
+        rows = r.raw("inertia")
+        if not (isinstance(rows, list) and len(rows) == 3 and all(
+                isinstance(x, list) and len(x) == 3 for x in rows)):
+            raise r.fail("inertia", "must be a 3×3 list of lists [kg·m²]")
+        if any(isinstance(x, bool) or not isinstance(x, (int, float)) for row in rows for x in row):
+            raise r.fail("inertia", "must hold numbers only")
+        inertia = np.array([[_to_float(x) for x in row] for row in rows], dtype=float)
+        if not np.all(np.isfinite(inertia)):
+            raise r.fail("inertia", "must be finite (no nan or inf)")
+        scale = float(np.abs(inertia).max())
+        if scale == 0 or not np.allclose(inertia / scale, inertia.T / scale) or \
+                np.linalg.eigvalsh(inertia / scale).min() <= 1e-12:
+            raise r.fail("inertia", "must be symmetric positive definite")
+    else:
+        raise r.fail("box", "missing (give box or inertia)")
+    _finish(r, ("mass", "box", "inertia"))
+    return ObjectSpec(mass, inertia, size)
+
+
+def _trajectory(r: _Reader) -> TrajectorySpec:
+    kind = r.string("kind", choices=("circle", "line"))
+    common: dict[str, Any] = dict(
+        duration=r.number("duration", positive=True),
+        sample_rate=r.number("sample_rate", positive=True),
+        rpy_deg=r.vector("rpy_deg", default=np.zeros(3)),
+        angular_velocity=r.vector("angular_velocity", default=np.zeros(3)),
+    )
+    if kind == "circle":
+        if r.has("angular_rate") and r.has("period"):
+            raise r.fail("period", "give either angular_rate or period, not both")
+        if r.has("period"):
+            rate = 2 * math.pi / r.number("period", positive=True)
+        else:
+            rate = r.number("angular_rate")
+        spec = TrajectorySpec(
+            kind, centre=r.vector("centre"), radius=r.number("radius", positive=True),
+            angular_rate=rate, plane=r.string("plane", default="xz", choices=("xz", "xy", "yz")),
+            phase=r.number("phase", default=0.0), **common,
+        )
+        known: tuple[str, ...] = ("kind", "duration", "sample_rate", "rpy_deg",
+                                  "angular_velocity", "centre",
+                 "radius", "angular_rate", "period", "plane", "phase")
+    else:
+        spec = TrajectorySpec(
+            kind, start=r.vector("start"), end=r.vector("end"),
+            time_law=r.string("time_law", default="quintic", choices=("quintic", "cubic")),
+            **common,
+        )
+        known = ("kind", "duration", "sample_rate", "rpy_deg", "angular_velocity", "start",
+                 "end", "time_law")
+    _finish(r, known)
+    return spec
+
+
+def _arm(r: _Reader, base_dir: Path) -> ArmSpec:
+    name = r.string("name")
+    if not name or not name.replace("_", "").replace("-", "").isalnum():
+        raise r.fail("name", f"must be letters, digits, '_' or '-', got {name!r}")
+    urdf = _urdf_path(r, base_dir)
+    locked_raw = r.raw("locked_joints", default={})
+    if not isinstance(locked_raw, dict):
+        raise r.fail("locked_joints", "must be a table of joint name = value [rad]")
+    locked = {}
+    for j, v in locked_raw.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or \
+                not math.isfinite(_to_float(v)):
+            raise ScenarioError(r.path, f"{r.key('locked_joints')}.{_show_key(j)}",
+                                f"must be a finite number, got {v!r}")
+        locked[j] = _to_float(v)
+    p = r.sub("placement")
+    placement_joint = p.string("joint", default=None) if p.has("joint") else None
+    position = p.vector("position")
+    base_rpy = p.vector("rpy_deg", default=np.zeros(3))
+    _finish(p, ("joint", "position", "rpy_deg"))
+    g = r.sub("grasp")
+    grasp_point = g.vector("point")
+    grasp_rpy = g.vector("rpy_deg", default=np.zeros(3))
+    _finish(g, ("point", "rpy_deg"))
+    tl = r.raw("torque_limit")
+    torque: np.ndarray | float
+    if isinstance(tl, list):
+        torque = r.vector("torque_limit", n=None)
+        if np.any(torque <= 0):
+            raise r.fail("torque_limit", f"every entry must be > 0, got {torque.tolist()}")
+    else:
+        torque = r.number("torque_limit", positive=True)
+    seed = r.vector("ik_seed", n=None, default=None) if r.has("ik_seed") else None
+    massless = r.raw("massless_links", default=[])
+    if not isinstance(massless, list) or not all(isinstance(x, str) for x in massless):
+        raise r.fail("massless_links", "must be a list of link names")
+    spec = ArmSpec(
+        name=name, urdf=urdf, ee_frame=r.string("ee_frame"), locked_joints=locked,
+        placement_joint=placement_joint, position=position, base_rpy_deg=base_rpy,
+        grasp_point=grasp_point, grasp_rpy_deg=grasp_rpy, torque_limit=torque,
+        damping=r.boolean("damping", default=True), ik_seed=seed,
+        massless_links=tuple(massless),
+    )
+    _finish(r, ("name", "urdf", "ee_frame", "locked_joints", "placement", "grasp",
+                "torque_limit", "damping", "ik_seed", "massless_links"))
+    return spec
+
+
+PACKAGE_PREFIX = "package://example-robot-data/robots/"
+
+
+def _urdf_path(r: _Reader, base_dir: Path) -> Path:
+    """The arm's URDF path.
+
+    Relative to the scenario file, or ``package://example-robot-data/robots/…`` for
+    a model shipped by that package.
+    """
+    urdf_text = r.string("urdf")
+    if urdf_text.startswith("package://"):
+        if not urdf_text.startswith(PACKAGE_PREFIX):
+            raise r.fail("urdf", f"unknown package in {urdf_text!r}; only "
+                         f"{PACKAGE_PREFIX}… is known")
+        from ..errors import AllocatorError
+        from .models import example_robot_data_file
+
+        try:
+            return example_robot_data_file(urdf_text[len(PACKAGE_PREFIX):])
+        except AllocatorError as e:
+            raise r.fail("urdf", str(e)) from e
+    try:
+        urdf = (base_dir / urdf_text).resolve()
+        found = urdf.is_file()
+    except (OSError, ValueError) as e:
+        raise r.fail("urdf", f"not a usable path {urdf_text!r}: {e}") from e
+    if not found:
+        raise r.fail("urdf", f"file not found: {urdf}")
+    return urdf
+
+
+def _check_grasps_on_object(s: Scenario) -> None:
+    """A grasp point must lie on or inside the object's box (1 mm slack)."""
+    if s.object.size is None:
+        return
+    half = np.array(s.object.size) / 2  # [m]
+    for i, a in enumerate(s.arms):
+        outside = np.abs(a.grasp_point) - half  # [m], > 0 outside along that axis
+        if np.any(outside > 1e-3):
+            raise ScenarioError(
+                s.path, f"arms[{i}].grasp.point",
+                f"arm '{a.name}' grasps {_fmt(a.grasp_point)} m, outside the object's box of "
+                f"half-size {_fmt(half)} m by {outside.max():.4g} m",
+            )
+
+
+def _fmt(v: np.ndarray) -> str:
+    return "[" + ", ".join(f"{x:.4g}" for x in v) + "]"
+
+
+def rpy_matrix(rpy_deg: np.ndarray) -> np.ndarray:
+    """Rotation R = Rz(yaw) Ry(pitch) Rx(roll) from roll-pitch-yaw in degrees."""
+    r, p, y = np.radians(rpy_deg)
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    Rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    Ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    Rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+    return Rz @ Ry @ Rx
+
+
+Transform = Callable[[Scenario], Scenario]

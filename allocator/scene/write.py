@@ -1,0 +1,130 @@
+"""Scenarios back to TOML: the inverse of :func:`allocator.scene.scenario.load_scenario`.
+
+``load_scenario(write_scenario(s, path))`` gives a scenario equal to ``s`` (all
+numbers written exactly, URDF paths relative to the new file's folder, or as
+``package://example-robot-data/robots/…`` for that package's models). Only
+keys the loader reads are written: a box object is written as ``box`` (its
+inertia follows from it), a circle's rate as ``angular_rate``.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import tomli_w
+
+from ..errors import ScenarioError
+from .scenario import ArmSpec, Scenario, TrajectorySpec
+
+
+def _floats(v: np.ndarray | tuple | list) -> list[float]:
+    return [float(x) for x in np.asarray(v, float).ravel()]
+
+
+def _trajectory(tr: TrajectorySpec) -> dict[str, Any]:
+    out: dict[str, Any] = {"kind": tr.kind}
+    if tr.kind == "circle":
+        out |= {"centre": _floats(tr.centre), "radius": float(tr.radius),
+                "angular_rate": float(tr.angular_rate), "plane": tr.plane,
+                "phase": float(tr.phase)}
+    else:
+        out |= {"start": _floats(tr.start), "end": _floats(tr.end), "time_law": tr.time_law}
+    out |= {"duration": float(tr.duration), "sample_rate": float(tr.sample_rate),
+            "rpy_deg": _floats(tr.rpy_deg), "angular_velocity": _floats(tr.angular_velocity)}
+    return out
+
+
+PACKAGES = ("example-robot-data",)  # written as package://<name>/<path> when the URDF is theirs
+
+
+def _urdf(path: Path, base_dir: Path | None) -> str:
+    posix = Path(path).as_posix()
+    for package in PACKAGES:
+        mark = f"/{package}/robots/"
+        if mark in posix:
+            return f"package://{package}/robots/" + posix.split(mark, 1)[1]
+    if base_dir is None:
+        return str(path)
+    try:
+        return Path(os.path.relpath(path, base_dir.resolve())).as_posix()
+    except ValueError:  # another drive (Windows): keep it absolute
+        return str(path)
+
+
+def _arm(a: ArmSpec, base_dir: Path | None) -> dict[str, Any]:
+    placement: dict[str, Any] = {"position": _floats(a.position),
+                                 "rpy_deg": _floats(a.base_rpy_deg)}
+    if a.placement_joint is not None:
+        placement = {"joint": a.placement_joint} | placement
+    tl = np.asarray(a.torque_limit, float)
+    out: dict[str, Any] = {
+        "name": a.name, "urdf": _urdf(Path(a.urdf), base_dir), "ee_frame": a.ee_frame,
+        "locked_joints": {j: float(v) for j, v in a.locked_joints.items()},
+        "placement": placement,
+        "grasp": {"point": _floats(a.grasp_point), "rpy_deg": _floats(a.grasp_rpy_deg)},
+        "torque_limit": float(tl) if tl.ndim == 0 else _floats(tl),  # [N·m]
+        "damping": bool(a.damping),
+    }
+    if a.ik_seed is not None:
+        out["ik_seed"] = _floats(a.ik_seed)  # [rad]
+    if a.massless_links:
+        out["massless_links"] = list(a.massless_links)
+    return out
+
+
+def scenario_dict(scenario: Scenario, base_dir: Path | str | None = None) -> dict[str, Any]:
+    """The scenario as the plain dict that ``parse_scenario`` reads.
+
+    Args:
+        scenario: any scenario.
+        base_dir: folder the file will live in; URDF paths are written relative
+            to it (None: absolute).
+    """
+    base = None if base_dir is None else Path(base_dir)
+    obj: dict[str, Any] = {"mass": float(scenario.object.mass)}  # [kg]
+    if scenario.object.size is not None:
+        obj["box"] = _floats(scenario.object.size)  # [m]
+    else:
+        obj["inertia"] = [_floats(row) for row in scenario.object.inertia]  # [kg·m²]
+    return {
+        "name": scenario.name, "task_space": scenario.task_space,
+        "gravity": _floats(scenario.gravity),  # [m/s²]
+        "object": obj, "trajectory": _trajectory(scenario.trajectory),
+        "arms": [_arm(a, base) for a in scenario.arms],
+    }
+
+
+_ITEM = r'(?:[-+0-9.eE]+|[-+]?inf|nan|"[^"\\\n\[\],]*")'
+_ARRAY = re.compile(r"\[\n((?:[ ]+" + _ITEM + r",\n)+)[ ]*\]")
+
+
+def _one_line_arrays(text: str) -> str:
+    """tomli_w writes every array over several lines; put arrays of scalars on one."""
+    return _ARRAY.sub(lambda m: "[" + ", ".join(
+        item.strip().rstrip(",") for item in m.group(1).splitlines()) + "]", text)
+
+
+def scenario_toml(scenario: Scenario, base_dir: Path | str | None = None,
+                  header: str = "") -> str:
+    """The scenario as TOML text (``header`` lines become leading comments)."""
+    comment = "".join(f"# {line}\n" if line else "#\n" for line in header.splitlines())
+    return comment + _one_line_arrays(tomli_w.dumps(scenario_dict(scenario, base_dir)))
+
+
+def write_scenario(scenario: Scenario, path: Path | str, header: str = "") -> Path:
+    """Write the scenario to ``path`` (folders created); URDFs relative to its folder.
+
+    Raises:
+        ScenarioError: the file cannot be written.
+    """
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(scenario_toml(scenario, path.parent, header), encoding="utf-8")
+    except OSError as e:
+        raise ScenarioError(str(path), "", f"cannot write: {e}") from e
+    return path
