@@ -16,7 +16,7 @@ from .errors import (
                      Unreachable,
 )
 from .sample import Sample, Samples
-from .scenario import ArmSpec, ObjectSpec, Scenario, TrajectorySpec, load_scenario
+from .scene.scenario import ArmSpec, ObjectSpec, Scenario, TrajectorySpec, load_scenario
 
 __version__ = "0.1.0"
 

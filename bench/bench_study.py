@@ -22,7 +22,7 @@ import numpy as np
 from common import fmt, interleaved, paper_samples, save, stats
 
 from allocator.fast.batch import batch_metrics
-from allocator.programs import joint as pr
+from allocator import programs as pr
 from allocator.programs.closed_form import capability_k1, capability_p0
 from allocator.solvers.dispatch import solve
 

@@ -128,7 +128,7 @@ def clarabel_variant(programs):
 
 def bench_program(name, samples, ticks, repeats):
     """Every variant for P4 or P2 over the same ticks."""
-    from allocator.programs import joint as pr
+    from allocator import programs as pr
 
     team = Team.of(samples.tau_max, samples.d)
     seq = [samples[k] for k in range(ticks)]

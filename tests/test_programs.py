@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from allocator.errors import AllocatorError, SolverFailed
 from allocator.methods.exact import p3_exact
-from allocator.programs import joint as pr
+from allocator import programs as pr
 from allocator.programs.closed_form import (
     capability_p0,
     capability_p1,

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from allocator import solvers
 from allocator.errors import SolverFailed, SolverNotFound
-from allocator.programs import joint as pr
+from allocator import programs as pr
 from allocator.sample import Sample
 from allocator.solvers.dispatch import backend, installed_solvers, solve, solve_all
 
