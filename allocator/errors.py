@@ -100,11 +100,15 @@ class SolverNotFound(AllocatorError):
 class SolverFailed(AllocatorError):
     """A backend did not return an optimal solution.
 
-    Keeps the program it was given and the backend's raw status.
+    Keeps the program it was given, the backend's raw status, and ``outcome``: that
+    status in one vocabulary (``infeasible``, ``unbounded`` or ``failed``), so that a
+    caller can tell a program with no solution from a backend that gave up.
     """
 
-    def __init__(self, solver: str, status: str, program: Any = None, why: str = "") -> None:
+    def __init__(self, solver: str, status: str, program: Any = None, why: str = "",
+                 outcome: str = "failed") -> None:
         self.solver, self.status, self.program = solver, str(status), program
+        self.outcome = outcome
         super().__init__(f"{solver} failed with status '{status}'" + (f": {why}" if why else ""))
 
 

@@ -259,10 +259,12 @@ class CapabilityMonitor:
         out = []
         for k, method in enumerate(("u_opt", "lambda_opt")):
             ok = bool(claimed[k] and worst[k] <= 1.0 + UTIL_TOL and residual[k] <= tol)
-            out.append(Certificate(method, float(st.t[0]), float(values[k]),
-                                   h[k].reshape(team.n_arms, d),
-                                   tuple(np.split(tau[k], team.starts[1:])), util[k],
-                                   float(worst[k]), float(residual[k]), bool(claimed[k]), ok))
+            out.append(Certificate(method=method, t=float(st.t[0]), value=float(values[k]),
+                                   wrenches=h[k].reshape(team.n_arms, d),
+                                   torques=tuple(np.split(tau[k], team.starts[1:])),
+                                   utilisation=util[k], worst_utilisation=float(worst[k]),
+                                   residual=float(residual[k]), claimed=bool(claimed[k]),
+                                   certified=ok))
         return out[0], out[1]
 
     def _need_robots(self) -> _Robots:

@@ -39,7 +39,7 @@ UTIL_TOL = 1e-6  # accepted worst utilisation above 1 (torque limits hold to 1e-
 RESIDUAL_TOL = 1e-6  # accepted ‖Σ G_i h_i − h_o^d‖, relative to max(1, ‖h_o^d‖)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Certificate:
     """One method's allocation at one sample, evaluated.
 
@@ -68,7 +68,7 @@ class Certificate:
     certified: bool
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Certification:
     """`Certificate` of one method at every sample, as arrays over S samples.
 
@@ -94,11 +94,13 @@ class Certification:
         return int(self.t.shape[0])
 
     def __getitem__(self, s: int) -> Certificate:
-        return Certificate(self.method, float(self.t[s]), float(self.value[s]),
-                           self.wrenches[s], tuple(tau[s] for tau in self.torques),
-                           self.utilisation[s], float(self.worst_utilisation[s]),
-                           float(self.residual[s]), bool(self.claimed[s]),
-                           bool(self.certified[s]))
+        return Certificate(method=self.method, t=float(self.t[s]), value=float(self.value[s]),
+                           wrenches=self.wrenches[s],
+                           torques=tuple(tau[s] for tau in self.torques),
+                           utilisation=self.utilisation[s],
+                           worst_utilisation=float(self.worst_utilisation[s]),
+                           residual=float(self.residual[s]), claimed=bool(self.claimed[s]),
+                           certified=bool(self.certified[s]))
 
     @property
     def n_claimed(self) -> int:
@@ -169,8 +171,10 @@ def certify_wrenches(samples: Samples, wrenches: np.ndarray, value: np.ndarray,
     scale = np.maximum(1.0, np.linalg.norm(samples.wrench_object, axis=1))
     claim = (value >= 1.0) if claimed is None else np.broadcast_to(np.asarray(claimed, bool), (S,))
     ok = (worst <= 1.0 + UTIL_TOL) & (residual <= RESIDUAL_TOL * scale)
-    return Certification(method, samples.t, value.copy(), wrenches, torques, util, worst,
-                         residual, claim.copy(), claim & ok & np.isfinite(value))
+    return Certification(method=method, t=samples.t, value=value.copy(), wrenches=wrenches,
+                         torques=torques, utilisation=util, worst_utilisation=worst,
+                         residual=residual, claimed=claim.copy(),
+                         certified=claim & ok & np.isfinite(value))
 
 
 def certify_coefficients(samples: Samples, alpha: np.ndarray | None, beta: np.ndarray,

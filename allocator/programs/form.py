@@ -40,7 +40,7 @@ class Residuals(NamedTuple):
         return max(self)
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, kw_only=True)
 class Program:
     """One LP, QP or SOCP in the minimisation form of the module docstring.
 

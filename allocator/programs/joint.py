@@ -88,16 +88,18 @@ def build_p1(sample: Sample, alpha: np.ndarray, beta: np.ndarray) -> Program:
         T[sl, i] = J.T @ sample.wrench_object
         bias[sl] += alpha[i] * (J.T @ h_delta)
     A_ub, b_ub = torque_rows(T, bias, tmax)
-    return Program("P1", "max", -np.ones(n), np.zeros((0, n)), np.zeros(0), A_ub, b_ub,
-                   np.zeros(n), np.full(n, np.inf), layout, meta={"alpha": alpha, "beta": beta})
+    return Program(name="P1", sense="max", c=-np.ones(n), A_eq=np.zeros((0, n)),
+                   b_eq=np.zeros(0), A_ub=A_ub, b_ub=b_ub, lb=np.zeros(n),
+                   ub=np.full(n, np.inf), layout=layout, meta={"alpha": alpha, "beta": beta})
 
 
 def build_p0(sample: Sample, arm: int) -> Program:
     """P0 of one arm, a 1-D LP: max k s.t. |τ'_i + k J_iᵀ h_o^d| ≤ τ_max,i, k ≥ 0."""
     J, b, tm = sample.jacobians[arm], sample.tau_bias[arm], sample.tau_max[arm]
     A_ub, b_ub = torque_rows((J.T @ sample.wrench_object)[:, None], b, tm)
-    return Program("P0", "max", -np.ones(1), np.zeros((0, 1)), np.zeros(0), A_ub, b_ub,
-                   np.zeros(1), np.full(1, np.inf), {"k": (slice(0, 1), ())}, meta={"arm": arm})
+    return Program(name="P0", sense="max", c=-np.ones(1), A_eq=np.zeros((0, 1)),
+                   b_eq=np.zeros(0), A_ub=A_ub, b_ub=b_ub, lb=np.zeros(1),
+                   ub=np.full(1, np.inf), layout={"k": (slice(0, 1), ())}, meta={"arm": arm})
 
 
 T_DELTA_EPS = 1e-12  # ‖t_Δ‖ [N·m] below which h_Δ = 0 and α has no effect
@@ -140,9 +142,9 @@ def build_p2(sample: Sample, beta: np.ndarray | None = None,
     lb = np.concatenate([np.zeros(N), lb_s])
     ub = np.concatenate([np.full(N, np.inf), ub_s])
     c = np.concatenate([-np.ones(N), np.zeros(N)])
-    return Program("P2" if alpha_nonneg else "P2_free", "max", c, A_eq,
-                   np.array([t_norm if active else 0.0]), A_ub, b_ub, lb, ub, layout,
-                   meta={"beta": beta, "t_delta": td, "t_norm": t_norm,
+    return Program(name="P2" if alpha_nonneg else "P2_free", sense="max", c=c, A_eq=A_eq,
+                   b_eq=np.array([t_norm if active else 0.0]), A_ub=A_ub, b_ub=b_ub, lb=lb,
+                   ub=ub, layout=layout, meta={"beta": beta, "t_delta": td, "t_norm": t_norm,
                          "alpha_nonneg": alpha_nonneg})
 
 
@@ -197,5 +199,5 @@ def build_p3_lp(sample: Sample, alpha_nonneg: bool = False, sign: int = 1) -> Pr
         (lb if sign > 0 else ub)[N:N + p * N] = 0.0
     c = np.concatenate([-np.ones(N), np.zeros(n - N)])
     name = "P3_free" if not alpha_nonneg else ("P3_pos" if sign > 0 else "P3_neg")
-    return Program(name, "max", c, A_eq, b_eq, A_ub, b_ub, lb, ub, layout,
-                   meta={"alpha_nonneg": alpha_nonneg, "sign": sign if alpha_nonneg else 0})
+    return Program(name=name, sense="max", c=c, A_eq=A_eq, b_eq=b_eq, A_ub=A_ub, b_ub=b_ub,
+                   lb=lb, ub=ub, layout=layout, meta={"alpha_nonneg": alpha_nonneg, "sign": sign if alpha_nonneg else 0})

@@ -10,6 +10,8 @@ limits: a box |h_i| ≤ h_max and Coulomb friction cones (`Friction`). The build
 
 from __future__ import annotations
 
+import dataclasses
+
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -161,7 +163,7 @@ def build_p5_qp(sample: Sample, limits: bool = True, grasp_box: np.ndarray | Non
     P = 2.0 * T.T @ (W2[:, None] * T)
     prog = _finish("P5_qp", "min", 2.0 * T.T @ (W2 * bias), w, w["A_eq"],
                    sample.wrench_object.copy(), A_ub, b_ub)
-    return Program(**{**prog.__dict__, "P": 0.5 * (P + P.T), "c0": float(bias @ (W2 * bias))})
+    return dataclasses.replace(prog, P=0.5 * (P + P.T), c0=float(bias @ (W2 * bias)))
 
 
 def _finish(name: str, sense: Literal["max", "min"], c: np.ndarray, w: dict, A_eq: np.ndarray,
@@ -170,5 +172,5 @@ def _finish(name: str, sense: Literal["max", "min"], c: np.ndarray, w: dict, A_e
     b_eq = np.concatenate([b_eq, np.zeros(w["fr_eq"].shape[0])])
     A_ub = np.vstack([A_ub, w["fr_A"]])
     b_ub = np.concatenate([b_ub, np.zeros(w["fr_A"].shape[0])])
-    return Program(name, sense, c, A_eq, b_eq, A_ub, b_ub, w["lb"], w["ub"], w["layout"],
-                   cones=w["cones"])
+    return Program(name=name, sense=sense, c=c, A_eq=A_eq, b_eq=b_eq, A_ub=A_ub, b_ub=b_ub,
+                   lb=w["lb"], ub=w["ub"], layout=w["layout"], cones=w["cones"])

@@ -19,9 +19,11 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import SolverFailed
 from ..programs.form import Program, Residuals
 
 KINDS = ("LP", "QP", "SOCP")
+OUTCOMES = ("optimal", "infeasible", "unbounded", "failed")  # `Solution.outcome`, any backend
 
 
 @dataclass
@@ -38,6 +40,9 @@ class Solution:
         build_time: [s] to turn the program into the backend's form.
         solve_time: [s] wall time of the backend's solve call.
         extras: backend-specific data (iterations, solver-reported time, duals).
+        outcome: the status in one vocabulary for every backend (`OUTCOMES`):
+            ``optimal``, ``infeasible`` (no feasible point), ``unbounded``, or
+            ``failed`` (the backend gave up: a numerical failure, a limit, ...).
     """
 
     program: Program
@@ -49,6 +54,7 @@ class Solution:
     build_time: float = 0.0
     solve_time: float = 0.0
     extras: dict[str, Any] = field(default_factory=dict)
+    outcome: str = "failed"
 
     def part(self, name: str) -> np.ndarray:
         """Variable ``name`` of the program (``"h"``, ``"lam"``, ``"k"``, ...) at x."""
@@ -66,9 +72,8 @@ class Solution:
     def value(self) -> float:
         """`objective` of a found solution; raises `SolverFailed` if there is none."""
         if self.objective is None:
-            from ..errors import SolverFailed
-
-            raise SolverFailed(self.solver, self.status, self.program, "no solution")
+            raise SolverFailed(self.solver, self.status, self.program, "no solution",
+                               outcome=self.outcome)
         return self.objective
 
     @property
@@ -78,9 +83,8 @@ class Solution:
 
     def _x(self) -> np.ndarray:
         if self.x is None:
-            from ..errors import SolverFailed
-
-            raise SolverFailed(self.solver, self.status, self.program, "no solution")
+            raise SolverFailed(self.solver, self.status, self.program, "no solution",
+                               outcome=self.outcome)
         return self.x
 
 
@@ -103,8 +107,11 @@ class Backend:
 
 def finish(program: Program, solver: str, ok: bool, status: Any, x: Any,
            min_objective: float | None, t_build: float, t_solve: float,
-           **extras: Any) -> Solution:
+           outcome: str | None = None, **extras: Any) -> Solution:
     """Assemble a Solution from a backend's raw outputs.
+
+    ``outcome`` is the backend's status mapped to `OUTCOMES` when it is not optimal
+    (default ``failed``: only a backend's own word makes a program infeasible or unbounded).
 
     ``objective`` is the program's value at x (`Program.value`), so every backend
     is judged on the same formula. The backend's own figure, ``min_objective``
@@ -112,14 +119,16 @@ def finish(program: Program, solver: str, ok: bool, status: Any, x: Any,
     program's sense; some solvers include a regularisation term in it.
     """
     if not ok or x is None:
-        return Solution(program, solver, False, str(status), None, None, t_build, t_solve,
-                        extras)
+        return Solution(program=program, solver=solver, found=False, status=str(status),
+                        build_time=t_build, solve_time=t_solve, extras=extras,
+                        outcome=outcome if outcome in OUTCOMES[1:] else "failed")
     x = np.asarray(x, float).reshape(-1)
     if min_objective is not None:
         f = float(min_objective) + program.c0
         extras["solver_objective"] = -f if program.sense == "max" else f
-    return Solution(program, solver, True, str(status), x, program.value(x), t_build, t_solve,
-                    extras)
+    return Solution(program=program, solver=solver, found=True, status=str(status), x=x,
+                    objective=program.value(x), build_time=t_build, solve_time=t_solve,
+                    extras=extras, outcome="optimal")
 
 
 class Timer:

@@ -59,6 +59,8 @@ def solve(program: Program, time_limit: float | None = None, max_iter: int | Non
     ok = sol.status == clarabel.SolverStatus.Solved
     return finish(program, NAME, ok, sol.status, np.array(sol.x) if ok else None,
                   sol.obj_val if ok else None, tb.seconds, ts.seconds,
+                  outcome={clarabel.SolverStatus.PrimalInfeasible: "infeasible",
+                           clarabel.SolverStatus.DualInfeasible: "unbounded"}.get(sol.status),
                   iterations=sol.iterations, solver_time=sol.solve_time)
 
 

@@ -60,6 +60,7 @@ def solve(program: Program, time_limit: float | None = None, max_iter: int | Non
     stats = prob.solver_stats
     return finish(program, NAME, ok, prob.status, x.value,
                   None if not ok else float(prob.value) - program.c0, tb.seconds, ts.seconds,
+                  outcome={cp.INFEASIBLE: "infeasible", cp.UNBOUNDED: "unbounded"}.get(prob.status),
                   backend=solver, iterations=getattr(stats, "num_iters", None),
                   solver_time=getattr(stats, "solve_time", None))
 

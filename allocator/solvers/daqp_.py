@@ -55,6 +55,7 @@ def solve(program: Program, time_limit: float | None = None, max_iter: int | Non
     ok = flag == 1
     return finish(program, NAME, ok, f"{flag} ({EXIT_FLAGS.get(flag, 'unknown')})", x,
                   fval if ok else None, tb.seconds, ts.seconds,
+                  outcome={-1: "infeasible", -3: "unbounded"}.get(flag),
                   iterations=info.get("iterations"), solver_time=info.get("solve_time"))
 
 

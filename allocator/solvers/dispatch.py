@@ -59,7 +59,8 @@ def solve(program: Program, solver: str = DEFAULT_SOLVER, **options: Any) -> Sol
     """
     sol = backend(solver, program.kind).solve(program, **options)
     if not sol.found:
-        raise SolverFailed(solver, sol.status, program, f"program {program.name} ({program.kind})")
+        raise SolverFailed(solver, sol.status, program, f"program {program.name} ({program.kind})",
+                           outcome=sol.outcome)
     return sol
 
 

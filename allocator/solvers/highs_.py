@@ -20,6 +20,8 @@ NAME = "highs"
 # HiGHS regularises QPs by 1e-7 by default, which moves P5's QP optimum by ~1e-5
 # relative on the spatial scenarios; 1e-11 agrees with Clarabel and DAQP to 1e-9.
 QP_DEFAULTS = {"qp_regularization_value": 1e-11}
+OUTCOMES = {highspy.HighsModelStatus.kInfeasible: "infeasible",
+            highspy.HighsModelStatus.kUnbounded: "unbounded"}
 
 
 def _model(program: Program) -> tuple[highspy.HighsLp, highspy.HighsHessian | None]:
@@ -70,11 +72,16 @@ def solve(program: Program, time_limit: float | None = None, max_iter: int | Non
         except Exception as e:  # highspy raises HighsError on malformed models
             raise SolverFailed(NAME, type(e).__name__, program, str(e)) from e
     status = h.getModelStatus()
+    if status == highspy.HighsModelStatus.kUnboundedOrInfeasible and "presolve" not in opts:
+        h.setOptionValue("presolve", "off")  # presolve cannot tell the two apart; simplex can
+        h.run()
+        status = h.getModelStatus()
     ok = status == highspy.HighsModelStatus.kOptimal
     info = h.getInfo()
     x = np.array(h.getSolution().col_value) if ok else None
     return finish(program, NAME, ok, h.modelStatusToString(status), x,
                   info.objective_function_value if ok else None, tb.seconds, ts.seconds,
+                  outcome=OUTCOMES.get(status),
                   iterations=info.simplex_iteration_count + info.qp_iteration_count
                   + info.ipm_iteration_count)
 
