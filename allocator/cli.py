@@ -29,9 +29,9 @@ def summary_table(summary: dict[str, dict[str, float | None]]) -> str:
     def f(x: float | None, digits: int = 4) -> str:
         return "—" if x is None else f"{x:.{digits}f}"
 
-    rows = [[n, f(s["min"]), f(s["mean"]), f(s["max"]), f(s["t_at_min"], 3)]
-            for n, s in summary.items()]
-    return _table(rows, ["metric", "min", "mean", "max", "t_at_min [s]"])
+    rows = [[n, f(s["min"]), f(s["mean"]), f(s["max"]), f(s["t_at_min"], 3),
+             str(s.get("infeasible", 0))] for n, s in summary.items()]
+    return _table(rows, ["metric", "min", "mean", "max", "t_at_min [s]", "infeasible"])
 
 
 def cmd_study(args: argparse.Namespace) -> int:

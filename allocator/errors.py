@@ -129,5 +129,9 @@ class OutputError(AllocatorError):
     """A file or directory of the outputs cannot be written (permissions, disk full, …)."""
 
 
+class SelfSupportWarning(UserWarning):
+    """An arm cannot move itself (|τ'_i| > τ_max,i) at some samples: P0–P3′ are infeasible there."""
+
+
 class ConditioningWarning(UserWarning):
     """An arm's grasp Jacobian is ill-conditioned (see robot.WARN_CONDITION) but usable."""

@@ -7,13 +7,16 @@ come first, and later programs add their columns the same way.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .arms.states import build_samples
-from .programs.closed_form import RULES, capability_k1, capability_p0, check_self_support
+from .errors import SelfSupportWarning
+from .methods.registry import METHODS, optimised_metrics
+from .programs.closed_form import RULES, capability_k1, capability_p0, self_support_report
 from .sample import Samples
 from .scene.scenario import Scenario
 
@@ -38,8 +41,6 @@ def paper_metrics(samples: Samples, columns: Columns, progress: bool = False) ->
 
 def optimised(samples: Samples, columns: Columns, progress: bool = False) -> Columns:
     """Every optimised method and its certificate (`methods.optimised_metrics`)."""
-    from .methods.registry import optimised_metrics
-
     return optimised_metrics(samples, columns, progress=progress)
 
 
@@ -58,27 +59,33 @@ class StudyResult:
     samples: Samples | None = field(default=None, repr=False, compare=False)
 
     def summary(self) -> dict[str, dict[str, float | None]]:
-        """{metric: {min, mean, max, t_at_min}} over the samples where it is finite."""
+        """{metric: {min, mean, max, t_at_min, infeasible, unbounded}}.
+
+        The statistics are over the samples where the metric is finite; ``infeasible``
+        and ``unbounded`` count the samples where it is NaN and ±inf.
+        """
         out: dict[str, dict[str, float | None]] = {}
         for name in self.metrics:
             v = self.columns[name]
             ok = np.isfinite(v)
+            counts = {"infeasible": int(np.isnan(v).sum()), "unbounded": int(np.isinf(v).sum())}
             if not ok.any():
-                out[name] = {"min": None, "mean": None, "max": None, "t_at_min": None}
+                out[name] = {"min": None, "mean": None, "max": None, "t_at_min": None, **counts}
                 continue
             k = int(np.flatnonzero(ok)[np.argmin(v[ok])])
             out[name] = {"min": float(v[k]), "mean": float(v[ok].mean()),
-                         "max": float(v[ok].max()), "t_at_min": float(self.t[k])}
+                         "max": float(v[ok].max()), "t_at_min": float(self.t[k]), **counts}
         return out
 
 
 def is_metric(name: str) -> bool:
     """Whether a column is a headline metric (for the summary).
 
-    Headline metrics start with a capital letter or are named programs; per-arm
-    columns (k0_arm1 …) and certificate columns are not.
+    Headline metrics are the registered methods (`methods.registry.METHODS`) and K1
+    under each named α/β rule; per-arm columns (k0_arm1 …) and certificate columns
+    are not.
     """
-    return name[:1].isupper() or name in ("lambda_opt", "u_opt")
+    return (name in METHODS and METHODS[name].headline) or name in {f"K1_{r}" for r in RULES}
 
 
 def run_study(scenario: Scenario, rate: float | None = None,
@@ -90,7 +97,8 @@ def run_study(scenario: Scenario, rate: float | None = None,
     """
     samples = samples if samples is not None else build_samples(scenario, rate,
                                                                 progress=progress)
-    check_self_support(samples)
+    for line in self_support_report(samples):
+        warnings.warn(line, SelfSupportWarning, stacklevel=2)
     columns: Columns = {}
     for provider in providers or PROVIDERS:
         columns.update(provider(samples, columns, progress))

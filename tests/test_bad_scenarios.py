@@ -46,7 +46,7 @@ def test_corpus_covers_every_input_error():
     assert all(issubclass(c, AllocatorError) and f for c, f in expected)
     kinds = {c.__name__ for c, _ in expected}
     assert kinds >= {"ScenarioError", "FrameNotFound", "JointNotFound", "Unreachable",
-                     "JointLimitViolated", "SingularConfiguration", "Infeasible"}
+                     "JointLimitViolated", "SingularConfiguration"}
 
 
 @pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)

@@ -10,15 +10,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from allocator.errors import Infeasible
 from allocator.programs.closed_form import (
     RULES,
     capability_k1,
     capability_p0,
     capability_p1,
-    check_self_support,
     rule_coefficients,
     scale_limit,
+    self_support_report,
+    self_supporting,
 )
 from allocator.sample import Samples
 
@@ -97,8 +97,13 @@ def test_arm_that_cannot_move_itself_is_infeasible_not_zero():
     S = Samples(t=np.array([0.25]), wrench_object=np.array([[0.0, 19.6, 0.0]]),
                 grasp_offsets=np.zeros((1, 1, 3)), jacobians=(np.eye(3)[None, :, :2],),
                 tau_bias=(bias,), tau_max=(np.ones(2),), arm_names=("weak",))
-    with pytest.raises(Infeasible, match=r"arm 'weak'.*t = 0\.2500 s"):
-        check_self_support(S)
+    # P0 is a per-arm program: an arm that cannot move itself makes it infeasible even
+    # where the task wrench would prop the overloaded joint up (FORMULATIONS.md, P0)
+    assert not self_supporting(S)[0, 0]
+    assert np.isnan(capability_p0(S)[0, 0])
+    (line,) = self_support_report(S)
+    assert "arm 'weak'" in line and "joint 0" in line and "[0.2500, 0.2500] s" in line
+    assert "1.2 N·m > τ_max = 1 N·m" in line
 
 
 def test_k1_with_zero_alpha_is_k0(paper_samples):

@@ -26,7 +26,8 @@ def test_study_writes_timeseries_summary_and_figure(tmp_path, capsys):
     summary = json.loads((tmp_path / "summary.json").read_text())
     for name in ("K0", "K1"):
         m = summary["metrics"][name]
-        assert set(m) == {"min", "mean", "max", "t_at_min"}
+        assert set(m) == {"min", "mean", "max", "t_at_min", "infeasible", "unbounded"}
+        assert m["infeasible"] == m["unbounded"] == 0
         assert m["min"] == cols[name].min() and m["max"] == cols[name].max()
         assert cols["t"][np.argmin(cols[name])] == m["t_at_min"]
     png = (tmp_path / "capability.png").read_bytes()

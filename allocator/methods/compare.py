@@ -18,36 +18,15 @@ import numpy as np
 
 from ..programs.closed_form import capability_k1, capability_p0
 from ..programs.form import Program
-from ..programs.joint import build_p0, build_p1, build_p2, build_p3_lp, rule_beta
-from ..programs.load import build_p4, build_p5_lp, build_p5_qp
+from ..programs.load import build_p5_qp
 from ..sample import Sample, Samples
 from ..solvers.dispatch import installed_solvers, solve
+from .registry import METHODS
 
-
-def _p0_total(sample: Sample) -> list[Program]:
-    return [build_p0(sample, i) for i in range(sample.n_arms)]
-
-
-def _p1(sample: Sample) -> list[Program]:
-    beta = rule_beta(sample)
-    return [build_p1(sample, beta, beta)]
-
-
-def _p3(sample: Sample) -> list[Program]:
-    return [build_p3_lp(sample, True, s) for s in (1, -1)] if sample.d == 3 else \
-        [build_p3_lp(sample, False)]
-
-
-# name → (builder of the programs whose best (sum for P0) is the value, combine)
+# name → (builder of the programs whose best (or sum) is the value, combine)
 PROGRAMS: dict[str, tuple[Callable[[Sample], list[Program]], str]] = {
-    "K0": (_p0_total, "sum"),
-    "K1": (_p1, "max"),
-    "K_alpha": (lambda s: [build_p2(s, rule_beta(s), True)], "max"),
-    "K_alpha_free": (lambda s: [build_p2(s, rule_beta(s), False)], "max"),
-    "K_alpha_beta": (_p3, "max"),
-    "lambda_opt": (lambda s: [build_p4(s)], "max"),
-    "u_opt": (lambda s: [build_p5_lp(s)], "max"),
-    "P5_qp": (lambda s: [build_p5_qp(s)], "max"),
+    **{m.name: (m.programs, m.combine) for m in METHODS.values() if m.programs is not None},
+    "P5_qp": (lambda s: [build_p5_qp(s)], "max"),  # the torque-minimal QP, not a method
 }
 
 

@@ -1,8 +1,4 @@
-"""Every method of FORMULATIONS.md at one instant or along a trajectory.
-
-Each method comes with the allocation it implies at the nominal load, certified.
-
-Methods and their column names:
+"""Every method of FORMULATIONS.md, as entries of one registry.
 
 ========================  ==========================================================
 ``K0``, ``K1``            the paper's closed forms (P0, P1 with the ``prop`` rule)
@@ -13,169 +9,227 @@ Methods and their column names:
 ``lambda_opt``            P4, the optimal load distribution λ* (LP)
 ``u_opt``                 P5, the minimum worst-joint utilisation u* (LP)
 ========================  ==========================================================
+
+Each is a `Method` (method.py): adding one is one more entry in `METHODS`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+from collections.abc import Iterable
 
 import numpy as np
 
-from ..programs.certify import (
-    Certification,
-    allocation_from_coefficients,
-    certify_coefficients,
-    certify_wrenches,
+from ..programs.certify import Certification, allocation_from_coefficients, certify_wrenches
+from ..programs.closed_form import (
+    capability_k1,
+    capability_p0,
+    rule_coefficients,
+    self_supporting,
 )
-from ..programs.closed_form import capability_k1, capability_p0, rule_coefficients
-from ..programs.joint import as_samples, build_p2, p2_alpha, rule_beta
+from ..programs.form import Program
+from ..programs.joint import (
+    as_samples,
+    build_p0,
+    build_p1,
+    build_p2,
+    build_p3_lp,
+    p2_alpha,
+    rule_beta,
+)
 from ..programs.load import build_p4, build_p5_lp
+from ..progress import progress_bar
 from ..sample import Sample, Samples
 from ..solvers.dispatch import solve
 from ..spatial import moment_wrench
 from .exact import p3_exact
+from .method import DEFAULT_SOLVER, Method, MethodValue
 
-# HiGHS: the most robust LP backend here. DAQP is ~20× faster on these small LPs but
-# stops at its iteration limit on some degenerate P2 (α free) instances of the paper.
-DEFAULT_SOLVER = "highs"
-
-LP_METHODS = ("K_alpha", "K_alpha_free", "K_alpha_beta", "lambda_opt", "u_opt")
-NLP_METHODS = ("K_beta_consistent",)
-CLOSED_FORMS = ("K0", "K1")
-METHODS = CLOSED_FORMS + LP_METHODS + NLP_METHODS
-
-
-@dataclass(frozen=True)
-class MethodValue:
-    """One method at one instant: its number and the allocation it implies at scale 1.
-
-    Attributes:
-        value: K0, K1, Σk, λ* or u*.
-        wrenches: (N, d) h_i [N, N·m] applied by arm i to the object.
-        claimed: what the method claims (value ≥ 1; u* ≤ 1 for ``u_opt``).
-        extras: the method's coefficients (α, β, k) or solver data.
-    """
-
-    value: float
-    wrenches: np.ndarray
-    claimed: bool
-    extras: dict[str, Any]
+__all__ = ["DEFAULT_SOLVER", "METHODS", "Method", "MethodValue", "certify_method", "evaluate",
+           "lambda_series", "optimised_metrics", "series"]
 
 
 def _coefficient_allocation(sample: Sample, alpha: np.ndarray | None,
                             beta: np.ndarray) -> np.ndarray:
-    S = as_samples(sample)
     a = None if alpha is None else np.asarray(alpha, float)[None]
-    return allocation_from_coefficients(S, a, np.asarray(beta, float)[None])[0]
+    return allocation_from_coefficients(as_samples(sample), a, np.asarray(beta, float)[None])[0]
 
 
-def evaluate(sample: Sample, method: str, solver: str = DEFAULT_SOLVER,
-             **options: Any) -> MethodValue:
-    """``method`` (one of `METHODS`) at one instant, with its allocation."""
-    S = as_samples(sample)
-    if method in ("K0", "K1"):
-        k0 = capability_p0(S)
-        alpha, beta = rule_coefficients("prop", np.nan_to_num(k0))
-        if method == "K0":
-            v = float(k0.sum())
-            return MethodValue(v, _coefficient_allocation(sample, None, beta[0]), v >= 1,
-                               {"k": k0[0], "beta": beta[0]})
-        k1 = capability_k1(S, "prop", k0)
-        v = float(k1.sum())
-        return MethodValue(v, _coefficient_allocation(sample, alpha[0], beta[0]), v >= 1,
-                           {"k": k1[0], "alpha": alpha[0], "beta": beta[0]})
-    if method in ("K_alpha", "K_alpha_free"):
-        beta = rule_beta(sample)
-        sol = solve(build_p2(sample, beta, alpha_nonneg=method == "K_alpha"), solver, **options)
-        alpha = p2_alpha(sol.program, sol.x_found)
-        return MethodValue(sol.value, _coefficient_allocation(sample, alpha, beta),
-                           sol.value >= 1, {"k": sol.part("k"), "alpha": alpha,
-                                                "beta": beta, "solution": sol})
-    if method == "K_alpha_beta":
-        res = p3_exact(sample, alpha_nonneg=True, solver=solver, **options)
-        h = res.beta[:, None] * sample.wrench_object[None, :]
-        m = res.m.reshape(sample.n_arms, -1)
-        moments = np.zeros((sample.n_arms, 3))
-        if sample.d == 3:
-            moments[:, 1] = m[:, 0]
-        else:
-            moments[:] = m
-        h = h + moment_wrench(moments, sample.d)
-        return MethodValue(res.value, h, res.value >= 1,
-                           {"k": res.k, "alpha": res.alpha, "beta": res.beta, "m": res.m,
-                            "exact": res.exact, "solution": res.solution})
-    if method == "lambda_opt":
-        sol = solve(build_p4(sample), solver, **options)
-        lam = sol.value
-        h = sol.part("h") / lam if lam > 0 else sol.part("h")
-        return MethodValue(lam, h, lam >= 1, {"solution": sol, "h_at_lambda": sol.part("h")})
-    if method == "u_opt":
-        sol = solve(build_p5_lp(sample), solver, **options)
-        return MethodValue(sol.value, sol.part("h"), sol.value <= 1,
-                           {"solution": sol})
-    if method == "K_beta_consistent":
-        from ..programs.nlp import solve_p3_consistent
+# --- the paper's closed forms (P0, P1) --------------------------------------------------
 
-        nlp_res = solve_p3_consistent(sample)
-        return MethodValue(nlp_res.value,
-                           _coefficient_allocation(sample, nlp_res.alpha, nlp_res.beta),
-                           nlp_res.value >= 1, {"k": nlp_res.k, "alpha": nlp_res.alpha,
-                                                "beta": nlp_res.beta,
-                                                "statuses": nlp_res.statuses})
-    raise ValueError(f"unknown method '{method}'; methods are {', '.join(METHODS)}")
-
-
-def certify_method(sample: Sample, method: str, result: MethodValue) -> Certification:
-    """The certificate of one method's allocation at one instant (a length-1 series)."""
-    S = as_samples(sample)
-    return certify_wrenches(S, result.wrenches[None], np.array([result.value]), method,
-                            claimed=np.array([result.claimed]))
-
-
-def series(samples: Samples, methods: tuple[str, ...] = LP_METHODS + NLP_METHODS,
-           solver: str = DEFAULT_SOLVER, progress: bool = False) -> dict[str, Certification]:
-    """Each method at every sample, certified; closed forms are vectorised."""
-    from ..progress import progress_bar
-
-    out: dict[str, Certification] = {}
-    S, N, d = len(samples), samples.n_arms, samples.d
+def _paper(samples: Samples, which: str) -> tuple[np.ndarray, np.ndarray]:
+    """K0 or K1 (rule ``prop``) at every sample, with the allocation each implies."""
     k0 = capability_p0(samples)
     alpha, beta = rule_coefficients("prop", np.nan_to_num(k0))
-    out["K0"] = certify_coefficients(samples, None, beta, k0.sum(axis=1), "K0")
-    out["K1"] = certify_coefficients(samples, alpha, beta,
-                                     capability_k1(samples, "prop", k0).sum(axis=1), "K1")
-    with progress_bar(S * len(methods), "programs", enabled=progress) as tick:
-        for method in methods:
-            values, claims = np.empty(S), np.empty(S, bool)
-            wrenches = np.empty((S, N, d))
-            previous: MethodValue | None = None
-            for s in range(S):
-                if method in NLP_METHODS and previous is not None:
-                    r = _p3_consistent_continued(samples[s], previous)
-                else:
-                    r = evaluate(samples[s], method, solver)
-                values[s], claims[s], wrenches[s] = r.value, r.claimed, r.wrenches
-                previous = r
-                tick(1)
-            out[method] = certify_wrenches(samples, wrenches, values, method, claimed=claims)
-    return out
+    if which == "K0":
+        values, alpha = k0.sum(axis=1), None
+    else:
+        values = capability_k1(samples, "prop", k0).sum(axis=1)
+    h = allocation_from_coefficients(samples, alpha, beta)
+    return values, np.where(np.isfinite(values)[:, None, None], h, np.nan)
 
 
-def _p3_consistent_continued(sample: Sample, previous: MethodValue) -> MethodValue:
-    """P3′ along a trajectory, started from the previous sample's optimum.
+def _paper_at(which: str):
+    def at_instant(sample: Sample, solver: str) -> MethodValue:
+        S = as_samples(sample)
+        k0 = capability_p0(S)
+        alpha, beta = rule_coefficients("prop", np.nan_to_num(k0))
+        values, h = _paper(S, which)
+        k = k0 if which == "K0" else capability_k1(S, "prop", k0)
+        extras = {"k": k[0], "beta": beta[0]} | ({} if which == "K0" else {"alpha": alpha[0]})
+        return MethodValue(value=float(values[0]), wrenches=h[0], claimed=bool(values[0] >= 1),
+                           extras=extras)
+    return at_instant
 
-    The starts are the previous optimum and the ``prop`` rule; the full
-    multi-start runs at the first sample only.
-    """
+
+# --- the joint programs (P2, P3, P3′) ----------------------------------------------------
+
+def _p2_at(alpha_nonneg: bool):
+    def at_instant(sample: Sample, solver: str) -> MethodValue:
+        beta = rule_beta(sample)
+        sol = solve(build_p2(sample, beta, alpha_nonneg=alpha_nonneg), solver)
+        alpha = p2_alpha(sol.program, sol.x_found)
+        return MethodValue(value=sol.value, wrenches=_coefficient_allocation(sample, alpha, beta),
+                           claimed=sol.value >= 1,
+                           extras={"k": sol.part("k"), "alpha": alpha, "beta": beta,
+                                   "solution": sol})
+    return at_instant
+
+
+def _p3_at(sample: Sample, solver: str) -> MethodValue:
+    res = p3_exact(sample, alpha_nonneg=True, solver=solver)
+    m = res.m.reshape(sample.n_arms, -1)
+    moments = np.zeros((sample.n_arms, 3))
+    if sample.d == 3:
+        moments[:, 1] = m[:, 0]
+    else:
+        moments[:] = m
+    h = res.beta[:, None] * sample.wrench_object[None, :] + moment_wrench(moments, sample.d)
+    return MethodValue(value=res.value, wrenches=h, claimed=res.value >= 1,
+                       extras={"k": res.k, "alpha": res.alpha, "beta": res.beta, "m": res.m,
+                               "exact": res.exact, "solution": res.solution})
+
+
+def _p3_programs(sample: Sample) -> list[Program]:
+    return [build_p3_lp(sample, True, s) for s in (1, -1)] if sample.d == 3 else \
+        [build_p3_lp(sample, False)]
+
+
+def _consistent_value(sample: Sample, res) -> MethodValue:
+    return MethodValue(value=res.value,
+                       wrenches=_coefficient_allocation(sample, res.alpha, res.beta),
+                       claimed=res.value >= 1,
+                       extras={"k": res.k, "alpha": res.alpha, "beta": res.beta,
+                               "statuses": res.statuses})
+
+
+def _p3_consistent_at(sample: Sample, solver: str) -> MethodValue:
+    from ..programs.nlp import solve_p3_consistent  # casadi: loaded on first use
+
+    return _consistent_value(sample, solve_p3_consistent(sample))
+
+
+def _p3_consistent_continued(sample: Sample, previous: MethodValue, solver: str) -> MethodValue:
+    """P3′ started from the previous sample's optimum and the ``prop`` rule."""
     from ..programs.nlp import Start, default_starts, solve_p3_consistent
 
     starts = [Start("previous", previous.extras["alpha"], previous.extras["beta"]),
               default_starts(sample, n_random=0)[0]]
-    res = solve_p3_consistent(sample, starts=starts)
-    return MethodValue(res.value, _coefficient_allocation(sample, res.alpha, res.beta),
-                       res.value >= 1, {"k": res.k, "alpha": res.alpha, "beta": res.beta,
-                                        "statuses": res.statuses})
+    return _consistent_value(sample, solve_p3_consistent(sample, starts=starts))
+
+
+# --- the load distributions (P4, P5) -----------------------------------------------------
+
+def _lambda_at(sample: Sample, solver: str) -> MethodValue:
+    """λ* and its allocation at the nominal load.
+
+    Where every arm can move itself, h*/λ* is feasible at λ = 1 (a convex combination
+    of h* and h = 0); otherwise the nominal allocation is P5's, which is within the
+    limits exactly when the task is feasible.
+    """
+    sol = solve(build_p4(sample), solver)
+    lam = sol.value
+    if self_supporting(as_samples(sample)).all():
+        h = sol.part("h") / lam if lam > 0 else sol.part("h")
+    else:
+        h = solve(build_p5_lp(sample), solver).part("h")
+    return MethodValue(value=lam, wrenches=h, claimed=lam >= 1,
+                       extras={"solution": sol, "h_at_lambda": sol.part("h")})
+
+
+def _u_at(sample: Sample, solver: str) -> MethodValue:
+    sol = solve(build_p5_lp(sample), solver)
+    return MethodValue(value=sol.value, wrenches=sol.part("h"), claimed=sol.value <= 1,
+                       extras={"solution": sol})
+
+
+def _p0_programs(sample: Sample) -> list[Program]:
+    return [build_p0(sample, i) for i in range(sample.n_arms)]
+
+
+def _p1_programs(sample: Sample) -> list[Program]:
+    beta = rule_beta(sample)
+    return [build_p1(sample, beta, beta)]
+
+
+METHODS: dict[str, Method] = {m.name: m for m in (
+    Method(name="K0", program="P0", doc="P0, the paper's K0",
+           solved_by="closed form, vectorised", at_instant=_paper_at("K0"),
+           vectorised=lambda S: _paper(S, "K0"), programs=_p0_programs, combine="sum",
+           per_arm=True),
+    Method(name="K1", program="P1", doc="P1, the paper's K1 (β ∝ k, α = β)",
+           solved_by="closed form, vectorised", at_instant=_paper_at("K1"),
+           vectorised=lambda S: _paper(S, "K1"), programs=_p1_programs, per_arm=True),
+    Method(name="K_alpha", program="P2", doc="P2, joint α ≥ 0, β ∝ k",
+           solved_by="LP (HiGHS by default)", at_instant=_p2_at(True), per_arm=True,
+           programs=lambda s: [build_p2(s, rule_beta(s), True)]),
+    Method(name="K_alpha_free", program="P2", doc="P2, joint α free, β ∝ k",
+           solved_by="LP (HiGHS by default)", at_instant=_p2_at(False), per_arm=True,
+           programs=lambda s: [build_p2(s, rule_beta(s), False)]),
+    Method(name="K_alpha_beta", program="P3", doc="P3, joint α ≥ 0 and β (exact LP)",
+           solved_by="its exact LP reformulation (two LPs in the plane)", at_instant=_p3_at,
+           per_arm=True, programs=_p3_programs),
+    Method(name="K_beta_consistent", program="P3′", doc="P3′, β = k / Σk, α ≥ 0 (IPOPT)",
+           solved_by="IPOPT through CasADi, multi-start", at_instant=_p3_consistent_at,
+           continued=_p3_consistent_continued, per_arm=True),
+    Method(name="lambda_opt", program="P4", doc="P4, optimal load distribution λ*",
+           solved_by="LP", at_instant=_lambda_at, programs=lambda s: [build_p4(s)]),
+    Method(name="u_opt", program="P5", doc="P5, minimum utilisation u* (claims when ≤ 1)",
+           solved_by="LP", at_instant=_u_at, claim="at_most_one",
+           programs=lambda s: [build_p5_lp(s)]),
+)}
+PAPER = ("K0", "K1")  # the paper's metrics, whose per-arm columns the study also writes
+OPTIMISED = tuple(name for name in METHODS if name not in PAPER)
+
+
+def _method(name: str) -> Method:
+    if name not in METHODS:
+        raise ValueError(f"unknown method '{name}'; methods are {', '.join(METHODS)}")
+    return METHODS[name]
+
+
+def evaluate(sample: Sample, method: str, solver: str = DEFAULT_SOLVER) -> MethodValue:
+    """``method`` (a name in `METHODS`) at one instant, with its allocation."""
+    return _method(method).evaluate(sample, solver)
+
+
+def certify_method(sample: Sample, method: str, result: MethodValue) -> Certification:
+    """The certificate of one method's allocation at one instant (a length-1 series)."""
+    m = _method(method)
+    claimed = m.claims(result.value) & np.isfinite(result.value)
+    return certify_wrenches(as_samples(sample), result.wrenches[None], np.array([result.value]),
+                            method, claimed=np.atleast_1d(claimed))
+
+
+def series(samples: Samples, methods: Iterable[str] | None = None,
+           solver: str = DEFAULT_SOLVER, progress: bool = False) -> dict[str, Certification]:
+    """Each method (default: all) at every sample, certified; closed forms are vectorised."""
+    chosen = [_method(n) for n in (METHODS if methods is None else methods)]
+    out: dict[str, Certification] = {}
+    total = len(samples) * sum(m.vectorised is None for m in chosen)
+    with progress_bar(total, "programs", enabled=progress) as tick:
+        for m in chosen:
+            out[m.name] = m.series(samples, solver, None if m.vectorised else tick)
+    return out
 
 
 def optimised_metrics(samples: Samples, columns: dict[str, np.ndarray],
@@ -187,7 +241,7 @@ def optimised_metrics(samples: Samples, columns: dict[str, np.ndarray],
     """
     certs = series(samples, progress=progress)
     out: dict[str, np.ndarray] = {}
-    for m in LP_METHODS + NLP_METHODS:
+    for m in OPTIMISED:
         out[m] = certs[m].value
     for m, c in certs.items():
         out[f"certified_{m}"] = c.certified.astype(float)

@@ -33,9 +33,10 @@ from .closed_form import (
     capability_k1,
     capability_p0,
     capability_p1,
-    check_self_support,
     disturbance_moment,
     rule_coefficients,
+    self_support_report,
+    self_supporting,
     torque_rates,
 )
 from .form import Program, Residuals, stacked_limits, torque_rows, variable_layout
@@ -56,7 +57,8 @@ __all__ = [
     "Rule", "allocation_from_coefficients", "as_samples", "build_p0", "build_p1", "build_p2",
     "build_p3_lp", "build_p4", "build_p5_lp", "build_p5_qp", "capability_k1", "capability_p0",
     "capability_p1", "certify_coefficients", "certify_k0", "certify_k1", "certify_wrenches",
-    "check_self_support", "disturbance_moment", "joint_torques", "net_wrench", "p2_alpha",
-    "rule_beta", "rule_coefficients", "scale_to_nominal", "stacked_limits", "t_delta",
+    "disturbance_moment", "joint_torques", "net_wrench", "p2_alpha",
+    "rule_beta", "rule_coefficients", "scale_to_nominal", "self_support_report",
+    "self_supporting", "stacked_limits", "t_delta",
     "torque_rates", "torque_rows", "variable_layout",
 ]

@@ -63,11 +63,23 @@ def torque_rates(samples: Samples, wrench: np.ndarray) -> list[np.ndarray]:
     return out
 
 
+def self_supporting(samples: Samples) -> np.ndarray:
+    """Whether arm i can move itself, |τ'_i| ≤ τ_max,i, at every sample: (S, N) bool.
+
+    P0–P3′ measure the share of the task an arm can add to its own motion; where
+    the arm cannot even move itself they are infeasible (FORMULATIONS.md, P0), so
+    their k_i is NaN there, never 0 and never a value the task wrench props up.
+    """
+    return np.stack([np.all(np.abs(b) <= tm * (1 + 1e-12), axis=1)
+                     for b, tm in zip(samples.tau_bias, samples.tau_max)], axis=1)
+
+
 def capability_p0(samples: Samples) -> np.ndarray:
-    """k_i of P0 at every sample, shape (S, N)."""
+    """k_i of P0 at every sample, shape (S, N); NaN where arm i cannot move itself."""
     rates = torque_rates(samples, samples.wrench_object)
-    return np.stack([scale_limit(b, a, tm) for b, a, tm in
-                     zip(samples.tau_bias, rates, samples.tau_max)], axis=1)
+    k = np.stack([scale_limit(b, a, tm) for b, a, tm in
+                  zip(samples.tau_bias, rates, samples.tau_max)], axis=1)
+    return np.where(self_supporting(samples), k, np.nan)
 
 
 def disturbance_moment(samples: Samples, beta: np.ndarray) -> np.ndarray:
@@ -77,12 +89,16 @@ def disturbance_moment(samples: Samples, beta: np.ndarray) -> np.ndarray:
 
 
 def capability_p1(samples: Samples, alpha: np.ndarray, beta: np.ndarray) -> np.ndarray:
-    """k_i of P1 at every sample for coefficients α, β of shape (S, N); returns (S, N)."""
+    """k_i of P1 at every sample for coefficients α, β of shape (S, N); returns (S, N).
+
+    NaN where arm i cannot move itself (see `self_supporting`).
+    """
     h_delta = moment_wrench(-disturbance_moment(samples, beta), samples.d)
     rate = torque_rates(samples, samples.wrench_object)
     counter = torque_rates(samples, h_delta)
-    return np.stack([scale_limit(b + alpha[:, [i]] * c, a, tm) for i, (b, a, c, tm) in
-                     enumerate(zip(samples.tau_bias, rate, counter, samples.tau_max))], axis=1)
+    k = np.stack([scale_limit(b + alpha[:, [i]] * c, a, tm) for i, (b, a, c, tm) in
+                  enumerate(zip(samples.tau_bias, rate, counter, samples.tau_max))], axis=1)
+    return np.where(self_supporting(samples), k, np.nan)
 
 
 # --- named α/β rules -----------------------------------------------------------------
@@ -137,19 +153,24 @@ def capability_k1(samples: Samples, rule: str = DEFAULT_RULE,
     return capability_p1(samples, alpha, beta)
 
 
-def check_self_support(samples: Samples) -> None:
-    """Raise :class:`Infeasible` at the first sample where an arm cannot move itself.
+def self_support_report(samples: Samples) -> list[str]:
+    """One line per arm that cannot move itself somewhere: the joint, the time span, the need.
 
-    P0 and P1 are infeasible when |τ'_i| > τ_max,i at k = 0; that is reported,
-    never turned into k = 0.
+    Those samples are infeasible for the per-arm programs (P0–P3′); the team programs
+    (P4, P5) are computed as usual and their certificates decide the task.
     """
-    from ..errors import Infeasible
-
+    lines = []
     for name, bias, tau_max in zip(samples.arm_names, samples.tau_bias, samples.tau_max):
-        over = np.abs(bias) - tau_max
-        if np.any(over > 0):
-            k, j = np.unravel_index(np.argmax(over > 0), over.shape)
-            raise Infeasible(
-                f"arm '{name}' cannot move itself at t = {samples.t[k]:.4f} s: joint {j} needs "
-                f"|τ'| = {abs(bias[k, j]):.4g} N·m > τ_max = {tau_max[j]:.4g} N·m"
-            )
+        over = np.abs(bias) / tau_max  # (S, n_i)
+        bad = np.any(over > 1 + 1e-12, axis=1)
+        if not bad.any():
+            continue
+        k, j = np.unravel_index(np.argmax(over), over.shape)
+        idx = np.flatnonzero(bad)
+        lines.append(
+            f"arm '{name}' cannot move itself at {idx.size} of {len(samples)} samples "
+            f"(t in [{samples.t[idx[0]]:.4f}, {samples.t[idx[-1]]:.4f}] s; worst: joint {j} "
+            f"needs |τ'| = {abs(bias[k, j]):.4g} N·m > τ_max = {tau_max[j]:.4g} N·m at "
+            f"t = {samples.t[k]:.4f} s): the per-arm programs (K0, K1, P2, P3, P3′) are "
+            "infeasible there; λ* and u* decide the task")
+    return lines

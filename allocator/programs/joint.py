@@ -200,4 +200,5 @@ def build_p3_lp(sample: Sample, alpha_nonneg: bool = False, sign: int = 1) -> Pr
     c = np.concatenate([-np.ones(N), np.zeros(n - N)])
     name = "P3_free" if not alpha_nonneg else ("P3_pos" if sign > 0 else "P3_neg")
     return Program(name=name, sense="max", c=c, A_eq=A_eq, b_eq=b_eq, A_ub=A_ub, b_ub=b_ub,
-                   lb=lb, ub=ub, layout=layout, meta={"alpha_nonneg": alpha_nonneg, "sign": sign if alpha_nonneg else 0})
+                   lb=lb, ub=ub, layout=layout,
+                   meta={"alpha_nonneg": alpha_nonneg, "sign": sign if alpha_nonneg else 0})

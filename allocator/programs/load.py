@@ -11,7 +11,6 @@ limits: a box |h_i| ≤ h_max and Coulomb friction cones (`Friction`). The build
 from __future__ import annotations
 
 import dataclasses
-
 from dataclasses import dataclass
 from typing import Any, Literal
 

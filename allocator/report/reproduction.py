@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..methods.registry import METHODS
 from ..programs.closed_form import RULES
 from ..scene.scenario import Scenario, load_scenario
 from ..study import PAPER_ONLY, StudyResult, run_study
@@ -218,16 +219,7 @@ def reproduction_markdown(scenario_path: str | Path) -> str:
     return "\n".join(lines)
 
 
-OPTIMISED_DOC = {
-    "K0": "P0, the paper's K0",
-    "K1": "P1, the paper's K1 (β ∝ k, α = β)",
-    "K_alpha": "P2, joint α ≥ 0, β ∝ k",
-    "K_alpha_free": "P2, joint α free, β ∝ k",
-    "K_alpha_beta": "P3, joint α ≥ 0 and β (exact LP)",
-    "K_beta_consistent": "P3′, β = k / Σk, α ≥ 0 (IPOPT)",
-    "lambda_opt": "P4, optimal load distribution λ*",
-    "u_opt": "P5, minimum utilisation u* (claims when ≤ 1)",
-}
+OPTIMISED_DOC = {m.name: m.doc for m in METHODS.values()}
 
 
 def _optimised_section(res: StudyResult) -> list[str]:

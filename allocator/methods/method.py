@@ -1,0 +1,153 @@
+"""What a method is: one record per way of answering "can the team carry the task?".
+
+A `Method` says which column it fills, which program of FORMULATIONS.md it solves,
+what its number claims, how it is evaluated at one instant, how it is continued along
+a trajectory, and how its allocation is certified. `registry.METHODS` lists them;
+`study`, `compare`, the reports and the CLI enumerate that list, so adding a method is
+one new entry there.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from ..errors import SolverFailed
+from ..programs.certify import Certification, certify_wrenches
+from ..programs.closed_form import self_supporting
+from ..programs.form import Program
+from ..programs.joint import as_samples
+from ..sample import Sample, Samples
+
+# HiGHS: the most robust LP backend here. DAQP is ~20× faster on these small LPs but
+# stops at its iteration limit on some degenerate P2 (α free) instances of the paper.
+DEFAULT_SOLVER = "highs"
+
+
+@dataclass(frozen=True, kw_only=True)
+class MethodValue:
+    """One method at one instant: its number and the allocation it implies at scale 1.
+
+    Attributes:
+        value: K0, K1, Σk, λ* or u*; NaN where the program has no feasible point,
+            +inf where it is unbounded.
+        wrenches: (N, d) h_i [N, N·m] applied by arm i to the object (NaN if none).
+        claimed: what the method claims (value ≥ 1; u* ≤ 1 for ``u_opt``).
+        extras: the method's coefficients (α, β, k) or solver data.
+        outcome: ``optimal``, ``infeasible`` or ``unbounded`` (`Solution.outcome`).
+    """
+
+    value: float
+    wrenches: np.ndarray
+    claimed: bool
+    extras: dict[str, Any] = field(default_factory=dict)
+    outcome: str = "optimal"
+
+
+Evaluate = Callable[[Sample, str], MethodValue]  # (sample, solver) → value
+Continue = Callable[[Sample, MethodValue, str], MethodValue]  # (sample, previous, solver)
+Vectorised = Callable[[Samples], tuple[np.ndarray, np.ndarray]]  # → values (S,), h (S, N, d)
+Programs = Callable[[Sample], list[Program]]  # the programs whose best (or sum) is the value
+
+
+@dataclass(frozen=True, kw_only=True)
+class Method:
+    """One method of FORMULATIONS.md as data.
+
+    Attributes:
+        name: the study column (``K0``, ``lambda_opt``, …).
+        program: the program it solves (``P0`` … ``P5``, ``P3′``).
+        doc: one line in the notation of FORMULATIONS.md, for reports.
+        solved_by: how it is solved, for the README and reports.
+        claim: ``at_least_one`` (value ≥ 1 claims the task feasible) or
+            ``at_most_one`` (u* ≤ 1 does).
+        per_arm: built from per-arm capabilities (P0–P3′): infeasible (NaN) at a
+            sample where some arm cannot move itself (|τ'_i| > τ_max,i).
+        at_instant: ``(sample, solver) -> MethodValue``.
+        continued: along a trajectory, ``(sample, previous, solver) -> MethodValue``
+            started from the previous sample's optimum (default: `at_instant`).
+        vectorised: ``samples -> (values, wrenches)`` for closed forms.
+        programs: the programs `compare` hands to every installed backend, and
+            ``combine`` (``max`` or ``sum``) of their values.
+        headline: shown in the study's summary and printed table.
+    """
+
+    name: str
+    program: str
+    doc: str
+    solved_by: str
+    at_instant: Evaluate
+    claim: Literal["at_least_one", "at_most_one"] = "at_least_one"
+    per_arm: bool = False
+    continued: Continue | None = None
+    vectorised: Vectorised | None = None
+    programs: Programs | None = None
+    combine: Literal["max", "sum"] = "max"
+    headline: bool = True
+
+    def claims(self, value: np.ndarray | float) -> np.ndarray:
+        """Whether ``value`` claims the task feasible (NaN never does)."""
+        v = np.asarray(value, float)
+        return v <= 1.0 if self.claim == "at_most_one" else v >= 1.0
+
+    def evaluate(self, sample: Sample, solver: str = DEFAULT_SOLVER) -> MethodValue:
+        """The method at one instant; infeasible or unbounded programs give NaN or inf.
+
+        A backend that gives up (``SolverFailed`` with outcome ``failed``) still raises:
+        a number is reported only when a solver proved it.
+        """
+        if self.per_arm and not self_supporting(as_samples(sample)).all():
+            return self.no_solution(sample, "infeasible")
+        try:
+            return self.at_instant(sample, solver)
+        except SolverFailed as e:
+            if e.outcome not in ("infeasible", "unbounded"):
+                raise
+            return self.no_solution(sample, e.outcome)
+
+    def no_solution(self, sample: Sample, outcome: str) -> MethodValue:
+        """The value of a program without an optimum: NaN (infeasible) or +inf (unbounded)."""
+        value = np.nan if outcome == "infeasible" else np.inf
+        if self.claim == "at_most_one" and outcome == "unbounded":
+            value = -np.inf
+        return MethodValue(value=value, wrenches=np.full((sample.n_arms, sample.d), np.nan),
+                           claimed=False, outcome=outcome)
+
+    def series(self, samples: Samples, solver: str = DEFAULT_SOLVER,
+               tick: Callable[[int], None] | None = None) -> Certification:
+        """The method at every sample, certified (closed forms vectorised)."""
+        S, N, d = len(samples), samples.n_arms, samples.d
+        if self.vectorised is not None:
+            values, wrenches = self.vectorised(samples)
+            if tick is not None:
+                tick(S)
+        else:
+            values, wrenches = np.empty(S), np.empty((S, N, d))
+            previous: MethodValue | None = None
+            for s in range(S):
+                sample = samples[s]
+                if self.continued is not None and previous is not None \
+                        and previous.outcome == "optimal":
+                    r = self._guarded(sample, self.continued, previous, solver)
+                else:
+                    r = self.evaluate(sample, solver)
+                values[s], wrenches[s] = r.value, r.wrenches
+                previous = r
+                if tick is not None:
+                    tick(1)
+        claimed = self.claims(values) & np.isfinite(values)
+        return certify_wrenches(samples, wrenches, values, self.name, claimed=claimed)
+
+    def _guarded(self, sample: Sample, run: Continue, previous: MethodValue,
+                 solver: str) -> MethodValue:
+        if self.per_arm and not self_supporting(as_samples(sample)).all():
+            return self.no_solution(sample, "infeasible")
+        try:
+            return run(sample, previous, solver)
+        except SolverFailed as e:
+            if e.outcome not in ("infeasible", "unbounded"):
+                raise
+            return self.no_solution(sample, e.outcome)
