@@ -1,29 +1,100 @@
-"""allocator: how much of a task can a team of arms do, and how should the load be split."""
+"""allocator: how much of a task can a team of arms do, and how should the load be split.
 
+The public API, by layer (each name's home is in brackets):
+
+- scenarios [`allocator.scene`]: `load_scenario`, `parse_scenario`, `write_scenario`,
+  `Scenario`, `ArmSpec`, `ObjectSpec`, `TrajectorySpec`, `object_motion`;
+- the arms along the trajectory [`allocator.arms`]: `build_samples` → `Samples`
+  (one instant: `Sample`), the arrays every program takes;
+- programs and solvers [`allocator.programs`, `allocator.solvers`]: `Program`, `solve`,
+  `installed_solvers`, `Solution`;
+- methods [`allocator.methods`]: `METHODS` (each a `Method`), `evaluate`, `series`,
+  `certify_method`, `compare`, `grasp_moment_sweep`;
+- the study [`allocator.study`]: `run_study` → `StudyResult`;
+- at control rate and over whole trajectories [`allocator.fast`]: `CapabilityMonitor`,
+  `batch_metrics`;
+- design [`allocator.design`]: `design` → `DesignResult`, and the programs it runs;
+- the independent check [`allocator.check`]: `validate` (imports MuJoCo on first use);
+- outputs [`allocator.report`]: the plot helpers, `certificate_counts`, `PUBLISHED`;
+- errors [`allocator.errors`]: `AllocatorError` and its subclasses.
+"""
+
+from typing import TYPE_CHECKING, Any
+
+from .arms.states import build_samples
+from .design.goals import DesignResult, design
+from .design.grasp.optimise import grid_search, optimise_grasps
+from .design.grasp.variables import grasp_design
+from .design.period import shortest_period, shortest_period_nlp
+from .design.samples import cycle_scenario
 from .errors import (
-                     AllocatorError,
-                     BranchJump,
-                     ConditioningWarning,
-                     FrameNotFound,
-                     Infeasible,
-                     JointLimitViolated,
-                     JointNotFound,
-                     OutputError,
-                     ScenarioError,
-                     SingularConfiguration,
-                     SolverFailed,
-                     SolverNotFound,
-                     Unreachable,
+    AllocatorError,
+    BranchJump,
+    ConditioningWarning,
+    FrameNotFound,
+    Infeasible,
+    JointLimitViolated,
+    JointNotFound,
+    OutputError,
+    ScenarioError,
+    SelfSupportWarning,
+    SingularConfiguration,
+    SolverFailed,
+    SolverNotFound,
+    Unreachable,
 )
+from .fast.batch import BatchMetrics, batch_metrics
+from .fast.monitor import CapabilityMonitor, Metrics, ObjectState
+from .methods.compare import compare
+from .methods.method import Method, MethodValue
+from .methods.registry import METHODS, certify_method, evaluate, grasp_moment_sweep, series
+from .programs.certify import Certificate, Certification
+from .programs.form import Program
+from .report.plots import plot_capability, plot_certificates, plot_grasps, plot_period_curve
+from .report.reproduction import PUBLISHED, certificate_counts
 from .sample import Sample, Samples
-from .scene.scenario import ArmSpec, ObjectSpec, Scenario, TrajectorySpec, load_scenario
+from .scene.scenario import (
+    ArmSpec,
+    ObjectSpec,
+    Scenario,
+    TrajectorySpec,
+    load_scenario,
+    parse_scenario,
+)
+from .scene.trajectory import object_motion
+from .scene.write import write_scenario
+from .solvers.base import Solution
+from .solvers.dispatch import installed_solvers, solve
+from .study import StudyResult, run_study
 
-__version__ = "0.1.0"
+if TYPE_CHECKING:
+    from .check.validate import ValidationReport, validate
+
+__version__ = "0.2.0"
+
+_LAZY = {"validate": "validate", "ValidationReport": "ValidationReport"}  # need MuJoCo
+
+
+def __getattr__(name: str) -> Any:
+    """`validate` and `ValidationReport` import MuJoCo, so they load on first use."""
+    if name in _LAZY:
+        from .check import validate as module
+
+        return getattr(module, _LAZY[name])
+    raise AttributeError(f"module 'allocator' has no attribute '{name}'")
+
 
 __all__ = [
-    "AllocatorError", "ArmSpec", "BranchJump", "ConditioningWarning", "FrameNotFound",
-    "Infeasible", "JointLimitViolated",
-    "JointNotFound", "ObjectSpec", "OutputError", "Sample", "Samples", "Scenario", "ScenarioError",
-    "SingularConfiguration", "SolverFailed", "SolverNotFound", "TrajectorySpec",
-    "Unreachable", "load_scenario",
+    "METHODS", "PUBLISHED", "AllocatorError", "ArmSpec", "BatchMetrics", "BranchJump",
+    "CapabilityMonitor", "Certificate", "Certification", "ConditioningWarning", "DesignResult",
+    "FrameNotFound", "Infeasible", "JointLimitViolated", "JointNotFound", "Method",
+    "MethodValue", "Metrics", "ObjectSpec", "ObjectState", "OutputError", "Program", "Sample",
+    "Samples", "Scenario", "ScenarioError", "SelfSupportWarning", "SingularConfiguration",
+    "Solution", "SolverFailed", "SolverNotFound", "StudyResult", "TrajectorySpec",
+    "Unreachable", "ValidationReport", "batch_metrics", "build_samples", "certificate_counts",
+    "certify_method", "compare", "cycle_scenario", "design", "evaluate", "grasp_design",
+    "grasp_moment_sweep", "grid_search", "installed_solvers", "load_scenario",
+    "object_motion", "optimise_grasps", "parse_scenario", "plot_capability",
+    "plot_certificates", "plot_grasps", "plot_period_curve", "run_study", "series",
+    "shortest_period", "shortest_period_nlp", "solve", "validate", "write_scenario",
 ]

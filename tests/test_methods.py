@@ -12,7 +12,7 @@ import pytest
 from allocator.cli import main
 from allocator.methods import registry as methods
 from allocator.programs.load import build_p4, build_p5_lp
-from allocator.programs.nlp import solve_p3_consistent
+from allocator.methods.nlp import solve_p3_consistent
 from allocator.solvers.dispatch import solve
 from allocator.spatial import grasp_matrix
 

@@ -1,1 +1,18 @@
-"""TODO."""
+"""The arms: Pinocchio models, the joint states along the trajectory, symbolic dynamics.
+
+- `model`: `ArmModel`, one URDF through Pinocchio (the only numeric Pinocchio edge):
+  placement, locked joints, IK, Jacobians, τ' = M q̈ + C q̇ + g + D q̇;
+- `states`: `build_samples`, every arm's q, q̇, q̈ and τ' along the trajectory from the
+  rigid grasp, as the `Samples` arrays every program takes;
+- `posture`: the posture rule of redundant arms (IK pulled toward ``ik_seed``);
+- `symbolic`: the same dynamics as CasADi expressions, through `adam_` (adam-robotics)
+  or `pinocchio_` (``pinocchio.casadi``, where the installed Pinocchio has it).
+
+May import: `allocator.errors`, `allocator.spatial`, `allocator.sample`,
+`allocator.progress`, `allocator.scene`, pinocchio, casadi, adam-robotics.
+"""
+
+from .model import ArmModel
+from .states import build_samples, load_arms
+
+__all__ = ["ArmModel", "build_samples", "load_arms"]

@@ -24,6 +24,7 @@ The functions are SX functions; call them with SX, MX or numbers.
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -53,33 +54,38 @@ class RawDynamics(NamedTuple):
 RawBuilder = Callable[[ArmModel, np.ndarray, cs.SX, cs.SX, cs.SX], tuple]
 """(arm, gravity_in_base [m/s²], q, q̇, q̈) -> RawDynamics."""
 
+_MODULES = {  # backend → (module, why it may not import)
+    "pinocchio": (".pinocchio_", "pinocchio.casadi does not import ({e}); the PyPI 'pin' wheels "
+                  "are built without it, conda-forge's pinocchio has it"),
+    "adam": (".adam_", "adam.casadi does not import ({e}); install 'adam-robotics[casadi]'"),
+}
 _BUILDERS: dict[str, RawBuilder] = {}
 _MISSING: dict[str, str] = {}
 
-try:
-    from .pinocchio_ import build_raw as _build_pinocchio
 
-    _BUILDERS["pinocchio"] = _build_pinocchio
-except ImportError as e:
-    _MISSING["pinocchio"] = (f"pinocchio.casadi does not import ({e}); the PyPI 'pin' wheels "
-                             f"are built without it, conda-forge's pinocchio has it")
-try:
-    from .adam_ import build_raw as _build_adam
+def _load_backends() -> None:
+    """Import the symbolic backends on first use (adam-robotics alone takes ~1 s to import)."""
+    if _BUILDERS or _MISSING:
+        return
+    for name, (module, why) in _MODULES.items():
+        try:
+            _BUILDERS[name] = importlib.import_module(module, __package__).build_raw
+        except ImportError as e:
+            _MISSING[name] = why.format(e=e)
 
-    _BUILDERS["adam"] = _build_adam
-except ImportError as e:
-    _MISSING["adam"] = f"adam.casadi does not import ({e}); install 'adam-robotics[casadi]'"
 
 PREFERENCE = ("pinocchio", "adam")
 
 
 def available_backends() -> tuple[str, ...]:
     """The backends that import here, in order of preference."""
+    _load_backends()
     return tuple(b for b in PREFERENCE if b in _BUILDERS)
 
 
 def missing_backends() -> dict[str, str]:
     """Each backend that does not import, with the reason."""
+    _load_backends()
     return dict(_MISSING)
 
 
@@ -116,6 +122,7 @@ def symbolic_arm(arm: ArmModel | ArmSpec, gravity_in_world: np.ndarray,
     if not isinstance(arm, ArmModel):
         arm = ArmModel(arm)
     name = backend or next(iter(available_backends()), "")
+    _load_backends()
     if name not in _BUILDERS:
         hint = "; ".join(f"{k}: {v}" for k, v in _MISSING.items())
         raise SolverNotFound(name or "any symbolic backend", available_backends(), hint)

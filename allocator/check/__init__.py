@@ -1,1 +1,8 @@
-"""TODO."""
+"""The independent check: the team in MuJoCo, driven by an allocation's torques.
+
+- `model`: the scenario as one MuJoCo model (arms welded to the object);
+- `validate`: `validate`, the planned object and joint accelerations against MuJoCo's.
+
+MuJoCo is imported here only. May import: `allocator.scene`, `allocator.arms`,
+`allocator.programs`, `allocator.solvers`, `allocator.sample`, `allocator.errors`.
+"""

@@ -28,19 +28,16 @@ import numpy as np
 from ..arms.states import load_arms, task_rows
 from ..arms.symbolic import SymbolicArm, symbolic_arm
 from ..errors import AllocatorError, SolverFailed
+from ..methods.nlp import ACCEPTED, FEAS_TOL  # noqa: F401  IPOPT statuses and violation every NLP accepts
 from ..programs.closed_form import DEFAULT_RULE, RATE_EPS, RULES, capability_k1
-from ..programs.nlp import ACCEPTED, FEAS_TOL  # noqa: F401  IPOPT statuses and violation every NLP accepts
 from ..sample import Samples
 from ..scene.scenario import Scenario
 from ..scene.trajectory import ObjectMotion
+from ..solvers.ipopt import DESIGN_OPTIONS
 from ..spatial import object_wrench
 from .samples import METRICS, p4_wrenches
 
-IPOPT_OPTIONS: dict[str, Any] = {
-    "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
-    "ipopt.tol": 1e-9, "ipopt.constr_viol_tol": 1e-9, "ipopt.max_iter": 500,
-    "ipopt.bound_relax_factor": 1e-10, "error_on_fail": False,
-}
+IPOPT_OPTIONS: dict[str, Any] = DESIGN_OPTIONS
 MAX_CONDITION = 100.0  # largest κ_F(J) = ‖J‖_F / σ_min(J) of a free arm's task Jacobian: keeps
 # the arms off singular (stretched) postures, where the path between samples may leave reach
 LIMIT_MARGIN = 0.01  # [rad] joint limits are tightened by this at the design samples, so

@@ -34,8 +34,8 @@ import numpy as np
 
 from ..arms.states import build_samples
 from ..errors import AllocatorError, Infeasible, SolverFailed
+from ..methods.nlp import ACCEPTED, FEAS_TOL
 from ..programs.closed_form import DEFAULT_RULE
-from ..programs.nlp import ACCEPTED, FEAS_TOL
 from ..scene.scenario import Scenario, rpy_matrix
 from ..scene.trajectory import object_motion
 from ..spatial import object_wrench

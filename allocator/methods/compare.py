@@ -98,7 +98,7 @@ def compare(samples: Samples, methods: tuple[str, ...] | None = None,
     if "K1" in out:
         out["K1"].reference = capability_k1(samples, "prop", k0).sum(axis=1)
     if nlp and (methods is None or "K_alpha_beta" in methods):
-        from ..programs.nlp import solve_p3
+        from ..methods.nlp import solve_p3
 
         mc = MethodComparison("K_alpha_beta_ipopt", "NLP")
         t0 = perf_counter()

@@ -123,14 +123,14 @@ def _consistent_value(sample: Sample, res) -> MethodValue:
 
 
 def _p3_consistent_at(sample: Sample, solver: str) -> MethodValue:
-    from ..programs.nlp import solve_p3_consistent  # casadi: loaded on first use
+    from ..methods.nlp import solve_p3_consistent  # casadi: loaded on first use
 
     return _consistent_value(sample, solve_p3_consistent(sample))
 
 
 def _p3_consistent_continued(sample: Sample, previous: MethodValue, solver: str) -> MethodValue:
     """P3′ started from the previous sample's optimum and the ``prop`` rule."""
-    from ..programs.nlp import Start, default_starts, solve_p3_consistent
+    from ..methods.nlp import Start, default_starts, solve_p3_consistent
 
     starts = [Start("previous", previous.extras["alpha"], previous.extras["beta"]),
               default_starts(sample, n_random=0)[0]]

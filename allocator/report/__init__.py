@@ -1,1 +1,9 @@
-"""TODO."""
+"""Outputs: files written atomically, plots, the study's files and the reproduction report.
+
+- `files`: atomic writers (CSV that reads back bit for bit, JSON, text);
+- `plots`: plot helpers, each taking an ``ax`` and returning it;
+- `reproduction`: `write_study` (the study's files) and `write_reproduction`
+  (docs/reproduction.md).
+
+May import everything below it; nothing imports it but the CLI and the notebooks.
+"""

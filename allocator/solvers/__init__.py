@@ -1,30 +1,22 @@
-"""Solver backends, one per file, each registered only if its package imports.
+"""Solvers: one front door, `solve(program, solver=...)`, over one backend per file.
 
-``BACKENDS`` maps a ``solver=`` name to its `Backend` (qpsolvers' pattern). Use
-`allocator.solvers.dispatch.solve` rather than calling a backend directly: it checks that the
-backend handles the program's class and raises `SolverFailed` on a non-optimal status.
+- `base`: `Solution` (what every backend returns) and `Backend` (how one is described);
+- `backends`: the registry ``BACKENDS`` (each backend registered only if its package
+  imports) and ``INSTALL``;
+- `dispatch`: `solve`, `solve_all`, `installed_solvers`: check that the backend handles
+  the program's class and raise `SolverFailed` (with its ``outcome``) on a non-optimal
+  status;
+- `highs_`, `clarabel_`, `daqp_`, `cvxpy_`, `casadi_`: the backends;
+- `ipopt`: the IPOPT settings every NLP of the toolkit uses.
+
+The backends import the program form (`allocator.programs.form`), `allocator.errors`
+and their own package only, as qpsolvers' backends import only its problem and
+solution: they never import the modules that call them.
 """
 
-from __future__ import annotations
+from .backends import BACKENDS, INSTALL
+from .base import KINDS, OUTCOMES, Backend, Solution
+from .dispatch import DEFAULT_SOLVER, installed_solvers, solve, solve_all
 
-from importlib import import_module
-
-from .base import KINDS, Backend, Solution
-
-BACKENDS: dict[str, Backend] = {}
-INSTALL: dict[str, str] = {  # every known backend → what to install
-    "highs": "pip install highspy",
-    "clarabel": "pip install clarabel",
-    "daqp": "pip install daqp",
-    "cvxpy": "pip install cvxpy clarabel",
-    "casadi": "pip install casadi",
-}
-
-for _module in ("highs_", "clarabel_", "daqp_", "cvxpy_", "casadi_"):  # preference order
-    try:
-        _backend: Backend = import_module(f".{_module}", __name__).BACKEND
-    except ImportError:  # the wrapped package is not installed: the backend is not offered
-        continue
-    BACKENDS[_backend.name] = _backend
-
-__all__ = ["BACKENDS", "INSTALL", "KINDS", "Backend", "Solution"]
+__all__ = ["BACKENDS", "DEFAULT_SOLVER", "INSTALL", "KINDS", "OUTCOMES", "Backend", "Solution",
+           "installed_solvers", "solve", "solve_all"]

@@ -10,7 +10,7 @@ from typing import Any
 
 from ..errors import SolverFailed, SolverNotFound
 from ..programs.form import Program
-from . import BACKENDS, INSTALL
+from .backends import BACKENDS, INSTALL
 from .base import KINDS, Backend, Solution
 
 DEFAULT_SOLVER = "highs"

@@ -44,8 +44,8 @@ import numpy as np
 
 from ...arms.states import build_samples, load_arms
 from ...errors import AllocatorError, SolverFailed
+from ...methods.nlp import ACCEPTED, FEAS_TOL
 from ...programs.closed_form import DEFAULT_RULE
-from ...programs.nlp import ACCEPTED, FEAS_TOL
 from ...sample import Samples
 from ...scene.scenario import Scenario
 from ...scene.trajectory import object_motion

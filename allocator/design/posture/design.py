@@ -34,7 +34,7 @@ from time import perf_counter
 import numpy as np
 
 from ...errors import AllocatorError, ScenarioError
-from ...programs.nlp import ACCEPTED
+from ...methods.nlp import ACCEPTED
 from ...scene.scenario import Scenario
 from ...scene.trajectory import object_motion
 from ..nlp import run_ipopt

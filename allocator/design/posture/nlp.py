@@ -38,17 +38,13 @@ import numpy as np
 from ...arms.posture import PostureRule
 from ...arms.symbolic import SymbolicArm
 from ...errors import AllocatorError
-from ...programs import nlp
 from ...programs.form import variable_layout
+from ...solvers.ipopt import POSTURE_OPTIONS
 from ...spatial import grasp_matrix
 from ..nlp import vee
 from .pipeline import MIN_CURVATURE, PostureCase, PostureEvaluation
 
-IPOPT_OPTIONS: dict[str, Any] = {
-    **nlp.IPOPT_OPTIONS,  # the allocation NLPs' settings, with fewer iterations
-    "ipopt.max_iter": 300,
-    "expand": True,  # SX: builds slower than MX for long paths, but solves 3-10x faster
-}
+IPOPT_OPTIONS: dict[str, Any] = POSTURE_OPTIONS
 SMOOTH_WEIGHT = 1e-3  # w of the smoothness term [1/rad²]
 ROT_TRACE_MIN = 1.0  # trace(R_targetᵀ R) ≥ 1: grasp rotation error below 90°
 

@@ -31,23 +31,14 @@ import casadi as ca
 import numpy as np
 
 from ..errors import AllocatorError, SolverFailed
+from ..programs.closed_form import capability_p0, capability_p1, rule_coefficients
+from ..programs.joint import as_samples
 from ..sample import Sample, Samples
+from ..solvers.ipopt import ALLOCATION_OPTIONS
 from ..spatial import force_part
-from .closed_form import capability_p0, capability_p1, rule_coefficients
-from .joint import as_samples
 
 SOLVER = "ipopt"
-IPOPT_OPTIONS: dict[str, Any] = {
-    "ipopt.print_level": 0,
-    "ipopt.sb": "yes",
-    "ipopt.tol": 1e-10,
-    "ipopt.acceptable_tol": 1e-8,
-    "ipopt.acceptable_iter": 10,
-    "ipopt.max_iter": 1000,
-    "ipopt.bound_relax_factor": 1e-10,  # keep the limits nearly hard (default 1e-8)
-    "print_time": False,
-    "error_on_fail": False,
-}
+IPOPT_OPTIONS: dict[str, Any] = ALLOCATION_OPTIONS
 ACCEPTED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 FEAS_TOL = 1e-7  # largest accepted violation of a row (utilisation) or bound at a solution
 K_START_CAP = 10.0  # start value of a k_i whose P1 value is unbounded

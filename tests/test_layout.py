@@ -1,0 +1,153 @@
+"""The package's layout: one dependency direction, no import cycle, a small top level.
+
+Read from the source (AST), not from what happens to be imported at run time.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import allocator
+
+LIB = Path(allocator.__file__).resolve().parent
+# Bottom to top: a package may import only packages in its own layer or below.
+LAYERS = (
+    {"errors", "spatial", "sample", "progress"},
+    {"scene"},
+    {"arms"},
+    {"programs"},
+    {"solvers"},
+    {"fast"},
+    {"methods"},
+    {"study", "design", "check"},
+    {"report"},
+    {"cli"},
+)
+LAYER = {pkg: i for i, layer in enumerate(LAYERS) for pkg in layer}
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for p in LIB.rglob("*.py"):
+        parts = list(p.relative_to(LIB.parent).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        out[".".join(parts)] = p
+    return out
+
+
+MODULES = _modules()
+
+
+def _is_package(name: str) -> bool:
+    return MODULES[name].name == "__init__.py"
+
+
+def _type_checking(node: ast.If) -> bool:
+    return "TYPE_CHECKING" in ast.unparse(node.test)
+
+
+def _module_level_imports(tree: ast.Module):
+    """Import nodes executed when the module is imported (not in functions, not TYPE_CHECKING)."""
+    stack = list(tree.body)
+    while stack:
+        node = stack.pop()
+        if isinstance(node, (ast.Import, ast.ImportFrom)):
+            yield node
+        elif isinstance(node, ast.If) and not _type_checking(node):
+            stack += node.body + node.orelse
+        elif isinstance(node, ast.Try):
+            stack += node.body + node.orelse + node.finalbody
+            for h in node.handlers:
+                stack += h.body
+
+
+def _targets(name: str, node: ast.Import | ast.ImportFrom) -> set[str]:
+    if isinstance(node, ast.Import):
+        return {a.name for a in node.names if a.name in MODULES}
+    if node.level:
+        base = name.split(".") if _is_package(name) else name.split(".")[:-1]
+        base = base[: len(base) - node.level + 1]
+        mod = ".".join(base + ([node.module] if node.module else []))
+    else:
+        mod = node.module or ""
+    if mod not in MODULES:
+        return set()
+    subs = {f"{mod}.{a.name}" for a in node.names if f"{mod}.{a.name}" in MODULES}
+    plain = [a for a in node.names if f"{mod}.{a.name}" not in MODULES]
+    return subs | ({mod} if plain else set())
+
+
+def _graph() -> dict[str, set[str]]:
+    return {name: set().union(*[_targets(name, n) for n in
+                                _module_level_imports(ast.parse(path.read_text()))] or [set()])
+            for name, path in MODULES.items()}
+
+
+def _package(name: str) -> str:
+    parts = name.split(".")
+    return parts[1] if len(parts) > 1 else ""
+
+
+def test_no_import_cycle_between_modules():
+    graph = _graph()
+    state: dict[str, int] = {}
+
+    def visit(node: str, path: list[str]) -> None:
+        state[node] = 1
+        for nxt in sorted(graph[node]):
+            if state.get(nxt) == 1:
+                cycle = path[path.index(nxt):] + [nxt] if nxt in path else [node, nxt]
+                raise AssertionError("import cycle: " + " → ".join(cycle))
+            if nxt not in state:
+                visit(nxt, path + [nxt])
+        state[node] = 2
+
+    for name in sorted(graph):
+        if name not in state:
+            visit(name, [name])
+
+
+def test_packages_import_only_their_layer_or_below():
+    wrong = []
+    for name, targets in _graph().items():
+        src = _package(name)
+        if not src:  # the root's public API imports everything
+            continue
+        for t in targets:
+            dst = _package(t)
+            if dst and dst != src and LAYER[dst] > LAYER[src]:
+                wrong.append(f"{name} → {t}")
+    assert not wrong, "imports against the layer order:\n" + "\n".join(sorted(wrong))
+
+
+def test_every_module_is_in_a_layer():
+    assert {_package(n) for n in MODULES} - {""} <= set(LAYER)
+
+
+def test_solver_backends_import_only_the_program_form():
+    allowed = {"allocator.programs.form", "allocator.errors", "allocator.solvers.base"}
+    for name in MODULES:
+        if name.startswith("allocator.solvers.") and name.endswith("_"):
+            extra = _graph()[name] - allowed
+            assert not extra, f"{name} imports {sorted(extra)}"
+
+
+def test_top_level_is_small_and_every_subpackage_says_what_it_may_import():
+    top = [p for p in LIB.glob("*.py") if p.name != "__init__.py"]
+    assert len(top) <= 10, sorted(p.name for p in top)
+    for init in LIB.rglob("__init__.py"):
+        if init.parent == LIB:
+            continue
+        doc = ast.get_docstring(ast.parse(init.read_text())) or ""
+        assert "import" in doc.lower() and len(doc) > 80, f"{init} lacks a docstring saying so"
+
+
+def test_public_api_names_resolve():
+    for name in allocator.__all__:
+        assert getattr(allocator, name) is not None, name
+    from allocator import CapabilityMonitor, design, load_scenario, run_study, validate
+
+    assert callable(run_study) and callable(design) and callable(validate)
+    assert callable(load_scenario) and isinstance(CapabilityMonitor, type)
