@@ -21,8 +21,8 @@ from time import perf_counter
 import numpy as np
 from common import fmt, interleaved, paper_samples, save, stats
 
-from allocator.fast.batch import batch_metrics
 from allocator import programs as pr
+from allocator.fast.batch import batch_metrics
 from allocator.programs.closed_form import capability_k1, capability_p0
 from allocator.solvers.dispatch import solve
 

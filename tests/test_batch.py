@@ -7,10 +7,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from allocator import programs as pr
 from allocator.fast.batch import batch_metrics
 from allocator.fast.monitor import CapabilityMonitor
 from allocator.fast.stacked import Team, closed_forms, scale_limit_segments, stack
-from allocator import programs as pr
 from allocator.programs.closed_form import (
     RULES,
     capability_k1,

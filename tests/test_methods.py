@@ -11,8 +11,8 @@ import pytest
 
 from allocator.cli import main
 from allocator.methods import registry as methods
-from allocator.programs.load import build_p4, build_p5_lp
 from allocator.methods.nlp import solve_p3_consistent
+from allocator.programs.load import build_p4, build_p5_lp
 from allocator.solvers.dispatch import solve
 from allocator.spatial import grasp_matrix
 

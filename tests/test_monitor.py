@@ -7,9 +7,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from allocator import programs as pr
 from allocator.errors import AllocatorError, SolverFailed, SolverNotFound
 from allocator.fast.monitor import CapabilityMonitor, ObjectState
-from allocator import programs as pr
 from allocator.programs.certify import certify_wrenches
 from allocator.programs.closed_form import capability_k1, capability_p0, capability_p1
 from allocator.sample import Sample

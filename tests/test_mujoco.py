@@ -16,7 +16,7 @@ mujoco = pytest.importorskip("mujoco")
 from allocator.arms.model import ArmModel  # noqa: E402
 from allocator.arms.states import build_samples  # noqa: E402
 from allocator.check.model import MujocoSettings, build_model  # noqa: E402
-from allocator.check.validate import (
+from allocator.check.validate import (  # noqa: E402
     TOLERANCE,
     forward,
     joint_torques,

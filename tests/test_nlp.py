@@ -14,8 +14,8 @@ from hypothesis import strategies as st
 from scipy.optimize import linprog
 
 from allocator.errors import AllocatorError, SolverFailed
-from allocator.methods.exact import p3_exact
 from allocator.methods import nlp
+from allocator.methods.exact import p3_exact
 from allocator.programs.closed_form import capability_p0, capability_p1, rule_coefficients
 from allocator.programs.joint import as_samples, build_p2, rule_beta
 from allocator.sample import Sample

@@ -10,9 +10,9 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
+from allocator import programs as pr
 from allocator.errors import AllocatorError, SolverFailed
 from allocator.methods.exact import p3_exact
-from allocator import programs as pr
 from allocator.programs.closed_form import (
     capability_p0,
     capability_p1,

@@ -9,9 +9,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from allocator import programs as pr
 from allocator import solvers
 from allocator.errors import SolverFailed, SolverNotFound
-from allocator import programs as pr
 from allocator.sample import Sample
 from allocator.solvers.dispatch import backend, installed_solvers, solve, solve_all
 

@@ -117,7 +117,7 @@ class Method:
                            claimed=False, outcome=outcome)
 
     def series(self, samples: Samples, solver: str = DEFAULT_SOLVER,
-               tick: Callable[[int], None] | None = None) -> Certification:
+               tick: Callable[[int], object] | None = None) -> Certification:
         """The method at every sample, certified (closed forms vectorised)."""
         S, N, d = len(samples), samples.n_arms, samples.d
         if self.vectorised is not None:

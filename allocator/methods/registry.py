@@ -61,10 +61,11 @@ def _paper(samples: Samples, which: str) -> tuple[np.ndarray, np.ndarray]:
     k0 = capability_p0(samples)
     alpha, beta = rule_coefficients("prop", np.nan_to_num(k0))
     if which == "K0":
-        values, alpha = k0.sum(axis=1), None
+        values = k0.sum(axis=1)
+        h = allocation_from_coefficients(samples, None, beta)
     else:
         values = capability_k1(samples, "prop", k0).sum(axis=1)
-    h = allocation_from_coefficients(samples, alpha, beta)
+        h = allocation_from_coefficients(samples, alpha, beta)
     return values, np.where(np.isfinite(values)[:, None, None], h, np.nan)
 
 
