@@ -80,6 +80,15 @@ def object_wrench(
 
 
 def net_wrench(grasp_offsets: np.ndarray, wrenches: np.ndarray) -> np.ndarray:
-    """Σ_i G_i h_i, the net wrench about the CoM, for wrenches of shape (N, d)."""
-    d = wrenches.shape[-1]
-    return sum(grasp_matrix(r, d) @ h for r, h in zip(grasp_offsets, wrenches))
+    """Σ_i G_i h_i = Σ_i (f_i, t_i + r_i × f_i), the net wrench about the CoM.
+
+    Args:
+        grasp_offsets: (..., N, 3) r_i [m], world axes.
+        wrenches: (..., N, d) h_i [N, N·m].
+
+    Returns:
+        (..., d).
+    """
+    wrenches = np.asarray(wrenches, float)
+    moments = np.cross(grasp_offsets, force_part(wrenches))  # (..., N, 3) [N·m]
+    return (wrenches + moment_wrench(moments, wrenches.shape[-1])).sum(axis=-2)

@@ -13,7 +13,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from allocator.errors import AllocatorError
-from allocator.programs import certify, nlp
+from allocator.methods import nlp
+from allocator.programs import certify
 from allocator.programs.closed_form import capability_p0, capability_p1, rule_coefficients
 from allocator.programs.joint import as_samples
 from allocator.programs.load import build_p4, build_p5_lp

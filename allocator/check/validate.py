@@ -30,6 +30,8 @@ import numpy as np
 from ..arms.model import ArmModel
 from ..arms.states import build_samples
 from ..errors import AllocatorError
+from ..programs.certify import joint_torques as team_torques
+from ..programs.joint import as_samples
 from ..sample import PLANAR_ROWS, Sample
 from ..scene.scenario import Scenario
 from ..scene.trajectory import ObjectMotion, object_motion
@@ -75,9 +77,8 @@ ALLOCATIONS: dict[str, Allocation] = {
 
 
 def joint_torques(sample: Sample, wrenches: np.ndarray) -> tuple[np.ndarray, ...]:
-    """τ_i = τ'_i + J_iᵀ h_i [N·m] for wrenches h of shape (N, d)."""
-    return tuple(b + J.T @ h
-                 for b, J, h in zip(sample.tau_bias, sample.jacobians, wrenches, strict=True))
+    """τ_i = τ'_i + J_iᵀ h_i [N·m] for wrenches h of shape (N, d) (`certify.joint_torques`)."""
+    return tuple(tau[0] for tau in team_torques(as_samples(sample), np.asarray(wrenches)[None]))
 
 
 @dataclass(frozen=True)

@@ -31,7 +31,12 @@ import casadi as ca
 import numpy as np
 
 from ..errors import AllocatorError, SolverFailed
-from ..programs.closed_form import capability_p0, capability_p1, rule_coefficients
+from ..programs.closed_form import (
+    capability_p0,
+    capability_p1,
+    disturbance_moment,
+    rule_coefficients,
+)
 from ..programs.joint import as_samples
 from ..sample import Sample, Samples
 from ..solvers.ipopt import ALLOCATION_OPTIONS
@@ -292,7 +297,7 @@ def solve_nlp(nlp: Nlp, sample: Sample, starts: list[Start]) -> NlpResult:
                            f"({', '.join(sorted(set(statuses)))})")
     best = int(np.nanargmax(values))
     k, alpha, beta = xs[best][:N], xs[best][N:2 * N], xs[best][2 * N:]
-    t_delta = np.cross(beta @ sample.grasp_offsets, force_part(sample.wrench_object))
+    t_delta = disturbance_moment(as_samples(sample), beta[None])[0]
     return NlpResult(nlp.name, float(values[best]), k, alpha, beta, t_delta, values,
                      tuple(statuses), tuple(s.name for s in starts), best, elapsed)
 

@@ -26,7 +26,8 @@ import numpy as np
 
 from ..errors import AllocatorError
 from ..sample import Samples
-from ..spatial import force_part, moment_wrench
+from ..spatial import moment_wrench
+from ..spatial import net_wrench as spatial_net_wrench
 from .closed_form import (
     DEFAULT_RULE,
     capability_p0,
@@ -119,10 +120,8 @@ class Certification:
 
 
 def net_wrench(samples: Samples, wrenches: np.ndarray) -> np.ndarray:
-    """Σ_i G_i h_i at every sample, shape (S, d): Σ_i (f_i, t_i + r_i × f_i)."""
-    forces = force_part(wrenches)  # (S, N, 3) [N]
-    moments = np.cross(samples.grasp_offsets, forces)  # (S, N, 3) [N·m]
-    return (wrenches + moment_wrench(moments, samples.d)).sum(axis=1)
+    """Σ_i G_i h_i at every sample, shape (S, d), for wrenches (S, N, d) (`spatial.net_wrench`)."""
+    return spatial_net_wrench(samples.grasp_offsets, wrenches)
 
 
 def joint_torques(samples: Samples, wrenches: np.ndarray) -> tuple[np.ndarray, ...]:

@@ -21,8 +21,10 @@ INSTALL: dict[str, str] = {  # every known backend → what to install
 
 for _module in ("highs_", "clarabel_", "daqp_", "cvxpy_", "casadi_"):  # preference order
     try:
-        _backend: Backend = import_module(f".{_module}", __name__).BACKEND
-    except ImportError:  # the wrapped package is not installed: the backend is not offered
+        _backend: Backend = import_module(f".{_module}", __package__).BACKEND
+    except ImportError as e:  # the wrapped package is not installed: the backend is not offered
+        if (e.name or "").startswith("allocator"):  # but a broken backend module is a bug
+            raise
         continue
     BACKENDS[_backend.name] = _backend
 
