@@ -14,7 +14,6 @@ import os
 import sys
 import tempfile
 import warnings
-import xml.etree.ElementTree as ET
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -33,6 +32,7 @@ from ..errors import (
     Unreachable,
 )
 from ..scene.scenario import ArmSpec, rpy_matrix
+from .urdf import UrdfText, check_mimics, read_urdf_text
 
 IK_TOL = 1e-11  # ‖log6‖ at which IK stops [m, rad]
 IK_ACCEPT = 1e-9  # largest ‖log6‖ accepted as reached
@@ -64,16 +64,11 @@ class ArmModel:
         self.name = spec.name
         self._path, self._where = str(path), where
         label = f"arm '{spec.name}' ({spec.urdf.name})"
-        full = _read_urdf(spec.urdf, lambda why: self._fail("urdf", why))
+        full, text = _read_urdf(spec.urdf, spec.massless_links, self._fail)
         joint_names = list(full.names)[1:]
         for j in spec.locked_joints:
             if j not in joint_names:
                 raise JointNotFound(label, j, joint_names)
-        for link in spec.massless_links:
-            if not full.existBodyName(link):
-                raise FrameNotFound(label, link, [f.name for f in full.frames
-                                                  if f.type == pin.FrameType.BODY])
-            full.inertias[full.frames[full.getBodyId(link)].parentJoint] = pin.Inertia.Zero()
         q_lock = pin.neutral(full)
         for j, v in spec.locked_joints.items():
             jm = full.joints[full.getJointId(j)]
@@ -85,6 +80,7 @@ class ArmModel:
                 raise self._fail(f"locked_joints.{j}", f"{v:.4g} is outside the joint's limits "
                                  f"[{lo:.4g}, {hi:.4g}]")
             q_lock[jm.idx_q] = v
+        check_mimics(text.mimics, spec.locked_joints, self._fail)
         lock_ids = [full.getJointId(j) for j in spec.locked_joints]
         self.model = pin.buildReducedModel(full, lock_ids, q_lock) if lock_ids else full
         if not spec.damping:
@@ -342,29 +338,29 @@ def _stderr_captured() -> Iterator[list[str]]:
             out.append(sink.read().decode("utf-8", "replace"))
 
 
-def _read_urdf(urdf: Path, fail: Callable[[str], ScenarioError]) -> pin.Model:
-    """The full Pinocchio model of a URDF; any problem with the file is a ScenarioError."""
-    try:
-        root = ET.parse(urdf).getroot()
-    except ET.ParseError as e:
-        raise fail(f"{urdf} is not valid XML: {e}") from e
-    except OSError as e:
-        raise fail(f"cannot read {urdf}: {e}") from e
-    if root.tag != "robot":
-        raise fail(f"{urdf} is not a URDF: its root element is <{root.tag}>, not <robot>")
+def _read_urdf(urdf: Path, massless_links: tuple[str, ...],
+               fail_key: Callable[[str, str], ScenarioError]) -> tuple[pin.Model, UrdfText]:
+    """The full Pinocchio model of a URDF, read strictly (see :mod:`allocator.arms.urdf`).
+
+    The massless links' inertials are removed first. Anything the native parser
+    says, an error or a mere warning, is a ScenarioError: a warning there means
+    an element was skipped.
+    """
+    text = read_urdf_text(urdf, massless_links, fail_key)
     with _stderr_captured() as said:
         try:
-            model = pin.buildModelFromUrdf(str(urdf))
+            model = pin.buildModelFromXML(text.xml)
         except (ValueError, RuntimeError) as e:
             err: Exception | None = e
         else:
             err = None
     native = _one_line("".join(said))
     if err is not None:
-        raise fail(f"Pinocchio cannot read {urdf}: {native or _one_line(str(err))}") from err
+        raise fail_key("urdf", f"Pinocchio cannot read {urdf}: "
+                       f"{native or _one_line(str(err))}") from err
     if native:
-        print(native, file=sys.stderr)
-    return model
+        raise fail_key("urdf", f"Pinocchio reads {urdf} only in part: {native}")
+    return model, text
 
 
 def _condition(J: np.ndarray) -> float:

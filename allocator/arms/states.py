@@ -19,7 +19,7 @@ import pinocchio as pin
 from ..errors import AllocatorError, BranchJump, ConditioningWarning, ScenarioError
 from ..progress import progress_bar
 from ..sample import PLANAR_ROWS, Samples
-from ..scene.scenario import MAX_SAMPLES, Scenario, rpy_matrix
+from ..scene.scenario import Scenario, check_sample_grid, rpy_matrix
 from ..scene.trajectory import ObjectMotion, object_motion
 from ..spatial import object_wrench
 from .model import WARN_CONDITION, ArmModel, JointState
@@ -199,9 +199,8 @@ def build_samples(scenario: Scenario, rate: float | None = None,
             tqdm installed); nothing otherwise.
     """
     check_rate(rate)
-    if rate is not None and scenario.trajectory.duration * rate > MAX_SAMPLES:
-        raise ScenarioError("", "rate", f"{rate:g} Hz over {scenario.trajectory.duration:g} s "
-                            f"is more than {MAX_SAMPLES:.0e} samples")
+    if rate is not None:
+        check_sample_grid(scenario.trajectory.duration, rate, scenario.path, "--rate")
     arms = arms or load_arms(scenario)
     with np.errstate(all="ignore"):
         motion = object_motion(scenario.trajectory, rate)

@@ -21,7 +21,11 @@ import tomllib
 
 from ..errors import ScenarioError
 
-MAX_SAMPLES = 10_000_000  # largest duration × sample_rate accepted
+# Largest duration × sample_rate accepted. Measured on the 2-core test machine
+# (bench/sample_cost.py): build_samples + run_study cost ≈ 43 ms per sample of the
+# paper's four-arm scenario, so 50 000 samples is ≈ 36 min of computation.
+MAX_SAMPLES = 50_000
+MAX_NAME_BYTES = 200  # a name is a directory name: NAME_MAX (255) less room for temporary names
 
 
 @dataclass(frozen=True)
@@ -220,18 +224,30 @@ def _finish(reader: _Reader, known: tuple[str, ...]) -> None:
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario file. Raises :class:`ScenarioError`."""
+    """Read and validate a scenario file. Raises :class:`ScenarioError`.
+
+    UTF-8, with or without a byte-order mark; LF or CRLF line ends.
+    """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        if path.is_dir():
+            raise ScenarioError(str(path), "", "is a directory, not a scenario file")
+        raw = path.read_bytes()
     except FileNotFoundError:
         raise ScenarioError(str(path), "", "file not found") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise ScenarioError(str(path), "", f"cannot read: {e}") from e
+    except OSError as e:
+        raise ScenarioError(str(path), "", f"cannot read: {e.strerror or e}") from e
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise ScenarioError(str(path), "", f"not UTF-8 text: {e}") from e
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(str(path), "", f"malformed TOML: {e}") from e
+    except RecursionError:
+        raise ScenarioError(str(path), "", "malformed TOML: tables or arrays nested too "
+                            "deep to read (thousands of levels)") from None
     return parse_scenario(data, base_dir=path.parent, path=str(path))
 
 
@@ -242,15 +258,14 @@ def parse_scenario(data: dict[str, Any], base_dir: Path | str = ".", path: str =
     if not name or name[0] == "." or any(c in name for c in '/\\\0'):
         raise top.fail("name", f"must be a plain file name (it names the output directory), "
                                f"got {name!r}")
+    if len(name.encode("utf-8", "surrogatepass")) > MAX_NAME_BYTES:
+        raise top.fail("name", f"is {len(name.encode('utf-8', 'surrogatepass'))} bytes long; "
+                               f"it names the output directory, at most {MAX_NAME_BYTES} bytes")
     task_space = top.string("task_space", choices=("planar", "spatial"))
     gravity = top.vector("gravity")
     obj = _object(top.sub("object"))
     traj = _trajectory(top.sub("trajectory"))
-    n_samples = traj.duration * traj.sample_rate
-    if n_samples > MAX_SAMPLES:
-        raise ScenarioError(path, "trajectory.sample_rate",
-                            f"duration × sample_rate = {n_samples:.3g} samples, more than "
-                            f"{MAX_SAMPLES:.0e}")
+    check_sample_grid(traj.duration, traj.sample_rate, path, "trajectory.sample_rate")
     arms_raw = top.raw("arms")
     if not isinstance(arms_raw, list) or not arms_raw:
         raise top.fail("arms", "must be a non-empty array of tables ([[arms]])")
@@ -264,7 +279,77 @@ def parse_scenario(data: dict[str, Any], base_dir: Path | str = ".", path: str =
     _finish(top, ("name", "task_space", "gravity", "object", "trajectory", "arms"))
     scenario = Scenario(name, task_space, gravity, obj, traj, arms, path)
     _check_grasps_on_object(scenario)
+    _check_duplicate_arms(scenario)
+    if task_space == "planar":
+        _check_planar(scenario)
     return scenario
+
+
+def sample_count(duration: float, rate: float) -> int:
+    """S, the number of samples t_k = k / rate, k = 0 … S − 1, with t_k ≤ duration.
+
+    The grid is truncated: it keeps the uniform period 1 / rate and ends at the
+    last multiple of it within the duration (1e-9 relative slack for rounding),
+    so no sample lies past the trajectory's end.
+    """
+    x = duration * rate
+    if not math.isfinite(x):
+        return 0 if math.isnan(x) else MAX_SAMPLES + 2
+    return int(math.floor(x + 1e-9 * max(1.0, x))) + 1
+
+
+def check_sample_grid(duration: float, rate: float, path: str = "",
+                      key: str = "trajectory.sample_rate") -> int:
+    """S for ``duration`` [s] at ``rate`` [Hz]; ScenarioError if S < 2 or S > MAX_SAMPLES."""
+    n = sample_count(duration, rate)
+    if n < 2:
+        raise ScenarioError(path, key, f"{rate:g} Hz over {duration:g} s gives {n} sample; a "
+                            f"study needs at least 2 (sample_rate >= 1 / duration = "
+                            f"{1 / duration:.4g} Hz)")
+    if n > MAX_SAMPLES:
+        raise ScenarioError(path, key, f"duration × sample_rate = {duration * rate:.3g} "
+                            f"samples, more than the cap of {MAX_SAMPLES} (about 36 min at "
+                            f"the measured 43 ms per sample); lower the rate or the duration")
+    return n
+
+
+def _check_duplicate_arms(s: Scenario) -> None:
+    """Two arms with the same model, base and grasp are one arm counted twice."""
+    seen: dict[tuple, int] = {}
+    for i, a in enumerate(s.arms):
+        key = (str(a.urdf), a.placement_joint, tuple(np.round(a.position, 9)),
+               tuple(np.round(a.base_rpy_deg, 9)), tuple(np.round(a.grasp_point, 9)))
+        if key in seen:
+            j = seen[key]
+            raise ScenarioError(s.path, f"arms[{i}].placement",
+                                f"arm '{a.name}' has the same model, base and grasp point as "
+                                f"arm '{s.arms[j].name}' (arms[{j}]): one arm counted twice")
+        seen[key] = i
+
+
+def _check_planar(s: Scenario) -> None:
+    """A planar (world x–z) study: gravity, motion and turning must stay in that plane.
+
+    The planar programs keep the rows (f_x, f_z, t_y) only, so a force or motion
+    along y, or a turn about x or z, would be dropped without a word.
+    """
+    g = s.gravity
+    if abs(g[1]) > 1e-9 * max(1.0, float(np.linalg.norm(g))):
+        raise ScenarioError(s.path, "gravity", f"{_fmt(g)} m/s² has a y component; a planar "
+                            f"task is the world x–z plane, which would drop the part along y "
+                            f"(the object's weight); use task_space = \"spatial\"")
+    tr = s.trajectory
+    if np.any(np.abs(tr.angular_velocity[[0, 2]]) > 0):
+        raise ScenarioError(s.path, "trajectory.angular_velocity",
+                            f"{_fmt(tr.angular_velocity)} rad/s turns about x or z; a planar "
+                            f"task turns about y only")
+    if tr.kind == "circle" and tr.plane != "xz":
+        raise ScenarioError(s.path, "trajectory.plane", f"'{tr.plane}' leaves the x–z plane of "
+                            f"a planar task; use plane = \"xz\" or task_space = \"spatial\"")
+    if tr.kind == "line" and tr.start[1] != tr.end[1]:
+        raise ScenarioError(s.path, "trajectory.end", f"the line moves along y "
+                            f"({tr.start[1]:g} → {tr.end[1]:g} m), out of a planar task's "
+                            f"x–z plane")
 
 
 def _object(r: _Reader) -> ObjectSpec:
@@ -297,6 +382,11 @@ def _object(r: _Reader) -> ObjectSpec:
         if scale == 0 or not np.allclose(inertia / scale, inertia.T / scale) or \
                 np.linalg.eigvalsh(inertia / scale).min() <= 1e-12:
             raise r.fail("inertia", "must be symmetric positive definite")
+        moments = np.linalg.eigvalsh(inertia)  # ascending principal moments [kg·m²]
+        if moments[0] + moments[1] < moments[2] * (1 - 1e-9):
+            raise r.fail("inertia", f"principal moments {_fmt(moments)} kg·m² are not those of "
+                         f"a rigid body: the largest exceeds the sum of the other two "
+                         f"(triangle inequality)")
     else:
         raise r.fail("box", "missing (give box or inertia)")
     _finish(r, ("mass", "box", "inertia"))

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..spatial import skew
-from .scenario import TrajectorySpec, rpy_matrix
+from .scenario import TrajectorySpec, rpy_matrix, sample_count
 
 _PLANE_AXES = {"xz": (0, 2), "xy": (0, 1), "yz": (1, 2)}
 
@@ -37,9 +37,16 @@ class ObjectMotion:
 
 
 def sample_times(duration: float, rate: float) -> np.ndarray:
-    """t_k = k / rate for k = 0 … round(duration · rate), end point included [s]."""
-    n = int(round(duration * rate))
-    return np.arange(n + 1) / rate
+    """t_k = k / rate for k = 0 … S − 1, never past the duration [s].
+
+    The grid is truncated (:func:`~allocator.scene.scenario.sample_count`): it keeps
+    the period 1 / rate, so the last sample is the last multiple of the period
+    within the duration, the end itself when duration · rate is whole.
+    """
+    t = np.arange(sample_count(duration, rate)) / rate
+    if t.size:
+        t[-1] = min(t[-1], duration)  # a rounding step past the end lands on it
+    return t
 
 
 def object_motion(spec: TrajectorySpec, rate: float | None = None) -> ObjectMotion:
