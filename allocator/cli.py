@@ -36,13 +36,14 @@ def summary_table(summary: dict[str, dict[str, float | None]]) -> str:
 
 def cmd_study(args: argparse.Namespace) -> int:
     """`allocator study`: every metric along the trajectory, three files and a table."""
+    from .report.files import output_dir
     from .report.reproduction import write_study
     from .scene.scenario import load_scenario
     from .study import run_study
 
     scenario = load_scenario(args.scenario)
+    out = output_dir(args.out, Path("out") / scenario.name)  # before any work
     result = run_study(scenario, rate=args.rate, progress=True)
-    out = Path(args.out or Path("out") / scenario.name)
     write_study(result, out, scenario)
     print(f"{scenario.name}: {len(result.t)} samples, {scenario.d}-D task, "
           f"{len(scenario.arms)} arms")
@@ -71,15 +72,48 @@ def _samples_until(scenario, t: float):
     return build_samples(dataclasses.replace(scenario, trajectory=traj))
 
 
+NO_LP_SOLVER = ("K0", "K1", "K_beta_consistent")  # closed forms, and the NLP (IPOPT)
+
+
+def _solve_methods(args: argparse.Namespace, known: Sequence[str]) -> tuple[str, ...]:
+    """The methods `solve` evaluates, with --method, --detail and --solver checked first.
+
+    An unknown method or solver is an error. So is ``--solver`` given for a single
+    method that uses no LP solver (a closed form, or the NLP through IPOPT): it
+    would be ignored, and a choice the user made must not vanish without a word.
+    With ``--method all`` the solver applies to the LP methods and is kept.
+    """
+    from .errors import ScenarioError, SolverNotFound
+    from .solvers.dispatch import installed_solvers
+
+    if args.method != "all" and args.method not in known:
+        raise ScenarioError("", "--method", f"unknown method {args.method!r}; methods are: "
+                            f"all, {', '.join(known)}")
+    if args.method == "all" and args.detail not in known:
+        raise ScenarioError("", "--detail", f"unknown method {args.detail!r}; methods are: "
+                            f"{', '.join(known)}")
+    if args.solver is None:
+        args.solver = "highs"
+    else:
+        if args.method in NO_LP_SOLVER:
+            kind = "a closed form" if args.method in ("K0", "K1") else "the NLP, by IPOPT"
+            raise ScenarioError("", "--solver", f"method {args.method!r} uses no LP solver "
+                                f"(it is {kind}); drop --solver {args.solver}")
+        lp = installed_solvers("LP")
+        if args.solver not in lp:
+            raise SolverNotFound(args.solver, lp)
+    return tuple(known) if args.method == "all" else (args.method,)
+
+
 def cmd_solve(args: argparse.Namespace) -> int:
     """`allocator solve`: every method at one instant, with its allocation."""
     from .methods.registry import METHODS, certify_method, evaluate
     from .scene.scenario import load_scenario
 
+    methods = _solve_methods(args, METHODS)
     scenario = load_scenario(args.scenario)
     samples = _samples_until(scenario, args.t)
     sample = samples[len(samples) - 1]
-    methods = METHODS if args.method == "all" else (args.method,)
     rows = []
     for m in methods:
         r = evaluate(sample, m, args.solver)
@@ -88,7 +122,7 @@ def cmd_solve(args: argparse.Namespace) -> int:
                      "yes" if c.claimed else "no", "yes" if c.certified else "no"])
         if len(methods) == 1 or m == args.detail:
             detail = (m, r, c)
-    print(f"{scenario.name} at t = {sample.t:.4f} s (solver {args.solver})")
+    print(f"{scenario.name} at t = {sample.t:.4f} s (LP solver {args.solver})")
     print(_table(rows, ["method", "value", "worst util", "residual", "claims", "certified"]))
     m, r, c = detail
     print(f"\nallocation of {m} at the nominal load:")
@@ -110,10 +144,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
     """`allocator compare`: every method on every installed solver."""
     from .arms.states import build_samples
     from .methods.compare import compare
-    from .report.files import write_csv, write_json
+    from .report.files import output_dir, staged_dir, write_csv, write_json
     from .scene.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
+    out = output_dir(args.out, Path("out") / scenario.name)  # before any work
     samples = build_samples(scenario, rate=args.rate, progress=True)
     n = len(samples)
     result = compare(samples)
@@ -125,14 +160,14 @@ def cmd_compare(args: argparse.Namespace) -> int:
                          f"{s['max_disagreement']:.1e}", f"{v['ms_per_sample']:.3f}"])
     print(f"{scenario.name}: {n} samples")
     print(_table(rows, ["method", "solver", "min", "mean", "max disagreement", "ms/sample"]))
-    out = Path(args.out or Path("out") / scenario.name)
-    write_json(out / "compare.json", {"scenario": scenario.name, "n_samples": n,
-                                      "methods": summary})
     cols: dict[str, np.ndarray] = {"t": samples.t}
     for m, mc in result.items():
         for solver, v in mc.values.items():
             cols[f"{m}__{solver}"] = v
-    write_csv(out / "compare.csv", cols)
+    with staged_dir(out, ("compare.json", "compare.csv")) as stage:
+        write_json(stage / "compare.json", {"scenario": scenario.name, "n_samples": n,
+                                            "methods": summary})
+        write_csv(stage / "compare.csv", cols)
     print(f"wrote {out / 'compare.json'}, {out / 'compare.csv'}")
     return 0
 
@@ -140,10 +175,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def cmd_design(args: argparse.Namespace) -> int:
     """`allocator design`: grasp, period or posture optimisation."""
     from .design.goals import design
+    from .report.files import output_dir
     from .scene.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
-    out = Path(args.out or Path("out") / scenario.name)
+    out = output_dir(args.out, Path("out") / scenario.name)  # before any work
     options = {}
     if args.goal == "posture":
         options = {k: v for k, v in (("t", args.t), ("samples", args.samples),
@@ -171,10 +207,12 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 def cmd_validate(args: argparse.Namespace) -> int:
     """`allocator validate`: the plan's accelerations checked in MuJoCo."""
-    from .check.validate import ALLOCATIONS, validate
     from .scene.scenario import load_scenario
 
-    report = validate(load_scenario(args.scenario), samples=args.samples, rate=args.rate,
+    scenario = load_scenario(args.scenario)  # read the input before importing MuJoCo
+    from .check.validate import ALLOCATIONS, validate
+
+    report = validate(scenario, samples=args.samples, rate=args.rate,
                       allocation=ALLOCATIONS[args.allocation])
     print(report.summary())
     return 0 if report.passed else 1
@@ -198,7 +236,8 @@ def build_parser() -> argparse.ArgumentParser:
     so.add_argument("--method", default="all", help="one method, or all (default)")
     so.add_argument("--detail", default="lambda_opt",
                     help="method whose allocation is printed when --method is all")
-    so.add_argument("--solver", default="highs", help="LP backend (default highs)")
+    so.add_argument("--solver", help="LP backend of the LP methods (default highs); an "
+                    "error with a method that uses none")
     so.set_defaults(run=cmd_solve)
 
     c = sub.add_parser("compare", help="every method on every installed solver")
@@ -238,24 +277,75 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
-    print(f"allocator: warning: {message}", file=sys.stderr)
+class _Warnings:
+    """Warnings of one run, held back and shown once each when the run has ended.
+
+    Held back so that a warning followed by an error is one stderr line (the
+    error's, which counts the warnings), never two.
+    """
+
+    def __init__(self) -> None:
+        self.seen: list[str] = []
+
+    def show(self, message, category, filename, lineno, file=None, line=None) -> None:
+        text = " ".join(str(message).split())
+        if text not in self.seen:
+            self.seen.append(text)
+
+    def flush(self) -> None:
+        for text in self.seen:
+            print(f"allocator: warning: {text}", file=sys.stderr)
+
+    def suffix(self) -> str:
+        n = len(self.seen)
+        if not n:
+            return ""
+        first = self.seen[0] if len(self.seen[0]) <= 160 else self.seen[0][:157] + "..."
+        return f" (after {n} warning{'s' if n > 1 else ''}, the first: {first})"
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, handled as Ctrl-C is."""
+
+
+def _on_sigterm(signum, frame) -> None:
+    raise _Terminated()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; return the exit code (2 for any AllocatorError)."""
+    """Run the command line; return the exit code (2 for any AllocatorError).
+
+    SIGINT and SIGTERM stop the run with one line (codes 130 and 143); outputs
+    are moved into place all together or not at all. Warnings are shown after
+    the run, or counted in the error line if it fails.
+    """
+    import signal
+
     args = build_parser().parse_args(argv)
+    held = _Warnings()
+    try:
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:  # not the main thread
+        previous = None
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("default")
-            warnings.showwarning = _one_line_warning
-            return int(args.run(args))
+            warnings.showwarning = held.show
+            code = int(args.run(args))
+        held.flush()
+        return code
     except AllocatorError as e:
-        print(f"allocator: error: {e}", file=sys.stderr)
+        message = " ".join(str(e).split())  # one line, whatever the message holds
+        print(f"allocator: error: {message}{held.suffix()}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("allocator: interrupted; no output was left half-written", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:
+        what = "terminated (SIGTERM)" if isinstance(e, _Terminated) else "interrupted"
+        print(f"allocator: {what}; no output was left half-written (a run's files appear "
+              f"all together or not at all)", file=sys.stderr)
+        return 143 if isinstance(e, _Terminated) else 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

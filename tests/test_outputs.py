@@ -165,7 +165,8 @@ def test_ctrl_c_while_building_arm_states(short_paper, tmp_path, capfd, monkeypa
     assert main(["study", str(short_paper), "--out", str(out), "--rate", str(RATE)]) == 130
     err = capfd.readouterr().err.splitlines()
     assert calls["n"] == 3
-    assert err == ["allocator: interrupted; no output was left half-written"]
+    assert len(err) == 1 and err[0].startswith(
+        "allocator: interrupted; no output was left half-written")
     assert not out.exists()
 
 
@@ -182,9 +183,9 @@ def test_ctrl_c_while_writing_leaves_only_whole_files(short_paper, tmp_path, cap
     out = tmp_path / "out"
     assert main(["study", str(short_paper), "--out", str(out), "--rate", str(RATE)]) == 130
     assert "interrupted" in capfd.readouterr().err
-    written = sorted(p.name for p in out.iterdir())
-    assert written == ["timeseries.csv"]  # written whole before the interrupt; nothing else
-    assert len(read_csv(out / "timeseries.csv")["t"]) == 6
+    # timeseries.csv was written whole before the interrupt, but into the staging
+    # directory: a run's files appear together or not at all.
+    assert not out.exists() and not list(tmp_path.iterdir())
 
 
 # --- progress bar --------------------------------------------------------------------

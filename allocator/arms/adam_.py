@@ -13,9 +13,8 @@ give the model that :class:`ArmModel` gives:
 - a locked joint at value v becomes two fixed joints: its own origin, then its
   motion at v (Rot(axis, v), or axis·v for a prismatic joint). adam would
   otherwise fix a joint missing from its joint list at 0.
-- a massless link loses its inertia together with every link rigidly attached
-  to it, as ArmModel zeroes the inertia of the Pinocchio joint that carries
-  the link (fixed-joint links are merged into that body).
+- a massless link loses its own inertia only, as in :class:`ArmModel`, which
+  removes the link's ``<inertial>`` before Pinocchio merges fixed-joint links.
 - ``<mimic>`` needs nothing: Pinocchio (``mimic=False``, ArmModel's default)
   and adam both treat a mimic joint as an independent joint, and the
   scenarios lock the OpenMANIPULATOR-X and Panda fingers.
@@ -79,32 +78,13 @@ def reduced_urdf(arm: ArmModel) -> str:
                 f"{importlib.metadata.version('adam-robotics')} builds a 12-row motion subspace "
                 f"for prismatic joints in CasADi; lock the joint or use the pinocchio backend")
     for link in spec.massless_links:
-        for name in _rigid_group(link, joints.values()):
-            _zero_inertial(root.find(f"link[@name='{name}']"))
+        _zero_inertial(root.find(f"link[@name='{link}']"))
     for j, value in spec.locked_joints.items():
         _lock(root, joints[j], value)
     for dynamics in root.iter("dynamics"):  # e.g. the Panda's D, K, mu_*: unknown to URDF
         for key in set(dynamics.attrib) - {"damping", "friction"}:
             del dynamics.attrib[key]
     return ET.tostring(root, encoding="unicode")
-
-
-def _rigid_group(link: str, joints) -> list[str]:
-    """Every link rigidly attached to ``link`` through fixed joints (itself included)."""
-    parent_joint = {j.find("child").get("link"): j for j in joints}
-    children: dict[str, list] = {}
-    for j in joints:
-        children.setdefault(j.find("parent").get("link"), []).append(j)
-    top = link
-    while top in parent_joint and parent_joint[top].get("type") == "fixed":
-        top = parent_joint[top].find("parent").get("link")
-    group, stack = [], [top]
-    while stack:
-        name = stack.pop()
-        group.append(name)
-        stack += [j.find("child").get("link") for j in children.get(name, ())
-                  if j.get("type") == "fixed"]
-    return group
 
 
 def _zero_inertial(link: ET.Element | None) -> None:

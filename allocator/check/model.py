@@ -133,19 +133,6 @@ def _lock(spec: mujoco.MjSpec, joint: mujoco.MjsJoint, value: float) -> None:
     spec.delete(joint)
 
 
-def _rigid_cluster(body: mujoco.MjsBody) -> list[mujoco.MjsBody]:
-    """Bodies rigidly joined to ``body`` by fixed URDF joints (Pinocchio's one joint inertia)."""
-    root = body
-    while not root.joints and root.parent is not None and root.parent.name != "world":
-        root = root.parent
-    out, stack = [], [root]
-    while stack:
-        b = stack.pop()
-        out.append(b)
-        stack.extend(c for c in b.bodies if not c.joints)
-    return out
-
-
 def _arm_spec(arm: ArmModel, where: str) -> mujoco.MjSpec:
     a = arm.spec
     try:
@@ -160,10 +147,10 @@ def _arm_spec(arm: ArmModel, where: str) -> mujoco.MjSpec:
         b = child.body(link)
         if b is None:
             raise FrameNotFound(a.urdf.name, link, [x.name for x in child.bodies])
-        for c in _rigid_cluster(b):
-            c.mass, c.inertia, c.ipos = 0.0, np.zeros(3), np.zeros(3)
-            c.fullinertia = np.array([np.nan, 0, 0, 0, 0, 0])  # unset: use the zero diagonal
-            c.explicitinertial = True
+        # its own inertia only, as ArmModel (allocator.arms.urdf)
+        b.mass, b.inertia, b.ipos = 0.0, np.zeros(3), np.zeros(3)
+        b.fullinertia = np.array([np.nan, 0, 0, 0, 0, 0])  # unset: use the zero diagonal
+        b.explicitinertial = True
     for jname, value in a.locked_joints.items():
         j = child.joint(jname)
         if j is None:

@@ -1,15 +1,22 @@
 """Files out, written to a temporary name and renamed into place.
 
-An interrupted run (an error, a full disk, Ctrl-C) never leaves a truncated CSV,
-JSON or PNG, nor a ``.part`` file: the old file, if any, stays as it was.
+An interrupted run (an error, a full disk, Ctrl-C, SIGTERM) never leaves a
+truncated CSV, JSON or PNG, nor a ``.part`` file: the old file, if any, stays as
+it was. :func:`staged_dir` goes further for a run that writes several files:
+they are written into a temporary directory beside the target and moved in
+together, with SIGINT and SIGTERM held off while they move, so the target holds
+either all the new files or all the old ones. Files get the mode ``0666`` less
+the umask, as ``open`` would give them.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import shutil
+import signal
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -48,6 +55,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         raise _cannot(path, e) from e
     os.close(fd)
     try:
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp's 0600 → what open() would give
         yield Path(tmp)
         os.replace(tmp, path)
     except BaseException as e:
@@ -96,3 +104,118 @@ def read_csv(path: str | Path) -> dict[str, np.ndarray]:
         except ValueError:
             out[n] = np.array(col)
     return out
+
+
+def _umask() -> int:
+    """The process's umask (read by setting it and setting it back)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+NAME_ROOM = 32  # bytes a staging name (".<name>.XXXXXXXX.part") adds to a name
+
+
+def output_dir(out: str | None, default: str | Path) -> Path:
+    """The output directory ``out`` (``default`` if None), checked before any work.
+
+    Raises :class:`OutputError` naming ``--out`` if it is empty, has a name
+    component too long for the file system (less room for the staging names),
+    is an existing non-directory, or lies in a directory that cannot be written.
+    Creates nothing.
+    """
+    if out is not None and not out.strip():
+        raise OutputError("--out: must name a directory, got an empty string")
+    path = Path(default if out is None else out)
+    try:
+        name_max = os.pathconf(path.anchor or ".", "PC_NAME_MAX")
+    except (OSError, ValueError, AttributeError):
+        name_max = 255
+    for part in path.parts:
+        size = len(os.fsencode(part))
+        if size > name_max - NAME_ROOM:
+            raise OutputError(f"--out: the name {part[:40]!r}… is {size} bytes long; at most "
+                              f"{name_max - NAME_ROOM} bytes per name here (NAME_MAX {name_max})")
+    if path.exists() and not path.is_dir():
+        raise OutputError(f"--out: {path} exists and is not a directory")
+    ancestor = path
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise OutputError(f"--out: cannot create {path}: {ancestor} is not a directory")
+    target = path if path.exists() else ancestor
+    if not os.access(target, os.W_OK | os.X_OK):
+        raise OutputError(f"--out: cannot write in {target}: permission denied")
+    return path
+
+
+@contextmanager
+def staged_dir(out: str | Path, names: Sequence[str]) -> Iterator[Path]:
+    """Yield a temporary directory beside ``out``; move its files into ``out`` on success.
+
+    ``names`` are the files this run owns in ``out``: those the run did not write
+    this time are removed from ``out``, so no file of an earlier run is left beside
+    the new ones. Other files in ``out`` are kept. If ``out`` does not exist, the
+    temporary directory itself is renamed onto it. The move holds SIGINT and
+    SIGTERM off (they arrive after it), so the files appear together. On any
+    exception the temporary directory, and any parent directory created for it,
+    are removed. An OSError becomes :class:`OutputError`.
+    """
+    out = Path(out)
+    created = _make_parents(out.parent)
+    try:
+        stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".part", dir=out.parent))
+    except OSError as e:
+        _remove_dirs(created)
+        raise _cannot(out, e) from e
+    try:
+        yield stage
+        _commit(stage, out, names)
+    except BaseException as e:
+        shutil.rmtree(stage, ignore_errors=True)
+        if not out.exists():
+            _remove_dirs(created)
+        if isinstance(e, OSError):
+            raise _cannot(out, e) from e
+        raise
+
+
+def _commit(stage: Path, out: Path, names: Sequence[str]) -> None:
+    held = {signal.SIGINT, signal.SIGTERM}
+    try:
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    except (AttributeError, ValueError, OSError):  # no signal masks here
+        old = None
+    try:
+        if not out.exists():
+            os.chmod(stage, 0o777 & ~_umask())
+            os.replace(stage, out)
+            return
+        new = {p.name for p in stage.iterdir()}
+        for name in new:
+            os.replace(stage / name, out / name)
+        for name in set(names) - new:
+            (out / name).unlink(missing_ok=True)
+        stage.rmdir()
+    finally:
+        if old is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def _make_parents(path: Path) -> list[Path]:
+    """Create ``path`` and its parents; return the directories created, deepest first."""
+    missing = []
+    p = path
+    while not p.exists():
+        missing.append(p)
+        p = p.parent
+    ensure_dir(path)
+    return missing
+
+
+def _remove_dirs(created: list[Path]) -> None:
+    for d in created:
+        try:
+            d.rmdir()
+        except OSError:
+            break

@@ -24,7 +24,7 @@ def plot_capability(ax: Any, t: np.ndarray, series: dict[str, np.ndarray],
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize="small")
     if title:
-        ax.set_title(title)
+        ax.set_title(title, parse_math=False)  # a scenario name is text, never mathtext
     return ax
 
 
@@ -81,7 +81,7 @@ def plot_grasps(ax: Any, before: Scenario, after: Scenario, title: str = "") -> 
     ax.set_aspect("equal")
     ax.set_xlabel("object x [m]")
     ax.set_ylabel("object z [m]")
-    ax.set_title(title)
+    ax.set_title(title, parse_math=False)
     ax.legend(fontsize="small", ncol=2, loc="center")
     return ax
 

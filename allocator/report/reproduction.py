@@ -14,13 +14,26 @@ import numpy as np
 from ..programs.closed_form import RULES
 from ..scene.scenario import Scenario, load_scenario
 from ..study import PAPER_ONLY, StudyResult, run_study
-from .files import ensure_dir, write_csv, write_json, write_text
+from .files import staged_dir, write_csv, write_json, write_text
 
 PUBLISHED = {"K0_min": 0.9955, "K1_min": 1.0586, "improvement_percent": 5.86}
 
 
+STUDY_FILES = ("timeseries.csv", "summary.json", "capability.png", "certificates.png")
+
+
 def write_study(result: StudyResult, out: Path, scenario: Scenario) -> None:
-    """timeseries.csv, summary.json and capability.png in ``out``."""
+    """timeseries.csv, summary.json, capability.png (and certificates.png) in ``out``.
+
+    The files are drawn and written into a temporary directory beside ``out``
+    and moved in together (`files.staged_dir`): an error or a signal while
+    writing leaves ``out`` as it was, never new CSV and JSON beside old PNGs.
+    """
+    with staged_dir(out, STUDY_FILES) as stage:
+        _write_study_files(result, stage, scenario)
+
+
+def _write_study_files(result: StudyResult, out: Path, scenario: Scenario) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -28,7 +41,6 @@ def write_study(result: StudyResult, out: Path, scenario: Scenario) -> None:
 
     from .plots import plot_capability, save_figure
 
-    ensure_dir(out)
     write_csv(out / "timeseries.csv", {"t": result.t, **result.columns})
     write_json(out / "summary.json", {
         "scenario": scenario.name,
@@ -39,18 +51,22 @@ def write_study(result: StudyResult, out: Path, scenario: Scenario) -> None:
         "certificates": certificate_counts(result),
     })
     fig, ax = plt.subplots(figsize=(7, 3.6))
-    plot_capability(ax, result.t, {"K0": result.columns["K0"], "K1": result.columns["K1"]},
-                    title=f"{scenario.name}: task capability")
-    save_figure(fig, str(out / "capability.png"))
-    plt.close(fig)
+    try:
+        plot_capability(ax, result.t, {"K0": result.columns["K0"], "K1": result.columns["K1"]},
+                        title=f"{scenario.name}: task capability")
+        save_figure(fig, str(out / "capability.png"))
+    finally:
+        plt.close(fig)
     methods = tuple(m for m in result.metrics if f"certified_{m}" in result.columns)
     if methods:
         from .plots import plot_certificates
 
         fig, ax = plt.subplots(figsize=(8, 4.2))
-        plot_certificates(ax, result.t, result.columns, methods)
-        save_figure(fig, str(out / "certificates.png"))
-        plt.close(fig)
+        try:
+            plot_certificates(ax, result.t, result.columns, methods)
+            save_figure(fig, str(out / "certificates.png"))
+        finally:
+            plt.close(fig)
 
 
 def certificate_counts(result: StudyResult) -> dict[str, dict[str, int]]:

@@ -255,7 +255,8 @@ def parse_scenario(data: dict[str, Any], base_dir: Path | str = ".", path: str =
     """Validate a scenario already read into a dict (see :func:`load_scenario`)."""
     top = _Reader(path, data, "")
     name = top.string("name", default=Path(path).stem if path else "scenario")
-    if not name or name[0] == "." or any(c in name for c in '/\\\0'):
+    if not name or name[0] == "." or any(c in name for c in '/\\') or \
+            not name.isprintable():
         raise top.fail("name", f"must be a plain file name (it names the output directory), "
                                f"got {name!r}")
     if len(name.encode("utf-8", "surrogatepass")) > MAX_NAME_BYTES:
