@@ -33,7 +33,7 @@ RATE = 5.0  # [Hz]: the expected times in the corpus are at this rate
 
 def expectation(path: Path) -> tuple[type[AllocatorError], str]:
     """(error class, message fragment) from the file's ``# expect:`` line."""
-    for line in path.read_text(encoding="utf-8").splitlines():
+    for line in path.read_bytes().decode("utf-8", "replace").splitlines():
         if line.startswith("# expect:"):
             name, _, fragment = line.removeprefix("# expect:").strip().partition(": ")
             return getattr(errors, name), fragment

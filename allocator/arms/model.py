@@ -104,6 +104,18 @@ class ArmModel:
         self.tau_max = np.broadcast_to(tl, (self.n,)).astype(float)  # [N·m]
         self.rotation_base_to_world = rpy_matrix(spec.base_rpy_deg)
         self.position_base_in_world = self._base_position(spec)
+        self._check_seed_units(spec)
+
+    def _check_seed_units(self, spec: ArmSpec) -> None:
+        """An ik_seed entry of a revolute joint beyond a full turn is degrees, not radians."""
+        if spec.ik_seed is None or len(spec.ik_seed) != self.n:
+            return  # the length is checked by states.load_arms
+        for k, v in enumerate(spec.ik_seed):
+            revolute = "Prismatic" not in self.model.joints[k + 1].shortname()
+            if revolute and abs(v) > 2 * np.pi:
+                raise self._fail("ik_seed", f"entry {k} (joint '{self.joint_names[k]}') is "
+                                 f"{v:g} rad, more than a full turn: ik_seed is in radians; "
+                                 f"if it is in degrees, {v:g}° = {np.radians(v):.4g} rad")
 
     def _fail(self, key: str, why: str) -> ScenarioError:
         where = f"{self._where}.{key}" if self._where else f"arm '{self.name}' {key}"

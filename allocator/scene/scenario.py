@@ -504,6 +504,11 @@ def _urdf_path(r: _Reader, base_dir: Path) -> Path:
     except (OSError, ValueError) as e:
         raise r.fail("urdf", f"not a usable path {urdf_text!r}: {e}") from e
     if not found:
+        if urdf.is_dir():
+            raise r.fail("urdf", f"{urdf} is a directory, not a URDF file")
+        if urdf.exists():
+            raise r.fail("urdf", f"{urdf} is not a regular file (a device, pipe or socket), "
+                                 f"not a URDF file")
         raise r.fail("urdf", f"file not found: {urdf}")
     return urdf
 
