@@ -34,6 +34,16 @@ def summary_table(summary: dict[str, dict[str, float | None]]) -> str:
     return _table(rows, ["metric", "min", "mean", "max", "t_at_min [s]"])
 
 
+def _check_rate(scenario, rate: float | None) -> None:
+    """A ``--rate`` override, checked before any work: finite, > 0, 2 … MAX_SAMPLES samples."""
+    from .arms.states import check_rate
+    from .scene.scenario import check_sample_grid
+
+    check_rate(rate)
+    if rate is not None:
+        check_sample_grid(scenario.trajectory.duration, rate, scenario.path, "--rate")
+
+
 def cmd_study(args: argparse.Namespace) -> int:
     """`allocator study`: every metric along the trajectory, three files and a table."""
     from .report.files import output_dir
@@ -43,6 +53,7 @@ def cmd_study(args: argparse.Namespace) -> int:
 
     scenario = load_scenario(args.scenario)
     out = output_dir(args.out, Path("out") / scenario.name)  # before any work
+    _check_rate(scenario, args.rate)
     result = run_study(scenario, rate=args.rate, progress=True)
     write_study(result, out, scenario)
     print(f"{scenario.name}: {len(result.t)} samples, {scenario.d}-D task, "
@@ -149,6 +160,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     scenario = load_scenario(args.scenario)
     out = output_dir(args.out, Path("out") / scenario.name)  # before any work
+    _check_rate(scenario, args.rate)
     samples = build_samples(scenario, rate=args.rate, progress=True)
     n = len(samples)
     result = compare(samples)
@@ -210,6 +222,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
     from .scene.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)  # read the input before importing MuJoCo
+    _check_rate(scenario, args.rate)
     from .check.validate import ALLOCATIONS, validate
 
     report = validate(scenario, samples=args.samples, rate=args.rate,

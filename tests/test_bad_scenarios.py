@@ -150,3 +150,181 @@ def test_ill_conditioned_gives_one_warning_with_its_condition_number():
     assert len(cond) == 1 and "arm3" in str(cond[0].message)
     assert "condition number up to 3.4" in str(cond[0].message)
     assert all(np.all(np.isfinite(x)) for x in (*samples.tau_bias, *samples.jacobians))
+
+
+# --- second round: the corpus is large, good inputs work, the CLI's own inputs -------
+
+GOOD = sorted((CORPUS / "good").glob("*.toml"))
+
+
+def test_corpus_has_at_least_120_cases():
+    assert len(FILES) + len(CLI_CASES) >= 120
+    assert len(GOOD) >= 8
+
+
+def _twin(path: Path) -> Path:
+    for line in path.read_bytes().decode("utf-8-sig").splitlines():
+        if line.startswith("# twin:"):
+            return PAPER.parent.parent / line.removeprefix("# twin:").strip()
+    raise AssertionError(f"{path.name} has no '# twin:' line")
+
+
+@pytest.fixture(scope="module")
+def paper_twin():
+    from allocator.study import PAPER_ONLY
+
+    s = load_scenario(PAPER)
+    samples = build_samples(s, rate=RATE)
+    return samples, run_study(s, samples=samples, providers=PAPER_ONLY)
+
+
+@pytest.mark.parametrize("path", GOOD, ids=lambda p: p.stem)
+def test_good_input_gives_the_numbers_of_its_plain_twin(path, paper_twin):
+    """BOM, CRLF, respelt URDFs, integers, -0.0, odd names: the paper's numbers, bit for bit."""
+    from allocator.study import PAPER_ONLY
+
+    assert _twin(path) == PAPER
+    twin_samples, twin = paper_twin
+    s = load_scenario(path)
+    samples = build_samples(s, rate=RATE)
+    result = run_study(s, samples=samples, providers=PAPER_ONLY)
+    for name in ("K0", "K1", "k0_arm1", "k1_arm4"):
+        assert np.array_equal(result.columns[name], twin.columns[name]), name
+    for a, b in zip((*samples.tau_bias, *samples.q), (*twin_samples.tau_bias, *twin_samples.q),
+                    strict=True):
+        assert np.array_equal(a, b)
+
+
+def _short(path: Path, tmp_path: Path) -> Path:
+    """``path`` over 1 s (6 samples at 5 Hz), URDF paths absolute, bytes otherwise kept."""
+    data = path.read_bytes()
+    robots = (PAPER.parent / "robots").as_posix().encode()
+    data_dir = f'urdf = "{path.parent.as_posix()}/data/'.encode()
+    data = data.replace(b"duration = 10.0 ", b"duration = 1.0 ").replace(
+        b"../../../problems/robots", robots).replace(b'urdf = "data/', data_dir)
+    out = tmp_path / path.name
+    out.write_bytes(data)
+    return out
+
+
+@pytest.mark.parametrize("stem", ["bom_crlf", "name_mathtext", "urdf_reformatted"])
+def test_good_input_runs_through_the_cli(stem, tmp_path, capfd):
+    short = _short(CORPUS / "good" / f"{stem}.toml", tmp_path)
+    out = tmp_path / "out"
+    assert main(["study", str(short), "--out", str(out), "--rate", str(RATE)]) == 0
+    captured = capfd.readouterr()
+    assert captured.err == "", captured.err
+    assert {p.name for p in out.iterdir()} >= {"timeseries.csv", "summary.json",
+                                               "capability.png"}
+
+
+def _unwritable(tmp: Path) -> str:
+    d = tmp / "locked"
+    d.mkdir()
+    d.chmod(0o500)
+    return str(d / "sub")
+
+
+CLI_CASES = {  # id: (argv with {tmp} and {paper}, fragment of the one stderr line)
+    "solve_unknown_method": (["solve", "{paper}", "--t", "0", "--method", "K9"],
+                             "--method: unknown method 'K9'; methods are: all, K0"),
+    "solve_unknown_detail": (["solve", "{paper}", "--t", "0", "--detail", "nope"],
+                             "--detail: unknown method 'nope'"),
+    "solve_solver_closed_form": (["solve", "{paper}", "--t", "0", "--method", "K1",
+                                  "--solver", "highs"],
+                                 "--solver: method 'K1' uses no LP solver (it is a closed form)"),
+    "solve_solver_nlp": (["solve", "{paper}", "--t", "0", "--method", "K_beta_consistent",
+                          "--solver", "highs"], "uses no LP solver (it is the NLP, by IPOPT)"),
+    "solve_unknown_solver": (["solve", "{paper}", "--t", "0", "--method", "lambda_opt",
+                              "--solver", "gurobi9"], "solver 'gurobi9' is not available"),
+    "solve_t_past_end": (["solve", "{paper}", "--t", "11"], "--t: must be in [0, 10.0] s"),
+    "study_out_empty": (["study", "{paper}", "--out", ""], "--out: must name a directory"),
+    "study_out_blank": (["study", "{paper}", "--out", "  "], "--out: must name a directory"),
+    "study_out_name_too_long": (["study", "{paper}", "--out", "{tmp}/" + "x" * 300],
+                                "bytes long; at most"),
+    "study_out_is_a_file": (["study", "{paper}", "--out", "{paper}"],
+                            "exists and is not a directory"),
+    "study_out_under_a_file": (["study", "{paper}", "--out", "{paper}/sub"],
+                               "is not a directory"),
+    "study_out_unwritable": (["study", "{paper}", "--out", "{unwritable}"],
+                             "permission denied"),
+    "study_rate_one_sample": (["study", "{paper}", "--rate", "0.05"],
+                              "--rate: 0.05 Hz over 10 s gives 1 sample"),
+    "study_rate_over_cap": (["study", "{paper}", "--rate", "6000"], "more than the cap of 50000"),
+    "study_scenario_is_a_directory": (["study", "{corpus}"], "is a directory, not a scenario"),
+    "study_scenario_missing": (["study", "{tmp}/none.toml"], "file not found"),
+    "compare_out_empty": (["compare", "{paper}", "--out", ""], "--out: must name a directory"),
+    "compare_rate_one_sample": (["compare", "{paper}", "--rate", "0.01"], "gives 1 sample"),
+    "design_out_empty": (["design", "{paper}", "--goal", "grasp", "--out", ""],
+                         "--out: must name a directory"),
+    "validate_scenario_missing": (["validate", "{tmp}/none.toml"], "file not found"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CLI_CASES))
+def test_cli_refuses_its_own_bad_arguments_before_any_work(case, tmp_path, capfd, monkeypatch):
+    import os
+
+    import allocator.arms.states as states
+    import allocator.study as study
+
+    argv, fragment = CLI_CASES[case]
+    if "{unwritable}" in " ".join(argv) and os.geteuid() == 0:
+        pytest.skip("root may write anywhere")
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("the computation started before the input was checked")
+
+    if "--out" in argv or "--rate" in argv:
+        monkeypatch.setattr(study, "run_study", no_work)
+        monkeypatch.setattr(states, "build_samples", no_work)
+    monkeypatch.chdir(tmp_path)  # a default out/ would land here
+    subs = {"{tmp}": str(tmp_path), "{paper}": str(PAPER), "{corpus}": str(CORPUS)}
+    if "{unwritable}" in " ".join(argv):
+        subs["{unwritable}"] = _unwritable(tmp_path)
+    for k, v in subs.items():
+        argv = [a.replace(k, v) for a in argv]
+    before = sorted(p.name for p in tmp_path.iterdir())
+    code = main(argv)
+    captured = capfd.readouterr()
+    lines = captured.err.splitlines()
+    assert code == 2, captured.err
+    assert len(lines) == 1 and lines[0].startswith("allocator: error: "), captured.err
+    assert fragment in lines[0]
+    assert "Traceback" not in captured.err
+    assert sorted(p.name for p in tmp_path.iterdir()) == before  # nothing created
+
+
+def test_a_warning_then_an_error_is_one_line(tmp_path, capfd, monkeypatch):
+    import allocator.study as study
+
+    def warn_then_fail(*args, **kwargs):
+        warnings.warn("arm 'arm1': something odd", ConditioningWarning, stacklevel=2)
+        np.float64(1.0) / np.float64(0.0)  # a numpy RuntimeWarning too
+        raise errors.Infeasible("no feasible point")
+
+    monkeypatch.setattr(study, "run_study", warn_then_fail)
+    out = tmp_path / "out"
+    assert main(["study", str(PAPER), "--out", str(out)]) == 2
+    lines = capfd.readouterr().err.splitlines()
+    assert len(lines) == 1, lines
+    assert lines[0].startswith("allocator: error: no feasible point (after 2 warnings, the "
+                               "first: arm 'arm1': something odd)")
+    assert not out.exists()
+
+
+def test_warnings_of_a_run_that_succeeds_come_after_it_once_each(tmp_path, capfd, monkeypatch):
+    import allocator.study as study
+
+    real = study.run_study
+
+    def warn_twice(*args, **kwargs):
+        for _ in range(3):
+            warnings.warn("arm 'arm2': ill-conditioned", ConditioningWarning, stacklevel=2)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(study, "run_study", warn_twice)
+    short = _short(CORPUS / "good" / "crlf.toml", tmp_path)
+    assert main(["study", str(short), "--out", str(tmp_path / "out"), "--rate", "5"]) == 0
+    err = capfd.readouterr().err.splitlines()
+    assert err == ["allocator: warning: arm 'arm2': ill-conditioned"]

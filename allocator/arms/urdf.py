@@ -6,7 +6,7 @@ link massless, which changes every torque τ' = M q̈ + C q̇ + g without a word
 Here every element the model uses is checked first, and any fault is a
 :class:`ScenarioError` naming the file, the link or joint and the attribute.
 Features the numeric model does not honour are refused: a ``<mimic>`` joint
-must be locked together with the joint it follows (at consistent values), and
+must be locked together with the joint it follows, and
 a Coulomb ``friction`` is not part of τ'.
 
 ``massless_links`` removes the ``<inertial>`` of exactly the links named, each
@@ -18,6 +18,7 @@ another link's mass.
 from __future__ import annotations
 
 import math
+import re
 import xml.etree.ElementTree as ET
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -31,6 +32,10 @@ JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "plan
 INERTIA_KEYS = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
 REALISABLE_SLACK = 1e-2  # triangle inequality of a link's principal moments, × the largest
 Fail = Callable[[str], ScenarioError]
+# A decimal number as urdfdom reads it whole. float() alone would also take forms such
+# as "1_0" (= 10) that urdfdom reads only in part, so those are refused.
+_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|[+-]?(?:nan|inf|infinity)",
+                     re.IGNORECASE)
 FailKey = Callable[[str, str], ScenarioError]  # (key, why): the arm's key in the scenario
 
 
@@ -109,10 +114,9 @@ def _number(urdf: Path, what: str, el: ET.Element, key: str, fail: Fail,
         if default is None:
             raise fail(f"{urdf}: {what} <{el.tag}> has no '{key}' attribute")
         return default
-    try:
-        v = float(text)
-    except ValueError:
-        raise fail(f"{urdf}: {what} <{el.tag} {key}={text!r}>: not a number") from None
+    if not _NUMBER.fullmatch(text.strip()):
+        raise fail(f"{urdf}: {what} <{el.tag} {key}={text!r}>: not a number")
+    v = float(text)
     if not math.isfinite(v):
         raise fail(f"{urdf}: {what} <{el.tag} {key}={text!r}>: not finite")
     return v
@@ -122,10 +126,9 @@ def _vector(urdf: Path, what: str, el: ET.Element | None, key: str, fail: Fail) 
     if el is None or el.get(key) is None:
         return np.zeros(3)
     text = str(el.get(key))
-    try:
-        v = np.array([float(x) for x in text.split()])
-    except ValueError:
-        raise fail(f"{urdf}: {what} <{el.tag} {key}={text!r}>: not three numbers") from None
+    if not all(_NUMBER.fullmatch(x) for x in text.split()):
+        raise fail(f"{urdf}: {what} <{el.tag} {key}={text!r}>: not three numbers")
+    v = np.array([float(x) for x in text.split()])
     if v.shape != (3,) or not np.all(np.isfinite(v)):
         raise fail(f"{urdf}: {what} <{el.tag} {key}={text!r}>: must be three finite numbers")
     return v
@@ -229,10 +232,13 @@ def _check_joint(urdf: Path, el: ET.Element, links: dict[str, ET.Element], seen:
 
 def check_mimics(mimics: tuple[Mimic, ...], locked: dict[str, float],
                  fail: Callable[[str, str], ScenarioError]) -> None:
-    """A ``<mimic>`` joint must be locked with its leader, at values the mimic satisfies.
+    """A ``<mimic>`` joint must be locked, and so must the joint it follows.
 
     The model treats a mimic joint as an independent joint (Pinocchio's
-    ``mimic=False``), so left free it would move on its own. ``fail(key, why)``.
+    ``mimic=False``), so left free it would move on its own, and locked while its
+    leader moves it would stay behind. The locked values are taken as given (a
+    lock is the user's statement of the joint's value), even where they differ
+    from multiplier · leader + offset. ``fail(key, why)``.
     """
     for m in mimics:
         if m.joint not in locked:
@@ -241,7 +247,3 @@ def check_mimics(mimics: tuple[Mimic, ...], locked: dict[str, float],
         if m.leader not in locked:
             raise fail("locked_joints", f"joint '{m.joint}' is locked but mimics "
                        f"'{m.leader}', which is free: lock '{m.leader}' too")
-        want = m.multiplier * locked[m.leader] + m.offset
-        if abs(locked[m.joint] - want) > 1e-9 * max(1.0, abs(want)):
-            raise fail(f"locked_joints.{m.joint}", f"is {locked[m.joint]:g}, but its <mimic> "
-                       f"asks {m.multiplier:g} × {m.leader} + {m.offset:g} = {want:g}")
