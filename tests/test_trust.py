@@ -323,3 +323,47 @@ def test_output_modes_follow_the_umask(mask, tmp_path):
     assert stat.S_IMODE(out.stat().st_mode) == 0o777 & ~mask
     for name in ("a.csv", "b.json"):
         assert stat.S_IMODE((out / name).stat().st_mode) == 0o666 & ~mask
+
+
+# --- the CLI as a process ------------------------------------------------------------------
+
+def _cli(*argv: str, cwd) -> tuple[int, str, str]:
+    import subprocess
+    import sys
+
+    from .conftest import ROOT
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    done = subprocess.run([sys.executable, "-m", "allocator.cli", *argv], capture_output=True,
+                          text=True, cwd=cwd, env=env, timeout=120)
+    return done.returncode, done.stdout, done.stderr
+
+
+@pytest.mark.parametrize("argv, fragment", [
+    (["study", "{corpus}/toml_deep_nesting.toml"], "nested too deep"),
+    (["study", "{corpus}/urdf_mass_not_a_number.toml"], "<mass value='abc'>: not a number"),
+    (["solve", str(PAPER), "--t", "0", "--method", "K9"], "--method: unknown method 'K9'"),
+])
+def test_cli_process_prints_one_line_and_exits_2(argv, fragment, tmp_path):
+    from .conftest import ROOT
+
+    corpus = str(ROOT / "tests" / "bad_scenarios")
+    code, out, err = _cli(*[a.replace("{corpus}", corpus) for a in argv], cwd=tmp_path)
+    assert code == 2 and out == ""
+    assert len(err.splitlines()) == 1 and err.startswith("allocator: error: ") and \
+        fragment in err, err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_validate_reads_its_input_before_importing_mujoco(tmp_path):
+    import subprocess
+    import sys
+
+    from .conftest import ROOT
+
+    code = ("import sys; from allocator.cli import main; "
+            "rc = main(['validate', 'none.toml']); print(rc, 'mujoco' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          cwd=tmp_path, env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=120)
+    assert done.stdout.split() == ["2", "False"]
+    assert done.stderr.startswith("allocator: error: none.toml: file not found")

@@ -107,15 +107,26 @@ class ArmModel:
         self._check_seed_units(spec)
 
     def _check_seed_units(self, spec: ArmSpec) -> None:
-        """An ik_seed entry of a revolute joint beyond a full turn is degrees, not radians."""
+        """An ik_seed entry must lie in its joint's limits (up to a full turn).
+
+        A revolute entry beyond a full turn, or outside the limits, gets the hint
+        that ik_seed is in radians (degrees are the likely cause).
+        """
         if spec.ik_seed is None or len(spec.ik_seed) != self.n:
             return  # the length is checked by states.load_arms
         for k, v in enumerate(spec.ik_seed):
             revolute = "Prismatic" not in self.model.joints[k + 1].shortname()
+            hint = f"ik_seed is in radians; if it is in degrees, {v:g}° = {np.radians(v):.4g} rad"
             if revolute and abs(v) > 2 * np.pi:
                 raise self._fail("ik_seed", f"entry {k} (joint '{self.joint_names[k]}') is "
-                                 f"{v:g} rad, more than a full turn: ik_seed is in radians; "
-                                 f"if it is in degrees, {v:g}° = {np.radians(v):.4g} rad")
+                                 f"{v:g} rad, more than a full turn: {hint}")
+            lo, hi = self.lower[k] - LIMIT_SLACK, self.upper[k] + LIMIT_SLACK
+            inside = any(lo <= v + shift <= hi for shift in
+                         ((0.0, -2 * np.pi, 2 * np.pi) if revolute else (0.0,)))
+            if not inside:
+                raise self._fail("ik_seed", f"entry {k} (joint '{self.joint_names[k]}') is "
+                                 f"{v:g}, outside the joint's limits [{self.lower[k]:.4g}, "
+                                 f"{self.upper[k]:.4g}]" + (f"; {hint}" if revolute else ""))
 
     def _fail(self, key: str, why: str) -> ScenarioError:
         where = f"{self._where}.{key}" if self._where else f"arm '{self.name}' {key}"

@@ -21,10 +21,12 @@ import tomllib
 
 from ..errors import ScenarioError
 
-# Largest duration × sample_rate accepted. Measured on the 2-core test machine
-# (bench/sample_cost.py): build_samples + run_study cost ≈ 43 ms per sample of the
-# paper's four-arm scenario, so 50 000 samples is ≈ 36 min of computation.
-MAX_SAMPLES = 50_000
+# Most samples a study may have. Measured on the shared 2-core machine with
+# bench/bench_sample_cost.py: build_samples + run_study (every provider) cost 40–130 ms
+# per sample of the paper's four-arm scenario, depending on the load, and ~3.4 kB of
+# resident memory; so 20 000 samples is 13–43 min and ~70 MB. The paper's study at
+# 1 kHz (10 001 samples) fits.
+MAX_SAMPLES = 20_000
 MAX_NAME_BYTES = 200  # a name is a directory name: NAME_MAX (255) less room for temporary names
 
 
@@ -309,8 +311,8 @@ def check_sample_grid(duration: float, rate: float, path: str = "",
                             f"{1 / duration:.4g} Hz)")
     if n > MAX_SAMPLES:
         raise ScenarioError(path, key, f"duration × sample_rate = {duration * rate:.3g} "
-                            f"samples, more than the cap of {MAX_SAMPLES} (about 36 min at "
-                            f"the measured 43 ms per sample); lower the rate or the duration")
+                            f"samples, more than the cap of {MAX_SAMPLES} (13–43 min at the "
+                            f"measured 40–130 ms per sample); lower the rate or the duration")
     return n
 
 
