@@ -187,7 +187,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def cmd_design(args: argparse.Namespace) -> int:
     """`allocator design`: grasp, period or posture optimisation."""
     from .design.goals import design
-    from .report.files import output_dir
+    from .report.files import output_dir, staged_dir
     from .scene.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
@@ -202,7 +202,10 @@ def cmd_design(args: argparse.Namespace) -> int:
 
         raise ScenarioError(scenario.path, "--t/--samples/--starts/--baseline",
                             "only apply to --goal posture")
-    result = design(scenario, args.goal, metric=args.metric, out=out, **options)
+    result = design(scenario, args.goal, metric=args.metric, **options)
+    name = result.after.name
+    with staged_dir(out, (f"{name}.toml", f"{name}_summary.md", f"{name}_summary.json")) as stage:
+        result.write(stage)  # the three files appear together
     print(result.summary())
     print(f"wrote {out / (result.after.name + '.toml')} and its _summary.md / _summary.json")
     return 0
