@@ -320,8 +320,8 @@ def _check_duplicate_arms(s: Scenario) -> None:
     """Two arms with the same model, base and grasp are one arm counted twice."""
     seen: dict[tuple, int] = {}
     for i, a in enumerate(s.arms):
-        key = (str(a.urdf), a.placement_joint, tuple(np.round(a.position, 9)),
-               tuple(np.round(a.base_rpy_deg, 9)), tuple(np.round(a.grasp_point, 9)))
+        key = (str(a.urdf), a.placement_joint, tuple(a.position.tolist()),
+               tuple(a.base_rpy_deg.tolist()), tuple(a.grasp_point.tolist()))
         if key in seen:
             j = seen[key]
             raise ScenarioError(s.path, f"arms[{i}].placement",
@@ -385,8 +385,10 @@ def _object(r: _Reader) -> ObjectSpec:
         if scale == 0 or not np.allclose(inertia / scale, inertia.T / scale) or \
                 np.linalg.eigvalsh(inertia / scale).min() <= 1e-12:
             raise r.fail("inertia", "must be symmetric positive definite")
-        moments = np.linalg.eigvalsh(inertia)  # ascending principal moments [kg·m²]
-        if moments[0] + moments[1] < moments[2] * (1 - 1e-9):
+        unit = np.linalg.eigvalsh(inertia / scale)  # ascending principal moments / scale
+        if unit[0] + unit[1] < unit[2] * (1 - 1e-9):
+            with np.errstate(over="ignore"):
+                moments = unit * scale  # [kg·m²]
             raise r.fail("inertia", f"principal moments {_fmt(moments)} kg·m² are not those of "
                          f"a rigid body: the largest exceeds the sum of the other two "
                          f"(triangle inequality)")
