@@ -163,10 +163,14 @@ def _check_link(urdf: Path, name: str, el: ET.Element, fail: Fail) -> None:
     v = {k: _number(urdf, what, inertia_el, k, fail) for k in INERTIA_KEYS}  # [kg·m²]
     inertia = np.array([[v["ixx"], v["ixy"], v["ixz"]], [v["ixy"], v["iyy"], v["iyz"]],
                         [v["ixz"], v["iyz"], v["izz"]]])
-    moments = np.linalg.eigvalsh(inertia)  # ascending
-    scale = max(float(np.abs(moments).max()), 1e-300)
-    if moments[0] < -REALISABLE_SLACK * scale or \
-            moments[0] + moments[1] < moments[2] - REALISABLE_SLACK * scale:
+    scale = float(np.abs(inertia).max())
+    if scale == 0:
+        return  # a point mass
+    unit = np.linalg.eigvalsh(inertia / scale)  # ascending principal moments / scale
+    if unit[0] < -REALISABLE_SLACK * unit[2] or \
+            unit[0] + unit[1] < unit[2] * (1 - REALISABLE_SLACK):
+        with np.errstate(over="ignore"):
+            moments = unit * scale  # [kg·m²]
         raise fail(f"{urdf}: {what} <inertia>: principal moments "
                    f"{', '.join(f'{x:.4g}' for x in moments)} kg·m² are not those of a rigid "
                    f"body (each must be >= 0 and at most the sum of the other two)")
