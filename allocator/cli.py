@@ -213,8 +213,13 @@ def cmd_design(args: argparse.Namespace) -> int:
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     """`allocator reproduce`: regenerate docs/reproduction.md."""
+    from .errors import OutputError
+    from .report.files import output_dir
     from .report.reproduction import write_reproduction
 
+    if not args.out.strip() or Path(args.out).is_dir():
+        raise OutputError(f"--out: must name a file, got {args.out!r}")
+    output_dir(str(Path(args.out).parent), ".")  # before any work
     path = write_reproduction(args.scenario, args.out)
     print(f"wrote {path}")
     return 0

@@ -258,6 +258,11 @@ CLI_CASES = {  # id: (argv with {tmp} and {paper}, fragment of the one stderr li
     "design_out_empty": (["design", "{paper}", "--goal", "grasp", "--out", ""],
                          "--out: must name a directory"),
     "validate_scenario_missing": (["validate", "{tmp}/none.toml"], "file not found"),
+    "reproduce_out_empty": (["reproduce", "{paper}", "--out", ""], "--out: must name a file"),
+    "reproduce_out_a_directory": (["reproduce", "{paper}", "--out", "{tmp}"],
+                                  "--out: must name a file"),
+    "reproduce_out_under_a_file": (["reproduce", "{paper}", "--out", "{paper}/r.md"],
+                                   "is not a directory"),
 }
 
 
