@@ -237,10 +237,18 @@ def test_damping_is_the_urdfs(paper):
 
 
 @pytest.mark.skipif("adam" not in available_backends(), reason=missing_backends().get("adam", ""))
-def test_adam_refuses_free_prismatic_joint(paper):
-    """Adam's CasADi prismatic motion subspace is 12×1: a free finger is refused clearly."""
-    spec = dataclasses.replace(paper.arms[0], locked_joints={"joint1": 0.0})
-    arm = ArmModel(spec)  # Pinocchio takes the free fingers (mimic off: independent joints)
+def test_adam_refuses_free_prismatic_joint(paper, tmp_path):
+    """Adam's CasADi prismatic motion subspace is 12×1: a free finger is refused clearly.
+
+    The fingers are freed in a copy of the URDF without its <mimic> (ArmModel refuses
+    a free mimic joint), so both are independent prismatic joints.
+    """
+    urdf = tmp_path / "omx_no_mimic.urdf"
+    text = paper.arms[0].urdf.read_text(encoding="utf-8")
+    urdf.write_text("\n".join(x for x in text.splitlines() if "<mimic" not in x),
+                    encoding="utf-8")
+    spec = dataclasses.replace(paper.arms[0], urdf=urdf, locked_joints={"joint1": 0.0})
+    arm = ArmModel(spec)  # Pinocchio takes the free fingers
     assert arm.n == 5
     with pytest.raises(ScenarioError, match="prismatic"):
         symbolic_arm(arm, paper.gravity, "adam")
