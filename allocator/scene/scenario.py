@@ -23,9 +23,9 @@ from ..errors import ScenarioError
 
 # Most samples a study may have. Measured on the shared 2-core machine with
 # bench/bench_sample_cost.py: build_samples + run_study (every provider) cost 40–130 ms
-# per sample of the paper's four-arm scenario, depending on the load, and ~3.4 kB of
-# resident memory; so 20 000 samples is 13–43 min and ~70 MB. The paper's study at
-# 1 kHz (10 001 samples) fits.
+# per sample of the paper's four-arm scenario, depending on the load (43, 76 and 130 ms
+# in three runs), and 2–4 kB of resident memory; so 20 000 samples is 13–43 min and
+# under 100 MB. The paper's study at 1 kHz (10 001 samples) fits.
 MAX_SAMPLES = 20_000
 MAX_NAME_BYTES = 200  # a name is a directory name: NAME_MAX (255) less room for temporary names
 
