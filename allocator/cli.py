@@ -83,9 +83,6 @@ def _samples_until(scenario, t: float):
     return build_samples(dataclasses.replace(scenario, trajectory=traj))
 
 
-NO_LP_SOLVER = ("K0", "K1", "K_beta_consistent")  # closed forms, and the NLP (IPOPT)
-
-
 def _solve_methods(args: argparse.Namespace, known: Sequence[str]) -> tuple[str, ...]:
     """The methods `solve` evaluates, with --method, --detail and --solver checked first.
 
@@ -106,7 +103,9 @@ def _solve_methods(args: argparse.Namespace, known: Sequence[str]) -> tuple[str,
     if args.solver is None:
         args.solver = "highs"
     else:
-        if args.method in NO_LP_SOLVER:
+        from .methods.registry import METHODS
+
+        if not METHODS[args.method].uses_solver:
             kind = "a closed form" if args.method in ("K0", "K1") else "the NLP, by IPOPT"
             raise ScenarioError("", "--solver", f"method {args.method!r} uses no LP solver "
                                 f"(it is {kind}); drop --solver {args.solver}")
@@ -121,7 +120,7 @@ def cmd_solve(args: argparse.Namespace) -> int:
     from .methods.registry import METHODS, certify_method, evaluate
     from .scene.scenario import load_scenario
 
-    methods = _solve_methods(args, METHODS)
+    methods = _solve_methods(args, tuple(METHODS))
     scenario = load_scenario(args.scenario)
     samples = _samples_until(scenario, args.t)
     sample = samples[len(samples) - 1]

@@ -73,6 +73,8 @@ class Method:
         programs: the programs `compare` hands to every installed backend, and
             ``combine`` (``max`` or ``sum``) of their values.
         headline: shown in the study's summary and printed table.
+        uses_solver: solved by an LP backend chosen with ``solver=`` (False for the
+            closed forms and for the NLP, which IPOPT solves).
     """
 
     name: str
@@ -87,6 +89,7 @@ class Method:
     programs: Programs | None = None
     combine: Literal["max", "sum"] = "max"
     headline: bool = True
+    uses_solver: bool = True
 
     def claims(self, value: np.ndarray | float) -> np.ndarray:
         """Whether ``value`` claims the task feasible (NaN never does)."""
