@@ -48,6 +48,9 @@ __all__ = [
 ]
 
 CHUNK = 2048  # samples whose LP data are held at once (bounds memory)
+X_SUSPECT = 1e10  # |x| above which a DAQP answer is re-solved by HiGHS (DAQP reads an
+# unbounded LP as an optimum at its internal infinity; physical values here are ≪ 1e10)
+FEAS_TOL = 1e-7  # relative violation of a row or bound above which DAQP's x is not trusted
 LP_METHODS = ("K_alpha", "K_alpha_free", "K_alpha_beta", "lambda_opt", "u_opt")
 CONSISTENT = "K_beta_consistent"
 FAST_METHODS = LP_METHODS  # what this module solves itself; P3′ comes through ``consistent``
@@ -90,9 +93,10 @@ class P2sData(LPData):
         t_norm = np.linalg.norm(cf.t_delta, axis=1)  # ‖t_Δ‖ [N·m]
         active = t_norm >= T_DELTA_EPS
         self.t_norm[:S] = t_norm
-        inv = np.where(active, 1.0 / np.where(active, t_norm, 1.0), 0.0)
+        inv = 1.0 / np.where(active, t_norm, 1.0)
         self.A2[:S, self._k_flat] = cf.rate
-        self.A2[:S, self._s_flat] = cf.counter * inv[:, None]  # u = c / ‖t_Δ‖
+        # u = c / ‖t_Δ‖; 0 where s is fixed at 0 (also where β, hence t_Δ, is NaN: K0 = inf)
+        self.A2[:S, self._s_flat] = np.where(active[:, None], cf.counter * inv[:, None], 0.0)
         rhs = np.where(active, t_norm, 0.0)
         self.bu[:S, n] = self.bl[:S, n] = rhs
         self.bu[:S, N:n] = np.where(active, np.inf, 0.0)[:, None]
@@ -210,13 +214,29 @@ class _Program:
             s = start + k
             try:
                 xk = eng.solve(k, float(t[k]))
+                trusted = eng.backend == "highs" or self._feasible(k, xk)
             except SolverFailed:
+                trusted = False
+            if not trusted:  # a failure, NaN, a huge or an infeasible x: re-solve by HiGHS
                 eng.reset()
                 xk = self._settle(k, s, float(t[k]))
                 if xk is None:
                     continue
             self.x[s] = xk
             self.value[s] = sense * float(f @ xk)
+
+    def _feasible(self, k: int, xk: np.ndarray) -> bool:
+        """DAQP's answer is a point of the LP at row k: bl ≤ [x; A x] ≤ bu to `FEAS_TOL`.
+
+        DAQP (a proximal-point LP mode) may report an optimum of an infeasible LP, or of
+        an unbounded one at its internal infinity; HiGHS settles those (`_settle`).
+        """
+        if not np.abs(xk).max() <= X_SUSPECT:  # also NaN
+            return False
+        dt = self.data
+        row = np.concatenate([xk, dt.A[k] @ xk])
+        tol = FEAS_TOL * (1.0 + np.abs(row))
+        return bool(np.all(row >= dt.bl[k] - tol) and np.all(row <= dt.bu[k] + tol))
 
     def _settle(self, k: int, s: int, t: float) -> np.ndarray | None:
         """Re-solve row k cold with HiGHS; NaN (infeasible) or +inf (unbounded) otherwise."""
@@ -263,7 +283,8 @@ def fast_series(samples: Samples, methods: tuple[str, ...] = FAST_METHODS,
     S, N, d = len(samples), samples.n_arms, samples.d
     t0 = perf_counter()
     st = stack(samples)
-    cf = closed_forms(st, team, "prop")
+    with np.errstate(invalid="ignore", divide="ignore"):  # K0 = inf: β = inf/inf = NaN
+        cf = closed_forms(st, team, "prop")
     times["closed_forms"] = perf_counter() - t0
     size = max(1, min(chunk, S))
     programs: dict[str, _Program] = {}
@@ -302,6 +323,7 @@ def fast_series(samples: Samples, methods: tuple[str, ...] = FAST_METHODS,
         t_norm = t2n[name]
         with np.errstate(divide="ignore", invalid="ignore"):
             alpha = np.where((t_norm < T_DELTA_EPS)[:, None], beta, prog.x[:, N:] / t_norm[:, None])
+        alpha[np.isnan(prog.value)] = np.nan  # no solution, no allocation
         out[method] = certify_coefficients(samples, alpha, beta, prog.value, method)
     if "K_alpha_beta" in methods:
         out["K_alpha_beta"] = _p3_certificate(samples, [programs[n] for n in programs
@@ -332,7 +354,8 @@ def fast_series(samples: Samples, methods: tuple[str, ...] = FAST_METHODS,
 
 def _closed_form_certificates(samples: Samples, cf: ClosedForms) -> dict[str, Certification]:
     """K0 and K1 as methods.registry.series certifies them (β from P0's k, NaN read as 0)."""
-    alpha, beta = rule_coefficients("prop", np.nan_to_num(cf.k0))
+    with np.errstate(over="ignore"):  # K0 = inf: nan_to_num gives the largest float
+        alpha, beta = rule_coefficients("prop", np.nan_to_num(cf.k0))
     return {"K0": certify_coefficients(samples, None, beta, cf.k0.sum(axis=1), "K0"),
             "K1": certify_coefficients(samples, alpha, beta, cf.k1.sum(axis=1), "K1")}
 
