@@ -208,35 +208,41 @@ class _Program:
         self.seconds = 0.0
 
     def solve_rows(self, start: int, count: int, t: np.ndarray) -> None:
-        """Solve rows 0…count of the data as samples start…start+count."""
-        eng, f, sense = self.engine, self.data.f, self.sense
-        for k in range(count):
-            s = start + k
-            try:
-                xk = eng.solve(k, float(t[k]))
-                trusted = eng.backend == "highs" or self._feasible(k, xk)
-            except SolverFailed:
-                trusted = False
-            if not trusted:  # a failure, NaN, a huge or an infeasible x: re-solve by HiGHS
-                eng.reset()
-                xk = self._settle(k, s, float(t[k]))
-                if xk is None:
-                    continue
-            self.x[s] = xk
-            self.value[s] = sense * float(f @ xk)
+        """Solve rows 0…count of the data as samples start…start+count.
 
-    def _feasible(self, k: int, xk: np.ndarray) -> bool:
-        """DAQP's answer is a point of the LP at row k: bl ≤ [x; A x] ≤ bu to `FEAS_TOL`.
+        A DAQP answer is kept only if it is a point of its LP (`_feasible`); failures
+        and the rest are settled by a cold HiGHS (`_settle`).
+        """
+        eng, x = self.engine, self.x[start:start + count]
+        failed = np.zeros(count, bool)
+        for k in range(count):
+            try:
+                x[k] = eng.solve(k, float(t[k]))
+            except SolverFailed:
+                failed[k] = True
+        if eng.backend != "highs":
+            failed |= ~self._feasible(count, x)
+        for k in np.flatnonzero(failed):
+            x[k] = np.nan
+            xk = self._settle(k, start + k, float(t[k]))
+            if xk is not None:
+                x[k] = xk
+        value = self.sense * (x @ self.data.f)
+        keep = ~np.isinf(self.value[start:start + count])  # +inf set by `_settle`
+        self.value[start:start + count][keep] = value[keep]
+
+    def _feasible(self, count: int, x: np.ndarray) -> np.ndarray:
+        """(count,) bool: row k's x is a point of its LP, bl ≤ [x; A x] ≤ bu to `FEAS_TOL`.
 
         DAQP (a proximal-point LP mode) may report an optimum of an infeasible LP, or of
         an unbounded one at its internal infinity; HiGHS settles those (`_settle`).
         """
-        if not np.abs(xk).max() <= X_SUSPECT:  # also NaN
-            return False
         dt = self.data
-        row = np.concatenate([xk, dt.A[k] @ xk])
-        tol = FEAS_TOL * (1.0 + np.abs(row))
-        return bool(np.all(row >= dt.bl[k] - tol) and np.all(row <= dt.bu[k] + tol))
+        rows = np.concatenate([x, np.einsum("kmn,kn->km", dt.A[:count], x)], axis=1)
+        tol = FEAS_TOL * (1.0 + np.abs(rows))
+        with np.errstate(invalid="ignore"):
+            ok = (rows >= dt.bl[:count] - tol) & (rows <= dt.bu[:count] + tol)
+        return ok.all(axis=1) & (np.abs(x).max(axis=1) <= X_SUSPECT)
 
     def _settle(self, k: int, s: int, t: float) -> np.ndarray | None:
         """Re-solve row k cold with HiGHS; NaN (infeasible) or +inf (unbounded) otherwise."""
