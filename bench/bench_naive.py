@@ -32,7 +32,6 @@ what is compared). Against it, in one run, interleaved:
 from __future__ import annotations
 
 import argparse
-from time import perf_counter
 
 import numpy as np
 import pinocchio as pin
@@ -60,7 +59,7 @@ def naive_dynamics(arms, rows, gravity, q, dq, ddq):
 
 
 def _lp(c, A_ub, b_ub, A_eq=None, b_eq=None, bounds=None):
-    """min cᵀx by scipy's HiGHS; (objective, x), or (nan, None) if not optimal."""
+    """Minimise cᵀx by scipy's HiGHS; (objective, x), or (nan, None) if not optimal."""
     r = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=bounds, method="highs")
     return (r.fun, r.x) if r.status == 0 else (np.nan, None)
 
@@ -241,7 +240,6 @@ def main() -> None:
                                    samples=sub)),
     }
     times = interleaved(variants, args.repeats, warmup=False)
-    scale = S / idx.size
     per = {  # [s per sample]
         "toolkit": times["toolkit"] / S,
         "toolkit dynamics": times["toolkit dynamics"] / S,

@@ -1,6 +1,7 @@
 """Per-tick latency of λ* (P4) and of P2 along the paper trajectory, ours against two baselines.
 
     python bench/bench_tick.py [--repeats 7] [--ticks 1001] [--profile]
+    python bench/bench_tick.py --latency [--repeats 3] [--rate 1000]
 
 Variants, each run over the same ticks (one `Sample` each), interleaved:
 - ``ours``: `CapabilityMonitor.lambda_opt` / `.k_alpha` (fill the program in place,
@@ -12,14 +13,24 @@ Variants, each run over the same ticks (one `Sample` each), interleaved:
 - ``daqp_warm``: the raw `daqp.Model.update` + `solve` on prebuilt arrays (the floor with
   the same warm start as ours).
 Also the full tick (every metric) and the tick from joint states / object states.
+
+``--latency``: the per-tick latency as a distribution (`bench_latency`): every tick of
+the paper trajectory at ``--rate`` (10,001 ticks at 1 kHz) timed on its own, for λ*
+alone and for the full tick, ``--repeats`` passes pooled; median, p99, p99.9 and max,
+in wall time and in the thread's CPU time, with the garbage collector on (Python's
+default) and off (``gc.disable()`` around the timing loop). Two controls run the same
+way: the full tick on one fixed sample (no data-dependent work: the active set never
+changes) and a fixed numpy workload of about the same median (the machine's own noise).
 """
 
 from __future__ import annotations
 
 import argparse
 import cProfile
+import gc
 import pstats
 import warnings
+from time import perf_counter_ns, thread_time_ns
 
 import numpy as np
 from common import fmt, interleaved, paper_samples, ratio, save, stats
@@ -213,13 +224,111 @@ def bench_full_tick(samples, ticks, repeats):
     return {"per_tick_s": per_tick}
 
 
+PERCENTILES = (50, 90, 99, 99.9)
+
+
+def _distribution(ns: np.ndarray) -> dict[str, float]:
+    """Median, p90, p99, p99.9 and max [µs] of per-tick times [ns], and p99 / median."""
+    us = ns / 1e3
+    q = np.percentile(us, PERCENTILES)
+    return {"median": float(q[0]), "p90": float(q[1]), "p99": float(q[2]),
+            "p99.9": float(q[3]), "max": float(us.max()), "n": int(us.size),
+            "p99_over_median": float(q[2] / q[0])}
+
+
+def _per_tick(fn, items, clock) -> np.ndarray:
+    """Each call fn(item) timed on its own by ``clock`` [ns]."""
+    out = np.empty(len(items), np.int64)
+    for k, item in enumerate(items):
+        t0 = clock()
+        fn(item)
+        out[k] = clock() - t0
+    return out
+
+
+def bench_latency(samples, repeats: int) -> dict:
+    """Per-tick latency distributions of λ* alone and of the full tick (module docstring)."""
+    seq = [samples[k] for k in range(len(samples))]
+    mon = CapabilityMonitor(samples.tau_max, samples.d)
+    fixed = [seq[len(seq) // 2]] * len(seq)
+    rng = np.random.default_rng(0)
+    M = rng.normal(size=(24, 24))
+
+    def control(_):  # a fixed workload: small dense products and solves, no data dependence
+        x = M
+        for _ in range(12):
+            x = np.linalg.solve(M + 24 * np.eye(24), x @ M)
+        return x
+
+    variants = {"lambda_opt": (lambda s: mon.lambda_opt(s), seq),
+                "full_tick": (mon.tick, seq),
+                "full_tick_fixed_sample": (mon.tick, fixed),
+                "numpy_control": (control, seq)}
+    for fn, items in variants.values():  # warm-up pass
+        _per_tick(fn, items, perf_counter_ns)
+    out: dict = {}
+    retries0 = {e: getattr(mon, e).cold_retries for e in ("p2", "p4", "p5")}
+    gc_events: list[int] = []
+
+    def on_gc(phase, info):
+        if phase == "start":
+            gc_events.append(info["generation"])
+
+    gc.callbacks.append(on_gc)
+    try:
+        for gc_on in (True, False):
+            label = "gc_on" if gc_on else "gc_off"
+            pooled: dict[str, dict[str, list[np.ndarray]]] = {
+                name: {"wall": [], "cpu": []} for name in variants}
+            n_gc = len(gc_events)
+            for r in range(repeats):
+                names = list(variants)
+                for name in names[r % len(names):] + names[:r % len(names)]:
+                    fn, items = variants[name]
+                    for clock, key in ((perf_counter_ns, "wall"), (thread_time_ns, "cpu")):
+                        if not gc_on:
+                            gc.disable()
+                        try:
+                            pooled[name][key].append(_per_tick(fn, items, clock))
+                        finally:
+                            gc.enable()
+            out[label] = {name: {key: _distribution(np.concatenate(v)) for key, v in d.items()}
+                          for name, d in pooled.items()}
+            out[label]["gc_collections_during_timing"] = len(gc_events) - n_gc
+    finally:
+        gc.callbacks.remove(on_gc)
+    out["cold_retries"] = {e: getattr(mon, e).cold_retries - retries0[e]
+                           for e in ("p2", "p4", "p5")}
+    print(f"\nper-tick latency over {len(seq)} ticks × {repeats} passes [µs]")
+    for label in ("gc_on", "gc_off"):
+        print(f"  {label} (collections during timing: "
+              f"{out[label]['gc_collections_during_timing']})")
+        for name in variants:
+            for key in ("wall", "cpu"):
+                d = out[label][name][key]
+                print(f"    {name:24s} {key:4s} median {d['median']:7.1f}  p90 {d['p90']:7.1f}  "
+                      f"p99 {d['p99']:7.1f}  p99.9 {d['p99.9']:8.1f}  max {d['max']:8.0f}  "
+                      f"p99/median {d['p99_over_median']:.2f}")
+    print(f"  cold retries during timing: {out['cold_retries']}")
+    return out
+
+
 def main() -> None:
     """Run, print and save (or profile with --profile)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--ticks", type=int, default=1001)
     ap.add_argument("--profile", action="store_true", help="cProfile our λ* tick and stop")
+    ap.add_argument("--latency", action="store_true",
+                    help="per-tick latency distributions only (bench_latency)")
+    ap.add_argument("--rate", type=float, default=1000.0, help="--latency: sample rate [Hz]")
     args = ap.parse_args()
+    if args.latency:
+        samples = paper_samples(args.rate)
+        res = {"rate": args.rate, "ticks": len(samples), "repeats": args.repeats,
+               **bench_latency(samples, args.repeats)}
+        print(f"\nwritten {save('latency', res)}")
+        return
     samples = paper_samples()
     ticks = min(args.ticks, len(samples))
     if args.profile:
