@@ -1,7 +1,7 @@
 """Per-tick latency of λ* (P4) and of P2 along the paper trajectory, ours against two baselines.
 
     python bench/bench_tick.py [--repeats 7] [--ticks 1001] [--profile]
-    python bench/bench_tick.py --latency [--repeats 3] [--rate 1000]
+    python bench/bench_tick.py --latency [--repeats 3] [--rate 1000] [--realtime]
 
 Variants, each run over the same ticks (one `Sample` each), interleaved:
 - ``ours``: `CapabilityMonitor.lambda_opt` / `.k_alpha` (fill the program in place,
@@ -18,9 +18,12 @@ Also the full tick (every metric) and the tick from joint states / object states
 the paper trajectory at ``--rate`` (10,001 ticks at 1 kHz) timed on its own, for λ*
 alone and for the full tick, ``--repeats`` passes pooled; median, p99, p99.9 and max,
 in wall time and in the thread's CPU time, with the garbage collector on (Python's
-default) and off (``gc.disable()`` around the timing loop). Two controls run the same
+default), frozen (``gc.freeze()`` after setup: what was alive is never scanned again)
+and off (``gc.disable()`` around the timing loop). Two controls run the same
 way: the full tick on one fixed sample (no data-dependent work: the active set never
 changes) and a fixed numpy workload of about the same median (the machine's own noise).
+``--realtime`` runs the timing on one core under SCHED_FIFO (as a control loop would
+run), if the OS grants it; the result records whether it did.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from __future__ import annotations
 import argparse
 import cProfile
 import gc
+import os
 import pstats
 import warnings
 from time import perf_counter_ns, thread_time_ns
@@ -225,6 +229,7 @@ def bench_full_tick(samples, ticks, repeats):
 
 
 PERCENTILES = (50, 90, 99, 99.9)
+GC_MODES = ("gc_on", "gc_frozen", "gc_off")  # Python's default; gc.freeze() after setup; off
 
 
 def _distribution(ns: np.ndarray) -> dict[str, float]:
@@ -276,33 +281,40 @@ def bench_latency(samples, repeats: int) -> dict:
 
     gc.callbacks.append(on_gc)
     try:
-        for gc_on in (True, False):
-            label = "gc_on" if gc_on else "gc_off"
+        for label in GC_MODES:
+            if label == "gc_frozen":
+                gc.collect()
+                gc.freeze()  # everything alive now (modules, the monitor) leaves the GC's scans
             pooled: dict[str, dict[str, list[np.ndarray]]] = {
                 name: {"wall": [], "cpu": []} for name in variants}
-            n_gc = len(gc_events)
+            collections = [0, 0, 0]
             for r in range(repeats):
                 names = list(variants)
                 for name in names[r % len(names):] + names[:r % len(names)]:
                     fn, items = variants[name]
                     for clock, key in ((perf_counter_ns, "wall"), (thread_time_ns, "cpu")):
-                        if not gc_on:
+                        n0 = len(gc_events)
+                        if label == "gc_off":
                             gc.disable()
                         try:
                             pooled[name][key].append(_per_tick(fn, items, clock))
                         finally:
+                            for g in gc_events[n0:]:
+                                collections[g] += 1
                             gc.enable()
+            if label == "gc_frozen":
+                gc.unfreeze()
             out[label] = {name: {key: _distribution(np.concatenate(v)) for key, v in d.items()}
                           for name, d in pooled.items()}
-            out[label]["gc_collections_during_timing"] = len(gc_events) - n_gc
+            out[label]["gc_collections_by_generation"] = collections
     finally:
         gc.callbacks.remove(on_gc)
     out["cold_retries"] = {e: getattr(mon, e).cold_retries - retries0[e]
                            for e in ("p2", "p4", "p5")}
     print(f"\nper-tick latency over {len(seq)} ticks × {repeats} passes [µs]")
-    for label in ("gc_on", "gc_off"):
-        print(f"  {label} (collections during timing: "
-              f"{out[label]['gc_collections_during_timing']})")
+    for label in GC_MODES:
+        print(f"  {label} (collections during timing, generations 0/1/2: "
+              f"{out[label]['gc_collections_by_generation']})")
         for name in variants:
             for key in ("wall", "cpu"):
                 d = out[label][name][key]
@@ -311,6 +323,17 @@ def bench_latency(samples, repeats: int) -> dict:
                       f"p99/median {d['p99_over_median']:.2f}")
     print(f"  cold retries during timing: {out['cold_retries']}")
     return out
+
+
+def realtime() -> str:
+    """Pin this process to the last core and run it under SCHED_FIFO (priority 10) if allowed."""
+    try:
+        cpu = max(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {cpu})
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+    except (OSError, AttributeError) as e:
+        return f"SCHED_OTHER (SCHED_FIFO refused: {e})"
+    return f"SCHED_FIFO priority 10, pinned to CPU {cpu}"
 
 
 def main() -> None:
@@ -322,12 +345,20 @@ def main() -> None:
     ap.add_argument("--latency", action="store_true",
                     help="per-tick latency distributions only (bench_latency)")
     ap.add_argument("--rate", type=float, default=1000.0, help="--latency: sample rate [Hz]")
+    ap.add_argument("--realtime", action="store_true",
+                    help="--latency: time on one core under SCHED_FIFO if permitted")
     args = ap.parse_args()
     if args.latency:
         samples = paper_samples(args.rate)
-        res = {"rate": args.rate, "ticks": len(samples), "repeats": args.repeats,
-               **bench_latency(samples, args.repeats)}
-        print(f"\nwritten {save('latency', res)}")
+        scheduling = realtime() if args.realtime else "SCHED_OTHER (default)"
+        print(f"scheduling: {scheduling}")
+        try:
+            res = {"rate": args.rate, "ticks": len(samples), "repeats": args.repeats,
+                   "scheduling": scheduling, **bench_latency(samples, args.repeats)}
+        finally:
+            if args.realtime:
+                os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        print(f"\nwritten {save('latency_realtime' if args.realtime else 'latency', res)}")
         return
     samples = paper_samples()
     ticks = min(args.ticks, len(samples))
