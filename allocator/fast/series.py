@@ -19,9 +19,13 @@ after sample by warm-started engines (`allocator.fast.lp.make_engine`):
 Each method's allocation at the nominal load is certified by `programs.certify`
 exactly as the reference path does it. An LP with no feasible point at a sample
 gives NaN there and an unbounded one +inf (the study's ``status_<column>``); a
-solver failure at one sample never aborts the trajectory: the sample is re-solved
-cold by HiGHS, and only a status HiGHS cannot settle gives NaN (listed in
-`FastSeries.failures`).
+solver failure at one sample never aborts the trajectory. A DAQP answer is kept
+only if it is a point of its LP (bounds and rows hold to `FEAS_TOL`, |x| ≤
+`X_SUSPECT`): DAQP's LP mode can report an optimum of an infeasible LP, or of an
+unbounded one at its internal infinity. Every other sample (DAQP failed or is not
+trusted) is re-solved cold by HiGHS without presolve, whose status decides: optimal,
+infeasible (NaN) or unbounded (+inf); a status it cannot settle gives NaN and is
+listed in `FastSeries.failures`.
 """
 
 from __future__ import annotations
