@@ -251,6 +251,23 @@ def _per_tick(fn, items, clock) -> np.ndarray:
     return out
 
 
+def _iterations_vs_tail(mon: CapabilityMonitor, seq) -> dict[str, float]:
+    """DAQP iterations (P2 + P4 + P5) per full tick, over all ticks and the slowest 1 %."""
+    engines = (mon.p2, mon.p4, mon.p5)
+    cpu, its = np.empty(len(seq)), np.empty(len(seq))
+    for k, s in enumerate(seq):
+        i0 = sum(e.iterations for e in engines)
+        t0 = thread_time_ns()
+        mon.tick(s)
+        cpu[k] = thread_time_ns() - t0
+        its[k] = sum(e.iterations for e in engines) - i0
+    values, counts = np.unique(its, return_counts=True)
+    slow = cpu > np.percentile(cpu, 99)
+    return {"mode": float(values[np.argmax(counts)]),
+            "share_at_mode": float(counts.max() / its.size), "mean_all": float(its.mean()),
+            "mean_slowest_1pct": float(its[slow].mean())}
+
+
 def bench_latency(samples, repeats: int) -> dict:
     """Per-tick latency distributions of λ* alone and of the full tick (module docstring)."""
     seq = [samples[k] for k in range(len(samples))]
@@ -311,6 +328,7 @@ def bench_latency(samples, repeats: int) -> dict:
         gc.callbacks.remove(on_gc)
     out["cold_retries"] = {e: getattr(mon, e).cold_retries - retries0[e]
                            for e in ("p2", "p4", "p5")}
+    out["iterations_vs_tail"] = _iterations_vs_tail(mon, seq)
     print(f"\nper-tick latency over {len(seq)} ticks × {repeats} passes [µs]")
     for label in GC_MODES:
         print(f"  {label} (collections during timing, generations 0/1/2: "
@@ -322,6 +340,10 @@ def bench_latency(samples, repeats: int) -> dict:
                       f"p99 {d['p99']:7.1f}  p99.9 {d['p99.9']:8.1f}  max {d['max']:8.0f}  "
                       f"p99/median {d['p99_over_median']:.2f}")
     print(f"  cold retries during timing: {out['cold_retries']}")
+    it = out["iterations_vs_tail"]
+    print(f"  DAQP iterations per full tick: {it['share_at_mode']:.1%} of ticks at "
+          f"{it['mode']:g}; mean {it['mean_all']:.2f} over all ticks, "
+          f"{it['mean_slowest_1pct']:.2f} over the slowest 1 % (CPU time)")
     return out
 
 
