@@ -226,11 +226,11 @@ class _Program:
                 failed[k] = True
         if eng.backend != "highs":
             failed |= ~self._feasible(count, x)
-        for k in np.flatnonzero(failed):
-            x[k] = np.nan
-            xk = self._settle(k, start + k, float(t[k]))
-            if xk is not None:
-                x[k] = xk
+        for j in np.flatnonzero(failed).tolist():
+            x[j] = np.nan
+            xj = self._settle(j, start + j, float(t[j]))
+            if xj is not None:
+                x[j] = xj
         value = self.sense * (x @ self.data.f)
         keep = ~np.isinf(self.value[start:start + count])  # +inf set by `_settle`
         self.value[start:start + count][keep] = value[keep]
