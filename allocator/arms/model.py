@@ -144,6 +144,18 @@ class ArmModel:
         pin.framesForwardKinematics(self.model, self.data, q)
         return self.base_to_world() * self.data.oMf[self.frame_id]
 
+    def joint_positions_in_world(self, q: np.ndarray) -> np.ndarray:
+        """The arm's skeleton for drawing: base, each free joint's origin, the grasp frame.
+
+        Returns (n + 2, 3) [m], world: the base frame's origin, the origins of the n
+        joints of the reduced model in order, and the end-effector frame's origin.
+        """
+        pin.framesForwardKinematics(self.model, self.data, np.asarray(q, float))
+        world = self.base_to_world()
+        joints = [world.act(self.data.oMi[j].translation) for j in range(1, self.model.njoints)]
+        ee = world.act(self.data.oMf[self.frame_id].translation)
+        return np.array([world.translation, *joints, ee])
+
     def jacobian_in_world(self, q: np.ndarray) -> np.ndarray:
         """6×n world-aligned Jacobian of the end-effector frame (linear rows first)."""
         J = pin.computeFrameJacobian(self.model, self.data, q, self.frame_id,
