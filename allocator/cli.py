@@ -180,6 +180,46 @@ def cmd_validate(args: argparse.Namespace) -> int:
     return 0 if report.passed else 1
 
 
+def cmd_draw(args: argparse.Namespace) -> int:
+    """`allocator draw`: the team at one instant, with an allocation and joint utilisation."""
+    from .report.draw import write_draw
+    from .scene.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    out = Path(args.out or Path("out") / scenario.name / "draw.png")
+    frame = write_draw(scenario, out, t=args.t, method=args.method)
+    print(f"{scenario.name} at t = {frame.t:.4f} s: " + ", ".join(
+        f"{m} = {v:.4f}" for m, v in frame.metrics.items()))
+    print(f"wrote {out}")
+    return 0
+
+
+def cmd_animate(args: argparse.Namespace) -> int:
+    """`allocator animate`: the team along the trajectory, with K0, K1, λ* below."""
+    from .report.animate import write_animation
+    from .scene.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    out = Path(args.out or Path("out") / scenario.name / "animation.gif")
+    n = write_animation(scenario, out, fps=args.fps, rate=args.rate, method=args.method)
+    print(f"wrote {out} ({n} frames)")
+    return 0
+
+
+def cmd_polytope(args: argparse.Namespace) -> int:
+    """`allocator polytope`: the team's wrench polytope with the task ray and λ*."""
+    from .report.draw import write_polytope
+    from .scene.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    out = Path(args.out or Path("out") / scenario.name / "polytope.png")
+    tp = write_polytope(scenario, out, t=args.t)
+    print(f"{scenario.name}: team polytope with {tp.team.vertices.shape[0]} vertices and "
+          f"{tp.team.A.shape[0]} facets; the task ray leaves it at λ* = {tp.exit_scale:.6f}")
+    print(f"wrote {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     p = argparse.ArgumentParser(prog="allocator", description=(
@@ -230,6 +270,31 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--allocation", default="qp", choices=("qp", "lp", "lstsq"),
                    help="torques from P5's QP (default), P5's LP, or minimum-norm wrenches")
     v.set_defaults(run=cmd_validate)
+
+    dr = sub.add_parser("draw", help="the arms, the object and an allocation at one instant")
+    dr.add_argument("scenario", help="scenario TOML file")
+    dr.add_argument("--t", type=float, help="time [s] (default: the worst instant of K1)")
+    dr.add_argument("--method", default="lambda_opt",
+                    help="method whose allocation is drawn (default lambda_opt, λ*)")
+    dr.add_argument("--out", help="PNG file (default: out/<scenario name>/draw.png)")
+    dr.set_defaults(run=cmd_draw)
+
+    an = sub.add_parser("animate", help="the team along the trajectory, K0, K1 and λ* below")
+    an.add_argument("scenario", help="scenario TOML file")
+    an.add_argument("--out", help=".gif (Pillow) or .mp4 (ffmpeg) file "
+                    "(default: out/<scenario name>/animation.gif)")
+    an.add_argument("--fps", type=int, default=10, help="frames per second (default 10)")
+    an.add_argument("--rate", type=float,
+                    help="samples drawn per second of trajectory [Hz] (default 10)")
+    an.add_argument("--method", default="lambda_opt",
+                    help="method whose allocation is drawn (default lambda_opt, λ*)")
+    an.set_defaults(run=cmd_animate)
+
+    po = sub.add_parser("polytope", help="the team's wrench polytope, the task ray and λ*")
+    po.add_argument("scenario", help="scenario TOML file")
+    po.add_argument("--t", type=float, help="time [s] (default: the worst instant of K1)")
+    po.add_argument("--out", help="PNG file (default: out/<scenario name>/polytope.png)")
+    po.set_defaults(run=cmd_polytope)
 
     r = sub.add_parser("reproduce", help="regenerate docs/reproduction.md from the paper study")
     r.add_argument("scenario", nargs="?", default="problems/paper_omx4.toml")
