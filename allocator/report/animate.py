@@ -81,8 +81,8 @@ def write_animation(scenario: Scenario, out: str | Path, fps: int = DEFAULT_FPS,
     series = {m: np.array([f.metrics[m] for f in frames]) for m in ("K0", "K1", "lambda_opt")}
     planar = frames[0].planar
     scale = force_scale(frames)
-    fig = plt.figure(figsize=(9, 8))
-    grid = fig.add_gridspec(2, 1, height_ratios=(3.2, 1.0), hspace=0.35)
+    fig = plt.figure(figsize=(9, 10.5))
+    grid = fig.add_gridspec(2, 1, height_ratios=(3.2, 1.0), hspace=0.5)
     ax = fig.add_subplot(grid[0], projection=None if planar else "3d")
     strip = fig.add_subplot(grid[1])
     for m, v in series.items():

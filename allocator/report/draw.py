@@ -286,8 +286,8 @@ def draw_team(ax: Any, frame: TeamFrame, scale: float, name: str = "",
         ax.set_xlim(mid[0] - half, mid[0] + half)
         ax.set_ylim(mid[1] - half, mid[1] + half)
         ax.set_zlim(max(0.0, mid[2] - half), mid[2] + half)
-    ax.legend(handles=handles, fontsize="x-small", loc="upper left",
-              bbox_to_anchor=(1.02 if not planar else 1.25, 1.0))
+    ax.legend(handles=handles, fontsize="x-small", loc="upper center", ncol=3,
+              bbox_to_anchor=(0.5, -0.1 if planar else -0.02))
     if colorbar:
         from matplotlib.cm import ScalarMappable
 
@@ -303,7 +303,7 @@ def team_figure(frame: TeamFrame, scale: float, name: str) -> Any:
     """A new figure with `draw_team` on it (2-D axis if planar, 3-D otherwise)."""
     import matplotlib.pyplot as plt
 
-    fig = plt.figure(figsize=(9, 6))
+    fig = plt.figure(figsize=(8, 7.5))
     ax = fig.add_subplot(111, projection=None if frame.planar else "3d")
     draw_team(ax, frame, scale, name)
     return fig
