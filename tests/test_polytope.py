@@ -176,7 +176,7 @@ def test_spatial_two_pandas_exit_equals_lambda_star():
     from allocator.scene.scenario import load_scenario
 
     sc = load_scenario(PAPER.parent / "dual_panda_box.toml")
-    s = build_samples(sc, rate=1.0)[1]
+    s = build_samples(sc, rate=5.0)[5]
     tp = team_polytope(s)
     assert tp.exit_scale == pytest.approx(evaluate(s, "lambda_opt").value, rel=1e-8)
     forces = coordinate_section(tp.team, (0, 1, 2))

@@ -97,7 +97,10 @@ def check_output(out: str | Path, suffixes: tuple[str, ...]) -> Path:
                           f"{' or '.join(suffixes)}")
     if path.is_dir():
         raise OutputError(f"cannot write {path}: it is a directory")
-    ensure_dir(path.parent)
+    try:
+        ensure_dir(path.parent)
+    except OutputError as e:
+        raise OutputError(f"cannot write {path}: {e}") from e
     if not os.access(path.parent, os.W_OK):
         raise OutputError(f"cannot write {path}: permission denied")
     return path
