@@ -159,3 +159,27 @@ def test_draw_spatial_team_in_3d(tmp_path):
     assert main(["draw", str(PAPER.parent / "dual_panda_box.toml"), "--t", "0.5",
                  "--out", str(out)]) == 0
     assert distinct_colours(out)[0] > 200
+
+
+def test_certificate_raster_states_and_figure(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from allocator.report.plots import certificate_states, plot_certificates, save_figure
+
+    t = np.linspace(0.0, 1.0, 5)
+    cols = {"K1": np.array([0.9, 1.1, 1.2, 1.0, 0.5]),
+            "certified_K1": np.array([0.0, 1.0, 0.0, 1.0, 0.0]),
+            "u_opt": np.array([0.8, 1.2, 1.0, 0.4, 0.9]),
+            "certified_u_opt": np.array([1.0, 0.0, 1.0, 1.0, 0.0])}
+    assert certificate_states(cols, "K1").tolist() == [2, 0, 1, 0, 2]
+    assert certificate_states(cols, "u_opt").tolist() == [0, 2, 0, 0, 1]
+    fig = plt.figure(figsize=(6, 4))
+    ax, rax = plot_certificates(fig, t, cols, ("K1", "u_opt"))
+    assert [x.get_text() for x in rax.get_yticklabels()] == ["K1 (2/5)", "u_opt (3/5)"]
+    assert rax.get_xlabel() == "time t [s]" and ax.get_legend() and rax.get_legend()
+    save_figure(fig, str(tmp_path / "c.png"))
+    plt.close(fig)
+    assert distinct_colours(tmp_path / "c.png")[1] > 20

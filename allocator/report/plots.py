@@ -37,26 +37,73 @@ def save_figure(fig: Any, path: str) -> None:
                     metadata={"Software": None})  # same bytes whatever the matplotlib version
 
 
-def plot_certificates(ax: Any, t: np.ndarray, columns: dict[str, np.ndarray],
-                      methods: tuple[str, ...]) -> Any:
-    """Each method's value over time, crosses where it claims without a certificate.
+LINE_STYLES = ("-", "--", "-.", ":", (0, (5, 1, 1, 1)), (0, (1, 1)), (0, (8, 2)),
+               (0, (3, 1, 1, 1, 1, 1)))
+MARKERS = ("o", "s", "^", "v", "D", "x", "+", "*")
+# certified / claimed without a certificate / no claim: three lightness levels, so the
+# raster reads the same in greyscale (dark, mid, white)
+CERT_COLOURS = ("#1b5e20", "#f4a742", "#ffffff")
+CERT_LABELS = ("certified", "claimed, not certified", "no claim")
 
-    A claim is value ≥ 1 (u* ≤ 1 for ``u_opt``).
+
+def certificate_states(columns: dict[str, np.ndarray], method: str) -> np.ndarray:
+    """Per sample: 0 certified, 1 claimed but not certified, 2 no claim.
+
+    A claim is value ≥ 1 (u* ≤ 1 for ``u_opt``); ``certified_<method>`` is 1 where
+    the method's allocation at the nominal load is within every limit and exact.
     """
-    for name in methods:
-        v = columns[name]
-        (line,) = ax.plot(t, v, lw=1.2, label=name)
-        cert = columns.get(f"certified_{name}")
-        if cert is not None:
-            bad = (v >= 1.0) & (cert < 0.5) if name != "u_opt" else (v <= 1.0) & (cert < 0.5)
-            ax.plot(t[bad], v[bad], "x", ms=3, color=line.get_color())
-    ax.axhline(1.0, color="k", ls="--", lw=1.0)
-    ax.set_xlabel("time t [s]")
-    ax.set_ylabel("value [-]")
-    ax.set_title("crosses: claims ≥ 1 (u* ≤ 1) without a certificate", fontsize="small")
+    v = np.asarray(columns[method], float)
+    claimed = (v <= 1.0) if method == "u_opt" else (v >= 1.0)
+    cert = np.asarray(columns[f"certified_{method}"]) > 0.5
+    return np.where(cert, 0, np.where(claimed, 1, 2))
+
+
+def plot_certificates(fig: Any, t: np.ndarray, columns: dict[str, np.ndarray],
+                      methods: tuple[str, ...]) -> tuple[Any, Any]:
+    """Which method is certified where: values over time above, a certificate raster below.
+
+    Top: each method's value (u* for ``u_opt``) with K = 1 marked; lines differ in
+    style and marker as well as colour. Bottom: one row per method and one column
+    per sample, dark where certified, mid where the method claims ≥ 1 (u* ≤ 1)
+    without a certificate, white where it claims nothing (`certificate_states`).
+
+    Returns:
+        (values axis, raster axis).
+    """
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+
+    grid = fig.add_gridspec(2, 1, height_ratios=(1.4, 0.25 + 0.22 * len(methods)),
+                            hspace=0.12)
+    ax, rax = fig.add_subplot(grid[0]), None
+    rax = fig.add_subplot(grid[1], sharex=ax)
+    every = max(1, t.size // 12)
+    for k, name in enumerate(methods):
+        ax.plot(t, columns[name], lw=1.2, ls=LINE_STYLES[k % len(LINE_STYLES)],
+                marker=MARKERS[k % len(MARKERS)], markevery=(k * every // max(1, len(methods)),
+                                                              every), ms=4, label=name)
+    ax.axhline(1.0, color="k", ls="--", lw=1.0, label="1")
+    ax.set_ylabel("value [-] (u* for u_opt)")
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize="x-small", ncol=2)
-    return ax
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="x-small")
+    ax.tick_params(labelbottom=False)
+    states = np.array([certificate_states(columns, m) for m in methods])
+    dt = float(t[1] - t[0]) if t.size > 1 else 1.0
+    rax.imshow(states, aspect="auto", interpolation="nearest", vmin=0, vmax=2,
+               cmap=ListedColormap(CERT_COLOURS),
+               extent=(float(t[0]) - dt / 2, float(t[-1]) + dt / 2, len(methods) - 0.5, -0.5))
+    rax.set_yticks(range(len(methods)))
+    rax.set_yticklabels([f"{m} ({int((s == 0).sum())}/{s.size})"
+                         for m, s in zip(methods, states, strict=True)], fontsize="x-small")
+    for y in np.arange(len(methods) - 1) + 0.5:
+        rax.axhline(y, color="0.5", lw=0.5)
+    rax.set_xlabel("time t [s]")
+    rax.set_ylabel("method (certified samples)", fontsize="small")
+    rax.legend(handles=[Patch(facecolor=c, edgecolor="0.3", label=lab)
+                        for c, lab in zip(CERT_COLOURS, CERT_LABELS, strict=True)],
+               loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="x-small")
+    ax.set_title("which method is certified where", fontsize="small")
+    return ax, rax
 
 
 def plot_grasps(ax: Any, before: Scenario, after: Scenario, title: str = "") -> Any:

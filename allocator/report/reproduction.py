@@ -47,8 +47,8 @@ def write_study(result: StudyResult, out: Path, scenario: Scenario) -> None:
     if methods:
         from .plots import plot_certificates
 
-        fig, ax = plt.subplots(figsize=(8, 4.2))
-        plot_certificates(ax, result.t, result.columns, methods)
+        fig = plt.figure(figsize=(9, 4.0 + 0.25 * len(methods)))
+        plot_certificates(fig, result.t, result.columns, methods)
         save_figure(fig, str(out / "certificates.png"))
         plt.close(fig)
 
