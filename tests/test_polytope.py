@@ -41,7 +41,7 @@ def random_sample(rng: np.random.Generator, d: int, joints: tuple[int, ...]) -> 
 
 
 def support_lp(sample: Sample, c: np.ndarray) -> float:
-    """max c·Σ G_i h_i over |τ'_i + J_iᵀ h_i| ≤ τ_max,i, by HiGHS: T's support function."""
+    """The support function of T, max c·Σ G_i h_i over |τ'_i + J_iᵀ h_i| ≤ τ_max,i (HiGHS)."""
     d, N = sample.d, sample.n_arms
     obj = np.concatenate([grasp_matrix(r, d).T @ c for r in sample.grasp_offsets])
     A, b = [], []
@@ -171,7 +171,7 @@ def test_an_arm_that_cannot_hold_itself_has_no_polytope():
 
 @pytest.mark.slow
 def test_spatial_two_pandas_exit_equals_lambda_star():
-    """d = 6: the H-representation of two Pandas' team set (Qhull, ~15–60 s)."""
+    """In space (d = 6): the H-representation of two Pandas' team set (Qhull, ~15–60 s)."""
     from allocator.arms.states import build_samples
     from allocator.scene.scenario import load_scenario
 
