@@ -24,20 +24,36 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 
-from allocator.report.plots import plot_capability
-from allocator.report.reproduction import PUBLISHED
-from allocator.scene.scenario import load_scenario
-from allocator.study import run_study
+from allocator import (
+    PUBLISHED,
+    draw_team,
+    force_scale,
+    frame_at,
+    load_scenario,
+    plot_capability,
+    run_study,
+)
 
 root = Path.cwd() if (Path.cwd() / "problems").is_dir() else Path.cwd().parent
 scenario = load_scenario(root / "problems" / "paper_omx4.toml")
 result = run_study(scenario)
 summary = result.summary()
 
+# %% [markdown]
+# The setup (left) beside our K0 and K1 in the form of the paper's Figure 4 (right; the
+# paper's figure itself is not reproduced here). The team is drawn at the worst instant
+# of K1: links between the joint frames, each joint filled by its utilisation |τ|/τ_max
+# under the optimal load distribution λ*, and the wrench each arm applies to the plate.
+
 # %%
-fig, ax = plt.subplots(figsize=(8, 3.8))
-plot_capability(ax, result.t, {"K0": result.columns["K0"], "K1": result.columns["K1"]},
-                title="Task capability over two cycles")
+frame = frame_at(scenario)  # default t: the worst instant of K1
+fig, (ax_setup, ax_k) = plt.subplots(1, 2, figsize=(15, 6.2),
+                                     gridspec_kw={"width_ratios": (1.0, 1.15)})
+draw_team(ax_setup, frame, force_scale([frame]), scenario.name)
+plot_capability(ax_k, result.t, {"K0": result.columns["K0"], "K1": result.columns["K1"]},
+                title="Task capability over two cycles (the paper's Figure 4 form)")
+ax_k.axvline(frame.t, color="0.4", lw=0.8, ls=":")
+plt.tight_layout()
 plt.show()
 
 # %% [markdown]

@@ -26,11 +26,16 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from allocator.methods.registry import grasp_moment_sweep
-from allocator.report.plots import plot_capability, plot_certificates
-from allocator.report.reproduction import certificate_counts
-from allocator.scene.scenario import load_scenario
-from allocator.study import run_study
+from allocator import (
+    certificate_counts,
+    grasp_moment_sweep,
+    load_scenario,
+    plot_capability,
+    plot_certificates,
+    plot_polytope,
+    polytope_at,
+    run_study,
+)
 
 root = Path.cwd() if (Path.cwd() / "problems").is_dir() else Path.cwd().parent
 scenario = load_scenario(root / "problems" / "paper_omx4.toml")
@@ -76,13 +81,29 @@ plt.show()
 # ## What each number certifies
 
 # %%
-fig, ax = plt.subplots(figsize=(8, 4))
+fig = plt.figure(figsize=(10, 5.5))
 methods = ("K0", "K1", "K_alpha", "K_alpha_beta", "K_beta_consistent", "lambda_opt")
-plot_certificates(ax, t, cols, methods)
+plot_certificates(fig, t, cols, methods)
 plt.show()
 for m, c in certificate_counts(result).items():
     print(f"{m:18s} claims at {c['claimed']:3d} of {c['samples']} samples, "
           f"certified at {c['certified']:3d}")
+
+# %% [markdown]
+# ## The team's wrench polytope at the worst instant
+#
+# The set of object wrenches the four arms can realise within every joint's limit is
+# the Minkowski sum of the arms' sets G_i W_i. P4's λ* is exactly where the task
+# wrench's ray s·h_o^d leaves it; K1 is a point further in.
+
+# %%
+tp, k1_worst, t_worst = polytope_at(scenario)
+fig = plt.figure(figsize=(12, 5))
+fig.subplots_adjust(wspace=0.35)
+plot_polytope(fig, tp, k1_worst, True, scenario.name, t_worst)
+plt.show()
+print(f"t = {t_worst:.2f} s: {tp.team.vertices.shape[0]} vertices, {tp.team.A.shape[0]} "
+      f"facets; ray exit {tp.exit_scale:.6f}, K1 {k1_worst:.4f}")
 
 # %% [markdown]
 # ## A gripper that can hold only so much moment

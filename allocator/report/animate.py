@@ -48,8 +48,9 @@ def write_animation(scenario: Scenario, out: str | Path, fps: int = DEFAULT_FPS,
                     rate: float | None = None, method: str = DEFAULT_METHOD) -> int:
     """Write the animation to ``out`` (.gif or .mp4); return the number of frames.
 
-    ``rate`` [Hz] sets the samples drawn (default `DEFAULT_RATE`, at most the
-    scenario's); ``fps`` the playback speed. Inputs are checked before anything is
+    ``rate`` [Hz] sets the instants drawn, one frame each (default `DEFAULT_RATE`, at
+    most the scenario's); ``fps`` the playback speed. The strip below shows K0, K1
+    and λ* at every sample of the scenario's rate. Inputs are checked before anything is
     computed; the file appears complete or not at all.
     """
     import sys
@@ -74,11 +75,19 @@ def write_animation(scenario: Scenario, out: str | Path, fps: int = DEFAULT_FPS,
     from matplotlib import animation
 
     from ..arms.states import load_arms
+    from ..methods.registry import lambda_series
+    from ..scene.trajectory import sample_times
+    from .draw import closed_form_series
 
     arms = load_arms(scenario)
-    samples, motion = samples_through(scenario, rate=rate, arms=arms)
-    frames = team_frames(scenario, samples, motion, list(range(len(samples))), method, arms)
-    series = {m: np.array([f.metrics[m] for f in frames]) for m in ("K0", "K1", "lambda_opt")}
+    # The IK follows the trajectory at the scenario's rate (or finer), so its branch is
+    # the study's whatever the frame rate; each frame is the sample nearest its time.
+    samples, motion = samples_through(
+        scenario, rate=max(rate, scenario.trajectory.sample_rate), arms=arms)
+    times = sample_times(scenario.trajectory.duration, rate)
+    indices = [int(np.argmin(np.abs(samples.t - t))) for t in times]
+    frames = team_frames(scenario, samples, motion, indices, method, arms)
+    series = {**closed_form_series(samples), "lambda_opt": lambda_series(samples)}
     planar = frames[0].planar
     scale = force_scale(frames)
     fig = plt.figure(figsize=(9, 10.5))
@@ -104,7 +113,7 @@ def write_animation(scenario: Scenario, out: str | Path, fps: int = DEFAULT_FPS,
         if view is not None:  # one view for every frame
             ax.set_xlim(view[0])
             ax.set_ylim(view[1])
-        cursor.set_xdata([samples.t[k], samples.t[k]])
+        cursor.set_xdata([frames[k].t, frames[k].t])
         return [ax, cursor]
 
     anim = animation.FuncAnimation(fig, update, frames=len(frames), blit=False)

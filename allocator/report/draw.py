@@ -312,6 +312,18 @@ def team_figure(frame: TeamFrame, scale: float, name: str) -> Any:
     return fig
 
 
+def frame_at(scenario: Scenario, t: float | None = None,
+             method: str = DEFAULT_METHOD) -> TeamFrame:
+    """The `TeamFrame` at t [s] (default: the worst instant of K1), ``method``'s allocation."""
+    from ..arms.states import load_arms
+
+    check_method(method)
+    arms = load_arms(scenario)
+    samples, motion = samples_through(scenario, t, arms=arms)
+    k = len(samples) - 1 if t is not None else worst_instant(samples)
+    return team_frames(scenario, samples, motion, [k], method, arms)[0]
+
+
 def write_draw(scenario: Scenario, out: str | Path, t: float | None = None,
                method: str = DEFAULT_METHOD) -> TeamFrame:
     """``allocator draw``: the team at t (default: K1's worst instant) as a PNG at ``out``.
@@ -321,12 +333,7 @@ def write_draw(scenario: Scenario, out: str | Path, t: float | None = None,
     check_method(method)
     check_time(scenario, t)
     path = check_output(out, (".png",))
-    from ..arms.states import load_arms
-
-    arms = load_arms(scenario)
-    samples, motion = samples_through(scenario, t, arms=arms)
-    k = len(samples) - 1 if t is not None else worst_instant(samples)
-    frame = team_frames(scenario, samples, motion, [k], method, arms)[0]
+    frame = frame_at(scenario, t, method)
     _use_agg()
     import matplotlib.pyplot as plt
 
@@ -430,6 +437,16 @@ def plot_polytope(fig: Any, tp: Any, k1: float, planar: bool, name: str = "",
     return fig
 
 
+def polytope_at(scenario: Scenario, t: float | None = None) -> tuple[Any, float, float]:
+    """(`TeamPolytope`, K1, t [s]) at t (default: the worst instant of K1)."""
+    from ..programs.polytope import team_polytope
+
+    samples, _ = samples_through(scenario, t)
+    k = len(samples) - 1 if t is not None else worst_instant(samples)
+    k1 = float(closed_form_series(samples)["K1"][k])
+    return team_polytope(samples[k]), k1, float(samples.t[k])
+
+
 def write_polytope(scenario: Scenario, out: str | Path, t: float | None = None) -> Any:
     """``allocator polytope``: the team's wrench polytope at t (default: K1's worst instant).
 
@@ -437,12 +454,7 @@ def write_polytope(scenario: Scenario, out: str | Path, t: float | None = None) 
     """
     check_time(scenario, t)
     path = check_output(out, (".png",))
-    from ..programs.polytope import team_polytope
-
-    samples, _ = samples_through(scenario, t)
-    k = len(samples) - 1 if t is not None else worst_instant(samples)
-    tp = team_polytope(samples[k])
-    k1 = float(closed_form_series(samples)["K1"][k])
+    tp, k1, t_drawn = polytope_at(scenario, t)
     _use_agg()
     import matplotlib.pyplot as plt
 
@@ -450,7 +462,7 @@ def write_polytope(scenario: Scenario, out: str | Path, t: float | None = None) 
 
     fig = plt.figure(figsize=(12, 5))
     fig.subplots_adjust(wspace=0.35)
-    plot_polytope(fig, tp, k1, scenario.d == 3, scenario.name, float(samples.t[k]))
+    plot_polytope(fig, tp, k1, scenario.d == 3, scenario.name, t_drawn)
     save_figure(fig, str(path))
     plt.close(fig)
     return tp
