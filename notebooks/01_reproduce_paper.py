@@ -70,10 +70,10 @@ for name, key in (("K0", "K0_min"), ("K1", "K1_min")):
 
 # %%
 fig, ax = plt.subplots(figsize=(8, 3.2))
-for arm in scenario.arms:
-    ax.plot(result.t, result.columns[f"k0_{arm.name}"], label=f"k0 {arm.name}")
+for arm, ls in zip(scenario.arms, ("-", "--", "-.", ":"), strict=True):
+    ax.plot(result.t, result.columns[f"k0_{arm.name}"], ls=ls, label=f"k0 {arm.name}")
 ax.set_xlabel("time t [s]")
-ax.set_ylabel("k_i [-]")
+ax.set_ylabel("per-arm capability k_i [-]")
 ax.legend(ncol=4, fontsize="small")
 plt.show()
 

@@ -64,14 +64,15 @@ for name, s in result.summary().items():
 # %%
 fig, axes = plt.subplots(1, 2, figsize=(11, 3.5))
 K0 = cols["K0"]
-for arm in scenario.arms:
-    axes[0].plot(t, cols[f"k0_{arm.name}"] / K0, label=f"β {arm.name}")
+for arm, ls in zip(scenario.arms, ("-", "--", "-.", ":"), strict=True):
+    axes[0].plot(t, cols[f"k0_{arm.name}"] / K0, ls=ls, label=f"β {arm.name}")
 axes[0].set_xlabel("time t [s]")
 axes[0].set_ylabel("share β_i [-]")
 axes[0].legend(fontsize="small")
-for m in ("K1", "K_alpha", "K_beta_consistent", "lambda_opt", "u_opt"):
-    axes[1].plot(t, cols[f"util_{m}"], label=m)
-axes[1].axhline(1.0, color="k", ls="--")
+for m, ls in zip(("K1", "K_alpha", "K_beta_consistent", "lambda_opt", "u_opt"),
+                 ("-", "-.", ":", (0, (5, 1, 1, 1)), (0, (1, 1))), strict=True):
+    axes[1].plot(t, cols[f"util_{m}"], ls=ls, label=m)
+axes[1].axhline(1.0, color="k", ls="--", label="limit")
 axes[1].set_xlabel("time t [s]")
 axes[1].set_ylabel("worst joint utilisation [-]")
 axes[1].legend(fontsize="small")

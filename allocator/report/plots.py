@@ -9,14 +9,20 @@ import numpy as np
 from ..errors import AllocatorError
 from ..scene.scenario import Scenario, rpy_matrix
 
-PAPER_STYLE = {"K0": dict(color="tab:blue", lw=1.6), "K1": dict(color="tab:red", lw=1.6)}
+PAPER_STYLE = {"K0": dict(color="tab:blue", lw=1.6),
+               "K1": dict(color="tab:red", lw=1.6, ls="-.")}  # styles differ in greyscale
+LINE_STYLES = ("-", "--", "-.", ":", (0, (5, 1, 1, 1)), (0, (1, 1)), (0, (8, 2)),
+               (0, (3, 1, 1, 1, 1, 1)))
+MARKERS = ("o", "s", "^", "v", "D", "x", "+", "*")
+SERIES_STYLES = tuple(x for x in LINE_STYLES if x != "--")  # "--" is the line K = 1
 
 
 def plot_capability(ax: Any, t: np.ndarray, series: dict[str, np.ndarray],
                     title: str = "") -> Any:
     """K over time in the paper's Figure 4 form, with the line K = 1 marked."""
-    for name, values in series.items():
-        ax.plot(t, values, label=name, **PAPER_STYLE.get(name, dict(lw=1.2)))
+    for k, (name, values) in enumerate(series.items()):
+        ax.plot(t, values, label=name, **PAPER_STYLE.get(
+            name, dict(lw=1.2, ls=SERIES_STYLES[k % len(SERIES_STYLES)])))
     ax.axhline(1.0, color="k", ls="--", lw=1.0, label="K = 1")
     ax.set_xlabel("time t [s]")
     ax.set_ylabel("task capability K [-]")
@@ -37,9 +43,6 @@ def save_figure(fig: Any, path: str) -> None:
                     metadata={"Software": None})  # same bytes whatever the matplotlib version
 
 
-LINE_STYLES = ("-", "--", "-.", ":", (0, (5, 1, 1, 1)), (0, (1, 1)), (0, (8, 2)),
-               (0, (3, 1, 1, 1, 1, 1)))
-MARKERS = ("o", "s", "^", "v", "D", "x", "+", "*")
 # certified / claimed without a certificate / no claim: three lightness levels, so the
 # raster reads the same in greyscale (dark, mid, white)
 CERT_COLOURS = ("#1b5e20", "#f4a742", "#ffffff")
@@ -138,7 +141,9 @@ def plot_period_curve(ax: Any, results: dict[str, Any]) -> Any:
     for k, (label, r) in enumerate(results.items()):
         T, c = r.curve
         ok = np.isfinite(c)
-        ax.plot(T[ok], c[ok], "o-", color=f"C{k}", label=f"{label}: T* = {r.period:.4f} s")
+        ax.plot(T[ok], c[ok], marker=MARKERS[k % len(MARKERS)],
+                ls=LINE_STYLES[k % len(LINE_STYLES)], color=f"C{k}",
+                label=f"{label}: T* = {r.period:.4f} s")
         ax.axvline(r.period, color=f"C{k}", ls=":")
     ax.axhline(1.0, color="0.4", lw=1)
     ax.set_xscale("log")
