@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -27,8 +28,9 @@ from .draw import (
 
 DEFAULT_RATE = 10.0  # frames per second of trajectory [Hz]
 DEFAULT_FPS = 10  # frames per second of the file
-STRIP_STYLE = {"K0": dict(color="0.55", ls="--", lw=1.4), "K1": dict(color="0.25", ls="-.", lw=1.4),
-               "lambda_opt": dict(color="black", ls="-", lw=1.8)}
+STRIP_STYLE: dict[str, dict[str, Any]] = {
+    "K0": dict(color="0.55", ls="--", lw=1.4), "K1": dict(color="0.25", ls="-.", lw=1.4),
+    "lambda_opt": dict(color="black", ls="-", lw=1.8)}
 STRIP_LABEL = {"K0": "K0", "K1": "K1", "lambda_opt": "λ*"}
 
 

@@ -257,13 +257,16 @@ def draw_team(ax: Any, frame: TeamFrame, scale: float, name: str = "",
             ax.annotate("", xy=P(pos) + scale * f, xytext=P(pos),
                         arrowprops=dict(arrowstyle="-|>", color="black", lw=1.6))
             if abs(m) > 1e-9:
-                r = 0.015 + 0.03 * min(1.0, abs(m) / 1.0)
-                ax.add_patch(Arc(P(pos), 2 * r, 2 * r, theta1=0 if m > 0 else 180,
-                                 theta2=270 if m > 0 else 450, color="0.25", lw=1.2, ls="--"))
-                end = np.deg2rad(270 if m > 0 else 90)
-                # the arrowhead shows the sense of t_y (world y points into the x–z page)
-                ax.plot(*(P(pos) + r * np.array([np.cos(end), np.sin(end)])),
-                        marker=">" if m < 0 else "<", color="0.25", ms=6)
+                # world y points into the x–z page, so t_y > 0 turns z toward x: clockwise
+                # on the page. The arc runs 270° in that sense and ends in an arrowhead.
+                r = 0.015 + 0.03 * min(1.0, abs(m) / 1.0)  # [m], 1 N·m or more at 4.5 cm
+                start, stop = (180.0, 450.0) if m > 0 else (90.0, 360.0)
+                centre = (float(P(pos)[0]), float(P(pos)[1]))
+                ax.add_patch(Arc(centre, 2 * r, 2 * r, theta1=start, theta2=stop,
+                                 color="0.25", lw=1.2, ls="--"))
+                end = np.deg2rad(180.0 if m > 0 else 0.0)
+                ax.plot(centre[0] + r * np.cos(end), centre[1] + r * np.sin(end), marker="^",
+                        color="0.25", ms=6)
         handles.append(Line2D([], [], color="black", lw=1.6, marker=">",
                               label=f"force h_i (1 cm = {0.01 / scale:.3g} N)"))
         handles.append(Line2D([], [], color="0.25", lw=1.2, ls="--",
