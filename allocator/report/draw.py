@@ -372,41 +372,48 @@ def plot_polytope(fig: Any, tp: Any, k1: float, planar: bool, name: str = "",
     """The team polytope in 3-D with the task ray, λ* (its exit) and K1's point, and a 2-D slice.
 
     Planar: T in (f_x, f_z, t_y); the slice is the plane through the ray and the t_y
-    axis. Spatial: the forces at zero moment in 3-D, and their f_x–f_z slice at f_y = 0.
+    axis. Spatial (three panels): the forces at zero moment and the moments at zero
+    force in 3-D, and the forces' f_x–f_z slice at f_y = 0.
     """
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     from ..programs.polytope import coordinate_section
 
     u, lam = tp.task, tp.exit_scale
+    panels = 2 if planar else 3
     if planar:
-        body, ray, labels = tp.team, u, ("f_x [N]", "f_z [N]", "t_y [N·m]")
+        bodies = [(tp.team, u, ("f_x [N]", "f_z [N]", "t_y [N·m]"),
+                   "team wrench set T = ⊕ G_i W_i")]
     else:
-        body = coordinate_section(tp.team, (0, 1, 2))
-        ray, labels = u[:3], ("f_x [N]", "f_y [N]", "f_z [N]")
-    ax = fig.add_subplot(1, 2, 1, projection="3d")
-    tris = body.vertices[body.simplices]
-    ax.add_collection3d(Poly3DCollection(tris, facecolor="0.8", edgecolor="0.55", lw=0.2,
-                                         alpha=0.35))
-    ends = np.array([np.zeros(3), 1.25 * lam * ray])
-    ax.plot(*ends.T, color="black", lw=1.4, label="task ray s·h_o^d")
-    ax.scatter(*ray, marker="s", color="0.4", s=30, label="h_o^d (s = 1)")
-    ax.scatter(*(lam * ray), marker="*", color="black", s=120,
-               label=f"exit: λ* = {lam:.4f}")
-    if np.isfinite(k1):
-        ax.scatter(*(k1 * ray), marker="o", facecolor="white", edgecolor="black", s=45,
-                   label=f"K1 = {k1:.4f}")
-    lo, hi = body.vertices.min(axis=0), body.vertices.max(axis=0)
-    ax.set_xlim(lo[0], hi[0])
-    ax.set_ylim(lo[1], hi[1])
-    ax.set_zlim(lo[2], hi[2])
-    ax.set_xlabel(labels[0])
-    ax.set_ylabel(labels[1])
-    ax.set_zlabel(labels[2])
-    ax.set_title("team wrench set T = ⊕ G_i W_i" if planar else
-                 "team forces at zero moment", fontsize="small")
-    ax.legend(fontsize="x-small", loc="upper left")
-    ax2 = fig.add_subplot(1, 2, 2)
+        bodies = [(coordinate_section(tp.team, (0, 1, 2)), u[:3],
+                   ("f_x [N]", "f_y [N]", "f_z [N]"), "team forces at zero moment"),
+                  (coordinate_section(tp.team, (3, 4, 5)), u[3:],
+                   ("t_x [N·m]", "t_y [N·m]", "t_z [N·m]"), "team moments at zero force")]
+    for p, (body, ray, labels, title) in enumerate(bodies):
+        ax = fig.add_subplot(1, panels, p + 1, projection="3d")
+        tris = body.vertices[body.simplices]
+        ax.add_collection3d(Poly3DCollection(tris, facecolor="0.8", edgecolor="0.55",
+                                             lw=0.2, alpha=0.35, label="team set"))
+        if np.linalg.norm(ray) > 0:
+            ends = np.array([np.zeros(3), 1.25 * lam * ray])
+            ax.plot(*ends.T, color="black", lw=1.4, label="task ray s·h_o^d")
+            ax.scatter(*ray, marker="s", color="0.4", s=30, label="h_o^d (s = 1)")
+            ax.scatter(*(lam * ray), marker="*", color="black", s=120,
+                       label=f"exit: λ* = {lam:.4f}")
+            if np.isfinite(k1):
+                ax.scatter(*(k1 * ray), marker="o", facecolor="white", edgecolor="black",
+                           s=45, label=f"K1 = {k1:.4f}")
+        lo, hi = body.vertices.min(axis=0), body.vertices.max(axis=0)
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_zlim(lo[2], hi[2])
+        ax.set_xlabel(labels[0])
+        ax.set_ylabel(labels[1])
+        ax.set_zlabel(labels[2])
+        ax.set_title(title, fontsize="small")
+        ax.legend(fontsize="x-small", loc="upper left")
+    body = bodies[0][0]
+    ax2 = fig.add_subplot(1, panels, panels)
     if planar:
         f = np.array([u[0], u[1], 0.0])
         e1 = f / np.linalg.norm(f) if np.linalg.norm(f) > 0 else np.array([1.0, 0.0, 0.0])
@@ -463,7 +470,7 @@ def write_polytope(scenario: Scenario, out: str | Path, t: float | None = None) 
 
     from .plots import save_figure
 
-    fig = plt.figure(figsize=(12, 5))
+    fig = plt.figure(figsize=(12 if scenario.d == 3 else 17, 5))
     fig.subplots_adjust(wspace=0.35)
     plot_polytope(fig, tp, k1, scenario.d == 3, scenario.name, t_drawn)
     save_figure(fig, str(path))
