@@ -24,11 +24,16 @@ def test_notebook_executes(path, tmp_path, monkeypatch):
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
 def test_notebook_pair_is_in_sync(path):
-    """Each .ipynb holds the same cells as its jupytext .py (regenerate with
-    `jupytext --to ipynb notebooks/<name>.py`).
+    """Each .ipynb holds the same cells as its jupytext .py, compared by source only.
+
+    The committed .ipynb carries its outputs (figures); outputs, execution counts and
+    cell metadata are not compared. Regenerate with outputs by executing the .py
+    (e.g. `jupytext --to ipynb --execute notebooks/<name>.py`).
     """
     jupytext = pytest.importorskip("jupytext")
     paired = path.with_suffix(".ipynb")
     assert paired.is_file(), f"{paired.name} is missing"
-    cells = [(c.cell_type, c.source) for c in jupytext.read(path).cells]
-    assert [(c.cell_type, c.source) for c in jupytext.read(paired).cells] == cells
+    def sources(nb) -> list[tuple[str, str]]:
+        return [(c.cell_type, c.source.strip()) for c in nb.cells]
+
+    assert sources(jupytext.read(paired)) == sources(jupytext.read(path))
