@@ -164,6 +164,8 @@ def test_an_arm_that_cannot_hold_itself_has_no_polytope():
     J = np.eye(3)
     with pytest.raises(Infeasible):
         arm_polytope(np.hstack([J, J[:, :1]]), np.array([2.0, 0, 0, -2.0]), np.ones(4))
+    with pytest.raises(Infeasible, match="singular"):
+        arm_polytope(np.diag([1.0, 1.0, 0.0]), np.zeros(3), np.ones(3))
     with pytest.raises(Infeasible):
         from_halfspaces(np.array([[1.0, 0], [-1.0, 0], [0, 1.0], [0, -1.0]]),
                         np.array([-1.0, 0.0, 1.0, 1.0]))

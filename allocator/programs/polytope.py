@@ -186,7 +186,10 @@ def arm_polytope(jacobian: np.ndarray, tau_bias: np.ndarray, tau_max: np.ndarray
     G = np.eye(d) if grasp_offset is None else grasp_matrix(np.asarray(grasp_offset, float), d)
     if n == d:  # parallelepiped: h = J⁻ᵀ (τ − τ') at the 2^n corners τ of the box
         corners = np.array(np.meshgrid(*[[-1.0, 1.0]] * n, indexing="ij")).reshape(n, -1).T
-        h = np.linalg.solve(J.T, (corners * tmax - bias).T).T
+        try:
+            h = np.linalg.solve(J.T, (corners * tmax - bias).T).T
+        except np.linalg.LinAlgError as e:
+            raise Infeasible("J_i is singular: its wrench set is unbounded") from e
         return from_vertices(h @ G.T)
     A = np.vstack([J.T, -J.T]) @ np.linalg.inv(G)
     return from_halfspaces(A, np.concatenate([tmax - bias, tmax + bias]))
