@@ -14,8 +14,11 @@ The public API, by layer (each name's home is in brackets):
 - at control rate and over whole trajectories [`allocator.fast`]: `CapabilityMonitor`,
   `batch_metrics`;
 - design [`allocator.design`]: `design` → `DesignResult`, and the programs it runs;
+- the team's wrench polytope [`allocator.programs.polytope`]: `team_polytope`, …;
 - the independent check [`allocator.check`]: `validate` (imports MuJoCo on first use);
-- outputs [`allocator.report`]: the plot helpers, `certificate_counts`, `PUBLISHED`;
+- outputs [`allocator.report`]: the plot helpers, `certificate_counts`, `PUBLISHED`,
+  and the pictures: `frame_at`, `draw_team`, `polytope_at`, `plot_polytope`, …
+  (imported on first use, as the polytope).
 - errors [`allocator.errors`]: `AllocatorError` and its subclasses.
 """
 
@@ -69,20 +72,28 @@ from .study import StudyResult, run_study
 
 if TYPE_CHECKING:
     from .check.validate import ValidationReport, validate
+    from .programs.polytope import (
+        Polytope,
+        TeamPolytope,
+        arm_polytope,
+        coordinate_section,
+        minkowski_sum,
+        team_polytope,
+    )
+    from .report.animate import write_animation
+    from .report.draw import (
+        TeamFrame,
+        draw_team,
+        force_scale,
+        frame_at,
+        plot_polytope,
+        polytope_at,
+        team_figure,
+        write_draw,
+        write_polytope,
+    )
 
 __version__ = "0.2.0"
-
-_LAZY = {"validate": "validate", "ValidationReport": "ValidationReport"}  # need MuJoCo
-
-
-def __getattr__(name: str) -> Any:
-    """`validate` and `ValidationReport` import MuJoCo, so they load on first use."""
-    if name in _LAZY:
-        from .check import validate as module
-
-        return getattr(module, _LAZY[name])
-    raise AttributeError(f"module 'allocator' has no attribute '{name}'")
-
 
 __all__ = [
     "METHODS", "PUBLISHED", "AllocatorError", "ArmSpec", "BatchMetrics", "BranchJump",
@@ -91,10 +102,40 @@ __all__ = [
     "MethodValue", "Metrics", "ObjectSpec", "ObjectState", "OutputError", "Program", "Sample",
     "Samples", "Scenario", "ScenarioError", "SelfSupportWarning", "SingularConfiguration",
     "Solution", "SolverFailed", "SolverNotFound", "StudyResult", "TrajectorySpec",
-    "Unreachable", "ValidationReport", "batch_metrics", "build_samples", "certificate_counts",
+    "Unreachable", "batch_metrics", "build_samples", "certificate_counts",
     "certify_method", "compare", "cycle_scenario", "design", "evaluate", "grasp_design",
     "grasp_moment_sweep", "grid_search", "installed_solvers", "load_scenario",
     "object_motion", "optimise_grasps", "parse_scenario", "plot_capability",
     "plot_certificates", "plot_grasps", "plot_period_curve", "run_study", "series",
     "shortest_period", "shortest_period_nlp", "solve", "validate", "write_scenario",
+    # imported on first use (_LAZY below)
+    "Polytope", "TeamFrame", "TeamPolytope", "ValidationReport", "arm_polytope",
+    "coordinate_section", "draw_team", "force_scale", "frame_at", "minkowski_sum",
+    "plot_polytope", "polytope_at", "team_figure", "team_polytope", "write_animation",
+    "write_draw", "write_polytope",
 ]
+
+
+# Imported on first use (PEP 562): MuJoCo for `validate`, the drawing and the polytope.
+_LAZY = {
+    "validate": "check.validate", "ValidationReport": "check.validate",
+    "team_polytope": "programs.polytope", "TeamPolytope": "programs.polytope",
+    "Polytope": "programs.polytope", "arm_polytope": "programs.polytope",
+    "minkowski_sum": "programs.polytope", "coordinate_section": "programs.polytope",
+    "TeamFrame": "report.draw", "frame_at": "report.draw", "draw_team": "report.draw",
+    "force_scale": "report.draw", "team_figure": "report.draw",
+    "polytope_at": "report.draw", "plot_polytope": "report.draw",
+    "write_draw": "report.draw", "write_polytope": "report.draw",
+    "write_animation": "report.animate",
+}
+
+
+def __getattr__(name: str) -> Any:
+    """The names of `_LAZY`, imported from their module on first use."""
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'allocator' has no attribute '{name}'")

@@ -62,9 +62,9 @@ def _write_study_files(result: StudyResult, out: Path, scenario: Scenario) -> No
     if methods:
         from .plots import plot_certificates
 
-        fig, ax = plt.subplots(figsize=(8, 4.2))
+        fig = plt.figure(figsize=(9, 4.0 + 0.25 * len(methods)))
         try:
-            plot_certificates(ax, result.t, result.columns, methods)
+            plot_certificates(fig, result.t, result.columns, methods)
             save_figure(fig, str(out / "certificates.png"))
         finally:
             plt.close(fig)
