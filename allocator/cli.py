@@ -54,7 +54,7 @@ def cmd_study(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     out = output_dir(args.out, Path("out") / scenario.name)  # before any work
     _check_rate(scenario, args.rate)
-    result = run_study(scenario, rate=args.rate, progress=True)
+    result = run_study(scenario, rate=args.rate, progress=True, engine=args.engine)
     write_study(result, out, scenario)
     print(f"{scenario.name}: {len(result.t)} samples, {scenario.d}-D task, "
           f"{len(scenario.arms)} arms")
@@ -288,6 +288,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("scenario", help="scenario TOML file")
     s.add_argument("--out", help="output directory (default: out/<scenario name>)")
     s.add_argument("--rate", type=float, help="sample rate [Hz] (default: the scenario's)")
+    s.add_argument("--engine", default="fast", choices=("fast", "reference"),
+                   help="fast (default): LP data built once, warm-started; reference: one "
+                   "program per method per sample")
     s.set_defaults(run=cmd_study)
 
     so = sub.add_parser("solve", help="every method at one instant, with its allocation")

@@ -10,12 +10,15 @@ from __future__ import annotations
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 
 from .arms.states import build_samples
-from .errors import SelfSupportWarning
+from .errors import AllocatorError, SelfSupportWarning
+from .fast.series import optimised_columns
 from .methods.registry import METHODS, optimised_metrics
+from .programs.certify import Certification
 from .programs.closed_form import RULES, capability_k1, capability_p0, self_support_report
 from .sample import Samples
 from .scene.scenario import Scenario
@@ -39,9 +42,30 @@ def paper_metrics(samples: Samples, columns: Columns, progress: bool = False) ->
     return out
 
 
-def optimised(samples: Samples, columns: Columns, progress: bool = False) -> Columns:
-    """Every optimised method and its certificate (`methods.optimised_metrics`)."""
-    return optimised_metrics(samples, columns, progress=progress)
+ENGINES = ("fast", "reference")
+
+
+def _consistent(samples: Samples) -> Certification:
+    """P3′ over the samples, as its registry entry solves it."""
+    return METHODS["K_beta_consistent"].series(samples)
+
+
+def optimised(samples: Samples, columns: Columns, progress: bool = False,
+              engine: str = "fast") -> Columns:
+    """Every optimised method and its certificate, on one of the `ENGINES`.
+
+    ``fast``: the LP data built once and re-solved warm-started from sample to sample
+    (`fast.series.optimised_columns`); ``reference``: one program built and solved per
+    method per sample (`methods.registry.optimised_metrics`). The two agree to 1e-7.
+    """
+    if engine == "reference":
+        return optimised_metrics(samples, columns, progress=progress)
+    if engine != "fast":
+        raise AllocatorError(f"unknown engine '{engine}'; engines are {', '.join(ENGINES)}")
+    out = optimised_columns(samples, columns, progress, consistent=_consistent)
+    order = [m for m in METHODS if m in out] + [f"{c}_{m}" for m in METHODS
+                                                for c in ("certified", "util", "residual")]
+    return {name: out[name] for name in order if name in out}  # the reference's order
 
 
 PROVIDERS: list[Provider] = [paper_metrics, optimised]
@@ -90,17 +114,21 @@ def is_metric(name: str) -> bool:
 
 def run_study(scenario: Scenario, rate: float | None = None,
               providers: list[Provider] | None = None,
-              samples: Samples | None = None, progress: bool = False) -> StudyResult:
+              samples: Samples | None = None, progress: bool = False,
+              engine: str = "fast") -> StudyResult:
     """Every metric of ``providers`` (default: all registered) at every sample.
 
-    ``progress`` draws progress bars on a terminal (never in a pipe).
+    ``engine`` (`ENGINES`) solves the optimised methods; ``progress`` draws progress
+    bars on a terminal (never in a pipe).
     """
+    if engine not in ENGINES:
+        raise AllocatorError(f"unknown engine '{engine}'; engines are {', '.join(ENGINES)}")
     samples = samples if samples is not None else build_samples(scenario, rate,
                                                                 progress=progress)
     for line in self_support_report(samples):
         warnings.warn(line, SelfSupportWarning, stacklevel=2)
     columns: Columns = {}
-    for provider in providers or PROVIDERS:
+    for provider in providers or [paper_metrics, partial(optimised, engine=engine)]:
         columns.update(provider(samples, columns, progress))
     metrics = tuple(n for n in columns if is_metric(n))
     columns.update(status_columns(columns))

@@ -39,7 +39,7 @@ import numpy as np
 
 from ..errors import AllocatorError, SolverFailed
 from ..programs.certify import Certification, certify_coefficients, certify_wrenches
-from ..programs.closed_form import rule_coefficients
+from ..programs.closed_form import rule_coefficients, self_supporting
 from ..programs.joint import T_DELTA_EPS
 from ..sample import Samples
 from ..spatial import moment_wrench
@@ -58,6 +58,8 @@ FEAS_TOL = 1e-7  # relative violation of a row or bound above which DAQP's x is 
 LP_METHODS = ("K_alpha", "K_alpha_free", "K_alpha_beta", "lambda_opt", "u_opt")
 CONSISTENT = "K_beta_consistent"
 FAST_METHODS = LP_METHODS  # what this module solves itself; P3′ comes through ``consistent``
+# built from per-arm capabilities: infeasible where an arm cannot move itself (FORMULATIONS.md)
+PER_ARM = ("K0", "K1", "K_alpha", "K_alpha_free", "K_alpha_beta")
 METHOD_COLUMNS = LP_METHODS + (CONSISTENT,)  # the value columns of `optimised_columns`
 
 ConsistentSolver = Callable[[Samples], Certification]
@@ -338,18 +340,33 @@ def fast_series(samples: Samples, methods: tuple[str, ...] = FAST_METHODS,
     if "K_alpha_beta" in methods:
         out["K_alpha_beta"] = _p3_certificate(samples, [programs[n] for n in programs
                                                         if n.startswith("P3")])
+    supported = np.asarray(self_supporting(samples).all(axis=1))  # every arm moves itself
     if "lambda_opt" in methods:
         prog = programs["P4"]
         lam = prog.value
         h = prog.x[:, :N * d].reshape(S, N, d)
         with np.errstate(divide="ignore", invalid="ignore"):
             h = np.where((lam > 0)[:, None, None], h / lam[:, None, None], h)
+        if not supported.all():  # h*/λ* need not be feasible there: P5's allocation is
+            p5 = programs.get("P5") or _Program(P5Data(team, size), backend, settings, S, False)
+            if "P5" not in programs:
+                for start in range(0, S, size):
+                    sl = slice(start, min(S, start + size))
+                    part = st.rows(sl)
+                    p5.data.fill(part, ClosedForms(*(getattr(cf, f)[sl]
+                                                     for f in ClosedForms.__dataclass_fields__)))
+                    p5.solve_rows(start, sl.stop - start, part.t)
+            h = np.where(supported[:, None, None], h, p5.x[:, :N * d].reshape(S, N, d))
         out["lambda_opt"] = certify_wrenches(samples, h, lam, "lambda_opt", claimed=lam >= 1)
     if "u_opt" in methods:
         prog = programs["P5"]
         u = prog.value
         out["u_opt"] = certify_wrenches(samples, prog.x[:, :N * d].reshape(S, N, d), u,
                                         "u_opt", claimed=u <= 1)
+    if not supported.all():
+        for m in PER_ARM:
+            if m in out:
+                out[m] = _infeasible_where(samples, out[m], ~supported)
     times["certify"] = perf_counter() - t0
     if CONSISTENT in methods and consistent is not None:
         t0 = perf_counter()
@@ -360,6 +377,14 @@ def fast_series(samples: Samples, methods: tuple[str, ...] = FAST_METHODS,
                       {n: p.engine.backend for n, p in programs.items()},
                       {n: np.array(p.failed, dtype=np.intp) for n, p in programs.items()},
                       {n: p.fallbacks for n, p in programs.items()})
+
+
+def _infeasible_where(samples: Samples, cert: Certification, mask: np.ndarray) -> Certification:
+    """``cert`` with no value and no allocation (NaN) at the samples of ``mask``."""
+    value = np.where(mask, np.nan, cert.value)
+    h = np.where(mask[:, None, None], np.nan, cert.wrenches)
+    return certify_wrenches(samples, h, value, cert.method,
+                            claimed=cert.claimed & ~mask & np.isfinite(value))
 
 
 def _closed_form_certificates(samples: Samples, cf: ClosedForms) -> dict[str, Certification]:

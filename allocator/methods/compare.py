@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from ..fast.series import FAST_METHODS, fast_series
 from ..programs.closed_form import capability_k1, capability_p0
 from ..programs.form import Program
 from ..programs.load import build_p5_qp
@@ -73,9 +74,29 @@ class MethodComparison:
                             for k, v in self.values.items()}}
 
 
+# the fast engine's programs behind each method (`FastSeries.times` keys)
+FAST_TIMES = {"K0": ("closed_forms",), "K1": ("closed_forms",), "K_alpha": ("P2",),
+              "K_alpha_free": ("P2_free",), "K_alpha_beta": ("P3_pos", "P3_neg", "P3_free"),
+              "lambda_opt": ("P4",), "u_opt": ("P5",)}
+
+
+def _add_fast_engine(samples: Samples, out: dict[str, MethodComparison]) -> None:
+    """The fast engine (`fast.series`) as one more column beside the backends."""
+    methods = tuple(m for m in FAST_METHODS if m in out)
+    fs = fast_series(samples, methods)
+    for m, mc in out.items():
+        if m in fs.certifications:
+            mc.values["fast"] = fs.certifications[m].value
+            mc.seconds["fast"] = sum(fs.times.get(k, 0.0) for k in FAST_TIMES[m])
+
+
 def compare(samples: Samples, methods: tuple[str, ...] | None = None,
-            solvers: list[str] | None = None, nlp: bool = True) -> dict[str, MethodComparison]:
-    """Run every method on every installed solver of its class at every sample."""
+            solvers: list[str] | None = None, nlp: bool = True,
+            engine: bool = True) -> dict[str, MethodComparison]:
+    """Run every method on every installed solver of its class at every sample.
+
+    With ``engine``, the fast engine is one more column (``fast``) beside the backends.
+    """
     out: dict[str, MethodComparison] = {}
     S = len(samples)
     for method in methods or tuple(PROGRAMS):
@@ -92,6 +113,8 @@ def compare(samples: Samples, methods: tuple[str, ...] | None = None,
                 vals[s] = sum(objs) if combine == "sum" else max(objs)
             mc.values[name], mc.seconds[name] = vals, perf_counter() - t0
         out[method] = mc
+    if engine:
+        _add_fast_engine(samples, out)
     k0 = capability_p0(samples)
     if "K0" in out:
         out["K0"].reference = k0.sum(axis=1)
