@@ -62,10 +62,7 @@ def optimised(samples: Samples, columns: Columns, progress: bool = False,
         return optimised_metrics(samples, columns, progress=progress)
     if engine != "fast":
         raise AllocatorError(f"unknown engine '{engine}'; engines are {', '.join(ENGINES)}")
-    out = optimised_columns(samples, columns, progress, consistent=_consistent)
-    order = [m for m in METHODS if m in out] + [f"{c}_{m}" for m in METHODS
-                                                for c in ("certified", "util", "residual")]
-    return {name: out[name] for name in order if name in out}  # the reference's order
+    return optimised_columns(samples, columns, progress, consistent=_consistent)
 
 
 PROVIDERS: list[Provider] = [paper_metrics, optimised]

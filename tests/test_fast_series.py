@@ -25,7 +25,6 @@ from allocator.fast.series import (
 from allocator.methods.registry import (
     CLOSED_FORMS,
     LP_METHODS,
-    NLP_METHODS,
     evaluate,
     optimised_metrics,
     series,
@@ -93,7 +92,7 @@ def paper_coarse(paper_scenario):
 
 @pytest.fixture(scope="module")
 def paper_reference(paper_coarse):
-    return series(paper_coarse, methods=LP_METHODS)
+    return series(paper_coarse, methods=CLOSED_FORMS + LP_METHODS)
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -114,7 +113,7 @@ def spatial_samples(request):
 
 @pytest.mark.slow  # building the Panda samples takes 3–8 s here (the LPs take < 0.1 s)
 def test_spatial_every_method_equals_reference(spatial_samples):
-    want = series(spatial_samples, methods=LP_METHODS)
+    want = series(spatial_samples, methods=CLOSED_FORMS + LP_METHODS)
     for backend in BACKENDS:
         got = evaluate_series(spatial_samples, backend=backend)
         for m in want:
@@ -169,7 +168,7 @@ def test_study_columns_equal_optimised_metrics(paper_coarse):
 
     def consistent(samples: Samples):
         calls.append(len(samples))
-        return series(samples, methods=NLP_METHODS)[NLP_METHODS[0]]
+        return series(samples, methods=("K_beta_consistent",))["K_beta_consistent"]
 
     want = optimised_metrics(s, {})
     got = optimised_columns(s, {}, consistent=consistent)
@@ -178,7 +177,7 @@ def test_study_columns_equal_optimised_metrics(paper_coarse):
     for name, w in want.items():
         np.testing.assert_allclose(got[name], w, rtol=TOL, atol=TOL, err_msg=name)
     without = optimised_columns(s, {})
-    assert set(want) - set(without) == {f"{p}{NLP_METHODS[0]}" for p in
+    assert set(want) - set(without) == {f"{p}K_beta_consistent" for p in
                                         ("", "certified_", "util_", "residual_")}
 
 
@@ -187,7 +186,7 @@ def test_methods_and_hook_are_checked(paper_coarse):
     with pytest.raises(AllocatorError, match="unknown method 'K9'"):
         fast_series(s, methods=("K9",))
     with pytest.raises(AllocatorError, match="consistent="):
-        fast_series(s, methods=FAST_METHODS + NLP_METHODS)
+        fast_series(s, methods=FAST_METHODS + ("K_beta_consistent",))
     only = evaluate_series(s, methods=("lambda_opt",))
     assert set(only) == set(CLOSED_FORMS) | {"lambda_opt"}
 

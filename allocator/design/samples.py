@@ -15,12 +15,11 @@ import math
 
 import numpy as np
 
-from ..errors import AllocatorError, SolverFailed
+from ..errors import AllocatorError
+from ..methods.registry import p4_series
 from ..programs.closed_form import DEFAULT_RULE, capability_k1
-from ..programs.load import build_p4
 from ..sample import Samples
 from ..scene.scenario import Scenario
-from ..solvers.dispatch import solve
 
 METRICS = ("lambda", "K1")
 
@@ -72,20 +71,12 @@ def distinct_samples(scenario: Scenario) -> Scenario:
 
 
 def p4_wrenches(samples: Samples, solver: str = "highs") -> tuple[np.ndarray, np.ndarray]:
-    """λ*_k (S,) and the optimal h (S, N, d) of P4 at every sample.
+    """λ*_k (S,) and the optimal h (S, N, d) of P4 at every sample (`methods.p4_series`).
 
-    λ*_k = max λ s.t. Σ_i G_i h_i = λ h_o^d, |τ'_i + J_iᵀ h_i| ≤ τ_max,i (P4);
-    λ*_k is NaN and h_k zero where P4 is infeasible.
+    λ*_k is NaN and h_k zero where P4 is infeasible (the design programs start there).
     """
-    lam = np.full(len(samples), np.nan)
-    h = np.zeros((len(samples), samples.n_arms, samples.d))
-    for k in range(len(samples)):
-        try:
-            sol = solve(build_p4(samples[k]), solver=solver)
-        except SolverFailed:
-            continue
-        lam[k], h[k] = sol.objective, sol.part("h")
-    return lam, h
+    lam, h = p4_series(samples, solver=solver)
+    return lam, np.nan_to_num(h, nan=0.0, posinf=0.0, neginf=0.0)
 
 
 def capability_series(samples: Samples, metric: str = "lambda", rule: str = DEFAULT_RULE,

@@ -60,7 +60,8 @@ CONSISTENT = "K_beta_consistent"
 FAST_METHODS = LP_METHODS  # what this module solves itself; P3′ comes through ``consistent``
 # built from per-arm capabilities: infeasible where an arm cannot move itself (FORMULATIONS.md)
 PER_ARM = ("K0", "K1", "K_alpha", "K_alpha_free", "K_alpha_beta")
-METHOD_COLUMNS = LP_METHODS + (CONSISTENT,)  # the value columns of `optimised_columns`
+# the value columns of `optimised_columns`, in the registry's order (methods.registry.METHODS)
+METHOD_COLUMNS = ("K_alpha", "K_alpha_free", "K_alpha_beta", CONSISTENT, "lambda_opt", "u_opt")
 
 ConsistentSolver = Callable[[Samples], Certification]
 """P3′ over a trajectory: samples → its `Certification` (value K_beta_consistent, certified)."""
@@ -356,7 +357,8 @@ def fast_series(samples: Samples, methods: tuple[str, ...] = FAST_METHODS,
                     p5.data.fill(part, ClosedForms(*(getattr(cf, f)[sl]
                                                      for f in ClosedForms.__dataclass_fields__)))
                     p5.solve_rows(start, sl.stop - start, part.t)
-            h = np.where(supported[:, None, None], h, p5.x[:, :N * d].reshape(S, N, d))
+            keep = supported | ~np.isfinite(lam)  # no λ*, no allocation
+            h = np.where(keep[:, None, None], h, p5.x[:, :N * d].reshape(S, N, d))
         out["lambda_opt"] = certify_wrenches(samples, h, lam, "lambda_opt", claimed=lam >= 1)
     if "u_opt" in methods:
         prog = programs["P5"]
@@ -443,7 +445,10 @@ def optimised_columns(samples: Samples, columns: dict[str, np.ndarray] | None = 
     for m in METHOD_COLUMNS:
         if m in certs:
             out[m] = certs[m].value
-    for m, c in certs.items():
+    for m in ("K0", "K1") + METHOD_COLUMNS:
+        if m not in certs:
+            continue
+        c = certs[m]
         out[f"certified_{m}"] = c.certified.astype(float)
         out[f"util_{m}"] = c.worst_utilisation
         out[f"residual_{m}"] = c.residual

@@ -19,6 +19,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
+from ..errors import SolverFailed
 from ..programs.certify import Certification, allocation_from_coefficients, certify_wrenches
 from ..programs.closed_form import (
     capability_k1,
@@ -44,8 +45,8 @@ from ..spatial import moment_wrench
 from .exact import p3_exact
 from .method import DEFAULT_SOLVER, Method, MethodValue
 
-__all__ = ["DEFAULT_SOLVER", "METHODS", "Method", "MethodValue", "certify_method", "evaluate",
-           "lambda_series", "optimised_metrics", "series"]
+__all__ = ["CLOSED_FORMS", "DEFAULT_SOLVER", "LP_METHODS", "METHODS", "Method", "MethodValue", "certify_method", "evaluate",
+           "lambda_series", "optimised_metrics", "p4_series", "series"]
 
 
 def _coefficient_allocation(sample: Sample, alpha: np.ndarray | None,
@@ -199,6 +200,8 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            solved_by="LP", at_instant=_u_at, claim="at_most_one",
            programs=lambda s: [build_p5_lp(s)]),
 )}
+CLOSED_FORMS = tuple(n for n, m in METHODS.items() if m.vectorised is not None)  # K0, K1
+LP_METHODS = tuple(n for n, m in METHODS.items() if m.uses_solver)  # solved by `solver=`
 PAPER = ("K0", "K1")  # the paper's metrics, whose per-arm columns the study also writes
 OPTIMISED = tuple(name for name in METHODS if name not in PAPER)
 
@@ -252,11 +255,32 @@ def optimised_metrics(samples: Samples, columns: dict[str, np.ndarray],
     return out
 
 
+def p4_series(samples: Samples, grasp_box: np.ndarray | None = None,
+              solver: str = DEFAULT_SOLVER) -> tuple[np.ndarray, np.ndarray]:
+    """λ*_k (S,) of P4 and the optimal h at λ* (S, N, d), optionally with grasp boxes.
+
+    λ*_k = max λ s.t. Σ_i G_i h_i = λ h_o^d, |τ'_i + J_iᵀ h_i| ≤ τ_max,i and, if given,
+    |h_i| ≤ grasp_box [N, N·m]. NaN (h NaN) where P4 is infeasible, +inf where it is
+    unbounded; a backend that gives up raises `SolverFailed`.
+    """
+    S, N, d = len(samples), samples.n_arms, samples.d
+    lam, h = np.empty(S), np.empty((S, N, d))
+    for k in range(S):
+        try:
+            sol = solve(build_p4(samples[k], grasp_box=grasp_box), solver)
+        except SolverFailed as e:
+            if e.outcome not in ("infeasible", "unbounded"):
+                raise
+            lam[k], h[k] = (np.nan if e.outcome == "infeasible" else np.inf), np.nan
+            continue
+        lam[k], h[k] = sol.value, sol.part("h")
+    return lam, h
+
+
 def lambda_series(samples: Samples, grasp_box: np.ndarray | None = None,
                   solver: str = DEFAULT_SOLVER) -> np.ndarray:
-    """λ* (P4) at every sample, optionally with box limits |h_i| ≤ grasp_box [N, N·m]."""
-    return np.array([solve(build_p4(samples[s], grasp_box=grasp_box), solver).value
-                     for s in range(len(samples))])
+    """λ* (P4) at every sample (`p4_series`), optionally with grasp boxes [N, N·m]."""
+    return p4_series(samples, grasp_box, solver)[0]
 
 
 def grasp_moment_sweep(samples: Samples, moment_limits: np.ndarray,
