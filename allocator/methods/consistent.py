@@ -44,6 +44,7 @@ K_CAP = 1e6  # bound on K = Σk; a value at the cap is reported as unbounded (in
 MAX_LPS = 20000  # LPs per sample before the search stops with the gap it reached
 RANK_TOL = 1e-10  # [N·m] singular value of the c_i below which their hull is flat there
 MIN_WIDTH = 1e-13  # [N·m] cell width below which a cell is not split further
+PRECISE_BAND = 1e-7  # a DAQP bound this close above the incumbent is re-solved by HiGHS
 HIGHS_OPTIONS: dict[str, Any] = {
     "output_flag": False,
     "primal_feasibility_tolerance": 1e-10,  # [utilisation] rows of the torque limits
@@ -163,7 +164,9 @@ class _Cells:
         nt = sum(J.shape[1] for J in sample.jacobians)
         m = self.m = nt + 2 + 2 * p + 4 * p + 4 * N * p
         A = self.A = np.zeros((m, n))
-        self.row_lo, self.row_hi = np.full(m, -np.inf), np.full(m, np.inf)
+        self.bl, self.bu = np.full(n + m, -np.inf), np.full(n + m, np.inf)  # DAQP's [x; A x]
+        self.col_lo, self.col_hi = self.bl[:n], self.bu[:n]  # views
+        self.row_lo, self.row_hi = self.bl[n:], self.bu[n:]
         r = 0
         for i, (J, b, tm) in enumerate(zip(sample.jacobians, sample.tau_bias, sample.tau_max,
                                            strict=True)):
@@ -220,8 +223,25 @@ class _Cells:
         self.blocks = arr(blocks)
         self.f = np.zeros(n)
         self.f[self.ik] = -1.0  # minimise −Σk
-        self.col_lo, self.col_hi = np.zeros(n), np.zeros(n)
+        self.col_lo[self.ik], self.col_lo[self.iK] = 0.0, 0.0
         self.col_lo[self.ia], self.col_hi[self.ia] = 0.0, 1.0
+        # flat indices of what `fill` writes
+        self._A1 = A.reshape(-1)  # a view
+        self._a_idx = np.concatenate([self.lo_e[0] * n + self.lo_e[1],
+                                      self.hi_e[0] * n + self.hi_e[1],
+                                      self.kb_e[0] * n + self.kb_e[1]])
+        self._a_q = np.concatenate([self.lo_e[2], self.hi_e[2]])
+        self._n_lo = self.lo_e[0].size
+        qw = np.tile(np.arange(p), N)
+        self._qw = qw
+        self._lo_cols = np.concatenate([self.iw.reshape(-1), self.iu, self.iz])
+        self._hi_cols = np.concatenate([self.ik, [self.iK], self.iw.reshape(-1), self.iu,
+                                        self.iz])
+        b, bq, withk = self.blocks
+        self._b, self._bq = n + b, bq
+        self._bscale_k = withk == 1
+        self._mode = ""
+        self._lo_ok = self._hi_ok = np.zeros(m, bool)
 
     def fill(self, lo: np.ndarray, hi: np.ndarray, k_bar: float) -> None:
         """Write the cell [lo, hi] and K ≤ K̄ into A and the bounds.
@@ -230,49 +250,46 @@ class _Cells:
         equality (w_i = α_i u, z = u K); the other three are made free, since
         repeated rows make the active set degenerate.
         """
-        A, kb = self.A, float(k_bar)
-        for (rr, cc, qq), v in ((self.lo_e, -lo), (self.hi_e, -hi)):
-            A[rr, cc] = v[qq]
-        A[self.kb_e[0], self.kb_e[1]] = -kb
-        b, qq, withk = self.blocks
-        scale = np.where(withk == 1, kb, 1.0)
-        rl, ru = self.row_lo, self.row_hi
-        rl[b], rl[b + 1] = 0.0, -np.inf
-        ru[b + 2], rl[b + 3] = np.inf, -np.inf
-        if np.array_equal(lo, hi):
-            ru[b] = 0.0
-            ru[b + 1] = np.inf
-            rl[b + 2], ru[b + 3] = -np.inf, np.inf
-        else:
-            ru[b] = np.inf
-            ru[b + 1] = 0.0
-            rl[b + 2] = -hi[qq] * scale
-            ru[b + 3] = -lo[qq] * scale
-        self.col_hi[self.ik] = kb
-        self.col_hi[self.iK] = kb
-        self.col_lo[self.iw] = np.minimum(0.0, lo)[None, :]
-        self.col_hi[self.iw] = np.maximum(0.0, hi)[None, :]
-        self.col_lo[self.iu], self.col_hi[self.iu] = lo, hi
-        self.col_lo[self.iz] = kb * np.minimum(0.0, lo)
-        self.col_hi[self.iz] = kb * np.maximum(0.0, hi)
+        kb = float(k_bar)
+        nq = self._a_q.size
+        vals = np.empty(self._a_idx.size)
+        vals[:self._n_lo] = -lo[self._a_q[:self._n_lo]]
+        vals[self._n_lo:nq] = -hi[self._a_q[self._n_lo:]]
+        vals[nq:] = -kb
+        self._A1[self._a_idx] = vals
+        b, bl, bu = self._b, self.bl, self.bu
+        mode = "point" if np.array_equal(lo, hi) else "cell"
+        if mode != self._mode:
+            self._mode = mode
+            bl[b], bl[b + 1], bu[b + 2], bl[b + 3] = 0.0, -np.inf, np.inf, -np.inf
+            if mode == "point":
+                bu[b], bu[b + 1], bl[b + 2], bu[b + 3] = 0.0, np.inf, -np.inf, np.inf
+            else:
+                bu[b], bu[b + 1] = np.inf, 0.0
+                bl[b + 2], bu[b + 3] = 0.0, 0.0  # finite; the values follow
+            self._lo_ok, self._hi_ok = np.isfinite(self.row_lo), np.isfinite(self.row_hi)
+        if mode == "cell":
+            scale = np.where(self._bscale_k, kb, 1.0)
+            bl[b + 2] = -hi[self._bq] * scale
+            bu[b + 3] = -lo[self._bq] * scale
+        lo0, hi0 = np.minimum(0.0, lo), np.maximum(0.0, hi)
+        bl[self._lo_cols] = np.concatenate([lo0[self._qw], lo, kb * lo0])
+        bu[self._hi_cols] = np.concatenate([np.full(self.N + 1, kb), hi0[self._qw], hi, kb * hi0])
 
     def safe_bound(self, y: np.ndarray) -> float:
         """A rigorous upper bound on max Σk over the filled cell from any row multipliers y.
 
-        For any y, Σk = −fᵀx = −(f − Aᵀy)ᵀx − yᵀ(A x); bound each term over the column
-        boxes and the row bounds (y_r is dropped where its side of the row is infinite).
-        Both signs of y are tried (solvers differ in their sign convention).
+        For any y, Σk = −fᵀx = −(f − Aᵀy)ᵀx − yᵀ(A x); each term is bounded over the
+        column boxes and the row bounds (y_r is dropped where its side of the row is
+        infinite). It holds whatever the accuracy of y; a good y makes it tight.
         """
-        Y = np.stack([y, -y])  # (2, m)
-        lo_ok, hi_ok = np.isfinite(self.row_lo), np.isfinite(self.row_hi)
-        Y[(Y > 0) & ~lo_ok] = 0.0
-        Y[(Y < 0) & ~hi_ok] = 0.0
-        G = self.f[None, :] - Y @ self.A  # (2, n)
-        low = np.minimum(G * self.col_lo, G * self.col_hi).sum(axis=1)
-        rl = np.where(lo_ok, self.row_lo, 0.0)
-        ru = np.where(hi_ok, self.row_hi, 0.0)
-        low += np.where(Y > 0, Y * rl, Y * ru).sum(axis=1)
-        return -float(low.max())
+        y = np.where((y > 0) & ~self._lo_ok, 0.0, y)
+        y = np.where((y < 0) & ~self._hi_ok, 0.0, y)
+        g = self.f - y @ self.A
+        low = np.minimum(g * self.col_lo, g * self.col_hi).sum()
+        low += (np.maximum(y, 0.0) @ np.where(self._lo_ok, self.row_lo, 0.0)
+                + np.minimum(y, 0.0) @ np.where(self._hi_ok, self.row_hi, 0.0))
+        return -float(low)
 
 
 class _Daqp:
@@ -291,8 +308,7 @@ class _Daqp:
     def solve(self) -> tuple[str, np.ndarray, np.ndarray]:
         """(status, x, row multipliers); status ``"optimal"`` or ``"failed"``."""
         c = self.cells
-        bu = np.concatenate([c.col_hi, c.row_hi])
-        bl = np.concatenate([c.col_lo, c.row_lo])
+        bu, bl = c.bu, c.bl
         if self.model is None:
             model = self.daqp.Model()
             flag, _ = model.setup(np.zeros((c.n, c.n)), c.f, c.A, bu, bl, self.sense)
@@ -308,22 +324,26 @@ class _Daqp:
         if flag != 1:
             self.model = None
             return "failed", np.empty(0), np.empty(0)
-        return "optimal", np.asarray(x), np.asarray(info["lam"])[c.n:]
+        lam = np.asarray(info["lam"])
+        y = -lam[c.n:]  # DAQP's KKT: f + [I; A]ᵀλ = 0
+        # polish y on DAQP's active set: (A_act)ᵀ y = f on the columns off their bounds
+        act, free = np.nonzero(lam[c.n:])[0], lam[:c.n] == 0
+        if act.size:
+            sol = np.linalg.lstsq(c.A[np.ix_(act, free)].T, c.f[free], rcond=None)[0]
+            y_polished = np.zeros_like(y)
+            y_polished[act] = sol
+            y = y_polished if c.safe_bound(y_polished) < c.safe_bound(y) else y
+        return "optimal", np.asarray(x), y
 
 
 class _Highs:
     """HiGHS on `_Cells`: one persistent model, only changed entries passed, hot-started."""
 
-    def __init__(self, cells: _Cells, options: dict[str, Any]) -> None:
+    def __init__(self, cells: _Cells, options: dict[str, Any], h: Any = None) -> None:
         import highspy
 
-        from ..solvers.base import quiet_stdout
-
         self.hs, self.cells = highspy, cells
-        with quiet_stdout():
-            self.h = highspy.Highs()
-        for key, val in options.items():
-            self.h.setOptionValue(key, val)
+        self.h = _new_highs(options) if h is None else h
         self.loaded = False
         self.A = cells.A.copy()
         self.rl, self.ru = cells.row_lo.copy(), cells.row_hi.copy()
@@ -373,20 +393,40 @@ class _Highs:
         return "failed", np.empty(0), np.empty(0)
 
 
-class _Bounder:
-    """Bounds P3′ on cells: DAQP first (or only HiGHS), HiGHS where DAQP fails."""
+def _new_highs(options: dict[str, Any]) -> Any:
+    """A ``highspy.Highs`` with ``options`` set (its banner silenced)."""
+    import highspy
 
-    def __init__(self, cells: _Cells, engine: str, options: dict[str, Any]) -> None:
+    from ..solvers.base import quiet_stdout
+
+    with quiet_stdout():
+        h = highspy.Highs()
+    for key, val in options.items():
+        h.setOptionValue(key, val)
+    return h
+
+
+class _Bounder:
+    """Bounds P3′ on cells: DAQP first, HiGHS where DAQP fails or where precision decides.
+
+    DAQP's LP mode (proximal point) is fast but its multipliers are accurate to
+    ~1e-9 only; its safe bound is valid but can be too loose to close a 1e-9 gap.
+    `bound_cell` with ``precise=True`` (or the ``"highs"`` engine) solves by HiGHS'
+    simplex, whose multipliers make the safe bound tight to ~1e-10.
+    """
+
+    def __init__(self, cells: _Cells, engine: str, options: dict[str, Any],
+                 highs: Any = None) -> None:
         if engine not in ("daqp", "highs"):
             raise AllocatorError(f"P3′: engine must be 'daqp' or 'highs', got {engine!r}")
-        self.cells, self.options = cells, options
+        self.cells, self.options, self._h = cells, options, highs
         self.daqp = _Daqp(cells) if engine == "daqp" else None
         self.highs: _Highs | None = None
         self.n_lps = 0
-        self.n_fallbacks = 0
+        self.n_highs = 0
 
-    def bound_cell(self, lo: np.ndarray, hi: np.ndarray, k_bar: float) -> tuple[str, float,
-                                                                                 float, np.ndarray]:
+    def bound_cell(self, lo: np.ndarray, hi: np.ndarray, k_bar: float,
+                   precise: bool = False) -> tuple[str, float, float, np.ndarray]:
         """Solve the LP over the cell [lo, hi] (a point where lo = hi), K ≤ K̄.
 
         Returns:
@@ -398,15 +438,15 @@ class _Bounder:
         """
         c = self.cells
         c.fill(lo, hi, min(float(k_bar), K_CAP))
-        self.n_lps += 1
-        if self.daqp is not None:
+        if self.daqp is not None and not precise:
+            self.n_lps += 1
             status, x, y = self.daqp.solve()
             if status == "optimal":
                 return status, float(x[c.ik].sum()), c.safe_bound(y), x
-            self.n_fallbacks += 1
-            self.n_lps += 1
         if self.highs is None:
-            self.highs = _Highs(c, self.options)
+            self.highs = _Highs(c, self.options, self._h)
+        self.n_lps += 1
+        self.n_highs += 1
         status, x, y = self.highs.solve()
         if status == "optimal":
             return status, float(x[c.ik].sum()), c.safe_bound(y), x
@@ -428,7 +468,7 @@ def _nan_result(sample: Sample, status: str, n_lps: int, n_cells: int, dt: float
 
 
 def p3_consistent(sample: Sample, gap: float = GAP, mu_start: np.ndarray | None = None,
-                  max_lps: int = MAX_LPS, engine: str = "daqp",
+                  max_lps: int = MAX_LPS, engine: str = "daqp", highs: Any = None,
                   **highs_options: Any) -> ConsistentResult:
     """P3′ at one instant, globally, by branch and bound over μ = T(β) (module docstring).
 
@@ -438,7 +478,10 @@ def p3_consistent(sample: Sample, gap: float = GAP, mu_start: np.ndarray | None 
         mu_start: (3,) [N·m] a guess of the optimal μ (e.g. the previous sample's);
             its projection onto the hull of the c_i is the first point evaluated.
         max_lps: stop after this many LPs, reporting the gap reached.
-        engine: ``"daqp"`` (dense, warm-started; HiGHS where DAQP fails) or ``"highs"``.
+        engine: ``"daqp"`` (dense, warm-started; HiGHS where DAQP fails or where
+            precision decides) or ``"highs"`` (HiGHS' simplex only).
+        highs: a ``highspy.Highs`` to reuse (its options already set), e.g. one per
+            trajectory; a new one is made if None.
         **highs_options: HiGHS options over `HIGHS_OPTIONS`.
 
     Returns:
@@ -457,7 +500,7 @@ def p3_consistent(sample: Sample, gap: float = GAP, mu_start: np.ndarray | None 
     mu0, E, U = moment_hull(sample)
     p = E.shape[0]
     cells = _Cells(sample, mu0, E, U)
-    lp = _Bounder(cells, engine, {**HIGHS_OPTIONS, **highs_options})
+    lp = _Bounder(cells, engine, {**HIGHS_OPTIONS, **highs_options}, highs)
     root_lo = U.min(axis=0) if p else np.zeros(0)
     root_hi = U.max(axis=0) if p else np.zeros(0)
     width0 = np.maximum(root_hi - root_lo, MIN_WIDTH)
@@ -466,16 +509,17 @@ def p3_consistent(sample: Sample, gap: float = GAP, mu_start: np.ndarray | None 
 
     def evaluate(u: np.ndarray) -> None:
         nonlocal best_val, best_x, best_u, found
-        status, val, _, x = lp.bound_cell(u, u, K_CAP)
+        status, val, _, x = lp.bound_cell(u, u, K_CAP, precise=True)
         if status == "optimal" and val > best_val:
             best_val, best_x, best_u, found = val, x, u.copy(), True
 
-    status, val0, ub0, x0 = lp.bound_cell(root_lo, root_hi, K_CAP)
+    status, val0, ub0, x0 = lp.bound_cell(root_lo, root_hi, K_CAP, precise=p == 0)
     n_cells = 1
     if status == "infeasible":
         return _nan_result(sample, "infeasible", lp.n_lps, n_cells, perf_counter() - t0)
     heap: list[tuple[float, int, np.ndarray, np.ndarray]] = []
     stuck_ub = -np.inf  # bounds of cells too small to split
+    pruned_ub = -np.inf  # the largest bound of a cell closed within the gap
     if p == 0:  # one point: the root LP is exact
         best_val, best_x, best_u, found = val0, x0, np.zeros(0), True
         stuck_ub = ub0
@@ -491,6 +535,9 @@ def p3_consistent(sample: Sample, gap: float = GAP, mu_start: np.ndarray | None 
         if -neg_ub - best_val <= gap:
             break
         heapq.heappop(heap)
+        if -neg_ub <= best_val + gap:  # the incumbent rose since the cell was pushed
+            pruned_ub = max(pruned_ub, -neg_ub)
+            continue
         q = int(np.argmax((hi - lo) / width0))
         if hi[q] - lo[q] <= MIN_WIDTH:
             stuck_ub = max(stuck_ub, -neg_ub)
@@ -499,17 +546,20 @@ def p3_consistent(sample: Sample, gap: float = GAP, mu_start: np.ndarray | None 
         k_bar = -neg_ub * (1.0 + 1e-12) + 1e-12  # the parent's bound holds on the child
         for c_lo, c_hi in ((lo, np.where(axis == q, mid, hi)), (np.where(axis == q, mid, lo), hi)):
             st, _, ub, x = lp.bound_cell(c_lo, c_hi, k_bar)
+            if st == "optimal" and best_val + gap < ub <= best_val + PRECISE_BAND:
+                st, _, ub, x = lp.bound_cell(c_lo, c_hi, k_bar, precise=True)
             n_cells += 1
             if st != "optimal":
                 continue
             ub = min(ub, -neg_ub)
             if ub <= best_val + gap:
+                pruned_ub = max(pruned_ub, ub)
                 continue
             evaluate(_candidate(cells, x, c_lo, c_hi))
             if ub > best_val + gap:
                 heapq.heappush(heap, (-ub, counter, c_lo, c_hi))
                 counter += 1
-    upper = max([best_val, stuck_ub] + ([-heap[0][0]] if heap else []))
+    upper = max([best_val, stuck_ub, pruned_ub] + ([-heap[0][0]] if heap else []))
     dt = perf_counter() - t0
     if not found:
         # the relaxation is feasible but no point was: only an exhausted search proves that
@@ -563,9 +613,10 @@ def p3_consistent_series(samples: Samples, gap: float = GAP, max_lps: int = MAX_
     S, N = len(samples), samples.n_arms
     runs: list[ConsistentResult] = []
     mu_prev: np.ndarray | None = None
+    highs = _new_highs({**HIGHS_OPTIONS, **highs_options})
     with progress_bar(S, "P3′", enabled=progress) as tick:
         for s in range(S):
-            r = p3_consistent(samples[s], gap, mu_prev, max_lps, engine, **highs_options)
+            r = p3_consistent(samples[s], gap, mu_prev, max_lps, engine, highs)
             runs.append(r)
             if np.all(np.isfinite(r.mu)):
                 mu_prev = r.mu
