@@ -324,15 +324,7 @@ class _Daqp:
         if flag != 1:
             self.model = None
             return "failed", np.empty(0), np.empty(0)
-        lam = np.asarray(info["lam"])
-        y = -lam[c.n:]  # DAQP's KKT: f + [I; A]ᵀλ = 0
-        # polish y on DAQP's active set: (A_act)ᵀ y = f on the columns off their bounds
-        act, free = np.nonzero(lam[c.n:])[0], lam[:c.n] == 0
-        if act.size:
-            sol = np.linalg.lstsq(c.A[np.ix_(act, free)].T, c.f[free], rcond=None)[0]
-            y_polished = np.zeros_like(y)
-            y_polished[act] = sol
-            y = y_polished if c.safe_bound(y_polished) < c.safe_bound(y) else y
+        y = -np.asarray(info["lam"])[c.n:]  # DAQP's KKT: f + [I; A]ᵀλ = 0
         return "optimal", np.asarray(x), y
 
 
@@ -383,13 +375,16 @@ class _Highs:
                                   min(float(c.row_hi[r]), inf))
             self.rl[:], self.ru[:] = c.row_lo, c.row_hi
             h.changeColsBounds(c.n, np.arange(c.n, dtype=np.int32), c.col_lo, c.col_hi)
-        h.run()
-        ms = h.getModelStatus()
-        if ms == hs.HighsModelStatus.kOptimal:
-            sol = h.getSolution()
-            return "optimal", np.array(sol.col_value), np.array(sol.row_dual)
-        if ms == hs.HighsModelStatus.kInfeasible:
-            return "infeasible", np.empty(0), np.empty(0)
+        for attempt in range(2):  # a failed hot start is retried from scratch
+            if attempt:
+                h.clearSolver()
+            h.run()
+            ms = h.getModelStatus()
+            if ms == hs.HighsModelStatus.kOptimal:
+                sol = h.getSolution()
+                return "optimal", np.array(sol.col_value), np.array(sol.row_dual)
+            if ms == hs.HighsModelStatus.kInfeasible:
+                return "infeasible", np.empty(0), np.empty(0)
         return "failed", np.empty(0), np.empty(0)
 
 
@@ -507,9 +502,16 @@ def p3_consistent(sample: Sample, gap: float = GAP, mu_start: np.ndarray | None 
     best_val, best_x, best_u = -np.inf, np.empty(0), np.zeros(0)
     found = False
 
+    k_cap = K_CAP
+
     def evaluate(u: np.ndarray) -> None:
+        """V(u) by DAQP; an improving value is re-solved by HiGHS, whose point is kept."""
         nonlocal best_val, best_x, best_u, found
-        status, val, _, x = lp.bound_cell(u, u, K_CAP, precise=True)
+        status, val, _, x = lp.bound_cell(u, u, k_cap)
+        if status == "optimal" and val <= best_val:
+            return
+        if lp.daqp is not None:
+            status, val, _, x = lp.bound_cell(u, u, k_cap, precise=True)
         if status == "optimal" and val > best_val:
             best_val, best_x, best_u, found = val, x, u.copy(), True
 
@@ -524,6 +526,8 @@ def p3_consistent(sample: Sample, gap: float = GAP, mu_start: np.ndarray | None 
         best_val, best_x, best_u, found = val0, x0, np.zeros(0), True
         stuck_ub = ub0
     else:
+        if ub0 < K_CAP * (1 - 1e-9):  # points need no larger K̄ than the root's bound
+            k_cap = ub0 * (1.0 + 1e-12) + 1e-12
         if mu_start is not None and np.all(np.isfinite(mu_start)):
             evaluate(np.clip(E @ (np.asarray(mu_start, float) - mu0), root_lo, root_hi))
         evaluate(_candidate(cells, x0, root_lo, root_hi))

@@ -1,0 +1,233 @@
+"""P3′ solved globally (methods/consistent.py) against a μ scan, IPOPT and its own certificate.
+
+The reference is the fixed-μ LP of FORMULATIONS.md (P3′ global), built here from the
+sample's own numbers and solved by Clarabel through `solvers.dispatch.solve`; the
+global value must be at least every scanned value, attained at its own μ, and never
+below IPOPT's multi-start.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from allocator.errors import AllocatorError
+from allocator.methods import consistent as C
+from allocator.programs.certify import certify_coefficients
+from allocator.programs.closed_form import capability_p0
+from allocator.programs.form import Program, stacked_limits, torque_rows, variable_layout
+from allocator.programs.joint import as_samples
+from allocator.programs.nlp import FEAS_TOL, solve_p3_consistent
+from allocator.sample import Sample
+from allocator.solvers.dispatch import solve
+from allocator.spatial import force_part
+
+from .test_nlp import random_sample
+
+TOL = {
+    "scan": 1e-8,  # the global value may not be below a scanned fixed-μ LP value (Clarabel)
+    "attained": 1e-7,  # the reference LP at the global μ reaches the global value
+    "ipopt": 10 * FEAS_TOL,  # IPOPT's points may violate rows by FEAS_TOL, so exceed a little
+    "feasible": 1e-8,  # rows of the reported point, recomputed
+    "engines": 1e-8,  # DAQP+HiGHS engine against HiGHS only
+}
+
+
+def disturbance_moments(smp: Sample) -> np.ndarray:
+    """c_i = −(r_i × f_o), (N, 3) [N·m], recomputed."""
+    return -np.cross(smp.grasp_offsets, force_part(smp.wrench_object))
+
+
+def fixed_mu_lp(smp: Sample, mu: np.ndarray) -> Program:
+    """P3′ at fixed μ = T(β) (3-vector): max Σk over (k, α) with Σ(c_i − μ)k_i = 0, Σα = 1."""
+    N = smp.n_arms
+    layout, n = variable_layout(("k", (N,)), ("alpha", (N,)))
+    bias, tmax, rows = stacked_limits(smp)
+    mom = np.zeros(smp.d)
+    if smp.d == 3:
+        mom[2] = mu[1]
+    else:
+        mom[3:] = mu
+    T = np.zeros((bias.size, n))
+    for i, (J, sl) in enumerate(zip(smp.jacobians, rows, strict=True)):
+        T[sl, i] = J.T @ smp.wrench_object
+        T[sl, N + i] = J.T @ mom
+    A_ub, b_ub = torque_rows(T, bias, tmax)
+    c = disturbance_moments(smp)
+    D = (c - mu[None]).T  # (3, N)
+    A_eq = np.zeros((4, n))
+    A_eq[:3, :N] = D
+    A_eq[3, N:] = 1.0
+    keep = np.r_[np.abs(D).max(axis=1) > 0, True]
+    return Program("P3c_fixed_mu", "max", np.r_[-np.ones(N), np.zeros(N)], A_eq[keep],
+                   np.r_[np.zeros(3), 1.0][keep], A_ub, b_ub, np.zeros(n),
+                   np.r_[np.full(N, np.inf), np.ones(N)], layout)
+
+
+def reference_value(smp: Sample, mu: np.ndarray) -> float:
+    """The fixed-μ LP by Clarabel; −inf where it is infeasible."""
+    from allocator.errors import SolverFailed
+
+    try:
+        return solve(fixed_mu_lp(smp, mu), "clarabel").value
+    except SolverFailed:
+        return -np.inf
+
+
+def worst_row(smp: Sample, r: C.ConsistentResult) -> float:
+    """Largest violation of the P3′ constraints at the reported point, recomputed."""
+    f = force_part(smp.wrench_object)
+    t_delta = np.cross(r.beta @ smp.grasp_offsets, f)  # t_Δ(β) from β
+    mom = np.zeros(smp.d)
+    if smp.d == 3:
+        mom[2] = -t_delta[1]
+    else:
+        mom[3:] = -t_delta
+    worst = 0.0
+    for i, (J, b, tm) in enumerate(zip(smp.jacobians, smp.tau_bias, smp.tau_max, strict=True)):
+        tau = b + r.k[i] * J.T @ smp.wrench_object + r.alpha[i] * J.T @ mom
+        worst = max(worst, float(np.max(np.abs(tau) / tm)) - 1.0)
+    worst = max(worst, abs(r.beta.sum() - 1), abs(r.alpha.sum() - 1),
+                float(np.max(np.abs(r.beta * r.k.sum() - r.k))), -float(r.alpha.min()),
+                -float(r.k.min()), float(np.max(np.abs(r.mu + t_delta))))
+    return worst
+
+
+@pytest.mark.parametrize("seed", [0, 3, 5])
+def test_planar_global_beats_dense_mu_scan(seed):
+    smp = random_sample(seed, n_arms=3, d=3)
+    r = C.p3_consistent(smp)
+    assert r.status == "optimal" and r.certified and r.gap <= C.GAP
+    c = disturbance_moments(smp)[:, 1]
+    scan = [reference_value(smp, np.array([0.0, mu, 0.0]))
+            for mu in np.linspace(c.min(), c.max(), 301)]
+    assert r.value >= max(scan) - TOL["scan"]
+    assert reference_value(smp, r.mu) == pytest.approx(r.value, abs=TOL["attained"])
+    assert worst_row(smp, r) <= TOL["feasible"]
+    assert r.upper_bound >= r.value
+
+
+def test_spatial_global_beats_dense_mu_grid():
+    smp = random_sample(1, n_arms=3, d=6)
+    r = C.p3_consistent(smp)
+    assert r.status == "optimal" and r.certified and r.dim == 2
+    c = disturbance_moments(smp)
+    mu0, E, U = C.moment_hull(smp)
+    np.testing.assert_allclose(mu0[None] + U @ E, c, atol=1e-12)  # the hull holds every c_i
+    assert np.allclose(E @ force_part(smp.wrench_object), 0.0, atol=1e-9)  # the plane ⊥ f_o
+    grid = [reference_value(smp, mu0 + E.T @ np.array([a, b]))
+            for a in np.linspace(U[:, 0].min(), U[:, 0].max(), 21)
+            for b in np.linspace(U[:, 1].min(), U[:, 1].max(), 21)]
+    assert np.isfinite(max(grid))
+    assert r.value >= max(grid) - TOL["scan"]
+    assert reference_value(smp, r.mu) == pytest.approx(r.value, abs=TOL["attained"])
+    assert worst_row(smp, r) <= TOL["feasible"]
+
+
+@pytest.mark.parametrize("d,seed", [(3, 11), (3, 12), (6, 13), (6, 14)])
+def test_global_never_below_ipopt(d, seed):
+    smp = random_sample(seed, d=d)
+    r = C.p3_consistent(smp)
+    ipopt = solve_p3_consistent(smp)
+    assert r.certified
+    assert r.value >= ipopt.value - TOL["ipopt"]
+    assert worst_row(smp, r) <= TOL["feasible"]
+
+
+def test_engines_agree_and_series_equals_cold_solves():
+    samples = [random_sample(s, n_arms=4, d=d) for s, d in ((21, 3), (22, 6), (23, 3))]
+    for smp in samples:
+        a, b = C.p3_consistent(smp), C.p3_consistent(smp, engine="highs")
+        assert a.certified and b.certified
+        assert a.value == pytest.approx(b.value, abs=TOL["engines"])
+    with pytest.raises(AllocatorError, match="engine"):
+        C.p3_consistent(samples[0], engine="glpk")
+    with pytest.raises(AllocatorError, match="gap"):
+        C.p3_consistent(samples[0], gap=0.0)
+
+
+def test_safe_bound_holds_for_any_multipliers():
+    """The bound of a cell is valid for any y, and tight at the solver's y."""
+    smp = random_sample(4, n_arms=4, d=6)
+    mu0, E, U = C.moment_hull(smp)
+    cells = C._Cells(smp, mu0, E, U)
+    lo, hi = U.min(axis=0), U.max(axis=0)
+    cells.fill(lo, 0.5 * (lo + hi), 10.0)
+    lp = C._Highs(cells, C.HIGHS_OPTIONS)
+    status, x, y = lp.solve()
+    assert status == "optimal"
+    value = float(x[cells.ik].sum())
+    assert cells.safe_bound(y) == pytest.approx(value, abs=1e-9)
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        assert cells.safe_bound(y + rng.normal(0.0, 0.1, y.shape)) >= value - 1e-12
+
+
+def test_paper_trajectory_coarse(paper_samples):
+    """Every 100th paper sample: certified, ≥ IPOPT, and the allocation is certified."""
+    index = range(0, len(paper_samples), 100)
+    smps = [paper_samples[s] for s in index]
+    mu = None
+    for smp in smps:
+        r = C.p3_consistent(smp, mu_start=mu)
+        mu = r.mu
+        assert r.certified and r.gap <= C.GAP
+        assert r.value >= solve_p3_consistent(smp).value - TOL["ipopt"]
+        cert = certify_coefficients(as_samples(smp), r.alpha[None], r.beta[None],
+                                    np.array([r.value]), "K_beta_consistent")
+        if r.value >= 1:
+            assert cert.certified[0], f"t = {smp.t}"
+
+
+def test_series_warm_start_matches_cold(paper_samples):
+    from allocator.sample import Samples
+
+    sl = slice(600, 640, 4)
+    S = paper_samples
+    sub = Samples(t=S.t[sl], wrench_object=S.wrench_object[sl],
+                  grasp_offsets=S.grasp_offsets[sl],
+                  jacobians=tuple(J[sl] for J in S.jacobians),
+                  tau_bias=tuple(b[sl] for b in S.tau_bias), tau_max=S.tau_max,
+                  arm_names=S.arm_names)
+    ser = C.p3_consistent_series(sub)
+    assert ser.certified.all()
+    cold = np.array([C.p3_consistent(sub[s]).value for s in range(len(sub))])
+    np.testing.assert_allclose(ser.value, cold, atol=2 * C.GAP)
+
+
+def test_symmetric_grasps_and_zero_force_reduce_to_k0():
+    """r_i ∥ f_o (t_Δ ≡ 0) or f_o = 0: μ is one point (p = 0) and P3′ = K0 = Σ P0."""
+    base = random_sample(7, n_arms=3, d=3)
+    r_vertical = np.zeros((3, 3))
+    r_vertical[:, 2] = [0.1, -0.05, 0.2]  # [m] on the line of a vertical force
+    h = np.array([0.0, 4.0, 0.1])  # f = (0, 4) [N], t_y = 0.1 [N·m]
+    cases = [Sample(h, r_vertical, base.jacobians, base.tau_bias, base.tau_max),
+             Sample(np.array([0.0, 0.0, 0.5]), base.grasp_offsets, base.jacobians,
+                    base.tau_bias, base.tau_max)]
+    for smp in cases:
+        r = C.p3_consistent(smp)
+        assert r.dim == 0 and r.certified
+        k0 = capability_p0(as_samples(smp))[0]
+        assert r.value == pytest.approx(float(k0.sum()), abs=1e-8)
+
+
+def test_infeasible_arm_is_nan_not_zero():
+    """An arm that cannot hold its own torque limit for any k, α: NaN, never 0."""
+    base = random_sample(8, n_arms=3, d=3)
+    J = list(base.jacobians)
+    bias = list(base.tau_bias)
+    J[1] = np.zeros_like(J[1])  # no rate: the task cannot relieve the joint
+    bias[1] = bias[1].copy()
+    bias[1][0] = 1.5  # |τ'| > τ_max = 1 [N·m]
+    smp = Sample(base.wrench_object, base.grasp_offsets, tuple(J), tuple(bias), base.tau_max)
+    r = C.p3_consistent(smp)
+    assert r.status == "infeasible"
+    assert np.isnan(r.value) and np.all(np.isnan(r.k))
+
+
+def test_unbounded_is_inf():
+    """h_o^d = 0: k has no limit, reported as inf."""
+    base = random_sample(9, n_arms=2, d=3)
+    smp = Sample(np.zeros(3), base.grasp_offsets, base.jacobians, base.tau_bias, base.tau_max)
+    r = C.p3_consistent(smp)
+    assert r.status == "unbounded" and r.value == np.inf
