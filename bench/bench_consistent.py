@@ -32,6 +32,7 @@ MISS_TOL = 1e-9  # Σk by which IPOPT counts as missing the global optimum
 
 
 def samples_of(name: str):
+    """The Samples of ``problems/<name>.toml`` at the scenario's own rate."""
     from allocator.arms.states import build_samples
     from allocator.scene.scenario import load_scenario
 
@@ -102,6 +103,7 @@ def misses(name: str) -> dict:
 
 
 def main() -> None:
+    """Time the variants, optionally count IPOPT's misses, save bench/results/consistent.json."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--every", type=int, default=10)
     ap.add_argument("--misses", action="store_true")

@@ -464,7 +464,7 @@ def _nan_result(sample: Sample, status: str, n_lps: int, n_cells: int, dt: float
 
 def p3_consistent(sample: Sample, gap: float = GAP, mu_start: np.ndarray | None = None,
                   max_lps: int = MAX_LPS, engine: str = "daqp", highs: Any = None,
-                  **highs_options: Any) -> ConsistentResult:
+                  _precise_points: bool = False, **highs_options: Any) -> ConsistentResult:
     """P3′ at one instant, globally, by branch and bound over μ = T(β) (module docstring).
 
     Args:
@@ -492,6 +492,7 @@ def p3_consistent(sample: Sample, gap: float = GAP, mu_start: np.ndarray | None 
     if not gap > 0:
         raise AllocatorError(f"P3′: gap must be positive, got {gap}")
     t0 = perf_counter()
+    precise_points = _precise_points
     mu0, E, U = moment_hull(sample)
     p = E.shape[0]
     cells = _Cells(sample, mu0, E, U)
@@ -505,12 +506,12 @@ def p3_consistent(sample: Sample, gap: float = GAP, mu_start: np.ndarray | None 
     k_cap = K_CAP
 
     def evaluate(u: np.ndarray) -> None:
-        """V(u) by DAQP; an improving value is re-solved by HiGHS, whose point is kept."""
+        """V(u); with DAQP, an improving value is re-solved by HiGHS if ``precise_points``."""
         nonlocal best_val, best_x, best_u, found
         status, val, _, x = lp.bound_cell(u, u, k_cap)
         if status == "optimal" and val <= best_val:
             return
-        if lp.daqp is not None:
+        if lp.daqp is not None and precise_points:
             status, val, _, x = lp.bound_cell(u, u, k_cap, precise=True)
         if status == "optimal" and val > best_val:
             best_val, best_x, best_u, found = val, x, u.copy(), True
@@ -563,6 +564,15 @@ def p3_consistent(sample: Sample, gap: float = GAP, mu_start: np.ndarray | None 
             if ub > best_val + gap:
                 heapq.heappush(heap, (-ub, counter, c_lo, c_hi))
                 counter += 1
+    if found and lp.daqp is not None and not precise_points:  # the reported point, by simplex
+        st, val, _, x = lp.bound_cell(best_u, best_u, k_cap, precise=True)
+        if st != "optimal" or max([pruned_ub, stuck_ub] + ([-heap[0][0]] if heap else [])) \
+                - val > gap:
+            # DAQP's incumbent was above the simplex's by more than the gap allows: redo
+            # the search with every improving point solved by HiGHS
+            return p3_consistent(sample, gap, mu_start, max_lps, engine, highs,
+                                 _precise_points=True, **highs_options)
+        best_val, best_x = val, x
     upper = max([best_val, stuck_ub, pruned_ub] + ([-heap[0][0]] if heap else []))
     dt = perf_counter() - t0
     if not found:
