@@ -426,25 +426,28 @@ class _Bounder:
 
         Returns:
             (status, Σk at the solution, safe upper bound, x); status ``"optimal"`` or
-            ``"infeasible"`` (bound −inf).
+            ``"infeasible"`` (bound −inf). At a point the "bound" is the value itself.
 
         Raises:
             SolverFailed: HiGHS found neither an optimum nor infeasibility.
         """
         c = self.cells
         c.fill(lo, hi, min(float(k_bar), K_CAP))
+        point = lo.size > 0 and np.array_equal(lo, hi)  # a point: its value counts, not a bound
         if self.daqp is not None and not precise:
             self.n_lps += 1
             status, x, y = self.daqp.solve()
             if status == "optimal":
-                return status, float(x[c.ik].sum()), c.safe_bound(y), x
+                val = float(x[c.ik].sum())
+                return status, val, val if point else c.safe_bound(y), x
         if self.highs is None:
             self.highs = _Highs(c, self.options, self._h)
         self.n_lps += 1
         self.n_highs += 1
         status, x, y = self.highs.solve()
         if status == "optimal":
-            return status, float(x[c.ik].sum()), c.safe_bound(y), x
+            val = float(x[c.ik].sum())
+            return status, val, val if point else c.safe_bound(y), x
         if status == "infeasible":
             return status, -np.inf, -np.inf, x
         raise SolverFailed("highs", self.highs.h.modelStatusToString(self.highs.h.getModelStatus()),
