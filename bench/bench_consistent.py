@@ -6,7 +6,9 @@ Time (paper scenario, every ``every``-th sample, one `Sample` each, interleaved 
 sample so that the machine's load hits the variants alike):
 - ``ipopt``: `programs.nlp.solve_p3_consistent` with its default multi-start;
 - ``global``: `methods.consistent.p3_consistent`, DAQP bounds + HiGHS points, started
-  from the previous timed sample's μ (as `p3_consistent_series` does);
+  from the previous timed sample's μ and reusing one HiGHS instance (as
+  `p3_consistent_series` does; the timed samples are ``every`` apart, so the start
+  is farther off than along the trajectory);
 - ``global_highs``: the same with ``engine="highs"`` (HiGHS' simplex only).
 Ratios are per sample (ipopt / global), summarised by median and IQR.
 
@@ -25,7 +27,12 @@ from time import perf_counter
 import numpy as np
 from common import ROOT, fmt, save, stats
 
-from allocator.methods.consistent import p3_consistent, p3_consistent_series
+from allocator.methods.consistent import (
+    HIGHS_OPTIONS,
+    _new_highs,
+    p3_consistent,
+    p3_consistent_series,
+)
 from allocator.programs.nlp import solve_p3_consistent
 
 MISS_TOL = 1e-9  # Σk by which IPOPT counts as missing the global optimum
@@ -46,8 +53,9 @@ def time_per_sample(samples, every: int) -> dict:
     times = {n: [] for n in names}
     values = {n: [] for n in names}
     mu_prev = {"global": None, "global_highs": None}
+    highs = _new_highs(HIGHS_OPTIONS)  # one HiGHS instance reused, as p3_consistent_series does
     solve_p3_consistent(samples[0])  # warm-up: build the NLP
-    p3_consistent(samples[0])
+    p3_consistent(samples[0], highs=highs)
     for j, s in enumerate(index):
         smp = samples[int(s)]
         for name in names[j % 3:] + names[:j % 3]:
@@ -55,7 +63,7 @@ def time_per_sample(samples, every: int) -> dict:
             if name == "ipopt":
                 v = solve_p3_consistent(smp).value
             else:
-                r = p3_consistent(smp, mu_start=mu_prev[name],
+                r = p3_consistent(smp, mu_start=mu_prev[name], highs=highs,
                                   engine="daqp" if name == "global" else "highs")
                 mu_prev[name], v = r.mu, r.value
             times[name].append(perf_counter() - t0)
