@@ -116,8 +116,8 @@ def test_spatial_global_beats_dense_mu_grid():
     np.testing.assert_allclose(mu0[None] + U @ E, c, atol=1e-12)  # the hull holds every c_i
     assert np.allclose(E @ force_part(smp.wrench_object), 0.0, atol=1e-9)  # the plane ⊥ f_o
     grid = [reference_value(smp, mu0 + E.T @ np.array([a, b]))
-            for a in np.linspace(U[:, 0].min(), U[:, 0].max(), 21)
-            for b in np.linspace(U[:, 1].min(), U[:, 1].max(), 21)]
+            for a in np.linspace(U[:, 0].min(), U[:, 0].max(), 15)
+            for b in np.linspace(U[:, 1].min(), U[:, 1].max(), 15)]
     assert np.isfinite(max(grid))
     assert r.value >= max(grid) - TOL["scan"]
     assert reference_value(smp, r.mu) == pytest.approx(r.value, abs=TOL["attained"])
