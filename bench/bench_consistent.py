@@ -25,7 +25,7 @@ import argparse
 from time import perf_counter
 
 import numpy as np
-from common import ROOT, fmt, save, stats
+from common import RESULTS, ROOT, fmt, save, stats
 
 from allocator.methods.consistent import (
     HIGHS_OPTIONS,
@@ -140,6 +140,13 @@ def main() -> None:
                   f" global {m['global_min']:.6f}/{m['global_mean']:.6f}; certified "
                   f"{m['n_certified']}, max gap {m['max_gap']:.2g}; LPs median "
                   f"{m['n_lps_median']:g}, max {m['n_lps_max']}")
+    previous = RESULTS / "consistent.json"
+    if not args.misses and previous.exists():  # keep the last run's miss counts
+        import json
+
+        kept = json.loads(previous.read_text()).get("misses")
+        if kept:
+            out["misses"] = kept
     print("saved", save("consistent", out))
 
 
