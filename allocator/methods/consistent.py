@@ -241,9 +241,11 @@ class _Cells:
         self._b, self._bq = n + b, bq
         self._bscale_k = withk == 1
         self._mode = ""
+        self._ones_k = np.ones(N + 1)
         self._lo_ok = self._hi_ok = np.zeros(m, bool)
 
-    def fill(self, lo: np.ndarray, hi: np.ndarray, k_bar: float) -> None:
+    def fill(self, lo: np.ndarray, hi: np.ndarray, k_bar: float,
+             point: bool | None = None) -> None:
         """Write the cell [lo, hi] and K ≤ K̄ into A and the bounds.
 
         At a point (lo = hi) each McCormick block reduces to its first row, an
@@ -258,7 +260,9 @@ class _Cells:
         vals[nq:] = -kb
         self._A1[self._a_idx] = vals
         b, bl, bu = self._b, self.bl, self.bu
-        mode = "point" if np.array_equal(lo, hi) else "cell"
+        if point is None:
+            point = lo.tolist() == hi.tolist()
+        mode = "point" if point else "cell"
         if mode != self._mode:
             self._mode = mode
             bl[b], bl[b + 1], bu[b + 2], bl[b + 3] = 0.0, -np.inf, np.inf, -np.inf
@@ -274,7 +278,7 @@ class _Cells:
             bu[b + 3] = -lo[self._bq] * scale
         lo0, hi0 = np.minimum(0.0, lo), np.maximum(0.0, hi)
         bl[self._lo_cols] = np.concatenate([lo0[self._qw], lo, kb * lo0])
-        bu[self._hi_cols] = np.concatenate([np.full(self.N + 1, kb), hi0[self._qw], hi, kb * hi0])
+        bu[self._hi_cols] = np.concatenate([self._ones_k * kb, hi0[self._qw], hi, kb * hi0])
 
     def safe_bound(self, y: np.ndarray) -> float:
         """A rigorous upper bound on max Σk over the filled cell from any row multipliers y.
@@ -432,8 +436,9 @@ class _Bounder:
             SolverFailed: HiGHS found neither an optimum nor infeasibility.
         """
         c = self.cells
-        c.fill(lo, hi, min(float(k_bar), K_CAP))
-        point = lo.size > 0 and np.array_equal(lo, hi)  # a point: its value counts, not a bound
+        same = lo.tolist() == hi.tolist()
+        c.fill(lo, hi, min(float(k_bar), K_CAP), same)
+        point = lo.size > 0 and same  # a point: its value counts, not a bound
         if self.daqp is not None and not precise:
             self.n_lps += 1
             status, x, y = self.daqp.solve()
