@@ -4,7 +4,7 @@
 
 Time (paper scenario, every ``every``-th sample, one `Sample` each, interleaved per
 sample so that the machine's load hits the variants alike):
-- ``ipopt``: `programs.nlp.solve_p3_consistent` with its default multi-start;
+- ``ipopt``: `methods.nlp.solve_p3_consistent` with its default multi-start;
 - ``global``: `methods.consistent.p3_consistent`, DAQP bounds + HiGHS points, started
   from the previous timed sample's μ and reusing one HiGHS instance (as
   `p3_consistent_series` does; the timed samples are ``every`` apart, so the start
@@ -33,7 +33,7 @@ from allocator.methods.consistent import (
     p3_consistent,
     p3_consistent_series,
 )
-from allocator.programs.nlp import solve_p3_consistent
+from allocator.methods.nlp import solve_p3_consistent
 
 MISS_TOL = 1e-9  # Σk by which IPOPT counts as missing the global optimum
 

@@ -13,11 +13,11 @@ import pytest
 
 from allocator.errors import AllocatorError
 from allocator.methods import consistent as C
+from allocator.methods.nlp import FEAS_TOL, solve_p3_consistent
 from allocator.programs.certify import certify_coefficients
 from allocator.programs.closed_form import capability_p0
 from allocator.programs.form import Program, stacked_limits, torque_rows, variable_layout
 from allocator.programs.joint import as_samples
-from allocator.programs.nlp import FEAS_TOL, solve_p3_consistent
 from allocator.sample import Sample
 from allocator.solvers.dispatch import solve
 from allocator.spatial import force_part
@@ -59,9 +59,9 @@ def fixed_mu_lp(smp: Sample, mu: np.ndarray) -> Program:
     A_eq[:3, :N] = D
     A_eq[3, N:] = 1.0
     keep = np.r_[np.abs(D).max(axis=1) > 0, True]
-    return Program("P3c_fixed_mu", "max", np.r_[-np.ones(N), np.zeros(N)], A_eq[keep],
-                   np.r_[np.zeros(3), 1.0][keep], A_ub, b_ub, np.zeros(n),
-                   np.r_[np.full(N, np.inf), np.ones(N)], layout)
+    return Program(name="P3c_fixed_mu", sense="max", c=np.r_[-np.ones(N), np.zeros(N)],
+                   A_eq=A_eq[keep], b_eq=np.r_[np.zeros(3), 1.0][keep], A_ub=A_ub, b_ub=b_ub,
+                   lb=np.zeros(n), ub=np.r_[np.full(N, np.inf), np.ones(N)], layout=layout)
 
 
 def reference_value(smp: Sample, mu: np.ndarray) -> float:

@@ -22,7 +22,7 @@ from ..programs.form import Program
 from ..programs.load import build_p5_qp
 from ..sample import Sample, Samples
 from ..solvers.dispatch import installed_solvers, solve
-from .registry import METHODS
+from .registry import METHODS, series
 
 # name → (builder of the programs whose best (or sum) is the value, combine)
 PROGRAMS: dict[str, tuple[Callable[[Sample], list[Program]], str]] = {
@@ -131,4 +131,15 @@ def compare(samples: Samples, methods: tuple[str, ...] | None = None,
             mc.reference = next(iter(out["K_alpha_beta"].values.values()))
             mc.reference_is_bound = samples.d == 6  # in space the LP is an upper bound
         out["K_alpha_beta_ipopt"] = mc
+    if nlp and (methods is None or "K_beta_consistent" in methods):
+        from .nlp import solve_p3_consistent
+
+        mc = MethodComparison("K_beta_consistent", "global")
+        t0 = perf_counter()
+        mc.values["global"] = series(samples, ("K_beta_consistent",))["K_beta_consistent"].value
+        mc.seconds["global"] = perf_counter() - t0
+        t0 = perf_counter()  # IPOPT multi-start: local optima, never above the global value
+        mc.values["ipopt"] = np.array([solve_p3_consistent(samples[s]).value for s in range(S)])
+        mc.seconds["ipopt"] = perf_counter() - t0
+        out["K_beta_consistent"] = mc
     return out

@@ -48,8 +48,7 @@ class MethodValue:
 
 
 Evaluate = Callable[[Sample, str], MethodValue]  # (sample, solver) → value
-Continue = Callable[[Sample, MethodValue, str], MethodValue]  # (sample, previous, solver)
-Vectorised = Callable[[Samples], tuple[np.ndarray, np.ndarray]]  # → values (S,), h (S, N, d)
+OverSamples = Callable[[Samples], tuple[np.ndarray, np.ndarray]]  # → values (S,), h (S, N, d)
 Programs = Callable[[Sample], list[Program]]  # the programs whose best (or sum) is the value
 
 
@@ -67,9 +66,8 @@ class Method:
         per_arm: built from per-arm capabilities (P0–P3′): infeasible (NaN) at a
             sample where some arm cannot move itself (|τ'_i| > τ_max,i).
         at_instant: ``(sample, solver) -> MethodValue``.
-        continued: along a trajectory, ``(sample, previous, solver) -> MethodValue``
-            started from the previous sample's optimum (default: `at_instant`).
-        vectorised: ``samples -> (values, wrenches)`` for closed forms.
+        over_samples: ``samples -> (values, wrenches)``: the whole trajectory at once
+            (the closed forms, vectorised; P3′'s warm-started branch and bound).
         programs: the programs `compare` hands to every installed backend, and
             ``combine`` (``max`` or ``sum``) of their values.
         headline: shown in the study's summary and printed table.
@@ -84,8 +82,7 @@ class Method:
     at_instant: Evaluate
     claim: Literal["at_least_one", "at_most_one"] = "at_least_one"
     per_arm: bool = False
-    continued: Continue | None = None
-    vectorised: Vectorised | None = None
+    over_samples: OverSamples | None = None
     programs: Programs | None = None
     combine: Literal["max", "sum"] = "max"
     headline: bool = True
@@ -121,36 +118,26 @@ class Method:
 
     def series(self, samples: Samples, solver: str = DEFAULT_SOLVER,
                tick: Callable[[int], object] | None = None) -> Certification:
-        """The method at every sample, certified (closed forms vectorised)."""
+        """The method at every sample, certified.
+
+        By `over_samples` where the method has it, else sample by sample. Per-arm
+        methods are infeasible (NaN) where an arm cannot move itself, on either path.
+        """
         S, N, d = len(samples), samples.n_arms, samples.d
-        if self.vectorised is not None:
-            values, wrenches = self.vectorised(samples)
+        if self.over_samples is not None:
+            values, wrenches = self.over_samples(samples)
+            if self.per_arm:
+                unsupported = np.asarray(~self_supporting(samples).all(axis=1))
+                values = np.where(unsupported, np.nan, values)
+                wrenches = np.where(unsupported[:, None, None], np.nan, wrenches)
             if tick is not None:
                 tick(S)
         else:
             values, wrenches = np.empty(S), np.empty((S, N, d))
-            previous: MethodValue | None = None
             for s in range(S):
-                sample = samples[s]
-                if self.continued is not None and previous is not None \
-                        and previous.outcome == "optimal":
-                    r = self._guarded(sample, self.continued, previous, solver)
-                else:
-                    r = self.evaluate(sample, solver)
+                r = self.evaluate(samples[s], solver)
                 values[s], wrenches[s] = r.value, r.wrenches
-                previous = r
                 if tick is not None:
                     tick(1)
         claimed = self.claims(values) & np.isfinite(values)
         return certify_wrenches(samples, wrenches, values, self.name, claimed=claimed)
-
-    def _guarded(self, sample: Sample, run: Continue, previous: MethodValue,
-                 solver: str) -> MethodValue:
-        if self.per_arm and not self_supporting(as_samples(sample)).all():
-            return self.no_solution(sample, "infeasible")
-        try:
-            return run(sample, previous, solver)
-        except SolverFailed as e:
-            if e.outcome not in ("infeasible", "unbounded"):
-                raise
-            return self.no_solution(sample, e.outcome)

@@ -5,7 +5,7 @@
 ``K_alpha``               P2, joint α ≥ 0, β from the ``prop`` rule (LP)
 ``K_alpha_free``          P2 with α free (LP)
 ``K_alpha_beta``          P3, joint α ≥ 0 and β, by its exact LP reformulation
-``K_beta_consistent``     P3′, β_i = k_i / Σ k, α ≥ 0 (NLP, IPOPT multi-start)
+``K_beta_consistent``     P3′, β_i = k_i / Σ k, α ≥ 0, globally (branch and bound)
 ``lambda_opt``            P4, the optimal load distribution λ* (LP)
 ``u_opt``                 P5, the minimum worst-joint utilisation u* (LP)
 ========================  ==========================================================
@@ -42,11 +42,13 @@ from ..progress import progress_bar
 from ..sample import Sample, Samples
 from ..solvers.dispatch import solve
 from ..spatial import moment_wrench
+from .consistent import p3_consistent, p3_consistent_series
 from .exact import p3_exact
 from .method import DEFAULT_SOLVER, Method, MethodValue
 
-__all__ = ["CLOSED_FORMS", "DEFAULT_SOLVER", "LP_METHODS", "METHODS", "Method", "MethodValue", "certify_method", "evaluate",
-           "lambda_series", "optimised_metrics", "p4_series", "series"]
+__all__ = ["CLOSED_FORMS", "DEFAULT_SOLVER", "LP_METHODS", "METHODS", "Method", "MethodValue",
+           "certify_method", "evaluate", "lambda_series", "optimised_metrics", "p4_series",
+           "series"]
 
 
 def _coefficient_allocation(sample: Sample, alpha: np.ndarray | None,
@@ -116,27 +118,24 @@ def _p3_programs(sample: Sample) -> list[Program]:
         [build_p3_lp(sample, False)]
 
 
-def _consistent_value(sample: Sample, res) -> MethodValue:
-    return MethodValue(value=res.value,
-                       wrenches=_coefficient_allocation(sample, res.alpha, res.beta),
-                       claimed=res.value >= 1,
-                       extras={"k": res.k, "alpha": res.alpha, "beta": res.beta,
-                               "statuses": res.statuses})
-
-
 def _p3_consistent_at(sample: Sample, solver: str) -> MethodValue:
-    from ..methods.nlp import solve_p3_consistent  # casadi: loaded on first use
+    """P3′ at one instant, globally (`consistent.p3_consistent`, certified gap)."""
+    r = p3_consistent(sample)
+    return MethodValue(value=r.value,
+                       wrenches=_coefficient_allocation(sample, r.alpha, r.beta),
+                       claimed=bool(r.value >= 1),
+                       extras={"k": r.k, "alpha": r.alpha, "beta": r.beta, "mu": r.mu,
+                               "upper_bound": r.upper_bound, "gap": r.gap,
+                               "status": r.status},
+                       outcome=r.status if r.status in ("infeasible", "unbounded")
+                       else "optimal")
 
-    return _consistent_value(sample, solve_p3_consistent(sample))
 
-
-def _p3_consistent_continued(sample: Sample, previous: MethodValue, solver: str) -> MethodValue:
-    """P3′ started from the previous sample's optimum and the ``prop`` rule."""
-    from ..methods.nlp import Start, default_starts, solve_p3_consistent
-
-    starts = [Start("previous", previous.extras["alpha"], previous.extras["beta"]),
-              default_starts(sample, n_random=0)[0]]
-    return _consistent_value(sample, solve_p3_consistent(sample, starts=starts))
+def _p3_consistent_series(samples: Samples) -> tuple[np.ndarray, np.ndarray]:
+    """P3′ at every sample, each started from the previous optimum (`p3_consistent_series`)."""
+    ser = p3_consistent_series(samples)
+    h = allocation_from_coefficients(samples, ser.alpha, ser.beta)
+    return ser.value, np.where(np.isfinite(ser.value)[:, None, None], h, np.nan)
 
 
 # --- the load distributions (P4, P5) -----------------------------------------------------
@@ -176,11 +175,11 @@ def _p1_programs(sample: Sample) -> list[Program]:
 METHODS: dict[str, Method] = {m.name: m for m in (
     Method(name="K0", program="P0", doc="P0, the paper's K0",
            solved_by="closed form, vectorised", at_instant=_paper_at("K0"),
-           vectorised=lambda S: _paper(S, "K0"), programs=_p0_programs, combine="sum",
+           over_samples=lambda S: _paper(S, "K0"), programs=_p0_programs, combine="sum",
            per_arm=True, uses_solver=False),
     Method(name="K1", program="P1", doc="P1, the paper's K1 (β ∝ k, α = β)",
            solved_by="closed form, vectorised", at_instant=_paper_at("K1"),
-           vectorised=lambda S: _paper(S, "K1"), programs=_p1_programs, per_arm=True,
+           over_samples=lambda S: _paper(S, "K1"), programs=_p1_programs, per_arm=True,
            uses_solver=False),
     Method(name="K_alpha", program="P2", doc="P2, joint α ≥ 0, β ∝ k",
            solved_by="LP (HiGHS by default)", at_instant=_p2_at(True), per_arm=True,
@@ -191,16 +190,18 @@ METHODS: dict[str, Method] = {m.name: m for m in (
     Method(name="K_alpha_beta", program="P3", doc="P3, joint α ≥ 0 and β (exact LP)",
            solved_by="its exact LP reformulation (two LPs in the plane)", at_instant=_p3_at,
            per_arm=True, programs=_p3_programs),
-    Method(name="K_beta_consistent", program="P3′", doc="P3′, β = k / Σk, α ≥ 0 (IPOPT)",
-           solved_by="IPOPT through CasADi, multi-start", at_instant=_p3_consistent_at,
-           continued=_p3_consistent_continued, per_arm=True, uses_solver=False),
+    Method(name="K_beta_consistent", program="P3′",
+           doc="P3′, β = k / Σk, α ≥ 0 (global, gap ≤ 1e-9)",
+           solved_by="branch and bound over μ = T(β), an LP per cell (certified gap 1e-9)",
+           at_instant=_p3_consistent_at, over_samples=_p3_consistent_series, per_arm=True,
+           uses_solver=False),
     Method(name="lambda_opt", program="P4", doc="P4, optimal load distribution λ*",
            solved_by="LP", at_instant=_lambda_at, programs=lambda s: [build_p4(s)]),
     Method(name="u_opt", program="P5", doc="P5, minimum utilisation u* (claims when ≤ 1)",
            solved_by="LP", at_instant=_u_at, claim="at_most_one",
            programs=lambda s: [build_p5_lp(s)]),
 )}
-CLOSED_FORMS = tuple(n for n, m in METHODS.items() if m.vectorised is not None)  # K0, K1
+CLOSED_FORMS = tuple(n for n, m in METHODS.items() if m.solved_by.startswith("closed form"))
 LP_METHODS = tuple(n for n, m in METHODS.items() if m.uses_solver)  # solved by `solver=`
 PAPER = ("K0", "K1")  # the paper's metrics, whose per-arm columns the study also writes
 OPTIMISED = tuple(name for name in METHODS if name not in PAPER)
@@ -230,10 +231,10 @@ def series(samples: Samples, methods: Iterable[str] | None = None,
     """Each method (default: all) at every sample, certified; closed forms are vectorised."""
     chosen = [_method(n) for n in (METHODS if methods is None else methods)]
     out: dict[str, Certification] = {}
-    total = len(samples) * sum(m.vectorised is None for m in chosen)
+    total = len(samples) * len(chosen)
     with progress_bar(total, "programs", enabled=progress) as tick:
         for m in chosen:
-            out[m.name] = m.series(samples, solver, None if m.vectorised else tick)
+            out[m.name] = m.series(samples, solver, tick)
     return out
 
 
