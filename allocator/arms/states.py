@@ -114,25 +114,52 @@ def _track(arm: ArmModel, motion: ObjectMotion, rows: tuple[int, ...],
            tick: Callable[[int], object] | None, stacklevel: int
            ) -> tuple[list[JointState], np.ndarray]:
     """`track`, and J_i's task rows at every sample, (S, d, n) (the warning at ``stacklevel``)."""
+    out, jacobians, worst, t_worst = _track_from(arm, grasp_target_arrays(arm, motion),
+                                                 motion.t, rows, None, 0.0, tick)
+    if worst > WARN_CONDITION:
+        _warn_conditioning(arm, worst, t_worst, stacklevel + 1)
+    return out, jacobians
+
+
+def _warn_conditioning(arm: ArmModel, worst: float, t_worst: float, stacklevel: int) -> None:
+    warnings.warn(f"arm '{arm.name}' is ill-conditioned: Jacobian condition number up to "
+                  f"{worst:.3g} (at t = {t_worst:.4f} s)", ConditioningWarning,
+                  stacklevel=stacklevel)
+
+
+def _track_from(arm: ArmModel, targets: GraspTargets, times: np.ndarray, rows: tuple[int, ...],
+                q_prev: np.ndarray | None, t_prev: float,
+                tick: Callable[[int], object] | None
+                ) -> tuple[list[JointState], np.ndarray, float, float]:
+    """The reference tracker: IK per sample warm-started from the last, rates, J's task rows.
+
+    Starts from ``q_prev`` (the last joint angles of the previous chunk, at
+    ``t_prev`` [s]), or from the arm's ik_seed (its neutral posture without one)
+    if None. Returns the states, J (S, d, n), and the worst condition number
+    with its time.
+    """
     seed = arm.spec.ik_seed
     if seed is not None and len(seed) != arm.n:
         raise ScenarioError("", f"arm '{arm.name}' ik_seed",
                             f"has {len(seed)} entries, the arm has {arm.n} free joints")
     q_ref = None if seed is None else np.asarray(seed, float)
-    q = pin.neutral(arm.model) if q_ref is None else q_ref.copy()
+    if q_prev is not None:
+        q = np.array(q_prev, dtype=float)
+    else:
+        q = pin.neutral(arm.model) if q_ref is None else q_ref.copy()
     out = []
     worst, t_worst = 0.0, 0.0
-    targets = grasp_target_arrays(arm, motion)
-    jacobians = np.empty((motion.t.size, len(rows), arm.n))
+    jacobians = np.empty((times.size, len(rows), arm.n))
     rule = posture_rule_of(arm) if q_ref is not None and arm.n > len(rows) == 6 else None
-    for k, t in enumerate(motion.t):
+    for k, t in enumerate(times):
         pose = pin.SE3(targets.rotation[k], targets.position[k])
         q_new = arm.inverse_kinematics(pose, q, t=float(t), q_reference=q_ref)
-        if k:
+        if k or q_prev is not None:
             jump = np.abs(q_new - q)
             if jump.max() > BRANCH_JUMP:
                 j = int(np.argmax(jump))
-                raise BranchJump(arm.name, arm.joint_names[j], float(motion.t[k - 1]), float(t),
+                raise BranchJump(arm.name, arm.joint_names[j],
+                                 float(times[k - 1]) if k else t_prev, float(t),
                                  float(jump[j]), BRANCH_JUMP)
         q = q_new
         arm.check_limits(q, float(t))
@@ -150,11 +177,7 @@ def _track(arm: ArmModel, motion: ObjectMotion, rows: tuple[int, ...],
         out.append(JointState(q, dq, ddq))
         if tick is not None:
             tick(1)
-    if worst > WARN_CONDITION:
-        warnings.warn(f"arm '{arm.name}' is ill-conditioned: Jacobian condition number up to "
-                      f"{worst:.3g} (at t = {t_worst:.4f} s)", ConditioningWarning,
-                      stacklevel=stacklevel)
-    return out, jacobians
+    return out, jacobians, worst, t_worst
 
 
 def posture_rule_of(arm: ArmModel):  # -> posture.PostureRule | None
@@ -188,7 +211,8 @@ def check_rate(rate: float | None) -> None:
 
 
 def build_samples(scenario: Scenario, rate: float | None = None,
-                  arms: tuple[ArmModel, ...] | None = None, progress: bool = False) -> Samples:
+                  arms: tuple[ArmModel, ...] | None = None, progress: bool = False,
+                  method: str = "fast") -> Samples:
     """Everything the programs need, at every sample of the scenario's trajectory.
 
     Args:
@@ -197,7 +221,41 @@ def build_samples(scenario: Scenario, rate: float | None = None,
         arms: the arms' models, if already built (default: :func:`load_arms`).
         progress: show a progress bar over the IK on a terminal (stderr a TTY,
             tqdm installed); nothing otherwise.
+        method: ``"fast"`` (:mod:`allocator.arms.stream`: batched IK, rates and τ'
+            over all samples at once) or ``"reference"`` (IK, rates and RNEA per
+            arm per sample through Pinocchio). Both give the same samples (to
+            1e-12) and raise the same errors.
+
+    Raises:
+        ScenarioError: bad rate, too many samples, or values that overflow.
+        Unreachable, BranchJump, JointLimitViolated, SingularConfiguration: from
+            the arm, time (and joint) that fails first.
     """
+    if method == "fast":
+        from .stream import stream_samples
+
+        check_rate(rate)
+        S = _sample_count(scenario, rate)
+        return next(iter(stream_samples(scenario, rate, max(S, 1), arms, progress)))
+    if method != "reference":
+        raise AllocatorError(f"build_samples: unknown method {method!r}; "
+                             "use 'fast' or 'reference'")
+    return _build_samples_reference(scenario, rate, arms, progress)
+
+
+def _sample_count(scenario: Scenario, rate: float | None) -> int:
+    """How many samples the trajectory has at ``rate`` (checked against MAX_SAMPLES)."""
+    if rate is not None and scenario.trajectory.duration * rate > MAX_SAMPLES:
+        raise ScenarioError("", "rate", f"{rate:g} Hz over {scenario.trajectory.duration:g} s "
+                            f"is more than {MAX_SAMPLES:.0e} samples")
+    traj = scenario.trajectory
+    return int(round(traj.duration * (rate or traj.sample_rate))) + 1
+
+
+def _build_samples_reference(scenario: Scenario, rate: float | None = None,
+                             arms: tuple[ArmModel, ...] | None = None,
+                             progress: bool = False) -> Samples:
+    """`build_samples` the reference way: Pinocchio per arm per sample."""
     check_rate(rate)
     if rate is not None and scenario.trajectory.duration * rate > MAX_SAMPLES:
         raise ScenarioError("", "rate", f"{rate:g} Hz over {scenario.trajectory.duration:g} s "

@@ -44,7 +44,16 @@ def sample_times(duration: float, rate: float) -> np.ndarray:
 
 def object_motion(spec: TrajectorySpec, rate: float | None = None) -> ObjectMotion:
     """Sample the trajectory at ``rate`` [Hz] (default: the spec's sample rate)."""
-    t = sample_times(spec.duration, rate or spec.sample_rate)
+    return motion_at(spec, sample_times(spec.duration, rate or spec.sample_rate))
+
+
+def motion_at(spec: TrajectorySpec, t: np.ndarray) -> ObjectMotion:
+    """The object's motion at the times ``t`` (S,) [s], e.g. one chunk of `sample_times`.
+
+    R(t) = exp(S(ω t)) R_0 with ω the constant angular velocity, by Rodrigues'
+    formula at every sample at once.
+    """
+    t = np.asarray(t, float)
     if spec.kind == "circle":
         p, v, a = _circle(spec, t)
     else:
@@ -53,7 +62,7 @@ def object_motion(spec: TrajectorySpec, rate: float | None = None) -> ObjectMoti
     alpha = np.zeros_like(omega)
     R0 = rpy_matrix(spec.rpy_deg)
     w = np.asarray(spec.angular_velocity, float)
-    rotation = np.stack([_expm_so3(w * tk) @ R0 for tk in t])
+    rotation = _expm_so3_batch(w[None, :] * t[:, None]) @ R0
     return ObjectMotion(t, p, rotation, v, a, omega, alpha)
 
 
@@ -89,3 +98,16 @@ def _expm_so3(phi: np.ndarray) -> np.ndarray:
     if th < 1e-12:
         return np.eye(3) + K
     return np.eye(3) + np.sin(th) / th * K + (1 - np.cos(th)) / th**2 * K @ K
+
+
+def _expm_so3_batch(phi: np.ndarray) -> np.ndarray:
+    """`_expm_so3` of each row of ``phi`` (S, 3): (S, 3, 3)."""
+    th = np.linalg.norm(phi, axis=1)  # [rad]
+    K = np.zeros((phi.shape[0], 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -phi[:, 2], phi[:, 1], -phi[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = phi[:, 2], -phi[:, 1], phi[:, 0]
+    small = th < 1e-12
+    safe = np.where(small, 1.0, th)
+    a = np.where(small, 1.0, np.sin(safe) / safe)
+    b = np.where(small, 0.0, (1 - np.cos(safe)) / safe**2)
+    return np.eye(3) + a[:, None, None] * K + b[:, None, None] * (K @ K)

@@ -1,0 +1,368 @@
+"""Arm states along the trajectory, fast and in chunks: :func:`iter_samples`.
+
+The same samples as the reference tracker of :mod:`allocator.arms.states` (IK
+per arm per sample, warm-started from the last sample; q̇, q̈ exact; τ' by RNEA),
+computed a chunk of samples at a time with one call per quantity:
+
+1. IK. A non-redundant arm (n ≤ 6) is solved sequentially only at anchors, one
+   every ``ANCHOR_SPACING`` seconds, each warm-started from the last (this fixes
+   the branch, as the per-sample warm start does). Between anchors q is
+   guessed by cubic Hermite interpolation with q̇ = J⁺v at the anchors, and then
+   every sample is refined at once by batched Gauss–Newton
+   (:meth:`MappedArm.solve_ik`) to ‖e‖ ≤ 1e-14. A redundant arm keeps the
+   sequential IK with its null-space pull (its q(t) is defined by that
+   iteration).
+2. Rates, from batched J: q̇ = J⁺ v and q̈ = J⁺ (a − J̇ q̇) (task rows, J⁺ from one
+   SVD per sample as in the reference), or, for a redundant arm with an
+   ik_seed, the posture rule's KKT systems (:mod:`allocator.arms.posture`).
+3. τ' = M q̈ + C q̇ + g + D q̇ by the symbolic arm mapped over the chunk.
+
+IK is warm-started across chunk borders. Whenever anything is off in a chunk
+(an anchor or a sample not reached, a joint jump above ``BRANCH_JUMP``, a joint
+limit, cond J above ``SINGULAR_CONDITION``, the symbolic arm not available or
+not equal to the numeric one), that arm's chunk is redone by the reference
+tracker from the same start, which returns its samples or raises its error: the
+errors are the reference's, with the same arm, joint and time.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+
+import numpy as np
+import pinocchio as pin
+
+from ..errors import AllocatorError
+from ..progress import progress_bar
+from ..sample import Samples
+from ..scene.scenario import Scenario
+from ..scene.trajectory import motion_at
+from ..spatial import object_wrench
+from .batched import NEWTON_ACCEPT, MappedArm, wrap_into_limits
+from .model import LIMIT_SLACK, SINGULAR_CONDITION, WARN_CONDITION, ArmModel
+from .posture import KKT_CONDITION
+from .states import (
+    BRANCH_JUMP,
+    GraspTargets,
+    _check_finite,
+    _sample_count,
+    _targets,
+    _track_from,
+    _warn_conditioning,
+    check_rate,
+    load_arms,
+    posture_rule_of,
+    task_rows,
+)
+
+ANCHOR_SPACING = 0.1  # time between the sequentially solved IK anchors [s]
+GUESS_GAP = 0.1  # largest accepted |q − interpolated guess| of the batched IK [rad]
+CHUNK = 10_000  # default samples per chunk
+
+
+def iter_samples(scenario: Scenario, rate: float | None = None, chunk: int = CHUNK,
+                 arms: tuple[ArmModel, ...] | None = None,
+                 progress: bool = False) -> Iterator[Samples]:
+    """`build_samples` in chunks of at most ``chunk`` samples, in time order.
+
+    Concatenated, the chunks are ``build_samples(scenario, rate)`` (to 1e-12);
+    memory is bounded by the chunk, not by the trajectory. The rate and the
+    sample count are checked here, at the call; errors of the arms (unreachable,
+    branch jump, joint limit, singular) are raised by the iteration, at the
+    chunk that holds the first failing sample, after the earlier chunks were
+    yielded. The ConditioningWarning of an arm is given after the last chunk.
+
+    Args:
+        scenario: the study.
+        rate: sample rate [Hz] overriding the scenario's.
+        chunk: samples per chunk, an integer ≥ 1.
+        arms: the arms' models, if already built (default: `load_arms`).
+        progress: show a progress bar over the samples on a terminal.
+
+    Raises:
+        ScenarioError: bad rate or chunk, or more samples than the loader's cap.
+    """
+    check_rate(rate)
+    if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
+        raise AllocatorError(f"iter_samples: chunk must be an integer >= 1, got {chunk!r}")
+    S = _sample_count(scenario, rate)
+    return stream_samples(scenario, rate, chunk, arms, progress, S)
+
+
+def stream_samples(scenario: Scenario, rate: float | None, chunk: int,
+                   arms: tuple[ArmModel, ...] | None = None, progress: bool = False,
+                   total: int | None = None) -> Iterator[Samples]:
+    """The generator behind :func:`iter_samples` (inputs already checked)."""
+    traj = scenario.trajectory
+    hz = rate or traj.sample_rate  # [Hz]
+    S = total if total is not None else int(round(traj.duration * hz)) + 1
+    arms = arms or load_arms(scenario)
+    rows = task_rows(scenario)
+    streams = [ArmStream(arm, rows, scenario.gravity) for arm in arms]
+    grasp_points = np.array([a.spec.grasp_point for a in arms])
+    with progress_bar(len(arms) * S, "arm states", enabled=progress) as tick:
+        for start in range(0, S, chunk):
+            stop = min(start + chunk, S)
+            t = np.arange(start, stop) / hz  # = sample_times(duration, hz)[start:stop]
+            with np.errstate(all="ignore"):
+                motion = motion_at(traj, t)
+            for what, v in (("object position", motion.position),
+                            ("object rotation", motion.rotation),
+                            ("object velocity", motion.velocity),
+                            ("object acceleration", motion.accel)):
+                _check_finite(scenario, t, what, v)
+            with np.errstate(over="ignore", invalid="ignore"):
+                inertia_world = motion.rotation @ scenario.object.inertia @ \
+                    motion.rotation.transpose(0, 2, 1)
+                wrench = object_wrench(scenario.object.mass, inertia_world, motion.accel,
+                                       motion.omega, motion.alpha, scenario.gravity, scenario.d)
+            _check_finite(scenario, t, "object wrench h_o^d", wrench)
+            offsets = np.einsum("sij,nj->sni", motion.rotation, grasp_points)
+            columns = []
+            for stream in streams:
+                targets = _targets(stream.arm, motion.rotation, motion.position, motion.velocity,
+                                   motion.accel, motion.omega, motion.alpha)
+                q, dq, ddq, J, tau = stream.advance(targets, t)
+                _check_finite(scenario, t, f"arm '{stream.arm.name}' torque τ'", tau)
+                columns.append((q, dq, ddq, J, tau))
+                tick(stop - start)
+                if stop == S:
+                    stream.warn()
+            yield Samples(t=t, wrench_object=wrench, grasp_offsets=offsets,
+                          jacobians=tuple(c[3] for c in columns),
+                          tau_bias=tuple(c[4] for c in columns),
+                          tau_max=tuple(a.tau_max for a in arms),
+                          arm_names=tuple(a.name for a in arms),
+                          q=tuple(c[0] for c in columns), dq=tuple(c[1] for c in columns),
+                          ddq=tuple(c[2] for c in columns))
+
+
+class _Redo(Exception):
+    """Something is off in a chunk: the reference tracker redoes it."""
+
+
+class ArmStream:
+    """One arm followed chunk by chunk, warm-started across chunks.
+
+    Attributes:
+        arm: the numeric model.
+        q_prev, dq_prev: (n,) joint angles [rad] and rates [rad/s] at the last
+            sample of the previous chunk (None before the first).
+        t_prev: time of that sample [s].
+        worst, t_worst: the largest cond J so far and its time [s].
+        redone: how many chunks the reference tracker redid.
+    """
+
+    def __init__(self, arm: ArmModel, rows: tuple[int, ...], gravity_in_world: np.ndarray
+                 ) -> None:
+        self.arm, self.rows = arm, rows
+        self.gravity = np.asarray(gravity_in_world, float)  # [m/s²]
+        seed = arm.spec.ik_seed
+        self.q_ref = None if seed is None or len(seed) != arm.n else np.asarray(seed, float)
+        self.q_prev: np.ndarray | None = None
+        self.dq_prev: np.ndarray | None = None
+        self.t_prev = 0.0
+        self.worst, self.t_worst = 0.0, 0.0
+        self.redone = 0
+        self._mapped: MappedArm | None | bool = False  # False: not built yet
+        self._rule = None
+        self._rule_built = False
+
+    # --- the pieces, built on first use -------------------------------------------
+    def mapped(self) -> MappedArm | None:
+        """The arm's mapped CasADi functions, or None (no symbolic backend, or it disagrees)."""
+        if self._mapped is False:
+            try:
+                m = MappedArm(self.arm, self.gravity)
+                q = self.q_ref if self.q_ref is not None else pin.neutral(self.arm.model)
+                self._mapped = m if m.agrees_with(self.arm, q, self.gravity) else None
+            except (AllocatorError, RuntimeError, NotImplementedError):
+                self._mapped = None
+        return self._mapped  # type: ignore[return-value]
+
+    def rule(self):  # -> posture.PostureRule | None
+        """The posture rule if the reference tracker uses one for this arm."""
+        if not self._rule_built:
+            if self.q_ref is not None and self.arm.n > len(self.rows) == 6:
+                self._rule = posture_rule_of(self.arm)
+            self._rule_built = True
+        return self._rule
+
+    # --- one chunk ------------------------------------------------------------------
+    def advance(self, targets: GraspTargets, t: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """q, q̇, q̈ (S, n), J's task rows (S, d, n) and τ' (S, n) [N·m] at the chunk's samples."""
+        try:
+            q, dq, ddq, J, cond, tau = self._fast(targets, t)
+            k = int(np.argmax(cond))
+            worst, t_worst = float(cond[k]), float(t[k])
+        except _Redo:
+            self.redone += 1
+            q, dq, ddq, J, tau, worst, t_worst = self._reference(targets, t)
+        if worst > self.worst:
+            self.worst, self.t_worst = worst, t_worst
+        self.q_prev, self.dq_prev, self.t_prev = q[-1].copy(), dq[-1].copy(), float(t[-1])
+        return q, dq, ddq, J, tau
+
+    def warn(self) -> None:
+        """The ConditioningWarning of the reference tracker, if cond J went above its bound."""
+        if self.worst > WARN_CONDITION:
+            _warn_conditioning(self.arm, self.worst, self.t_worst, stacklevel=4)
+
+    def _reference(self, targets: GraspTargets, t: np.ndarray) -> tuple:
+        """The chunk by the reference tracker: its arrays, τ', and its worst cond J with time."""
+        states, J, worst, t_worst = _track_from(self.arm, targets, t, self.rows, self.q_prev,
+                                                self.t_prev, None)
+        q = np.array([s.q for s in states])
+        dq = np.array([s.dq for s in states])
+        ddq = np.array([s.ddq for s in states])
+        tau = np.array([self.arm.bias_torque(a, b, c, self.gravity) for a, b, c in
+                        zip(q, dq, ddq)])
+        return q, dq, ddq, J, tau, worst, t_worst
+
+    def _fast(self, targets: GraspTargets, t: np.ndarray) -> tuple[np.ndarray, ...]:
+        seed = self.arm.spec.ik_seed
+        mapped = self.mapped()
+        if mapped is None or (seed is not None and len(seed) != self.arm.n):
+            raise _Redo
+        arm, rows = self.arm, list(self.rows)
+        if arm.n <= 6:
+            q, J6 = self._batched_ik(mapped, targets, t)
+        else:
+            q = self._sequential_ik(targets, t)
+            J6 = mapped.kinematics(q)[2]
+        J = J6[:, rows]
+        cond, pinv = _condition_and_pinv(J)
+        rule = self.rule()
+        if rule is not None:
+            dq, ddq = self._rule_rates(mapped, rule, q, J6, targets)
+        else:
+            if not np.all(cond <= SINGULAR_CONDITION):
+                raise _Redo
+            dq = (pinv @ targets.twist[:, rows, None])[..., 0]
+            drift = mapped.drift(q, dq)
+            ddq = (pinv @ (targets.accel - drift)[:, rows, None])[..., 0]
+        tau = mapped.tau_bias(q, dq, ddq)
+        return q, dq, ddq, J, cond, tau
+
+    def _batched_ik(self, mapped: MappedArm, targets: GraspTargets, t: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+        """Joint angles q (S, n) and J (S, 6, n): anchors in turn, then all samples at once."""
+        arm, S = self.arm, t.size
+        rows = list(self.rows)
+        hz = 1.0 / (t[1] - t[0]) if S > 1 else 1.0
+        stride = max(1, int(round(ANCHOR_SPACING * hz)))
+        first = 0 if self.q_prev is None else stride - 1
+        idx = list(range(first, S, stride))
+        if not idx or idx[-1] != S - 1:
+            idx.append(S - 1)
+        solved = [] if self.q_prev is None else [(self.t_prev, self.q_prev)]
+        anchors = []
+        try:
+            for k in idx:
+                if len(solved) >= 2:  # linear extrapolation of the last two anchors
+                    (t0, q0), (t1, q1) = solved[-2:]
+                    start = q1 + (q1 - q0) * ((t[k] - t1) / (t1 - t0))
+                elif solved:
+                    start = solved[-1][1]
+                else:
+                    start = pin.neutral(arm.model) if self.q_ref is None else self.q_ref
+                pose = pin.SE3(targets.rotation[k], targets.position[k])
+                q = arm.inverse_kinematics(pose, start, t=float(t[k]), q_reference=self.q_ref)
+                solved = [solved[-1], (float(t[k]), q)] if solved else [(float(t[k]), q)]
+                anchors.append(q)
+        except AllocatorError:
+            raise _Redo from None
+        qa = np.array(anchors)
+        ta = t[idx]
+        Ja = mapped.kinematics(qa)[2][:, rows]
+        with np.errstate(all="ignore"):
+            dqa = (np.linalg.pinv(Ja) @ targets.twist[idx][:, rows, None])[..., 0]
+        if self.q_prev is not None:
+            qa = np.vstack([self.q_prev, qa])
+            dqa = np.vstack([self.dq_prev, dqa])
+            ta = np.concatenate([[self.t_prev], ta])
+        if not np.isfinite(dqa).all():
+            raise _Redo
+        guess = _hermite(ta, qa, dqa, t)
+        q, err, J6 = mapped.solve_ik(targets.rotation, targets.position, guess)
+        if not (np.all(err <= NEWTON_ACCEPT) and np.all(np.abs(q - guess) <= GUESS_GAP)):
+            raise _Redo
+        if self.q_prev is None:  # the first sample is the reference's: LM from the ik_seed
+            q[0] = anchors[0]
+            J6[0] = mapped.kinematics(q[:1])[2][0]
+        q = wrap_into_limits(q, arm.lower, arm.upper)
+        previous = q[:-1] if self.q_prev is None else np.vstack([self.q_prev, q[:-1]])
+        jumps = np.abs(q[1:] - previous) if self.q_prev is None else np.abs(q - previous)
+        if jumps.size and jumps.max() > BRANCH_JUMP:
+            raise _Redo
+        if np.any(q < arm.lower - LIMIT_SLACK) or np.any(q > arm.upper + LIMIT_SLACK):
+            raise _Redo
+        return q, J6
+
+    def _sequential_ik(self, targets: GraspTargets, t: np.ndarray) -> np.ndarray:
+        """The reference's IK loop (null-space pull, jump and limit checks), nothing else."""
+        arm = self.arm
+        if self.q_prev is not None:
+            q = self.q_prev
+        else:
+            q = pin.neutral(arm.model) if self.q_ref is None else self.q_ref.copy()
+        out = np.empty((t.size, arm.n))
+        try:
+            for k in range(t.size):
+                pose = pin.SE3(targets.rotation[k], targets.position[k])
+                q_new = arm.inverse_kinematics(pose, q, t=float(t[k]), q_reference=self.q_ref)
+                if (k or self.q_prev is not None) and np.abs(q_new - q).max() > BRANCH_JUMP:
+                    raise _Redo
+                q = q_new
+                arm.check_limits(q, float(t[k]))
+                out[k] = q
+        except AllocatorError:
+            raise _Redo from None
+        return out
+
+    def _rule_rates(self, mapped: MappedArm, rule, q: np.ndarray, J6: np.ndarray,
+                    targets: GraspTargets) -> tuple[np.ndarray, np.ndarray]:
+        """The posture rule's q̇, q̈ (`PostureRule.rates`) at every sample at once."""
+        n = self.arm.n
+        with np.errstate(all="ignore"):
+            Jr = mapped.evaluate(rule.jacobian, q)[0]  # (S, 6, n), the rule's own J
+            mu = (np.linalg.pinv(Jr.transpose(0, 2, 1)) @ (q - self.q_ref)[..., None])[..., 0]
+            K = mapped.evaluate(rule.kkt, q, mu)[0]
+            if not np.all(np.linalg.cond(K) <= KKT_CONDITION):
+                raise _Redo
+            rhs = np.concatenate([np.zeros((q.shape[0], n)), targets.twist], axis=1)
+            x = np.linalg.solve(K, rhs[..., None])[..., 0]
+            dq, dmu = x[:, :n], x[:, n:]
+            top, drift = (o[..., 0] for o in mapped.evaluate(rule.velocity_rhs, q, mu, dq, dmu))
+            y = np.linalg.solve(K, np.concatenate([top, targets.accel - drift], axis=1)[..., None])
+        return dq, y[:, :n, 0]
+
+
+def _hermite(ta: np.ndarray, qa: np.ndarray, dqa: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Cubic Hermite interpolation of (ta, qa, dqa) at t (qa at ta exactly)."""
+    if ta.size == 1:
+        return np.repeat(qa, t.size, axis=0)
+    seg = np.clip(np.searchsorted(ta, t, side="left") - 1, 0, ta.size - 2)
+    h = (ta[seg + 1] - ta[seg])[:, None]
+    s = (t[:, None] - ta[seg][:, None]) / h
+    s2, s3 = s * s, s * s * s
+    return ((2 * s3 - 3 * s2 + 1) * qa[seg] + (s3 - 2 * s2 + s) * h * dqa[seg]
+            + (3 * s2 - 2 * s3) * qa[seg + 1] + (s3 - s2) * h * dqa[seg + 1])
+
+
+def _condition_and_pinv(J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``model._condition_and_pinv`` of every J (S, d, n): cond (S,) and J⁺ (S, n, d).
+
+    cond is inf (and J⁺ not finite) where n < d, J is not finite or σ_min = 0.
+    """
+    S, d, n = J.shape
+    if n < d or not np.isfinite(J).all():
+        return np.full(S, math.inf), np.full((S, n, d), np.nan)
+    U, sv, Vt = np.linalg.svd(J, full_matrices=False)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cond = np.where(sv[:, -1] > 0, sv[:, 0] / sv[:, -1], math.inf)
+        pinv = (Vt.transpose(0, 2, 1) / sv[:, None, :]) @ U.transpose(0, 2, 1)
+    return cond, pinv
+
