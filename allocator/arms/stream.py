@@ -70,8 +70,10 @@ def iter_samples(scenario: Scenario, rate: float | None = None, chunk: int = CHU
     memory is bounded by the chunk, not by the trajectory. The rate and the
     sample count are checked here, at the call; errors of the arms (unreachable,
     branch jump, joint limit, singular) are raised by the iteration, at the
-    chunk that holds the first failing sample, after the earlier chunks were
-    yielded. The ConditioningWarning of an arm is given after the last chunk.
+    first chunk that holds a failing sample (within it, the first arm that
+    fails), after the earlier chunks were yielded; `build_samples`, one chunk,
+    reports the first failing arm's first failure, as the reference does. The
+    ConditioningWarning of an arm is given after the last chunk.
 
     Args:
         scenario: the study.
@@ -289,9 +291,6 @@ class ArmStream:
         q, err, J6 = mapped.solve_ik(targets.rotation, targets.position, guess)
         if not (np.all(err <= NEWTON_ACCEPT) and np.all(np.abs(q - guess) <= GUESS_GAP)):
             raise _Redo
-        if self.q_prev is None:  # the first sample is the reference's: LM from the ik_seed
-            q[0] = anchors[0]
-            J6[0] = mapped.kinematics(q[:1])[2][0]
         q = wrap_into_limits(q, arm.lower, arm.upper)
         previous = q[:-1] if self.q_prev is None else np.vstack([self.q_prev, q[:-1]])
         jumps = np.abs(q[1:] - previous) if self.q_prev is None else np.abs(q - previous)
