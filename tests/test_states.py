@@ -102,6 +102,25 @@ def test_fast_equals_reference_at_1khz(paper_scenario, no_redo):
     assert gaps[0] < 1e-9 and gaps[1:].max() < 1e-12  # only the LM from the seed stops early
 
 
+def test_fast_equals_reference_on_six_joint_spatial_arms(no_redo):
+    """dual_panda_box with panda_joint7 locked at its seed: 6-D batched Newton IK."""
+    pytest.importorskip("adam")
+    s = _short(load_scenario(ROOT / "problems" / "dual_panda_box.toml"), 0.3, 100.0)
+    arms = []
+    for a in s.arms:
+        locked = {**a.locked_joints, "panda_joint7": float(a.ik_seed[6])}
+        arms.append(dataclasses.replace(a, locked_joints=locked, ik_seed=np.asarray(a.ik_seed[:6]),
+                                        torque_limit=np.asarray(a.torque_limit[:6])))
+    s = dataclasses.replace(s, arms=tuple(arms))
+    models = load_arms(s)
+    assert [m.n for m in models] == [6, 6] and s.d == 6
+    fast = build_samples(s, arms=models)
+    assert _gap(fast, _converged_reference(s, models)) < 1e-12
+    assert _gap(_concat(list(iter_samples(s, chunk=8, arms=models))), fast) < 1e-12
+    assert max(np.abs(dq).max() for dq in fast.dq) > 1e-2
+
+
+@pytest.mark.slow  # ~5-9 s: the posture rules' symbolic build (shared with the reference)
 @pytest.mark.parametrize("name", ["dual_panda_box", "tri_panda_tray"])
 def test_fast_equals_reference_on_the_spatial_scenarios(name, no_redo):
     pytest.importorskip("adam")
