@@ -154,34 +154,36 @@ class MappedArm:
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Batched Gauss–Newton IK from ``q_guess`` (S, n) to the targets (S, 3, 3), (S, 3).
 
-        Returns q (S, n), ‖e‖ (S,) at q, and J (S, 6, n) at q. Samples with
-        ‖e‖ > ``NEWTON_ACCEPT`` (or not finite) did not converge.
+        The iteration runs in the arm's base frame (targets moved into it once),
+        where it is the same iteration as in world axes. Returns q (S, n), ‖e‖
+        (S,) at q, and the world-aligned J (S, 6, n) at q. Samples with ‖e‖ >
+        ``NEWTON_ACCEPT`` (or not finite) did not converge.
         """
+        Rb = self._R
+        target_R = Rb.T @ rotation  # grasp frame to base
+        target_p = (position - self._p) @ Rb  # [m], base axes
         q = np.array(q_guess, dtype=float)
+        kinematics = self._f.kinematics
         with np.errstate(all="ignore"):
-            for _ in range(NEWTON_ITERATIONS):
-                p, R, J = self.kinematics(q)
-                e = np.concatenate([position - p, log3(rotation @ R.transpose(0, 2, 1))], axis=1)
+            for i in range(NEWTON_ITERATIONS + 1):
+                p, R, J = evaluate_mapped(kinematics, q)
+                e = np.concatenate([target_p - p[..., 0],
+                                    log3(target_R @ R.transpose(0, 2, 1))], axis=1)
                 err = np.linalg.norm(e, axis=1)
-                if not np.all(err > NEWTON_TOL):  # some converged: step only the others
-                    todo = ~(err <= NEWTON_TOL)
-                    if not todo.any():
-                        break
-                else:
+                todo = ~(err <= NEWTON_TOL)
+                if i == NEWTON_ITERATIONS or not todo.any():
+                    break
+                if todo.all():
                     todo = slice(None)
                 Jt = J[todo].transpose(0, 2, 1)
                 try:
-                    step = np.linalg.solve(Jt @ J[todo], (Jt @ e[todo][..., None]))[..., 0]
+                    step = np.linalg.solve(Jt @ J[todo], Jt @ e[todo][..., None])[..., 0]
                 except np.linalg.LinAlgError:
                     break
                 if not np.isfinite(step).all():
                     break
                 q[todo] += step
-            else:
-                p, R, J = self.kinematics(q)
-                e = np.concatenate([position - p, log3(rotation @ R.transpose(0, 2, 1))], axis=1)
-                err = np.linalg.norm(e, axis=1)
-        return q, err, J
+        return q, err, np.concatenate([Rb @ J[:, :3], Rb @ J[:, 3:]], axis=1)
 
     def agrees_with(self, arm: ArmModel, q: np.ndarray, gravity_in_world: np.ndarray) -> bool:
         """Whether p, R, J, J̇q̇ and τ' equal the numeric model's at q (and made-up q̇, q̈)."""

@@ -280,7 +280,7 @@ class ArmStream:
         ta = t[idx]
         Ja = mapped.kinematics(qa)[2][:, rows]
         with np.errstate(all="ignore"):
-            dqa = (np.linalg.pinv(Ja) @ targets.twist[idx][:, rows, None])[..., 0]
+            dqa = (_condition_and_pinv(Ja)[1] @ targets.twist[idx][:, rows, None])[..., 0]
         if self.q_prev is not None:
             qa = np.vstack([self.q_prev, qa])
             dqa = np.vstack([self.dq_prev, dqa])
@@ -354,14 +354,21 @@ def _hermite(ta: np.ndarray, qa: np.ndarray, dqa: np.ndarray, t: np.ndarray) -> 
 def _condition_and_pinv(J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``model._condition_and_pinv`` of every J (S, d, n): cond (S,) and J⁺ (S, n, d).
 
-    cond is inf (and J⁺ not finite) where n < d, J is not finite or σ_min = 0.
+    cond = σ_max / σ_min from the singular values; J⁺ = J⁻¹ if J is square
+    (d = n), V Σ⁻¹ Uᵀ otherwise. cond is inf (and J⁺ not finite) where n < d,
+    J is not finite or σ_min = 0.
     """
     S, d, n = J.shape
     if n < d or not np.isfinite(J).all():
         return np.full(S, math.inf), np.full((S, n, d), np.nan)
-    U, sv, Vt = np.linalg.svd(J, full_matrices=False)
     with np.errstate(divide="ignore", invalid="ignore"):
+        if n == d:
+            sv = np.linalg.svd(J, compute_uv=False)
+            cond = np.where(sv[:, -1] > 0, sv[:, 0] / sv[:, -1], math.inf)
+            if not np.all(np.isfinite(cond)):
+                return cond, np.full((S, n, d), np.nan)
+            return cond, np.linalg.inv(J)
+        U, sv, Vt = np.linalg.svd(J, full_matrices=False)
         cond = np.where(sv[:, -1] > 0, sv[:, 0] / sv[:, -1], math.inf)
         pinv = (Vt.transpose(0, 2, 1) / sv[:, None, :]) @ U.transpose(0, 2, 1)
     return cond, pinv
-
