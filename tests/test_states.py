@@ -276,15 +276,34 @@ def test_wrap_into_limits_is_the_models(paper_scenario):
     assert not np.array_equal(expected, q)  # some were shifted
 
 
-def test_hermite_is_exact_on_cubics():
+def test_hermite_is_exact_on_quintics():
     ta = np.array([0.0, 0.3, 0.5, 1.2])
-    c = np.array([[0.2, -1.0], [1.5, 0.3], [-0.7, 2.0], [0.4, -0.9]])  # q = Σ c_j t^j
+    c = np.array([[0.2, -1.0], [1.5, 0.3], [-0.7, 2.0], [0.4, -0.9], [0.3, 0.1], [-0.2, 0.5]])
 
-    def q(t):
-        return sum(np.outer(t**j, c[j]) for j in range(4))
-
-    def dq(t):
-        return sum(j * np.outer(t ** (j - 1), c[j]) for j in range(1, 4))
+    def deriv(t, m):  # m-th derivative of q = Σ c_j t^j
+        return sum(np.prod(range(j - m + 1, j + 1)) * np.outer(t ** (j - m), c[j])
+                   for j in range(m, 6))
 
     t = np.linspace(0.0, 1.2, 37)
-    assert np.allclose(_hermite(ta, q(ta), dq(ta), t), q(t), atol=1e-13)
+    got = _hermite(ta, deriv(ta, 0), deriv(ta, 1), deriv(ta, 2), t)
+    assert np.allclose(got, deriv(t, 0), atol=1e-13)
+    assert not np.allclose(_hermite(ta, deriv(ta, 0), deriv(ta, 1), 0 * deriv(ta, 2), t),
+                           deriv(t, 0), atol=1e-6)  # q̈ matters
+
+
+def test_condition_numbers_are_the_svds():
+    """The screened cond (Frobenius bound below the warning's bound) keeps every decision."""
+    from allocator.arms.model import WARN_CONDITION, _condition
+    from allocator.arms.stream import _condition_and_pinv
+
+    rng = np.random.default_rng(7)
+    J = rng.normal(size=(300, 3, 3))
+    J[::3, :, 2] = J[::3, :, 1] + 10.0 ** -rng.uniform(1, 8, size=100)[:, None]
+    cond, pinv = _condition_and_pinv(J)
+    exact = np.array([_condition(x) for x in J])
+    above = exact > WARN_CONDITION
+    assert 10 < above.sum() < 290
+    assert np.allclose(cond[above], exact[above], rtol=1e-9)
+    assert np.all(cond >= exact * (1 - 1e-12)) and np.all(cond[~above] <= WARN_CONDITION)
+    assert int(np.argmax(cond)) == int(np.argmax(exact))
+    assert np.allclose(pinv @ J, np.eye(3), atol=1e-6)

@@ -149,7 +149,7 @@ class ArmStream:
 
     Attributes:
         arm: the numeric model.
-        q_prev, dq_prev: (n,) joint angles [rad] and rates [rad/s] at the last
+        q_prev, dq_prev, ddq_prev: (n,) q [rad], q̇ [rad/s], q̈ [rad/s²] at the last
             sample of the previous chunk (None before the first).
         t_prev: time of that sample [s].
         worst, t_worst: the largest cond J so far and its time [s].
@@ -164,6 +164,7 @@ class ArmStream:
         self.q_ref = None if seed is None or len(seed) != arm.n else np.asarray(seed, float)
         self.q_prev: np.ndarray | None = None
         self.dq_prev: np.ndarray | None = None
+        self.ddq_prev: np.ndarray | None = None
         self.t_prev = 0.0
         self.worst, self.t_worst = 0.0, 0.0
         self.redone = 0
@@ -204,7 +205,8 @@ class ArmStream:
             q, dq, ddq, J, tau, worst, t_worst = self._reference(targets, t)
         if worst > self.worst:
             self.worst, self.t_worst = worst, t_worst
-        self.q_prev, self.dq_prev, self.t_prev = q[-1].copy(), dq[-1].copy(), float(t[-1])
+        self.q_prev, self.dq_prev, self.ddq_prev = q[-1].copy(), dq[-1].copy(), ddq[-1].copy()
+        self.t_prev = float(t[-1])
         return q, dq, ddq, J, tau
 
     def warn(self) -> None:
@@ -278,16 +280,19 @@ class ArmStream:
             raise _Redo from None
         qa = np.array(anchors)
         ta = t[idx]
-        Ja = mapped.kinematics(qa)[2][:, rows]
-        with np.errstate(all="ignore"):
-            dqa = (_condition_and_pinv(Ja)[1] @ targets.twist[idx][:, rows, None])[..., 0]
+        with np.errstate(all="ignore"):  # q̇, q̈ at the anchors, for the interpolation
+            pinv = _pinv(mapped.kinematics(qa)[2][:, rows])
+            dqa = (pinv @ targets.twist[idx][:, rows, None])[..., 0]
+            drift = mapped.drift(qa, dqa)
+            ddqa = (pinv @ (targets.accel[idx] - drift)[:, rows, None])[..., 0]
         if self.q_prev is not None:
             qa = np.vstack([self.q_prev, qa])
             dqa = np.vstack([self.dq_prev, dqa])
+            ddqa = np.vstack([self.ddq_prev, ddqa])
             ta = np.concatenate([[self.t_prev], ta])
-        if not np.isfinite(dqa).all():
+        if not (np.isfinite(dqa).all() and np.isfinite(ddqa).all()):
             raise _Redo
-        guess = _hermite(ta, qa, dqa, t)
+        guess = _hermite(ta, qa, dqa, ddqa, t)
         q, err, J6 = mapped.solve_ik(targets.rotation, targets.position, guess)
         if not (np.all(err <= NEWTON_ACCEPT) and np.all(np.abs(q - guess) <= GUESS_GAP)):
             raise _Redo
@@ -339,35 +344,62 @@ class ArmStream:
         return dq, y[:, :n, 0]
 
 
-def _hermite(ta: np.ndarray, qa: np.ndarray, dqa: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Cubic Hermite interpolation of (ta, qa, dqa) at t (qa at ta exactly)."""
+def _hermite(ta: np.ndarray, qa: np.ndarray, dqa: np.ndarray, ddqa: np.ndarray,
+             t: np.ndarray) -> np.ndarray:
+    """Quintic Hermite interpolation of q, q̇, q̈ given at the anchors ta, evaluated at t.
+
+    On each interval [t_0, t_1] (h = t_1 − t_0, s = (t − t_0)/h) it is the quintic
+    with the anchors' q, q̇, q̈ at both ends; exact for polynomials up to degree 5.
+    """
     if ta.size == 1:
         return np.repeat(qa, t.size, axis=0)
     seg = np.clip(np.searchsorted(ta, t, side="left") - 1, 0, ta.size - 2)
     h = (ta[seg + 1] - ta[seg])[:, None]
     s = (t[:, None] - ta[seg][:, None]) / h
-    s2, s3 = s * s, s * s * s
-    return ((2 * s3 - 3 * s2 + 1) * qa[seg] + (s3 - 2 * s2 + s) * h * dqa[seg]
-            + (3 * s2 - 2 * s3) * qa[seg + 1] + (s3 - s2) * h * dqa[seg + 1])
+    s2 = s * s
+    s3 = s2 * s
+    s4, s5 = s3 * s, s3 * s2
+    a, b = seg, seg + 1
+    return ((1 - 10 * s3 + 15 * s4 - 6 * s5) * qa[a]
+            + (s - 6 * s3 + 8 * s4 - 3 * s5) * h * dqa[a]
+            + (0.5 * s2 - 1.5 * s3 + 1.5 * s4 - 0.5 * s5) * h * h * ddqa[a]
+            + (0.5 * s3 - s4 + 0.5 * s5) * h * h * ddqa[b]
+            + (-4 * s3 + 7 * s4 - 3 * s5) * h * dqa[b]
+            + (10 * s3 - 15 * s4 + 6 * s5) * qa[b])
+
+
+def _pinv(J: np.ndarray) -> np.ndarray:
+    """J⁺ of every J (S, d, n), n ≥ d, full row rank assumed (not finite otherwise)."""
+    if J.shape[1] == J.shape[2]:
+        try:
+            return np.linalg.inv(J)
+        except np.linalg.LinAlgError:
+            return np.full(J.shape, np.nan)
+    return np.linalg.pinv(J)
 
 
 def _condition_and_pinv(J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``model._condition_and_pinv`` of every J (S, d, n): cond (S,) and J⁺ (S, n, d).
 
-    cond = σ_max / σ_min from the singular values; J⁺ = J⁻¹ if J is square
-    (d = n), V Σ⁻¹ Uᵀ otherwise. cond is inf (and J⁺ not finite) where n < d,
-    J is not finite or σ_min = 0.
+    cond is σ_max / σ_min from the singular values, inf (and J⁺ not finite) where
+    n < d, J is not finite or σ_min = 0. J⁺ = J⁻¹ if J is square (d = n), and
+    then cond is computed only where it can exceed ``WARN_CONDITION``: elsewhere
+    ‖J‖_F ‖J⁻¹‖_F ≥ cond is returned instead, a bound at most √n·√n × cond and
+    itself ≤ ``WARN_CONDITION``, so the warning, the singularity test and the worst
+    condition number (when above the warning's bound) are those of the SVD.
     """
     S, d, n = J.shape
     if n < d or not np.isfinite(J).all():
         return np.full(S, math.inf), np.full((S, n, d), np.nan)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         if n == d:
-            sv = np.linalg.svd(J, compute_uv=False)
-            cond = np.where(sv[:, -1] > 0, sv[:, 0] / sv[:, -1], math.inf)
-            if not np.all(np.isfinite(cond)):
-                return cond, np.full((S, n, d), np.nan)
-            return cond, np.linalg.inv(J)
+            inv = _pinv(J)
+            cond = np.sqrt(np.einsum("sij,sij->s", J, J) * np.einsum("sij,sij->s", inv, inv))
+            exact = ~(cond <= WARN_CONDITION)  # nan, inf and the large ones
+            if exact.any():
+                sv = np.linalg.svd(J[exact], compute_uv=False)
+                cond[exact] = np.where(sv[:, -1] > 0, sv[:, 0] / sv[:, -1], math.inf)
+            return cond, inv
         U, sv, Vt = np.linalg.svd(J, full_matrices=False)
         cond = np.where(sv[:, -1] > 0, sv[:, 0] / sv[:, -1], math.inf)
         pinv = (Vt.transpose(0, 2, 1) / sv[:, None, :]) @ U.transpose(0, 2, 1)
