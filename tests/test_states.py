@@ -307,3 +307,19 @@ def test_condition_numbers_are_the_svds():
     assert np.all(cond >= exact * (1 - 1e-12)) and np.all(cond[~above] <= WARN_CONDITION)
     assert int(np.argmax(cond)) == int(np.argmax(exact))
     assert np.allclose(pinv @ J, np.eye(3), atol=1e-6)
+
+
+@pytest.mark.parametrize("how", ["no_backend", "disagrees"])
+def test_without_the_symbolic_arm_the_reference_runs(paper_scenario, monkeypatch, how):
+    """No adam (or a symbolic arm that differs from Pinocchio's): the reference's samples."""
+    if how == "no_backend":
+        def missing(*args, **kwargs):
+            raise ImportError("adam is not installed")
+
+        monkeypatch.setattr(stream, "MappedArm", missing)
+    else:
+        monkeypatch.setattr(MappedArm, "agrees_with", lambda *a, **k: False)
+    s = _short(paper_scenario, 0.2, 100.0)
+    arms = load_arms(s)
+    assert _gap(build_samples(s, arms=arms), build_samples(s, arms=arms, method="reference")) \
+        == 0.0

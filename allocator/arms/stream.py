@@ -180,7 +180,7 @@ class ArmStream:
                 m = MappedArm(self.arm, self.gravity)
                 q = self.q_ref if self.q_ref is not None else pin.neutral(self.arm.model)
                 self._mapped = m if m.agrees_with(self.arm, q, self.gravity) else None
-            except (AllocatorError, RuntimeError, NotImplementedError):
+            except Exception:  # no adam, or a model it cannot build: the reference tracker
                 self._mapped = None
         return self._mapped  # type: ignore[return-value]
 
