@@ -3,13 +3,14 @@
     python bench/bench_dynamics.py [--repeats 5] [--big 1000000] [--skip-big]
 
 - ``paper``: `build_samples(paper, rate=1000)` (10,001 samples, 4 planar arms), the
-  reference (`method="reference"`: IK, rates and RNEA per arm per sample through
+  reference (`engine="reference"`: IK, rates and RNEA per arm per sample through
   Pinocchio) against the fast path, interleaved, arms built once, both warmed up;
   per-sample cost and the ratio within each repeat.
 - ``panda``: the same on `dual_panda_box` at its own rate (201 samples, two 7-DoF
   Pandas on their posture rule, whose IK stays sequential).
 - ``cold``: the first fast call in a fresh process (imports adam, builds and maps
   the CasADi functions) at 1 kHz, in a subprocess.
+- ``imports``: the peak RSS of a fresh process that only imports (the baseline);
 - ``stream``: `iter_samples` over 1e5 and ``--big`` samples of the paper circle
   (rates 1e4 and 1e5 Hz), each in a fresh subprocess: wall time, peak resident set
   size (``ru_maxrss``) and, for 1e5, tracemalloc's peak; the chunks are dropped as
@@ -36,7 +37,10 @@ from allocator.scene.scenario import load_scenario
 mode, rate, chunk, trace = sys.argv[1], float(sys.argv[2]), int(sys.argv[3]), sys.argv[4] == "1"
 s = load_scenario(common.PAPER)
 out = {{}}
-if mode == "cold":
+if mode == "imports":
+    import adam.casadi  # noqa: F401  (what the fast path imports on first use)
+    out["samples"] = 0
+elif mode == "cold":
     t0 = time.perf_counter()
     S = build_samples(s, rate)
     out["seconds"] = time.perf_counter() - t0
@@ -77,10 +81,10 @@ def pair(path, rate: float | None, repeats: int) -> dict:
     arms = load_arms(s)
     n = len(build_samples(s, rate, arms=arms))
     times = interleaved({
-        "reference": lambda: build_samples(s, rate, arms=arms, method="reference"),
+        "reference": lambda: build_samples(s, rate, arms=arms, engine="reference"),
         "fast": lambda: build_samples(s, rate, arms=arms),
     }, repeats)
-    ref = build_samples(s, rate, arms=arms, method="reference")
+    ref = build_samples(s, rate, arms=arms, engine="reference")
     fast = build_samples(s, rate, arms=arms)
     gap = max(float(np.abs(a - b).max()) for f in ("q", "dq", "ddq", "jacobians", "tau_bias")
               for a, b in zip(getattr(ref, f), getattr(fast, f)))
@@ -114,6 +118,8 @@ def main() -> None:
     print(f"cold first call at 1 kHz: {out['cold']['seconds']:.2f} s "
           f"({out['cold']['samples']} samples, imports and CasADi builds included)")
 
+    out["imports"] = child("imports", 1000.0)
+    print(f"imports only (library, adam): peak RSS {out['imports']['maxrss_mb']:.0f} MB")
     out["stream"] = {}
     sizes = [100_000] + ([] if args.skip_big else [args.big])
     for n in sizes:

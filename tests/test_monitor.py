@@ -13,6 +13,7 @@ from allocator import programs as pr
 from allocator.programs.certify import certify_wrenches
 from allocator.programs.closed_form import capability_k1, capability_p0, capability_p1
 from allocator.sample import Sample
+from allocator.spatial import grasp_matrix
 from allocator.scene.trajectory import object_motion
 from allocator.solvers.dispatch import solve
 
@@ -225,7 +226,15 @@ def test_single_program_ticks_equal_the_full_tick(paper_samples, ticks):
         value, k_i, alpha = mon.k_alpha(paper_samples[k])
         assert close(lam, ticks[k].lambda_opt, TOL["lp"])
         assert close(value, ticks[k].K_alpha, TOL["lp"])
-        np.testing.assert_allclose(h / lam, ticks[k].allocation_lambda.wrenches, atol=1e-6)
+        w = ticks[k].allocation_lambda.wrenches
+        if not np.allclose(h / lam, w, atol=1e-6):
+            # a degenerate optimum (the circle's quarter points): both must be optimal
+            smp = paper_samples[k]
+            for H in (h, w * lam):
+                net = sum(grasp_matrix(r, smp.d) @ x for r, x in zip(smp.grasp_offsets, H))
+                assert np.allclose(net, lam * smp.wrench_object, atol=1e-8)
+                assert max((np.abs(b + J.T @ x) / m).max() for b, J, x, m in
+                           zip(smp.tau_bias, smp.jacobians, H, smp.tau_max)) <= 1 + 1e-7
     s = paper_samples[0]
     short = Sample(s.wrench_object, s.grasp_offsets, s.jacobians,
                    (s.tau_bias[0][:2],) + s.tau_bias[1:], s.tau_max)

@@ -70,7 +70,7 @@ def _converged_reference(s, arms):
     """The reference tracker with its IK run to ‖log6‖ < 1e-14 instead of 1e-11."""
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(model, "IK_TOL", 1e-14)
-        return build_samples(s, arms=arms, method="reference")
+        return build_samples(s, arms=arms, engine="reference")
 
 
 @pytest.fixture(scope="module")
@@ -86,7 +86,7 @@ def test_fast_equals_reference_on_the_paper(paper_pair, no_redo):
     assert len(fast) == len(ref) == 301
     assert _gap(fast, ref) < 1e-12
     assert max(np.abs(dq).max() for dq in fast.dq) > 1e-2  # the arms do move
-    shipped = build_samples(s, arms=arms, method="reference")
+    shipped = build_samples(s, arms=arms, engine="reference")
     gap_q = max(np.abs(a - b).max() for a, b in zip(shipped.q, fast.q))
     assert gap_q < 1e-9  # the shipped reference: within what IK_TOL = 1e-11 leaves
 
@@ -97,7 +97,7 @@ def test_fast_equals_reference_at_1khz(paper_scenario, no_redo):
     arms = load_arms(s)
     fast = build_samples(s, arms=arms)
     assert _gap(fast, _converged_reference(s, arms)) < 1e-12
-    shipped = build_samples(s, arms=arms, method="reference")
+    shipped = build_samples(s, arms=arms, engine="reference")
     gaps = np.max([np.abs(a - b).max(axis=1) for a, b in zip(shipped.q, fast.q)], axis=0)
     assert gaps[0] < 1e-9 and gaps[1:].max() < 1e-12  # only the LM from the seed stops early
 
@@ -126,7 +126,7 @@ def test_fast_equals_reference_on_the_spatial_scenarios(name, no_redo):
     pytest.importorskip("adam")
     s = _short(load_scenario(ROOT / "problems" / f"{name}.toml"), 0.1, 100.0)
     arms = load_arms(s)
-    ref = build_samples(s, arms=arms, method="reference")  # the same sequential IK
+    ref = build_samples(s, arms=arms, engine="reference")  # the same sequential IK
     fast = build_samples(s, arms=arms)
     assert _gap(fast, ref) < 1e-12
     chunks = list(iter_samples(s, chunk=4, arms=arms))
@@ -181,8 +181,8 @@ def test_iter_samples_checks_its_arguments_at_the_call(paper_scenario):
     for bad in (0, -3, 2.5, True):
         with pytest.raises(AllocatorError, match="chunk"):
             iter_samples(paper_scenario, chunk=bad)
-    with pytest.raises(AllocatorError, match="method"):
-        build_samples(paper_scenario, method="quick")
+    with pytest.raises(AllocatorError, match="engine"):
+        build_samples(paper_scenario, engine="quick")
 
 
 def _outcome(fn):
@@ -204,7 +204,7 @@ def test_bad_scenarios_fail_the_same_way(path):
         s = load_scenario(path)
     except AllocatorError:
         pytest.skip("fails at load, before any arm state")
-    ref = _outcome(lambda: build_samples(s, rate=5.0, method="reference"))
+    ref = _outcome(lambda: build_samples(s, rate=5.0, engine="reference"))
     assert _outcome(lambda: build_samples(s, rate=5.0)) == ref
     # in chunks the error comes from the chunk that holds it; the warning after the last
     streamed = _outcome(lambda: list(iter_samples(s, rate=5.0, chunk=2)))
@@ -221,7 +221,7 @@ def test_errors_in_a_later_chunk_name_the_same_sample(paper_scenario):
     """
     traj = dataclasses.replace(paper_scenario.trajectory, radius=0.1, phase=np.pi, duration=2.5)
     s = dataclasses.replace(paper_scenario, trajectory=traj, arms=paper_scenario.arms[:1])
-    ref = _outcome(lambda: build_samples(s, rate=20.0, method="reference"))
+    ref = _outcome(lambda: build_samples(s, rate=20.0, engine="reference"))
     assert ref[0] is not None and ref[0][0] == "JointLimitViolated"
     assert "arm1" in ref[0][1] and "joint3" in ref[0][1] and "t = 2.2500 s" in ref[0][1]
     got = []
@@ -321,5 +321,5 @@ def test_without_the_symbolic_arm_the_reference_runs(paper_scenario, monkeypatch
         monkeypatch.setattr(MappedArm, "agrees_with", lambda *a, **k: False)
     s = _short(paper_scenario, 0.2, 100.0)
     arms = load_arms(s)
-    assert _gap(build_samples(s, arms=arms), build_samples(s, arms=arms, method="reference")) \
+    assert _gap(build_samples(s, arms=arms), build_samples(s, arms=arms, engine="reference")) \
         == 0.0

@@ -212,7 +212,7 @@ def check_rate(rate: float | None) -> None:
 
 def build_samples(scenario: Scenario, rate: float | None = None,
                   arms: tuple[ArmModel, ...] | None = None, progress: bool = False,
-                  method: str = "fast") -> Samples:
+                  engine: str = "fast") -> Samples:
     """Everything the programs need, at every sample of the scenario's trajectory.
 
     Args:
@@ -221,24 +221,27 @@ def build_samples(scenario: Scenario, rate: float | None = None,
         arms: the arms' models, if already built (default: :func:`load_arms`).
         progress: show a progress bar over the IK on a terminal (stderr a TTY,
             tqdm installed); nothing otherwise.
-        method: ``"fast"`` (:mod:`allocator.arms.stream`: batched IK, rates and τ'
+        engine: ``"fast"`` (:mod:`allocator.arms.stream`: batched IK, rates and τ'
             over all samples at once) or ``"reference"`` (IK, rates and RNEA per
-            arm per sample through Pinocchio). Both give the same samples (to
-            1e-12) and raise the same errors.
+            arm per sample through Pinocchio). Both raise the same errors and
+            give the same samples, to the reference IK's tolerance: its
+            Levenberg–Marquardt stops at ‖log6‖ < ``IK_TOL`` = 1e-11, which leaves
+            q up to ~1e-10 rad from the limit the fast IK reaches (‖e‖ ≤ 1e-14);
+            run to convergence, the reference agrees to 1e-12.
 
     Raises:
         ScenarioError: bad rate, too many samples, or values that overflow.
         Unreachable, BranchJump, JointLimitViolated, SingularConfiguration: from
             the arm, time (and joint) that fails first.
     """
-    if method == "fast":
+    if engine == "fast":
         from .stream import stream_samples
 
         check_rate(rate)
         S = _sample_count(scenario, rate)
         return next(iter(stream_samples(scenario, rate, max(S, 1), arms, progress)))
-    if method != "reference":
-        raise AllocatorError(f"build_samples: unknown method {method!r}; "
+    if engine != "reference":
+        raise AllocatorError(f"build_samples: unknown engine {engine!r}; "
                              "use 'fast' or 'reference'")
     return _build_samples_reference(scenario, rate, arms, progress)
 
