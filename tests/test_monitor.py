@@ -7,15 +7,15 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from allocator import programs as pr
 from allocator.errors import AllocatorError, SolverFailed, SolverNotFound
 from allocator.fast.monitor import CapabilityMonitor, ObjectState
-from allocator import programs as pr
 from allocator.programs.certify import certify_wrenches
 from allocator.programs.closed_form import capability_k1, capability_p0, capability_p1
 from allocator.sample import Sample
-from allocator.spatial import grasp_matrix
 from allocator.scene.trajectory import object_motion
 from allocator.solvers.dispatch import solve
+from allocator.spatial import grasp_matrix
 
 TOL = {  # one table: what is compared, and to what
     "closed_form": 1e-12,  # k_i of P0/P1 against capability.py (same formula)
