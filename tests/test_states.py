@@ -120,18 +120,38 @@ def test_fast_equals_reference_on_six_joint_spatial_arms(no_redo):
     assert max(np.abs(dq).max() for dq in fast.dq) > 1e-2
 
 
-@pytest.mark.slow  # ~5-9 s: the posture rules' symbolic build (shared with the reference)
+@pytest.mark.slow  # ~5-10 s: the posture rules' symbolic build (shared with the reference)
 @pytest.mark.parametrize("name", ["dual_panda_box", "tri_panda_tray"])
-def test_fast_equals_reference_on_the_spatial_scenarios(name, no_redo):
+def test_redundant_arms_are_on_the_posture_rule(name, no_redo):
+    """Pandas (7 DoF): the fast q solves the rule's KKT conditions (q − q_ref = Jᵀμ at the
+    grasp pose) to 1e-12; the reference's LM with a null-space pull stops when its null
+    step is below 1e-10, so the two agree to ~1e-10 in q.
+    """
     pytest.importorskip("adam")
-    s = _short(load_scenario(ROOT / "problems" / f"{name}.toml"), 0.1, 100.0)
+    from allocator.arms.states import posture_rule_of
+
+    s = _short(load_scenario(ROOT / "problems" / f"{name}.toml"), 0.3, 100.0)
     arms = load_arms(s)
-    ref = build_samples(s, arms=arms, engine="reference")  # the same sequential IK
     fast = build_samples(s, arms=arms)
-    assert _gap(fast, ref) < 1e-12
+    ref = build_samples(s, arms=arms, engine="reference")
+    motion = object_motion(s.trajectory)
+    for i, arm in enumerate(arms):
+        rule = posture_rule_of(arm)
+        q_ref = np.asarray(arm.spec.ik_seed, float)
+        for k in range(0, len(fast), 5):
+            q = fast.q[i][k]
+            J = np.asarray(rule.jacobian(q))
+            mu = np.linalg.lstsq(J.T, q - q_ref, rcond=None)[0]
+            assert np.abs(q - q_ref - J.T @ mu).max() < 1e-12
+            target = grasp_targets(arm, motion, k)[0]
+            assert np.linalg.norm(pin.log6(arm.grasp_pose_in_world(q).actInv(target)).vector) \
+                < 1e-12
+        assert np.abs(fast.q[i] - ref.q[i]).max() < 1e-9
+        for f in ("dq", "ddq", "jacobians", "tau_bias"):
+            a, b = getattr(fast, f)[i], getattr(ref, f)[i]
+            assert np.abs(a - b).max() < 1e-8 * max(1.0, np.abs(b).max())
     chunks = list(iter_samples(s, chunk=4, arms=arms))
-    assert [len(c) for c in chunks] == [4, 4, 3]
-    assert _gap(_concat(chunks), ref) < 1e-12
+    assert _gap(_concat(chunks), fast) < 1e-12
 
 
 def test_fk_of_fast_ik_is_the_target(paper_pair):

@@ -39,7 +39,7 @@ from ..sample import Samples
 from ..scene.scenario import Scenario
 from ..scene.trajectory import motion_at
 from ..spatial import object_wrench
-from .batched import NEWTON_ACCEPT, MappedArm, wrap_into_limits
+from .batched import NEWTON_ACCEPT, NEWTON_ITERATIONS, NEWTON_TOL, MappedArm, log3, wrap_into_limits
 from .model import LIMIT_SLACK, SINGULAR_CONDITION, WARN_CONDITION, ArmModel
 from .posture import KKT_CONDITION
 from .states import (
@@ -59,6 +59,7 @@ from .states import (
 ANCHOR_SPACING = 0.1  # time between the sequentially solved IK anchors [s]
 GUESS_GAP = 0.1  # largest accepted |q − interpolated guess| of the batched IK [rad]
 CHUNK = 10_000  # default samples per chunk
+RULE_NEWTON = True  # redundant arms: anchors, then Newton on the posture rule's KKT conditions
 
 
 def iter_samples(scenario: Scenario, rate: float | None = None, chunk: int = CHUNK,
@@ -231,16 +232,16 @@ class ArmStream:
         if mapped is None or (seed is not None and len(seed) != self.arm.n):
             raise _Redo
         arm, rows = self.arm, list(self.rows)
-        if arm.n <= 6:
-            q, J6 = self._batched_ik(mapped, targets, t)
+        rule = self.rule()
+        if arm.n <= 6 or (rule is not None and RULE_NEWTON):
+            q, J6 = self._batched_ik(mapped, targets, t, rule)
         else:
             q = self._sequential_ik(targets, t)
             J6 = mapped.kinematics(q)[2]
         J = J6[:, rows]
         cond, pinv = _condition_and_pinv(J)
-        rule = self.rule()
         if rule is not None:
-            dq, ddq = self._rule_rates(mapped, rule, q, J6, targets)
+            dq, ddq = self._rule_rates(mapped, rule, q, targets)
         else:
             if not np.all(cond <= SINGULAR_CONDITION):
                 raise _Redo
@@ -250,9 +251,13 @@ class ArmStream:
         tau = mapped.tau_bias(q, dq, ddq)
         return q, dq, ddq, J, cond, tau
 
-    def _batched_ik(self, mapped: MappedArm, targets: GraspTargets, t: np.ndarray
-                    ) -> tuple[np.ndarray, np.ndarray]:
-        """Joint angles q (S, n) and J (S, 6, n): anchors in turn, then all samples at once."""
+    def _batched_ik(self, mapped: MappedArm, targets: GraspTargets, t: np.ndarray,
+                    rule=None) -> tuple[np.ndarray, np.ndarray]:
+        """Joint angles q (S, n) and J (S, 6, n): anchors in turn, then all samples at once.
+
+        With a posture ``rule`` (a redundant arm) the anchors' rates are the rule's
+        and the samples are refined by Newton on the rule's KKT conditions.
+        """
         arm, S = self.arm, t.size
         rows = list(self.rows)
         hz = 1.0 / (t[1] - t[0]) if S > 1 else 1.0
@@ -281,10 +286,14 @@ class ArmStream:
         qa = np.array(anchors)
         ta = t[idx]
         with np.errstate(all="ignore"):  # q̇, q̈ at the anchors, for the interpolation
-            pinv = _pinv(mapped.kinematics(qa)[2][:, rows])
-            dqa = (pinv @ targets.twist[idx][:, rows, None])[..., 0]
-            drift = mapped.drift(qa, dqa)
-            ddqa = (pinv @ (targets.accel[idx] - drift)[:, rows, None])[..., 0]
+            if rule is not None:
+                dqa, ddqa = self._rule_rates(mapped, rule, qa,
+                                             GraspTargets(*(x[idx] for x in targets)))
+            else:
+                pinv = _pinv(mapped.kinematics(qa)[2][:, rows])
+                dqa = (pinv @ targets.twist[idx][:, rows, None])[..., 0]
+                drift = mapped.drift(qa, dqa)
+                ddqa = (pinv @ (targets.accel[idx] - drift)[:, rows, None])[..., 0]
         if self.q_prev is not None:
             qa = np.vstack([self.q_prev, qa])
             dqa = np.vstack([self.dq_prev, dqa])
@@ -293,7 +302,10 @@ class ArmStream:
         if not (np.isfinite(dqa).all() and np.isfinite(ddqa).all()):
             raise _Redo
         guess = _hermite(ta, qa, dqa, ddqa, t)
-        q, err, J6 = mapped.solve_ik(targets.rotation, targets.position, guess)
+        if rule is not None:
+            q, err, J6 = self._rule_newton(mapped, rule, targets, guess)
+        else:
+            q, err, J6 = mapped.solve_ik(targets.rotation, targets.position, guess)
         if not (np.all(err <= NEWTON_ACCEPT) and np.all(np.abs(q - guess) <= GUESS_GAP)):
             raise _Redo
         q = wrap_into_limits(q, arm.lower, arm.upper)
@@ -326,7 +338,41 @@ class ArmStream:
             raise _Redo from None
         return out
 
-    def _rule_rates(self, mapped: MappedArm, rule, q: np.ndarray, J6: np.ndarray,
+    def _rule_newton(self, mapped: MappedArm, rule, targets: GraspTargets, guess: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The posture rule's q at every sample: Newton on its KKT conditions from ``guess``.
+
+        Unknowns (q, μ); residuals r = q − q_ref − J(q)ᵀ μ (n) and the pose error e
+        (world axes, as in `MappedArm.solve_ik`); the step solves
+        K(q, μ) (Δq, Δμ) = (−r, e) with K the rule's KKT matrix. Returns q, the
+        largest of ‖e‖ and ‖r‖ at each sample, and the world-aligned J (S, 6, n).
+        """
+        q = np.array(guess, dtype=float)
+        n, q_ref = self.arm.n, self.q_ref
+        with np.errstate(all="ignore"):
+            Jr = mapped.evaluate(rule.jacobian, q)[0]
+            mu = (np.linalg.pinv(Jr.transpose(0, 2, 1)) @ (q - q_ref)[..., None])[..., 0]
+            for i in range(NEWTON_ITERATIONS + 1):
+                p, R, J6 = mapped.kinematics(q)
+                Jr = mapped.evaluate(rule.jacobian, q)[0]
+                e = np.concatenate([targets.position - p,
+                                    log3(targets.rotation @ R.transpose(0, 2, 1))], axis=1)
+                r = q - q_ref - (Jr.transpose(0, 2, 1) @ mu[..., None])[..., 0]
+                err = np.maximum(np.linalg.norm(e, axis=1), np.linalg.norm(r, axis=1))
+                if i == NEWTON_ITERATIONS or not np.any(err > NEWTON_TOL):
+                    break
+                K = mapped.evaluate(rule.kkt, q, mu)[0]
+                try:
+                    step = np.linalg.solve(K, np.concatenate([-r, e], axis=1)[..., None])[..., 0]
+                except np.linalg.LinAlgError:
+                    break
+                if not np.isfinite(step).all():
+                    break
+                q += step[:, :n]
+                mu += step[:, n:]
+        return q, err, J6
+
+    def _rule_rates(self, mapped: MappedArm, rule, q: np.ndarray,
                     targets: GraspTargets) -> tuple[np.ndarray, np.ndarray]:
         """The posture rule's q̇, q̈ (`PostureRule.rates`) at every sample at once."""
         n = self.arm.n
