@@ -266,41 +266,40 @@ class ArmStream:
         idx = list(range(first, S, stride))
         if not idx or idx[-1] != S - 1:
             idx.append(S - 1)
-        solved = [] if self.q_prev is None else [(self.t_prev, self.q_prev)]
-        anchors = []
-        try:
-            for k in idx:
-                if len(solved) >= 2:  # linear extrapolation of the last two anchors
-                    (t0, q0), (t1, q1) = solved[-2:]
-                    start = q1 + (q1 - q0) * ((t[k] - t1) / (t1 - t0))
-                elif solved:
-                    start = solved[-1][1]
-                else:
-                    start = pin.neutral(arm.model) if self.q_ref is None else self.q_ref
-                pose = pin.SE3(targets.rotation[k], targets.position[k])
-                q = arm.inverse_kinematics(pose, start, t=float(t[k]), q_reference=self.q_ref)
-                solved = [solved[-1], (float(t[k]), q)] if solved else [(float(t[k]), q)]
-                anchors.append(q)
-        except AllocatorError:
-            raise _Redo from None
-        qa = np.array(anchors)
-        ta = t[idx]
-        with np.errstate(all="ignore"):  # q̇, q̈ at the anchors, for the interpolation
-            if rule is not None:
-                dqa, ddqa = self._rule_rates(mapped, rule, qa,
-                                             GraspTargets(*(x[idx] for x in targets)))
-            else:
+        if rule is not None:
+            ta, qa, dqa, ddqa = self._rule_anchors(mapped, rule, targets, t, idx)
+        else:
+            solved = [] if self.q_prev is None else [(self.t_prev, self.q_prev)]
+            anchors = []
+            try:
+                for k in idx:
+                    if len(solved) >= 2:  # linear extrapolation of the last two anchors
+                        (t0, q0), (t1, q1) = solved[-2:]
+                        start = q1 + (q1 - q0) * ((t[k] - t1) / (t1 - t0))
+                    elif solved:
+                        start = solved[-1][1]
+                    else:
+                        start = pin.neutral(arm.model) if self.q_ref is None else self.q_ref
+                    pose = pin.SE3(targets.rotation[k], targets.position[k])
+                    q = arm.inverse_kinematics(pose, start, t=float(t[k]), q_reference=self.q_ref)
+                    solved = [solved[-1], (float(t[k]), q)] if solved else [(float(t[k]), q)]
+                    anchors.append(q)
+            except AllocatorError:
+                raise _Redo from None
+            qa = np.array(anchors)
+            ta = t[idx]
+            with np.errstate(all="ignore"):  # q̇, q̈ at the anchors, for the interpolation
                 pinv = _pinv(mapped.kinematics(qa)[2][:, rows])
                 dqa = (pinv @ targets.twist[idx][:, rows, None])[..., 0]
                 drift = mapped.drift(qa, dqa)
                 ddqa = (pinv @ (targets.accel[idx] - drift)[:, rows, None])[..., 0]
-        if self.q_prev is not None:
-            qa = np.vstack([self.q_prev, qa])
-            dqa = np.vstack([self.dq_prev, dqa])
-            ddqa = np.vstack([self.ddq_prev, ddqa])
-            ta = np.concatenate([[self.t_prev], ta])
-        if not (np.isfinite(dqa).all() and np.isfinite(ddqa).all()):
-            raise _Redo
+            if self.q_prev is not None:
+                qa = np.vstack([self.q_prev, qa])
+                dqa = np.vstack([self.dq_prev, dqa])
+                ddqa = np.vstack([self.ddq_prev, ddqa])
+                ta = np.concatenate([[self.t_prev], ta])
+            if not (np.isfinite(dqa).all() and np.isfinite(ddqa).all()):
+                raise _Redo
         guess = _hermite(ta, qa, dqa, ddqa, t)
         if rule is not None:
             q, err, J6 = self._rule_newton(mapped, rule, targets, guess)
@@ -337,6 +336,51 @@ class ArmStream:
         except AllocatorError:
             raise _Redo from None
         return out
+
+    def _rule_anchors(self, mapped: MappedArm, rule, targets: GraspTargets, t: np.ndarray,
+                      idx: list[int]) -> tuple[np.ndarray, ...]:
+        """Anchors of a redundant arm, in turn: (t, q, q̇, q̈) at each, the last chunk's first.
+
+        The first anchor of the trajectory is the reference's IK from the ik_seed
+        (LM with the null-space pull); each next one is Newton on the rule's KKT
+        conditions from the Taylor step q + h q̇ + ½h² q̈ of the previous anchor, or,
+        if that lands more than ``GUESS_GAP`` from the step, the reference's IK
+        from the previous anchor.
+        """
+        arm = self.arm
+        solved: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = []
+
+        def rates(k: int, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            one = GraspTargets(*(x[k:k + 1] for x in targets))
+            dq, ddq = self._rule_rates(mapped, rule, q[None], one)
+            return dq[0], ddq[0]
+
+        todo = list(idx)
+        if self.q_prev is None:
+            k = todo.pop(0)
+            pose = pin.SE3(targets.rotation[k], targets.position[k])
+            try:
+                q = arm.inverse_kinematics(pose, self.q_ref, t=float(t[k]), q_reference=self.q_ref)
+            except AllocatorError:
+                raise _Redo from None
+            solved.append((float(t[k]), q, *rates(k, q)))
+        else:
+            solved.append((self.t_prev, self.q_prev, self.dq_prev, self.ddq_prev))
+        for k in todo:
+            t0, q0, dq0, ddq0 = solved[-1]
+            h = float(t[k]) - t0  # [s]
+            guess = q0 + h * dq0 + 0.5 * h * h * ddq0
+            one = GraspTargets(*(x[k:k + 1] for x in targets))
+            q, err, _ = self._rule_newton(mapped, rule, one, guess[None])
+            qk = q[0]
+            if not (err[0] <= NEWTON_ACCEPT and np.all(np.abs(qk - guess) <= GUESS_GAP)):
+                pose = pin.SE3(targets.rotation[k], targets.position[k])  # the reference's IK
+                try:
+                    qk = arm.inverse_kinematics(pose, q0, t=float(t[k]), q_reference=self.q_ref)
+                except AllocatorError:
+                    raise _Redo from None
+            solved.append((float(t[k]), qk, *rates(k, qk)))
+        return tuple(np.array(c) for c in zip(*solved))
 
     def _rule_newton(self, mapped: MappedArm, rule, targets: GraspTargets, guess: np.ndarray
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
