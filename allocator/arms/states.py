@@ -3,7 +3,9 @@
 Each grasp frame follows the object pose composed with its grasp offset. IK is
 solved per arm and per sample, warm-started from the previous sample so the
 branch stays continuous; q̇ and q̈ follow exactly from the object's twist and
-acceleration.
+acceleration. That is the reference tracker (``build_samples(..., engine="reference")``);
+by default `build_samples` runs the batched engine of :mod:`allocator.arms.stream`,
+which gives the same samples and errors, and `iter_samples` streams them in chunks.
 """
 
 from __future__ import annotations

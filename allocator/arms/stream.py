@@ -4,18 +4,23 @@ The same samples as the reference tracker of :mod:`allocator.arms.states` (IK
 per arm per sample, warm-started from the last sample; q̇, q̈ exact; τ' by RNEA),
 computed a chunk of samples at a time with one call per quantity:
 
-1. IK. A non-redundant arm (n ≤ 6) is solved sequentially only at anchors, one
-   every ``ANCHOR_SPACING`` seconds, each warm-started from the last (this fixes
-   the branch, as the per-sample warm start does). Between anchors q is
-   guessed by cubic Hermite interpolation with q̇ = J⁺v at the anchors, and then
-   every sample is refined at once by batched Gauss–Newton
-   (:meth:`MappedArm.solve_ik`) to ‖e‖ ≤ 1e-14. A redundant arm keeps the
-   sequential IK with its null-space pull (its q(t) is defined by that
-   iteration).
-2. Rates, from batched J: q̇ = J⁺ v and q̈ = J⁺ (a − J̇ q̇) (task rows, J⁺ from one
-   SVD per sample as in the reference), or, for a redundant arm with an
-   ik_seed, the posture rule's KKT systems (:mod:`allocator.arms.posture`).
-3. τ' = M q̈ + C q̇ + g + D q̇ by the symbolic arm mapped over the chunk.
+1. IK. Each arm is solved sequentially only at anchors, one every
+   ``ANCHOR_SPACING`` seconds, each warm-started from the last (this fixes the
+   branch, as the per-sample warm start does). Between anchors q is guessed by
+   quintic Hermite interpolation of the anchors' q, q̇, q̈, and then every sample
+   is refined at once by batched Newton to ‖e‖ ≤ 1e-14:
+   - a non-redundant arm (n ≤ 6): Gauss–Newton on the grasp pose
+     (:meth:`MappedArm.solve_ik`); anchors by the reference's LM;
+   - a redundant arm with an ik_seed (its posture rule, :mod:`allocator.arms.posture`):
+     Newton on the rule's KKT conditions q − q_ref = J(q)ᵀ μ, pose(q) = target,
+     whose matrix is the rule's K(q, μ); the first anchor by the reference's LM
+     with the null-space pull, the next ones by the same Newton from a Taylor
+     step. The reference's LM stops when its null step is below 1e-10, so its q
+     is within ~1e-10 of this one;
+   - any other redundant arm keeps the reference's sequential IK.
+2. Rates, from batched J: q̇ = J⁺ v and q̈ = J⁺ (a − J̇ q̇) on the task rows (J⁻¹
+   for square J), or the posture rule's KKT systems for a redundant arm.
+3. τ' = M q̈ + C q̇ + g + D q̇ by the arm's adam functions mapped over the chunk.
 
 IK is warm-started across chunk borders. Whenever anything is off in a chunk
 (an anchor or a sample not reached, a joint jump above ``BRANCH_JUMP``, a joint
