@@ -1,6 +1,6 @@
 """Arm states along the trajectory: the fast `build_samples` against the reference tracker.
 
-    python bench/bench_dynamics.py [--repeats 5] [--big 1000000] [--skip-big]
+    python bench/bench_dynamics.py [--repeats 5] [--big 1000000] [--skip-big] [--streams-only]
 
 - ``paper``: `build_samples(paper, rate=1000)` (10,001 samples, 4 planar arms), the
   reference (`engine="reference"`: IK, rates and RNEA per arm per sample through
@@ -101,8 +101,20 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--big", type=int, default=1_000_000, help="samples of the big stream")
     ap.add_argument("--skip-big", action="store_true")
+    ap.add_argument("--streams-only", action="store_true",
+                    help="only the streams, the big one traced too; writes dynamics_streams.json")
     args = ap.parse_args()
     out: dict = {"repeats": args.repeats}
+    if args.streams_only:
+        out["stream"] = {}
+        for n in (100_000, args.big):
+            r = child("stream", n / 10.0, trace=True)
+            r["per_sample_us"] = r["seconds"] / r["samples"] * 1e6
+            out["stream"][str(n)] = r
+            print(f"stream {r['samples']} samples traced: {r['seconds']:.1f} s, peak RSS "
+                  f"{r['maxrss_mb']:.0f} MB, tracemalloc peak {r['tracemalloc_peak_mb']:.1f} MB")
+        print(f"wrote {save('dynamics_streams', out)}")
+        return
 
     out["paper"] = pair(PAPER, 1000.0, args.repeats)
     out["panda"] = pair(ROOT / "problems" / "dual_panda_box.toml", None, args.repeats)
