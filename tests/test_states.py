@@ -343,3 +343,14 @@ def test_without_the_symbolic_arm_the_reference_runs(paper_scenario, monkeypatch
     arms = load_arms(s)
     assert _gap(build_samples(s, arms=arms), build_samples(s, arms=arms, engine="reference")) \
         == 0.0
+
+
+def test_batched_rotations_are_rodrigues_per_sample():
+    """The object's R(t) = exp(S(ω t)) R_0, now at every sample at once, is the per-sample one."""
+    from allocator.scene.trajectory import _expm_so3, _expm_so3_batch
+
+    rng = np.random.default_rng(8)
+    phi = rng.normal(size=(40, 3)) * np.r_[np.full(20, 2.0), np.full(19, 1e-13), 0.0][:, None]
+    batch = _expm_so3_batch(phi)
+    assert np.abs(batch - np.array([_expm_so3(p) for p in phi])).max() < 1e-15
+    assert np.allclose(batch[:20] @ batch[:20].transpose(0, 2, 1), np.eye(3), atol=1e-14)
