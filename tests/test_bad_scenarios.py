@@ -188,10 +188,18 @@ def test_good_input_gives_the_numbers_of_its_plain_twin(path, paper_twin):
     s = load_scenario(path)
     samples = build_samples(s, rate=RATE)
     result = run_study(s, samples=samples, providers=PAPER_ONLY)
+    # the batched engine evaluates the arms through adam's own URDF reader, whose floats
+    # may differ from Pinocchio's in the last bits for a respelt file: 1e-9 there, and
+    # bit for bit on the reference path, which reads every file through Pinocchio only
     for name in ("K0", "K1", "k0_arm1", "k1_arm4"):
-        assert np.array_equal(result.columns[name], twin.columns[name]), name
+        np.testing.assert_allclose(result.columns[name], twin.columns[name], rtol=1e-9,
+                                   atol=1e-9, err_msg=name)
     for a, b in zip((*samples.tau_bias, *samples.q), (*twin_samples.tau_bias, *twin_samples.q),
                     strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
+    ref = build_samples(s, rate=RATE, engine="reference")
+    twin_ref = build_samples(load_scenario(PAPER), rate=RATE, engine="reference")
+    for a, b in zip((*ref.tau_bias, *ref.q), (*twin_ref.tau_bias, *twin_ref.q), strict=True):
         assert np.array_equal(a, b)
 
 

@@ -104,14 +104,14 @@ def evaluate_mapped(f: cs.Function, *args: np.ndarray) -> list[np.ndarray]:
         if hit is None or hit[0] is not f:
             if len(_BUFFERS) >= _BUFFERS_MAX:
                 _BUFFERS.clear()
-            buf, run = f.map(S).buffer()
+            buf, run = f.map(S).buffer()  # type: ignore[assignment]  # casadi's stubs
             hit = _BUFFERS[key] = (f, buf, run)
-        _, buf, run = hit
+        _, buf, run = hit  # type: ignore[assignment]
         for i, a in enumerate(cols):
-            buf.set_arg(i, memoryview(a))
+            buf.set_arg(i, memoryview(a))  # type: ignore[call-arg, arg-type]
         for i, o in enumerate(outs):
-            buf.set_res(i, memoryview(o))
-        run()
+            buf.set_res(i, memoryview(o))  # type: ignore[call-arg, arg-type]
+        run()  # type: ignore[operator]
     return [o.transpose(0, 2, 1) for o in outs]
 
 

@@ -249,12 +249,10 @@ def build_samples(scenario: Scenario, rate: float | None = None,
 
 
 def _sample_count(scenario: Scenario, rate: float | None) -> int:
-    """How many samples the trajectory has at ``rate`` (checked against MAX_SAMPLES)."""
-    if rate is not None and scenario.trajectory.duration * rate > MAX_SAMPLES:
-        raise ScenarioError("", "rate", f"{rate:g} Hz over {scenario.trajectory.duration:g} s "
-                            f"is more than {MAX_SAMPLES:.0e} samples")
+    """How many samples the trajectory has at ``rate`` (at least 2, at most the cap)."""
     traj = scenario.trajectory
-    return int(round(traj.duration * (rate or traj.sample_rate))) + 1
+    return check_sample_grid(traj.duration, rate or traj.sample_rate, scenario.path,
+                             "--rate" if rate is not None else "trajectory.sample_rate")
 
 
 def _build_samples_reference(scenario: Scenario, rate: float | None = None,

@@ -41,7 +41,7 @@ import pinocchio as pin
 from ..errors import AllocatorError
 from ..progress import progress_bar
 from ..sample import Samples
-from ..scene.scenario import Scenario
+from ..scene.scenario import Scenario, sample_count
 from ..scene.trajectory import motion_at
 from ..spatial import object_wrench
 from .batched import NEWTON_ACCEPT, NEWTON_ITERATIONS, NEWTON_TOL, MappedArm, log3, wrap_into_limits
@@ -104,7 +104,7 @@ def stream_samples(scenario: Scenario, rate: float | None, chunk: int,
     """The generator behind :func:`iter_samples` (inputs already checked)."""
     traj = scenario.trajectory
     hz = rate or traj.sample_rate  # [Hz]
-    S = total if total is not None else int(round(traj.duration * hz)) + 1
+    S = total if total is not None else sample_count(traj.duration, hz)
     arms = arms or load_arms(scenario)
     rows = task_rows(scenario)
     streams = [ArmStream(arm, rows, scenario.gravity) for arm in arms]
@@ -300,8 +300,8 @@ class ArmStream:
                 ddqa = (pinv @ (targets.accel[idx] - drift)[:, rows, None])[..., 0]
             if self.q_prev is not None:
                 qa = np.vstack([self.q_prev, qa])
-                dqa = np.vstack([self.dq_prev, dqa])
-                ddqa = np.vstack([self.ddq_prev, ddqa])
+                dqa = np.vstack([self.dq_prev, dqa])  # type: ignore[list-item]  # set together
+                ddqa = np.vstack([self.ddq_prev, ddqa])  # type: ignore[list-item]
                 ta = np.concatenate([[self.t_prev], ta])
             if not (np.isfinite(dqa).all() and np.isfinite(ddqa).all()):
                 raise _Redo
@@ -365,12 +365,14 @@ class ArmStream:
             k = todo.pop(0)
             pose = pin.SE3(targets.rotation[k], targets.position[k])
             try:
-                q = arm.inverse_kinematics(pose, self.q_ref, t=float(t[k]), q_reference=self.q_ref)
+                q = arm.inverse_kinematics(pose, self.q_ref,  # type: ignore[arg-type]
+                                           t=float(t[k]), q_reference=self.q_ref)
             except AllocatorError:
                 raise _Redo from None
             solved.append((float(t[k]), q, *rates(k, q)))
         else:
-            solved.append((self.t_prev, self.q_prev, self.dq_prev, self.ddq_prev))
+            solved.append((self.t_prev, self.q_prev, self.dq_prev,  # type: ignore[arg-type]
+                           self.ddq_prev))
         for k in todo:
             t0, q0, dq0, ddq0 = solved[-1]
             h = float(t[k]) - t0  # [s]
