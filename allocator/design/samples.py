@@ -28,6 +28,11 @@ METRICS = ("lambda", "K1")
 def cycle_time(scenario: Scenario) -> float:
     """The circle's period 2π/|ω| or the line's duration [s]."""
     tr = scenario.trajectory
+    if tr.time_law == "table":  # per cycle of the path: duration × 2π / angle swept
+        from ..scene.trajectory import path_length
+
+        return tr.duration * 2 * math.pi / path_length(tr) if tr.kind == "circle" \
+            else tr.duration
     if tr.kind == "circle":
         if tr.angular_rate == 0:
             raise AllocatorError("a circle with angular_rate 0 has no period")
@@ -62,7 +67,7 @@ def distinct_samples(scenario: Scenario) -> Scenario:
     `cycle_scenario` (scenario, K). Anything else is returned unchanged.
     """
     tr = scenario.trajectory
-    if tr.kind != "circle" or tr.angular_rate == 0:
+    if tr.kind != "circle" or tr.angular_rate == 0 or tr.time_law == "table":
         return scenario
     per = cycle_time(scenario) * tr.sample_rate
     K = int(round(per))

@@ -40,6 +40,11 @@ class TrajectorySpec:
     ``kind`` is ``"circle"`` (centre, radius, angular_rate, plane, phase) or
     ``"line"`` (start, end, time_law). The object keeps the orientation
     ``rpy_deg`` and turns at the constant ``angular_velocity``.
+
+    ``time_law = "table"`` (either kind) runs the path by a tabulated law ``law``:
+    rows (s_k, ṡ_k, s̈_k) on the path grid, s the angle swept [rad] (circle, in the
+    direction of ``angular_rate``) or the distance travelled [m] (line), s̈_k the
+    constant acceleration on [s_k, s_{k+1}] (see `allocator.scene.trajectory`).
     """
 
     kind: str
@@ -52,7 +57,9 @@ class TrajectorySpec:
     phase: float = 0.0  # [rad]
     start: np.ndarray = field(default_factory=lambda: np.zeros(3))  # [m]
     end: np.ndarray = field(default_factory=lambda: np.zeros(3))  # [m]
-    time_law: str = "quintic"
+    time_law: str = "quintic"  # line: quintic, cubic; circle: constant; both: table
+    law: np.ndarray | None = None  # (K, 3) s, ṡ, s̈ of a "table" law [rad or m, /s, /s²]
+    law_file: str = ""  # the CSV the table came from (name relative to the scenario)
     rpy_deg: np.ndarray = field(default_factory=lambda: np.zeros(3))  # [deg]
     angular_velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))  # [rad/s]
 
@@ -245,7 +252,7 @@ def parse_scenario(data: dict[str, Any], base_dir: Path | str = ".", path: str =
     task_space = top.string("task_space", choices=("planar", "spatial"))
     gravity = top.vector("gravity")
     obj = _object(top.sub("object"))
-    traj = _trajectory(top.sub("trajectory"))
+    traj = _trajectory(top.sub("trajectory"), Path(base_dir))
     n_samples = traj.duration * traj.sample_rate
     if n_samples > MAX_SAMPLES:
         raise ScenarioError(path, "trajectory.sample_rate",
@@ -303,10 +310,57 @@ def _object(r: _Reader) -> ObjectSpec:
     return ObjectSpec(mass, inertia, size)
 
 
-def _trajectory(r: _Reader) -> TrajectorySpec:
+LAW_TOL = 1e-6  # relative mismatch accepted in a table's ṡ_{k+1}² = ṡ_k² + 2 s̈_k Δs_k
+
+
+def _law_table(r: _Reader, base_dir: Path) -> tuple[np.ndarray, str]:
+    """The (K, 3) table of s, ṡ, s̈ named by ``time_law_table``, checked."""
+    name = r.string("time_law_table")
+    path = base_dir / name
+    try:
+        data = np.loadtxt(path, delimiter=",", comments="#", ndmin=2)
+    except (OSError, ValueError) as e:
+        raise r.fail("time_law_table", f"cannot read {name!r} as CSV rows s, ṡ, s̈: "
+                     f"{str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
+    if data.shape[1] != 3 or data.shape[0] < 2:
+        raise r.fail("time_law_table", f"{name!r} must have ≥ 2 rows of 3 columns s, ṡ, s̈, "
+                     f"got shape {data.shape}")
+    if not np.all(np.isfinite(data)):
+        raise r.fail("time_law_table", f"{name!r} holds a value that is not finite")
+    s, v, u = data.T
+    ds = np.diff(s)
+    bad = [(ds <= 0, "s must increase strictly"), (v < 0, "ṡ must be ≥ 0"),
+           ((v[:-1] == 0) & (v[1:] == 0), "ṡ must not be 0 at both ends of an interval")]
+    for mask, why in bad:
+        if np.any(mask):
+            raise r.fail("time_law_table", f"{name!r} row {int(np.argmax(mask)) + 1}: {why}")
+    gap = np.abs(v[1:]**2 - v[:-1]**2 - 2 * u[:-1] * ds)
+    scale = np.maximum(v[1:]**2, v[:-1]**2).max() if v.any() else 1.0
+    if np.any(gap > LAW_TOL * scale):
+        k = int(np.argmax(gap))
+        raise r.fail("time_law_table", f"{name!r} row {k + 1}: ṡ² does not follow from s̈ "
+                     f"(ṡ_(k+1)² − ṡ_k² − 2 s̈_k Δs = {gap[k]:.3g})")
+    return data, name
+
+
+def _trajectory(r: _Reader, base_dir: Path = Path(".")) -> TrajectorySpec:
     kind = r.string("kind", choices=("circle", "line"))
+    laws = ("constant", "table") if kind == "circle" else ("quintic", "cubic", "table")
+    time_law = r.string("time_law", default=laws[0], choices=laws)
+    law, law_file = _law_table(r, base_dir) if time_law == "table" else (None, "")
+    if time_law == "table":
+        from .trajectory import law_times
+
+        t_end = float(law_times(law)[-1])
+        if r.has("duration") and abs(r.number("duration", positive=True) - t_end) > \
+                1e-6 * t_end:
+            raise r.fail("duration", f"is {r.number('duration')} s, the time law table "
+                                     f"takes {t_end!r} s")
+        if law[0, 0] != 0:
+            raise r.fail("time_law_table", f"{law_file!r} must start at s = 0")
+        r.used.add("duration")
     common: dict[str, Any] = dict(
-        duration=r.number("duration", positive=True),
+        duration=t_end if time_law == "table" else r.number("duration", positive=True),
         sample_rate=r.number("sample_rate", positive=True),
         rpy_deg=r.vector("rpy_deg", default=np.zeros(3)),
         angular_velocity=r.vector("angular_velocity", default=np.zeros(3)),
@@ -321,19 +375,25 @@ def _trajectory(r: _Reader) -> TrajectorySpec:
         spec = TrajectorySpec(
             kind, centre=r.vector("centre"), radius=r.number("radius", positive=True),
             angular_rate=rate, plane=r.string("plane", default="xz", choices=("xz", "xy", "yz")),
-            phase=r.number("phase", default=0.0), **common,
+            phase=r.number("phase", default=0.0), time_law=time_law, law=law,
+            law_file=law_file, **common,
         )
+        if time_law == "table" and spec.angular_rate == 0:
+            raise r.fail("angular_rate", "must be ≠ 0 with a table time law (its sign is the "
+                                         "direction of travel)")
         known: tuple[str, ...] = ("kind", "duration", "sample_rate", "rpy_deg",
                                   "angular_velocity", "centre",
-                 "radius", "angular_rate", "period", "plane", "phase")
+                 "radius", "angular_rate", "period", "plane", "phase", "time_law",
+                                  "time_law_table")
     else:
         spec = TrajectorySpec(
-            kind, start=r.vector("start"), end=r.vector("end"),
-            time_law=r.string("time_law", default="quintic", choices=("quintic", "cubic")),
-            **common,
+            kind, start=r.vector("start"), end=r.vector("end"), time_law=time_law, law=law,
+            law_file=law_file, **common,
         )
+        if time_law == "table" and np.any(spec.angular_velocity != 0):
+            raise r.fail("angular_velocity", "must be zero on a line with a table time law")
         known = ("kind", "duration", "sample_rate", "rpy_deg", "angular_velocity", "start",
-                 "end", "time_law")
+                 "end", "time_law", "time_law_table")
     _finish(r, known)
     return spec
 

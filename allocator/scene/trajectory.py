@@ -45,6 +45,8 @@ def sample_times(duration: float, rate: float) -> np.ndarray:
 def object_motion(spec: TrajectorySpec, rate: float | None = None) -> ObjectMotion:
     """Sample the trajectory at ``rate`` [Hz] (default: the spec's sample rate)."""
     t = sample_times(spec.duration, rate or spec.sample_rate)
+    if spec.time_law == "table":
+        return table_motion(spec, t)
     if spec.kind == "circle":
         p, v, a = _circle(spec, t)
     else:
@@ -89,3 +91,101 @@ def _expm_so3(phi: np.ndarray) -> np.ndarray:
     if th < 1e-12:
         return np.eye(3) + K
     return np.eye(3) + np.sin(th) / th * K + (1 - np.cos(th)) / th**2 * K @ K
+
+
+# --- the path and tabulated time laws ----------------------------------------------------
+
+
+@dataclass(frozen=True)
+class PathPoints:
+    """The object's path x(s) at points s, with derivatives in s (world axes).
+
+    The path parameter s is the angle swept [rad] on a circle (in the direction of
+    its ``angular_rate``) and the distance travelled [m] on a line. With a time
+    law s(t): v = x′ṡ, a = x′s̈ + x″ṡ², ω = ω′ṡ, ω̇ = ω′s̈ (the object turns about
+    a fixed axis, so ω″ = 0).
+
+    Attributes:
+        s: (K,) [rad or m].
+        position: (K, 3) x(s) [m]. rotation: (K, 3, 3), object frame to world.
+        d1, d2: (K, 3) x′, x″ [m per unit s, per unit s²].
+        omega1: (K, 3) ω′ [rad per unit s].
+    """
+
+    s: np.ndarray
+    position: np.ndarray
+    rotation: np.ndarray
+    d1: np.ndarray
+    d2: np.ndarray
+    omega1: np.ndarray
+
+
+def path_length(spec: TrajectorySpec) -> float:
+    """L, the end of the path parameter: the circle's angle |ω| T [rad], the line's length [m].
+
+    For a tabulated time law, the table's last s.
+    """
+    if spec.time_law == "table" and spec.law is not None:
+        return float(spec.law[-1, 0])
+    if spec.kind == "circle":
+        return abs(spec.angular_rate) * spec.duration
+    return float(np.linalg.norm(np.asarray(spec.end) - np.asarray(spec.start)))
+
+
+def path_points(spec: TrajectorySpec, s: np.ndarray) -> PathPoints:
+    """x(s), x′(s), x″(s), R(s) and ω′ at the path parameters ``s`` (see `PathPoints`)."""
+    s = np.asarray(s, float)
+    R0 = rpy_matrix(spec.rpy_deg)
+    if spec.kind == "circle":
+        i, j = _PLANE_AXES[spec.plane]
+        sign, r = (1.0 if spec.angular_rate >= 0 else -1.0), spec.radius
+        th = sign * s + spec.phase
+        p = np.tile(spec.centre, (s.size, 1))
+        d1, d2 = np.zeros_like(p), np.zeros_like(p)
+        p[:, i] += r * np.cos(th)
+        p[:, j] += r * np.sin(th)
+        d1[:, i], d1[:, j] = -sign * r * np.sin(th), sign * r * np.cos(th)
+        d2[:, i], d2[:, j] = -r * np.cos(th), -r * np.sin(th)
+        rate = abs(spec.angular_rate)
+        w1 = np.asarray(spec.angular_velocity, float) / rate if rate else np.zeros(3)
+    else:
+        delta = np.asarray(spec.end, float) - np.asarray(spec.start, float)
+        e = delta / np.linalg.norm(delta)
+        p = spec.start + np.outer(s, e)
+        d1, d2 = np.tile(e, (s.size, 1)), np.zeros((s.size, 3))
+        w1 = np.zeros(3)  # a line's object keeps its orientation along a tabulated law
+    rotation = np.stack([_expm_so3(w1 * sk) @ R0 for sk in s])
+    return PathPoints(s, p, rotation, d1, d2, np.tile(w1, (s.size, 1)))
+
+
+def law_times(law: np.ndarray) -> np.ndarray:
+    """t_k at the grid points of a tabulated law (s_k, ṡ_k, s̈_k) [s].
+
+    s̈ is constant on [s_k, s_{k+1}], so ṡ is linear in t there and the interval
+    takes Δt_k = 2 (s_{k+1} − s_k) / (ṡ_k + ṡ_{k+1}), exactly.
+    """
+    s, v = law[:, 0], law[:, 1]
+    with np.errstate(divide="ignore"):
+        dt = 2.0 * np.diff(s) / (v[:-1] + v[1:])
+    return np.concatenate([[0.0], np.cumsum(dt)])
+
+
+def law_at(law: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """s(t), ṡ(t), s̈(t) of a tabulated law at times t [s] (clipped to [0, t_end])."""
+    tk = law_times(law)
+    t = np.clip(np.asarray(t, float), 0.0, tk[-1])
+    k = np.clip(np.searchsorted(tk, t, side="right") - 1, 0, len(tk) - 2)
+    tau = t - tk[k]
+    u = law[k, 2]
+    sd = np.maximum(law[k, 1] + u * tau, 0.0)
+    s = np.minimum(law[k, 0] + law[k, 1] * tau + 0.5 * u * tau**2, law[k + 1, 0])
+    return s, sd, u
+
+
+def table_motion(spec: TrajectorySpec, t: np.ndarray) -> ObjectMotion:
+    """The object's motion at times t under the spec's tabulated time law."""
+    s, sd, sdd = law_at(spec.law, t)
+    pp = path_points(spec, s)
+    return ObjectMotion(np.asarray(t, float), pp.position, pp.rotation, pp.d1 * sd[:, None],
+                        pp.d1 * sdd[:, None] + pp.d2 * (sd**2)[:, None],
+                        pp.omega1 * sd[:, None], pp.omega1 * sdd[:, None])

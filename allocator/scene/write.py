@@ -9,6 +9,7 @@ inertia follows from it), a circle's rate as ``angular_rate``.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import re
 from pathlib import Path
@@ -31,8 +32,12 @@ def _trajectory(tr: TrajectorySpec) -> dict[str, Any]:
         out |= {"centre": _floats(tr.centre), "radius": float(tr.radius),
                 "angular_rate": float(tr.angular_rate), "plane": tr.plane,
                 "phase": float(tr.phase)}
+        if tr.time_law == "table":
+            out["time_law"] = "table"
     else:
         out |= {"start": _floats(tr.start), "end": _floats(tr.end), "time_law": tr.time_law}
+    if tr.time_law == "table":
+        out["time_law_table"] = tr.law_file or "time_law.csv"
     out |= {"duration": float(tr.duration), "sample_rate": float(tr.sample_rate),
             "rpy_deg": _floats(tr.rpy_deg), "angular_velocity": _floats(tr.angular_velocity)}
     return out
@@ -122,9 +127,21 @@ def write_scenario(scenario: Scenario, path: Path | str, header: str = "") -> Pa
         ScenarioError: the file cannot be written.
     """
     path = Path(path)
+    tr = scenario.trajectory
+    if tr.time_law == "table":  # the table goes beside the file, named after it
+        tr = dataclasses.replace(tr, law_file=f"{path.stem}_time_law.csv")
+        scenario = dataclasses.replace(scenario, trajectory=tr)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
+        if tr.time_law == "table":
+            (path.parent / tr.law_file).write_text(law_csv(tr.law), encoding="utf-8")
         path.write_text(scenario_toml(scenario, path.parent, header), encoding="utf-8")
     except OSError as e:
         raise ScenarioError(str(path), "", f"cannot write: {e}") from e
     return path
+
+
+def law_csv(law: np.ndarray) -> str:
+    """A tabulated time law as CSV text: a header comment, then rows s, ṡ, s̈ (exact reprs)."""
+    head = ("# s [rad or m], ds/dt [per s], d2s/dt2 [per s^2], constant on [s_k, s_k+1]\n")
+    return head + "".join(f"{float(a)!r},{float(b)!r},{float(c)!r}\n" for a, b, c in law)

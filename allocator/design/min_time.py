@@ -1,0 +1,413 @@
+"""P6: the fastest rest-to-rest motion of the team along the scenario's path.
+
+The path x(s) is the scenario's geometry (`allocator.scene.trajectory.path_points`);
+each arm's q_i(s), q_i′, q_i″ come from the same IK and exact-rate machinery as the
+study (`allocator.arms.states.track` on the path sampled with ṡ = 1, s̈ = 0, whose
+q̇, q̈ are then q′, q″). The stage constraints are `allocator.programs.min_time`'s.
+
+Three solvers of the same discretisation (K intervals, u_k = s̈ constant on each,
+x_k = ṡ_k², every interval checked at both ends):
+
+- `reachability`: TOPP-RA without damping. Backward, the controllable sets
+  K_k = [x_min, x_max] (two LPs per interval: min and max x subject to interval k's
+  rows and x + 2Δ_k u ∈ K_{k+1}, K_K = {0}); forward, the greedy pass from x_0 = 0
+  (one LP per interval: max u). Exact for the discretisation; LPs on HiGHS over
+  arrays built once.
+- `transcription`: CasADi/IPOPT with ṡ_k per point (x_k = ṡ_k², so ṡ is exact in
+  the damping term c_i ṡ), u_k per interval and h_a, h_b per interval; minimises
+  Σ 2Δ_k / (ṡ_k + ṡ_{k+1}). Started from the damping-free reachability solution.
+- `rule_reachability`: the paper's rule instead of λ* ≥ 1: K1 ≥ 1 at both ends of
+  every interval, by the same backward/forward passes on a grid of (u, x) (K1 is a
+  closed form but not linear in (u, x), so the LPs become grid searches).
+
+`min_time` runs the right one for a scenario and metric, writes the time law as a
+table (`time_law = "table"`) and checks the written scenario with the numeric
+study (λ* ≥ 1 − 1e-6 at every sample; the torque limits get a margin, re-solved,
+if the samples between the grid points need one).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from time import perf_counter
+from typing import Any
+
+import numpy as np
+
+from ..arms.model import ArmModel
+from ..arms.states import load_arms, task_rows, track
+from ..errors import AllocatorError, Infeasible, ScenarioError, SolverFailed
+from ..programs.closed_form import DEFAULT_RULE
+from ..programs.min_time import PathDynamics, StageArrays, stage_arrays
+from ..scene.scenario import Scenario
+from ..scene.trajectory import ObjectMotion, law_times, path_length, path_points
+from ..spatial import object_wrench
+
+X_CAP = 1e8  # upper bound on ṡ² [per s²] where nothing limits the speed
+STUDY_TOL = 1e-6  # the written scenario's study must have λ* ≥ 1 − this
+MAX_MARGIN_STEPS = 6  # re-solves with tighter torque limits before giving up
+
+
+# --- path quantities ----------------------------------------------------------------------
+
+
+def path_grid(scenario: Scenario, intervals: int) -> np.ndarray:
+    """s_k = k L / K, k = 0 … K, over the scenario's whole path."""
+    if intervals < 1:
+        raise AllocatorError(f"the path grid needs ≥ 1 interval, got {intervals}")
+    return np.linspace(0.0, path_length(scenario.trajectory), intervals + 1)
+
+
+def path_dynamics(scenario: Scenario, s: np.ndarray,
+                  arms: tuple[ArmModel, ...] | None = None) -> PathDynamics:
+    """w_a, w_b, w_g, J_i, a_i, b_i, g_i, c_i at the path points ``s`` (`PathDynamics`).
+
+    q_i, q_i′, q_i″ are the study's IK and exact joint rates (`track`) on the path
+    run at ṡ = 1, s̈ = 0 (``t`` = s in their messages). Then, with RNEA τ(q, q̇, q̈)
+    (`ArmModel.bias_torque`, damping D_i q̇ included): g_i = τ(q, 0, 0; g),
+    a_i = τ(q, 0, q′; 0) = M q′, b_i = τ(q, q′, q″; 0) − D q′, c_i = D q′.
+    """
+    tr = scenario.trajectory
+    if tr.kind == "line" and np.any(np.asarray(tr.angular_velocity) != 0):
+        raise ScenarioError(scenario.path, "trajectory.angular_velocity",
+                            "must be zero for a time law along a line's path")
+    arms = arms or load_arms(scenario)
+    pp = path_points(tr, np.asarray(s, float))
+    P, d, rows = pp.s.size, scenario.d, task_rows(scenario)
+    motion = ObjectMotion(pp.s, pp.position, pp.rotation, pp.d1, pp.d2, pp.omega1,
+                          np.zeros_like(pp.omega1))
+    Iw = pp.rotation @ scenario.object.inertia @ pp.rotation.transpose(0, 2, 1)
+    m, zero = scenario.object.mass, np.zeros((P, 3))
+    wa = object_wrench(m, Iw, pp.d1, zero, pp.omega1, np.zeros(3), d)
+    wb = object_wrench(m, Iw, pp.d2, pp.omega1, zero, np.zeros(3), d)
+    wg = object_wrench(m, Iw, zero, zero, zero, scenario.gravity, d)
+    offsets = np.einsum("sij,nj->sni", pp.rotation, np.array([a.spec.grasp_point for a in arms]))
+    out: dict[str, list[np.ndarray]] = {k: [] for k in ("J", "a", "b", "g", "c", "q", "q1", "q2")}
+    g0 = np.zeros(3)
+    for arm in arms:
+        states = track(arm, motion, rows)
+        q = np.array([st.q for st in states])
+        q1 = np.array([st.dq for st in states])
+        q2 = np.array([st.ddq for st in states])
+        D = np.asarray(arm.model.damping, float)
+        zn = np.zeros(arm.n)
+        out["J"].append(np.stack([arm.jacobian_in_world(qk)[list(rows)] for qk in q]))
+        out["g"].append(np.stack([arm.bias_torque(qk, zn, zn, scenario.gravity) for qk in q]))
+        out["a"].append(np.stack([arm.bias_torque(qk, zn, q1k, g0) for qk, q1k in zip(
+            q, q1, strict=True)]))
+        out["b"].append(np.stack([arm.bias_torque(qk, q1k, q2k, g0) - D * q1k for qk, q1k, q2k
+                                  in zip(q, q1, q2, strict=True)]))
+        out["c"].append(D * q1)
+        out["q"].append(q)
+        out["q1"].append(q1)
+        out["q2"].append(q2)
+    tup = {k: tuple(v) for k, v in out.items()}
+    return PathDynamics(pp.s, wa, wb, wg, offsets, tup["J"], tup["a"], tup["b"], tup["g"],
+                        tup["c"], tuple(a.tau_max for a in arms), tuple(a.name for a in arms),
+                        tup["q"], tup["q1"], tup["q2"])
+
+
+# --- time laws ----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class TimeLaw:
+    """A rest-to-rest time law on the path grid.
+
+    Attributes:
+        s: (K + 1,) grid [rad or m]. x: (K + 1,) ṡ² [per s²]. u: (K,) s̈ per interval.
+        t: (K + 1,) time at the grid points [s]; duration: t[-1] [s].
+        method: ``"reachability"``, ``"transcription"`` or ``"rule_reachability"``.
+        controllable: (K + 1, 2) the controllable sets [x_min, x_max] (reachability), or None.
+        wrenches: (K, 2, N, d) h_i at each interval's start and end [N, N·m], or None.
+        limit_scale: the torque limits were τ_max · limit_scale.
+        status: the solver's word (IPOPT status for the transcription).
+        runtime: [s].
+    """
+
+    s: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    t: np.ndarray
+    duration: float
+    method: str
+    controllable: np.ndarray | None = None
+    wrenches: np.ndarray | None = None
+    limit_scale: float = 1.0
+    status: str = "optimal"
+    runtime: float = 0.0
+
+    @property
+    def sd(self) -> np.ndarray:
+        """ṡ at the grid points (K + 1,) [per s]."""
+        return np.sqrt(np.maximum(self.x, 0.0))
+
+    def table(self) -> np.ndarray:
+        """(K + 1, 3) rows s, ṡ, s̈ (s̈ of the interval that starts there; 0 at the end)."""
+        return np.column_stack([self.s, self.sd, np.append(self.u, 0.0)])
+
+
+def _law(s: np.ndarray, x: np.ndarray, u: np.ndarray, method: str, **kw: Any) -> TimeLaw:
+    x = np.maximum(np.asarray(x, float), 0.0)  # the solver's u agrees with x to its tolerance;
+    x[0] = x[-1] = 0.0  # u is recomputed so that x_{k+1} = x_k + 2 Δ_k u_k holds exactly
+    u = np.diff(x) / (2 * np.diff(s))
+    t = law_times(np.column_stack([s, np.sqrt(x), np.append(u, 0.0)]))
+    return TimeLaw(s, x, u, t, float(t[-1]), method, **kw)
+
+
+class _StageSolver:
+    """One HiGHS instance re-solving interval k's LP over fixed sparse arrays.
+
+    Rows: the `StageArrays` rows of interval k plus the transition x + 2Δ_k u.
+    """
+
+    def __init__(self, arr: StageArrays) -> None:
+        import highspy
+
+        from ..solvers.base import quiet_stdout
+
+        K, m, n = arr.A.shape
+        A = np.zeros((K, m + 1, n))
+        A[:, :m] = arr.A
+        A[:, m, 0], A[:, m, 1] = 2 * arr.step, 1.0
+        self.A, self.lo, self.hi, self.n, self.m = A, arr.lo, arr.hi, n, m + 1
+        pattern = np.any(A != 0, axis=0)  # (m + 1, n)
+        rows, cols = np.nonzero(pattern.T)  # column-major
+        self._start = np.searchsorted(rows, np.arange(n + 1)).astype(np.int32)
+        self._index = cols.astype(np.int32)
+        self._flat = cols * n + rows
+        self._A2 = A.reshape(K, -1)
+        self._hs = highspy
+        with quiet_stdout():
+            self._h = highspy.Highs()
+        self._h.setOptionValue("output_flag", False)
+        self._integrality = np.zeros(n, dtype=np.int32)
+
+    def solve(self, k: int, cost: np.ndarray, x_bounds: tuple[float, float],
+              next_set: tuple[float, float]) -> np.ndarray | None:
+        """argmax cost·z over interval k with x ∈ x_bounds and x + 2Δu ∈ next_set; None if none."""
+        hs, h, n = self._hs, self._h, self.n
+        col_lo, col_hi = np.full(n, -np.inf), np.full(n, np.inf)
+        col_lo[1], col_hi[1] = x_bounds
+        row_lo = np.append(self.lo[k], next_set[0])
+        row_hi = np.append(self.hi[k], next_set[1])
+        h.passModel(n, self.m, self._index.size, int(hs.MatrixFormat.kColwise),
+                    int(hs.ObjSense.kMaximize), 0.0, cost, col_lo, col_hi, row_lo, row_hi,
+                    self._start, self._index, self._A2[k, self._flat], self._integrality)
+        h.run()
+        status = h.getModelStatus()
+        if status == hs.HighsModelStatus.kOptimal:
+            return np.array(h.getSolution().col_value)
+        if status in (hs.HighsModelStatus.kInfeasible, hs.HighsModelStatus.kUnboundedOrInfeasible):
+            return None
+        raise SolverFailed("highs", h.modelStatusToString(status), why="P6 stage LP")
+
+
+def reachability(dyn: PathDynamics, limit_scale: float = 1.0) -> TimeLaw:
+    """TOPP-RA for the damping-free team: controllable sets backward, greedy forward.
+
+    Damping (c_i ṡ) is left out; see `transcription`.
+
+    Raises:
+        Infeasible: no rest-to-rest law exists on this grid (the path cannot be
+            held even quasi-statically somewhere, or not started from rest).
+    """
+    t0 = perf_counter()
+    arr = stage_arrays(dyn, limit_scale)
+    lp = _StageSolver(arr)
+    K, n, N, d = arr.A.shape[0], arr.n, dyn.n_arms, dyn.d
+    ctrl = np.zeros((K + 1, 2))
+    c_x = np.zeros(n)
+    c_x[1] = 1.0
+    for k in range(K - 1, -1, -1):
+        nxt = (ctrl[k + 1, 0], ctrl[k + 1, 1])
+        hi = lp.solve(k, c_x, (0.0, X_CAP), nxt)
+        if hi is None:
+            raise Infeasible(f"P6: no feasible state on the interval at s = {dyn.s[k]:.4g} that "
+                             f"can still stop at the end (torque limits × {limit_scale:.6g})")
+        lo = lp.solve(k, -c_x, (0.0, X_CAP), nxt)
+        ctrl[k] = (max(0.0, lo[1]) if lo is not None else 0.0, hi[1])
+    if ctrl[0, 0] > 1e-12:
+        raise Infeasible(f"P6: the motion cannot start from rest (ṡ² ≥ {ctrl[0, 0]:.3g})")
+    c_u = np.zeros(n)
+    c_u[0] = 1.0
+    x = np.zeros(K + 1)
+    u = np.zeros(K)
+    wrenches = np.zeros((K, 2, N, d))
+    for k in range(K):
+        nxt = (ctrl[k + 1, 0], ctrl[k + 1, 1])
+        z = None
+        for slack in (1e-10, 1e-7, 1e-5):
+            z = lp.solve(k, c_u, (max(0.0, x[k] - slack * max(1.0, x[k])), x[k]), nxt)
+            if z is not None:
+                break
+        if z is None:
+            raise SolverFailed("highs", "infeasible", why=f"P6 forward pass at s = {dyn.s[k]:.4g}")
+        x[k], u[k] = z[1], z[0]
+        x[k + 1] = min(max(z[1] + 2 * arr.step[k] * z[0], 0.0), ctrl[k + 1, 1])
+        wrenches[k] = z[2:].reshape(2, N, d)
+    return _law(dyn.s, x, u, "reachability", controllable=ctrl, wrenches=wrenches,
+                limit_scale=limit_scale, runtime=perf_counter() - t0)
+
+
+def transcription(dyn: PathDynamics, start: TimeLaw, damping: bool = True,
+                  limit_scale: float = 1.0, options: dict[str, Any] | None = None) -> TimeLaw:
+    """P6 by CasADi/IPOPT, with the damping term c_i ṡ exact (see the module).
+
+    Variables: ṡ_k ≥ 0 (K + 1; ṡ_0 = ṡ_K = 0), u_k (K), h_a, h_b (K, N·d). Rows: the
+    `stage_arrays` rows with x_k = ṡ_k², the damping c_i(s_p) ṡ_p added to the torque
+    rows of point p, and x_{k+1} = x_k + 2Δ_k u_k. Objective Σ 2Δ_k / (ṡ_k + ṡ_{k+1}).
+
+    Raises:
+        SolverFailed: IPOPT did not reach a feasible optimum.
+    """
+    import casadi as cs
+
+    t0 = perf_counter()
+    arr = stage_arrays(dyn, limit_scale)
+    K, m, n = arr.A.shape
+    N, d = dyn.n_arms, dyn.d
+    J = sum(t.size for t in dyn.tau_max)
+    v = cs.SX.sym("sd", K + 1)
+    u = cs.SX.sym("u", K)
+    H = cs.SX.sym("h", 2 * N * d, K)
+    damp = np.concatenate(dyn.tau_damping, axis=1) if damping else np.zeros((K + 1, J))
+    g, lbg, ubg = [], [], []
+    x = v**2
+    for k in range(K):
+        z = cs.vertcat(u[k], x[k], H[:, k])
+        row = cs.mtimes(cs.DM(arr.A[k]), z)
+        extra = cs.vertcat(cs.DM.zeros(2 * d, 1), cs.DM(damp[k]) * v[k],
+                           cs.DM(damp[k + 1]) * v[k + 1])
+        g += [row + extra, x[k + 1] - x[k] - 2 * arr.step[k] * u[k]]
+        lbg += [arr.lo[k], [0.0]]
+        ubg += [arr.hi[k], [0.0]]
+    time = cs.sum1(2 * cs.DM(arr.step) / (v[:-1] + v[1:] + 1e-12))
+    nlp = {"x": cs.vertcat(v, u, cs.vec(H)), "f": time, "g": cs.vertcat(*g)}
+    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.tol": 1e-9,
+            "ipopt.constr_viol_tol": 1e-9, "ipopt.max_iter": 3000, "ipopt.sb": "yes"}
+    opts |= options or {}
+    solver = cs.nlpsol("p6", "ipopt", nlp, opts)
+    h0 = np.zeros((2 * N * d, K)) if start.wrenches is None else \
+        start.wrenches.reshape(K, -1).T
+    x0 = np.concatenate([start.sd, start.u, h0.T.ravel()])
+    lbx = np.concatenate([[0.0], np.zeros(K - 1), [0.0], np.full(K, -np.inf),
+                          np.full(h0.size, -np.inf)])
+    ubx = np.concatenate([[0.0], np.full(K - 1, np.inf), [0.0], np.full(K, np.inf),
+                          np.full(h0.size, np.inf)])
+    res = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
+    status = solver.stats()["return_status"]
+    sol = np.asarray(res["x"]).ravel()
+    gv = np.asarray(res["g"]).ravel()
+    viol = float(max(np.max(np.concatenate(lbg) - gv), np.max(gv - np.concatenate(ubg)), 0.0))
+    if status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level") or viol > 1e-6:
+        raise SolverFailed("ipopt", status, why=f"P6 transcription: violation {viol:.3g}")
+    sd, uu = sol[:K + 1], sol[K + 1:2 * K + 1]
+    w = sol[2 * K + 1:].reshape(K, 2, N, d)
+    return _law(dyn.s, sd**2, uu, "transcription", wrenches=w, limit_scale=limit_scale,
+                status=status, runtime=perf_counter() - t0)
+
+
+# --- the paper's rule: K1 ≥ 1 ---------------------------------------------------------------
+
+GRID_U, GRID_X, BISECTIONS = 48, 32, 24  # the rule's (u, x) search per interval
+
+
+def _k1_feasible(dyn: PathDynamics, k: int, u: np.ndarray, x: np.ndarray, rule: str,
+                 damping: bool, limit_scale: float) -> np.ndarray:
+    """K1 ≥ 1 at both ends of interval k for each pair (u, x) (NaN K1: not feasible)."""
+    from ..programs.closed_form import capability_k1
+
+    step = dyn.s[k + 1] - dyn.s[k]
+    x1 = x + 2 * step * u
+    P = u.size
+    pts = np.concatenate([np.full(P, k), np.full(P, k + 1)])
+    S = dyn.samples(np.sqrt(np.maximum(np.concatenate([x, x1]), 0.0)), np.concatenate([u, u]),
+                    damping=damping, points=pts)
+    if limit_scale != 1.0:
+        S = dataclasses.replace(S, tau_max=tuple(t * limit_scale for t in S.tau_max))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        k1 = np.nan_to_num(capability_k1(S, rule).sum(axis=1), nan=-1.0)
+    return (x1 >= 0) & (k1[:P] >= 1.0) & (k1[P:] >= 1.0)
+
+
+def _u_span(x: np.ndarray, step: float, x_next_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """The accelerations keeping x + 2Δu in [0, x_next_max]."""
+    return -x / (2 * step), (x_next_max - x) / (2 * step)
+
+
+def _any_u(dyn: PathDynamics, k: int, x: np.ndarray, x_next_max: float, rule: str,
+           damping: bool, limit_scale: float) -> np.ndarray:
+    """For each x: is some u on a grid of `GRID_U` feasible on interval k."""
+    step = dyn.s[k + 1] - dyn.s[k]
+    lo, hi = _u_span(x, step, x_next_max)
+    frac = np.linspace(0.0, 1.0, GRID_U)
+    U = lo[:, None] + (hi - lo)[:, None] * frac[None, :]
+    X = np.repeat(x[:, None], GRID_U, axis=1)
+    ok = _k1_feasible(dyn, k, U.ravel(), X.ravel(), rule, damping, limit_scale)
+    return ok.reshape(x.size, GRID_U).any(axis=1)
+
+
+def rule_reachability(dyn: PathDynamics, rule: str = DEFAULT_RULE, damping: bool = True,
+                      limit_scale: float = 1.0) -> TimeLaw:
+    """P6 with the paper's K1 ≥ 1 (rule ``rule``) instead of λ* ≥ 1, damping exact.
+
+    The same backward/forward passes as `reachability`, with the LPs replaced by
+    searches: K1 is a closed form of (u, x) but not linear, so the controllable
+    upper bound x_max,k is found on a grid of `GRID_X` x values (each feasible if
+    one of `GRID_U` accelerations is), then refined by `BISECTIONS` bisections,
+    and the forward pass takes the largest feasible u on a grid, refined the same
+    way. Assumes, as the searches do, that the controllable set is [0, x_max,k].
+    Every point of the result has K1 ≥ 1 at both ends of its interval; the time
+    is an upper bound on this discretisation's optimum.
+    """
+    t0 = perf_counter()
+    s = dyn.s
+    K = s.size - 1
+    xmax = np.zeros(K + 1)
+    ok = lambda k, xs: _any_u(dyn, k, xs, xmax[k + 1], rule, damping, limit_scale)  # noqa: E731
+    for k in range(K - 1, -1, -1):
+        if not ok(k, np.zeros(1))[0]:
+            raise Infeasible(f"P6 (K1 ≥ 1, rule {rule}): the path cannot be held at rest at "
+                             f"s = {s[k]:.4g}, or stopped after it")
+        top = max(4 * xmax[k + 1], 1.0)
+        while True:
+            xs = np.linspace(0.0, top, GRID_X)
+            feas = ok(k, xs)
+            if not feas[-1] or top >= X_CAP:
+                break
+            top *= 4
+        j = int(np.flatnonzero(feas).max())
+        if j == GRID_X - 1:
+            xmax[k] = top
+            continue
+        a, b = xs[j], xs[j + 1]
+        for _ in range(BISECTIONS):
+            mid = 0.5 * (a + b)
+            a, b = (mid, b) if ok(k, np.array([mid]))[0] else (a, mid)
+        xmax[k] = a
+    x, u = np.zeros(K + 1), np.zeros(K)
+    for k in range(K):
+        step = s[k + 1] - s[k]
+        lo, hi = _u_span(np.array([x[k]]), step, xmax[k + 1])
+        us = np.linspace(lo[0], hi[0], 4 * GRID_U)
+        feas = _k1_feasible(dyn, k, us, np.full(us.size, x[k]), rule, damping, limit_scale)
+        if not feas.any():
+            raise SolverFailed("grid", "no feasible acceleration",
+                               why=f"P6 (K1) forward pass at s = {s[k]:.4g}")
+        j = int(np.flatnonzero(feas).max())
+        a = us[j]
+        if j < us.size - 1:
+            b = us[j + 1]
+            for _ in range(BISECTIONS):
+                mid = 0.5 * (a + b)
+                good = _k1_feasible(dyn, k, np.array([mid]), np.array([x[k]]), rule, damping,
+                                    limit_scale)[0]
+                a, b = (mid, b) if good else (a, mid)
+        u[k] = a
+        x[k + 1] = min(max(x[k] + 2 * step * a, 0.0), xmax[k + 1])
+    ctrl = np.column_stack([np.zeros(K + 1), xmax])
+    return _law(s, x, u, "rule_reachability", controllable=ctrl, limit_scale=limit_scale,
+                status=f"K1[{rule}]", runtime=perf_counter() - t0)

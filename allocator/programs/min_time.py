@@ -1,0 +1,183 @@
+"""P6's stage constraints as arrays: the team dynamics along a path, affine in (s̈, ṡ²).
+
+Along a path x(s), s ∈ [0, L], with q_i(s) from IK (FORMULATIONS.md, P6):
+v = x′ṡ, a = x′s̈ + x″ṡ², q̇_i = q_i′ṡ, q̈_i = q_i′s̈ + q_i″ṡ², so
+
+    h_o^d(s)  = w_a(s) s̈ + w_b(s) ṡ² + w_g(s),
+    τ'_i(s)   = a_i(s) s̈ + b_i(s) ṡ² + g_i(s) + c_i(s) ṡ,
+
+with w_a = (m x′, I ω′), w_b = (m x″, ω′ × I ω′), w_g = (−m g, 0); a_i = M_i q_i′,
+b_i = M_i q_i″ + C_i(q_i, q_i′) q_i′, g_i the gravity torque and c_i = D_i q_i′ the
+viscous damping (the only term that is not affine in (s̈, ṡ²)).
+
+The path grid s_0 = 0 < … < s_K = L carries x_k = ṡ_k² at the points and a constant
+u_k = s̈ on each interval, so x_{k+1} = x_k + 2 Δ_k u_k and the time law is exact
+between the points. Each interval k is checked at both of its ends (TOPP-RA's
+"interpolation" discretisation): there are wrenches h_a (at s_k, with (u_k, x_k))
+and h_b (at s_{k+1}, with (u_k, x_{k+1})) with
+
+    Σ_i G_i h_i = h_o^d,   |τ'_i + J_iᵀ h_i| ≤ τ_max,i.
+
+`stage_arrays` writes these rows over z = [u, x, h_a (N·d), h_b (N·d)] for every
+interval at once (damping left out: `c_i` enters only the CasADi transcription).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import AllocatorError
+from ..sample import Samples
+from ..spatial import grasp_matrix
+
+
+@dataclass(frozen=True)
+class PathDynamics:
+    """Everything P6 needs at the K + 1 points of the path grid.
+
+    Attributes:
+        s: (K + 1,) path parameter [rad on a circle, m on a line], increasing from 0.
+        wrench_accel, wrench_speed, wrench_static: (K + 1, d) w_a, w_b, w_g
+            [N·s², N·s², N] (and N·m for moments, per unit s).
+        grasp_offsets: (K + 1, N, 3) r_i [m].
+        jacobians: per arm (K + 1, d, n_i).
+        tau_accel, tau_speed, tau_static, tau_damping: per arm (K + 1, n_i)
+            a_i, b_i, g_i, c_i [N·m per unit s̈, ṡ², 1, ṡ].
+        tau_max: per arm (n_i,) [N·m].
+        arm_names: per arm.
+        q, dq_ds, ddq_ds: per arm (K + 1, n_i) q_i, q_i′, q_i″ [rad, per unit s, s²].
+    """
+
+    s: np.ndarray
+    wrench_accel: np.ndarray
+    wrench_speed: np.ndarray
+    wrench_static: np.ndarray
+    grasp_offsets: np.ndarray
+    jacobians: tuple[np.ndarray, ...]
+    tau_accel: tuple[np.ndarray, ...]
+    tau_speed: tuple[np.ndarray, ...]
+    tau_static: tuple[np.ndarray, ...]
+    tau_damping: tuple[np.ndarray, ...]
+    tau_max: tuple[np.ndarray, ...]
+    arm_names: tuple[str, ...]
+    q: tuple[np.ndarray, ...] = ()
+    dq_ds: tuple[np.ndarray, ...] = ()
+    ddq_ds: tuple[np.ndarray, ...] = ()
+
+    @property
+    def d(self) -> int:
+        """Task-space dimension."""
+        return int(self.wrench_accel.shape[1])
+
+    @property
+    def n_arms(self) -> int:
+        """Number of arms N."""
+        return len(self.jacobians)
+
+    @property
+    def damped(self) -> bool:
+        """True if some joint has viscous damping along the path (c_i ≠ 0)."""
+        return any(np.any(c != 0) for c in self.tau_damping)
+
+    def samples(self, sd: np.ndarray, sdd: np.ndarray, t: np.ndarray | None = None,
+                damping: bool = True, points: np.ndarray | None = None) -> Samples:
+        """The `Samples` for speeds ṡ and accelerations s̈ at grid points.
+
+        h_o^d = w_a s̈ + w_b ṡ² + w_g and τ'_i = a_i s̈ + b_i ṡ² + g_i (+ c_i ṡ).
+
+        Args:
+            sd, sdd: (P,) ṡ [per s] and s̈ [per s²], one pair per sample.
+            t: (P,) times for messages (default: s at the points).
+            damping: include c_i ṡ.
+            points: (P,) grid indices of the samples (default: every point, P = K + 1).
+        """
+        idx = np.arange(self.s.size) if points is None else np.asarray(points, int)
+        sd, sdd = np.asarray(sd, float)[:, None], np.asarray(sdd, float)[:, None]
+        wrench = self.wrench_accel[idx] * sdd + self.wrench_speed[idx] * sd**2 + \
+            self.wrench_static[idx]
+        bias = tuple(a[idx] * sdd + b[idx] * sd**2 + g[idx] + (c[idx] * sd if damping else 0.0)
+                     for a, b, g, c in zip(self.tau_accel, self.tau_speed, self.tau_static,
+                                           self.tau_damping, strict=True))
+        return Samples(t=self.s[idx].copy() if t is None else np.asarray(t, float),
+                       wrench_object=wrench, grasp_offsets=self.grasp_offsets[idx],
+                       jacobians=tuple(J[idx] for J in self.jacobians), tau_bias=bias,
+                       tau_max=self.tau_max, arm_names=self.arm_names)
+
+
+@dataclass(frozen=True)
+class StageArrays:
+    """The rows of every interval, lo ≤ A z ≤ hi over z = [u, x, h_a (N·d), h_b (N·d)].
+
+    Attributes:
+        A: (K, m, n) with m = 2d + 2Σn_i: balance at s_k (d rows), balance at
+            s_{k+1} (d), torques at s_k (Σn_i), torques at s_{k+1} (Σn_i).
+        lo, hi: (K, m); the balance rows are equalities (lo = hi).
+        step: (K,) Δ_k = s_{k+1} − s_k.
+    """
+
+    A: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    step: np.ndarray
+
+    @property
+    def n(self) -> int:
+        """Number of variables."""
+        return int(self.A.shape[2])
+
+
+def _grasp_block(offsets: np.ndarray, d: int) -> np.ndarray:
+    """[G_1 … G_N] at every point, (P, d, N·d)."""
+    P, N, _ = offsets.shape
+    return np.stack([np.hstack([grasp_matrix(r, d) for r in offsets[p]]) for p in range(P)])
+
+
+def stage_arrays(dyn: PathDynamics, limit_scale: float = 1.0) -> StageArrays:
+    """The damping-free P6 rows of every interval (see the module).
+
+    Args:
+        dyn: the path's dynamics.
+        limit_scale: the torque limits are τ_max,i · limit_scale (≤ 1: a margin).
+
+    Row by row, at the interval's start point p = k (u, x) and end point p = k + 1
+    (u, x + 2Δ_k u): balance −w_a u − w_b x′ + [G] h = w_g, and torques
+    −τ_max − g_i ≤ a_i u + b_i x′ + J_iᵀ h_i ≤ τ_max − g_i, with x′ = x or x + 2Δ_k u.
+    """
+    if not 0 < limit_scale <= 1:
+        raise AllocatorError(f"limit_scale must be in (0, 1], got {limit_scale}")
+    s = dyn.s
+    K, d, N = s.size - 1, dyn.d, dyn.n_arms
+    if K < 1 or np.any(np.diff(s) <= 0):
+        raise AllocatorError("the path grid needs ≥ 2 increasing points")
+    step = np.diff(s)
+    nj = [t.size for t in dyn.tau_max]
+    J = sum(nj)
+    n, m = 2 + 2 * N * d, 2 * d + 2 * J
+    A = np.zeros((K, m, n))
+    lo, hi = np.zeros((K, m)), np.zeros((K, m))
+    G = _grasp_block(dyn.grasp_offsets, d)  # (K + 1, d, N·d)
+    tmax = np.concatenate(dyn.tau_max) * limit_scale
+    ta = np.concatenate(dyn.tau_accel, axis=1)  # (K + 1, J)
+    tb = np.concatenate(dyn.tau_speed, axis=1)
+    tg = np.concatenate(dyn.tau_static, axis=1)
+    for end, (pts, hcol, brow, trow) in enumerate((
+            (slice(0, K), slice(2, 2 + N * d), 0, 2 * d),
+            (slice(1, K + 1), slice(2 + N * d, n), d, 2 * d + J))):
+        shift = 2 * step if end else np.zeros(K)  # x′ = x + shift · u
+        wa, wb = dyn.wrench_accel[pts], dyn.wrench_speed[pts]
+        A[:, brow:brow + d, 0] = -(wa + wb * shift[:, None])
+        A[:, brow:brow + d, 1] = -wb
+        A[:, brow:brow + d, hcol] = G[pts]
+        lo[:, brow:brow + d] = hi[:, brow:brow + d] = dyn.wrench_static[pts]
+        A[:, trow:trow + J, 0] = ta[pts] + tb[pts] * shift[:, None]
+        A[:, trow:trow + J, 1] = tb[pts]
+        row = trow
+        for i, Ji in enumerate(dyn.jacobians):
+            A[:, row:row + nj[i], hcol.start + i * d:hcol.start + (i + 1) * d] = \
+                Ji[pts].transpose(0, 2, 1)
+            row += nj[i]
+        hi[:, trow:trow + J] = tmax - tg[pts]
+        lo[:, trow:trow + J] = -tmax - tg[pts]
+    return StageArrays(A, lo, hi, step)
