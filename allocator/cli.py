@@ -149,11 +149,18 @@ def cmd_design(args: argparse.Namespace) -> int:
         options = {k: v for k, v in (("t", args.t), ("samples", args.samples),
                                      ("starts", args.starts), ("baseline", args.baseline))
                    if v is not None}
-    elif any(v is not None for v in (args.t, args.samples, args.starts, args.baseline)):
+    elif args.goal == "min-time" and args.intervals is not None:
+        options = {"intervals": args.intervals}
+    if args.goal != "posture" and any(v is not None for v in (args.t, args.samples, args.starts,
+                                                               args.baseline)):
         from .errors import ScenarioError
 
         raise ScenarioError(scenario.path, "--t/--samples/--starts/--baseline",
                             "only apply to --goal posture")
+    if args.goal != "min-time" and args.intervals is not None:
+        from .errors import ScenarioError
+
+        raise ScenarioError(scenario.path, "--intervals", "only applies to --goal min-time")
     result = design(scenario, args.goal, metric=args.metric, out=out, **options)
     print(result.summary())
     print(f"wrote {out / (result.after.name + '.toml')} and its _summary.md / _summary.json")
@@ -210,7 +217,7 @@ def build_parser() -> argparse.ArgumentParser:
     de = sub.add_parser("design", help="optimise grasps, period or posture; write the new "
                         "scenario and a before/after summary")
     de.add_argument("scenario", help="scenario TOML file")
-    de.add_argument("--goal", required=True, choices=("grasp", "period", "posture"))
+    de.add_argument("--goal", required=True, choices=("grasp", "period", "posture", "min-time"))
     de.add_argument("--metric", default="lambda", choices=("lambda", "K1"),
                     help="capability to design for: λ* (default) or the paper's K1")
     de.add_argument("--out", help="output directory (default: out/<scenario name>)")
@@ -221,6 +228,8 @@ def build_parser() -> argparse.ArgumentParser:
     de.add_argument("--starts", type=int, help="posture: IPOPT starts (default 4)")
     de.add_argument("--baseline", type=int, help="posture: random postures of the "
                     "brute-force baseline (default 0: none)")
+    de.add_argument("--intervals", type=int, help="min-time: intervals of the path grid "
+                    "(default 200)")
     de.set_defaults(run=cmd_design)
 
     v = sub.add_parser("validate", help="check the plan's accelerations in MuJoCo")

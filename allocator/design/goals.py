@@ -8,7 +8,9 @@ Goals, each a nonlinear program over the joint states at the design samples
 - ``"period"`` (:mod:`allocator.design.period`): the shortest cycle time with
   λ* ≥ 1 (or K1 ≥ 1) throughout, by bisection, checked by CasADi;
 - ``"posture"`` (:mod:`allocator.design.posture.design`): reference postures of
-  redundant arms maximising λ*.
+  redundant arms maximising λ*;
+- ``"min-time"`` (:mod:`allocator.design.min_time`): the fastest rest-to-rest time
+  law along the path with λ* ≥ 1 (or K1 ≥ 1) throughout (P6), written as a table.
 
 Every result is an optimised scenario plus a before/after summary, in which
 both scenarios are evaluated by the same numeric pipeline over their full
@@ -32,7 +34,7 @@ from ..programs.closed_form import DEFAULT_RULE
 from ..scene.scenario import Scenario
 from ..scene.write import write_scenario
 
-GOALS = ("grasp", "period", "posture")
+GOALS = ("grasp", "period", "posture", "min-time")
 
 
 class SummaryRow(NamedTuple):
@@ -173,7 +175,7 @@ def design(scenario: Scenario, goal: str, metric: str = "lambda", out: Path | st
 
     Args:
         scenario: the study.
-        goal: ``"grasp"``, ``"period"`` or ``"posture"``.
+        goal: ``"grasp"``, ``"period"``, ``"posture"`` or ``"min-time"``.
         metric: ``"lambda"`` (λ*, P4) or ``"K1"`` (the paper's, under ``rule``);
             posture designs λ* only.
         out: if given, write the optimised scenario and the summary there (`DesignResult.write`).
@@ -182,7 +184,8 @@ def design(scenario: Scenario, goal: str, metric: str = "lambda", out: Path | st
             samples and record how far it is from the bisection.
         **options: passed on: `design_grasp.optimise_grasps` (arms, per_cycle,
             angle_max_deg, grid_points, ...), `design_period.shortest_period`
-            (per_cycle, rtol, ...), or `design_posture.design_posture`.
+            (per_cycle, rtol, ...), `design_posture.design_posture`, or
+            `min_time.min_time` (intervals, check).
 
     Raises:
         AllocatorError: unknown goal or metric, posture design not available, or
@@ -229,6 +232,28 @@ def design(scenario: Scenario, goal: str, metric: str = "lambda", out: Path | st
                 extra["period_nlp_error"] = str(e)
                 rows_extra.append(SummaryRow("shortest period (CasADi)", "",
                                              f"not run: {e}", ""))
+    elif goal == "min-time":
+        from .min_time import min_time
+
+        details = min_time(scenario, metric, rule=rule, **options)
+        after = details.scenario
+        extra = {"duration_s": details.duration, "per_cycle_s": details.per_cycle,
+                 "path_length": details.path_length, "intervals": details.law.s.size - 1,
+                 "method": details.law.method, "limit_scale": details.law.limit_scale,
+                 "study_min": details.study_min, "saturated_fraction": details.saturated,
+                 "solves": details.solves,
+                 "duration_damping_free_s": None if details.damping_free is None
+                 else details.damping_free.duration}
+        rows_extra = [SummaryRow("rest-to-rest time", _num(scenario.trajectory.duration, 6),
+                                 _num(details.duration, 6), "s"),
+                      SummaryRow("time per cycle" if scenario.trajectory.kind == "circle"
+                                 else "time", "", _num(details.per_cycle, 6), "s"),
+                      SummaryRow(f"solver ({details.law.method})", "",
+                                 f"{details.law.s.size - 1} intervals, limits × "
+                                 f"{details.law.limit_scale:.6f}", "")]
+        if details.damping_free is not None:
+            rows_extra.append(SummaryRow("damping-free time (reachability)", "",
+                                         _num(details.damping_free.duration, 6), "s"))
     else:
         if metric != "lambda":
             raise AllocatorError("posture design maximises λ*; use metric 'lambda'")

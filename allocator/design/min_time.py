@@ -41,6 +41,7 @@ from ..arms.states import load_arms, task_rows, track
 from ..errors import AllocatorError, Infeasible, ScenarioError, SolverFailed
 from ..programs.closed_form import DEFAULT_RULE
 from ..programs.min_time import PathDynamics, StageArrays, stage_arrays
+from ..sample import Samples
 from ..scene.scenario import Scenario
 from ..scene.trajectory import ObjectMotion, law_times, path_length, path_points
 from ..spatial import object_wrench
@@ -48,6 +49,7 @@ from ..spatial import object_wrench
 X_CAP = 1e8  # upper bound on ṡ² [per s²] where nothing limits the speed
 STUDY_TOL = 1e-6  # the written scenario's study must have λ* ≥ 1 − this
 MAX_MARGIN_STEPS = 6  # re-solves with tighter torque limits before giving up
+MARGIN_TARGET = 2e-3  # a checked law is kept once its study min is within this above 1
 
 
 # --- path quantities ----------------------------------------------------------------------
@@ -411,3 +413,169 @@ def rule_reachability(dyn: PathDynamics, rule: str = DEFAULT_RULE, damping: bool
     ctrl = np.column_stack([np.zeros(K + 1), xmax])
     return _law(s, x, u, "rule_reachability", controllable=ctrl, limit_scale=limit_scale,
                 status=f"K1[{rule}]", runtime=perf_counter() - t0)
+
+
+# --- the front door -------------------------------------------------------------------------
+
+
+def with_time_law(scenario: Scenario, law: TimeLaw) -> Scenario:
+    """The scenario run by ``law`` (``time_law = "table"``), with as many samples as before."""
+    tr = scenario.trajectory
+    n = max(2, int(round(tr.duration * tr.sample_rate)))
+    tr = dataclasses.replace(tr, time_law="table", law=law.table(), law_file="",
+                             duration=law.duration, sample_rate=n / law.duration)
+    return dataclasses.replace(scenario, trajectory=tr)
+
+
+def study_values(scenario: Scenario, metric: str = "lambda", rule: str = DEFAULT_RULE,
+                 backend: str = "auto") -> tuple[np.ndarray, np.ndarray]:
+    """(t, λ* or K1) at every sample of the scenario's study (NaN where P4 is infeasible).
+
+    λ* by the fast path's warm-started P4 engine (`allocator.fast.lp`), K1 by its
+    closed form.
+    """
+    from ..arms.states import build_samples
+
+    from .samples import capability_series
+
+    S = build_samples(scenario)
+    if metric == "lambda":
+        return S.t, lambda_series(S, backend)
+    return S.t, capability_series(S, "K1", rule)
+
+
+def lambda_series(samples: Samples, backend: str = "auto") -> np.ndarray:
+    """λ* (P4) at every sample on the fast path's engine; NaN where P4 is infeasible."""
+    from ..fast.lp import P4Data, make_engine
+    from ..fast.stacked import stack, team_of
+
+    data = P4Data(team_of(samples), len(samples))
+    data.fill(stack(samples))
+    engine = make_engine(data, backend)
+    out = np.full(len(samples), np.nan)
+    for k in range(len(samples)):
+        try:
+            out[k] = engine.solve(k, float(samples.t[k]))[-1]
+        except SolverFailed:
+            engine.reset()
+    return out
+
+
+@dataclass(frozen=True)
+class MinTimeResult:
+    """The fastest rest-to-rest law of a scenario's path, and its check by the study.
+
+    Attributes:
+        metric, rule: ``"lambda"`` (λ* ≥ 1) or ``"K1"`` (K1 ≥ 1 under ``rule``).
+        law: the time law (the last solve, at ``law.limit_scale``).
+        damping_free: the damping-free reachability law that started the
+            transcription (None if the law is that one, or for K1).
+        scenario: the input run by ``law`` (`with_time_law`).
+        path_length: L [rad or m]. duration: the law's time [s].
+        per_cycle: duration × 2π / L on a circle [s]; the duration on a line.
+        study_min: min over the written scenario's study samples of the metric.
+        saturated: fraction of the intervals whose study samples reach ≤ 1.01 (the
+            law rides its limit there), over the intervals holding a sample.
+        solves: time laws computed (1 + margin re-solves).
+        runtime: [s].
+    """
+
+    metric: str
+    rule: str
+    law: TimeLaw
+    damping_free: TimeLaw | None
+    scenario: Scenario
+    path_length: float
+    duration: float
+    per_cycle: float
+    study_min: float
+    saturated: float
+    solves: int
+    runtime: float
+
+
+def solve_law(dyn: PathDynamics, metric: str = "lambda", rule: str = DEFAULT_RULE,
+              limit_scale: float = 1.0) -> tuple[TimeLaw, TimeLaw | None]:
+    """The min-time law of ``dyn`` for ``metric``, and the damping-free start if one was used.
+
+    λ*: reachability, then the transcription from it if the arms are damped. K1:
+    `rule_reachability` (damping exact).
+    """
+    if metric == "K1":
+        return rule_reachability(dyn, rule, True, limit_scale), None
+    if metric != "lambda":
+        raise AllocatorError(f"metric must be lambda or K1, got '{metric}'")
+    free = reachability(dyn, limit_scale)
+    if not dyn.damped:
+        return free, None
+    return transcription(dyn, free, True, limit_scale), free
+
+
+def _next_scale(tried: list[tuple[float, float]]) -> float:
+    """The next torque-limit scale: regula falsi on (study min − 1) toward + MARGIN_TARGET / 2."""
+    goal = MARGIN_TARGET / 2
+    below = [p for p in tried if p[1] < goal]
+    above = [p for p in tried if p[1] >= goal]
+    if below and above:
+        (s0, g0), (s1, g1) = min(below), max(above)  # the bracket's ends nearest the root
+        if not np.isfinite(g0):
+            return 0.5 * (s0 + s1)
+        return s0 + (goal - g0) * (s1 - s0) / (g1 - g0)
+    s0, g0 = tried[-1]
+    if not np.isfinite(g0):
+        return 0.9 * s0
+    return s0 * (1.0 + (g0 - goal) / 2.0)  # λ* moves ≈ 2× the limits' scale (measured)
+
+
+def min_time(scenario: Scenario, metric: str = "lambda", intervals: int = 200,
+             rule: str = DEFAULT_RULE, check: bool = True, backend: str = "auto") -> MinTimeResult:
+    """P6 on the scenario's path, from rest to rest, written as a table law and checked.
+
+    Args:
+        scenario: the study (circle: its whole swept angle; line: start to end).
+        metric: ``"lambda"`` or ``"K1"``.
+        intervals: K, the path grid's intervals.
+        rule: K1's α/β rule.
+        check: run the written scenario's study; where a sample between grid points
+            has the metric below 1 − `STUDY_TOL`, scale the torque limits by the
+            shortfall and solve again (up to `MAX_MARGIN_STEPS` times).
+        backend: LP engine of the study's λ* (`allocator.fast.lp.make_engine`).
+
+    Raises:
+        Infeasible: no rest-to-rest law exists on the grid.
+        SolverFailed: a solver failed, or the check still fails after the margins.
+    """
+    t0 = perf_counter()
+    dyn = path_dynamics(scenario, path_grid(scenario, intervals))
+    L = float(dyn.s[-1])
+    tried: list[tuple[float, float]] = []  # (limit scale, study min − 1)
+    best: tuple[TimeLaw, TimeLaw | None, Scenario, float, float] | None = None
+    scale = 1.0
+    for _ in range(MAX_MARGIN_STEPS + 1):
+        law, free = solve_law(dyn, metric, rule, scale)
+        after = with_time_law(scenario, law)
+        if not check:
+            best = (law, free, after, math.nan, math.nan)
+            break
+        t, c = study_values(after, metric, rule, backend)
+        low = -math.inf if np.any(np.isnan(c)) else float(c.min())
+        k = np.clip(np.searchsorted(law.t, t, side="right") - 1, 0, intervals - 1)
+        lows = np.full(intervals, np.inf)
+        np.minimum.at(lows, k, np.nan_to_num(c, nan=-np.inf))
+        held = lows < np.inf
+        saturated = float(np.mean(lows[held] <= 1.01)) if held.any() else math.nan
+        tried.append((scale, low - 1))
+        if low >= 1 - STUDY_TOL and (best is None or law.duration < best[0].duration):
+            best = (law, free, after, low, saturated)
+        if best is not None and best[3] <= 1 + MARGIN_TARGET:
+            break
+        scale = _next_scale(tried)
+    if best is None:
+        raise SolverFailed("P6", "check failed", why=f"the written law's study has min {metric} "
+                           f"{tried[-1][1] + 1:.6g} after {len(tried)} solves")
+    law, free, after, study_min, saturated = best
+    solves = max(1, len(tried))
+    per_cycle = law.duration * 2 * math.pi / L if scenario.trajectory.kind == "circle" \
+        else law.duration
+    return MinTimeResult(metric, rule, law, free, after, L, law.duration, per_cycle, study_min,
+                         saturated, solves, perf_counter() - t0)
