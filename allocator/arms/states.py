@@ -188,7 +188,8 @@ def check_rate(rate: float | None) -> None:
 
 
 def build_samples(scenario: Scenario, rate: float | None = None,
-                  arms: tuple[ArmModel, ...] | None = None, progress: bool = False) -> Samples:
+                  arms: tuple[ArmModel, ...] | None = None, progress: bool = False,
+                  times: np.ndarray | None = None) -> Samples:
     """Everything the programs need, at every sample of the scenario's trajectory.
 
     Args:
@@ -197,6 +198,7 @@ def build_samples(scenario: Scenario, rate: float | None = None,
         arms: the arms' models, if already built (default: :func:`load_arms`).
         progress: show a progress bar over the IK on a terminal (stderr a TTY,
             tqdm installed); nothing otherwise.
+        times: sample at these instants [s] instead of the rate's.
     """
     check_rate(rate)
     if rate is not None and scenario.trajectory.duration * rate > MAX_SAMPLES:
@@ -204,7 +206,7 @@ def build_samples(scenario: Scenario, rate: float | None = None,
                             f"is more than {MAX_SAMPLES:.0e} samples")
     arms = arms or load_arms(scenario)
     with np.errstate(all="ignore"):
-        motion = object_motion(scenario.trajectory, rate)
+        motion = object_motion(scenario.trajectory, rate, times)
     for what, v in (("object position", motion.position), ("object rotation", motion.rotation),
                     ("object velocity", motion.velocity), ("object acceleration", motion.accel)):
         _check_finite(scenario, motion.t, what, v)

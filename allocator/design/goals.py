@@ -260,8 +260,8 @@ def design(scenario: Scenario, goal: str, metric: str = "lambda", out: Path | st
         try:
             from .posture.design import design_posture
         except ImportError as e:
-            raise AllocatorError(f"goal 'posture' needs allocator.design.posture.design, which does "
-                                 f"not import here: {e}") from e
+            raise AllocatorError(f"goal 'posture' needs allocator.design.posture.design, which "
+                                 f"does not import here: {e}") from e
         details = design_posture(scenario, **options)
         after = details.optimised_scenario()
         extra = details.summary()

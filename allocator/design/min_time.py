@@ -189,7 +189,7 @@ class _StageSolver:
 
     def solve(self, k: int, cost: np.ndarray, x_bounds: tuple[float, float],
               next_set: tuple[float, float]) -> np.ndarray | None:
-        """argmax cost·z over interval k with x ∈ x_bounds and x + 2Δu ∈ next_set; None if none."""
+        """Argmax cost·z over interval k with x ∈ x_bounds and x + 2Δu ∈ next_set; None if none."""
         hs, h, n = self._hs, self._h, self.n
         col_lo, col_hi = np.full(n, -np.inf), np.full(n, np.inf)
         col_lo[1], col_hi[1] = x_bounds
@@ -391,25 +391,51 @@ def rule_reachability(dyn: PathDynamics, rule: str = DEFAULT_RULE, damping: bool
             a, b = (mid, b) if ok(k, np.array([mid]))[0] else (a, mid)
         xmax[k] = a
     x, u = np.zeros(K + 1), np.zeros(K)
-    for k in range(K):
+
+    def best_u(k: int, xk: float, n: int) -> float | None:
+        """The largest feasible u at x_k on interval k (grid of n, then bisection)."""
         step = s[k + 1] - s[k]
-        lo, hi = _u_span(np.array([x[k]]), step, xmax[k + 1])
-        us = np.linspace(lo[0], hi[0], 4 * GRID_U)
-        feas = _k1_feasible(dyn, k, us, np.full(us.size, x[k]), rule, damping, limit_scale)
+        lo, hi = _u_span(np.array([xk]), step, xmax[k + 1])
+        us = np.linspace(lo[0], hi[0], n)
+        feas = _k1_feasible(dyn, k, us, np.full(us.size, xk), rule, damping, limit_scale)
         if not feas.any():
-            raise SolverFailed("grid", "no feasible acceleration",
-                               why=f"P6 (K1) forward pass at s = {s[k]:.4g}")
+            return None
         j = int(np.flatnonzero(feas).max())
         a = us[j]
         if j < us.size - 1:
             b = us[j + 1]
             for _ in range(BISECTIONS):
                 mid = 0.5 * (a + b)
-                good = _k1_feasible(dyn, k, np.array([mid]), np.array([x[k]]), rule, damping,
+                good = _k1_feasible(dyn, k, np.array([mid]), np.array([xk]), rule, damping,
                                     limit_scale)[0]
                 a, b = (mid, b) if good else (a, mid)
+        return float(a)
+
+    k = 0
+    while k < K:
+        a = best_u(k, x[k], 4 * GRID_U)
+        if a is None:
+            a = best_u(k, x[k], 64 * GRID_U)
+        if a is None and k > 0:  # x_k is controllable only through a narrow u: arrive slower
+            step0 = s[k] - s[k - 1]
+            lo_u, hi_u = -x[k - 1] / (2 * step0), u[k - 1]
+            for _ in range(BISECTIONS):
+                mid = 0.5 * (lo_u + hi_u)
+                xk = max(x[k - 1] + 2 * step0 * mid, 0.0)
+                if _k1_feasible(dyn, k - 1, np.array([mid]), np.array([x[k - 1]]), rule, damping,
+                                limit_scale)[0] and best_u(k, xk, 4 * GRID_U) is not None:
+                    lo_u = mid
+                else:
+                    hi_u = mid
+            u[k - 1] = lo_u
+            x[k] = max(x[k - 1] + 2 * step0 * lo_u, 0.0)
+            a = best_u(k, x[k], 4 * GRID_U)
+        if a is None:
+            raise SolverFailed("grid", "no feasible acceleration",
+                               why=f"P6 (K1) forward pass at s = {s[k]:.4g}")
         u[k] = a
-        x[k + 1] = min(max(x[k] + 2 * step * a, 0.0), xmax[k + 1])
+        x[k + 1] = min(max(x[k] + 2 * (s[k + 1] - s[k]) * a, 0.0), xmax[k + 1])
+        k += 1
     ctrl = np.column_stack([np.zeros(K + 1), xmax])
     return _law(s, x, u, "rule_reachability", controllable=ctrl, limit_scale=limit_scale,
                 status=f"K1[{rule}]", runtime=perf_counter() - t0)
@@ -435,7 +461,6 @@ def study_values(scenario: Scenario, metric: str = "lambda", rule: str = DEFAULT
     closed form.
     """
     from ..arms.states import build_samples
-
     from .samples import capability_series
 
     S = build_samples(scenario)

@@ -88,7 +88,8 @@ class PathDynamics:
         h_o^d = w_a s̈ + w_b ṡ² + w_g and τ'_i = a_i s̈ + b_i ṡ² + g_i (+ c_i ṡ).
 
         Args:
-            sd, sdd: (P,) ṡ [per s] and s̈ [per s²], one pair per sample.
+            sd: (P,) ṡ [per s], one per sample.
+            sdd: (P,) s̈ [per s²], one per sample.
             t: (P,) times for messages (default: s at the points).
             damping: include c_i ṡ.
             points: (P,) grid indices of the samples (default: every point, P = K + 1).

@@ -42,9 +42,14 @@ def sample_times(duration: float, rate: float) -> np.ndarray:
     return np.arange(n + 1) / rate
 
 
-def object_motion(spec: TrajectorySpec, rate: float | None = None) -> ObjectMotion:
-    """Sample the trajectory at ``rate`` [Hz] (default: the spec's sample rate)."""
-    t = sample_times(spec.duration, rate or spec.sample_rate)
+def object_motion(spec: TrajectorySpec, rate: float | None = None,
+                  times: np.ndarray | None = None) -> ObjectMotion:
+    """Sample the trajectory at ``rate`` [Hz] (default: the spec's sample rate).
+
+    ``times`` [s], if given, are the instants instead (e.g. a time law's grid points).
+    """
+    t = sample_times(spec.duration, rate or spec.sample_rate) if times is None else \
+        np.asarray(times, float)
     if spec.time_law == "table":
         return table_motion(spec, t)
     if spec.kind == "circle":
