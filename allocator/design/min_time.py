@@ -471,19 +471,32 @@ def study_values(scenario: Scenario, metric: str = "lambda", rule: str = DEFAULT
 
 def lambda_series(samples: Samples, backend: str = "auto") -> np.ndarray:
     """λ* (P4) at every sample on the fast path's engine; NaN where P4 is infeasible."""
+    return lambda_allocation(samples, backend)[0]
+
+
+def lambda_allocation(samples: Samples, backend: str = "auto") -> tuple[np.ndarray, np.ndarray]:
+    """λ* (S,) and P4's allocation at the nominal load h_i / λ* (S, N, d) [N, N·m].
+
+    On the fast path's warm-started P4 engine; NaN where P4 is infeasible. Unlike
+    `allocator.fast.batch.batch_metrics` it runs P4 only, so it works where an arm
+    cannot move itself (|τ'_i| > τ_max,i) and the coefficient programs are infeasible.
+    """
     from ..fast.lp import P4Data, make_engine
     from ..fast.stacked import stack, team_of
 
-    data = P4Data(team_of(samples), len(samples))
+    S, N, d = len(samples), samples.n_arms, samples.d
+    data = P4Data(team_of(samples), S)
     data.fill(stack(samples))
     engine = make_engine(data, backend)
-    out = np.full(len(samples), np.nan)
-    for k in range(len(samples)):
+    x = np.full((S, data.n), np.nan)
+    for k in range(S):
         try:
-            out[k] = engine.solve(k, float(samples.t[k]))[-1]
+            x[k] = engine.solve(k, float(samples.t[k]))
         except SolverFailed:
             engine.reset()
-    return out
+    lam = x[:, -1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return lam, x[:, :N * d].reshape(S, N, d) / lam[:, None, None]
 
 
 @dataclass(frozen=True)
