@@ -1,4 +1,4 @@
-"""P6's reachability pass on the paper circle: stage LPs on prebuilt arrays against a `Program` each.
+"""P6 reachability on the paper circle: stage LPs on prebuilt arrays against a `Program` each.
 
     python bench/bench_min_time.py [--repeats 5] [--intervals 100]
 
