@@ -114,7 +114,7 @@ def _assert_valid(s: Scenario) -> None:
     tr = s.trajectory
     assert 0 < tr.duration < math.inf and 0 < tr.sample_rate < math.inf
     assert all(np.all(np.isfinite(np.asarray(v, float))) for v in dataclasses.astuple(tr)[3:]
-               if not isinstance(v, str))
+               if not isinstance(v, str) and v is not None)  # law is None without a table
     assert s.arms and len({a.name for a in s.arms}) == len(s.arms)
     for a in s.arms:
         assert a.urdf.is_file() and isinstance(a.ee_frame, str)

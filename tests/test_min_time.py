@@ -307,3 +307,18 @@ def test_with_time_law_keeps_the_sample_count(line):
     sc = with_time_law(line, law)
     n0 = round(line.trajectory.duration * line.trajectory.sample_rate)
     assert round(sc.trajectory.duration * sc.trajectory.sample_rate) == n0
+
+
+def test_a_table_law_scales_like_any_time_law(line):
+    """time_scaled on a table law: ṡ × κ, s̈ × κ², the same points of the path."""
+    from allocator.design.period import time_scaled
+    from allocator.scene.trajectory import object_motion
+
+    law = reachability(path_dynamics(_undamped(line), path_grid(line, 10)))
+    sc = with_time_law(line, law)
+    slow = time_scaled(sc, 2 * sc.trajectory.duration)
+    assert slow.trajectory.duration == pytest.approx(2 * sc.trajectory.duration)
+    a, b = object_motion(sc.trajectory), object_motion(slow.trajectory)
+    np.testing.assert_allclose(b.position, a.position, atol=1e-12)
+    np.testing.assert_allclose(b.velocity, a.velocity / 2, atol=1e-12)
+    np.testing.assert_allclose(b.accel, a.accel / 4, atol=1e-9)

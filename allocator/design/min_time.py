@@ -556,7 +556,7 @@ def _next_scale(tried: list[tuple[float, float]]) -> float:
     above = [p for p in tried if p[1] >= goal]
     if below and above:
         (s0, g0), (s1, g1) = min(below), max(above)  # the bracket's ends nearest the root
-        if not np.isfinite(g0):
+        if not (np.isfinite(g0) and np.isfinite(g1)):
             return 0.5 * (s0 + s1)
         return s0 + (goal - g0) * (s1 - s0) / (g1 - g0)
     s0, g0 = tried[-1]
@@ -590,7 +590,14 @@ def min_time(scenario: Scenario, metric: str = "lambda", intervals: int = 200,
     best: tuple[TimeLaw, TimeLaw | None, Scenario, float, float] | None = None
     scale = 1.0
     for _ in range(MAX_MARGIN_STEPS + 1):
-        law, free = solve_law(dyn, metric, rule, scale)
+        try:
+            law, free = solve_law(dyn, metric, rule, scale)
+        except Infeasible:
+            if scale == 1.0:
+                raise
+            tried.append((scale, math.inf))  # limits this tight cannot even hold the path
+            scale = _next_scale(tried)
+            continue
         after = with_time_law(scenario, law)
         if not check:
             best = (law, free, after, math.nan, math.nan)

@@ -60,12 +60,16 @@ def time_scaled(scenario: Scenario, period: float) -> Scenario:
 
     Velocities scale by κ = T_ref / period and accelerations by κ²; the duration and
     the sample rate scale too, so the samples fall on the same points of the path
-    (same count).
+    (same count). A tabulated law scales its ṡ by κ and s̈ by κ².
     """
     if not period > 0 or not math.isfinite(period):
         raise AllocatorError(f"period must be a finite number > 0 [s], got {period}")
     kappa = cycle_time(scenario) / period
     tr = scenario.trajectory
+    if tr.time_law == "table":  # ṡ scales by κ and s̈ by κ²; the path (and ω′) stay
+        law = np.asarray(tr.law, float) * np.array([1.0, kappa, kappa**2])
+        return dataclasses.replace(scenario, trajectory=dataclasses.replace(
+            tr, law=law, duration=tr.duration / kappa, sample_rate=tr.sample_rate * kappa))
     tr = dataclasses.replace(tr, duration=tr.duration / kappa, sample_rate=tr.sample_rate * kappa,
                              angular_rate=tr.angular_rate * kappa,
                              angular_velocity=np.asarray(tr.angular_velocity) * kappa)
