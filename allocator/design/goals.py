@@ -240,6 +240,7 @@ def design(scenario: Scenario, goal: str, metric: str = "lambda", out: Path | st
         extra = {"duration_s": details.duration, "per_cycle_s": details.per_cycle,
                  "path_length": details.path_length, "intervals": details.law.s.size - 1,
                  "method": details.law.method, "limit_scale": details.law.limit_scale,
+                 "metric_floor": details.law.floor,
                  "study_min": details.study_min, "saturated_fraction": details.saturated,
                  "solves": details.solves,
                  "duration_damping_free_s": None if details.damping_free is None
@@ -250,7 +251,8 @@ def design(scenario: Scenario, goal: str, metric: str = "lambda", out: Path | st
                                  else "time", "", _num(details.per_cycle, 6), "s"),
                       SummaryRow(f"solver ({details.law.method})", "",
                                  f"{details.law.s.size - 1} intervals, limits × "
-                                 f"{details.law.limit_scale:.6f}", "")]
+                                 f"{details.law.limit_scale:.6f}, {metric} ≥ "
+                                 f"{details.law.floor:.6f} at the grid", "")]
         if details.damping_free is not None:
             rows_extra.append(SummaryRow("damping-free time (reachability)", "",
                                          _num(details.damping_free.duration, 6), "s"))

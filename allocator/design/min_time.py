@@ -125,6 +125,7 @@ class TimeLaw:
         controllable: (K + 1, 2) the controllable sets [x_min, x_max] (reachability), or None.
         wrenches: (K, 2, N, d) h_i at each interval's start and end [N, N·m], or None.
         limit_scale: the torque limits were τ_max · limit_scale.
+        floor: the metric was held ≥ floor at the grid points (K1's margin; 1 for λ*).
         status: the solver's word (IPOPT status for the transcription).
         runtime: [s].
     """
@@ -138,6 +139,7 @@ class TimeLaw:
     controllable: np.ndarray | None = None
     wrenches: np.ndarray | None = None
     limit_scale: float = 1.0
+    floor: float = 1.0
     status: str = "optimal"
     runtime: float = 0.0
 
@@ -318,8 +320,8 @@ GRID_U, GRID_X, BISECTIONS = 48, 32, 24  # the rule's (u, x) search per interval
 
 
 def _k1_feasible(dyn: PathDynamics, k: int, u: np.ndarray, x: np.ndarray, rule: str,
-                 damping: bool, limit_scale: float) -> np.ndarray:
-    """K1 ≥ 1 at both ends of interval k for each pair (u, x) (NaN K1: not feasible)."""
+                 damping: bool, limit_scale: float, floor: float = 1.0) -> np.ndarray:
+    """K1 ≥ floor at both ends of interval k for each pair (u, x) (NaN K1: not feasible)."""
     from ..programs.closed_form import capability_k1
 
     step = dyn.s[k + 1] - dyn.s[k]
@@ -332,7 +334,7 @@ def _k1_feasible(dyn: PathDynamics, k: int, u: np.ndarray, x: np.ndarray, rule: 
         S = dataclasses.replace(S, tau_max=tuple(t * limit_scale for t in S.tau_max))
     with np.errstate(invalid="ignore", divide="ignore"):
         k1 = np.nan_to_num(capability_k1(S, rule).sum(axis=1), nan=-1.0)
-    return (x1 >= 0) & (k1[:P] >= 1.0) & (k1[P:] >= 1.0)
+    return (x1 >= 0) & (k1[:P] >= floor) & (k1[P:] >= floor)
 
 
 def _u_span(x: np.ndarray, step: float, x_next_max: float) -> tuple[np.ndarray, np.ndarray]:
@@ -341,20 +343,23 @@ def _u_span(x: np.ndarray, step: float, x_next_max: float) -> tuple[np.ndarray, 
 
 
 def _any_u(dyn: PathDynamics, k: int, x: np.ndarray, x_next_max: float, rule: str,
-           damping: bool, limit_scale: float) -> np.ndarray:
+           damping: bool, limit_scale: float, floor: float = 1.0) -> np.ndarray:
     """For each x: is some u on a grid of `GRID_U` feasible on interval k."""
     step = dyn.s[k + 1] - dyn.s[k]
     lo, hi = _u_span(x, step, x_next_max)
     frac = np.linspace(0.0, 1.0, GRID_U)
     U = lo[:, None] + (hi - lo)[:, None] * frac[None, :]
     X = np.repeat(x[:, None], GRID_U, axis=1)
-    ok = _k1_feasible(dyn, k, U.ravel(), X.ravel(), rule, damping, limit_scale)
+    ok = _k1_feasible(dyn, k, U.ravel(), X.ravel(), rule, damping, limit_scale, floor)
     return ok.reshape(x.size, GRID_U).any(axis=1)
 
 
 def rule_reachability(dyn: PathDynamics, rule: str = DEFAULT_RULE, damping: bool = True,
-                      limit_scale: float = 1.0) -> TimeLaw:
+                      limit_scale: float = 1.0, floor: float = 1.0) -> TimeLaw:
     """P6 with the paper's K1 ≥ 1 (rule ``rule``) instead of λ* ≥ 1, damping exact.
+
+    ``floor`` > 1 holds K1 ≥ floor at the grid points instead (a margin for the
+    samples between them).
 
     The same backward/forward passes as `reachability`, with the LPs replaced by
     searches: K1 is a closed form of (u, x) but not linear, so the controllable
@@ -369,7 +374,8 @@ def rule_reachability(dyn: PathDynamics, rule: str = DEFAULT_RULE, damping: bool
     s = dyn.s
     K = s.size - 1
     xmax = np.zeros(K + 1)
-    ok = lambda k, xs: _any_u(dyn, k, xs, xmax[k + 1], rule, damping, limit_scale)  # noqa: E731
+    ok = lambda k, xs: _any_u(dyn, k, xs, xmax[k + 1], rule, damping,  # noqa: E731
+                              limit_scale, floor)
     for k in range(K - 1, -1, -1):
         if not ok(k, np.zeros(1))[0]:
             raise Infeasible(f"P6 (K1 ≥ 1, rule {rule}): the path cannot be held at rest at "
@@ -397,7 +403,7 @@ def rule_reachability(dyn: PathDynamics, rule: str = DEFAULT_RULE, damping: bool
         step = s[k + 1] - s[k]
         lo, hi = _u_span(np.array([xk]), step, xmax[k + 1])
         us = np.linspace(lo[0], hi[0], n)
-        feas = _k1_feasible(dyn, k, us, np.full(us.size, xk), rule, damping, limit_scale)
+        feas = _k1_feasible(dyn, k, us, np.full(us.size, xk), rule, damping, limit_scale, floor)
         if not feas.any():
             return None
         j = int(np.flatnonzero(feas).max())
@@ -407,7 +413,7 @@ def rule_reachability(dyn: PathDynamics, rule: str = DEFAULT_RULE, damping: bool
             for _ in range(BISECTIONS):
                 mid = 0.5 * (a + b)
                 good = _k1_feasible(dyn, k, np.array([mid]), np.array([xk]), rule, damping,
-                                    limit_scale)[0]
+                                    limit_scale, floor)[0]
                 a, b = (mid, b) if good else (a, mid)
         return float(a)
 
@@ -423,7 +429,7 @@ def rule_reachability(dyn: PathDynamics, rule: str = DEFAULT_RULE, damping: bool
                 mid = 0.5 * (lo_u + hi_u)
                 xk = max(x[k - 1] + 2 * step0 * mid, 0.0)
                 if _k1_feasible(dyn, k - 1, np.array([mid]), np.array([x[k - 1]]), rule, damping,
-                                limit_scale)[0] and best_u(k, xk, 4 * GRID_U) is not None:
+                                limit_scale, floor)[0] and best_u(k, xk, 4 * GRID_U) is not None:
                     lo_u = mid
                 else:
                     hi_u = mid
@@ -438,7 +444,7 @@ def rule_reachability(dyn: PathDynamics, rule: str = DEFAULT_RULE, damping: bool
         k += 1
     ctrl = np.column_stack([np.zeros(K + 1), xmax])
     return _law(s, x, u, "rule_reachability", controllable=ctrl, limit_scale=limit_scale,
-                status=f"K1[{rule}]", runtime=perf_counter() - t0)
+                floor=floor, status=f"K1[{rule}]", runtime=perf_counter() - t0)
 
 
 # --- the front door -------------------------------------------------------------------------
@@ -533,20 +539,22 @@ class MinTimeResult:
 
 
 def solve_law(dyn: PathDynamics, metric: str = "lambda", rule: str = DEFAULT_RULE,
-              limit_scale: float = 1.0) -> tuple[TimeLaw, TimeLaw | None]:
+              margin: float = 1.0) -> tuple[TimeLaw, TimeLaw | None]:
     """The min-time law of ``dyn`` for ``metric``, and the damping-free start if one was used.
 
-    λ*: reachability, then the transcription from it if the arms are damped. K1:
-    `rule_reachability` (damping exact).
+    λ*: reachability, then the transcription from it if the arms are damped, with
+    the torque limits × ``margin`` (≤ 1). K1: `rule_reachability` (damping exact),
+    held to K1 ≥ 1 / ``margin`` (K1 is far more sensitive to the limits than λ*:
+    scaling them would make the path infeasible at rest first).
     """
     if metric == "K1":
-        return rule_reachability(dyn, rule, True, limit_scale), None
+        return rule_reachability(dyn, rule, True, floor=1.0 / margin), None
     if metric != "lambda":
         raise AllocatorError(f"metric must be lambda or K1, got '{metric}'")
-    free = reachability(dyn, limit_scale)
+    free = reachability(dyn, margin)
     if not dyn.damped:
         return free, None
-    return transcription(dyn, free, True, limit_scale), free
+    return transcription(dyn, free, True, margin), free
 
 
 def _next_scale(tried: list[tuple[float, float]]) -> float:
@@ -575,8 +583,9 @@ def min_time(scenario: Scenario, metric: str = "lambda", intervals: int = 200,
         intervals: K, the path grid's intervals.
         rule: K1's α/β rule.
         check: run the written scenario's study; where a sample between grid points
-            has the metric below 1 − `STUDY_TOL`, scale the torque limits by the
-            shortfall and solve again (up to `MAX_MARGIN_STEPS` times).
+            has the metric below 1 − `STUDY_TOL`, solve again with a margin
+            (`solve_law`), found by regula falsi on the study's minimum (up to
+            `MAX_MARGIN_STEPS` times).
         backend: LP engine of the study's λ* (`allocator.fast.lp.make_engine`).
 
     Raises:
