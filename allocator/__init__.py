@@ -44,6 +44,7 @@ _LAZY = {
     "with_time_law": "allocator.design.min_time",
     "lambda_series": "allocator.design.min_time",
     "lambda_allocation": "allocator.design.min_time",
+    "nominal_allocation": "allocator.design.min_time",
     "shortest_period": "allocator.design.period",
     "time_scaled": "allocator.design.period",
     "failure_study": "allocator.methods.failure",

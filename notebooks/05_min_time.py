@@ -38,9 +38,9 @@ from allocator import (
     certify_wrenches,
     failure_study,
     failure_summary,
-    lambda_allocation,
     load_scenario,
     min_time,
+    nominal_allocation,
     shortest_period,
     time_scaled,
 )
@@ -91,18 +91,20 @@ fig.tight_layout()
 # ## Joint utilisation along each law
 #
 # At every sample of each law's study, the worst joint utilisation |τ_ij| / τ_max,ij per
-# arm of the λ*-allocation at the nominal load (P4's h / λ*). The min-time law keeps
-# some joint at its limit almost everywhere; the uniform law reaches it at one point
-# per cycle. (Both laws drive single arms beyond what they can do alone, |τ′_i| > τ_max,i,
-# at the fastest points; the team still carries the task, which P4 shows.)
+# arm of the allocation with the smallest worst-joint utilisation (P5, u*). The
+# min-time law keeps every arm at its limit almost everywhere; the uniform law reaches
+# it only near one point of the cycle. (Both laws drive single arms beyond what they
+# can do alone, |τ′_i| > τ_max,i, at their fastest points; the team still carries the
+# task through the object. There P4's h / λ* need not be within the limits, which is
+# why the utilisation is read from P5.)
 
 # %%
 S_fast = build_samples(fast.scenario)
 S_uniform = build_samples(time_scaled(one_cycle, uniform.period))
 fig, ax = plt.subplots(1, 2, figsize=(11, 3.5), sharey=True)
 for a, S, title in ((ax[0], S_uniform, "uniform"), (ax[1], S_fast, "min-time")):
-    lam, h = lambda_allocation(S)
-    util = certify_wrenches(S, h, lam).utilisation
+    u, h = nominal_allocation(S)
+    util = certify_wrenches(S, h, u, claimed=u <= 1).utilisation
     for i, name in enumerate(S.arm_names):
         a.plot(S.t, util[:, i], label=name)
     a.set(xlabel="t [s]", title=f"{title}: worst joint per arm")

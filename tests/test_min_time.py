@@ -16,6 +16,7 @@ from allocator.arms.states import build_samples, load_arms
 from allocator.design.min_time import (
     lambda_series,
     min_time,
+    nominal_allocation,
     path_dynamics,
     path_grid,
     reachability,
@@ -24,6 +25,7 @@ from allocator.design.min_time import (
     with_time_law,
 )
 from allocator.errors import ScenarioError
+from allocator.programs.certify import certify_wrenches
 from allocator.programs.closed_form import capability_k1
 from allocator.scene.scenario import ObjectSpec, load_scenario, rpy_matrix
 from allocator.scene.trajectory import law_at, law_times, path_points
@@ -229,8 +231,14 @@ def test_written_scenario_study_is_feasible_and_saturated(line, tmp_path):
     saturated = own <= 1 + 1e-4
     assert saturated.mean() > 0.5
     assert np.all(np.abs(lam_study[saturated] - 1) <= 0.01)
-    lam_all = lambda_series(build_samples(back))
+    S_all = build_samples(back)
+    lam_all = lambda_series(S_all)
     assert np.nanmin(lam_all) >= 1 - 1e-6
+    # and an allocation within every limit exists at every sample (P5, u* ≤ 1), certified,
+    # also where an arm cannot move itself alone
+    u, h = nominal_allocation(S_all)
+    cert = certify_wrenches(S_all, h, u, claimed=u <= 1 + 1e-6)
+    assert np.all(u <= 1 + 1e-6) and cert.certified.all()
 
 
 def test_the_paper_rule_is_slower_and_holds_k1(paper_scenario):

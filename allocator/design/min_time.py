@@ -505,6 +505,30 @@ def lambda_allocation(samples: Samples, backend: str = "auto") -> tuple[np.ndarr
         return lam, x[:, :N * d].reshape(S, N, d) / lam[:, None, None]
 
 
+def nominal_allocation(samples: Samples, backend: str = "auto") -> tuple[np.ndarray, np.ndarray]:
+    """u* (S,) and P5's allocation at the nominal load (S, N, d) [N, N·m].
+
+    u* = min u s.t. Σ G_i h_i = h_o^d, |τ'_i + J_iᵀ h_i| ≤ u τ_max,i: the smallest
+    worst-joint utilisation, ≤ 1 exactly where the task is feasible, also where an arm
+    cannot move itself (where h_i / λ* of P4 need not be within the limits). On the
+    fast path's warm-started P5 engine; NaN where it fails.
+    """
+    from ..fast.lp import P5Data, make_engine
+    from ..fast.stacked import stack, team_of
+
+    S, N, d = len(samples), samples.n_arms, samples.d
+    data = P5Data(team_of(samples), S)
+    data.fill(stack(samples))
+    engine = make_engine(data, backend)
+    x = np.full((S, data.n), np.nan)
+    for k in range(S):
+        try:
+            x[k] = engine.solve(k, float(samples.t[k]))
+        except SolverFailed:
+            engine.reset()
+    return x[:, -1], x[:, :N * d].reshape(S, N, d)
+
+
 @dataclass(frozen=True)
 class MinTimeResult:
     """The fastest rest-to-rest law of a scenario's path, and its check by the study.
