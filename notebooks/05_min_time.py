@@ -90,26 +90,26 @@ fig.tight_layout()
 # %% [markdown]
 # ## Joint utilisation along each law
 #
-# At every sample of each law's study, the worst joint utilisation |τ_ij| / τ_max,ij per
-# arm of the allocation with the smallest worst-joint utilisation (P5, u*). The
-# min-time law keeps every arm at its limit almost everywhere; the uniform law reaches
-# it only near one point of the cycle. (Both laws drive single arms beyond what they
-# can do alone, |τ′_i| > τ_max,i, at their fastest points; the team still carries the
-# task through the object. There P4's h / λ* need not be within the limits, which is
-# why the utilisation is read from P5.)
+# At every sample of each law's study, u* of P5: the smallest worst-joint utilisation
+# max_ij |τ_ij| / τ_max,ij over every allocation that carries the task (u* ≤ 1 exactly
+# where it is feasible). P5's optimum spreads the load until every arm's worst joint is
+# at u*. The min-time law keeps the team at its limit almost everywhere; the uniform law
+# reaches it only near one point of the cycle. (Both laws drive single arms beyond what
+# they can do alone, |τ′_i| > τ_max,i, at their fastest points; the team still carries
+# the task through the object. There P4's h / λ* need not be within the limits, which
+# is why the utilisation is read from P5.)
 
 # %%
 S_fast = build_samples(fast.scenario)
 S_uniform = build_samples(time_scaled(one_cycle, uniform.period))
-fig, ax = plt.subplots(1, 2, figsize=(11, 3.5), sharey=True)
-for a, S, title in ((ax[0], S_uniform, "uniform"), (ax[1], S_fast, "min-time")):
+fig, ax = plt.subplots(figsize=(7, 3.2))
+for S, label in ((S_uniform, "uniform"), (S_fast, "min-time")):
     u, h = nominal_allocation(S)
-    util = certify_wrenches(S, h, u, claimed=u <= 1).utilisation
-    for i, name in enumerate(S.arm_names):
-        a.plot(S.t, util[:, i], label=name)
-    a.set(xlabel="t [s]", title=f"{title}: worst joint per arm")
-ax[0].set_ylabel("max |τ| / τ_max")
-ax[1].legend()
+    worst = certify_wrenches(S, h, u, claimed=u <= 1).worst_utilisation
+    ax.plot(S.t / S.t[-1], worst, label=f"{label} ({S.t[-1]:.3f} s)")
+ax.set(xlabel="t / duration", ylabel="u* = max |τ| / τ_max", ylim=(0, 1.05),
+       title="worst joint utilisation of the best allocation (P5)")
+ax.legend()
 fig.tight_layout()
 
 # %% [markdown]
