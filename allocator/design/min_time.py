@@ -649,8 +649,12 @@ def min_time(scenario: Scenario, metric: str = "lambda", intervals: int = 200,
             break
         scale = _next_scale(tried)
     if best is None:
-        raise SolverFailed("P6", "check failed", why=f"the written law's study has min {metric} "
-                           f"{tried[-1][1] + 1:.6g} after {len(tried)} solves")
+        seen = [g + 1 for _, g in tried if np.isfinite(g)]
+        raise SolverFailed("P6", "check failed", why=(
+            f"no margin gave a law whose study has {metric} ≥ {1 - STUDY_TOL} at every sample "
+            f"in {len(tried)} solves (best study min {max(seen, default=math.nan):.6g}; "
+            f"{sum(1 for _, g in tried if g == math.inf)} margins could not hold the path at "
+            f"rest)"))
     law, free, after, study_min, saturated = best
     solves = max(1, len(tried))
     per_cycle = law.duration * 2 * math.pi / L if scenario.trajectory.kind == "circle" \
