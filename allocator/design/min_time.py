@@ -164,7 +164,9 @@ def _law(s: np.ndarray, x: np.ndarray, u: np.ndarray, method: str, **kw: Any) ->
 class _StageSolver:
     """One HiGHS instance re-solving interval k's LP over fixed sparse arrays.
 
-    Rows: the `StageArrays` rows of interval k plus the transition x + 2Δ_k u.
+    Rows: the `StageArrays` rows of interval k plus the transition x + 2Δ_k u. Each
+    solve starts from the previous optimal basis (HiGHS' hot start): neighbouring
+    intervals differ little.
     """
 
     def __init__(self, arr: StageArrays) -> None:
@@ -188,6 +190,7 @@ class _StageSolver:
             self._h = highspy.Highs()
         self._h.setOptionValue("output_flag", False)
         self._integrality = np.zeros(n, dtype=np.int32)
+        self._basis: Any = None
 
     def solve(self, k: int, cost: np.ndarray, x_bounds: tuple[float, float],
               next_set: tuple[float, float]) -> np.ndarray | None:
@@ -200,10 +203,14 @@ class _StageSolver:
         h.passModel(n, self.m, self._index.size, int(hs.MatrixFormat.kColwise),
                     int(hs.ObjSense.kMaximize), 0.0, cost, col_lo, col_hi, row_lo, row_hi,
                     self._start, self._index, self._A2[k, self._flat], self._integrality)
+        if self._basis is not None:  # the neighbouring LP's basis: a warm start
+            h.setBasis(self._basis)
         h.run()
         status = h.getModelStatus()
         if status == hs.HighsModelStatus.kOptimal:
+            self._basis = h.getBasis()
             return np.array(h.getSolution().col_value)
+        self._basis = None
         if status in (hs.HighsModelStatus.kInfeasible, hs.HighsModelStatus.kUnboundedOrInfeasible):
             return None
         raise SolverFailed("highs", h.modelStatusToString(status), why="P6 stage LP")
