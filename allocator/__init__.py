@@ -13,7 +13,9 @@ The public API, by layer (each name's home is in brackets):
 - the study [`allocator.study`]: `run_study` → `StudyResult`;
 - at control rate and over whole trajectories [`allocator.fast`]: `CapabilityMonitor`,
   `batch_metrics`;
-- design [`allocator.design`]: `design` → `DesignResult`, and the programs it runs;
+- design [`allocator.design`]: `design` → `DesignResult`, and the programs it runs,
+  among them the fastest motion along the path, `min_time` (imported on first use);
+- arm failure [`allocator.methods.failure`]: `failure_study`, `failure_summary`;
 - the team's wrench polytope [`allocator.programs.polytope`]: `team_polytope`, …;
 - the independent check [`allocator.check`]: `validate` (imports MuJoCo on first use);
 - outputs [`allocator.report`]: the plot helpers, `certificate_counts`, `PUBLISHED`,
@@ -28,7 +30,7 @@ from .arms.states import build_samples
 from .design.goals import DesignResult, design
 from .design.grasp.optimise import grid_search, optimise_grasps
 from .design.grasp.variables import grasp_design
-from .design.period import shortest_period, shortest_period_nlp
+from .design.period import shortest_period, shortest_period_nlp, time_scaled
 from .design.samples import cycle_scenario
 from .errors import (
     AllocatorError,
@@ -49,9 +51,10 @@ from .errors import (
 from .fast.batch import BatchMetrics, batch_metrics
 from .fast.monitor import CapabilityMonitor, Metrics, ObjectState
 from .methods.compare import compare
+from .methods.failure import FailureStudy, failure_study, failure_summary
 from .methods.method import Method, MethodValue
 from .methods.registry import METHODS, certify_method, evaluate, grasp_moment_sweep, series
-from .programs.certify import Certificate, Certification
+from .programs.certify import Certificate, Certification, certify_wrenches
 from .programs.form import Program
 from .report.plots import plot_capability, plot_certificates, plot_grasps, plot_period_curve
 from .report.reproduction import PUBLISHED, certificate_counts
@@ -72,6 +75,18 @@ from .study import StudyResult, run_study
 
 if TYPE_CHECKING:
     from .check.validate import ValidationReport, validate
+    from .design.min_time import (
+        MinTimeResult,
+        TimeLaw,
+        min_time,
+        nominal_allocation,
+        path_dynamics,
+        path_grid,
+        reachability,
+        rule_reachability,
+        transcription,
+        with_time_law,
+    )
     from .programs.polytope import (
         Polytope,
         TeamPolytope,
@@ -112,7 +127,10 @@ __all__ = [
     "Polytope", "TeamFrame", "TeamPolytope", "ValidationReport", "arm_polytope",
     "coordinate_section", "draw_team", "force_scale", "frame_at", "minkowski_sum",
     "plot_polytope", "polytope_at", "team_figure", "team_polytope", "write_animation",
-    "write_draw", "write_polytope",
+    "write_draw", "write_polytope", "MinTimeResult", "TimeLaw", "min_time",
+    "nominal_allocation", "path_dynamics", "path_grid", "reachability", "rule_reachability",
+    "transcription", "with_time_law", "FailureStudy", "failure_study", "failure_summary",
+    "time_scaled", "certify_wrenches",
 ]
 
 
@@ -127,6 +145,11 @@ _LAZY = {
     "polytope_at": "report.draw", "plot_polytope": "report.draw",
     "write_draw": "report.draw", "write_polytope": "report.draw",
     "write_animation": "report.animate",
+    "min_time": "design.min_time", "MinTimeResult": "design.min_time",
+    "TimeLaw": "design.min_time", "path_dynamics": "design.min_time",
+    "path_grid": "design.min_time", "reachability": "design.min_time",
+    "transcription": "design.min_time", "rule_reachability": "design.min_time",
+    "with_time_law": "design.min_time", "nominal_allocation": "design.min_time",
 }
 
 

@@ -214,7 +214,7 @@ def check_rate(rate: float | None) -> None:
 
 def build_samples(scenario: Scenario, rate: float | None = None,
                   arms: tuple[ArmModel, ...] | None = None, progress: bool = False,
-                  engine: str = "fast") -> Samples:
+                  engine: str = "fast", times: np.ndarray | None = None) -> Samples:
     """Everything the programs need, at every sample of the scenario's trajectory.
 
     Args:
@@ -223,6 +223,8 @@ def build_samples(scenario: Scenario, rate: float | None = None,
         arms: the arms' models, if already built (default: :func:`load_arms`).
         progress: show a progress bar over the IK on a terminal (stderr a TTY,
             tqdm installed); nothing otherwise.
+        times: sample at these instants [s] instead of the rate's (on the reference
+            tracker).
         engine: ``"fast"`` (:mod:`allocator.arms.stream`: batched IK, rates and τ'
             over all samples at once) or ``"reference"`` (IK, rates and RNEA per
             arm per sample through Pinocchio). Both raise the same errors and
@@ -236,7 +238,7 @@ def build_samples(scenario: Scenario, rate: float | None = None,
         Unreachable, BranchJump, JointLimitViolated, SingularConfiguration: from
             the arm, time (and joint) that fails first.
     """
-    if engine == "fast":
+    if engine == "fast" and times is None:
         from .stream import stream_samples
 
         check_rate(rate)
@@ -245,7 +247,7 @@ def build_samples(scenario: Scenario, rate: float | None = None,
     if engine != "reference":
         raise AllocatorError(f"build_samples: unknown engine {engine!r}; "
                              "use 'fast' or 'reference'")
-    return _build_samples_reference(scenario, rate, arms, progress)
+    return _build_samples_reference(scenario, rate, arms, progress, times)
 
 
 def _sample_count(scenario: Scenario, rate: float | None) -> int:
@@ -257,14 +259,15 @@ def _sample_count(scenario: Scenario, rate: float | None) -> int:
 
 def _build_samples_reference(scenario: Scenario, rate: float | None = None,
                              arms: tuple[ArmModel, ...] | None = None,
-                             progress: bool = False) -> Samples:
+                             progress: bool = False,
+                             times: np.ndarray | None = None) -> Samples:
     """`build_samples` the reference way: Pinocchio per arm per sample."""
     check_rate(rate)
     if rate is not None:
         check_sample_grid(scenario.trajectory.duration, rate, scenario.path, "--rate")
     arms = arms or load_arms(scenario)
     with np.errstate(all="ignore"):
-        motion = object_motion(scenario.trajectory, rate)
+        motion = object_motion(scenario.trajectory, rate, times)
     for what, v in (("object position", motion.position), ("object rotation", motion.rotation),
                     ("object velocity", motion.velocity), ("object acceleration", motion.accel)):
         _check_finite(scenario, motion.t, what, v)

@@ -34,6 +34,13 @@ DESIGN_OPTIONS: dict[str, Any] = {
     "ipopt.bound_relax_factor": 1e-10,
 }
 
+MIN_TIME_OPTIONS: dict[str, Any] = {  # P6's transcription (`allocator.design.min_time`)
+    "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
+    "ipopt.tol": 1e-9,
+    "ipopt.constr_viol_tol": 1e-9,
+    "ipopt.max_iter": 3000,
+}
+
 POSTURE_OPTIONS: dict[str, Any] = {
     **ALLOCATION_OPTIONS,
     "ipopt.max_iter": 300,
