@@ -59,6 +59,11 @@ def cmd_study(args: argparse.Namespace) -> int:
     print(f"{scenario.name}: {len(result.t)} samples, {scenario.d}-D task, "
           f"{len(scenario.arms)} arms")
     print(summary_table(result.summary()))
+    for mode, worst in (result.failure or {}).items():
+        if worst["worst_arm"] is not None:
+            print(f"worst single failure ({mode}): {worst['worst_arm']}, min λ* "
+                  f"{worst['min_lambda']:.4f} at t = {worst['t_at_min']:.3f} s; the task "
+                  f"{'survives' if worst['survives'] else 'does NOT survive'}")
     written = [out / n for n in ("timeseries.csv", "summary.json", "capability.png",
                                  "certificates.png") if (out / n).is_file()]
     print("wrote " + ", ".join(str(p) for p in written))

@@ -11,12 +11,14 @@ import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
+from typing import Any
 
 import numpy as np
 
 from .arms.states import build_samples
 from .errors import AllocatorError, SelfSupportWarning
 from .fast.series import optimised_columns
+from .methods.failure import failure_study, failure_summary
 from .methods.registry import METHODS, optimised_metrics
 from .programs.certify import Certification
 from .programs.closed_form import RULES, capability_k1, capability_p0, self_support_report
@@ -65,7 +67,24 @@ def optimised(samples: Samples, columns: Columns, progress: bool = False,
     return optimised_columns(samples, columns, progress, consistent=_consistent)
 
 
-PROVIDERS: list[Provider] = [paper_metrics, optimised]
+def failure_metrics(samples: Samples, columns: Columns, progress: bool = False) -> Columns:
+    """λ* of the survivors when one arm fails, for every arm (P7).
+
+    Arm j lets go (``lambda_release_<arm>``) or goes limp (``lambda_limp_<arm>``), with ``certified_<mode>_<arm>`` and ``util_<mode>_<arm>``
+    (`methods.failure`, P7). A mode refused for an arm (limp where J_j is not square
+    and invertible) has ``status_<column> = undefined`` and its reason in the summary.
+    """
+    if samples.n_arms < 2:
+        return {}
+    study = failure_study(samples)
+    out: Columns = dict(study.columns)
+    for column in study.reasons:
+        out[f"status_{column}"] = np.full(len(samples), "undefined", dtype=object)
+    out["failure"] = study  # type: ignore[assignment]  # taken out by run_study
+    return out
+
+
+PROVIDERS: list[Provider] = [paper_metrics, optimised, failure_metrics]
 PAPER_ONLY: list[Provider] = [paper_metrics]
 
 
@@ -78,6 +97,7 @@ class StudyResult:
     columns: Columns
     metrics: tuple[str, ...]
     samples: Samples | None = field(default=None, repr=False, compare=False)
+    failure: dict[str, Any] | None = None  # `methods.failure.failure_summary`, if computed
 
     def summary(self) -> dict[str, dict[str, float | None]]:
         """{metric: {min, mean, max, t_at_min, infeasible, unbounded}}.
@@ -125,11 +145,15 @@ def run_study(scenario: Scenario, rate: float | None = None,
     for line in self_support_report(samples):
         warnings.warn(line, SelfSupportWarning, stacklevel=2)
     columns: Columns = {}
-    for provider in providers or [paper_metrics, partial(optimised, engine=engine)]:
+    chosen = providers or [paper_metrics, partial(optimised, engine=engine), failure_metrics]
+    for provider in chosen:
         columns.update(provider(samples, columns, progress))
+    failures: Any = columns.pop("failure", None)
     metrics = tuple(n for n in columns if is_metric(n))
-    columns.update(status_columns(columns))
-    return StudyResult(scenario.name, samples.t, columns, metrics, samples)
+    columns.update({k: v for k, v in status_columns(columns).items() if k not in columns})
+    return StudyResult(scenario=scenario.name, t=samples.t, columns=columns, metrics=metrics,
+                       samples=samples,
+                       failure=None if failures is None else failure_summary(failures))
 
 
 def status_columns(columns: Columns) -> Columns:
@@ -141,7 +165,7 @@ def status_columns(columns: Columns) -> Columns:
     """
     out: Columns = {}
     for name, v in columns.items():
-        if v.dtype.kind != "f" or np.all(np.isfinite(v)):
+        if name.startswith("status_") or v.dtype.kind != "f" or np.all(np.isfinite(v)):
             continue
         status = np.full(v.shape, "ok", dtype=object)
         status[np.isnan(v)] = "infeasible"

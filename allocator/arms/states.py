@@ -244,7 +244,7 @@ def build_samples(scenario: Scenario, rate: float | None = None,
         check_rate(rate)
         S = _sample_count(scenario, rate)
         return next(iter(stream_samples(scenario, rate, max(S, 1), arms, progress)))
-    if engine != "reference":
+    if engine not in ("fast", "reference"):
         raise AllocatorError(f"build_samples: unknown engine {engine!r}; "
                              "use 'fast' or 'reference'")
     return _build_samples_reference(scenario, rate, arms, progress, times)

@@ -50,6 +50,7 @@ def _write_study_files(result: StudyResult, out: Path, scenario: Scenario) -> No
         "sample_rate_hz": float(1.0 / (result.t[1] - result.t[0])) if result.t.size > 1 else None,
         "metrics": result.summary(),
         "certificates": certificate_counts(result),
+        **({"failure": result.failure} if result.failure is not None else {}),
     })
     fig, ax = plt.subplots(figsize=(7, 3.6))
     try:
