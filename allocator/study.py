@@ -70,8 +70,8 @@ def optimised(samples: Samples, columns: Columns, progress: bool = False,
 def failure_metrics(samples: Samples, columns: Columns, progress: bool = False) -> Columns:
     """λ* of the survivors when one arm fails, for every arm (P7).
 
-    Arm j lets go (``lambda_release_<arm>``) or goes limp (``lambda_limp_<arm>``), with ``certified_<mode>_<arm>`` and ``util_<mode>_<arm>``
-    (`methods.failure`, P7). A mode refused for an arm (limp where J_j is not square
+    Arm j lets go (``lambda_release_<arm>``) or goes limp (``lambda_limp_<arm>``), with
+    ``certified_<mode>_<arm>`` and ``util_<mode>_<arm>`` (`methods.failure`). A mode refused for an arm (limp where J_j is not square
     and invertible) has ``status_<column> = undefined`` and its reason in the summary.
     """
     if samples.n_arms < 2:
