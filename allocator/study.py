@@ -68,11 +68,12 @@ def optimised(samples: Samples, columns: Columns, progress: bool = False,
 
 
 def failure_metrics(samples: Samples, columns: Columns, progress: bool = False) -> Columns:
-    """λ* of the survivors when one arm fails, for every arm (P7).
+    """λ* of the survivors when one arm fails, for every arm (P7, `methods.failure`).
 
     Arm j lets go (``lambda_release_<arm>``) or goes limp (``lambda_limp_<arm>``), with
-    ``certified_<mode>_<arm>`` and ``util_<mode>_<arm>`` (`methods.failure`). A mode refused for an arm (limp where J_j is not square
-    and invertible) has ``status_<column> = undefined`` and its reason in the summary.
+    ``certified_<mode>_<arm>`` and ``util_<mode>_<arm>``. A mode refused for an arm
+    (limp where J_j is not square and invertible) has ``status_<column> = undefined``
+    and its reason in the summary.
     """
     if samples.n_arms < 2:
         return {}
