@@ -7,8 +7,9 @@ come first, and later programs add their columns the same way.
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from functools import partial
 from typing import Any
@@ -16,14 +17,15 @@ from typing import Any
 import numpy as np
 
 from .arms.states import build_samples
+from .arms.stream import iter_samples
 from .errors import AllocatorError, SelfSupportWarning
 from .fast.series import optimised_columns
 from .methods.failure import failure_study, failure_summary
 from .methods.registry import METHODS, optimised_metrics
 from .programs.certify import Certification
-from .programs.closed_form import RULES, capability_k1, capability_p0, self_support_report
+from .programs.closed_form import RULES, SelfSupport, capability_k1, capability_p0
 from .sample import Samples
-from .scene.scenario import Scenario
+from .scene.scenario import Scenario, sample_count
 
 Columns = dict[str, np.ndarray]
 Provider = Callable[[Samples, Columns, bool], Columns]  # (samples, columns so far, progress)
@@ -141,20 +143,58 @@ def run_study(scenario: Scenario, rate: float | None = None,
     """
     if engine not in ENGINES:
         raise AllocatorError(f"unknown engine '{engine}'; engines are {', '.join(ENGINES)}")
-    samples = samples if samples is not None else build_samples(scenario, rate,
-                                                                progress=progress)
-    for line in self_support_report(samples):
-        warnings.warn(line, SelfSupportWarning, stacklevel=2)
-    columns: Columns = {}
     chosen = providers or [paper_metrics, partial(optimised, engine=engine), failure_metrics]
-    for provider in chosen:
-        columns.update(provider(samples, columns, progress))
-    failures: Any = columns.pop("failure", None)
+    if samples is not None:
+        chunks: Iterable[Samples] = [samples]
+    elif engine == "fast" and _sample_total(scenario, rate) > STREAM_CHUNK:
+        chunks = iter_samples(scenario, rate, chunk=STREAM_CHUNK, progress=progress)
+    else:
+        chunks = [build_samples(scenario, rate, progress=progress, engine=engine)]
+    parts: list[Columns] = []
+    support: list[SelfSupport] = []
+    failures: list[Any] = []
+    kept: Samples | None = None
+    for n, chunk in enumerate(chunks):  # one chunk unless the study streams
+        kept = chunk if n == 0 else None  # a streamed study keeps no samples
+        support.append(SelfSupport.of(chunk))
+        columns: Columns = {}
+        for provider in chosen:
+            columns.update(provider(chunk, columns, progress))
+        failures.append(columns.pop("failure", None))
+        parts.append(columns)
+    for line in SelfSupport.concatenate(support).report():
+        warnings.warn(line, SelfSupportWarning, stacklevel=2)
+    columns = _concatenate(parts)
+    t = np.concatenate([s.t for s in support])
     metrics = tuple(n for n in columns if is_metric(n))
     columns.update({k: v for k, v in status_columns(columns).items() if k not in columns})
-    return StudyResult(scenario=scenario.name, t=samples.t, columns=columns, metrics=metrics,
-                       samples=samples,
-                       failure=None if failures is None else failure_summary(failures))
+    failure = None if failures[0] is None else failure_summary(_joined_failures(failures))
+    return StudyResult(scenario=scenario.name, t=t, columns=columns, metrics=metrics,
+                       samples=kept if len(parts) == 1 else None, failure=failure)
+
+
+STREAM_CHUNK = 10_000  # samples per chunk of a streamed study: memory is bounded by it
+
+
+def _sample_total(scenario: Scenario, rate: float | None) -> int:
+    traj = scenario.trajectory
+    return sample_count(traj.duration, rate or traj.sample_rate)
+
+
+def _concatenate(parts: list[Columns]) -> Columns:
+    """The columns of consecutive chunks, joined (one chunk: as it is)."""
+    if len(parts) == 1:
+        return parts[0]
+    return {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
+
+
+def _joined_failures(parts: list[Any]) -> Any:
+    """The failure studies of consecutive chunks, as one (for its summary)."""
+    if len(parts) == 1:
+        return parts[0]
+    first = parts[0]
+    return dataclasses.replace(first, t=np.concatenate([p.t for p in parts]),
+                               columns=_concatenate([p.columns for p in parts]))
 
 
 def status_columns(columns: Columns) -> Columns:

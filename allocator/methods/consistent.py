@@ -403,6 +403,7 @@ def _new_highs(options: dict[str, Any]) -> Any:
 
     with quiet_stdout():
         h = highspy.Highs()
+    h.setOptionValue("output_flag", False)  # no banner, no log on stdout
     for key, val in options.items():
         h.setOptionValue(key, val)
     return h

@@ -153,24 +153,65 @@ def capability_k1(samples: Samples, rule: str = DEFAULT_RULE,
     return capability_p1(samples, alpha, beta)
 
 
-def self_support_report(samples: Samples) -> list[str]:
-    """One line per arm that cannot move itself somewhere: the joint, the time span, the need.
+@dataclass(frozen=True)
+class SelfSupport:
+    """Where each arm cannot move itself, reduced to one number per arm and sample.
 
-    Those samples are infeasible for the per-arm programs (P0–P3′); the team programs
-    (P4, P5) are computed as usual and their certificates decide the task.
+    Attributes:
+        t: (S,) [s]. arm_names: per arm.
+        ratio: (S, N) max_j |τ'_ij| / τ_max,ij (> 1: arm i cannot move itself).
+        joint: (S, N) that joint j. need, limit: (S, N) its |τ'_ij| and τ_max,ij [N·m].
     """
-    lines = []
-    for name, bias, tau_max in zip(samples.arm_names, samples.tau_bias, samples.tau_max):
-        over = np.abs(bias) / tau_max  # (S, n_i)
-        bad = np.any(over > 1 + 1e-12, axis=1)
-        if not bad.any():
-            continue
-        k, j = np.unravel_index(np.argmax(over), over.shape)
-        idx = np.flatnonzero(bad)
-        lines.append(
-            f"arm '{name}' cannot move itself at {idx.size} of {len(samples)} samples "
-            f"(t in [{samples.t[idx[0]]:.4f}, {samples.t[idx[-1]]:.4f}] s; worst: joint {j} "
-            f"needs |τ'| = {abs(bias[k, j]):.4g} N·m > τ_max = {tau_max[j]:.4g} N·m at "
-            f"t = {samples.t[k]:.4f} s): the per-arm programs (K0, K1, P2, P3, P3′) are "
-            "infeasible there; λ* and u* decide the task")
-    return lines
+
+    t: np.ndarray
+    arm_names: tuple[str, ...]
+    ratio: np.ndarray
+    joint: np.ndarray
+    need: np.ndarray
+    limit: np.ndarray
+
+    @classmethod
+    def of(cls, samples: Samples) -> SelfSupport:
+        """The reduction of ``samples``."""
+        cols = []
+        for bias, tau_max in zip(samples.tau_bias, samples.tau_max):
+            over = np.abs(bias) / tau_max  # (S, n_i)
+            j = np.argmax(over, axis=1)
+            rows = np.arange(len(samples))
+            cols.append((over[rows, j], j, np.abs(bias[rows, j]), tau_max[j]))
+        ratio, joint, need, limit = (np.stack(c, axis=1) for c in zip(*cols))
+        return cls(np.asarray(samples.t), tuple(samples.arm_names), ratio, joint, need, limit)
+
+    @classmethod
+    def concatenate(cls, parts: list[SelfSupport]) -> SelfSupport:
+        """The reductions of consecutive chunks, as one."""
+        return cls(np.concatenate([p.t for p in parts]), parts[0].arm_names,
+                   *(np.concatenate([getattr(p, f) for p in parts])
+                     for f in ("ratio", "joint", "need", "limit")))
+
+    def report(self) -> list[str]:
+        """One line per arm that cannot move itself somewhere: the joint, the span, the need.
+
+        Those samples are infeasible for the per-arm programs (P0–P3′); the team
+        programs (P4, P5) are computed as usual and their certificates decide the task.
+        """
+        lines = []
+        S = self.t.size
+        for i, name in enumerate(self.arm_names):
+            bad = self.ratio[:, i] > 1 + 1e-12
+            if not bad.any():
+                continue
+            k = int(np.argmax(self.ratio[:, i]))
+            idx = np.flatnonzero(bad)
+            lines.append(
+                f"arm '{name}' cannot move itself at {idx.size} of {S} samples "
+                f"(t in [{self.t[idx[0]]:.4f}, {self.t[idx[-1]]:.4f}] s; worst: joint "
+                f"{self.joint[k, i]} needs |τ'| = {self.need[k, i]:.4g} N·m > τ_max = "
+                f"{self.limit[k, i]:.4g} N·m at t = {self.t[k]:.4f} s): the per-arm programs "
+                "(K0, K1, P2, P3, P3′) are infeasible there; λ* and u* decide the task")
+        return lines
+
+
+def self_support_report(samples: Samples) -> list[str]:
+    """`SelfSupport.report` of ``samples``."""
+    return SelfSupport.of(samples).report()
