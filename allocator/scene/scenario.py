@@ -21,12 +21,13 @@ import tomllib
 
 from ..errors import ScenarioError
 
-# Most samples a study may have. Measured on the shared 2-core machine with
-# bench/bench_sample_cost.py: build_samples + run_study (every provider) cost 40–130 ms
-# per sample of the paper's four-arm scenario, depending on the load (43, 76 and 130 ms
-# in three runs), and 2–4 kB of resident memory; so 20 000 samples is 13–43 min and
-# under 100 MB. The paper's study at 1 kHz (10 001 samples) fits.
-MAX_SAMPLES = 20_000
+# Most samples a study may have. Measured on the 2-core machine with
+# bench/bench_sample_cost.py: build_samples + run_study (every provider, the fast engine)
+# cost 2.6 ms per sample of the paper's four-arm scenario (P3′'s branch and bound is
+# 2.3 ms of it). A study streams its samples in chunks of 10 000, so its memory is the
+# output columns, ~1.2 kB per sample: 200 000 samples (1 kHz for 200 s) take about
+# 9 min and ~250 MB. 1e6 samples would take ~45 min and ~1.2 GB of columns.
+MAX_SAMPLES = 200_000
 MAX_NAME_BYTES = 200  # a name is a directory name: NAME_MAX (255) less room for temporary names
 
 
@@ -318,8 +319,8 @@ def check_sample_grid(duration: float, rate: float, path: str = "",
                             f"{1 / duration:.4g} Hz)")
     if n > MAX_SAMPLES:
         raise ScenarioError(path, key, f"duration × sample_rate = {duration * rate:.3g} "
-                            f"samples, more than the cap of {MAX_SAMPLES} (13–43 min at the "
-                            f"measured 40–130 ms per sample); lower the rate or the duration")
+                            f"samples, more than the cap of {MAX_SAMPLES} (about 9 min at the "
+                            f"measured 2.6 ms per sample); lower the rate or the duration")
     return n
 
 
