@@ -1,17 +1,31 @@
-"""Shared fixtures: the paper scenario, its samples, and a Panda arm spec."""
+"""Shared fixtures (the paper scenario, its samples, a Panda arm spec) and Hypothesis profiles.
+
+Profiles: ``ci`` is derandomised (the same examples every run, no example database),
+so a CI failure replays exactly; ``dev`` explores (random examples, failures kept in
+the local database and replayed first). ``ci`` is chosen when the environment
+variable CI is set (CI services set CI=true), ``dev`` otherwise; HYPOTHESIS_PROFILE
+names one explicitly. A test's own ``@settings(max_examples=...)`` keeps its count in
+both profiles.
+"""
 
 from __future__ import annotations
 
-from pathlib import Path
+import os
 
 import numpy as np
 import pytest
+from hypothesis import settings
 
 from allocator.arms.states import build_samples
 from allocator.scene.scenario import ArmSpec, load_scenario
 
-ROOT = Path(__file__).resolve().parent.parent
-PAPER = ROOT / "problems" / "paper_omx4.toml"
+from .problems import PAPER
+
+settings.register_profile("ci", derandomize=True, database=None, max_examples=50,
+                          deadline=None, print_blob=True)
+settings.register_profile("dev", derandomize=False, max_examples=100, deadline=None)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE") or ("ci" if os.environ.get("CI")
+                                                               else "dev"))
 
 
 @pytest.fixture(scope="session")

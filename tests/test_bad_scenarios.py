@@ -24,7 +24,7 @@ from allocator.errors import AllocatorError, ConditioningWarning, SingularConfig
 from allocator.scene.scenario import load_scenario, parse_scenario
 from allocator.study import run_study
 
-from .conftest import PAPER
+from .problems import PAPER
 
 CORPUS = Path(__file__).resolve().parent / "bad_scenarios"
 FILES = sorted(CORPUS.glob("*.toml"))

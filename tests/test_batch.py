@@ -7,10 +7,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from allocator import programs as pr
 from allocator.fast.batch import batch_metrics
 from allocator.fast.monitor import CapabilityMonitor
 from allocator.fast.stacked import Team, closed_forms, scale_limit_segments, stack
-from allocator import programs as pr
 from allocator.programs.closed_form import (
     RULES,
     capability_k1,
@@ -21,6 +21,8 @@ from allocator.programs.closed_form import (
 )
 from allocator.sample import Samples
 from allocator.solvers.dispatch import solve
+
+from .problems import random_trajectory
 
 TOL = {  # one table: what is compared, and to what
     "closed_form": 1e-12,  # P0/P1 k_i against capability.py (same formula, other order)
@@ -37,20 +39,6 @@ def reference(sample) -> dict[str, float]:
     return {"K_alpha": solve(pr.build_p2(sample)).objective,
             "lambda_opt": solve(pr.build_p4(sample)).objective,
             "u_opt": solve(pr.build_p5_lp(sample)).objective}
-
-
-def random_samples(seed: int, n_arms: int, d: int, S: int) -> Samples:
-    """S random instances of one team (n_i ≥ d joints, unequal): J_i, τ', r_i, h_o^d."""
-    rng = np.random.default_rng(seed)
-    n = [int(rng.integers(d, d + 3)) for _ in range(n_arms)]
-    tau_max = tuple(rng.uniform(0.5, 2.0, k) for k in n)
-    r = rng.uniform(-0.2, 0.2, (S, n_arms, 3))
-    if d == 3:
-        r[..., 1] = 0.0
-    return Samples(t=np.arange(S) * 0.01, wrench_object=rng.normal(size=(S, d)), grasp_offsets=r,
-                   jacobians=tuple(rng.normal(size=(S, d, k)) for k in n),
-                   tau_bias=tuple(t * rng.uniform(-0.6, 0.6, (S, t.size)) for t in tau_max),
-                   tau_max=tau_max, arm_names=tuple(f"a{i}" for i in range(n_arms)))
 
 
 @pytest.fixture(scope="module")
@@ -77,7 +65,7 @@ def test_closed_forms_equal_capability(paper_samples):
 @pytest.mark.parametrize("d", [3, 6])
 def test_closed_forms_in_space_and_with_zero_rates(d):
     """Spatial teams, and arms whose torque rate vanishes on some joints (idle joints)."""
-    s = random_samples(7 + d, 3, d, 40)
+    s = random_trajectory(7 + d, 3, d, 40)
     s.jacobians[1][:, :, 0] = 0.0  # joint 0 of arm 1 carries no task wrench: a_j = 0
     s.tau_bias[1][::3, 0] = 5.0  # … and at every 3rd sample it is over its limit alone: NaN
     team, st_ = Team.of(s.tau_max, d), stack(s)
@@ -117,7 +105,7 @@ def test_lps_equal_reference(paper_samples, paper_batch):
 @pytest.mark.parametrize("backend", ["daqp", "highs"])
 @pytest.mark.parametrize("seed,n_arms,d", [(1, 1, 3), (2, 3, 3), (3, 4, 6), (4, 2, 6)])
 def test_random_trajectories_equal_reference(seed, n_arms, d, backend):
-    s = random_samples(seed, n_arms, d, 30)
+    s = random_trajectory(seed, n_arms, d, 30)
     b = batch_metrics(s, backend=backend)
     assert set(b.backends.values()) == {backend}
     for k in range(len(s)):
@@ -154,7 +142,7 @@ def test_chunking_does_not_change_results(paper_samples, paper_batch):
 
 def test_engines_agree_on_a_large_team():
     """24 spatial arms: "auto" picks HiGHS for the large programs; DAQP gives the same values."""
-    s = random_samples(5, 24, 6, 6)
+    s = random_trajectory(5, 24, 6, 6)
     auto, dense = batch_metrics(s), batch_metrics(s, backend="daqp")
     assert auto.backends["P4"] == "highs" and dense.backends["P4"] == "daqp"
     for name in ("K_alpha", "lambda_opt", "u_opt"):
@@ -179,7 +167,7 @@ def test_sample_fill_equals_stacked_fill(d):
     from allocator.fast.lp import P4Data
     from allocator.fast.stacked import stack_one
 
-    s = random_samples(11, 3, d, 4)
+    s = random_trajectory(11, 3, d, 4)
     team = Team.of(s.tau_max, d)
     a, b = P4Data(team, 1), P4Data(team, 1)
     for k in range(len(s)):

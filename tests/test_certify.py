@@ -21,7 +21,7 @@ from allocator.sample import Sample, Samples
 from allocator.solvers.dispatch import solve
 from allocator.spatial import grasp_matrix
 
-from .test_nlp import random_sample
+from .problems import random_unit_limit_sample
 
 TOL = {  # one table
     "torque": 1e-6,  # |τ_ij| ≤ τ_max,ij (1 + this) for a certified allocation
@@ -66,7 +66,8 @@ def assert_honest(samples: Samples, cert: certify.Certification) -> None:
 def test_net_wrench_and_torques_match_explicit_loops():
     rng = np.random.default_rng(7)
     for d in (3, 6):
-        smp = [random_sample(int(rng.integers(1 << 30)), n_arms=3, d=d) for _ in range(4)]
+        smp = [random_unit_limit_sample(int(rng.integers(1 << 30)), n_arms=3, d=d)
+               for _ in range(4)]
         S = Samples(t=np.arange(4.0), wrench_object=np.array([s.wrench_object for s in smp]),
                     grasp_offsets=np.array([s.grasp_offsets for s in smp]),
                     jacobians=tuple(np.array([s.jacobians[i] for s in smp]) for i in range(3)),
@@ -174,7 +175,7 @@ def test_lambda_and_u_allocations_are_certified(paper_samples):
 
 
 def test_a_task_beyond_lambda_is_not_claimed_by_u():
-    smp = random_sample(3, n_arms=2)
+    smp = random_unit_limit_sample(3, n_arms=2)
     smp = Sample(smp.wrench_object * 50, smp.grasp_offsets, smp.jacobians, smp.tau_bias,
                  smp.tau_max)  # far too heavy
     one = as_samples(smp)
@@ -193,7 +194,7 @@ def test_certificates_agree_with_an_independent_check_on_random_allocations(seed
     Random α (free), β in the simplex, random loads.
     """
     rng = np.random.default_rng(seed)
-    smp = random_sample(seed, n_arms=3)
+    smp = random_unit_limit_sample(seed, n_arms=3)
     smp = Sample(smp.wrench_object * load, smp.grasp_offsets, smp.jacobians, smp.tau_bias,
                  smp.tau_max)
     one = as_samples(smp)

@@ -9,7 +9,7 @@ import numpy as np
 from allocator.cli import main
 from allocator.report.files import read_csv
 
-from .conftest import PAPER
+from .problems import PAPER
 
 
 def test_study_writes_timeseries_summary_and_figure(tmp_path, capsys):

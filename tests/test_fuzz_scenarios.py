@@ -26,7 +26,7 @@ from allocator.arms.states import build_samples
 from allocator.errors import AllocatorError, ScenarioError
 from allocator.scene.scenario import Scenario, parse_scenario
 
-from .conftest import PAPER
+from .problems import PAPER
 
 BASE = tomllib.loads(PAPER.read_text(encoding="utf-8"))
 NUMBERS = [math.nan, math.inf, -math.inf, 0.0, -0.0, -1.0, 1e-300, 1e300, -1e300, 1.7e308,

@@ -100,7 +100,7 @@ def test_redundant_arm_rates_are_the_derivatives_of_its_ik(tmp_path):
     from allocator.arms.states import build_samples
     from allocator.scene.scenario import load_scenario
 
-    from .conftest import ROOT
+    from .problems import ROOT
 
     s = _short(load_scenario(ROOT / "problems" / "dual_panda_box.toml"), 0.2, 1000.0)
     S = build_samples(s)

@@ -16,7 +16,7 @@ from allocator.programs.nlp import solve_p3_consistent
 from allocator.solvers.dispatch import solve
 from allocator.spatial import grasp_matrix
 
-from .conftest import PAPER
+from .problems import PAPER
 
 
 @pytest.fixture(scope="module")

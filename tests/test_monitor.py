@@ -7,14 +7,16 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from allocator import programs as pr
 from allocator.errors import AllocatorError, SolverFailed, SolverNotFound
 from allocator.fast.monitor import CapabilityMonitor, ObjectState
-from allocator import programs as pr
 from allocator.programs.certify import certify_wrenches
 from allocator.programs.closed_form import capability_k1, capability_p0, capability_p1
 from allocator.sample import Sample
 from allocator.scene.trajectory import object_motion
 from allocator.solvers.dispatch import solve
+
+from .problems import random_team_sample
 
 TOL = {  # one table: what is compared, and to what
     "closed_form": 1e-12,  # k_i of P0/P1 against capability.py (same formula)
@@ -36,26 +38,6 @@ def reference(sample: Sample) -> dict[str, float]:
 
 def close(a: float, b: float, tol: float) -> bool:
     return abs(a - b) <= tol * max(1.0, abs(b))
-
-
-def random_sample(seed: int, n_arms: int, d: int,
-                  tau_max: tuple[np.ndarray, ...] | None = None) -> Sample:
-    """Random J_i (n_i ≥ d joints, unequal), τ' within ±0.6 τ_max, grasp offsets and h_o^d.
-
-    ``tau_max`` fixes the team (joints per arm and limits); by default it is drawn too.
-    """
-    rng = np.random.default_rng(seed)
-    if tau_max is None:
-        tau_max = tuple(rng.uniform(0.5, 2.0, int(rng.integers(d, d + 3)))
-                        for _ in range(n_arms))
-    n = [t.size for t in tau_max]
-    r = rng.uniform(-0.2, 0.2, (n_arms, 3))
-    if d == 3:
-        r[:, 1] = 0.0
-    return Sample(wrench_object=rng.normal(size=d), grasp_offsets=r,
-                  jacobians=tuple(rng.normal(size=(d, k)) for k in n),
-                  tau_bias=tuple(t * rng.uniform(-0.6, 0.6, t.size) for t in tau_max),
-                  tau_max=tau_max, t=float(seed))
 
 
 @pytest.fixture(scope="module")
@@ -123,10 +105,10 @@ def test_allocations_are_evaluated_honestly(paper_samples, ticks):
        st.sampled_from(BACKENDS))
 def test_random_instances_equal_reference(seed, n_arms, d, backend):
     """Unrelated instances one after the other: the warm start must never leak a wrong answer."""
-    first = random_sample(seed, n_arms, d)
+    first = random_team_sample(seed, n_arms, d)
     mon = CapabilityMonitor(first.tau_max, d, backend=backend)
     for k in range(3):
-        s = first if k == 0 else random_sample(seed + k, n_arms, d, first.tau_max)
+        s = first if k == 0 else random_team_sample(seed + k, n_arms, d, first.tau_max)
         try:
             ref = reference(s)
         except SolverFailed:  # the reference finds no optimum: the monitor must raise too

@@ -21,6 +21,8 @@ from allocator.programs.joint import as_samples, build_p2, rule_beta
 from allocator.sample import Sample
 from allocator.solvers.dispatch import solve
 
+from .problems import random_unit_limit_sample
+
 TOL = {  # one table: what each comparison is allowed to miss by
     "ipopt_above_lp": 1e-6,  # IPOPT's Σk may exceed the exact LP by at most this
     "ipopt_reaches_lp": 1e-6,  # the best start is at most this below the LP
@@ -30,21 +32,6 @@ TOL = {  # one table: what each comparison is allowed to miss by
     "k_vs_p1": 1e-6,  # IPOPT's k_i vs the P1 closed form at its (α, β)
 }
 PAPER_SAMPLES = (0, 137, 250, 613)
-
-
-def random_sample(seed: int, n_arms: int | None = None, d: int = 3) -> Sample:
-    """A seeded instance: |τ'| < τ_max, a mostly vertical object force, offsets ≤ 0.2 m."""
-    rng = np.random.default_rng(seed)
-    N = n_arms or int(rng.integers(2, 5))
-    n = 3 if d == 3 else 6
-    J = tuple(rng.normal(0.0, 0.3, (d, n)) for _ in range(N))
-    bias = tuple(rng.uniform(-0.3, 0.3, n) for _ in range(N))  # [N·m]
-    h = np.concatenate([rng.normal(0.0, 1.0, d // 3), [2.0 + rng.uniform(0.0, 3.0)],
-                        rng.normal(0.0, 0.2, d // 3 if d == 3 else 3)])
-    r = rng.uniform(-0.2, 0.2, (N, 3))  # [m]
-    if d == 3:
-        r[:, 1] = 0.0
-    return Sample(h, r, J, bias, tuple(np.ones(n) for _ in range(N)))
 
 
 def torque_rows_hold(smp: Sample, k, alpha, beta) -> float:
@@ -113,7 +100,7 @@ def test_exact_lp_equals_an_independent_cvxpy_formulation(paper_samples, alpha_n
 @settings(max_examples=8, deadline=None)
 @given(st.integers(0, 2**31 - 1))
 def test_ipopt_p3_never_exceeds_the_exact_lp_on_random_instances(seed):
-    smp = random_sample(seed)
+    smp = random_unit_limit_sample(seed)
     check_p3(smp, True)
     check_p3(smp, False)  # reached unless the LP itself needs |α| beyond the box
 
@@ -121,7 +108,7 @@ def test_ipopt_p3_never_exceeds_the_exact_lp_on_random_instances(seed):
 @settings(max_examples=4, deadline=None)
 @given(st.integers(0, 2**31 - 1))
 def test_spatial_p3_stays_below_the_free_alpha_lp_bound(seed):
-    smp = random_sample(seed, n_arms=3, d=6)
+    smp = random_unit_limit_sample(seed, n_arms=3, d=6)
     bound = p3_exact(smp, alpha_nonneg=False)
     assert not bound.exact  # in space the free-α LP is an upper bound of P3
     for nonneg in (True, False):
@@ -205,7 +192,7 @@ def test_p3_consistent_on_the_paper_is_between_k1_and_p3(paper_samples):
 @settings(max_examples=6, deadline=None)
 @given(st.integers(0, 2**31 - 1))
 def test_p3_consistent_on_random_instances(seed):
-    check_p3_consistent(random_sample(seed))
+    check_p3_consistent(random_unit_limit_sample(seed))
 
 
 def p3_consistent_fixed_beta(smp: Sample, beta: np.ndarray) -> float:
@@ -269,7 +256,7 @@ def test_the_nlp_is_built_once_and_rejects_other_shapes(paper_samples):
     prog = nlp.nlp_for(a)
     assert not np.allclose(nlp.nlp_parameters(prog, a), nlp.nlp_parameters(prog, b))
     with pytest.raises(AllocatorError):
-        nlp.nlp_parameters(prog, random_sample(0, n_arms=2))
+        nlp.nlp_parameters(prog, random_unit_limit_sample(0, n_arms=2))
     with pytest.raises(AllocatorError):
         nlp.build_nlp((3, 3), 3, "P9")  # type: ignore[arg-type]
 

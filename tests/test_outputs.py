@@ -31,7 +31,7 @@ from allocator.report.files import (
 )
 from allocator.scene.scenario import load_scenario
 
-from .conftest import PAPER, ROOT
+from .problems import PAPER, ROOT
 
 RATE = 5.0  # [Hz]
 FILES = ("timeseries.csv", "summary.json", "capability.png")

@@ -24,7 +24,7 @@ from allocator.design.posture import design as dp
 from allocator.errors import AllocatorError
 from allocator.scene.trajectory import object_motion
 
-from .test_spatial import load_spatial
+from .problems import load_spatial
 
 # Tolerances, one table.
 TOL = {

@@ -10,9 +10,9 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
+from allocator import programs as pr
 from allocator.errors import AllocatorError, SolverFailed
 from allocator.methods.exact import p3_exact
-from allocator import programs as pr
 from allocator.programs.closed_form import (
     capability_p0,
     capability_p1,
@@ -23,25 +23,12 @@ from allocator.sample import Sample
 from allocator.solvers.dispatch import solve
 from allocator.spatial import force_part, moment_wrench, net_wrench
 
+from .problems import random_sample
+
 TOL = 1e-7  # objective and feasibility tolerance of the checks below (HiGHS)
 STRIDE = 4  # every 4th sample of the paper trajectory in the trajectory-wide checks
 PROPERTY = settings(max_examples=40, deadline=None,
                     suppress_health_check=[HealthCheck.too_slow])
-
-
-def random_sample(seed: int, n_arms: int, d: int, load: float = 1.0,
-                  bias: float = 0.6) -> Sample:
-    """Random J (n_i ≥ d joints), τ' within ±bias·τ_max, grasp offsets, and h_o^d."""
-    rng = np.random.default_rng(seed)
-    n = [int(rng.integers(d, d + 3)) for _ in range(n_arms)]
-    tau_max = tuple(rng.uniform(0.5, 2.0, k) for k in n)
-    r = rng.uniform(-0.2, 0.2, (n_arms, 3))
-    if d == 3:
-        r[:, 1] = 0.0
-    return Sample(wrench_object=load * rng.normal(size=d), grasp_offsets=r,
-                  jacobians=tuple(rng.normal(size=(d, k)) for k in n),
-                  tau_bias=tuple(t * rng.uniform(-bias, bias, t.size) for t in tau_max),
-                  tau_max=tau_max, t=float(seed))
 
 
 instances = st.tuples(st.integers(0, 2**31 - 1), st.integers(1, 4), st.sampled_from([3, 6]))

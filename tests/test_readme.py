@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import re
 
-from .conftest import ROOT
+from .problems import ROOT
 
 
 def test_readme_examples_run(monkeypatch, capsys):

@@ -11,7 +11,7 @@ import tomllib
 from allocator.errors import ScenarioError
 from allocator.scene.scenario import load_scenario, parse_scenario
 
-from .conftest import PAPER
+from .problems import PAPER
 
 
 def test_paper_scenario_loads(paper_scenario):

@@ -9,13 +9,17 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from allocator import programs as pr
 from allocator import solvers
 from allocator.errors import SolverFailed, SolverNotFound
-from allocator import programs as pr
 from allocator.sample import Sample
 from allocator.solvers.dispatch import backend, installed_solvers, solve, solve_all
 
-from .test_programs import random_sample
+from .problems import (
+    infeasible_dual_panda_shaped_sample,
+    load_spatial,
+    random_sample,
+)
 
 PAPER_STEPS = (0, 137, 250, 611, 873)  # five samples of the paper trajectory
 
@@ -136,6 +140,44 @@ def test_casadi_plugins_agree(paper_samples):
     a, b = solve(prog, "casadi", plugin="qpoases"), solve(prog, "casadi", plugin="highs")
     assert a.objective == pytest.approx(b.objective, rel=1e-6)
     assert a.extras["plugin"] == "qpoases" and b.extras["plugin"] == "highs"
+
+
+def test_casadi_solves_a_good_program_after_a_failing_one_of_the_same_shape():
+    """A qpOASES failure does not leak into the next program (no solver shared between calls).
+
+    The infeasible P2 has the shape of dual_panda_box's P2 (2 arms, 7 + 7 joints, d = 6);
+    with one solver per shape kept for the process, every later solve of that shape
+    failed ("Abnormal termination due to TQ factorisation", then "Unable to perform
+    homotopy as previous QP is not solved").
+    """
+    pytest.importorskip("casadi")
+    from allocator.arms.states import build_samples
+
+    bad = pr.build_p2(infeasible_dual_panda_shaped_sample())
+    samples = build_samples(load_spatial("dual_panda_box"), rate=2.0)
+    good = [pr.build_p2(samples[k]) for k in range(len(samples))]
+    assert all((g.n, g.b_eq.size, g.b_ub.size) == (bad.n, bad.b_eq.size, bad.b_ub.size)
+               for g in good)
+    with pytest.raises(SolverFailed):
+        solve(bad, "highs")  # infeasible for the reference too
+    for _ in range(2):
+        with pytest.raises(SolverFailed):
+            solve(bad, "casadi")
+        for g in good:
+            ref = solve(g, "highs").objective
+            assert solve(g, "casadi").objective == pytest.approx(ref, rel=1e-7, abs=1e-9)
+
+
+def test_casadi_result_does_not_depend_on_the_previous_program():
+    """Solving A, B, A gives A's value both times, and each equals a fresh process's value."""
+    pytest.importorskip("casadi")
+    a, b = pr.build_p4(random_sample(21, 3, 6)), pr.build_p4(random_sample(23, 3, 6))
+    assert (a.n, a.b_ub.size) == (b.n, b.b_ub.size)
+    first, _, again = (solve(p, "casadi") for p in (a, b, a))
+    ref = solve(a, "highs").objective
+    assert first.objective == pytest.approx(ref, rel=1e-7)
+    assert again.objective == pytest.approx(ref, rel=1e-7)
+    np.testing.assert_allclose(again.x, first.x, atol=1e-9)
 
 
 # --- forced failures ------------------------------------------------------------------

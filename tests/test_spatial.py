@@ -10,7 +10,6 @@ Newton–Euler's, and that the study (K0/K1 and the joint programs) and the CLI
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,13 +18,12 @@ from allocator.arms.states import build_samples, grasp_targets, load_arms, task_
 from allocator.cli import main
 from allocator.programs.load import build_p4, build_p5_lp
 from allocator.scene.models import example_robot_data_file
-from allocator.scene.scenario import Scenario, load_scenario
 from allocator.scene.trajectory import object_motion
 from allocator.solvers.dispatch import solve
 from allocator.study import run_study
 
-ROOT = Path(__file__).resolve().parents[1]
-SPATIAL = {"dual_panda_box": 2, "tri_panda_tray": 3}  # scenario -> number of arms
+from .problems import ROOT, SPATIAL, load_spatial
+
 PACKAGE = "package://example-robot-data/robots/"
 RATE = 10.0  # [Hz], a reduced sample rate for the tests
 
@@ -38,11 +36,6 @@ TOL = {
     "lp": 1e-7,  # λ*, u* between solvers; equality residuals [N, N·m]
 }
 FD_STEP = 1e-6  # [s] along q̇ for J̇ q̇
-
-
-def load_spatial(name: str) -> Scenario:
-    """The scenario ``problems/<name>.toml`` (URDFs as package://example-robot-data/...)."""
-    return load_scenario(ROOT / "problems" / f"{name}.toml")
 
 
 @pytest.fixture(scope="module", params=sorted(SPATIAL))

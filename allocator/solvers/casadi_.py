@@ -2,8 +2,14 @@
 
 ``conic`` solves min ½xᵀHx + gᵀx s.t. lba ≤ A x ≤ uba, lbx ≤ x ≤ ubx; rows are
 [A_eq; A_ub]. The plugin defaults to qpOASES (dense active set, handles LPs with
-H = 0); ``plugin="highs"`` uses the HiGHS bundled with CasADi. Patterns are dense,
-so one built solver serves every program of the same shape (it is cached).
+H = 0); ``plugin="highs"`` uses the HiGHS bundled with CasADi. Patterns are dense.
+
+A solver is built for every call and dropped after it. qpOASES is an online active-set
+method: a built solver remembers its last active set and hot-starts the next call from
+it, and after a failed solve it refuses every later one ("Unable to perform homotopy
+as previous QP is not solved"). A solver shared between programs would carry one
+program's warm start, or its failure, into an unrelated program; building one costs
+microseconds (the workspace is allocated at the call either way).
 """
 
 from __future__ import annotations
@@ -39,21 +45,12 @@ def _options(plugin: str, time_limit: float | None, max_iter: int | None) -> dic
     return opts
 
 
-_CACHE: dict[tuple, ca.Function] = {}
-CACHE_SIZE = 32  # built solvers kept, keyed by plugin, shape and options
-
-
 def _solver(plugin: str, program: Program, opts: dict[str, Any]) -> ca.Function:
+    """A new ``conic`` for this program's shape: nothing is carried over from other calls."""
     n, m = program.n, program.b_eq.size + program.b_ub.size
-    key = (plugin, n, m, program.P is not None, repr(sorted(opts.items())))
-    if key not in _CACHE:
-        if len(_CACHE) >= CACHE_SIZE:
-            _CACHE.pop(next(iter(_CACHE)))
-        h = ca.Sparsity.dense(n, n) if program.P is not None else ca.Sparsity(n, n)
-        with quiet_stdout():
-            _CACHE[key] = ca.conic("allocator_conic", plugin,
-                                   {"h": h, "a": ca.Sparsity.dense(m, n)}, opts)
-    return _CACHE[key]
+    h = ca.Sparsity.dense(n, n) if program.P is not None else ca.Sparsity(n, n)
+    with quiet_stdout():
+        return ca.conic("allocator_conic", plugin, {"h": h, "a": ca.Sparsity.dense(m, n)}, opts)
 
 
 def solve(program: Program, time_limit: float | None = None, max_iter: int | None = None,
