@@ -107,15 +107,16 @@ def infeasible_dual_panda_shaped_sample() -> Sample:
     return random_sample(8, 2, 6, bias=1.2)
 
 
-def planar_two_arm_contact_sample() -> Sample:
-    """Two point-contact arms in the plane with identity Jacobians (τ_i = τ'_i + h_i).
+def point_contact_sample(wrench_object: np.ndarray, grasp_offsets: np.ndarray,
+                         tau_max: float = 1.0) -> Sample:
+    """Arms that are bare wrench sources: J_i = I (τ_i = τ'_i + h_i), τ' = 0, τ_max = tau_max.
 
-    Arm i pushes at r_i = (∓0.1, 0, 0) [m] with τ' = 0, τ_max = (1, 1, 1) [N, N, N·m];
-    the object needs h_o^d = (0, 2, 0) [N, N, N·m] (2 N up). Used with a friction cone
-    of normal (0, 1) at both contacts (see tests/test_programs.py for λ* by hand).
+    A hand-computable instance: the torque limits are a box |h_i| ≤ tau_max on each
+    grasp wrench [N, N·m], and d = len(wrench_object) (3 or 6).
     """
-    eye = np.eye(3)
-    return Sample(wrench_object=np.array([0.0, 2.0, 0.0]),
-                  grasp_offsets=np.array([[-0.1, 0.0, 0.0], [0.1, 0.0, 0.0]]),
-                  jacobians=(eye, eye), tau_bias=(np.zeros(3), np.zeros(3)),
-                  tau_max=(np.ones(3), np.ones(3)), t=0.0)
+    h = np.asarray(wrench_object, float)
+    r = np.asarray(grasp_offsets, float).reshape(-1, 3)
+    eye = np.eye(h.size)
+    return Sample(wrench_object=h, grasp_offsets=r, jacobians=tuple(eye for _ in r),
+                  tau_bias=tuple(np.zeros(h.size) for _ in r),
+                  tau_max=tuple(np.full(h.size, float(tau_max)) for _ in r), t=0.0)

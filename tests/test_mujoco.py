@@ -16,8 +16,7 @@ mujoco = pytest.importorskip("mujoco")
 from allocator.arms.model import ArmModel  # noqa: E402
 from allocator.arms.states import build_samples  # noqa: E402
 from allocator.check.model import MujocoSettings, build_model  # noqa: E402
-from allocator.check.validate import (
-    TOLERANCE,
+from allocator.check.validate import (  # noqa: E402
     forward,
     joint_torques,
     least_squares_allocation,
@@ -35,7 +34,9 @@ RATE = 2.0  # [Hz] a coarse plan keeps these tests fast; IK stays on its branch
 TOL = {
     "exact": 1e-9,  # MuJoCo qacc vs Pinocchio RNEA [N·m], masses [kg]
     "free": 1e-9,  # welds off: planned q̈ vs MuJoCo's [rad/s²], object vs g [m/s²]
-    "check": TOLERANCE,  # validate(): relative, refined welds
+    "check": 1e-6,  # validate(): relative, refined welds (measured ~1e-8); written here,
+    # never imported from check/validate.py, so loosening the code cannot loosen the test
+    "slightly_wrong": 1e-3,  # an allocation scaled by 1 + this must fail validate()
     "wrong": 1.0,  # a wrong allocation must miss by more than this, relative
 }
 
@@ -126,7 +127,7 @@ def test_least_squares_allocation_carries_the_load_exactly(team_and_plan):
 
 
 def test_paper_scenario_agrees_with_mujoco(paper_scenario):
-    """The paper's study at 5 samples: object, joint and weld errors within TOLERANCE."""
+    """The paper's study at 5 samples: object, joint and weld errors within TOL["check"]."""
     r = validate(paper_scenario, samples=5)
     assert r.t.size == 5 and r.t[0] == 0.0 and r.t[-1] == pytest.approx(
         paper_scenario.trajectory.duration)
@@ -135,6 +136,21 @@ def test_paper_scenario_agrees_with_mujoco(paper_scenario):
     assert r.max_relative_wrench < TOL["check"]
     # The welds' softness alone (one solve) is far from the rigid answer: refinement matters.
     assert r.max_relative_soft > 1e3 * r.max_relative
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_slightly_wrong_allocation_fails_the_default_tolerance(paper_scenario, sign):
+    """An allocation scaled by 1 ± 1e-3 (a wrench 0.1 % off): validate() with its default must fail.
+
+    The other direction of the check above: a loosened default tolerance passes
+    physics errors far above the engines' agreement (~1e-8).
+    """
+    scale = 1.0 + sign * TOL["slightly_wrong"]
+    r = validate(paper_scenario, samples=2, rate=RATE,
+                 allocation=lambda s: scale * least_squares_allocation(s))
+    assert not r.passed, r.summary()
+    assert r.tolerance <= TOL["check"]
+    assert r.max_relative > 10 * TOL["check"]
 
 
 @pytest.mark.parametrize("scale", [1.1, -1.0])

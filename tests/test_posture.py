@@ -32,7 +32,7 @@ TOL = {
     "identity": 1e-9,  # J q̇ = v, J q̈ + J̇ q̇ = a, residuals of the rule [m/s, m/s², ...]
     "jdot_fd": 1e-6,  # the same with J̇ q̇ by central differences of J
     "stationary": 1e-9,  # ‖(I − J⁺J)(q − q_ref)‖ at the converged IK [rad]
-    "agree": dp.AGREE_TOL,  # IPOPT's min λ against the numeric pipeline's
+    "agree": 1e-6,  # IPOPT's min λ against the numeric pipeline's (written here, not imported)
     "beat": 1e-6,  # IPOPT's design against the brute-force best
 }
 T_STEP = 1e-3  # [s], 4th-order central differences in time

@@ -23,7 +23,7 @@ from allocator.sample import Sample
 from allocator.solvers.dispatch import solve
 from allocator.spatial import force_part, moment_wrench, net_wrench
 
-from .problems import random_sample
+from .problems import point_contact_sample, random_sample
 
 TOL = 1e-7  # objective and feasibility tolerance of the checks below (HiGHS)
 STRIDE = 4  # every 4th sample of the paper trajectory in the trajectory-wide checks
@@ -268,6 +268,69 @@ def test_friction_model_holds_at_the_solution(d):
     ft = np.linalg.norm(f - fn[:, None] * n, axis=1)
     assert np.all(fn >= -TOL) and np.all(ft <= mu * fn + 1e-6)
     assert sol.objective <= value(pr.build_p4(s)) + TOL
+
+
+def planar_direction(angle: float) -> np.ndarray:
+    """World (x, y, z) unit vector at ``angle`` [rad] from +x towards +z, in the x-z plane."""
+    return np.array([np.cos(angle), 0.0, np.sin(angle)])
+
+
+@pytest.mark.parametrize("tilt_deg", [10.0, 35.0, -60.0, 120.0])
+@pytest.mark.parametrize("side", [1.0, -1.0])
+def test_planar_friction_cone_has_its_exact_half_angle(tilt_deg, side):
+    """One arm, r = 0, h_o^d = (f, 0): λ* > 0 exactly when f lies inside the cone of n.
+
+    The cone is the set of f at most atan μ from n, on both sides of n: a force just
+    inside either edge is carried (λ* = 1/max|f_j|, the box), one just outside is not
+    (λ* = 0). A cone too tight or too loose, or turned, fails one of the four.
+    """
+    mu, eps = 0.5, np.radians(0.5)
+    tilt, half = np.radians(tilt_deg), np.arctan(mu)
+    for offset, carried in ((half - eps, True), (half + eps, False)):
+        f = planar_direction(tilt + side * offset)
+        s = point_contact_sample(np.array([f[0], f[2], 0.0]), np.zeros(3))
+        lam = value(pr.build_p4(s, friction=pr.Friction([planar_direction(tilt)], mu)))
+        expected = 1.0 / max(abs(f[0]), abs(f[2])) if carried else 0.0
+        assert lam == pytest.approx(expected, abs=1e-7), (offset, carried)
+
+
+def test_planar_friction_squeeze_grasp_by_hand():
+    """Two arms squeeze a plate from the sides, normals tilted up by θ: λ* by hand.
+
+    Arm 1 at r = (−a, 0, 0) pushes along n_1 = (cos θ, sin θ) in (x, z), arm 2 at
+    (a, 0, 0) along n_2 = (−cos θ, sin θ); the plate needs h_o^d = (0, W, 0) and
+    |h_i| ≤ 1 componentwise. By symmetry f_1 = (x, z), f_2 = (−x, z), t_i = 0: the
+    moments cancel and λ W = 2 z. The cone's upper edge is at ψ = θ + atan μ < 45°,
+    so the best is x = 1 (the box), z = tan ψ: λ* = 2 tan ψ / W
+    = 2 (tan θ + μ) / ((1 − μ tan θ) W).
+    """
+    theta, mu, a, W = np.radians(10.0), 0.5, 0.1, 1.0
+    s = point_contact_sample(np.array([0.0, W, 0.0]), [[-a, 0, 0], [a, 0, 0]])
+    normals = [planar_direction(theta), planar_direction(np.pi - theta)]
+    lam = value(pr.build_p4(s, friction=pr.Friction(normals, mu)))
+    by_hand = 2 * (np.tan(theta) + mu) / ((1 - mu * np.tan(theta)) * W)
+    assert by_hand == pytest.approx(1.4834, abs=1e-4)  # 2 tan 36.565° = 2 · 0.7417
+    assert lam == pytest.approx(by_hand, rel=1e-7)
+    assert value(pr.build_p4(s)) == pytest.approx(2.0 / W, rel=1e-7)  # no friction: z = 1
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_spatial_friction_cone_has_its_exact_half_angle(seed):
+    """In space: f at atan μ ∓ ε from a random n, at a random azimuth, is carried or not."""
+    rng = np.random.default_rng(seed)
+    mu, eps = 0.6, np.radians(0.5)
+    n = rng.normal(size=3)
+    n /= np.linalg.norm(n)
+    t1 = np.cross(n, rng.normal(size=3))
+    t1 /= np.linalg.norm(t1)
+    t2 = np.cross(n, t1)
+    phi = rng.uniform(0, 2 * np.pi)
+    for angle, carried in ((np.arctan(mu) - eps, True), (np.arctan(mu) + eps, False)):
+        f = np.cos(angle) * n + np.sin(angle) * (np.cos(phi) * t1 + np.sin(phi) * t2)
+        s = point_contact_sample(np.r_[f, 0.0, 0.0, 0.0], np.zeros(3))
+        lam = solve(pr.build_p4(s, friction=pr.Friction([n], mu)), "clarabel").objective
+        expected = 1.0 / np.max(np.abs(f)) if carried else 0.0
+        assert lam == pytest.approx(expected, abs=1e-6), (angle, carried)
 
 
 # --- orderings of FORMULATIONS.md ------------------------------------------------------
