@@ -4,10 +4,12 @@ rules, and infeasibility reported, never zero.
 
 from __future__ import annotations
 
+from fractions import Fraction
+
 import cvxpy as cp
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from allocator.errors import Infeasible
@@ -86,6 +88,90 @@ def test_scale_limit_equals_lp_on_random_rows(rows):
         assert np.isnan(k)
     else:
         assert abs(k - lp) < TOL * max(1.0, k)
+
+
+def exact_scale_limit(bias, rate, tau_max) -> Fraction | None:
+    """Max k ≥ 0 with |b_j + k a_j| ≤ τ_j for all j, in exact rational arithmetic.
+
+    Each joint with a_j ≠ 0 allows k between (−τ_j − b_j)/a_j and (τ_j − b_j)/a_j (in
+    either order); a joint with a_j = 0 allows every k or none. None: infeasible;
+    ``inf``: unbounded.
+    """
+    lo, hi = Fraction(0), None
+    for b, a, t in zip(map(Fraction, bias), map(Fraction, rate), map(Fraction, tau_max)):
+        if a == 0:
+            if abs(b) > t:
+                return None
+            continue
+        ends = sorted(((-t - b) / a, (t - b) / a))
+        lo, hi = max(lo, ends[0]), ends[1] if hi is None else min(hi, ends[1])
+    if hi is None:
+        return Fraction(10) ** 400  # unbounded: larger than any float
+    return hi if hi >= lo else None
+
+
+# a rate anywhere from 1e-10 to 10 (either sign), or exactly 0 (an idle joint)
+rates = st.one_of(st.just(0.0), st.builds(lambda e, sgn: sgn * 10.0 ** e, st.floats(-10, 1),
+                                          st.sampled_from([1.0, -1.0])))
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.floats(-2.0, 2.0), rates, st.floats(0.1, 3.0)),
+                min_size=1, max_size=6))
+def test_scale_limit_is_exact_over_the_whole_range_of_rates(rows):
+    """Rates from 1e-10 up to 10 all limit k (none is treated as idle), against exact arithmetic.
+
+    Near-ties between the largest lower end and the smallest upper end are skipped
+    (there float rounding decides feasibility).
+    """
+    bias, rate, tau = (np.array(c) for c in zip(*rows))
+    k = float(scale_limit(bias, rate, tau))
+    exact = exact_scale_limit(bias, rate, tau)
+    if exact is None:
+        lows = [max(0.0, min((-t - b) / a, (t - b) / a)) for b, a, t in rows if a != 0]
+        highs = [max((-t - b) / a, (t - b) / a) for b, a, t in rows if a != 0]
+        assume(not lows or not highs or max(lows) - min(highs) > 1e-9 * max(1.0, max(lows)))
+        assert np.isnan(k)
+    elif exact > Fraction(10) ** 300:
+        assert k == np.inf
+    else:
+        assert k == pytest.approx(float(exact), rel=1e-12)
+
+
+@pytest.mark.parametrize("rate", [1e-1, 1e-3, 1e-6, 1e-9])
+def test_a_tiny_rate_still_limits_k(rate):
+    """Bias 0.999, τ_max 1: k = (1 − 0.999)/a, finite however small the rate a is."""
+    k = scale_limit(np.array([0.999]), np.array([rate]), np.array([1.0]))
+    assert float(k) == pytest.approx(1e-3 / rate, rel=1e-9)
+    assert float(scale_limit(np.array([0.999]), np.array([-rate]), np.array([1.0]))) == \
+        pytest.approx(1.999 / rate, rel=1e-9)
+
+
+@pytest.mark.parametrize("scale", [1.0, 1e-3, 1e-6])
+def test_p0_and_p1_with_small_jacobians_equal_the_exact_1d_programs(scale):
+    """K0 and K1 on a random team whose J_iᵀ h_o^d are of size ``scale``, against Fractions."""
+    rng = np.random.default_rng(5)
+    N, d, n = 3, 3, 3
+    J = tuple(scale * rng.normal(size=(1, d, n)) for _ in range(N))
+    tau_max = tuple(rng.uniform(0.5, 2.0, n) for _ in range(N))
+    bias = tuple(t * rng.uniform(-0.999, 0.999, (1, n)) for t in tau_max)
+    r = rng.uniform(-0.2, 0.2, (1, N, 3))
+    r[..., 1] = 0.0
+    S = Samples(t=np.zeros(1), wrench_object=np.array([[0.3, 19.6, 0.0]]), grasp_offsets=r,
+                jacobians=J, tau_bias=bias, tau_max=tau_max, arm_names=("a", "b", "c"))
+    k0 = capability_p0(S)[0]
+    h_o = S.wrench_object[0]
+    for i in range(N):
+        exact = exact_scale_limit(bias[i][0], J[i][0].T @ h_o, tau_max[i])
+        assert exact is not None and k0[i] == pytest.approx(float(exact), rel=1e-12)
+    alpha, beta = rule_coefficients("prop", k0[None])
+    k1 = capability_p1(S, alpha, beta)[0]
+    delta = beta[0] @ r[0]
+    h_delta = np.array([0.0, 0.0, -(delta[2] * h_o[0] - delta[0] * h_o[1])])  # (0, −(Δ × f)_y)
+    for i in range(N):
+        JT = J[i][0].T
+        exact = exact_scale_limit(bias[i][0] + alpha[0, i] * JT @ h_delta, JT @ h_o, tau_max[i])
+        assert exact is not None and k1[i] == pytest.approx(float(exact), rel=1e-12)
 
 
 def test_arm_that_cannot_move_itself_is_infeasible_not_zero():

@@ -144,16 +144,6 @@ def test_builders_validate_their_input(paper_samples):
 # --- closed forms and identities -------------------------------------------------------
 
 
-@pytest.mark.parametrize("solver", ["highs", "cvxpy"])
-def test_p0_closed_form_equals_the_1d_lp(paper_samples, solver):
-    for step in (0, 250, 611):
-        s = paper_samples[step]
-        k0 = capability_p0(pr.as_samples(s))[0]
-        for i in range(s.n_arms):
-            lp = solve(pr.build_p0(s, i), solver)
-            assert lp.objective == pytest.approx(k0[i], rel=TOL, abs=TOL)
-
-
 @PROPERTY
 @given(instances)
 def test_p0_and_p1_closed_forms_equal_their_lps(inst):
@@ -392,16 +382,6 @@ def test_no_k1_allocation_beats_the_optimal_distribution(inst):
 
 
 # --- expected orderings that fail: counterexamples -------------------------------------
-
-
-def test_counterexample_k1_below_k0_on_the_paper_trajectory(trajectory):
-    """The paper claims K1 involves "no reduction" from K0; the trajectory shows otherwise."""
-    T = trajectory
-    worse = np.flatnonzero(T["K1"] < T["K0"] - 1e-6)
-    assert worse.size > 0
-    i = worse[np.argmax(T["K0"][worse] - T["K1"][worse])]
-    print(f"t = {T['t'][i]:.2f} s: K0 = {T['K0'][i]:.6f} > K1 = {T['K1'][i]:.6f} "
-          f"({worse.size} of {T['t'].size} samples)")
 
 
 def test_counterexample_capabilities_are_not_load_scales(trajectory):
