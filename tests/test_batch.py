@@ -15,6 +15,7 @@ from allocator.programs.closed_form import (
     RULES,
     capability_k1,
     capability_p0,
+    capability_p1,
     disturbance_moment,
     rule_coefficients,
     scale_limit,
@@ -118,13 +119,28 @@ def test_solutions_are_feasible_and_certified_honestly(paper_samples, paper_batc
     b = paper_batch
     assert b.alpha_opt.min() >= -TOL["feasibility"]
     np.testing.assert_allclose(b.alpha_opt.sum(axis=1), 1.0, atol=TOL["feasibility"])
-    np.testing.assert_allclose(b.k_alpha.sum(axis=1), b.K_alpha, rtol=1e-15)
+    # at P2's optimal α every k_i is as large as α allows: the P1 closed form at (α*, β)
+    k_at_alpha = capability_p1(paper_samples, b.alpha_opt, b.beta)
+    np.testing.assert_allclose(b.k_alpha, k_at_alpha, rtol=0, atol=TOL["lp"])
+    assert np.all(b.K_alpha >= b.K1 - TOL["lp"])  # α free (≥ 0) does at least as well as α = β
     cu, cl = b.certification_u, b.certification_lambda
     np.testing.assert_allclose(cu.worst_utilisation, b.u_opt, rtol=TOL["feasibility"])
     assert cu.residual.max() <= TOL["feasibility"] * 30  # ‖h_o^d‖ ≈ 20 N on the paper task
     np.testing.assert_array_equal(cu.certified, b.u_opt <= 1.0)
     np.testing.assert_array_equal(cl.certified, b.lambda_opt >= 1.0)
-    np.testing.assert_allclose(cl.wrenches * b.lambda_opt[:, None, None], b.wrenches_lambda)
+    for k in range(0, len(paper_samples), STRIDE):  # recomputed here: Σ G_i h_i and τ
+        s = paper_samples[k]
+        for h, load, limit in ((b.wrenches_lambda[k], b.lambda_opt[k], 1.0),
+                               (cl.wrenches[k], 1.0, cl.worst_utilisation[k]),
+                               (b.wrenches_u[k], 1.0, b.u_opt[k])):
+            net = sum(np.r_[hi[:2], hi[2] + r[2] * hi[0] - r[0] * hi[1]]
+                      for r, hi in zip(s.grasp_offsets, h))  # (f, t_y + (r × f)_y)
+            np.testing.assert_allclose(net, load * s.wrench_object, atol=1e-6)
+            util = max(np.max(np.abs(bias + J.T @ hi) / tm) for J, bias, tm, hi in
+                       zip(s.jacobians, s.tau_bias, s.tau_max, h))
+            assert util == pytest.approx(limit, abs=1e-6)  # λ*, u*: some joint at its limit
+        # h/λ* mixes the λ* allocation with h = 0, both within the limits when λ* ≥ 1
+        assert cl.worst_utilisation[k] <= 1 + 1e-6 or b.lambda_opt[k] < 1
     assert set(b.columns()) >= {"K0", "K1", "K_alpha", "lambda_opt", "u_opt", "k0_arm1",
                                 "k1_arm4"}
 

@@ -9,20 +9,24 @@ Newton–Euler's, and that the study (K0/K1 and the joint programs) and the CLI
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
 import pytest
+from scipy.optimize import linprog
 
 from allocator.arms.states import build_samples, grasp_targets, load_arms, task_rows
 from allocator.cli import main
+from allocator.programs.closed_form import capability_k1, capability_p0
+from allocator.programs.joint import as_samples
 from allocator.programs.load import build_p4, build_p5_lp
 from allocator.scene.models import example_robot_data_file
 from allocator.scene.trajectory import object_motion
 from allocator.solvers.dispatch import solve
 from allocator.study import run_study
 
-from .problems import ROOT, SPATIAL, load_spatial
+from .problems import ROOT, SPATIAL, load_spatial, point_contact_sample
 
 PACKAGE = "package://example-robot-data/robots/"
 RATE = 10.0  # [Hz], a reduced sample rate for the tests
@@ -42,6 +46,12 @@ FD_STEP = 1e-6  # [s] along q̇ for J̇ q̇
 def spatial(request):
     scenario = load_spatial(request.param)
     return scenario, build_samples(scenario, rate=RATE)
+
+
+@pytest.fixture(scope="module")
+def spatial_study(spatial):
+    scenario, samples = spatial
+    return run_study(scenario, samples=samples)
 
 
 @pytest.mark.parametrize("name", sorted(SPATIAL))
@@ -96,22 +106,77 @@ def test_object_wrench_is_newton_euler(spatial):
     assert np.abs(samples.wrench_object[:, 3:]).max() < TOL["wrench"]
 
 
-def test_study_runs(spatial):
-    """K0, K1 and every registered program, finite at every sample; P4 and P5 agree."""
-    scenario, samples = spatial
-    result = run_study(scenario, samples=samples)
-    for name in ("K0", "K1"):
-        v = result.columns[name]
-        assert v.shape == (len(samples),) and np.all(np.isfinite(v)) and np.all(v > 0)
+def one_dim_lp(bias: np.ndarray, rate: np.ndarray, tau_max: np.ndarray) -> float:
+    """Max k ≥ 0 s.t. −τ_max ≤ bias + k rate ≤ τ_max, by scipy's linprog (rows written here)."""
+    A = np.concatenate([rate, -rate])[:, None]
+    b = np.concatenate([tau_max - bias, tau_max + bias])
+    res = linprog([-1.0], A_ub=A, b_ub=b, bounds=[(0, None)], method="highs")
+    assert res.status == 0, res.message
+    return float(res.x[0])
+
+
+def test_study_k0_k1_equal_one_dimensional_lps_written_here(spatial, spatial_study):
+    """K0 and K1 (rule prop: β_i = k_i/K0, α = β) at every 4th sample, by scipy's LP.
+
+    P0: k_i = max k, |τ'_i + k J_iᵀ h_o^d| ≤ τ_max,i. P1 adds α_i J_iᵀ h_Δ to τ'_i with
+    h_Δ = (0, −Δ × f_o), Δ = Σ β_i r_i (FORMULATIONS.md), computed here.
+    """
+    _, samples = spatial
+    result = spatial_study
+    assert result.columns["K0"].shape == (len(samples),)
+    for k in range(0, len(samples), 4):
+        s = samples[k]
+        rates = [J.T @ s.wrench_object for J in s.jacobians]
+        k0 = np.array([one_dim_lp(b, a, tm) for b, a, tm in zip(s.tau_bias, rates, s.tau_max)])
+        beta = k0 / k0.sum()
+        h_delta = np.r_[np.zeros(3), -np.cross(beta @ s.grasp_offsets, s.wrench_object[:3])]
+        k1 = [one_dim_lp(b + beta[i] * J.T @ h_delta, a, tm) for i, (J, b, a, tm) in
+              enumerate(zip(s.jacobians, s.tau_bias, rates, s.tau_max))]
+        assert result.columns["K0"][k] == pytest.approx(k0.sum(), rel=1e-7)
+        assert result.columns["K1"][k] == pytest.approx(sum(k1), rel=1e-7)
+
+
+def test_study_lambda_and_u_agree_between_solvers(spatial, spatial_study):
+    """P4 by HiGHS and Clarabel agree; λ* ≥ 1 exactly when u* ≤ 1; the study's λ* is HiGHS's."""
+    _, samples = spatial
+    result = spatial_study
     for k in (0, len(samples) // 2, len(samples) - 1):
         p4, p5 = build_p4(samples[k]), build_p5_lp(samples[k])
         lam = {sv: solve(p4, sv).objective for sv in ("highs", "clarabel")}
         u = solve(p5, "highs").objective
         assert abs(lam["highs"] - lam["clarabel"]) < TOL["lp"] * max(1.0, lam["highs"])
+        assert result.columns["lambda_opt"][k] == pytest.approx(lam["highs"], rel=1e-6)
         # every arm moves itself, so λ* ≥ 1 exactly when u* ≤ 1 (FORMULATIONS.md)
         assert (lam["highs"] >= 1) == (u <= 1)
         sol = solve(p4, "highs")
         assert p4.max_violation(sol.x) < TOL["lp"]
+
+
+def test_small_spatial_instance_by_hand():
+    """Two bare wrench sources (J = I, τ' = 0) under a plate, d = 6: K0, K1, λ*, u* by hand.
+
+    r_1 = (−0.1, 0, 0), r_2 = (0.3, 0, 0) [m]; |f| ≤ 1 [N], |t| ≤ 0.05 [N·m] per arm;
+    h_o^d = (0, 0, 0.8, 0, 0.02, 0).
+    K0: k_i = min(1/0.8, 0.05/0.02) = 1.25, K0 = 2.5.
+    K1: β = α = (½, ½), Δ = (0.1, 0, 0), t_Δ = Δ × f_o = (0, −0.08, 0), h_Δ moment
+    (0, 0.08, 0): |0.02 k + ½·0.08| ≤ 0.05 ⇒ k_i = 0.5, K1 = 1.
+    λ*: f_1z + f_2z = 0.8 λ and t_1y + t_2y + 0.1 f_1z − 0.3 f_2z = 0.02 λ with
+    |t_iy| ≤ 0.05 give 0.075 f_1z − 0.325 f_2z ≥ −0.1; the best is f_1z = 1,
+    f_2z = 7/13: λ* = 25/13. No bias, so u* = 1/λ* = 13/25.
+    """
+    s = point_contact_sample(np.array([0, 0, 0.8, 0, 0.02, 0]), [[-0.1, 0, 0], [0.3, 0, 0]])
+    s = dataclasses.replace(s, tau_max=tuple(np.r_[np.ones(3), np.full(3, 0.05)]
+                                             for _ in range(2)))
+    S = as_samples(s)
+    k0 = capability_p0(S)[0]
+    np.testing.assert_allclose(k0, [1.25, 1.25], rtol=1e-12)
+    np.testing.assert_allclose(capability_k1(S, "prop")[0], [0.5, 0.5], rtol=1e-12)
+    for solver in ("highs", "clarabel"):
+        assert solve(build_p4(s), solver).objective == pytest.approx(25 / 13, rel=1e-7)
+        assert solve(build_p5_lp(s), solver).objective == pytest.approx(13 / 25, rel=1e-7)
+    h = solve(build_p4(s), "highs").part("h")
+    np.testing.assert_allclose(h[:, 2], [1.0, 7 / 13], atol=1e-7)
+
 
 
 @pytest.mark.parametrize("name", sorted(SPATIAL))
