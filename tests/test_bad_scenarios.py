@@ -122,9 +122,16 @@ def test_singular_reports_the_condition_number(name):
     arm = load_arms(s)[0]
     with pytest.raises(SingularConfiguration) as e:
         build_samples(s, rate=RATE)
-    cond = arm.condition_number(np.array(s.arms[0].ik_seed), (0, 2, 4))
+    J = arm.jacobian_in_world(np.array(s.arms[0].ik_seed))[[0, 2, 4]]
+    sv = np.linalg.svd(J, compute_uv=False)  # numpy's, not the arm model's condition number
+    assert e.value.t == 0.0 and e.value.arm == "arm3"
     assert e.value.condition > 1e6 and not math.isnan(e.value.condition)
-    assert e.value.condition == pytest.approx(cond, rel=1e-3) or math.isinf(cond)
+    if name == "near_singular":  # σ_min well above rounding: the ratio is reproducible
+        assert sv[-1] > 1e-12 * sv[0]
+        assert e.value.condition == pytest.approx(sv[0] / sv[-1], rel=1e-6)
+    else:  # stretched: rank 2, σ_min is rounding noise, so the ratio is only huge
+        assert sv[-1] < 1e-14 * sv[0]
+        assert e.value.condition > 1e14
 
 
 def _stretched_but(eps: float) -> dict:

@@ -11,6 +11,8 @@ import pytest
 
 from allocator.cli import main
 from allocator.methods import registry as methods
+from allocator.programs.closed_form import capability_k1
+from allocator.programs.joint import as_samples
 from allocator.programs.load import build_p4, build_p5_lp
 from allocator.programs.nlp import solve_p3_consistent
 from allocator.solvers.dispatch import solve
@@ -63,10 +65,35 @@ def test_continued_p3_consistent_equals_full_multistart(paper_samples):
     assert np.allclose(cont, full, atol=1e-7)
 
 
-def test_cli_solve_prints_allocation_and_certificate(capsys):
+def test_cli_solve_prints_allocation_and_certificate(capsys, paper_samples):
+    """The printed K1, its per-arm utilisations and its verdict, against values computed here.
+
+    At t = 5.65 s K1 < 1 and arm 4 is over its limit: the row must say claims "no",
+    certified "no" (a substring "certified" would also match "uncertified").
+    """
     assert main(["solve", str(PAPER), "--t", "5.65", "--method", "K1"]) == 0
-    out = capsys.readouterr().out
-    assert "arm1" in out and "certified" in out and "util" in out
+    lines = capsys.readouterr().out.splitlines()
+    header = lines.index(next(x for x in lines if x.split()[:2] == ["method", "value"]))
+    assert lines[header].split() == ["method", "value", "worst", "util", "residual", "claims",
+                                     "certified"]
+    method, value, util, residual, claims, certified = lines[header + 1].split()
+    k = int(np.argmin(np.abs(paper_samples.t - 5.65)))
+    s = paper_samples[k]
+    k1 = float(capability_k1(as_samples(s), "prop").sum())
+    assert method == "K1" and float(value) == pytest.approx(k1, abs=5e-7)
+    assert (claims, certified) == ("no" if k1 < 1 else "yes", "no")
+    arm_rows = {x.split()[0]: x.split() for x in lines
+                if x.split()[:1] and x.split()[0] in paper_samples.arm_names}
+    assert sorted(arm_rows) == sorted(paper_samples.arm_names)
+    utils = []
+    for i, name in enumerate(paper_samples.arm_names):
+        row = arm_rows[name]
+        h, tau, u = np.array(row[1:4], float), np.array(row[4:-1], float), float(row[-1])
+        np.testing.assert_allclose(tau, s.tau_bias[i] + s.jacobians[i].T @ h, atol=2e-4)
+        assert u == pytest.approx(np.max(np.abs(tau) / s.tau_max[i]), abs=2e-4)
+        utils.append(u)
+    assert float(util) == pytest.approx(max(utils), abs=1e-4) and max(utils) > 1
+    assert float(residual) < 1e-9
 
 
 def test_cli_solve_rejects_time_outside_trajectory(capsys):

@@ -1,25 +1,42 @@
-"""Every notebook's jupytext .py runs top to bottom without error."""
+"""Every notebook's jupytext .py runs top to bottom without error, on this checkout.
+
+The kernel is a separate process: PYTHONPATH puts this checkout first, and a first
+cell checks that ``allocator`` is imported from it, not from an installed copy.
+Notebooks slower than a few seconds are marked slow (``python -m pytest -m slow``).
+"""
 
 from __future__ import annotations
 
-from pathlib import Path
+import os
 
 import pytest
 
-NOTEBOOKS = sorted((Path(__file__).resolve().parent.parent / "notebooks").glob("*.py"))
+from .problems import ROOT
+
+NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.py"))
+SLOW = {"01_reproduce_paper", "03_design"}  # measured ~18 s and ~50 s on 2 cores
+WHERE = ("import pathlib\nimport allocator\n"
+         "print('ALLOCATOR_FROM', pathlib.Path(allocator.__file__).resolve())")
 
 
-@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+@pytest.mark.parametrize("path", [pytest.param(p, marks=pytest.mark.slow) if p.stem in SLOW
+                                  else p for p in NOTEBOOKS], ids=[p.stem for p in NOTEBOOKS])
 def test_notebook_executes(path, tmp_path, monkeypatch):
     jupytext = pytest.importorskip("jupytext")
     nbclient = pytest.importorskip("nbclient")
+    nbformat = pytest.importorskip("nbformat")
     monkeypatch.setenv("MPLBACKEND", "Agg")
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(
+        [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])]))
     nb = jupytext.read(path)
+    nb.cells.insert(0, nbformat.v4.new_code_cell(WHERE))
     nbclient.NotebookClient(nb, timeout=600, kernel_name="python3",
                             resources={"metadata": {"path": str(path.parent)}}).execute()
     errors = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])
               if o.get("output_type") == "error"]
     assert not errors
+    printed = "".join(o.get("text", "") for o in nb.cells[0].get("outputs", []))
+    assert printed.strip() == f"ALLOCATOR_FROM {ROOT.resolve() / 'allocator' / '__init__.py'}"
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])

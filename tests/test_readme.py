@@ -1,18 +1,31 @@
-"""The README's Python examples run as written."""
+"""The README's Python examples run as written and print what the README says they print."""
 
 from __future__ import annotations
 
+import ast
 import re
+
+import pytest
 
 from .problems import ROOT
 
 
+@pytest.mark.slow  # ~19 s: the whole paper study, then the monitor on the paper trajectory
 def test_readme_examples_run(monkeypatch, capsys):
     text = (ROOT / "README.md").read_text(encoding="utf-8")
     blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
-    assert len(blocks) >= 2
+    assert len(blocks) == 2
     monkeypatch.chdir(ROOT)
     for block in blocks:
         exec(compile(block, "README.md", "exec"), {})
-    out = capsys.readouterr().out
-    assert "'min': 0.98" in out  # the first example prints K0's summary
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 2
+    # 1: K0's summary, "{'min': 0.9898…, 'mean': …, 'max': …, 't_at_min': 5.65}"
+    k0 = ast.literal_eval(lines[0])
+    assert set(k0) == {"min", "mean", "max", "t_at_min"}
+    assert round(k0["min"], 4) == 0.9898 and k0["t_at_min"] == 5.65
+    assert k0["min"] < k0["mean"] < k0["max"]
+    # 2: the monitor at t = 5.65 s, K0's minimum: K0, K1, λ*, certified
+    K0, K1, lam, certified = lines[1].split()
+    assert float(K0) == pytest.approx(k0["min"], rel=1e-12)
+    assert float(K1) < float(K0) and float(lam) > 1 and certified == "True"

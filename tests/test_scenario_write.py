@@ -15,6 +15,8 @@ from allocator.errors import ScenarioError
 from allocator.scene.scenario import ObjectSpec, Scenario, TrajectorySpec, load_scenario
 from allocator.scene.write import scenario_dict, scenario_toml, write_scenario
 
+from .problems import SPATIAL, load_spatial
+
 
 def assert_same(a, b, where="scenario"):
     """Field-by-field equality of specs; arrays exactly; the file path is not compared."""
@@ -107,19 +109,9 @@ def test_packaged_urdf_is_written_as_a_package_url(paper_scenario, panda_spec):
     assert urdf == "package://example-robot-data/robots/panda_description/urdf/panda.urdf"
 
 
-def _loads(path: Path) -> bool:
-    try:
-        load_scenario(path)
-    except ScenarioError:
-        return False
-    return True
-
-
-DUAL = Path(__file__).resolve().parent.parent / "problems" / "dual_panda_box.toml"
-
-
-@pytest.mark.skipif(not DUAL.is_file() or not _loads(DUAL),
-                    reason="the loader does not read this scenario's package:// URDFs yet")
-def test_spatial_scenario_round_trip(tmp_path):
-    s = load_scenario(DUAL)
+@pytest.mark.parametrize("name", sorted(SPATIAL))
+def test_spatial_scenario_round_trip(name, tmp_path):
+    """The spatial files load (package:// URDFs) and survive write-back; a failure fails."""
+    s = load_spatial(name)
+    assert s.task_space == "spatial" and len(s.arms) == SPATIAL[name]
     assert_same(s, round_trip(s, tmp_path))
