@@ -97,6 +97,14 @@ def random_unit_limit_sample(seed: int, n_arms: int | None = None, d: int = 3) -
     return Sample(h, r, J, bias, tuple(np.ones(n) for _ in range(N)))
 
 
+def random_arm_states(arm, count: int, seed: int):
+    """Seeded (q, q̇, q̈) of an `ArmModel`: q uniform within its limits, q̇, q̈ standard normal."""
+    rng = np.random.default_rng(seed)
+    for _ in range(count):
+        yield (rng.uniform(arm.lower, arm.upper), rng.normal(size=arm.n),
+               rng.normal(size=arm.n))
+
+
 def infeasible_dual_panda_shaped_sample() -> Sample:
     """A 2-arm, 7 + 7 joint, d = 6 instance whose P2 is infeasible (τ' beyond τ_max).
 

@@ -29,6 +29,8 @@ from allocator.scene.models import example_robot_urdf
 from allocator.scene.scenario import ArmSpec, load_scenario, rpy_matrix
 from allocator.scene.trajectory import object_motion
 
+from .problems import random_arm_states
+
 ROOT = Path(__file__).resolve().parents[1]
 GRAVITY_TILTED = np.array([0.3, -0.1, -9.81])  # [m/s²], not along any base axis
 
@@ -103,14 +105,6 @@ def built(paper):
     return get
 
 
-def random_states(arm: ArmModel, count: int, seed: int):
-    """Seeded (q, q̇, q̈): q uniform within the limits, q̇ and q̈ standard normal."""
-    rng = np.random.default_rng(seed)
-    for _ in range(count):
-        yield (rng.uniform(arm.lower, arm.upper), rng.normal(size=arm.n),
-               rng.normal(size=arm.n))
-
-
 def _np(x) -> np.ndarray:
     return np.array(x, dtype=float).squeeze()
 
@@ -122,7 +116,7 @@ def test_values_match_pinocchio(built, case, backend):
     arm, sym, g = built(case, backend)
     assert sym.backend == backend and sym.joint_names == arm.joint_names
     err = dict.fromkeys(("p", "R", "J", "M", "tau"), 0.0)
-    for q, dq, ddq in random_states(arm, 10, seed=1):
+    for q, dq, ddq in random_arm_states(arm, 10, seed=1):
         p, R = (_np(x) for x in sym.fk(q))
         pose = arm.grasp_pose_in_world(q)
         M = _np(sym.mass_matrix(q))
@@ -166,7 +160,7 @@ def test_derivatives(built, case, backend):
     def close(got, ref, scale_tol):
         return float(np.abs(got - ref).max() / (1 + np.abs(ref).max())) < scale_tol
 
-    for qv, dqv, ddqv in random_states(arm, 3, seed=2):
+    for qv, dqv, ddqv in random_arm_states(arm, 3, seed=2):
         dp, dR, dtau_q, dtau_dq, dtau_ddq = (np.array(x, dtype=float) for x in d(qv, dqv, ddqv))
         J = arm.jacobian_in_world(qv)
         R0 = arm.grasp_pose_in_world(qv).rotation
