@@ -260,6 +260,29 @@ def test_friction_model_holds_at_the_solution(d):
     assert sol.objective <= value(pr.build_p4(s)) + TOL
 
 
+@pytest.mark.parametrize("d", [3, 6])
+def test_p4_moment_arm_by_hand(d):
+    """One bare wrench source (J = I) at r = (0.1, 0, 0) m lifting 1 N: λ* = 0.2 by hand.
+
+    Σ G h = λ h_o^d needs f_z = λ and t_y + (r × f)_y = t_y − 0.1 f_z = 0, so t_y = 0.1 λ.
+    τ' = 0.03 N·m on the moment, |f| ≤ 1 N and |τ'_t + t| ≤ 0.05 N·m give t_y ≤ 0.02:
+    λ* = 0.2 (the force limit alone allows 1). With the lever's sign flipped,
+    t_y = −0.1 λ ≥ −0.08 would allow 0.8.
+    """
+    if d == 3:  # (f_x, f_z, t_y)
+        s = point_contact_sample(np.array([0.0, 1.0, 0.0]), [[0.1, 0.0, 0.0]])
+        bias, moment_y, limit = np.array([0.0, 0.0, 0.03]), 2, np.array([1.0, 1.0, 0.05])
+    else:  # (f, t)
+        s = point_contact_sample(np.array([0.0, 0, 1, 0, 0, 0]), [[0.1, 0.0, 0.0]])
+        bias, moment_y = np.array([0.0, 0, 0, 0, 0.03, 0]), 4
+        limit = np.r_[np.ones(3), np.full(3, 0.05)]
+    s = dataclasses.replace(s, tau_bias=(bias,), tau_max=(limit,))
+    for solver in ("highs", "clarabel"):
+        sol = solve(pr.build_p4(s), solver)
+        assert sol.objective == pytest.approx(0.2, abs=1e-7), solver
+        assert sol.part("h")[0, moment_y] == pytest.approx(0.02, abs=1e-7)
+
+
 def planar_direction(angle: float) -> np.ndarray:
     """World (x, y, z) unit vector at ``angle`` [rad] from +x towards +z, in the x-z plane."""
     return np.array([np.cos(angle), 0.0, np.sin(angle)])
