@@ -55,7 +55,7 @@ SPECS = {
     "circle": TrajectorySpec(kind="circle", duration=1.0, sample_rate=1.0, centre=np.array(
         [0.1, -0.2, 0.3]), radius=0.08, angular_rate=2.5, plane="xz", phase=0.7,
         rpy_deg=np.array([10.0, -25.0, 40.0]), angular_velocity=np.array([0.4, -0.7, 1.1])),
-    "line": TrajectorySpec(kind="line", duration=1.0, sample_rate=1.0,
+    "line": TrajectorySpec(kind="line", duration=1.5, sample_rate=1.0,  # T ≠ 1 s: T² ≠ T
                            start=np.array([0.0, 0.1, 0.2]), end=np.array([0.3, -0.1, 0.5]),
                            time_law="quintic", rpy_deg=np.array([-30.0, 15.0, 5.0]),
                            angular_velocity=np.array([-1.3, 0.2, 0.6])),
