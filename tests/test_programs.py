@@ -283,6 +283,18 @@ def test_p4_moment_arm_by_hand(d):
         assert sol.part("h")[0, moment_y] == pytest.approx(0.02, abs=1e-7)
 
 
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_grasp_box_by_hand(sign):
+    """One source at the CoM (J = I, τ_max = 10) pushing ±1 N along z, |f_z| ≤ 0.3 N: λ* = 0.3.
+
+    Both directions: the box bounds f_z from above and from below alike.
+    """
+    s = point_contact_sample(np.array([0.0, sign, 0.0]), [[0.0, 0.0, 0.0]], tau_max=10.0)
+    lam = value(pr.build_p4(s, grasp_box=np.array([np.inf, 0.3, np.inf])))
+    assert lam == pytest.approx(0.3, rel=1e-9)
+    assert value(pr.build_p4(s)) == pytest.approx(10.0, rel=1e-9)  # the torque limit alone
+
+
 def planar_direction(angle: float) -> np.ndarray:
     """World (x, y, z) unit vector at ``angle`` [rad] from +x towards +z, in the x-z plane."""
     return np.array([np.cos(angle), 0.0, np.sin(angle)])
