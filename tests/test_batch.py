@@ -15,12 +15,15 @@ from allocator.programs.closed_form import (
     RULES,
     capability_k1,
     capability_p0,
+    capability_p1,
     disturbance_moment,
     rule_coefficients,
     scale_limit,
 )
 from allocator.sample import Samples
 from allocator.solvers.dispatch import solve
+
+from .problems import random_trajectory
 
 TOL = {  # one table: what is compared, and to what
     "closed_form": 1e-12,  # P0/P1 k_i against capability.py (same formula, other order)
@@ -37,20 +40,6 @@ def reference(sample) -> dict[str, float]:
     return {"K_alpha": solve(pr.build_p2(sample)).objective,
             "lambda_opt": solve(pr.build_p4(sample)).objective,
             "u_opt": solve(pr.build_p5_lp(sample)).objective}
-
-
-def random_samples(seed: int, n_arms: int, d: int, S: int) -> Samples:
-    """S random instances of one team (n_i ≥ d joints, unequal): J_i, τ', r_i, h_o^d."""
-    rng = np.random.default_rng(seed)
-    n = [int(rng.integers(d, d + 3)) for _ in range(n_arms)]
-    tau_max = tuple(rng.uniform(0.5, 2.0, k) for k in n)
-    r = rng.uniform(-0.2, 0.2, (S, n_arms, 3))
-    if d == 3:
-        r[..., 1] = 0.0
-    return Samples(t=np.arange(S) * 0.01, wrench_object=rng.normal(size=(S, d)), grasp_offsets=r,
-                   jacobians=tuple(rng.normal(size=(S, d, k)) for k in n),
-                   tau_bias=tuple(t * rng.uniform(-0.6, 0.6, (S, t.size)) for t in tau_max),
-                   tau_max=tau_max, arm_names=tuple(f"a{i}" for i in range(n_arms)))
 
 
 @pytest.fixture(scope="module")
@@ -77,7 +66,7 @@ def test_closed_forms_equal_capability(paper_samples):
 @pytest.mark.parametrize("d", [3, 6])
 def test_closed_forms_in_space_and_with_zero_rates(d):
     """Spatial teams, and arms whose torque rate vanishes on some joints (idle joints)."""
-    s = random_samples(7 + d, 3, d, 40)
+    s = random_trajectory(7 + d, 3, d, 40)
     s.jacobians[1][:, :, 0] = 0.0  # joint 0 of arm 1 carries no task wrench: a_j = 0
     s.tau_bias[1][::3, 0] = 5.0  # … and at every 3rd sample it is over its limit alone: NaN
     team, st_ = Team.of(s.tau_max, d), stack(s)
@@ -117,7 +106,7 @@ def test_lps_equal_reference(paper_samples, paper_batch):
 @pytest.mark.parametrize("backend", ["daqp", "highs"])
 @pytest.mark.parametrize("seed,n_arms,d", [(1, 1, 3), (2, 3, 3), (3, 4, 6), (4, 2, 6)])
 def test_random_trajectories_equal_reference(seed, n_arms, d, backend):
-    s = random_samples(seed, n_arms, d, 30)
+    s = random_trajectory(seed, n_arms, d, 30)
     b = batch_metrics(s, backend=backend)
     assert set(b.backends.values()) == {backend}
     for k in range(len(s)):
@@ -130,13 +119,28 @@ def test_solutions_are_feasible_and_certified_honestly(paper_samples, paper_batc
     b = paper_batch
     assert b.alpha_opt.min() >= -TOL["feasibility"]
     np.testing.assert_allclose(b.alpha_opt.sum(axis=1), 1.0, atol=TOL["feasibility"])
-    np.testing.assert_allclose(b.k_alpha.sum(axis=1), b.K_alpha, rtol=1e-15)
+    # at P2's optimal α every k_i is as large as α allows: the P1 closed form at (α*, β)
+    k_at_alpha = capability_p1(paper_samples, b.alpha_opt, b.beta)
+    np.testing.assert_allclose(b.k_alpha, k_at_alpha, rtol=0, atol=TOL["lp"])
+    assert np.all(b.K_alpha >= b.K1 - TOL["lp"])  # α free (≥ 0) does at least as well as α = β
     cu, cl = b.certification_u, b.certification_lambda
     np.testing.assert_allclose(cu.worst_utilisation, b.u_opt, rtol=TOL["feasibility"])
     assert cu.residual.max() <= TOL["feasibility"] * 30  # ‖h_o^d‖ ≈ 20 N on the paper task
     np.testing.assert_array_equal(cu.certified, b.u_opt <= 1.0)
     np.testing.assert_array_equal(cl.certified, b.lambda_opt >= 1.0)
-    np.testing.assert_allclose(cl.wrenches * b.lambda_opt[:, None, None], b.wrenches_lambda)
+    for k in range(0, len(paper_samples), STRIDE):  # recomputed here: Σ G_i h_i and τ
+        s = paper_samples[k]
+        for h, load, limit in ((b.wrenches_lambda[k], b.lambda_opt[k], 1.0),
+                               (cl.wrenches[k], 1.0, cl.worst_utilisation[k]),
+                               (b.wrenches_u[k], 1.0, b.u_opt[k])):
+            net = sum(np.r_[hi[:2], hi[2] + r[2] * hi[0] - r[0] * hi[1]]
+                      for r, hi in zip(s.grasp_offsets, h))  # (f, t_y + (r × f)_y)
+            np.testing.assert_allclose(net, load * s.wrench_object, atol=1e-6)
+            util = max(np.max(np.abs(bias + J.T @ hi) / tm) for J, bias, tm, hi in
+                       zip(s.jacobians, s.tau_bias, s.tau_max, h))
+            assert util == pytest.approx(limit, abs=1e-6)  # λ*, u*: some joint at its limit
+        # h/λ* mixes the λ* allocation with h = 0, both within the limits when λ* ≥ 1
+        assert cl.worst_utilisation[k] <= 1 + 1e-6 or b.lambda_opt[k] < 1
     assert set(b.columns()) >= {"K0", "K1", "K_alpha", "lambda_opt", "u_opt", "k0_arm1",
                                 "k1_arm4"}
 
@@ -154,7 +158,7 @@ def test_chunking_does_not_change_results(paper_samples, paper_batch):
 
 def test_engines_agree_on_a_large_team():
     """24 spatial arms: "auto" picks HiGHS for the large programs; DAQP gives the same values."""
-    s = random_samples(5, 24, 6, 6)
+    s = random_trajectory(5, 24, 6, 6)
     auto, dense = batch_metrics(s), batch_metrics(s, backend="daqp")
     assert auto.backends["P4"] == "highs" and dense.backends["P4"] == "daqp"
     for name in ("K_alpha", "lambda_opt", "u_opt"):
@@ -179,7 +183,7 @@ def test_sample_fill_equals_stacked_fill(d):
     from allocator.fast.lp import P4Data
     from allocator.fast.stacked import stack_one
 
-    s = random_samples(11, 3, d, 4)
+    s = random_trajectory(11, 3, d, 4)
     team = Team.of(s.tau_max, d)
     a, b = P4Data(team, 1), P4Data(team, 1)
     for k in range(len(s)):

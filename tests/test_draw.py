@@ -7,7 +7,7 @@ import pytest
 
 from allocator.cli import main
 
-from .conftest import PAPER, ROOT
+from .problems import PAPER, ROOT
 
 
 def distinct_colours(path) -> tuple[int, int]:

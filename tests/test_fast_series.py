@@ -34,7 +34,7 @@ from allocator.sample import Samples
 from allocator.scene.scenario import load_scenario
 from allocator.study import status_columns
 
-from .test_batch import random_samples
+from .problems import random_trajectory as random_samples
 
 ROOT = Path(__file__).resolve().parents[1]
 RATE = 10.0  # [Hz], a coarse rate

@@ -22,7 +22,7 @@ from allocator.arms.model import ArmModel
 from allocator.errors import AllocatorError
 from allocator.scene.scenario import load_scenario
 
-from .conftest import PAPER, ROOT
+from .problems import PAPER, ROOT
 
 URDF = ROOT / "problems" / "robots" / "open_manipulator_x.urdf"
 SPEC = load_scenario(PAPER).arms[0]

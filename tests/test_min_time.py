@@ -32,7 +32,7 @@ from allocator.scene.trajectory import law_at, law_times, path_points
 from allocator.scene.write import write_scenario
 from allocator.spatial import grasp_matrix, object_wrench
 
-from .conftest import ROOT
+from .problems import ROOT
 
 LINE = ROOT / "problems" / "paper_omx4_line.toml"
 

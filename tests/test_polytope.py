@@ -19,7 +19,7 @@ from allocator.programs.polytope import (
 from allocator.sample import Sample
 from allocator.spatial import grasp_matrix, net_wrench
 
-from .conftest import PAPER
+from .problems import PAPER
 
 
 @pytest.fixture(scope="module")

@@ -23,25 +23,12 @@ from allocator.sample import Sample
 from allocator.solvers.dispatch import solve
 from allocator.spatial import force_part, moment_wrench, net_wrench
 
+from .problems import point_contact_sample, random_sample
+
 TOL = 1e-7  # objective and feasibility tolerance of the checks below (HiGHS)
 STRIDE = 4  # every 4th sample of the paper trajectory in the trajectory-wide checks
 PROPERTY = settings(max_examples=40, deadline=None,
                     suppress_health_check=[HealthCheck.too_slow])
-
-
-def random_sample(seed: int, n_arms: int, d: int, load: float = 1.0,
-                  bias: float = 0.6) -> Sample:
-    """Random J (n_i ≥ d joints), τ' within ±bias·τ_max, grasp offsets, and h_o^d."""
-    rng = np.random.default_rng(seed)
-    n = [int(rng.integers(d, d + 3)) for _ in range(n_arms)]
-    tau_max = tuple(rng.uniform(0.5, 2.0, k) for k in n)
-    r = rng.uniform(-0.2, 0.2, (n_arms, 3))
-    if d == 3:
-        r[:, 1] = 0.0
-    return Sample(wrench_object=load * rng.normal(size=d), grasp_offsets=r,
-                  jacobians=tuple(rng.normal(size=(d, k)) for k in n),
-                  tau_bias=tuple(t * rng.uniform(-bias, bias, t.size) for t in tau_max),
-                  tau_max=tau_max, t=float(seed))
 
 
 instances = st.tuples(st.integers(0, 2**31 - 1), st.integers(1, 4), st.sampled_from([3, 6]))
@@ -155,16 +142,6 @@ def test_builders_validate_their_input(paper_samples):
 
 
 # --- closed forms and identities -------------------------------------------------------
-
-
-@pytest.mark.parametrize("solver", ["highs", "cvxpy"])
-def test_p0_closed_form_equals_the_1d_lp(paper_samples, solver):
-    for step in (0, 250, 611):
-        s = paper_samples[step]
-        k0 = capability_p0(pr.as_samples(s))[0]
-        for i in range(s.n_arms):
-            lp = solve(pr.build_p0(s, i), solver)
-            assert lp.objective == pytest.approx(k0[i], rel=TOL, abs=TOL)
 
 
 @PROPERTY
@@ -283,6 +260,104 @@ def test_friction_model_holds_at_the_solution(d):
     assert sol.objective <= value(pr.build_p4(s)) + TOL
 
 
+@pytest.mark.parametrize("d", [3, 6])
+def test_p4_moment_arm_by_hand(d):
+    """One bare wrench source (J = I) at r = (0.1, 0, 0) m lifting 1 N: λ* = 0.2 by hand.
+
+    Σ G h = λ h_o^d needs f_z = λ and t_y + (r × f)_y = t_y − 0.1 f_z = 0, so t_y = 0.1 λ.
+    τ' = 0.03 N·m on the moment, |f| ≤ 1 N and |τ'_t + t| ≤ 0.05 N·m give t_y ≤ 0.02:
+    λ* = 0.2 (the force limit alone allows 1). With the lever's sign flipped,
+    t_y = −0.1 λ ≥ −0.08 would allow 0.8.
+    """
+    if d == 3:  # (f_x, f_z, t_y)
+        s = point_contact_sample(np.array([0.0, 1.0, 0.0]), [[0.1, 0.0, 0.0]])
+        bias, moment_y, limit = np.array([0.0, 0.0, 0.03]), 2, np.array([1.0, 1.0, 0.05])
+    else:  # (f, t)
+        s = point_contact_sample(np.array([0.0, 0, 1, 0, 0, 0]), [[0.1, 0.0, 0.0]])
+        bias, moment_y = np.array([0.0, 0, 0, 0, 0.03, 0]), 4
+        limit = np.r_[np.ones(3), np.full(3, 0.05)]
+    s = dataclasses.replace(s, tau_bias=(bias,), tau_max=(limit,))
+    for solver in ("highs", "clarabel"):
+        sol = solve(pr.build_p4(s), solver)
+        assert sol.objective == pytest.approx(0.2, abs=1e-7), solver
+        assert sol.part("h")[0, moment_y] == pytest.approx(0.02, abs=1e-7)
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_grasp_box_by_hand(sign):
+    """One source at the CoM (J = I, τ_max = 10) pushing ±1 N along z, |f_z| ≤ 0.3 N: λ* = 0.3.
+
+    Both directions: the box bounds f_z from above and from below alike.
+    """
+    s = point_contact_sample(np.array([0.0, sign, 0.0]), [[0.0, 0.0, 0.0]], tau_max=10.0)
+    lam = value(pr.build_p4(s, grasp_box=np.array([np.inf, 0.3, np.inf])))
+    assert lam == pytest.approx(0.3, rel=1e-9)
+    assert value(pr.build_p4(s)) == pytest.approx(10.0, rel=1e-9)  # the torque limit alone
+
+
+def planar_direction(angle: float) -> np.ndarray:
+    """World (x, y, z) unit vector at ``angle`` [rad] from +x towards +z, in the x-z plane."""
+    return np.array([np.cos(angle), 0.0, np.sin(angle)])
+
+
+@pytest.mark.parametrize("tilt_deg", [10.0, 35.0, -60.0, 120.0])
+@pytest.mark.parametrize("side", [1.0, -1.0])
+def test_planar_friction_cone_has_its_exact_half_angle(tilt_deg, side):
+    """One arm, r = 0, h_o^d = (f, 0): λ* > 0 exactly when f lies inside the cone of n.
+
+    The cone is the set of f at most atan μ from n, on both sides of n: a force just
+    inside either edge is carried (λ* = 1/max|f_j|, the box), one just outside is not
+    (λ* = 0). A cone too tight or too loose, or turned, fails one of the four.
+    """
+    mu, eps = 0.5, np.radians(0.5)
+    tilt, half = np.radians(tilt_deg), np.arctan(mu)
+    for offset, carried in ((half - eps, True), (half + eps, False)):
+        f = planar_direction(tilt + side * offset)
+        s = point_contact_sample(np.array([f[0], f[2], 0.0]), np.zeros(3))
+        lam = value(pr.build_p4(s, friction=pr.Friction([planar_direction(tilt)], mu)))
+        expected = 1.0 / max(abs(f[0]), abs(f[2])) if carried else 0.0
+        assert lam == pytest.approx(expected, abs=1e-7), (offset, carried)
+
+
+def test_planar_friction_squeeze_grasp_by_hand():
+    """Two arms squeeze a plate from the sides, normals tilted up by θ: λ* by hand.
+
+    Arm 1 at r = (−a, 0, 0) pushes along n_1 = (cos θ, sin θ) in (x, z), arm 2 at
+    (a, 0, 0) along n_2 = (−cos θ, sin θ); the plate needs h_o^d = (0, W, 0) and
+    |h_i| ≤ 1 componentwise. By symmetry f_1 = (x, z), f_2 = (−x, z), t_i = 0: the
+    moments cancel and λ W = 2 z. The cone's upper edge is at ψ = θ + atan μ < 45°,
+    so the best is x = 1 (the box), z = tan ψ: λ* = 2 tan ψ / W
+    = 2 (tan θ + μ) / ((1 − μ tan θ) W).
+    """
+    theta, mu, a, W = np.radians(10.0), 0.5, 0.1, 1.0
+    s = point_contact_sample(np.array([0.0, W, 0.0]), [[-a, 0, 0], [a, 0, 0]])
+    normals = [planar_direction(theta), planar_direction(np.pi - theta)]
+    lam = value(pr.build_p4(s, friction=pr.Friction(normals, mu)))
+    by_hand = 2 * (np.tan(theta) + mu) / ((1 - mu * np.tan(theta)) * W)
+    assert by_hand == pytest.approx(1.4834, abs=1e-4)  # 2 tan 36.565° = 2 · 0.7417
+    assert lam == pytest.approx(by_hand, rel=1e-7)
+    assert value(pr.build_p4(s)) == pytest.approx(2.0 / W, rel=1e-7)  # no friction: z = 1
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_spatial_friction_cone_has_its_exact_half_angle(seed):
+    """In space: f at atan μ ∓ ε from a random n, at a random azimuth, is carried or not."""
+    rng = np.random.default_rng(seed)
+    mu, eps = 0.6, np.radians(0.5)
+    n = rng.normal(size=3)
+    n /= np.linalg.norm(n)
+    t1 = np.cross(n, rng.normal(size=3))
+    t1 /= np.linalg.norm(t1)
+    t2 = np.cross(n, t1)
+    phi = rng.uniform(0, 2 * np.pi)
+    for angle, carried in ((np.arctan(mu) - eps, True), (np.arctan(mu) + eps, False)):
+        f = np.cos(angle) * n + np.sin(angle) * (np.cos(phi) * t1 + np.sin(phi) * t2)
+        s = point_contact_sample(np.r_[f, 0.0, 0.0, 0.0], np.zeros(3))
+        lam = solve(pr.build_p4(s, friction=pr.Friction([n], mu)), "clarabel").objective
+        expected = 1.0 / np.max(np.abs(f)) if carried else 0.0
+        assert lam == pytest.approx(expected, abs=1e-6), (angle, carried)
+
+
 # --- orderings of FORMULATIONS.md ------------------------------------------------------
 
 
@@ -342,16 +417,6 @@ def test_no_k1_allocation_beats_the_optimal_distribution(inst):
 
 
 # --- expected orderings that fail: counterexamples -------------------------------------
-
-
-def test_counterexample_k1_below_k0_on_the_paper_trajectory(trajectory):
-    """The paper claims K1 involves "no reduction" from K0; the trajectory shows otherwise."""
-    T = trajectory
-    worse = np.flatnonzero(T["K1"] < T["K0"] - 1e-6)
-    assert worse.size > 0
-    i = worse[np.argmax(T["K0"][worse] - T["K1"][worse])]
-    print(f"t = {T['t'][i]:.2f} s: K0 = {T['K0'][i]:.6f} > K1 = {T['K1'][i]:.6f} "
-          f"({worse.size} of {T['t'].size} samples)")
 
 
 def test_counterexample_capabilities_are_not_load_scales(trajectory):

@@ -27,8 +27,9 @@ from allocator.errors import AllocatorError, ScenarioError
 from allocator.scene.scenario import load_scenario
 from allocator.scene.trajectory import object_motion
 
-from .conftest import ROOT
-from .test_bad_scenarios import FILES
+from .problems import ROOT
+
+FILES = sorted((ROOT / "tests" / "bad_scenarios").glob("*.toml"))  # the corpus
 
 FIELDS = ("q", "dq", "ddq", "jacobians", "tau_bias")
 G = np.array([0.0, 0.0, -9.8067])  # [m/s²]

@@ -28,7 +28,7 @@ from allocator.report.files import output_dir, staged_dir, write_text
 from allocator.scene.scenario import MAX_SAMPLES, load_scenario, parse_scenario, sample_count
 from allocator.scene.trajectory import object_motion, sample_times
 
-from .conftest import PAPER
+from .problems import PAPER
 
 RATE = 5.0  # [Hz]
 
@@ -331,7 +331,7 @@ def _cli(*argv: str, cwd) -> tuple[int, str, str]:
     import subprocess
     import sys
 
-    from .conftest import ROOT
+    from .problems import ROOT
 
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     done = subprocess.run([sys.executable, "-m", "allocator.cli", *argv], capture_output=True,
@@ -345,7 +345,7 @@ def _cli(*argv: str, cwd) -> tuple[int, str, str]:
     (["solve", str(PAPER), "--t", "0", "--method", "K9"], "--method: unknown method 'K9'"),
 ])
 def test_cli_process_prints_one_line_and_exits_2(argv, fragment, tmp_path):
-    from .conftest import ROOT
+    from .problems import ROOT
 
     corpus = str(ROOT / "tests" / "bad_scenarios")
     code, out, err = _cli(*[a.replace("{corpus}", corpus) for a in argv], cwd=tmp_path)
@@ -359,7 +359,7 @@ def test_validate_reads_its_input_before_importing_mujoco(tmp_path):
     import subprocess
     import sys
 
-    from .conftest import ROOT
+    from .problems import ROOT
 
     code = ("import sys; from allocator.cli import main; "
             "rc = main(['validate', 'none.toml']); print(rc, 'mujoco' in sys.modules)")
