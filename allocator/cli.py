@@ -61,8 +61,10 @@ def cmd_study(args: argparse.Namespace) -> int:
     print(summary_table(result.summary()))
     for mode, worst in (result.failure or {}).items():
         if worst["worst_arm"] is not None:
-            print(f"worst single failure ({mode}): {worst['worst_arm']}, min λ* "
-                  f"{worst['min_lambda']:.4f} at t = {worst['t_at_min']:.3f} s; the task "
+            lam = worst["min_lambda"]
+            where = "infeasible" if lam is None else f"min λ* {lam:.4f}"
+            print(f"worst single failure ({mode}): {worst['worst_arm']}, {where} at t = "
+                  f"{worst['t_at_min']:.3f} s; the task "
                   f"{'survives' if worst['survives'] else 'does NOT survive'}")
     written = [out / n for n in ("timeseries.csv", "summary.json", "capability.png",
                                  "certificates.png") if (out / n).is_file()]

@@ -265,7 +265,7 @@ CLI_CASES = {  # id: (argv with {tmp} and {paper}, fragment of the one stderr li
                              "permission denied"),
     "study_rate_one_sample": (["study", "{paper}", "--rate", "0.05"],
                               "--rate: 0.05 Hz over 10 s gives 1 sample"),
-    "study_rate_over_cap": (["study", "{paper}", "--rate", "6000"], "more than the cap of 20000"),
+    "study_rate_over_cap": (["study", "{paper}", "--rate", "60000"], "more than the cap of 200000"),
     "study_scenario_is_a_directory": (["study", "{corpus}"], "is a directory, not a scenario"),
     "study_scenario_missing": (["study", "{tmp}/none.toml"], "file not found"),
     "compare_out_empty": (["compare", "{paper}", "--out", ""], "--out: must name a directory"),

@@ -22,7 +22,7 @@ from allocator.sample import Sample
 from allocator.solvers.dispatch import solve
 from allocator.spatial import force_part
 
-from .problems import random_sample
+from .problems import random_unit_limit_sample as random_sample
 
 TOL = {
     "scan": 1e-8,  # the global value may not be below a scanned fixed-μ LP value (Clarabel)

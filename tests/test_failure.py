@@ -117,10 +117,12 @@ def test_a_failure_the_team_cannot_survive_is_reported(few):
     summary = failure_summary(failure_study(weak))
     for mode in ("release", "limp"):
         assert summary[mode]["survives"] is False
-        assert summary[mode]["min_lambda"] < 1
+        arms = summary[mode]["arms"].values()
+        # None: P7 infeasible at some sample, worse than any λ* < 1
+        rank = [(-np.inf if a["min_lambda"] is None else a["min_lambda"]) for a in arms]
         worst = summary[mode]["worst_arm"]
         lam = summary[mode]["arms"][worst]["min_lambda"]
-        assert lam == min(a["min_lambda"] for a in summary[mode]["arms"].values())
+        assert (-np.inf if lam is None else lam) == min(rank) < 1
 
 
 def test_limp_is_refused_for_a_non_square_jacobian(few):

@@ -134,7 +134,9 @@ def failure_summary(study: FailureStudy) -> dict[str, Any]:
     """Per mode, the worst single failure and whether the task survives it.
 
     Returns ``{mode: {"worst_arm", "min_lambda", "t_at_min", "survives",
-    "arms": {arm: {"min_lambda", "t_at_min", "survives", "reason"}}}}``. An arm
+    "arms": {arm: {"min_lambda", "t_at_min", "infeasible", "survives", "reason"}}}}``;
+    ``min_lambda`` is None where P7 is infeasible at some sample (``infeasible`` counts
+    them: the task does not survive that failure there). An arm
     survives a mode if at every sample λ ≥ 1 (to `SURVIVE_TOL`) with a certified
     allocation; an arm whose mode is refused everywhere (``reason``) has
     ``min_lambda`` None and is left out of the worst. The task survives a mode
@@ -155,10 +157,13 @@ def failure_summary(study: FailureStudy) -> dict[str, Any]:
             v = np.where(np.isnan(lam) & ~undefined, -np.inf, lam)  # NaN there: infeasible
             v = np.where(undefined, np.inf, v)
             k = int(np.argmin(v))
-            arms[name] = {"min_lambda": float(v[k]), "t_at_min": float(study.t[k]),
+            infeasible = int((np.isnan(lam) & ~undefined).sum())
+            arms[name] = {"min_lambda": float(v[k]) if np.isfinite(v[k]) else None,
+                          "t_at_min": float(study.t[k]), "infeasible": infeasible,
                           "survives": bool(np.all(cert | undefined)), "reason": reason}
-        rated = {a: r for a, r in arms.items() if r["min_lambda"] is not None}
-        worst = min(rated, key=lambda a: rated[a]["min_lambda"]) if rated else None
+        rated = {a: r for a, r in arms.items() if r["survives"] is not None}
+        worst = min(rated, key=lambda a: (rated[a]["min_lambda"] is not None,
+                                          rated[a]["min_lambda"] or 0.0)) if rated else None
         out[mode] = {"worst_arm": worst,
                      "min_lambda": None if worst is None else rated[worst]["min_lambda"],
                      "t_at_min": None if worst is None else rated[worst]["t_at_min"],
