@@ -180,6 +180,39 @@ def cmd_validate(args: argparse.Namespace) -> int:
     return 0 if report.passed else 1
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """`allocator sweep`: one study per point of a design space, on Dask."""
+    import signal
+
+    from .sweep import load_sweep, run_sweep
+
+    spec = load_sweep(args.sweep)
+    if args.workers is not None and args.workers < 0:
+        from .errors import ScenarioError
+
+        raise ScenarioError(spec.path, "--workers", f"must be >= 0, got {args.workers}")
+    out = Path(args.out or Path("out") / Path(args.sweep).stem)
+
+    def terminate(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, terminate)  # SIGTERM keeps finished points too
+    try:
+        result = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler,
+                           resume=args.resume, progress=True)
+    except KeyboardInterrupt:
+        print(f"allocator: interrupted; finished points are kept in {out / 'sweep.parts'}, "
+              f"rerun with --resume to compute the rest", file=sys.stderr)
+        return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    counts = ", ".join(f"{n} {s}" for s, n in sorted(result.counts.items()))
+    print(f"{Path(args.sweep).name}: {len(result.rows)} points ({counts}); "
+          f"{result.computed} computed now")
+    print("wrote " + ", ".join(str(p) for p in result.files))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     p = argparse.ArgumentParser(prog="allocator", description=(
@@ -230,6 +263,17 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--allocation", default="qp", choices=("qp", "lp", "lstsq"),
                    help="torques from P5's QP (default), P5's LP, or minimum-norm wrenches")
     v.set_defaults(run=cmd_validate)
+
+    sw = sub.add_parser("sweep", help="one study per point of a design space (Dask)")
+    sw.add_argument("sweep", help="sweep TOML file")
+    sw.add_argument("--out", help="output directory (default: out/<sweep file name>)")
+    sw.add_argument("--workers", type=int, help="worker processes of a local Dask cluster "
+                    "(default: one per core; 0: in-process, without Dask)")
+    sw.add_argument("--scheduler", help="a running Dask scheduler: tcp://HOST:PORT or a "
+                    "scheduler file")
+    sw.add_argument("--resume", action="store_true",
+                    help="keep the finished points of an interrupted run; compute the rest")
+    sw.set_defaults(run=cmd_sweep)
 
     r = sub.add_parser("reproduce", help="regenerate docs/reproduction.md from the paper study")
     r.add_argument("scenario", nargs="?", default="problems/paper_omx4.toml")

@@ -1,0 +1,316 @@
+"""Running a sweep: one study per point, in batches, in-process or on Dask.
+
+Every point is a row: ``point`` (its id), one column per axis, ``<metric>_min``,
+``<metric>_mean`` and ``<metric>_t_at_min`` for each metric (over the samples where
+the metric is finite, as in the study's ``summary.json``), then ``status``, ``error``
+and ``seconds``. A point that raises records the exception's class name as its
+status and its message as ``error``; the sweep goes on.
+
+Finished batches go to a part store (``DIR/sweep.parts/``, one Parquet file per batch,
+each written atomically) as they come back, so an interrupted sweep keeps them and
+``resume=True`` computes only the missing points. The table is always put in the
+points' order, so it does not depend on the order in which batches finish.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import sys
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+from ..errors import AllocatorError, ScenarioError
+from .spec import Point, SweepSpec, paper_metrics_names, point_scenario_data
+
+Row = dict[str, Any]
+Evaluate = Callable[[SweepSpec, Point], Row]
+KILLED = "KilledWorker"  # status of a point whose worker died on every try
+PARTS = "sweep.parts"
+MAX_BATCH = 16  # points per task at most, when the sweep file does not say
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """A finished sweep: its rows in the points' order, the counts and the files."""
+
+    spec: SweepSpec
+    rows: list[Row] = field(repr=False)
+    counts: dict[str, int]
+    computed: int  # points computed by this run (the rest came from the part store)
+    files: tuple[Path, ...] = ()
+
+
+def study_point(scenario: Any, rate: float | None, metrics: tuple[str, ...]) -> Any:
+    """The study of one point: `allocator.study.run_study`, the one call of the sweep.
+
+    Only the paper's closed forms are computed when every requested metric is one of
+    them (``K0``, ``K1``, ``K1_<rule>``); otherwise every provider runs.
+    """
+    from ..study import PAPER_ONLY, run_study
+
+    providers = PAPER_ONLY if set(metrics) <= paper_metrics_names() else None
+    return run_study(scenario, rate=rate, providers=providers)
+
+
+def _one_line(e: BaseException) -> str:
+    return " ".join(str(e).split()) or type(e).__name__
+
+
+def evaluate_point(spec: SweepSpec, point: Point) -> Row:
+    """Load the point's scenario (same loader and checks as a file), study it, summarise.
+
+    Any exception becomes the row's ``status`` (its class name) and ``error``.
+    """
+    from ..scene.scenario import parse_scenario
+
+    start = time.perf_counter()
+    row: Row = {"point": point.id, **point.as_dict()}
+    nan = float("nan")
+    for m in spec.metrics:
+        row[f"{m}_min"] = row[f"{m}_mean"] = row[f"{m}_t_at_min"] = nan
+    try:
+        scenario = parse_scenario(point_scenario_data(spec, point), base_dir=spec.base_dir,
+                                  path=spec.scenario_path)
+        summary = study_point(scenario, spec.rate, spec.metrics).summary()
+        for m in spec.metrics:
+            s = summary.get(m, {})
+            for stat in ("min", "mean", "t_at_min"):
+                v = s.get(stat)
+                row[f"{m}_{stat}"] = nan if v is None else float(v)
+        row["status"], row["error"] = "ok", ""
+    except Exception as e:  # noqa: BLE001 - every failure of a point is a recorded result
+        row["status"], row["error"] = type(e).__name__, _one_line(e)
+    row["seconds"] = time.perf_counter() - start
+    return row
+
+
+def run_batch(spec: SweepSpec, points: list[Point], evaluate: Evaluate | None = None
+              ) -> list[Row]:
+    """Every point of a batch (one Dask task), in order."""
+    evaluate = evaluate or evaluate_point
+    return [evaluate(spec, p) for p in points]
+
+
+def failed_row(spec: SweepSpec, point: Point, status: str, error: str) -> Row:
+    """The row of a point that never returned (its worker died)."""
+    nan = float("nan")
+    row: Row = {"point": point.id, **point.as_dict()}
+    for m in spec.metrics:
+        row[f"{m}_min"] = row[f"{m}_mean"] = row[f"{m}_t_at_min"] = nan
+    row.update(status=status, error=error, seconds=nan)
+    return row
+
+
+class PartStore:
+    """Finished rows on disk: ``DIR/sweep.parts/part-*.parquet`` and the sweep's fingerprint.
+
+    A fresh run empties the store; ``resume=True`` keeps it if its fingerprint is the
+    sweep's, and refuses it (`ScenarioError`) if it belongs to another sweep.
+    """
+
+    def __init__(self, out: str | Path, spec: SweepSpec, resume: bool) -> None:
+        from ..report.files import ensure_dir, write_text
+
+        self.dir, self.spec = Path(out) / PARTS, spec
+        stamp = self.dir / "fingerprint"
+        if resume and stamp.is_file():
+            found = stamp.read_text(encoding="utf-8").strip()
+            if found != spec.fingerprint():
+                raise ScenarioError(spec.path, "--resume", f"{self.dir} holds the points of "
+                                    "another sweep (scenario, metrics, rate or points differ); "
+                                    "run without --resume to start again")
+        elif self.dir.exists():
+            shutil.rmtree(self.dir)
+        ensure_dir(self.dir)
+        write_text(stamp, spec.fingerprint() + "\n")
+        self._n = len(list(self.dir.glob("part-*.parquet")))
+
+    def rows(self) -> dict[str, Row]:
+        """{point id: row} of every stored row (the first one if a point is stored twice)."""
+        import pyarrow.parquet as pq
+
+        out: dict[str, Row] = {}
+        for f in sorted(self.dir.glob("part-*.parquet")):
+            for row in pq.read_table(f).to_pylist():
+                out.setdefault(row["point"], row)
+        return out
+
+    def write(self, rows: list[Row]) -> None:
+        """Store one batch's rows (atomically: a part is whole or absent)."""
+        import pyarrow.parquet as pq
+
+        from ..report.files import atomic_path
+        from .outputs import to_arrow
+
+        if not rows:
+            return
+        path = self.dir / f"part-{self._n:06d}-{os.getpid()}.parquet"
+        self._n += 1
+        with atomic_path(path) as tmp:
+            pq.write_table(to_arrow(self.spec, rows), tmp)
+
+
+def format_progress(done: int, failed: int, total: int, rate: float) -> str:
+    """``sweep: 120/1000 points, 3 failed, 4.1 points/s, 3m35s left``."""
+    if rate > 0 and done < total:
+        left = (total - done) / rate  # [s]
+        eta = f"{int(left // 60)}m{int(left % 60):02d}s left"
+    else:
+        eta = "done" if done >= total else "time left unknown"
+    return f"sweep: {done}/{total} points, {failed} failed, {rate:.2f} points/s, {eta}"
+
+
+class Progress:
+    """Points done, failed, rate and time left on ``stream`` (rewritten in place on a TTY)."""
+
+    def __init__(self, total: int, done: int, failed: int, enabled: bool,
+                 stream: IO[str] | None = None, every: float = 10.0) -> None:
+        self.total, self.done, self.failed = total, done, failed
+        self.enabled, self.stream = enabled, stream or sys.stderr
+        self.start, self.start_done = time.perf_counter(), done
+        self.every, self.last = every, -math.inf
+        try:
+            self.tty = self.stream.isatty()
+        except (AttributeError, ValueError):
+            self.tty = False
+
+    def update(self, rows: list[Row]) -> None:
+        """Count a finished batch and redraw (a TTY at most 5×/s, a pipe every ``every`` s)."""
+        self.done += len(rows)
+        self.failed += sum(r["status"] != "ok" for r in rows)
+        now = time.perf_counter()
+        if self.enabled and (now - self.last >= (0.2 if self.tty else self.every)
+                             or self.done >= self.total):
+            self.last = now
+            rate = (self.done - self.start_done) / max(now - self.start, 1e-9)
+            line = format_progress(self.done, self.failed, self.total, rate)
+            end = "\n" if not self.tty or self.done >= self.total else ""
+            print(("\r\x1b[K" if self.tty else "") + line, end=end, file=self.stream,
+                  flush=True)
+
+
+def batch_size(spec: SweepSpec, n_todo: int, n_workers: int) -> int:
+    """The sweep file's ``batch``, else about four tasks per worker, at most `MAX_BATCH`."""
+    if spec.batch:
+        return spec.batch
+    return max(1, min(MAX_BATCH, math.ceil(n_todo / (4 * max(n_workers, 1)))))
+
+
+@contextmanager
+def _client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
+    """A Dask client: on ``scheduler`` (address or scheduler file) or a new LocalCluster."""
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        kw = {"scheduler_file": scheduler} if Path(scheduler).is_file() else \
+            {"address": scheduler}
+        try:
+            client = Client(timeout="20s", **kw)
+        except (OSError, TimeoutError) as e:
+            raise AllocatorError(f"cannot reach the Dask scheduler {scheduler}: {e}") from e
+        with client:
+            yield client
+        return
+    n = workers or os.cpu_count() or 1
+    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        yield client
+
+
+def _n_workers(client: Any) -> int:
+    return max(1, len(client.scheduler_info().get("workers", {})))
+
+
+def run_sweep(spec: SweepSpec, out: str | Path, workers: int | None = None,
+              scheduler: str | None = None, resume: bool = False, progress: bool = False,
+              evaluate: Evaluate | None = None, client: Any = None) -> SweepResult:
+    """Every point of ``spec``; the table and figure written to ``out``.
+
+    Args:
+        spec: the loaded sweep (`allocator.sweep.load_sweep`).
+        out: output directory: ``sweep.parquet``, ``sweep.json``, ``sweep.png`` and
+            the part store ``sweep.parts/``.
+        workers: 0 runs in-process without Dask; None (default) starts a LocalCluster
+            with one worker process per core on 127.0.0.1; N starts one with N.
+        scheduler: a running Dask scheduler (``tcp://host:port`` or a scheduler file);
+            overrides ``workers``.
+        resume: keep the points already in the part store and compute the rest.
+        progress: report points done, failed, rate and time left on stderr.
+        evaluate: the function of one point (default `evaluate_point`); it must be
+            importable by the workers.
+        client: an existing `distributed.Client` to use (overrides both above).
+
+    Returns:
+        The rows in the points' order, counts by status, and the files written.
+    """
+    from .outputs import write_outputs
+
+    store = PartStore(out, spec, resume)
+    done = {pid: r for pid, r in store.rows().items() if r["status"] != KILLED}
+    todo = [p for p in spec.points if p.id not in done]
+    bar = Progress(len(spec.points), len(done),
+                   sum(r["status"] != "ok" for r in done.values()), progress)
+    if todo:
+        if client is not None:
+            _on_dask(client, spec, todo, store, bar, evaluate)
+        elif workers == 0 and not scheduler:
+            size = batch_size(spec, len(todo), 1)
+            for i in range(0, len(todo), size):
+                rows = run_batch(spec, todo[i:i + size], evaluate)
+                store.write(rows)
+                bar.update(rows)
+        else:
+            with _client(workers, scheduler) as c:
+                _on_dask(c, spec, todo, store, bar, evaluate)
+    by_id = store.rows()
+    rows = [by_id[p.id] for p in spec.points]
+    counts: dict[str, int] = {}
+    for r in rows:
+        counts[r["status"]] = counts.get(r["status"], 0) + 1
+    files = write_outputs(spec, rows, out)
+    return SweepResult(spec=spec, rows=rows, counts=counts, computed=len(todo),
+                       files=tuple(files))
+
+
+def _on_dask(client: Any, spec: SweepSpec, todo: list[Point], store: PartStore,
+             bar: Progress, evaluate: Evaluate | None) -> None:
+    """Submit the batches, store each as it finishes; split a batch whose worker died."""
+    from distributed import KilledWorker, as_completed
+
+    size = batch_size(spec, len(todo), _n_workers(client))
+    tag = spec.fingerprint()
+    live: dict[str, tuple[Any, list[Point]]] = {}  # key: (future, its points)
+
+    def submit(points: list[Point]) -> Any:
+        key = f"sweep-{tag}-{points[0].index}-{len(points)}"
+        fut = client.submit(run_batch, spec, points, evaluate, key=key, pure=False)
+        live[fut.key] = (fut, points)
+        return fut
+
+    futures = [submit(todo[i:i + size]) for i in range(0, len(todo), size)]
+    ac = as_completed(futures)
+    try:
+        for fut in ac:
+            points = live.pop(fut.key)[1]
+            try:
+                rows = fut.result()
+            except KilledWorker as e:
+                if len(points) > 1:  # find the point that kills: one task per point
+                    for p in points:
+                        ac.add(submit([p]))
+                    continue
+                rows = [failed_row(spec, points[0], KILLED, _one_line(e))]
+            except Exception as e:  # noqa: BLE001 - e.g. a lost connection: record it
+                rows = [failed_row(spec, p, type(e).__name__, _one_line(e)) for p in points]
+            fut.release()
+            store.write(rows)
+            bar.update(rows)
+    finally:  # Ctrl-C, SIGTERM or an error: drop what is still queued
+        if live:
+            client.cancel([f for f, _ in live.values()])

@@ -1,0 +1,453 @@
+"""The sweep file: a scenario, the metrics, and the axes of the design space.
+
+A sweep file is TOML (every key is documented in the README, section "Sweeps")::
+
+    scenario = "paper_omx4.toml"   # relative to the sweep file
+    metrics = ["K1", "lambda_opt"] # default: every metric of the study
+    rate = 10.0                    # [Hz], optional: overrides trajectory.sample_rate
+    mode = "grid"                  # "grid" (default), "zip" or "random"
+    samples = 100                  # mode = "random": number of points
+    seed = 1                       # mode = "random": generator seed (default 0)
+    batch = 4                      # optional: points per Dask task (default: automatic)
+
+    [[axes]]
+    key = "object.mass"            # a key path into the scenario's TOML
+    values = [1.0, 2.0, 3.0]       # or start, stop, num (linspace, end point included)
+
+A key path is dotted keys of the scenario's TOML, with ``[i]`` for a list entry
+(``arms.arm1.grasp.point[2]``). Under ``arms`` the next part names an arm (``arm1``),
+every arm (``*``) or an index (``arms[0]``). A key must exist in the scenario file;
+anything wrong raises :class:`~allocator.errors.ScenarioError` naming the sweep file
+and the key, with a "did you mean" for a misspelt one.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import hashlib
+import itertools
+import json
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import tomllib
+
+from ..errors import ScenarioError
+
+MODES = ("grid", "zip", "random")
+MAX_POINTS = 1_000_000  # largest sweep accepted
+TOP_KEYS = ("scenario", "metrics", "rate", "mode", "samples", "seed", "batch", "axes")
+AXIS_KEYS = ("key", "values", "start", "stop", "num")
+
+Value = float | bool | str | list[Any]
+Step = tuple[str, Any]  # ("key", name) | ("index", i): one step of a concrete key path
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One axis: a key path and its values (``start``/``stop`` bound a random draw)."""
+
+    key: str
+    values: tuple[Value, ...]
+    paths: tuple[tuple[Step, ...], ...]  # the concrete paths it sets (several for ``arms.*``)
+    start: float | None = None
+    stop: float | None = None
+
+
+@dataclass(frozen=True)
+class Point:
+    """One point of the sweep: its position in the sweep, a stable id and its values."""
+
+    index: int
+    id: str  # 12 hex digits of a hash of the values (same values, same id)
+    values: tuple[tuple[str, Value], ...]  # (axis key, value), in the axes' order
+
+    def as_dict(self) -> dict[str, Value]:
+        """{axis key: value}."""
+        return dict(self.values)
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A loaded sweep file. ``scenario_data`` is the scenario's TOML as read."""
+
+    path: str
+    scenario_path: str
+    scenario_data: dict[str, Any]
+    metrics: tuple[str, ...]
+    axes: tuple[Axis, ...]
+    points: tuple[Point, ...]
+    mode: str = "grid"
+    rate: float | None = None  # [Hz]
+    samples: int | None = None
+    seed: int = 0
+    batch: int | None = None
+
+    @property
+    def base_dir(self) -> Path:
+        """The scenario file's directory: relative URDF paths start there."""
+        return Path(self.scenario_path).parent
+
+    def definition(self) -> dict[str, Any]:
+        """The sweep as plain JSON data (written to ``sweep.json``)."""
+        return {"sweep": self.path, "scenario": self.scenario_path,
+                "metrics": list(self.metrics), "rate": self.rate, "mode": self.mode,
+                "samples": self.samples, "seed": self.seed if self.mode == "random" else None,
+                "n_points": len(self.points),
+                "axes": [{"key": a.key, "values": list(a.values)} if self.mode != "random"
+                         else {"key": a.key, "start": a.start, "stop": a.stop}
+                         for a in self.axes]}
+
+    def fingerprint(self) -> str:
+        """A hash of everything that decides the table: resumed parts must match it."""
+        blob = json.dumps({"scenario": self.scenario_data, "metrics": self.metrics,
+                           "rate": self.rate, "points": [p.id for p in self.points]},
+                          sort_keys=True, default=str)
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def known_metrics() -> tuple[str, ...]:
+    """Every headline metric the study reports: the methods, then K1 under every rule."""
+    from ..methods.registry import METHODS
+    from ..programs.closed_form import RULES
+
+    return tuple(METHODS) + tuple(f"K1_{r}" for r in RULES if f"K1_{r}" not in METHODS)
+
+
+def paper_metrics_names() -> frozenset[str]:
+    """The metrics that `allocator.study.paper_metrics` alone computes (closed forms)."""
+    from ..programs.closed_form import RULES
+
+    return frozenset({"K0", "K1"} | {f"K1_{r}" for r in RULES})
+
+
+def _fail(path: str, key: str, why: str) -> ScenarioError:
+    return ScenarioError(path, key, why)
+
+
+def _suggest(name: str, known: list[str]) -> str:
+    close = difflib.get_close_matches(name, known, n=1)
+    if close:
+        return f" (did you mean '{close[0]}'?)"
+    return f"; known: {', '.join(known)}" if known else ""
+
+
+def load_sweep(path: str | Path) -> SweepSpec:
+    """Read and check a sweep file and the scenario it names. Raises `ScenarioError`."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise _fail(str(path), "", "file not found") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise _fail(str(path), "", f"cannot read: {e}") from e
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise _fail(str(path), "", f"malformed TOML: {e}") from e
+    return parse_sweep(data, base_dir=path.parent, path=str(path))
+
+
+def _number(path: str, key: str, v: Any, positive: bool = False) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise _fail(path, key, f"must be a number, got {v!r}")
+    v = float(v)
+    if not math.isfinite(v) or (positive and v <= 0):
+        raise _fail(path, key, f"must be a finite number{' > 0' if positive else ''}, got {v}")
+    return v
+
+
+def _integer(path: str, key: str, v: Any, least: int) -> int:
+    if isinstance(v, bool) or not isinstance(v, int) or v < least:
+        raise _fail(path, key, f"must be an integer >= {least}, got {v!r}")
+    return v
+
+
+def parse_sweep(data: dict[str, Any], base_dir: str | Path = ".", path: str = "") -> SweepSpec:
+    """Check a sweep already read into a dict (see :func:`load_sweep`)."""
+    from ..scene.scenario import load_scenario
+
+    for k in data:
+        if k not in TOP_KEYS:
+            raise _fail(path, k, "unknown key" + _suggest(k, list(TOP_KEYS)))
+    if "scenario" not in data:
+        raise _fail(path, "scenario", "missing (the scenario file, relative to this file)")
+    if not isinstance(data["scenario"], str):
+        raise _fail(path, "scenario", f"must be a file name, got {data['scenario']!r}")
+    scenario_path = Path(base_dir) / data["scenario"]
+    try:
+        scenario_data = tomllib.loads(scenario_path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise _fail(path, "scenario", f"file not found: {scenario_path}") from None
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as e:
+        raise _fail(path, "scenario", f"cannot read {scenario_path}: {e}") from e
+    load_scenario(scenario_path)  # the base scenario itself must be valid
+
+    known = list(known_metrics())
+    metrics_raw = data.get("metrics", known)
+    if not isinstance(metrics_raw, list) or not metrics_raw or \
+            not all(isinstance(m, str) for m in metrics_raw):
+        raise _fail(path, "metrics", "must be a non-empty list of metric names")
+    for i, m in enumerate(metrics_raw):
+        if m not in known:
+            raise _fail(path, f"metrics[{i}]", f"unknown metric '{m}'" + _suggest(m, known))
+        if m in metrics_raw[:i]:
+            raise _fail(path, f"metrics[{i}]", f"'{m}' is listed twice")
+    rate = _number(path, "rate", data["rate"], positive=True) if "rate" in data else None
+    mode = data.get("mode", "grid")
+    if mode not in MODES:
+        raise _fail(path, "mode", f"must be one of {', '.join(MODES)}, got {mode!r}")
+    samples = seed = None
+    if mode == "random":
+        if "samples" not in data:
+            raise _fail(path, "samples", "missing (number of points of mode = \"random\")")
+        samples = _integer(path, "samples", data["samples"], 1)
+        seed = _integer(path, "seed", data.get("seed", 0), 0)
+    else:
+        for k in ("samples", "seed"):
+            if k in data:
+                raise _fail(path, k, f"only applies to mode = \"random\", not {mode!r}")
+    batch = _integer(path, "batch", data["batch"], 1) if "batch" in data else None
+
+    axes_raw = data.get("axes")
+    if not isinstance(axes_raw, list) or not axes_raw or \
+            not all(isinstance(a, dict) for a in axes_raw):
+        raise _fail(path, "axes", "must be a non-empty array of tables ([[axes]])")
+    axes = tuple(_axis(path, f"axes[{i}]", a, scenario_data, mode)
+                 for i, a in enumerate(axes_raw))
+    keys = [a.key for a in axes]
+    for i, k in enumerate(keys):
+        if k in keys[:i]:
+            raise _fail(path, f"axes[{i}].key", f"'{k}' is swept twice")
+    targets = [(i, p) for i, a in enumerate(axes) for p in a.paths]
+    for j, (i, p) in enumerate(targets):
+        for i2, p2 in targets[:j]:
+            if i2 != i and (p[:len(p2)] == p2 or p2[:len(p)] == p):
+                raise _fail(path, f"axes[{i}].key", f"sets the same scenario key as "
+                            f"axes[{i2}] ('{axes[i2].key}')")
+    points = _points(path, axes, mode, samples, seed or 0)
+    return SweepSpec(path=path, scenario_path=str(scenario_path), scenario_data=scenario_data,
+                     metrics=tuple(metrics_raw), axes=axes, points=points, mode=mode,
+                     rate=rate, samples=samples, seed=seed or 0, batch=batch)
+
+
+_PART = re.compile(r"(\*|[A-Za-z0-9_-]+)((?:\[\d+\])*)$")
+
+
+def parse_key(key: str) -> list[tuple[str, Any]]:
+    """``arms.arm1.grasp.point[2]`` → [("key", "arms"), ("key", "arm1"), …, ("index", 2)].
+
+    Raises ValueError if it is not a key path.
+    """
+    steps: list[tuple[str, Any]] = []
+    if not key:
+        raise ValueError("empty key path")
+    for part in key.split("."):
+        m = _PART.match(part)
+        if not m:
+            raise ValueError(f"'{part}' is not a key (letters, digits, '_', '-', '*', "
+                             f"then [index]s)")
+        steps.append(("key", m.group(1)))
+        steps.extend(("index", int(i)) for i in re.findall(r"\[(\d+)\]", m.group(2)))
+    return steps
+
+
+def resolve_key(data: Any, key: str) -> list[tuple[Step, ...]]:
+    """The concrete paths of a key path in ``data``. Raises ValueError with a suggestion."""
+    steps = parse_key(key)
+    paths: list[tuple[Step, ...]] = [()]
+    node_of: dict[tuple[Step, ...], Any] = {(): data}
+    shown = ""
+    for kind, name in steps:
+        new: list[tuple[Step, ...]] = []
+        for p in paths:
+            node = node_of[p]
+            if kind == "index":
+                if not isinstance(node, list):
+                    raise ValueError(f"'{shown}' is not a list, so [{name}] does not apply")
+                if name >= len(node):
+                    raise ValueError(f"'{shown}' has {len(node)} entries, no [{name}]")
+                q = p + (("index", name),)
+                new.append(q)
+                node_of[q] = node[name]
+            elif isinstance(node, list) and node and all(isinstance(x, dict) for x in node):
+                arm_names = [str(x.get("name", "")) for x in node]
+                picks = range(len(node)) if name == "*" else \
+                    [arm_names.index(name)] if name in arm_names else []
+                if not picks:
+                    raise ValueError(f"'{shown}' has no entry named '{name}'"
+                                     + _suggest(name, arm_names + ["*"]))
+                for j in picks:
+                    q = p + (("index", j),)
+                    new.append(q)
+                    node_of[q] = node[j]
+            elif isinstance(node, dict):
+                if name not in node:
+                    where = f"'{shown}'" if shown else "the scenario"
+                    raise ValueError(f"{where} has no key '{name}'"
+                                     + _suggest(name, [str(k) for k in node]))
+                q = p + (("key", name),)
+                new.append(q)
+                node_of[q] = node[name]
+            else:
+                raise ValueError(f"'{shown}' is a value, it has no key '{name}'")
+        paths = new
+        shown = f"{shown}.{name}" if kind == "key" and shown else \
+            (name if kind == "key" else f"{shown}[{name}]")
+    for p in paths:
+        if isinstance(node_of[p], dict) or (isinstance(node_of[p], list) and node_of[p]
+                                            and isinstance(node_of[p][0], dict)):
+            raise ValueError(f"'{key}' is a table; sweep one of its keys")
+    return paths
+
+
+def get_path(data: Any, path: tuple[Step, ...]) -> Any:
+    """The value at a concrete path."""
+    for _, name in path:
+        data = data[name]
+    return data
+
+
+def set_key(data: dict[str, Any], key: str, value: Value) -> dict[str, Any]:
+    """A deep copy of a scenario's TOML data with ``key`` (a key path) set to ``value``.
+
+    Raises ValueError if ``key`` does not exist in ``data``.
+    """
+    out = copy.deepcopy(data)
+    for p in resolve_key(out, key):
+        _assign(out, p, value)
+    return out
+
+
+def _assign(data: Any, path: tuple[Step, ...], value: Value) -> None:
+    node = get_path(data, path[:-1])
+    node[path[-1][1]] = copy.deepcopy(value)
+
+
+def _same_kind(old: Any, v: Any) -> bool:
+    if isinstance(old, bool) or isinstance(v, bool):
+        return isinstance(old, bool) and isinstance(v, bool)
+    if isinstance(old, (int, float)):
+        return isinstance(v, (int, float))
+    if isinstance(old, str):
+        return isinstance(v, str)
+    if isinstance(old, list):
+        return isinstance(v, list) and len(v) == len(old) and all(
+            _same_kind(a, b) for a, b in zip(old, v))
+    return False
+
+
+def _normal(v: Any) -> Value:
+    """Numbers as floats, so that 2 and 2.0 are one value (one id, one column type)."""
+    if isinstance(v, bool) or isinstance(v, str):
+        return v
+    if isinstance(v, (int, float)):
+        return float(v)
+    return [_normal(x) for x in v]
+
+
+def _axis(path: str, where: str, a: dict[str, Any], scenario: dict[str, Any],
+          mode: str) -> Axis:
+    for k in a:
+        if k not in AXIS_KEYS:
+            raise _fail(path, f"{where}.{k}", "unknown key" + _suggest(k, list(AXIS_KEYS)))
+    if not isinstance(a.get("key"), str):
+        raise _fail(path, f"{where}.key", "missing (a scenario key path such as object.mass)")
+    key = a["key"]
+    try:
+        paths = tuple(resolve_key(scenario, key))
+    except ValueError as e:
+        raise _fail(path, f"{where}.key", f"'{key}': {e}") from None
+    old = get_path(scenario, paths[0])
+    has_values = "values" in a
+    has_range = any(k in a for k in ("start", "stop", "num"))
+    if has_values == has_range:
+        raise _fail(path, where, "give either values or start, stop" +
+                    ("" if mode == "random" else ", num"))
+    start = stop = None
+    if has_values:
+        raw = a["values"]
+        if not isinstance(raw, list) or not raw:
+            raise _fail(path, f"{where}.values", "must be a non-empty list")
+        for i, v in enumerate(raw):
+            if not _same_kind(old, v):
+                raise _fail(path, f"{where}.values[{i}]",
+                            f"{v!r} does not fit '{key}', whose scenario value is {old!r}")
+        values = tuple(_normal(v) for v in raw)
+    else:
+        for k in ("start", "stop") + (() if mode == "random" else ("num",)):
+            if k not in a:
+                raise _fail(path, f"{where}.{k}", "missing")
+        if mode == "random" and "num" in a:
+            raise _fail(path, f"{where}.num", "does not apply to mode = \"random\" "
+                        "(set samples)")
+        start = _number(path, f"{where}.start", a["start"])
+        stop = _number(path, f"{where}.stop", a["stop"])
+        if not _same_kind(old, 0.0):
+            raise _fail(path, f"{where}.key", f"'{key}' holds {old!r}; start/stop need a "
+                        "number")
+        num = _integer(path, f"{where}.num", a["num"], 1) if mode != "random" else 2
+        values = tuple(float(x) for x in np.linspace(start, stop, num))
+    if mode == "random":
+        if has_values:
+            if not all(isinstance(v, float) for v in values):
+                raise _fail(path, f"{where}.values", "mode = \"random\" draws numbers: "
+                            "give numbers")
+            start, stop = min(values), max(values)  # type: ignore[type-var,assignment]
+    return Axis(key=key, values=values, paths=paths, start=start, stop=stop)
+
+
+def point_id(values: tuple[tuple[str, Value], ...]) -> str:
+    """12 hex digits of the SHA-256 of the values as canonical JSON."""
+    blob = json.dumps([[k, v] for k, v in values], separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()[:12]
+
+
+def _points(path: str, axes: tuple[Axis, ...], mode: str, samples: int | None,
+            seed: int) -> tuple[Point, ...]:
+    keys = [a.key for a in axes]
+    if mode == "grid":
+        n = math.prod(len(a.values) for a in axes)
+        if n > MAX_POINTS:
+            raise _fail(path, "axes", f"the grid has {n} points, more than {MAX_POINTS}")
+        rows: list[tuple[Value, ...]] = list(itertools.product(*(a.values for a in axes)))
+    elif mode == "zip":
+        lengths = {a.key: len(a.values) for a in axes}
+        if len(set(lengths.values())) > 1:
+            raise _fail(path, "axes", "mode = \"zip\" needs axes of one length, got " +
+                        ", ".join(f"{k}: {n}" for k, n in lengths.items()))
+        rows = list(zip(*(a.values for a in axes)))
+    else:
+        assert samples is not None
+        if samples > MAX_POINTS:
+            raise _fail(path, "samples", f"must be <= {MAX_POINTS}, got {samples}")
+        rng = np.random.default_rng(seed)
+        draws = rng.uniform([a.start for a in axes], [a.stop for a in axes],
+                            size=(samples, len(axes)))
+        rows = [tuple(float(x) for x in r) for r in draws]
+    points = []
+    seen: dict[str, int] = {}
+    for i, r in enumerate(rows):
+        values = tuple(zip(keys, r))
+        pid = point_id(values)
+        if pid in seen:
+            raise _fail(path, "axes", f"points {seen[pid]} and {i} are the same point "
+                        f"({dict(values)})")
+        seen[pid] = i
+        points.append(Point(index=i, id=pid, values=values))
+    return tuple(points)
+
+
+def point_scenario_data(spec: SweepSpec, point: Point) -> dict[str, Any]:
+    """The scenario's TOML data with the point's values set (and the sweep's rate)."""
+    data = copy.deepcopy(spec.scenario_data)
+    by_key = point.as_dict()
+    for a in spec.axes:
+        for p in a.paths:
+            _assign(data, p, by_key[a.key])
+    return data
