@@ -17,6 +17,7 @@ from .errors import (
 )
 from .sample import Sample, Samples
 from .scene.scenario import ArmSpec, ObjectSpec, Scenario, TrajectorySpec, load_scenario
+from .sweep import SweepResult, SweepSpec, load_sweep, parse_sweep, read_table, run_sweep
 
 __version__ = "0.1.0"
 
@@ -26,4 +27,5 @@ __all__ = [
     "JointNotFound", "ObjectSpec", "OutputError", "Sample", "Samples", "Scenario", "ScenarioError",
     "SingularConfiguration", "SolverFailed", "SolverNotFound", "TrajectorySpec",
     "Unreachable", "load_scenario",
+    "SweepResult", "SweepSpec", "load_sweep", "parse_sweep", "read_table", "run_sweep",
 ]

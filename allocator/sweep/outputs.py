@@ -72,7 +72,7 @@ def summary(spec: SweepSpec, rows: list[dict[str, Any]]) -> dict[str, Any]:
             best_worst[m] = {"best": None, "worst": None}
             continue
 
-        def entry(r: dict[str, Any]) -> dict[str, Any]:
+        def entry(r: dict[str, Any], m: str = m) -> dict[str, Any]:
             return {"point": r["point"], "values": {a.key: r[a.key] for a in spec.axes},
                     "min": r[f"{m}_min"], "t_at_min": r[f"{m}_t_at_min"]}
 

@@ -1,0 +1,491 @@
+"""Design-space sweeps: the sweep file, the runner on and off Dask, faults, resume, outputs."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import tomli_w
+import tomllib
+
+from allocator.cli import main
+from allocator.errors import ScenarioError
+from allocator.scene.scenario import load_scenario
+from allocator.study import run_study
+from allocator.sweep import load_sweep, parse_sweep, read_table, run_sweep, set_key
+from allocator.sweep.outputs import columns
+from allocator.sweep.run import evaluate_point, format_progress
+from allocator.sweep.spec import parse_key, point_id, resolve_key
+
+ROOT = Path(__file__).resolve().parent.parent
+PAPER = ROOT / "problems" / "paper_omx4.toml"
+
+
+@pytest.fixture(scope="module")
+def short(tmp_path_factory) -> Path:
+    """The paper scenario over 1 s (URDF paths absolute), so a full study takes ~0.1 s."""
+    data = tomllib.loads(PAPER.read_text())
+    data["trajectory"]["duration"] = 1.0
+    for a in data["arms"]:
+        a["urdf"] = str((PAPER.parent / a["urdf"]).resolve())
+    path = tmp_path_factory.mktemp("scn") / "short.toml"
+    path.write_text(tomli_w.dumps(data))
+    return path
+
+
+def same_table(a, b) -> bool:
+    """Same columns, same rows, every value equal (NaN equal to NaN), ``seconds`` aside."""
+    def key(v):
+        return "nan" if isinstance(v, float) and np.isnan(v) else v
+
+    if a.column_names != b.column_names or a.schema != b.schema:
+        return False
+    ra = [{k: key(v) for k, v in r.items() if k != "seconds"} for r in a.to_pylist()]
+    rb = [{k: key(v) for k, v in r.items() if k != "seconds"} for r in b.to_pylist()]
+    return ra == rb
+
+
+def sweep_file(tmp_path: Path, scenario: Path, body: str, name: str = "s.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(f'scenario = "{scenario}"\n' + body)
+    return path
+
+
+GOOD_AND_BAD = """
+metrics = ["K1", "lambda_opt"]
+rate = 5.0
+batch = 2
+[[axes]]
+key = "object.mass"
+values = [1.0, -1.0, 2.0]
+[[axes]]
+key = "arms.arm2.torque_limit"
+values = [0.2, 1.0]
+"""  # mass −1: ScenarioError; arm2 at 0.2 N·m cannot hold itself: Infeasible
+
+
+# -- key paths ---------------------------------------------------------------------------
+
+def test_key_paths_set_one_arm_every_arm_and_list_entries():
+    d = tomllib.loads(PAPER.read_text())
+    one = set_key(d, "arms.arm1.torque_limit", 0.5)
+    assert [a["torque_limit"] for a in one["arms"]] == [0.5, 1.0, 1.0, 1.0]
+    every = set_key(d, "arms.*.torque_limit", 0.7)
+    assert [a["torque_limit"] for a in every["arms"]] == [0.7] * 4
+    entry = set_key(d, "arms.arm2.grasp.point[2]", -0.05)
+    assert entry["arms"][1]["grasp"]["point"] == [0.0, 0.0, -0.05]
+    assert set_key(d, "arms[3].placement.position[0]", 0.4)["arms"][3]["placement"][
+        "position"] == [0.4, 0.0, 0.7]
+    assert d["arms"][1]["grasp"]["point"] == [0.0, 0.0, -0.075]  # the input is not touched
+    assert len(resolve_key(d, "arms.*.grasp.point[0]")) == 4
+    assert parse_key("a.b[1][2]") == [("key", "a"), ("key", "b"), ("index", 1), ("index", 2)]
+
+
+@pytest.mark.parametrize("key, says", [
+    ("object.mas", "did you mean 'mass'"),
+    ("arms.arn1.torque_limit", "did you mean 'arm1'"),
+    ("arms.arm1.torque_limt", "did you mean 'torque_limit'"),
+    ("arms.arm1.grasp.point[3]", "has 3 entries"),
+    ("object.mass[0]", "is not a list"),
+    ("trajectory", "is a table"),
+    ("object..mass", "is not a key"),
+])
+def test_unknown_key_paths_are_refused_with_a_suggestion(key, says):
+    with pytest.raises(ValueError, match=says.replace("[", r"\[")):
+        resolve_key(tomllib.loads(PAPER.read_text()), key)
+
+
+# -- modes -------------------------------------------------------------------------------
+
+def spec_of(tmp_path, body):
+    return load_sweep(sweep_file(tmp_path, PAPER, body))
+
+
+def test_grid_is_the_cartesian_product_in_axis_order(tmp_path):
+    s = spec_of(tmp_path, """
+[[axes]]
+key = "object.mass"
+values = [1, 2]
+[[axes]]
+key = "arms.*.torque_limit"
+start = 0.8
+stop = 1.4
+num = 4
+""")
+    vals = [tuple(v for _, v in p.values) for p in s.points]
+    assert vals == [(m, t) for m in (1.0, 2.0) for t in np.linspace(0.8, 1.4, 4)]
+    assert s.metrics[:2] == ("K0", "K1") and "lambda_opt" in s.metrics  # default: all
+    assert len({p.id for p in s.points}) == 8
+    d = tomllib.loads(Path(s.path).read_text())
+    assert parse_sweep(d, base_dir=tmp_path, path=s.path) == s  # from a dict: the same sweep
+
+
+def test_zip_pairs_the_axes_and_random_draws_within_ranges_reproducibly(tmp_path):
+    z = spec_of(tmp_path, """
+mode = "zip"
+[[axes]]
+key = "object.mass"
+values = [1.0, 2.0, 3.0]
+[[axes]]
+key = "arms.arm1.grasp.point[1]"
+values = [0.0, 0.005, 0.01]
+""")
+    assert [tuple(v for _, v in p.values) for p in z.points] == \
+        [(1.0, 0.0), (2.0, 0.005), (3.0, 0.01)]
+    body = """
+mode = "random"
+samples = 50
+seed = 3
+[[axes]]
+key = "object.mass"
+start = 1.0
+stop = 3.0
+[[axes]]
+key = "trajectory.angular_rate"
+values = [0.5, 2.0]
+"""
+    r1, r2 = spec_of(tmp_path, body), spec_of(tmp_path, body)
+    assert r1.points == r2.points and len(r1.points) == 50
+    m = np.array([[v for _, v in p.values] for p in r1.points])
+    assert m[:, 0].min() >= 1.0 and m[:, 0].max() <= 3.0
+    assert m[:, 1].min() >= 0.5 and m[:, 1].max() <= 2.0
+    assert m[:, 0].std() > 0.3  # really spread, not one value
+    r3 = spec_of(tmp_path, body.replace("seed = 3", "seed = 4"))
+    assert r3.points != r1.points
+
+
+def test_point_ids_depend_on_values_only():
+    a = point_id((("object.mass", 2.0),))
+    assert a == point_id((("object.mass", 2.0),))
+    assert a != point_id((("object.mass", 2.5),))
+    assert a != point_id((("arms.*.torque_limit", 2.0),))
+
+
+BAD_SWEEPS = {
+    "unknown top key": ("metric = ['K1']\n[[axes]]\nkey='object.mass'\nvalues=[1.0]\n",
+                        "metric: unknown key (did you mean 'metrics'?)"),
+    "unknown metric": ("metrics = ['lamda_opt']\n[[axes]]\nkey='object.mass'\nvalues=[1.0]\n",
+                       "metrics[0]: unknown metric 'lamda_opt' (did you mean 'lambda_opt'?)"),
+    "unknown key path": ("[[axes]]\nkey='object.mas'\nvalues=[1.0]\n",
+                         "axes[0].key: 'object.mas': 'object' has no key 'mas' "
+                         "(did you mean 'mass'?)"),
+    "no axes": ("rate = 5.0\n", "axes: must be a non-empty array of tables"),
+    "bad mode": ("mode = 'grd'\n[[axes]]\nkey='object.mass'\nvalues=[1.0]\n",
+                 "mode: must be one of grid, zip, random"),
+    "zip lengths": ("mode = 'zip'\n[[axes]]\nkey='object.mass'\nvalues=[1.0, 2.0]\n"
+                    "[[axes]]\nkey='trajectory.radius'\nvalues=[0.05]\n", "one length"),
+    "random without samples": ("mode = 'random'\n[[axes]]\nkey='object.mass'\nstart=1.0\n"
+                               "stop=2.0\n", "samples: missing"),
+    "value of wrong kind": ("[[axes]]\nkey='arms.arm1.grasp.point'\nvalues=[1.0]\n",
+                            "axes[0].values[0]: 1.0 does not fit"),
+    "values and range": ("[[axes]]\nkey='object.mass'\nvalues=[1.0]\nstart=1.0\n",
+                         "give either values or start, stop"),
+    "same point twice": ("[[axes]]\nkey='object.mass'\nvalues=[1.0, 1]\n", "same point"),
+    "overlapping axes": ("[[axes]]\nkey='arms.*.torque_limit'\nvalues=[1.0]\n"
+                         "[[axes]]\nkey='arms.arm1.torque_limit'\nvalues=[1.0]\n",
+                         "sets the same scenario key"),
+    "negative rate": ("rate = -5.0\n[[axes]]\nkey='object.mass'\nvalues=[1.0]\n",
+                      "rate: must be a finite number > 0"),
+}
+
+
+@pytest.mark.parametrize("case", BAD_SWEEPS, ids=list(BAD_SWEEPS))
+def test_bad_sweep_files_are_one_line_errors_and_exit_2(case, tmp_path, capsys):
+    body, says = BAD_SWEEPS[case]
+    path = sweep_file(tmp_path, PAPER, body)
+    with pytest.raises(ScenarioError, match=None) as e:
+        load_sweep(path)
+    assert says in str(e.value) and str(path) in str(e.value)
+    assert main(["sweep", str(path), "--out", str(tmp_path / "o"), "--workers", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"allocator: error: {e.value}"]
+    assert not (tmp_path / "o").exists()  # nothing written
+
+
+def test_missing_files_are_one_line_errors(tmp_path, capsys):
+    assert main(["sweep", str(tmp_path / "none.toml"), "--workers", "0"]) == 2
+    assert "file not found" in capsys.readouterr().err
+    p = tmp_path / "s.toml"
+    p.write_text('scenario = "nowhere.toml"\n[[axes]]\nkey="object.mass"\nvalues=[1.0]\n')
+    assert main(["sweep", str(p), "--workers", "0"]) == 2
+    assert capsys.readouterr().err.startswith(f"allocator: error: {p}: scenario: file not found")
+
+
+# -- one point ---------------------------------------------------------------------------
+
+def test_a_point_is_the_study_of_the_scenario_file_with_its_values(short, tmp_path):
+    spec = load_sweep(sweep_file(tmp_path, short, """
+metrics = ["K0", "K1", "lambda_opt"]
+rate = 5.0
+[[axes]]
+key = "object.mass"
+values = [1.5]
+[[axes]]
+key = "arms.arm4.grasp.point[0]"
+values = [0.03]
+"""))
+    row = evaluate_point(spec, spec.points[0])
+    data = tomllib.loads(short.read_text())
+    data["object"]["mass"] = 1.5
+    data["arms"][3]["grasp"]["point"][0] = 0.03
+    f = tmp_path / "by_hand.toml"
+    f.write_text(tomli_w.dumps(data))
+    want = run_study(load_scenario(f), rate=5.0).summary()
+    assert row["status"] == "ok", row["error"]
+    for m in ("K0", "K1", "lambda_opt"):
+        assert row[f"{m}_min"] == want[m]["min"]
+        assert row[f"{m}_mean"] == want[m]["mean"]
+        assert row[f"{m}_t_at_min"] == want[m]["t_at_min"]
+    base = run_study(load_scenario(short), rate=5.0).summary()
+    assert row["K1_min"] != base["K1"]["min"]  # the values really were applied
+
+
+# -- in-process: bad points, outputs, resume ---------------------------------------------
+
+def test_bad_points_are_recorded_and_the_sweep_goes_on(short, tmp_path):
+    spec = load_sweep(sweep_file(tmp_path, short, GOOD_AND_BAD))
+    res = run_sweep(spec, tmp_path / "out", workers=0)
+    t = read_table(tmp_path / "out")
+    assert t.column_names == columns(spec) == [
+        "point", "object.mass", "arms.arm2.torque_limit",
+        "K1_min", "K1_mean", "K1_t_at_min", "lambda_opt_min", "lambda_opt_mean",
+        "lambda_opt_t_at_min", "status", "error", "seconds"]
+    rows = t.to_pylist()
+    by = {(r["object.mass"], r["arms.arm2.torque_limit"]): r for r in rows}
+    assert [r["point"] for r in rows] == [p.id for p in spec.points]
+    for m in (-1.0,):
+        for tl in (0.2, 1.0):
+            assert by[m, tl]["status"] == "ScenarioError"
+            assert "object.mass: must be > 0, got -1.0" in by[m, tl]["error"]
+            assert np.isnan(by[m, tl]["K1_min"])
+    for m in (1.0, 2.0):
+        assert by[m, 0.2]["status"] == "Infeasible"
+        assert "arm 'arm2' cannot move itself" in by[m, 0.2]["error"]
+        assert by[m, 1.0]["status"] == "ok" and by[m, 1.0]["error"] == ""
+        assert by[m, 1.0]["lambda_opt_min"] >= by[m, 1.0]["K1_min"] > 0  # λ* ≥ K1 (P4 ⊇ P1)
+    assert by[1.0, 1.0]["K1_min"] > by[2.0, 1.0]["K1_min"]  # lighter: more capability
+    assert res.counts == {"ok": 2, "ScenarioError": 2, "Infeasible": 2}
+    import json
+
+    js = json.loads((tmp_path / "out" / "sweep.json").read_text())
+    assert js["counts"] == res.counts
+    assert js["metrics"]["K1"]["best"]["values"] == {"object.mass": 1.0,
+                                                    "arms.arm2.torque_limit": 1.0}
+    assert js["metrics"]["K1"]["worst"]["min"] == by[2.0, 1.0]["K1_min"]
+    assert js["definition"]["axes"][0]["values"] == [1.0, -1.0, 2.0]
+    assert (tmp_path / "out" / "sweep.png").stat().st_size > 5000
+    assert not list((tmp_path / "out").glob(".*.part"))
+
+
+def test_plots_for_one_and_three_axes(short, tmp_path):
+    one = load_sweep(sweep_file(tmp_path, short, 'metrics=["K1"]\nrate=5.0\n[[axes]]\n'
+                                'key="object.mass"\nvalues=[1.0, 2.0, 3.0]\n'))
+    run_sweep(one, tmp_path / "one", workers=0)
+    three = load_sweep(sweep_file(tmp_path, short, """
+metrics = ["K0"]
+rate = 5.0
+[[axes]]
+key = "object.mass"
+values = [1.0, 2.0]
+[[axes]]
+key = "trajectory.radius"
+values = [0.04, 0.05]
+[[axes]]
+key = "arms.*.torque_limit"
+values = [0.9, 1.1]
+""", "three.toml"))
+    run_sweep(three, tmp_path / "three", workers=0)
+    for d in ("one", "three"):
+        assert (tmp_path / d / "sweep.png").stat().st_size > 5000
+
+
+class Interrupt:
+    """An evaluator that stops the run (as Ctrl-C would) at the point of index ``at``."""
+
+    def __init__(self, at: int | None, log: list[str]) -> None:
+        self.at, self.log = at, log
+
+    def __call__(self, spec, point):
+        """The point's row, or KeyboardInterrupt at index ``at``."""
+        if point.index == self.at:
+            raise KeyboardInterrupt
+        self.log.append(point.id)
+        return evaluate_point(spec, point)
+
+
+def test_resume_after_interruption_computes_only_the_missing_points(short, tmp_path):
+    spec = load_sweep(sweep_file(tmp_path, short, GOOD_AND_BAD))
+    full = run_sweep(spec, tmp_path / "full", workers=0)
+    log: list[str] = []
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(spec, tmp_path / "out", workers=0, evaluate=Interrupt(3, log))
+    kept = len(list((tmp_path / "out" / "sweep.parts").glob("part-*.parquet")))
+    assert kept == 1 and len(log) == 3  # batches of 2: the first is on disk, 3rd point lost
+    assert not (tmp_path / "out" / "sweep.parquet").exists()
+    log2: list[str] = []
+    res = run_sweep(spec, tmp_path / "out", workers=0, resume=True,
+                    evaluate=Interrupt(None, log2))
+    assert log2 == [p.id for p in spec.points[2:]] and res.computed == 4
+    a, b = read_table(tmp_path / "full"), read_table(tmp_path / "out")
+    assert same_table(a, b)
+    # a fresh run (no --resume) starts again; a resume of another sweep is refused
+    log3: list[str] = []
+    run_sweep(spec, tmp_path / "out", workers=0, evaluate=Interrupt(None, log3))
+    assert len(log3) == 6
+    other = load_sweep(sweep_file(tmp_path, short, GOOD_AND_BAD.replace("5.0", "4.0"), "o.toml"))
+    with pytest.raises(ScenarioError, match="another sweep"):
+        run_sweep(other, tmp_path / "out", workers=0, resume=True)
+    assert full.counts == res.counts
+
+
+def test_same_table_tells_tables_apart(short, tmp_path):
+    spec = load_sweep(sweep_file(tmp_path, short, 'metrics=["K1"]\nrate=5.0\n[[axes]]\n'
+                                 'key="object.mass"\nvalues=[1.0, -1.0]\n'))
+    run_sweep(spec, tmp_path / "a", workers=0)
+    a = read_table(tmp_path / "a")
+    assert same_table(a, a)
+    col = a.column("K1_min").to_pylist()
+    b = a.set_column(a.column_names.index("K1_min"), "K1_min",
+                     __import__("pyarrow").array([col[0] + 1e-15, col[1]]))
+    assert not same_table(a, b)
+
+
+def test_progress_line():
+    assert format_progress(120, 3, 1000, 4.0) == \
+        "sweep: 120/1000 points, 3 failed, 4.00 points/s, 3m40s left"
+    assert format_progress(10, 0, 10, 2.0).endswith("done")
+
+
+# -- Dask --------------------------------------------------------------------------------
+
+DETERMINISM = """
+metrics = ["K0", "K1", "lambda_opt"]
+rate = 5.0
+batch = 2
+[[axes]]
+key = "object.mass"
+values = [1.0, -1.0, 2.0, 3.0]
+[[axes]]
+key = "arms.*.torque_limit"
+values = [0.9, 1.2]
+"""
+
+
+@pytest.fixture()
+def dask_cluster(tmp_path):
+    """A real cluster as processes on 127.0.0.1: `dask scheduler` and two `dask worker`s."""
+    pytest.importorskip("distributed")
+    f = tmp_path / "scheduler.json"
+    dask = shutil.which("dask", path=os.path.dirname(sys.executable)) or "dask"
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    procs = [subprocess.Popen([dask, "scheduler", "--scheduler-file", str(f), "--host",
+                               "127.0.0.1", "--no-dashboard", "--port", "0"], env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        for _ in range(200):
+            if f.is_file() and f.stat().st_size:
+                break
+            time.sleep(0.1)
+        for _ in range(2):
+            procs.append(subprocess.Popen(
+                [dask, "worker", "--scheduler-file", str(f), "--nthreads", "1",
+                 "--host", "127.0.0.1", "--no-dashboard"], env=env, cwd=str(tmp_path),
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        from distributed import Client
+
+        with Client(scheduler_file=str(f), timeout="20s") as c:
+            c.wait_for_workers(2, timeout=60)
+        yield f
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
+def test_same_table_in_process_on_a_local_cluster_and_on_a_real_cluster(short, tmp_path,
+                                                                       dask_cluster):
+    spec = load_sweep(sweep_file(tmp_path, short, DETERMINISM))
+    run_sweep(spec, tmp_path / "inproc", workers=0)
+    run_sweep(spec, tmp_path / "local", workers=2)
+    assert main(["sweep", str(spec.path), "--out", str(tmp_path / "cluster"),
+                 "--scheduler", str(dask_cluster)]) == 0
+    ref = read_table(tmp_path / "inproc")
+    assert ref.column("status").to_pylist().count("ok") == 6
+    for d in ("local", "cluster"):
+        assert same_table(read_table(tmp_path / d), ref), d
+
+
+def die(spec, point):
+    """Kill the worker at mass 3 kg always, at mass 2 kg once (a marker file remembers)."""
+    mass = point.as_dict()["object.mass"]
+    marker = Path(os.environ["SWEEP_TEST_MARKER"])
+    if mass == 3.0 or (mass == 2.0 and not marker.exists()):
+        if mass == 2.0:
+            marker.touch()
+        os._exit(1)
+    return evaluate_point(spec, point)
+
+
+def test_a_killed_worker_is_retried_then_recorded(short, tmp_path, monkeypatch):
+    import cloudpickle
+    import dask
+    from distributed import Client, LocalCluster
+
+    monkeypatch.setenv("SWEEP_TEST_MARKER", str(tmp_path / "killed-once"))
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    spec = load_sweep(sweep_file(tmp_path, short, DETERMINISM.replace("lambda_opt", "K1_uniform")
+                                 .replace("batch = 2", "batch = 4")))
+    with dask.config.set({"distributed.scheduler.allowed-failures": 1}), \
+            LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1",
+                         dashboard_address="127.0.0.1:0") as cluster, Client(cluster) as client:
+        res = run_sweep(spec, tmp_path / "out", client=client, evaluate=die)
+    by = {(r["object.mass"], r["arms.*.torque_limit"]): r for r in res.rows}
+    assert (tmp_path / "killed-once").exists()
+    for tl in (0.9, 1.2):
+        assert by[3.0, tl]["status"] == "KilledWorker", by[3.0, tl]
+        assert by[2.0, tl]["status"] == "ok"  # retried after the first death
+        assert by[1.0, tl]["status"] == "ok" and by[-1.0, tl]["status"] == "ScenarioError"
+    assert res.counts == {"ok": 4, "ScenarioError": 2, "KilledWorker": 2}
+    ref = run_sweep(spec, tmp_path / "ref", workers=0)
+    for r, q in zip(res.rows, ref.rows):
+        if r["status"] == "ok":
+            assert r["K1_min"] == q["K1_min"]
+
+
+def test_sigterm_keeps_finished_points_and_resume_completes(short, tmp_path):
+    body = ('metrics = ["K1"]\nrate = 5.0\nbatch = 1\n[[axes]]\nkey = "object.mass"\n'
+            'start = 1.0\nstop = 3.0\nnum = 400\n')
+    path = sweep_file(tmp_path, short, body)
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "allocator.cli", "sweep", str(path), "--out", str(out),
+           "--workers", "0"]
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    p = subprocess.Popen(cmd, env=env, stderr=subprocess.PIPE, text=True)
+    parts = out / "sweep.parts"
+    for _ in range(300):
+        if len(list(parts.glob("part-*.parquet"))) >= 3:
+            break
+        time.sleep(0.05)
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=30)
+    assert p.returncode == 130, err
+    assert "rerun with --resume" in err
+    kept = len(list(parts.glob("part-*.parquet")))
+    assert 3 <= kept < 400 and not (out / "sweep.parquet").exists()
+    done = subprocess.run(cmd + ["--resume"], env=env, capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert f"{400 - kept} computed now" in done.stdout
+    t = read_table(out)
+    assert t.num_rows == 400 and set(t.column("status").to_pylist()) == {"ok"}
