@@ -285,7 +285,9 @@ def _on_dask(client: Any, spec: SweepSpec, todo: list[Point], store: PartStore,
     from distributed import KilledWorker, as_completed
 
     size = batch_size(spec, len(todo), _n_workers(client))
-    tag = spec.fingerprint()
+    import uuid
+
+    tag = f"{spec.fingerprint()}-{uuid.uuid4().hex[:8]}"  # one run's keys, never reused
     live: dict[str, tuple[Any, list[Point]]] = {}  # key: (future, its points)
 
     def submit(points: list[Point]) -> Any:
