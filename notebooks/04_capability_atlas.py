@@ -69,7 +69,7 @@ def grid_of(rows, kx, ky, col):
 
 
 def atlas(ax, x, y, k1, lam, xlabel, ylabel, title):
-    """min λ* in grey levels, the lines K1 = 1 and λ* = 1, and K1 < 1 ≤ λ* hatched."""
+    """Draw min λ* in grey levels, the lines K1 = 1 and λ* = 1, and K1 < 1 ≤ λ* hatched."""
     mesh = ax.pcolormesh(x, y, lam, shading="nearest", cmap="Greys_r", vmin=0,
                          vmax=np.nanmax(lam))
     plt.colorbar(mesh, ax=ax, label="min λ* over the trajectory [-]")
@@ -188,7 +188,11 @@ axs[1].set_ylabel("arm3 grasp height z₃ [cm]")
 axs[1].set_title("grasp offsets: min K1 (red: K1 = 1)")
 plt.tight_layout()
 plt.show()
-best = max((r for r in rows if r["status"] == "ok"), key=lambda r: r["lambda_opt_min"])
+ok = [r for r in rows if r["status"] == "ok"]
+for col, name in (("lambda_opt_min", "min λ*"), ("K1_min", "min K1")):
+    v = [r[col] for r in ok]
+    print(f"over the {len(ok)} feasible grasps, {name} ranges {min(v):.3f}–{max(v):.3f}")
+best = max(ok, key=lambda r: r["lambda_opt_min"])
 print(f"best grasp heights by λ*: z1 = {100 * best['arms.arm1.grasp.point[2]']:+.0f} cm, "
       f"z3 = {100 * best['arms.arm3.grasp.point[2]']:+.0f} cm: min λ* "
       f"{best['lambda_opt_min']:.3f}, min K1 {best['K1_min']:.3f}")
@@ -199,5 +203,6 @@ print(f"best grasp heights by λ*: z1 = {100 * best['arms.arm1.grasp.point[2]']:
 # below 2 kg (at this coarse sampling the paper's own 2 kg task has min K1 slightly
 # under 1), while λ* carries more than twice that. Over these periods the payload
 # matters more than the speed: halving the period from 5 s to 2.5 s costs the team less
-# capability than adding half a kilogram. Moving the side grasps changes λ* by a few
-# per cent and K1 by less; neither lifts K1 to 1 at 2 kg.
+# capability than adding half a kilogram. Within the side arms' joint ranges, moving
+# their grasps raises min λ* by up to about 8 % and min K1 by under 2 %: at 2 kg no grasp
+# on this grid lifts K1 to 1, while λ* stays above 2.6 everywhere.

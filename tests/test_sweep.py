@@ -302,7 +302,28 @@ key = "arms.*.torque_limit"
 values = [0.9, 1.1]
 """, "three.toml"))
     run_sweep(three, tmp_path / "three", workers=0)
-    for d in ("one", "three"):
+    rnd = load_sweep(sweep_file(tmp_path, short, """
+metrics = ["K1"]
+rate = 5.0
+mode = "random"
+samples = 6
+[[axes]]
+key = "object.mass"
+start = 1.0
+stop = 3.0
+[[axes]]
+key = "arms.*.torque_limit"
+start = 0.9
+stop = 1.3
+""", "rnd.toml"))
+    res = run_sweep(rnd, tmp_path / "rnd", workers=0)
+    assert res.counts == {"ok": 6}
+    import json
+
+    d = json.loads((tmp_path / "rnd" / "sweep.json").read_text())["definition"]
+    assert d["axes"][0] == {"key": "object.mass", "start": 1.0, "stop": 3.0}
+    assert d["seed"] == 0 and d["samples"] == 6
+    for d in ("one", "three", "rnd"):
         assert (tmp_path / d / "sweep.png").stat().st_size > 5000
 
 
@@ -321,7 +342,8 @@ class Interrupt:
 
 
 def test_resume_after_interruption_computes_only_the_missing_points(short, tmp_path):
-    spec = load_sweep(sweep_file(tmp_path, short, GOOD_AND_BAD))
+    body = GOOD_AND_BAD.replace('["K1", "lambda_opt"]', '["K0", "K1"]')
+    spec = load_sweep(sweep_file(tmp_path, short, body))
     full = run_sweep(spec, tmp_path / "full", workers=0)
     log: list[str] = []
     with pytest.raises(KeyboardInterrupt):
@@ -339,7 +361,7 @@ def test_resume_after_interruption_computes_only_the_missing_points(short, tmp_p
     log3: list[str] = []
     run_sweep(spec, tmp_path / "out", workers=0, evaluate=Interrupt(None, log3))
     assert len(log3) == 6
-    other = load_sweep(sweep_file(tmp_path, short, GOOD_AND_BAD.replace("5.0", "4.0"), "o.toml"))
+    other = load_sweep(sweep_file(tmp_path, short, body.replace("5.0", "4.0"), "o.toml"))
     with pytest.raises(ScenarioError, match="another sweep"):
         run_sweep(other, tmp_path / "out", workers=0, resume=True)
     assert full.counts == res.counts
@@ -413,6 +435,7 @@ def dask_cluster(tmp_path):
                 p.kill()
 
 
+@pytest.mark.slow  # Dask processes start in several seconds
 def test_same_table_in_process_on_a_local_cluster_and_on_a_real_cluster(short, tmp_path,
                                                                        dask_cluster):
     spec = load_sweep(sweep_file(tmp_path, short, DETERMINISM))
@@ -437,6 +460,7 @@ def die(spec, point):
     return evaluate_point(spec, point)
 
 
+@pytest.mark.slow  # Dask processes start in several seconds
 def test_a_killed_worker_is_retried_then_recorded(short, tmp_path, monkeypatch):
     import cloudpickle
     import dask
@@ -463,6 +487,7 @@ def test_a_killed_worker_is_retried_then_recorded(short, tmp_path, monkeypatch):
             assert r["K1_min"] == q["K1_min"]
 
 
+@pytest.mark.slow  # Dask processes start in several seconds
 def test_sigterm_keeps_finished_points_and_resume_completes(short, tmp_path):
     body = ('metrics = ["K1"]\nrate = 5.0\nbatch = 1\n[[axes]]\nkey = "object.mass"\n'
             'start = 1.0\nstop = 3.0\nnum = 400\n')

@@ -117,10 +117,7 @@ def _coordinate(values: list[Any]) -> tuple[np.ndarray, list[str] | None]:
 def plot_sweep(spec: SweepSpec, rows: list[dict[str, Any]], path: str | Path,
                metric: str | None = None) -> None:
     """``sweep.png``: the minimum of ``metric`` over the first two axes (see module doc)."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # no pyplot: the caller's backend is left alone
 
     from ..report.plots import save_figure
 
@@ -128,7 +125,8 @@ def plot_sweep(spec: SweepSpec, rows: list[dict[str, Any]], path: str | Path,
     col = f"{metric}_min"
     keys = [a.key for a in spec.axes]
     if len(keys) == 1:
-        fig, ax = plt.subplots(figsize=(6, 4))
+        fig = Figure(figsize=(6, 4))
+        ax = fig.subplots()
         _line(ax, rows, keys[0], col, metric)
     else:
         rest = keys[2:]
@@ -141,14 +139,14 @@ def plot_sweep(spec: SweepSpec, rows: list[dict[str, Any]], path: str | Path,
         n = len(items)
         ncol = min(n, 3)
         nrow = math.ceil(n / ncol)
-        fig, axs = plt.subplots(nrow, ncol, figsize=(5.2 * ncol, 4.2 * nrow), squeeze=False)
+        fig = Figure(figsize=(5.2 * ncol, 4.2 * nrow))
+        axs = fig.subplots(nrow, ncol, squeeze=False)
         for ax, (label, group) in zip(axs.flat, items):
             title = ", ".join(f"{k} = {v}" for k, v in zip(rest, label))
             _map(fig, ax, spec, group, keys[0], keys[1], col, metric, title)
         for ax in list(axs.flat)[n:]:
             ax.set_visible(False)
     save_figure(fig, str(path))
-    plt.close(fig)
 
 
 def _line(ax: Any, rows: list[dict[str, Any]], key: str, col: str, metric: str) -> None:

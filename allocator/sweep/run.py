@@ -250,25 +250,26 @@ def run_sweep(spec: SweepSpec, out: str | Path, workers: int | None = None,
     Returns:
         The rows in the points' order, counts by status, and the files written.
     """
+    from contextlib import ExitStack
+
     from .outputs import write_outputs
 
-    store = PartStore(out, spec, resume)
-    done = {pid: r for pid, r in store.rows().items() if r["status"] != KILLED}
-    todo = [p for p in spec.points if p.id not in done]
-    bar = Progress(len(spec.points), len(done),
-                   sum(r["status"] != "ok" for r in done.values()), progress)
-    if todo:
-        if client is not None:
+    with ExitStack() as stack:
+        if client is None and (workers != 0 or scheduler):  # connect before touching DIR
+            client = stack.enter_context(_client(workers, scheduler))
+        store = PartStore(out, spec, resume)
+        done = {pid: r for pid, r in store.rows().items() if r["status"] != KILLED}
+        todo = [p for p in spec.points if p.id not in done]
+        bar = Progress(len(spec.points), len(done),
+                       sum(r["status"] != "ok" for r in done.values()), progress)
+        if todo and client is not None:
             _on_dask(client, spec, todo, store, bar, evaluate)
-        elif workers == 0 and not scheduler:
+        elif todo:
             size = batch_size(spec, len(todo), 1)
             for i in range(0, len(todo), size):
                 rows = run_batch(spec, todo[i:i + size], evaluate)
                 store.write(rows)
                 bar.update(rows)
-        else:
-            with _client(workers, scheduler) as c:
-                _on_dask(c, spec, todo, store, bar, evaluate)
     by_id = store.rows()
     rows = [by_id[p.id] for p in spec.points]
     counts: dict[str, int] = {}
