@@ -68,9 +68,9 @@ def grid_of(rows, kx, ky, col):
     return np.array(xs), np.array(ys), z
 
 
-def atlas(ax, x, y, k1, lam, xlabel, ylabel, title):
+def atlas(ax, x, y, k1, lam, xlabel, ylabel, title, vmin=0.0):
     """Draw min λ* in grey levels, the lines K1 = 1 and λ* = 1, and K1 < 1 ≤ λ* hatched."""
-    mesh = ax.pcolormesh(x, y, lam, shading="nearest", cmap="Greys_r", vmin=0,
+    mesh = ax.pcolormesh(x, y, lam, shading="nearest", cmap="Greys_r", vmin=vmin,
                          vmax=np.nanmax(lam))
     plt.colorbar(mesh, ax=ax, label="min λ* over the trajectory [-]")
     gap = ((k1 < 1) & (lam >= 1)).astype(float)
@@ -82,12 +82,13 @@ def atlas(ax, x, y, k1, lam, xlabel, ylabel, title):
     bad = np.isnan(lam)
     if bad.any():
         yy, xx = np.nonzero(bad)
-        ax.plot(x[xx], y[yy], "x", color="k", mec="w", ms=9, mew=2, ls="none")
+        ax.plot(x[xx], y[yy], "X", mfc="w", mec="k", ms=10, ls="none")
     ax.legend(handles=[
         plt.Line2D([], [], color="tab:red", ls="-", lw=2, label="K1 = 1 (paper, P1)"),
         plt.Line2D([], [], color="tab:red", ls="--", lw=2, label="λ* = 1 (optimal, P4)"),
         Patch(facecolor="w", edgecolor="k", hatch="///", label="K1 < 1 ≤ λ*"),
-        plt.Line2D([], [], color="k", marker="x", ls="none", label="failed point"),
+        plt.Line2D([], [], marker="X", mfc="w", mec="k", ms=9, ls="none",
+                   label="failed point"),
     ], loc="upper right", fontsize="small", framealpha=0.9)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
@@ -176,11 +177,14 @@ _, _, lam = grid_of(rows, "arms.arm1.grasp.point[2]", "arms.arm3.grasp.point[2]"
                     "lambda_opt_min")
 fig, axs = plt.subplots(1, 2, figsize=(12, 4.5))
 atlas(axs[0], 100 * x, 100 * y, k1, lam, "arm1 grasp height z₁ [cm]",
-      "arm3 grasp height z₃ [cm]", "grasp offsets: min λ*")
-k1_mesh = axs[1].pcolormesh(100 * x, 100 * y, k1, shading="nearest", cmap="Greys_r", vmin=0)
+      "arm3 grasp height z₃ [cm]", "grasp offsets: min λ*", vmin=None)
+k1_mesh = axs[1].pcolormesh(100 * x, 100 * y, k1, shading="nearest", cmap="Greys_r")
 plt.colorbar(k1_mesh, ax=axs[1], label="min K1 over the trajectory [-]")
 if np.nanmin(k1) < 1 < np.nanmax(k1):
     axs[1].contour(100 * x, 100 * y, k1, levels=[1.0], colors="tab:red", linewidths=2)
+yy, xx = np.nonzero(np.isnan(k1))
+axs[1].plot(100 * x[xx], 100 * y[yy], "X", mfc="w", mec="k", ms=10, ls="none",
+            label="failed point")
 axs[1].plot([0], [0], "o", color="w", mec="k", ms=8, label="paper grasps")
 axs[1].legend(loc="upper right", fontsize="small")
 axs[1].set_xlabel("arm1 grasp height z₁ [cm]")
@@ -200,9 +204,11 @@ print(f"best grasp heights by λ*: z1 = {100 * best['arms.arm1.grasp.point[2]']:
 # %% [markdown]
 # Reading the atlas: the hatched band is where the paper's K1 rejects a task that an
 # optimal load distribution carries. It is wide: at the paper's speed K1 stops just
-# below 2 kg (at this coarse sampling the paper's own 2 kg task has min K1 slightly
-# under 1), while λ* carries more than twice that. Over these periods the payload
-# matters more than the speed: halving the period from 5 s to 2.5 s costs the team less
-# capability than adding half a kilogram. Within the side arms' joint ranges, moving
-# their grasps raises min λ* by up to about 8 % and min K1 by under 2 %: at 2 kg no grasp
-# on this grid lifts K1 to 1, while λ* stays above 2.6 everywhere.
+# below 2 kg (with this model the paper's own 2 kg task has min K1 = 0.979, not the
+# published 1.0586; docs/reproduction.md discusses the gap), while λ* carries 2.7 times
+# that. Over these periods the payload matters more than the speed: halving the period
+# from 5 s to 2.5 s costs the team less capability than adding half a kilogram. Within
+# the side arms' joint ranges, moving their grasps moves min λ* between 2.54 and 2.88
+# (2.67 at the paper's grasps) and min K1 between 0.979 and 1.008: a few grasps just lift
+# K1 to 1, but not the one that is best for λ* (its K1 is 0.994). The two measures
+# reward different grasps.
