@@ -70,7 +70,8 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--points", type=int, default=40, help="points of the closed-form sweep")
     p.add_argument("--full-points", type=int, default=12, help="points of the full sweep")
-    p.add_argument("--big", type=int, default=1000, help="points of the big sweep (0: skip)")
+    p.add_argument("--big", type=int, default=1000, help="points of the big sweep (0: skip; "
+                   "the results then go to sweep_throughput.json)")
     args = p.parse_args()
     from distributed import Client, LocalCluster
 
@@ -104,7 +105,7 @@ def main() -> None:
                   f"{fmt(stats(seconds), 1e3, ' ms')}; {res.counts}")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    print(f"wrote {save('sweep', result)}")
+    print(f"wrote {save('sweep' if args.big else 'sweep_throughput', result)}")
 
 
 if __name__ == "__main__":
