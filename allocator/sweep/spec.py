@@ -427,8 +427,9 @@ def _points(path: str, axes: tuple[Axis, ...], mode: str, samples: int | None,
         if samples > MAX_POINTS:
             raise _fail(path, "samples", f"must be <= {MAX_POINTS}, got {samples}")
         rng = np.random.default_rng(seed)
-        draws = rng.uniform([a.start for a in axes], [a.stop for a in axes],
-                            size=(samples, len(axes)))
+        low = np.array([a.start for a in axes], dtype=float)  # set for every random axis
+        high = np.array([a.stop for a in axes], dtype=float)
+        draws = rng.uniform(low, high, size=(samples, len(axes)))
         rows = [tuple(float(x) for x in r) for r in draws]
     points = []
     seen: dict[str, int] = {}
