@@ -72,6 +72,7 @@ from .scene.write import write_scenario
 from .solvers.base import Solution
 from .solvers.dispatch import installed_solvers, solve
 from .study import StudyResult, run_study
+from .sweep import SweepResult, SweepSpec, load_sweep, parse_sweep, read_table, run_sweep
 
 if TYPE_CHECKING:
     from .check.validate import ValidationReport, validate
@@ -131,6 +132,7 @@ __all__ = [
     "nominal_allocation", "path_dynamics", "path_grid", "reachability", "rule_reachability",
     "transcription", "with_time_law", "FailureStudy", "failure_study", "failure_summary",
     "time_scaled", "certify_wrenches",
+    "SweepResult", "SweepSpec", "load_sweep", "parse_sweep", "read_table", "run_sweep",
 ]
 
 
