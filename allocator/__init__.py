@@ -49,7 +49,7 @@ from .errors import (
     Unreachable,
 )
 from .fast.batch import BatchMetrics, batch_metrics
-from .fast.monitor import CapabilityMonitor, Metrics, ObjectState
+from .fast.monitor import CapabilityMonitor, Metrics
 from .methods.compare import compare
 from .methods.failure import FailureStudy, failure_study, failure_summary
 from .methods.method import Method, MethodValue
@@ -67,7 +67,7 @@ from .scene.scenario import (
     load_scenario,
     parse_scenario,
 )
-from .scene.trajectory import object_motion
+from .scene.trajectory import ObjectMotion, ObjectState, object_motion
 from .scene.write import write_scenario
 from .solvers.base import Solution
 from .solvers.dispatch import installed_solvers, solve
@@ -115,7 +115,8 @@ __all__ = [
     "METHODS", "PUBLISHED", "AllocatorError", "ArmSpec", "BatchMetrics", "BranchJump",
     "CapabilityMonitor", "Certificate", "Certification", "ConditioningWarning", "DesignResult",
     "FrameNotFound", "Infeasible", "JointLimitViolated", "JointNotFound", "Method",
-    "MethodValue", "Metrics", "ObjectSpec", "ObjectState", "OutputError", "Program", "Sample",
+    "MethodValue", "Metrics", "ObjectMotion", "ObjectSpec", "ObjectState", "OutputError",
+    "Program", "Sample",
     "Samples", "Scenario", "ScenarioError", "SelfSupportWarning", "SingularConfiguration",
     "Solution", "SolverFailed", "SolverNotFound", "StudyResult", "TrajectorySpec",
     "Unreachable", "batch_metrics", "build_samples", "certificate_counts",

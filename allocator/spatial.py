@@ -54,7 +54,7 @@ def object_wrench(
     inertia_world: np.ndarray,
     accel: np.ndarray,
     omega: np.ndarray,
-    alpha: np.ndarray,
+    omega_dot: np.ndarray,
     gravity: np.ndarray,
     d: int,
 ) -> np.ndarray:
@@ -67,13 +67,13 @@ def object_wrench(
         inertia_world: (..., 3, 3) [kg·m²] about the CoM, world axes.
         accel: (..., 3) CoM acceleration [m/s²].
         omega: (..., 3) angular velocity [rad/s].
-        alpha: (..., 3) angular acceleration [rad/s²].
+        omega_dot: (..., 3) angular acceleration ω̇ [rad/s²].
         gravity: (3,) [m/s²].
         d: 3 or 6.
     """
     f = mass * (np.asarray(accel) - np.asarray(gravity))
     Iw = np.einsum("...ij,...j->...i", inertia_world, omega)
-    t = np.einsum("...ij,...j->...i", inertia_world, alpha) + np.cross(omega, Iw)
+    t = np.einsum("...ij,...j->...i", inertia_world, omega_dot) + np.cross(omega, Iw)
     if d == 6:
         return np.concatenate([f, t], axis=-1)
     return np.stack([f[..., 0], f[..., 2], t[..., 1]], axis=-1)

@@ -40,8 +40,9 @@ import numpy as np
 from common import fmt, interleaved, paper_samples, ratio, save, stats
 
 from allocator.fast.lp import DAQP_SETTINGS, P2Data, P4Data
-from allocator.fast.monitor import CapabilityMonitor, ObjectState
+from allocator.fast.monitor import CapabilityMonitor
 from allocator.fast.stacked import Team, closed_forms, stack, stack_one
+from allocator.scene.trajectory import ObjectState
 
 
 def cvxpy_p4(team: Team):

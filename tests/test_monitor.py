@@ -9,11 +9,11 @@ from hypothesis import strategies as st
 
 from allocator import programs as pr
 from allocator.errors import AllocatorError, SolverFailed, SolverNotFound
-from allocator.fast.monitor import CapabilityMonitor, ObjectState
+from allocator.fast.monitor import CapabilityMonitor
 from allocator.programs.certify import certify_wrenches
 from allocator.programs.closed_form import capability_k1, capability_p0, capability_p1
 from allocator.sample import Sample
-from allocator.scene.trajectory import object_motion
+from allocator.scene.trajectory import ObjectState, object_motion
 from allocator.solvers.dispatch import solve
 from allocator.spatial import grasp_matrix
 

@@ -114,7 +114,7 @@ def test_without_welds_arms_follow_the_plan_under_their_own_torque(team_and_plan
         for ddq, planned in zip(res.ddq, plan.ddq, strict=True):
             assert np.abs(ddq - planned[k]).max() < TOL["free"]
         assert np.abs(res.object_accel - team.model.opt.gravity).max() < TOL["free"]
-        assert np.abs(res.object_alpha).max() < TOL["free"]
+        assert np.abs(res.object_omega_dot).max() < TOL["free"]
 
 
 def test_least_squares_allocation_carries_the_load_exactly(team_and_plan):
@@ -326,5 +326,5 @@ def test_spatial_object_inertia_is_checked(spatial_scenario):
         set_state(team, data, tuple(x[k] for x in plan.q), tuple(x[k] for x in plan.dq),
                   motion, k)
         res = forward(team, data, joint_torques(s, least_squares_allocation(s)))
-        errors.append(np.linalg.norm(res.object_alpha - motion.alpha[k]))  # [rad/s²]
+        errors.append(np.linalg.norm(res.object_omega_dot - motion.omega_dot[k]))  # [rad/s²]
     assert errors[0] < 1e-9 and errors[1] > 1e3 * max(errors[0], 1e-12)

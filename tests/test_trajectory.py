@@ -76,7 +76,7 @@ def test_constant_spin_matches_finite_differences_of_the_pose(name):
                                    m.velocity[k], atol=tol)
         np.testing.assert_allclose((m.velocity[k + 1] - m.velocity[k - 1]) / (2 * h),
                                    m.accel[k], atol=tol)
-        np.testing.assert_allclose((m.omega[k + 1] - m.omega[k - 1]) / (2 * h), m.alpha[k],
+        np.testing.assert_allclose((m.omega[k + 1] - m.omega[k - 1]) / (2 * h), m.omega_dot[k],
                                    atol=tol)
         # R(t) = exp([ω t]×) R0, by scipy, and R stays a rotation
         want = (Rotation.from_rotvec(spec.angular_velocity * m.t[k])

@@ -71,7 +71,7 @@ class GraspTargets(NamedTuple):
 def grasp_target_arrays(arm: ArmModel, motion: ObjectMotion) -> GraspTargets:
     """`grasp_targets` at every sample of ``motion`` at once (the same numbers)."""
     return _targets(arm, motion.rotation, motion.position, motion.velocity, motion.accel,
-                    motion.omega, motion.alpha)
+                    motion.omega, motion.omega_dot)
 
 
 def grasp_targets(arm: ArmModel, motion: ObjectMotion, k: int
@@ -81,7 +81,7 @@ def grasp_targets(arm: ArmModel, motion: ObjectMotion, k: int
     r_i is the grasp point minus the CoM [m], world axes.
     """
     g = _targets(arm, *(x[k][None] for x in (motion.rotation, motion.position, motion.velocity,
-                                              motion.accel, motion.omega, motion.alpha)))
+                                              motion.accel, motion.omega, motion.omega_dot)))
     return pin.SE3(g.rotation[0], g.position[0]), g.twist[0], g.accel[0], g.offset[0]
 
 
@@ -277,7 +277,7 @@ def _build_samples_reference(scenario: Scenario, rate: float | None = None,
         inertia_world = motion.rotation @ scenario.object.inertia @ \
             motion.rotation.transpose(0, 2, 1)
         wrench = object_wrench(scenario.object.mass, inertia_world, motion.accel, motion.omega,
-                               motion.alpha, scenario.gravity, d)
+                               motion.omega_dot, scenario.gravity, d)
     _check_finite(scenario, motion.t, "object wrench h_o^d", wrench)
     offsets = np.einsum("sij,nj->sni", motion.rotation,
                         np.array([a.spec.grasp_point for a in arms]))

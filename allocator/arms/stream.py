@@ -124,13 +124,13 @@ def stream_samples(scenario: Scenario, rate: float | None, chunk: int,
                 inertia_world = motion.rotation @ scenario.object.inertia @ \
                     motion.rotation.transpose(0, 2, 1)
                 wrench = object_wrench(scenario.object.mass, inertia_world, motion.accel,
-                                       motion.omega, motion.alpha, scenario.gravity, scenario.d)
+                                       motion.omega, motion.omega_dot, scenario.gravity, scenario.d)
             _check_finite(scenario, t, "object wrench h_o^d", wrench)
             offsets = np.einsum("sij,nj->sni", motion.rotation, grasp_points)
             columns = []
             for stream in streams:
                 targets = _targets(stream.arm, motion.rotation, motion.position, motion.velocity,
-                                   motion.accel, motion.omega, motion.alpha)
+                                   motion.accel, motion.omega, motion.omega_dot)
                 q, dq, ddq, J, tau = stream.advance(targets, t)
                 _check_finite(scenario, t, f"arm '{stream.arm.name}' torque τ'", tau)
                 columns.append((q, dq, ddq, J, tau))

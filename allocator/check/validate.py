@@ -87,7 +87,7 @@ class ForwardResult:
 
     Attributes:
         object_accel: classical CoM acceleration, world [m/s²].
-        object_alpha: angular acceleration, world [rad/s²].
+        object_omega_dot: angular acceleration, world [rad/s²].
         ddq: per arm q̈_i [rad/s²].
         object_wrenches: (N, 6) wrench (f, t) each weld applies to the object
             about its CoM, world axes [N, N·m].
@@ -96,7 +96,7 @@ class ForwardResult:
     """
 
     object_accel: np.ndarray
-    object_alpha: np.ndarray
+    object_omega_dot: np.ndarray
     ddq: tuple[np.ndarray, ...]
     object_wrenches: np.ndarray
     passes: int
@@ -156,7 +156,7 @@ def forward(team: TeamModel, data: mujoco.MjData, torques: tuple[np.ndarray, ...
     R = flat.reshape(3, 3)  # object frame to world
     wrenches = np.hstack([weld_force[:, v:v + 3], weld_force[:, v + 3:v + 6] @ R.T])
     return ForwardResult(object_accel=data.qacc[v:v + 3].copy(),
-                         object_alpha=R @ data.qacc[v + 3:v + 6],
+                         object_omega_dot=R @ data.qacc[v + 3:v + 6],
                          ddq=tuple(data.qacc[va].copy() for va in team.dof_adr),
                          object_wrenches=wrenches, passes=used, last_share=share)
 
@@ -291,7 +291,7 @@ def validate(scenario: Scenario, samples: int = 5, rate: float | None = None,
             set_state(team, data, q, dq, motion, int(k))
             res = forward(team, data, tau, passes=p)
             da = np.linalg.norm(res.object_accel - motion.accel[k])
-            dal = np.linalg.norm(res.object_alpha - motion.alpha[k])
+            dal = np.linalg.norm(res.object_omega_dot - motion.omega_dot[k])
             dj = np.linalg.norm(np.concatenate(res.ddq) - ddq_plan)
             if p == 1:
                 out["s_obj"].append(float(np.hypot(da, lever * dal)))
@@ -305,7 +305,7 @@ def validate(scenario: Scenario, samples: int = 5, rate: float | None = None,
         out["wr"].append(float(np.linalg.norm(got - planned, axis=1).max()))
         out["passes"].append(res.passes)
         out["a"].append(float(np.hypot(np.linalg.norm(motion.accel[k]),
-                                       lever * np.linalg.norm(motion.alpha[k]))))
+                                       lever * np.linalg.norm(motion.omega_dot[k]))))
         out["q"].append(float(np.linalg.norm(ddq_plan)))
         out["h"].append(float(np.linalg.norm(planned, axis=1).max()))
     g = max(float(np.linalg.norm(scenario.gravity)), 1.0)  # [m/s²]

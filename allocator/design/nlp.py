@@ -49,13 +49,13 @@ def motion_parameters(motion: ObjectMotion) -> np.ndarray:
     """(24, S): per sample p_o (3), R_o (9, column-major), v_o, a_o, ω, ω̇ (3 each)."""
     R = motion.rotation.transpose(0, 2, 1).reshape(-1, 9)  # column-major vec of each R_o
     return np.hstack([motion.position, R, motion.velocity, motion.accel, motion.omega,
-                      motion.alpha]).T
+                      motion.omega_dot]).T
 
 
 def object_wrenches(scenario: Scenario, motion: ObjectMotion) -> np.ndarray:
     """h_o^d per sample, (S, d), as ``build_samples`` computes it."""
     Iw = motion.rotation @ scenario.object.inertia @ motion.rotation.transpose(0, 2, 1)
-    return object_wrench(scenario.object.mass, Iw, motion.accel, motion.omega, motion.alpha,
+    return object_wrench(scenario.object.mass, Iw, motion.accel, motion.omega, motion.omega_dot,
                          scenario.gravity, scenario.d)
 
 

@@ -12,6 +12,6 @@ monitor also `allocator.arms` and `allocator.scene` (to build itself from a scen
 """
 
 from .batch import BatchMetrics, batch_metrics
-from .monitor import CapabilityMonitor, Metrics, ObjectState
+from .monitor import CapabilityMonitor, Metrics
 
-__all__ = ["BatchMetrics", "CapabilityMonitor", "Metrics", "ObjectState", "batch_metrics"]
+__all__ = ["BatchMetrics", "CapabilityMonitor", "Metrics", "batch_metrics"]

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
@@ -32,33 +32,10 @@ from ..programs.certify import RESIDUAL_TOL, UTIL_TOL, Certificate
 from ..programs.closed_form import DEFAULT_RULE
 from ..sample import Sample
 from ..scene.scenario import Scenario
-from ..scene.trajectory import ObjectMotion
+from ..scene.trajectory import ObjectMotion, ObjectState
 from ..spatial import object_wrench
 from .lp import Engine, HighsEngine, P2Data, P4Data, P5Data, make_engine
 from .stacked import ClosedForms, Stacked, Team, closed_forms, stack_one
-
-
-class ObjectState(NamedTuple):
-    """The object's CoM state at one instant, world axes.
-
-    rotation (3, 3) object to world; position (3,) [m]; velocity (3,) [m/s];
-    accel (3,) [m/s²]; omega (3,) [rad/s]; alpha (3,) [rad/s²].
-    """
-
-    rotation: np.ndarray
-    position: np.ndarray
-    velocity: np.ndarray
-    accel: np.ndarray
-    omega: np.ndarray
-    alpha: np.ndarray
-
-    @classmethod
-    def from_motion(cls, motion: ObjectMotion, k: int) -> ObjectState:
-        """Sample k of a trajectory.object_motion."""
-        return cls(motion.rotation[k], motion.position[k], motion.velocity[k], motion.accel[k],
-                   motion.omega[k], motion.alpha[k])
-
-
 
 
 @dataclass(frozen=True)
@@ -298,7 +275,7 @@ class _Robots:
         sc = self.scenario
         R = np.asarray(obj.rotation, float)
         inertia_world = R @ sc.object.inertia @ R.T  # [kg·m²]
-        h_o = object_wrench(sc.object.mass, inertia_world, obj.accel, obj.omega, obj.alpha,
+        h_o = object_wrench(sc.object.mass, inertia_world, obj.accel, obj.omega, obj.omega_dot,
                             sc.gravity, sc.d)
         return h_o, self.grasp_points @ R.T
 
@@ -322,7 +299,7 @@ class _Robots:
         from ..errors import BranchJump
 
         motion = ObjectMotion(np.array([t]), *(np.asarray(v, float)[None] for v in (
-            obj.position, obj.rotation, obj.velocity, obj.accel, obj.omega, obj.alpha)))
+            obj.position, obj.rotation, obj.velocity, obj.accel, obj.omega, obj.omega_dot)))
         qs, dqs, ddqs = [], [], []
         for i, arm in enumerate(self.arms):
             pose, twist, accel, _ = grasp_targets(arm, motion, 0)

@@ -11,8 +11,8 @@ that knows about robots' dynamics or programs.
 """
 
 from .scenario import ArmSpec, ObjectSpec, Scenario, TrajectorySpec, load_scenario, parse_scenario
-from .trajectory import ObjectMotion, object_motion
+from .trajectory import ObjectMotion, ObjectState, object_motion
 from .write import write_scenario
 
-__all__ = ["ArmSpec", "ObjectMotion", "ObjectSpec", "Scenario", "TrajectorySpec",
+__all__ = ["ArmSpec", "ObjectMotion", "ObjectSpec", "ObjectState", "Scenario", "TrajectorySpec",
            "load_scenario", "object_motion", "parse_scenario", "write_scenario"]

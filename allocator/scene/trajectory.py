@@ -6,6 +6,7 @@ All arrays are in world axes. Exact derivatives, no finite differences.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -25,7 +26,7 @@ class ObjectMotion:
         position: (S, 3) [m].
         rotation: (S, 3, 3), object frame to world.
         velocity, accel: (S, 3) [m/s], [m/s²].
-        omega, alpha: (S, 3) [rad/s], [rad/s²].
+        omega, omega_dot: (S, 3) ω [rad/s] and ω̇ [rad/s²].
     """
 
     t: np.ndarray
@@ -34,7 +35,29 @@ class ObjectMotion:
     velocity: np.ndarray
     accel: np.ndarray
     omega: np.ndarray
-    alpha: np.ndarray
+    omega_dot: np.ndarray
+
+
+class ObjectState(NamedTuple):
+    """The object's CoM state at one instant, world axes: one sample of an `ObjectMotion`.
+
+    position (3,) [m]; rotation (3, 3) object frame to world; velocity (3,) [m/s];
+    accel (3,) [m/s²]; omega (3,) ω [rad/s]; omega_dot (3,) ω̇ [rad/s²].
+    """
+
+    position: np.ndarray
+    rotation: np.ndarray
+    velocity: np.ndarray
+    accel: np.ndarray
+    omega: np.ndarray
+    omega_dot: np.ndarray
+
+    @classmethod
+    def from_motion(cls, motion: ObjectMotion, k: int) -> ObjectState:
+        """Sample k of an `ObjectMotion`."""
+        return cls(position=motion.position[k], rotation=motion.rotation[k],
+                   velocity=motion.velocity[k], accel=motion.accel[k], omega=motion.omega[k],
+                   omega_dot=motion.omega_dot[k])
 
 
 def sample_times(duration: float, rate: float) -> np.ndarray:
@@ -75,11 +98,11 @@ def motion_at(spec: TrajectorySpec, t: np.ndarray) -> ObjectMotion:
     else:
         p, v, a = _line(spec, t)
     omega = np.broadcast_to(spec.angular_velocity, (t.size, 3)).copy()
-    alpha = np.zeros_like(omega)
+    omega_dot = np.zeros_like(omega)
     R0 = rpy_matrix(spec.rpy_deg)
     w = np.asarray(spec.angular_velocity, float)
     rotation = _expm_so3_batch(w[None, :] * t[:, None]) @ R0
-    return ObjectMotion(t, p, rotation, v, a, omega, alpha)
+    return ObjectMotion(t, p, rotation, v, a, omega, omega_dot)
 
 
 def _circle(spec: TrajectorySpec, t: np.ndarray) -> tuple[np.ndarray, ...]:
