@@ -22,6 +22,7 @@ LAYERS = (
     {"methods"},
     {"study", "design", "check"},
     {"report"},
+    {"sweep"},
     {"cli"},
 )
 LAYER = {pkg: i for i, layer in enumerate(LAYERS) for pkg in layer}

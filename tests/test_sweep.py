@@ -265,13 +265,14 @@ def test_bad_points_are_recorded_and_the_sweep_goes_on(short, tmp_path):
             assert by[m, tl]["status"] == "ScenarioError"
             assert "object.mass: must be > 0, got -1.0" in by[m, tl]["error"]
             assert np.isnan(by[m, tl]["K1_min"])
-    for m in (1.0, 2.0):
-        assert by[m, 0.2]["status"] == "Infeasible"
-        assert "arm 'arm2' cannot move itself" in by[m, 0.2]["error"]
+    for m in (1.0, 2.0):  # arm 2 cannot move itself: K1 infeasible there, λ* computed
+        assert by[m, 0.2]["status"] == "ok"
+        assert "warning: arm 'arm2' cannot move itself" in by[m, 0.2]["error"]
+        assert np.isnan(by[m, 0.2]["K1_min"]) and np.isfinite(by[m, 0.2]["lambda_opt_min"])
         assert by[m, 1.0]["status"] == "ok" and by[m, 1.0]["error"] == ""
         assert by[m, 1.0]["lambda_opt_min"] >= by[m, 1.0]["K1_min"] > 0  # λ* ≥ K1 (P4 ⊇ P1)
     assert by[1.0, 1.0]["K1_min"] > by[2.0, 1.0]["K1_min"]  # lighter: more capability
-    assert res.counts == {"ok": 2, "ScenarioError": 2, "Infeasible": 2}
+    assert res.counts == {"ok": 4, "ScenarioError": 2}
     import json
 
     js = json.loads((tmp_path / "out" / "sweep.json").read_text())

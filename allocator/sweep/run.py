@@ -19,13 +19,16 @@ import os
 import shutil
 import sys
 import time
+import warnings
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from ..errors import AllocatorError, ScenarioError
+import numpy as np
+
+from ..errors import AllocatorError, ScenarioError, SelfSupportWarning
 from .spec import Point, SweepSpec, paper_metrics_names, point_scenario_data
 
 Row = dict[str, Any]
@@ -77,13 +80,22 @@ def evaluate_point(spec: SweepSpec, point: Point) -> Row:
     try:
         scenario = parse_scenario(point_scenario_data(spec, point), base_dir=spec.base_dir,
                                   path=spec.scenario_path)
-        summary = study_point(scenario, spec.rate, spec.metrics).summary()
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            result = study_point(scenario, spec.rate, spec.metrics)
+        summary = result.summary()
         for m in spec.metrics:
             s = summary.get(m, {})
             for stat in ("min", "mean", "t_at_min"):
                 v = s.get(stat)
                 row[f"{m}_{stat}"] = nan if v is None else float(v)
-        row["status"], row["error"] = "ok", ""
+            v = result.columns.get(m)
+            if v is not None and np.isnan(v).any():  # infeasible somewhere: no minimum
+                row[f"{m}_min"] = nan
+                row[f"{m}_t_at_min"] = float(result.t[int(np.argmax(np.isnan(v)))])
+        row["status"] = "ok"
+        row["error"] = " ".join(f"warning: {_one_line(Exception(str(w.message)))}"
+                                for w in caught if issubclass(w.category, SelfSupportWarning))
     except Exception as e:  # noqa: BLE001 - every failure of a point is a recorded result
         row["status"], row["error"] = type(e).__name__, _one_line(e)
     row["seconds"] = time.perf_counter() - start
