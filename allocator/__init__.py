@@ -27,6 +27,7 @@ The public API, by layer (each name's home is in brackets):
 from typing import TYPE_CHECKING, Any
 
 from .arms.states import build_samples
+from .arms.stream import iter_samples
 from .design.goals import DesignResult, design
 from .design.grasp.optimise import grid_search, optimise_grasps
 from .design.grasp.variables import grasp_design
@@ -119,7 +120,7 @@ __all__ = [
     "Program", "Sample",
     "Samples", "Scenario", "ScenarioError", "SelfSupportWarning", "SingularConfiguration",
     "Solution", "SolverFailed", "SolverNotFound", "StudyResult", "TrajectorySpec",
-    "Unreachable", "batch_metrics", "build_samples", "certificate_counts",
+    "Unreachable", "batch_metrics", "build_samples", "iter_samples", "certificate_counts",
     "certify_method", "compare", "cycle_scenario", "design", "evaluate", "grasp_design",
     "grasp_moment_sweep", "grid_search", "installed_solvers", "load_scenario",
     "object_motion", "optimise_grasps", "parse_scenario", "plot_capability",
