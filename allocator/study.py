@@ -47,6 +47,7 @@ def paper_metrics(samples: Samples, columns: Columns, progress: bool = False) ->
 
 
 ENGINES = ("fast", "reference")
+TIE_TOL = 1e-9  # relative: values this close to a metric's minimum are ties for t_at_min
 
 
 def _consistent(samples: Samples) -> Certification:
@@ -116,8 +117,10 @@ class StudyResult:
             if not ok.any():
                 out[name] = {"min": None, "mean": None, "max": None, "t_at_min": None, **counts}
                 continue
-            k = int(np.flatnonzero(ok)[np.argmin(v[ok])])
-            out[name] = {"min": float(v[k]), "mean": float(v[ok].mean()),
+            low = v[ok].min()  # the first instant at the minimum, to 1e-9: on a periodic
+            # trajectory each cycle repeats it, and rounding must not pick the cycle
+            k = int(np.flatnonzero(ok & (v <= low + TIE_TOL * max(1.0, abs(low))))[0])
+            out[name] = {"min": float(low), "mean": float(v[ok].mean()),
                          "max": float(v[ok].max()), "t_at_min": float(self.t[k]), **counts}
         return out
 

@@ -20,10 +20,10 @@ def test_readme_examples_run(monkeypatch, capsys):
         exec(compile(block, "README.md", "exec"), {})
     lines = capsys.readouterr().out.splitlines()
     assert len(lines) == 2
-    # 1: K0's summary, "{'min': 0.9898…, 'mean': …, 'max': …, 't_at_min': 5.65}"
+    # 1: K0's summary, "{'min': 0.9898…, 'mean': …, 'max': …, 't_at_min': 0.65}"
     k0 = ast.literal_eval(lines[0])
-    assert set(k0) == {"min", "mean", "max", "t_at_min"}
-    assert round(k0["min"], 4) == 0.9898 and k0["t_at_min"] == 5.65
+    assert set(k0) == {"min", "mean", "max", "t_at_min", "infeasible", "unbounded"}
+    assert round(k0["min"], 4) == 0.9898 and k0["t_at_min"] == 0.65  # first cycle
     assert k0["min"] < k0["mean"] < k0["max"]
     # 2: the monitor at t = 5.65 s, K0's minimum: K0, K1, λ*, certified
     K0, K1, lam, certified = lines[1].split()
