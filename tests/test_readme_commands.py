@@ -43,4 +43,6 @@ def test_readme_command_runs(command, tmp_path):
                           env=env, capture_output=True, text=True, timeout=1200)
     assert done.returncode == 0, done.stderr
     assert "Traceback" not in done.stderr
-    assert all(line.startswith("allocator: ") for line in done.stderr.splitlines()), done.stderr
+    progress = re.compile(r"^[\w ]+: \d+/\d+ ")  # a progress line: "sweep: 2/16 points, …"
+    assert all(line.startswith("allocator: ") or progress.match(line)
+               for line in done.stderr.splitlines()), done.stderr

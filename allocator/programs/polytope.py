@@ -32,6 +32,7 @@ from ..spatial import grasp_matrix
 
 MERGE_TOL = 1e-10  # two unit facet normals and offsets this close are one facet
 INSIDE_TOL = 1e-9  # A w ≤ b + INSIDE_TOL counts as inside [N, N·m]
+REFIT_TOL = 1e-5  # vertices within this of a merged facet (relative) are on it
 
 
 @dataclass(frozen=True)
@@ -103,6 +104,39 @@ def _merged_facets(equations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return A[first], b[first]
 
 
+def _refined_facets(A: np.ndarray, b: np.ndarray, vertices: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Each facet's hyperplane refitted to the vertices on it, and made supporting.
+
+    Qhull's merged facets in 5-D and up carry hyperplanes averaged over the merged
+    simplices, off by ~1e-6 relative; the plane through the facet's own vertices (least
+    squares, by SVD) with b_f = max over every vertex of a_f·v is exact to rounding.
+    """
+    A, b = A.copy(), b.copy()
+    scale = np.abs(vertices).max(axis=0)
+    scale = np.where(scale > 0, scale, 1.0)
+    V = vertices / scale
+    k = vertices.shape[1]
+    gaps = np.abs(b[None, :] - vertices @ A.T)  # (V, F)
+    tols = REFIT_TOL * np.maximum(1.0, np.abs(b)) * np.linalg.norm(A * scale, axis=1)
+    for f in range(A.shape[0]):
+        on = gaps[:, f] <= tols[f]
+        if on.sum() < k:
+            continue
+        a = A[f] * scale  # the facet in scaled coordinates
+        a /= np.linalg.norm(a)
+        centre = V[on].mean(axis=0)
+        normal = np.linalg.svd(V[on] - centre, full_matrices=False)[2][-1]
+        normal = normal if normal @ a >= 0 else -normal
+        offsets = (V[on] - centre) @ normal
+        if normal @ a < 0.999 or np.abs(offsets).max() > 1e-12:  # not one exact plane
+            continue
+        row = normal / scale  # back to physical coordinates
+        row /= np.linalg.norm(row)
+        A[f], b[f] = row, (vertices @ row).max()
+    return A, b
+
+
 def from_vertices(points: np.ndarray) -> Polytope:
     """The convex hull of points (P, k), with its vertices and facets.
 
@@ -125,6 +159,7 @@ def from_vertices(points: np.ndarray) -> Polytope:
     normals = hull.equations[:, :-1] / scale
     norms = np.linalg.norm(normals, axis=1)
     A, b = _merged_facets(np.hstack([normals, hull.equations[:, -1:]]) / norms[:, None])
+    A, b = _refined_facets(A, b, points[hull.vertices])
     index = np.full(points.shape[0], -1)
     index[hull.vertices] = np.arange(hull.vertices.size)
     return Polytope(vertices=points[hull.vertices], A=A, b=b, simplices=index[hull.simplices])
