@@ -1,6 +1,6 @@
 """Arm states along the trajectory: the fast `build_samples` against the reference tracker.
 
-    python bench/bench_dynamics.py [--repeats 5] [--big 1000000] [--skip-big] [--streams-only]
+    python bench/bench_dynamics.py [--repeats 5] [--big 200000] [--skip-big] [--streams-only]
 
 - ``paper``: `build_samples(paper, rate=1000)` (10,001 samples, 4 planar arms), the
   reference (`engine="reference"`: IK, rates and RNEA per arm per sample through
@@ -99,7 +99,8 @@ def main() -> None:
     """Run every part, print the figures and write bench/results/dynamics.json."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--big", type=int, default=1_000_000, help="samples of the big stream")
+    ap.add_argument("--big", type=int, default=200_000, help="samples of the big stream "
+                    "(at most the loader's cap, MAX_SAMPLES)")
     ap.add_argument("--skip-big", action="store_true")
     ap.add_argument("--streams-only", action="store_true",
                     help="only the streams, the big one traced too; writes dynamics_streams.json")
