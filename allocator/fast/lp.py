@@ -23,13 +23,14 @@ import numpy as np
 
 from ..errors import AllocatorError, SolverFailed, SolverNotFound
 from ..sample import Sample
+from ..solvers.daqp_ import DEFAULTS as DAQP_DEFAULTS
+from ..solvers.daqp_ import EQUALITY
 from .stacked import ClosedForms, Stacked, Team
 
 DAQP_SETTINGS = {  # DAQP's LP mode is proximal point; these make it agree with HiGHS to ~1e-9
-    "primal_tol": 1e-9,  # [row units], DAQP's default 1e-6 is looser than our checks
+    **DAQP_DEFAULTS,  # the backend's primal tolerance
     "eta_prox": 1e-12,  # proximal stopping tolerance; the default stops ~1e-5 short of λ*
 }
-EQUALITY = 5  # DAQP's sense flag of an equality row
 # G_i's entries that depend on r_i: (row, column within arm i's block, component of r, sign)
 _G_ENTRIES = {3: ((2, 0, 2, 1.0), (2, 1, 0, -1.0)),  # t_y += r_z f_x − r_x f_z
               6: ((3, 1, 2, -1.0), (3, 2, 1, 1.0), (4, 0, 2, 1.0), (4, 2, 0, -1.0),

@@ -33,7 +33,7 @@ from ..programs.closed_form import DEFAULT_RULE
 from ..sample import Sample
 from ..scene.scenario import Scenario
 from ..scene.trajectory import ObjectMotion, ObjectState
-from ..spatial import object_wrench
+from ..spatial import net_wrench, object_wrench
 from .lp import Engine, HighsEngine, P2Data, P4Data, P5Data, make_engine
 from .stacked import ClosedForms, Stacked, Team, closed_forms, stack_one
 
@@ -221,16 +221,17 @@ class CapabilityMonitor:
                   claimed: tuple[bool, bool]) -> tuple[Certificate, Certificate]:
         """u*'s and λ*'s allocations h (2, N·d) at the nominal load, evaluated as certify.py does.
 
-        Uses this tick's [G_1 … G_N] and block-diagonal J_iᵀ from P5's and P4's data.
+        Computed from this tick's J_i and r_i (the stacked sample), never read back out of
+        the solvers' matrices: τ_i = τ'_i + J_iᵀ h_i and Σ_i G_i h_i (`spatial.net_wrench`).
         """
-        team, d, nh = self.team, self.team.d, self.team.n_arms * self.team.d
-        JT = self.p4.data.A[0, d:, :nh]  # block-diagonal J_iᵀ
-        G = self.p5.data.A[0, :d, :nh]  # [G_1 … G_N]
-        tau = st.bias[0] + h @ JT.T  # (2, Σn_i) [N·m]
+        team, d = self.team, self.team.d
+        hN = h.reshape(2, team.n_arms, d)
+        tau = st.bias[0] + np.einsum("rd,krd->kr", st.Jt[0],
+                                     hN[:, team.arm_of_joint, :])  # [N·m]
         util = np.maximum.reduceat(np.abs(tau) / team.tau_max, team.starts, axis=1)
         worst = util.max(axis=1)
         h_o = st.wrench_object[0]
-        res = h @ G.T - h_o
+        res = net_wrench(st.grasp_offsets[0], hN) - h_o
         residual = np.sqrt((res * res).sum(axis=1))
         tol = RESIDUAL_TOL * max(1.0, float(np.sqrt(h_o @ h_o)))
         out = []
