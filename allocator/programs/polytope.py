@@ -33,6 +33,7 @@ from ..spatial import grasp_matrix
 MERGE_TOL = 1e-10  # two unit facet normals and offsets this close are one facet
 INSIDE_TOL = 1e-9  # A w ≤ b + INSIDE_TOL counts as inside [N, N·m]
 REFIT_TOL = 1e-5  # vertices within this of a merged facet (relative) are on it
+REFIT_BLOCK = 2_000_000  # entries of one slab of vertex-to-facet gaps (16 MB)
 
 
 @dataclass(frozen=True)
@@ -117,10 +118,12 @@ def _refined_facets(A: np.ndarray, b: np.ndarray, vertices: np.ndarray
     scale = np.where(scale > 0, scale, 1.0)
     V = vertices / scale
     k = vertices.shape[1]
-    gaps = np.abs(b[None, :] - vertices @ A.T)  # (V, F)
     tols = REFIT_TOL * np.maximum(1.0, np.abs(b)) * np.linalg.norm(A * scale, axis=1)
+    block = max(1, REFIT_BLOCK // max(1, vertices.shape[0]))  # facets per (V, block) slab
     for f in range(A.shape[0]):
-        on = gaps[:, f] <= tols[f]
+        if f % block == 0:  # the vertices' gaps to the next block of facets, a slab at a time
+            gaps = np.abs(b[f:f + block] - vertices @ A[f:f + block].T)  # (V, block)
+        on = gaps[:, f % block] <= tols[f]
         if on.sum() < k:
             continue
         a = A[f] * scale  # the facet in scaled coordinates
