@@ -191,7 +191,9 @@ def from_halfspaces(A: np.ndarray, b: np.ndarray) -> Polytope:
     """
     A, b = np.asarray(A, float), np.asarray(b, float)
     norms = np.linalg.norm(A, axis=1)
-    keep = norms > 1e-14
+    # a row almost orthogonal to the space (a section of a facet nearly parallel to it)
+    # bounds nothing there unless it is violated at 0: |a| ≪ max |a| with b ≥ 0 is redundant
+    keep = norms > 1e-9 * max(float(norms.max(initial=0.0)), 1e-300)
     if np.any(~keep & (b < -INSIDE_TOL)):
         raise Infeasible("the set {x : A x ≤ b} is empty (a row 0 ≤ b with b < 0)")
     A, b = A[keep] / norms[keep, None], b[keep] / norms[keep]
