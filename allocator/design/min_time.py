@@ -493,19 +493,13 @@ def lambda_allocation(samples: Samples, backend: str = "auto") -> tuple[np.ndarr
     `allocator.fast.batch.batch_metrics` it runs P4 only, so it works where an arm
     cannot move itself (|τ'_i| > τ_max,i) and the coefficient programs are infeasible.
     """
-    from ..fast.lp import P4Data, make_engine
+    from ..fast.lp import P4Data, make_engine, solve_samples
     from ..fast.stacked import stack, team_of
 
     S, N, d = len(samples), samples.n_arms, samples.d
     data = P4Data(team_of(samples), S)
     data.fill(stack(samples))
-    engine = make_engine(data, backend)
-    x = np.full((S, data.n), np.nan)
-    for k in range(S):
-        try:
-            x[k] = engine.solve(k, float(samples.t[k]))
-        except SolverFailed:
-            engine.reset()
+    x = solve_samples(make_engine(data, backend), samples.t)
     lam = x[:, -1]
     with np.errstate(divide="ignore", invalid="ignore"):
         return lam, x[:, :N * d].reshape(S, N, d) / lam[:, None, None]
@@ -519,19 +513,13 @@ def nominal_allocation(samples: Samples, backend: str = "auto") -> tuple[np.ndar
     cannot move itself (where h_i / λ* of P4 need not be within the limits). On the
     fast path's warm-started P5 engine; NaN where it fails.
     """
-    from ..fast.lp import P5Data, make_engine
+    from ..fast.lp import P5Data, make_engine, solve_samples
     from ..fast.stacked import stack, team_of
 
     S, N, d = len(samples), samples.n_arms, samples.d
     data = P5Data(team_of(samples), S)
     data.fill(stack(samples))
-    engine = make_engine(data, backend)
-    x = np.full((S, data.n), np.nan)
-    for k in range(S):
-        try:
-            x[k] = engine.solve(k, float(samples.t[k]))
-        except SolverFailed:
-            engine.reset()
+    x = solve_samples(make_engine(data, backend), samples.t)
     return x[:, -1], x[:, :N * d].reshape(S, N, d)
 
 

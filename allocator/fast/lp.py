@@ -365,3 +365,21 @@ def make_engine(data: LPData, backend: str = "auto", **settings: Any) -> Engine 
         return HighsEngine(data, **settings)
     raise SolverNotFound(backend, ["auto", "daqp", "highs"], "the fast path's engines")
 
+
+def solve_samples(engine: Engine | HighsEngine, t: np.ndarray,
+                  skip: np.ndarray | None = None) -> np.ndarray:
+    """X (S, n) of the engine's rows 0 … S − 1, one after another, warm-started.
+
+    A row the engine cannot solve (``SolverFailed``: infeasible, or a failure) is NaN,
+    and the engine is reset so the next row starts cold; rows of ``skip`` are NaN too.
+    """
+    S = len(t)
+    x = np.full((S, engine.data.n), np.nan)
+    for k in range(S):
+        if skip is not None and skip[k]:
+            continue
+        try:
+            x[k] = engine.solve(k, float(t[k]))
+        except SolverFailed:
+            engine.reset()
+    return x

@@ -38,11 +38,15 @@ from typing import Any
 import numpy as np
 
 from ..errors import AllocatorError, SolverFailed
-from ..programs.certify import Certification, certify_coefficients, certify_wrenches
+from ..programs.certify import (
+    Certification,
+    allocation_from_moments,
+    certify_coefficients,
+    certify_wrenches,
+)
 from ..programs.closed_form import rule_coefficients, self_supporting
 from ..programs.joint import T_DELTA_EPS
 from ..sample import Samples
-from ..spatial import moment_wrench
 from .lp import HighsEngine, LPData, P4Data, P5Data, make_engine
 from .stacked import ClosedForms, Stacked, Team, closed_forms, stack, team_of
 
@@ -410,13 +414,7 @@ def _p3_certificate(samples: Samples, progs: list[_Program]) -> Certification:
     value = values[best, np.arange(S)]
     x = np.stack([pr.x for pr in progs])[best, np.arange(S)]  # (S, n)
     beta = x[:, N + p * N:]
-    m = x[:, N:N + p * N].reshape(S, N, p)
-    moments = np.zeros((S, N, 3))
-    if d == 3:
-        moments[:, :, 1] = m[:, :, 0]
-    else:
-        moments[:] = m
-    h = beta[:, :, None] * samples.wrench_object[:, None, :] + moment_wrench(moments, d)
+    h = allocation_from_moments(samples, beta, x[:, N:N + p * N])
     return certify_wrenches(samples, h, value, "K_alpha_beta", claimed=value >= 1)
 
 

@@ -30,8 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import SolverFailed
-from ..fast.lp import P4Data, P5Data, make_engine
+from ..fast.lp import P4Data, P5Data, make_engine, solve_samples
 from ..fast.stacked import stack, team_of
 from ..programs.certify import Certification, certify_wrenches
 from ..programs.failure import drop_arm, limp_balance, limp_load
@@ -61,19 +60,6 @@ class FailureStudy:
     reasons: dict[str, str]
     certifications: dict[str, Certification]
     wrenches: dict[str, np.ndarray]
-
-
-def _solve_all(engine: Any, S: int, skip: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Solve rows 0…S of the engine's data; NaN rows where skipped or infeasible."""
-    x = np.full((S, engine.data.n), np.nan)
-    for k in range(S):
-        if skip[k]:
-            continue
-        try:
-            x[k] = engine.solve(k, float(t[k]))
-        except SolverFailed:  # infeasible: the survivors cannot hold even λ = 0
-            engine.reset()
-    return x
 
 
 def failure_study(samples: Samples, backend: str = "auto") -> FailureStudy:
@@ -108,8 +94,8 @@ def failure_study(samples: Samples, backend: str = "auto") -> FailureStudy:
             n4, n5 = p4.n, p5.n
             p4.bu[:, n4:n4 + d] = p4.bl[:, n4:n4 + d] = rhs
             p5.bu[:, n5:n5 + d] = p5.bl[:, n5:n5 + d] = samples.wrench_object + rhs
-            x4 = _solve_all(make_engine(p4, backend), S, skip, samples.t)
-            x5 = _solve_all(make_engine(p5, backend), S, skip, samples.t)
+            x4 = solve_samples(make_engine(p4, backend), samples.t, skip)  # NaN: infeasible
+            x5 = solve_samples(make_engine(p5, backend), samples.t, skip)
             lam, u = x4[:, -1], x5[:, -1]
             h_nom = np.nan_to_num(x5[:, :(N - 1) * d].reshape(S, N - 1, d))
             target = dataclasses.replace(survivors, wrench_object=samples.wrench_object + rhs)

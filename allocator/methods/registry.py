@@ -20,7 +20,12 @@ from collections.abc import Iterable
 import numpy as np
 
 from ..errors import SolverFailed
-from ..programs.certify import Certification, allocation_from_coefficients, certify_wrenches
+from ..programs.certify import (
+    Certification,
+    allocation_from_coefficients,
+    allocation_from_moments,
+    certify_wrenches,
+)
 from ..programs.closed_form import (
     capability_k1,
     capability_p0,
@@ -41,7 +46,6 @@ from ..programs.load import build_p4, build_p5_lp
 from ..progress import progress_bar
 from ..sample import Sample, Samples
 from ..solvers.dispatch import solve
-from ..spatial import moment_wrench
 from .consistent import p3_consistent, p3_consistent_series
 from .exact import p3_exact
 from .method import DEFAULT_SOLVER, Method, MethodValue
@@ -101,13 +105,7 @@ def _p2_at(alpha_nonneg: bool):
 
 def _p3_at(sample: Sample, solver: str) -> MethodValue:
     res = p3_exact(sample, alpha_nonneg=True, solver=solver)
-    m = res.m.reshape(sample.n_arms, -1)
-    moments = np.zeros((sample.n_arms, 3))
-    if sample.d == 3:
-        moments[:, 1] = m[:, 0]
-    else:
-        moments[:] = m
-    h = res.beta[:, None] * sample.wrench_object[None, :] + moment_wrench(moments, sample.d)
+    h = allocation_from_moments(as_samples(sample), res.beta[None], res.m[None])[0]
     return MethodValue(value=res.value, wrenches=h, claimed=res.value >= 1,
                        extras={"k": res.k, "alpha": res.alpha, "beta": res.beta, "m": res.m,
                                "exact": res.exact, "solution": res.solution})

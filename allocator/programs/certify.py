@@ -144,6 +144,23 @@ def allocation_from_coefficients(samples: Samples, alpha: np.ndarray | None,
     return h + np.asarray(alpha, float)[:, :, None] * h_delta[:, None, :]
 
 
+def allocation_from_moments(samples: Samples, beta: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """h_i = β_i h_o^d + (0, m_i), shape (S, N, d): P3's allocation by its exact LP.
+
+    β (S, N); m (S, N, p) the moment arm i adds [N·m], p = 1 (about y) in the plane, 3
+    in space.
+    """
+    S, N = beta.shape
+    m = np.asarray(m, float).reshape(S, N, -1)
+    moments = np.zeros((S, N, 3))
+    if samples.d == 3:
+        moments[:, :, 1] = m[:, :, 0]
+    else:
+        moments[:] = m
+    return (np.asarray(beta, float)[:, :, None] * samples.wrench_object[:, None, :]
+            + moment_wrench(moments, samples.d))
+
+
 def certify_wrenches(samples: Samples, wrenches: np.ndarray, value: np.ndarray,
                      method: str = "", claimed: np.ndarray | None = None) -> Certification:
     """Evaluate the allocation ``wrenches`` (S, N, d) at the nominal load.
