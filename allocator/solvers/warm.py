@@ -1,0 +1,437 @@
+"""Warm LPs: one LP refilled in place, re-solved from its last answer, its outcome classified.
+
+An LP here is, in DAQP's form (the first n entries of the bounds bound x, the next m
+bound the rows),
+
+    min fᵀx  s.t.  bl ≤ [x; A x] ≤ bu        (a maximisation stores f = −c),
+
+held for ``size`` instances at once (`LPArrays`: f (n,), A (size, m, n), bl and bu
+(size, n + m)), so a trajectory's numbers are written once and instance k is solved
+right after instance k − 1, from its answer.
+
+One base, one subclass per solver (toppra's ``solverwrapper``):
+
+- `WarmEngine`: the policy, held here once for every LP of the project;
+- `DaqpEngine`: DAQP's dense workspace updated in place, warm-started from the last
+  active set (cheap for small programs);
+- `HighsEngine`: one persistent HiGHS dual simplex over a fixed sparse pattern,
+  hot-started from the last basis (for large programs);
+- `make_engine`: one of the two by a cost model (`dense_is_cheaper`);
+- `solve_rows`: the one loop over instances, into value / x / outcome arrays.
+
+The policy. Each solve ends in one word of `allocator.solvers.base.OUTCOMES`:
+
+- ``optimal``: kept only if x is a point of its LP: every bound and every row holds to
+  `FEAS_TOL` (relative) and every |x_j| ≤ `X_SUSPECT` (`WarmEngine.admits`). DAQP's LP
+  mode (proximal point) can report an optimum of an infeasible LP, or of an unbounded
+  one at its internal infinity;
+- anything else (DAQP failed, or flagged the LP, or its answer is not a point of the
+  LP; a warm HiGHS that is not optimal) is settled by a cold HiGHS dual simplex without
+  presolve (presolve cannot tell infeasible from unbounded), on the exact sparsity of
+  the instance. Its status decides: ``optimal``, ``infeasible`` or ``unbounded``; where
+  HiGHS says "infeasible or unbounded", the same rows with a zero cost decide (feasible:
+  unbounded). Anything else is ``failed`` (the raw status in `WarmEngine.status`).
+
+After a solve: ``engine.outcome``, ``engine.value`` (in the program's sense: −fᵀx for a
+maximisation; +inf for an unbounded maximisation, −inf for an unbounded minimisation,
+NaN where infeasible or failed), ``engine.x`` (n,) and ``engine.y`` (m,) row
+multipliers with f − Aᵀy the reduced costs (NaN unless optimal). ``x`` and ``y`` are
+buffers reused by the next solve: copy what you keep.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import daqp
+import highspy
+import numpy as np
+
+from ..errors import SolverNotFound
+from .base import OUTCOMES, quiet_stdout
+from .daqp_ import DEFAULTS as DAQP_DEFAULTS
+from .daqp_ import EQUALITY, EXIT_FLAGS
+
+__all__ = [
+    "DAQP_SETTINGS", "FAILED", "FEAS_TOL", "INFEASIBLE", "OPTIMAL", "UNBOUNDED", "X_SUSPECT",
+    "DaqpEngine", "HighsEngine", "LPArrays", "WarmEngine", "dense_is_cheaper", "make_engine",
+    "outcome_names", "solve_rows",
+]
+
+OPTIMAL, INFEASIBLE, UNBOUNDED, FAILED = range(4)  # codes: OUTCOMES[code]
+FEAS_TOL = 1e-7  # relative violation of a bound or row above which an answer is not a point
+X_SUSPECT = 1e10  # |x_j| above which an answer is not trusted (DAQP reads an unbounded LP
+# as an optimum at its internal infinity; the physical values of this project are ≪ 1e10)
+DAQP_SETTINGS = {  # DAQP's LP mode is proximal point; these make it agree with HiGHS to ~1e-9
+    **DAQP_DEFAULTS,  # the backend's primal tolerance
+    "eta_prox": 1e-12,  # proximal stopping tolerance; the default stops ~1e-5 short of λ*
+}
+_HS = highspy.HighsModelStatus
+
+
+class LPArrays:
+    """``size`` instances of min fᵀx s.t. bl ≤ [x; A x] ≤ bu, filled in place by the caller.
+
+    Args:
+        n, m: variables and rows.
+        size: instances held at once (the rows of A, bl, bu).
+        maximise: the program maximises c = −f (its value is −fᵀx).
+        name: for messages.
+
+    Attributes: ``f`` (n,), ``A`` (size, m, n) and its flat view ``A2`` (size, m·n),
+    ``bu``, ``bl`` (size, n + m) (±inf where a side is open), ``sense`` (n + m,) DAQP's
+    flags (`equalities` marks rows with bl = bu).
+    """
+
+    name = "LP"
+    maximise = False
+
+    def __init__(self, n: int, m: int, size: int = 1, maximise: bool | None = None,
+                 name: str | None = None) -> None:
+        self.n, self.m, self.size = n, m, size
+        if maximise is not None:
+            self.maximise = maximise
+        if name is not None:
+            self.name = name
+        self.f = np.zeros(n)
+        self.A = np.zeros((size, m, n))
+        self.A2 = self.A.reshape(size, m * n)  # a view
+        self.bu = np.full((size, n + m), np.inf)
+        self.bl = np.full((size, n + m), -np.inf)
+        self.sense = np.zeros(n + m, dtype=np.intc)
+
+    def equalities(self, rows: slice) -> None:
+        """Mark ``rows`` of A as equalities (the caller writes bl = bu there)."""
+        self.sense[self.n + rows.start:self.n + rows.stop] = EQUALITY
+
+    @property
+    def pattern(self) -> np.ndarray:
+        """(m, n) bool: every entry of A that can be nonzero (here: nonzero in some instance).
+
+        A subclass that fills instances later overrides this with the entries it writes.
+        """
+        return np.asarray(np.any(self.A != 0, axis=0))
+
+
+class WarmEngine:
+    """One solver's workspace for one `LPArrays`, re-solved instance after instance, warm.
+
+    Subclasses implement `_solve_warm`; the base holds the policy (module docstring):
+    the check that an answer is a point of its LP (`admits`), the cold HiGHS that
+    settles every other case, and the outcome.
+
+    Attributes:
+        data: the `LPArrays`.
+        backend: ``"daqp"`` or ``"highs"``.
+        outcome: the last solve's word of `OUTCOMES`; ``code`` its index.
+        status: the raw status that decided it (``"daqp 1 (optimal)"``, HiGHS' string).
+        value, x, y: the last answer (module docstring).
+        iterations: solver iterations, summed. fallbacks: solves settled by the cold HiGHS.
+    """
+
+    backend = ""
+
+    def __init__(self, data: LPArrays) -> None:
+        self.data = data
+        n, m = data.n, data.m
+        self.x = np.full(n, np.nan)
+        self.y = np.full(m, np.nan)
+        self.value = np.nan
+        self.code, self.outcome, self.status = FAILED, "failed", "not solved"
+        self.iterations = 0
+        self.fallbacks = 0
+        self._rows = np.empty(n + m)  # [x; A x]
+        self._tol = np.empty(n + m)
+        self._gap = np.empty(n + m)
+        self._cold: _ColdHighs | None = None
+
+    def reset(self) -> None:
+        """Start the next solve cold."""
+
+    def solve(self, k: int = 0) -> str:
+        """Solve instance k (filled by the caller); returns the outcome (see the module)."""
+        if self._solve_warm(k) and self.admits(self.x, k):
+            return self._finish(OPTIMAL)
+        self.reset()
+        self.fallbacks += 1
+        if self._cold is None:
+            self._cold = _ColdHighs(self.data)
+        code, self.status = self._cold.solve(k, self.x, self.y)
+        self.iterations += self._cold.iterations
+        return self._finish(code)
+
+    def admits(self, x: np.ndarray, k: int = 0) -> bool:
+        """x is a point of instance k: bl ≤ [x; A x] ≤ bu to `FEAS_TOL` relative, |x| ≤ `X_SUSPECT`.
+
+        Every bound and every row is checked; NaN anywhere fails.
+        """
+        dt, n = self.data, self.data.n
+        r, tol, gap = self._rows, self._tol, self._gap
+        r[:n] = x
+        np.dot(dt.A[k], x, out=r[n:])
+        np.abs(r, out=tol)
+        if not tol[:n].max(initial=0.0) <= X_SUSPECT:  # NaN fails too
+            return False
+        tol *= FEAS_TOL
+        tol += FEAS_TOL
+        np.subtract(r, dt.bl[k], out=gap)  # r − bl + tol ≥ 0
+        gap += tol
+        if not gap.min(initial=0.0) >= 0.0:
+            return False
+        np.subtract(dt.bu[k], r, out=gap)  # bu − r + tol ≥ 0
+        gap += tol
+        return bool(gap.min(initial=0.0) >= 0.0)
+
+    def _solve_warm(self, k: int) -> bool:
+        """Try instance k warm: True with ``x``, ``y`` written if the solver reports an optimum."""
+        raise NotImplementedError
+
+    def _finish(self, code: int) -> str:
+        self.code, self.outcome = code, OUTCOMES[code]
+        dt = self.data
+        if code == OPTIMAL:
+            v = float(dt.f @ self.x)
+            self.value = -v if dt.maximise else v
+        else:
+            self.x.fill(np.nan)
+            self.y.fill(np.nan)
+            self.value = (np.inf if dt.maximise else -np.inf) if code == UNBOUNDED else np.nan
+        return self.outcome
+
+
+class DaqpEngine(WarmEngine):
+    """DAQP for one `LPArrays`: the dense workspace updated in place, warm from the last active set.
+
+    The first solve sets DAQP up; each later one updates A, the bounds (and f if it
+    changed) and starts from the previous active set. DAQP is dense: an update of A
+    costs O(m·n²), so this engine is for small programs (`make_engine`).
+    """
+
+    backend = "daqp"
+
+    def __init__(self, data: LPArrays, **settings: float) -> None:
+        super().__init__(data)
+        self.settings = {**DAQP_SETTINGS, **settings}
+        self._model: Any = None
+        self._f = data.f.copy()
+
+    def reset(self) -> None:
+        """Start the next solve cold."""
+        self._model = None
+
+    def _solve_warm(self, k: int) -> bool:
+        dt = self.data
+        if self._model is None:
+            model = daqp.Model()
+            flag, _ = model.setup(np.zeros((dt.n, dt.n)), dt.f, dt.A[k], dt.bu[k], dt.bl[k],
+                                  dt.sense)
+            if flag < 0:  # e.g. a row no x satisfies: left to the cold HiGHS to settle
+                self.status = f"daqp setup {flag}"
+                return False
+            s = model.settings
+            s.update(self.settings)
+            model.settings = s
+            self._model = model
+            self._f[:] = dt.f
+        elif np.array_equal(self._f, dt.f):
+            self._model.update(A=dt.A[k], bupper=dt.bu[k], blower=dt.bl[k])
+        else:
+            self._model.update(f=dt.f, A=dt.A[k], bupper=dt.bu[k], blower=dt.bl[k])
+            self._f[:] = dt.f
+        x, _, flag, info = self._model.solve()
+        self.iterations += info["iterations"]
+        self.status = f"daqp {flag} ({EXIT_FLAGS.get(flag, 'unknown')})"
+        if flag != 1:
+            return False
+        self.x[:] = x
+        np.negative(info["lam"][dt.n:], out=self.y)  # DAQP's KKT: f + [I; A]ᵀλ = 0
+        return True
+
+
+class HighsEngine(WarmEngine):
+    """One persistent HiGHS (dual simplex) for one `LPArrays`, hot-started from the last basis.
+
+    Each solve passes the instance's numbers in the fixed sparse pattern of
+    `LPArrays.pattern` (taken at the first solve) and restarts from the previous
+    optimal basis. The cost grows with the nonzeros, from a floor of ~50 µs per call:
+    it beats DAQP's dense update on large programs.
+    """
+
+    backend = "highs"
+
+    def __init__(self, data: LPArrays, **options: Any) -> None:
+        super().__init__(data)
+        self._h = _new_highs(options)
+        self._start: np.ndarray | None = None
+        self._basis: Any = None
+
+    def reset(self) -> None:
+        """Start the next solve without a basis."""
+        self._basis = None
+
+    def _layout(self) -> None:
+        dt = self.data
+        rows, cols = np.nonzero(dt.pattern.T)  # column-major: cols of A are rows here
+        self._start = np.searchsorted(rows, np.arange(dt.n + 1)).astype(np.int32)
+        self._index = cols.astype(np.int32)
+        self._flat = cols * dt.n + rows  # positions in A[k].reshape(-1), in CSC order
+        self._values = np.empty(cols.size)
+        self._integrality = np.zeros(dt.n, dtype=np.int32)
+
+    def _solve_warm(self, k: int) -> bool:
+        dt, h, n = self.data, self._h, self.data.n
+        if self._start is None:
+            self._layout()
+        np.take(dt.A2[k], self._flat, out=self._values)
+        status = h.passModel(n, dt.m, self._index.size, _COLWISE, _MINIMISE, 0.0, dt.f,
+                             dt.bl[k, :n], dt.bu[k, :n], dt.bl[k, n:], dt.bu[k, n:],
+                             self._start, self._index, self._values, self._integrality)
+        if status == highspy.HighsStatus.kError:
+            self.status = "highs passModel error"
+            return False
+        if self._basis is not None:
+            h.setBasis(self._basis)
+        h.run()
+        ms = h.getModelStatus()
+        self.iterations += h.getInfo().simplex_iteration_count
+        self.status = h.modelStatusToString(ms)
+        if ms != _HS.kOptimal:
+            return False
+        sol = h.getSolution()
+        self.x[:] = sol.col_value
+        self.y[:] = sol.row_dual
+        self._basis = h.getBasis()
+        return True
+
+
+_COLWISE = int(highspy.MatrixFormat.kColwise)
+_MINIMISE = int(highspy.ObjSense.kMinimize)
+
+
+def _new_highs(options: dict[str, Any]) -> Any:
+    """A ``highspy.Highs`` with ``options`` set, its banner and log silenced."""
+    with quiet_stdout():  # the first Highs() prints a banner
+        h = highspy.Highs()
+    h.setOptionValue("output_flag", False)
+    for key, val in options.items():
+        h.setOptionValue(key, val)
+    return h
+
+
+class _ColdHighs:
+    """The arbiter: HiGHS' dual simplex, no presolve, no basis, on one instance's exact sparsity."""
+
+    def __init__(self, data: LPArrays) -> None:
+        self.data = data
+        self._h = _new_highs({"presolve": "off"})
+        self.iterations = 0
+
+    def solve(self, k: int, x: np.ndarray, y: np.ndarray) -> tuple[int, str]:
+        """(outcome code, raw status) of instance k; x and y written where optimal."""
+        dt, h, n = self.data, self._h, self.data.n
+        self.iterations = 0
+        A = dt.A[k]
+        if not (np.isfinite(A).all() and np.isfinite(dt.f).all()
+                and not np.isnan(dt.bl[k]).any() and not np.isnan(dt.bu[k]).any()):
+            return FAILED, "non-finite LP data"
+        ms = self._run(A, dt.f, k)
+        if ms == _HS.kUnboundedOrInfeasible:  # the same rows, no cost: feasible → unbounded
+            ms = self._run(A, np.zeros(n), k)
+            if ms == _HS.kOptimal:
+                return UNBOUNDED, "unbounded (rows feasible with a zero cost)"
+            return (INFEASIBLE if ms == _HS.kInfeasible else FAILED), h.modelStatusToString(ms)
+        status = h.modelStatusToString(ms)
+        if ms == _HS.kOptimal:
+            sol = h.getSolution()
+            x[:] = sol.col_value
+            y[:] = sol.row_dual
+            return OPTIMAL, status
+        return {_HS.kInfeasible: INFEASIBLE, _HS.kUnbounded: UNBOUNDED}.get(ms, FAILED), status
+
+    def _run(self, A: np.ndarray, f: np.ndarray, k: int) -> Any:
+        dt, h, n = self.data, self._h, self.data.n
+        cols, rows = np.nonzero(A.T)  # CSC of A
+        start = np.searchsorted(cols, np.arange(n + 1)).astype(np.int32)
+        status = h.passModel(n, dt.m, rows.size, _COLWISE, _MINIMISE, 0.0, f,
+                             dt.bl[k, :n], dt.bu[k, :n], dt.bl[k, n:], dt.bu[k, n:],
+                             start, rows.astype(np.int32), A[rows, cols],
+                             np.zeros(n, dtype=np.int32))
+        if status == highspy.HighsStatus.kError:
+            return _HS.kModelError
+        h.clearSolver()
+        h.run()
+        self.iterations += h.getInfo().simplex_iteration_count
+        return h.getModelStatus()
+
+
+# Cost model of one warm re-solve on this project's bench machine [µs] (bench/README.md):
+# DAQP refactors its dense data on every update, ≈ DAQP_US_PER_N3 · n³; HiGHS costs
+# ≈ HIGHS_US_FLOOR + HIGHS_US_PER_NZ · nnz(A). "auto" takes the cheaper of the two.
+DAQP_US_PER_N3 = 3.2e-4
+HIGHS_US_FLOOR, HIGHS_US_PER_NZ = 100.0, 0.35
+ENGINES = ("auto", "daqp", "highs")
+
+
+def dense_is_cheaper(data: LPArrays) -> bool:
+    """True if DAQP's estimated re-solve cost is at most HiGHS' (see the cost model above)."""
+    nnz = int(data.pattern.sum())
+    return DAQP_US_PER_N3 * data.n ** 3 <= HIGHS_US_FLOOR + HIGHS_US_PER_NZ * nnz
+
+
+def make_engine(data: LPArrays, backend: str = "auto", **settings: Any) -> WarmEngine:
+    """The engine for one `LPArrays`: ``"daqp"``, ``"highs"``, or ``"auto"``.
+
+    ``"auto"`` takes DAQP where `dense_is_cheaper`, else HiGHS: DAQP for the small
+    programs (the paper's team, up to ~16 arms), HiGHS for large ones. ``settings``
+    are DAQP settings or HiGHS options.
+
+    Raises:
+        SolverNotFound: ``backend`` is none of `ENGINES`.
+    """
+    if backend == "auto":
+        backend = "daqp" if dense_is_cheaper(data) else "highs"
+    if backend == "daqp":
+        return DaqpEngine(data, **settings)
+    if backend == "highs":
+        return HighsEngine(data, **settings)
+    raise SolverNotFound(backend, list(ENGINES), "the warm LP engines")
+
+
+def solve_rows(engine: WarmEngine, count: int | None = None, *, start: int = 0,
+               skip: np.ndarray | None = None, x: np.ndarray | None = None,
+               value: np.ndarray | None = None, code: np.ndarray | None = None,
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The one loop over instances: solve instances 0 … count − 1 of the engine's data in turn.
+
+    Args:
+        engine: any `WarmEngine` (its data filled for ``count`` instances).
+        count: instances to solve (default: the data's ``size``).
+        start: where instance 0 goes in the outputs (for data filled in chunks).
+        skip: (count,) bool, instances not to solve: NaN, outcome ``failed``.
+        x, value, code: outputs to write into, (S, n), (S,), (S,) int8 with S ≥ start + count;
+            made if not given.
+
+    Returns:
+        (x, value, code): x NaN and value NaN / ±inf wherever the instance is not optimal
+        (see the module); ``OUTCOMES[code]`` is each instance's outcome.
+    """
+    dt = engine.data
+    count = dt.size if count is None else count
+    S = start + count
+    x = np.full((S, dt.n), np.nan) if x is None else x
+    value = np.full(S, np.nan) if value is None else value
+    code = np.full(S, FAILED, dtype=np.int8) if code is None else code
+    for k in range(count):
+        if skip is not None and skip[k]:
+            x[start + k] = np.nan
+            value[start + k], code[start + k] = np.nan, FAILED
+            continue
+        engine.solve(k)
+        x[start + k] = engine.x
+        value[start + k], code[start + k] = engine.value, engine.code
+    return x, value, code
+
+
+def outcome_names(code: np.ndarray) -> np.ndarray:
+    """The words of `OUTCOMES` for an array of outcome codes."""
+    return np.asarray(OUTCOMES, dtype=object)[np.asarray(code, dtype=np.intp)]
