@@ -11,8 +11,8 @@ x_k = ṡ_k², every interval checked at both ends):
 - `reachability`: TOPP-RA without damping. Backward, the controllable sets
   K_k = [x_min, x_max] (two LPs per interval: min and max x subject to interval k's
   rows and x + 2Δ_k u ∈ K_{k+1}, K_K = {0}); forward, the greedy pass from x_0 = 0
-  (one LP per interval: max u). Exact for the discretisation; LPs on HiGHS over
-  arrays built once.
+  (one LP per interval: max u). Exact for the discretisation; LPs on the warm
+  layer's HiGHS engine over arrays built once.
 - `transcription`: CasADi/IPOPT with ṡ_k per point (x_k = ṡ_k², so ṡ is exact in
   the damping term c_i ṡ), u_k per interval and h_a, h_b per interval; minimises
   Σ 2Δ_k / (ṡ_k + ṡ_{k+1}). Started from the damping-free reachability solution.
@@ -39,12 +39,15 @@ import numpy as np
 from ..arms.model import ArmModel
 from ..arms.states import load_arms, task_rows, track
 from ..errors import AllocatorError, Infeasible, ScenarioError, SolverFailed
+from ..fast.loop import lambda_series as fast_lambda_series
+from ..fast.loop import nominal_series
 from ..programs.closed_form import DEFAULT_RULE
 from ..programs.min_time import PathDynamics, StageArrays, stage_arrays
 from ..sample import Samples
 from ..scene.scenario import Scenario
 from ..scene.trajectory import ObjectMotion, law_times, path_length, path_points
 from ..solvers.ipopt import MIN_TIME_OPTIONS
+from ..solvers.warm import LPArrays, make_engine
 from ..spatial import object_wrench
 
 X_CAP = 1e8  # upper bound on ṡ² [per s²] where nothing limits the speed
@@ -163,58 +166,42 @@ def _law(s: np.ndarray, x: np.ndarray, u: np.ndarray, method: str, **kw: Any) ->
 
 
 class _StageSolver:
-    """One HiGHS instance re-solving interval k's LP over fixed sparse arrays.
+    """Interval k's LP over the `StageArrays` rows, on the warm layer (`allocator.solvers.warm`).
 
-    Rows: the `StageArrays` rows of interval k plus the transition x + 2Δ_k u. Each
-    solve starts from the previous optimal basis (HiGHS' hot start): neighbouring
-    intervals differ little.
+    Rows: the `StageArrays` rows of interval k plus the transition x + 2Δ_k u, held for
+    every interval at once (`LPArrays`, one instance per interval). Each solve starts
+    from the previous optimal basis (HiGHS' hot start): neighbouring intervals differ
+    little. The layer's policy settles what the warm solve does not (cold HiGHS).
     """
 
     def __init__(self, arr: StageArrays) -> None:
-        import highspy
-
-        from ..solvers.base import quiet_stdout
-
         K, m, n = arr.A.shape
-        A = np.zeros((K, m + 1, n))
-        A[:, :m] = arr.A
-        A[:, m, 0], A[:, m, 1] = 2 * arr.step, 1.0
-        self.A, self.lo, self.hi, self.n, self.m = A, arr.lo, arr.hi, n, m + 1
-        pattern = np.any(A != 0, axis=0)  # (m + 1, n)
-        rows, cols = np.nonzero(pattern.T)  # column-major
-        self._start = np.searchsorted(rows, np.arange(n + 1)).astype(np.int32)
-        self._index = cols.astype(np.int32)
-        self._flat = cols * n + rows
-        self._A2 = A.reshape(K, -1)
-        self._hs = highspy
-        with quiet_stdout():
-            self._h = highspy.Highs()
-        self._h.setOptionValue("output_flag", False)
-        self._integrality = np.zeros(n, dtype=np.int32)
-        self._basis: Any = None
+        data = LPArrays(n, m + 1, K, maximise=True, name="P6 stage")
+        data.A[:, :m] = arr.A
+        data.A[:, m, 0], data.A[:, m, 1] = 2 * arr.step, 1.0
+        data.bl[:, n:n + m], data.bu[:, n:n + m] = arr.lo, arr.hi
+        self.data, self.n, self.m = data, n, m
+        self.engine = make_engine(data, "highs")
 
     def solve(self, k: int, cost: np.ndarray, x_bounds: tuple[float, float],
-              next_set: tuple[float, float]) -> np.ndarray | None:
-        """Argmax cost·z over interval k with x ∈ x_bounds and x + 2Δu ∈ next_set; None if none."""
-        hs, h, n = self._hs, self._h, self.n
-        col_lo, col_hi = np.full(n, -np.inf), np.full(n, np.inf)
-        col_lo[1], col_hi[1] = x_bounds
-        row_lo = np.append(self.lo[k], next_set[0])
-        row_hi = np.append(self.hi[k], next_set[1])
-        h.passModel(n, self.m, self._index.size, int(hs.MatrixFormat.kColwise),
-                    int(hs.ObjSense.kMaximize), 0.0, cost, col_lo, col_hi, row_lo, row_hi,
-                    self._start, self._index, self._A2[k, self._flat], self._integrality)
-        if self._basis is not None:  # the neighbouring LP's basis: a warm start
-            h.setBasis(self._basis)
-        h.run()
-        status = h.getModelStatus()
-        if status == hs.HighsModelStatus.kOptimal:
-            self._basis = h.getBasis()
-            return np.array(h.getSolution().col_value)
-        self._basis = None
-        if status in (hs.HighsModelStatus.kInfeasible, hs.HighsModelStatus.kUnboundedOrInfeasible):
+              next_set: tuple[float, float], s: float = math.nan) -> np.ndarray | None:
+        """Argmax cost·z over interval k with x ∈ x_bounds and x + 2Δu ∈ next_set; None if none.
+
+        Raises:
+            SolverFailed: the LP is neither solved nor proved infeasible (``s`` for the message).
+        """
+        dt, n, m = self.data, self.n, self.m
+        np.negative(cost, out=dt.f)
+        dt.bl[k, :n], dt.bu[k, :n] = -np.inf, np.inf
+        dt.bl[k, 1], dt.bu[k, 1] = x_bounds
+        dt.bl[k, n + m], dt.bu[k, n + m] = next_set
+        outcome = self.engine.solve(k)
+        if outcome == "optimal":
+            return self.engine.x.copy()
+        if outcome == "infeasible":
             return None
-        raise SolverFailed("highs", h.modelStatusToString(status), why="P6 stage LP")
+        raise SolverFailed("highs", self.engine.status,
+                           why=f"P6 stage LP ({outcome}) on the interval at s = {s:.4g}")
 
 
 def reachability(dyn: PathDynamics, limit_scale: float = 1.0) -> TimeLaw:
@@ -235,11 +222,11 @@ def reachability(dyn: PathDynamics, limit_scale: float = 1.0) -> TimeLaw:
     c_x[1] = 1.0
     for k in range(K - 1, -1, -1):
         nxt = (ctrl[k + 1, 0], ctrl[k + 1, 1])
-        hi = lp.solve(k, c_x, (0.0, X_CAP), nxt)
+        hi = lp.solve(k, c_x, (0.0, X_CAP), nxt, dyn.s[k])
         if hi is None:
             raise Infeasible(f"P6: no feasible state on the interval at s = {dyn.s[k]:.4g} that "
                              f"can still stop at the end (torque limits × {limit_scale:.6g})")
-        lo = lp.solve(k, -c_x, (0.0, X_CAP), nxt)
+        lo = lp.solve(k, -c_x, (0.0, X_CAP), nxt, dyn.s[k])
         ctrl[k] = (max(0.0, lo[1]) if lo is not None else 0.0, hi[1])
     if ctrl[0, 0] > 1e-12:
         raise Infeasible(f"P6: the motion cannot start from rest (ṡ² ≥ {ctrl[0, 0]:.3g})")
@@ -252,7 +239,8 @@ def reachability(dyn: PathDynamics, limit_scale: float = 1.0) -> TimeLaw:
         nxt = (ctrl[k + 1, 0], ctrl[k + 1, 1])
         z = None
         for slack in (1e-10, 1e-7, 1e-5):
-            z = lp.solve(k, c_u, (max(0.0, x[k] - slack * max(1.0, x[k])), x[k]), nxt)
+            z = lp.solve(k, c_u, (max(0.0, x[k] - slack * max(1.0, x[k])), x[k]), nxt,
+                         dyn.s[k])
             if z is not None:
                 break
         if z is None:
@@ -469,7 +457,7 @@ def study_values(scenario: Scenario, metric: str = "lambda", rule: str = DEFAULT
                  backend: str = "auto") -> tuple[np.ndarray, np.ndarray]:
     """(t, λ* or K1) at every sample of the scenario's study (NaN where P4 is infeasible).
 
-    λ* by the fast path's warm-started P4 engine (`allocator.fast.lp`), K1 by its
+    λ* by the one loop over samples (`allocator.fast.loop.lambda_series`), K1 by its
     closed form.
     """
     from ..arms.states import build_samples
@@ -482,27 +470,23 @@ def study_values(scenario: Scenario, metric: str = "lambda", rule: str = DEFAULT
 
 
 def lambda_series(samples: Samples, backend: str = "auto") -> np.ndarray:
-    """λ* (P4) at every sample on the fast path's engine; NaN where P4 is infeasible."""
-    return lambda_allocation(samples, backend)[0]
+    """λ* (P4) at every sample (`allocator.fast.loop.lambda_series`).
+
+    +inf where P4 is unbounded, NaN where it is infeasible.
+    """
+    return fast_lambda_series(samples, backend).value
 
 
 def lambda_allocation(samples: Samples, backend: str = "auto") -> tuple[np.ndarray, np.ndarray]:
-    """λ* (S,) and P4's allocation at the nominal load h_i / λ* (S, N, d) [N, N·m].
+    """λ* (S,) and its allocation at the nominal load (S, N, d) [N, N·m].
 
-    On the fast path's warm-started P4 engine; NaN where P4 is infeasible. Unlike
-    `allocator.fast.batch.batch_metrics` it runs P4 only, so it works where an arm
-    cannot move itself (|τ'_i| > τ_max,i) and the coefficient programs are infeasible.
+    By the one loop's policy (`allocator.fast.loop`): h_i / λ* of P4, P5's allocation
+    where an arm cannot move itself (|τ'_i| > τ_max,i) or P4 is unbounded; +inf where
+    P4 is unbounded, NaN where it is infeasible. It runs P4 (and P5 where needed) only,
+    so it works where the coefficient programs are infeasible.
     """
-    from ..fast.lp import P4Data, make_engine, solve_samples
-    from ..fast.stacked import stack, team_of
-
-    S, N, d = len(samples), samples.n_arms, samples.d
-    data = P4Data(team_of(samples), S)
-    data.fill(stack(samples))
-    x = solve_samples(make_engine(data, backend), samples.t)
-    lam = x[:, -1]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return lam, x[:, :N * d].reshape(S, N, d) / lam[:, None, None]
+    run = fast_lambda_series(samples, backend)
+    return run.value, run.allocation
 
 
 def nominal_allocation(samples: Samples, backend: str = "auto") -> tuple[np.ndarray, np.ndarray]:
@@ -511,16 +495,11 @@ def nominal_allocation(samples: Samples, backend: str = "auto") -> tuple[np.ndar
     u* = min u s.t. Σ G_i h_i = h_o^d, |τ'_i + J_iᵀ h_i| ≤ u τ_max,i: the smallest
     worst-joint utilisation, ≤ 1 exactly where the task is feasible, also where an arm
     cannot move itself (where h_i / λ* of P4 need not be within the limits). On the
-    fast path's warm-started P5 engine; NaN where it fails.
+    one loop over samples (`allocator.fast.loop.nominal_series`); NaN where it fails.
     """
-    from ..fast.lp import P5Data, make_engine, solve_samples
-    from ..fast.stacked import stack, team_of
-
+    run = nominal_series(samples, backend)
     S, N, d = len(samples), samples.n_arms, samples.d
-    data = P5Data(team_of(samples), S)
-    data.fill(stack(samples))
-    x = solve_samples(make_engine(data, backend), samples.t)
-    return x[:, -1], x[:, :N * d].reshape(S, N, d)
+    return run.value, run.x[:, :N * d].reshape(S, N, d)
 
 
 @dataclass(frozen=True)
@@ -604,7 +583,7 @@ def min_time(scenario: Scenario, metric: str = "lambda", intervals: int = 200,
             has the metric below 1 − `STUDY_TOL`, solve again with a margin
             (`solve_law`), found by regula falsi on the study's minimum (up to
             `MAX_MARGIN_STEPS` times).
-        backend: LP engine of the study's λ* (`allocator.fast.lp.make_engine`).
+        backend: LP engine of the study's λ* (`allocator.solvers.warm.make_engine`).
 
     Raises:
         Infeasible: no rest-to-rest law exists on the grid.

@@ -23,9 +23,11 @@ import numpy as np
 from ..programs.certify import Certification, certify_wrenches
 from ..programs.closed_form import DEFAULT_RULE
 from ..sample import Samples
+from ..solvers.warm import outcome_names
+from .loop import lambda_allocation, lp_series, per_arm_infeasible, stacked_fill
 from .lp import (
     DAQP_SETTINGS,
-    Engine,
+    DaqpEngine,
     HighsEngine,
     LPData,
     P2Data,
@@ -40,14 +42,15 @@ from .stacked import (
     Team,
     closed_forms,
     scale_limit_segments,
+    self_supporting,
     stack,
     stack_one,
     team_of,
 )
 
 __all__ = [
-    "CHUNK", "DAQP_SETTINGS", "BatchMetrics", "ClosedForms", "Engine", "HighsEngine", "LPData",
-    "P2Data", "P4Data", "P5Data", "Stacked", "Team", "batch_metrics", "closed_forms",
+    "CHUNK", "DAQP_SETTINGS", "BatchMetrics", "ClosedForms", "DaqpEngine", "HighsEngine",
+    "LPData", "P2Data", "P4Data", "P5Data", "Stacked", "Team", "batch_metrics", "closed_forms",
     "dense_is_cheaper", "make_engine", "scale_limit_segments", "stack", "stack_one", "team_of",
 ]
 
@@ -67,9 +70,13 @@ class BatchMetrics:
         u_opt: (S,) u* of P5. wrenches_u: (S, N, d) its h_i at the nominal load.
         certification_lambda, certification_u: the allocations h_i/λ* and u*'s h_i
             evaluated at the nominal load (certify.Certification).
+        status: ``K_alpha``, ``lambda_opt``, ``u_opt`` → (S,) their outcome per sample
+            (`allocator.solvers.base.OUTCOMES`; fast.loop's policy: +inf ``unbounded``,
+            NaN ``infeasible``, per-arm K_alpha ``infeasible`` where an arm cannot move itself).
         times: seconds spent per stage.
         iterations: solver iterations per program, summed over samples.
         backends: the engine used per program.
+        fallbacks: samples per program settled by the warm layer's cold HiGHS.
     """
 
     t: np.ndarray
@@ -88,9 +95,11 @@ class BatchMetrics:
     wrenches_u: np.ndarray
     certification_lambda: Certification
     certification_u: Certification
+    status: dict[str, np.ndarray] = field(default_factory=dict)
     times: dict[str, float] = field(default_factory=dict)
     iterations: dict[str, int] = field(default_factory=dict)
     backends: dict[str, str] = field(default_factory=dict)
+    fallbacks: dict[str, int] = field(default_factory=dict)
 
     @property
     def K0(self) -> np.ndarray:
@@ -116,9 +125,11 @@ def batch_metrics(samples: Samples, rule: str = DEFAULT_RULE, chunk: int = CHUNK
                   backend: str = "auto", **settings: Any) -> BatchMetrics:
     """k_i, K0, K1, P2, λ*, u* and the certified allocations at every sample.
 
-    The closed forms run over all samples at once; the LPs run sample by sample
-    on warm-started DAQP workspaces, their data filled ``chunk`` samples at a
-    time (so memory stays bounded for long trajectories).
+    The closed forms run over all samples at once; the LPs run sample by sample on
+    warm engines (`allocator.fast.loop.lp_series`), their data filled ``chunk`` samples
+    at a time (so memory stays bounded for long trajectories). Every sample follows
+    fast.loop's policy: NaN where an LP is infeasible, +inf where it is unbounded (see
+    ``status``), never an exception.
 
     Args:
         samples: the trajectory (states.build_samples, or any arrays).
@@ -126,9 +137,6 @@ def batch_metrics(samples: Samples, rule: str = DEFAULT_RULE, chunk: int = CHUNK
         chunk: samples per fill of the LP data.
         backend: the LP engine, ``"auto"``, ``"daqp"`` or ``"highs"`` (`make_engine`).
         **settings: the engine's settings (DAQP's override `DAQP_SETTINGS`).
-
-    Raises:
-        SolverFailed: an LP failed at some sample (its time is in the message).
     """
     team, times = team_of(samples), {}
     t0 = perf_counter()
@@ -136,37 +144,32 @@ def batch_metrics(samples: Samples, rule: str = DEFAULT_RULE, chunk: int = CHUNK
     times["stack"] = perf_counter() - t0
     t0 = perf_counter()
     cf = closed_forms(st, team, rule)
+    supported = np.asarray(self_supporting(st, team).all(axis=1))
     times["closed_forms"] = perf_counter() - t0
     S, size = len(st), max(1, min(chunk, len(st)))
-    engines = {D.name: make_engine(D(team, size), backend, **settings)
-               for D in (P2Data, P4Data, P5Data)}
-    x = {name: np.empty((S, e.data.n)) for name, e in engines.items()}
-    times.update({name: 0.0 for name in engines})
-    for start in range(0, S, size):
-        sl = slice(start, min(S, start + size))
-        part, cf_part = st.rows(sl), _rows(cf, sl)
-        for name, eng in engines.items():
-            t0 = perf_counter()
-            eng.data.fill(part, cf_part)
-            out = x[name]
-            for k in range(sl.stop - sl.start):
-                out[start + k] = eng.solve(k, float(part.t[k]))
-            times[name] += perf_counter() - t0
+    runs = {}
+    for D in (P2Data, P4Data, P5Data):
+        data = D(team, size)
+        runs[D.name] = lp_series(data, stacked_fill(data, st, cf), S, backend, **settings)
+        times[D.name] = runs[D.name].seconds
     t0 = perf_counter()
     N, d = team.n_arms, team.d
-    lam, u = x["P4"][:, -1], x["P5"][:, -1]
-    h_lam = x["P4"][:, :N * d].reshape(S, N, d)
-    h_u = x["P5"][:, :N * d].reshape(S, N, d)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        cert_lam = certify_wrenches(samples, h_lam / lam[:, None, None], lam, "lambda_opt")
+    p2, p4, p5 = runs["P2"], runs["P4"], runs["P5"]
+    K_alpha, code2 = per_arm_infeasible(p2.value, p2.code, supported)
+    x2 = np.where(supported[:, None], p2.x, np.nan)
+    lam, u = p4.value, p5.value
+    h_lam = p4.x[:, :N * d].reshape(S, N, d)
+    h_u = p5.x[:, :N * d].reshape(S, N, d)
+    alloc = lambda_allocation(p4.x, lam, p4.code, p5.x, supported, N, d)
+    cert_lam = certify_wrenches(samples, alloc, lam, "lambda_opt", claimed=lam >= 1.0)
     cert_u = certify_wrenches(samples, h_u, u, "u_opt", claimed=u <= 1.0)
     times["certify"] = perf_counter() - t0
-    return BatchMetrics(st.t, team.arm_names, rule, cf.k0, cf.k1, cf.alpha, cf.beta,
-                        x["P2"][:, :N].sum(axis=1), x["P2"][:, :N], x["P2"][:, N:], lam, h_lam,
-                        u, h_u, cert_lam, cert_u, times,
-                        {name: e.iterations for name, e in engines.items()},
-                        {name: e.backend for name, e in engines.items()})
-
-
-def _rows(cf: ClosedForms, sl: slice) -> ClosedForms:
-    return ClosedForms(*(getattr(cf, f)[sl] for f in ClosedForms.__dataclass_fields__))
+    status = {"K_alpha": outcome_names(code2), "lambda_opt": p4.outcome, "u_opt": p5.outcome}
+    return BatchMetrics(t=st.t, arm_names=team.arm_names, rule=rule, k0=cf.k0, k1=cf.k1,
+                        alpha=cf.alpha, beta=cf.beta, K_alpha=K_alpha, k_alpha=x2[:, :N],
+                        alpha_opt=x2[:, N:], lambda_opt=lam, wrenches_lambda=h_lam, u_opt=u,
+                        wrenches_u=h_u, certification_lambda=cert_lam, certification_u=cert_u,
+                        status=status, times=times,
+                        iterations={n: r.iterations for n, r in runs.items()},
+                        backends={n: r.backend for n, r in runs.items()},
+                        fallbacks={n: r.fallbacks for n, r in runs.items()})

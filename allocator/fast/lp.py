@@ -1,11 +1,13 @@
-"""P2, P4 and P5 as dense LPs refilled in place, and the warm-started engines that re-solve them.
+"""P2, P4 and P5 as dense LPs refilled in place, on the warm engines of `allocator.solvers.warm`.
 
 Each program has two-sided rows ``bl ≤ A x ≤ bu``. Only the numbers change from
 sample to sample: each program's A, bu, bl are preallocated and refilled in place
-(`LPData`), and one solver workspace per program is updated and re-solved,
-warm-started from the previous sample (`Engine`: DAQP's active set, `HighsEngine`:
-HiGHS' basis; `make_engine` picks one by a cost model). Used by `allocator.fast.batch`
-over a trajectory and by `allocator.fast.monitor` one instant at a time.
+(`LPData`, an `allocator.solvers.warm.LPArrays` that knows the team), and one warm
+engine per program (`DaqpEngine`, `HighsEngine`; `make_engine` picks one by a cost
+model) re-solves it from the previous sample's answer, with the layer's one policy
+(its feasibility check, its cold HiGHS, its outcome per solve). Used by
+`allocator.fast.loop` over a trajectory and by `allocator.fast.monitor` one instant
+at a time.
 
 Forms (FORMULATIONS.md; a = J_iᵀ h_o^d, c = J_iᵀ h_Δ per joint):
     P2: max Σk  s.t. −τ_max − τ' ≤ a k_i + c α_i ≤ τ_max − τ', Σα = 1, k ≥ 0, α ≥ 0.
@@ -16,51 +18,46 @@ Their values equal programs.build_p2 / build_p4 / build_p5_lp solved by any back
 
 from __future__ import annotations
 
-from typing import Any
-
-import daqp
 import numpy as np
 
-from ..errors import AllocatorError, SolverFailed, SolverNotFound
+from ..errors import AllocatorError
 from ..sample import Sample
-from ..solvers.daqp_ import DEFAULTS as DAQP_DEFAULTS
 from ..solvers.daqp_ import EQUALITY
+from ..solvers.warm import (
+    DAQP_SETTINGS,
+    DaqpEngine,
+    HighsEngine,
+    LPArrays,
+    WarmEngine,
+    dense_is_cheaper,
+    make_engine,
+)
 from .stacked import ClosedForms, Stacked, Team
 
-DAQP_SETTINGS = {  # DAQP's LP mode is proximal point; these make it agree with HiGHS to ~1e-9
-    **DAQP_DEFAULTS,  # the backend's primal tolerance
-    "eta_prox": 1e-12,  # proximal stopping tolerance; the default stops ~1e-5 short of λ*
-}
+__all__ = ["DAQP_SETTINGS", "EQUALITY", "DaqpEngine", "HighsEngine", "LPData", "P2Data",
+           "P4Data", "P5Data", "WarmEngine", "dense_is_cheaper", "make_engine"]
+
 # G_i's entries that depend on r_i: (row, column within arm i's block, component of r, sign)
 _G_ENTRIES = {3: ((2, 0, 2, 1.0), (2, 1, 0, -1.0)),  # t_y += r_z f_x − r_x f_z
               6: ((3, 1, 2, -1.0), (3, 2, 1, 1.0), (4, 0, 2, 1.0), (4, 2, 0, -1.0),
                   (5, 0, 1, -1.0), (5, 1, 0, 1.0))}  # t += S(r) f
 
 
-class LPData:
-    """One program's DAQP data for S samples: min fᵀx s.t. bl ≤ [x; A x] ≤ bu.
+class LPData(LPArrays):
+    """One program's data for S samples of a team: min fᵀx s.t. bl ≤ [x; A x] ≤ bu.
 
     Subclasses set the constant entries once (`__init__`) and write the numbers
     of each sample in place: `fill` for S samples in stacked form (P4 also has
     `fill_sample`, one `Sample` into row 0 without stacking: the λ* hot path). Entries
     are written through flat indices into ``A`` viewed as (S, m·n).
-    Attributes: ``f`` (n,), ``A`` (S, m, n), ``bu``, ``bl`` (S, n + m), ``sense`` (n + m,).
+    Attributes: those of `LPArrays`, and ``team``.
     """
 
     name = ""
 
     def __init__(self, team: Team, n: int, m: int, size: int) -> None:
-        self.team, self.n, self.m = team, n, m
-        self.f = np.zeros(n)
-        self.A = np.zeros((size, m, n))
-        self.A2 = self.A.reshape(size, m * n)  # a view
-        self.bu = np.full((size, n + m), np.inf)
-        self.bl = np.full((size, n + m), -np.inf)
-        self.sense = np.zeros(n + m, dtype=np.intc)
-
-    def equalities(self, rows: slice) -> None:
-        """Mark ``rows`` of A as equalities (bl = bu)."""
-        self.sense[self.n + rows.start:self.n + rows.stop] = EQUALITY
+        super().__init__(n, m, size)
+        self.team = team
 
     def grasp_blocks(self, row0: int) -> None:
         """Write the constant identity parts of [G_1 … G_N] (rows row0…row0+d, columns of h).
@@ -114,6 +111,7 @@ class P2Data(LPData):
     """P2, joint α with β fixed (x = [k (N), α (N)]); α ≥ 0 unless ``alpha_nonneg=False``."""
 
     name = "P2"
+    maximise = True
 
     def __init__(self, team: Team, size: int, alpha_nonneg: bool = True) -> None:
         N, J = team.n_arms, team.n_total
@@ -148,6 +146,7 @@ class P4Data(LPData):
     """P4, the optimal load distribution λ* (x = [h (N·d), λ])."""
 
     name = "P4"
+    maximise = True
 
     def __init__(self, team: Team, size: int) -> None:
         d, N, J = team.d, team.n_arms, team.n_total
@@ -217,169 +216,3 @@ class P5Data(LPData):
         return np.concatenate([self._g_flat, self._j_flat])
 
 
-class Engine:
-    """A DAQP workspace for one program, re-solved with new numbers, warm-started.
-
-    The first solve sets DAQP up; each later one updates A and the bounds in
-    place and starts from the previous active set. A failed warm solve is
-    retried cold (DAQP's LP mode on fresh data) before `SolverFailed` is raised,
-    and the next solve starts cold. DAQP is dense: an update of A costs
-    O(m·n²), so this engine is for small programs (`make_engine`).
-    """
-
-    backend = "daqp"
-
-    def __init__(self, data: LPData, **settings: float) -> None:
-        self.data = data
-        self.settings = {**DAQP_SETTINGS, **settings}
-        self._model: Any = None
-        self.iterations = 0
-        self.cold_retries = 0
-
-    def reset(self) -> None:
-        """Start the next solve cold."""
-        self._model = None
-
-    def _setup(self, k: int) -> bool:
-        dt = self.data
-        model = daqp.Model()
-        flag, _ = model.setup(np.zeros((dt.n, dt.n)), dt.f, dt.A[k], dt.bu[k], dt.bl[k],
-                              dt.sense)
-        if flag < 0:  # e.g. a row that no x satisfies: left to the cold solve to report
-            return False
-        s = model.settings
-        s.update(self.settings)
-        model.settings = s
-        self._model = model
-        return True
-
-    def solve(self, k: int = 0, t: float = 0.0) -> np.ndarray:
-        """X of the program held at row k of the data (filled by the caller)."""
-        dt = self.data
-        ready = True
-        if self._model is None:
-            ready = self._setup(k)
-        else:
-            self._model.update(A=dt.A[k], bupper=dt.bu[k], blower=dt.bl[k])
-        if ready:
-            x, _, flag, info = self._model.solve()
-            self.iterations += info["iterations"]
-            if flag == 1:
-                return x
-            self._model = None
-            self.cold_retries += 1
-        x, _, flag, info = daqp.solve(None, dt.f, dt.A[k], dt.bu[k], dt.bl[k], dt.sense,
-                                      **self.settings)
-        if flag == 1:
-            return x
-        from ..solvers.daqp_ import EXIT_FLAGS
-
-        raise SolverFailed("daqp", f"{flag} ({EXIT_FLAGS.get(flag, 'unknown')})",
-                           why=f"program {dt.name} at t = {t:.4f} s")
-
-
-class HighsEngine:
-    """One persistent HiGHS (dual simplex) for one program, warm-started from the last basis.
-
-    Each solve passes the program's numbers (as arrays, in the fixed sparse pattern
-    of `LPData.pattern`) and restarts from the previous optimal basis (HiGHS' hot
-    start). Sparse: the cost per solve grows with the number of nonzeros, i.e.
-    linearly in the number of arms, but from a floor of ~50 µs per call; it beats
-    DAQP's dense update on large programs.
-    """
-
-    backend = "highs"
-
-    def __init__(self, data: LPData, **options: Any) -> None:
-        import highspy
-
-        from ..solvers.base import quiet_stdout
-
-        self.data, self._hs = data, highspy
-        with quiet_stdout():  # the first Highs() prints a banner
-            self._h = highspy.Highs()
-        self._h.setOptionValue("output_flag", False)
-        for key, val in options.items():
-            self._h.setOptionValue(key, val)
-        rows, cols = np.nonzero(data.pattern.T)  # column-major: cols of A are rows here
-        self._start = np.searchsorted(rows, np.arange(data.n + 1)).astype(np.int32)
-        self._index = cols.astype(np.int32)
-        self._flat = cols * data.n + rows  # positions in A[k].reshape(-1), in CSC order
-        self._integrality = np.zeros(data.n, dtype=np.int32)  # all continuous
-        self._colwise = int(highspy.MatrixFormat.kColwise)
-        self._minimise = int(highspy.ObjSense.kMinimize)
-        self._basis: Any = None
-        self.iterations = 0
-        self.cold_retries = 0
-
-    def reset(self) -> None:
-        """Start the next solve without a basis."""
-        self._basis = None
-
-    def solve(self, k: int = 0, t: float = 0.0) -> np.ndarray:
-        """X of the program held at row k of the data (filled by the caller)."""
-        dt, hs, h, n = self.data, self._hs, self._h, self.data.n
-        status = h.passModel(n, dt.m, self._index.size, self._colwise, self._minimise, 0.0, dt.f,
-                             dt.bl[k, :n], dt.bu[k, :n], dt.bl[k, n:], dt.bu[k, n:],
-                             self._start, self._index, dt.A2[k, self._flat], self._integrality)
-        if status == hs.HighsStatus.kError:
-            raise SolverFailed("highs", "passModel error",
-                               why=f"program {dt.name} at t = {t:.4f} s")
-        if self._basis is not None:
-            h.setBasis(self._basis)
-        h.run()
-        model_status = h.getModelStatus()
-        self.iterations += h.getInfo().simplex_iteration_count
-        if model_status == hs.HighsModelStatus.kOptimal:
-            self._basis = h.getBasis()
-            return np.array(h.getSolution().col_value)
-        self._basis = None
-        raise SolverFailed("highs", h.modelStatusToString(model_status),
-                           why=f"program {dt.name} at t = {t:.4f} s")
-
-
-# Cost model of one warm re-solve on this project's bench machine [µs] (bench/README.md):
-# DAQP refactors its dense data on every update, ≈ DAQP_US_PER_N3 · n³; HiGHS costs
-# ≈ HIGHS_US_FLOOR + HIGHS_US_PER_NZ · nnz(A). "auto" takes the cheaper of the two.
-DAQP_US_PER_N3 = 3.2e-4
-HIGHS_US_FLOOR, HIGHS_US_PER_NZ = 100.0, 0.35
-
-
-def dense_is_cheaper(data: LPData) -> bool:
-    """True if DAQP's estimated re-solve cost is at most HiGHS' (see the cost model above)."""
-    nnz = int(data.pattern.sum())
-    return DAQP_US_PER_N3 * data.n ** 3 <= HIGHS_US_FLOOR + HIGHS_US_PER_NZ * nnz
-
-
-def make_engine(data: LPData, backend: str = "auto", **settings: Any) -> Engine | HighsEngine:
-    """The engine for one program: ``"daqp"``, ``"highs"``, or ``"auto"``.
-
-    ``"auto"`` takes DAQP where `dense_is_cheaper`, else HiGHS: DAQP for the small
-    programs (the paper's team, up to ~16 arms), HiGHS for large ones.
-    """
-    if backend == "auto":
-        backend = "daqp" if dense_is_cheaper(data) else "highs"
-    if backend == "daqp":
-        return Engine(data, **settings)
-    if backend == "highs":
-        return HighsEngine(data, **settings)
-    raise SolverNotFound(backend, ["auto", "daqp", "highs"], "the fast path's engines")
-
-
-def solve_samples(engine: Engine | HighsEngine, t: np.ndarray,
-                  skip: np.ndarray | None = None) -> np.ndarray:
-    """X (S, n) of the engine's rows 0 … S − 1, one after another, warm-started.
-
-    A row the engine cannot solve (``SolverFailed``: infeasible, or a failure) is NaN,
-    and the engine is reset so the next row starts cold; rows of ``skip`` are NaN too.
-    """
-    S = len(t)
-    x = np.full((S, engine.data.n), np.nan)
-    for k in range(S):
-        if skip is not None and skip[k]:
-            continue
-        try:
-            x[k] = engine.solve(k, float(t[k]))
-        except SolverFailed:
-            engine.reset()
-    return x

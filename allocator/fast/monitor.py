@@ -33,9 +33,11 @@ from ..programs.closed_form import DEFAULT_RULE
 from ..sample import Sample
 from ..scene.scenario import Scenario
 from ..scene.trajectory import ObjectMotion, ObjectState
+from ..solvers.warm import WarmEngine
 from ..spatial import net_wrench, object_wrench
-from .lp import Engine, HighsEngine, P2Data, P4Data, P5Data, make_engine
-from .stacked import ClosedForms, Stacked, Team, closed_forms, stack_one
+from .loop import lambda_allocation
+from .lp import LPData, P2Data, P4Data, P5Data, make_engine
+from .stacked import ClosedForms, Stacked, Team, closed_forms, self_supporting, stack_one
 
 
 @dataclass(frozen=True)
@@ -48,7 +50,10 @@ class Metrics:
         K_alpha: P2 (α ≥ 0, rule's β). k_alpha, alpha_opt: (N,) its k and α.
         lambda_opt: λ*. u_opt: u*.
         allocation: u*'s h_i at the nominal load, evaluated.
-        allocation_lambda: λ*'s h_i / λ*, evaluated.
+        allocation_lambda: λ*'s allocation at the nominal load (h_i / λ*, or P5's where an
+            arm cannot move itself or P4 is unbounded), evaluated.
+        status: ``K_alpha``, ``lambda_opt``, ``u_opt`` → the outcome of its LP this tick
+            (`allocator.solvers.base.OUTCOMES`).
     """
 
     t: float
@@ -63,6 +68,7 @@ class Metrics:
     u_opt: float
     allocation: Certificate
     allocation_lambda: Certificate
+    status: dict[str, str]
 
     @property
     def K0(self) -> float:
@@ -97,10 +103,12 @@ class CapabilityMonitor:
                  backend: str = "auto", **settings: Any) -> None:
         self.team = Team.of(tau_max, d, arm_names)
         self.rule = rule
-        self.p2 = make_engine(P2Data(self.team, 1), backend, **settings)
+        self._p2_data = P2Data(self.team, 1)
         self._p4_data = P4Data(self.team, 1)
+        self._p5_data = P5Data(self.team, 1)
+        self.p2 = make_engine(self._p2_data, backend, **settings)
         self.p4 = make_engine(self._p4_data, backend, **settings)
-        self.p5 = make_engine(P5Data(self.team, 1), backend, **settings)
+        self.p5 = make_engine(self._p5_data, backend, **settings)
         self._robots: _Robots | None = None
         self._shapes = tuple((self.team.d, n) for n in self.team.n_joints)
 
@@ -164,18 +172,30 @@ class CapabilityMonitor:
         t = float(st.t[0])
         self._check(st)
         cf = closed_forms(st, self.team, self.rule)
-        p2 = self._solve(self.p2, st, cf, t)
-        p4 = self._solve(self.p4, st, cf, t)
-        p5 = self._solve(self.p5, st, cf, t)
+        supported = bool(self_supporting(st, self.team).all())
         N, d = self.team.n_arms, self.team.d
-        lam, u = float(p4[-1]), float(p5[-1])
-        h = np.stack([p5[:N * d], p4[:N * d] / lam if lam > 0 else np.full(N * d, np.nan)])
-        a_u, a_lam = self._evaluate(st, h, (u, lam), (u <= 1.0, lam >= 1.0))
-        return Metrics(t, cf.k0[0], cf.k1[0], cf.alpha[0], cf.beta[0], float(p2[:N].sum()),
-                       p2[:N], p2[N:], lam, u, a_u, a_lam)
+        x2 = self._solve(self.p2, self._p2_data, st, cf)
+        K_alpha = self.p2.value if supported else np.nan
+        status2 = self.p2.outcome if supported else "infeasible"
+        if not supported:
+            x2[:] = np.nan
+        x4 = self._solve(self.p4, self._p4_data, st, cf)
+        x5 = self._solve(self.p5, self._p5_data, st, cf)
+        lam, u = self.p4.value, self.p5.value
+        h = np.empty((2, N * d))
+        h[0] = x5[:N * d]
+        h[1] = lambda_allocation(x4[None], np.array([lam]), np.array([self.p4.code], np.int8),
+                                 x5[None], np.array([supported]), N, d).reshape(-1)
+        a_u, a_lam = self.certify(st, h, (u, lam), (u <= 1.0, lam >= 1.0))
+        return Metrics(t=t, k0=cf.k0[0], k1=cf.k1[0], alpha=cf.alpha[0], beta=cf.beta[0],
+                       K_alpha=float(K_alpha), k_alpha=x2[:N], alpha_opt=x2[N:],
+                       lambda_opt=float(lam), u_opt=float(u), allocation=a_u,
+                       allocation_lambda=a_lam,
+                       status={"K_alpha": status2, "lambda_opt": self.p4.outcome,
+                               "u_opt": self.p5.outcome})
 
     def lambda_opt(self, sample: Sample) -> tuple[float, np.ndarray]:
-        """λ* of P4 alone and its h_i (N, d) at scale λ*."""
+        """λ* of P4 alone and its h_i (N, d) at scale λ* (+inf / NaN and NaN h: see `status`)."""
         if tuple(J.shape for J in sample.jacobians) != self._shapes:
             self._check(self._stack(sample))
         try:
@@ -183,17 +203,22 @@ class CapabilityMonitor:
         except ValueError as e:  # τ', r or h_o of the wrong shape
             self._check(self._stack(sample))
             raise AllocatorError(f"tick data do not fit the team: {e}") from e
-        x = self.p4.solve(0, sample.t)
-        return float(x[-1]), x[:-1].reshape(self.team.n_arms, self.team.d)
+        self.p4.solve(0)
+        return self.p4.value, self.p4.x[:-1].reshape(self.team.n_arms, self.team.d).copy()
 
     def k_alpha(self, sample: Sample) -> tuple[float, np.ndarray, np.ndarray]:
-        """P2 alone (β from the rule, via P0's closed form): (Σk, k (N,), α (N,))."""
+        """P2 alone (β from the rule, via P0's closed form): (Σk, k (N,), α (N,)).
+
+        NaN where P2 is infeasible or an arm cannot move itself, as in `tick`.
+        """
         st = self._stack(sample)
         self._check(st)
-        x = self._solve(self.p2, st, closed_forms(st, self.team, self.rule, with_k1=False),
-                        sample.t)
+        cf = closed_forms(st, self.team, self.rule, with_k1=False)
+        x = self._solve(self.p2, self._p2_data, st, cf)
         N = self.team.n_arms
-        return float(x[:N].sum()), x[:N], x[N:]
+        if not self_supporting(st, self.team).all():
+            return np.nan, np.full(N, np.nan), np.full(N, np.nan)
+        return self.p2.value, x[:N], x[N:]
 
     # --- internals --------------------------------------------------------------------
     def _stack(self, sample: Sample) -> Stacked:
@@ -202,10 +227,12 @@ class CapabilityMonitor:
         except ValueError as e:  # arms' J_i of different task dimensions
             raise AllocatorError(f"tick data do not fit the team: {e}") from e
 
-    def _solve(self, eng: Engine | HighsEngine, st: Stacked, cf: ClosedForms | None,
-               t: float) -> np.ndarray:
-        eng.data.fill(st, cf)
-        return eng.solve(0, t)
+    def _solve(self, eng: WarmEngine, data: LPData, st: Stacked,
+               cf: ClosedForms | None) -> np.ndarray:
+        """The program's x this tick (a copy; NaN unless optimal: ``eng.outcome`` says why)."""
+        data.fill(st, cf)
+        eng.solve(0)
+        return eng.x.copy()
 
     def _check(self, st: Stacked) -> None:
         team = self.team
@@ -217,8 +244,8 @@ class CapabilityMonitor:
                 f"d = {team.d}): J stack {st.Jt.shape[1:]}, τ' {st.bias.shape[1:]}, "
                 f"h_o {st.wrench_object.shape[1:]}, r {st.grasp_offsets.shape[1:]}")
 
-    def _evaluate(self, st: Stacked, h: np.ndarray, values: tuple[float, float],
-                  claimed: tuple[bool, bool]) -> tuple[Certificate, Certificate]:
+    def certify(self, st: Stacked, h: np.ndarray, values: tuple[float, float],
+                claimed: tuple[bool, bool]) -> tuple[Certificate, Certificate]:
         """u*'s and λ*'s allocations h (2, N·d) at the nominal load, evaluated as certify.py does.
 
         Computed from this tick's J_i and r_i (the stacked sample), never read back out of
@@ -236,7 +263,8 @@ class CapabilityMonitor:
         tol = RESIDUAL_TOL * max(1.0, float(np.sqrt(h_o @ h_o)))
         out = []
         for k, method in enumerate(("u_opt", "lambda_opt")):
-            ok = bool(claimed[k] and worst[k] <= 1.0 + UTIL_TOL and residual[k] <= tol)
+            ok = bool(claimed[k] and worst[k] <= 1.0 + UTIL_TOL and residual[k] <= tol
+                      and not np.isnan(values[k]))
             out.append(Certificate(method=method, t=float(st.t[0]), value=float(values[k]),
                                    wrenches=h[k].reshape(team.n_arms, d),
                                    torques=tuple(np.split(tau[k], team.starts[1:])),

@@ -17,15 +17,11 @@ after sample by warm-started engines (`allocator.fast.lp.make_engine`):
 ========================  ==========================================================
 
 Each method's allocation at the nominal load is certified by `programs.certify`
-exactly as the reference path does it. An LP with no feasible point at a sample
-gives NaN there and an unbounded one +inf (the study's ``status_<column>``); a
-solver failure at one sample never aborts the trajectory. A DAQP answer is kept
-only if it is a point of its LP (bounds and rows hold to `FEAS_TOL`, |x| ≤
-`X_SUSPECT`): DAQP's LP mode can report an optimum of an infeasible LP, or of an
-unbounded one at its internal infinity. Every other sample (DAQP failed or is not
-trusted) is re-solved cold by HiGHS without presolve, whose status decides: optimal,
-infeasible (NaN) or unbounded (+inf); a status it cannot settle gives NaN and is
-listed in `FastSeries.failures`.
+exactly as the reference path does it. Every LP runs on the warm layer
+(`allocator.solvers.warm`) and follows the policy of `allocator.fast.loop`: an LP with
+no feasible point at a sample gives NaN there and an unbounded one +inf (the study's
+``status_<column>``); a solver failure at one sample never aborts the trajectory (NaN,
+listed in `FastSeries.failures`). λ*'s allocation is `allocator.fast.loop.lambda_allocation`.
 """
 
 from __future__ import annotations
@@ -37,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import AllocatorError, SolverFailed
+from ..errors import AllocatorError
 from ..programs.certify import (
     Certification,
     allocation_from_moments,
@@ -47,7 +43,9 @@ from ..programs.certify import (
 from ..programs.closed_form import rule_coefficients, self_supporting
 from ..programs.joint import T_DELTA_EPS
 from ..sample import Samples
-from .lp import HighsEngine, LPData, P4Data, P5Data, make_engine
+from ..solvers.warm import FAILED, solve_rows
+from .loop import lambda_allocation, needs_p5
+from .lp import LPData, P4Data, P5Data, make_engine
 from .stacked import ClosedForms, Stacked, Team, closed_forms, stack, team_of
 
 __all__ = [
@@ -56,9 +54,6 @@ __all__ = [
 ]
 
 CHUNK = 2048  # samples whose LP data are held at once (bounds memory)
-X_SUSPECT = 1e10  # |x| above which a DAQP answer is re-solved by HiGHS (DAQP reads an
-# unbounded LP as an optimum at its internal infinity; physical values here are ≪ 1e10)
-FEAS_TOL = 1e-7  # relative violation of a row or bound above which DAQP's x is not trusted
 LP_METHODS = ("K_alpha", "K_alpha_free", "K_alpha_beta", "lambda_opt", "u_opt")
 CONSISTENT = "K_beta_consistent"
 FAST_METHODS = LP_METHODS  # what this module solves itself; P3′ comes through ``consistent``
@@ -205,71 +200,31 @@ class FastSeries:
 
 
 class _Program:
-    """One LP over the trajectory: its data, its engine, a cold HiGHS fallback, its solutions."""
+    """One LP over the trajectory: its data, its warm engine (the layer's policy), its answers."""
 
     def __init__(self, data: LPData, backend: str, settings: dict[str, Any], S: int,
                  maximise: bool = True) -> None:
-        self.data, self.sense = data, -1.0 if maximise else 1.0  # max programs store f = −c
+        data.maximise = maximise
+        self.data = data
         self.engine = make_engine(data, backend, **settings)
-        self._fallback: HighsEngine | None = None
         self.x = np.full((S, data.n), np.nan)
-        self.value = np.full(S, np.nan)  # objective in the program's sense (max: −fᵀx)
-        self.failed: list[int] = []
-        self.fallbacks = 0
+        self.value = np.full(S, np.nan)  # in the program's sense: +inf unbounded (max)
+        self.code = np.full(S, FAILED, dtype=np.int8)  # OUTCOMES[code]
         self.seconds = 0.0
 
     def solve_rows(self, start: int, count: int, t: np.ndarray) -> None:
-        """Solve rows 0…count of the data as samples start…start+count.
+        """Solve rows 0…count of the data as samples start…start+count (`solve_rows`)."""
+        solve_rows(self.engine, count, start=start, x=self.x, value=self.value, code=self.code)
 
-        A DAQP answer is kept only if it is a point of its LP (`_feasible`); failures
-        and the rest are settled by a cold HiGHS (`_settle`).
-        """
-        eng, x = self.engine, self.x[start:start + count]
-        failed = np.zeros(count, bool)
-        for k in range(count):
-            try:
-                x[k] = eng.solve(k, float(t[k]))
-            except SolverFailed:
-                failed[k] = True
-        if eng.backend != "highs":
-            failed |= ~self._feasible(count, x)
-        for j in np.flatnonzero(failed).tolist():
-            x[j] = np.nan
-            xj = self._settle(j, start + j, float(t[j]))
-            if xj is not None:
-                x[j] = xj
-        value = self.sense * (x @ self.data.f)
-        keep = ~np.isinf(self.value[start:start + count])  # +inf set by `_settle`
-        self.value[start:start + count][keep] = value[keep]
+    @property
+    def failed(self) -> list[int]:
+        """Samples whose status no solver settled (NaN there)."""
+        return np.flatnonzero(self.code == FAILED).tolist()
 
-    def _feasible(self, count: int, x: np.ndarray) -> np.ndarray:
-        """(count,) bool: row k's x is a point of its LP, bl ≤ [x; A x] ≤ bu to `FEAS_TOL`.
-
-        DAQP (a proximal-point LP mode) may report an optimum of an infeasible LP, or of
-        an unbounded one at its internal infinity; HiGHS settles those (`_settle`).
-        """
-        dt = self.data
-        rows = np.concatenate([x, np.einsum("kmn,kn->km", dt.A[:count], x)], axis=1)
-        tol = FEAS_TOL * (1.0 + np.abs(rows))
-        with np.errstate(invalid="ignore"):
-            ok = (rows >= dt.bl[:count] - tol) & (rows <= dt.bu[:count] + tol)
-        return ok.all(axis=1) & (np.abs(x).max(axis=1) <= X_SUSPECT)
-
-    def _settle(self, k: int, s: int, t: float) -> np.ndarray | None:
-        """Re-solve row k cold with HiGHS; NaN (infeasible) or +inf (unbounded) otherwise."""
-        self.fallbacks += 1
-        if self._fallback is None:
-            self._fallback = HighsEngine(self.data, presolve="off")
-        self._fallback.reset()
-        try:
-            return self._fallback.solve(k, t)
-        except SolverFailed as e:
-            status = e.status.lower()
-            if "unbounded" in status and "infeasible" not in status:
-                self.value[s] = np.inf
-            elif "infeasible" not in status:
-                self.failed.append(s)
-            return None
+    @property
+    def fallbacks(self) -> int:
+        """Samples settled by the layer's cold HiGHS."""
+        return self.engine.fallbacks
 
 
 def fast_series(samples: Samples, methods: tuple[str, ...] = FAST_METHODS,
@@ -349,20 +304,17 @@ def fast_series(samples: Samples, methods: tuple[str, ...] = FAST_METHODS,
     if "lambda_opt" in methods:
         prog = programs["P4"]
         lam = prog.value
-        h = prog.x[:, :N * d].reshape(S, N, d)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            h = np.where((lam > 0)[:, None, None], h / lam[:, None, None], h)
-        if not supported.all():  # h*/λ* need not be feasible there: P5's allocation is
-            p5 = programs.get("P5") or _Program(P5Data(team, size), backend, settings, S, False)
-            if "P5" not in programs:
-                for start in range(0, S, size):
-                    sl = slice(start, min(S, start + size))
-                    part = st.rows(sl)
-                    p5.data.fill(part, ClosedForms(*(getattr(cf, f)[sl]
-                                                     for f in ClosedForms.__dataclass_fields__)))
-                    p5.solve_rows(start, sl.stop - start, part.t)
-            keep = supported | ~np.isfinite(lam)  # no λ*, no allocation
-            h = np.where(keep[:, None, None], h, p5.x[:, :N * d].reshape(S, N, d))
+        p5 = programs.get("P5")
+        if p5 is None and needs_p5(prog.code, supported).any():  # P5's allocation is needed
+            p5 = _Program(P5Data(team, size), backend, settings, S, False)
+            for start in range(0, S, size):
+                sl = slice(start, min(S, start + size))
+                part = st.rows(sl)
+                p5.data.fill(part, ClosedForms(*(getattr(cf, f)[sl]
+                                                 for f in ClosedForms.__dataclass_fields__)))
+                p5.solve_rows(start, sl.stop - start, part.t)
+        h = lambda_allocation(prog.x, lam, prog.code, None if p5 is None else p5.x, supported,
+                              N, d)
         out["lambda_opt"] = certify_wrenches(samples, h, lam, "lambda_opt", claimed=lam >= 1)
     if "u_opt" in methods:
         prog = programs["P5"]

@@ -192,17 +192,30 @@ def _beta_rule(rule: str, k0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return beta, beta
 
 
+SELF_SUPPORT_SLACK = 1e-12  # |τ'_ij| ≤ τ_max,ij (1 + this), as programs.closed_form.self_supporting
+
+
+def self_supporting(st: Stacked, team: Team) -> np.ndarray:
+    """(S, N) bool: arm i moves itself, |τ'_i| ≤ τ_max,i (programs.closed_form.self_supporting)."""
+    ok = np.abs(st.bias) <= team.tau_max * (1 + SELF_SUPPORT_SLACK)
+    return np.asarray(np.logical_and.reduceat(ok, team.starts, axis=1))
+
+
 def closed_forms(st: Stacked, team: Team, rule: str = DEFAULT_RULE,
                  with_k1: bool = True) -> ClosedForms:
     """k_i of P0 and of P1 (named rule of capability.RULES) at every sample of ``st``.
 
     P1's counter-wrench is h_Δ = (0, −t_Δ), t_Δ = (Σ β_i r_i) × f_o. Without
-    ``with_k1`` only what P2 needs is computed (``k1`` is then NaN).
+    ``with_k1`` only what P2 needs is computed (``k1`` is then NaN). As in
+    programs.closed_form, k_i is NaN where arm i cannot move itself (`self_supporting`).
     """
     h = st.wrench_object
     rate = (st.Jt @ h[:, :, None])[:, :, 0]  # a = J_iᵀ h_o^d [N·m]
     rates = _Rates(rate)
+    supported = self_supporting(st, team)
     k0 = rates.limit(st.bias, team)
+    if not supported.all():
+        k0 = np.where(supported, k0, np.nan)
     alpha, beta = _beta_rule(rule, k0)
     delta = (beta[:, None, :] @ st.grasp_offsets)[:, 0]  # Σ β_i r_i [m]
     if team.d == 3:  # f_o = (f_x, 0, f_z); only t_y enters the plane
@@ -219,5 +232,7 @@ def closed_forms(st: Stacked, team: Team, rule: str = DEFAULT_RULE,
         counter = -(st.Jt[:, :, 3:] @ td[:, :, None])[:, :, 0]  # c = J_iᵀ (0, −t_Δ)
     k1 = (rates.limit(st.bias + alpha[:, team.arm_of_joint] * counter, team) if with_k1
           else np.full_like(k0, np.nan))
+    if with_k1 and not supported.all():
+        k1 = np.where(supported, k1, np.nan)
     return ClosedForms(k0, k1, alpha, beta, rate, counter, td)
 

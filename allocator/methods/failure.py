@@ -17,9 +17,13 @@ arm's load: ``certified_<mode>_<arm>`` is 1 where λ ≥ 1 and that allocation i
 within every survivor's limits and balances the object. ``util_<mode>_<arm>``
 is its worst utilisation u*.
 
-The LPs run on the fast path's warm-started engines (`allocator.fast.lp`): P4's
-and P5's data for the survivors, with the failed arm's −G_j h_j written into the
-balance rows.
+The LPs run on the one loop over samples (`allocator.fast.loop.lp_series`, on the
+warm layer `allocator.solvers.warm`): P4's and P5's data for the survivors, with the
+failed arm's −G_j h_j written into the balance rows. They follow its policy: +inf
+(``unbounded``) where nothing limits the survivors' load, NaN (``infeasible``) where
+they cannot carry it at all. A failure that leaves nothing to carry (h_o^d − G_j h_j
+= 0 and every survivor holds itself) has λ = +inf and P5's allocation h = 0: it is
+survived.
 """
 
 from __future__ import annotations
@@ -30,14 +34,17 @@ from typing import Any
 
 import numpy as np
 
-from ..fast.lp import P4Data, P5Data, make_engine, solve_samples
+from ..fast.loop import lp_series, stacked_fill
+from ..fast.lp import P4Data, P5Data
 from ..fast.stacked import stack, team_of
 from ..programs.certify import Certification, certify_wrenches
 from ..programs.failure import drop_arm, limp_balance, limp_load
 from ..sample import Samples
+from ..solvers.warm import OPTIMAL, outcome_names
 
 MODES = ("release", "limp")
 SURVIVE_TOL = 1e-9  # λ* ≥ 1 − this counts as surviving (LP round-off)
+CHUNK = 2048  # samples whose LP data are held at once
 
 
 @dataclass(frozen=True)
@@ -52,6 +59,8 @@ class FailureStudy:
             (limp of a non-square or singular J_j).
         certifications: ``<mode>_<arm>`` → the survivors' `Certification`.
         wrenches: ``<mode>_<arm>`` → (S, N − 1, d) the survivors' h_i at λ* [N, N·m].
+        status: ``lambda_<mode>_<arm>`` → (S,) P7's outcome per sample
+            (`allocator.solvers.base.OUTCOMES`), ``undefined`` where the mode is refused.
     """
 
     t: np.ndarray
@@ -60,6 +69,7 @@ class FailureStudy:
     reasons: dict[str, str]
     certifications: dict[str, Certification]
     wrenches: dict[str, np.ndarray]
+    status: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
 
 
 def failure_study(samples: Samples, backend: str = "auto") -> FailureStudy:
@@ -70,10 +80,12 @@ def failure_study(samples: Samples, backend: str = "auto") -> FailureStudy:
         backend: the LP engine, ``"auto"``, ``"daqp"`` or ``"highs"`` (`make_engine`).
     """
     S, N, d = len(samples), samples.n_arms, samples.d
+    size = max(1, min(CHUNK, S))
     cols: dict[str, np.ndarray] = {}
     reasons: dict[str, str] = {}
     certs: dict[str, Certification] = {}
     wrenches: dict[str, np.ndarray] = {}
+    status: dict[str, np.ndarray] = {}
     for j, name in enumerate(samples.arm_names):
         survivors = drop_arm(samples, j)
         team, st = team_of(survivors), stack(survivors)
@@ -88,27 +100,43 @@ def failure_study(samples: Samples, backend: str = "auto") -> FailureStudy:
                 if limp.reason:
                     for c in ("lambda", "certified", "util"):
                         reasons[f"{c}_{key}"] = limp.reason
-            p4, p5 = P4Data(team, S), P5Data(team, S)
-            p4.fill(st)
-            p5.fill(st)
-            n4, n5 = p4.n, p5.n
-            p4.bu[:, n4:n4 + d] = p4.bl[:, n4:n4 + d] = rhs
-            p5.bu[:, n5:n5 + d] = p5.bl[:, n5:n5 + d] = samples.wrench_object + rhs
-            x4 = solve_samples(make_engine(p4, backend), samples.t, skip)  # NaN: infeasible
-            x5 = solve_samples(make_engine(p5, backend), samples.t, skip)
-            lam, u = x4[:, -1], x5[:, -1]
-            h_nom = np.nan_to_num(x5[:, :(N - 1) * d].reshape(S, N - 1, d))
+            p4, p5 = P4Data(team, size), P5Data(team, size)
+            lam_run = lp_series(p4, _with_balance(p4, st, rhs, 0.0), S, backend, skip=skip)
+            u_run = lp_series(p5, _with_balance(p5, st, rhs, 1.0), S, backend, skip=skip)
+            lam, u = lam_run.value, u_run.value
+            h_nom = u_run.x[:, :(N - 1) * d].reshape(S, N - 1, d)  # NaN where P5 has none
             target = dataclasses.replace(survivors, wrench_object=samples.wrench_object + rhs)
             cert = certify_wrenches(target, h_nom, lam, f"lambda_{key}",
                                     claimed=lam >= 1.0 - SURVIVE_TOL)
-            ok = cert.certified & np.isfinite(u) & ~skip
+            ok = cert.certified & (u_run.code == OPTIMAL) & ~skip
             certs[key] = dataclasses.replace(cert, certified=ok)
-            wrenches[key] = x4[:, :(N - 1) * d].reshape(S, N - 1, d)
+            wrenches[key] = lam_run.x[:, :(N - 1) * d].reshape(S, N - 1, d)
             cols[f"lambda_{key}"] = lam
             cols[f"certified_{key}"] = ok.astype(float)
             cols[f"util_{key}"] = np.where(skip, np.nan, u)
-    return FailureStudy(np.asarray(samples.t, float), tuple(samples.arm_names), cols, reasons,
-                        certs, wrenches)
+            words = outcome_names(lam_run.code)
+            words[skip] = "undefined"
+            status[f"lambda_{key}"] = words
+    return FailureStudy(t=np.asarray(samples.t, float), arm_names=tuple(samples.arm_names),
+                        columns=cols, reasons=reasons, certifications=certs, wrenches=wrenches,
+                        status=status)
+
+
+def _with_balance(data: P4Data | P5Data, st, rhs: np.ndarray, nominal: float):
+    """The stacked fill of P4 (``nominal`` 0) or P5 (1), the failed arm's load moved right.
+
+    The balance rows read Σ G_i h_i − λ h_o^d = −G_j h_j (P4), Σ G_i h_i = h_o^d − G_j h_j (P5).
+    """
+    fill, n, d = stacked_fill(data, st), data.n, st.wrench_object.shape[1]
+
+    def with_load(sl: slice) -> None:
+        fill(sl)
+        k = sl.stop - sl.start
+        b = rhs[sl] + nominal * st.wrench_object[sl]
+        data.bu[:k, n:n + d] = b
+        data.bl[:k, n:n + d] = b
+
+    return with_load
 
 
 def failure_columns(samples: Samples, backend: str = "auto") -> dict[str, np.ndarray]:
@@ -119,40 +147,48 @@ def failure_columns(samples: Samples, backend: str = "auto") -> dict[str, np.nda
 def failure_summary(study: FailureStudy) -> dict[str, Any]:
     """Per mode, the worst single failure and whether the task survives it.
 
-    Returns ``{mode: {"worst_arm", "min_lambda", "t_at_min", "survives",
-    "arms": {arm: {"min_lambda", "t_at_min", "infeasible", "survives", "reason"}}}}``;
-    ``min_lambda`` is None where P7 is infeasible at some sample (``infeasible`` counts
-    them: the task does not survive that failure there). An arm
-    survives a mode if at every sample λ ≥ 1 (to `SURVIVE_TOL`) with a certified
-    allocation; an arm whose mode is refused everywhere (``reason``) has
-    ``min_lambda`` None and is left out of the worst. The task survives a mode
-    if it survives the failure of every arm for which the mode is defined.
+    Returns ``{mode: {"worst_arm", "min_lambda", "t_at_min", "status", "survives",
+    "arms": {arm: {"min_lambda", "t_at_min", "status", "infeasible", "unbounded",
+    "survives", "reason"}}}}``. Per arm, over the samples where the mode is defined:
+    ``status`` is ``infeasible`` if P7 is infeasible at some sample (``infeasible``
+    counts them: the task does not survive that failure there; ``min_lambda`` None),
+    ``unbounded`` if λ = +inf at every sample (nothing limits the survivors' load;
+    ``min_lambda`` None), else ``ok`` with ``min_lambda`` the smallest λ and
+    ``unbounded`` counting the +inf samples. An arm survives a mode if at EVERY sample
+    λ ≥ 1 (to `SURVIVE_TOL`) with a certified allocation; an arm whose mode is refused
+    everywhere (``reason``) has ``min_lambda`` and ``survives`` None and is left out of
+    the worst. The task survives a mode if it survives the failure of every arm for
+    which the mode is defined; the worst arm is an infeasible one, else the smallest λ.
     """
     out: dict[str, Any] = {}
     for mode in MODES:
         arms: dict[str, Any] = {}
+        rank: dict[str, float] = {}
         for name in study.arm_names:
             lam = study.columns[f"lambda_{mode}_{name}"]
             cert = study.columns[f"certified_{mode}_{name}"].astype(bool)
             reason = study.reasons.get(f"lambda_{mode}_{name}", "")
             undefined = np.isnan(lam) & bool(reason)
             if undefined.all():
-                arms[name] = {"min_lambda": None, "t_at_min": None, "survives": None,
-                              "reason": reason}
+                arms[name] = {"min_lambda": None, "t_at_min": None, "status": "undefined",
+                              "survives": None, "reason": reason}
                 continue
-            v = np.where(np.isnan(lam) & ~undefined, -np.inf, lam)  # NaN there: infeasible
-            v = np.where(undefined, np.inf, v)
+            infeasible = np.isnan(lam) & ~undefined
+            v = np.where(infeasible, -np.inf, np.where(undefined, np.inf, lam))
             k = int(np.argmin(v))
-            infeasible = int((np.isnan(lam) & ~undefined).sum())
-            arms[name] = {"min_lambda": float(v[k]) if np.isfinite(v[k]) else None,
-                          "t_at_min": float(study.t[k]), "infeasible": infeasible,
+            status = ("infeasible" if infeasible.any() else
+                      "unbounded" if np.isposinf(v[k]) else "ok")
+            rank[name] = float(v[k])
+            arms[name] = {"min_lambda": float(v[k]) if status == "ok" else None,
+                          "t_at_min": float(study.t[k]), "status": status,
+                          "infeasible": int(infeasible.sum()),
+                          "unbounded": int(np.isposinf(lam).sum()),
                           "survives": bool(np.all(cert | undefined)), "reason": reason}
-        rated = {a: r for a, r in arms.items() if r["survives"] is not None}
-        worst = min(rated, key=lambda a: (rated[a]["min_lambda"] is not None,
-                                          rated[a]["min_lambda"] or 0.0)) if rated else None
+        worst = min(rank, key=lambda a: rank[a]) if rank else None
         out[mode] = {"worst_arm": worst,
-                     "min_lambda": None if worst is None else rated[worst]["min_lambda"],
-                     "t_at_min": None if worst is None else rated[worst]["t_at_min"],
-                     "survives": bool(rated) and all(r["survives"] for r in rated.values()),
+                     "min_lambda": None if worst is None else arms[worst]["min_lambda"],
+                     "t_at_min": None if worst is None else arms[worst]["t_at_min"],
+                     "status": None if worst is None else arms[worst]["status"],
+                     "survives": bool(rank) and all(arms[a]["survives"] for a in rank),
                      "arms": arms}
     return out

@@ -187,10 +187,11 @@ def certify_wrenches(samples: Samples, wrenches: np.ndarray, value: np.ndarray,
     scale = np.maximum(1.0, np.linalg.norm(samples.wrench_object, axis=1))
     claim = (value >= 1.0) if claimed is None else np.broadcast_to(np.asarray(claimed, bool), (S,))
     ok = (worst <= 1.0 + UTIL_TOL) & (residual <= RESIDUAL_TOL * scale)
+    # an unbounded value (+inf: nothing limits the load) is certified by its allocation too
     return Certification(method=method, t=samples.t, value=value.copy(), wrenches=wrenches,
                          torques=torques, utilisation=util, worst_utilisation=worst,
                          residual=residual, claimed=claim.copy(),
-                         certified=claim & ok & np.isfinite(value))
+                         certified=claim & ok & ~np.isnan(value))
 
 
 def certify_coefficients(samples: Samples, alpha: np.ndarray | None, beta: np.ndarray,

@@ -161,7 +161,7 @@ class WarmEngine:
         return self._finish(code)
 
     def admits(self, x: np.ndarray, k: int = 0) -> bool:
-        """x is a point of instance k: bl ≤ [x; A x] ≤ bu to `FEAS_TOL` relative, |x| ≤ `X_SUSPECT`.
+        """X is a point of instance k: bl ≤ [x; A x] ≤ bu to `FEAS_TOL` relative, |x| ≤ `X_SUSPECT`.
 
         Every bound and every row is checked; NaN anywhere fails.
         """
@@ -408,8 +408,9 @@ def solve_rows(engine: WarmEngine, count: int | None = None, *, start: int = 0,
         count: instances to solve (default: the data's ``size``).
         start: where instance 0 goes in the outputs (for data filled in chunks).
         skip: (count,) bool, instances not to solve: NaN, outcome ``failed``.
-        x, value, code: outputs to write into, (S, n), (S,), (S,) int8 with S ≥ start + count;
-            made if not given.
+        x: (S, n) output, S ≥ start + count; made if not given.
+        value: (S,) output; made if not given.
+        code: (S,) int8 output; made if not given.
 
     Returns:
         (x, value, code): x NaN and value NaN / ±inf wherever the instance is not optimal
