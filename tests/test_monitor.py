@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 from allocator import programs as pr
 from allocator.errors import AllocatorError, SolverFailed, SolverNotFound
 from allocator.fast.monitor import CapabilityMonitor
+from allocator.methods.registry import METHODS
 from allocator.programs.certify import certify_wrenches
 from allocator.programs.closed_form import capability_k1, capability_p0, capability_p1
 from allocator.sample import Sample
@@ -35,6 +36,23 @@ def reference(sample: Sample) -> dict[str, float]:
     return {"K_alpha": solve(pr.build_p2(sample)).objective,
             "lambda_opt": solve(pr.build_p4(sample)).objective,
             "u_opt": solve(pr.build_p5_lp(sample)).objective}
+
+
+def reference_outcomes(sample: Sample) -> dict[str, tuple[float, str]]:
+    """(value, outcome) of K_alpha, λ*, u* by the registry (NaN infeasible, +inf unbounded;
+    K_alpha infeasible where an arm cannot move itself)."""
+    out = {}
+    for name in ("K_alpha", "lambda_opt", "u_opt"):
+        r = METHODS[name].evaluate(sample)
+        out[name] = (float(r.value), r.outcome)
+    return out
+
+
+def same_value(a: float, b: float, tol: float) -> bool:
+    """Equal to tol (relative to max(1, |b|)), or both NaN, or both the same infinity."""
+    if np.isnan(b) or np.isinf(b):
+        return bool(np.isnan(a)) if np.isnan(b) else a == b
+    return close(a, b, tol)
 
 
 def close(a: float, b: float, tol: float) -> bool:
@@ -110,15 +128,12 @@ def test_random_instances_equal_reference(seed, n_arms, d, backend):
     mon = CapabilityMonitor(first.tau_max, d, backend=backend)
     for k in range(3):
         s = first if k == 0 else random_team_sample(seed + k, n_arms, d, first.tau_max)
-        try:
-            ref = reference(s)
-        except SolverFailed:  # the reference finds no optimum: the monitor must raise too
-            with pytest.raises(SolverFailed):
-                mon.tick(s)
-            continue
+        ref = reference_outcomes(s)  # where the reference finds no optimum, neither does the tick
         m = mon.tick(s)
-        for name, value in ref.items():
-            assert close(getattr(m, name), value, TOL["lp"]), (name, getattr(m, name), value)
+        for name, (value, outcome) in ref.items():
+            assert m.status[name] == outcome, (name, m.status[name], outcome)
+            assert same_value(getattr(m, name), value, TOL["lp"]), (name, getattr(m, name),
+                                                                     value)
         np.testing.assert_allclose(m.k0, capability_p0(pr.as_samples(s))[0],
                                    rtol=TOL["closed_form"])
 
@@ -155,24 +170,32 @@ def test_failed_warm_solve_is_retried_cold(paper_samples):
     mon.p4._model = Failing()
     s = paper_samples[10]
     lam, _ = mon.lambda_opt(s)
-    assert mon.p4.cold_retries == 1 and mon.p4._model is None
+    assert mon.p4.fallbacks == 1 and mon.p4._model is None  # settled by the cold HiGHS
     assert close(lam, reference(s)["lambda_opt"], TOL["lp"])
     assert close(mon.lambda_opt(paper_samples[11])[0],
                  reference(paper_samples[11])["lambda_opt"], TOL["lp"])
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
-def test_infeasible_tick_raises_like_the_reference(backend):
-    """One arm that cannot hold itself, with a task wrench it cannot use: P4 has no solution."""
+def test_infeasible_tick_is_nan_with_its_status_like_the_reference(backend):
+    """One arm that cannot hold itself, with a task wrench it cannot use: P4 has no solution.
+
+    The tick does not raise: λ* is NaN with status ``infeasible`` (the reference's
+    outcome), u* is finite (P5 is always feasible) and above 1, nothing is certified.
+    """
     s = Sample(wrench_object=np.array([0.0, 1.0, 0.0]), grasp_offsets=np.zeros((1, 3)),
                jacobians=(np.eye(3),), tau_bias=(np.array([0.0, 0.0, 3.0]),),
                tau_max=(np.ones(3),))
-    with pytest.raises(SolverFailed):
+    with pytest.raises(SolverFailed) as e:
         solve(pr.build_p4(s))
-    with pytest.raises(SolverFailed, match="P"):
-        CapabilityMonitor(s.tau_max, 3, backend=backend).tick(s)
-    with pytest.raises(SolverFailed, match="P4"):
-        CapabilityMonitor(s.tau_max, 3, backend=backend).lambda_opt(s)
+    assert e.value.outcome == "infeasible"
+    m = CapabilityMonitor(s.tau_max, 3, backend=backend).tick(s)
+    assert np.isnan(m.lambda_opt) and m.status["lambda_opt"] == "infeasible"
+    assert np.isnan(m.K_alpha) and m.status["K_alpha"] == "infeasible"
+    assert m.status["u_opt"] == "optimal" and m.u_opt == pytest.approx(3.0, rel=1e-9)
+    assert not m.allocation.certified and not m.allocation_lambda.certified
+    lam, h = CapabilityMonitor(s.tau_max, 3, backend=backend).lambda_opt(s)
+    assert np.isnan(lam) and np.isnan(h).all()
 
 
 def test_bad_inputs_raise(paper_samples, paper_scenario):
