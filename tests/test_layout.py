@@ -152,3 +152,59 @@ def test_public_api_names_resolve():
 
     assert callable(run_study) and callable(design) and callable(validate)
     assert callable(load_scenario) and isinstance(CapabilityMonitor, type)
+
+
+SOLVER_PACKAGES = {"highspy", "daqp", "clarabel"}  # reached only through allocator.solvers
+NOT_YET_ON_THE_WARM_LAYER = {  # ported on branch perf
+    "allocator.methods.consistent", "allocator.programs.polytope",
+}
+
+
+def _solver_uses(tree: ast.Module) -> list[str]:
+    """Imports of the solver packages and calls of scipy's linprog anywhere in a module."""
+    found = []
+    for node in ast.walk(tree):  # functions included: a lazy import counts
+        if isinstance(node, ast.Import):
+            found += [a.name for a in node.names if a.name.split(".")[0] in SOLVER_PACKAGES]
+        elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            if node.module.split(".")[0] in SOLVER_PACKAGES:
+                found.append(node.module)
+            found += [f"{node.module}.{a.name}" for a in node.names if a.name == "linprog"]
+        elif isinstance(node, ast.Call):
+            f = node.func
+            name = f.id if isinstance(f, ast.Name) else f.attr if isinstance(f, ast.Attribute) \
+                else ""
+            if name == "linprog":
+                found.append("linprog()")
+        elif isinstance(node, ast.Attribute) and node.attr == "linprog":
+            found.append("….linprog")
+    return found
+
+
+def test_only_the_solvers_package_touches_the_solver_packages():
+    """No module outside allocator/solvers/ imports highspy, daqp or clarabel, or calls linprog.
+
+    Every LP runs on the warm layer (`allocator.solvers.warm`) or the backends.
+    """
+    wrong, ported = [], []
+    for name, path in MODULES.items():
+        if name == "allocator.solvers" or name.startswith("allocator.solvers."):
+            continue
+        uses = _solver_uses(ast.parse(path.read_text()))
+        if uses and name in NOT_YET_ON_THE_WARM_LAYER:
+            continue
+        if not uses and name in NOT_YET_ON_THE_WARM_LAYER:
+            ported.append(name)
+        if uses:
+            wrong.append(f"{name}: {', '.join(sorted(set(uses)))}")
+    assert not wrong, "solver packages used outside allocator.solvers:\n" + "\n".join(wrong)
+    assert not ported, f"already on the warm layer, drop from the allow-list: {ported}"
+
+
+def test_the_solver_rule_sees_every_form():
+    """The rule catches each way a module could reach a solver package (it can fail)."""
+    for src in ("import highspy", "import daqp as d", "from clarabel import DefaultSolver",
+                "from scipy.optimize import linprog", "import scipy.optimize as so\nso.linprog(1)",
+                "def f():\n    import highspy.Highs"):
+        assert _solver_uses(ast.parse(src)), src
+    assert not _solver_uses(ast.parse("from ..solvers.warm import make_engine\nimport numpy"))
