@@ -62,7 +62,9 @@ def cmd_study(args: argparse.Namespace) -> int:
     for mode, worst in (result.failure or {}).items():
         if worst["worst_arm"] is not None:
             lam = worst["min_lambda"]
-            where = "infeasible" if lam is None else f"min λ* {lam:.4f}"
+            where = (f"min λ* {lam:.4f}" if lam is not None else  # None: infeasible or +inf
+                     "unbounded (nothing limits the load)" if worst.get("status") == "unbounded"
+                     else "infeasible")
             print(f"worst single failure ({mode}): {worst['worst_arm']}, {where} at t = "
                   f"{worst['t_at_min']:.3f} s; the task "
                   f"{'survives' if worst['survives'] else 'does NOT survive'}")

@@ -133,7 +133,9 @@ class P2Data(LPData):
             raise AllocatorError("P2 needs the closed forms (a = J_iᵀ h_o^d, c = J_iᵀ h_Δ)")
         S, n = len(st), self.n
         self.A2[:S, self._k_flat] = cf.rate
-        self.A2[:S, self._a_flat] = cf.counter
+        # β is NaN where K0 = inf (inf/inf): t_Δ, hence h_Δ, is undefined and α has no
+        # effect there (as in the reference scaling, fast.series.P2sData): c = 0
+        self.A2[:S, self._a_flat] = np.where(np.isfinite(cf.counter), cf.counter, 0.0)
         np.subtract(self.team.tau_max, st.bias, out=self.bu[:S, n + 1:])
         np.subtract(-self.team.tau_max, st.bias, out=self.bl[:S, n + 1:])
 

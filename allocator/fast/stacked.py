@@ -188,7 +188,8 @@ def _beta_rule(rule: str, k0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return rule_coefficients(rule, k0)
     total = k0.sum(axis=1, keepdims=True)
     positive = total > 0  # False for NaN: uniform β, as capability._proportional
-    beta = np.where(positive, k0 / np.where(positive, total, 1.0), 1.0 / k0.shape[1])
+    with np.errstate(invalid="ignore"):  # K0 = inf: β = inf/inf is NaN (P2 then ignores α)
+        beta = np.where(positive, k0 / np.where(positive, total, 1.0), 1.0 / k0.shape[1])
     return beta, beta
 
 
