@@ -39,8 +39,10 @@ def reference(sample: Sample) -> dict[str, float]:
 
 
 def reference_outcomes(sample: Sample) -> dict[str, tuple[float, str]]:
-    """(value, outcome) of K_alpha, λ*, u* by the registry (NaN infeasible, +inf unbounded;
-    K_alpha infeasible where an arm cannot move itself)."""
+    """The registry's (value, outcome) of K_alpha, λ*, u*.
+
+    NaN infeasible, +inf unbounded; K_alpha infeasible where an arm cannot move itself.
+    """
     out = {}
     for name in ("K_alpha", "lambda_opt", "u_opt"):
         r = METHODS[name].evaluate(sample)

@@ -49,8 +49,10 @@ def subset(s: Samples, idx: np.ndarray) -> Samples:
 
 @pytest.fixture(scope="module")
 def mixed(paper_scenario) -> Samples:
-    """12 samples of the paper's circle with one infeasible, one unbounded and one sample
-    where an arm cannot move itself (2 % over a limit, helped by the task wrench)."""
+    """12 samples of the paper's circle with an infeasible, an unbounded and an over sample.
+
+    At OVER an arm cannot move itself (2 % over a limit, helped by the task wrench).
+    """
     s = subset(build_samples(paper_scenario, 10.0), np.arange(20, 32))
     s.jacobians[1][INFEASIBLE, :, 0] = 0.0  # a joint that carries no wrench, over its limit
     s.tau_bias[1][INFEASIBLE, 0] = 2.0 * s.tau_max[1][0]
@@ -243,7 +245,7 @@ def test_a_failure_survived_at_some_samples_only_is_not_survived(coarse):
 
 
 def test_a_failure_just_short_of_one_is_neither_claimed_nor_survived(coarse):
-    """min λ_release = 0.999: a 0.1 % shortfall is no round-off (SURVIVE_TOL is 1e-9)."""
+    """A minimum λ_release of 0.999: a 0.1 % shortfall is no round-off (SURVIVE_TOL is 1e-9)."""
     base = failure_study(coarse).columns["lambda_release_arm2"]
     k = int(np.argmin(base))
     st = failure_study(_scaled(coarse, float(base[k]) / 0.999))
