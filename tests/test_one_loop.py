@@ -255,3 +255,35 @@ def test_a_failure_just_short_of_one_is_neither_claimed_nor_survived(coarse):
     assert not cert.claimed[k] and not cert.certified[k]
     np.testing.assert_array_equal(cert.claimed, lam >= 1 - SURVIVE_TOL)
     assert failure_summary(st)["release"]["arms"]["arm2"]["survives"] is False
+
+
+# --- the fast engine against the reference path, on every bundled scenario -------------------
+
+BUNDLED = sorted(p.stem for p in (ROOT / "problems").glob("*.toml") if ".sweep" not in p.name)
+SPATIAL = {"dual_panda_box", "tri_panda_tray"}  # Panda samples take seconds to build
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n in SPATIAL
+                                  else n for n in BUNDLED])
+def test_every_path_equals_the_reference_on_every_bundled_scenario(name):
+    """λ*, u*, K_alpha (and the rest of the LP methods) to 1e-7 on each path and backend."""
+    from allocator.fast.series import evaluate_series
+    from allocator.methods.registry import LP_METHODS, series
+    from allocator.scene.scenario import load_scenario
+
+    s = build_samples(load_scenario(ROOT / "problems" / f"{name}.toml"), 5.0)
+    want = series(s, methods=LP_METHODS)
+    for backend in ("daqp", "highs"):
+        got = evaluate_series(s, backend=backend)
+        for m in LP_METHODS:
+            _same(got[m].value, want[m].value, f"{name} {backend} {m}")
+            np.testing.assert_array_equal(got[m].certified, want[m].certified,
+                                          err_msg=f"{name} {backend} {m}")
+        b = batch_metrics(s, backend=backend)
+        mon = CapabilityMonitor(s.tau_max, s.d, backend=backend)
+        ticks = [mon.tick(s[k]) for k in range(len(s))]
+        for m in ("K_alpha", "lambda_opt", "u_opt"):
+            _same(getattr(b, m), want[m].value, f"{name} {backend} batch {m}")
+            _same([getattr(t, m) for t in ticks], want[m].value, f"{name} {backend} tick {m}")
+        np.testing.assert_array_equal(b.certification_lambda.certified,
+                                      want["lambda_opt"].certified)
