@@ -290,7 +290,7 @@ def bench_latency(samples, repeats: int) -> dict:
     for fn, items in variants.values():  # warm-up pass
         _per_tick(fn, items, perf_counter_ns)
     out: dict = {}
-    retries0 = {e: getattr(mon, e).cold_retries for e in ("p2", "p4", "p5")}
+    retries0 = {e: getattr(mon, e).fallbacks for e in ("p2", "p4", "p5")}
     gc_events: list[int] = []
 
     def on_gc(phase, info):
@@ -327,7 +327,7 @@ def bench_latency(samples, repeats: int) -> dict:
             out[label]["gc_collections_by_generation"] = collections
     finally:
         gc.callbacks.remove(on_gc)
-    out["cold_retries"] = {e: getattr(mon, e).cold_retries - retries0[e]
+    out["cold_retries"] = {e: getattr(mon, e).fallbacks - retries0[e]
                            for e in ("p2", "p4", "p5")}
     out["iterations_vs_tail"] = _iterations_vs_tail(mon, seq)
     print(f"\nper-tick latency over {len(seq)} ticks × {repeats} passes [µs]")
