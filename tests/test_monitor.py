@@ -249,3 +249,29 @@ def test_single_program_ticks_equal_the_full_tick(paper_samples, ticks):
         mon.lambda_opt(short)
     with pytest.raises(AllocatorError, match="do not fit"):
         mon.k_alpha(short)
+
+
+def test_the_tick_certificate_checks_the_object_balance(paper_samples):
+    """Any allocation, balanced or not, is evaluated as certify.certify_wrenches evaluates it.
+
+    The monitor's own allocations balance the object by construction, so a certificate
+    that skipped the wrench residual would pass them all: here one that does not balance
+    (1 mN off, within every torque limit) must not be certified.
+    """
+    from allocator.fast.stacked import stack_one
+
+    rng = np.random.default_rng(7)
+    mon = CapabilityMonitor(paper_samples.tau_max, paper_samples.d)
+    for k in (0, 300, 600):
+        s = paper_samples[k]
+        m = mon.tick(s)
+        good = m.allocation.wrenches
+        assert m.u_opt <= 1 and m.allocation.certified
+        off = good + 1e-3 * rng.normal(size=good.shape)
+        for h, balanced in ((good, True), (off, False)):
+            a, b = mon.certify(stack_one(s), np.stack([h.reshape(-1)] * 2), (0.9, 1.5),
+                               (True, True))
+            ref = certify_wrenches(pr.as_samples(s), h[None], np.array([1.5]))[0]
+            assert a.worst_utilisation <= 1.0 and ref.worst_utilisation <= 1.0
+            assert a.residual == pytest.approx(ref.residual, rel=1e-9, abs=1e-15)
+            assert a.certified == b.certified == ref.certified == balanced
