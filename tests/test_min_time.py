@@ -330,3 +330,25 @@ def test_a_table_law_scales_like_any_time_law(line):
     np.testing.assert_allclose(b.position, a.position, atol=1e-12)
     np.testing.assert_allclose(b.velocity, a.velocity / 2, atol=1e-12)
     np.testing.assert_allclose(b.accel, a.accel / 4, atol=1e-9)
+
+
+def test_a_law_whose_study_dips_below_one_is_not_accepted(line, monkeypatch):
+    """The check holds the written study to λ* ≥ 1 − 1e-6, not to a looser 1 − 1e-2.
+
+    The study is made 0.5 % pessimistic (λ* × 0.995 at every sample): the law at the
+    full torque limits then dips to ≈ 0.995, and min_time must tighten the limits
+    until the (pessimistic) study holds, whatever a 0.5 % dip would look like.
+    """
+    from allocator.design import min_time as mt
+
+    real = mt.study_values
+
+    def pessimistic(*args, **kwargs):
+        t, c = real(*args, **kwargs)
+        return t, 0.995 * c
+
+    monkeypatch.setattr(mt, "study_values", pessimistic)
+    result = min_time(line, intervals=20)
+    assert result.study_min >= 1 - 1e-6
+    assert result.law.limit_scale < 1.0  # a margin was needed
+    assert result.solves > 1
