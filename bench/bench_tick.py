@@ -2,6 +2,7 @@
 
     python bench/bench_tick.py [--repeats 7] [--ticks 1001] [--profile]
     python bench/bench_tick.py --latency [--repeats 3] [--rate 1000] [--realtime]
+    python bench/bench_tick.py --tail [--repeats 3] [--rate 1000]
 
 Variants, each run over the same ticks (one `Sample` each), interleaved:
 - ``ours``: `CapabilityMonitor.lambda_opt` / `.k_alpha` (fill the program in place,
@@ -24,6 +25,12 @@ way: the full tick on one fixed sample (no data-dependent work: the active set n
 changes) and a fixed numpy workload of about the same median (the machine's own noise).
 ``--realtime`` runs the timing on one core under SCHED_FIFO (as a control loop would
 run), if the OS grants it; the result records whether it did.
+
+``--tail``: the full tick's tail under the default scheduler (`bench_tail`), written to
+``bench/results/bench_tick.json``: p50, p99, p99.9 and max, wall and thread CPU time,
+of the full tick with Python's default GC and inside `CapabilityMonitor.steady` (GC
+collected, frozen and off in the loop), and of the numpy control (the machine's own
+noise, the same run), passes interleaved; with the load average before and after.
 """
 
 from __future__ import annotations
@@ -348,6 +355,62 @@ def bench_latency(samples, repeats: int) -> dict:
     return out
 
 
+TAIL_PERCENTILES = (50, 99, 99.9)
+
+
+def _tail(ns: np.ndarray) -> dict[str, float]:
+    """p50, p99, p99.9, max [µs] of per-tick times [ns], and p99 / p50."""
+    us = ns / 1e3
+    q = np.percentile(us, TAIL_PERCENTILES)
+    return {"p50": float(q[0]), "p99": float(q[1]), "p99.9": float(q[2]),
+            "max": float(us.max()), "n": int(us.size), "p99_over_p50": float(q[1] / q[0])}
+
+
+def bench_tail(samples, repeats: int) -> dict:
+    """The full tick's latency tail, GC default against `CapabilityMonitor.steady` (module doc)."""
+    seq = [samples[k] for k in range(len(samples))]
+    mon = CapabilityMonitor(samples.tau_max, samples.d)
+    rng = np.random.default_rng(0)
+    M = rng.normal(size=(24, 24))
+
+    def control(_):
+        x = M
+        for _ in range(12):
+            x = np.linalg.solve(M + 24 * np.eye(24), x @ M)
+        return x
+
+    def timed(fn, clock, steady):
+        if not steady:
+            return _per_tick(fn, seq, clock)
+        with mon.steady():
+            return _per_tick(fn, seq, clock)
+
+    variants = {"full_tick": (mon.tick, False), "full_tick_steady": (mon.tick, True),
+                "numpy_control": (control, False)}
+    for fn, steady in variants.values():  # warm-up
+        timed(fn, perf_counter_ns, steady)
+    load0 = os.getloadavg()
+    pooled = {name: {"wall": [], "cpu": []} for name in variants}
+    for r in range(repeats):
+        names = list(variants)
+        for name in names[r % len(names):] + names[:r % len(names)]:
+            fn, steady = variants[name]
+            for clock, key in ((perf_counter_ns, "wall"), (thread_time_ns, "cpu")):
+                pooled[name][key].append(timed(fn, clock, steady))
+    out = {name: {key: _tail(np.concatenate(v)) for key, v in d.items()}
+           for name, d in pooled.items()}
+    out["load_average_before_after"] = [load0[0], os.getloadavg()[0]]
+    out["fallbacks"] = {e: getattr(mon, e).fallbacks for e in ("p2", "p4", "p5")}
+    print(f"\nfull tick tail over {len(seq)} ticks × {repeats} passes [µs] "
+          f"(load average {load0[0]:.1f} → {out['load_average_before_after'][1]:.1f})")
+    for name in variants:
+        for key in ("wall", "cpu"):
+            d = out[name][key]
+            print(f"  {name:18s} {key:4s} p50 {d['p50']:7.1f}  p99 {d['p99']:8.1f}  "
+                  f"p99.9 {d['p99.9']:8.1f}  max {d['max']:8.0f}  p99/p50 {d['p99_over_p50']:.2f}")
+    return out
+
+
 def realtime() -> str:
     """Pin this process to the last core and run it under SCHED_FIFO (priority 10) if allowed."""
     try:
@@ -367,10 +430,19 @@ def main() -> None:
     ap.add_argument("--profile", action="store_true", help="cProfile our λ* tick and stop")
     ap.add_argument("--latency", action="store_true",
                     help="per-tick latency distributions only (bench_latency)")
-    ap.add_argument("--rate", type=float, default=1000.0, help="--latency: sample rate [Hz]")
+    ap.add_argument("--rate", type=float, default=1000.0,
+                    help="--latency, --tail: sample rate [Hz]")
+    ap.add_argument("--tail", action="store_true",
+                    help="the full tick's p50/p99/p99.9/max only (bench_tail), to bench_tick.json")
     ap.add_argument("--realtime", action="store_true",
                     help="--latency: time on one core under SCHED_FIFO if permitted")
     args = ap.parse_args()
+    if args.tail:
+        samples = paper_samples(args.rate)
+        res = {"rate": args.rate, "ticks": len(samples), "repeats": args.repeats,
+               "scheduling": "SCHED_OTHER (default)", **bench_tail(samples, args.repeats)}
+        print(f"\nwritten {save('bench_tick', res)}")
+        return
     if args.latency:
         samples = paper_samples(args.rate)
         scheduling = realtime() if args.realtime else "SCHED_OTHER (default)"

@@ -275,3 +275,19 @@ def test_the_tick_certificate_checks_the_object_balance(paper_samples):
             assert a.worst_utilisation <= 1.0 and ref.worst_utilisation <= 1.0
             assert a.residual == pytest.approx(ref.residual, rel=1e-9, abs=1e-15)
             assert a.certified == b.certified == ref.certified == balanced
+
+
+def test_ticks_leave_no_reference_cycle_and_steady_restores_the_gc(paper_samples):
+    """Inside `steady` the collector is off; ticks free everything by reference counting."""
+    import gc
+
+    mon = CapabilityMonitor(paper_samples.tau_max, paper_samples.d)
+    mon.tick(paper_samples[0])
+    assert gc.isenabled()
+    with mon.steady():
+        assert not gc.isenabled() and gc.get_freeze_count() > 0
+        for k in range(0, len(paper_samples), 10):
+            mon.tick(paper_samples[k])
+            mon.lambda_opt(paper_samples[k])
+        assert gc.collect() == 0  # nothing the ticks allocated is left in a cycle
+    assert gc.isenabled() and gc.get_freeze_count() == 0

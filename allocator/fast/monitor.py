@@ -21,7 +21,9 @@ the previous tick's active set. The values equal the reference path
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import gc
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
@@ -124,6 +126,27 @@ class CapabilityMonitor:
                   backend, **settings)
         mon._robots = _Robots(scenario, arms)
         return mon
+
+    @contextmanager
+    def steady(self) -> Iterator[CapabilityMonitor]:
+        """``with monitor.steady(): <control loop>``: Python's garbage collector kept out of it.
+
+        On entry everything alive is collected once and frozen (``gc.freeze``: never
+        scanned again), and the collector is disabled; on exit it is restored. A tick
+        frees what it allocates by reference counting (it leaves no reference cycle,
+        tests/test_monitor.py), so nothing accumulates inside; what the loop's own code
+        leaves in cycles is collected after it.
+        """
+        was_enabled = gc.isenabled()
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        try:
+            yield self
+        finally:
+            gc.unfreeze()
+            if was_enabled:
+                gc.enable()
 
     def reset(self) -> None:
         """Forget the warm starts: solvers start cold, IK from each arm's seed."""
