@@ -55,7 +55,7 @@ from .daqp_ import EQUALITY, EXIT_FLAGS
 __all__ = [
     "DAQP_SETTINGS", "FAILED", "FEAS_TOL", "INFEASIBLE", "OPTIMAL", "UNBOUNDED", "X_SUSPECT",
     "DaqpEngine", "HighsEngine", "LPArrays", "WarmEngine", "dense_is_cheaper", "make_engine",
-    "outcome_names", "solve_rows",
+    "outcome_names", "points_of", "solve_rows",
 ]
 
 OPTIMAL, INFEASIBLE, UNBOUNDED, FAILED = range(4)  # codes: OUTCOMES[code]
@@ -140,9 +140,6 @@ class WarmEngine:
         self.code, self.outcome, self.status = FAILED, "failed", "not solved"
         self.iterations = 0
         self.fallbacks = 0
-        self._rows = np.empty(n + m)  # [x; A x]
-        self._tol = np.empty(n + m)
-        self._gap = np.empty(n + m)
         self._cold: _ColdHighs | None = None
 
     def reset(self) -> None:
@@ -152,6 +149,10 @@ class WarmEngine:
         """Solve instance k (filled by the caller); returns the outcome (see the module)."""
         if self._solve_warm(k) and self.admits(self.x, k):
             return self._finish(OPTIMAL)
+        return self.settle(k)
+
+    def settle(self, k: int) -> str:
+        """Instance k by the cold HiGHS (the arbiter); the next warm solve starts cold."""
         self.reset()
         self.fallbacks += 1
         if self._cold is None:
@@ -161,26 +162,9 @@ class WarmEngine:
         return self._finish(code)
 
     def admits(self, x: np.ndarray, k: int = 0) -> bool:
-        """X is a point of instance k: bl ≤ [x; A x] ≤ bu to `FEAS_TOL` relative, |x| ≤ `X_SUSPECT`.
-
-        Every bound and every row is checked; NaN anywhere fails.
-        """
-        dt, n = self.data, self.data.n
-        r, tol, gap = self._rows, self._tol, self._gap
-        r[:n] = x
-        np.dot(dt.A[k], x, out=r[n:])
-        np.abs(r, out=tol)
-        if not tol[:n].max(initial=0.0) <= X_SUSPECT:  # NaN fails too
-            return False
-        tol *= FEAS_TOL
-        tol += FEAS_TOL
-        np.subtract(r, dt.bl[k], out=gap)  # r − bl + tol ≥ 0
-        gap += tol
-        if not gap.min(initial=0.0) >= 0.0:
-            return False
-        np.subtract(dt.bu[k], r, out=gap)  # bu − r + tol ≥ 0
-        gap += tol
-        return bool(gap.min(initial=0.0) >= 0.0)
+        """Whether x is a point of instance k (`points_of`)."""
+        return bool(points_of(x[None], self.data.A[k:k + 1], self.data.bl[k:k + 1],
+                              self.data.bu[k:k + 1])[0])
 
     def _solve_warm(self, k: int) -> bool:
         """Try instance k warm: True with ``x``, ``y`` written if the solver reports an optimum."""
@@ -197,6 +181,19 @@ class WarmEngine:
             self.y.fill(np.nan)
             self.value = (np.inf if dt.maximise else -np.inf) if code == UNBOUNDED else np.nan
         return self.outcome
+
+
+def points_of(x: np.ndarray, A: np.ndarray, bl: np.ndarray, bu: np.ndarray) -> np.ndarray:
+    """(K,) bool: x[k] is a point of its LP, bl ≤ [x; A x] ≤ bu to `FEAS_TOL`, |x| ≤ `X_SUSPECT`.
+
+    Every bound and every row is checked, each to FEAS_TOL · (1 + |its value|); NaN
+    anywhere fails. x (K, n), A (K, m, n), bl and bu (K, n + m).
+    """
+    rows = np.concatenate([x, np.einsum("kmn,kn->km", A, x)], axis=1)
+    tol = FEAS_TOL * (1.0 + np.abs(rows))
+    with np.errstate(invalid="ignore"):
+        ok = (rows >= bl - tol) & (rows <= bu + tol)
+        return np.asarray(ok.all(axis=1) & (np.abs(x).max(axis=1, initial=0.0) <= X_SUSPECT))
 
 
 class DaqpEngine(WarmEngine):
@@ -233,7 +230,7 @@ class DaqpEngine(WarmEngine):
             model.settings = s
             self._model = model
             self._f[:] = dt.f
-        elif np.array_equal(self._f, dt.f):
+        elif self._f.tobytes() == dt.f.tobytes():  # the cost is unchanged (the usual case)
             self._model.update(A=dt.A[k], bupper=dt.bu[k], blower=dt.bl[k])
         else:
             self._model.update(f=dt.f, A=dt.A[k], bupper=dt.bu[k], blower=dt.bl[k])
@@ -403,6 +400,9 @@ def solve_rows(engine: WarmEngine, count: int | None = None, *, start: int = 0,
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The one loop over instances: solve instances 0 … count − 1 of the engine's data in turn.
 
+    Each warm answer is checked as `WarmEngine.solve` checks it (`points_of`), here all
+    at once after the loop; an answer that fails is settled by the cold HiGHS.
+
     Args:
         engine: any `WarmEngine` (its data filled for ``count`` instances).
         count: instances to solve (default: the data's ``size``).
@@ -422,14 +422,29 @@ def solve_rows(engine: WarmEngine, count: int | None = None, *, start: int = 0,
     x = np.full((S, dt.n), np.nan) if x is None else x
     value = np.full(S, np.nan) if value is None else value
     code = np.full(S, FAILED, dtype=np.int8) if code is None else code
+    out = slice(start, S)
+    xs, vs, cs = x[out], value[out], code[out]
+    warm = np.zeros(count, bool)  # a warm optimum, to be checked (all at once, below)
     for k in range(count):
         if skip is not None and skip[k]:
-            x[start + k] = np.nan
-            value[start + k], code[start + k] = np.nan, FAILED
-            continue
-        engine.solve(k)
-        x[start + k] = engine.x
-        value[start + k], code[start + k] = engine.value, engine.code
+            xs[k], vs[k], cs[k] = np.nan, np.nan, FAILED
+        elif engine._solve_warm(k):
+            xs[k] = engine.x
+            warm[k] = True
+        else:
+            engine.settle(k)
+            xs[k], vs[k], cs[k] = engine.x, engine.value, engine.code
+    ok = warm.copy()
+    if warm.any():
+        ok[warm] = points_of(xs[warm], dt.A[:count][warm], dt.bl[:count][warm],
+                             dt.bu[:count][warm])
+    for k in np.flatnonzero(warm & ~ok).tolist():  # not a point of its LP: the arbiter
+        engine.settle(k)
+        xs[k], vs[k], cs[k] = engine.x, engine.value, engine.code
+    if ok.any():
+        v = xs[ok] @ dt.f
+        vs[ok] = -v if dt.maximise else v
+        cs[ok] = OPTIMAL
     return x, value, code
 
 
