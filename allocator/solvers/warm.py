@@ -67,6 +67,7 @@ DAQP_SETTINGS = {  # DAQP's LP mode is proximal point; these make it agree with 
     "eta_prox": 1e-12,  # proximal stopping tolerance; the default stops ~1e-5 short of λ*
 }
 _HS = highspy.HighsModelStatus
+_DAQP_OPTIMAL = f"daqp 1 ({EXIT_FLAGS[1]})"
 
 
 class LPArrays:
@@ -237,9 +238,10 @@ class DaqpEngine(WarmEngine):
             self._f[:] = dt.f
         x, _, flag, info = self._model.solve()
         self.iterations += info["iterations"]
-        self.status = f"daqp {flag} ({EXIT_FLAGS.get(flag, 'unknown')})"
         if flag != 1:
+            self.status = f"daqp {flag} ({EXIT_FLAGS.get(flag, 'unknown')})"
             return False
+        self.status = _DAQP_OPTIMAL
         self.x[:] = x
         np.negative(info["lam"][dt.n:], out=self.y)  # DAQP's KKT: f + [I; A]ᵀλ = 0
         return True
