@@ -228,3 +228,13 @@ def test_engine_choice():
     assert make_engine(big).backend == "highs"
     with pytest.raises(SolverNotFound, match="daqp"):
         make_engine(small, "simplex")
+
+
+def test_the_loop_over_instances_checks_every_answer_too():
+    """`solve_rows` checks the warm answers all at once: a false optimum is still settled."""
+    eng = _false_daqp(three_cases(), np.array([4.0, 1e-4]))  # breaks row 0 by 5e-5 only
+    x, value, code = solve_rows(eng)
+    np.testing.assert_array_equal(code, [OPTIMAL, INFEASIBLE, UNBOUNDED])
+    assert value[0] == pytest.approx(4.0, abs=1e-9) and value[2] == np.inf
+    np.testing.assert_allclose(x[0], [4.0, 0.0], atol=1e-9)
+    assert eng.fallbacks == 3  # the false optimum, then the infeasible and unbounded LPs
