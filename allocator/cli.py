@@ -49,12 +49,15 @@ def cmd_study(args: argparse.Namespace) -> int:
     from .report.files import output_dir
     from .report.reproduction import write_study
     from .scene.scenario import load_scenario
-    from .study import run_study
+    from .study import run_study, study_plan
 
     scenario = load_scenario(args.scenario)
+    if args.metrics is not None:
+        study_plan(args.metrics, "--metrics")  # checked before any work
     out = output_dir(args.out, Path("out") / scenario.name)  # before any work
     _check_rate(scenario, args.rate)
-    result = run_study(scenario, rate=args.rate, progress=True, engine=args.engine)
+    result = run_study(scenario, rate=args.rate, metrics=args.metrics, progress=True,
+                       engine=args.engine)
     write_study(result, out, scenario)
     print(f"{scenario.name}: {len(result.t)} samples, {scenario.d}-D task, "
           f"{len(scenario.arms)} arms")
@@ -341,6 +344,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--engine", default="fast", choices=("fast", "reference"),
                    help="fast (default): LP data built once, warm-started; reference: one "
                    "program per method per sample")
+    s.add_argument("--metrics", help="comma-separated metrics to compute (default: all), "
+                   "e.g. K0,lambda_opt; 'failure' adds the single-arm failure columns "
+                   "(lambda_release_<arm>, lambda_limp_<arm>)")
     s.set_defaults(run=cmd_study)
 
     so = sub.add_parser("solve", help="every method at one instant, with its allocation")

@@ -135,3 +135,34 @@ class SelfSupportWarning(UserWarning):
 
 class ConditioningWarning(UserWarning):
     """An arm's grasp Jacobian is ill-conditioned (see robot.WARN_CONDITION) but usable."""
+
+
+def close_match(name: str, known: Sequence[str]) -> str | None:
+    """The known name closest to a misspelt ``name`` (difflib), or None."""
+    import difflib
+
+    close = difflib.get_close_matches(name, [str(k) for k in known], n=1)
+    return close[0] if close else None
+
+
+def suggest(name: str, known: Sequence[str], what: str = "known") -> str:
+    """`` (did you mean 'x'?)`` for a close match, else ``; <what>: a, b, …`` (or nothing)."""
+    close = close_match(name, known)
+    if close is not None:
+        return f" (did you mean '{close}'?)"
+    return f"; {what}: {', '.join(known)}" if known else ""
+
+
+class UnknownMetric(AllocatorError):
+    """A study or a sweep was asked for a metric it does not know.
+
+    ``key`` is where the name was given (``metrics``, ``--metrics``), ``name`` the name,
+    ``known`` what may be asked for.
+    """
+
+    def __init__(self, key: str, name: str, known: Sequence[str]) -> None:
+        self.key, self.name, self.known = key, name, list(known)
+        close = close_match(name, self.known)
+        hint = "" if close is None else f" (did you mean '{close}'?)"
+        super().__init__(f"{key}: unknown metric '{name}'{hint}; metrics are: "
+                         f"{', '.join(self.known)}")

@@ -1,82 +1,149 @@
 """The study: every metric at every sample of a scenario's trajectory.
 
-A study is a table: one row per sample, one column per metric. Each metric is
-computed by a provider, a function of the `Samples`; the paper's K0 and K1
-come first, and later programs add their columns the same way.
+A study is a table: one row per sample, one column per metric. Its columns come
+from the methods of `methods.registry.METHODS` (each method's value, the columns it
+adds, its certificate), then P7's failure columns. ``run_study(..., metrics=[...])``
+computes only the methods asked for and what they need (`study_plan`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import warnings
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from dataclasses import dataclass, field
-from functools import partial
 from typing import Any
 
 import numpy as np
 
 from .arms.states import build_samples
 from .arms.stream import iter_samples
-from .errors import AllocatorError, SelfSupportWarning
-from .fast.series import optimised_columns
+from .errors import AllocatorError, SelfSupportWarning, UnknownMetric
+from .fast.series import fast_series
 from .methods.failure import failure_study, failure_summary
-from .methods.registry import METHODS, optimised_metrics
+from .methods.registry import METHODS, series
 from .programs.certify import Certification
-from .programs.closed_form import RULES, SelfSupport, capability_k1, capability_p0
+from .programs.closed_form import SelfSupport
 from .sample import Samples
 from .scene.scenario import Scenario, sample_count
 
 Columns = dict[str, np.ndarray]
-Provider = Callable[[Samples, Columns, bool], Columns]  # (samples, columns so far, progress)
-
-
-def paper_metrics(samples: Samples, columns: Columns, progress: bool = False) -> Columns:
-    """K0, K1 (default rule), k0_<arm>, k1_<arm>, and K1_<rule> for every named rule."""
-    k0 = capability_p0(samples)
-    out: Columns = {"K0": k0.sum(axis=1)}
-    k1_by_rule = {r: capability_k1(samples, r, k0) for r in RULES}
-    out["K1"] = k1_by_rule["prop"].sum(axis=1)
-    for i, name in enumerate(samples.arm_names):
-        out[f"k0_{name}"] = k0[:, i]
-    for i, name in enumerate(samples.arm_names):
-        out[f"k1_{name}"] = k1_by_rule["prop"][:, i]
-    for r, k1 in k1_by_rule.items():
-        out[f"K1_{r}"] = k1.sum(axis=1)
-    return out
-
 
 ENGINES = ("fast", "reference")
 TIE_TOL = 1e-9  # relative: values this close to a metric's minimum are ties for t_at_min
+FAILURE = "failure"  # the name that asks for P7's columns (`methods.failure`)
+CONSISTENT = "K_beta_consistent"
+
+
+@dataclass(frozen=True, kw_only=True)
+class StudyPlan:
+    """What a study computes: methods (their dependencies included) and P7 or not.
+
+    Attributes:
+        methods: names in `METHODS`, in its order.
+        failure: whether P7's columns (``lambda_release_<arm>``, ``lambda_limp_<arm>``
+            and their certificates) are computed.
+    """
+
+    methods: tuple[str, ...]
+    failure: bool
+
+
+def known_metrics() -> tuple[str, ...]:
+    """Every headline metric a study can report: the methods, then their extra columns.
+
+    Read from `METHODS` at each call, so a method registered later is known too.
+    """
+    extra = [c for m in METHODS.values() for c in m.also_metrics if c not in METHODS]
+    return tuple(m for m, v in METHODS.items() if v.headline) + tuple(extra)
+
+
+def study_plan(metrics: Iterable[str] | str | None = None, key: str = "metrics") -> StudyPlan:
+    """The plan of a study asked for ``metrics`` (None: everything).
+
+    ``metrics`` are names of `known_metrics` (a comma-separated string is split) and
+    `FAILURE` for P7's columns. Each method's `Method.needs` are added.
+
+    Raises:
+        UnknownMetric: a name that is neither (with the closest known name), or none given.
+    """
+    if metrics is None:
+        return StudyPlan(methods=tuple(METHODS), failure=True)
+    names = [n.strip() for n in metrics.split(",")] if isinstance(metrics, str) else \
+        [str(n) for n in metrics]
+    known = known_metrics() + (FAILURE,)
+    if not names or not all(names):
+        raise UnknownMetric(key, "", known)
+    owner = {c: m for m, v in METHODS.items() for c in (m, *v.also_metrics)}
+    chosen: set[str] = set()
+    for n in names:
+        if n == FAILURE:
+            continue
+        if n not in owner:
+            raise UnknownMetric(key, n, known)
+        todo = [owner[n]]
+        while todo:  # the method and what it needs, transitively
+            m = todo.pop()
+            if m not in chosen:
+                chosen.add(m)
+                todo.extend(METHODS[m].needs)
+    return StudyPlan(methods=tuple(m for m in METHODS if m in chosen), failure=FAILURE in names)
+
+
+def _certifications(samples: Samples, methods: tuple[str, ...], engine: str,
+                    progress: bool) -> dict[str, Certification]:
+    """Each method at every sample, certified, on one of the `ENGINES`.
+
+    ``fast``: the LP data built once and re-solved warm-started from sample to sample
+    (`fast.series.fast_series`); ``reference``: one program built and solved per
+    method per sample (`methods.registry.series`). The two agree to 1e-7.
+    """
+    if engine == "reference":
+        return series(samples, methods, progress=progress)
+    lp = tuple(m for m in methods if METHODS[m].kind == "lp")
+    consistent = _consistent if CONSISTENT in methods else None
+    certs = fast_series(samples, lp + ((CONSISTENT,) if consistent else ()),
+                        consistent=consistent).certifications
+    return {m: certs[m] for m in methods}
 
 
 def _consistent(samples: Samples) -> Certification:
     """P3′ over the samples, as its registry entry solves it."""
-    return METHODS["K_beta_consistent"].series(samples)
+    return METHODS[CONSISTENT].series(samples)
 
 
-def optimised(samples: Samples, columns: Columns, progress: bool = False,
-              engine: str = "fast") -> Columns:
-    """Every optimised method and its certificate, on one of the `ENGINES`.
+def method_columns(samples: Samples, plan: StudyPlan, engine: str = "fast",
+                   progress: bool = False) -> Columns:
+    """The study's columns of ``plan``'s methods, and of P7 if it asks for it.
 
-    ``fast``: the LP data built once and re-solved warm-started from sample to sample
-    (`fast.series.optimised_columns`); ``reference``: one program built and solved per
-    method per sample (`methods.registry.optimised_metrics`). The two agree to 1e-7.
+    Per method its value and `Method.study_columns`; then per method
+    ``certified_<m>`` (1 if its claim is certified), ``util_<m>`` (worst utilisation)
+    and ``residual_<m>`` (net object-wrench residual [N, N·m]).
     """
-    if engine == "reference":
-        return optimised_metrics(samples, columns, progress=progress)
-    if engine != "fast":
-        raise AllocatorError(f"unknown engine '{engine}'; engines are {', '.join(ENGINES)}")
-    return optimised_columns(samples, columns, progress, consistent=_consistent)
+    certs = _certifications(samples, plan.methods, engine, progress)
+    out: Columns = {}
+    for m in plan.methods:
+        out[m] = certs[m].value
+        columns = METHODS[m].study_columns
+        if columns is not None:
+            out.update(columns(samples))
+    for m in plan.methods:
+        c = certs[m]
+        out[f"certified_{m}"] = c.certified.astype(float)
+        out[f"util_{m}"] = c.worst_utilisation
+        out[f"residual_{m}"] = c.residual
+    if plan.failure:
+        out.update(failure_metrics(samples))
+    return out
 
 
-def failure_metrics(samples: Samples, columns: Columns, progress: bool = False) -> Columns:
+def failure_metrics(samples: Samples) -> Columns:
     """λ* of the survivors when one arm fails, for every arm (P7, `methods.failure`).
 
     Arm j lets go (``lambda_release_<arm>``) or goes limp (``lambda_limp_<arm>``), with
     ``certified_<mode>_<arm>`` and ``util_<mode>_<arm>``. A mode refused for an arm
     (limp where J_j is not square and invertible) has ``status_<column> = undefined``
-    and its reason in the summary.
+    and its reason in the summary. Nothing for a team of one arm.
     """
     if samples.n_arms < 2:
         return {}
@@ -86,10 +153,6 @@ def failure_metrics(samples: Samples, columns: Columns, progress: bool = False) 
         out[f"status_{column}"] = np.full(len(samples), "undefined", dtype=object)
     out["failure"] = study  # type: ignore[assignment]  # taken out by run_study
     return out
-
-
-PROVIDERS: list[Provider] = [paper_metrics, optimised, failure_metrics]
-PAPER_ONLY: list[Provider] = [paper_metrics]
 
 
 @dataclass(frozen=True)
@@ -128,25 +191,35 @@ class StudyResult:
 def is_metric(name: str) -> bool:
     """Whether a column is a headline metric (for the summary).
 
-    Headline metrics are the registered methods (`methods.registry.METHODS`) and K1
-    under each named α/β rule; per-arm columns (k0_arm1 …) and certificate columns
-    are not.
+    Headline metrics are `known_metrics`: the registered methods
+    (`methods.registry.METHODS`) and their `Method.also_metrics` (K1 under each named
+    α/β rule); per-arm columns (k0_arm1 …) and certificate columns are not.
     """
-    return (name in METHODS and METHODS[name].headline) or name in {f"K1_{r}" for r in RULES}
+    return name in known_metrics()
 
 
-def run_study(scenario: Scenario, rate: float | None = None,
-              providers: list[Provider] | None = None,
+def run_study(scenario: Scenario, rate: float | None = None, *,
+              metrics: Iterable[str] | str | None = None,
               samples: Samples | None = None, progress: bool = False,
               engine: str = "fast") -> StudyResult:
-    """Every metric of ``providers`` (default: all registered) at every sample.
+    """The metrics asked for (default: every method and P7) at every sample.
 
-    ``engine`` (`ENGINES`) solves the optimised methods; ``progress`` draws progress
-    bars on a terminal (never in a pipe).
+    Args:
+        scenario: the team, the object and its trajectory.
+        rate: sample rate [Hz] (default: the scenario's).
+        metrics: names of `known_metrics` and `FAILURE` (see `study_plan`): only those
+            methods, the methods they need and their certificates are computed, and P7
+            only if `FAILURE` is among them. None: the full study.
+        samples: the samples to study instead of building them from the scenario.
+        progress: progress bars on a terminal (never in a pipe).
+        engine: one of `ENGINES`, how the methods are solved (`method_columns`).
+
+    Raises:
+        UnknownMetric: a metric that is not known, before any work.
     """
     if engine not in ENGINES:
         raise AllocatorError(f"unknown engine '{engine}'; engines are {', '.join(ENGINES)}")
-    chosen = providers or [paper_metrics, partial(optimised, engine=engine), failure_metrics]
+    plan = study_plan(metrics)
     if samples is not None:
         chunks: Iterable[Samples] = [samples]
     elif engine == "fast" and _sample_total(scenario, rate) > STREAM_CHUNK:
@@ -160,19 +233,17 @@ def run_study(scenario: Scenario, rate: float | None = None,
     for n, chunk in enumerate(chunks):  # one chunk unless the study streams
         kept = chunk if n == 0 else None  # a streamed study keeps no samples
         support.append(SelfSupport.of(chunk))
-        columns: Columns = {}
-        for provider in chosen:
-            columns.update(provider(chunk, columns, progress))
+        columns = method_columns(chunk, plan, engine, progress)
         failures.append(columns.pop("failure", None))
         parts.append(columns)
     for line in SelfSupport.concatenate(support).report():
         warnings.warn(line, SelfSupportWarning, stacklevel=2)
     columns = _concatenate(parts)
     t = np.concatenate([s.t for s in support])
-    metrics = tuple(n for n in columns if is_metric(n))
+    metrics_found = tuple(n for n in columns if is_metric(n))
     columns.update({k: v for k, v in status_columns(columns).items() if k not in columns})
     failure = None if failures[0] is None else failure_summary(_joined_failures(failures))
-    return StudyResult(scenario=scenario.name, t=t, columns=columns, metrics=metrics,
+    return StudyResult(scenario=scenario.name, t=t, columns=columns, metrics=metrics_found,
                        samples=kept if len(parts) == 1 else None, failure=failure)
 
 

@@ -18,13 +18,12 @@ the toolkit. Per sample:
 It takes h_o^d and r_i from the toolkit's samples (the object's motion is not
 what is compared). Against it, in one run, interleaved:
 
-- ``toolkit``: `run_study(scenario, rate, providers=[paper_metrics,
-  fast.series.optimised_columns])`, dynamics included (IK, rates, Pinocchio:
-  `build_samples`), every metric and certificate but P3′; its two parts are also
-  timed on their own (``toolkit dynamics``: `build_samples`; ``toolkit LPs``: the
-  two providers on given samples);
+- ``toolkit``: `run_study(scenario, rate, metrics=COLUMNS)`, dynamics included (IK,
+  rates, Pinocchio: `build_samples`), every metric and certificate but P3′ and P7; its
+  two parts are also timed on their own (``toolkit dynamics``: `build_samples`;
+  ``toolkit LPs``: the same study on given samples);
 - ``naive``: `naive_sample` on every ``stride``-th sample, extrapolated linearly;
-- ``reference``: the providers of the reference path on the same subset
+- ``reference``: the same study on the reference engine on the same subset
   (`methods.registry.series` with HiGHS, one `Program` per method per sample,
   P3′ left out), extrapolated.
 """
@@ -39,11 +38,9 @@ from common import PAPER, fmt, interleaved, save, stats
 from scipy.optimize import linprog
 
 from allocator.arms.states import build_samples, load_arms, task_rows
-from allocator.fast.series import optimised_columns
-from allocator.methods.registry import LP_METHODS, series
 from allocator.sample import Samples
 from allocator.scene.scenario import load_scenario
-from allocator.study import paper_metrics, run_study
+from allocator.study import run_study
 
 
 def naive_dynamics(arms, rows, gravity, q, dq, ddq):
@@ -195,17 +192,6 @@ def subset(s: Samples, idx) -> Samples:
                    s.tau_max, s.arm_names)
 
 
-def reference_provider(samples, columns, progress=False):
-    """methods.registry.optimised_metrics without P3′ (HiGHS, one Program per method)."""
-    certs = series(samples, methods=LP_METHODS)
-    out = {m: certs[m].value for m in LP_METHODS}
-    for m, c in certs.items():
-        out[f"certified_{m}"] = c.certified.astype(float)
-        out[f"util_{m}"] = c.worst_utilisation
-        out[f"residual_{m}"] = c.residual
-    return out
-
-
 COLUMNS = ("K0", "K1", "K_alpha", "K_alpha_free", "K_alpha_beta", "lambda_opt", "u_opt")
 
 
@@ -223,21 +209,20 @@ def main() -> None:
     S = len(samples)
     idx = np.arange(0, S, args.stride)
     sub = subset(samples, idx)
-    fast_providers = [paper_metrics, optimised_columns]
     result: dict = {}
     variants = {
         "toolkit": lambda: result.__setitem__(
-            "toolkit", run_study(scenario, args.rate, providers=fast_providers)),
+            "toolkit", run_study(scenario, args.rate, metrics=COLUMNS)),
         "toolkit dynamics": lambda: build_samples(scenario, args.rate),
-        "toolkit LPs": lambda: run_study(scenario, providers=fast_providers, samples=samples),
+        "toolkit LPs": lambda: run_study(scenario, metrics=COLUMNS, samples=samples),
         "naive": lambda: result.__setitem__(
             "naive", naive_study(arms, rows, scenario.gravity, samples, idx)),
         "naive dynamics": lambda: [naive_dynamics(
             arms, rows, scenario.gravity, [q[k] for q in samples.q], [v[k] for v in samples.dq],
             [a[k] for a in samples.ddq]) for k in idx],
         "reference LPs": lambda: result.__setitem__(
-            "reference", run_study(scenario, providers=[paper_metrics, reference_provider],
-                                   samples=sub)),
+            "reference", run_study(scenario, metrics=COLUMNS, samples=sub,
+                                   engine="reference")),
     }
     times = interleaved(variants, args.repeats, warmup=False)
     per = {  # [s per sample]

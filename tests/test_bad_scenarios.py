@@ -178,23 +178,19 @@ def _twin(path: Path) -> Path:
 
 @pytest.fixture(scope="module")
 def paper_twin():
-    from allocator.study import PAPER_ONLY
-
     s = load_scenario(PAPER)
     samples = build_samples(s, rate=RATE)
-    return samples, run_study(s, samples=samples, providers=PAPER_ONLY)
+    return samples, run_study(s, samples=samples, metrics=("K0", "K1"))
 
 
 @pytest.mark.parametrize("path", GOOD, ids=lambda p: p.stem)
 def test_good_input_gives_the_numbers_of_its_plain_twin(path, paper_twin):
     """BOM, CRLF, respelt URDFs, integers, -0.0, odd names: the paper's numbers, bit for bit."""
-    from allocator.study import PAPER_ONLY
-
     assert _twin(path) == PAPER
     twin_samples, twin = paper_twin
     s = load_scenario(path)
     samples = build_samples(s, rate=RATE)
-    result = run_study(s, samples=samples, providers=PAPER_ONLY)
+    result = run_study(s, samples=samples, metrics=("K0", "K1"))
     # the batched engine evaluates the arms through adam's own URDF reader, whose floats
     # may differ from Pinocchio's in the last bits for a respelt file: 1e-9 there, and
     # bit for bit on the reference path, which reads every file through Pinocchio only

@@ -61,3 +61,47 @@ def test_unknown_engine_is_an_error(paper):
 
     with pytest.raises(AllocatorError, match="engines are fast, reference"):
         run_study(paper, rate=5.0, engine="turbo")
+
+
+@pytest.fixture(scope="module")
+def coarse(paper):
+    samples = build_samples(paper, rate=5.0)
+    return samples, run_study(paper, samples=samples)
+
+
+def test_asked_metrics_give_the_full_study_columns_and_nothing_else(paper, coarse):
+    samples, full = coarse
+    part = run_study(paper, samples=samples, metrics=["K0", "lambda_opt"])
+    arms = samples.arm_names
+    want = {"K0", "lambda_opt", *(f"k0_{a}" for a in arms),
+            *(f"{c}_{m}" for m in ("K0", "lambda_opt") for c in ("certified", "util", "residual"))}
+    assert {c for c in part.columns if not c.startswith("status_")} == want
+    assert part.metrics == ("K0", "lambda_opt")
+    assert part.failure is None
+    for name in want:
+        np.testing.assert_array_equal(part.columns[name], full.columns[name], err_msg=name)
+
+
+def test_a_method_brings_what_it_needs_and_failure_only_when_asked(paper, coarse):
+    samples, full = coarse
+    part = run_study(paper, samples=samples, metrics="K1_uniform,K_alpha,failure")
+    assert set(part.metrics) == {"K0", "K1", "K_alpha"} | {m for m in full.metrics
+                                                          if m.startswith("K1_")}
+    assert "lambda_opt" not in part.columns and "K_beta_consistent" not in part.columns
+    lam = [c for c in full.columns if c.startswith("lambda_release_")]
+    assert lam and all(c in part.columns for c in lam)
+    for name in part.columns:
+        np.testing.assert_array_equal(part.columns[name], full.columns[name], err_msg=name)
+    assert part.failure == full.failure
+
+
+@pytest.mark.parametrize("metrics, match", [
+    (["lambda"], "metrics: unknown metric 'lambda' \\(did you mean 'lambda_opt'\\?\\)"),
+    (["K0", "bogus"], "unknown metric 'bogus'; metrics are: K0, K1"),
+    ([], "unknown metric ''"),
+])
+def test_unknown_metric_is_an_error_with_a_suggestion(paper, metrics, match):
+    from allocator.errors import UnknownMetric
+
+    with pytest.raises(UnknownMetric, match=match):
+        run_study(paper, rate=5.0, metrics=metrics)

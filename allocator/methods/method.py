@@ -71,8 +71,14 @@ class Method:
         programs: the programs `compare` hands to every installed backend, and
             ``combine`` (``max`` or ``sum``) of their values.
         headline: shown in the study's summary and printed table.
-        uses_solver: solved by an LP backend chosen with ``solver=`` (False for the
-            closed forms and for the NLP, which IPOPT solves).
+        kind: how its number is found: ``closed_form`` (P0, P1), ``lp`` (an LP backend
+            chosen with ``solver=``) or ``global`` (P3′'s branch and bound, its own LPs).
+        needs: the methods whose results it uses (K1 and P2 use P0's β = k / Σk); a study
+            that asks for a method computes these too.
+        study_columns: ``samples -> columns`` it writes beside its value (per-arm k, K1
+            under every rule), or None.
+        also_metrics: headline columns among those (``K1_<rule>``), which a study or a
+            sweep may ask for by name.
     """
 
     name: str
@@ -86,7 +92,21 @@ class Method:
     programs: Programs | None = None
     combine: Literal["max", "sum"] = "max"
     headline: bool = True
-    uses_solver: bool = True
+    kind: Literal["closed_form", "lp", "global"] = "lp"
+    needs: tuple[str, ...] = ()
+    study_columns: Callable[[Samples], dict[str, np.ndarray]] | None = None
+    also_metrics: tuple[str, ...] = ()
+
+    @property
+    def uses_solver(self) -> bool:
+        """Solved by an LP backend chosen with ``solver=`` (not a closed form, not P3′)."""
+        return self.kind == "lp"
+
+    @property
+    def kind_text(self) -> str:
+        """``kind`` in words, for messages."""
+        return {"closed_form": "a closed form", "lp": "an LP",
+                "global": "a branch and bound over its own LPs"}[self.kind]
 
     def claims(self, value: np.ndarray | float) -> np.ndarray:
         """Whether ``value`` claims the task feasible (NaN never does)."""

@@ -27,6 +27,7 @@ from ..programs.certify import (
     certify_wrenches,
 )
 from ..programs.closed_form import (
+    RULES,
     capability_k1,
     capability_p0,
     rule_coefficients,
@@ -161,6 +162,21 @@ def _u_at(sample: Sample, solver: str) -> MethodValue:
                        extras={"solution": sol})
 
 
+def _k0_columns(samples: Samples) -> dict[str, np.ndarray]:
+    """K0 and k0_<arm> (P0's per-arm capability)."""
+    k0 = capability_p0(samples)
+    return {"K0": k0.sum(axis=1)} | {f"k0_{a}": k0[:, i] for i, a in enumerate(samples.arm_names)}
+
+
+def _k1_columns(samples: Samples) -> dict[str, np.ndarray]:
+    """K1 (rule ``prop``), k1_<arm>, and K1_<rule> for every named rule."""
+    k0 = capability_p0(samples)
+    by_rule = {r: capability_k1(samples, r, k0) for r in RULES}
+    return ({"K1": by_rule["prop"].sum(axis=1)}
+            | {f"k1_{a}": by_rule["prop"][:, i] for i, a in enumerate(samples.arm_names)}
+            | {f"K1_{r}": k1.sum(axis=1) for r, k1 in by_rule.items()})
+
+
 def _p0_programs(sample: Sample) -> list[Program]:
     return [build_p0(sample, i) for i in range(sample.n_arms)]
 
@@ -174,16 +190,19 @@ METHODS: dict[str, Method] = {m.name: m for m in (
     Method(name="K0", program="P0", doc="P0, the paper's K0",
            solved_by="closed form, vectorised", at_instant=_paper_at("K0"),
            over_samples=lambda S: _paper(S, "K0"), programs=_p0_programs, combine="sum",
-           per_arm=True, uses_solver=False),
+           per_arm=True, kind="closed_form", study_columns=_k0_columns),
     Method(name="K1", program="P1", doc="P1, the paper's K1 (β ∝ k, α = β)",
            solved_by="closed form, vectorised", at_instant=_paper_at("K1"),
            over_samples=lambda S: _paper(S, "K1"), programs=_p1_programs, per_arm=True,
-           uses_solver=False),
+           kind="closed_form", needs=("K0",), study_columns=_k1_columns,
+           also_metrics=tuple(f"K1_{r}" for r in RULES)),
     Method(name="K_alpha", program="P2", doc="P2, joint α ≥ 0, β ∝ k",
            solved_by="LP (HiGHS by default)", at_instant=_p2_at(True), per_arm=True,
+           needs=("K0",),
            programs=lambda s: [build_p2(s, rule_beta(s), True)]),
     Method(name="K_alpha_free", program="P2", doc="P2, joint α free, β ∝ k",
            solved_by="LP (HiGHS by default)", at_instant=_p2_at(False), per_arm=True,
+           needs=("K0",),
            programs=lambda s: [build_p2(s, rule_beta(s), False)]),
     Method(name="K_alpha_beta", program="P3", doc="P3, joint α ≥ 0 and β (exact LP)",
            solved_by="its exact LP reformulation (two LPs in the plane)", at_instant=_p3_at,
@@ -192,14 +211,14 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            doc="P3′, β = k / Σk, α ≥ 0 (global, gap ≤ 1e-9)",
            solved_by="branch and bound over μ = T(β), an LP per cell (certified gap 1e-9)",
            at_instant=_p3_consistent_at, over_samples=_p3_consistent_series, per_arm=True,
-           uses_solver=False),
+           kind="global"),
     Method(name="lambda_opt", program="P4", doc="P4, optimal load distribution λ*",
            solved_by="LP", at_instant=_lambda_at, programs=lambda s: [build_p4(s)]),
     Method(name="u_opt", program="P5", doc="P5, minimum utilisation u* (claims when ≤ 1)",
            solved_by="LP", at_instant=_u_at, claim="at_most_one",
            programs=lambda s: [build_p5_lp(s)]),
 )}
-CLOSED_FORMS = tuple(n for n, m in METHODS.items() if m.solved_by.startswith("closed form"))
+CLOSED_FORMS = tuple(n for n, m in METHODS.items() if m.kind == "closed_form")
 LP_METHODS = tuple(n for n, m in METHODS.items() if m.uses_solver)  # solved by `solver=`
 PAPER = ("K0", "K1")  # the paper's metrics, whose per-arm columns the study also writes
 OPTIMISED = tuple(name for name in METHODS if name not in PAPER)

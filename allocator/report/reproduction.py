@@ -14,7 +14,7 @@ import numpy as np
 from ..methods.registry import METHODS
 from ..programs.closed_form import RULES
 from ..scene.scenario import Scenario, load_scenario
-from ..study import PAPER_ONLY, StudyResult, run_study
+from ..study import StudyResult, run_study
 from .files import staged_dir, write_csv, write_json, write_text
 
 PUBLISHED = {"K0_min": 0.9955, "K1_min": 1.0586, "improvement_percent": 5.86}
@@ -52,9 +52,12 @@ def _write_study_files(result: StudyResult, out: Path, scenario: Scenario) -> No
         "certificates": certificate_counts(result),
         **({"failure": result.failure} if result.failure is not None else {}),
     })
+    # the paper's Figure 4 (K0, K1); a study without them shows the capabilities it has
+    shown = [m for m in ("K0", "K1") if m in result.columns] or [
+        m for m in result.metrics if m in METHODS and METHODS[m].claim == "at_least_one"]
     fig, ax = plt.subplots(figsize=(7, 3.6))
     try:
-        plot_capability(ax, result.t, {"K0": result.columns["K0"], "K1": result.columns["K1"]},
+        plot_capability(ax, result.t, {m: result.columns[m] for m in shown},
                         title=f"{scenario.name}: task capability")
         save_figure(fig, str(out / "capability.png"))
     finally:
@@ -79,7 +82,7 @@ def certificate_counts(result: StudyResult) -> dict[str, dict[str, int]]:
         if cert is None:
             continue
         v = result.columns[m]
-        claimed = (v <= 1.0) if m == "u_opt" else (v >= 1.0)
+        claimed = METHODS[m].claims(v) if m in METHODS else v >= 1.0
         out[m] = {"samples": int(v.size), "claimed": int(claimed.sum()),
                   "certified": int((cert > 0.5).sum())}
     return out
@@ -138,13 +141,16 @@ def _below_intervals(t: np.ndarray, mask: np.ndarray) -> str:
     return ", ".join(spans[:6]) + (f" (+{len(spans) - 6} more)" if len(spans) > 6 else "")
 
 
+PAPER_METRICS = ("K0", "K1")  # the paper's metrics: the variants need nothing else
+
+
 def reproduction_markdown(scenario_path: str | Path) -> str:
     """The whole reproduction report, computed now."""
     base = load_scenario(scenario_path)
     res = run_study(base)
     summ = res.summary()
     K0, K1 = res.columns["K0"], res.columns["K1"]
-    hi = run_study(base, rate=1000.0, providers=PAPER_ONLY).summary()
+    hi = run_study(base, rate=1000.0, metrics=PAPER_METRICS).summary()
     P = PUBLISHED
     lines = [
         "# Reproducing Patra, Sinha and Guha",
@@ -227,7 +233,7 @@ def reproduction_markdown(scenario_path: str | Path) -> str:
         f"{summ['K1']['min']:.4f} | {_pct(summ['K1']['min'], P['K1_min'])} |",
     ]
     for doc, f in VARIANTS.values():
-        v = run_study(f(base), providers=PAPER_ONLY).summary()
+        v = run_study(f(base), metrics=PAPER_METRICS).summary()
         lines.append(f"| {doc} | {v['K0']['min']:.4f} | {_pct(v['K0']['min'], P['K0_min'])} | "
                      f"{v['K1']['min']:.4f} | {_pct(v['K1']['min'], P['K1_min'])} |")
     lines += _optimised_section(res)

@@ -29,7 +29,7 @@ from typing import IO, Any
 import numpy as np
 
 from ..errors import AllocatorError, ScenarioError, SelfSupportWarning
-from .spec import Point, SweepSpec, paper_metrics_names, point_scenario_data
+from .spec import Point, SweepSpec, point_scenario_data
 
 Row = dict[str, Any]
 Evaluate = Callable[[SweepSpec, Point], Row]
@@ -52,13 +52,12 @@ class SweepResult:
 def study_point(scenario: Any, rate: float | None, metrics: tuple[str, ...]) -> Any:
     """The study of one point: `allocator.study.run_study`, the one call of the sweep.
 
-    Only the paper's closed forms are computed when every requested metric is one of
-    them (``K0``, ``K1``, ``K1_<rule>``); otherwise every provider runs.
+    Only the requested metrics, the methods they need and their certificates are
+    computed (`allocator.study.study_plan`).
     """
-    from ..study import PAPER_ONLY, run_study
+    from ..study import run_study
 
-    providers = PAPER_ONLY if set(metrics) <= paper_metrics_names() else None
-    return run_study(scenario, rate=rate, providers=providers)
+    return run_study(scenario, rate=rate, metrics=metrics)
 
 
 def _one_line(e: BaseException) -> str:

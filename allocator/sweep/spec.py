@@ -112,18 +112,10 @@ class SweepSpec:
 
 
 def known_metrics() -> tuple[str, ...]:
-    """Every headline metric the study reports: the methods, then K1 under every rule."""
-    from ..methods.registry import METHODS
-    from ..programs.closed_form import RULES
+    """Every headline metric the study reports (`allocator.study.known_metrics`)."""
+    from ..study import known_metrics as study_metrics
 
-    return tuple(METHODS) + tuple(f"K1_{r}" for r in RULES if f"K1_{r}" not in METHODS)
-
-
-def paper_metrics_names() -> frozenset[str]:
-    """The metrics that `allocator.study.paper_metrics` alone computes (closed forms)."""
-    from ..programs.closed_form import RULES
-
-    return frozenset({"K0", "K1"} | {f"K1_{r}" for r in RULES})
+    return study_metrics()
 
 
 def _fail(path: str, key: str, why: str) -> ScenarioError:
