@@ -53,7 +53,7 @@ def _write_study_files(result: StudyResult, out: Path, scenario: Scenario) -> No
         **({"failure": result.failure} if result.failure is not None else {}),
     })
     # the paper's Figure 4 (K0, K1); a study without them shows the capabilities it has
-    shown = [m for m in ("K0", "K1") if m in result.columns] or [
+    shown: list[str] = [m for m in ("K0", "K1") if m in result.columns] or [
         m for m in result.metrics if m in METHODS and METHODS[m].claim == "at_least_one"]
     fig, ax = plt.subplots(figsize=(7, 3.6))
     try:
