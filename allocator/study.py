@@ -19,20 +19,16 @@ import numpy as np
 from .arms.states import build_samples
 from .arms.stream import iter_samples
 from .errors import AllocatorError, SelfSupportWarning, UnknownMetric
-from .fast.series import fast_series
 from .methods.failure import failure_study, failure_summary
-from .methods.registry import METHODS, series
-from .programs.certify import Certification
+from .methods.registry import ENGINES, METHODS, series
 from .programs.closed_form import SelfSupport
 from .sample import Samples
 from .scene.scenario import Scenario, sample_count
 
 Columns = dict[str, np.ndarray]
 
-ENGINES = ("fast", "reference")
 TIE_TOL = 1e-9  # relative: values this close to a metric's minimum are ties for t_at_min
 FAILURE = "failure"  # the name that asks for P7's columns (`methods.failure`)
-CONSISTENT = "K_beta_consistent"
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -90,37 +86,19 @@ def study_plan(metrics: Iterable[str] | str | None = None, key: str = "metrics")
     return StudyPlan(methods=tuple(m for m in METHODS if m in chosen), failure=FAILURE in names)
 
 
-def _certifications(samples: Samples, methods: tuple[str, ...], engine: str,
-                    progress: bool) -> dict[str, Certification]:
-    """Each method at every sample, certified, on one of the `ENGINES`.
-
-    ``fast``: the LP data built once and re-solved warm-started from sample to sample
-    (`fast.series.fast_series`); ``reference``: one program built and solved per
-    method per sample (`methods.registry.series`). The two agree to 1e-7.
-    """
-    if engine == "reference":
-        return series(samples, methods, progress=progress)
-    lp = tuple(m for m in methods if METHODS[m].kind == "lp")
-    consistent = _consistent if CONSISTENT in methods else None
-    certs = fast_series(samples, lp + ((CONSISTENT,) if consistent else ()),
-                        consistent=consistent).certifications
-    return {m: certs[m] for m in methods}
-
-
-def _consistent(samples: Samples) -> Certification:
-    """P3′ over the samples, as its registry entry solves it."""
-    return METHODS[CONSISTENT].series(samples)
-
-
 def method_columns(samples: Samples, plan: StudyPlan, engine: str = "fast",
                    progress: bool = False) -> Columns:
     """The study's columns of ``plan``'s methods, and of P7 if it asks for it.
+
+    ``engine`` (`ENGINES`): ``fast`` (LP data built once, re-solved warm from sample to
+    sample) or ``reference`` (one program per method per sample); they agree to 1e-7
+    (`methods.registry.series`).
 
     Per method its value and `Method.study_columns`; then per method
     ``certified_<m>`` (1 if its claim is certified), ``util_<m>`` (worst utilisation)
     and ``residual_<m>`` (net object-wrench residual [N, N·m]).
     """
-    certs = _certifications(samples, plan.methods, engine, progress)
+    certs = series(samples, plan.methods, progress=progress, engine=engine)
     out: Columns = {}
     for m in plan.methods:
         out[m] = certs[m].value

@@ -16,23 +16,18 @@ import pytest
 
 from allocator.arms.states import build_samples
 from allocator.errors import AllocatorError, SolverFailed
-from allocator.fast.series import (
-    FAST_METHODS,
-    evaluate_series,
-    fast_series,
-    optimised_columns,
-)
+from allocator.fast.series import fast_series
 from allocator.methods.registry import (
     CLOSED_FORMS,
     LP_METHODS,
+    METHODS,
     evaluate,
-    optimised_metrics,
     series,
 )
 from allocator.programs.certify import certify_wrenches
 from allocator.sample import Samples
 from allocator.scene.scenario import load_scenario
-from allocator.study import status_columns
+from allocator.study import method_columns, status_columns, study_plan
 
 from .problems import random_trajectory as random_samples
 
@@ -40,6 +35,12 @@ ROOT = Path(__file__).resolve().parents[1]
 RATE = 10.0  # [Hz], a coarse rate
 TOL = 1e-7  # fast against reference: values, utilisations, residuals (relative to max(1, |ref|))
 BACKENDS = ("auto", "highs")  # auto is DAQP on these teams
+FAST = [METHODS[m] for m in CLOSED_FORMS + LP_METHODS]  # every method with a fast readout
+
+
+def evaluate_series(samples, backend="auto", **kw):
+    """The fast engine's certifications of `FAST`."""
+    return fast_series(samples, FAST, backend, **kw).certifications
 
 
 def subset(s: Samples, idx: np.ndarray) -> Samples:
@@ -97,7 +98,7 @@ def paper_reference(paper_coarse):
 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_paper_every_method_equals_reference(paper_coarse, paper_reference, backend):
-    res = fast_series(paper_coarse, backend=backend)
+    res = fast_series(paper_coarse, FAST, backend=backend)
     assert set(res.certifications) == set(paper_reference)
     for m, want in paper_reference.items():
         assert_same(res.certifications[m], want, m)
@@ -141,7 +142,7 @@ def test_infeasible_and_unbounded_samples_among_feasible_ones(paper_coarse):
     s.jacobians[1][bad, :, 0] = 0.0
     s.tau_bias[1][bad, 0] = 2.0 * s.tau_max[1][0]
     s.wrench_object[idle] = 0.0
-    res = fast_series(s)
+    res = fast_series(s, FAST)
     keep = np.arange(len(s)) != idle
     for m in LP_METHODS:
         got, want = res.certifications[m], reference_by_sample(s, m, skip=(idle,))
@@ -161,41 +162,36 @@ def test_infeasible_and_unbounded_samples_among_feasible_ones(paper_coarse):
     assert all(len(f) == 0 for f in res.failures.values())
 
 
-def test_study_columns_equal_optimised_metrics(paper_coarse):
-    """The provider gives the reference provider's columns, in its order, P3′ by the hook."""
+def test_study_columns_are_the_same_on_both_engines(paper_coarse):
+    """Every method's study columns, in the same order, P3′ by its own series on both."""
     s = subset(paper_coarse, np.array([0, 45, 90]))
-    calls = []
-
-    def consistent(samples: Samples):
-        calls.append(len(samples))
-        return series(samples, methods=("K_beta_consistent",))["K_beta_consistent"]
-
-    want = optimised_metrics(s, {})
-    got = optimised_columns(s, {}, consistent=consistent)
-    assert calls == [3]
+    plan = study_plan()
+    want = method_columns(s, plan, "reference")
+    got = method_columns(s, plan, "fast")
+    got.pop("failure", None), want.pop("failure", None)
     assert list(got) == list(want)
     for name, w in want.items():
         np.testing.assert_allclose(got[name], w, rtol=TOL, atol=TOL, err_msg=name)
-    without = optimised_columns(s, {})
-    assert set(want) - set(without) == {f"{p}K_beta_consistent" for p in
-                                        ("", "certified_", "util_", "residual_")}
+    assert METHODS["K_beta_consistent"].fast is None and "K_beta_consistent" in got
 
 
-def test_methods_and_hook_are_checked(paper_coarse):
+def test_methods_and_engines_are_checked(paper_coarse):
     s = subset(paper_coarse, np.arange(3))
     with pytest.raises(AllocatorError, match="unknown method 'K9'"):
-        fast_series(s, methods=("K9",))
-    with pytest.raises(AllocatorError, match="consistent="):
-        fast_series(s, methods=FAST_METHODS + ("K_beta_consistent",))
-    only = evaluate_series(s, methods=("lambda_opt",))
-    assert set(only) == set(CLOSED_FORMS) | {"lambda_opt"}
+        series(s, methods=("K9",), engine="fast")
+    with pytest.raises(AllocatorError, match="engines are fast, reference"):
+        series(s, methods=("K0",), engine="turbo")
+    only = series(s, methods=("lambda_opt",), engine="fast")
+    assert set(only) == {"lambda_opt"}
+    res = fast_series(s, [METHODS["lambda_opt"]])
+    assert set(res.backends) == {"P4"}  # P5 only where an arm cannot move itself
 
 
 def test_chunks_and_warm_starts_do_not_change_the_numbers(paper_coarse):
     """Chunked fills and a warm start from another sample give the same numbers."""
-    one = fast_series(paper_coarse, chunk=len(paper_coarse)).certifications
-    few = fast_series(paper_coarse, chunk=7).certifications
-    rev = fast_series(subset(paper_coarse, np.arange(len(paper_coarse))[::-1])).certifications
+    one = evaluate_series(paper_coarse, chunk=len(paper_coarse))
+    few = evaluate_series(paper_coarse, chunk=7)
+    rev = evaluate_series(subset(paper_coarse, np.arange(len(paper_coarse))[::-1]))
     for m in LP_METHODS:
         np.testing.assert_allclose(few[m].value, one[m].value, rtol=1e-9, atol=0)
         np.testing.assert_allclose(rev[m].value[::-1], one[m].value, rtol=1e-8, atol=0)

@@ -35,6 +35,7 @@ from .lp import (
     make_engine,
 )
 from .stacked import (
+    CHUNK,
     ClosedForms,
     Stacked,
     Team,
@@ -51,7 +52,6 @@ __all__ = [
     "dense_is_cheaper", "make_engine", "scale_limit_segments", "stack", "stack_one", "team_of",
 ]
 
-CHUNK = 2048  # samples whose LP data are held at once by `batch_metrics` (bounds memory)
 
 
 @dataclass(frozen=True)

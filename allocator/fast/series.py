@@ -1,39 +1,44 @@
-"""Every method of FORMULATIONS.md over a whole trajectory, on the fast engine.
+"""Methods over a whole trajectory, on the fast engine.
 
-The same numbers as `allocator.methods.registry.series` (the reference path: one
-`Program` built and solved per method per sample), from LP data built once per
-team shape and refilled in place (`allocator.fast.lp.LPData`), re-solved sample
-after sample by warm-started engines (`allocator.fast.lp.make_engine`):
+The same numbers as the reference path (`allocator.methods.registry.series` with
+``engine="reference"``: one `Program` built and solved per method per sample), from
+LP data built once per team shape and refilled in place (`allocator.fast.lp.LPData`),
+re-solved sample after sample by warm-started engines (`allocator.fast.lp.make_engine`).
+
+This module knows no method by name. `fast_series` is handed the methods
+(`allocator.methods.registry.METHODS` entries); each brings its `Readout`, which asks a
+`FastContext` for the LPs it needs and reads its value and allocation from their
+solutions. The readouts of the registered methods are here:
 
 ========================  ==========================================================
-``K0``, ``K1``            P0, P1 by their closed forms over all samples at once
-``K_alpha``               P2, α ≥ 0, β from the ``prop`` rule: LP in (k, s), `P2sData`
-``K_alpha_free``          P2 with α free: the same LP with s free
-``K_alpha_beta``          P3 by its exact LP(s) in (k, m, β), `P3Data`: two sign LPs
+`read_k0`, `read_k1`      P0, P1 by their closed forms over all samples at once
+`read_p2`                 P2, β from the ``prop`` rule: LP in (k, s), `P2sData`
+`read_p3`                 P3 by its exact LP(s) in (k, m, β), `P3Data`: two sign LPs
                           (m ≥ 0, m ≤ 0) in the plane, one with m_i ∈ R³ free in space
-``lambda_opt``            P4, λ* (`P4Data`)
-``u_opt``                 P5, u* (`P5Data`)
-``K_beta_consistent``     P3′: not solved here; a callable passed as ``consistent``
+`read_p4`                 P4, λ* (`P4Data`)
+`read_p5`                 P5, u* (`P5Data`)
 ========================  ==========================================================
 
-Each method's allocation at the nominal load is certified by `programs.certify`
-exactly as the reference path does it. An LP with no feasible point at a sample
-gives NaN there and an unbounded one +inf (the study's ``status_<column>``); a
-solver failure at one sample never aborts the trajectory. A DAQP answer is kept
-only if it is a point of its LP (bounds and rows hold to `FEAS_TOL`, |x| ≤
-`X_SUSPECT`): DAQP's LP mode can report an optimum of an infeasible LP, or of an
+A method without a readout (P3′, whose branch and bound is its own warm-started loop) is
+computed by its own ``series``. Each method's allocation at the nominal load is
+certified by `programs.certify` exactly as the reference path does it. An LP with no
+feasible point at a sample gives NaN there and an unbounded one +inf (the study's
+``status_<column>``); a solver failure at one sample never aborts the trajectory. A DAQP
+answer is kept only if it is a point of its LP (bounds and rows hold to `FEAS_TOL`, |x|
+≤ `X_SUSPECT`): DAQP's LP mode can report an optimum of an infeasible LP, or of an
 unbounded one at its internal infinity. Every other sample (DAQP failed or is not
 trusted) is re-solved cold by HiGHS without presolve, whose status decides: optimal,
-infeasible (NaN) or unbounded (+inf); a status it cannot settle gives NaN and is
-listed in `FastSeries.failures`.
+infeasible (NaN) or unbounded (+inf); a status it cannot settle gives NaN and is listed
+in `FastSeries.failures`.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from time import perf_counter
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -48,27 +53,16 @@ from ..programs.closed_form import rule_coefficients, self_supporting
 from ..programs.joint import T_DELTA_EPS
 from ..sample import Samples
 from .lp import HighsEngine, LPData, P4Data, P5Data, make_engine
-from .stacked import ClosedForms, Stacked, Team, closed_forms, stack, team_of
+from .stacked import CHUNK, ClosedForms, Stacked, Team, closed_forms, stack, team_of
 
 __all__ = [
-    "CHUNK", "FAST_METHODS", "METHOD_COLUMNS", "ConsistentSolver", "FastSeries", "P2sData",
-    "P3Data", "evaluate_series", "fast_series", "optimised_columns",
+    "FastContext", "FastMethod", "FastSeries", "P2sData", "P3Data", "Readout", "fast_series",
+    "read_k0", "read_k1", "read_p2", "read_p3", "read_p4", "read_p5",
 ]
 
-CHUNK = 2048  # samples whose LP data are held at once (bounds memory)
 X_SUSPECT = 1e10  # |x| above which a DAQP answer is re-solved by HiGHS (DAQP reads an
 # unbounded LP as an optimum at its internal infinity; physical values here are ≪ 1e10)
 FEAS_TOL = 1e-7  # relative violation of a row or bound above which DAQP's x is not trusted
-LP_METHODS = ("K_alpha", "K_alpha_free", "K_alpha_beta", "lambda_opt", "u_opt")
-CONSISTENT = "K_beta_consistent"
-FAST_METHODS = LP_METHODS  # what this module solves itself; P3′ comes through ``consistent``
-# built from per-arm capabilities: infeasible where an arm cannot move itself (FORMULATIONS.md)
-PER_ARM = ("K0", "K1", "K_alpha", "K_alpha_free", "K_alpha_beta")
-# the value columns of `optimised_columns`, in the registry's order (methods.registry.METHODS)
-METHOD_COLUMNS = ("K_alpha", "K_alpha_free", "K_alpha_beta", CONSISTENT, "lambda_opt", "u_opt")
-
-ConsistentSolver = Callable[[Samples], Certification]
-"""P3′ over a trajectory: samples → its `Certification` (value K_beta_consistent, certified)."""
 
 
 class P2sData(LPData):
@@ -188,12 +182,14 @@ class FastSeries:
     """Every method at every sample (`Certification` per method) and how it was computed.
 
     Attributes:
-        certifications: method name → its `Certification` (K0, K1 and the requested methods).
-        times: seconds per stage (``closed_forms``, one per LP, ``certify``, ``consistent``).
+        certifications: method name → its `Certification`, for the requested methods.
+        times: seconds per stage (``closed_forms``, one per LP).
         iterations: solver iterations per LP, summed over samples.
         backends: the engine per LP.
         failures: LP name → indices of the samples whose status no solver settled (NaN there).
         fallbacks: LP name → number of samples re-solved cold by HiGHS.
+        method_times: seconds per method: its readout (the LPs it was first to ask for)
+            plus the shared closed forms.
     """
 
     certifications: dict[str, Certification]
@@ -202,6 +198,7 @@ class FastSeries:
     backends: dict[str, str] = field(default_factory=dict)
     failures: dict[str, np.ndarray] = field(default_factory=dict)
     fallbacks: dict[str, int] = field(default_factory=dict)
+    method_times: dict[str, float] = field(default_factory=dict)
 
 
 class _Program:
@@ -272,117 +269,114 @@ class _Program:
             return None
 
 
-def fast_series(samples: Samples, methods: tuple[str, ...] = FAST_METHODS,
-                backend: str = "auto", consistent: ConsistentSolver | None = None,
+Readout = Callable[["FastContext"], Certification]
+"""A method on the fast engine: the solved context → its value and allocation, certified."""
+
+
+class FastMethod(Protocol):
+    """What the fast engine reads of a method (`allocator.methods.method.Method`)."""
+
+    @property
+    def name(self) -> str:
+        """Its column."""
+        ...
+
+    @property
+    def per_arm(self) -> bool:
+        """Infeasible (NaN) where an arm cannot move itself."""
+        ...
+
+    @property
+    def fast(self) -> Readout | None:
+        """Its evaluation on the fast engine; None: its own `series` instead."""
+        ...
+
+    def series(self, samples: Samples) -> Certification:
+        """The method over the samples by its own path (e.g. P3′'s branch and bound)."""
+        ...
+
+
+class FastContext:
+    """One trajectory on the fast engine: stacked once, its closed forms, its solved LPs.
+
+    A `Readout` asks for the LPs it needs by name (`solve`); each is built once per
+    team shape, filled chunk by chunk and solved warm from sample to sample, and shared
+    by every method that asks for the same name (λ*'s nominal allocation is u*'s P5).
+
+    Attributes:
+        samples, team, stacked: the trajectory, its team, its joints stacked.
+        cf: the closed forms P0 and P1 (rule ``prop``) and what P2 reuses.
+        supported: (S,) every arm can move itself (`closed_form.self_supporting`).
+        programs: LP name → its solved `_Program`.
+    """
+
+    def __init__(self, samples: Samples, backend: str = "auto", chunk: int = CHUNK,
+                 **settings: Any) -> None:
+        self.samples, self.team = samples, team_of(samples)
+        self.backend, self.settings = backend, settings
+        t0 = perf_counter()
+        self.stacked = stack(samples)
+        with np.errstate(invalid="ignore", divide="ignore"):  # K0 = inf: β = inf/inf = NaN
+            self.cf = closed_forms(self.stacked, self.team, "prop")
+        self.closed_form_seconds = perf_counter() - t0
+        self.size = max(1, min(chunk, len(samples)))
+        self.supported = np.asarray(self_supporting(samples).all(axis=1))
+        self.programs: dict[str, _Program] = {}
+
+    def solve(self, build: Callable[[Team, int], LPData], maximise: bool = True) -> _Program:
+        """The LP ``build(team, size)`` solved at every sample (once per LP name).
+
+        The name is the built data's ``name``; a second call with the same name returns
+        the first solution.
+        """
+        data = build(self.team, self.size)
+        if data.name in self.programs:
+            return self.programs[data.name]
+        S, st, cf = len(self.samples), self.stacked, self.cf
+        prog = _Program(data, self.backend, self.settings, S, maximise)
+        t0 = perf_counter()
+        for start in range(0, S, self.size):
+            sl = slice(start, min(S, start + self.size))
+            part = st.rows(sl)
+            data.fill(part, ClosedForms(*(getattr(cf, f)[sl]
+                                          for f in ClosedForms.__dataclass_fields__)))
+            prog.solve_rows(start, sl.stop - start, part.t)
+        prog.seconds += perf_counter() - t0
+        self.programs[data.name] = prog
+        return prog
+
+
+def fast_series(samples: Samples, methods: Sequence[FastMethod], backend: str = "auto",
                 chunk: int = CHUNK, **settings: Any) -> FastSeries:
     """Each method at every sample, certified, on warm-started engines (see the module doc).
 
     Args:
         samples: the trajectory (arms.states.build_samples, or any arrays).
-        methods: names among `METHOD_COLUMNS`; K0 and K1 are always included.
+        methods: the methods (`allocator.methods.registry.METHODS` entries): each by its
+            `FastMethod.fast` readout, or by its own ``series`` where it has none.
         backend: the LP engine, ``"auto"``, ``"daqp"`` or ``"highs"`` (fast.lp.make_engine).
-        consistent: P3′ over the samples, needed if ``"K_beta_consistent"`` is in ``methods``
-            (e.g. the global parametric-LP solver, or the reference IPOPT series).
         chunk: samples whose LP data are filled at once.
         **settings: the engine's settings.
-
-    Raises:
-        AllocatorError: an unknown method, or P3′ asked for without ``consistent``.
     """
-    unknown = [m for m in methods if m not in METHOD_COLUMNS + ("K0", "K1")]
-    if unknown:
-        raise AllocatorError(f"unknown method '{unknown[0]}'; methods are "
-                             f"{', '.join(('K0', 'K1') + METHOD_COLUMNS)}")
-    if CONSISTENT in methods and consistent is None:
-        raise AllocatorError(f"'{CONSISTENT}' (P3′) is not solved by the fast engine; pass "
-                             "its solver as consistent=…")
-    team, times = team_of(samples), {}
-    S, N, d = len(samples), samples.n_arms, samples.d
-    t0 = perf_counter()
-    st = stack(samples)
-    with np.errstate(invalid="ignore", divide="ignore"):  # K0 = inf: β = inf/inf = NaN
-        cf = closed_forms(st, team, "prop")
-    times["closed_forms"] = perf_counter() - t0
-    size = max(1, min(chunk, S))
-    programs: dict[str, _Program] = {}
-    if "K_alpha" in methods:
-        programs["P2"] = _Program(P2sData(team, size, True), backend, settings, S)
-    if "K_alpha_free" in methods:
-        programs["P2_free"] = _Program(P2sData(team, size, False), backend, settings, S)
-    if "K_alpha_beta" in methods:
-        for sign in ((1, -1) if d == 3 else (0,)):
-            prog = _Program(P3Data(team, size, sign), backend, settings, S)
-            programs[prog.data.name] = prog
-    if "lambda_opt" in methods:
-        programs["P4"] = _Program(P4Data(team, size), backend, settings, S)
-    if "u_opt" in methods:
-        programs["P5"] = _Program(P5Data(team, size), backend, settings, S, False)
-    t2n: dict[str, np.ndarray] = {name: np.empty(S) for name in programs
-                                  if name.startswith("P2")}
-    for start in range(0, S, size):
-        sl = slice(start, min(S, start + size))
-        part = st.rows(sl)
-        cf_part = ClosedForms(*(getattr(cf, f)[sl] for f in ClosedForms.__dataclass_fields__))
-        for name, prog in programs.items():
-            t0 = perf_counter()
-            prog.data.fill(part, cf_part)
-            if name in t2n:
-                t2n[name][sl] = prog.data.t_norm[:sl.stop - start]  # type: ignore[attr-defined]
-            prog.solve_rows(start, sl.stop - start, part.t)
-            prog.seconds += perf_counter() - t0
-    t0 = perf_counter()
-    out = _closed_form_certificates(samples, cf)
-    beta = cf.beta
-    for method, name in (("K_alpha", "P2"), ("K_alpha_free", "P2_free")):
-        if name not in programs:
-            continue
-        prog = programs[name]
-        t_norm = t2n[name]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            alpha = np.where((t_norm < T_DELTA_EPS)[:, None], beta, prog.x[:, N:] / t_norm[:, None])
-        alpha[np.isnan(prog.value)] = np.nan  # no solution, no allocation
-        out[method] = certify_coefficients(samples, alpha, beta, prog.value, method)
-    if "K_alpha_beta" in methods:
-        out["K_alpha_beta"] = _p3_certificate(samples, [programs[n] for n in programs
-                                                        if n.startswith("P3")])
-    supported = np.asarray(self_supporting(samples).all(axis=1))  # every arm moves itself
-    if "lambda_opt" in methods:
-        prog = programs["P4"]
-        lam = prog.value
-        h = prog.x[:, :N * d].reshape(S, N, d)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            h = np.where((lam > 0)[:, None, None], h / lam[:, None, None], h)
-        if not supported.all():  # h*/λ* need not be feasible there: P5's allocation is
-            p5 = programs.get("P5") or _Program(P5Data(team, size), backend, settings, S, False)
-            if "P5" not in programs:
-                for start in range(0, S, size):
-                    sl = slice(start, min(S, start + size))
-                    part = st.rows(sl)
-                    p5.data.fill(part, ClosedForms(*(getattr(cf, f)[sl]
-                                                     for f in ClosedForms.__dataclass_fields__)))
-                    p5.solve_rows(start, sl.stop - start, part.t)
-            keep = supported | ~np.isfinite(lam)  # no λ*, no allocation
-            h = np.where(keep[:, None, None], h, p5.x[:, :N * d].reshape(S, N, d))
-        out["lambda_opt"] = certify_wrenches(samples, h, lam, "lambda_opt", claimed=lam >= 1)
-    if "u_opt" in methods:
-        prog = programs["P5"]
-        u = prog.value
-        out["u_opt"] = certify_wrenches(samples, prog.x[:, :N * d].reshape(S, N, d), u,
-                                        "u_opt", claimed=u <= 1)
-    if not supported.all():
-        for m in PER_ARM:
-            if m in out:
-                out[m] = _infeasible_where(samples, out[m], ~supported)
-    times["certify"] = perf_counter() - t0
-    if CONSISTENT in methods and consistent is not None:
+    ctx = FastContext(samples, backend, chunk, **settings)
+    out: dict[str, Certification] = {}
+    method_times: dict[str, float] = {}
+    mask = ~ctx.supported
+    for m in methods:
         t0 = perf_counter()
-        out[CONSISTENT] = consistent(samples)
-        times["consistent"] = perf_counter() - t0
-    times.update({name: p.seconds for name, p in programs.items()})
+        if m.fast is None:
+            out[m.name] = m.series(samples)
+        else:
+            cert = m.fast(ctx)
+            out[m.name] = _infeasible_where(samples, cert, mask) if m.per_arm and mask.any() \
+                else cert
+        method_times[m.name] = perf_counter() - t0 + ctx.closed_form_seconds
+    programs = ctx.programs
+    times = {"closed_forms": ctx.closed_form_seconds} | {n: p.seconds for n, p in programs.items()}
     return FastSeries(out, times, {n: p.engine.iterations for n, p in programs.items()},
                       {n: p.engine.backend for n, p in programs.items()},
                       {n: np.array(p.failed, dtype=np.intp) for n, p in programs.items()},
-                      {n: p.fallbacks for n, p in programs.items()})
+                      {n: p.fallbacks for n, p in programs.items()}, method_times)
 
 
 def _infeasible_where(samples: Samples, cert: Certification, mask: np.ndarray) -> Certification:
@@ -393,19 +387,48 @@ def _infeasible_where(samples: Samples, cert: Certification, mask: np.ndarray) -
                             claimed=cert.claimed & ~mask & np.isfinite(value))
 
 
-def _closed_form_certificates(samples: Samples, cf: ClosedForms) -> dict[str, Certification]:
-    """K0 and K1 as methods.registry.series certifies them (β from P0's k, NaN read as 0)."""
+# --- the readouts of the registered methods (methods.registry.METHODS) --------------------
+
+def _rule_coefficients(cf: ClosedForms) -> tuple[np.ndarray, np.ndarray]:
+    """α, β of the ``prop`` rule from P0's k (NaN read as 0), as methods.registry does."""
     with np.errstate(over="ignore"):  # K0 = inf: nan_to_num gives the largest float
-        alpha, beta = rule_coefficients("prop", np.nan_to_num(cf.k0))
-    return {"K0": certify_coefficients(samples, None, beta, cf.k0.sum(axis=1), "K0"),
-            "K1": certify_coefficients(samples, alpha, beta, cf.k1.sum(axis=1), "K1")}
+        return rule_coefficients("prop", np.nan_to_num(cf.k0))
 
 
-def _p3_certificate(samples: Samples, progs: list[_Program]) -> Certification:
-    """The best sign LP per sample (the first on ties, as methods.exact), certified.
+def read_k0(ctx: FastContext) -> Certification:
+    """K0 (P0) by its closed form; the allocation h_i = β_i h_o^d."""
+    beta = _rule_coefficients(ctx.cf)[1]
+    return certify_coefficients(ctx.samples, None, beta, ctx.cf.k0.sum(axis=1), "K0")
+
+
+def read_k1(ctx: FastContext) -> Certification:
+    """K1 (P1, rule ``prop``) by its closed form; α, β of the rule."""
+    alpha, beta = _rule_coefficients(ctx.cf)
+    return certify_coefficients(ctx.samples, alpha, beta, ctx.cf.k1.sum(axis=1), "K1")
+
+
+def read_p2(alpha_nonneg: bool, method: str) -> Readout:
+    """P2 (β of the ``prop`` rule, α ≥ 0 or free) by `P2sData`; α = s / ‖t_Δ‖."""
+    def readout(ctx: FastContext) -> Certification:
+        prog = ctx.solve(partial(P2sData, alpha_nonneg=alpha_nonneg))
+        N, beta = ctx.samples.n_arms, ctx.cf.beta
+        t_norm = np.linalg.norm(ctx.cf.t_delta, axis=1)  # as `P2sData.fill`
+        with np.errstate(divide="ignore", invalid="ignore"):
+            alpha = np.where((t_norm < T_DELTA_EPS)[:, None], beta,
+                             prog.x[:, N:] / t_norm[:, None])
+        alpha[np.isnan(prog.value)] = np.nan  # no solution, no allocation
+        return certify_coefficients(ctx.samples, alpha, beta, prog.value, method)
+    return readout
+
+
+def read_p3(ctx: FastContext) -> Certification:
+    """P3 by its exact LP(s) (`P3Data`): the best sign LP per sample (the first on ties).
 
     h_i = β_i h_o^d + (0, m_i) (in the plane m_i is the moment about y).
     """
+    samples = ctx.samples
+    signs = (1, -1) if samples.d == 3 else (0,)
+    progs = [ctx.solve(partial(P3Data, sign=sg)) for sg in signs]
     S, N, d = len(samples), samples.n_arms, samples.d
     p = 1 if d == 3 else 3
     values = np.stack([pr.value for pr in progs])  # (L, S)
@@ -418,36 +441,31 @@ def _p3_certificate(samples: Samples, progs: list[_Program]) -> Certification:
     return certify_wrenches(samples, h, value, "K_alpha_beta", claimed=value >= 1)
 
 
-def evaluate_series(samples: Samples, methods: tuple[str, ...] = FAST_METHODS,
-                    backend: str = "auto", consistent: ConsistentSolver | None = None,
-                    **settings: Any) -> dict[str, Certification]:
-    """`fast_series`'s certifications: the drop-in for methods.registry.series.
+def _nominal_allocation(ctx: FastContext) -> np.ndarray:
+    """(S, N, d) P5's allocation at the nominal load (u* ≤ 1 iff the task is feasible)."""
+    S, N, d = len(ctx.samples), ctx.samples.n_arms, ctx.samples.d
+    return ctx.solve(P5Data, maximise=False).x[:, :N * d].reshape(S, N, d)
 
-    Same keys and same `Certification` fields as ``series(samples, methods)``.
+
+def read_p4(ctx: FastContext, method: str = "lambda_opt") -> Certification:
+    """λ* (P4, `P4Data`) and its allocation at the nominal load.
+
+    h*/λ* where every arm can move itself; P5's allocation elsewhere (h*/λ* need
+    not be within the limits there).
     """
-    return fast_series(samples, methods, backend, consistent, **settings).certifications
+    S, N, d = len(ctx.samples), ctx.samples.n_arms, ctx.samples.d
+    prog = ctx.solve(P4Data)
+    lam = prog.value
+    h = prog.x[:, :N * d].reshape(S, N, d)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        h = np.where((lam > 0)[:, None, None], h / lam[:, None, None], h)
+    if not ctx.supported.all():
+        keep = ctx.supported | ~np.isfinite(lam)  # no λ*, no allocation
+        h = np.where(keep[:, None, None], h, _nominal_allocation(ctx))
+    return certify_wrenches(ctx.samples, h, lam, method, claimed=lam >= 1)
 
 
-def optimised_columns(samples: Samples, columns: dict[str, np.ndarray] | None = None,
-                      progress: bool = False, consistent: ConsistentSolver | None = None,
-                      backend: str = "auto") -> dict[str, np.ndarray]:
-    """Study provider on the fast engine: the columns of methods.registry.optimised_metrics.
-
-    Per method of `METHOD_COLUMNS` (P3′ only if ``consistent`` is given) its value, and for
-    every method (K0 and K1 too) ``certified_<m>``, ``util_<m>``, ``residual_<m>``.
-    ``columns`` and ``progress`` are accepted for the provider signature and unused.
-    """
-    methods = FAST_METHODS + ((CONSISTENT,) if consistent is not None else ())
-    certs = evaluate_series(samples, methods, backend, consistent)
-    out: dict[str, np.ndarray] = {}
-    for m in METHOD_COLUMNS:
-        if m in certs:
-            out[m] = certs[m].value
-    for m in ("K0", "K1") + METHOD_COLUMNS:
-        if m not in certs:
-            continue
-        c = certs[m]
-        out[f"certified_{m}"] = c.certified.astype(float)
-        out[f"util_{m}"] = c.worst_utilisation
-        out[f"residual_{m}"] = c.residual
-    return out
+def read_p5(ctx: FastContext) -> Certification:
+    """u* (P5, `P5Data`) and its allocation."""
+    u = ctx.solve(P5Data, maximise=False).value
+    return certify_wrenches(ctx.samples, _nominal_allocation(ctx), u, "u_opt", claimed=u <= 1)

@@ -18,6 +18,8 @@ from ..errors import AllocatorError
 from ..programs.closed_form import DEFAULT_RULE, RATE_EPS, rule_coefficients
 from ..sample import Sample, Samples
 
+CHUNK = 2048  # samples whose LP data the fast engine holds at once (bounds memory)
+
 
 @dataclass(frozen=True)
 class Team:

@@ -16,19 +16,23 @@ from typing import Any
 
 import numpy as np
 
-from ..fast.series import FAST_METHODS, fast_series
-from ..programs.closed_form import capability_k1, capability_p0
+from ..fast.series import fast_series
 from ..programs.form import Program
 from ..programs.load import build_p5_qp
 from ..sample import Sample, Samples
 from ..solvers.dispatch import installed_solvers, solve
 from .registry import METHODS, series
 
-# name → (builder of the programs whose best (or sum) is the value, combine)
-PROGRAMS: dict[str, tuple[Callable[[Sample], list[Program]], str]] = {
-    **{m.name: (m.programs, m.combine) for m in METHODS.values() if m.programs is not None},
-    "P5_qp": (lambda s: [build_p5_qp(s)], "max"),  # the torque-minimal QP, not a method
-}
+Builder = Callable[[Sample], list[Program]]  # the programs whose best (or sum) is the value
+
+
+def programs() -> dict[str, tuple[Builder, str]]:
+    """Each compared name → (builder, combine): every method with `Method.programs`, then P5's QP.
+
+    Read from `METHODS` at each call, so a method registered later is compared too.
+    """
+    out = {m.name: (m.programs, m.combine) for m in METHODS.values() if m.programs is not None}
+    return out | {"P5_qp": (lambda s: [build_p5_qp(s)], "max")}  # torque-minimal, not a method
 
 
 @dataclass
@@ -39,7 +43,7 @@ class MethodComparison:
     kind: str
     values: dict[str, np.ndarray] = field(default_factory=dict)  # solver → (S,)
     seconds: dict[str, float] = field(default_factory=dict)  # solver → total [s]
-    reference: np.ndarray | None = None  # closed form (K0, K1), or the exact LP of P3
+    reference: np.ndarray | None = None  # the closed form (K0, K1), or the exact LP of P3
     reference_is_bound: bool = False  # the reference is only an upper bound (P3 in space)
 
     def disagreement(self) -> float:
@@ -74,20 +78,18 @@ class MethodComparison:
                             for k, v in self.values.items()}}
 
 
-# the fast engine's programs behind each method (`FastSeries.times` keys)
-FAST_TIMES = {"K0": ("closed_forms",), "K1": ("closed_forms",), "K_alpha": ("P2",),
-              "K_alpha_free": ("P2_free",), "K_alpha_beta": ("P3_pos", "P3_neg", "P3_free"),
-              "lambda_opt": ("P4",), "u_opt": ("P5",)}
-
-
 def _add_fast_engine(samples: Samples, out: dict[str, MethodComparison]) -> None:
-    """The fast engine (`fast.series`) as one more column beside the backends."""
-    methods = tuple(m for m in FAST_METHODS if m in out)
-    fs = fast_series(samples, methods)
+    """The fast engine (`fast.series`) as one more column beside the backends.
+
+    Every compared method that has a fast readout (`Method.fast`); its time is that of
+    its readout and of the closed forms (`FastSeries.method_times`).
+    """
+    fs = fast_series(samples, [METHODS[m] for m in out
+                               if m in METHODS and METHODS[m].fast is not None])
     for m, mc in out.items():
         if m in fs.certifications:
             mc.values["fast"] = fs.certifications[m].value
-            mc.seconds["fast"] = sum(fs.times.get(k, 0.0) for k in FAST_TIMES[m])
+            mc.seconds["fast"] = fs.method_times[m]
 
 
 def compare(samples: Samples, methods: tuple[str, ...] | None = None,
@@ -99,8 +101,9 @@ def compare(samples: Samples, methods: tuple[str, ...] | None = None,
     """
     out: dict[str, MethodComparison] = {}
     S = len(samples)
-    for method in methods or tuple(PROGRAMS):
-        build, combine = PROGRAMS[method]
+    table = programs()
+    for method in methods or tuple(table):
+        build, combine = table[method]
         kind = build(samples[0])[0].kind
         names = [s for s in (solvers or installed_solvers(kind)) if s in installed_solvers(kind)]
         mc = MethodComparison(method, kind)
@@ -115,11 +118,9 @@ def compare(samples: Samples, methods: tuple[str, ...] | None = None,
         out[method] = mc
     if engine:
         _add_fast_engine(samples, out)
-    k0 = capability_p0(samples)
-    if "K0" in out:
-        out["K0"].reference = k0.sum(axis=1)
-    if "K1" in out:
-        out["K1"].reference = capability_k1(samples, "prop", k0).sum(axis=1)
+    for m, mc in out.items():  # a closed form is the reference of its LPs
+        if m in METHODS and METHODS[m].kind == "closed_form":
+            mc.reference = METHODS[m].series(samples).value
     if nlp and (methods is None or "K_alpha_beta" in methods):
         from ..methods.nlp import solve_p3
 

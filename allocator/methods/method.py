@@ -2,9 +2,10 @@
 
 A `Method` says which column it fills, which program of FORMULATIONS.md it solves,
 what its number claims, how it is evaluated at one instant, how it is continued along
-a trajectory, and how its allocation is certified. `registry.METHODS` lists them;
-`study`, `compare`, the reports and the CLI enumerate that list, so adding a method is
-one new entry there.
+a trajectory (by the reference path and by the fast engine), what it needs from other
+methods, which columns it writes, and how its allocation is certified.
+`registry.METHODS` lists them; `study`, `compare`, `solve`, the sweeps, the fast engine
+and the CLI enumerate that list, so adding a method is one new entry there.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from typing import Any, Literal
 import numpy as np
 
 from ..errors import SolverFailed
+from ..fast.series import Readout
 from ..programs.certify import Certification, certify_wrenches
 from ..programs.closed_form import self_supporting
 from ..programs.form import Program
@@ -79,6 +81,10 @@ class Method:
             under every rule), or None.
         also_metrics: headline columns among those (``K1_<rule>``), which a study or a
             sweep may ask for by name.
+        fast: its evaluation on the fast engine (`allocator.fast.series.Readout`: the LPs
+            it solves over the trajectory and how their solutions read as its value and
+            allocation); None: the fast engine uses `series` (P3′, whose branch and bound
+            is its own warm-started loop).
     """
 
     name: str
@@ -96,6 +102,7 @@ class Method:
     needs: tuple[str, ...] = ()
     study_columns: Callable[[Samples], dict[str, np.ndarray]] | None = None
     also_metrics: tuple[str, ...] = ()
+    fast: Readout | None = None
 
     @property
     def uses_solver(self) -> bool:

@@ -19,7 +19,8 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from ..errors import SolverFailed
+from ..errors import AllocatorError, SolverFailed, close_match
+from ..fast.series import fast_series, read_k0, read_k1, read_p2, read_p3, read_p4, read_p5
 from ..programs.certify import (
     Certification,
     allocation_from_coefficients,
@@ -51,9 +52,8 @@ from .consistent import p3_consistent, p3_consistent_series
 from .exact import p3_exact
 from .method import DEFAULT_SOLVER, Method, MethodValue
 
-__all__ = ["CLOSED_FORMS", "DEFAULT_SOLVER", "LP_METHODS", "METHODS", "Method", "MethodValue",
-           "certify_method", "evaluate", "lambda_series", "optimised_metrics", "p4_series",
-           "series"]
+__all__ = ["CLOSED_FORMS", "DEFAULT_SOLVER", "ENGINES", "LP_METHODS", "METHODS", "Method",
+           "MethodValue", "certify_method", "evaluate", "lambda_series", "p4_series", "series"]
 
 
 def _coefficient_allocation(sample: Sample, alpha: np.ndarray | None,
@@ -190,43 +190,45 @@ METHODS: dict[str, Method] = {m.name: m for m in (
     Method(name="K0", program="P0", doc="P0, the paper's K0",
            solved_by="closed form, vectorised", at_instant=_paper_at("K0"),
            over_samples=lambda S: _paper(S, "K0"), programs=_p0_programs, combine="sum",
-           per_arm=True, kind="closed_form", study_columns=_k0_columns),
+           per_arm=True, kind="closed_form", study_columns=_k0_columns, fast=read_k0),
     Method(name="K1", program="P1", doc="P1, the paper's K1 (β ∝ k, α = β)",
            solved_by="closed form, vectorised", at_instant=_paper_at("K1"),
            over_samples=lambda S: _paper(S, "K1"), programs=_p1_programs, per_arm=True,
-           kind="closed_form", needs=("K0",), study_columns=_k1_columns,
+           kind="closed_form", needs=("K0",), study_columns=_k1_columns, fast=read_k1,
            also_metrics=tuple(f"K1_{r}" for r in RULES)),
     Method(name="K_alpha", program="P2", doc="P2, joint α ≥ 0, β ∝ k",
            solved_by="LP (HiGHS by default)", at_instant=_p2_at(True), per_arm=True,
-           needs=("K0",),
+           needs=("K0",), fast=read_p2(True, "K_alpha"),
            programs=lambda s: [build_p2(s, rule_beta(s), True)]),
     Method(name="K_alpha_free", program="P2", doc="P2, joint α free, β ∝ k",
            solved_by="LP (HiGHS by default)", at_instant=_p2_at(False), per_arm=True,
-           needs=("K0",),
+           needs=("K0",), fast=read_p2(False, "K_alpha_free"),
            programs=lambda s: [build_p2(s, rule_beta(s), False)]),
     Method(name="K_alpha_beta", program="P3", doc="P3, joint α ≥ 0 and β (exact LP)",
            solved_by="its exact LP reformulation (two LPs in the plane)", at_instant=_p3_at,
-           per_arm=True, programs=_p3_programs),
+           per_arm=True, programs=_p3_programs, fast=read_p3),
     Method(name="K_beta_consistent", program="P3′",
            doc="P3′, β = k / Σk, α ≥ 0 (global, gap ≤ 1e-9)",
            solved_by="branch and bound over μ = T(β), an LP per cell (certified gap 1e-9)",
            at_instant=_p3_consistent_at, over_samples=_p3_consistent_series, per_arm=True,
            kind="global"),
     Method(name="lambda_opt", program="P4", doc="P4, optimal load distribution λ*",
-           solved_by="LP", at_instant=_lambda_at, programs=lambda s: [build_p4(s)]),
+           solved_by="LP", at_instant=_lambda_at, programs=lambda s: [build_p4(s)],
+           fast=read_p4),
     Method(name="u_opt", program="P5", doc="P5, minimum utilisation u* (claims when ≤ 1)",
            solved_by="LP", at_instant=_u_at, claim="at_most_one",
-           programs=lambda s: [build_p5_lp(s)]),
+           programs=lambda s: [build_p5_lp(s)], fast=read_p5),
 )}
 CLOSED_FORMS = tuple(n for n, m in METHODS.items() if m.kind == "closed_form")
 LP_METHODS = tuple(n for n, m in METHODS.items() if m.uses_solver)  # solved by `solver=`
-PAPER = ("K0", "K1")  # the paper's metrics, whose per-arm columns the study also writes
-OPTIMISED = tuple(name for name in METHODS if name not in PAPER)
+ENGINES = ("fast", "reference")  # how a trajectory is solved (`series`)
 
 
 def _method(name: str) -> Method:
     if name not in METHODS:
-        raise ValueError(f"unknown method '{name}'; methods are {', '.join(METHODS)}")
+        close = close_match(name, tuple(METHODS))
+        hint = "" if close is None else f" (did you mean '{close}'?)"
+        raise AllocatorError(f"unknown method '{name}'{hint}; methods are {', '.join(METHODS)}")
     return METHODS[name]
 
 
@@ -244,32 +246,30 @@ def certify_method(sample: Sample, method: str, result: MethodValue) -> Certific
 
 
 def series(samples: Samples, methods: Iterable[str] | None = None,
-           solver: str = DEFAULT_SOLVER, progress: bool = False) -> dict[str, Certification]:
-    """Each method (default: all) at every sample, certified; closed forms are vectorised."""
+           solver: str = DEFAULT_SOLVER, progress: bool = False,
+           engine: str = "reference") -> dict[str, Certification]:
+    """Each method (default: all) at every sample, certified, on one of the `ENGINES`.
+
+    ``reference``: one program built and solved per method per sample by ``solver``
+    (closed forms vectorised, P3′ by its warm-started branch and bound); ``fast``: the
+    fast engine (`allocator.fast.series.fast_series`), each method by its
+    `Method.fast` readout on LP data built once and re-solved warm from sample to
+    sample (DAQP, HiGHS where DAQP is not trusted; ``solver`` is not used). The two
+    agree to 1e-7.
+
+    Raises:
+        AllocatorError: an unknown engine or method.
+    """
     chosen = [_method(n) for n in (METHODS if methods is None else methods)]
+    if engine == "fast":
+        return fast_series(samples, chosen).certifications
+    if engine != "reference":
+        raise AllocatorError(f"unknown engine '{engine}'; engines are {', '.join(ENGINES)}")
     out: dict[str, Certification] = {}
     total = len(samples) * len(chosen)
     with progress_bar(total, "programs", enabled=progress) as tick:
         for m in chosen:
             out[m.name] = m.series(samples, solver, tick)
-    return out
-
-
-def optimised_metrics(samples: Samples, columns: dict[str, np.ndarray],
-                      progress: bool = False) -> dict[str, np.ndarray]:
-    """Study provider: every optimised method's column and its certificate.
-
-    Per method: ``certified_<m>`` (1 if its claim is certified), ``util_<m>``
-    (worst utilisation) and ``residual_<m>`` (net object-wrench residual [N, N·m]).
-    """
-    certs = series(samples, progress=progress)
-    out: dict[str, np.ndarray] = {}
-    for m in OPTIMISED:
-        out[m] = certs[m].value
-    for m, c in certs.items():
-        out[f"certified_{m}"] = c.certified.astype(float)
-        out[f"util_{m}"] = c.worst_utilisation
-        out[f"residual_{m}"] = c.residual
     return out
 
 
