@@ -115,10 +115,10 @@ def _solve_methods(args: argparse.Namespace, known: Sequence[str]) -> tuple[str,
     else:
         from .methods.registry import METHODS
 
-        if not METHODS[args.method].uses_solver:
-            kind = "a closed form" if args.method in ("K0", "K1") else "the NLP, by IPOPT"
+        method = METHODS[args.method]
+        if not method.uses_solver:
             raise ScenarioError("", "--solver", f"method {args.method!r} uses no LP solver "
-                                f"(it is {kind}); drop --solver {args.solver}")
+                                f"(it is {method.kind_text}); drop --solver {args.solver}")
         lp = installed_solvers("LP")
         if args.solver not in lp:
             raise SolverNotFound(args.solver, lp)
