@@ -368,7 +368,9 @@ def build_parser() -> argparse.ArgumentParser:
     de = sub.add_parser("design", help="optimise grasps, period or posture; write the new "
                         "scenario and a before/after summary")
     de.add_argument("scenario", help="scenario TOML file")
-    de.add_argument("--goal", required=True, choices=("grasp", "period", "posture", "min-time"))
+    from .design.goals import GOALS
+
+    de.add_argument("--goal", required=True, choices=tuple(GOALS))
     de.add_argument("--metric", default="lambda", choices=("lambda", "K1"),
                     help="capability to design for: λ* (default) or the paper's K1")
     de.add_argument("--out", help="output directory (default: out/<scenario name>)")

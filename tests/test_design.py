@@ -257,6 +257,36 @@ def test_design_refuses_bad_requests(reduced, goal, metric, why):
         design(reduced, goal, metric=metric)
 
 
+def test_a_goal_is_one_entry_of_the_registry(reduced, monkeypatch):
+    """A goal registered in `GOALS` alone is run by `design` and offered by the CLI."""
+    from allocator.cli import build_parser
+    from allocator.design.goals import GOALS, Goal, SummaryRow
+
+    calls = []
+
+    def run(scenario, metric, rule, options):
+        calls.append((metric, rule, options))
+        return dataclasses.replace(scenario, trajectory=dataclasses.replace(
+            scenario.trajectory, duration=2 * scenario.trajectory.duration))
+
+    toy = Goal(name="slower", doc="twice the duration", run=run, after=lambda s, d: d,
+               summary=lambda s, d, m, r, c: ({"factor": 2.0},
+                                              [SummaryRow("factor", "1", "2", "-")]),
+               metrics=("K1",))
+    monkeypatch.setitem(GOALS, "slower", toy)
+    r = design(reduced, "slower", metric="K1", option=3)
+    assert calls == [("K1", "prop", {"option": 3})]
+    assert r.after.name == f"{reduced.name}_slower_K1"
+    assert r.after.trajectory.duration == 2 * reduced.trajectory.duration
+    assert r.rows[-1] == SummaryRow("factor", "1", "2", "-")
+    assert r.numbers["details"] == {"factor": 2.0}
+    lam = [row for row in r.rows if row.quantity == "min λ*"][0]  # two cycles, the same law
+    assert lam.before == lam.after != "—"
+    with pytest.raises(AllocatorError, match="slower design maximises K1"):
+        design(reduced, "slower")
+    assert build_parser().parse_args(["design", "x.toml", "--goal", "slower"]).goal == "slower"
+
+
 def test_distinct_samples_hold_every_point_of_a_repeating_circle(reduced):
     one = distinct_samples(reduced)
     assert len(build_samples(one)) == 20

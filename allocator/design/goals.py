@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from time import perf_counter
@@ -33,8 +34,6 @@ from ..errors import AllocatorError, ScenarioError
 from ..programs.closed_form import DEFAULT_RULE
 from ..scene.scenario import Scenario
 from ..scene.write import write_scenario
-
-GOALS = ("grasp", "period", "posture", "min-time")
 
 
 class SummaryRow(NamedTuple):
@@ -51,11 +50,12 @@ class DesignResult:
     """An optimised scenario and how it compares with the input.
 
     Attributes:
-        goal: ``"grasp"``, ``"period"`` or ``"posture"``. metric: ``"lambda"`` or ``"K1"``.
+        goal: a name in `GOALS`. metric: ``"lambda"`` or ``"K1"``.
         before, after: the input and the optimised scenario.
         rows: the before/after summary.
         numbers: the same in plain numbers (for JSON).
-        details: the goal's own result (GraspResult, PeriodResult, PostureDesign).
+        details: the goal's own result (GraspResult, PeriodResult, PostureDesign,
+            MinTimeResult).
         runtime: [s].
     """
 
@@ -169,22 +169,155 @@ def compare_scenarios(before: Scenario, after: Scenario, rule: str = DEFAULT_RUL
     return tuple(rows), numbers
 
 
+# --- the goals ---------------------------------------------------------------------------
+
+Rows = list[SummaryRow]
+Summary = tuple[dict[str, Any], Rows]  # the goal's numbers and rows of the summary
+
+
+@dataclass(frozen=True, kw_only=True)
+class Goal:
+    """One design goal as data, like `allocator.methods.method.Method`.
+
+    Attributes:
+        name: the ``--goal`` name.
+        doc: one line, for help texts.
+        run: ``(scenario, metric, rule, options) -> details``, the goal's own result.
+        after: ``(scenario, details) -> Scenario``, the optimised scenario.
+        summary: ``(scenario, details, metric, rule, check) -> (numbers, rows)``: what
+            the goal adds to the before/after summary (``check``: period's CasADi check).
+        metrics: the metrics it designs for.
+    """
+
+    name: str
+    doc: str
+    run: Callable[[Scenario, str, str, dict[str, Any]], Any]
+    after: Callable[[Scenario, Any], Scenario]
+    summary: Callable[[Scenario, Any, str, str, bool], Summary]
+    metrics: tuple[str, ...] = ("lambda", "K1")
+
+
+def _grasp_run(scenario: Scenario, metric: str, rule: str, options: dict[str, Any]) -> Any:
+    from .grasp.optimise import optimise_grasps
+
+    return optimise_grasps(scenario, metric=metric, rule=rule, **options)
+
+
+def _grasp_summary(scenario: Scenario, details: Any, metric: str, rule: str,
+                   check: bool) -> Summary:
+    extra = {"nlp_value": details.value, "numeric_value": details.value_numeric,
+             "grid_best": details.grid_best, "design_samples_per_cycle": details.per_cycle,
+             "value_before_at_design_samples": details.value_before}
+    rows = [SummaryRow(f"min {metric} at the {details.per_cycle} design samples",
+                       _num(details.value_before), _num(details.value_numeric), "-"),
+            SummaryRow("grid baseline (best)", "", "not run" if details.grid is None
+                       else _num(details.grid_best), "-")]
+    return extra, rows
+
+
+def _period_run(scenario: Scenario, metric: str, rule: str, options: dict[str, Any]) -> Any:
+    from .period import shortest_period
+
+    return shortest_period(scenario, metric, rule=rule, **options)
+
+
+def _period_after(scenario: Scenario, details: Any) -> Scenario:
+    from .period import time_scaled
+
+    return time_scaled(scenario, details.period)
+
+
+def _period_summary(scenario: Scenario, details: Any, metric: str, rule: str,
+                    check: bool) -> Summary:
+    """The bisection's figures and, with ``check``, CasADi's period at its samples."""
+    from .period import shortest_period_nlp
+
+    extra: dict[str, Any] = {"period_s": details.period, "bracket_s": details.bracket,
+                             "monotone": details.monotone,
+                             "samples_per_cycle": details.per_cycle}
+    rows = [SummaryRow("shortest period (bisection)", _num(details.period_before, 6),
+                       _num(details.period, 6), "s"),
+            SummaryRow("monotone on the check grid", "", str(details.monotone), "")]
+    if check:
+        try:
+            nlp = shortest_period_nlp(scenario, metric, per_cycle=details.per_cycle, rule=rule)
+            extra["period_nlp_s"] = nlp.period
+            rows.append(SummaryRow("shortest period (CasADi)", "", _num(nlp.period, 6), "s"))
+        except AllocatorError as e:  # e.g. redundant arms: no CasADi check
+            extra["period_nlp_s"] = None
+            extra["period_nlp_error"] = str(e)
+            rows.append(SummaryRow("shortest period (CasADi)", "", f"not run: {e}", ""))
+    return extra, rows
+
+
+def _min_time_run(scenario: Scenario, metric: str, rule: str, options: dict[str, Any]) -> Any:
+    from .min_time import min_time
+
+    return min_time(scenario, metric, rule=rule, **options)
+
+
+def _min_time_summary(scenario: Scenario, details: Any, metric: str, rule: str,
+                      check: bool) -> Summary:
+    law = details.law
+    extra = {"duration_s": details.duration, "per_cycle_s": details.per_cycle,
+             "path_length": details.path_length, "intervals": law.s.size - 1,
+             "method": law.method, "limit_scale": law.limit_scale, "metric_floor": law.floor,
+             "study_min": details.study_min, "saturated_fraction": details.saturated,
+             "solves": details.solves,
+             "duration_damping_free_s": None if details.damping_free is None
+             else details.damping_free.duration}
+    rows = [SummaryRow("rest-to-rest time", _num(scenario.trajectory.duration, 6),
+                       _num(details.duration, 6), "s"),
+            SummaryRow("time per cycle" if scenario.trajectory.kind == "circle" else "time", "",
+                       _num(details.per_cycle, 6), "s"),
+            SummaryRow(f"solver ({law.method})", "",
+                       f"{law.s.size - 1} intervals, limits × {law.limit_scale:.6f}, {metric} ≥ "
+                       f"{law.floor:.6f} at the grid", "")]
+    if details.damping_free is not None:
+        rows.append(SummaryRow("damping-free time (reachability)", "",
+                               _num(details.damping_free.duration, 6), "s"))
+    return extra, rows
+
+
+def _posture_run(scenario: Scenario, metric: str, rule: str, options: dict[str, Any]) -> Any:
+    try:
+        from .posture.design import design_posture
+    except ImportError as e:
+        raise AllocatorError(f"goal 'posture' needs allocator.design.posture.design, which "
+                             f"does not import here: {e}") from e
+    return design_posture(scenario, **options)
+
+
+GOALS: dict[str, Goal] = {g.name: g for g in (
+    Goal(name="grasp", doc="grasp points on the box's edges maximising min λ* (or K1)",
+         run=_grasp_run, after=lambda s, d: d.scenario, summary=_grasp_summary),
+    Goal(name="period", doc="the shortest cycle time with λ* ≥ 1 (or K1 ≥ 1) throughout",
+         run=_period_run, after=_period_after, summary=_period_summary),
+    Goal(name="posture", doc="reference postures of redundant arms maximising λ*",
+         run=_posture_run, after=lambda s, d: d.optimised_scenario(),
+         summary=lambda s, d, m, r, c: (d.summary(), []), metrics=("lambda",)),
+    Goal(name="min-time", doc="the fastest rest-to-rest time law with λ* ≥ 1 (or K1 ≥ 1)",
+         run=_min_time_run, after=lambda s, d: d.scenario, summary=_min_time_summary),
+)}
+METRICS = {"lambda": "λ*", "K1": "K1"}  # what a goal may design for, and its symbol
+
+
 def design(scenario: Scenario, goal: str, metric: str = "lambda", out: Path | str | None = None,
            rule: str = DEFAULT_RULE, check: bool = True, **options: Any) -> DesignResult:
-    """Run one design program on ``scenario`` and compare the result with it.
+    """Run one design goal of `GOALS` on ``scenario`` and compare the result with it.
 
     Args:
         scenario: the study.
-        goal: ``"grasp"``, ``"period"``, ``"posture"`` or ``"min-time"``.
+        goal: a name in `GOALS` (``grasp``, ``period``, ``posture``, ``min-time``).
         metric: ``"lambda"`` (λ*, P4) or ``"K1"`` (the paper's, under ``rule``);
-            posture designs λ* only.
+            posture designs λ* only (`Goal.metrics`).
         out: if given, write the optimised scenario and the summary there (`DesignResult.write`).
         rule: K1's α/β rule.
         check: period only: also run the CasADi formulation at the bisection's
             samples and record how far it is from the bisection.
-        **options: passed on: `design_grasp.optimise_grasps` (arms, per_cycle,
-            angle_max_deg, grid_points, ...), `design_period.shortest_period`
-            (per_cycle, rtol, ...), `design_posture.design_posture`, or
+        **options: passed on to the goal's run: `grasp.optimise.optimise_grasps` (arms,
+            per_cycle, angle_max_deg, grid_points, ...), `period.shortest_period`
+            (per_cycle, rtol, ...), `posture.design.design_posture`, or
             `min_time.min_time` (intervals, check).
 
     Raises:
@@ -193,83 +326,18 @@ def design(scenario: Scenario, goal: str, metric: str = "lambda", out: Path | st
     """
     if goal not in GOALS:
         raise AllocatorError(f"goal must be one of {', '.join(GOALS)}, got '{goal}'")
-    if metric not in ("lambda", "K1"):
+    if metric not in METRICS:
         raise AllocatorError(f"metric must be lambda or K1, got '{metric}'")
+    g = GOALS[goal]
+    if metric not in g.metrics:
+        labels = " or ".join(METRICS[m] for m in g.metrics)
+        raise AllocatorError(f"{goal} design maximises {labels}; use metric '{g.metrics[0]}'")
     t0 = perf_counter()
-    extra: dict[str, Any] = {}
-    details: Any
-    if goal == "grasp":
-        from .grasp.optimise import optimise_grasps
-
-        details = optimise_grasps(scenario, metric=metric, rule=rule, **options)
-        after = details.scenario
-        extra = {"nlp_value": details.value, "numeric_value": details.value_numeric,
-                 "grid_best": details.grid_best, "design_samples_per_cycle": details.per_cycle,
-                 "value_before_at_design_samples": details.value_before}
-        rows_extra = [SummaryRow(f"min {metric} at the {details.per_cycle} design samples",
-                                 _num(details.value_before), _num(details.value_numeric), "-"),
-                      SummaryRow("grid baseline (best)", "", "not run" if details.grid is None
-                                 else _num(details.grid_best), "-")]
-    elif goal == "period":
-        from .period import shortest_period, shortest_period_nlp, time_scaled
-
-        details = shortest_period(scenario, metric, rule=rule, **options)
-        after = time_scaled(scenario, details.period)
-        extra = {"period_s": details.period, "bracket_s": details.bracket,
-                 "monotone": details.monotone, "samples_per_cycle": details.per_cycle}
-        rows_extra = [SummaryRow("shortest period (bisection)", _num(details.period_before, 6),
-                                 _num(details.period, 6), "s"),
-                      SummaryRow("monotone on the check grid", "", str(details.monotone), "")]
-        if check:
-            try:
-                nlp = shortest_period_nlp(scenario, metric, per_cycle=details.per_cycle,
-                                          rule=rule)
-                extra["period_nlp_s"] = nlp.period
-                rows_extra.append(SummaryRow("shortest period (CasADi)", "",
-                                             _num(nlp.period, 6), "s"))
-            except AllocatorError as e:  # e.g. redundant arms: no CasADi check
-                extra["period_nlp_s"] = None
-                extra["period_nlp_error"] = str(e)
-                rows_extra.append(SummaryRow("shortest period (CasADi)", "",
-                                             f"not run: {e}", ""))
-    elif goal == "min-time":
-        from .min_time import min_time
-
-        details = min_time(scenario, metric, rule=rule, **options)
-        after = details.scenario
-        extra = {"duration_s": details.duration, "per_cycle_s": details.per_cycle,
-                 "path_length": details.path_length, "intervals": details.law.s.size - 1,
-                 "method": details.law.method, "limit_scale": details.law.limit_scale,
-                 "metric_floor": details.law.floor,
-                 "study_min": details.study_min, "saturated_fraction": details.saturated,
-                 "solves": details.solves,
-                 "duration_damping_free_s": None if details.damping_free is None
-                 else details.damping_free.duration}
-        rows_extra = [SummaryRow("rest-to-rest time", _num(scenario.trajectory.duration, 6),
-                                 _num(details.duration, 6), "s"),
-                      SummaryRow("time per cycle" if scenario.trajectory.kind == "circle"
-                                 else "time", "", _num(details.per_cycle, 6), "s"),
-                      SummaryRow(f"solver ({details.law.method})", "",
-                                 f"{details.law.s.size - 1} intervals, limits × "
-                                 f"{details.law.limit_scale:.6f}, {metric} ≥ "
-                                 f"{details.law.floor:.6f} at the grid", "")]
-        if details.damping_free is not None:
-            rows_extra.append(SummaryRow("damping-free time (reachability)", "",
-                                         _num(details.damping_free.duration, 6), "s"))
-    else:
-        if metric != "lambda":
-            raise AllocatorError("posture design maximises λ*; use metric 'lambda'")
-        try:
-            from .posture.design import design_posture
-        except ImportError as e:
-            raise AllocatorError(f"goal 'posture' needs allocator.design.posture.design, which "
-                                 f"does not import here: {e}") from e
-        details = design_posture(scenario, **options)
-        after = details.optimised_scenario()
-        extra = details.summary()
-        rows_extra = []
+    details = g.run(scenario, metric, rule, options)
+    extra, rows_extra = g.summary(scenario, details, metric, rule, check)
     suffix = "" if metric == "lambda" else f"_{metric}"
-    after = dataclasses.replace(after, name=f"{scenario.name}_{goal}{suffix}", path="")
+    after = dataclasses.replace(g.after(scenario, details), name=f"{scenario.name}_{goal}{suffix}",
+                                path="")
     rows, numbers = compare_scenarios(scenario, after, rule)
     numbers |= {"goal": goal, "metric": metric, "rule": rule, "details": extra}
     result = DesignResult(goal, metric, scenario, after, rows + tuple(rows_extra), numbers,
