@@ -33,7 +33,7 @@ import casadi as cs
 import numpy as np
 
 from ..errors import SolverNotFound
-from ..scene.scenario import ArmSpec, Scenario
+from ..scene.scenario import ArmSpec
 from .model import ArmModel
 
 
@@ -148,13 +148,6 @@ def symbolic_arm(arm: ArmModel | ArmSpec, gravity_in_world: np.ndarray,
         tau_bias=cs.Function(f"{arm.name}_tau_bias", [q, dq, ddq], [tau],
                              ["q", "dq", "ddq"], ["tau_bias"], opts),
     )
-
-
-def symbolic_arms(scenario: Scenario, backend: str | None = None,
-                  arms: tuple[ArmModel, ...] | None = None) -> tuple[SymbolicArm, ...]:
-    """:func:`symbolic_arm` for every arm of a scenario."""
-    arms = arms or tuple(ArmModel(a) for a in scenario.arms)
-    return tuple(symbolic_arm(a, scenario.gravity, backend) for a in arms)
 
 
 def rpy_matrix_sx(rpy_rad: cs.SX) -> cs.SX:

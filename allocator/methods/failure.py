@@ -111,11 +111,6 @@ def failure_study(samples: Samples, backend: str = "auto") -> FailureStudy:
                         certs, wrenches)
 
 
-def failure_columns(samples: Samples, backend: str = "auto") -> dict[str, np.ndarray]:
-    """The study columns of `failure_study` (λ, certificate and utilisation per arm and mode)."""
-    return failure_study(samples, backend).columns
-
-
 def failure_summary(study: FailureStudy) -> dict[str, Any]:
     """Per mode, the worst single failure and whether the task survives it.
 

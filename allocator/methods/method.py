@@ -23,10 +23,7 @@ from ..programs.closed_form import self_supporting
 from ..programs.form import Program
 from ..programs.joint import as_samples
 from ..sample import Sample, Samples
-
-# HiGHS: the most robust LP backend here. DAQP is ~20× faster on these small LPs but
-# stops at its iteration limit on some degenerate P2 (α free) instances of the paper.
-DEFAULT_SOLVER = "highs"
+from ..solvers.dispatch import DEFAULT_SOLVER
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -38,7 +38,7 @@ from ..programs.closed_form import (
     rule_coefficients,
 )
 from ..programs.joint import as_samples
-from ..sample import Sample, Samples
+from ..sample import Sample
 from ..solvers.ipopt import ALLOCATION_OPTIONS
 from ..spatial import force_part
 
@@ -314,40 +314,3 @@ def solve_p3_consistent(sample: Sample, n_random: int = 2, seed: int = 0,
     """P3′: P3 with α ≥ 0 and β_i Σ_j k_j = k_i (β_i = k_i / Σ_j k_j), by IPOPT multi-start."""
     nlp = nlp_for(sample, "P3c", True)
     return solve_nlp(nlp, sample, starts or default_starts(sample, n_random, seed))
-
-
-@dataclass(frozen=True)
-class NlpSeries:
-    """An NLP solved at many samples: arrays over the solved sample indices.
-
-    Attributes:
-        index: (S',) indices into the `Samples`.
-        value: (S',) Σ k_i. k, alpha, beta: (S', N). solve_time: (S',) [s].
-    """
-
-    name: str
-    index: np.ndarray
-    value: np.ndarray
-    k: np.ndarray
-    alpha: np.ndarray
-    beta: np.ndarray
-    solve_time: np.ndarray
-
-
-def solve_series(samples: Samples, kind: Kind = "P3", alpha_nonneg: bool = True,
-                 every: int = 1, n_random: int = 2, seed: int = 0) -> NlpSeries:
-    """`solve_p3` (``kind="P3"``) or `solve_p3_consistent` (``"P3c"``) at every ``every``-th sample.
-
-    Raises:
-        SolverFailed: at the first sample where no start succeeds.
-    """
-    index = np.arange(0, len(samples), max(int(every), 1))
-    runs = []
-    for s in index:
-        smp = samples[int(s)]
-        runs.append(solve_p3(smp, alpha_nonneg, n_random, seed) if kind == "P3"
-                    else solve_p3_consistent(smp, n_random, seed))
-    name = runs[0].name if runs else kind
-    return NlpSeries(name, index, np.array([r.value for r in runs]),
-                     np.array([r.k for r in runs]), np.array([r.alpha for r in runs]),
-                     np.array([r.beta for r in runs]), np.array([r.solve_time for r in runs]))

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import tomllib
 
-from ..errors import ScenarioError
+from ..errors import ScenarioError, close_match, suggest
 
 # Most samples a study may have. Measured on the 2-core machine with
 # bench/bench_sample_cost.py: build_samples + run_study (every provider, the fast engine)
@@ -137,10 +137,8 @@ class _Reader:
         return self.table[name]
 
     def _typo_of(self, name: str) -> str:
-        import difflib
-
-        close = difflib.get_close_matches(name, [str(k) for k in self.table], n=1)
-        return f" (is '{close[0]}' a misspelling?)" if close else ""
+        close = close_match(name, [str(k) for k in self.table])
+        return f" (is '{close}' a misspelling?)" if close else ""
 
     def number(self, name: str, default: Any = ..., positive: bool = False,
                nonnegative: bool = False) -> float:
@@ -222,10 +220,7 @@ def _kind(v: Any) -> str:
 
 
 def _suggest(name: str, known: tuple[str, ...]) -> str:
-    import difflib
-
-    close = difflib.get_close_matches(name, known, n=1)
-    return f" (did you mean '{close[0]}'?)" if close else f"; known keys: {', '.join(known)}"
+    return suggest(name, known, "known keys")
 
 
 def _finish(reader: _Reader, known: tuple[str, ...]) -> None:

@@ -24,7 +24,6 @@ from ..programs.form import Program
 from .base import Backend, Solution, Timer, finish, quiet_stdout
 
 NAME = "casadi"
-PLUGINS = ("qpoases", "highs")  # plugins whose limits we map; others take raw ``opts``
 
 
 def _options(plugin: str, time_limit: float | None, max_iter: int | None) -> dict[str, Any]:

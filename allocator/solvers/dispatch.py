@@ -13,6 +13,8 @@ from ..programs.form import Program
 from .backends import BACKENDS, INSTALL
 from .base import KINDS, Backend, Solution
 
+# HiGHS: the most robust LP backend here. DAQP is ~20× faster on these small LPs but
+# stops at its iteration limit on some degenerate P2 (α free) instances of the paper.
 DEFAULT_SOLVER = "highs"
 
 

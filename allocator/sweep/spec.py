@@ -24,7 +24,6 @@ and the key, with a "did you mean" for a misspelt one.
 from __future__ import annotations
 
 import copy
-import difflib
 import hashlib
 import itertools
 import json
@@ -37,7 +36,7 @@ from typing import Any
 import numpy as np
 import tomllib
 
-from ..errors import ScenarioError
+from ..errors import ScenarioError, suggest
 
 MODES = ("grid", "zip", "random")
 MAX_POINTS = 1_000_000  # largest sweep accepted
@@ -123,10 +122,7 @@ def _fail(path: str, key: str, why: str) -> ScenarioError:
 
 
 def _suggest(name: str, known: list[str]) -> str:
-    close = difflib.get_close_matches(name, known, n=1)
-    if close:
-        return f" (did you mean '{close[0]}'?)"
-    return f"; known: {', '.join(known)}" if known else ""
+    return suggest(name, known, "known")
 
 
 def load_sweep(path: str | Path) -> SweepSpec:
