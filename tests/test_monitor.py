@@ -1,4 +1,4 @@
-"""The online monitor gives the reference path's metrics (build_pX + solve, capability.py)."""
+"""The online monitor gives the reference path's metrics (build_pX + solve, closed forms)."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ from allocator.spatial import grasp_matrix
 from .problems import random_team_sample
 
 TOL = {  # one table: what is compared, and to what
-    "closed_form": 1e-12,  # k_i of P0/P1 against capability.py (same formula)
+    "closed_form": 1e-12,  # k_i of P0/P1 against programs.closed_form (same formula)
     "lp": 1e-6,  # K_alpha, λ*, u* against the reference (HiGHS on programs.build_pX)
     "feasibility": 1e-7,  # constraints of the monitor's own solutions
     "ik": 1e-8,  # q from the monitor's warm-started IK against states.build_samples [rad]

@@ -76,7 +76,7 @@ def distinct_samples(scenario: Scenario) -> Scenario:
 
 
 def p4_wrenches(samples: Samples, solver: str = "highs") -> tuple[np.ndarray, np.ndarray]:
-    """λ*_k (S,) and the optimal h (S, N, d) of P4 at every sample (`methods.p4_series`).
+    """λ*_k (S,) and the optimal h (S, N, d) of P4 at every sample (`methods.registry.p4_series`).
 
     λ*_k is NaN and h_k zero where P4 is infeasible (the design programs start there).
     """

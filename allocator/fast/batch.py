@@ -121,7 +121,7 @@ def batch_metrics(samples: Samples, rule: str = DEFAULT_RULE, chunk: int = CHUNK
     time (so memory stays bounded for long trajectories).
 
     Args:
-        samples: the trajectory (states.build_samples, or any arrays).
+        samples: the trajectory (`arms.states.build_samples`, or any arrays).
         rule: the K1 rule (capability.RULES); P2's β is the rule's β.
         chunk: samples per fill of the LP data.
         backend: the LP engine, ``"auto"``, ``"daqp"`` or ``"highs"`` (`make_engine`).

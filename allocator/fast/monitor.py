@@ -13,10 +13,10 @@ with IK warm-started from the last tick) and returns `Metrics`:
   λ*'s h_i / λ*, with their joint torques τ_i = τ'_i + J_iᵀ h_i, utilisation and
   object-wrench residual (certify.py's rules).
 
-The three LPs live in preallocated arrays (batch.LPData) whose numbers are
+The three LPs live in preallocated arrays (`fast.lp.LPData`) whose numbers are
 rewritten in place each tick, and in one DAQP workspace each, warm-started from
 the previous tick's active set. The values equal the reference path
-(programs.build_p2/build_p4/build_p5_lp + solve, capability.py) to 1e-6.
+(programs.build_p2/build_p4/build_p5_lp + solve, `programs.closed_form`) to 1e-6.
 """
 
 from __future__ import annotations

@@ -351,7 +351,7 @@ def fast_series(samples: Samples, methods: Sequence[FastMethod], backend: str = 
     """Each method at every sample, certified, on warm-started engines (see the module doc).
 
     Args:
-        samples: the trajectory (arms.states.build_samples, or any arrays).
+        samples: the trajectory (`arms.states.build_samples`, or any arrays).
         methods: the methods (`allocator.methods.registry.METHODS` entries): each by its
             `FastMethod.fast` readout, or by its own ``series`` where it has none.
         backend: the LP engine, ``"auto"``, ``"daqp"`` or ``"highs"`` (fast.lp.make_engine).

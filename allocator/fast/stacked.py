@@ -3,7 +3,7 @@
 The fast path (`allocator.fast.batch` over a trajectory, `allocator.fast.monitor` one instant at
 a time) stacks the joints of all arms: ``Jt`` holds J_iᵀ of every arm one below the
 other, shape (S, Σn_i, d), ``bias`` holds τ'_i, (S, Σn_i). P0 and P1 are evaluated by
-their closed form (capability.py) over all samples at once, the per-arm minimum taken
+their closed form (`programs.closed_form`) over all samples at once, the per-arm minimum taken
 over joint segments (one call for all arms).
 """
 

@@ -212,7 +212,7 @@ def certify_k0(samples: Samples, k0: np.ndarray | None = None) -> Certification:
 
 def certify_k1(samples: Samples, rule: str = DEFAULT_RULE,
                k0: np.ndarray | None = None) -> Certification:
-    """K1 under a named rule of `capability.RULES`, with h_i = β_i h_o^d + α_i h_Δ."""
+    """K1 under a named rule of `closed_form.RULES`, with h_i = β_i h_o^d + α_i h_Δ."""
     k0 = capability_p0(samples) if k0 is None else k0
     alpha, beta = rule_coefficients(rule, k0)
     value = capability_p1(samples, alpha, beta).sum(axis=1)

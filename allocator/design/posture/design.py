@@ -14,7 +14,7 @@ The parts:
 - :mod:`allocator.design.posture.pipeline`: the design path (design samples and the
   bridge samples between them, `posture_case`) and the numeric pipeline on it
   (IK with the pull, the rule's exact rates, Pinocchio's τ' and J, then P4 by
-  `load_programs.build_p4` and HiGHS: `evaluate`);
+  `programs.load.build_p4` and HiGHS: `evaluate`);
 - :mod:`allocator.design.posture.nlp`: the smooth non-convex NLP (the program is stated
   there), solved by IPOPT (CasADi, exact Hessian);
 - :mod:`allocator.design.posture.search`: random admissible postures, screened for the
@@ -234,7 +234,7 @@ def _run(nlp: PostureNlp, case: PostureCase, name: str, ev: PostureEvaluation) -
     falls below its start.
 
     Raises:
-        SolverFailed: IPOPT raised a runtime error (`design_nlp.run_ipopt`).
+        SolverFailed: IPOPT raised a runtime error (`design.nlp.run_ipopt`).
     """
     t0 = perf_counter()
     start_value, best = ev.worst, ev

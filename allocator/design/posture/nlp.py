@@ -4,7 +4,7 @@ With 7-DoF arms the grasp pose does not fix q. Each arm follows the posture
 rule of :mod:`allocator.arms.posture` (q = argmin ‖q − q_ref,i‖² on the grasp pose),
 and the design (:mod:`allocator.design.posture.design`) chooses each arm's posture at
 the first design sample s0, which becomes its reference: q_ref,i = q_{s0,i}.
-Along the design path p = s0, … of `posture_pipeline.posture_case` (the design
+Along the design path p = s0, … of `posture.pipeline.posture_case` (the design
 samples 𝒮 and bridge samples between them, where only the rule is kept)::
 
     max   z − w Σ_{p > 0, i} ‖q_{p,i} − q_{p−1,i}‖²
@@ -24,7 +24,7 @@ over several it maximises min_s λ*_s, the capability along the trajectory. The
 bridges, the velocity limits and the smoothness term keep each arm on the branch
 of the rule that IK's continuation follows from sample to sample. It is a
 smooth non-convex NLP, solved by IPOPT (CasADi, exact Hessian); `initial_point`
-puts a numeric evaluation (`posture_pipeline.evaluate`) into its x.
+puts a numeric evaluation (`posture.pipeline.evaluate`) into its x.
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ samples every BRIDGE_DT (`posture_case`). For given reference postures q_ref,i
 the numeric pipeline follows each arm on the posture rule of
 :mod:`allocator.arms.posture` along that path (IK with the null-space pull,
 :meth:`ArmModel.inverse_kinematics`, continued from sample to sample; the
-rule's exact rates; Pinocchio's τ' and J), then solves P4 by `load_programs.build_p4`
+rule's exact rates; Pinocchio's τ' and J), then solves P4 by `programs.load.build_p4`
 and HiGHS at every design sample s ∈ 𝒮::
 
     λ*_s = max λ  s.t.  Σ_i G_i h_{s,i} = λ h_o^d(s),  |τ'_i + J_iᵀ h_{s,i}| ≤ τ_max,i.

@@ -2,7 +2,7 @@
 
 Each arm draws postures within its joint limits, puts them on the anchor grasp
 pose by IK with the pull and keeps those whose rule stays admissible along the
-design path (`posture_pool`, with `posture_pipeline.arm_admissible`). The posture
+design path (`posture_pool`, with `posture.pipeline.arm_admissible`). The posture
 design (:mod:`allocator.design.posture.design`) screens combinations of the arms' pooled
 postures by the numeric pipeline for its IPOPT starts (`screen_postures`); the
 brute-force baseline keeps the best of independent random draws (`brute_force`).
