@@ -190,7 +190,8 @@ def run_study(scenario: Scenario, rate: float | None = None, *,
             only if `FAILURE` is among them. None: the full study.
         samples: the samples to study instead of building them from the scenario.
         progress: progress bars on a terminal (never in a pipe).
-        engine: one of `ENGINES`, how the methods are solved (`method_columns`).
+        engine: one of `ENGINES`, how the trajectory is computed: its samples
+            (`arms.states.build_samples`) and its methods (`method_columns`).
 
     Raises:
         UnknownMetric: a metric that is not known, before any work.

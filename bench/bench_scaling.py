@@ -25,7 +25,7 @@ from allocator.fast.monitor import CapabilityMonitor
 
 ARMS = (2, 4, 8, 16, 32)
 SAMPLES = (100, 1000, 10000, 30000)
-ENGINES = ("auto", "daqp", "highs")
+BACKENDS = ("auto", "daqp", "highs")  # the warm LPs' solver backend
 
 
 def slopes(ns, costs) -> list[float]:
@@ -35,13 +35,13 @@ def slopes(ns, costs) -> list[float]:
 
 
 def per_tick(d: int, ticks: int, repeats: int) -> dict:
-    """Cost per tick of every engine, for each N."""
+    """Cost per tick on every backend, for each N."""
     out: dict = {}
     for N in ARMS:
         samples = ring_team(N, d, ticks, seed=N)
         seq = [samples[k] for k in range(ticks)]
         variants = {}
-        for eng in ENGINES:
+        for eng in BACKENDS:
             mon = CapabilityMonitor(samples.tau_max, d, backend=eng)
             variants[f"tick_{eng}"] = lambda m=mon, seq=seq: [m.tick(s) for s in seq]
             mon2 = CapabilityMonitor(samples.tau_max, d, backend=eng)
@@ -118,7 +118,7 @@ def plot(res: dict, path) -> None:
     for d, label in ((3, "planar"), (6, "spatial")):
         tick = res["per_tick"][d]
         for what, marker in (("tick", "o"), ("lambda", "s")):
-            for eng in ENGINES:
+            for eng in BACKENDS:
                 y = [tick[N][f"{what}_{eng}"]["median"] * 1e6 for N in ARMS]
                 lo = [tick[N][f"{what}_{eng}"]["q1"] * 1e6 for N in ARMS]
                 hi = [tick[N][f"{what}_{eng}"]["q3"] * 1e6 for N in ARMS]

@@ -94,10 +94,10 @@ def _add_fast_engine(samples: Samples, out: dict[str, MethodComparison]) -> None
 
 def compare(samples: Samples, methods: tuple[str, ...] | None = None,
             solvers: list[str] | None = None, nlp: bool = True,
-            engine: bool = True) -> dict[str, MethodComparison]:
+            fast: bool = True) -> dict[str, MethodComparison]:
     """Run every method on every installed solver of its class at every sample.
 
-    With ``engine``, the fast engine is one more column (``fast``) beside the backends.
+    With ``fast``, the fast engine is one more column (``fast``) beside the backends.
     """
     out: dict[str, MethodComparison] = {}
     S = len(samples)
@@ -116,7 +116,7 @@ def compare(samples: Samples, methods: tuple[str, ...] | None = None,
                 vals[s] = sum(objs) if combine == "sum" else max(objs)
             mc.values[name], mc.seconds[name] = vals, perf_counter() - t0
         out[method] = mc
-    if engine:
+    if fast:
         _add_fast_engine(samples, out)
     for m, mc in out.items():  # a closed form is the reference of its LPs
         if m in METHODS and METHODS[m].kind == "closed_form":
