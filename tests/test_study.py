@@ -105,3 +105,26 @@ def test_unknown_metric_is_an_error_with_a_suggestion(paper, metrics, match):
 
     with pytest.raises(UnknownMetric, match=match):
         run_study(paper, rate=5.0, metrics=metrics)
+
+
+def test_cli_study_metrics_writes_only_those_columns(tmp_path, capsys):
+    import csv
+
+    from allocator.cli import main
+
+    out = tmp_path / "s"
+    assert main(["study", str(PAPER), "--rate", "5", "--metrics", "K0,lambda_opt",
+                 "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "worst single failure" not in printed
+    with open(out / "timeseries.csv", encoding="utf-8") as f:
+        header = next(csv.reader(f))
+    assert {"K0", "lambda_opt", "certified_lambda_opt"} <= set(header)
+    assert not {"K1", "u_opt", "K_beta_consistent"} & set(header)
+    assert not any(h.startswith("lambda_release_") for h in header)
+    bad = tmp_path / "bad"
+    assert main(["study", str(PAPER), "--metrics", "K0,lamda_opt", "--out", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("allocator: error: --metrics: unknown metric "
+                                               "'lamda_opt' (did you mean 'lambda_opt'?)")
+    assert not bad.exists()  # checked before any work
