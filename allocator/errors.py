@@ -162,7 +162,7 @@ class UnknownMetric(AllocatorError):
 
     def __init__(self, key: str, name: str, known: Sequence[str]) -> None:
         self.key, self.name, self.known = key, name, list(known)
-        close = close_match(name, self.known)
+        close = close_match(name, self.known) if name else None
+        what = f"unknown metric '{name}'" if name else "an empty metric name"
         hint = "" if close is None else f" (did you mean '{close}'?)"
-        super().__init__(f"{key}: unknown metric '{name}'{hint}; metrics are: "
-                         f"{', '.join(self.known)}")
+        super().__init__(f"{key}: {what}{hint}; metrics are: {', '.join(self.known)}")

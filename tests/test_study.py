@@ -98,7 +98,8 @@ def test_a_method_brings_what_it_needs_and_failure_only_when_asked(paper, coarse
 @pytest.mark.parametrize("metrics, match", [
     (["lambda"], "metrics: unknown metric 'lambda' \\(did you mean 'lambda_opt'\\?\\)"),
     (["K0", "bogus"], "unknown metric 'bogus'; metrics are: K0, K1"),
-    ([], "unknown metric ''"),
+    ([], "metrics: an empty metric name; metrics are: K0"),
+    ("K0,,K1", "an empty metric name"),
 ])
 def test_unknown_metric_is_an_error_with_a_suggestion(paper, metrics, match):
     from allocator.errors import UnknownMetric
