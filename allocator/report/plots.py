@@ -52,11 +52,14 @@ CERT_LABELS = ("certified", "claimed, not certified", "no claim")
 def certificate_states(columns: dict[str, np.ndarray], method: str) -> np.ndarray:
     """Per sample: 0 certified, 1 claimed but not certified, 2 no claim.
 
-    A claim is value ≥ 1 (u* ≤ 1 for ``u_opt``); ``certified_<method>`` is 1 where
-    the method's allocation at the nominal load is within every limit and exact.
+    A claim is the method's (`Method.claims`: value ≥ 1, u* ≤ 1 for ``u_opt``);
+    ``certified_<method>`` is 1 where the method's allocation at the nominal load is
+    within every limit and exact.
     """
+    from ..methods.registry import METHODS
+
     v = np.asarray(columns[method], float)
-    claimed = (v <= 1.0) if method == "u_opt" else (v >= 1.0)
+    claimed = METHODS[method].claims(v) if method in METHODS else v >= 1.0
     cert = np.asarray(columns[f"certified_{method}"]) > 0.5
     return np.where(cert, 0, np.where(claimed, 1, 2))
 
