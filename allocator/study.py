@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from .arms.states import build_samples
-from .arms.stream import iter_samples
+from .arms.stream import CHUNK, iter_samples
 from .errors import AllocatorError, SelfSupportWarning, UnknownMetric
 from .methods.failure import failure_study, failure_summary
 from .methods.registry import ENGINES, METHODS, series
@@ -226,7 +226,8 @@ def run_study(scenario: Scenario, rate: float | None = None, *,
                        samples=kept if len(parts) == 1 else None, failure=failure)
 
 
-STREAM_CHUNK = 10_000  # samples per chunk of a streamed study: memory is bounded by it
+STREAM_CHUNK = CHUNK  # samples per chunk of a streamed study (`arms.stream.CHUNK`): memory
+# is bounded by it
 
 
 def _sample_total(scenario: Scenario, rate: float | None) -> int:

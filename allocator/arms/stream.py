@@ -63,7 +63,7 @@ from .states import (
 
 ANCHOR_SPACING = 0.1  # time between the sequentially solved IK anchors [s]
 GUESS_GAP = 0.1  # largest accepted |q − interpolated guess| of the batched IK [rad]
-CHUNK = 10_000  # default samples per chunk
+CHUNK = 10_000  # default samples per chunk (a streamed study's too)
 RULE_NEWTON = True  # redundant arms: anchors, then Newton on the posture rule's KKT conditions
 
 
