@@ -1,9 +1,9 @@
 """The methods: what each number is, how it is evaluated, and every backend compared.
 
-- `method`: the `Method` record (column, program, claim, evaluation, certificate) and
-  `MethodValue`;
+- `method`: the `Method` record (column, program, claim, evaluation at one instant and
+  on the fast engine, what it needs, its columns, certificate) and `MethodValue`;
 - `registry`: `METHODS`, one entry per method of FORMULATIONS.md, with `evaluate` (one
-  instant), `series` (a trajectory, certified) and the study provider;
+  instant) and `series` (a trajectory, certified, on either engine);
 - `exact`: P3 by its exact LP reformulation;
 - `compare`: every method on every installed backend along a trajectory.
 

@@ -22,7 +22,7 @@ import tomllib
 from ..errors import ScenarioError, close_match, suggest
 
 # Most samples a study may have. Measured on the 2-core machine with
-# bench/bench_sample_cost.py: build_samples + run_study (every provider, the fast engine)
+# bench/bench_sample_cost.py: build_samples + run_study (every method, the fast engine)
 # cost 2.6 ms per sample of the paper's four-arm scenario (P3′'s branch and bound is
 # 2.3 ms of it). A study streams its samples in chunks of 10 000, so its memory is the
 # output columns, ~1.2 kB per sample: 200 000 samples (1 kHz for 200 s) take about
