@@ -322,14 +322,19 @@ class FastContext:
         self.size = max(1, min(chunk, len(samples)))
         self.supported = np.asarray(self_supporting(samples).all(axis=1))
         self.programs: dict[str, _Program] = {}
+        self._names: dict[str, str] = {}  # repr(build) → LP name, not to build it again
 
     def solve(self, build: Callable[[Team, int], LPData], maximise: bool = True) -> _Program:
         """The LP ``build(team, size)`` solved at every sample (once per LP name).
 
-        The name is the built data's ``name``; a second call with the same name returns
-        the first solution.
+        The name is the built data's ``name``; a second call with the same name (or the
+        same ``build``) returns the first solution.
         """
+        known = self._names.get(repr(build))
+        if known is not None:
+            return self.programs[known]
         data = build(self.team, self.size)
+        self._names[repr(build)] = data.name
         if data.name in self.programs:
             return self.programs[data.name]
         S, st, cf = len(self.samples), self.stacked, self.cf
