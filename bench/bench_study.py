@@ -2,7 +2,7 @@
 
     python bench/bench_study.py [--repeats 5] [--stride 50]
 
-- dynamics: `states.build_samples(scenario, rate=1000)` (IK + Pinocchio per arm per
+- dynamics: `arms.states.build_samples(scenario, rate=1000)` (IK + Pinocchio per arm per
   sample), timed once on its own;
 - ``ours``: `batch.batch_metrics` on all 10,001 samples (closed forms vectorised,
   warm-started DAQP per LP, certification);

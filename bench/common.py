@@ -94,7 +94,7 @@ def save(name: str, payload: dict) -> Path:
 
 
 def paper_samples(rate: float | None = None):
-    """The paper scenario's Samples (states.build_samples)."""
+    """The paper scenario's Samples (`arms.states.build_samples`)."""
     from allocator.arms.states import build_samples
     from allocator.scene.scenario import load_scenario
 
