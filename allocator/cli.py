@@ -49,12 +49,15 @@ def cmd_study(args: argparse.Namespace) -> int:
     from .report.files import output_dir
     from .report.reproduction import write_study
     from .scene.scenario import load_scenario
-    from .study import run_study
+    from .study import run_study, study_plan
 
     scenario = load_scenario(args.scenario)
+    if args.metrics is not None:
+        study_plan(args.metrics, "--metrics")  # checked before any work
     out = output_dir(args.out, Path("out") / scenario.name)  # before any work
     _check_rate(scenario, args.rate)
-    result = run_study(scenario, rate=args.rate, progress=True, engine=args.engine)
+    result = run_study(scenario, rate=args.rate, metrics=args.metrics, progress=True,
+                       engine=args.engine)
     write_study(result, out, scenario)
     print(f"{scenario.name}: {len(result.t)} samples, {scenario.d}-D task, "
           f"{len(scenario.arms)} arms")
@@ -114,10 +117,10 @@ def _solve_methods(args: argparse.Namespace, known: Sequence[str]) -> tuple[str,
     else:
         from .methods.registry import METHODS
 
-        if not METHODS[args.method].uses_solver:
-            kind = "a closed form" if args.method in ("K0", "K1") else "the NLP, by IPOPT"
+        method = METHODS[args.method]
+        if not method.uses_solver:
             raise ScenarioError("", "--solver", f"method {args.method!r} uses no LP solver "
-                                f"(it is {kind}); drop --solver {args.solver}")
+                                f"(it is {method.kind_text}); drop --solver {args.solver}")
         lp = installed_solvers("LP")
         if args.solver not in lp:
             raise SolverNotFound(args.solver, lp)
@@ -343,6 +346,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--engine", default="fast", choices=("fast", "reference"),
                    help="fast (default): LP data built once, warm-started; reference: one "
                    "program per method per sample")
+    s.add_argument("--metrics", help="comma-separated metrics to compute (default: all), "
+                   "e.g. K0,lambda_opt; 'failure' adds the single-arm failure columns "
+                   "(lambda_release_<arm>, lambda_limp_<arm>)")
     s.set_defaults(run=cmd_study)
 
     so = sub.add_parser("solve", help="every method at one instant, with its allocation")
@@ -364,7 +370,9 @@ def build_parser() -> argparse.ArgumentParser:
     de = sub.add_parser("design", help="optimise grasps, period or posture; write the new "
                         "scenario and a before/after summary")
     de.add_argument("scenario", help="scenario TOML file")
-    de.add_argument("--goal", required=True, choices=("grasp", "period", "posture", "min-time"))
+    from .design.goals import GOALS
+
+    de.add_argument("--goal", required=True, choices=tuple(GOALS))
     de.add_argument("--metric", default="lambda", choices=("lambda", "K1"),
                     help="capability to design for: λ* (default) or the paper's K1")
     de.add_argument("--out", help="output directory (default: out/<scenario name>)")

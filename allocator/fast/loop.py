@@ -40,7 +40,7 @@ from ..solvers.warm import (
     solve_rows,
 )
 from .lp import LPData, P4Data, P5Data, make_engine
-from .stacked import ClosedForms, Stacked, self_supporting, stack, team_of
+from .stacked import CHUNK, ClosedForms, Stacked, self_supporting, stack, team_of
 
 __all__ = ["CHUNK", "LPSeries", "LambdaSeries", "lambda_allocation", "lambda_series",
            "lp_series", "needs_p5", "nominal_series", "per_arm_infeasible", "stacked_fill"]
@@ -169,7 +169,6 @@ def per_arm_infeasible(value: np.ndarray, code: np.ndarray,
             np.where(supported, code, np.int8(INFEASIBLE)).astype(np.int8))
 
 
-CHUNK = 2048  # samples whose LP data are held at once (bounds memory)
 
 
 @dataclass(frozen=True)

@@ -139,11 +139,6 @@ def _with_balance(data: P4Data | P5Data, st, rhs: np.ndarray, nominal: float):
     return with_load
 
 
-def failure_columns(samples: Samples, backend: str = "auto") -> dict[str, np.ndarray]:
-    """The study columns of `failure_study` (λ, certificate and utilisation per arm and mode)."""
-    return failure_study(samples, backend).columns
-
-
 def failure_summary(study: FailureStudy) -> dict[str, Any]:
     """Per mode, the worst single failure and whether the task survives it.
 

@@ -24,7 +24,6 @@ and the key, with a "did you mean" for a misspelt one.
 from __future__ import annotations
 
 import copy
-import difflib
 import hashlib
 import itertools
 import json
@@ -37,7 +36,7 @@ from typing import Any
 import numpy as np
 import tomllib
 
-from ..errors import ScenarioError
+from ..errors import ScenarioError, suggest
 
 MODES = ("grid", "zip", "random")
 MAX_POINTS = 1_000_000  # largest sweep accepted
@@ -112,18 +111,10 @@ class SweepSpec:
 
 
 def known_metrics() -> tuple[str, ...]:
-    """Every headline metric the study reports: the methods, then K1 under every rule."""
-    from ..methods.registry import METHODS
-    from ..programs.closed_form import RULES
+    """Every headline metric the study reports (`allocator.study.known_metrics`)."""
+    from ..study import known_metrics as study_metrics
 
-    return tuple(METHODS) + tuple(f"K1_{r}" for r in RULES if f"K1_{r}" not in METHODS)
-
-
-def paper_metrics_names() -> frozenset[str]:
-    """The metrics that `allocator.study.paper_metrics` alone computes (closed forms)."""
-    from ..programs.closed_form import RULES
-
-    return frozenset({"K0", "K1"} | {f"K1_{r}" for r in RULES})
+    return study_metrics()
 
 
 def _fail(path: str, key: str, why: str) -> ScenarioError:
@@ -131,10 +122,7 @@ def _fail(path: str, key: str, why: str) -> ScenarioError:
 
 
 def _suggest(name: str, known: list[str]) -> str:
-    close = difflib.get_close_matches(name, known, n=1)
-    if close:
-        return f" (did you mean '{close[0]}'?)"
-    return f"; known: {', '.join(known)}" if known else ""
+    return suggest(name, known, "known")
 
 
 def load_sweep(path: str | Path) -> SweepSpec:
