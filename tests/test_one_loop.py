@@ -267,14 +267,14 @@ SPATIAL = {"dual_panda_box", "tri_panda_tray"}  # Panda samples take seconds to 
                                   else n for n in BUNDLED])
 def test_every_path_equals_the_reference_on_every_bundled_scenario(name):
     """λ*, u*, K_alpha (and the rest of the LP methods) to 1e-7 on each path and backend."""
-    from allocator.fast.series import evaluate_series
-    from allocator.methods.registry import LP_METHODS, series
+    from allocator.fast.series import fast_series
+    from allocator.methods.registry import LP_METHODS, METHODS, series
     from allocator.scene.scenario import load_scenario
 
     s = build_samples(load_scenario(ROOT / "problems" / f"{name}.toml"), 5.0)
     want = series(s, methods=LP_METHODS)
     for backend in ("daqp", "highs"):
-        got = evaluate_series(s, backend=backend)
+        got = fast_series(s, [METHODS[m] for m in LP_METHODS], backend).certifications
         for m in LP_METHODS:
             _same(got[m].value, want[m].value, f"{name} {backend} {m}")
             np.testing.assert_array_equal(got[m].certified, want[m].certified,
