@@ -17,7 +17,8 @@ The public API, by layer (each name's home is in brackets):
   among them the fastest motion along the path, `min_time` (imported on first use);
 - arm failure [`allocator.methods.failure`]: `failure_study`, `failure_summary`;
 - the team's wrench polytope [`allocator.programs.polytope`]: `team_polytope`, …;
-- the independent check [`allocator.check`]: `validate` (imports MuJoCo on first use);
+- the independent check [`allocator.check`]: `validate` (imports MuJoCo on first use) and
+  the closed loop `simulate` → `SimulationResult`, drawn by `simulation_figure`;
 - outputs [`allocator.report`]: the plot helpers, `certificate_counts`, `PUBLISHED`,
   and the pictures: `frame_at`, `draw_team`, `polytope_at`, `plot_polytope`, …
   (imported on first use, as the polytope).
@@ -76,6 +77,7 @@ from .study import StudyResult, run_study
 from .sweep import SweepResult, SweepSpec, load_sweep, parse_sweep, read_table, run_sweep
 
 if TYPE_CHECKING:
+    from .check.simulate import SimulationResult, simulate
     from .check.validate import ValidationReport, validate
     from .design.min_time import (
         MinTimeResult,
@@ -109,6 +111,7 @@ if TYPE_CHECKING:
         write_draw,
         write_polytope,
     )
+    from .report.simulation import simulation_figure
 
 __version__ = "0.2.0"
 
@@ -133,7 +136,7 @@ __all__ = [
     "write_draw", "write_polytope", "MinTimeResult", "TimeLaw", "min_time",
     "nominal_allocation", "path_dynamics", "path_grid", "reachability", "rule_reachability",
     "transcription", "with_time_law", "FailureStudy", "failure_study", "failure_summary",
-    "time_scaled", "certify_wrenches",
+    "time_scaled", "certify_wrenches", "simulate", "SimulationResult", "simulation_figure",
     "SweepResult", "SweepSpec", "load_sweep", "parse_sweep", "read_table", "run_sweep",
 ]
 
@@ -141,6 +144,8 @@ __all__ = [
 # Imported on first use (PEP 562): MuJoCo for `validate`, the drawing and the polytope.
 _LAZY = {
     "validate": "check.validate", "ValidationReport": "check.validate",
+    "simulate": "check.simulate", "SimulationResult": "check.simulate",
+    "simulation_figure": "report.simulation",
     "team_polytope": "programs.polytope", "TeamPolytope": "programs.polytope",
     "Polytope": "programs.polytope", "arm_polytope": "programs.polytope",
     "minkowski_sum": "programs.polytope", "coordinate_section": "programs.polytope",

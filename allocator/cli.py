@@ -253,6 +253,38 @@ def cmd_validate(args: argparse.Namespace) -> int:
     return 0 if report.passed else 1
 
 
+def cmd_simulate(args: argparse.Namespace) -> int:
+    """`allocator simulate`: the team in closed loop in MuJoCo along the trajectory."""
+    from .report.files import output_dir
+    from .scene.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)  # read the input before importing MuJoCo
+    out = output_dir(args.out, Path("out") / scenario.name)  # before any work
+    _check_rate(scenario, args.rate)
+    from .check.simulate import (
+        DEFAULT_STEP,
+        check_method,
+        check_scale,
+        check_step,
+        parse_gains,
+        parse_number,
+        simulate,
+    )
+
+    check_method(args.method)
+    scale = check_scale(parse_number(args.scale_limits, "--scale-limits"))
+    step = DEFAULT_STEP if args.step is None else check_step(parse_number(args.step, "--step"))
+    gains = parse_gains(args.gains) if args.gains is not None else None
+    result = simulate(scenario, method=args.method, scale=scale, gains=gains, rate=args.rate,
+                      step=step)
+    from .report.simulation import write_simulation
+
+    files = write_simulation(result, out)
+    print(result.summary())
+    print("wrote " + ", ".join(str(p) for p in files))
+    return 0
+
+
 def cmd_draw(args: argparse.Namespace) -> int:
     """`allocator draw`: the team at one instant, with an allocation and joint utilisation."""
     from .report.draw import write_draw
@@ -384,6 +416,21 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--allocation", default="qp", choices=("qp", "lp", "lstsq"),
                    help="torques from P5's QP (default), P5's LP, or minimum-norm wrenches")
     v.set_defaults(run=cmd_validate)
+
+    si = sub.add_parser("simulate", help="the team in closed loop in MuJoCo: feed-forward "
+                        "allocation + joint PD, clipped to the limits")
+    si.add_argument("scenario", help="scenario TOML file")
+    si.add_argument("--method", default="P5_qp", help="feed-forward allocation: P5_qp "
+                    "(default, P5's torque-minimal QP) or a method (K1, lambda_opt, …)")
+    si.add_argument("--scale-limits", default="1", dest="scale_limits",
+                    help="torque limits × S (default 1)")
+    si.add_argument("--gains", help="joint PD gains KP,KD [N·m/rad, N·m·s/rad] "
+                    "(default 20,1)")
+    si.add_argument("--rate", type=float, help="plan sample rate [Hz] (default: the "
+                    "scenario's)")
+    si.add_argument("--step", help="largest integrator step [s] (default 0.002)")
+    si.add_argument("--out", help="output directory (default: out/<scenario name>)")
+    si.set_defaults(run=cmd_simulate)
 
     dr = sub.add_parser("draw", help="the arms, the object and an allocation at one instant")
     dr.add_argument("scenario", help="scenario TOML file")

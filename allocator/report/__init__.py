@@ -2,6 +2,7 @@
 
 - `files`: atomic writers (CSV that reads back bit for bit, JSON, text);
 - `plots`: plot helpers, each taking an ``ax`` and returning it;
+- `simulation`: ``simulate.csv`` and ``simulate.png`` of a closed-loop run;
 - `reproduction`: `write_study` (the study's files) and `write_reproduction`
   (docs/reproduction.md).
 
