@@ -18,7 +18,8 @@ The public API, by layer (each name's home is in brackets):
 - arm failure [`allocator.methods.failure`]: `failure_study`, `failure_summary`;
 - the team's wrench polytope [`allocator.programs.polytope`]: `team_polytope`, …;
 - the independent check [`allocator.check`]: `validate` (imports MuJoCo on first use) and
-  the closed loop `simulate` → `SimulationResult`, drawn by `simulation_figure`;
+  the closed loop `simulate` → `SimulationResult` (limits scaled by `scale_limits`),
+  drawn by `simulation_figure`;
 - outputs [`allocator.report`]: the plot helpers, `certificate_counts`, `PUBLISHED`,
   and the pictures: `frame_at`, `draw_team`, `polytope_at`, `plot_polytope`, …
   (imported on first use, as the polytope).
@@ -77,7 +78,7 @@ from .study import StudyResult, run_study
 from .sweep import SweepResult, SweepSpec, load_sweep, parse_sweep, read_table, run_sweep
 
 if TYPE_CHECKING:
-    from .check.simulate import SimulationResult, simulate
+    from .check.simulate import SimulationResult, scale_limits, simulate
     from .check.validate import ValidationReport, validate
     from .design.min_time import (
         MinTimeResult,
@@ -137,6 +138,7 @@ __all__ = [
     "nominal_allocation", "path_dynamics", "path_grid", "reachability", "rule_reachability",
     "transcription", "with_time_law", "FailureStudy", "failure_study", "failure_summary",
     "time_scaled", "certify_wrenches", "simulate", "SimulationResult", "simulation_figure",
+    "scale_limits",
     "SweepResult", "SweepSpec", "load_sweep", "parse_sweep", "read_table", "run_sweep",
 ]
 
@@ -145,6 +147,7 @@ __all__ = [
 _LAZY = {
     "validate": "check.validate", "ValidationReport": "check.validate",
     "simulate": "check.simulate", "SimulationResult": "check.simulate",
+    "scale_limits": "check.simulate",
     "simulation_figure": "report.simulation",
     "team_polytope": "programs.polytope", "TeamPolytope": "programs.polytope",
     "Polytope": "programs.polytope", "arm_polytope": "programs.polytope",
