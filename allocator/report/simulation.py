@@ -35,6 +35,8 @@ def plot_tracking(ax: Any, result: SimulationResult, title: str = "") -> Any:
     cap.plot(result.t, result.capability, color="tab:red", lw=1.2, ls="-.",
              label=result.capability_label)
     cap.axhline(1.0, color="k", ls="--", lw=1.0, label="1")
+    finite = result.capability[np.isfinite(result.capability)]
+    cap.set_ylim(0.0, 1.1 * max(1.0, float(finite.max()) if finite.size else 1.0))
     cap.set_ylabel(f"{result.capability_label} [-]", color="tab:red")
     lines = ax.get_lines()[:1] + cap.get_lines()
     ax.legend(lines, [str(x.get_label()) for x in lines], loc="upper right",
