@@ -16,20 +16,24 @@ MuJoCo's own M, bias and passive forces and weld Jacobian J with J q̈ = a_ref,
 
     q̈ = q̈_u + M⁻¹ Jᵀ f,  (J M⁻¹ Jᵀ) f = a_ref − J q̈_u,
 
-solved in least squares (the welds of planar arms repeat rows; q̈ is unique). It is the
-rigid limit that `validate`'s refined solve converges to (the tests compare the two).
+solved by LU with 1e-12 of the largest diagonal added and two passes of iterative
+refinement (the welds of planar arms repeat rows, so J M⁻¹ Jᵀ is singular; the
+regularisation moves f only along null(Jᵀ), and q̈ is unique). It is the rigid limit
+that `validate`'s refined solve converges to (the tests compare the two).
 The state is integrated by classical Runge–Kutta 4 on MuJoCo's configuration space
 (``mj_integratePos``, the object's quaternion included), the control law evaluated at
 every stage. The plan is sampled at ``rate``; between samples the feed-forward is
-linear in t and q^d, q̇^d are cubic Hermite from (q, q̇) and (q̇, q̈). The integrator
-step is the sample interval divided into ⌈1 / (rate · step)⌉ equal steps, so at most
-``step``. The step must resolve the fastest closed-loop mode: ρ, the largest |eigenvalue| of the
-loop linearised on the welds (M, K_p, K_d and the URDF damping reduced to the null space
-of the weld Jacobian), is evaluated at a few samples and step · ρ ≤ 2.5 is required
-(RK4 is stable to 2.78 on the real axis); a larger step is refused with the largest one
-allowed. At the defaults (``step`` = 2 ms, K_p = 20 N·m/rad, K_d = 0.5 N·m·s/rad on
-every joint) halving the step changes the peak object position error on the paper
-circle by less than 1e-7 m (``tests/test_simulate.py``, ``CONVERGENCE``).
+linear in t and q^d, q̇^d are cubic Hermite from (q, q̇) and (q̇, q̈), so a coarse plan
+adds its interpolation error to the tracking error (on the paper circle at 20 Hz, P5's
+run stays within 1 µm). The integrator step is the sample interval divided into
+⌈1 / (rate · step)⌉ equal steps, so at most ``step``. The step must resolve the fastest
+closed-loop mode: ρ, the largest |eigenvalue| of the loop linearised on the welds
+(M, K_p, K_d and the URDF damping reduced to the null space of the weld Jacobian), is
+evaluated at a few samples and step · ρ ≤ 2.5 is required (RK4 is stable to 2.78 on the
+real axis); a larger step is refused with the largest one allowed. At the defaults
+(``step`` = 2 ms, K_p = 20 N·m/rad, K_d = 0.5 N·m·s/rad on every joint) halving the
+step changes the peak object position error on the paper circle by less than 1e-7 m
+(``tests/test_simulate.py``, ``CONVERGENCE``).
 
 Outputs per plan sample: the object's position error ‖p − p^d‖ [m] and orientation
 error ∠(R^dᵀ R) [rad], each arm's worst utilisation max_j |τ_j| / τ_max,j before and
@@ -42,6 +46,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass, field
 
 import mujoco
@@ -74,6 +79,11 @@ RK4_LIMIT = 2.5  # largest step × ρ accepted; RK4 is stable to 2.78 on the rea
 STABILITY_SAMPLES = 5  # samples where ρ is evaluated
 
 
+def _finite_number(v: object) -> bool:
+    """A real, finite number (not a bool)."""
+    return isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(float(v))
+
+
 def methods() -> tuple[str, ...]:
     """The feed-forward allocations `simulate` accepts: ``P5_qp`` and every `METHODS` name."""
     return (DEFAULT_METHOD, *METHODS)
@@ -93,8 +103,7 @@ class Gains:
 
     def __post_init__(self) -> None:
         for key, v in (("kp", self.kp), ("kd", self.kd)):
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
-                    or v < 0:
+            if not _finite_number(v) or v < 0:
                 raise ScenarioError("", f"gains.{key}", f"must be a finite number >= 0, "
                                     f"got {v!r}")
 
@@ -124,8 +133,7 @@ def parse_number(text: str, key: str) -> float:
 
 def check_scale(scale: float) -> float:
     """A torque-limit scale must be a finite number > 0."""
-    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or \
-            not math.isfinite(scale) or scale <= 0:
+    if not _finite_number(scale) or scale <= 0:
         raise ScenarioError("", "scale_limits", f"must be a finite number > 0, got {scale!r}")
     return float(scale)
 
@@ -140,8 +148,7 @@ def check_method(method: str) -> str:
 
 def check_step(step: float) -> float:
     """An integrator step must be a finite number > 0 [s]."""
-    if isinstance(step, bool) or not isinstance(step, (int, float)) or \
-            not math.isfinite(step) or step <= 0:
+    if not _finite_number(step) or step <= 0:
         raise ScenarioError("", "step", f"must be a finite number > 0 [s], got {step!r}")
     return float(step)
 
