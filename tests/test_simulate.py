@@ -82,8 +82,8 @@ def test_rigid_accelerations_are_validates_refined_solve():
     plan = build_samples(sc, 20.0, arms)
     motion = object_motion(sc.trajectory, 20.0)
     z = np.zeros((2, 1, 1))
-    sim = _Team(team, _Plan(t=np.zeros(2), ref=z[0], coefficients=z, tau=z[0]), Gains(),
-                plan.tau_max)
+    sim = _Team(team, _Plan(t=np.zeros(2), ref=z[0], coefficients=z, tau=z[0],
+                            tau_coefficients=z), Gains(), plan.tau_max)
     for k in (3, 31):
         tau = joint_torques(plan[k], p5_qp_allocation(plan[k]))
         q, dq = tuple(x[k] for x in plan.q), tuple(x[k] for x in plan.dq)
@@ -112,12 +112,19 @@ def test_hermite_plan_interpolates_its_samples_and_rates():
         dt = t[k + 1] - t[k]
         assert np.allclose(p.at(k, 1.0)[0], np.hstack([q[k + 1], dq[k + 1]]), atol=1e-13)
         assert np.allclose(p.at(k, 1e-300)[0], np.hstack([q[k], dq[k]]), atol=1e-13)
-        assert np.allclose(p.at(k, 0.25)[1], 0.75 * tau[k] + 0.25 * tau[k + 1], atol=1e-14)
+        assert np.allclose(p.at(k, 1.0)[1], tau[k + 1], atol=1e-13)
         for s, rate in ((0.0, np.hstack([dq[k], ddq[k]])),
                         (1.0, np.hstack([dq[k + 1], ddq[k + 1]]))):
             lo, hi = max(s - e, 1e-300), min(s + e, 1.0)
             fd = (p.at(k, hi)[0] - p.at(k, lo)[0]) / ((hi - lo) * dt)
             assert np.allclose(fd, rate, atol=1e-5)
+    # the feed-forward's spline is exact for a cubic in t (not-a-knot, five samples)
+    t = np.array([0.0, 0.1, 0.25, 0.3, 0.6])
+    cubic = np.stack([1 - 2 * t + 3 * t**3, 0.5 * t**2 - t**3], axis=1)
+    p = _Plan.build(t, cubic, cubic, cubic, cubic)
+    for k, s in ((0, 0.3), (2, 0.5), (3, 0.9)):
+        x = t[k] + s * (t[k + 1] - t[k])
+        assert np.allclose(p.at(k, s)[1], [1 - 2 * x + 3 * x**3, 0.5 * x**2 - x**3], atol=1e-12)
 
 
 def test_outputs_are_consistent():
@@ -180,10 +187,12 @@ def test_p5_falls_back_to_least_utilisation_where_its_qp_is_infeasible():
 
 
 def test_feedback_helps():
-    """Without PD the exact feed-forward drifts off the path; with it the error is 100× less."""
+    """Without PD the exact feed-forward drifts off the path; with it the error is 10× less."""
     open_loop = simulate(paper(1.0), DEFAULT_METHOD, 1.0, gains=Gains(kp=0, kd=0), **QUICK)
     closed = run(DEFAULT_METHOD, 1.0, 1.0)
-    assert open_loop.peak_position_error > 100 * closed.peak_position_error
+    assert open_loop.peak_position_error > 10 * closed.peak_position_error
+    half = open_loop.t.size // 2
+    assert open_loop.position_error[half:].max() > 2 * open_loop.position_error[:half].max()
 
 
 @pytest.mark.slow
@@ -270,3 +279,15 @@ def test_cli_writes_csv_and_png(tmp_path, capsys):
     png = (tmp_path / "o" / "simulate.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
     assert f"{r.peak_position_error * 1e3:.4g} mm" in out
+
+
+@pytest.mark.slow
+def test_two_pandas_in_space_track():
+    """Spatial welds (d = 6, redundant 7-joint arms): P5's run tracks, nothing saturates."""
+    from .problems import load_spatial
+
+    s = load_spatial("dual_panda_box")
+    s = dataclasses.replace(s, trajectory=dataclasses.replace(s.trajectory, duration=1.0))
+    r = simulate(s, DEFAULT_METHOD, rate=20.0)
+    assert r.peak_position_error < 1e-2 * MM and r.saturated.sum() == 0
+    assert r.weld_gap.max() < 1e-9 and r.peak_orientation_error < 1e-5

@@ -22,18 +22,18 @@ regularisation moves f only along null(Jᵀ), and q̈ is unique). It is the rigi
 that `validate`'s refined solve converges to (the tests compare the two).
 The state is integrated by classical Runge–Kutta 4 on MuJoCo's configuration space
 (``mj_integratePos``, the object's quaternion included), the control law evaluated at
-every stage. The plan is sampled at ``rate``; between samples the feed-forward is
-linear in t and q^d, q̇^d are cubic Hermite from (q, q̇) and (q̇, q̈), so a coarse plan
-adds its interpolation error to the tracking error (on the paper circle at 20 Hz, P5's
-run stays within 1 µm). The integrator step is the sample interval divided into
-⌈1 / (rate · step)⌉ equal steps, so at most ``step``. The step must resolve the fastest
-closed-loop mode: ρ, the largest |eigenvalue| of the loop linearised on the welds
-(M, K_p, K_d and the URDF damping reduced to the null space of the weld Jacobian), is
-evaluated at a few samples and step · ρ ≤ 2.5 is required (RK4 is stable to 2.78 on the
-real axis); a larger step is refused with the largest one allowed. At the defaults
-(``step`` = 2 ms, K_p = 20 N·m/rad, K_d = 0.5 N·m·s/rad on every joint) halving the
-step changes the peak object position error on the paper circle by less than 1e-7 m
-(``tests/test_simulate.py``, ``CONVERGENCE``).
+every stage. The plan is sampled at ``rate``; between samples the feed-forward is the
+cubic spline through its samples and q^d, q̇^d are cubic Hermite from (q, q̇) and (q̇,
+q̈), so a coarse plan adds its interpolation error to the tracking error (on the paper
+circle and on the two Pandas at 20 Hz, P5's run stays within 2 µm). The integrator step
+is the sample interval divided into ⌈1 / (rate · step)⌉ equal steps, so at most
+``step``. The step must resolve the fastest closed-loop mode: ρ, the largest
+|eigenvalue| of the loop linearised on the welds (M, K_p, K_d and the URDF damping
+reduced to the null space of the weld Jacobian), is evaluated at a few samples and step
+· ρ ≤ 2.5 is required (RK4 is stable to 2.78 on the real axis); a larger step is refused
+with the largest one allowed. At the defaults (``step`` = 2 ms, K_p = 20 N·m/rad, K_d =
+0.5 N·m·s/rad on every joint) halving the step changes the peak object position error on
+the paper circle by less than 1e-7 m (``tests/test_simulate.py``, ``CONVERGENCE``).
 
 Outputs per plan sample: the object's position error ‖p − p^d‖ [m] and orientation
 error ∠(R^dᵀ R) [rad], each arm's worst utilisation max_j |τ_j| / τ_max,j before and
@@ -51,6 +51,7 @@ from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
+from scipy.interpolate import CubicSpline
 from scipy.linalg import lu_factor, lu_solve
 
 from ..arms.model import ArmModel
@@ -321,34 +322,44 @@ def _hermite_coefficients(t: np.ndarray, y: np.ndarray, dy: np.ndarray) -> np.nd
 
 @dataclass(frozen=True)
 class _Plan:
-    """The plan between samples: q^d, q̇^d cubic Hermite, τ_ff linear; all joints stacked.
+    """The plan between samples, all joints stacked.
+
+    (q^d, q̇^d) are cubic Hermite from (q, q̇) and (q̇, q̈); τ_ff is the not-a-knot cubic
+    spline through its samples (exact for cubics; linear with two samples).
 
     Attributes:
         t: (S,) [s].
-        ref: (S, 2n) (q^d, q̇^d) at the samples; coefficients (S − 1, 4, 2n) between them.
-        tau: (S, n) τ_ff [N·m].
+        ref: (S, 2n) (q^d, q̇^d) at the samples; coefficients (S − 1, 4, 2n) between them,
+            y(s) = Σ_j c_j s^j for s ∈ [0, 1] on [t_k, t_k+1].
+        tau: (S, n) τ_ff [N·m]; tau_coefficients (S − 1, 4, n) the same way.
     """
 
     t: np.ndarray
     ref: np.ndarray
     coefficients: np.ndarray
     tau: np.ndarray
+    tau_coefficients: np.ndarray
 
     @classmethod
     def build(cls, t: np.ndarray, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
               tau: np.ndarray) -> _Plan:
         ref = np.hstack([q, dq])
-        rate = np.hstack([dq, ddq])
-        c = _hermite_coefficients(t, ref, rate) if len(t) > 1 else np.zeros((0, 4, ref.shape[1]))
-        return cls(t=t, ref=ref, coefficients=c, tau=tau)
+        if len(t) < 2:
+            return cls(t=t, ref=ref, coefficients=np.zeros((0, 4, ref.shape[1])), tau=tau,
+                       tau_coefficients=np.zeros((0, 4, tau.shape[1])))
+        c = _hermite_coefficients(t, ref, np.hstack([dq, ddq]))
+        spline = CubicSpline(t, tau, axis=0).c  # (4, S − 1, n), highest power first, in t − t_k
+        dt = np.diff(t)[:, None]
+        tc = np.stack([spline[3], spline[2] * dt, spline[1] * dt**2, spline[0] * dt**3], axis=1)
+        return cls(t=t, ref=ref, coefficients=c, tau=tau, tau_coefficients=tc)
 
     def at(self, k: int, s: float) -> tuple[np.ndarray, np.ndarray]:
         """(q^d, q̇^d) stacked (2n,) and τ_ff (n,) at fraction s of [t_k, t_k+1]."""
         if s == 0.0:
             return self.ref[k], self.tau[k]
-        c = self.coefficients[k]
-        return c[0] + s * (c[1] + s * (c[2] + s * c[3])), (1 - s) * self.tau[k] + \
-            s * self.tau[k + 1]
+        c, tc = self.coefficients[k], self.tau_coefficients[k]
+        return c[0] + s * (c[1] + s * (c[2] + s * c[3])), \
+            tc[0] + s * (tc[1] + s * (tc[2] + s * tc[3]))
 
 
 # --- the physics ----------------------------------------------------------------------------
