@@ -68,10 +68,10 @@ for scale in (1.0, BAND):
 
 # %%
 runs = {(m, s): simulate(paper, m, s, rate=RATE) for s in (1.0, BAND) for m in ("K1", "P5_qp")}
-print(f"{'method':7} {'limits':>7} {'peak error [mm]':>16} {'saturated [s]':>14} "
+print(f"{'method':7} {'limits':>7} {'peak error [µm]':>16} {'saturated [s]':>14} "
       f"{'peak |τ|/τ_max':>15}")
 for (m, s), r in runs.items():
-    print(f"{m:7} {s:7g} {r.peak_position_error * 1e3:16.4f} {r.saturated_time:14.3f} "
+    print(f"{m:7} {s:7g} {r.peak_position_error * 1e6:16.4g} {r.saturated_time:14.3f} "
           f"{r.peak_utilisation:15.3f}")
 
 # %% [markdown]
@@ -81,7 +81,7 @@ for (m, s), r in runs.items():
 # finding in itself). At × 0.8 K1's allocation asks for up to 1.40 × τ_max: its drives
 # saturate along the whole run and the plate leaves the path by more than a millimetre,
 # while P5's allocation keeps every joint within its limit (no saturation at all) and
-# the plate on its path to a micrometre.
+# the plate on its path to within a hundredth of a micrometre.
 
 # %%
 fig = simulation_figure([runs[("K1", BAND)], runs[("P5_qp", BAND)]])
