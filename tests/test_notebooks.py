@@ -14,7 +14,7 @@ import pytest
 from .problems import ROOT
 
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.py"))
-SLOW = {"01_reproduce_paper", "03_design", "06_closed_loop"}  # ~18 s, ~50 s, ~60 s
+SLOW = {"01_reproduce_paper", "03_design", "06_closed_loop"}  # ~18 s, ~50 s, ~2 min
 WHERE = ("import pathlib\nimport allocator\n"
          "print('ALLOCATOR_FROM', pathlib.Path(allocator.__file__).resolve())")
 

@@ -160,7 +160,7 @@ def test_band_p5_tracks_and_k1_saturates():
     assert p5.peak_utilisation <= 1 + 1e-9
     assert k1.saturated.sum() > 0 and k1.saturated_time > 0
     assert k1.feedforward_utilisation.max() > 1  # by construction: its own allocation
-    # K1's run loses the path at these gains (measured 1.7 mm over this quarter circle)
+    # K1's run loses the path at these gains (measured 1.76 mm; P5 5 nm)
     assert k1.peak_position_error > 1 * MM
     assert k1.peak_position_error > 100 * p5.peak_position_error
 
