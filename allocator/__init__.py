@@ -1,168 +1,73 @@
 """allocator: how much of a task can a team of arms do, and how should the load be split.
 
-The public API, by layer (each name's home is in brackets):
+The front door: the commands' functions, their result types and the errors, 30 names
+in all. Every other name is reached through its subpackage (`allocator.scene`,
+`allocator.arms`, `allocator.programs`, `allocator.solvers`, `allocator.methods`,
+`allocator.fast`, `allocator.design`, `allocator.check`, `allocator.report`,
+`allocator.sweep`), each with its own ``__all__``.
 
-- scenarios [`allocator.scene`]: `load_scenario`, `parse_scenario`, `write_scenario`,
-  `Scenario`, `ArmSpec`, `ObjectSpec`, `TrajectorySpec`, `object_motion`;
-- the arms along the trajectory [`allocator.arms`]: `build_samples` → `Samples`
-  (one instant: `Sample`), the arrays every program takes;
-- programs and solvers [`allocator.programs`, `allocator.solvers`]: `Program`, `solve`,
-  `installed_solvers`, `Solution`;
-- methods [`allocator.methods`]: `METHODS` (each a `Method`), `evaluate`, `series`,
-  `certify_method`, `compare`, `grasp_moment_sweep`;
-- the study [`allocator.study`]: `run_study` → `StudyResult`;
-- at control rate and over whole trajectories [`allocator.fast`]: `CapabilityMonitor`,
-  `batch_metrics`;
-- design [`allocator.design`]: `design` → `DesignResult`, and the programs it runs,
-  among them the fastest motion along the path, `min_time` (imported on first use);
-- arm failure [`allocator.methods.failure`]: `failure_study`, `failure_summary`;
-- the team's wrench polytope [`allocator.programs.polytope`]: `team_polytope`, …;
-- the independent check [`allocator.check`]: `validate` (imports MuJoCo on first use);
-- outputs [`allocator.report`]: the plot helpers, `certificate_counts`, `PUBLISHED`,
-  and the pictures: `frame_at`, `draw_team`, `polytope_at`, `plot_polytope`, …
-  (imported on first use, as the polytope).
-- errors [`allocator.errors`]: `AllocatorError` and its subclasses.
+Nothing heavy is imported with the package: each name is imported from its home
+(`_HOME`, the one table of them) on first use, so that ``allocator --help`` and a
+scenario file's first error answer at once.
 """
 
 from typing import TYPE_CHECKING, Any
 
-from .arms.states import build_samples
-from .arms.stream import iter_samples
-from .design.goals import DesignResult, design
-from .design.grasp.optimise import grid_search, optimise_grasps
-from .design.grasp.variables import grasp_design
-from .design.period import shortest_period, shortest_period_nlp, time_scaled
-from .design.samples import cycle_scenario
-from .errors import (
-    AllocatorError,
-    BranchJump,
-    ConditioningWarning,
-    FrameNotFound,
-    Infeasible,
-    JointLimitViolated,
-    JointNotFound,
-    OutputError,
-    ScenarioError,
-    SelfSupportWarning,
-    SingularConfiguration,
-    SolverFailed,
-    SolverNotFound,
-    Unreachable,
-)
-from .fast.batch import BatchMetrics, batch_metrics
-from .fast.monitor import CapabilityMonitor, Metrics
-from .methods.compare import compare
-from .methods.failure import FailureStudy, failure_study, failure_summary
-from .methods.method import Method, MethodValue
-from .methods.registry import METHODS, certify_method, evaluate, grasp_moment_sweep, series
-from .programs.certify import Certificate, Certification, certify_wrenches
-from .programs.form import Program
-from .report.plots import plot_capability, plot_certificates, plot_grasps, plot_period_curve
-from .report.reproduction import PUBLISHED, certificate_counts
-from .sample import Sample, Samples
-from .scene.scenario import (
-    ArmSpec,
-    ObjectSpec,
-    Scenario,
-    TrajectorySpec,
-    load_scenario,
-    parse_scenario,
-)
-from .scene.trajectory import ObjectMotion, ObjectState, object_motion
-from .scene.write import write_scenario
-from .solvers.base import Solution
-from .solvers.dispatch import installed_solvers, solve
-from .study import StudyResult, run_study
-from .sweep import SweepResult, SweepSpec, load_sweep, parse_sweep, read_table, run_sweep
+from .errors import AllocatorError, ArgumentError, ScenarioError
 
 if TYPE_CHECKING:
+    from .arms.states import build_samples
+    from .arms.stream import iter_samples
     from .check.validate import ValidationReport, validate
-    from .design.min_time import (
-        MinTimeResult,
-        TimeLaw,
-        min_time,
-        nominal_allocation,
-        path_dynamics,
-        path_grid,
-        reachability,
-        rule_reachability,
-        transcription,
-        with_time_law,
-    )
-    from .programs.polytope import (
-        Polytope,
-        TeamPolytope,
-        arm_polytope,
-        coordinate_section,
-        minkowski_sum,
-        team_polytope,
-    )
-    from .report.animate import write_animation
-    from .report.draw import (
-        TeamFrame,
-        draw_team,
-        force_scale,
-        frame_at,
-        plot_polytope,
-        polytope_at,
-        team_figure,
-        write_draw,
-        write_polytope,
-    )
+    from .design.goals import DesignResult, design
+    from .design.min_time import min_time
+    from .fast.batch import batch_metrics
+    from .fast.monitor import CapabilityMonitor
+    from .methods.compare import compare
+    from .methods.failure import failure_study
+    from .methods.registry import METHODS, certify_method, evaluate
+    from .programs.polytope import team_polytope
+    from .sample import Samples
+    from .scene.scenario import Scenario, load_scenario, parse_scenario
+    from .scene.write import write_scenario
+    from .study import StudyResult, run_study
+    from .sweep import SweepResult, load_sweep, parse_sweep, read_table, run_sweep
 
 __version__ = "0.2.0"
 
-__all__ = [
-    "METHODS", "PUBLISHED", "AllocatorError", "ArmSpec", "BatchMetrics", "BranchJump",
-    "CapabilityMonitor", "Certificate", "Certification", "ConditioningWarning", "DesignResult",
-    "FrameNotFound", "Infeasible", "JointLimitViolated", "JointNotFound", "Method",
-    "MethodValue", "Metrics", "ObjectMotion", "ObjectSpec", "ObjectState", "OutputError",
-    "Program", "Sample",
-    "Samples", "Scenario", "ScenarioError", "SelfSupportWarning", "SingularConfiguration",
-    "Solution", "SolverFailed", "SolverNotFound", "StudyResult", "TrajectorySpec",
-    "Unreachable", "batch_metrics", "build_samples", "iter_samples", "certificate_counts",
-    "certify_method", "compare", "cycle_scenario", "design", "evaluate", "grasp_design",
-    "grasp_moment_sweep", "grid_search", "installed_solvers", "load_scenario",
-    "object_motion", "optimise_grasps", "parse_scenario", "plot_capability",
-    "plot_certificates", "plot_grasps", "plot_period_curve", "run_study", "series",
-    "shortest_period", "shortest_period_nlp", "solve", "validate", "write_scenario",
-    # imported on first use (_LAZY below)
-    "Polytope", "TeamFrame", "TeamPolytope", "ValidationReport", "arm_polytope",
-    "coordinate_section", "draw_team", "force_scale", "frame_at", "minkowski_sum",
-    "plot_polytope", "polytope_at", "team_figure", "team_polytope", "write_animation",
-    "write_draw", "write_polytope", "MinTimeResult", "TimeLaw", "min_time",
-    "nominal_allocation", "path_dynamics", "path_grid", "reachability", "rule_reachability",
-    "transcription", "with_time_law", "FailureStudy", "failure_study", "failure_summary",
-    "time_scaled", "certify_wrenches",
-    "SweepResult", "SweepSpec", "load_sweep", "parse_sweep", "read_table", "run_sweep",
-]
-
-
-# Imported on first use (PEP 562): MuJoCo for `validate`, the drawing and the polytope.
-_LAZY = {
-    "validate": "check.validate", "ValidationReport": "check.validate",
-    "team_polytope": "programs.polytope", "TeamPolytope": "programs.polytope",
-    "Polytope": "programs.polytope", "arm_polytope": "programs.polytope",
-    "minkowski_sum": "programs.polytope", "coordinate_section": "programs.polytope",
-    "TeamFrame": "report.draw", "frame_at": "report.draw", "draw_team": "report.draw",
-    "force_scale": "report.draw", "team_figure": "report.draw",
-    "polytope_at": "report.draw", "plot_polytope": "report.draw",
-    "write_draw": "report.draw", "write_polytope": "report.draw",
-    "write_animation": "report.animate",
-    "min_time": "design.min_time", "MinTimeResult": "design.min_time",
-    "TimeLaw": "design.min_time", "path_dynamics": "design.min_time",
-    "path_grid": "design.min_time", "reachability": "design.min_time",
-    "transcription": "design.min_time", "rule_reachability": "design.min_time",
-    "with_time_law": "design.min_time", "nominal_allocation": "design.min_time",
+# Each public name → the module it lives in (imported on first use, PEP 562).
+_HOME = {
+    # scenarios and the arms along them
+    "Scenario": "scene.scenario", "load_scenario": "scene.scenario",
+    "parse_scenario": "scene.scenario", "write_scenario": "scene.write",
+    "Samples": "sample", "build_samples": "arms.states", "iter_samples": "arms.stream",
+    # the methods, the study and its fast paths
+    "METHODS": "methods.registry", "evaluate": "methods.registry",
+    "certify_method": "methods.registry", "compare": "methods.compare",
+    "StudyResult": "study", "run_study": "study",
+    "batch_metrics": "fast.batch", "CapabilityMonitor": "fast.monitor",
+    "failure_study": "methods.failure", "team_polytope": "programs.polytope",
+    # design, the independent check, sweeps
+    "DesignResult": "design.goals", "design": "design.goals", "min_time": "design.min_time",
+    "ValidationReport": "check.validate", "validate": "check.validate",
+    "SweepResult": "sweep", "load_sweep": "sweep", "parse_sweep": "sweep",
+    "read_table": "sweep", "run_sweep": "sweep",
 }
+_EAGER = ("AllocatorError", "ArgumentError", "ScenarioError")  # allocator.errors
+
+__all__ = sorted([*_HOME, *_EAGER])
 
 
 def __getattr__(name: str) -> Any:
-    """The names of `_LAZY`, imported from their module on first use."""
-    if name in _LAZY:
+    """The names of `_HOME`, imported from their module on first use."""
+    if name in _HOME:
         import importlib
 
-        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        value = getattr(importlib.import_module(f".{_HOME[name]}", __name__), name)
         globals()[name] = value
         return value
     raise AttributeError(f"module 'allocator' has no attribute '{name}'")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_HOME})

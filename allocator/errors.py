@@ -28,6 +28,18 @@ class ScenarioError(AllocatorError):
         super().__init__(f"{where}{key}: {why}" if key else f"{where}{why}")
 
 
+class ArgumentError(AllocatorError):
+    """A command-line mistake: an unknown flag or choice, a missing or malformed value.
+
+    ``flag`` is the option (``--method``) or argument (``scenario``), empty when the
+    mistake is not one flag's; ``why`` what is wrong with it.
+    """
+
+    def __init__(self, flag: str, why: str) -> None:
+        self.flag, self.why = flag, why
+        super().__init__(f"{flag}: {why}" if flag else why)
+
+
 class FrameNotFound(AllocatorError):
     """A frame named in a scenario does not exist in the robot model."""
 
@@ -134,4 +146,4 @@ class SelfSupportWarning(UserWarning):
 
 
 class ConditioningWarning(UserWarning):
-    """An arm's grasp Jacobian is ill-conditioned (see robot.WARN_CONDITION) but usable."""
+    """An arm's grasp Jacobian is ill-conditioned (see arms.states.WARN_CONDITION) but usable."""

@@ -20,6 +20,7 @@ import numpy as np
 import tomllib
 
 from ..errors import ScenarioError
+from .ranges import out_of_range
 
 # Most samples a study may have. Measured on the 2-core machine with
 # bench/bench_sample_cost.py: build_samples + run_study (every provider, the fast engine)
@@ -156,7 +157,14 @@ class _Reader:
             raise self.fail(name, f"must be > 0, got {v}")
         if nonnegative and v < 0:
             raise self.fail(name, f"must be >= 0, got {v}")
+        self.in_range(name, v)
         return v
+
+    def in_range(self, name: str, v: float, entry: str = "") -> None:
+        """Refuse ``v`` outside the physical range of this key (`ranges.RANGES`)."""
+        why = out_of_range(self.key(name), v)
+        if why is not None:
+            raise ScenarioError(self.path, self.key(name) + entry, why)
 
     def vector(self, name: str, n: int | None = 3, default: Any = ...) -> np.ndarray:
         v = self.raw(name, default)
@@ -174,6 +182,13 @@ class _Reader:
         a = np.array([_to_float(x) for x in v], dtype=float)
         if not np.all(np.isfinite(a)):
             raise self.fail(name, "must be finite (no nan or inf)")
+        if a.size and self.key(name) == "gravity":
+            self.in_range(name, float(np.linalg.norm(a)))
+        elif a.size:
+            k = int(np.argmax(np.abs(a)))
+            self.in_range(name, float(a[k]), f"[{k}]")
+            k = int(np.argmin(np.abs(a)))
+            self.in_range(name, float(a[k]), f"[{k}]")
         return a
 
     def string(self, name: str, default: Any = ..., choices: tuple[str, ...] = ()) -> str:
@@ -389,6 +404,7 @@ def _object(r: _Reader) -> ObjectSpec:
         inertia = np.array([[_to_float(x) for x in row] for row in rows], dtype=float)
         if not np.all(np.isfinite(inertia)):
             raise r.fail("inertia", "must be finite (no nan or inf)")
+        r.in_range("inertia", float(inertia.flat[int(np.argmax(np.abs(inertia)))]))
         scale = float(np.abs(inertia).max())
         if scale == 0 or not np.allclose(inertia / scale, inertia.T / scale) or \
                 np.linalg.eigvalsh(inertia / scale).min() <= 1e-12:
@@ -406,6 +422,7 @@ def _object(r: _Reader) -> ObjectSpec:
     return ObjectSpec(mass, inertia, size)
 
 
+LAW_END_TOL = 1e-9  # relative mismatch accepted between a line's table's last s and its length
 LAW_TOL = 1e-6  # relative mismatch accepted in a table's ṡ_{k+1}² = ṡ_k² + 2 s̈_k Δs_k
 
 
@@ -430,6 +447,11 @@ def _law_table(r: _Reader, base_dir: Path) -> tuple[np.ndarray, str]:
     for mask, why in bad:
         if np.any(mask):
             raise r.fail("time_law_table", f"{name!r} row {int(np.argmax(mask)) + 1}: {why}")
+    for col, key, what in ((v, "s_dot", "ṡ"), (u, "s_ddot", "s̈")):
+        k = int(np.argmax(np.abs(col)))
+        why = out_of_range(f"{r.key('time_law_table')}.{key}", float(col[k]))
+        if why is not None:
+            raise r.fail("time_law_table", f"{name!r} row {k + 1}: {what} {why}")
     gap = np.abs(v[1:]**2 - v[:-1]**2 - 2 * u[:-1] * ds)
     scale = np.maximum(v[1:]**2, v[:-1]**2).max() if v.any() else 1.0
     if np.any(gap > LAW_TOL * scale):
@@ -488,6 +510,13 @@ def _trajectory(r: _Reader, base_dir: Path = Path(".")) -> TrajectorySpec:
         )
         if time_law == "table" and np.any(spec.angular_velocity != 0):
             raise r.fail("angular_velocity", "must be zero on a line with a table time law")
+        if law is not None:
+            length = float(np.linalg.norm(spec.end - spec.start))  # [m]
+            if abs(law[-1, 0] - length) > LAW_END_TOL * max(length, 1e-3):
+                raise r.fail("time_law_table", f"{law_file!r} ends at s = {law[-1, 0]:.6g} m, "
+                             f"the line from start to end is {length:.6g} m long "
+                             f"({1e3 * (law[-1, 0] - length):+.3g} mm); a time law must end "
+                             f"exactly on its path")
         known = ("kind", "duration", "sample_rate", "rpy_deg", "angular_velocity", "start",
                  "end", "time_law", "time_law_table")
     _finish(r, known)
@@ -509,6 +538,9 @@ def _arm(r: _Reader, base_dir: Path) -> ArmSpec:
             raise ScenarioError(r.path, f"{r.key('locked_joints')}.{_show_key(j)}",
                                 f"must be a finite number, got {v!r}")
         locked[j] = _to_float(v)
+        why = out_of_range(f"{r.key('locked_joints')}.{_show_key(j)}", locked[j])
+        if why is not None:
+            raise ScenarioError(r.path, f"{r.key('locked_joints')}.{_show_key(j)}", why)
     p = r.sub("placement")
     placement_joint = p.string("joint", default=None) if p.has("joint") else None
     position = p.vector("position")
