@@ -11,6 +11,8 @@ Nothing heavy is imported with the package: each name is imported from its home
 scenario file's first error answer at once.
 """
 
+import sys
+import types
 from typing import TYPE_CHECKING, Any
 
 from .errors import AllocatorError, ArgumentError, ScenarioError
@@ -55,7 +57,31 @@ _HOME = {
 }
 _EAGER = ("AllocatorError", "ArgumentError", "ScenarioError")  # allocator.errors
 
-__all__ = sorted([*_HOME, *_EAGER])
+__all__ = [
+    "AllocatorError", "ArgumentError", "CapabilityMonitor", "DesignResult", "METHODS", "Samples",
+    "Scenario", "ScenarioError", "StudyResult", "SweepResult", "ValidationReport", "batch_metrics",
+    "build_samples", "certify_method", "compare", "design", "evaluate", "failure_study",
+    "iter_samples", "load_scenario", "load_sweep", "min_time", "parse_scenario", "parse_sweep",
+    "read_table", "run_study", "run_sweep", "team_polytope", "validate", "write_scenario",
+]
+
+
+class _FrontDoor(types.ModuleType):
+    """The package, whose front-door names keep their meaning.
+
+    ``design`` is both a command (`design.goals.design`) and a subpackage; importing
+    the subpackage would rebind ``allocator.design`` to it. The subpackage stays in
+    ``sys.modules`` (every ``from allocator.design… import`` finds it there), and
+    the name stays the command's.
+    """
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if name in _HOME and isinstance(value, types.ModuleType):
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _FrontDoor
 
 
 def __getattr__(name: str) -> Any:

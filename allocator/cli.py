@@ -1,21 +1,100 @@
 """The `allocator` command line. Thin: it parses, calls the library, prints.
 
-Every :class:`AllocatorError` becomes one readable line on stderr and exit code 2.
+Every :class:`AllocatorError`, a command-line mistake (:class:`ArgumentError`)
+included, becomes one readable line on stderr and exit code 2. Nothing heavy is
+imported before a command needs it, so ``--help``, ``--version`` and a missing
+file answer at once (``bench/bench_startup.py``). Every command reads its
+scenario through :func:`load` and runs inside one progress :func:`activity`.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any, NoReturn
 
-import numpy as np
-
-from .errors import AllocatorError
+from . import __version__
+from .errors import AllocatorError, ArgumentError
 
 Command = Callable[[argparse.Namespace], int]
+
+# Size parameters, capped before any work: (smallest, largest) accepted.
+SIZE_CAPS = {
+    "--intervals": (1, 20_000),    # min-time path grid (default 200)
+    "--samples": (1, 1_000),       # posture design samples; samples checked by validate
+    "--starts": (1, 100),          # posture IPOPT starts
+    "--baseline": (0, 100_000),    # posture brute-force baseline's random postures
+    "--fps": (1, 120),             # animation frames per second of file
+    "--workers": (0, 1_024),       # sweep worker processes
+}
+MAX_FRAMES = 5_000  # frames of one animation (duration × --rate)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, with its mistakes raised as :class:`ArgumentError` (one line, exit 2)."""
+
+    def error(self, message: str) -> NoReturn:
+        command = self.prog.removeprefix("allocator").strip()
+        raise ArgumentError("", f"{command}: {message}" if command else message)
+
+
+def _count(flag: str) -> Callable[[str], int]:
+    """An argparse type: a whole number within ``SIZE_CAPS[flag]``."""
+    lo, hi = SIZE_CAPS[flag]
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"must be in {lo} … {hi}, got {value}")
+        return value
+
+    parse.__name__ = "whole number"
+    return parse
+
+
+def _number(text: str) -> float:
+    """An argparse type: a finite number."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+    return value
+
+
+_number.__name__ = "number"
+
+
+def _rate(text: str) -> float:
+    """An argparse type: a sample rate, a finite number > 0 [Hz]."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"rate: must be a finite number > 0 [Hz], got {text!r}")
+    return value
+
+
+_rate.__name__ = "rate"
+
+
+def load(args: argparse.Namespace) -> Any:
+    """The scenario of a command: a file, or a bundled example by name (`scene.examples`)."""
+    from .scene.examples import scenario_file
+
+    path = scenario_file(args.scenario)  # a missing file is reported before numpy is loaded
+    from .scene.scenario import load_scenario
+
+    return load_scenario(path)
 
 
 def _table(rows: list[list[str]], header: list[str]) -> str:
@@ -24,14 +103,35 @@ def _table(rows: list[list[str]], header: list[str]) -> str:
     return "\n".join([fmt.format(*header)] + [fmt.format(*r) for r in rows])
 
 
-def summary_table(summary: dict[str, dict[str, float | None]]) -> str:
-    """The study summary as an aligned text table."""
+def summary_table(summary: dict[str, dict[str, float | None]],
+                  certified: dict[str, dict[str, int]] | None = None, n: int = 0) -> str:
+    """The study summary as an aligned text table.
+
+    ``certified`` ({method: {claimed, certified}}, `report.reproduction.certificate_counts`)
+    adds the samples at which each method's answer is certified, out of ``n``;
+    unbounded (+inf) and infeasible (NaN) samples are counted in columns of their own.
+    """
     def f(x: float | None, digits: int = 4) -> str:
         return "—" if x is None else f"{x:.{digits}f}"
 
-    rows = [[n, f(s["min"]), f(s["mean"]), f(s["max"]), f(s["t_at_min"], 3),
-             str(s.get("infeasible", 0))] for n, s in summary.items()]
-    return _table(rows, ["metric", "min", "mean", "max", "t_at_min [s]", "infeasible"])
+    certified = certified or {}
+    rows = []
+    for name, s in summary.items():
+        unb, inf = int(s.get("unbounded") or 0), int(s.get("infeasible") or 0)
+        values = [f(s["min"]), f(s["mean"]), f(s["max"]), f(s["t_at_min"], 3)]
+        if s["min"] is None and unb:
+            values = ["+inf", "+inf", "+inf", "—"] if not inf else values
+        c = certified.get(name)
+        rows.append([name, *values, "—" if c is None else f"{c['certified']}/{n}",
+                     str(unb), str(inf)])
+    return _table(rows, ["metric", "min", "mean", "max", "t_at_min [s]", "certified",
+                         "unbounded", "infeasible"])
+
+
+def task_header(scenario: Any, samples: int) -> str:
+    """``name: S samples, planar (d = 3), N arms``."""
+    space = "planar (d = 3)" if scenario.d == 3 else "spatial (d = 6)"
+    return f"{scenario.name}: {samples} samples, {space}, {len(scenario.arms)} arms"
 
 
 def _check_rate(scenario, rate: float | None) -> None:
@@ -46,19 +146,18 @@ def _check_rate(scenario, rate: float | None) -> None:
 
 def cmd_study(args: argparse.Namespace) -> int:
     """`allocator study`: every metric along the trajectory, three files and a table."""
+    scenario = load(args)
     from .report.files import output_dir
-    from .report.reproduction import write_study
-    from .scene.scenario import load_scenario
-    from .study import run_study
 
-    scenario = load_scenario(args.scenario)
     out = output_dir(args.out, Path("out") / scenario.name)  # before any work
     _check_rate(scenario, args.rate)
+    from .report.reproduction import certificate_counts, write_study
+    from .study import run_study
+
     result = run_study(scenario, rate=args.rate, progress=True, engine=args.engine)
     write_study(result, out, scenario)
-    print(f"{scenario.name}: {len(result.t)} samples, {scenario.d}-D task, "
-          f"{len(scenario.arms)} arms")
-    print(summary_table(result.summary()))
+    print(task_header(scenario, len(result.t)))
+    print(summary_table(result.summary(), certificate_counts(result), len(result.t)))
     for mode, worst in (result.failure or {}).items():
         if worst["worst_arm"] is not None:
             lam = worst["min_lambda"]
@@ -72,17 +171,32 @@ def cmd_study(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_examples(args: argparse.Namespace) -> int:
+    """`allocator examples`: the bundled scenarios, one line each."""
+    from .scene.examples import SWEEP_SUFFIX, describe, examples
+
+    found = examples()
+    if not found:
+        raise AllocatorError("no bundled scenarios found: reinstall the package")
+    width = max(len(n) for n in found)
+    for name, path in found.items():
+        kind = "sweep   " if path.name.endswith(SWEEP_SUFFIX) else "scenario"
+        print(f"{name:<{width}}  {kind}  {describe(path)}")
+    print(f"run one by name from any directory: allocator study {next(iter(found))}")
+    return 0
+
+
 def _samples_until(scenario, t: float):
     """Samples from 0 to t (IK warm-started along the way, so the branch is the study's)."""
     import dataclasses
 
+    import numpy as np
+
     from .arms.states import build_samples
 
     if not t >= 0 or t > scenario.trajectory.duration:
-        from .errors import ScenarioError
-
-        raise ScenarioError(scenario.path, "--t", f"must be in [0, "
-                            f"{scenario.trajectory.duration}] s, got {t}")
+        raise ArgumentError("--t", f"must be in [0, {scenario.trajectory.duration}] s for "
+                            f"{scenario.path or scenario.name}, got {t}")
     rate = scenario.trajectory.sample_rate
     n = max(1, int(np.ceil(t * rate)))
     traj = dataclasses.replace(scenario.trajectory, duration=max(t, 1e-9),
@@ -98,14 +212,14 @@ def _solve_methods(args: argparse.Namespace, known: Sequence[str]) -> tuple[str,
     would be ignored, and a choice the user made must not vanish without a word.
     With ``--method all`` the solver applies to the LP methods and is kept.
     """
-    from .errors import ScenarioError, SolverNotFound
+    from .errors import SolverNotFound
     from .solvers.dispatch import installed_solvers
 
     if args.method != "all" and args.method not in known:
-        raise ScenarioError("", "--method", f"unknown method {args.method!r}; methods are: "
+        raise ArgumentError("--method", f"unknown method {args.method!r}; methods are: "
                             f"all, {', '.join(known)}")
     if args.method == "all" and args.detail not in known:
-        raise ScenarioError("", "--detail", f"unknown method {args.detail!r}; methods are: "
+        raise ArgumentError("--detail", f"unknown method {args.detail!r}; methods are: "
                             f"{', '.join(known)}")
     if args.solver is None:
         args.solver = "highs"
@@ -114,7 +228,7 @@ def _solve_methods(args: argparse.Namespace, known: Sequence[str]) -> tuple[str,
 
         if not METHODS[args.method].uses_solver:
             kind = "a closed form" if args.method in ("K0", "K1") else "the NLP, by IPOPT"
-            raise ScenarioError("", "--solver", f"method {args.method!r} uses no LP solver "
+            raise ArgumentError("--solver", f"method {args.method!r} uses no LP solver "
                                 f"(it is {kind}); drop --solver {args.solver}")
         lp = installed_solvers("LP")
         if args.solver not in lp:
@@ -122,13 +236,17 @@ def _solve_methods(args: argparse.Namespace, known: Sequence[str]) -> tuple[str,
     return tuple(known) if args.method == "all" else (args.method,)
 
 
+def _verdict(c: Any) -> str:
+    """A method's answer at one instant: certified, NOT certified, or no claim to certify."""
+    return "certified" if c.certified else ("NOT certified" if c.claimed else "no claim")
+
+
 def cmd_solve(args: argparse.Namespace) -> int:
     """`allocator solve`: every method at one instant, with its allocation."""
+    scenario = load(args)
     from .methods.registry import METHODS, certify_method, evaluate
-    from .scene.scenario import load_scenario
 
     methods = _solve_methods(args, tuple(METHODS))
-    scenario = load_scenario(args.scenario)
     samples = _samples_until(scenario, args.t)
     sample = samples[len(samples) - 1]
     rows = []
@@ -136,10 +254,11 @@ def cmd_solve(args: argparse.Namespace) -> int:
         r = evaluate(sample, m, args.solver)
         c = certify_method(sample, m, r)[0]
         rows.append([m, f"{r.value:.6f}", f"{c.worst_utilisation:.4f}", f"{c.residual:.2e}",
-                     "yes" if c.claimed else "no", "yes" if c.certified else "no"])
+                     "yes" if c.claimed else "no", _verdict(c)])
         if len(methods) == 1 or m == args.detail:
             detail = (m, r, c)
-    print(f"{scenario.name} at t = {sample.t:.4f} s (LP solver {args.solver})")
+    print(f"{scenario.name} at t = {sample.t:.4f} s, "
+          f"{'planar (d = 3)' if sample.d == 3 else 'spatial (d = 6)'} (LP solver {args.solver})")
     print(_table(rows, ["method", "value", "worst util", "residual", "claims", "certified"]))
     m, r, c = detail
     print(f"\nallocation of {m} at the nominal load:")
@@ -159,14 +278,16 @@ def cmd_solve(args: argparse.Namespace) -> int:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     """`allocator compare`: every method on every installed solver."""
-    from .arms.states import build_samples
-    from .methods.compare import compare
+    scenario = load(args)
     from .report.files import output_dir, staged_dir, write_csv, write_json
-    from .scene.scenario import load_scenario
 
-    scenario = load_scenario(args.scenario)
     out = output_dir(args.out, Path("out") / scenario.name)  # before any work
     _check_rate(scenario, args.rate)
+    import numpy as np
+
+    from .arms.states import build_samples
+    from .methods.compare import compare
+
     samples = build_samples(scenario, rate=args.rate, progress=True)
     n = len(samples)
     result = compare(samples)
@@ -176,7 +297,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         for solver, v in s["solvers"].items():
             rows.append([m, solver, f"{v['min']:.6f}", f"{v['mean']:.6f}",
                          f"{s['max_disagreement']:.1e}", f"{v['ms_per_sample']:.3f}"])
-    print(f"{scenario.name}: {n} samples")
+    print(task_header(scenario, n))
     print(_table(rows, ["method", "solver", "min", "mean", "max disagreement", "ms/sample"]))
     cols: dict[str, np.ndarray] = {"t": samples.t}
     for m, mc in result.items():
@@ -192,11 +313,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def cmd_design(args: argparse.Namespace) -> int:
     """`allocator design`: grasp, period or posture optimisation."""
-    from .design.goals import design
+    scenario = load(args)
     from .report.files import output_dir, staged_dir
-    from .scene.scenario import load_scenario
 
-    scenario = load_scenario(args.scenario)
     out = output_dir(args.out, Path("out") / scenario.name)  # before any work
     options = {}
     if args.goal == "posture":
@@ -207,14 +326,11 @@ def cmd_design(args: argparse.Namespace) -> int:
         options = {"intervals": args.intervals}
     if args.goal != "posture" and any(v is not None for v in (args.t, args.samples, args.starts,
                                                                args.baseline)):
-        from .errors import ScenarioError
-
-        raise ScenarioError(scenario.path, "--t/--samples/--starts/--baseline",
-                            "only apply to --goal posture")
+        raise ArgumentError("--t/--samples/--starts/--baseline", "only apply to --goal posture")
     if args.goal != "min-time" and args.intervals is not None:
-        from .errors import ScenarioError
+        raise ArgumentError("--intervals", "only applies to --goal min-time")
+    from .design.goals import design
 
-        raise ScenarioError(scenario.path, "--intervals", "only applies to --goal min-time")
     result = design(scenario, args.goal, metric=args.metric, **options)
     name = result.after.name
     files = (f"{name}.toml", f"{name}_time_law.csv", f"{name}_summary.md", f"{name}_summary.json")
@@ -241,9 +357,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 def cmd_validate(args: argparse.Namespace) -> int:
     """`allocator validate`: the plan's accelerations checked in MuJoCo."""
-    from .scene.scenario import load_scenario
-
-    scenario = load_scenario(args.scenario)  # read the input before importing MuJoCo
+    scenario = load(args)  # read the input before importing MuJoCo
     _check_rate(scenario, args.rate)
     from .check.validate import ALLOCATIONS, validate
 
@@ -255,10 +369,9 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 def cmd_draw(args: argparse.Namespace) -> int:
     """`allocator draw`: the team at one instant, with an allocation and joint utilisation."""
+    scenario = load(args)
     from .report.draw import write_draw
-    from .scene.scenario import load_scenario
 
-    scenario = load_scenario(args.scenario)
     out = Path(args.out or Path("out") / scenario.name / "draw.png")
     frame = write_draw(scenario, out, t=args.t, method=args.method)
     print(f"{scenario.name} at t = {frame.t:.4f} s: " + ", ".join(
@@ -269,10 +382,19 @@ def cmd_draw(args: argparse.Namespace) -> int:
 
 def cmd_animate(args: argparse.Namespace) -> int:
     """`allocator animate`: the team along the trajectory, with K0, K1, λ* below."""
-    from .report.animate import write_animation
-    from .scene.scenario import load_scenario
+    scenario = load(args)
+    from .arms.states import check_rate
+    from .scene.scenario import sample_count
 
-    scenario = load_scenario(args.scenario)
+    check_rate(args.rate)
+    rate = min(10.0, scenario.trajectory.sample_rate) if args.rate is None else args.rate
+    frames = sample_count(scenario.trajectory.duration, rate)
+    if frames > MAX_FRAMES:
+        raise ArgumentError("--rate", f"{rate:g} Hz over {scenario.trajectory.duration:g} s is "
+                            f"{frames} frames, more than the cap of {MAX_FRAMES}; lower --rate")
+    _check_rate(scenario, args.rate)
+    from .report.animate import write_animation
+
     out = Path(args.out or Path("out") / scenario.name / "animation.gif")
     n = write_animation(scenario, out, fps=args.fps, rate=args.rate, method=args.method)
     print(f"wrote {out} ({n} frames)")
@@ -281,10 +403,9 @@ def cmd_animate(args: argparse.Namespace) -> int:
 
 def cmd_polytope(args: argparse.Namespace) -> int:
     """`allocator polytope`: the team's wrench polytope with the task ray and λ*."""
+    scenario = load(args)
     from .report.draw import write_polytope
-    from .scene.scenario import load_scenario
 
-    scenario = load_scenario(args.scenario)
     out = Path(args.out or Path("out") / scenario.name / "polytope.png")
     tp = write_polytope(scenario, out, t=args.t)
     print(f"{scenario.name}: team polytope with {tp.team.vertices.shape[0]} vertices and "
@@ -297,15 +418,14 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     """`allocator sweep`: one study per point of a design space, on Dask."""
     import signal
 
+    from .report.files import output_dir
+    from .scene.examples import SWEEP_SUFFIX, resolve
+
+    path = resolve(args.sweep if args.sweep.endswith(".toml") or Path(args.sweep).exists()
+                   else args.sweep + SWEEP_SUFFIX)
     from .sweep import load_sweep, run_sweep
 
-    spec = load_sweep(args.sweep)
-    if args.workers is not None and args.workers < 0:
-        from .errors import ScenarioError
-
-        raise ScenarioError(spec.path, "--workers", f"must be >= 0, got {args.workers}")
-    from .report.files import output_dir
-
+    spec = load_sweep(path)
     out = output_dir(args.out, Path("out") / Path(args.sweep).stem)  # before any work
 
     def terminate(signum: int, frame: object) -> None:
@@ -322,99 +442,107 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     finally:
         signal.signal(signal.SIGTERM, previous)
     counts = ", ".join(f"{n} {s}" for s, n in sorted(result.counts.items()))
-    print(f"{Path(args.sweep).name}: {len(result.rows)} points ({counts}); "
+    print(f"{path.name}: {len(result.rows)} points ({counts}); "
           f"{result.computed} computed now")
     print("wrote " + ", ".join(str(p) for p in result.files))
     return 0
 
 
+SCENARIO_HELP = "scenario TOML file, or the name of a bundled one (allocator examples)"
+
+
+def _scenario_command(sub: Any, name: str, help: str, run: Command) -> argparse.ArgumentParser:
+    """A subcommand that reads a scenario (its first argument), run by ``run``."""
+    p = sub.add_parser(name, help=help, description=help)
+    p.add_argument("scenario", help=SCENARIO_HELP)
+    p.set_defaults(run=run)
+    return p
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
-    p = argparse.ArgumentParser(prog="allocator", description=(
+    p = _Parser(prog="allocator", description=(
         "Task capability and load distribution for teams of arms carrying one object."))
-    sub = p.add_subparsers(dest="command", required=True)
+    p.add_argument("--version", action="version", version=f"allocator {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    s = sub.add_parser("study", help="every metric along a scenario's trajectory")
-    s.add_argument("scenario", help="scenario TOML file")
+    s = _scenario_command(sub, "study", "every metric along a scenario's trajectory", cmd_study)
     s.add_argument("--out", help="output directory (default: out/<scenario name>)")
-    s.add_argument("--rate", type=float, help="sample rate [Hz] (default: the scenario's)")
+    s.add_argument("--rate", type=_rate, help="sample rate [Hz] (default: the scenario's)")
     s.add_argument("--engine", default="fast", choices=("fast", "reference"),
                    help="fast (default): LP data built once, warm-started; reference: one "
                    "program per method per sample")
-    s.set_defaults(run=cmd_study)
 
-    so = sub.add_parser("solve", help="every method at one instant, with its allocation")
-    so.add_argument("scenario", help="scenario TOML file")
-    so.add_argument("--t", type=float, required=True, help="time [s]")
+    so = _scenario_command(sub, "solve", "every method at one instant, with its allocation, "
+                           "and whether each answer is certified", cmd_solve)
+    so.add_argument("--t", type=_number, required=True, help="time [s]")
     so.add_argument("--method", default="all", help="one method, or all (default)")
     so.add_argument("--detail", default="lambda_opt",
                     help="method whose allocation is printed when --method is all")
     so.add_argument("--solver", help="LP backend of the LP methods (default highs); an "
                     "error with a method that uses none")
-    so.set_defaults(run=cmd_solve)
 
-    c = sub.add_parser("compare", help="every method on every installed solver")
-    c.add_argument("scenario", help="scenario TOML file")
+    c = _scenario_command(sub, "compare", "every method on every installed solver", cmd_compare)
     c.add_argument("--out", help="output directory (default: out/<scenario name>)")
-    c.add_argument("--rate", type=float, help="sample rate [Hz] (default: the scenario's)")
-    c.set_defaults(run=cmd_compare)
+    c.add_argument("--rate", type=_rate, help="sample rate [Hz] (default: the scenario's)")
 
-    de = sub.add_parser("design", help="optimise grasps, period or posture; write the new "
-                        "scenario and a before/after summary")
-    de.add_argument("scenario", help="scenario TOML file")
-    de.add_argument("--goal", required=True, choices=("grasp", "period", "posture", "min-time"))
+    de = _scenario_command(sub, "design", "optimise grasps, period, posture or the fastest "
+                           "motion along the path (min-time); write the new scenario and a "
+                           "before/after summary", cmd_design)
+    de.add_argument("--goal", required=True, choices=("grasp", "period", "posture", "min-time"),
+                    help="grasp: grasp points on the object; period: the shortest period "
+                    "(highest speed) the team carries; posture: redundant arms' postures; "
+                    "min-time: the fastest time law along the path")
     de.add_argument("--metric", default="lambda", choices=("lambda", "K1"),
                     help="capability to design for: λ* (default) or the paper's K1")
     de.add_argument("--out", help="output directory (default: out/<scenario name>)")
-    de.add_argument("--t", type=float, help="posture: design at this instant [s] "
+    de.add_argument("--t", type=_number, help="posture: design at this instant [s] "
                     "(default: the worst instant of the study)")
-    de.add_argument("--samples", type=int, help="posture: number of design samples along "
-                    "the trajectory (default 1)")
-    de.add_argument("--starts", type=int, help="posture: IPOPT starts (default 4)")
-    de.add_argument("--baseline", type=int, help="posture: random postures of the "
-                    "brute-force baseline (default 0: none)")
-    de.add_argument("--intervals", type=int, help="min-time: intervals of the path grid "
-                    "(default 200)")
-    de.set_defaults(run=cmd_design)
+    de.add_argument("--samples", type=_count("--samples"), help="posture: number of design "
+                    "samples along the trajectory (default 1)")
+    de.add_argument("--starts", type=_count("--starts"), help="posture: IPOPT starts "
+                    "(default 4)")
+    de.add_argument("--baseline", type=_count("--baseline"), help="posture: random postures "
+                    "of the brute-force baseline (default 0: none)")
+    de.add_argument("--intervals", type=_count("--intervals"), help="min-time: intervals of "
+                    "the path grid (default 200)")
 
-    v = sub.add_parser("validate", help="check the plan's accelerations in MuJoCo")
-    v.add_argument("scenario", help="scenario TOML file")
-    v.add_argument("--samples", type=int, default=5, help="samples checked (default 5)")
-    v.add_argument("--rate", type=float, help="sample rate [Hz] (default: the scenario's)")
+    v = _scenario_command(sub, "validate", "check the plan's accelerations in MuJoCo",
+                          cmd_validate)
+    v.add_argument("--samples", type=_count("--samples"), default=5,
+                   help="samples checked (default 5)")
+    v.add_argument("--rate", type=_rate, help="sample rate [Hz] (default: the scenario's)")
     v.add_argument("--allocation", default="qp", choices=("qp", "lp", "lstsq"),
                    help="torques from P5's QP (default), P5's LP, or minimum-norm wrenches")
-    v.set_defaults(run=cmd_validate)
 
-    dr = sub.add_parser("draw", help="the arms, the object and an allocation at one instant")
-    dr.add_argument("scenario", help="scenario TOML file")
-    dr.add_argument("--t", type=float, help="time [s] (default: the worst instant of K1)")
+    dr = _scenario_command(sub, "draw", "the arms, the object and an allocation at one "
+                           "instant", cmd_draw)
+    dr.add_argument("--t", type=_number, help="time [s] (default: the worst instant of K1)")
     dr.add_argument("--method", default="lambda_opt",
                     help="method whose allocation is drawn (default lambda_opt, λ*)")
     dr.add_argument("--out", help="PNG file (default: out/<scenario name>/draw.png)")
-    dr.set_defaults(run=cmd_draw)
 
-    an = sub.add_parser("animate", help="the team along the trajectory, K0, K1 and λ* below")
-    an.add_argument("scenario", help="scenario TOML file")
+    an = _scenario_command(sub, "animate", "the team along the trajectory, K0, K1 and λ* "
+                           "below", cmd_animate)
     an.add_argument("--out", help=".gif (Pillow) or .mp4 (ffmpeg) file "
                     "(default: out/<scenario name>/animation.gif)")
-    an.add_argument("--fps", type=int, default=10, help="frames per second (default 10)")
-    an.add_argument("--rate", type=float,
-                    help="samples drawn per second of trajectory [Hz] (default 10)")
+    an.add_argument("--fps", type=_count("--fps"), default=10,
+                    help="frames per second (default 10)")
+    an.add_argument("--rate", type=_rate, help="samples drawn per second of trajectory "
+                    f"[Hz] (default 10; at most {MAX_FRAMES} frames in all)")
     an.add_argument("--method", default="lambda_opt",
                     help="method whose allocation is drawn (default lambda_opt, λ*)")
-    an.set_defaults(run=cmd_animate)
 
-    po = sub.add_parser("polytope", help="the team's wrench polytope, the task ray and λ*")
-    po.add_argument("scenario", help="scenario TOML file")
-    po.add_argument("--t", type=float, help="time [s] (default: the worst instant of K1)")
+    po = _scenario_command(sub, "polytope", "the team's wrench polytope, the task ray and λ*",
+                           cmd_polytope)
+    po.add_argument("--t", type=_number, help="time [s] (default: the worst instant of K1)")
     po.add_argument("--out", help="PNG file (default: out/<scenario name>/polytope.png)")
-    po.set_defaults(run=cmd_polytope)
 
     sw = sub.add_parser("sweep", help="one study per point of a design space (Dask)")
-    sw.add_argument("sweep", help="sweep TOML file")
+    sw.add_argument("sweep", help="sweep TOML file, or the name of a bundled one")
     sw.add_argument("--out", help="output directory (default: out/<sweep file name>)")
-    sw.add_argument("--workers", type=int, help="worker processes of a local Dask cluster "
-                    "(default: one per core; 0: in-process, without Dask)")
+    sw.add_argument("--workers", type=_count("--workers"), help="worker processes of a local "
+                    "Dask cluster (default: one per core; 0: in-process, without Dask)")
     sw.add_argument("--scheduler", help="a running Dask scheduler: tcp://HOST:PORT or a "
                     "scheduler file")
     sw.add_argument("--resume", action="store_true",
@@ -422,9 +550,15 @@ def build_parser() -> argparse.ArgumentParser:
     sw.set_defaults(run=cmd_sweep)
 
     r = sub.add_parser("reproduce", help="regenerate docs/reproduction.md from the paper study")
-    r.add_argument("scenario", nargs="?", default="problems/paper_omx4.toml")
-    r.add_argument("--out", default="docs/reproduction.md")
+    r.add_argument("scenario", nargs="?", default="problems/paper_omx4.toml",
+                   help="the paper's scenario (default: problems/paper_omx4.toml, or the "
+                   "bundled paper_omx4)")
+    r.add_argument("--out", default="docs/reproduction.md",
+                   help="the report's Markdown file (default: docs/reproduction.md)")
     r.set_defaults(run=cmd_reproduce)
+
+    e = sub.add_parser("examples", help="list the bundled scenarios, one line each")
+    e.set_defaults(run=cmd_examples)
     return p
 
 
@@ -472,8 +606,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     import signal
 
-    args = build_parser().parse_args(argv)
+    from .progress import activity
+
     held = _Warnings()
+    try:
+        args = build_parser().parse_args(argv)
+    except AllocatorError as e:
+        print(f"allocator: error: {' '.join(str(e).split())}", file=sys.stderr)
+        return 2
     try:
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
     except ValueError:  # not the main thread
@@ -482,7 +622,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         with warnings.catch_warnings():
             warnings.simplefilter("default")
             warnings.showwarning = held.show
-            code = int(args.run(args))
+            # sweep reports its own points; every other command reports through one activity
+            with activity(args.command, enabled=args.command not in ("sweep", "examples")):
+                code = int(args.run(args))
         held.flush()
         return code
     except AllocatorError as e:

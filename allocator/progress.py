@@ -1,4 +1,14 @@
-"""Progress of long studies on stderr: a tqdm bar on a terminal, lines elsewhere.
+"""Progress of long runs on stderr: a tqdm bar on a terminal, lines elsewhere.
+
+A command of the CLI runs inside :func:`activity`: while it lasts, a watcher
+thread reports on stderr, every ``ALLOCATOR_PROGRESS_SECONDS`` (default
+``EVERY_SECONDS``) once the run is past ``QUIET_SECONDS``, the innermost loop
+that is counting (``allocator: design: arm states 40 % (400/1000), 12 s, about
+18 s left``) or, when none is, the time so far. Every loop of the library that
+counts (a :func:`progress_bar`) reports to it, whether or not that loop was asked
+to draw, so that a long design, polytope or animation is never silent.
+
+Outside an activity (the library called from Python):
 
 tqdm comes with the ``progress`` extra (``pip install allocator[progress]``); on
 a terminal with tqdm installed it draws a bar. Otherwise (no tqdm, or stderr a
@@ -10,11 +20,14 @@ print nothing, so scripted and tested runs stay quiet.
 
 from __future__ import annotations
 
+import os
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from typing import IO
+from contextvars import ContextVar
+from typing import IO, Any
 
 Tick = Callable[[int], object]
 
@@ -102,6 +115,11 @@ def progress_bar(total: int, desc: str = "", enabled: bool = True,
     Nothing at all if not ``enabled``.
     """
     stream = sys.stderr if stream is None else stream
+    act = _ACTIVE.get()
+    if act is not None:
+        with act.stage(total, desc) as tick:
+            yield tick
+        return
     if not enabled:
         yield _no_tick
         return
@@ -116,3 +134,128 @@ def progress_bar(total: int, desc: str = "", enabled: bool = True,
         yield bar.update
     finally:
         bar.close()
+
+
+def every_seconds() -> float:
+    """[s] between an activity's lines: ``ALLOCATOR_PROGRESS_SECONDS``, else EVERY_SECONDS."""
+    text = os.environ.get("ALLOCATOR_PROGRESS_SECONDS", "")
+    try:
+        value = float(text) if text else EVERY_SECONDS
+    except ValueError:
+        value = EVERY_SECONDS
+    return value if 0.01 <= value <= 3600 else EVERY_SECONDS
+
+
+class _Stage:
+    """One counting loop inside an activity: what it counts, how far it is."""
+
+    def __init__(self, total: int, desc: str, clock: Callable[[], float]) -> None:
+        self.total, self.desc, self.done = max(int(total), 1), desc, 0
+        self.start = clock()
+
+    def tick(self, n: int = 1) -> None:
+        self.done = min(self.done + n, self.total)
+
+
+class Activity:
+    """A command's progress: the stack of counting loops and a watcher that reports it.
+
+    ``quiet`` [s] and ``every`` [s]: no line before ``quiet`` seconds, then one every
+    ``every`` seconds. On a terminal with tqdm the report is a bar that the watcher
+    refreshes; elsewhere it is a line.
+    """
+
+    def __init__(self, desc: str, stream: IO[str], bar: bool,
+                 clock: Callable[[], float] = time.monotonic,
+                 quiet: float = QUIET_SECONDS, every: float | None = None) -> None:
+        self.desc, self.stream, self.clock = desc, stream, clock
+        self.quiet, self.every = quiet, every_seconds() if every is None else every
+        self.stages: list[_Stage] = []
+        self.start = clock()
+        self.lines = 0
+        self.bar: Any = None
+        self.want_bar = bar
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+
+    @contextmanager
+    def stage(self, total: int, desc: str) -> Iterator[Tick]:
+        """A counting loop of ``total`` steps; yields its ``tick(n)``."""
+        st = _Stage(total, desc, self.clock)
+        self.stages.append(st)
+        try:
+            yield st.tick
+        finally:
+            if st in self.stages:
+                self.stages.remove(st)
+
+    def line(self) -> str:
+        """What the run is doing now, as one line (without the ``allocator:`` prefix)."""
+        now = self.clock()
+        elapsed = now - self.start  # [s]
+        head = f"{self.desc}: " if self.desc else ""
+        stages = list(self.stages)
+        if not stages:
+            return f"{head}working, {elapsed:.0f} s"
+        st = stages[-1]
+        spent = now - st.start  # [s] in this loop
+        left = spent * (st.total - st.done) / st.done if st.done else float("nan")
+        eta = f", about {left:.0f} s left" if st.done < st.total and left == left else ""
+        what = f"{st.desc} " if st.desc else ""
+        return (f"{head}{what}{100 * st.done // st.total} % ({st.done}/{st.total}), "
+                f"{elapsed:.0f} s{eta}")
+
+    def report(self) -> None:
+        """Print (or draw) the current line if the run is past ``quiet`` seconds."""
+        if self.clock() - self.start < self.quiet:
+            return
+        with self._lock:
+            text = self.line()
+            if self.want_bar:
+                if self.bar is None:
+                    from tqdm import tqdm
+
+                    self.bar = tqdm(total=None, file=self.stream, leave=False,
+                                    dynamic_ncols=True, bar_format="{desc}")
+                self.bar.set_description_str(text, refresh=True)
+            else:
+                print(f"allocator: {text}", file=self.stream, flush=True)
+            self.lines += 1
+
+    def _watch(self) -> None:
+        while not self._stop.wait(self.every if not self.want_bar else min(self.every, 0.5)):
+            try:
+                self.report()
+            except (OSError, ValueError):  # the stream closed under us
+                return
+
+    def __enter__(self) -> Activity:
+        self._thread = threading.Thread(target=self._watch, name="allocator-progress",
+                                        daemon=True)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+        if self.bar is not None:
+            self.bar.close()
+
+
+_ACTIVE: ContextVar[Activity | None] = ContextVar("allocator_activity", default=None)
+
+
+@contextmanager
+def activity(desc: str, enabled: bool = True, stream: IO[str] | None = None) -> Iterator[None]:
+    """Report the progress of the block on ``stream`` (default stderr); see the module."""
+    if not enabled:
+        yield
+        return
+    stream = sys.stderr if stream is None else stream
+    act = Activity(desc, stream, bar_wanted(True, stream))
+    token = _ACTIVE.set(act)
+    try:
+        with act:
+            yield
+    finally:
+        _ACTIVE.reset(token)

@@ -12,7 +12,6 @@ point [N, N·m], τ_i = τ'_i + J_iᵀ h_i, the utilisation of joint j |τ_ij| /
 from __future__ import annotations
 
 import dataclasses
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -87,9 +86,10 @@ def check_time(scenario: Scenario, t: float | None) -> None:
 def check_output(out: str | Path, suffixes: tuple[str, ...]) -> Path:
     """The output path, if its suffix is one of ``suffixes`` and its folder can be written.
 
-    Creates the folder if needed; raises :class:`OutputError` otherwise (nothing written).
+    Creates nothing (the folder appears with the file, when it is written); raises
+    :class:`OutputError` otherwise.
     """
-    from .files import ensure_dir
+    from .files import check_writable
 
     path = Path(out)
     if path.suffix.lower() not in suffixes:
@@ -97,12 +97,7 @@ def check_output(out: str | Path, suffixes: tuple[str, ...]) -> Path:
                           f"{' or '.join(suffixes)}")
     if path.is_dir():
         raise OutputError(f"cannot write {path}: it is a directory")
-    try:
-        ensure_dir(path.parent)
-    except OutputError as e:
-        raise OutputError(f"cannot write {path}: {e}") from e
-    if not os.access(path.parent, os.W_OK):
-        raise OutputError(f"cannot write {path}: permission denied")
+    check_writable(path.parent, f"cannot write {path}: ")
     return path
 
 

@@ -44,14 +44,16 @@ def ensure_dir(path: str | Path) -> Path:
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` on success.
 
-    On any exception (Ctrl-C included) the temporary file is removed and ``path``
-    keeps its old content, if any. An OSError is re-raised as :class:`OutputError`.
+    On any exception (Ctrl-C included) the temporary file is removed, with any
+    directory created for it, and ``path`` keeps its old content, if any. An OSError is re-raised as
+    :class:`OutputError`.
     """
     path = Path(path)
-    ensure_dir(path.parent)
+    created = _make_parents(path.parent)
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
     except OSError as e:
+        _remove_dirs(created)
         raise _cannot(path, e) from e
     os.close(fd)
     try:
@@ -60,6 +62,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         os.replace(tmp, path)
     except BaseException as e:
         Path(tmp).unlink(missing_ok=True)
+        _remove_dirs(created)
         if isinstance(e, OSError):
             raise _cannot(path, e) from e
         raise
@@ -138,15 +141,23 @@ def output_dir(out: str | None, default: str | Path) -> Path:
                               f"{name_max - NAME_ROOM} bytes per name here (NAME_MAX {name_max})")
     if path.exists() and not path.is_dir():
         raise OutputError(f"--out: {path} exists and is not a directory")
+    check_writable(path, "--out: ")
+    return path
+
+
+def check_writable(path: Path, prefix: str = "") -> None:
+    """OutputError unless ``path`` is, or could be created as, a writable directory.
+
+    Creates nothing: the nearest existing ancestor must be a directory one may write in.
+    """
     ancestor = path
     while not ancestor.exists():
         ancestor = ancestor.parent
     if not ancestor.is_dir():
-        raise OutputError(f"--out: cannot create {path}: {ancestor} is not a directory")
+        raise OutputError(f"{prefix}cannot create {path}: {ancestor} is not a directory")
     target = path if path.exists() else ancestor
     if not os.access(target, os.W_OK | os.X_OK):
-        raise OutputError(f"--out: cannot write in {target}: permission denied")
-    return path
+        raise OutputError(f"{prefix}cannot write in {target}: permission denied")
 
 
 @contextmanager
@@ -214,6 +225,7 @@ def _make_parents(path: Path) -> list[Path]:
 
 
 def _remove_dirs(created: list[Path]) -> None:
+    """Remove the directories a failed run created (deepest first), if they are empty."""
     for d in created:
         try:
             d.rmdir()

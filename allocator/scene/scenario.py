@@ -251,12 +251,14 @@ def _finish(reader: _Reader, known: tuple[str, ...]) -> None:
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file. Raises :class:`ScenarioError`.
 
-    UTF-8, with or without a byte-order mark; LF or CRLF line ends.
+    UTF-8, with or without a byte-order mark; LF or CRLF line ends. ``path`` may
+    also name a bundled scenario (``"paper_omx4"``, see `examples`); a file that
+    exists always wins.
     """
-    path = Path(path)
+    from .examples import scenario_file
+
+    path = scenario_file(path)
     try:
-        if path.is_dir():
-            raise ScenarioError(str(path), "", "is a directory, not a scenario file")
         raw = path.read_bytes()
     except FileNotFoundError:
         raise ScenarioError(str(path), "", "file not found") from None
@@ -449,9 +451,9 @@ def _law_table(r: _Reader, base_dir: Path) -> tuple[np.ndarray, str]:
             raise r.fail("time_law_table", f"{name!r} row {int(np.argmax(mask)) + 1}: {why}")
     for col, key, what in ((v, "s_dot", "ṡ"), (u, "s_ddot", "s̈")):
         k = int(np.argmax(np.abs(col)))
-        why = out_of_range(f"{r.key('time_law_table')}.{key}", float(col[k]))
-        if why is not None:
-            raise r.fail("time_law_table", f"{name!r} row {k + 1}: {what} {why}")
+        slip = out_of_range(f"{r.key('time_law_table')}.{key}", float(col[k]))
+        if slip is not None:
+            raise r.fail("time_law_table", f"{name!r} row {k + 1}: {what} {slip}")
     gap = np.abs(v[1:]**2 - v[:-1]**2 - 2 * u[:-1] * ds)
     scale = np.maximum(v[1:]**2, v[:-1]**2).max() if v.any() else 1.0
     if np.any(gap > LAW_TOL * scale):
