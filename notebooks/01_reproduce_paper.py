@@ -24,15 +24,10 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 
-from allocator import (
-    PUBLISHED,
-    draw_team,
-    force_scale,
-    frame_at,
-    load_scenario,
-    plot_capability,
-    run_study,
-)
+from allocator import load_scenario, run_study
+from allocator.report.draw import draw_team, force_scale, frame_at
+from allocator.report.plots import plot_capability
+from allocator.report.reproduction import PUBLISHED
 
 root = Path.cwd() if (Path.cwd() / "problems").is_dir() else Path.cwd().parent
 scenario = load_scenario(root / "problems" / "paper_omx4.toml")

@@ -26,16 +26,11 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from allocator import (
-    certificate_counts,
-    grasp_moment_sweep,
-    load_scenario,
-    plot_capability,
-    plot_certificates,
-    plot_polytope,
-    polytope_at,
-    run_study,
-)
+from allocator import load_scenario, run_study
+from allocator.methods.registry import grasp_moment_sweep
+from allocator.report.draw import plot_polytope, polytope_at
+from allocator.report.plots import plot_capability, plot_certificates
+from allocator.report.reproduction import certificate_counts
 
 root = Path.cwd() if (Path.cwd() / "problems").is_dir() else Path.cwd().parent
 scenario = load_scenario(root / "problems" / "paper_omx4.toml")

@@ -35,17 +35,12 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 
-from allocator import (
-    cycle_scenario,
-    grasp_design,
-    grid_search,
-    load_scenario,
-    optimise_grasps,
-    plot_grasps,
-    plot_period_curve,
-    shortest_period,
-    shortest_period_nlp,
-)
+from allocator import load_scenario
+from allocator.design.grasp.optimise import grid_search, optimise_grasps
+from allocator.design.grasp.variables import grasp_design
+from allocator.design.period import shortest_period, shortest_period_nlp
+from allocator.design.samples import cycle_scenario
+from allocator.report.plots import plot_grasps, plot_period_curve
 
 root = Path.cwd() if (Path.cwd() / "problems").is_dir() else Path.cwd().parent
 scenario = load_scenario(root / "problems" / "paper_omx4.toml")

@@ -33,17 +33,11 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from allocator import (
-    build_samples,
-    certify_wrenches,
-    failure_study,
-    failure_summary,
-    load_scenario,
-    min_time,
-    nominal_allocation,
-    shortest_period,
-    time_scaled,
-)
+from allocator import build_samples, load_scenario, min_time
+from allocator.design.min_time import nominal_allocation
+from allocator.design.period import shortest_period, time_scaled
+from allocator.methods.failure import failure_study, failure_summary
+from allocator.programs import certify_wrenches
 
 root = Path.cwd() if (Path.cwd() / "problems").is_dir() else Path.cwd().parent
 paper = load_scenario(root / "problems" / "paper_omx4.toml")
