@@ -22,7 +22,7 @@ from dataclasses import dataclass
 class Range:
     """``lo ≤ |x| ≤ hi`` (or ``lo ≤ x ≤ hi`` if ``signed``) in ``unit``.
 
-    ``slips`` are (unit written by mistake, factor to this unit): a value outside
+    Written ``lo … hi unit``, or ``|x| ≤ hi unit`` when ``lo`` is 0. ``slips`` are (unit written by mistake, factor to this unit): a value outside
     the range that lands inside it once multiplied by the factor is reported as
     that unit written by mistake. ``zero`` admits 0 below ``lo`` (gravity in free
     fall, a body at rest).
@@ -36,8 +36,9 @@ class Range:
 
     def text(self) -> str:
         """The range as the README's table states it."""
-        lo = "0" if self.zero else _num(self.lo)
-        return f"{lo} … {_num(self.hi)} {self.unit}".strip()
+        if self.lo == 0:
+            return f"|x| ≤ {_num(self.hi)} {self.unit}"
+        return f"{_num(self.lo)} … {_num(self.hi)} {self.unit}"
 
 
 def _num(x: float) -> str:
