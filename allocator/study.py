@@ -165,8 +165,13 @@ def run_study(scenario: Scenario, rate: float | None = None,
             columns.update(provider(chunk, columns, progress))
         failures.append(columns.pop("failure", None))
         parts.append(columns)
-    for line in SelfSupport.concatenate(support).report():
-        warnings.warn(line, SelfSupportWarning, stacklevel=2)
+    reduced = SelfSupport.concatenate(support)
+    if reduced.cannot_move_itself():  # the warning names the URDF's joints, as errors do
+        from .arms.states import load_arms
+
+        names = [arm.joint_names for arm in load_arms(scenario)]
+        for line in reduced.report(names):
+            warnings.warn(line, SelfSupportWarning, stacklevel=2)
     columns = _concatenate(parts)
     t = np.concatenate([s.t for s in support])
     metrics = tuple(n for n in columns if is_metric(n))

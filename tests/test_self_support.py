@@ -61,7 +61,7 @@ def test_one_arm_cannot_move_itself_but_the_team_carries_the_task():
     # there arm 1 alone cannot move itself near the top of the circle
     result, caught = _study(_fast_circle(0.57639, 400.0))
     assert len(caught) == 1
-    assert "arm 'arm1'" in str(caught[0].message) and "joint 0" in str(caught[0].message)
+    assert "arm 'arm1'" in str(caught[0].message) and "joint 'joint2'" in str(caught[0].message)
     samples = result.samples
     weak = ~self_supporting(samples).all(axis=1)
     assert 0 < weak.sum() < len(samples)

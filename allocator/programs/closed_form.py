@@ -12,7 +12,7 @@ and infeasible (NaN, flagged by the study) when no k ≥ 0 satisfies every joint
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -189,11 +189,17 @@ class SelfSupport:
                    *(np.concatenate([getattr(p, f) for p in parts])
                      for f in ("ratio", "joint", "need", "limit")))
 
-    def report(self) -> list[str]:
+    def cannot_move_itself(self) -> bool:
+        """Whether some arm cannot move itself at some sample."""
+        return bool(np.any(self.ratio > 1 + 1e-12))
+
+    def report(self, joint_names: Sequence[Sequence[str]] | None = None) -> list[str]:
         """One line per arm that cannot move itself somewhere: the joint, the span, the need.
 
         Those samples are infeasible for the per-arm programs (P0–P3′); the team
         programs (P4, P5) are computed as usual and their certificates decide the task.
+        ``joint_names`` (per arm, its free joints' URDF names) names the joint; without
+        them it is given by its index among the arm's free joints.
         """
         lines = []
         S = self.t.size
@@ -206,10 +212,15 @@ class SelfSupport:
             lines.append(
                 f"arm '{name}' cannot move itself at {idx.size} of {S} samples "
                 f"(t in [{self.t[idx[0]]:.4f}, {self.t[idx[-1]]:.4f}] s; worst: joint "
-                f"{self.joint[k, i]} needs |τ'| = {self.need[k, i]:.4g} N·m > τ_max = "
+                f"{self._joint(joint_names, i, int(self.joint[k, i]))} needs |τ'| = "
+                f"{self.need[k, i]:.4g} N·m > τ_max = "
                 f"{self.limit[k, i]:.4g} N·m at t = {self.t[k]:.4f} s): the per-arm programs "
                 "(K0, K1, P2, P3, P3′) are infeasible there; λ* and u* decide the task")
         return lines
+
+    @staticmethod
+    def _joint(names: Sequence[Sequence[str]] | None, arm: int, j: int) -> str:
+        return f"'{names[arm][j]}'" if names is not None else f"{j} (of the free joints)"
 
 
 def self_support_report(samples: Samples) -> list[str]:

@@ -20,9 +20,10 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True)
 class Range:
-    """``lo ≤ |x| ≤ hi`` (or ``lo ≤ x ≤ hi`` if ``signed``) in ``unit``.
+    """``lo ≤ |x| ≤ hi`` in ``unit`` (a vector: each entry; gravity: its length).
 
-    Written ``lo … hi unit``, or ``|x| ≤ hi unit`` when ``lo`` is 0. ``slips`` are (unit written by mistake, factor to this unit): a value outside
+    Written ``lo … hi unit``, or ``|x| ≤ hi unit`` when ``lo`` is 0. ``slips`` are
+    (unit written by mistake, factor to this unit): a value outside
     the range that lands inside it once multiplied by the factor is reported as
     that unit written by mistake. ``zero`` admits 0 below ``lo`` (gravity in free
     fall, a body at rest).
