@@ -2,7 +2,8 @@
 
 A command of the CLI runs inside :func:`activity`: while it lasts, a watcher
 thread reports on stderr, every ``ALLOCATOR_PROGRESS_SECONDS`` (default
-``EVERY_SECONDS``) once the run is past ``QUIET_SECONDS``, the innermost loop
+``EVERY_SECONDS``) once the run is past ``QUIET_SECONDS`` (or that interval, if
+shorter), the innermost loop
 that is counting (``allocator: design: arm states 40 % (400/1000), 12 s, about
 18 s left``) or, when none is, the time so far. Every loop of the library that
 counts (a :func:`progress_bar`) reports to it, whether or not that loop was asked
@@ -169,7 +170,8 @@ class Activity:
                  clock: Callable[[], float] = time.monotonic,
                  quiet: float = QUIET_SECONDS, every: float | None = None) -> None:
         self.desc, self.stream, self.clock = desc, stream, clock
-        self.quiet, self.every = quiet, every_seconds() if every is None else every
+        self.every = every_seconds() if every is None else every
+        self.quiet = min(quiet, self.every)  # a shorter interval asked for: its first line too
         self.stages: list[_Stage] = []
         self.start = clock()
         self.lines = 0

@@ -287,8 +287,7 @@ def draw_team(ax: Any, frame: TeamFrame, scale: float, name: str = "",
         ax.set_xlim(mid[0] - half, mid[0] + half)
         ax.set_ylim(mid[1] - half, mid[1] + half)
         ax.set_zlim(max(0.0, mid[2] - half), mid[2] + half)
-    ax.legend(handles=handles, fontsize="x-small", loc="upper center", ncol=3,
-              bbox_to_anchor=(0.5, -0.1 if planar else -0.02))
+    _legend_below(ax, handles)
     if colorbar:
         from matplotlib.cm import ScalarMappable
 
@@ -341,6 +340,21 @@ def write_draw(scenario: Scenario, out: str | Path, t: float | None = None,
     save_figure(fig, str(path))
     plt.close(fig)
     return frame
+
+
+def _legend_below(ax: Any, handles: list) -> Any:
+    """The legend centred under the axes, below the x-axis' tick labels and label.
+
+    Placed from the x axis' drawn extent (not a fixed offset), so it never hides the
+    label whatever the figure's size, fonts or tick labels.
+    """
+    renderer = ax.figure.canvas.get_renderer()
+    box = ax.xaxis.get_tightbbox(renderer)
+    bottom = ax.get_window_extent(renderer).y0 if box is None else box.y0
+    pad = 4.0  # [px] between the label and the legend
+    y = ax.transAxes.inverted().transform((0.0, bottom - pad))[1]
+    return ax.legend(handles=handles, fontsize="x-small", loc="upper center", ncol=3,
+                     bbox_to_anchor=(0.5, y), bbox_transform=ax.transAxes)
 
 
 def _use_agg() -> None:

@@ -166,6 +166,20 @@ def _line(ax: Any, rows: list[dict[str, Any]], key: str, col: str, metric: str) 
     ax.legend(loc="best", fontsize="small")
 
 
+# The contour "= 1": white, outlined in black, so it stands out on every colour of viridis.
+ONE_LINE: dict[str, Any] = {"colors": "white", "linewidths": 2.5}
+
+
+def _one_line(ax: Any, contour: Any) -> None:
+    """Outline the contour at 1 in black and label it "= 1" on the line."""
+    from matplotlib import patheffects
+
+    outline = [patheffects.withStroke(linewidth=4.5, foreground="black")]
+    contour.set(path_effects=outline)
+    for text in ax.clabel(contour, fmt={1.0: "= 1"}, fontsize="small", colors="white"):
+        text.set_path_effects(outline)
+
+
 def _map(fig: Any, ax: Any, spec: SweepSpec, rows: list[dict[str, Any]], kx: str, ky: str,
          col: str, metric: str, title: str) -> None:
     x, xl = _coordinate([r[kx] for r in rows])
@@ -178,15 +192,15 @@ def _map(fig: Any, ax: Any, spec: SweepSpec, rows: list[dict[str, Any]], kx: str
         grid[np.searchsorted(uy, y[ok]), np.searchsorted(ux, x[ok])] = z[ok]
         mesh = ax.pcolormesh(ux, uy, grid, shading="nearest", cmap="viridis")
         if len(ux) > 1 and len(uy) > 1 and np.nanmin(grid) < 1 < np.nanmax(grid):
-            ax.contour(ux, uy, grid, levels=[1.0], colors="k", linewidths=1.5)
+            _one_line(ax, ax.contour(ux, uy, grid, levels=[1.0], **ONE_LINE))
     else:
         mesh = ax.scatter(x[ok], y[ok], c=z[ok], cmap="viridis", s=25)
         if ok.sum() >= 4 and z[ok].min() < 1 < z[ok].max():
             try:
-                ax.tricontour(x[ok], y[ok], z[ok], levels=[1.0], colors="k", linewidths=1.5)
+                _one_line(ax, ax.tricontour(x[ok], y[ok], z[ok], levels=[1.0], **ONE_LINE))
             except (ValueError, RuntimeError):  # collinear points: no triangulation
                 pass
-    fig.colorbar(mesh, ax=ax, label=f"min {metric} [-] (black line: = 1)")
+    fig.colorbar(mesh, ax=ax, label=f"min {metric} [-] (white line: = 1)")
     bad = ~np.array([r["status"] == "ok" for r in rows])
     if bad.any():
         ax.plot(x[bad], y[bad], "x", color="red", mec="k", ms=9, mew=2, ls="none",
