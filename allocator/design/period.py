@@ -153,23 +153,28 @@ def _narrow(c, lo: float, hi: float, c_lo: float, c_hi: float, rtol: float
     Illinois regula falsi on c(T) − 1, with a bisection step whenever c_lo is not
     finite and every third step, so the bracket always shrinks.
     """
+    from ..progress import progress_bar
+
     f_lo, f_hi, side, step = c_lo - 1, c_hi - 1, 0, 0
-    while hi - lo > rtol * hi:
-        step += 1
-        if np.isfinite(f_lo) and step % 3 and f_hi > f_lo:
-            T = hi - f_hi * (hi - lo) / (f_hi - f_lo)
-            T = min(max(T, lo + 1e-3 * (hi - lo)), hi - 1e-3 * (hi - lo))
-        else:
-            T = 0.5 * (lo + hi)
-        f = c(T) - 1
-        if f >= 0:
-            hi, f_hi = T, f
-            f_lo = f_lo / 2 if side == 1 else f_lo
-            side = 1
-        else:
-            lo, f_lo = T, f
-            f_hi = f_hi / 2 if side == -1 else f_hi
-            side = -1
+    bound = 3 * max(1, math.ceil(math.log2(max((hi - lo) / (rtol * hi), 1.0))))  # steps, at most
+    with progress_bar(bound, "period search", enabled=False) as tick:  # the CLI shows it
+        while hi - lo > rtol * hi:
+            step += 1
+            tick(1)
+            if np.isfinite(f_lo) and step % 3 and f_hi > f_lo:
+                T = hi - f_hi * (hi - lo) / (f_hi - f_lo)
+                T = min(max(T, lo + 1e-3 * (hi - lo)), hi - 1e-3 * (hi - lo))
+            else:
+                T = 0.5 * (lo + hi)
+            f = c(T) - 1
+            if f >= 0:
+                hi, f_hi = T, f
+                f_lo = f_lo / 2 if side == 1 else f_lo
+                side = 1
+            else:
+                lo, f_lo = T, f
+                f_hi = f_hi / 2 if side == -1 else f_hi
+                side = -1
     return lo, hi, f_lo + 1, f_hi + 1
 
 

@@ -237,10 +237,14 @@ def arm_polytope(jacobian: np.ndarray, tau_bias: np.ndarray, tau_max: np.ndarray
 
 def minkowski_sum(polytopes: list[Polytope] | tuple[Polytope, ...]) -> Polytope:
     """P_1 ⊕ … ⊕ P_N, the hull of every sum of vertices, one summand at a time."""
+    from ..progress import progress_bar
+
     total = polytopes[0]
-    for p in polytopes[1:]:
-        total = from_vertices((total.vertices[:, None, :] + p.vertices[None, :, :]).reshape(
-            -1, total.dim))
+    with progress_bar(len(polytopes) - 1, "Minkowski sum", enabled=False) as tick:  # the CLI's
+        for p in polytopes[1:]:
+            total = from_vertices((total.vertices[:, None, :] + p.vertices[None, :, :]).reshape(
+                -1, total.dim))
+            tick(1)
     return total
 
 

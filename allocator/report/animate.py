@@ -118,11 +118,15 @@ def write_animation(scenario: Scenario, out: str | Path, fps: int = DEFAULT_FPS,
         cursor.set_xdata([frames[k].t, frames[k].t])
         return [ax, cursor]
 
+    from ..progress import progress_bar
+
     anim = animation.FuncAnimation(fig, update, frames=len(frames), blit=False)
-    with atomic_path(path) as tmp:
+    with atomic_path(path) as tmp, \
+            progress_bar(len(frames), "drawing frames", enabled=False) as tick:  # the CLI's
         named = tmp.with_name(tmp.name + path.suffix)  # the writer picks its format by suffix
         try:
-            anim.save(str(named), writer=writer, fps=fps, dpi=80)
+            anim.save(str(named), writer=writer, fps=fps, dpi=80,
+                      progress_callback=lambda i, n: tick(1))
             os.replace(named, tmp)
         finally:
             named.unlink(missing_ok=True)

@@ -143,34 +143,44 @@ def team_frames(scenario: Scenario, samples: Samples, motion: Any, indices: list
                 method: str = DEFAULT_METHOD, arms: tuple | None = None) -> list[TeamFrame]:
     """One `TeamFrame` per sample index, ``method``'s allocation at the nominal load."""
     from ..arms.states import load_arms
-    from ..methods.registry import evaluate
+    from ..progress import progress_bar
 
     arms = arms or load_arms(scenario)
     series = closed_form_series(samples)
     frames = []
-    for k in indices:
-        sample = samples[k]
-        values = {"K0": float(series["K0"][k]), "K1": float(series["K1"][k])}
-        lam = evaluate(sample, "lambda_opt")
-        values["lambda_opt"] = lam.value
-        result = lam if method == "lambda_opt" else evaluate(sample, method)
-        values[method] = result.value
-        R_o, p_o = motion.rotation[k], motion.position[k]
-        skeletons, util, g_pos, g_rot = [], [], [], []
-        for i, arm in enumerate(arms):
-            q = samples.q[i][k]
-            skeletons.append(arm.joint_positions_in_world(q))
-            tau = sample.tau_bias[i] + sample.jacobians[i].T @ result.wrenches[i]  # [N·m]
-            util.append(np.abs(tau) / sample.tau_max[i])
-            g_pos.append(p_o + R_o @ arm.spec.grasp_point)
-            g_rot.append(R_o @ rpy_matrix(arm.spec.grasp_rpy_deg))
-        frames.append(TeamFrame(
-            t=sample.t, planar=scenario.d == 3, arm_names=samples.arm_names,
-            skeletons=tuple(skeletons), utilisation=tuple(util),
-            grasp_position=np.array(g_pos), grasp_rotation=np.array(g_rot),
-            object_position=p_o, object_rotation=R_o, box=scenario.object.size,
-            wrenches=np.asarray(result.wrenches, float), method=method, metrics=values))
+    with progress_bar(len(indices), "frames", enabled=False) as tick:  # the CLI shows it
+        for k in indices:
+            frames.append(_team_frame(scenario, samples, motion, k, method, arms, series))
+            tick(1)
     return frames
+
+
+def _team_frame(scenario: Scenario, samples: Samples, motion: Any, k: int, method: str,
+                arms: tuple, series: dict[str, np.ndarray]) -> TeamFrame:
+    """`team_frames` at sample index ``k``."""
+    from ..methods.registry import evaluate
+
+    sample = samples[k]
+    values = {"K0": float(series["K0"][k]), "K1": float(series["K1"][k])}
+    lam = evaluate(sample, "lambda_opt")
+    values["lambda_opt"] = lam.value
+    result = lam if method == "lambda_opt" else evaluate(sample, method)
+    values[method] = result.value
+    R_o, p_o = motion.rotation[k], motion.position[k]
+    skeletons, util, g_pos, g_rot = [], [], [], []
+    for i, arm in enumerate(arms):
+        q = samples.q[i][k]
+        skeletons.append(arm.joint_positions_in_world(q))
+        tau = sample.tau_bias[i] + sample.jacobians[i].T @ result.wrenches[i]  # [N·m]
+        util.append(np.abs(tau) / sample.tau_max[i])
+        g_pos.append(p_o + R_o @ arm.spec.grasp_point)
+        g_rot.append(R_o @ rpy_matrix(arm.spec.grasp_rpy_deg))
+    return TeamFrame(
+        t=sample.t, planar=scenario.d == 3, arm_names=samples.arm_names,
+        skeletons=tuple(skeletons), utilisation=tuple(util),
+        grasp_position=np.array(g_pos), grasp_rotation=np.array(g_rot),
+        object_position=p_o, object_rotation=R_o, box=scenario.object.size,
+        wrenches=np.asarray(result.wrenches, float), method=method, metrics=values)
 
 
 # --- drawing --------------------------------------------------------------------------
