@@ -52,7 +52,8 @@ def _count(flag: str) -> Callable[[str], int]:
         except ValueError:
             raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
         if not lo <= value <= hi:
-            raise argparse.ArgumentTypeError(f"must be in {lo} … {hi}, got {value}")
+            raise argparse.ArgumentTypeError(f"must be a whole number in {lo} … {hi}, "
+                                             f"got {value}")
         return value
 
     parse.__name__ = "whole number"

@@ -5,7 +5,8 @@ thread reports on stderr, every ``ALLOCATOR_PROGRESS_SECONDS`` (default
 ``EVERY_SECONDS``) once the run is past ``QUIET_SECONDS`` (or that interval, if
 shorter), the innermost loop
 that is counting (``allocator: design: arm states 40 % (400/1000), 12 s, about
-18 s left``) or, when none is, the time so far. Every loop of the library that
+18 s left``) or, when none is, the time so far; nothing before the first loop
+counts, so that an error in reading the inputs stays one line. Every loop of the library that
 counts (a :func:`progress_bar`) reports to it, whether or not that loop was asked
 to draw, so that a long design, polytope or animation is never silent.
 
@@ -173,6 +174,7 @@ class Activity:
         self.every = every_seconds() if every is None else every
         self.quiet = min(quiet, self.every)  # a shorter interval asked for: its first line too
         self.stages: list[_Stage] = []
+        self.counted = False  # a loop has counted: the run is past loading its inputs
         self.start = clock()
         self.lines = 0
         self.bar: Any = None
@@ -185,6 +187,7 @@ class Activity:
         """A counting loop of ``total`` steps; yields its ``tick(n)``."""
         st = _Stage(total, desc, self.clock)
         self.stages.append(st)
+        self.counted = True
         try:
             yield st.tick
         finally:
@@ -209,8 +212,8 @@ class Activity:
 
     def report(self) -> None:
         """Print (or draw) the current line if the run is past ``quiet`` seconds."""
-        if self.clock() - self.start < self.quiet:
-            return
+        if self.clock() - self.start < self.quiet or not self.counted:
+            return  # quiet at first, and while the inputs load (their error is one line)
         with self._lock:
             text = self.line()
             if self.want_bar:

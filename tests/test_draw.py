@@ -108,7 +108,7 @@ def test_polytope_writes_a_png(tmp_path, capsys):
     (["draw", str(PAPER), "--method", "K9"], "unknown method 'K9'"),
     (["polytope", str(PAPER), "--t", "11"], "--t: must be in [0, 10] s"),
     (["animate", str(PAPER), "--method", "nope"], "unknown method 'nope'"),
-    (["animate", str(PAPER), "--fps", "0"], "--fps must be a whole number > 0"),
+    (["animate", str(PAPER), "--fps", "0"], "--fps: must be a whole number in 1 … 120"),
     (["animate", str(PAPER), "--rate", "-1"], "rate: must be a finite number > 0"),
 ])
 def test_bad_input_is_one_line_before_any_drawing(argv, says, tmp_path, capsys, monkeypatch):

@@ -38,7 +38,9 @@ def test_activity_line_says_done_total_elapsed_and_estimate():
     stream = io.StringIO()
     act = Activity("design", stream, bar=False, clock=lambda: now[0], quiet=3.0, every=5.0)
     act.report()
-    assert stream.getvalue() == ""  # quiet at first
+    now[0] = 8.0
+    act.report()
+    assert stream.getvalue() == ""  # quiet at first, and until a loop counts
     with act.stage(200, "arm states") as tick:
         now[0] = 10.0
         tick(50)
@@ -46,7 +48,7 @@ def test_activity_line_says_done_total_elapsed_and_estimate():
     now[0] = 12.0
     act.report()  # no loop counting: the time so far
     lines = stream.getvalue().splitlines()
-    assert lines[0] == "allocator: design: arm states 25 % (50/200), 10 s, about 30 s left"
+    assert lines[0] == "allocator: design: arm states 25 % (50/200), 10 s, about 6 s left"
     assert lines[1] == "allocator: design: working, 12 s"
 
 
