@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import OutputError, ScenarioError
+from ..errors import ArgumentError, OutputError
 from ..sample import Samples
 from ..scene.scenario import Scenario, rpy_matrix
 
@@ -66,21 +66,22 @@ class TeamFrame:
 # --- checks, before anything is computed or drawn ------------------------------------
 
 def check_method(method: str) -> None:
-    """Raise :class:`ScenarioError` naming ``--method`` if ``method`` is not in METHODS."""
+    """Raise :class:`ArgumentError` naming ``--method`` if ``method`` is not in METHODS."""
     from ..methods.registry import METHODS
 
     if method not in METHODS:
-        raise ScenarioError("", "--method", f"unknown method '{method}'; methods are "
+        raise ArgumentError("--method", f"unknown method '{method}'; methods are "
                             f"{', '.join(METHODS)}")
 
 
 def check_time(scenario: Scenario, t: float | None) -> None:
-    """Raise :class:`ScenarioError` naming ``--t`` unless 0 ≤ t ≤ the trajectory's duration."""
+    """Raise :class:`ArgumentError` naming ``--t`` unless 0 ≤ t ≤ the trajectory's duration."""
     if t is None:
         return
     duration = scenario.trajectory.duration
     if not (np.isfinite(t) and 0.0 <= t <= duration):
-        raise ScenarioError(scenario.path, "--t", f"must be in [0, {duration:g}] s, got {t}")
+        raise ArgumentError("--t", f"must be in [0, {duration:g}] s for "
+                            f"{scenario.path or scenario.name}, got {t}")
 
 
 def check_output(out: str | Path, suffixes: tuple[str, ...]) -> Path:
