@@ -237,11 +237,6 @@ def _solve_methods(args: argparse.Namespace, known: Sequence[str]) -> tuple[str,
     return tuple(known) if args.method == "all" else (args.method,)
 
 
-def _verdict(c: Any) -> str:
-    """A method's answer at one instant: certified, NOT certified, or no claim to certify."""
-    return "certified" if c.certified else ("NOT certified" if c.claimed else "no claim")
-
-
 def cmd_solve(args: argparse.Namespace) -> int:
     """`allocator solve`: every method at one instant, with its allocation."""
     scenario = load(args)
@@ -255,7 +250,7 @@ def cmd_solve(args: argparse.Namespace) -> int:
         r = evaluate(sample, m, args.solver)
         c = certify_method(sample, m, r)[0]
         rows.append([m, f"{r.value:.6f}", f"{c.worst_utilisation:.4f}", f"{c.residual:.2e}",
-                     "yes" if c.claimed else "no", _verdict(c)])
+                     "yes" if c.claimed else "no", "yes" if c.certified else "no"])
         if len(methods) == 1 or m == args.detail:
             detail = (m, r, c)
     print(f"{scenario.name} at t = {sample.t:.4f} s, "

@@ -211,9 +211,16 @@ class Activity:
                 f"{elapsed:.0f} s{eta}")
 
     def report(self) -> None:
-        """Print (or draw) the current line if the run is past ``quiet`` seconds."""
-        if self.clock() - self.start < self.quiet or not self.counted:
+        """Print (or draw) the current line if the run is past ``quiet`` seconds.
+
+        With no loop counting, the bare "working" line waits for ``3 × every``
+        seconds of run: a short run between two loops stays silent.
+        """
+        elapsed = self.clock() - self.start  # [s]
+        if elapsed < self.quiet or not self.counted:
             return  # quiet at first, and while the inputs load (their error is one line)
+        if not self.stages and elapsed < 3 * self.every:
+            return
         with self._lock:
             text = self.line()
             if self.want_bar:

@@ -46,10 +46,12 @@ def test_activity_line_says_done_total_elapsed_and_estimate():
         tick(50)
         act.report()
     now[0] = 12.0
-    act.report()  # no loop counting: the time so far
+    act.report()  # between two loops, briefly: silent
+    now[0] = 16.0
+    act.report()  # no loop counting for long: the time so far
     lines = stream.getvalue().splitlines()
-    assert lines[0] == "allocator: design: arm states 25 % (50/200), 10 s, about 6 s left"
-    assert lines[1] == "allocator: design: working, 12 s"
+    assert lines == ["allocator: design: arm states 25 % (50/200), 10 s, about 6 s left",
+                     "allocator: design: working, 16 s"]
 
 
 def test_library_loops_report_to_the_commands_activity():
@@ -120,10 +122,13 @@ def test_solve_table_says_certified_or_not_per_method(capsys):
     out = capsys.readouterr().out.splitlines()
     assert "planar (d = 3)" in out[0]
     table = out[1:out.index("")]
-    verdicts = {ln.split()[0]: ln.rsplit("  ", 1)[1].strip() for ln in table[1:]}
-    assert verdicts["lambda_opt"] == "certified"
-    assert verdicts["K_alpha_free"] == "NOT certified"  # claims 2.56, certified nowhere
-    assert set(verdicts.values()) <= {"certified", "NOT certified", "no claim"}
+    assert table[0].split()[-2:] == ["claims", "certified"]
+    verdicts = {ln.split()[0]: ln.split()[-2:] for ln in table[1:]}
+    assert verdicts["lambda_opt"] == ["yes", "yes"]
+    assert verdicts["K_alpha_free"] == ["yes", "no"]  # claims 2.56, certified nowhere
+    from allocator.methods.registry import METHODS
+
+    assert set(verdicts) == set(METHODS) and all(v[1] in ("yes", "no") for v in verdicts.values())
 
 
 # --- 3. one line for every error; no output left behind ---------------------------------
