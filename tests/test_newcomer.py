@@ -292,10 +292,7 @@ def test_a_missing_scenario_names_the_bundled_ones(capsys, tmp_path, monkeypatch
 def test_the_wheel_carries_the_bundled_scenarios(tmp_path):
     import zipfile
 
-    if shutil.which("git") is None:
-        pytest.skip("needs git to copy the checkout")
-    src = tmp_path / "src"
-    subprocess.run(["git", "-C", str(ROOT), "worktree", "list"], check=True, capture_output=True)
+    src = tmp_path / "src"  # a copy: the build writes build/ and *.egg-info beside its input
     shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(
         ".git", "out", "build", "*.egg-info", "__pycache__", ".*_cache"))
     done = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-w",
