@@ -352,20 +352,22 @@ def test_ci_venv_is_a_fresh_temporary_directory_removed_at_exit():
     assert "/tmp/allocator-ci-venv" not in script
 
 
-def test_draw_legend_does_not_hide_the_x_label(tmp_path):
+@pytest.mark.parametrize("scenario", [PAPER, PROBLEMS / "dual_panda_box.toml"],
+                         ids=["planar", "spatial"])
+def test_draw_legend_does_not_hide_the_x_label(scenario):
     import matplotlib
 
     matplotlib.use("Agg")
-    from allocator.report.draw import draw_team, force_scale, frame_at
-    from allocator.scene.scenario import load_scenario
-
-    frame = frame_at(load_scenario(PAPER), 0.45, "lambda_opt")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 7))
-    draw_team(ax, frame, force_scale([frame]), "paper_omx4")
+    from allocator.report.draw import force_scale, frame_at, team_figure
+    from allocator.scene.scenario import load_scenario
+
+    frame = frame_at(load_scenario(scenario), 0.45, "lambda_opt")
+    fig = team_figure(frame, force_scale([frame]), scenario.stem)  # draw.png's figure
     fig.canvas.draw()
     r = fig.canvas.get_renderer()
+    (ax,) = [a for a in fig.axes if a.get_legend() is not None]
     legend, label = ax.get_legend().get_window_extent(r), ax.xaxis.get_tightbbox(r)
     plt.close(fig)
     assert legend.y1 <= label.y0 + 0.5  # wholly below the label and tick labels
