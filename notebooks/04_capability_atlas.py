@@ -39,7 +39,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Patch
 
-from allocator import parse_sweep, run_sweep
+from allocator import run_sweep
+from allocator.sweep import parse_sweep
 
 root = Path.cwd() if (Path.cwd() / "problems").is_dir() else Path.cwd().parent
 problems = root / "problems"

@@ -12,14 +12,13 @@ point [N, N·m], τ_i = τ'_i + J_iᵀ h_i, the utilisation of joint j |τ_ij| /
 from __future__ import annotations
 
 import dataclasses
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..errors import OutputError, ScenarioError
+from ..errors import ArgumentError, OutputError
 from ..sample import Samples
 from ..scene.scenario import Scenario, rpy_matrix
 
@@ -67,29 +66,31 @@ class TeamFrame:
 # --- checks, before anything is computed or drawn ------------------------------------
 
 def check_method(method: str) -> None:
-    """Raise :class:`ScenarioError` naming ``--method`` if ``method`` is not in METHODS."""
+    """Raise :class:`ArgumentError` naming ``--method`` if ``method`` is not in METHODS."""
     from ..methods.registry import METHODS
 
     if method not in METHODS:
-        raise ScenarioError("", "--method", f"unknown method '{method}'; methods are "
+        raise ArgumentError("--method", f"unknown method '{method}'; methods are "
                             f"{', '.join(METHODS)}")
 
 
 def check_time(scenario: Scenario, t: float | None) -> None:
-    """Raise :class:`ScenarioError` naming ``--t`` unless 0 ≤ t ≤ the trajectory's duration."""
+    """Raise :class:`ArgumentError` naming ``--t`` unless 0 ≤ t ≤ the trajectory's duration."""
     if t is None:
         return
     duration = scenario.trajectory.duration
     if not (np.isfinite(t) and 0.0 <= t <= duration):
-        raise ScenarioError(scenario.path, "--t", f"must be in [0, {duration:g}] s, got {t}")
+        raise ArgumentError("--t", f"must be in [0, {duration:g}] s for "
+                            f"{scenario.path or scenario.name}, got {t}")
 
 
 def check_output(out: str | Path, suffixes: tuple[str, ...]) -> Path:
     """The output path, if its suffix is one of ``suffixes`` and its folder can be written.
 
-    Creates the folder if needed; raises :class:`OutputError` otherwise (nothing written).
+    Creates nothing (the folder appears with the file, when it is written); raises
+    :class:`OutputError` otherwise.
     """
-    from .files import ensure_dir
+    from .files import check_writable
 
     path = Path(out)
     if path.suffix.lower() not in suffixes:
@@ -97,12 +98,7 @@ def check_output(out: str | Path, suffixes: tuple[str, ...]) -> Path:
                           f"{' or '.join(suffixes)}")
     if path.is_dir():
         raise OutputError(f"cannot write {path}: it is a directory")
-    try:
-        ensure_dir(path.parent)
-    except OutputError as e:
-        raise OutputError(f"cannot write {path}: {e}") from e
-    if not os.access(path.parent, os.W_OK):
-        raise OutputError(f"cannot write {path}: permission denied")
+    check_writable(path.parent, f"cannot write {path}: ")
     return path
 
 
@@ -148,34 +144,44 @@ def team_frames(scenario: Scenario, samples: Samples, motion: Any, indices: list
                 method: str = DEFAULT_METHOD, arms: tuple | None = None) -> list[TeamFrame]:
     """One `TeamFrame` per sample index, ``method``'s allocation at the nominal load."""
     from ..arms.states import load_arms
-    from ..methods.registry import evaluate
+    from ..progress import progress_bar
 
     arms = arms or load_arms(scenario)
     series = closed_form_series(samples)
     frames = []
-    for k in indices:
-        sample = samples[k]
-        values = {"K0": float(series["K0"][k]), "K1": float(series["K1"][k])}
-        lam = evaluate(sample, "lambda_opt")
-        values["lambda_opt"] = lam.value
-        result = lam if method == "lambda_opt" else evaluate(sample, method)
-        values[method] = result.value
-        R_o, p_o = motion.rotation[k], motion.position[k]
-        skeletons, util, g_pos, g_rot = [], [], [], []
-        for i, arm in enumerate(arms):
-            q = samples.q[i][k]
-            skeletons.append(arm.joint_positions_in_world(q))
-            tau = sample.tau_bias[i] + sample.jacobians[i].T @ result.wrenches[i]  # [N·m]
-            util.append(np.abs(tau) / sample.tau_max[i])
-            g_pos.append(p_o + R_o @ arm.spec.grasp_point)
-            g_rot.append(R_o @ rpy_matrix(arm.spec.grasp_rpy_deg))
-        frames.append(TeamFrame(
-            t=sample.t, planar=scenario.d == 3, arm_names=samples.arm_names,
-            skeletons=tuple(skeletons), utilisation=tuple(util),
-            grasp_position=np.array(g_pos), grasp_rotation=np.array(g_rot),
-            object_position=p_o, object_rotation=R_o, box=scenario.object.size,
-            wrenches=np.asarray(result.wrenches, float), method=method, metrics=values))
+    with progress_bar(len(indices), "frames", enabled=False) as tick:  # the CLI shows it
+        for k in indices:
+            frames.append(_team_frame(scenario, samples, motion, k, method, arms, series))
+            tick(1)
     return frames
+
+
+def _team_frame(scenario: Scenario, samples: Samples, motion: Any, k: int, method: str,
+                arms: tuple, series: dict[str, np.ndarray]) -> TeamFrame:
+    """`team_frames` at sample index ``k``."""
+    from ..methods.registry import evaluate
+
+    sample = samples[k]
+    values = {"K0": float(series["K0"][k]), "K1": float(series["K1"][k])}
+    lam = evaluate(sample, "lambda_opt")
+    values["lambda_opt"] = lam.value
+    result = lam if method == "lambda_opt" else evaluate(sample, method)
+    values[method] = result.value
+    R_o, p_o = motion.rotation[k], motion.position[k]
+    skeletons, util, g_pos, g_rot = [], [], [], []
+    for i, arm in enumerate(arms):
+        q = samples.q[i][k]
+        skeletons.append(arm.joint_positions_in_world(q))
+        tau = sample.tau_bias[i] + sample.jacobians[i].T @ result.wrenches[i]  # [N·m]
+        util.append(np.abs(tau) / sample.tau_max[i])
+        g_pos.append(p_o + R_o @ arm.spec.grasp_point)
+        g_rot.append(R_o @ rpy_matrix(arm.spec.grasp_rpy_deg))
+    return TeamFrame(
+        t=sample.t, planar=scenario.d == 3, arm_names=samples.arm_names,
+        skeletons=tuple(skeletons), utilisation=tuple(util),
+        grasp_position=np.array(g_pos), grasp_rotation=np.array(g_rot),
+        object_position=p_o, object_rotation=R_o, box=scenario.object.size,
+        wrenches=np.asarray(result.wrenches, float), method=method, metrics=values)
 
 
 # --- drawing --------------------------------------------------------------------------
@@ -292,8 +298,7 @@ def draw_team(ax: Any, frame: TeamFrame, scale: float, name: str = "",
         ax.set_xlim(mid[0] - half, mid[0] + half)
         ax.set_ylim(mid[1] - half, mid[1] + half)
         ax.set_zlim(max(0.0, mid[2] - half), mid[2] + half)
-    ax.legend(handles=handles, fontsize="x-small", loc="upper center", ncol=3,
-              bbox_to_anchor=(0.5, -0.1 if planar else -0.02))
+    _legend_below(ax, handles)
     if colorbar:
         from matplotlib.cm import ScalarMappable
 
@@ -346,6 +351,21 @@ def write_draw(scenario: Scenario, out: str | Path, t: float | None = None,
     save_figure(fig, str(path))
     plt.close(fig)
     return frame
+
+
+def _legend_below(ax: Any, handles: list) -> Any:
+    """The legend centred under the axes, below the x-axis' tick labels and label.
+
+    Placed from the x axis' drawn extent (not a fixed offset), so it never hides the
+    label whatever the figure's size, fonts or tick labels.
+    """
+    renderer = ax.figure.canvas.get_renderer()
+    box = ax.xaxis.get_tightbbox(renderer)
+    bottom = ax.get_window_extent(renderer).y0 if box is None else box.y0
+    pad = 4.0  # [px] between the label and the legend
+    y = ax.transAxes.inverted().transform((0.0, bottom - pad))[1]
+    return ax.legend(handles=handles, fontsize="x-small", loc="upper center", ncol=3,
+                     bbox_to_anchor=(0.5, y), bbox_transform=ax.transAxes)
 
 
 def _use_agg() -> None:
