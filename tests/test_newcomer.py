@@ -336,12 +336,13 @@ def test_version(capsys):
 
 def test_help_texts_name_min_time_goal_and_reproduce_arguments():
     from allocator.cli import build_parser
+    from allocator.design.goals import GOALS
 
     sub = next(a for a in build_parser()._actions if a.dest == "command")
     design = sub.choices["design"]
     assert "min-time" in design.description
     goal = next(a for a in design._actions if a.dest == "goal")
-    assert goal.help and all(g in goal.help for g in goal.choices)
+    assert goal.help and all(f"{g}:" in goal.help for g in GOALS)  # every registered goal
     for a in sub.choices["reproduce"]._actions:
         assert a.help, a.dest
 

@@ -30,7 +30,7 @@ The policy. Each solve ends in one word of `allocator.solvers.base.OUTCOMES`:
   presolve (presolve cannot tell infeasible from unbounded), on the exact sparsity of
   the instance. Its status decides: ``optimal``, ``infeasible`` or ``unbounded``; where
   HiGHS says "infeasible or unbounded", the same rows with a zero cost decide (feasible:
-  unbounded). Anything else is ``failed`` (the raw status in `WarmEngine.status`).
+  unbounded). Anything else is ``failed`` (the raw status in the engine's ``status``).
 
 After a solve: ``engine.outcome``, ``engine.value`` (in the program's sense: −fᵀx for a
 maximisation; +inf for an unbounded maximisation, −inf for an unbounded minimisation,
