@@ -19,6 +19,7 @@ from allocator.programs.closed_form import capability_p0
 from allocator.programs.form import Program, stacked_limits, torque_rows, variable_layout
 from allocator.programs.joint import as_samples
 from allocator.sample import Sample
+from allocator.solvers.warm import make_engine
 from allocator.solvers.dispatch import solve
 from allocator.spatial import force_part
 
@@ -150,17 +151,20 @@ def test_safe_bound_holds_for_any_multipliers():
     """The bound of a cell is valid for any y, and tight at the solver's y."""
     smp = random_sample(4, n_arms=4, d=6)
     mu0, E, U = C.moment_hull(smp)
-    cells = C._Cells(smp, mu0, E, U)
+    lay = C._Layout(tuple(J.shape[1] for J in smp.jacobians), E.shape[0])
+    cells = C._Cells(lay, smp, mu0, E, U)
     lo, hi = U.min(axis=0), U.max(axis=0)
-    cells.fill(lo, 0.5 * (lo + hi), 10.0)
-    lp = C._Highs(cells, C.HIGHS_OPTIONS)
-    status, x, y = lp.solve()
-    assert status == "optimal"
-    value = float(x[cells.ik].sum())
-    assert cells.safe_bound(y) == pytest.approx(value, abs=1e-9)
+    cells.fill(lo[None], 0.5 * (lo + hi)[None], np.array([10.0]), False, lay.A, lay.bl, lay.bu)
+    eng = make_engine(lay, "highs", **C.HIGHS_OPTIONS)
+    assert eng.solve() == "optimal"
+    value, y = eng.value, eng.y.copy()
+    assert value == pytest.approx(float(eng.x[lay.ik].sum()), abs=1e-12)
+    assert cells.bounds(y[None], lay.A, lay.bl, lay.bu)[0] == pytest.approx(value, abs=1e-9)
     rng = np.random.default_rng(0)
-    for _ in range(50):
-        assert cells.safe_bound(y + rng.normal(0.0, 0.1, y.shape)) >= value - 1e-12
+    Y = y[None] + rng.normal(0.0, 0.1, (50, y.size))
+    L = Y.shape[0]
+    A, bl, bu = np.repeat(lay.A, L, 0), np.repeat(lay.bl, L, 0), np.repeat(lay.bu, L, 0)
+    assert np.all(cells.bounds(Y, A, bl, bu) >= value - 1e-12)
 
 
 def test_paper_trajectory_coarse(paper_samples):
