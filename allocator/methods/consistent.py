@@ -31,6 +31,7 @@ whose bound is within `PRECISE_BAND` of the incumbent and the reported point.
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 from dataclasses import dataclass
 from time import perf_counter
@@ -48,6 +49,8 @@ K_CAP = 1e6  # bound on K = Σk; a value at the cap is reported as unbounded (in
 MAX_LPS = 20000  # LPs per sample before the search stops with the gap it reached
 RANK_TOL = 1e-10  # [N·m] singular value of the c_i below which their hull is flat there
 MIN_WIDTH = 1e-13  # [N·m] cell width below which a cell is not split further
+SPLIT_AROUND = 1e-3  # a cell holding the incumbent is cut to 2·this of its width around it
+SLACK_COST = 1.0  # cost of the slack e in a cell's objective Σk − SLACK_COST·e (any ≥ 0 is valid)
 PRECISE_BAND = 1e-7  # a DAQP bound this close above the incumbent is re-solved by HiGHS
 ENGINES = ("daqp", "highs")  # the LP layer's engines a search can run on
 HIGHS_OPTIONS: dict[str, Any] = {
@@ -160,9 +163,9 @@ class _Layout(LPArrays):
 
     def __init__(self, joints: tuple[int, ...], p: int) -> None:
         N = len(joints)
-        n = 2 * N + 1 + N * p + 2 * p
+        n = 2 * N + 1 + N * p + 2 * p + 1
         nt = sum(joints)
-        m = nt + 2 + 2 * p + 4 * p + 4 * N * p
+        m = nt + 2 + 2 * p + 4 * p + 4 * N * p + 1
         super().__init__(n, m, maximise=True, name="P3′ cell")
         self.N, self.p, self.nt = N, p, nt
         self.ik = np.arange(N)
@@ -171,9 +174,13 @@ class _Layout(LPArrays):
         self.iw = (2 * N + 1 + np.arange(N * p)).reshape(N, p)
         self.iu = 2 * N + 1 + N * p + np.arange(p)
         self.iz = 2 * N + 1 + N * p + p + np.arange(p)
+        self.ie = n - 1  # the slack e of the rows that hold only where K ≥ K̲
+        self.r_low = m - 1  # K + e ≥ K̲
         self.torque_rows = np.repeat(np.arange(N), joints)  # arm of each torque row
         self.f[self.ik] = -1.0  # minimise −Σk
+        self.f[self.ie] = SLACK_COST
         A = np.zeros((m, n))  # the entries that are the same for every sample
+        A[self.r_low, self.iK] = A[self.r_low, self.ie] = 1.0
         r = nt
         A[r, self.ia] = 1.0  # Σα = 1
         A[r + 1, self.ik], A[r + 1, self.iK] = 1.0, -1.0  # Σk = K
@@ -185,11 +192,14 @@ class _Layout(LPArrays):
             A[r + 1, self.iw[:, q]], A[r + 1, self.iu[q]] = 1.0, -1.0  # Σ w_i = u
             r += 2
         # McCormick rows: (row, column, q) of the entries −lo, −hi, −K̄; blocks (row, q, of z)
-        lo_e, hi_e, kb_e, blocks = [], [], [], []
+        lo_e, hi_e, kb_e, kl_e, blocks = [], [], [], [], []
         for q in range(p):
             z, u = self.iz[q], self.iu[q]
-            # z − lo K ≥ 0;  z − hi K ≤ 0;  z − hi K − K̄ u ≥ −hi K̄;  z − lo K − K̄ u ≤ −lo K̄
+            # z − lo K − K̲ u ≥ −lo K̲;  z − hi K − K̲ u ≤ −hi K̲;  z − hi K − K̄ u ≥ −hi K̄;
+            # z − lo K − K̄ u ≤ −lo K̄  (K ∈ [K̲, K̄])
             A[r:r + 4, z] = 1.0
+            A[r, self.ie], A[r + 1, self.ie] = 1.0, -1.0
+            kl_e += [(r, u, q), (r + 1, u, q)]
             lo_e += [(r, self.iK, q), (r + 3, self.iK, q)]
             hi_e += [(r + 1, self.iK, q), (r + 2, self.iK, q)]
             kb_e += [(r + 2, u, q), (r + 3, u, q)]
@@ -213,12 +223,14 @@ class _Layout(LPArrays):
         self.lo_pos, _, self.lo_q = arr(lo_e)
         self.hi_pos, _, self.hi_q = arr(hi_e)
         self.kb_pos, _, _ = arr(kb_e)
+        self.kl_pos, _, _ = arr(kl_e)
         b = np.array(blocks, int).reshape(-1, 3)
         self.b = n + b[:, 0]  # positions of each block's first row in [x; A x]
         self.bq, self.b_of_z = b[:, 1], b[:, 2] == 1
         self.qw = np.tile(np.arange(p), N)  # q of each w column, in iw.reshape(-1) order
         pattern = A != 0
-        pattern.reshape(-1)[np.concatenate([self.lo_pos, self.hi_pos, self.kb_pos])] = True
+        pattern.reshape(-1)[np.concatenate([self.lo_pos, self.hi_pos, self.kb_pos,
+                                            self.kl_pos])] = True
         arm, rows = self.torque_rows, np.arange(nt)
         pattern[rows, self.ik[arm]] = pattern[rows, self.ia[arm]] = True
         pattern[rows[:, None], self.iw[arm]] = True
@@ -229,6 +241,8 @@ class _Layout(LPArrays):
         bl[self.ik], bl[self.iK], bl[self.ia], bu[self.ia] = 0.0, 0.0, 0.0, 1.0
         bl[n + nt:n + nt + 2 + 2 * p] = bu[n + nt:n + nt + 2 + 2 * p] = 0.0
         bl[n + nt] = bu[n + nt] = 1.0  # Σα = 1
+        bl[self.ie] = bu[self.ie] = 0.0  # no slack unless K̲ > 0
+        bl[n + self.r_low] = 0.0
         cell_l, cell_u = bl.copy(), bu.copy()
         bb = self.b
         cell_l[bb] = 0.0  # z − lo K ≥ 0 (and w)
@@ -273,7 +287,7 @@ class _Cells:
         self.root_hi = U.max(axis=0) if p else np.zeros(0)
 
     def fill(self, lo: np.ndarray, hi: np.ndarray, k_bar: np.ndarray, point: bool,
-             A: np.ndarray, bl: np.ndarray, bu: np.ndarray) -> None:
+             A: np.ndarray, bl: np.ndarray, bu: np.ndarray, k_low: float = 0.0) -> None:
         """Write L cells [lo, hi] ((L, p) each) with K ≤ K̄ ((L,)) into A (L, m, n), bl, bu.
 
         At a point (lo = hi) each McCormick block reduces to its first row, an equality
@@ -288,6 +302,9 @@ class _Cells:
         A2[:, lay.lo_pos] = -lo[:, lay.lo_q]
         A2[:, lay.hi_pos] = -hi[:, lay.hi_q]
         A2[:, lay.kb_pos] = -k_bar[:, None]
+        k_low = 0.0 if point else min(max(k_low, 0.0), float(k_bar.min()))
+        if k_low:
+            A2[:, lay.kl_pos] = -k_low
         tl, tu = lay.templates[point]
         bl[:] = tl
         bu[:] = tu
@@ -301,6 +318,12 @@ class _Cells:
         bl[:, iw], bu[:, iw] = lo0[:, lay.qw], hi0[:, lay.qw]
         bl[:, lay.iu], bu[:, lay.iu] = lo, hi
         bl[:, lay.iz], bu[:, lay.iz] = k_bar[:, None] * lo0, k_bar[:, None] * hi0
+        if k_low:
+            zb = lay.b[lay.b_of_z]
+            bl[:, zb] = -lo * k_low
+            bu[:, zb + 1] = -hi * k_low
+            bl[:, n + lay.r_low] = k_low
+            bu[:, lay.ie] = k_bar * (1.0 + np.abs(np.concatenate([lo, hi], axis=1)).max(axis=1))
         bu[:, lay.ik] = k_bar[:, None]
         bu[:, lay.iK] = k_bar
 
@@ -347,44 +370,31 @@ class _Cells:
 
 
 @dataclass(eq=False)
-class _Node:
-    """A cell of the search, as fractions of the root box, with the multipliers of its last LP.
-
-    ``y`` (m,) makes a valid bound of the cell at any later sample (`_Cells.bounds`);
-    None where the cell's last LP was infeasible. ``children`` are its two halves once split.
-    """
+class _Cell:
+    """A cell of the search, as fractions of the root box (u = lo_root + frac · width)."""
 
     lo: np.ndarray
     hi: np.ndarray
-    y: np.ndarray | None = None
-    children: list[_Node] | None = None
 
 
-def _preorder(root: _Node) -> list[_Node]:
-    out, stack = [], [root]
-    while stack:
-        node = stack.pop()
-        out.append(node)
-        if node.children:
-            stack.extend(reversed(node.children))
-    return out
+def _pieces(lo: np.ndarray, hi: np.ndarray, at: np.ndarray,
+            half: np.ndarray) -> tuple[list[_Cell], _Cell]:
+    """The box [lo, hi] cut into a cell [at − half, at + half] (clipped) and 2p slabs around it.
 
-
-def _trimmed(root: _Node, at: np.ndarray) -> _Node:
-    """The tree kept for the next sample: the path to the cell holding ``at`` and its siblings.
-
-    The cells off the path become leaves (their multipliers kept), so the tree stays
-    as deep as the search went, not as wide as the trajectory has wandered.
+    Returns (every piece, the middle one); together they cover the box exactly.
     """
-    node = root
-    while node.children:
-        inside = [ch for ch in node.children if np.all(ch.lo <= at) and np.all(at <= ch.hi)]
-        nxt = inside[0] if inside else node.children[0]
-        for ch in node.children:
-            if ch is not nxt:
-                ch.children = None
-        node = nxt
-    return root
+    out: list[_Cell] = []
+    mid_lo, mid_hi = lo.copy(), hi.copy()
+    for q in range(lo.size):
+        a = min(max(at[q] - half[q], mid_lo[q]), mid_hi[q])
+        b = max(min(at[q] + half[q], mid_hi[q]), a)
+        if a > mid_lo[q]:
+            out.append(_Cell(mid_lo.copy(), np.where(np.arange(lo.size) == q, a, mid_hi)))
+        if b < mid_hi[q]:
+            out.append(_Cell(np.where(np.arange(lo.size) == q, b, mid_lo), mid_hi.copy()))
+        mid_lo[q], mid_hi[q] = a, b
+    middle = _Cell(mid_lo, mid_hi)
+    return [middle, *out], middle
 
 
 def _above(bound: float) -> float:
@@ -393,14 +403,13 @@ def _above(bound: float) -> float:
 
 
 class _Search:
-    """P3′ of one team sample after sample: the cell LP, its warm engines and the last tree.
+    """P3′ of one team sample after sample: the cell LP, its warm engines, the last optimum.
 
-    Along a trajectory μ* and the cells near it move continuously. With p = 1 the
-    search tree of the previous sample (in fractions of the root interval) is kept:
-    every node is first bounded at the new sample with the multipliers of its last LP,
-    all nodes at once (`_Cells.bounds`, valid for any multipliers), the previous
-    optimum is evaluated, and only the nodes those bounds cannot close are solved
-    again; a node whose old multipliers close it drops its subtree.
+    Along a trajectory μ* moves continuously. A search started from a previous
+    sample extrapolates the optimum from the last two, evaluates it, and cuts the root
+    into a small cell around it and the slabs beside it (`_pieces`); with K̲ at the
+    incumbent the slabs usually close at once, and the small cell's candidate point
+    reaches the optimum. Whatever does not close is searched as from the root.
     """
 
     def __init__(self, engine: str = "daqp") -> None:
@@ -409,19 +418,18 @@ class _Search:
         self.engine = engine
         self._lps: dict[tuple[tuple[int, ...], int], tuple[_Layout, WarmEngine]] = {}
         self._precise: dict[tuple[tuple[int, ...], int], WarmEngine] = {}
-        self.tree: _Node | None = None  # the last sample's tree (p = 1)
         self.at: np.ndarray | None = None  # the last optimum, as fractions of the root box
+        self.at_prev: np.ndarray | None = None  # and the one before
         self.key: tuple[tuple[int, ...], int] | None = None
         # the sample being solved (`solve` resets them)
         self.cells: _Cells
-        self.root: _Node
         self.best, self.best_x, self.best_u = -np.inf, np.empty(0), np.zeros(0)  # incumbent
         self.stuck = self.pruned = -np.inf  # bounds of cells too small to split / closed
-        self.heap: list[tuple[float, int, _Node, bool]] = []
+        self.heap: list[tuple[float, int, _Cell]] = []
         self.tried: list[np.ndarray] = []  # points evaluated
         self.k_cap = K_CAP  # K̄ of the points
-        self.y: np.ndarray | None = None  # multipliers of the last LP
         self.n_lps = self.n_cells = self.counter = 0
+        self.precise_points = False  # every point by HiGHS (a second search)
 
     # --- the LPs ---------------------------------------------------------------------------
     def _layout(self, sample: Sample, p: int) -> _Layout:
@@ -431,7 +439,7 @@ class _Search:
             opts = {} if self.engine == "daqp" else HIGHS_OPTIONS
             self._lps[key] = (lay, make_engine(lay, self.engine, **opts))
         if key != self.key:
-            self.tree, self.at, self.key = None, None, key
+            self.at, self.at_prev, self.key = None, None, key
         return self._lps[key][0]
 
     def _engine(self, precise: bool) -> WarmEngine:
@@ -444,29 +452,31 @@ class _Search:
         return self._precise[self.key]
 
     def _lp(self, lo: np.ndarray, hi: np.ndarray, k_bar: float, point: bool = False,
-            precise: bool = False) -> tuple[str, float, float, np.ndarray]:
+            precise: bool = False, k_low: float = 0.0) -> tuple[str, float, float, np.ndarray]:
         """Solve the LP over the cell [lo, hi] (u coordinates; a point where lo = hi), K ≤ K̄.
 
         Returns:
             (status, Σk at the solution, safe upper bound, x); status ``"optimal"`` or
             ``"infeasible"`` (value and bound −inf). At a point the "bound" is the value.
-            The multipliers are left in ``self.y``.
+            With ``k_low`` = K̲ > 0 the bound holds for the points with K ≥ K̲ and is
+            reported as at least K̲ (`_Cells.fill`).
 
         Raises:
             SolverFailed: the LP layer found neither an optimum nor infeasibility.
         """
         c = self.cells
         lay = c.lay
-        c.fill(lo[None], hi[None], np.array([min(k_bar, K_CAP)]), point, lay.A, lay.bl, lay.bu)
+        k_bar = min(k_bar, K_CAP)
+        k_low = min(k_low, k_bar) if not point else 0.0
+        c.fill(lo[None], hi[None], np.array([k_bar]), point, lay.A, lay.bl, lay.bu, k_low)
         eng = self._engine(precise)
         out = eng.solve()
         self.n_lps += 1
         if out == "optimal":
-            val = eng.value
-            self.y = eng.y.copy()
-            ub = val if point else float(c.bounds(self.y[None], lay.A, lay.bl, lay.bu)[0])
+            val = float(eng.x[lay.ik].sum())
+            ub = val if point else max(float(c.bounds(eng.y[None], lay.A, lay.bl, lay.bu)[0]),
+                                       k_low)
             return out, val, ub, eng.x.copy()
-        self.y = None
         if out == "infeasible":
             return out, -np.inf, -np.inf, np.empty(0)
         raise SolverFailed(eng.backend, eng.status, why=f"P3′ cell LP at t = {c.t:.4f} s")
@@ -481,42 +491,44 @@ class _Search:
         if any(np.array_equal(u, v) for v in self.tried):
             return
         self.tried.append(u.copy())
-        status, val, _, x = self._lp(u, u, self.k_cap, point=True)
+        status, val, _, x = self._lp(u, u, self.k_cap, point=True, precise=self.precise_points)
         if status == "optimal" and val > self.best:
             self.best, self.best_x, self.best_u = val, x, u.copy()
 
-    def _open(self, node: _Node, parent_ub: float, gap: float) -> None:
-        """Bound a cell by its LP (its bound ≤ ``parent_ub``); push it unless it closes."""
-        lo, hi = self._u(node.lo), self._u(node.hi)
-        k_bar = _above(parent_ub)
-        st, _, ub, x = self._lp(lo, hi, k_bar)
-        if st == "optimal" and self.best + gap < ub <= self.best + PRECISE_BAND:
-            st, _, ub, x = self._lp(lo, hi, k_bar, precise=True)
-        node.y = self.y
+    def _k_low(self, gap: float) -> float:
+        """K̲ of the cells: only points above the incumbent by a quarter of the gap need a bound."""
+        return self.best + 0.25 * gap if self.best > 0 else 0.0
+
+    def _open(self, cell: _Cell, parent_ub: float, gap: float) -> None:
+        """Bound a cell by its LP (K̄ from ``parent_ub``); push it unless it closes."""
+        lo, hi = self._u(cell.lo), self._u(cell.hi)
+        k_bar, k_low = _above(parent_ub), self._k_low(gap)
+        st, _, ub, x = self._lp(lo, hi, k_bar, k_low=k_low)
+        if st == "optimal" and self.best + 0.5 * gap < ub <= self.best + PRECISE_BAND:
+            st, _, ub, x = self._lp(lo, hi, k_bar, precise=True, k_low=k_low)
         self.n_cells += 1
         if st != "optimal":
             return  # no point in the cell
         ub = min(ub, parent_ub)
-        if ub <= self.best + gap:
-            self.pruned = max(self.pruned, ub)
-            return
-        self._evaluate(_candidate(self.cells, x, lo, hi))
-        if ub > self.best + gap:
-            self._push(node, ub, fresh=True)
+        if ub > self.best + 0.5 * gap:
+            before = self.best
+            self._evaluate(_candidate(self.cells, x, lo, hi))
+            if self.best > before + 0.5 * gap and ub > self.best + 0.5 * gap:
+                # a better incumbent raises K̲: the same cell once more, tighter
+                st, _, ub2, _ = self._lp(lo, hi, _above(ub), precise=self.precise_points,
+                                         k_low=self._k_low(gap))
+                ub = min(ub, ub2) if st == "optimal" else -np.inf
+        if ub > self.best + 0.5 * gap:
+            heapq.heappush(self.heap, (-ub, self.counter, cell))
+            self.counter += 1
         else:
             self.pruned = max(self.pruned, ub)
 
-    def _push(self, node: _Node, ub: float, fresh: bool) -> None:
-        heapq.heappush(self.heap, (-ub, self.counter, node, fresh))
-        self.counter += 1
-
-    def _cold_root(self, mu_start: np.ndarray | None, mu0: np.ndarray,
-                   E: np.ndarray) -> str:
+    def _cold_start(self, mu_start: np.ndarray | None, mu0: np.ndarray, E: np.ndarray,
+                    gap: float) -> str:
         """Bound the root with K ≤ `K_CAP`; its first points. Returns the root's status."""
         c, p = self.cells, self.cells.lay.p
-        root = self.root = _Node(np.zeros(p), np.ones(p))
         st, val0, ub0, x0 = self._lp(c.root_lo, c.root_hi, K_CAP, precise=p == 0)
-        root.y = self.y
         self.n_cells += 1
         if st != "optimal":
             return st
@@ -530,53 +542,43 @@ class _Search:
             self._evaluate(np.clip(E @ (np.asarray(mu_start, float) - mu0), c.root_lo,
                                    c.root_hi))
         self._evaluate(_candidate(c, x0, c.root_lo, c.root_hi))
-        self._push(root, ub0, fresh=True)
+        heapq.heappush(self.heap, (-ub0, self.counter, _Cell(np.zeros(p), np.ones(p))))
+        self.counter += 1
         return st
 
-    def _warm_root(self, tree: _Node, gap: float) -> None:
-        """The last tree at this sample: every node bounded by its old multipliers, at once."""
-        c = self.cells
-        lay = c.lay
-        nodes = _preorder(tree)
-        L = len(nodes)
-        lo = self._u(np.array([nd.lo for nd in nodes]))
-        hi = self._u(np.array([nd.hi for nd in nodes]))
-        Y = np.array([np.zeros(lay.m) if nd.y is None else nd.y for nd in nodes])
-        A = np.empty((L, lay.m, lay.n))
-        bl, bu = np.empty((L, lay.n + lay.m)), np.empty((L, lay.n + lay.m))
-        parent = {id(ch): j for j, nd in enumerate(nodes) for ch in (nd.children or ())}
-        k_bar = c.k_bar()
-        for _ in range(2):  # K̄ from the rows alone, then from the tree's own bounds
-            c.fill(lo, hi, np.full(L, k_bar), False, A, bl, bu)
-            ub = c.bounds(Y, A, bl, bu)
-            eff = ub.copy()  # a node's bound, or its children's if smaller
-            kids_max = np.full(L, -np.inf)
-            for j in range(L - 1, -1, -1):
-                if nodes[j].children:
-                    eff[j] = min(eff[j], kids_max[j])
-                if j:
-                    pj = parent[id(nodes[j])]
-                    kids_max[pj] = max(kids_max[pj], eff[j])
-            new = _above(float(eff[0]))
-            if not new < k_bar:
-                break
-            k_bar = new
-        self.k_cap = min(k_bar, K_CAP)
-        self.root = tree
-        if self.at is not None:
-            self._evaluate(self._u(self.at))
-        stack = [0]
-        index = {id(nd): j for j, nd in enumerate(nodes)}
-        while stack:
-            j = stack.pop()
-            node = nodes[j]
-            if ub[j] <= self.best + gap:
-                self.pruned = max(self.pruned, float(ub[j]))
-                node.children = None  # closed as a whole: its subtree is not needed
-            elif node.children:
-                stack.extend(index[id(ch)] for ch in node.children)
-            else:
-                self._push(node, float(min(ub[j], self.k_cap)), fresh=False)
+    def _warm_start(self, k_bar: float, gap: float) -> None:
+        """The root cut around the optimum extrapolated from the last two samples."""
+        assert self.at is not None
+        p = self.cells.lay.p
+        step = np.zeros(p) if self.at_prev is None else self.at - self.at_prev
+        at = np.clip(self.at + step, 0.0, 1.0)
+        half = np.clip(2.0 * np.abs(step), 1e-6, 0.05)
+        self.k_cap = k_bar
+        self._evaluate(self._u(at))
+        pieces, _ = _pieces(np.zeros(p), np.ones(p), at, half)
+        for cell in pieces:  # the middle one first: its candidate lifts the incumbent
+            self._open(cell, k_bar, gap)
+        if self.heap:
+            self.k_cap = min(self.k_cap, _above(max(-self.heap[0][0], self.best, self.pruned)))
+
+    def _split(self, cell: _Cell, ub: float, gap: float) -> None:
+        """Split a cell along its longest side: around the incumbent if inside, else in halves."""
+        q = int(np.argmax(cell.hi - cell.lo))
+        w = cell.hi[q] - cell.lo[q]
+        width = self.cells.root_hi - self.cells.root_lo
+        at = (self.best_u - self.cells.root_lo) / np.where(width > 0, width, 1.0) \
+            if self.best_u.size else None
+        if at is not None and np.all(cell.lo < at) and np.all(at < cell.hi):
+            half = np.where(np.arange(at.size) == q, SPLIT_AROUND * w, np.inf)
+            half[q] = max(half[q], MIN_WIDTH / max(width[q], MIN_WIDTH))
+            pieces, _ = _pieces(cell.lo, cell.hi, at, half)
+        else:
+            mid = 0.5 * (cell.lo[q] + cell.hi[q])
+            axis = np.arange(cell.lo.size) == q
+            pieces = [_Cell(cell.lo, np.where(axis, mid, cell.hi)),
+                      _Cell(np.where(axis, mid, cell.lo), cell.hi)]
+        for piece in pieces:
+            self._open(piece, ub, gap)
 
     def solve(self, sample: Sample, gap: float = GAP, max_lps: int = MAX_LPS,
               mu_start: np.ndarray | None = None) -> ConsistentResult:
@@ -591,51 +593,56 @@ class _Search:
         self.n_lps = self.n_cells = self.counter = 0
         self.best, self.best_x, self.best_u = -np.inf, np.empty(0), np.zeros(0)
         self.stuck = self.pruned = -np.inf
-        self.heap, self.tried, self.k_cap, self.y = [], [], K_CAP, None
-        tree = self.tree
-        self.tree = None
-        if tree is not None and p == 1 and c.k_bar() < K_CAP * (1 - 1e-9):
-            self._warm_root(tree, gap)
-        elif self._cold_root(mu_start, mu0, E) == "infeasible":
-            return _nan_result(sample, "infeasible", self.n_lps, self.n_cells,
-                               perf_counter() - t0)
+        self.heap, self.tried, self.k_cap = [], [], K_CAP
+        k_bar = c.k_bar() if p else np.inf
+        if self.at is not None and p and k_bar < K_CAP * (1 - 1e-9):
+            self._warm_start(k_bar, gap)
+        elif self._cold_start(mu_start, mu0, E, gap) == "infeasible":
+            return self._done(sample, "infeasible", t0)
         width = c.root_hi - c.root_lo
         while self.heap and self.n_lps < max_lps:
-            neg_ub, _, node, fresh = self.heap[0]
+            neg_ub, _, cell = self.heap[0]
             ub = -neg_ub
-            if ub - self.best <= gap:
+            if ub - self.best <= 0.5 * gap:
                 break
             heapq.heappop(self.heap)
-            if ub <= self.best + gap:  # the incumbent rose since the cell was pushed
+            if ub <= self.best + 0.5 * gap:  # the incumbent rose since the cell was pushed
                 self.pruned = max(self.pruned, ub)
                 continue
-            if not fresh:  # bounded by old multipliers only: its own LP first
-                self._open(node, ub, gap)
-                continue
-            q = int(np.argmax(node.hi - node.lo))
-            if (node.hi[q] - node.lo[q]) * width[q] <= MIN_WIDTH:
+            q = int(np.argmax(cell.hi - cell.lo))
+            if (cell.hi[q] - cell.lo[q]) * width[q] <= MIN_WIDTH:
                 self.stuck = max(self.stuck, ub)
                 continue
-            mid = 0.5 * (node.lo[q] + node.hi[q])
-            axis = np.arange(p) == q
-            node.children = [_Node(node.lo, np.where(axis, mid, node.hi)),
-                             _Node(np.where(axis, mid, node.lo), node.hi)]
-            for child in node.children:
-                self._open(child, ub, gap)
+            self._split(cell, ub, gap)
+        if self.best == -np.inf:
+            # the relaxation is feasible but no point was: only an exhausted search proves that
+            exhausted = not self.heap and self.stuck == -np.inf
+            return self._done(sample, "infeasible" if exhausted else "gap_not_reached", t0)
         open_ub = -self.heap[0][0] if self.heap else -np.inf
         upper = max(self.best, self.stuck, self.pruned, open_ub)
-        dt = perf_counter() - t0
-        if self.best == -np.inf:
-            self.at = None
-            # the relaxation is feasible but no point was: only an exhausted search proves that
-            if not self.heap and self.stuck == -np.inf:
-                return _nan_result(sample, "infeasible", self.n_lps, self.n_cells, dt)
-            return _nan_result(sample, "gap_not_reached", self.n_lps, self.n_cells, dt)
+        if self.engine == "daqp" and p and not self.precise_points:
+            # the reported point by simplex, whose value is exact to its tolerance
+            st, val, _, x = self._lp(self.best_u, self.best_u, self.k_cap, point=True,
+                                     precise=True)
+            if st != "optimal" or upper - val > gap:
+                # DAQP's point was above the simplex's by more than the gap allows:
+                # search again with every point solved by HiGHS
+                self.precise_points, first = True, (self.n_lps, self.n_cells)
+                try:
+                    r = self.solve(sample, gap, max_lps, mu_start)
+                finally:
+                    self.precise_points = False
+                return dataclasses.replace(r, n_lps=r.n_lps + first[0],
+                                           n_cells=r.n_cells + first[1])
+            self.best, self.best_x = val, x
+        self.at_prev = self.at
         self.at = (self.best_u - c.root_lo) / np.where(width > 0, width, 1.0)
-        if p == 1:
-            self.tree = _trimmed(self.root, self.at)
         return _result(sample, c, self.best_x, self.best_u, mu0, E, self.best, upper, gap,
-                       self.n_lps, self.n_cells, dt)
+                       self.n_lps, self.n_cells, perf_counter() - t0)
+
+    def _done(self, sample: Sample, status: str, t0: float) -> ConsistentResult:
+        self.at = self.at_prev = None
+        return _nan_result(sample, status, self.n_lps, self.n_cells, perf_counter() - t0)
 
 
 def _nan_result(sample: Sample, status: str, n_lps: int, n_cells: int, dt: float,
