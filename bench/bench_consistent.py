@@ -1,153 +1,223 @@
-"""P3′ (K_beta_consistent): the global branch and bound against IPOPT, time and value.
+"""P3′ (K_beta_consistent): the branch and bound against its previous version and against IPOPT.
 
-    python bench/bench_consistent.py [--every 10] [--misses] [--scenarios paper_omx4 ...]
+    python bench/bench_consistent.py [--rate 100] [--chunk 50] [--misses] [--scenarios ...]
 
-Time (paper scenario, every ``every``-th sample, one `Sample` each, interleaved per
-sample so that the machine's load hits the variants alike):
-- ``ipopt``: `methods.nlp.solve_p3_consistent` with its default multi-start;
-- ``global``: `methods.consistent.p3_consistent`, DAQP bounds + HiGHS points, started
-  from the previous timed sample's μ and reusing one HiGHS instance (as
-  `p3_consistent_series` does; the timed samples are ``every`` apart, so the start
-  is farther off than along the trajectory);
-- ``global_highs``: the same with ``engine="highs"`` (HiGHS' simplex only).
-Ratios are per sample (ipopt / global), summarised by median and IQR.
+Cost, on the paper's trajectory at ``--rate`` as a study solves it (`p3_consistent_series`,
+each sample warm from the last):
+- ``now``: this version;
+- ``before``: `methods/consistent.py` at commit `BASELINE` (read from git), on the same
+  samples: the version that cost ~93 % of a study.
+The trajectory is cut into chunks of ``--chunk`` samples; both solve each chunk, in
+rotating order, so that the machine's load hits them alike. Ratios are per chunk
+(before / now), summarised by median and IQR; with them LPs and cells per sample, µs
+per LP (chunk time / LPs) and µs per cell (chunk time / cells), and the largest
+|now − before| (both are certified to a gap of 1e-9, so it is ≤ 2e-9).
 
-``--misses``: on each scenario at its own rate, the current study path
-(`methods.registry.series(..., methods=("K_beta_consistent",))`, IPOPT with
-continuation) against `p3_consistent_series`: how many samples IPOPT misses the
-global optimum by more than 1e-9, the largest miss (absolute, relative, at which t),
-min and mean of K_beta_consistent both ways, and the certified gaps.
+``--misses``: on each scenario at its own rate, IPOPT against the global optimum
+(`p3_consistent_series`): single start (the study's path before the global solver:
+each sample from the previous sample's α, β, the first from ``prop``) and multi-start
+(`nlp.default_starts`, 9 starts per sample). How many samples IPOPT misses the global
+optimum by more than 1e-9, the largest miss (absolute, relative, at which t), the
+means both ways and the certified gaps.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
+import subprocess
+import sys
 from time import perf_counter
+from types import ModuleType
 
 import numpy as np
-from common import RESULTS, ROOT, fmt, save, stats
+from common import ROOT, fmt, save, stats
 
-from allocator.methods.consistent import (
-    HIGHS_OPTIONS,
-    _new_highs,
-    p3_consistent,
-    p3_consistent_series,
-)
-from allocator.methods.nlp import solve_p3_consistent
+from allocator.methods.consistent import p3_consistent_series
+from allocator.methods.nlp import Start, default_starts, solve_p3_consistent
 
+BASELINE = "14e9ed3"  # the commit whose P3′ the issue measured (~146 µs a cell, 28.5 cells)
 MISS_TOL = 1e-9  # Σk by which IPOPT counts as missing the global optimum
 
 
-def samples_of(name: str):
-    """The Samples of ``problems/<name>.toml`` at the scenario's own rate."""
+def before_module(commit: str = BASELINE) -> ModuleType:
+    """`allocator.methods.consistent` as it was at ``commit``, importable beside today's."""
+    src = subprocess.run(["git", "-C", str(ROOT), "show", f"{commit}:allocator/methods/consistent.py"],
+                         check=True, capture_output=True, text=True).stdout
+    # its DAQP settings moved to the LP layer since
+    src = src.replace("from ..fast.lp import DAQP_SETTINGS, EQUALITY",
+                      "from ..solvers.daqp_ import EQUALITY\n"
+                      "        from ..solvers.warm import DAQP_SETTINGS")
+    name = "allocator.methods._consistent_before"
+    spec = importlib.util.spec_from_loader(name, loader=None)
+    assert spec is not None
+    mod = importlib.util.module_from_spec(spec)
+    mod.__package__ = "allocator.methods"
+    sys.modules[name] = mod
+    exec(compile(src, f"<consistent.py at {commit}>", "exec"), mod.__dict__)
+    return mod
+
+
+def samples_of(name: str, rate: float | None = None):
+    """The Samples of ``problems/<name>.toml`` (at ``rate``, else the scenario's own)."""
     from allocator.arms.states import build_samples
     from allocator.scene.scenario import load_scenario
 
-    return build_samples(load_scenario(ROOT / "problems" / f"{name}.toml"))
+    return build_samples(load_scenario(ROOT / "problems" / f"{name}.toml"), rate)
 
 
-def time_per_sample(samples, every: int) -> dict:
-    """Per-sample wall times of the three variants, interleaved (rotating order)."""
-    index = np.arange(0, len(samples), every)
-    names = ("ipopt", "global", "global_highs")
-    times = {n: [] for n in names}
+def chunk(samples, start: int, stop: int):
+    """Samples start … stop − 1 as a `Samples`."""
+    from allocator.sample import Samples
+
+    sl = slice(start, stop)
+    return Samples(t=samples.t[sl], wrench_object=samples.wrench_object[sl],
+                   grasp_offsets=samples.grasp_offsets[sl],
+                   jacobians=tuple(J[sl] for J in samples.jacobians),
+                   tau_bias=tuple(b[sl] for b in samples.tau_bias), tau_max=samples.tau_max,
+                   arm_names=samples.arm_names)
+
+
+def cost(samples, size: int, commit: str) -> dict:
+    """Per-chunk cost of the series now and at ``commit``, interleaved (rotating order)."""
+    old = before_module(commit)
+    runs = {"now": p3_consistent_series, "before": old.p3_consistent_series}
+    names = list(runs)
+    first = chunk(samples, 0, min(3, len(samples)))
+    for f in runs.values():  # warm-up: imports, first LPs
+        f(first)
+    per: dict[str, dict[str, list[float]]] = {n: {"s": [], "lps": [], "cells": [], "n": []}
+                                             for n in names}
     values = {n: [] for n in names}
-    mu_prev = {"global": None, "global_highs": None}
-    highs = _new_highs(HIGHS_OPTIONS)  # one HiGHS instance reused, as p3_consistent_series does
-    solve_p3_consistent(samples[0])  # warm-up: build the NLP
-    p3_consistent(samples[0], highs=highs)
-    for j, s in enumerate(index):
-        smp = samples[int(s)]
-        for name in names[j % 3:] + names[:j % 3]:
+    certified = {n: 0 for n in names}
+    for j, start in enumerate(range(0, len(samples), size)):
+        sub = chunk(samples, start, min(start + size, len(samples)))
+        for name in names[j % 2:] + names[:j % 2]:
             t0 = perf_counter()
-            if name == "ipopt":
-                v = solve_p3_consistent(smp).value
-            else:
-                r = p3_consistent(smp, mu_start=mu_prev[name], highs=highs,
-                                  engine="daqp" if name == "global" else "highs")
-                mu_prev[name], v = r.mu, r.value
-            times[name].append(perf_counter() - t0)
-            values[name].append(v)
-    t = {n: np.array(v) for n, v in times.items()}
-    out = {"samples": int(index.size), "every": every}
-    for n in names:
-        out[f"{n}_s"] = stats(t[n])
-    out["ratio_ipopt_over_global"] = stats(t["ipopt"] / t["global"])
-    out["ratio_ipopt_over_global_highs"] = stats(t["ipopt"] / t["global_highs"])
-    v = {n: np.array(x) for n, x in values.items()}
-    out["global_minus_ipopt_min"] = float(np.min(v["global"] - v["ipopt"]))
-    out["global_daqp_vs_highs_max_abs"] = float(np.max(np.abs(v["global"] - v["global_highs"])))
+            ser = runs[name](sub)
+            dt = perf_counter() - t0
+            per[name]["s"].append(dt)
+            per[name]["n"].append(len(sub))
+            per[name]["lps"].append(float(np.sum(ser.n_lps)))
+            n_cells = getattr(ser, "n_cells", None)  # the baseline's series has no n_cells
+            per[name]["cells"].append(float(np.sum(n_cells)) if n_cells is not None
+                                      else np.nan)
+            values[name].append(ser.value)
+            certified[name] += int(np.sum(ser.certified))
+    out: dict = {"samples": len(samples), "chunk": size, "baseline": commit}
+    for name in names:
+        p = {k: np.array(v) for k, v in per[name].items()}
+        out[name] = {
+            "s_per_sample": stats(p["s"] / p["n"]),
+            "lps_per_sample": float(p["lps"].sum() / p["n"].sum()),
+            "us_per_lp": stats(1e6 * p["s"] / p["lps"]),
+            "certified": certified[name],
+        }
+        if np.isfinite(p["cells"]).all():
+            out[name]["cells_per_sample"] = float(p["cells"].sum() / p["n"].sum())
+            out[name]["us_per_cell"] = stats(1e6 * p["s"] / p["cells"])
+    t_now = np.array(per["now"]["s"])
+    t_before = np.array(per["before"]["s"])
+    out["ratio_before_over_now"] = stats(t_before / t_now)
+    v_now, v_before = np.concatenate(values["now"]), np.concatenate(values["before"])
+    out["max_abs_now_minus_before"] = float(np.nanmax(np.abs(v_now - v_before)))
     return out
 
 
-def misses(name: str) -> dict:
-    """IPOPT's study path against the global optimum at every sample of one scenario."""
-    from allocator.methods.registry import series
+def ipopt_series(samples, multi: bool) -> np.ndarray:
+    """IPOPT's P3′ at every sample: multi-start, or one start continued from the last."""
+    values = np.full(len(samples), np.nan)
+    prev: tuple[np.ndarray, np.ndarray] | None = None
+    for s in range(len(samples)):
+        smp = samples[s]
+        if multi:
+            r = solve_p3_consistent(smp)
+        else:
+            starts = ([Start("previous", prev[0], prev[1])] if prev is not None
+                      else default_starts(smp)[:1])
+            r = solve_p3_consistent(smp, starts=starts)
+        values[s] = r.value
+        if np.all(np.isfinite(r.alpha)) and np.all(np.isfinite(r.beta)):
+            prev = (r.alpha, r.beta)
+    return values
 
+
+def misses(name: str) -> dict:
+    """IPOPT (single start and multi-start) against the global optimum at every sample."""
     samples = samples_of(name)
     t0 = perf_counter()
-    ipopt = series(samples, methods=("K_beta_consistent",))["K_beta_consistent"].value
-    t_ipopt = perf_counter() - t0
-    t0 = perf_counter()
     glob = p3_consistent_series(samples)
-    t_global = perf_counter() - t0
-    miss = glob.value - ipopt
-    worst = int(np.nanargmax(miss))
-    return {
-        "samples": len(samples),
-        "n_missed": int(np.sum(miss > MISS_TOL)),
-        "largest_miss": float(miss[worst]),
-        "largest_miss_relative": float(miss[worst] / glob.value[worst]),
-        "largest_miss_t": float(samples.t[worst]),
-        "global_below_ipopt_max": float(max(0.0, -np.nanmin(miss))),
-        "ipopt_min": float(np.nanmin(ipopt)), "ipopt_mean": float(np.nanmean(ipopt)),
-        "global_min": float(np.nanmin(glob.value)), "global_mean": float(np.nanmean(glob.value)),
-        "n_certified": int(glob.certified.sum()), "max_gap": float(np.nanmax(glob.gap)),
-        "n_lps_median": float(np.median(glob.n_lps)), "n_lps_max": int(glob.n_lps.max()),
-        "series_ipopt_s_per_sample": t_ipopt / len(samples),
-        "series_global_s_per_sample": t_global / len(samples),
-        "missed_t": [float(x) for x in samples.t[miss > MISS_TOL]],
-    }
+    out: dict = {"samples": len(samples),
+                 "global_s_per_sample": (perf_counter() - t0) / len(samples),
+                 "global_min": float(np.nanmin(glob.value)),
+                 "global_mean": float(np.nanmean(glob.value)),
+                 "n_certified": int(glob.certified.sum()), "max_gap": float(np.nanmax(glob.gap)),
+                 "n_lps_median": float(np.median(glob.n_lps)), "n_lps_max": int(glob.n_lps.max())}
+    for mode, multi in (("single", False), ("multi", True)):
+        t0 = perf_counter()
+        ipopt = ipopt_series(samples, multi)
+        dt = perf_counter() - t0
+        miss = glob.value - ipopt
+        worst = int(np.nanargmax(miss))
+        out[mode] = {
+            "s_per_sample": dt / len(samples),
+            "n_missed": int(np.sum(miss > MISS_TOL)),
+            "largest_miss": float(miss[worst]),
+            "largest_miss_relative": float(miss[worst] / glob.value[worst]),
+            "largest_miss_t": float(samples.t[worst]),
+            "global_below_ipopt_max": float(max(0.0, -np.nanmin(miss))),
+            "ipopt_min": float(np.nanmin(ipopt)), "ipopt_mean": float(np.nanmean(ipopt)),
+            "missed_t": [float(x) for x in samples.t[miss > MISS_TOL]],
+            "ratio_ipopt_over_global": dt / out["global_s_per_sample"] / len(samples),
+        }
+    return out
 
 
 def main() -> None:
-    """Time the variants, optionally count IPOPT's misses, save bench/results/consistent.json."""
+    """Measure the cost (and, with --misses, IPOPT's misses); save bench/results/consistent.json."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--every", type=int, default=10)
+    ap.add_argument("--rate", type=float, default=100.0)
+    ap.add_argument("--chunk", type=int, default=50)
+    ap.add_argument("--baseline", default=BASELINE)
     ap.add_argument("--misses", action="store_true")
     ap.add_argument("--scenarios", nargs="*",
                     default=["paper_omx4", "dual_panda_box", "tri_panda_tray"])
     args = ap.parse_args()
     out: dict = {}
-    paper = samples_of("paper_omx4")
-    out["time"] = tm = time_per_sample(paper, args.every)
-    print(f"P3′ per sample on the paper trajectory ({tm['samples']} samples, every "
-          f"{args.every}):")
-    for n in ("ipopt", "global", "global_highs"):
-        print(f"  {n:13s} {fmt(tm[f'{n}_s'], 1e3, ' ms')}")
-    print(f"  ipopt / global       {fmt(tm['ratio_ipopt_over_global'], 1, '×')}")
-    print(f"  ipopt / global_highs {fmt(tm['ratio_ipopt_over_global_highs'], 1, '×')}")
-    print(f"  min(global − ipopt) {tm['global_minus_ipopt_min']:.3g}, "
-          f"max |daqp − highs| {tm['global_daqp_vs_highs_max_abs']:.3g}")
+    paper = samples_of("paper_omx4", args.rate)
+    out["cost"] = c = cost(paper, args.chunk, args.baseline)
+    print(f"P3′ on the paper trajectory at {args.rate:g} Hz ({c['samples']} samples, chunks of "
+          f"{args.chunk}), now against {args.baseline}:")
+    for n in ("before", "now"):
+        r = c[n]
+        cells = (f", {r['cells_per_sample']:.2f} cells/sample, "
+                 f"{fmt(r['us_per_cell'], 1, ' µs/cell')}" if "cells_per_sample" in r else "")
+        print(f"  {n:6s} {fmt(r['s_per_sample'], 1e3, ' ms/sample')}, "
+              f"{r['lps_per_sample']:.2f} LPs/sample, {fmt(r['us_per_lp'], 1, ' µs/LP')}{cells}; "
+              f"certified {r['certified']}")
+    print(f"  before / now {fmt(c['ratio_before_over_now'], 1, '×')}; "
+          f"max |now − before| {c['max_abs_now_minus_before']:.2g}")
+    figures = {"p3_speedup": f"{c['ratio_before_over_now']['median']:.1f}×",
+               "p3_lps_per_sample": f"{c['now']['lps_per_sample']:.1f}",
+               "p3_lps_per_sample_before": f"{c['before']['lps_per_sample']:.1f}"}
     if args.misses:
         out["misses"] = {}
         for name in args.scenarios:
             m = out["misses"][name] = misses(name)
-            print(f"{name}: {m['samples']} samples, IPOPT misses {m['n_missed']} by > "
-                  f"{MISS_TOL:g}; largest {m['largest_miss']:.6g} "
-                  f"({100 * m['largest_miss_relative']:.4g} %) at t = {m['largest_miss_t']:.4g} s;"
-                  f" K_beta_consistent min/mean IPOPT {m['ipopt_min']:.6f}/{m['ipopt_mean']:.6f},"
-                  f" global {m['global_min']:.6f}/{m['global_mean']:.6f}; certified "
-                  f"{m['n_certified']}, max gap {m['max_gap']:.2g}; LPs median "
-                  f"{m['n_lps_median']:g}, max {m['n_lps_max']}")
-    previous = RESULTS / "consistent.json"
-    if not args.misses and previous.exists():  # keep the last run's miss counts
-        import json
-
-        kept = json.loads(previous.read_text()).get("misses")
-        if kept:
-            out["misses"] = kept
-    print("saved", save("consistent", out))
+            print(f"{name}: {m['samples']} samples; global certified {m['n_certified']}, max gap "
+                  f"{m['max_gap']:.2g}, LPs median {m['n_lps_median']:g}, max {m['n_lps_max']}")
+            for mode in ("single", "multi"):
+                r = m[mode]
+                print(f"  IPOPT {mode:6s}: misses {r['n_missed']} by > {MISS_TOL:g}; largest "
+                      f"{r['largest_miss']:.6g} ({100 * r['largest_miss_relative']:.4g} %) at "
+                      f"t = {r['largest_miss_t']:.4g} s; mean {r['ipopt_mean']:.6f} vs global "
+                      f"{m['global_mean']:.6f}; {r['ratio_ipopt_over_global']:.1f}× the "
+                      f"global solver's time")
+        pm = out["misses"].get("paper_omx4")
+        if pm:
+            figures["ipopt_single_misses"] = str(pm["single"]["n_missed"])
+            figures["ipopt_multi_misses"] = str(pm["multi"]["n_missed"])
+    print("saved", save("consistent", {**out, "figures": figures}))
 
 
 if __name__ == "__main__":

@@ -19,8 +19,8 @@ from allocator.programs.closed_form import capability_p0
 from allocator.programs.form import Program, stacked_limits, torque_rows, variable_layout
 from allocator.programs.joint import as_samples
 from allocator.sample import Sample
-from allocator.solvers.warm import make_engine
 from allocator.solvers.dispatch import solve
+from allocator.solvers.warm import make_engine
 from allocator.spatial import force_part
 
 from .problems import random_unit_limit_sample as random_sample
@@ -154,17 +154,16 @@ def test_safe_bound_holds_for_any_multipliers():
     lay = C._Layout(tuple(J.shape[1] for J in smp.jacobians), E.shape[0])
     cells = C._Cells(lay, smp, mu0, E, U)
     lo, hi = U.min(axis=0), U.max(axis=0)
-    cells.fill(lo[None], 0.5 * (lo + hi)[None], np.array([10.0]), False, lay.A, lay.bl, lay.bu)
-    eng = make_engine(lay, "highs", **C.HIGHS_OPTIONS)
-    assert eng.solve() == "optimal"
-    value, y = eng.value, eng.y.copy()
-    assert value == pytest.approx(float(eng.x[lay.ik].sum()), abs=1e-12)
-    assert cells.bounds(y[None], lay.A, lay.bl, lay.bu)[0] == pytest.approx(value, abs=1e-9)
-    rng = np.random.default_rng(0)
-    Y = y[None] + rng.normal(0.0, 0.1, (50, y.size))
-    L = Y.shape[0]
-    A, bl, bu = np.repeat(lay.A, L, 0), np.repeat(lay.bl, L, 0), np.repeat(lay.bu, L, 0)
-    assert np.all(cells.bounds(Y, A, bl, bu) >= value - 1e-12)
+    A, bl, bu = lay.A[0], lay.bl[0], lay.bu[0]
+    for k_low in (0.0, 0.05):  # K̲ > 0: the rows of K ≥ K̲ and their slack
+        cells.fill(lo, 0.5 * (lo + hi), 10.0, False, A, bl, bu, k_low)
+        eng = make_engine(lay, "highs", **C.HIGHS_OPTIONS)
+        assert eng.solve() == "optimal"
+        value, y = eng.value, eng.y.copy()  # Σk − SLACK_COST·e
+        assert cells.bound(y, A, bl, bu) == pytest.approx(value, abs=1e-9)
+        rng = np.random.default_rng(0)
+        for _ in range(50):
+            assert cells.bound(y + rng.normal(0.0, 0.1, y.shape), A, bl, bu) >= value - 1e-12
 
 
 def test_paper_trajectory_coarse(paper_samples):

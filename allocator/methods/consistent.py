@@ -157,7 +157,7 @@ class _Layout(LPArrays):
     by 1/τ_max), Σα = 1, Σk = K, Σ u_i k_i = z, Σ w_i = u, then the McCormick rows of
     z = u K (K ∈ [0, K̄]) and of w_i = α_i u (α_i ∈ [0, 1]), four per product, whose
     coefficients and bounds depend on the cell [lo, hi] and on K̄ (`_Cells.fill`).
-    Every column has a finite box, which the safe bound (`_Cells.bounds`) needs.
+    Every column has a finite box, which the safe bound (`_Cells.bound`) needs.
     One instance (``size`` 1) is what the warm engines solve.
     """
 
@@ -250,6 +250,50 @@ class _Layout(LPArrays):
         point_l, point_u = bl.copy(), bu.copy()  # the first row an equality, the rest free
         point_l[bb] = point_u[bb] = 0.0
         self.templates = {False: (cell_l, cell_u), True: (point_l, point_u)}
+        self.sides_ok = {mode: (np.isfinite(t[0][n:]), np.isfinite(t[1][n:]))
+                         for mode, t in self.templates.items()}
+        self.gathers = {mode: self._gathers(mode) for mode in (False, True)}
+
+    # θ, the numbers a cell writes: lo, hi, lo0 = min(lo, 0), hi0 = max(hi, 0), K̄ lo0,
+    # K̄ hi0, −K̄ hi, −K̄ lo, −K̲ lo, −K̲ hi (p each), then K̄, K̲, e_max
+    _THETA = ("lo", "hi", "lo0", "hi0", "kb_lo0", "kb_hi0", "nkb_hi", "nkb_lo", "nkl_lo",
+              "nkl_hi")
+
+    def _gathers(self, point: bool) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Where each number of θ goes, at a cell or a point: {A, bl, bu: (where, θ index, ±1)}."""
+        p, n = self.p, self.n
+        k = {name: j * p for j, name in enumerate(self._THETA)}
+        KB, KL, EM = 10 * p, 10 * p + 1, 10 * p + 2
+        out: dict[str, list[tuple[int, int, float]]] = {"A": [], "bl": [], "bu": []}
+        for pos, q in zip(self.lo_pos, self.lo_q, strict=True):
+            out["A"].append((pos, k["lo"] + q, -1.0))
+        for pos, q in zip(self.hi_pos, self.hi_q, strict=True):
+            out["A"].append((pos, k["hi"] + q, -1.0))
+        out["A"] += [(pos, KB, -1.0) for pos in self.kb_pos]
+        out["A"] += [(pos, KL, -1.0) for pos in self.kl_pos]
+        for c, q in zip(self.iw.reshape(-1).tolist(), self.qw.tolist(), strict=True):
+            out["bl"].append((c, k["lo0"] + q, 1.0))
+            out["bu"].append((c, k["hi0"] + q, 1.0))
+        for q in range(p):
+            out["bl"] += [(self.iu[q], k["lo"] + q, 1.0), (self.iz[q], k["kb_lo0"] + q, 1.0)]
+            out["bu"] += [(self.iu[q], k["hi"] + q, 1.0), (self.iz[q], k["kb_hi0"] + q, 1.0)]
+        out["bu"] += [(c, KB, 1.0) for c in (*self.ik, self.iK)]
+        if not point:
+            for b, q, of_z in zip(self.b, self.bq, self.b_of_z, strict=True):
+                if of_z:
+                    out["bl"] += [(b + 2, k["nkb_hi"] + q, 1.0), (b, k["nkl_lo"] + q, 1.0)]
+                    out["bu"] += [(b + 3, k["nkb_lo"] + q, 1.0), (b + 1, k["nkl_hi"] + q, 1.0)]
+                else:
+                    out["bl"].append((b + 2, k["hi"] + q, -1.0))
+                    out["bu"].append((b + 3, k["lo"] + q, -1.0))
+            out["bl"].append((n + self.r_low, KL, 1.0))
+            out["bu"].append((self.ie, EM, 1.0))
+
+        def arrays(e: list[tuple[int, int, float]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            a = np.array(e, dtype=float).reshape(-1, 3)
+            return a[:, 0].astype(np.intp), a[:, 1].astype(np.intp), a[:, 2]
+
+        return {key: arrays(e) for key, e in out.items()}
 
     @property
     def pattern(self) -> np.ndarray:
@@ -285,63 +329,58 @@ class _Cells:
         self.row_lo, self.row_hi = -1.0 - b / tm, 1.0 - b / tm
         self.root_lo = U.min(axis=0) if p else np.zeros(0)
         self.root_hi = U.max(axis=0) if p else np.zeros(0)
+        self.A1 = A.reshape(-1)
+        n = lay.n
+        self.templates = {}
+        for mode, (tl, tu) in lay.templates.items():
+            tl, tu = tl.copy(), tu.copy()
+            tl[n:n + nt], tu[n:n + nt] = self.row_lo, self.row_hi
+            self.templates[mode] = (tl, tu)
 
-    def fill(self, lo: np.ndarray, hi: np.ndarray, k_bar: np.ndarray, point: bool,
+    def fill(self, lo: np.ndarray, hi: np.ndarray, k_bar: float, point: bool,
              A: np.ndarray, bl: np.ndarray, bu: np.ndarray, k_low: float = 0.0) -> None:
-        """Write L cells [lo, hi] ((L, p) each) with K ≤ K̄ ((L,)) into A (L, m, n), bl, bu.
+        """Write the cell [lo, hi] ((p,) each) with K̲ ≤ K ≤ K̄ into A (m, n), bl, bu (n + m,).
 
         At a point (lo = hi) each McCormick block reduces to its first row, an equality
         (w_i = α_i u, z = u K); the other three are free, since repeated rows make the
-        active set degenerate.
+        active set degenerate. With K̲ > 0 the rows of z = u K are those of K ∈ [K̲, K̄],
+        which hold only for the points with K ≥ K̲; a slack e ≥ 0 (cost `SLACK_COST` in
+        the objective, which then is Σk − SLACK_COST·e) relaxes them with K ≥ K̲ so that
+        the LP stays feasible. Every point with K ≥ K̲ is feasible with e = 0, so a bound
+        of the LP bounds those points' Σk.
         """
         lay = self.lay
-        n, nt = lay.n, lay.nt
-        L = lo.shape[0]
-        A2 = A.reshape(L, -1)
-        A2[:] = self.A.reshape(-1)
-        A2[:, lay.lo_pos] = -lo[:, lay.lo_q]
-        A2[:, lay.hi_pos] = -hi[:, lay.hi_q]
-        A2[:, lay.kb_pos] = -k_bar[:, None]
-        k_low = 0.0 if point else min(max(k_low, 0.0), float(k_bar.min()))
-        if k_low:
-            A2[:, lay.kl_pos] = -k_low
-        tl, tu = lay.templates[point]
+        kb, kl = float(k_bar), (0.0 if point else float(k_low))
+        lo_l, hi_l = lo.tolist(), hi.tolist()
+        lo0, hi0 = [min(v, 0.0) for v in lo_l], [max(v, 0.0) for v in hi_l]
+        e_max = kb * (1.0 + max([abs(v) for v in lo_l + hi_l], default=0.0)) if kl else 0.0
+        theta = np.array(lo_l + hi_l + lo0 + hi0 + [kb * v for v in lo0] + [kb * v for v in hi0]
+                         + [-kb * v for v in hi_l] + [-kb * v for v in lo_l]
+                         + [-kl * v for v in lo_l] + [-kl * v for v in hi_l] + [kb, kl, e_max])
+        g = lay.gathers[point]
+        A2 = A.reshape(-1)
+        A2[:] = self.A1
+        tl, tu = self.templates[point]
         bl[:] = tl
         bu[:] = tu
-        bl[:, n:n + nt], bu[:, n:n + nt] = self.row_lo, self.row_hi
-        if not point:
-            scale = np.where(lay.b_of_z[None], k_bar[:, None], 1.0)
-            bl[:, lay.b + 2] = -hi[:, lay.bq] * scale
-            bu[:, lay.b + 3] = -lo[:, lay.bq] * scale
-        lo0, hi0 = np.minimum(lo, 0.0), np.maximum(hi, 0.0)
-        iw = lay.iw.reshape(-1)
-        bl[:, iw], bu[:, iw] = lo0[:, lay.qw], hi0[:, lay.qw]
-        bl[:, lay.iu], bu[:, lay.iu] = lo, hi
-        bl[:, lay.iz], bu[:, lay.iz] = k_bar[:, None] * lo0, k_bar[:, None] * hi0
-        if k_low:
-            zb = lay.b[lay.b_of_z]
-            bl[:, zb] = -lo * k_low
-            bu[:, zb + 1] = -hi * k_low
-            bl[:, n + lay.r_low] = k_low
-            bu[:, lay.ie] = k_bar * (1.0 + np.abs(np.concatenate([lo, hi], axis=1)).max(axis=1))
-        bu[:, lay.ik] = k_bar[:, None]
-        bu[:, lay.iK] = k_bar
+        for out, (pos, src, sign) in ((A2, g["A"]), (bl, g["bl"]), (bu, g["bu"])):
+            out[pos] = theta[src] * sign
 
-    def bounds(self, Y: np.ndarray, A: np.ndarray, bl: np.ndarray, bu: np.ndarray) -> np.ndarray:
-        """Rigorous upper bounds on max Σk over L filled cells from any row multipliers Y (L, m).
+    def bound(self, y: np.ndarray, A: np.ndarray, bl: np.ndarray, bu: np.ndarray) -> float:
+        """A rigorous bound on max Σk − SLACK_COST·e over the filled LP from any row multipliers y.
 
-        For any y, Σk = −fᵀx = −(f − Aᵀy)ᵀx − yᵀ(A x); each term is bounded over the
-        column boxes and the row bounds (y_r is dropped where its side of the row is
-        infinite). It holds whatever the accuracy of y; a good y makes it tight.
+        For any y, −fᵀx = −(f − Aᵀy)ᵀx − yᵀ(A x); each term is bounded over the column
+        boxes and the row bounds (y_r is dropped where its side of the row is infinite,
+        and where it is NaN). It holds whatever the accuracy of y; a good y makes it tight.
         """
         n = self.lay.n
-        rl, ru = bl[:, n:], bu[:, n:]
+        rl, ru = bl[n:], bu[n:]
         lo_ok, hi_ok = np.isfinite(rl), np.isfinite(ru)
-        Y = np.where(((Y > 0) & ~lo_ok) | ((Y < 0) & ~hi_ok) | np.isnan(Y), 0.0, Y)
-        G = self.lay.f - np.einsum("lm,lmn->ln", Y, A)
-        low = np.minimum(G * bl[:, :n], G * bu[:, :n]).sum(axis=1)
-        low += (np.maximum(Y, 0.0) * np.where(lo_ok, rl, 0.0)).sum(axis=1)
-        low += (np.minimum(Y, 0.0) * np.where(hi_ok, ru, 0.0)).sum(axis=1)
+        y_lo = np.where(lo_ok & (y > 0), y, 0.0)  # multipliers of a row's lower side
+        y_hi = np.where(hi_ok & (y < 0), y, 0.0)
+        g = self.lay.f - (y_lo + y_hi) @ A
+        low = float(np.minimum(g * bl[:n], g * bu[:n]).sum())
+        low += float(y_lo @ np.where(lo_ok, rl, 0.0) + y_hi @ np.where(hi_ok, ru, 0.0))
         return -low
 
     def k_bar(self) -> float:
@@ -468,14 +507,13 @@ class _Search:
         lay = c.lay
         k_bar = min(k_bar, K_CAP)
         k_low = min(k_low, k_bar) if not point else 0.0
-        c.fill(lo[None], hi[None], np.array([k_bar]), point, lay.A, lay.bl, lay.bu, k_low)
+        c.fill(lo, hi, k_bar, point, lay.A[0], lay.bl[0], lay.bu[0], k_low)
         eng = self._engine(precise)
         out = eng.solve()
         self.n_lps += 1
         if out == "optimal":
             val = float(eng.x[lay.ik].sum())
-            ub = val if point else max(float(c.bounds(eng.y[None], lay.A, lay.bl, lay.bu)[0]),
-                                       k_low)
+            ub = val if point else max(c.bound(eng.y, lay.A[0], lay.bl[0], lay.bu[0]), k_low)
             return out, val, ub, eng.x.copy()
         if out == "infeasible":
             return out, -np.inf, -np.inf, np.empty(0)
@@ -674,7 +712,7 @@ def p3_consistent(sample: Sample, gap: float = GAP, mu_start: np.ndarray | None 
         when no (k, α, β) satisfies the limits, ``"unbounded"`` (value inf) when Σk
         reaches `K_CAP`, ``"gap_not_reached"`` (``certified`` False) when the search
         stops at ``max_lps`` short of its gap. Every bound is a safe dual bound
-        (`_Cells.bounds`), so the gap does not rest on the LP solver's tolerances.
+        (`_Cells.bound`), so the gap does not rest on the LP solver's tolerances.
 
     Raises:
         AllocatorError: ``gap`` not positive, or an unknown engine.
