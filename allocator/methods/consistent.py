@@ -49,6 +49,7 @@ K_CAP = 1e6  # bound on K = Σk; a value at the cap is reported as unbounded (in
 MAX_LPS = 20000  # LPs per sample before the search stops with the gap it reached
 RANK_TOL = 1e-10  # [N·m] singular value of the c_i below which their hull is flat there
 MIN_WIDTH = 1e-13  # [N·m] cell width below which a cell is not split further
+HOLD = 20  # samples before the halves of a failed merge may merge again
 SPLIT_AROUND = 1e-3  # a cell holding the incumbent is cut to 2·this of its width around it
 SLACK_COST = 1.0  # cost of the slack e in a cell's objective Σk − SLACK_COST·e (any ≥ 0 is valid)
 PRECISE_BAND = 1e-7  # a DAQP bound this close above the incumbent is re-solved by HiGHS
@@ -410,10 +411,18 @@ class _Cells:
 
 @dataclass(eq=False)
 class _Cell:
-    """A cell of the search, as fractions of the root box (u = lo_root + frac · width)."""
+    """A cell of the search, as fractions of the root box (u = lo_root + frac · width).
+
+    Kept from sample to sample (p = 1): ``empty`` where its LP showed no point above the
+    incumbent; ``cut`` where a cell merged from two splits back; ``hold`` samples before
+    a cell split from a merge may merge again.
+    """
 
     lo: np.ndarray
     hi: np.ndarray
+    empty: bool = False
+    cut: float | None = None
+    hold: int = 0
 
 
 def _pieces(lo: np.ndarray, hi: np.ndarray, at: np.ndarray,
@@ -434,6 +443,39 @@ def _pieces(lo: np.ndarray, hi: np.ndarray, at: np.ndarray,
         mid_lo[q], mid_hi[q] = a, b
     middle = _Cell(mid_lo, mid_hi)
     return [middle, *out], middle
+
+
+def _carved(cover: list[_Cell], at: np.ndarray, half: np.ndarray) -> list[_Cell]:
+    """The last sample's cells (p = 1) with [at − half, at + half] cut out, that cell first.
+
+    Neighbours that both held no point above the incumbent are merged in pairs (a merge
+    that fails splits back at its ``cut``), so the cells do not pile up along the path.
+    """
+    a, b = max(float(at[0] - half[0]), 0.0), min(float(at[0] + half[0]), 1.0)
+    rest: list[_Cell] = []
+    for cl in cover:
+        lo, hi = float(cl.lo[0]), float(cl.hi[0])
+        hold = max(cl.hold - 1, 0)
+        if hi <= a or lo >= b:
+            rest.append(_Cell(cl.lo, cl.hi, cl.empty, None, hold))
+            continue
+        if lo < a:
+            rest.append(_Cell(cl.lo, np.array([a]), cl.empty, None, hold))
+        if hi > b:
+            rest.append(_Cell(np.array([b]), cl.hi, cl.empty, None, hold))
+    merged: list[_Cell] = []
+    j = 0
+    while j < len(rest):
+        c0 = rest[j]
+        c1 = rest[j + 1] if j + 1 < len(rest) else None
+        if c1 is not None and c0.empty and c1.empty and not c0.hold and not c1.hold \
+                and c0.hi[0] == c1.lo[0]:
+            merged.append(_Cell(c0.lo, c1.hi, cut=float(c0.hi[0])))
+            j += 2
+        else:
+            merged.append(c0)
+            j += 1
+    return [_Cell(np.array([a]), np.array([b])), *merged]
 
 
 def _above(bound: float) -> float:
@@ -465,6 +507,8 @@ class _Search:
         self.best, self.best_x, self.best_u = -np.inf, np.empty(0), np.zeros(0)  # incumbent
         self.stuck = self.pruned = -np.inf  # bounds of cells too small to split / closed
         self.heap: list[tuple[float, int, _Cell]] = []
+        self.closed: list[_Cell] = []  # cells closed at this sample
+        self.cover: list[_Cell] | None = None  # the last sample's cells (p = 1), in order
         self.tried: list[np.ndarray] = []  # points evaluated
         self.k_cap = K_CAP  # K̄ of the points
         self.n_lps = self.n_cells = self.counter = 0
@@ -546,7 +590,9 @@ class _Search:
             st, _, ub, x = self._lp(lo, hi, k_bar, precise=True, k_low=k_low)
         self.n_cells += 1
         if st != "optimal":
-            return  # no point in the cell
+            cell.empty = True  # no point in the cell
+            self.closed.append(cell)
+            return
         ub = min(ub, parent_ub)
         if ub > self.best + 0.5 * gap:
             before = self.best
@@ -561,6 +607,8 @@ class _Search:
             self.counter += 1
         else:
             self.pruned = max(self.pruned, ub)
+            cell.empty = ub <= self._k_low(gap)
+            self.closed.append(cell)
 
     def _cold_start(self, mu_start: np.ndarray | None, mu0: np.ndarray, E: np.ndarray,
                     gap: float) -> str:
@@ -593,7 +641,10 @@ class _Search:
         half = np.clip(2.0 * np.abs(step), 1e-6, 0.05)
         self.k_cap = k_bar
         self._evaluate(self._u(at))
-        pieces, _ = _pieces(np.zeros(p), np.ones(p), at, half)
+        if p == 1 and self.cover:
+            pieces = _carved(self.cover, at, half)
+        else:
+            pieces, _ = _pieces(np.zeros(p), np.ones(p), at, half)
         for cell in pieces:  # the middle one first: its candidate lifts the incumbent
             self._open(cell, k_bar, gap)
         if self.heap:
@@ -606,7 +657,10 @@ class _Search:
         width = self.cells.root_hi - self.cells.root_lo
         at = (self.best_u - self.cells.root_lo) / np.where(width > 0, width, 1.0) \
             if self.best_u.size else None
-        if at is not None and np.all(cell.lo < at) and np.all(at < cell.hi):
+        if cell.cut is not None and cell.lo[0] < cell.cut < cell.hi[0]:  # a merge, undone
+            pieces = [_Cell(cell.lo, np.array([cell.cut]), hold=HOLD),
+                      _Cell(np.array([cell.cut]), cell.hi, hold=HOLD)]
+        elif at is not None and np.all(cell.lo < at) and np.all(at < cell.hi):
             half = np.where(np.arange(at.size) == q, SPLIT_AROUND * w, np.inf)
             half[q] = max(half[q], MIN_WIDTH / max(width[q], MIN_WIDTH))
             pieces, _ = _pieces(cell.lo, cell.hi, at, half)
@@ -631,7 +685,7 @@ class _Search:
         self.n_lps = self.n_cells = self.counter = 0
         self.best, self.best_x, self.best_u = -np.inf, np.empty(0), np.zeros(0)
         self.stuck = self.pruned = -np.inf
-        self.heap, self.tried, self.k_cap = [], [], K_CAP
+        self.heap, self.tried, self.closed, self.k_cap = [], [], [], K_CAP
         k_bar = c.k_bar() if p else np.inf
         if self.at is not None and p and k_bar < K_CAP * (1 - 1e-9):
             self._warm_start(k_bar, gap)
@@ -646,10 +700,12 @@ class _Search:
             heapq.heappop(self.heap)
             if ub <= self.best + 0.5 * gap:  # the incumbent rose since the cell was pushed
                 self.pruned = max(self.pruned, ub)
+                self.closed.append(cell)
                 continue
             q = int(np.argmax(cell.hi - cell.lo))
             if (cell.hi[q] - cell.lo[q]) * width[q] <= MIN_WIDTH:
                 self.stuck = max(self.stuck, ub)
+                self.closed.append(cell)
                 continue
             self._split(cell, ub, gap)
         if self.best == -np.inf:
@@ -675,11 +731,13 @@ class _Search:
             self.best, self.best_x = val, x
         self.at_prev = self.at
         self.at = (self.best_u - c.root_lo) / np.where(width > 0, width, 1.0)
+        self.cover = sorted(self.closed + [h[2] for h in self.heap],
+                            key=lambda cl: float(cl.lo[0])) if p == 1 else None
         return _result(sample, c, self.best_x, self.best_u, mu0, E, self.best, upper, gap,
                        self.n_lps, self.n_cells, perf_counter() - t0)
 
     def _done(self, sample: Sample, status: str, t0: float) -> ConsistentResult:
-        self.at = self.at_prev = None
+        self.at = self.at_prev = self.cover = None
         return _nan_result(sample, status, self.n_lps, self.n_cells, perf_counter() - t0)
 
 
