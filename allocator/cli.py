@@ -58,7 +58,12 @@ def cmd_study(args: argparse.Namespace) -> int:
     write_study(result, out, scenario)
     print(f"{scenario.name}: {len(result.t)} samples, {scenario.d}-D task, "
           f"{len(scenario.arms)} arms")
-    print(summary_table(result.summary()))
+    summary = result.summary()
+    print(summary_table(summary))
+    for name, s in summary.items():
+        if s.get("gap_not_reached"):
+            print(f"{name}: the global search stopped short of its gap at "
+                  f"{s['gap_not_reached']} samples (status gap_not_reached, not certified)")
     for mode, worst in (result.failure or {}).items():
         if worst["worst_arm"] is not None:
             lam = worst["min_lambda"]

@@ -104,16 +104,20 @@ class StudyResult:
     failure: dict[str, Any] | None = None  # `methods.failure.failure_summary`, if computed
 
     def summary(self) -> dict[str, dict[str, float | None]]:
-        """{metric: {min, mean, max, t_at_min, infeasible, unbounded}}.
+        """{metric: {min, mean, max, t_at_min, infeasible, unbounded[, gap_not_reached]}}.
 
         The statistics are over the samples where the metric is finite; ``infeasible``
-        and ``unbounded`` count the samples where it is NaN and ±inf.
+        and ``unbounded`` count the samples where it is NaN and ±inf; ``gap_not_reached``
+        (P3′) the samples whose global search stopped short of its gap.
         """
         out: dict[str, dict[str, float | None]] = {}
         for name in self.metrics:
             v = self.columns[name]
             ok = np.isfinite(v)
             counts = {"infeasible": int(np.isnan(v).sum()), "unbounded": int(np.isinf(v).sum())}
+            own = self.columns.get(f"status_{name}")
+            if own is not None and name == "K_beta_consistent":
+                counts["gap_not_reached"] = int(np.sum(own == "gap_not_reached"))
             if not ok.any():
                 out[name] = {"min": None, "mean": None, "max": None, "t_at_min": None, **counts}
                 continue

@@ -42,7 +42,8 @@ MISS_TOL = 1e-9  # Σk by which IPOPT counts as missing the global optimum
 
 def before_module(commit: str = BASELINE) -> ModuleType:
     """`allocator.methods.consistent` as it was at ``commit``, importable beside today's."""
-    src = subprocess.run(["git", "-C", str(ROOT), "show", f"{commit}:allocator/methods/consistent.py"],
+    src = subprocess.run(["git", "-C", str(ROOT), "show",
+                          f"{commit}:allocator/methods/consistent.py"],
                          check=True, capture_output=True, text=True).stdout
     # its DAQP settings moved to the LP layer since
     src = src.replace("from ..fast.lp import DAQP_SETTINGS, EQUALITY",

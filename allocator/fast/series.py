@@ -447,6 +447,8 @@ def optimised_columns(samples: Samples, columns: dict[str, np.ndarray] | None = 
         if m not in certs:
             continue
         c = certs[m]
+        if c.status is not None:
+            out[f"status_{m}"] = c.status
         out[f"certified_{m}"] = c.certified.astype(float)
         out[f"util_{m}"] = c.worst_utilisation
         out[f"residual_{m}"] = c.residual

@@ -9,6 +9,7 @@ one new entry there.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -48,7 +49,7 @@ class MethodValue:
 
 
 Evaluate = Callable[[Sample, str], MethodValue]  # (sample, solver) → value
-OverSamples = Callable[[Samples], tuple[np.ndarray, np.ndarray]]  # → values (S,), h (S, N, d)
+OverSamples = Callable[[Samples], tuple[np.ndarray, ...]]  # → values (S,), h (S, N, d)[, status]
 Programs = Callable[[Sample], list[Program]]  # the programs whose best (or sum) is the value
 
 
@@ -67,7 +68,9 @@ class Method:
             sample where some arm cannot move itself (|τ'_i| > τ_max,i).
         at_instant: ``(sample, solver) -> MethodValue``.
         over_samples: ``samples -> (values, wrenches)``: the whole trajectory at once
-            (the closed forms, vectorised; P3′'s warm-started branch and bound).
+            (the closed forms, vectorised; P3′'s warm-started branch and bound), or
+            ``(values, wrenches, status)`` where the method reports its own outcome
+            per sample (`Certification.status`); ``certified`` then also needs ``ok``.
         programs: the programs `compare` hands to every installed backend, and
             ``combine`` (``max`` or ``sum``) of their values.
         headline: shown in the study's summary and printed table.
@@ -124,12 +127,16 @@ class Method:
         methods are infeasible (NaN) where an arm cannot move itself, on either path.
         """
         S, N, d = len(samples), samples.n_arms, samples.d
+        status = None
         if self.over_samples is not None:
-            values, wrenches = self.over_samples(samples)
+            values, wrenches, *own = self.over_samples(samples)
+            status = np.asarray(own[0], dtype=object) if own else None
             if self.per_arm:
                 unsupported = np.asarray(~self_supporting(samples).all(axis=1))
                 values = np.where(unsupported, np.nan, values)
                 wrenches = np.where(unsupported[:, None, None], np.nan, wrenches)
+                if status is not None:
+                    status = np.where(unsupported, "infeasible", status)
             if tick is not None:
                 tick(S)
         else:
@@ -140,4 +147,8 @@ class Method:
                 if tick is not None:
                     tick(1)
         claimed = self.claims(values) & np.isfinite(values)
-        return certify_wrenches(samples, wrenches, values, self.name, claimed=claimed)
+        cert = certify_wrenches(samples, wrenches, values, self.name, claimed=claimed)
+        if status is None:
+            return cert
+        return dataclasses.replace(cert, certified=cert.certified & (status == "ok"),
+                                   status=status)

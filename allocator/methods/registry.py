@@ -129,11 +129,12 @@ def _p3_consistent_at(sample: Sample, solver: str) -> MethodValue:
                        else "optimal")
 
 
-def _p3_consistent_series(samples: Samples) -> tuple[np.ndarray, np.ndarray]:
-    """P3′ at every sample, each started from the previous optimum (`p3_consistent_series`)."""
+def _p3_consistent_series(samples: Samples) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """P3′ at every sample, warm from the previous (`p3_consistent_series`), and its status."""
     ser = p3_consistent_series(samples)
     h = allocation_from_coefficients(samples, ser.alpha, ser.beta)
-    return ser.value, np.where(np.isfinite(ser.value)[:, None, None], h, np.nan)
+    status = np.array(["ok" if s == "optimal" else s for s in ser.status], dtype=object)
+    return ser.value, np.where(np.isfinite(ser.value)[:, None, None], h, np.nan), status
 
 
 # --- the load distributions (P4, P5) -----------------------------------------------------
@@ -248,6 +249,8 @@ def optimised_metrics(samples: Samples, columns: dict[str, np.ndarray],
     for m in OPTIMISED:
         out[m] = certs[m].value
     for m, c in certs.items():
+        if c.status is not None:
+            out[f"status_{m}"] = c.status
         out[f"certified_{m}"] = c.certified.astype(float)
         out[f"util_{m}"] = c.worst_utilisation
         out[f"residual_{m}"] = c.residual

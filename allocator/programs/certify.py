@@ -78,6 +78,8 @@ class Certification:
         t: (S,) [s]. value: (S,). wrenches: (S, N, d) [N, N·m].
         torques: per arm (S, n_i) [N·m]. utilisation: (S, N). worst_utilisation: (S,).
         residual: (S,) [N, N·m]. claimed, certified: (S,) bool.
+        status: (S,) the method's own outcome per sample where it reports one (P3′:
+            ``ok``, ``infeasible``, ``unbounded`` or ``gap_not_reached``); None otherwise.
     """
 
     method: str
@@ -90,6 +92,7 @@ class Certification:
     residual: np.ndarray
     claimed: np.ndarray
     certified: np.ndarray
+    status: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
