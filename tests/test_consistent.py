@@ -234,3 +234,98 @@ def test_unbounded_is_inf():
     smp = Sample(np.zeros(3), base.grasp_offsets, base.jacobians, base.tau_bias, base.tau_max)
     r = C.p3_consistent(smp)
     assert r.status == "unbounded" and r.value == np.inf
+
+
+def _slice(S, sl: slice):
+    from allocator.sample import Samples
+
+    return Samples(t=S.t[sl], wrench_object=S.wrench_object[sl], grasp_offsets=S.grasp_offsets[sl],
+                   jacobians=tuple(J[sl] for J in S.jacobians),
+                   tau_bias=tuple(b[sl] for b in S.tau_bias), tau_max=S.tau_max,
+                   arm_names=S.arm_names)
+
+
+def _global(smp: Sample) -> float:
+    r = C.p3_consistent(smp)
+    assert r.certified
+    return r.value
+
+
+@pytest.mark.parametrize("seed,d", [(3, 3), (13, 6)])
+def test_budget_reports_its_gap_and_never_certifies_short(seed, d):
+    """Stopped at an LP budget: value ≤ optimum ≤ upper_bound; certified only if the gap is met.
+
+    The upper bound must account for every cell not yet closed (open or unexplored), or
+    some budget reports a bound below the optimum the full search certifies.
+    """
+    smp = random_sample(seed, n_arms=4, d=d)
+    best = _global(smp)
+    short = 0
+    for budget in range(1, 30):
+        r = C.p3_consistent(smp, max_lps=budget)
+        if r.status == "infeasible" or not np.isfinite(r.value):
+            assert r.status == "gap_not_reached" or r.status == "infeasible"
+            continue
+        assert r.value <= best + 2 * C.GAP
+        assert r.upper_bound >= best - C.GAP, f"budget {budget}"
+        assert r.gap == pytest.approx(r.upper_bound - r.value, abs=1e-15)
+        assert r.certified == (r.gap <= C.GAP)
+        assert (r.status == "optimal") == r.certified
+        short += r.status == "gap_not_reached"
+    assert short > 0  # some budgets do stop short
+
+
+class _Suboptimal:
+    """An LP engine whose answer is feasible but not optimal, with perturbed multipliers.
+
+    The primal value of such an answer is below the LP's optimum; a bound from it would
+    close cells that hold better points. The safe bound from any multipliers may not.
+    """
+
+    def __init__(self, lay, exact, x_other):
+        self.lay, self.exact, self.x_other = lay, exact, x_other
+        self.backend, self.status = "test", "suboptimal"
+        self.rng = np.random.default_rng(0)
+
+    def solve(self, k=0):
+        out = self.exact.solve(k)
+        self.x = 0.5 * (self.exact.x + self.x_other)  # feasible by convexity
+        self.y = self.exact.y + self.rng.normal(0.0, 0.05, self.exact.y.shape)
+        self.value = float(self.x[self.lay.ik].sum())
+        return out
+
+
+def test_cell_bound_is_the_safe_dual_bound_not_the_primal_value():
+    smp = random_sample(5, n_arms=3, d=3)
+    search = C._Search("highs")
+    search.solve(smp)  # sets up the layout and the sample's cells
+    lay, eng = search._lps[search.key]
+    c = search.cells
+    lo, hi = c.root_lo, c.root_hi
+    st, v_mid, _, x_mid = search._lp(0.5 * (lo + hi), 0.5 * (lo + hi), C.K_CAP, point=True)
+    st, v_max, ub_exact, x_max = search._lp(lo, hi, C.K_CAP)
+    assert st == "optimal" and v_mid < v_max - 1e-3  # a point strictly below the cell's max
+    search._engine = lambda precise: _Suboptimal(lay, eng, x_mid)
+    st, v_sub, ub, _ = search._lp(lo, hi, C.K_CAP)
+    assert v_sub < v_max - 1e-4  # the answer really is suboptimal
+    assert ub >= v_max - 1e-9  # and still its bound holds
+
+
+def test_study_marks_samples_short_of_the_gap(paper_scenario, paper_samples, monkeypatch):
+    """A search stopped at its budget reaches the study: gap_not_reached, not certified, counted."""
+    import functools
+
+    from allocator.methods import registry
+    from allocator.study import run_study
+
+    sub = _slice(paper_samples, slice(100, 106))
+    monkeypatch.setattr(registry, "p3_consistent_series",
+                        functools.partial(C.p3_consistent_series, max_lps=4))
+    res = run_study(paper_scenario, samples=sub)
+    status = res.columns["status_K_beta_consistent"]
+    short = status == "gap_not_reached"
+    assert short.any()
+    assert np.all(res.columns["certified_K_beta_consistent"][short] == 0.0)
+    assert res.summary()["K_beta_consistent"]["gap_not_reached"] == int(short.sum())
+    full = C.p3_consistent_series(sub)
+    assert np.all(res.columns["K_beta_consistent"][short] <= full.value[short] + 2 * C.GAP)
