@@ -32,18 +32,18 @@ what is compared). Against it, in one run, interleaved:
 from __future__ import annotations
 
 import argparse
+from time import perf_counter
 
 import numpy as np
 import pinocchio as pin
 from common import PAPER, fmt, interleaved, save, stats
-from scipy.optimize import linprog
+from scipy.optimize import linprog, minimize_scalar
 
 from allocator.arms.states import build_samples, load_arms, task_rows
-from allocator.fast.series import optimised_columns
-from allocator.methods.registry import LP_METHODS, series
+from allocator.methods.consistent import p3_consistent_series
 from allocator.sample import Samples
 from allocator.scene.scenario import load_scenario
-from allocator.study import paper_metrics, run_study
+from allocator.study import run_study
 
 
 def naive_dynamics(arms, rows, gravity, q, dq, ddq):
@@ -58,8 +58,13 @@ def naive_dynamics(arms, rows, gravity, q, dq, ddq):
     return Js, taus
 
 
-def _lp(c, A_ub, b_ub, A_eq=None, b_eq=None, bounds=None):
-    """Minimise cᵀx by scipy's HiGHS; (objective, x), or (nan, None) if not optimal."""
+def _lp(c, A_ub, b_ub, A_eq=None, b_eq=None, bounds=None, record=None, tag=""):
+    """Minimise cᵀx by scipy's HiGHS; (objective, x), or (nan, None) if not optimal.
+
+    ``record`` ({tag: [LP, …]}) collects the LP under ``tag``, for the floor (`lp_floor`).
+    """
+    if record is not None:
+        record.setdefault(tag, []).append((c, A_ub, b_ub, A_eq, b_eq, bounds))
     r = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=bounds, method="highs")
     return (r.fun, r.x) if r.status == 0 else (np.nan, None)
 
@@ -72,16 +77,61 @@ def _certificate(Js, taus, tau_max, r, h_o, h):
     return util, float(np.linalg.norm(net - h_o))
 
 
-def naive_sample(Js, taus, tau_max, r, h_o):
-    """Every metric and certificate at one planar sample, one scipy LP per program.
+def _closed_form_k(a, lo, hi):
+    """The paper's k_i (Eq. 9): the least ratio of a joint's margin to its rate, per arm."""
+    k = []
+    for ai, li, hi_ in zip(a, lo, hi, strict=True):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cap = np.where(ai > 0, hi_ / ai, np.where(ai < 0, li / ai, np.inf))
+        k.append(max(float(cap.min()), 0.0) if np.all((li <= 0) & (hi_ >= 0)) else np.nan)
+    return np.array(k)
 
-    Returns (K0, K1, K_alpha, K_alpha_free, K_alpha_beta, λ*, u*) and the certificates'
-    (worst utilisation, residual) per method.
+
+def _p4(Js, taus, tau_max, r, h_o, arms, fixed=None, record=None, tag="P4"):
+    """λ* over the wrenches of ``arms`` (the others apply ``fixed`` (N, 3), or nothing)."""
+    N = len(Js)
+    n = 3 * len(arms) + 1
+    G = np.zeros((3, n))
+    for col, i in enumerate(arms):
+        G[:, 3 * col:3 * col + 3] = np.eye(3)
+        G[2, 3 * col] += r[i, 2]
+        G[2, 3 * col + 1] -= r[i, 0]
+    G[:, -1] = -h_o
+    rhs = np.zeros(3)
+    if fixed is not None:  # Σ G_j h_j of the limp arms, moved to the right-hand side
+        for j in range(N):
+            if j not in arms:
+                net = fixed[j].copy()
+                net[2] += r[j, 2] * fixed[j][0] - r[j, 0] * fixed[j][1]
+                rhs -= net
+    rows = [(i, J) for i, J in enumerate(Js) if i in arms]
+    Jt = np.zeros((sum(J.shape[1] for _, J in rows), n))
+    row = 0
+    for col, (_i, J) in enumerate(rows):
+        Jt[row:row + J.shape[1], 3 * col:3 * col + 3] = J.T
+        row += J.shape[1]
+    lo = np.concatenate([-tau_max[i] - taus[i] for i in arms])
+    hi = np.concatenate([tau_max[i] - taus[i] for i in arms])
+    return _lp(-np.eye(n)[-1], np.vstack([Jt, -Jt]), np.concatenate([hi, -lo]), G, rhs,
+               [(None, None)] * (n - 1) + [(0, None)], record=record, tag=tag)
+
+
+def naive_sample(Js, taus, tau_max, r, h_o, record=None):
+    """Every column the study writes at one planar sample, one scipy LP per program.
+
+    K0, K1 by the paper's closed forms; P2 (α ≥ 0, α free), P3's two sign LPs, P4 (λ*),
+    P5 (u*) and the 2N failure LPs (release and limp of each arm) one `linprog` each;
+    P3′ by a 41-point μ grid of the fixed-μ LP and one bounded refinement around the
+    best grid point (`scipy.optimize.minimize_scalar`). ``record`` collects every LP.
+
+    Returns (K0, K1, K_alpha, K_alpha_free, K_alpha_beta, K_beta_consistent, λ*, u*,
+    λ_release per arm, λ_limp per arm) and the certificates' (worst utilisation,
+    residual) per method.
     """
     N = len(Js)
     a = [J.T @ h_o for J in Js]  # J_iᵀ h_o^d [N·m]
-    lo = [-tm - b for b, tm in zip(taus, tau_max)]
-    hi = [tm - b for b, tm in zip(taus, tau_max)]
+    lo = [-tm - b for b, tm in zip(taus, tau_max, strict=True)]
+    hi = [tm - b for b, tm in zip(taus, tau_max, strict=True)]
     rf = r[:, 2] * h_o[0] - r[:, 0] * h_o[1]  # (r_i × f_o)_y [N·m]
 
     def k_rows(extra=None, n_extra=0):
@@ -100,33 +150,27 @@ def naive_sample(Js, taus, tau_max, r, h_o):
 
     c_k = lambda n: np.concatenate([-np.ones(N), np.zeros(n)])  # noqa: E731
     cert = {}
-    # P0: max Σk, all arms at once (separable)
-    A, b = k_rows()
-    v0, k0 = _lp(-np.ones(N), A, b, bounds=[(0, None)] * N)
-    K0 = -v0
-    beta = k0 / k0.sum() if k0 is not None and k0.sum() > 0 else np.full(N, 1.0 / N)
+    # P0: the closed form per arm
+    k0 = _closed_form_k(a, lo, hi)
+    K0 = float(k0.sum())
+    beta = k0 / k0.sum() if np.isfinite(K0) and K0 > 0 else np.full(N, 1.0 / N)
     h_k0 = beta[:, None] * h_o
     cert["K0"] = _certificate(Js, taus, tau_max, r, h_o, h_k0)
     t_y = float(beta @ rf)  # t_Δ's y component [N·m]
     c = [J.T @ np.array([0.0, 0.0, -t_y]) for J in Js]  # J_iᵀ h_Δ
     h_delta = np.array([0.0, 0.0, -t_y])
-    # P1: α = β, max Σk with the counter term moved to the bounds
-    A1, b1 = [], []
-    for i in range(N):
-        for j in range(a[i].size):
-            row = np.zeros(N)
-            row[i] = a[i][j]
-            A1 += [row, -row]
-            b1 += [hi[i][j] - beta[i] * c[i][j], -(lo[i][j] - beta[i] * c[i][j])]
-    v1, _ = _lp(-np.ones(N), np.array(A1), np.array(b1), bounds=[(0, None)] * N)
-    K1 = -v1
+    # P1: α = β, the closed form with the counter term moved to the bounds
+    k1 = _closed_form_k(a, [li - bi * ci for li, bi, ci in zip(lo, beta, c, strict=True)],
+                        [hi_ - bi * ci for hi_, bi, ci in zip(hi, beta, c, strict=True)])
+    K1 = float(k1.sum())
     cert["K1"] = _certificate(Js, taus, tau_max, r, h_o, h_k0 + beta[:, None] * h_delta)
     # P2: x = [k, α], Σα = 1, α ≥ 0 or free
     A, b = k_rows(lambda i, j: [(i, c[i][j])], N)
     A_eq, b_eq = np.concatenate([np.zeros(N), np.ones(N)])[None], [1.0]
     P2 = []
     for alpha_lb in (0.0, None):
-        v, x = _lp(c_k(N), A, b, A_eq, b_eq, [(0, None)] * N + [(alpha_lb, None)] * N)
+        v, x = _lp(c_k(N), A, b, A_eq, b_eq, [(0, None)] * N + [(alpha_lb, None)] * N,
+                   record=record, tag=f"P2 {alpha_lb}")
         P2.append(-v)
         alpha = x[N:] if x is not None else np.full(N, np.nan)
         cert["P2" if alpha_lb == 0 else "P2_free"] = _certificate(
@@ -138,7 +182,8 @@ def naive_sample(Js, taus, tau_max, r, h_o):
     best, best_x = -np.inf, None
     for m_bounds in ((0, None), (None, 0)):
         v, x = _lp(c_k(2 * N), A, b, A_eq, [0.0, 1.0],
-                   [(0, None)] * N + [m_bounds] * N + [(0, None)] * N)
+                   [(0, None)] * N + [m_bounds] * N + [(0, None)] * N, record=record,
+                   tag=f"P3 {m_bounds}")
         if -v > best:
             best, best_x = -v, x
     h3 = np.full((N, 3), np.nan)
@@ -146,7 +191,36 @@ def naive_sample(Js, taus, tau_max, r, h_o):
         h3 = best_x[2 * N:, None] * h_o
         h3[:, 2] += best_x[N:2 * N]
     cert["P3"] = _certificate(Js, taus, tau_max, r, h_o, h3)
+    # P3′: V(μ) = max Σk over (k, α), Σ(c_i − μ) k_i = 0, Σα = 1, α ≥ 0, on a μ grid
+    cm = -rf  # c_i = −(r_i × f_o)_y, the disturbance moment of arm i's grasp [N·m]
+
+    def V(mu):
+        A, b = k_rows(lambda i, j: [(i, Js[i][2, j] * mu)], N)
+        A_eq = np.zeros((2, 2 * N))
+        A_eq[0, :N], A_eq[1, N:] = cm - mu, 1.0
+        v, x = _lp(c_k(N), A, b, A_eq, [0.0, 1.0], [(0, None)] * 2 * N, record=record,
+                   tag="P3′ fixed μ")
+        return (-v if np.isfinite(v) else -np.inf), x
+
+    grid = np.linspace(cm.min(), cm.max(), 41)
+    vals = [V(mu)[0] for mu in grid]
+    j = int(np.argmax(vals))
+    ref = minimize_scalar(lambda mu: -V(mu)[0], method="bounded",
+                          bounds=(grid[max(j - 1, 0)], grid[min(j + 1, 40)]))
+    mu_star = float(ref.x) if -ref.fun >= vals[j] else float(grid[j])
+    P3c, x3c = V(mu_star)
+    if x3c is not None:
+        k3, al3 = x3c[:N], x3c[N:]
+        b3 = k3 / k3.sum() if k3.sum() > 0 else np.full(N, 1.0 / N)
+        h3c = b3[:, None] * h_o
+        h3c[:, 2] += al3 * (-float(b3 @ rf))
+        cert["P3c"] = _certificate(Js, taus, tau_max, r, h_o, h3c)
     # P4 and P5: x = [h_1 … h_N, s], Σ G_i h_i = s h_o (P4) or = h_o (P5)
+    everyone = list(range(N))
+    v4, x4 = _p4(Js, taus, tau_max, r, h_o, everyone, record=record)
+    lam = -v4
+    cert["P4"] = _certificate(Js, taus, tau_max, r, h_o, x4[:-1].reshape(N, 3) / lam
+                              if x4 is not None else np.full((N, 3), np.nan))
     n = 3 * N + 1
     G = np.zeros((3, n))
     for i in range(N):
@@ -158,34 +232,80 @@ def naive_sample(Js, taus, tau_max, r, h_o):
     for i, J in enumerate(Js):
         Jt[row:row + J.shape[1], 3 * i:3 * i + 3] = J.T
         row += J.shape[1]
-    lo_all, hi_all = np.concatenate(lo), np.concatenate(hi)
-    G4 = G.copy()
-    G4[:, -1] = -h_o
-    v4, x4 = _lp(np.eye(n)[-1] * -1, np.vstack([Jt, -Jt]), np.concatenate([hi_all, -lo_all]),
-                 G4, np.zeros(3), [(None, None)] * (n - 1) + [(0, None)])
-    lam = -v4
-    cert["P4"] = _certificate(Js, taus, tau_max, r, h_o, x4[:-1].reshape(N, 3) / lam
-                              if x4 is not None else np.full((N, 3), np.nan))
     tm_all, b_all = np.concatenate(tau_max), np.concatenate(taus)
     A5 = np.vstack([Jt, -Jt])
     A5[:, -1] = -np.concatenate([tm_all, tm_all])
     v5, x5 = _lp(np.eye(n)[-1], A5, np.concatenate([-b_all, b_all]), G, h_o,
-                 [(None, None)] * (n - 1) + [(0, None)])
+                 [(None, None)] * (n - 1) + [(0, None)], record=record, tag="P5")
     cert["P5"] = _certificate(Js, taus, tau_max, r, h_o, x5[:-1].reshape(N, 3)
                               if x5 is not None else np.full((N, 3), np.nan))
-    return np.array([K0, K1, P2[0], P2[1], best, lam, v5]), cert
+    # P7: arm j lets go (release) or goes limp (h_j = −J_j^{−T} τ'_j, fixed), 2N LPs
+    release, limp = [], []
+    for j in range(N):
+        others = [i for i in everyone if i != j]
+        release.append(-_p4(Js, taus, tau_max, r, h_o, others, record=record,
+                            tag=f"release {j}")[0])
+        fixed = np.zeros((N, 3))
+        fixed[j] = -np.linalg.solve(Js[j].T, taus[j])
+        limp.append(-_p4(Js, taus, tau_max, r, h_o, others, fixed=fixed, record=record,
+                         tag=f"limp {j}")[0])
+    return np.array([K0, K1, P2[0], P2[1], best, P3c, lam, v5, *release, *limp]), cert
 
 
-def naive_study(arms, rows, gravity, samples: Samples, idx) -> np.ndarray:
-    """`naive_sample` with `naive_dynamics` at the samples ``idx``: (len(idx), 7) values."""
+def naive_study(arms, rows, gravity, samples: Samples, idx, record=None) -> np.ndarray:
+    """`naive_sample` with `naive_dynamics` at the samples ``idx``: (len(idx), columns)."""
     out = []
     for k in idx:
         Js, taus = naive_dynamics(arms, rows, gravity, [q[k] for q in samples.q],
                                   [v[k] for v in samples.dq], [a[k] for a in samples.ddq])
         values, _ = naive_sample(Js, taus, samples.tau_max, samples.grasp_offsets[k],
-                                 samples.wrench_object[k])
+                                 samples.wrench_object[k], record=record)
         out.append(values)
     return np.array(out)
+
+
+def lp_floor(record: dict) -> dict[str, dict[str, float]]:
+    """The raw warm DAQP cost of the same LPs: per family, one DAQP model updated and re-solved.
+
+    Each family (``record[tag]``: one LP per sample, or several, in order) is put in
+    DAQP's form (min fᵀx, bl ≤ [x; A x] ≤ bu) and solved in turn, each from the last
+    active set (`Model.update`, `Model.solve`), with the LP layer's DAQP settings.
+    Only update + solve is timed. Returns {tag: {us_per_lp, lps, optimal}}.
+    """
+    import daqp
+
+    from allocator.solvers.daqp_ import EQUALITY
+    from allocator.solvers.warm import DAQP_SETTINGS
+
+    out = {}
+    for tag, lps in record.items():
+        model, spent, ok = None, 0.0, 0
+        for c, A_ub, b_ub, A_eq, b_eq, bounds in lps:
+            n = c.size
+            bounds = bounds if bounds is not None else [(0, None)] * n
+            xl = np.array([-np.inf if lo is None else lo for lo, _ in bounds], float)
+            xu = np.array([np.inf if hi is None else hi for _, hi in bounds], float)
+            A = np.vstack([A_ub] + ([np.atleast_2d(A_eq)] if A_eq is not None else []))
+            m_eq = 0 if A_eq is None else np.atleast_2d(A_eq).shape[0]
+            bu = np.concatenate([xu, b_ub, np.asarray(b_eq if A_eq is not None else [], float)])
+            bl = np.concatenate([xl, np.full(len(b_ub), -np.inf),
+                                 np.asarray(b_eq if A_eq is not None else [], float)])
+            sense = np.zeros(n + A.shape[0], dtype=np.intc)
+            sense[n + len(b_ub):] = EQUALITY if m_eq else 0
+            t0 = perf_counter()
+            if model is None:
+                model = daqp.Model()
+                model.setup(np.zeros((n, n)), np.asarray(c, float), A, bu, bl, sense)
+                st = model.settings
+                st.update(DAQP_SETTINGS)
+                model.settings = st
+            else:
+                model.update(f=np.asarray(c, float), A=A, bupper=bu, blower=bl)
+            _, _, flag, _ = model.solve()
+            spent += perf_counter() - t0
+            ok += flag == 1
+        out[tag] = {"us_per_lp": 1e6 * spent / len(lps), "lps": len(lps), "optimal": ok}
+    return out
 
 
 def subset(s: Samples, idx) -> Samples:
@@ -195,25 +315,18 @@ def subset(s: Samples, idx) -> Samples:
                    s.tau_max, s.arm_names)
 
 
-def reference_provider(samples, columns, progress=False):
-    """methods.registry.optimised_metrics without P3′ (HiGHS, one Program per method)."""
-    certs = series(samples, methods=LP_METHODS)
-    out = {m: certs[m].value for m in LP_METHODS}
-    for m, c in certs.items():
-        out[f"certified_{m}"] = c.certified.astype(float)
-        out[f"util_{m}"] = c.worst_utilisation
-        out[f"residual_{m}"] = c.residual
-    return out
-
-
-COLUMNS = ("K0", "K1", "K_alpha", "K_alpha_free", "K_alpha_beta", "lambda_opt", "u_opt")
+def columns_of(arm_names) -> tuple[str, ...]:
+    """The study's columns that `naive_sample` computes, in its order."""
+    return ("K0", "K1", "K_alpha", "K_alpha_free", "K_alpha_beta", "K_beta_consistent",
+            "lambda_opt", "u_opt", *(f"lambda_release_{a}" for a in arm_names),
+            *(f"lambda_limp_{a}" for a in arm_names))
 
 
 def main() -> None:
-    """Run, print and save."""
+    """Run, print and save bench/results/naive.json."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--stride", type=int, default=50)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--stride", type=int, default=100)
     ap.add_argument("--rate", type=float, default=1000.0)
     args = ap.parse_args()
 
@@ -222,66 +335,63 @@ def main() -> None:
     samples = build_samples(scenario, args.rate)
     S = len(samples)
     idx = np.arange(0, S, args.stride)
-    sub = subset(samples, idx)
-    fast_providers = [paper_metrics, optimised_columns]
     result: dict = {}
-    variants = {
-        "toolkit": lambda: result.__setitem__(
-            "toolkit", run_study(scenario, args.rate, providers=fast_providers)),
+    variants = {  # the toolkit: the whole study, as `allocator study` runs it (every column)
+        "toolkit": lambda: result.__setitem__("toolkit", run_study(scenario, args.rate)),
         "toolkit dynamics": lambda: build_samples(scenario, args.rate),
-        "toolkit LPs": lambda: run_study(scenario, providers=fast_providers, samples=samples),
         "naive": lambda: result.__setitem__(
             "naive", naive_study(arms, rows, scenario.gravity, samples, idx)),
         "naive dynamics": lambda: [naive_dynamics(
             arms, rows, scenario.gravity, [q[k] for q in samples.q], [v[k] for v in samples.dq],
             [a[k] for a in samples.ddq]) for k in idx],
-        "reference LPs": lambda: result.__setitem__(
-            "reference", run_study(scenario, providers=[paper_metrics, reference_provider],
-                                   samples=sub)),
     }
     times = interleaved(variants, args.repeats, warmup=False)
     per = {  # [s per sample]
         "toolkit": times["toolkit"] / S,
         "toolkit dynamics": times["toolkit dynamics"] / S,
-        "toolkit LPs": times["toolkit LPs"] / S,
         "naive": times["naive"] / idx.size,
         "naive dynamics": times["naive dynamics"] / idx.size,
-        "reference LPs": times["reference LPs"] / idx.size,
     }
-    per["naive LPs"] = per["naive"] - per["naive dynamics"]
+    # the floor: the same LPs (the naive script's, recorded once), raw warm DAQP
+    record: dict = {}
+    naive_study(arms, rows, scenario.gravity, samples, idx, record=record)
+    floor = lp_floor(record)
+    p3c = p3_consistent_series(subset(samples, np.arange(min(S, 2000))))  # its LPs per sample
+    p3c_lps = float(np.mean(p3c.n_lps))
+    fixed = {t: f for t, f in floor.items() if t != "P3′ fixed μ"}
+    floor_us = (sum(f["us_per_lp"] * f["lps"] / idx.size for f in fixed.values())
+                + p3c_lps * floor["P3′ fixed μ"]["us_per_lp"])
     cols = result["toolkit"].columns
-    ours = np.stack([cols[c][idx] for c in COLUMNS], axis=1)
-    ref = np.stack([result["reference"].columns[c] for c in COLUMNS], axis=1)
-    diff_naive = np.nanmax(np.abs(ours - result["naive"]), axis=0)
-    diff_ref = np.nanmax(np.abs(ours - ref), axis=0)
-    dyn = [naive_dynamics(arms, rows, scenario.gravity, [q[k] for q in samples.q],
-                          [v[k] for v in samples.dq], [a[k] for a in samples.ddq]) for k in idx]
-    dyn_diff = max(max(np.abs(J - samples.jacobians[i][k]).max(),
-                       np.abs(b - samples.tau_bias[i][k]).max())
-                   for (Js, bs), k in zip(dyn, idx, strict=True)
-                   for i, (J, b) in enumerate(zip(Js, bs, strict=True)))
+    names = columns_of(samples.arm_names)
+    ours = np.stack([cols[c][idx] for c in names], axis=1)
+    with np.errstate(invalid="ignore"):
+        diff = np.nanmax(np.abs(ours - result["naive"]), axis=0)
     out = {
         "samples": S, "subset": int(idx.size), "stride": args.stride, "repeats": args.repeats,
+        "columns": list(names),
         "per_sample_s": {k: stats(v) for k, v in per.items()},
         "ratio_naive_over_toolkit": stats(per["naive"] / per["toolkit"]),
-        "ratio_naive_LPs_over_toolkit_LPs": stats(per["naive LPs"] / per["toolkit LPs"]),
-        "ratio_reference_LPs_over_toolkit_LPs": stats(per["reference LPs"] / per["toolkit LPs"]),
-        "ratio_naive_over_toolkit_LPs_plus_naive_dynamics": stats(
-            per["naive"] / (per["toolkit LPs"] + per["naive dynamics"])),
-        "max_abs_diff_vs_naive": dict(zip(COLUMNS, map(float, diff_naive), strict=True)),
-        "max_abs_diff_vs_reference": dict(zip(COLUMNS, map(float, diff_ref), strict=True)),
-        "naive_dynamics_max_abs_diff": float(dyn_diff),
+        "lp_floor": {
+            "families": floor, "p3_consistent_lps_per_sample": p3c_lps,
+            "fixed_lps_per_sample": float(sum(f["lps"] for f in fixed.values()) / idx.size),
+            "us_per_sample": floor_us,
+        },
+        "ratio_toolkit_over_floor": stats(per["toolkit"] / (1e-6 * floor_us)),
+        "ratio_toolkit_minus_dynamics_over_floor": stats(
+            (per["toolkit"] - per["toolkit dynamics"]) / (1e-6 * floor_us)),
+        "max_abs_diff_vs_naive": dict(zip(names, map(float, diff), strict=True)),
     }
     for k, v in out["per_sample_s"].items():
         print(f"{k:18s} {fmt(v, 1e6, ' µs')} per sample")
-    for k in ("ratio_naive_over_toolkit", "ratio_naive_LPs_over_toolkit_LPs",
-              "ratio_reference_LPs_over_toolkit_LPs",
-              "ratio_naive_over_toolkit_LPs_plus_naive_dynamics"):
-        print(f"{k:48s} {fmt(out[k], 1, '×')}")
+    print(f"LP floor (raw warm DAQP, the same LPs: {out['lp_floor']['fixed_lps_per_sample']:g} "
+          f"fixed + {p3c_lps:.2f} of P3′ per sample): {floor_us:.1f} µs per sample")
+    for k in ("ratio_naive_over_toolkit", "ratio_toolkit_over_floor",
+              "ratio_toolkit_minus_dynamics_over_floor"):
+        print(f"{k:40s} {fmt(out[k], 1, '×')}")
     print(f"max |toolkit − naive| per column: {out['max_abs_diff_vs_naive']}")
-    print(f"max |toolkit − reference| per column: {out['max_abs_diff_vs_reference']}")
-    print(f"max |naive J, τ' − toolkit's|: {dyn_diff:.2e}")
-    print(f"written {save('naive', out)}")
+    figures = {"naive_ratio": f"{out['ratio_naive_over_toolkit']['median']:.0f}×",
+               "floor_multiple": f"{out['ratio_toolkit_over_floor']['median']:.1f}×"}
+    print(f"written {save('naive', {**out, 'figures': figures})}")
 
 
 if __name__ == "__main__":
