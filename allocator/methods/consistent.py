@@ -49,6 +49,7 @@ K_CAP = 1e6  # bound on K = Σk; a value at the cap is reported as unbounded (in
 MAX_LPS = 20000  # LPs per sample before the search stops with the gap it reached
 RANK_TOL = 1e-10  # [N·m] singular value of the c_i below which their hull is flat there
 MIN_WIDTH = 1e-13  # [N·m] cell width below which a cell is not split further
+POINT_TOL = 1e-10  # [utilisation] a DAQP point within this of every row and bound is exact
 HOLD = 20  # samples before the halves of a failed merge may merge again
 SPLIT_AROUND = 1e-3  # a cell holding the incumbent is cut to 2·this of its width around it
 SLACK_COST = 1.0  # cost of the slack e in a cell's objective Σk − SLACK_COST·e (any ≥ 0 is valid)
@@ -136,7 +137,11 @@ def moment_hull(sample: Sample) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         U (N, p), the coordinates u_i of c_i = μ₀ + Eᵀ u_i.
     """
     f = force_part(sample.wrench_object)
-    c = -np.cross(sample.grasp_offsets, f)  # (N, 3) [N·m]
+    r = sample.grasp_offsets
+    c = np.empty_like(r)  # −(r × f), written out: np.cross costs more than the rest here
+    c[:, 0] = r[:, 2] * f[1] - r[:, 1] * f[2]
+    c[:, 1] = r[:, 0] * f[2] - r[:, 2] * f[0]
+    c[:, 2] = r[:, 1] * f[0] - r[:, 0] * f[1]  # [N·m]
     if sample.d == 3:
         c[:, [0, 2]] = 0.0  # the plane's moment is the y component
     mu0 = c.mean(axis=0)
@@ -509,7 +514,7 @@ class _Search:
         self.heap: list[tuple[float, int, _Cell]] = []
         self.closed: list[_Cell] = []  # cells closed at this sample
         self.cover: list[_Cell] | None = None  # the last sample's cells (p = 1), in order
-        self.tried: list[np.ndarray] = []  # points evaluated
+        self.tried: set[tuple[float, ...]] = set()  # points evaluated
         self.k_cap = K_CAP  # K̄ of the points
         self.n_lps = self.n_cells = self.counter = 0
         self.precise_points = False  # every point by HiGHS (a second search)
@@ -570,12 +575,21 @@ class _Search:
     # --- the search ------------------------------------------------------------------------
     def _evaluate(self, u: np.ndarray) -> None:
         """V(u), kept if it improves the incumbent."""
-        if any(np.array_equal(u, v) for v in self.tried):
+        key = tuple(u.tolist())
+        if key in self.tried:
             return
-        self.tried.append(u.copy())
+        self.tried.add(key)
         status, val, _, x = self._lp(u, u, self.k_cap, point=True, precise=self.precise_points)
         if status == "optimal" and val > self.best:
             self.best, self.best_x, self.best_u = val, x, u.copy()
+
+    def _exact_point(self, u: np.ndarray, x: np.ndarray) -> bool:
+        """Whether x is a point of the LP at u to `POINT_TOL` (then no simplex is needed)."""
+        lay = self.cells.lay
+        A, bl, bu = lay.A[0], lay.bl[0], lay.bu[0]
+        self.cells.fill(u, u, self.k_cap, True, A, bl, bu)
+        r = np.concatenate([x, A @ x])
+        return bool(np.all(r >= bl - POINT_TOL) and np.all(r <= bu + POINT_TOL))
 
     def _k_low(self, gap: float) -> float:
         """K̲ of the cells: only points above the incumbent by a quarter of the gap need a bound."""
@@ -685,7 +699,7 @@ class _Search:
         self.n_lps = self.n_cells = self.counter = 0
         self.best, self.best_x, self.best_u = -np.inf, np.empty(0), np.zeros(0)
         self.stuck = self.pruned = -np.inf
-        self.heap, self.tried, self.closed, self.k_cap = [], [], [], K_CAP
+        self.heap, self.tried, self.closed, self.k_cap = [], set(), [], K_CAP
         k_bar = c.k_bar() if p else np.inf
         if self.at is not None and p and k_bar < K_CAP * (1 - 1e-9):
             self._warm_start(k_bar, gap)
@@ -714,7 +728,8 @@ class _Search:
             return self._done(sample, "infeasible" if exhausted else "gap_not_reached", t0)
         open_ub = -self.heap[0][0] if self.heap else -np.inf
         upper = max(self.best, self.stuck, self.pruned, open_ub)
-        if self.engine == "daqp" and p and not self.precise_points:
+        if self.engine == "daqp" and p and not self.precise_points \
+                and not self._exact_point(self.best_u, self.best_x):
             # the reported point by simplex, whose value is exact to its tolerance
             st, val, _, x = self._lp(self.best_u, self.best_u, self.k_cap, point=True,
                                      precise=True)
