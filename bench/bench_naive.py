@@ -1,32 +1,37 @@
-"""The paper study at 1 kHz, per sample: the toolkit's study path against a naive script.
+"""The paper study at 1 kHz, per sample: the whole study against a naive script, and the LP floor.
 
-    python bench/bench_naive.py [--repeats 5] [--stride 50] [--rate 1000]
+    python bench/bench_naive.py [--repeats 3] [--stride 100] [--rate 1000]
 
-The naive script (`naive_sample`) is written plainly, the way one would without
-the toolkit. Per sample:
+The naive script (`naive_sample`) computes every column the study writes, plainly, the
+way one would without the toolkit. Per sample:
 
 - dynamics: Pinocchio per arm, from the joint states q, q̇, q̈ the toolkit's
-  `build_samples` gives (it does no IK of its own): the grasp frame's
+  `build_samples` gives (IK and rates are the toolkit's): the grasp frame's
   world-aligned Jacobian (`computeFrameJacobian`, task rows x, z, ω_y) and
   τ' = RNEA(q, q̇, q̈) + D q̇ with gravity in the arm's base frame;
-- one `scipy.optimize.linprog(method="highs")` per program: P0 (all arms in one
-  separable LP), P1 (β ∝ k from P0, α = β), P2 with α ≥ 0, P2 with α free, P3's
-  two sign LPs, P4 (λ*), P5 (u*): eight LPs;
+- K0 and K1 by the paper's closed forms (Eq. 9 and 11: the least ratio of a joint's
+  margin to its rate; K1 with α = β ∝ k from P0);
+- one `scipy.optimize.linprog(method="highs")` per LP: P2 with α ≥ 0 and α free, P3's
+  two sign LPs, P4 (λ*), P5 (u*), and the 2N failure LPs (λ* of the survivors when arm
+  j lets go, and when it goes limp with h_j = −J_j^{−T} τ'_j);
+- P3′ by a 41-point grid of μ = T(β) over [min c_i, max c_i], one fixed-μ LP each,
+  and one bounded refinement (`minimize_scalar(method="bounded")`) between the
+  neighbours of the best grid point;
 - every method's certificate in numpy: the implied allocation h_i, the joint
   torques, the worst utilisation and the object-wrench residual.
 
-It takes h_o^d and r_i from the toolkit's samples (the object's motion is not
-what is compared). Against it, in one run, interleaved:
+It takes h_o^d and r_i from the toolkit's samples. Against it, in one run, interleaved:
 
-- ``toolkit``: `run_study(scenario, rate, providers=[paper_metrics,
-  fast.series.optimised_columns])`, dynamics included (IK, rates, Pinocchio:
-  `build_samples`), every metric and certificate but P3′; its two parts are also
-  timed on their own (``toolkit dynamics``: `build_samples`; ``toolkit LPs``: the
-  two providers on given samples);
-- ``naive``: `naive_sample` on every ``stride``-th sample, extrapolated linearly;
-- ``reference``: the providers of the reference path on the same subset
-  (`methods.registry.series` with HiGHS, one `Program` per method per sample,
-  P3′ left out), extrapolated.
+- ``toolkit``: `run_study(scenario, rate)`, the whole study as `allocator study`
+  computes it (every column, P3′ and the failure columns included), dynamics included;
+  ``toolkit dynamics``: `build_samples` alone;
+- ``naive``: `naive_sample` on every ``stride``-th sample, extrapolated linearly.
+
+The LP floor (`lp_floor`): the naive script's LPs, recorded once, solved again by raw
+warm DAQP (one model per family, updated and re-solved sample after sample; only
+update + solve timed); per sample, the 6 + 2N fixed LPs and, for P3′, as many fixed-μ
+LPs as the toolkit's P3′ solves per sample. The study's cost is reported as a multiple
+of that floor.
 """
 
 from __future__ import annotations
