@@ -428,6 +428,7 @@ class _Cell:
     empty: bool = False
     cut: float | None = None
     hold: int = 0
+    y: np.ndarray | None = None  # the row multipliers of its last LP
 
 
 def _pieces(lo: np.ndarray, hi: np.ndarray, at: np.ndarray,
@@ -462,12 +463,12 @@ def _carved(cover: list[_Cell], at: np.ndarray, half: np.ndarray) -> list[_Cell]
         lo, hi = float(cl.lo[0]), float(cl.hi[0])
         hold = max(cl.hold - 1, 0)
         if hi <= a or lo >= b:
-            rest.append(_Cell(cl.lo, cl.hi, cl.empty, None, hold))
+            rest.append(_Cell(cl.lo, cl.hi, cl.empty, None, hold, cl.y))
             continue
         if lo < a:
-            rest.append(_Cell(cl.lo, np.array([a]), cl.empty, None, hold))
+            rest.append(_Cell(cl.lo, np.array([a]), cl.empty, None, hold, cl.y))
         if hi > b:
-            rest.append(_Cell(np.array([b]), cl.hi, cl.empty, None, hold))
+            rest.append(_Cell(np.array([b]), cl.hi, cl.empty, None, hold, cl.y))
     merged: list[_Cell] = []
     j = 0
     while j < len(rest):
@@ -516,6 +517,7 @@ class _Search:
         self.cover: list[_Cell] | None = None  # the last sample's cells (p = 1), in order
         self.tried: set[tuple[float, ...]] = set()  # points evaluated
         self.k_cap = K_CAP  # K̄ of the points
+        self.y: np.ndarray | None = None  # the multipliers of the last cell LP
         self.n_lps = self.n_cells = self.counter = 0
         self.precise_points = False  # every point by HiGHS (a second search)
 
@@ -563,7 +565,9 @@ class _Search:
         if out == "optimal":
             val = float(eng.x[lay.ik].sum())
             ub = val if point else max(c.bound(eng.y, lay.A[0], lay.bl[0], lay.bu[0]), k_low)
+            self.y = None if point else eng.y.copy()
             return out, val, ub, eng.x.copy()
+        self.y = None
         if out == "infeasible":
             return out, -np.inf, -np.inf, np.empty(0)
         raise SolverFailed(eng.backend, eng.status, why=f"P3′ cell LP at t = {c.t:.4f} s")
@@ -599,9 +603,20 @@ class _Search:
         """Bound a cell by its LP (K̄ from ``parent_ub``); push it unless it closes."""
         lo, hi = self._u(cell.lo), self._u(cell.hi)
         k_bar, k_low = _above(parent_ub), self._k_low(gap)
+        if cell.y is not None:  # the multipliers of its last LP, at an earlier sample
+            lay = self.cells.lay
+            self.cells.fill(lo, hi, min(k_bar, K_CAP), False, lay.A[0], lay.bl[0], lay.bu[0],
+                            min(k_low, k_bar))
+            ub = max(self.cells.bound(cell.y, lay.A[0], lay.bl[0], lay.bu[0]), k_low)
+            if ub <= self.best + 0.5 * gap:  # still valid (any multipliers are): closed
+                self.pruned = max(self.pruned, ub)
+                cell.empty = ub <= k_low
+                self.closed.append(cell)
+                return
         st, _, ub, x = self._lp(lo, hi, k_bar, k_low=k_low)
         if st == "optimal" and self.best + 0.5 * gap < ub <= self.best + PRECISE_BAND:
             st, _, ub, x = self._lp(lo, hi, k_bar, precise=True, k_low=k_low)
+        cell.y = self.y
         self.n_cells += 1
         if st != "optimal":
             cell.empty = True  # no point in the cell
