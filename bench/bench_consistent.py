@@ -25,13 +25,14 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import json
 import subprocess
 import sys
 from time import perf_counter
 from types import ModuleType
 
 import numpy as np
-from common import ROOT, fmt, save, stats
+from common import RESULTS, ROOT, fmt, save, stats
 
 from allocator.methods.consistent import p3_consistent_series
 from allocator.methods.nlp import Start, default_starts, solve_p3_consistent
@@ -214,8 +215,15 @@ def main() -> None:
                       f"t = {r['largest_miss_t']:.4g} s; mean {r['ipopt_mean']:.6f} vs global "
                       f"{m['global_mean']:.6f}; {r['ratio_ipopt_over_global']:.1f}× the "
                       f"global solver's time")
+    else:  # keep the last run's miss counts
+        previous = RESULTS / "consistent.json"
+        if previous.exists():
+            kept = json.loads(previous.read_text())
+            if kept.get("misses"):
+                out["misses"] = kept["misses"]
+    if out.get("misses"):
         pm = out["misses"].get("paper_omx4")
-        if pm:
+        if pm and "single" in pm:
             figures["ipopt_single_misses"] = str(pm["single"]["n_missed"])
             figures["ipopt_multi_misses"] = str(pm["multi"]["n_missed"])
     print("saved", save("consistent", {**out, "figures": figures}))
