@@ -175,10 +175,13 @@ def test_study_columns_equal_optimised_metrics(paper_coarse):
     assert calls == [3]
     assert list(got) == list(want)
     for name, w in want.items():
-        np.testing.assert_allclose(got[name], w, rtol=TOL, atol=TOL, err_msg=name)
+        if w.dtype == object:  # status words
+            assert list(got[name]) == list(w), name
+        else:
+            np.testing.assert_allclose(got[name], w, rtol=TOL, atol=TOL, err_msg=name)
     without = optimised_columns(s, {})
     assert set(want) - set(without) == {f"{p}K_beta_consistent" for p in
-                                        ("", "certified_", "util_", "residual_")}
+                                        ("", "status_", "certified_", "util_", "residual_")}
 
 
 def test_methods_and_hook_are_checked(paper_coarse):
