@@ -163,7 +163,12 @@ def cmd_study(args: argparse.Namespace) -> int:
                        engine=args.engine)
     write_study(result, out, scenario)
     print(task_header(scenario, len(result.t)))
-    print(summary_table(result.summary(), certificate_counts(result), len(result.t)))
+    summary = result.summary()
+    print(summary_table(summary, certificate_counts(result), len(result.t)))
+    for name, s in summary.items():
+        if s.get("gap_not_reached"):
+            print(f"{name}: the global search stopped short of its gap at "
+                  f"{s['gap_not_reached']} samples (status gap_not_reached, not certified)")
     for mode, worst in (result.failure or {}).items():
         if worst["worst_arm"] is not None:
             lam = worst["min_lambda"]

@@ -107,6 +107,8 @@ def method_columns(samples: Samples, plan: StudyPlan, engine: str = "fast",
             out.update(columns(samples))
     for m in plan.methods:
         c = certs[m]
+        if c.status is not None:  # the method's own outcome per sample (P3′'s search)
+            out[f"status_{m}"] = c.status
         out[f"certified_{m}"] = c.certified.astype(float)
         out[f"util_{m}"] = c.worst_utilisation
         out[f"residual_{m}"] = c.residual
@@ -145,16 +147,22 @@ class StudyResult:
     failure: dict[str, Any] | None = None  # `methods.failure.failure_summary`, if computed
 
     def summary(self) -> dict[str, dict[str, float | None]]:
-        """{metric: {min, mean, max, t_at_min, infeasible, unbounded}}.
+        """{metric: {min, mean, max, t_at_min, infeasible, unbounded[, gap_not_reached]}}.
 
         The statistics are over the samples where the metric is finite; ``infeasible``
-        and ``unbounded`` count the samples where it is NaN and ±inf.
+        and ``unbounded`` count the samples where it is NaN and ±inf; each of the method's
+        own `Method.statuses` (P3′'s ``gap_not_reached``: its global search stopped short of
+        its gap) counts the samples with that status.
         """
         out: dict[str, dict[str, float | None]] = {}
         for name in self.metrics:
             v = self.columns[name]
             ok = np.isfinite(v)
             counts = {"infeasible": int(np.isnan(v).sum()), "unbounded": int(np.isinf(v).sum())}
+            own = self.columns.get(f"status_{name}")
+            words = METHODS[name].statuses if name in METHODS else ()
+            for word in words:
+                counts[word] = 0 if own is None else int(np.sum(own == word))
             if not ok.any():
                 out[name] = {"min": None, "mean": None, "max": None, "t_at_min": None, **counts}
                 continue

@@ -171,7 +171,10 @@ def test_study_columns_are_the_same_on_both_engines(paper_coarse):
     got.pop("failure", None), want.pop("failure", None)
     assert list(got) == list(want)
     for name, w in want.items():
-        np.testing.assert_allclose(got[name], w, rtol=TOL, atol=TOL, err_msg=name)
+        if w.dtype == object:  # status words
+            assert list(got[name]) == list(w), name
+        else:
+            np.testing.assert_allclose(got[name], w, rtol=TOL, atol=TOL, err_msg=name)
     assert METHODS["K_beta_consistent"].fast is None and "K_beta_consistent" in got
 
 

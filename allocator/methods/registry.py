@@ -130,11 +130,12 @@ def _p3_consistent_at(sample: Sample, solver: str) -> MethodValue:
                        else "optimal")
 
 
-def _p3_consistent_series(samples: Samples) -> tuple[np.ndarray, np.ndarray]:
-    """P3′ at every sample, each started from the previous optimum (`p3_consistent_series`)."""
+def _p3_consistent_series(samples: Samples) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """P3′ at every sample, warm from the previous (`p3_consistent_series`), and its status."""
     ser = p3_consistent_series(samples)
     h = allocation_from_coefficients(samples, ser.alpha, ser.beta)
-    return ser.value, np.where(np.isfinite(ser.value)[:, None, None], h, np.nan)
+    status = np.array(["ok" if s == "optimal" else s for s in ser.status], dtype=object)
+    return ser.value, np.where(np.isfinite(ser.value)[:, None, None], h, np.nan), status
 
 
 # --- the load distributions (P4, P5) -----------------------------------------------------
@@ -211,7 +212,7 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            doc="P3′, β = k / Σk, α ≥ 0 (global, gap ≤ 1e-9)",
            solved_by="branch and bound over μ = T(β), an LP per cell (certified gap 1e-9)",
            at_instant=_p3_consistent_at, over_samples=_p3_consistent_series, per_arm=True,
-           kind="global"),
+           kind="global", statuses=("gap_not_reached",)),
     Method(name="lambda_opt", program="P4", doc="P4, optimal load distribution λ*",
            solved_by="LP", at_instant=_lambda_at, programs=lambda s: [build_p4(s)],
            fast=read_p4),
