@@ -22,7 +22,7 @@ exact, so the same LP gives V(u*). A best-first branch and bound over boxes (1-D
 intervals in the plane) with that bound proves the global optimum to an absolute
 gap: upper_bound − value ≤ ``gap`` on Σk.
 
-Every bound is a safe dual bound (`_Cells.safe_bound`): valid for any multipliers,
+Every bound is a safe dual bound (`_Cells.bound`): valid for any multipliers,
 tight for the solver's. The LPs are one dense program per sample refilled in
 place: DAQP (warm-started) bounds the cells and evaluates the points; HiGHS'
 simplex (one persistent model, only changed entries passed) re-solves the cells
