@@ -287,8 +287,8 @@ def cmd_polytope(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     out = Path(args.out or Path("out") / scenario.name / "polytope.png")
     tp = write_polytope(scenario, out, t=args.t)
-    print(f"{scenario.name}: team polytope with {tp.team.vertices.shape[0]} vertices and "
-          f"{tp.team.A.shape[0]} facets; the task ray leaves it at λ* = {tp.exit_scale:.6f}")
+    print(f"{scenario.name}: {tp.summary()}; the task ray leaves it at λ* = "
+          f"{tp.exit_scale:.6f}")
     print(f"wrote {out}")
     return 0
 

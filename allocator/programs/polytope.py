@@ -32,7 +32,9 @@ from ..spatial import grasp_matrix
 
 MERGE_TOL = 1e-10  # two unit facet normals and offsets this close are one facet
 INSIDE_TOL = 1e-9  # A w ≤ b + INSIDE_TOL counts as inside [N, N·m]
-REFIT_TOL = 1e-5  # vertices within this of a merged facet (relative) are on it
+REFIT_TOL = 1e-5  # vertices within this of a Qhull facet (scaled coordinates) are on it
+FACET_TOL = 1e-9  # ... and within this of a refitted facet
+HULL_TOL = 1e-9  # a support value this far (relative) above a facet adds a point
 REFIT_BLOCK = 2_000_000  # entries of one slab of vertex-to-facet gaps (16 MB)
 
 
@@ -105,39 +107,65 @@ def _merged_facets(equations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return A[first], b[first]
 
 
+def _incidence(A: np.ndarray, b: np.ndarray, vertices: np.ndarray, tol: float) -> np.ndarray:
+    """(V, F) bool: vertex v lies on facet f, within tol in coordinates scaled to [−1, 1]."""
+    scale = np.abs(vertices).max(axis=0)
+    scale = np.where(scale > 0, scale, 1.0)
+    tols = tol * np.linalg.norm(A * scale, axis=1)  # |b − a·x| / ‖a·s‖ is the scaled gap
+    on = np.zeros((vertices.shape[0], A.shape[0]), bool)
+    block = max(1, REFIT_BLOCK // max(1, vertices.shape[0]))  # facets per (V, block) slab
+    for f in range(0, A.shape[0], block):
+        gaps = np.abs(b[f:f + block] - vertices @ A[f:f + block].T)
+        on[:, f:f + block] = gaps <= tols[f:f + block]
+    return on
+
+
 def _refined_facets(A: np.ndarray, b: np.ndarray, vertices: np.ndarray
-                    ) -> tuple[np.ndarray, np.ndarray]:
-    """Each facet's hyperplane refitted to the vertices on it, and made supporting.
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The facets of conv(vertices): each candidate refitted to its vertices, merged, checked.
 
     Qhull's merged facets in 5-D and up carry hyperplanes averaged over the merged
-    simplices, off by ~1e-6 relative; the plane through the facet's own vertices (least
-    squares, by SVD) with b_f = max over every vertex of a_f·v is exact to rounding.
+    simplices, off by ~1e-6 relative, and one facet may come as several candidates; the
+    plane through the candidate's own vertices (least squares, by SVD) with b_f = max
+    over every vertex of a_f·v is exact to rounding. Candidates are then one facet when
+    they touch the same vertices, and a row is kept only if it touches k affinely
+    independent vertices (a facet, not a ridge or a sliver). Returns (A, b, on), on the
+    (V, F) incidence of the kept rows.
     """
     A, b = A.copy(), b.copy()
     scale = np.abs(vertices).max(axis=0)
     scale = np.where(scale > 0, scale, 1.0)
     V = vertices / scale
     k = vertices.shape[1]
-    tols = REFIT_TOL * np.maximum(1.0, np.abs(b)) * np.linalg.norm(A * scale, axis=1)
-    block = max(1, REFIT_BLOCK // max(1, vertices.shape[0]))  # facets per (V, block) slab
+    on = _incidence(A, b, vertices, REFIT_TOL)
+    keep = np.zeros(A.shape[0], bool)
     for f in range(A.shape[0]):
-        if f % block == 0:  # the vertices' gaps to the next block of facets, a slab at a time
-            gaps = np.abs(b[f:f + block] - vertices @ A[f:f + block].T)  # (V, block)
-        on = gaps[:, f % block] <= tols[f]
-        if on.sum() < k:
+        mine = on[:, f]
+        if mine.sum() < k:
             continue
         a = A[f] * scale  # the facet in scaled coordinates
         a /= np.linalg.norm(a)
-        centre = V[on].mean(axis=0)
-        normal = np.linalg.svd(V[on] - centre, full_matrices=False)[2][-1]
+        centre = V[mine].mean(axis=0)
+        sv, vt = np.linalg.svd(V[mine] - centre, full_matrices=False)[1:]
+        normal = vt[-1]
         normal = normal if normal @ a >= 0 else -normal
-        offsets = (V[on] - centre) @ normal
+        offsets = (V[mine] - centre) @ normal
+        # k affinely independent points on it: k − 1 nonzero singular values of the centred set
+        if sv.size < k - 1 or sv[k - 2] <= 1e-9 * max(sv[0], 1e-300):
+            continue
         if normal @ a < 0.999 or np.abs(offsets).max() > 1e-12:  # not one exact plane
+            keep[f] = True  # Qhull's own plane, kept as it is
             continue
         row = normal / scale  # back to physical coordinates
         row /= np.linalg.norm(row)
         A[f], b[f] = row, (vertices @ row).max()
-    return A, b
+        keep[f] = True
+    A, b = A[keep], b[keep]
+    on = _incidence(A, b, vertices, FACET_TOL)
+    # one facet, one row: candidates touching the same vertex set are the same facet
+    _, first = np.unique(np.packbits(on, axis=0).T, axis=0, return_index=True)
+    first.sort()
+    return A[first], b[first], on[:, first]
 
 
 def from_vertices(points: np.ndarray) -> Polytope:
@@ -146,6 +174,7 @@ def from_vertices(points: np.ndarray) -> Polytope:
     Raises :class:`Infeasible` when the points do not span k dimensions.
     """
     points = np.asarray(points, float)
+    k = points.shape[1]
     # Qhull works on coordinates scaled to one size (forces [N] and moments [N·m] differ
     # by 10×–100×); its facets are mapped back: a'·(x/s) ≤ b' is (a'/s)·x ≤ b'.
     scale = np.abs(points).max(axis=0) if points.size else np.ones(points.shape[1])
@@ -162,10 +191,18 @@ def from_vertices(points: np.ndarray) -> Polytope:
     normals = hull.equations[:, :-1] / scale
     norms = np.linalg.norm(normals, axis=1)
     A, b = _merged_facets(np.hstack([normals, hull.equations[:, -1:]]) / norms[:, None])
-    A, b = _refined_facets(A, b, points[hull.vertices])
+    vertices = points[hull.vertices]
+    A, b, on = _refined_facets(A, b, vertices)
+    # a vertex is extreme where the facets through it span every direction (Qhull's
+    # merging in 5-D and up may keep a point that lies inside a facet)
+    extreme = np.array([np.linalg.matrix_rank(A[on[v]], tol=1e-9) == k if on[v].sum() >= k
+                        else False for v in range(vertices.shape[0])], bool)
     index = np.full(points.shape[0], -1)
-    index[hull.vertices] = np.arange(hull.vertices.size)
-    return Polytope(vertices=points[hull.vertices], A=A, b=b, simplices=index[hull.simplices])
+    kept = hull.vertices[extreme]
+    index[kept] = np.arange(kept.size)
+    simplices = index[hull.simplices]
+    return Polytope(vertices=points[kept], A=A, b=b,
+                    simplices=simplices[np.all(simplices >= 0, axis=1)])
 
 
 def chebyshev_centre(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, float]:
@@ -244,33 +281,209 @@ def minkowski_sum(polytopes: list[Polytope] | tuple[Polytope, ...]) -> Polytope:
     return total
 
 
+class _SupportLP:
+    """max c·u over {(h, u) : Σ_i G_i h_i = o + B u, |τ'_i + J_iᵀ h_i| ≤ τ_max,i, u ≥ lb}.
+
+    One LP whose constraints stay and whose objective changes from call to call (warm).
+    """
+
+    def __init__(self, lifted: TeamSet, origin: np.ndarray, basis: np.ndarray,
+                 lower: float | None = None) -> None:
+        import highspy
+        import scipy.sparse as sp
+
+        d, m = lifted.d, basis.shape[1]
+        nh = lifted.rows.shape[1]
+        self.nh, self.m = nh, m
+        A = np.vstack([np.hstack([lifted.G, -basis]),
+                       np.hstack([lifted.rows, np.zeros((lifted.rows.shape[0], m))])])
+        lo = np.concatenate([origin, lifted.lower])
+        hi = np.concatenate([origin, lifted.upper])
+        h = highspy.Highs()
+        h.setOptionValue("output_flag", False)
+        lp = highspy.HighsLp()
+        lp.num_col_, lp.num_row_ = nh + m, A.shape[0]
+        lp.col_cost_ = np.zeros(nh + m)
+        lp.col_lower_ = np.concatenate([np.full(nh, -np.inf),
+                                        np.full(m, -np.inf if lower is None else lower)])
+        lp.col_upper_ = np.full(nh + m, np.inf)
+        lp.row_lower_, lp.row_upper_ = lo, hi
+        Ac = sp.csc_matrix(A)
+        lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+        lp.a_matrix_.num_col_, lp.a_matrix_.num_row_ = nh + m, A.shape[0]
+        lp.a_matrix_.start_, lp.a_matrix_.index_, lp.a_matrix_.value_ = (Ac.indptr, Ac.indices,
+                                                                         Ac.data)
+        h.passModel(lp)
+        self._h, self._hs = h, highspy
+        self._cols = np.arange(nh, nh + m, dtype=np.int32)
+
+    def __call__(self, c: np.ndarray) -> tuple[str, float, np.ndarray]:
+        """(outcome, max c·u, the maximiser u) with outcome optimal / infeasible / unbounded."""
+        h, hs = self._h, self._hs
+        h.changeColsCost(self.m, self._cols, -np.asarray(c, float))
+        h.run()
+        status = h.getModelStatus()
+        if status == hs.HighsModelStatus.kUnboundedOrInfeasible:
+            h.setOptionValue("presolve", "off")
+            h.run()
+            status = h.getModelStatus()
+        if status == hs.HighsModelStatus.kInfeasible:
+            return "infeasible", float("nan"), np.full(self.m, np.nan)
+        if status == hs.HighsModelStatus.kUnbounded:
+            return "unbounded", float("inf"), np.full(self.m, np.nan)
+        if status != hs.HighsModelStatus.kOptimal:
+            raise Infeasible(f"the support LP ended with status {h.modelStatusToString(status)}")
+        u = np.asarray(h.getSolution().col_value)[self.nh:]
+        return "optimal", float(np.asarray(c, float) @ u), u
+
+
+@dataclass(frozen=True)
+class TeamSet:
+    """T = {Σ_i G_i h_i : |τ'_i + J_iᵀ h_i| ≤ τ_max,i} by its lifted H-representation.
+
+    Everything here is LPs over the stacked h = (h_1, …, h_N): the support function, the
+    task ray's exit, and exact sections (`section`) without T's vertices or facets.
+
+    Attributes:
+        d: task dimension.
+        G: (d, N d), [G_1 … G_N].
+        rows: (Σ n_i, N d), block-diagonal J_iᵀ.
+        lower, upper: (Σ n_i,) −τ_max,i − τ'_i and τ_max,i − τ'_i [N·m].
+    """
+
+    d: int
+    G: np.ndarray
+    rows: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+
+    @classmethod
+    def of(cls, sample: Sample) -> TeamSet:
+        """The team set of one sample."""
+        d, N = sample.d, sample.n_arms
+        G = np.hstack([grasp_matrix(np.asarray(r, float), d) for r in sample.grasp_offsets])
+        n = [np.asarray(J).shape[1] for J in sample.jacobians]
+        rows = np.zeros((sum(n), N * d))
+        at = 0
+        for i, J in enumerate(sample.jacobians):
+            rows[at:at + n[i], i * d:(i + 1) * d] = np.asarray(J, float).T
+            at += n[i]
+        bias = np.concatenate([np.asarray(b, float) for b in sample.tau_bias])
+        tmax = np.concatenate([np.asarray(t, float) for t in sample.tau_max])
+        return cls(d=d, G=G, rows=rows, lower=-tmax - bias, upper=tmax - bias)
+
+    def support(self, directions: np.ndarray) -> np.ndarray:
+        """max c·w over w ∈ T for each row c of directions (M, d); NaN if T is empty."""
+        lp = _SupportLP(self, np.zeros(self.d), np.eye(self.d))
+        return np.array([lp(c)[1] for c in np.atleast_2d(directions)])
+
+    def ray_exit(self, direction: np.ndarray) -> float:
+        """The largest s ≥ 0 with s·direction ∈ T (one LP); NaN if the ray misses T.
+
+        +inf if T holds the whole ray (it never does when T is bounded).
+        """
+        u = np.asarray(direction, float)
+        return _SupportLP(self, np.zeros(self.d), u[:, None], lower=0.0)(np.ones(1))[1]
+
+    def section(self, origin: np.ndarray, basis: np.ndarray) -> Polytope:
+        """The slice {u : o + B u ∈ T}, exactly, from support LPs (no vertices of T).
+
+        The hull of support points grows until the LP in every facet's normal is that
+        facet's offset (every facet supports the slice, so the hull is the slice): the
+        iterative convex hull of pycapacity, run to LP accuracy. Raises
+        :class:`Infeasible` if the slice is empty or flat.
+        """
+        B = np.asarray(basis, float)
+        lp = _SupportLP(self, np.asarray(origin, float), B)
+        return hull_from_support(lp, B.shape[1])
+
+
+def hull_from_support(support, m: int, max_rounds: int = 200) -> Polytope:
+    """The polytope whose support LP is ``support(c) -> (outcome, value, argmax)``, in m-D."""
+    dirs = np.vstack([np.eye(m), -np.eye(m)])
+    rng = np.random.default_rng(0)
+    points: list[np.ndarray] = []
+    for c in dirs:
+        outcome, _, x = support(c)
+        if outcome != "optimal":
+            raise Infeasible(f"the slice is {'empty' if outcome == 'infeasible' else 'unbounded'}")
+        points.append(x)
+    for _ in range(4 * m):  # more directions until the points span m dimensions
+        P = np.array(points)
+        if np.linalg.matrix_rank(P[1:] - P[0], tol=1e-9 * max(1.0, np.abs(P).max())) == m:
+            break
+        points.append(support(rng.normal(size=m))[2])
+    else:
+        raise Infeasible(f"the slice is flat: no polytope in {m}-D")
+    done: set[bytes] = set()
+    for _ in range(max_rounds):
+        P = np.array(points)
+        size = max(1.0, float(np.abs(P).max()))
+        hull = from_vertices(P)
+        new = []
+        for a, b in zip(hull.A, hull.b, strict=True):
+            key = np.round(a / HULL_TOL).astype(np.int64).tobytes()
+            if key in done:
+                continue
+            _, value, x = support(a)
+            if value > b + HULL_TOL * size:
+                new.append(x)
+            else:
+                done.add(key)
+        if not new:
+            return hull
+        points = list(hull.vertices) + new
+    raise Infeasible(f"the slice's hull did not close in {max_rounds} rounds")
+
+
 @dataclass(frozen=True)
 class TeamPolytope:
     """The team's wrench set at one instant, each arm's, and the task ray.
 
     Attributes:
         arms: W_i per arm, object wrenches about the CoM [N, N·m].
-        team: T = ⊕ W_i.
+        team: T = ⊕ W_i with its vertices and facets; None where it was not built (in
+            space by default: a picture needs only ``sections``).
         task: h_o^d, (d,) [N, N·m], the ray's direction.
-        exit_scale: s* = max s with s h_o^d ∈ T; equals P4's λ*.
+        exit_scale: s* = max s with s h_o^d ∈ T; equals P4's λ*. NaN if the ray misses T.
+        lifted: T by its lifted H-representation (LPs: support, ray exit, sections).
+        sections: in space, ``"forces"`` (the forces at zero moment) and ``"moments"``
+            (the moments at zero force), exact, from LPs; empty in the plane.
     """
 
     arms: tuple[Polytope, ...]
-    team: Polytope
+    team: Polytope | None
     task: np.ndarray
     exit_scale: float
+    lifted: TeamSet
+    sections: dict[str, Polytope]
 
     @property
     def exit_point(self) -> np.ndarray:
         """s* h_o^d, where the task ray leaves T [N, N·m]."""
         return self.exit_scale * self.task
 
+    def summary(self) -> str:
+        """What was built, in words: T's counts, or its sections' where T was not built."""
+        if self.team is not None:
+            return (f"team polytope with {self.team.vertices.shape[0]} vertices and "
+                    f"{self.team.A.shape[0]} facets")
+        parts = [f"{name} {p.vertices.shape[0]} vertices, {p.A.shape[0]} facets"
+                 for name, p in (("forces at zero moment:", self.sections["forces"]),
+                                 ("moments at zero force:", self.sections["moments"]))]
+        return f"team polytope in {self.task.size}-D drawn by its sections ({'; '.join(parts)})"
 
-def team_polytope(sample: Sample) -> TeamPolytope:
+
+def team_polytope(sample: Sample, full: bool | None = None) -> TeamPolytope:
     """The arms' and the team's wrench polytopes at one sample, with the task ray's exit.
 
-    Raises :class:`Infeasible` (naming the arm and t) when an arm's set is empty or flat.
+    ``full`` (default: in the plane only) builds T's vertices and facets (the Minkowski
+    sum by Qhull: seconds to minutes in 6-D); otherwise the ray's exit is one LP and the
+    spatial sections come from support LPs. Raises :class:`Infeasible` (naming the arm
+    and t) when an arm's set is empty or flat.
     """
+    d = sample.d
+    full = d == 3 if full is None else full
     arms = []
     for i in range(sample.n_arms):
         try:
@@ -279,9 +492,20 @@ def team_polytope(sample: Sample) -> TeamPolytope:
         except Infeasible as e:
             raise Infeasible(f"arm {i} at t = {sample.t:.4f} s has no wrench polytope: "
                              f"{e}") from e
-    team = minkowski_sum(arms)
-    return TeamPolytope(arms=tuple(arms), team=team, task=np.asarray(sample.wrench_object, float),
-                        exit_scale=team.ray_exit(sample.wrench_object))
+    lifted = TeamSet.of(sample)
+    task = np.asarray(sample.wrench_object, float)
+    team = minkowski_sum(arms) if full else None
+    sections: dict[str, Polytope] = {}
+    if d == 6:
+        for name, rows in (("forces", FORCE_ROWS[6]), ("moments", MOMENT_ROWS[6])):
+            try:
+                sections[name] = lifted.section(np.zeros(6), np.eye(6)[:, list(rows)])
+            except Infeasible as e:
+                raise Infeasible(f"the team's {name} section at t = {sample.t:.4f} s: "
+                                 f"{e}") from e
+    exit_scale = team.ray_exit(task) if team is not None else lifted.ray_exit(task)
+    return TeamPolytope(arms=tuple(arms), team=team, task=task, exit_scale=exit_scale,
+                        lifted=lifted, sections=sections)
 
 
 FORCE_ROWS = {3: (0, 1), 6: (0, 1, 2)}  # force coordinates of a d-D wrench

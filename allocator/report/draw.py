@@ -385,9 +385,9 @@ def plot_polytope(fig: Any, tp: Any, k1: float, planar: bool, name: str = "",
         bodies = [(tp.team, u, ("f_x [N]", "f_z [N]", "t_y [N·m]"),
                    "team wrench set T = ⊕ G_i W_i")]
     else:
-        bodies = [(coordinate_section(tp.team, (0, 1, 2)), u[:3],
+        bodies = [(tp.sections["forces"], u[:3],
                    ("f_x [N]", "f_y [N]", "f_z [N]"), "team forces at zero moment"),
-                  (coordinate_section(tp.team, (3, 4, 5)), u[3:],
+                  (tp.sections["moments"], u[3:],
                    ("t_x [N·m]", "t_y [N·m]", "t_z [N·m]"), "team moments at zero force")]
     for p, (body, ray, labels, title) in enumerate(bodies):
         ax = fig.add_subplot(1, panels, p + 1, projection="3d")
