@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from math import comb
+
 import numpy as np
 import pytest
 from scipy.optimize import linprog
@@ -10,9 +12,11 @@ from allocator.errors import Infeasible
 from allocator.methods.registry import LP_METHODS, evaluate, series
 from allocator.programs.polytope import (
     Polytope,
+    TeamSet,
     arm_polytope,
     coordinate_section,
     from_halfspaces,
+    from_vertices,
     minkowski_sum,
     team_polytope,
 )
@@ -171,15 +175,186 @@ def test_an_arm_that_cannot_hold_itself_has_no_polytope():
                         np.array([-1.0, 0.0, 1.0, 1.0]))
 
 
-@pytest.mark.slow
-def test_spatial_two_pandas_exit_equals_lambda_star():
-    """In space (d = 6): the H-representation of two Pandas' team set (Qhull, ~15–60 s)."""
+def assert_h_representation(p: Polytope, tol: float = 1e-9) -> None:
+    """Every row a facet, every vertex a vertex, no row twice (scaled coordinates)."""
+    V, A, b = p.vertices, p.A, p.b
+    k = p.dim
+    scale = np.abs(V).max(axis=0)
+    gap = (b[None, :] - V @ A.T) / np.linalg.norm(A * scale, axis=1)  # (V, F), scaled
+    assert gap.min() > -tol  # every vertex satisfies every row
+    on = gap < tol
+    for f in range(A.shape[0]):  # a facet touches k affinely independent vertices
+        pts = V[on[:, f]] / scale
+        assert pts.shape[0] >= k, f
+        assert np.linalg.matrix_rank(pts[1:] - pts[0], tol=1e-7) == k - 1, f
+    for v in range(V.shape[0]):  # a vertex: the facets through it fix it
+        assert np.linalg.matrix_rank(A[on[v]], tol=1e-7) == k, v
+    # no two rows the same: neither the same vertex set nor the same (unit) hyperplane
+    sets = {np.packbits(on[:, f]).tobytes() for f in range(A.shape[0])}
+    assert len(sets) == A.shape[0]
+    rows = np.hstack([A, (b / np.abs(b).max())[:, None]])
+    dist = np.linalg.norm(rows[:, None] - rows[None], axis=2) + np.eye(len(rows))
+    assert dist.min() > 1e-6
+
+
+def parallelepiped(rng: np.random.Generator, k: int) -> Polytope:
+    corners = np.array(np.meshgrid(*[[-1.0, 1.0]] * k, indexing="ij")).reshape(k, -1).T
+    return from_vertices(corners @ rng.normal(size=(k, k)).T + rng.normal(size=k))
+
+
+@pytest.mark.parametrize(("k", "arms"), [(3, 2), (3, 4), (4, 2), (5, 2)])
+def test_a_sum_of_parallelepipeds_has_the_zonotope_counts_and_only_facets(k, arms):
+    """g generators in general position in k-D: 2 C(g, k−1) facets, 2 Σ_{i<k} C(g−1, i) vertices."""
+    rng = np.random.default_rng(10 * k + arms)
+    z = minkowski_sum([parallelepiped(rng, k) for _ in range(arms)])
+    g = k * arms
+    assert z.A.shape[0] == 2 * comb(g, k - 1)
+    assert z.vertices.shape[0] == 2 * sum(comb(g - 1, i) for i in range(k))
+    assert_h_representation(z)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_planar_team_polytope_rows_are_facets(seed):
+    tp = team_polytope(random_sample(np.random.default_rng(200 + seed), 3, (3, 4, 5)))
+    assert tp.team is not None
+    assert_h_representation(tp.team)
+    for a in tp.arms:
+        assert_h_representation(a)
+
+
+def one_redundant_arm(task: list[float]) -> Sample:
+    """One arm, J = [I | e_1], τ' = (0, 0, 0, 1.5), τ_max = 1: H = [−1, −0.5] × [−1, 1]²."""
+    J = np.hstack([np.eye(3), np.eye(3)[:, :1]])
+    return Sample(wrench_object=np.array(task), grasp_offsets=np.zeros((1, 3)), jacobians=(J,),
+                  tau_bias=(np.array([0.0, 0.0, 0.0, 1.5]),), tau_max=(np.ones(4),), t=0.0)
+
+
+@pytest.mark.parametrize("full", [True, False])
+def test_a_task_ray_that_misses_the_polytope_is_nan(full):
+    """0 ∉ T (the arm holds itself only by pushing), so the ray along +f_x misses T."""
+    miss = team_polytope(one_redundant_arm([1.0, 0.0, 0.0]), full=full)
+    assert np.isnan(miss.exit_scale)
+    assert np.isnan(miss.lifted.ray_exit(np.array([1.0, 0.0, 0.0])))
+    assert np.isnan(evaluate(one_redundant_arm([1.0, 0.0, 0.0]), "lambda_opt").value)
+    # a ray that enters T at s = 0.5 leaves it at s = 1; one off the box's face misses it
+    hit = team_polytope(one_redundant_arm([-1.0, 0.0, 0.0]), full=full)
+    assert hit.exit_scale == pytest.approx(1.0, abs=1e-9)
+    # s·(−1, 1.5, 0): f_x needs s ∈ [0.5, 1], f_y needs s ≤ 2/3; (−1, 3, 0) needs s ≤ 1/3
+    assert hit.lifted.ray_exit(np.array([-1.0, 1.5, 0.0])) == pytest.approx(2 / 3, abs=1e-9)
+    assert np.isnan(hit.lifted.ray_exit(np.array([-1.0, 3.0, 0.0])))
+    if full:
+        assert hit.team is not None
+        assert hit.team.ray_exit(np.array([-1.0, 1.5, 0.0])) == pytest.approx(2 / 3, abs=1e-9)
+        assert np.isnan(hit.team.ray_exit(np.array([-1.0, 3.0, 0.0])))
+
+
+def hausdorff(p: Polytope, q: Polytope) -> float:
+    dist = np.linalg.norm(p.vertices[:, None] - q.vertices[None], axis=2)
+    return float(max(dist.min(axis=1).max(), dist.min(axis=0).max()))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_sections_from_support_lps_equal_the_sections_of_the_full_polytope(seed):
+    rng = np.random.default_rng(300 + seed)
+    s = random_sample(rng, 3, (3, 4, 3))
+    tp = team_polytope(s)
+    assert tp.team is not None
+    lifted = TeamSet.of(s)
+    whole = lifted.section(np.zeros(3), np.eye(3))  # the 3-D "section" is T itself
+    assert whole.vertices.shape == tp.team.vertices.shape
+    assert hausdorff(whole, tp.team) < 1e-8
+    assert_h_representation(whole)
+    origin = 0.2 * tp.team.vertices.mean(axis=0)
+    basis = np.linalg.qr(rng.normal(size=(3, 2)))[0]
+    ours, ref = lifted.section(origin, basis), tp.team.section(origin, basis)
+    assert hausdorff(ours, ref) < 1e-8
+    for c in rng.normal(size=(10, 3)):
+        assert lifted.support(c)[0] == pytest.approx(support_lp(s, c), rel=1e-9, abs=1e-9)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_a_section_from_support_lps_matches_pycapacity_force_polytope_sum(seed):
+    robot = pytest.importorskip("pycapacity.robot")
+    rng = np.random.default_rng(400 + seed)
+    s = random_sample(rng, 3, (4, 5))
+    s = Sample(wrench_object=s.wrench_object, grasp_offsets=np.zeros((2, 3)),
+               jacobians=s.jacobians, tau_bias=s.tau_bias, tau_max=s.tau_max, t=0.0)
+    ours = TeamSet.of(s).section(np.zeros(3), np.eye(3))
+    (J1, J2), (m1, m2), (b1, b2) = s.jacobians, s.tau_max, s.tau_bias
+    V = np.asarray(robot.force_polytope_sum(J1, J2, m1, -m1, m2, -m2, b1, b2).vertices).T
+    dist = np.linalg.norm(ours.vertices[:, None] - V[None], axis=2)
+    assert dist.min(axis=1).max() < 1e-5 and dist.min(axis=0).max() < 1e-5
+
+
+@pytest.fixture(scope="module")
+def panda_sample():
     from allocator.arms.states import build_samples
     from allocator.scene.scenario import load_scenario
 
     sc = load_scenario(PAPER.parent / "dual_panda_box.toml")
-    s = build_samples(sc, rate=5.0)[5]
+    return build_samples(sc, rate=5.0)[5]
+
+
+def check_spatial_sections(s: Sample) -> None:
+    """In space (d = 6) without T's vertices: one LP for the exit, sections from LPs."""
+    lam = evaluate(s, "lambda_opt").value
     tp = team_polytope(s)
+    assert tp.team is None
+    assert tp.exit_scale == pytest.approx(lam, rel=1e-8)
+    forces, moments = tp.sections["forces"], tp.sections["moments"]
+    assert_h_representation(forces)
+    assert_h_representation(moments)
+    assert np.allclose(s.wrench_object[3:], 0.0)  # the task has no moment: its ray is in the slice
+    assert forces.ray_exit(s.wrench_object[:3]) == pytest.approx(lam, rel=1e-8)
+    # pycapacity's iterative convex hull of the same slice, to its tolerance
+    algorithms = pytest.importorskip("pycapacity.algorithms")
+    ts = tp.lifted
+    pinv = np.linalg.pinv(ts.rows)  # h = rows⁺ (τ − τ'), τ − τ' in the range of rows
+    bias = -(ts.upper + ts.lower) / 2  # τ', which pycapacity subtracts: rows h = τ − τ'
+    tmax = (ts.upper - ts.lower) / 2
+    M = ts.G[3:] @ pinv  # zero moment, in terms of τ
+    tol = 1.0
+    out = algorithms.iterative_convex_hull_method(
+        ts.rows, np.eye(ts.rows.shape[0]), -tmax, tmax, tol, P=ts.G[:3], bias=bias,
+        G_eq=M, h_eq=M @ bias, max_iter=3000)
+    theirs = np.asarray(out[0]).T
+    assert forces.contains(theirs, tol=1e-6).all()
+    for c in np.random.default_rng(5).normal(size=(40, 3)):
+        assert (theirs @ c).max() <= (forces.vertices @ c).max() + 1e-6
+        assert (theirs @ c).max() >= (forces.vertices @ c).max() - tol * np.linalg.norm(c)
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_spatial_sections_of_random_teams(seed):
+    s = random_sample(np.random.default_rng(500 + seed), 6, (7, 6))
+    task = np.concatenate([s.wrench_object[:3], np.zeros(3)])  # a pure force: its ray is in the slice
+    check_spatial_sections(Sample(wrench_object=task, grasp_offsets=s.grasp_offsets,
+                                  jacobians=s.jacobians, tau_bias=s.tau_bias, tau_max=s.tau_max,
+                                  t=0.0))
+
+
+@pytest.mark.slow
+def test_spatial_sections_of_two_pandas(panda_sample):
+    check_spatial_sections(panda_sample)
+
+
+@pytest.mark.slow
+def test_spatial_two_pandas_exit_equals_lambda_star(panda_sample):
+    """The full H-representation of two Pandas' team set in 6-D (Qhull, ~15–60 s)."""
+    s = panda_sample
+    tp = team_polytope(s, full=True)
+    assert tp.team is not None
     assert tp.exit_scale == pytest.approx(evaluate(s, "lambda_opt").value, rel=1e-8)
+    assert_h_representation(tp.team)
     forces = coordinate_section(tp.team, (0, 1, 2))
     assert forces.ray_exit(s.wrench_object[:3]) == pytest.approx(tp.exit_scale, rel=1e-8)
+    assert hausdorff(forces, tp.sections["forces"]) < 1e-6 * np.abs(forces.vertices).max()
+
+
+@pytest.mark.slow
+def test_a_6d_sum_of_parallelepipeds_has_the_zonotope_counts():
+    rng = np.random.default_rng(66)
+    z = minkowski_sum([parallelepiped(rng, 6) for _ in range(2)])
+    assert z.A.shape[0] == 2 * comb(12, 5) and z.vertices.shape[0] == 2 * sum(
+        comb(11, i) for i in range(6))
+    assert_h_representation(z)
