@@ -1,37 +1,92 @@
-"""The team's wrench polytope: its cost against P4's LP, and against pycapacity's sum.
+"""The team's wrench polytope: the `allocator polytope` command, the 6-D sections, the plane.
 
-    python bench/bench_polytope.py [--repeats 5] [--rate 2]
+    python bench/bench_polytope.py [--repeats 3] [--rate 2] [--quick]
 
-Variants, interleaved over the same samples of the paper trajectory:
-- ``polytope``: `team_polytope` (four parallelepipeds, their Minkowski sum by Qhull,
-  facets merged, the task ray's exit);
-- ``p4_lp``: λ* alone, P4 built and solved by HiGHS (the baseline: one number);
-- ``ours_sum2`` / ``pycapacity_sum2``: two arms at a common point, our
-  `minkowski_sum` of `arm_polytope` against pycapacity's `force_polytope_sum` on the
-  same Jacobians and limits.
-Also the largest |ray exit − λ*| over the samples (the identity the tests assert).
+Measured in one run, each variant interleaved with its baseline:
+- ``command``: ``allocator polytope problems/dual_panda_box.toml --t 1`` in a fresh process,
+  imports included (the ≤ 8 s target), against ``command_full``, the same picture from the
+  full 6-D H-representation (``team_polytope(full=True)``: the vertex enumeration and Qhull
+  in 6-D the command used before); ``--quick`` runs the full one once only;
+- ``sections`` / ``full_6d``: `team_polytope` of that sample in-process, its two sections
+  from support LPs against T's full H-representation;
+- in the plane, on the paper trajectory: ``polytope`` (four parallelepipeds, their
+  Minkowski sum, the ray's exit) against ``p4_lp`` (λ* alone, one HiGHS solve), and two
+  arms at a common point, our `minkowski_sum` against pycapacity's `force_polytope_sum`;
+- the largest |ray exit − λ*| over the samples, and the counts the README quotes (the
+  command's output for both bundled pictures, the instant `allocator draw` draws).
 """
 
 from __future__ import annotations
 
 import argparse
+import re
+import subprocess
+import sys
 
 import numpy as np
-from common import fmt, interleaved, paper_samples, ratio, save, stats
+from common import ROOT, fmt, interleaved, paper_samples, ratio, save, stats
 
 from allocator.programs.load import build_p4
 from allocator.programs.polytope import arm_polytope, minkowski_sum, team_polytope
 from allocator.solvers.dispatch import solve
 
+PANDA = ROOT / "problems" / "dual_panda_box.toml"
+COMMAND = [sys.executable, "-m", "allocator.cli", "polytope", str(PANDA), "--t", "1",
+           "--out", "/tmp/bench_polytope_spatial.png"]
+FULL = [sys.executable, "-c", """
+import sys
+from allocator.cli import main
+import allocator.programs.polytope as p
+team = p.team_polytope
+p.team_polytope = lambda s, full=None: team(s, full=True)
+sys.exit(main(sys.argv[1:]))
+""", *COMMAND[3:]]
+
+
+def run(cmd: list[str]) -> str:
+    """The command's standard output; raises if it fails."""
+    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=True)
+    return done.stdout
+
 
 def main() -> None:
     """Time the variants, print medians and ratios, save bench/results/polytope.json."""
     ap = argparse.ArgumentParser()
-    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--rate", type=float, default=2.0, help="paper samples per second [Hz]")
+    ap.add_argument("--quick", action="store_true", help="one repeat; the full 6-D path once")
     args = ap.parse_args()
+    repeats = 1 if args.quick else args.repeats
     from pycapacity.robot import force_polytope_sum
 
+    from allocator.arms.states import build_samples
+    from allocator.methods.registry import evaluate
+    from allocator.report.draw import samples_through, worst_instant
+    from allocator.scene.scenario import load_scenario
+
+    # the command, in fresh processes, against the full 6-D path
+    out = run(COMMAND)
+    command_times = interleaved({"command": lambda: run(COMMAND)}, repeats, warmup=False)
+    if not args.quick:
+        cmd_times = interleaved({"command": lambda: run(COMMAND),
+                                 "command_full": lambda: run(FULL)}, 1, warmup=False)
+        command_times["command_full"] = cmd_times["command_full"]
+        command_times["command"] = np.concatenate([command_times["command"], cmd_times["command"]])
+    print(out.strip())
+
+    # in-process, one sample of the Pandas: sections from LPs against the 6-D H-representation
+    panda = samples_through(load_scenario(PANDA), 1.0)[0]
+    s6 = panda[len(panda) - 1]
+    lam6 = evaluate(s6, "lambda_opt").value
+    tp6 = team_polytope(s6)
+    variants6 = {"sections": lambda: team_polytope(s6)}
+    full6 = None
+    if not args.quick:
+        full6 = team_polytope(s6, full=True)
+        variants6["full_6d"] = lambda: team_polytope(s6, full=True)
+    t6 = interleaved(variants6, 1 if args.quick else repeats, warmup=False)
+
+    # the plane: the paper trajectory
     samples = paper_samples(args.rate)
     picks = [samples[k] for k in range(len(samples))]
     gap = max(abs(team_polytope(s).exit_scale - solve(build_p4(s), "highs").value)
@@ -46,7 +101,7 @@ def main() -> None:
         "pycapacity_sum2": lambda: [force_polytope_sum(J1, J2, m1, -m1, m2, -m2, b1, b2)
                                     for J1, J2, m1, m2, b1, b2 in two],
     }
-    times = interleaved(variants, args.repeats)
+    times = interleaved(variants, repeats)
     per = {k: stats(v / len(picks)) for k, v in times.items()}
     for k, s in per.items():
         print(f"{k:16s} per sample {fmt(s, 1e3, ' ms')}")
@@ -54,11 +109,55 @@ def main() -> None:
     r_pc = ratio(times, "pycapacity_sum2", "ours_sum2")
     print(f"polytope / P4 LP: {fmt(r_lp)}; pycapacity / ours (two arms): {fmt(r_pc)}")
     print(f"largest |ray exit − λ*| over {len(picks)} samples: {gap:.2e}")
-    path = save("polytope", {"samples": len(picks), "repeats": args.repeats,
-                             "per_sample_s": per, "polytope_over_p4": r_lp,
-                             "pycapacity_over_ours_two_arms": r_pc,
-                             "max_exit_minus_lambda": float(gap)})
+
+    # what the README quotes: both pictures' counts, and the instant `allocator draw` draws
+    paper = load_scenario(ROOT / "problems" / "paper_omx4.toml")
+    paper_all = build_samples(paper)
+    k_worst = worst_instant(paper_all)
+    tp3 = team_polytope(paper_all[k_worst])
+    assert tp3.team is not None
+    forces, moments = tp6.sections["forces"], tp6.sections["moments"]
+    command = {k: stats(v) for k, v in command_times.items()}
+    for k, s in command.items():
+        print(f"{k:16s} wall {fmt(s, 1.0, ' s')}")
+    sec6 = {k: stats(v) for k, v in t6.items()}
+    payload = {
+        "samples": len(picks), "repeats": repeats, "quick": args.quick,
+        "command": " ".join(["allocator", *COMMAND[3:6], "--t", "1"]),
+        "command_wall_s": command,
+        "command_output": out.strip().splitlines()[0],
+        "spatial_in_process_s": sec6,
+        "per_sample_s": per, "polytope_over_p4": r_lp,
+        "pycapacity_over_ours_two_arms": r_pc,
+        "max_exit_minus_lambda": float(gap),
+        "spatial": {"lambda_opt": lam6, "exit": tp6.exit_scale,
+                    "forces": [int(forces.vertices.shape[0]), int(forces.A.shape[0])],
+                    "moments": [int(moments.vertices.shape[0]), int(moments.A.shape[0])]},
+        "planar_worst": {"t": float(paper_all.t[k_worst]),
+                         "vertices": int(tp3.team.vertices.shape[0]),
+                         "facets": int(tp3.team.A.shape[0]), "exit": tp3.exit_scale},
+    }
+    figures = {"command_s": f"{command['command']['median']:.1f} s",
+               "draw_t": f"{float(paper_all.t[k_worst]):.2f} s",
+               "spatial_counts": (f"forces at zero moment {forces.vertices.shape[0]} vertices "
+                                  f"and {forces.A.shape[0]} facets, moments at zero force "
+                                  f"{moments.vertices.shape[0]} vertices and "
+                                  f"{moments.A.shape[0]} facets, λ* = {tp6.exit_scale:.4f}")}
+    if full6 is not None:
+        assert full6.team is not None
+        payload["spatial"]["full"] = [int(full6.team.vertices.shape[0]),
+                                      int(full6.team.A.shape[0])]
+        payload["spatial"]["full_exit"] = full6.exit_scale
+        payload["command_full_over_command"] = stats(
+            command_times["command_full"] / np.median(command_times["command"]))
+        payload["full_6d_over_sections"] = ratio(t6, "full_6d", "sections")
+        figures["full_counts"] = (f"{full6.team.vertices.shape[0]} vertices and "
+                                  f"{full6.team.A.shape[0]} facets")
+        print(f"full 6-D: {figures['full_counts']}; command full / sections "
+              f"{payload['command_full_over_command']['median']:.3g}×")
+    path = save("polytope", payload, figures=figures)
     print(f"wrote {path}")
+    assert re.search(r"λ\* = [0-9.]+", out)
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 PAPER = ROOT / "problems" / "paper_omx4.toml"
-RESULTS = HERE / "results"
+RESULTS = Path(os.environ.get("BENCH_RESULTS") or HERE / "results")  # bench/results/ by default
 
 sys.path.insert(0, str(ROOT))
 
@@ -85,11 +85,18 @@ def fmt(s: dict[str, float], scale: float = 1.0, unit: str = "") -> str:
             f"{s['q3'] * scale:.3g}{unit}, n={s['n']})")
 
 
-def save(name: str, payload: dict) -> Path:
-    """Write bench/results/<name>.json with the machine's description."""
-    RESULTS.mkdir(exist_ok=True)
+def save(name: str, payload: dict, figures: dict[str, str] | None = None) -> Path:
+    """Write bench/results/<name>.json: the machine, the script's arguments, the payload.
+
+    ``figures`` (optional) are pre-formatted strings that README regions
+    ``<!-- bench:<name>:KEY -->`` show as they are (bench/render.py).
+    """
+    RESULTS.mkdir(parents=True, exist_ok=True)
     path = RESULTS / f"{name}.json"
-    path.write_text(json.dumps({"machine": machine(), **payload}, indent=2))
+    out = {"machine": machine(), "argv": sys.argv[1:], **payload}
+    if figures is not None:
+        out["figures"] = figures
+    path.write_text(json.dumps(out, indent=2))
     return path
 
 

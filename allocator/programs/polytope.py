@@ -193,10 +193,13 @@ def from_vertices(points: np.ndarray) -> Polytope:
     A, b = _merged_facets(np.hstack([normals, hull.equations[:, -1:]]) / norms[:, None])
     vertices = points[hull.vertices]
     A, b, on = _refined_facets(A, b, vertices)
-    # a vertex is extreme where the facets through it span every direction (Qhull's
-    # merging in 5-D and up may keep a point that lies inside a facet)
-    extreme = np.array([np.linalg.matrix_rank(A[on[v]], tol=1e-9) == k if on[v].sum() >= k
-                        else False for v in range(vertices.shape[0])], bool)
+    # a vertex is extreme where the facets through it span every direction. Qhull's
+    # merged facets ("Qx", 5-D and up) may keep a point that lies inside a facet; below,
+    # its triangulated output with "Qc" keeps such points out of the vertex set.
+    extreme = np.ones(vertices.shape[0], bool)
+    if k > 4:
+        extreme = np.array([on[v].sum() >= k and np.linalg.matrix_rank(A[on[v]], tol=1e-9) == k
+                            for v in range(vertices.shape[0])], bool)
     index = np.full(points.shape[0], -1)
     kept = hull.vertices[extreme]
     index[kept] = np.arange(kept.size)
