@@ -84,7 +84,7 @@ def main() -> None:
     if not args.quick:
         full6 = team_polytope(s6, full=True)
         variants6["full_6d"] = lambda: team_polytope(s6, full=True)
-    t6 = interleaved(variants6, 1 if args.quick else repeats, warmup=False)
+    t6 = interleaved(variants6, 1, warmup=False)  # the full 6-D path takes a minute
 
     # the plane: the paper trajectory
     samples = paper_samples(args.rate)

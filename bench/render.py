@@ -7,7 +7,7 @@ A marked region is ``<!-- bench:FILE:KEY -->text<!-- /bench -->`` (or
 ``<!-- bench:FILE:KEY|FMT -->``). FILE names ``bench/results/FILE.json``; KEY is looked
 up in that file's ``"figures"`` (a pre-formatted string, inserted as it is), else as a
 dotted path into the JSON (``ratio.median``, list items by index), formatted with the
-format spec FMT (default ``.3g``). A missing file or key is an error, never a blank.
+format spec FMT (default ``.3g``); ``*1e6:.3g`` scales first (seconds shown in µs). A missing file or key is an error, never a blank.
 Units and words stay outside the marker.
 """
 
@@ -37,13 +37,20 @@ def lookup(data: dict[str, Any], key: str) -> Any:
     if key in figures:
         return figures[key]
     node: Any = data
-    for part in key.split("."):
-        if isinstance(node, dict) and part in node:
-            node = node[part]
-        elif isinstance(node, list) and part.lstrip("-").isdigit() and -len(node) <= int(part) < len(node):
-            node = node[int(part)]
+    parts = key.split(".")
+    while parts:
+        if isinstance(node, dict):  # the longest run of parts that is a key ("p99.9")
+            for n in range(len(parts), 0, -1):
+                if ".".join(parts[:n]) in node:
+                    node, parts = node[".".join(parts[:n])], parts[n:]
+                    break
+            else:
+                raise FigureError(f"no {key!r} (at {parts[0]!r})")
+        elif (isinstance(node, list) and parts[0].lstrip("-").isdigit()
+              and -len(node) <= int(parts[0]) < len(node)):
+            node, parts = node[int(parts[0])], parts[1:]
         else:
-            raise FigureError(f"no {key!r} (at {part!r})")
+            raise FigureError(f"no {key!r} (at {parts[0]!r})")
     return node
 
 
@@ -57,7 +64,14 @@ def figure(results: Path, file: str, key: str, fmt: str | None) -> str:
         return value
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise FigureError(f"{file}:{key} is {type(value).__name__}, not a number or a string")
-    return format(value, fmt or ".3g")
+    scale, spec = 1.0, fmt or ".3g"
+    if spec.startswith("*"):  # "*1e6:.3g": seconds shown in µs
+        factor, _, spec = spec[1:].partition(":")
+        scale, spec = float(factor), spec or ".3g"
+    try:
+        return format(value * scale if scale != 1.0 else value, spec)
+    except ValueError as e:
+        raise FigureError(f"{file}:{key}: format {spec!r} does not fit {value!r} ({e})") from e
 
 
 def render(text: str, results: Path, where: str = "") -> tuple[str, list[str]]:
