@@ -7,8 +7,9 @@ A marked region is ``<!-- bench:FILE:KEY -->text<!-- /bench -->`` (or
 ``<!-- bench:FILE:KEY|FMT -->``). FILE names ``bench/results/FILE.json``; KEY is looked
 up in that file's ``"figures"`` (a pre-formatted string, inserted as it is), else as a
 dotted path into the JSON (``ratio.median``, list items by index), formatted with the
-format spec FMT (default ``.3g``); ``*1e6:.3g`` scales first (seconds shown in µs). A missing file or key is an error, never a blank.
-Units and words stay outside the marker.
+format spec FMT (default ``.3g``); ``*1e6:.3g`` scales first (seconds shown in µs).
+A missing file or key is an error, never a blank. Units and words stay outside the
+marker.
 """
 
 from __future__ import annotations
@@ -23,8 +24,8 @@ from typing import Any
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 READMES = (ROOT / "README.md", HERE / "README.md")
-REGION = re.compile(r"<!-- bench:(?P<file>[A-Za-z0-9_.-]+):(?P<key>[^|\s>]+)(?:\|(?P<fmt>[^\s>]*))?"
-                    r" -->(?P<text>.*?)<!-- /bench -->", re.DOTALL)
+REGION = re.compile(r"<!-- bench:(?P<file>[A-Za-z0-9_.-]+):(?P<key>[^|\s>]+)"
+                    r"(?:\|(?P<fmt>[^\s>]*))? -->(?P<text>.*?)<!-- /bench -->", re.DOTALL)
 
 
 class FigureError(Exception):

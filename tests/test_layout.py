@@ -156,7 +156,7 @@ def test_public_api_names_resolve():
 
 SOLVER_PACKAGES = {"highspy", "daqp", "clarabel"}  # reached only through allocator.solvers
 NOT_YET_ON_THE_WARM_LAYER = {  # ported on branch perf
-    "allocator.methods.consistent", "allocator.programs.polytope",
+    "allocator.methods.consistent",
 }
 
 

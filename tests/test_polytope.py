@@ -204,7 +204,7 @@ def parallelepiped(rng: np.random.Generator, k: int) -> Polytope:
 
 @pytest.mark.parametrize(("k", "arms"), [(3, 2), (3, 4), (4, 2), (5, 2)])
 def test_a_sum_of_parallelepipeds_has_the_zonotope_counts_and_only_facets(k, arms):
-    """g generators in general position in k-D: 2 C(g, k−1) facets, 2 Σ_{i<k} C(g−1, i) vertices."""
+    """Zonotope, g generators in general position: 2 C(g, k−1) facets, 2 Σ_{i<k} C(g−1, i) vertices."""
     rng = np.random.default_rng(10 * k + arms)
     z = minkowski_sum([parallelepiped(rng, k) for _ in range(arms)])
     g = k * arms
@@ -327,7 +327,7 @@ def check_spatial_sections(s: Sample) -> None:
 @pytest.mark.parametrize("seed", range(2))
 def test_spatial_sections_of_random_teams(seed):
     s = random_sample(np.random.default_rng(500 + seed), 6, (7, 6))
-    task = np.concatenate([s.wrench_object[:3], np.zeros(3)])  # a pure force: its ray is in the slice
+    task = np.concatenate([s.wrench_object[:3], np.zeros(3)])  # a pure force: in the slice
     check_spatial_sections(Sample(wrench_object=task, grasp_offsets=s.grasp_offsets,
                                   jacobians=s.jacobians, tau_bias=s.tau_bias, tau_max=s.tau_max,
                                   t=0.0))

@@ -23,7 +23,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linprog
 from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
 
 from ..errors import Infeasible
@@ -35,6 +34,9 @@ INSIDE_TOL = 1e-9  # A w ≤ b + INSIDE_TOL counts as inside [N, N·m]
 REFIT_TOL = 1e-5  # vertices within this of a Qhull facet (scaled coordinates) are on it
 FACET_TOL = 1e-9  # ... and within this of a refitted facet
 HULL_TOL = 1e-9  # a support value this far (relative) above a facet adds a point
+# the warm engine of the support LPs: a simplex, so that support points are vertices
+# (DAQP's proximal-point LP lands ~1e-6 off them)
+SUPPORT_ENGINE = "highs"
 REFIT_BLOCK = 2_000_000  # entries of one slab of vertex-to-facet gaps (16 MB)
 
 
@@ -209,19 +211,23 @@ def from_vertices(points: np.ndarray) -> Polytope:
 
 
 def chebyshev_centre(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, float]:
-    """The centre x and radius ρ of the largest ball in {x : A x ≤ b} (an LP, HiGHS).
+    """The centre x and radius ρ of the largest ball in {x : A x ≤ b} (one warm-layer LP).
 
     max ρ s.t. a_f·x + ρ‖a_f‖ ≤ b_f, ρ ≥ 0. Raises :class:`Infeasible` if the set is empty.
     """
+    from ..solvers.warm import LPArrays, make_engine
+
     norms = np.linalg.norm(A, axis=1)
-    k = A.shape[1]
-    c = np.zeros(k + 1)
-    c[-1] = -1.0
-    res = linprog(c, A_ub=np.hstack([A, norms[:, None]]), b_ub=b,
-                  bounds=[(None, None)] * k + [(0, None)], method="highs")
-    if res.status != 0:
-        raise Infeasible(f"the set {{x : A x ≤ b}} is empty or unbounded ({res.message})")
-    return res.x[:k], float(res.x[-1])
+    F, k = A.shape
+    lp = LPArrays(k + 1, F, maximise=True, name="Chebyshev centre")
+    lp.f[-1] = -1.0
+    lp.A[0] = np.hstack([A, norms[:, None]])
+    lp.bu[0, k + 1:] = b
+    lp.bl[0, k] = 0.0
+    engine = make_engine(lp, "highs")
+    if engine.solve() != "optimal":
+        raise Infeasible(f"the set {{x : A x ≤ b}} is empty or unbounded ({engine.outcome})")
+    return engine.x[:k].copy(), float(engine.x[-1])
 
 
 def from_halfspaces(A: np.ndarray, b: np.ndarray) -> Polytope:
@@ -287,57 +293,34 @@ def minkowski_sum(polytopes: list[Polytope] | tuple[Polytope, ...]) -> Polytope:
 class _SupportLP:
     """max c·u over {(h, u) : Σ_i G_i h_i = o + B u, |τ'_i + J_iᵀ h_i| ≤ τ_max,i, u ≥ lb}.
 
-    One LP whose constraints stay and whose objective changes from call to call (warm).
+    One warm LP (`allocator.solvers.warm`) whose rows stay and whose objective changes
+    from call to call.
     """
 
     def __init__(self, lifted: TeamSet, origin: np.ndarray, basis: np.ndarray,
-                 lower: float | None = None) -> None:
-        import highspy
-        import scipy.sparse as sp
+                 lower: float | None = None, backend: str = SUPPORT_ENGINE) -> None:
+        from ..solvers.warm import LPArrays, make_engine
 
         d, m = lifted.d, basis.shape[1]
-        nh = lifted.rows.shape[1]
+        nh, nj = lifted.rows.shape[1], lifted.rows.shape[0]
         self.nh, self.m = nh, m
-        A = np.vstack([np.hstack([lifted.G, -basis]),
-                       np.hstack([lifted.rows, np.zeros((lifted.rows.shape[0], m))])])
-        lo = np.concatenate([origin, lifted.lower])
-        hi = np.concatenate([origin, lifted.upper])
-        h = highspy.Highs()
-        h.setOptionValue("output_flag", False)
-        lp = highspy.HighsLp()
-        lp.num_col_, lp.num_row_ = nh + m, A.shape[0]
-        lp.col_cost_ = np.zeros(nh + m)
-        lp.col_lower_ = np.concatenate([np.full(nh, -np.inf),
-                                        np.full(m, -np.inf if lower is None else lower)])
-        lp.col_upper_ = np.full(nh + m, np.inf)
-        lp.row_lower_, lp.row_upper_ = lo, hi
-        Ac = sp.csc_matrix(A)
-        lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
-        lp.a_matrix_.num_col_, lp.a_matrix_.num_row_ = nh + m, A.shape[0]
-        lp.a_matrix_.start_, lp.a_matrix_.index_, lp.a_matrix_.value_ = (Ac.indptr, Ac.indices,
-                                                                         Ac.data)
-        h.passModel(lp)
-        self._h, self._hs = h, highspy
-        self._cols = np.arange(nh, nh + m, dtype=np.int32)
+        lp = LPArrays(nh + m, d + nj, maximise=True, name="polytope support")
+        lp.A[0, :d, :nh], lp.A[0, :d, nh:] = lifted.G, -basis
+        lp.A[0, d:, :nh] = lifted.rows
+        lp.bl[0, nh + m:nh + m + d] = lp.bu[0, nh + m:nh + m + d] = origin
+        lp.equalities(slice(0, d))
+        lp.bl[0, nh + m + d:], lp.bu[0, nh + m + d:] = lifted.lower, lifted.upper
+        if lower is not None:
+            lp.bl[0, nh:nh + m] = lower
+        self._lp, self._engine = lp, make_engine(lp, backend)
 
     def __call__(self, c: np.ndarray) -> tuple[str, float, np.ndarray]:
-        """(outcome, max c·u, the maximiser u) with outcome optimal / infeasible / unbounded."""
-        h, hs = self._h, self._hs
-        h.changeColsCost(self.m, self._cols, -np.asarray(c, float))
-        h.run()
-        status = h.getModelStatus()
-        if status == hs.HighsModelStatus.kUnboundedOrInfeasible:
-            h.setOptionValue("presolve", "off")
-            h.run()
-            status = h.getModelStatus()
-        if status == hs.HighsModelStatus.kInfeasible:
-            return "infeasible", float("nan"), np.full(self.m, np.nan)
-        if status == hs.HighsModelStatus.kUnbounded:
-            return "unbounded", float("inf"), np.full(self.m, np.nan)
-        if status != hs.HighsModelStatus.kOptimal:
-            raise Infeasible(f"the support LP ended with status {h.modelStatusToString(status)}")
-        u = np.asarray(h.getSolution().col_value)[self.nh:]
-        return "optimal", float(np.asarray(c, float) @ u), u
+        """(outcome, max c·u, the maximiser u); NaN where infeasible, +inf where unbounded."""
+        self._lp.f[self.nh:] = -np.asarray(c, float)
+        outcome = self._engine.solve()
+        if outcome == "failed":
+            raise Infeasible(f"the support LP failed ({self._engine.status})")
+        return outcome, float(self._engine.value), self._engine.x[self.nh:].copy()
 
 
 @dataclass(frozen=True)
@@ -376,7 +359,7 @@ class TeamSet:
         return cls(d=d, G=G, rows=rows, lower=-tmax - bias, upper=tmax - bias)
 
     def support(self, directions: np.ndarray) -> np.ndarray:
-        """max c·w over w ∈ T for each row c of directions (M, d); NaN if T is empty."""
+        """The support max c·w over w ∈ T, per row c of directions (M, d); NaN if T is empty."""
         lp = _SupportLP(self, np.zeros(self.d), np.eye(self.d))
         return np.array([lp(c)[1] for c in np.atleast_2d(directions)])
 
