@@ -24,7 +24,7 @@ from typing import Any
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 READMES = (ROOT / "README.md", HERE / "README.md")
-REGION = re.compile(r"<!-- bench:(?P<file>[A-Za-z0-9_.-]+):(?P<key>[^|\s>]+)"
+REGION = re.compile(r"<!-- bench:(?P<file>[A-Za-z0-9_.-]+):(?P<key>[^|>]+?)"
                     r"(?:\|(?P<fmt>[^\s>]*))? -->(?P<text>.*?)<!-- /bench -->", re.DOTALL)
 
 

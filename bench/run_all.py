@@ -41,6 +41,8 @@ RUNS: tuple[Run, ...] = (
     Run("bench_tick.py", ("--repeats", "9"), ("--repeats", "2", "--ticks", "101"), ("tick",)),
     Run("bench_tick.py", ("--latency", "--repeats", "2"),
         ("--latency", "--repeats", "1", "--rate", "100"), ("latency",)),
+    Run("bench_tick.py", ("--latency", "--realtime", "--repeats", "2"), None,
+        ("latency_realtime",)),
     Run("bench_naive.py", ("--repeats", "5", "--stride", "50"),
         ("--repeats", "2", "--stride", "50", "--rate", "50"), ("naive",)),
     Run("bench_study.py", ("--repeats", "5", "--stride", "50"),

@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import shutil
+import sys
 from pathlib import Path
 
 import pytest
@@ -12,13 +13,19 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.fixture(scope="module")
-def render():
-    spec = importlib.util.spec_from_file_location("bench_render", ROOT / "bench" / "render.py")
+def load(name: str, path: Path):
+    """A bench/ script as a module (bench/ is not a package)."""
+    spec = importlib.util.spec_from_file_location(name, path)
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # dataclasses look their module up
     spec.loader.exec_module(module)
     return module
+
+
+@pytest.fixture(scope="module")
+def render():
+    return load("bench_render", ROOT / "bench" / "render.py")
 
 
 def test_every_figure_in_both_readmes_is_its_json(render):
@@ -34,10 +41,7 @@ def test_both_readmes_carry_figures_and_every_json_is_used(render, readme):
 
 
 def test_the_bench_readme_draws_on_every_script_run_all_runs(render):
-    spec = importlib.util.spec_from_file_location("bench_run_all", ROOT / "bench" / "run_all.py")
-    assert spec is not None and spec.loader is not None
-    run_all = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(run_all)
+    run_all = load("bench_run_all", ROOT / "bench" / "run_all.py")
     files = {m["file"] for path in render.READMES for m in render.REGION.finditer(path.read_text())}
     for name in files:  # every file a README cites is written by a script run_all runs
         assert (ROOT / "bench" / "results" / f"{name}.json").is_file(), name

@@ -204,7 +204,7 @@ def parallelepiped(rng: np.random.Generator, k: int) -> Polytope:
 
 @pytest.mark.parametrize(("k", "arms"), [(3, 2), (3, 4), (4, 2), (5, 2)])
 def test_a_sum_of_parallelepipeds_has_the_zonotope_counts_and_only_facets(k, arms):
-    """Zonotope, g generators in general position: 2 C(g, k−1) facets, 2 Σ_{i<k} C(g−1, i) vertices."""
+    """A zonotope of g generators in k-D: 2 C(g, k−1) facets, 2 Σ_{i<k} C(g−1, i) vertices."""
     rng = np.random.default_rng(10 * k + arms)
     z = minkowski_sum([parallelepiped(rng, k) for _ in range(arms)])
     g = k * arms
