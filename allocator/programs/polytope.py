@@ -405,20 +405,28 @@ def hull_from_support(support, m: int, max_rounds: int = 200) -> Polytope:
     for _ in range(max_rounds):
         P = np.array(points)
         size = max(1.0, float(np.abs(P).max()))
-        hull = from_vertices(P)
+        scale = np.abs(P).max(axis=0)
+        scale = np.where(scale > 0, scale, 1.0)
+        try:  # the round's hull: Qhull's facets, merged (the refit is for the final one)
+            hull = ConvexHull(P / scale)
+        except QhullError as e:
+            raise Infeasible(f"the slice is flat: no polytope in {m}-D") from e
+        normals = hull.equations[:, :-1] / scale
+        norms = np.linalg.norm(normals, axis=1)
+        A, b = _merged_facets(np.hstack([normals, hull.equations[:, -1:]]) / norms[:, None])
         new = []
-        for a, b in zip(hull.A, hull.b, strict=True):
+        for a, offset in zip(A, b, strict=True):
             key = np.round(a / HULL_TOL).astype(np.int64).tobytes()
             if key in done:
                 continue
             _, value, x = support(a)
-            if value > b + HULL_TOL * size:
+            if value > offset + HULL_TOL * size:
                 new.append(x)
             else:
                 done.add(key)
         if not new:
-            return hull
-        points = list(hull.vertices) + new
+            return from_vertices(P[hull.vertices])
+        points = list(P[hull.vertices]) + new
     raise Infeasible(f"the slice's hull did not close in {max_rounds} rounds")
 
 
