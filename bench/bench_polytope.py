@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import re
+import resource
 import subprocess
 import sys
 
@@ -43,9 +44,17 @@ sys.exit(main(sys.argv[1:]))
 """, *COMMAND[3:]]
 
 
-def run(cmd: list[str]) -> str:
-    """The command's standard output; raises if it fails."""
+CPU: dict[str, list[float]] = {}  # CPU seconds (user + system) of each command run
+
+
+def run(cmd: list[str], name: str = "") -> str:
+    """The command's standard output; raises if it fails. Its CPU time goes to CPU[name]."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=True)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if name:
+        CPU.setdefault(name, []).append(after.ru_utime - before.ru_utime
+                                        + after.ru_stime - before.ru_stime)
     return done.stdout
 
 
@@ -66,10 +75,12 @@ def main() -> None:
 
     # the command, in fresh processes, against the full 6-D path
     out = run(COMMAND)
-    command_times = interleaved({"command": lambda: run(COMMAND)}, repeats, warmup=False)
+    command_times = interleaved({"command": lambda: run(COMMAND, "command")}, repeats,
+                                warmup=False)
     if not args.quick:
-        cmd_times = interleaved({"command": lambda: run(COMMAND),
-                                 "command_full": lambda: run(FULL)}, 1, warmup=False)
+        cmd_times = interleaved({"command": lambda: run(COMMAND, "command"),
+                                 "command_full": lambda: run(FULL, "command_full")}, 1,
+                                warmup=False)
         command_times["command_full"] = cmd_times["command_full"]
         command_times["command"] = np.concatenate([command_times["command"], cmd_times["command"]])
     print(out.strip())
@@ -119,12 +130,13 @@ def main() -> None:
     forces, moments = tp6.sections["forces"], tp6.sections["moments"]
     command = {k: stats(v) for k, v in command_times.items()}
     for k, s in command.items():
-        print(f"{k:16s} wall {fmt(s, 1.0, ' s')}")
+        print(f"{k:16s} wall {fmt(s, 1.0, ' s')}, CPU {np.median(CPU[k]):.3g} s")
     sec6 = {k: stats(v) for k, v in t6.items()}
     payload = {
         "samples": len(picks), "repeats": repeats, "quick": args.quick,
-        "command": " ".join(["allocator", *COMMAND[3:6], "--t", "1"]),
+        "command": "allocator polytope problems/dual_panda_box.toml --t 1",
         "command_wall_s": command,
+        "command_cpu_s": {k: stats(np.array(v)) for k, v in CPU.items()},
         "command_output": out.strip().splitlines()[0],
         "spatial_in_process_s": sec6,
         "per_sample_s": per, "polytope_over_p4": r_lp,
@@ -137,7 +149,9 @@ def main() -> None:
                          "vertices": int(tp3.team.vertices.shape[0]),
                          "facets": int(tp3.team.A.shape[0]), "exit": tp3.exit_scale},
     }
+    cpu = float(np.median(CPU["command"]))
     figures = {"command_s": f"{command['command']['median']:.1f} s",
+               "command_cpu_s": f"{cpu:.1f} s",
                "draw_t": f"{float(paper_all.t[k_worst]):.2f} s",
                "spatial_counts": (f"forces at zero moment {forces.vertices.shape[0]} vertices "
                                   f"and {forces.A.shape[0]} facets, moments at zero force "
