@@ -102,6 +102,8 @@ def main() -> None:
     ap.add_argument("--big", type=int, default=200_000, help="samples of the big stream "
                     "(at most the loader's cap, MAX_SAMPLES)")
     ap.add_argument("--skip-big", action="store_true")
+    ap.add_argument("--quick", action="store_true",
+                    help="a smoke run: paper at 100 Hz, one stream of 10,001 samples, no big one")
     ap.add_argument("--streams-only", action="store_true",
                     help="only the streams, the big one traced too; writes dynamics_streams.json")
     args = ap.parse_args()
@@ -117,7 +119,8 @@ def main() -> None:
         print(f"wrote {save('dynamics_streams', out)}")
         return
 
-    out["paper"] = pair(PAPER, 1000.0, args.repeats)
+    out["quick"] = args.quick
+    out["paper"] = pair(PAPER, 100.0 if args.quick else 1000.0, args.repeats)
     out["panda"] = pair(ROOT / "problems" / "dual_panda_box.toml", None, args.repeats)
     for name in ("paper", "panda"):
         r = out[name]
@@ -134,10 +137,10 @@ def main() -> None:
     out["imports"] = child("imports", 1000.0)
     print(f"imports only (library, adam): peak RSS {out['imports']['maxrss_mb']:.0f} MB")
     out["stream"] = {}
-    sizes = [100_000] + ([] if args.skip_big else [args.big])
+    sizes = [10_000] if args.quick else [100_000] + ([] if args.skip_big else [args.big])
     for n in sizes:
         rate = (n - 0) / 10.0  # [Hz] over the paper's 10 s: n + 1 samples
-        r = child("stream", rate, trace=(n == 100_000))
+        r = child("stream", rate, trace=(n == sizes[0]))
         r["per_sample_us"] = r["seconds"] / r["samples"] * 1e6
         out["stream"][str(n)] = r
         extra = (f", tracemalloc peak {r['tracemalloc_peak_mb']:.1f} MB"
@@ -145,7 +148,7 @@ def main() -> None:
         print(f"stream {r['samples']} samples in chunks of 10,000: {r['seconds']:.1f} s "
               f"({r['per_sample_us']:.1f} µs per sample), peak RSS {r['maxrss_mb']:.0f} MB"
               f"{extra}")
-    if not args.skip_big:  # the time alone, without tracemalloc's overhead, for the 1e5 run too
+    if not (args.skip_big or args.quick):  # the time alone, without tracemalloc, for 1e5 too
         r = child("stream", 100_000 / 10.0)
         out["stream"]["100000_untraced"] = r
         print(f"stream {r['samples']} samples untraced: {r['seconds']:.1f} s, "
