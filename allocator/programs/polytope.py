@@ -134,35 +134,41 @@ def _refined_facets(A: np.ndarray, b: np.ndarray, vertices: np.ndarray
     independent vertices (a facet, not a ridge or a sliver). Returns (A, b, on), on the
     (V, F) incidence of the kept rows.
     """
-    A, b = A.copy(), b.copy()
     scale = np.abs(vertices).max(axis=0)
     scale = np.where(scale > 0, scale, 1.0)
     V = vertices / scale
     k = vertices.shape[1]
-    on = _incidence(A, b, vertices, REFIT_TOL)
-    keep = np.zeros(A.shape[0], bool)
-    for f in range(A.shape[0]):
-        mine = on[:, f]
-        if mine.sum() < k:
-            continue
+    # the candidates' vertex sets (loose: Qhull's planes are ~1e-6 off), a slab at a time;
+    # one set, one candidate (Qhull may give one facet as thousands of simplices in 6-D)
+    tols = REFIT_TOL * np.linalg.norm(A * scale, axis=1)
+    block = max(1, REFIT_BLOCK // max(1, vertices.shape[0]))
+    sets: dict[bytes, np.ndarray] = {}
+    for f0 in range(0, A.shape[0], block):
+        near = np.abs(b[f0:f0 + block] - vertices @ A[f0:f0 + block].T) <= tols[f0:f0 + block]
+        for j in range(near.shape[1]):
+            idx = np.flatnonzero(near[:, j])
+            if idx.size >= k:
+                sets.setdefault(idx.tobytes(), np.concatenate([[f0 + j], idx]))
+    rows, offsets_ = [], []
+    for entry in sets.values():
+        f, mine = entry[0], entry[1:]
         a = A[f] * scale  # the facet in scaled coordinates
         a /= np.linalg.norm(a)
         centre = V[mine].mean(axis=0)
         sv, vt = np.linalg.svd(V[mine] - centre, full_matrices=False)[1:]
-        normal = vt[-1]
-        normal = normal if normal @ a >= 0 else -normal
-        offsets = (V[mine] - centre) @ normal
         # k affinely independent points on it: k − 1 nonzero singular values of the centred set
         if sv.size < k - 1 or sv[k - 2] <= 1e-9 * max(sv[0], 1e-300):
             continue
-        if normal @ a < 0.999 or np.abs(offsets).max() > 1e-12:  # not one exact plane
-            keep[f] = True  # Qhull's own plane, kept as it is
+        normal = vt[-1] if vt[-1] @ a >= 0 else -vt[-1]
+        if normal @ a < 0.999 or np.abs((V[mine] - centre) @ normal).max() > 1e-12:
+            rows.append(A[f])  # not one exact plane: Qhull's own, kept as it is
+            offsets_.append(b[f])
             continue
         row = normal / scale  # back to physical coordinates
         row /= np.linalg.norm(row)
-        A[f], b[f] = row, (vertices @ row).max()
-        keep[f] = True
-    A, b = A[keep], b[keep]
+        rows.append(row)
+        offsets_.append((vertices @ row).max())
+    A, b = np.array(rows).reshape(-1, k), np.array(offsets_)
     on = _incidence(A, b, vertices, FACET_TOL)
     # one facet, one row: candidates touching the same vertex set are the same facet
     _, first = np.unique(np.packbits(on, axis=0).T, axis=0, return_index=True)
