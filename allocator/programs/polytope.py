@@ -151,22 +151,29 @@ def _refined_facets(A: np.ndarray, b: np.ndarray, vertices: np.ndarray
                 sets.setdefault(idx.tobytes(), np.concatenate([[f0 + j], idx]))
     rows, offsets_ = [], []
     for entry in sets.values():
-        f, mine = entry[0], entry[1:]
-        a = A[f] * scale  # the facet in scaled coordinates
-        a /= np.linalg.norm(a)
-        centre = V[mine].mean(axis=0)
-        sv, vt = np.linalg.svd(V[mine] - centre, full_matrices=False)[1:]
-        # k affinely independent points on it: k − 1 nonzero singular values of the centred set
-        if sv.size < k - 1 or sv[k - 2] <= 1e-9 * max(sv[0], 1e-300):
-            continue
-        normal = vt[-1] if vt[-1] @ a >= 0 else -vt[-1]
-        if normal @ a < 0.999 or np.abs((V[mine] - centre) @ normal).max() > 1e-12:
-            rows.append(A[f])  # not one exact plane: Qhull's own, kept as it is
-            offsets_.append(b[f])
-            continue
-        row = normal / scale  # back to physical coordinates
+        f, loose = entry[0], entry[1:]
+        a0 = A[f] * scale  # the facet in scaled coordinates
+        a0 /= np.linalg.norm(a0)
+        # the plane through the facet's own vertices, the set tightened as the plane sharpens
+        # (a vertex ~1e-6 inside Qhull's averaged plane is not on the facet)
+        a, mine, exact = a0, loose, False
+        for tol in (1e-7, FACET_TOL, None):
+            centre = V[mine].mean(axis=0)
+            sv, vt = np.linalg.svd(V[mine] - centre, full_matrices=False)[1:]
+            if sv.size < k - 1 or sv[k - 2] <= 1e-9 * max(sv[0], 1e-300):
+                break  # fewer than k affinely independent points: not a facet
+            normal = vt[-1] if vt[-1] @ a >= 0 else -vt[-1]
+            if normal @ a0 < 0.999:
+                break
+            a = normal
+            if tol is None:
+                exact = np.abs((V[mine] - centre) @ a).max() <= FACET_TOL
+                break
+            height = V @ a
+            mine = np.flatnonzero(height >= height.max() - tol)
+        row = (a if exact else a0) / scale  # back to physical coordinates
         row /= np.linalg.norm(row)
-        rows.append(row)
+        rows.append(row)  # where no exact plane was found, Qhull's, made supporting
         offsets_.append((vertices @ row).max())
     A, b = np.array(rows).reshape(-1, k), np.array(offsets_)
     on = _incidence(A, b, vertices, FACET_TOL)
