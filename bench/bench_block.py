@@ -73,7 +73,11 @@ def block_clarabel(data: P4Data, S: int) -> np.ndarray:
 def many(data: P4Data, S: int, backend: str) -> np.ndarray:
     """λ* of S samples, one warm-started LP per sample."""
     eng = make_engine(data, backend)
-    return np.array([eng.solve(k)[-1] for k in range(S)])
+    out = []
+    for k in range(S):
+        eng.solve(k)
+        out.append(float(eng.x[-1]))  # λ*, the last variable
+    return np.array(out)
 
 
 def main() -> None:

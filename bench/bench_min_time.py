@@ -55,9 +55,9 @@ def main() -> None:
         c[1] = -sign  # the form minimises; "max" reports −(cᵀx)
         lb, ub = np.full(n, -np.inf), np.full(n, np.inf)
         lb[1], ub[1] = 0.0, X_CAP
-        return Program("P6_stage", "max", c, A[:m][eq], lo[:m][eq],
-                       np.vstack([A[ineq], -A[ineq]]), np.r_[hi[ineq], -lo[ineq]], lb, ub,
-                       {"z": (slice(0, n), (n,))})
+        return Program(name="P6_stage", sense="max", c=c, A_eq=A[:m][eq], b_eq=lo[:m][eq],
+                       A_ub=np.vstack([A[ineq], -A[ineq]]), b_ub=np.r_[hi[ineq], -lo[ineq]],
+                       lb=lb, ub=ub, layout={"z": (slice(0, n), (n,))})
 
     lp = _StageSolver(arr)
     unit = np.zeros(n)

@@ -62,7 +62,7 @@ def daqp_split(d: int, ticks: int = 50) -> dict:
     """
     import daqp  # noqa: F401
 
-    from allocator.fast.lp import Engine, P4Data
+    from allocator.fast.lp import DaqpEngine, P4Data
     from allocator.fast.stacked import stack, team_of
 
     out = {}
@@ -70,7 +70,7 @@ def daqp_split(d: int, ticks: int = 50) -> dict:
         samples = ring_team(N, d, ticks, seed=N)
         data = P4Data(team_of(samples), ticks)
         data.fill(stack(samples))
-        eng = Engine(data)
+        eng = DaqpEngine(data)
         eng.solve(0)
         m = eng._model
 
