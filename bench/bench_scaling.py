@@ -192,8 +192,9 @@ def main() -> None:
         print(f"  {key:20s} " + " ".join(f"{x:5.2f}" for x in v["local"])
               + ("   cost/N [µs]: " + " ".join(f"{x:.1f}" for x in v["cost_per_arm_us"])
                  if "cost_per_arm_us" in v else ""))
-    plot(res, HERE / "scaling.png")
-    print(f"written {HERE / 'scaling.png'} and {save('scaling', res)}")
+    png = HERE / "scaling.png" if RESULTS == HERE / "results" else RESULTS / "scaling.png"
+    plot(res, png)  # a run into another results directory (run_all --quick) keeps its own
+    print(f"written {png} and {save('scaling', res)}")
 
 
 if __name__ == "__main__":
