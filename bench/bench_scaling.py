@@ -162,11 +162,15 @@ def main() -> None:
     ap.add_argument("--ticks", type=int, default=200)
     ap.add_argument("--replot", action="store_true",
                     help="only redraw bench/scaling.png from bench/results/scaling.json")
+    ap.add_argument("--quick", action="store_true", help="a smoke run: N ≤ 8, S ≤ 1000")
     args = ap.parse_args()
+    if args.quick:  # the module's tables, read by every part below
+        global ARMS, SAMPLES
+        ARMS, SAMPLES = ARMS[:3], SAMPLES[:2]
     if args.replot:
         plot(_int_keys(json.loads((RESULTS / "scaling.json").read_text())), HERE / "scaling.png")
         return
-    res: dict = {"ticks": args.ticks, "repeats": args.repeats, "per_tick": {},
+    res: dict = {"ticks": args.ticks, "repeats": args.repeats, "quick": args.quick, "per_tick": {},
                  "per_trajectory": {}, "slopes": {}}
     for d in (3, 6):
         print(f"per tick, d = {d} (µs, medians of {args.repeats})")

@@ -54,7 +54,7 @@ RUNS: tuple[Run, ...] = (
     Run("bench_dynamics.py", ("--repeats", "3"), ("--repeats", "1", "--quick"), ("dynamics",)),
     Run("bench_dynamics.py", ("--streams-only",), None, ("dynamics_streams",)),
     Run("bench_scaling.py", ("--repeats", "7", "--ticks", "300"),
-        ("--repeats", "1", "--ticks", "20"), ("scaling",)),
+        ("--repeats", "1", "--ticks", "20", "--quick"), ("scaling",)),
     Run("bench_block.py", ("--repeats", "3", "--samples", "101", "1001"),
         ("--repeats", "1", "--samples", "101"), ("block_101_1001",)),
     Run("bench_block.py", ("--repeats", "1", "--samples", "10001"), None, ("block_10001",)),
