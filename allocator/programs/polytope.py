@@ -215,6 +215,10 @@ def from_vertices(points: np.ndarray) -> Polytope:
     if k > 4:
         extreme = np.array([on[v].sum() >= k and np.linalg.matrix_rank(A[on[v]], tol=1e-9) == k
                             for v in range(vertices.shape[0])], bool)
+    if not extreme.all():  # rows that differ only at a dropped point are one row
+        _, first = np.unique(np.packbits(on[extreme], axis=0).T, axis=0, return_index=True)
+        first.sort()
+        A, b = A[first], b[first]
     index = np.full(points.shape[0], -1)
     kept = hull.vertices[extreme]
     index[kept] = np.arange(kept.size)
