@@ -490,8 +490,10 @@ def team_polytope(sample: Sample, full: bool | None = None) -> TeamPolytope:
 
     ``full`` (default: in the plane only) builds T's vertices and facets (the Minkowski
     sum by Qhull: seconds to minutes in 6-D); otherwise the ray's exit is one LP and the
-    spatial sections come from support LPs. Raises :class:`Infeasible` (naming the arm
-    and t) when an arm's set is empty or flat.
+    spatial sections come from support LPs. In 6-D, ``full=True`` is not yet exact:
+    Qhull's merged facets leave rows that are not facets, and on two Pandas the force
+    section of the full T is ~50 N off the exact LP section (a strict-xfail test).
+    Raises :class:`Infeasible` (naming the arm and t) when an arm's set is empty or flat.
     """
     d = sample.d
     full = d == 3 if full is None else full
