@@ -155,9 +155,6 @@ def test_public_api_names_resolve():
 
 
 SOLVER_PACKAGES = {"highspy", "daqp", "clarabel"}  # reached only through allocator.solvers
-NOT_YET_ON_THE_WARM_LAYER = {  # ported on branch perf
-    "allocator.programs.polytope",
-}
 
 
 def _solver_uses(tree: ast.Module) -> list[str]:
@@ -186,19 +183,14 @@ def test_only_the_solvers_package_touches_the_solver_packages():
 
     Every LP runs on the warm layer (`allocator.solvers.warm`) or the backends.
     """
-    wrong, ported = [], []
+    wrong = []
     for name, path in MODULES.items():
         if name == "allocator.solvers" or name.startswith("allocator.solvers."):
             continue
         uses = _solver_uses(ast.parse(path.read_text()))
-        if uses and name in NOT_YET_ON_THE_WARM_LAYER:
-            continue
-        if not uses and name in NOT_YET_ON_THE_WARM_LAYER:
-            ported.append(name)
         if uses:
             wrong.append(f"{name}: {', '.join(sorted(set(uses)))}")
     assert not wrong, "solver packages used outside allocator.solvers:\n" + "\n".join(wrong)
-    assert not ported, f"already on the warm layer, drop from the allow-list: {ported}"
 
 
 def test_the_solver_rule_sees_every_form():
