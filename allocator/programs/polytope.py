@@ -525,6 +525,10 @@ def team_polytope(sample: Sample, full: bool | None = None) -> TeamPolytope:
                         lifted=lifted, sections=sections)
 
 
+FORCE_ROWS = {3: (0, 1), 6: (0, 1, 2)}  # force coordinates of a d-D wrench
+MOMENT_ROWS = {3: (2,), 6: (3, 4, 5)}  # moment coordinates
+
+
 def coordinate_section(polytope: Polytope, rows: tuple[int, ...],
                        fixed: np.ndarray | None = None) -> Polytope:
     """The slice of ``polytope`` in the coordinates ``rows``, the others held at ``fixed``.
