@@ -255,8 +255,9 @@ def test_bad_points_are_recorded_and_the_sweep_goes_on(short, tmp_path):
     t = read_table(tmp_path / "out")
     assert t.column_names == columns(spec) == [
         "point", "object.mass", "arms.arm2.torque_limit",
-        "K1_min", "K1_mean", "K1_t_at_min", "lambda_opt_min", "lambda_opt_mean",
-        "lambda_opt_t_at_min", "status", "error", "seconds"]
+        "K1_min", "K1_mean", "K1_t_at_min", "K1_infeasible", "lambda_opt_min",
+        "lambda_opt_mean", "lambda_opt_t_at_min", "lambda_opt_infeasible", "status",
+        "reason", "error", "seconds"]
     rows = t.to_pylist()
     by = {(r["object.mass"], r["arms.arm2.torque_limit"]): r for r in rows}
     assert [r["point"] for r in rows] == [p.id for p in spec.points]
@@ -279,7 +280,12 @@ def test_bad_points_are_recorded_and_the_sweep_goes_on(short, tmp_path):
     assert js["counts"] == res.counts
     assert js["metrics"]["K1"]["best"]["values"] == {"object.mass": 1.0,
                                                     "arms.arm2.torque_limit": 1.0}
-    assert js["metrics"]["K1"]["worst"]["min"] == by[2.0, 1.0]["K1_min"]
+    worst = js["metrics"]["K1"]["worst"]  # infeasible somewhere ranks below every minimum
+    assert worst["values"]["arms.arm2.torque_limit"] == 0.2
+    assert worst["min"] is None and worst["infeasible_samples"] > 0
+    assert worst["infeasible_samples"] == max(by[m, 0.2]["K1_infeasible"] for m in (1.0, 2.0))
+    assert js["metrics"]["K1"]["infeasible_points"] == 2
+    assert "K1: infeasible at" in worst["reason"] and "cannot move itself" in worst["reason"]
     assert js["definition"]["axes"][0]["values"] == [1.0, -1.0, 2.0]
     assert (tmp_path / "out" / "sweep.png").stat().st_size > 5000
     assert not list((tmp_path / "out").glob(".*.part"))

@@ -182,12 +182,18 @@ class ArmStream:
     def mapped(self) -> MappedArm | None:
         """The arm's mapped CasADi functions, or None (no symbolic backend, or it disagrees)."""
         if self._mapped is False:
+            key = ("mapped", self.gravity.tobytes(),
+                   None if self.q_ref is None else self.q_ref.tobytes())
+            if key in self.arm.cache:  # built and checked for this arm, gravity and seed
+                self._mapped = self.arm.cache[key]  # type: ignore[assignment]
+                return self._mapped  # type: ignore[return-value]
             try:
                 m = MappedArm(self.arm, self.gravity)
                 q = self.q_ref if self.q_ref is not None else pin.neutral(self.arm.model)
                 self._mapped = m if m.agrees_with(self.arm, q, self.gravity) else None
             except Exception:  # no adam, or a model it cannot build: the reference tracker
                 self._mapped = None
+            self.arm.cache[key] = self._mapped
         return self._mapped  # type: ignore[return-value]
 
     def rule(self):  # -> posture.PostureRule | None

@@ -2,9 +2,13 @@
 
 - ``sweep.parquet``: one row per point, in the points' order: ``point``, one column per
   axis (named by its key), ``<metric>_min``, ``<metric>_mean``, ``<metric>_t_at_min``
-  per metric, ``status``, ``error``, ``seconds``;
+  and ``<metric>_infeasible`` (samples where it is not finite) per metric, ``status``,
+  ``reason`` (why a statistic is NaN: which samples, the first time, the cause),
+  ``error``, ``seconds``;
 - ``sweep.json``: the sweep's definition, the counts by status and, per metric, its
-  best and worst point (by ``<metric>_min`` over the points whose status is ``ok``);
+  best and worst point among the points whose status is ``ok``: a point infeasible at
+  some samples ranks below every point feasible throughout (more infeasible samples
+  rank lower), then by ``<metric>_min``; with the number of such points;
 - ``sweep.png``: the minimum of one metric (``lambda_opt`` if swept, else the first)
   over the axes: a line for one axis, a heatmap with its contour at 1 for two, small
   multiples over the first two for more; failed points marked ×.
@@ -20,13 +24,14 @@ import numpy as np
 
 from .spec import SweepSpec
 
-STATS = ("min", "mean", "t_at_min")
+STATS = ("min", "mean", "t_at_min", "infeasible")
 
 
 def columns(spec: SweepSpec) -> list[str]:
     """The table's columns, in order."""
     return (["point"] + [a.key for a in spec.axes] +
-            [f"{m}_{s}" for m in spec.metrics for s in STATS] + ["status", "error", "seconds"])
+            [f"{m}_{s}" for m in spec.metrics for s in STATS] +
+            ["status", "reason", "error", "seconds"])
 
 
 def to_arrow(spec: SweepSpec, rows: list[dict[str, Any]]) -> Any:
@@ -36,9 +41,10 @@ def to_arrow(spec: SweepSpec, rows: list[dict[str, Any]]) -> Any:
     fields = [pa.field("point", pa.string())]
     for a in spec.axes:
         fields.append(pa.field(a.key, pa.array(list(a.values)).type))
-    fields += [pa.field(f"{m}_{s}", pa.float64()) for m in spec.metrics for s in STATS]
-    fields += [pa.field("status", pa.string()), pa.field("error", pa.string()),
-               pa.field("seconds", pa.float64())]
+    fields += [pa.field(f"{m}_{s}", pa.int64() if s == "infeasible" else pa.float64())
+               for m in spec.metrics for s in STATS]
+    fields += [pa.field("status", pa.string()), pa.field("reason", pa.string()),
+               pa.field("error", pa.string()), pa.field("seconds", pa.float64())]
     schema = pa.schema(fields)
     return pa.Table.from_pylist([{n: r[n] for n in schema.names} for r in rows], schema=schema)
 
@@ -67,18 +73,26 @@ def summary(spec: SweepSpec, rows: list[dict[str, Any]]) -> dict[str, Any]:
         counts[r["status"]] = counts.get(r["status"], 0) + 1
     best_worst: dict[str, Any] = {}
     for m in spec.metrics:
-        ok = [r for r in rows if r["status"] == "ok" and _finite(r[f"{m}_min"])]
+        ok = [r for r in rows if r["status"] == "ok"]
+        infeasible = sum(1 for r in ok if not _finite(r[f"{m}_min"]))
         if not ok:
-            best_worst[m] = {"best": None, "worst": None}
+            best_worst[m] = {"best": None, "worst": None, "infeasible_points": 0}
             continue
 
         def entry(r: dict[str, Any], m: str = m) -> dict[str, Any]:
             return {"point": r["point"], "values": {a.key: r[a.key] for a in spec.axes},
-                    "min": r[f"{m}_min"], "t_at_min": r[f"{m}_t_at_min"]}
+                    "min": r[f"{m}_min"], "t_at_min": r[f"{m}_t_at_min"],
+                    "infeasible_samples": r.get(f"{m}_infeasible"), "reason": r.get("reason")}
+
+        def rank(r: dict[str, Any], m: str = m) -> tuple[float, float]:
+            """Larger is better: feasible throughout first, then the minimum."""
+            if _finite(r[f"{m}_min"]):
+                return (0.0, r[f"{m}_min"])
+            return (-float(r.get(f"{m}_infeasible") or 0) - 1.0, -math.inf)
 
         # ties go to the earlier point, so the choice is as deterministic as the table
-        best_worst[m] = {"best": entry(max(ok, key=lambda r: r[f"{m}_min"])),
-                         "worst": entry(min(ok, key=lambda r: r[f"{m}_min"]))}
+        best_worst[m] = {"best": entry(max(ok, key=rank)), "worst": entry(min(ok, key=rank)),
+                         "infeasible_points": infeasible}
     return {"definition": spec.definition(), "counts": counts, "metrics": best_worst}
 
 

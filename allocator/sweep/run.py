@@ -50,15 +50,55 @@ class SweepResult:
 
 
 def study_point(scenario: Any, rate: float | None, metrics: tuple[str, ...]) -> Any:
-    """The study of one point: `allocator.study.run_study`, the one call of the sweep.
+    """The study of one point: `allocator.study.run_study` of the requested metrics only.
 
-    Only the paper's closed forms are computed when every requested metric is one of
-    them (``K0``, ``K1``, ``K1_<rule>``); otherwise every provider runs.
+    The arm states come from the worker's caches (`allocator.arms.cache`): a point that
+    changes only the object, the limits or nothing the arms read reuses them.
     """
+    from ..arms.cache import cached_samples
+    from ..study import run_study
+
+    samples = cached_samples(scenario, rate)
+    return run_study(scenario, rate=rate, samples=samples, **_only(metrics))
+
+
+def _only(metrics: tuple[str, ...]) -> dict[str, Any]:
+    """run_study's arguments that compute ``metrics`` and what they need, nothing else."""
+    import inspect
+
     from ..study import PAPER_ONLY, run_study
 
-    providers = PAPER_ONLY if set(metrics) <= paper_metrics_names() else None
-    return run_study(scenario, rate=rate, providers=providers)
+    if "metrics" in inspect.signature(run_study).parameters:
+        return {"metrics": list(metrics)}
+    if set(metrics) <= paper_metrics_names():
+        return {"providers": PAPER_ONLY}
+    return {}
+
+
+def nan_reason(metric: str, values: np.ndarray, t: np.ndarray, samples: Any) -> str:
+    """Why a metric has no minimum: where it is infeasible (or unbounded), first time, cause.
+
+    ``infeasible`` is no allocation within the torque limits at that sample; where an arm
+    cannot even move itself (|τ'| > τ_max) the cause names the arm and joint.
+    """
+    bad = ~np.isfinite(values)
+    if not bad.any():
+        return ""
+    k = int(np.argmax(bad))
+    kind = "unbounded" if np.isinf(values[k]) else "infeasible"
+    why = "no allocation within the torque limits" if kind == "infeasible" else \
+        "the task wrench loads no joint"
+    if samples is not None and kind == "infeasible":
+        from ..programs.closed_form import SelfSupport
+
+        sup = SelfSupport.of(samples)
+        over = sup.ratio[k] > 1.0
+        if over.any():
+            i = int(np.argmax(sup.ratio[k]))
+            why = (f"arm '{sup.arm_names[i]}' cannot move itself: joint {int(sup.joint[k, i])} "
+                   f"needs {sup.need[k, i]:.4g} N·m, limit {sup.limit[k, i]:.4g} N·m")
+    return (f"{metric}: {kind} at {int(bad.sum())} of {values.size} samples, first at "
+            f"t = {float(t[k]):.4g} s ({why})")
 
 
 def _one_line(e: BaseException) -> str:
@@ -73,10 +113,7 @@ def evaluate_point(spec: SweepSpec, point: Point) -> Row:
     from ..scene.scenario import parse_scenario
 
     start = time.perf_counter()
-    row: Row = {"point": point.id, **point.as_dict()}
-    nan = float("nan")
-    for m in spec.metrics:
-        row[f"{m}_min"] = row[f"{m}_mean"] = row[f"{m}_t_at_min"] = nan
+    row = failed_row(spec, point, "", "")
     try:
         scenario = parse_scenario(point_scenario_data(spec, point), base_dir=spec.base_dir,
                                   path=spec.scenario_path)
@@ -84,20 +121,28 @@ def evaluate_point(spec: SweepSpec, point: Point) -> Row:
             warnings.simplefilter("always")
             result = study_point(scenario, spec.rate, spec.metrics)
         summary = result.summary()
+        reasons = []
         for m in spec.metrics:
             s = summary.get(m, {})
-            for stat in ("min", "mean", "t_at_min"):
-                v = s.get(stat)
-                row[f"{m}_{stat}"] = nan if v is None else float(v)
             v = result.columns.get(m)
-            if v is not None and np.isnan(v).any():  # infeasible somewhere: no minimum
-                row[f"{m}_min"] = nan
-                row[f"{m}_t_at_min"] = float(result.t[int(np.argmax(np.isnan(v)))])
+            if v is None:
+                raise AllocatorError(f"the study of this point has no metric '{m}'")
+            for stat in ("min", "mean", "t_at_min"):
+                x = s.get(stat)
+                row[f"{m}_{stat}"] = float("nan") if x is None else float(x)
+            bad = ~np.isfinite(v)
+            row[f"{m}_infeasible"] = int(bad.sum())
+            if bad.any():  # infeasible somewhere: no minimum; t_at_min is the first such time
+                row[f"{m}_min"] = float("nan")
+                row[f"{m}_t_at_min"] = float(result.t[int(np.argmax(bad))])
+                reasons.append(nan_reason(m, v, result.t, result.samples))
         row["status"] = "ok"
+        row["reason"] = "; ".join(reasons)
         row["error"] = " ".join(f"warning: {_one_line(Exception(str(w.message)))}"
                                 for w in caught if issubclass(w.category, SelfSupportWarning))
     except Exception as e:  # noqa: BLE001 - every failure of a point is a recorded result
         row["status"], row["error"] = type(e).__name__, _one_line(e)
+        row["reason"] = f"not computed ({row['status']}): {row['error']}"
     row["seconds"] = time.perf_counter() - start
     return row
 
@@ -115,7 +160,9 @@ def failed_row(spec: SweepSpec, point: Point, status: str, error: str) -> Row:
     row: Row = {"point": point.id, **point.as_dict()}
     for m in spec.metrics:
         row[f"{m}_min"] = row[f"{m}_mean"] = row[f"{m}_t_at_min"] = nan
-    row.update(status=status, error=error, seconds=nan)
+        row[f"{m}_infeasible"] = None
+    row.update(status=status, reason=f"not computed ({status}): {error}" if status else "",
+               error=error, seconds=nan)
     return row
 
 

@@ -87,6 +87,7 @@ class SweepSpec:
     samples: int | None = None
     seed: int = 0
     batch: int | None = None
+    files: tuple[tuple[str, str], ...] = ()  # (path, SHA-256) of every file a point reads
 
     @property
     def base_dir(self) -> Path:
@@ -106,8 +107,8 @@ class SweepSpec:
     def fingerprint(self) -> str:
         """A hash of everything that decides the table: resumed parts must match it."""
         blob = json.dumps({"scenario": self.scenario_data, "metrics": self.metrics,
-                           "rate": self.rate, "points": [p.id for p in self.points]},
-                          sort_keys=True, default=str)
+                           "rate": self.rate, "points": [p.id for p in self.points],
+                           "files": self.files}, sort_keys=True, default=str)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
@@ -140,17 +141,33 @@ def _suggest(name: str, known: list[str]) -> str:
 def load_sweep(path: str | Path) -> SweepSpec:
     """Read and check a sweep file and the scenario it names. Raises `ScenarioError`."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise _fail(str(path), "", "file not found") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise _fail(str(path), "", f"cannot read: {e}") from e
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise _fail(str(path), "", f"malformed TOML: {e}") from e
+    data = read_toml(path, lambda why: _fail(str(path), "", why))
     return parse_sweep(data, base_dir=path.parent, path=str(path))
+
+
+def read_toml(path: Path, fail: Any) -> dict[str, Any]:
+    """A TOML file: UTF-8 with or without a byte-order mark, LF or CRLF line ends.
+
+    ``fail(why)`` makes the exception raised for a missing, unreadable or malformed file.
+    """
+    try:
+        if path.is_dir():
+            raise fail("is a directory, not a TOML file")
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise fail(f"file not found: {path}") from None
+    except OSError as e:
+        raise fail(f"cannot read {path}: {e.strerror or e}") from e
+    try:
+        text = raw.decode("utf-8-sig").replace("\r\n", "\n")
+    except UnicodeDecodeError as e:
+        raise fail(f"{path} is not UTF-8 text: {e}") from e
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise fail(f"malformed TOML in {path}: {e}") from e
+    except RecursionError:
+        raise fail(f"malformed TOML in {path}: nested too deep to read") from None
 
 
 def _number(path: str, key: str, v: Any, positive: bool = False) -> float:
@@ -180,13 +197,8 @@ def parse_sweep(data: dict[str, Any], base_dir: str | Path = ".", path: str = ""
     if not isinstance(data["scenario"], str):
         raise _fail(path, "scenario", f"must be a file name, got {data['scenario']!r}")
     scenario_path = Path(base_dir) / data["scenario"]
-    try:
-        scenario_data = tomllib.loads(scenario_path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise _fail(path, "scenario", f"file not found: {scenario_path}") from None
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as e:
-        raise _fail(path, "scenario", f"cannot read {scenario_path}: {e}") from e
-    load_scenario(scenario_path)  # the base scenario itself must be valid
+    scenario_data = read_toml(scenario_path, lambda why: _fail(path, "scenario", why))
+    base = load_scenario(scenario_path)  # the base scenario itself must be valid
 
     known = list(known_metrics())
     metrics_raw = data.get("metrics", known)
@@ -230,10 +242,133 @@ def parse_sweep(data: dict[str, Any], base_dir: str | Path = ".", path: str = ""
             if i2 != i and (p[:len(p2)] == p2 or p2[:len(p)] == p):
                 raise _fail(path, f"axes[{i}].key", f"sets the same scenario key as "
                             f"axes[{i2}] ('{axes[i2].key}')")
+    for i, a in enumerate(axes):
+        _check_effect(path, f"axes[{i}]", a, scenario_data, scenario_path, rate)
     points = _points(path, axes, mode, samples, seed or 0)
+    files = tuple((str(f), file_digest(f)) for f in
+                  read_files(base, axes, scenario_path.parent))
     return SweepSpec(path=path, scenario_path=str(scenario_path), scenario_data=scenario_data,
                      metrics=tuple(metrics_raw), axes=axes, points=points, mode=mode,
-                     rate=rate, samples=samples, seed=seed or 0, batch=batch)
+                     rate=rate, samples=samples, seed=seed or 0, batch=batch, files=files)
+
+
+def read_files(scenario: Any, axes: tuple[Axis, ...] = (), base_dir: Path = Path(".")
+               ) -> list[Path]:
+    """Every file the points of a sweep read: URDFs, their meshes, time-law tables.
+
+    Those of the base scenario, and every existing file an axis of strings names
+    (relative to the scenario's directory), in a stable order.
+    """
+    found: list[Path] = []
+    for arm in scenario.arms:
+        found.append(Path(arm.urdf))
+        found.extend(mesh_files(Path(arm.urdf)))
+    if scenario.trajectory.law_file:
+        found.append(base_dir / scenario.trajectory.law_file)
+    for a in axes:
+        for v in a.values:
+            if isinstance(v, str) and v and (base_dir / v).is_file():
+                found.append(base_dir / v)
+                if v.lower().endswith(".urdf"):
+                    found.extend(mesh_files(base_dir / v))
+    out: dict[str, Path] = {}
+    for f in found:
+        out.setdefault(str(f.resolve()), f.resolve())
+    return [out[k] for k in sorted(out)]
+
+
+def mesh_files(urdf: Path) -> list[Path]:
+    """The mesh files a URDF names that exist (relative to it, or ``package://`` found above it)."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(urdf).getroot()
+    except (OSError, ET.ParseError):
+        return []
+    out = []
+    for el in root.iter("mesh"):
+        name = el.get("filename", "")
+        if name.startswith("package://"):
+            pkg, _, rest = name[len("package://"):].partition("/")
+            cands = [d / rest for d in urdf.resolve().parents if d.name == pkg]
+        elif name.startswith("file://"):
+            cands = [Path(name[len("file://"):])]
+        else:
+            cands = [urdf.parent / name]
+        out.extend(c for c in cands if c.is_file())
+    return out
+
+
+def file_digest(path: Path) -> str:
+    """SHA-256 of a file's content ("missing" if it cannot be read)."""
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError:
+        return "missing"
+
+
+def study_inputs(scenario: Any, rate: float | None) -> Any:
+    """Everything of a loaded scenario that the study reads, as plain data.
+
+    The sweep's ``rate`` replaces ``trajectory.sample_rate`` (the study samples at it).
+    """
+    import dataclasses
+
+    def plain(x: Any) -> Any:
+        if dataclasses.is_dataclass(x) and not isinstance(x, type):
+            return {f.name: plain(getattr(x, f.name)) for f in dataclasses.fields(x)}
+        if isinstance(x, np.ndarray):
+            return [x.shape, x.tolist()]
+        if isinstance(x, (list, tuple)):
+            return [plain(v) for v in x]
+        if isinstance(x, dict):
+            return {str(k): plain(v) for k, v in sorted(x.items())}
+        if isinstance(x, Path):
+            return str(x)
+        return x
+
+    out = plain(scenario)
+    out.pop("path", None)
+    if rate is not None:
+        out["trajectory"]["sample_rate"] = rate
+    return out
+
+
+def _check_effect(path: str, where: str, axis: Axis, scenario_data: dict[str, Any],
+                  scenario_path: Path, rate: float | None) -> None:
+    """An axis must change what the study reads: one that the sweep overrides is an error.
+
+    The scenario is loaded at two of the axis' values (start and stop of a random axis)
+    and what its study reads (`study_inputs`, the sweep's rate applied) compared. Values
+    the loader refuses are left to the points, which record the error.
+    """
+    from ..errors import AllocatorError
+    from ..scene.scenario import parse_scenario
+
+    if rate is not None and any(p[:2] == (("key", "trajectory"), ("key", "sample_rate"))
+                                for p in axis.paths):
+        raise _fail(path, f"{where}.key", f"'{axis.key}' is overridden by the sweep's rate = "
+                    f"{rate:g} Hz: every point would be studied at {rate:g} Hz; drop rate "
+                    "or this axis")
+    values = list(dict.fromkeys(json.dumps(v) for v in axis.values))[:2]
+    if axis.start is not None and axis.stop is not None:
+        values = [json.dumps(axis.start), json.dumps(axis.stop)]
+    if len(values) < 2 or values[0] == values[1]:
+        return
+    seen = []
+    for v in values:
+        data = copy.deepcopy(scenario_data)
+        for p in axis.paths:
+            _assign(data, p, json.loads(v))
+        try:
+            sc = parse_scenario(data, base_dir=scenario_path.parent, path=str(scenario_path))
+        except AllocatorError:
+            return
+        seen.append(study_inputs(sc, rate))
+    if seen[0] == seen[1]:
+        raise _fail(path, f"{where}.key", f"'{axis.key}' does not change the study: its "
+                    f"values {values[0]} and {values[1]} give the same inputs (a key the "
+                    "study does not read, or one the sweep overrides)")
 
 
 _PART = re.compile(r"(\*|[A-Za-z0-9_-]+)((?:\[\d+\])*)$")
@@ -374,6 +509,9 @@ def _axis(path: str, where: str, a: dict[str, Any], scenario: dict[str, Any],
         raw = a["values"]
         if not isinstance(raw, list) or not raw:
             raise _fail(path, f"{where}.values", "must be a non-empty list")
+        if len(raw) > MAX_POINTS:
+            raise _fail(path, f"{where}.values", f"has {len(raw)} values, more than "
+                        f"{MAX_POINTS} (the most points a sweep has)")
         for i, v in enumerate(raw):
             if not _same_kind(old, v):
                 raise _fail(path, f"{where}.values[{i}]",
@@ -392,6 +530,12 @@ def _axis(path: str, where: str, a: dict[str, Any], scenario: dict[str, Any],
             raise _fail(path, f"{where}.key", f"'{key}' holds {old!r}; start/stop need a "
                         "number")
         num = _integer(path, f"{where}.num", a["num"], 1) if mode != "random" else 2
+        if num > MAX_POINTS:
+            raise _fail(path, f"{where}.num", f"must be <= {MAX_POINTS} (the most points a "
+                        f"sweep has), got {num}")
+        if num == 1 and start != stop:
+            raise _fail(path, f"{where}.num", f"num = 1 gives one value, but start = {start:g} "
+                        f"and stop = {stop:g} differ; give num >= 2, or values = [{start:g}]")
         values = tuple(float(x) for x in np.linspace(start, stop, num))
     if mode == "random":
         if has_values:
@@ -408,24 +552,42 @@ def point_id(values: tuple[tuple[str, Value], ...]) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
 
-def _points(path: str, axes: tuple[Axis, ...], mode: str, samples: int | None,
-            seed: int) -> tuple[Point, ...]:
-    keys = [a.key for a in axes]
+def point_count(path: str, axes: tuple[Axis, ...], mode: str, samples: int | None) -> int:
+    """How many points the sweep has; more than `MAX_POINTS` (or axes that do not fit) raise.
+
+    Counted from the axes' lengths alone, so a cap is never reached by allocating.
+    """
     if mode == "grid":
         n = math.prod(len(a.values) for a in axes)
         if n > MAX_POINTS:
             raise _fail(path, "axes", f"the grid has {n} points, more than {MAX_POINTS}")
-        rows: list[tuple[Value, ...]] = list(itertools.product(*(a.values for a in axes)))
-    elif mode == "zip":
+        return n
+    if mode == "zip":
         lengths = {a.key: len(a.values) for a in axes}
         if len(set(lengths.values())) > 1:
             raise _fail(path, "axes", "mode = \"zip\" needs axes of one length, got " +
                         ", ".join(f"{k}: {n}" for k, n in lengths.items()))
+        n = next(iter(lengths.values()))
+        if n > MAX_POINTS:
+            raise _fail(path, "axes", f"mode = \"zip\" has {n} points, more than {MAX_POINTS}")
+        return n
+    if samples is None:
+        raise _fail(path, "samples", "missing (number of points of mode = \"random\")")
+    if samples > MAX_POINTS:
+        raise _fail(path, "samples", f"must be <= {MAX_POINTS}, got {samples}")
+    return samples
+
+
+def _points(path: str, axes: tuple[Axis, ...], mode: str, samples: int | None,
+            seed: int) -> tuple[Point, ...]:
+    keys = [a.key for a in axes]
+    n = point_count(path, axes, mode, samples)  # the cap, before any point exists
+    if mode == "grid":
+        rows: list[tuple[Value, ...]] = list(itertools.product(*(a.values for a in axes)))
+    elif mode == "zip":
         rows = list(zip(*(a.values for a in axes)))
     else:
-        assert samples is not None
-        if samples > MAX_POINTS:
-            raise _fail(path, "samples", f"must be <= {MAX_POINTS}, got {samples}")
+        samples = n
         rng = np.random.default_rng(seed)
         low = np.array([a.start for a in axes], dtype=float)  # set for every random axis
         high = np.array([a.stop for a in axes], dtype=float)
