@@ -10,6 +10,7 @@ import sys
 import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -44,14 +45,28 @@ def _check_rate(scenario, rate: float | None) -> None:
         check_sample_grid(scenario.trajectory.duration, rate, scenario.path, "--rate")
 
 
+def add_set_flag(parser: argparse.ArgumentParser) -> None:
+    """``--set KEY=VALUE`` (repeatable): edit the scenario by key path, as a sweep's axes do."""
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="set a scenario key before the run, e.g. object.mass=2.5 or "
+                        "'arms.*.torque_limit=1.2' (repeatable; key paths as in sweeps)")
+
+
+def load_scenario_arg(args: argparse.Namespace) -> Any:
+    """The command's scenario: ``args.scenario`` with its ``--set`` edits (scene.keys)."""
+    from .scene.keys import edit_scenario
+
+    return edit_scenario(args.scenario, getattr(args, "set", None),
+                         rate=getattr(args, "rate", None))
+
+
 def cmd_study(args: argparse.Namespace) -> int:
     """`allocator study`: every metric along the trajectory, three files and a table."""
     from .report.files import output_dir
     from .report.reproduction import write_study
-    from .scene.scenario import load_scenario
     from .study import run_study
 
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario_arg(args)
     out = output_dir(args.out, Path("out") / scenario.name)  # before any work
     _check_rate(scenario, args.rate)
     result = run_study(scenario, rate=args.rate, progress=True, engine=args.engine)
@@ -125,10 +140,9 @@ def _solve_methods(args: argparse.Namespace, known: Sequence[str]) -> tuple[str,
 def cmd_solve(args: argparse.Namespace) -> int:
     """`allocator solve`: every method at one instant, with its allocation."""
     from .methods.registry import METHODS, certify_method, evaluate
-    from .scene.scenario import load_scenario
 
     methods = _solve_methods(args, tuple(METHODS))
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario_arg(args)
     samples = _samples_until(scenario, args.t)
     sample = samples[len(samples) - 1]
     rows = []
@@ -162,9 +176,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from .arms.states import build_samples
     from .methods.compare import compare
     from .report.files import output_dir, staged_dir, write_csv, write_json
-    from .scene.scenario import load_scenario
 
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario_arg(args)
     out = output_dir(args.out, Path("out") / scenario.name)  # before any work
     _check_rate(scenario, args.rate)
     samples = build_samples(scenario, rate=args.rate, progress=True)
@@ -194,9 +207,8 @@ def cmd_design(args: argparse.Namespace) -> int:
     """`allocator design`: grasp, period or posture optimisation."""
     from .design.goals import design
     from .report.files import output_dir, staged_dir
-    from .scene.scenario import load_scenario
 
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario_arg(args)
     out = output_dir(args.out, Path("out") / scenario.name)  # before any work
     options = {}
     if args.goal == "posture":
@@ -241,9 +253,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 def cmd_validate(args: argparse.Namespace) -> int:
     """`allocator validate`: the plan's accelerations checked in MuJoCo."""
-    from .scene.scenario import load_scenario
-
-    scenario = load_scenario(args.scenario)  # read the input before importing MuJoCo
+    scenario = load_scenario_arg(args)  # read the input before importing MuJoCo
     _check_rate(scenario, args.rate)
     from .check.validate import ALLOCATIONS, validate
 
@@ -256,9 +266,8 @@ def cmd_validate(args: argparse.Namespace) -> int:
 def cmd_draw(args: argparse.Namespace) -> int:
     """`allocator draw`: the team at one instant, with an allocation and joint utilisation."""
     from .report.draw import write_draw
-    from .scene.scenario import load_scenario
 
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario_arg(args)
     out = Path(args.out or Path("out") / scenario.name / "draw.png")
     frame = write_draw(scenario, out, t=args.t, method=args.method)
     print(f"{scenario.name} at t = {frame.t:.4f} s: " + ", ".join(
@@ -270,9 +279,8 @@ def cmd_draw(args: argparse.Namespace) -> int:
 def cmd_animate(args: argparse.Namespace) -> int:
     """`allocator animate`: the team along the trajectory, with K0, K1, λ* below."""
     from .report.animate import write_animation
-    from .scene.scenario import load_scenario
 
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario_arg(args)
     out = Path(args.out or Path("out") / scenario.name / "animation.gif")
     n = write_animation(scenario, out, fps=args.fps, rate=args.rate, method=args.method)
     print(f"wrote {out} ({n} frames)")
@@ -282,9 +290,8 @@ def cmd_animate(args: argparse.Namespace) -> int:
 def cmd_polytope(args: argparse.Namespace) -> int:
     """`allocator polytope`: the team's wrench polytope with the task ray and λ*."""
     from .report.draw import write_polytope
-    from .scene.scenario import load_scenario
 
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario_arg(args)
     out = Path(args.out or Path("out") / scenario.name / "polytope.png")
     tp = write_polytope(scenario, out, t=args.t)
     print(f"{scenario.name}: team polytope with {tp.team.vertices.shape[0]} vertices and "
@@ -341,6 +348,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--engine", default="fast", choices=("fast", "reference"),
                    help="fast (default): LP data built once, warm-started; reference: one "
                    "program per method per sample")
+    add_set_flag(s)
     s.set_defaults(run=cmd_study)
 
     so = sub.add_parser("solve", help="every method at one instant, with its allocation")
@@ -351,12 +359,14 @@ def build_parser() -> argparse.ArgumentParser:
                     help="method whose allocation is printed when --method is all")
     so.add_argument("--solver", help="LP backend of the LP methods (default highs); an "
                     "error with a method that uses none")
+    add_set_flag(so)
     so.set_defaults(run=cmd_solve)
 
     c = sub.add_parser("compare", help="every method on every installed solver")
     c.add_argument("scenario", help="scenario TOML file")
     c.add_argument("--out", help="output directory (default: out/<scenario name>)")
     c.add_argument("--rate", type=float, help="sample rate [Hz] (default: the scenario's)")
+    add_set_flag(c)
     c.set_defaults(run=cmd_compare)
 
     de = sub.add_parser("design", help="optimise grasps, period or posture; write the new "
@@ -375,6 +385,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "brute-force baseline (default 0: none)")
     de.add_argument("--intervals", type=int, help="min-time: intervals of the path grid "
                     "(default 200)")
+    add_set_flag(de)
     de.set_defaults(run=cmd_design)
 
     v = sub.add_parser("validate", help="check the plan's accelerations in MuJoCo")
@@ -383,6 +394,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--rate", type=float, help="sample rate [Hz] (default: the scenario's)")
     v.add_argument("--allocation", default="qp", choices=("qp", "lp", "lstsq"),
                    help="torques from P5's QP (default), P5's LP, or minimum-norm wrenches")
+    add_set_flag(v)
     v.set_defaults(run=cmd_validate)
 
     dr = sub.add_parser("draw", help="the arms, the object and an allocation at one instant")
@@ -391,6 +403,7 @@ def build_parser() -> argparse.ArgumentParser:
     dr.add_argument("--method", default="lambda_opt",
                     help="method whose allocation is drawn (default lambda_opt, λ*)")
     dr.add_argument("--out", help="PNG file (default: out/<scenario name>/draw.png)")
+    add_set_flag(dr)
     dr.set_defaults(run=cmd_draw)
 
     an = sub.add_parser("animate", help="the team along the trajectory, K0, K1 and λ* below")
@@ -402,12 +415,14 @@ def build_parser() -> argparse.ArgumentParser:
                     help="samples drawn per second of trajectory [Hz] (default 10)")
     an.add_argument("--method", default="lambda_opt",
                     help="method whose allocation is drawn (default lambda_opt, λ*)")
+    add_set_flag(an)
     an.set_defaults(run=cmd_animate)
 
     po = sub.add_parser("polytope", help="the team's wrench polytope, the task ray and λ*")
     po.add_argument("scenario", help="scenario TOML file")
     po.add_argument("--t", type=float, help="time [s] (default: the worst instant of K1)")
     po.add_argument("--out", help="PNG file (default: out/<scenario name>/polytope.png)")
+    add_set_flag(po)
     po.set_defaults(run=cmd_polytope)
 
     sw = sub.add_parser("sweep", help="one study per point of a design space (Dask)")

@@ -14,6 +14,7 @@ points' order, so it does not depend on the order in which batches finish.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import shutil
@@ -35,7 +36,8 @@ Row = dict[str, Any]
 Evaluate = Callable[[SweepSpec, Point], Row]
 KILLED = "KilledWorker"  # status of a point whose worker died on every try
 PARTS = "sweep.parts"
-MAX_BATCH = 16  # points per task at most, when the sweep file does not say
+MAX_BATCH = 64  # points per task at most, when the sweep file does not say
+SCHEDULER_TIMEOUT = "10s"  # to reach a running scheduler
 
 
 @dataclass(frozen=True)
@@ -191,12 +193,31 @@ class PartStore:
         self._n = len(list(self.dir.glob("part-*.parquet")))
 
     def rows(self) -> dict[str, Row]:
-        """{point id: row} of every stored row (the first one if a point is stored twice)."""
+        """{point id: row} of every stored row (the first one if a point is stored twice).
+
+        A part that cannot be read as this sweep's table (truncated, corrupt, another
+        layout) is set aside as ``*.parquet.bad`` with a warning: its points are computed
+        again.
+        """
+        import pyarrow as pa
         import pyarrow.parquet as pq
 
+        from .outputs import columns
+
+        names = columns(self.spec)
         out: dict[str, Row] = {}
         for f in sorted(self.dir.glob("part-*.parquet")):
-            for row in pq.read_table(f).to_pylist():
+            try:
+                table = pq.read_table(f)
+                if table.column_names != names:
+                    raise ValueError(f"its columns are {table.column_names}, not {names}")
+                rows = table.to_pylist()
+            except (pa.ArrowException, OSError, ValueError) as e:
+                f.replace(f.with_name(f.name + ".bad"))
+                warnings.warn(f"sweep: {f} cannot be read ({_one_line(e)}); set aside as "
+                              f"{f.name}.bad, its points are computed again", stacklevel=2)
+                continue
+            for row in rows:
                 out.setdefault(row["point"], row)
         return out
 
@@ -261,18 +282,61 @@ def batch_size(spec: SweepSpec, n_todo: int, n_workers: int) -> int:
     return max(1, min(MAX_BATCH, math.ceil(n_todo / (4 * max(n_workers, 1)))))
 
 
+def scheduler_address(scheduler: str) -> str:
+    """The address of ``--scheduler`` (an address, or a scheduler file), checked.
+
+    Raises `ScenarioError` (key ``--scheduler``) with one line for an empty value, a
+    directory, a file that is not a scheduler file, or an unknown address scheme.
+    """
+    import json
+
+    from distributed.comm.registry import backends
+
+    def fail(why: str) -> ScenarioError:
+        return ScenarioError("", "--scheduler", why)
+
+    text = scheduler.strip()
+    if not text:
+        raise fail("is empty: give a scheduler address (tcp://HOST:PORT) or a scheduler file "
+                   "(dask scheduler --scheduler-file FILE)")
+    path = Path(text)
+    if "://" not in text and path.exists():
+        if not path.is_file():
+            raise fail(f"{text} is a directory, not a scheduler file")
+        try:
+            data = json.loads(path.read_bytes().decode("utf-8-sig"))
+        except (OSError, UnicodeDecodeError, ValueError) as e:
+            raise fail(f"{text} is not a Dask scheduler file (JSON written by "
+                       f"'dask scheduler --scheduler-file'): {_one_line(e)}") from None
+        if not isinstance(data, dict) or not isinstance(data.get("address"), str):
+            raise fail(f"{text} is not a Dask scheduler file: it has no \"address\" (the "
+                       "file 'dask scheduler --scheduler-file' writes)")
+        text = data["address"]
+    elif "://" not in text and (text.endswith(".json") or "/" in text):
+        raise fail(f"no scheduler file {text}; give tcp://HOST:PORT or an existing file")
+    scheme, sep, rest = text.partition("://")
+    if sep and scheme not in backends:
+        raise fail(f"unknown scheme '{scheme}://' in {text}; schemes are "
+                   f"{', '.join(s + '://' for s in sorted(backends))}")
+    host, colon, port = (rest if sep else text).rpartition(":")
+    if scheme in ("tcp", "tls", "ws", "wss", text) and (not colon or not host or
+                                                        not port.isdigit()):
+        raise fail(f"'{text}' is not an address: give tcp://HOST:PORT")
+    return text if sep else f"tcp://{text}"
+
+
 @contextmanager
 def _client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
     """A Dask client: on ``scheduler`` (address or scheduler file) or a new LocalCluster."""
     from distributed import Client, LocalCluster
 
-    if scheduler:
-        kw = {"scheduler_file": scheduler} if Path(scheduler).is_file() else \
-            {"address": scheduler}
+    if scheduler is not None:
+        address = scheduler_address(scheduler)
         try:
-            client = Client(timeout="20s", **kw)
-        except (OSError, TimeoutError) as e:
-            raise AllocatorError(f"cannot reach the Dask scheduler {scheduler}: {e}") from e
+            client = Client(address, timeout=SCHEDULER_TIMEOUT)
+        except (OSError, TimeoutError, ValueError) as e:
+            raise AllocatorError(f"cannot reach the Dask scheduler at {address} "
+                                 f"(--scheduler {scheduler}): {_one_line(e)}") from e
         with client:
             yield client
         return
@@ -314,7 +378,7 @@ def run_sweep(spec: SweepSpec, out: str | Path, workers: int | None = None,
     from .outputs import write_outputs
 
     with ExitStack() as stack:
-        if client is None and (workers != 0 or scheduler):  # connect before touching DIR
+        if client is None and (workers != 0 or scheduler is not None):  # before touching DIR
             client = stack.enter_context(_client(workers, scheduler))
         store = PartStore(out, spec, resume)
         done = {pid: r for pid, r in store.rows().items() if r["status"] != KILLED}
@@ -349,10 +413,12 @@ def _on_dask(client: Any, spec: SweepSpec, todo: list[Point], store: PartStore,
 
     tag = f"{spec.fingerprint()}-{uuid.uuid4().hex[:8]}"  # one run's keys, never reused
     live: dict[str, tuple[Any, list[Point]]] = {}  # key: (future, its points)
+    # the spec goes to every worker once, without its points (each task carries its own)
+    [shared] = client.scatter([dataclasses.replace(spec, points=())], broadcast=True)
 
     def submit(points: list[Point]) -> Any:
         key = f"sweep-{tag}-{points[0].index}-{len(points)}"
-        fut = client.submit(run_batch, spec, points, evaluate, key=key, pure=False)
+        fut = client.submit(run_batch, shared, points, evaluate, key=key, pure=False)
         live[fut.key] = (fut, points)
         return fut
 

@@ -24,28 +24,39 @@ and the key, with a "did you mean" for a misspelt one.
 from __future__ import annotations
 
 import copy
-import difflib
 import hashlib
 import itertools
 import json
 import math
-import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import tomllib
 
 from ..errors import ScenarioError
+from ..scene.keys import (
+    Step,
+    Value,
+    assign,
+    get_path,
+    normal,
+    parse_key,
+    read_toml,
+    resolve_key,
+    same_kind,
+    set_key,
+    suggest,
+)
 
 MODES = ("grid", "zip", "random")
 MAX_POINTS = 1_000_000  # largest sweep accepted
+TABLE_LAYOUT = 2  # the table's columns (outputs.columns); parts of another layout are not reused
 TOP_KEYS = ("scenario", "metrics", "rate", "mode", "samples", "seed", "batch", "axes")
 AXIS_KEYS = ("key", "values", "start", "stop", "num")
 
-Value = float | bool | str | list[Any]
-Step = tuple[str, Any]  # ("key", name) | ("index", i): one step of a concrete key path
+__all__ = ["Axis", "Point", "SweepSpec", "get_path", "load_sweep", "parse_key", "parse_sweep",
+           "resolve_key", "set_key"]
 
 
 @dataclass(frozen=True)
@@ -108,7 +119,8 @@ class SweepSpec:
         """A hash of everything that decides the table: resumed parts must match it."""
         blob = json.dumps({"scenario": self.scenario_data, "metrics": self.metrics,
                            "rate": self.rate, "points": [p.id for p in self.points],
-                           "files": self.files}, sort_keys=True, default=str)
+                           "files": self.files, "table": TABLE_LAYOUT},
+                          sort_keys=True, default=str)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
@@ -131,43 +143,11 @@ def _fail(path: str, key: str, why: str) -> ScenarioError:
     return ScenarioError(path, key, why)
 
 
-def _suggest(name: str, known: list[str]) -> str:
-    close = difflib.get_close_matches(name, known, n=1)
-    if close:
-        return f" (did you mean '{close[0]}'?)"
-    return f"; known: {', '.join(known)}" if known else ""
-
-
 def load_sweep(path: str | Path) -> SweepSpec:
     """Read and check a sweep file and the scenario it names. Raises `ScenarioError`."""
     path = Path(path)
     data = read_toml(path, lambda why: _fail(str(path), "", why))
     return parse_sweep(data, base_dir=path.parent, path=str(path))
-
-
-def read_toml(path: Path, fail: Any) -> dict[str, Any]:
-    """A TOML file: UTF-8 with or without a byte-order mark, LF or CRLF line ends.
-
-    ``fail(why)`` makes the exception raised for a missing, unreadable or malformed file.
-    """
-    try:
-        if path.is_dir():
-            raise fail("is a directory, not a TOML file")
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise fail(f"file not found: {path}") from None
-    except OSError as e:
-        raise fail(f"cannot read {path}: {e.strerror or e}") from e
-    try:
-        text = raw.decode("utf-8-sig").replace("\r\n", "\n")
-    except UnicodeDecodeError as e:
-        raise fail(f"{path} is not UTF-8 text: {e}") from e
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise fail(f"malformed TOML in {path}: {e}") from e
-    except RecursionError:
-        raise fail(f"malformed TOML in {path}: nested too deep to read") from None
 
 
 def _number(path: str, key: str, v: Any, positive: bool = False) -> float:
@@ -191,7 +171,7 @@ def parse_sweep(data: dict[str, Any], base_dir: str | Path = ".", path: str = ""
 
     for k in data:
         if k not in TOP_KEYS:
-            raise _fail(path, k, "unknown key" + _suggest(k, list(TOP_KEYS)))
+            raise _fail(path, k, "unknown key" + suggest(k, list(TOP_KEYS)))
     if "scenario" not in data:
         raise _fail(path, "scenario", "missing (the scenario file, relative to this file)")
     if not isinstance(data["scenario"], str):
@@ -207,7 +187,7 @@ def parse_sweep(data: dict[str, Any], base_dir: str | Path = ".", path: str = ""
         raise _fail(path, "metrics", "must be a non-empty list of metric names")
     for i, m in enumerate(metrics_raw):
         if m not in known:
-            raise _fail(path, f"metrics[{i}]", f"unknown metric '{m}'" + _suggest(m, known))
+            raise _fail(path, f"metrics[{i}]", f"unknown metric '{m}'" + suggest(m, known))
         if m in metrics_raw[:i]:
             raise _fail(path, f"metrics[{i}]", f"'{m}' is listed twice")
     rate = _number(path, "rate", data["rate"], positive=True) if "rate" in data else None
@@ -285,7 +265,7 @@ def mesh_files(urdf: Path) -> list[Path]:
         root = ET.parse(urdf).getroot()
     except (OSError, ET.ParseError):
         return []
-    out = []
+    out: list[Path] = []
     for el in root.iter("mesh"):
         name = el.get("filename", "")
         if name.startswith("package://"):
@@ -359,7 +339,7 @@ def _check_effect(path: str, where: str, axis: Axis, scenario_data: dict[str, An
     for v in values:
         data = copy.deepcopy(scenario_data)
         for p in axis.paths:
-            _assign(data, p, json.loads(v))
+            assign(data, p, json.loads(v))
         try:
             sc = parse_scenario(data, base_dir=scenario_path.parent, path=str(scenario_path))
         except AllocatorError:
@@ -371,126 +351,11 @@ def _check_effect(path: str, where: str, axis: Axis, scenario_data: dict[str, An
                     "study does not read, or one the sweep overrides)")
 
 
-_PART = re.compile(r"(\*|[A-Za-z0-9_-]+)((?:\[\d+\])*)$")
-
-
-def parse_key(key: str) -> list[tuple[str, Any]]:
-    """``arms.arm1.grasp.point[2]`` → [("key", "arms"), ("key", "arm1"), …, ("index", 2)].
-
-    Raises ValueError if it is not a key path.
-    """
-    steps: list[tuple[str, Any]] = []
-    if not key:
-        raise ValueError("empty key path")
-    for part in key.split("."):
-        m = _PART.match(part)
-        if not m:
-            raise ValueError(f"'{part}' is not a key (letters, digits, '_', '-', '*', "
-                             f"then [index]s)")
-        steps.append(("key", m.group(1)))
-        steps.extend(("index", int(i)) for i in re.findall(r"\[(\d+)\]", m.group(2)))
-    return steps
-
-
-def resolve_key(data: Any, key: str) -> list[tuple[Step, ...]]:
-    """The concrete paths of a key path in ``data``. Raises ValueError with a suggestion."""
-    steps = parse_key(key)
-    paths: list[tuple[Step, ...]] = [()]
-    node_of: dict[tuple[Step, ...], Any] = {(): data}
-    shown = ""
-    for kind, name in steps:
-        new: list[tuple[Step, ...]] = []
-        for p in paths:
-            node = node_of[p]
-            if kind == "index":
-                if not isinstance(node, list):
-                    raise ValueError(f"'{shown}' is not a list, so [{name}] does not apply")
-                if name >= len(node):
-                    raise ValueError(f"'{shown}' has {len(node)} entries, no [{name}]")
-                q = p + (("index", name),)
-                new.append(q)
-                node_of[q] = node[name]
-            elif isinstance(node, list) and node and all(isinstance(x, dict) for x in node):
-                arm_names = [str(x.get("name", "")) for x in node]
-                picks = range(len(node)) if name == "*" else \
-                    [arm_names.index(name)] if name in arm_names else []
-                if not picks:
-                    raise ValueError(f"'{shown}' has no entry named '{name}'"
-                                     + _suggest(name, arm_names + ["*"]))
-                for j in picks:
-                    q = p + (("index", j),)
-                    new.append(q)
-                    node_of[q] = node[j]
-            elif isinstance(node, dict):
-                if name not in node:
-                    where = f"'{shown}'" if shown else "the scenario"
-                    raise ValueError(f"{where} has no key '{name}'"
-                                     + _suggest(name, [str(k) for k in node]))
-                q = p + (("key", name),)
-                new.append(q)
-                node_of[q] = node[name]
-            else:
-                raise ValueError(f"'{shown}' is a value, it has no key '{name}'")
-        paths = new
-        shown = f"{shown}.{name}" if kind == "key" and shown else \
-            (name if kind == "key" else f"{shown}[{name}]")
-    for p in paths:
-        if isinstance(node_of[p], dict) or (isinstance(node_of[p], list) and node_of[p]
-                                            and isinstance(node_of[p][0], dict)):
-            raise ValueError(f"'{key}' is a table; sweep one of its keys")
-    return paths
-
-
-def get_path(data: Any, path: tuple[Step, ...]) -> Any:
-    """The value at a concrete path."""
-    for _, name in path:
-        data = data[name]
-    return data
-
-
-def set_key(data: dict[str, Any], key: str, value: Value) -> dict[str, Any]:
-    """A deep copy of a scenario's TOML data with ``key`` (a key path) set to ``value``.
-
-    Raises ValueError if ``key`` does not exist in ``data``.
-    """
-    out = copy.deepcopy(data)
-    for p in resolve_key(out, key):
-        _assign(out, p, value)
-    return out
-
-
-def _assign(data: Any, path: tuple[Step, ...], value: Value) -> None:
-    node = get_path(data, path[:-1])
-    node[path[-1][1]] = copy.deepcopy(value)
-
-
-def _same_kind(old: Any, v: Any) -> bool:
-    if isinstance(old, bool) or isinstance(v, bool):
-        return isinstance(old, bool) and isinstance(v, bool)
-    if isinstance(old, (int, float)):
-        return isinstance(v, (int, float))
-    if isinstance(old, str):
-        return isinstance(v, str)
-    if isinstance(old, list):
-        return isinstance(v, list) and len(v) == len(old) and all(
-            _same_kind(a, b) for a, b in zip(old, v))
-    return False
-
-
-def _normal(v: Any) -> Value:
-    """Numbers as floats, so that 2 and 2.0 are one value (one id, one column type)."""
-    if isinstance(v, bool) or isinstance(v, str):
-        return v
-    if isinstance(v, (int, float)):
-        return float(v)
-    return [_normal(x) for x in v]
-
-
 def _axis(path: str, where: str, a: dict[str, Any], scenario: dict[str, Any],
           mode: str) -> Axis:
     for k in a:
         if k not in AXIS_KEYS:
-            raise _fail(path, f"{where}.{k}", "unknown key" + _suggest(k, list(AXIS_KEYS)))
+            raise _fail(path, f"{where}.{k}", "unknown key" + suggest(k, list(AXIS_KEYS)))
     if not isinstance(a.get("key"), str):
         raise _fail(path, f"{where}.key", "missing (a scenario key path such as object.mass)")
     key = a["key"]
@@ -513,10 +378,10 @@ def _axis(path: str, where: str, a: dict[str, Any], scenario: dict[str, Any],
             raise _fail(path, f"{where}.values", f"has {len(raw)} values, more than "
                         f"{MAX_POINTS} (the most points a sweep has)")
         for i, v in enumerate(raw):
-            if not _same_kind(old, v):
+            if not same_kind(old, v):
                 raise _fail(path, f"{where}.values[{i}]",
                             f"{v!r} does not fit '{key}', whose scenario value is {old!r}")
-        values = tuple(_normal(v) for v in raw)
+        values = tuple(normal(v) for v in raw)
     else:
         for k in ("start", "stop") + (() if mode == "random" else ("num",)):
             if k not in a:
@@ -526,7 +391,7 @@ def _axis(path: str, where: str, a: dict[str, Any], scenario: dict[str, Any],
                         "(set samples)")
         start = _number(path, f"{where}.start", a["start"])
         stop = _number(path, f"{where}.stop", a["stop"])
-        if not _same_kind(old, 0.0):
+        if not same_kind(old, 0.0):
             raise _fail(path, f"{where}.key", f"'{key}' holds {old!r}; start/stop need a "
                         "number")
         num = _integer(path, f"{where}.num", a["num"], 1) if mode != "random" else 2
@@ -612,5 +477,5 @@ def point_scenario_data(spec: SweepSpec, point: Point) -> dict[str, Any]:
     by_key = point.as_dict()
     for a in spec.axes:
         for p in a.paths:
-            _assign(data, p, by_key[a.key])
+            assign(data, p, by_key[a.key])
     return data
