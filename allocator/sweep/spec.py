@@ -210,6 +210,12 @@ def parse_sweep(data: dict[str, Any], base_dir: str | Path = ".", path: str = ""
     if not isinstance(axes_raw, list) or not axes_raw or \
             not all(isinstance(a, dict) for a in axes_raw):
         raise _fail(path, "axes", "must be a non-empty array of tables ([[axes]])")
+    sizes = [len(a["values"]) if isinstance(a.get("values"), list) else
+             a["num"] if isinstance(a.get("num"), int) and not isinstance(a["num"], bool)
+             else 1 for a in axes_raw]
+    if mode == "grid" and math.prod(sizes) > MAX_POINTS:  # before any axis is built
+        raise _fail(path, "axes", f"the grid has {math.prod(sizes)} points, more than "
+                    f"{MAX_POINTS}")
     axes = tuple(_axis(path, f"axes[{i}]", a, scenario_data, mode)
                  for i, a in enumerate(axes_raw))
     keys = [a.key for a in axes]
@@ -330,7 +336,9 @@ def _check_effect(path: str, where: str, axis: Axis, scenario_data: dict[str, An
         raise _fail(path, f"{where}.key", f"'{axis.key}' is overridden by the sweep's rate = "
                     f"{rate:g} Hz: every point would be studied at {rate:g} Hz; drop rate "
                     "or this axis")
-    values = list(dict.fromkeys(json.dumps(v) for v in axis.values))[:2]
+    first = json.dumps(axis.values[0])
+    other = next((json.dumps(v) for v in axis.values[1:] if json.dumps(v) != first), None)
+    values = [first] if other is None else [first, other]
     if axis.start is not None and axis.stop is not None:
         values = [json.dumps(axis.start), json.dumps(axis.stop)]
     if len(values) < 2 or values[0] == values[1]:
