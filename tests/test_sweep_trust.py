@@ -22,6 +22,7 @@ from allocator.errors import ScenarioError
 from allocator.scene.scenario import load_scenario
 from allocator.sweep import load_sweep, parse_sweep, read_table, run_sweep
 from allocator.sweep.outputs import summary
+from allocator.sweep.run import failed_row
 from allocator.sweep.spec import study_inputs
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -298,8 +299,7 @@ def test_worst_point_is_an_infeasible_one_and_best_is_feasible(base_file):
     sp = spec(base_file, 'metrics=["K1"]\n[[axes]]\nkey="object.mass"\n'
               'values=[1.0, 2.0, 3.0, 4.0]\n')
     nan = float("nan")
-    rows = [{"point": p.id, "object.mass": p.as_dict()["object.mass"], "status": "ok",
-             "reason": "", "K1_min": v, "K1_t_at_min": 0.0, "K1_infeasible": n}
+    rows = [failed_row(sp, p, "ok", "") | {"K1_min": v, "K1_infeasible": n}
             for p, v, n in zip(sp.points, [1.2, nan, 0.9, nan], [0, 3, 0, 5])]
     got = summary(sp, rows)["metrics"]["K1"]
     assert got["best"]["values"] == {"object.mass": 1.0}

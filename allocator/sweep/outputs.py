@@ -17,6 +17,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -66,47 +67,110 @@ def _finite(x: Any) -> bool:
     return isinstance(x, float) and math.isfinite(x)
 
 
-def summary(spec: SweepSpec, rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """The content of ``sweep.json``."""
-    counts: dict[str, int] = {}
-    for r in rows:
-        counts[r["status"]] = counts.get(r["status"], 0) + 1
+def as_table(spec: SweepSpec, rows: Any) -> Any:
+    """The rows as a `pyarrow.Table` (a table as it is; a `Rows` view as its table)."""
+    import pyarrow as pa
+
+    if isinstance(rows, pa.Table):
+        return rows
+    if isinstance(rows, Rows):
+        return rows.table
+    return to_arrow(spec, list(rows))
+
+
+class Rows(Sequence[dict[str, Any]]):
+    """A table's rows as dicts, made when read: the rows of a large sweep cost no memory."""
+
+    def __init__(self, table: Any) -> None:
+        self.table = table
+
+    def __len__(self) -> int:
+        return int(self.table.num_rows)
+
+    def __getitem__(self, i: Any) -> Any:
+        if isinstance(i, slice):
+            return [self[k] for k in range(*i.indices(len(self)))]
+        n = len(self)
+        if not -n <= i < n:
+            raise IndexError(i)
+        return self.table.slice(i % n, 1).to_pylist()[0]
+
+    def __iter__(self) -> Iterator[dict[str, Any]]:
+        for batch in self.table.to_batches(max_chunksize=4096):
+            yield from batch.to_pylist()
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Sequence) and list(self) == list(other)
+
+    def __repr__(self) -> str:
+        return f"Rows({len(self)} rows)"
+
+
+def _column(table: Any, name: str) -> np.ndarray:
+    """A numeric column as floats (None as NaN)."""
+    return np.asarray(table.column(name).to_numpy(zero_copy_only=False), dtype=float)
+
+
+def _values(table: Any, name: str) -> list[Any]:
+    """An axis column as Python values (numbers as floats)."""
+    import pyarrow as pa
+
+    col = table.column(name)
+    if pa.types.is_floating(col.type):
+        return list(_column(table, name))
+    return col.to_pylist()
+
+
+def summary(spec: SweepSpec, rows: Any) -> dict[str, Any]:
+    """The content of ``sweep.json`` (``rows``: a list of rows or the table)."""
+    table = as_table(spec, rows)
+    status = np.asarray(table.column("status").to_pylist(), dtype=object)
+    names, n = np.unique(status.astype(str), return_counts=True)
+    order = {s: i for i, s in reversed(list(enumerate(status)))}  # first appearance
+    counts = {str(k): int(c) for k, c in sorted(zip(names, n), key=lambda x: order[x[0]])}
+    ok = status == "ok"
     best_worst: dict[str, Any] = {}
     for m in spec.metrics:
-        ok = [r for r in rows if r["status"] == "ok"]
-        infeasible = sum(1 for r in ok if not _finite(r[f"{m}_min"]))
-        if not ok:
+        low = _column(table, f"{m}_min")
+        bad = _column(table, f"{m}_infeasible") if f"{m}_infeasible" in table.column_names \
+            else np.zeros(len(low))
+        finite = np.isfinite(low)
+        if not ok.any():
             best_worst[m] = {"best": None, "worst": None, "infeasible_points": 0}
             continue
+        # rank, larger is better: feasible throughout by its minimum; a point infeasible
+        # at some samples below all of them, the more such samples the lower
+        rank_major = np.where(finite, 0.0, -np.nan_to_num(bad, nan=0.0) - 1.0)
+        rank_minor = np.where(finite, low, -np.inf)
+        idx = np.flatnonzero(ok)
+        keys = np.lexsort((idx, -rank_minor[idx], -rank_major[idx]))  # best first, ties: earlier
+        best = int(idx[keys[0]])
+        keys_w = np.lexsort((idx, rank_minor[idx], rank_major[idx]))  # worst first
+        worst = int(idx[keys_w[0]])
 
-        def entry(r: dict[str, Any], m: str = m) -> dict[str, Any]:
+        def entry(k: int, m: str = m) -> dict[str, Any]:
+            r = table.slice(k, 1).to_pylist()[0]
             return {"point": r["point"], "values": {a.key: r[a.key] for a in spec.axes},
                     "min": r[f"{m}_min"], "t_at_min": r[f"{m}_t_at_min"],
                     "infeasible_samples": r.get(f"{m}_infeasible"), "reason": r.get("reason")}
 
-        def rank(r: dict[str, Any], m: str = m) -> tuple[float, float]:
-            """Larger is better: feasible throughout first, then the minimum."""
-            if _finite(r[f"{m}_min"]):
-                return (0.0, r[f"{m}_min"])
-            return (-float(r.get(f"{m}_infeasible") or 0) - 1.0, -math.inf)
-
-        # ties go to the earlier point, so the choice is as deterministic as the table
-        best_worst[m] = {"best": entry(max(ok, key=rank)), "worst": entry(min(ok, key=rank)),
-                         "infeasible_points": infeasible}
+        best_worst[m] = {"best": entry(best), "worst": entry(worst),
+                         "infeasible_points": int((ok & ~finite).sum())}
     return {"definition": spec.definition(), "counts": counts, "metrics": best_worst}
 
 
-def write_outputs(spec: SweepSpec, rows: list[dict[str, Any]], out: str | Path) -> list[Path]:
-    """Write the three files to ``out``; return their paths."""
+def write_outputs(spec: SweepSpec, rows: Any, out: str | Path) -> list[Path]:
+    """Write the three files to ``out`` (``rows``: a list of rows or the table); their paths."""
     import pyarrow.parquet as pq
 
     from ..report.files import atomic_path, ensure_dir, write_json
 
+    table = as_table(spec, rows)
     out = ensure_dir(out)
     with atomic_path(out / "sweep.parquet") as tmp:
-        pq.write_table(to_arrow(spec, rows), tmp)
-    write_json(out / "sweep.json", _json_safe(summary(spec, rows)))
-    plot_sweep(spec, rows, out / "sweep.png")
+        pq.write_table(table, tmp)
+    write_json(out / "sweep.json", _json_safe(summary(spec, table)))
+    plot_sweep(spec, table, out / "sweep.png")
     return [out / "sweep.parquet", out / "sweep.json", out / "sweep.png"]
 
 
@@ -120,35 +184,41 @@ def _json_safe(x: Any) -> Any:
     return x
 
 
-def _coordinate(values: list[Any]) -> tuple[np.ndarray, list[str] | None]:
+def _coordinate(values: Any) -> tuple[np.ndarray, list[str] | None]:
     """Numbers as they are; other values (lists, strings) by their index, with labels."""
-    if all(isinstance(v, float) for v in values):
+    if isinstance(values, np.ndarray) or all(isinstance(v, float) for v in values):
         return np.array(values, dtype=float), None
     labels = list(dict.fromkeys(str(v) for v in values))
     return np.array([labels.index(str(v)) for v in values], dtype=float), labels
 
 
-def plot_sweep(spec: SweepSpec, rows: list[dict[str, Any]], path: str | Path,
+def plot_sweep(spec: SweepSpec, rows: Any, path: str | Path,
                metric: str | None = None) -> None:
     """``sweep.png``: the minimum of ``metric`` over the first two axes (see module doc)."""
     from matplotlib.figure import Figure  # no pyplot: the caller's backend is left alone
 
     from ..report.plots import save_figure
 
+    table = as_table(spec, rows)
     metric = metric or plotted_metric(spec)
     col = f"{metric}_min"
     keys = [a.key for a in spec.axes]
+    cols: dict[str, Any] = {k: _values(table, k) for k in keys}
+    cols[col] = _column(table, col)
+    cols["ok"] = np.asarray(table.column("status").to_pylist(), dtype=object) == "ok"
     if len(keys) == 1:
         fig = Figure(figsize=(6, 4))
         ax = fig.subplots()
-        _line(ax, rows, keys[0], col, metric)
+        _line(ax, cols, keys[0], col, metric)
     else:
         rest = keys[2:]
-        groups: dict[tuple[str, ...], list[dict[str, Any]]] = {}
-        for r in rows:
-            groups.setdefault(tuple(str(r[k]) for k in rest), []).append(r)
+        members: dict[tuple[str, ...], list[int]] = {}
+        for i in range(len(cols["ok"])):
+            members.setdefault(tuple(str(cols[k][i]) for k in rest), []).append(i)
         if spec.mode == "random" and rest:  # no grid over the other axes: one panel
-            groups = {(): rows}
+            members = {(): list(range(len(cols["ok"])))}
+        groups = {label: {k: ([v[i] for i in ix] if isinstance(v, list) else v[ix])
+                          for k, v in cols.items()} for label, ix in members.items()}
         items = list(groups.items())[:12]
         n = len(items)
         ncol = min(n, 3)
@@ -163,10 +233,10 @@ def plot_sweep(spec: SweepSpec, rows: list[dict[str, Any]], path: str | Path,
     save_figure(fig, str(path))
 
 
-def _line(ax: Any, rows: list[dict[str, Any]], key: str, col: str, metric: str) -> None:
-    x, labels = _coordinate([r[key] for r in rows])
-    y = np.array([r[col] for r in rows], dtype=float)
-    ok = np.array([r["status"] == "ok" for r in rows])
+def _line(ax: Any, cols: dict[str, Any], key: str, col: str, metric: str) -> None:
+    x, labels = _coordinate(cols[key])
+    y = np.asarray(cols[col], dtype=float)
+    ok = np.asarray(cols["ok"], dtype=bool)
     order = np.argsort(x, kind="stable")
     ax.plot(x[order][ok[order]], y[order][ok[order]], "k-o", ms=4, label=f"min {metric}")
     if (~ok).any():
@@ -180,12 +250,13 @@ def _line(ax: Any, rows: list[dict[str, Any]], key: str, col: str, metric: str) 
     ax.legend(loc="best", fontsize="small")
 
 
-def _map(fig: Any, ax: Any, spec: SweepSpec, rows: list[dict[str, Any]], kx: str, ky: str,
+def _map(fig: Any, ax: Any, spec: SweepSpec, cols: dict[str, Any], kx: str, ky: str,
          col: str, metric: str, title: str) -> None:
-    x, xl = _coordinate([r[kx] for r in rows])
-    y, yl = _coordinate([r[ky] for r in rows])
-    z = np.array([r[col] for r in rows], dtype=float)
-    ok = np.array([r["status"] == "ok" for r in rows]) & np.isfinite(z)
+    x, xl = _coordinate(cols[kx])
+    y, yl = _coordinate(cols[ky])
+    z = np.asarray(cols[col], dtype=float)
+    failed = ~np.asarray(cols["ok"], dtype=bool)
+    ok = ~failed & np.isfinite(z)
     if spec.mode == "grid":
         ux, uy = np.unique(x), np.unique(y)
         grid = np.full((len(uy), len(ux)), np.nan)
@@ -201,7 +272,7 @@ def _map(fig: Any, ax: Any, spec: SweepSpec, rows: list[dict[str, Any]], kx: str
             except (ValueError, RuntimeError):  # collinear points: no triangulation
                 pass
     fig.colorbar(mesh, ax=ax, label=f"min {metric} [-] (black line: = 1)")
-    bad = ~np.array([r["status"] == "ok" for r in rows])
+    bad = failed
     if bad.any():
         ax.plot(x[bad], y[bad], "x", color="red", mec="k", ms=9, mew=2, ls="none",
                 label="failed point")

@@ -21,7 +21,7 @@ import shutil
 import sys
 import time
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,6 +30,7 @@ from typing import IO, Any
 import numpy as np
 
 from ..errors import AllocatorError, ScenarioError, SelfSupportWarning
+from .outputs import Rows
 from .spec import Point, SweepSpec, paper_metrics_names, point_scenario_data
 
 Row = dict[str, Any]
@@ -45,7 +46,7 @@ class SweepResult:
     """A finished sweep: its rows in the points' order, the counts and the files."""
 
     spec: SweepSpec
-    rows: list[Row] = field(repr=False)
+    rows: Sequence[Row] = field(repr=False)  # read from the table as dicts (`outputs.Rows`)
     counts: dict[str, int]
     computed: int  # points computed by this run (the rest came from the part store)
     files: tuple[Path, ...] = ()
@@ -192,8 +193,8 @@ class PartStore:
         write_text(stamp, spec.fingerprint() + "\n")
         self._n = len(list(self.dir.glob("part-*.parquet")))
 
-    def rows(self) -> dict[str, Row]:
-        """{point id: row} of every stored row (the first one if a point is stored twice).
+    def parts(self) -> Iterator[Any]:
+        """Each stored part as a `pyarrow.Table`, in file order.
 
         A part that cannot be read as this sweep's table (truncated, corrupt, another
         layout) is set aside as ``*.parquet.bad`` with a warning: its points are computed
@@ -205,21 +206,46 @@ class PartStore:
         from .outputs import columns
 
         names = columns(self.spec)
-        out: dict[str, Row] = {}
         for f in sorted(self.dir.glob("part-*.parquet")):
             try:
                 table = pq.read_table(f)
                 if table.column_names != names:
                     raise ValueError(f"its columns are {table.column_names}, not {names}")
-                rows = table.to_pylist()
             except (pa.ArrowException, OSError, ValueError) as e:
                 f.replace(f.with_name(f.name + ".bad"))
                 warnings.warn(f"sweep: {f} cannot be read ({_one_line(e)}); set aside as "
-                              f"{f.name}.bad, its points are computed again", stacklevel=2)
+                              f"{f.name}.bad, its points are computed again", stacklevel=3)
                 continue
-            for row in rows:
-                out.setdefault(row["point"], row)
+            yield table
+
+    def statuses(self) -> dict[str, str]:
+        """{point id: status} of every stored point (the first row if one is stored twice)."""
+        out: dict[str, str] = {}
+        for t in self.parts():
+            for pid, status in zip(t.column("point").to_pylist(),
+                                   t.column("status").to_pylist()):
+                out.setdefault(pid, status)
         return out
+
+    def table(self, points: tuple[Point, ...]) -> Any:
+        """The stored rows of ``points``, in their order, as one `pyarrow.Table`.
+
+        Columnar all the way: memory is a few bytes per point and number, no dicts.
+        """
+        import pyarrow as pa
+
+        from .outputs import to_arrow
+
+        parts = list(self.parts())
+        table = pa.concat_tables(parts) if parts else to_arrow(self.spec, [])
+        first: dict[str, int] = {}
+        for i, pid in enumerate(table.column("point").to_pylist()):
+            first.setdefault(pid, i)
+        missing = [p.id for p in points if p.id not in first]
+        if missing:
+            raise AllocatorError(f"sweep: {len(missing)} points are missing from "
+                                 f"{self.dir} (first: {missing[0]})")
+        return table.take(pa.array([first[p.id] for p in points], type=pa.int64()))
 
     def write(self, rows: list[Row]) -> None:
         """Store one batch's rows (atomically: a part is whole or absent)."""
@@ -381,10 +407,10 @@ def run_sweep(spec: SweepSpec, out: str | Path, workers: int | None = None,
         if client is None and (workers != 0 or scheduler is not None):  # before touching DIR
             client = stack.enter_context(_client(workers, scheduler))
         store = PartStore(out, spec, resume)
-        done = {pid: r for pid, r in store.rows().items() if r["status"] != KILLED}
+        done = {pid: st for pid, st in store.statuses().items() if st != KILLED}
         todo = [p for p in spec.points if p.id not in done]
         bar = Progress(len(spec.points), len(done),
-                       sum(r["status"] != "ok" for r in done.values()), progress)
+                       sum(st != "ok" for st in done.values()), progress)
         if todo and client is not None:
             _on_dask(client, spec, todo, store, bar, evaluate)
         elif todo:
@@ -393,13 +419,12 @@ def run_sweep(spec: SweepSpec, out: str | Path, workers: int | None = None,
                 rows = run_batch(spec, todo[i:i + size], evaluate)
                 store.write(rows)
                 bar.update(rows)
-    by_id = store.rows()
-    rows = [by_id[p.id] for p in spec.points]
+    table = store.table(spec.points)
     counts: dict[str, int] = {}
-    for r in rows:
-        counts[r["status"]] = counts.get(r["status"], 0) + 1
-    files = write_outputs(spec, rows, out)
-    return SweepResult(spec=spec, rows=rows, counts=counts, computed=len(todo),
+    for st in table.column("status").to_pylist():
+        counts[st] = counts.get(st, 0) + 1
+    files = write_outputs(spec, table, out)
+    return SweepResult(spec=spec, rows=Rows(table), counts=counts, computed=len(todo),
                        files=tuple(files))
 
 
