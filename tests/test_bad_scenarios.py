@@ -178,23 +178,19 @@ def _twin(path: Path) -> Path:
 
 @pytest.fixture(scope="module")
 def paper_twin():
-    from allocator.study import PAPER_ONLY
-
     s = load_scenario(PAPER)
     samples = build_samples(s, rate=RATE)
-    return samples, run_study(s, samples=samples, providers=PAPER_ONLY)
+    return samples, run_study(s, samples=samples, metrics=("K0", "K1"))
 
 
 @pytest.mark.parametrize("path", GOOD, ids=lambda p: p.stem)
 def test_good_input_gives_the_numbers_of_its_plain_twin(path, paper_twin):
     """BOM, CRLF, respelt URDFs, integers, -0.0, odd names: the paper's numbers, bit for bit."""
-    from allocator.study import PAPER_ONLY
-
     assert _twin(path) == PAPER
     twin_samples, twin = paper_twin
     s = load_scenario(path)
     samples = build_samples(s, rate=RATE)
-    result = run_study(s, samples=samples, providers=PAPER_ONLY)
+    result = run_study(s, samples=samples, metrics=("K0", "K1"))
     # the batched engine evaluates the arms through adam's own URDF reader, whose floats
     # may differ from Pinocchio's in the last bits for a respelt file: 1e-9 there, and
     # bit for bit on the reference path, which reads every file through Pinocchio only
@@ -248,8 +244,9 @@ CLI_CASES = {  # id: (argv with {tmp} and {paper}, fragment of the one stderr li
     "solve_solver_closed_form": (["solve", "{paper}", "--t", "0", "--method", "K1",
                                   "--solver", "highs"],
                                  "--solver: method 'K1' uses no LP solver (it is a closed form)"),
-    "solve_solver_nlp": (["solve", "{paper}", "--t", "0", "--method", "K_beta_consistent",
-                          "--solver", "highs"], "uses no LP solver (it is the NLP, by IPOPT)"),
+    "solve_solver_global": (["solve", "{paper}", "--t", "0", "--method", "K_beta_consistent",
+                             "--solver", "highs"],
+                            "uses no LP solver (it is a branch and bound over its own LPs)"),
     "solve_unknown_solver": (["solve", "{paper}", "--t", "0", "--method", "lambda_opt",
                               "--solver", "gurobi9"], "solver 'gurobi9' is not available"),
     "solve_t_past_end": (["solve", "{paper}", "--t", "11"], "--t: must be in [0, 10.0] s"),

@@ -111,7 +111,8 @@ def base_file(tmp_path_factory) -> Path:
 
 def study_summary(path: Path, out: Path, *extra: str) -> dict:
     """``allocator study`` of a file at 5 Hz: its summary.json."""
-    assert main(["study", str(path), "--rate", "5", "--out", str(out), *extra]) == 0
+    assert main(["study", str(path), "--rate", "5", "--metrics", ",".join(METRICS),
+                 "--out", str(out), *extra]) == 0
     return json.loads((out / "summary.json").read_text())
 
 

@@ -182,8 +182,8 @@ class ArmStream:
     def mapped(self) -> MappedArm | None:
         """The arm's mapped CasADi functions, or None (no symbolic backend, or it disagrees)."""
         if self._mapped is False:
-            key = ("mapped", self.gravity.tobytes(),
-                   None if self.q_ref is None else self.q_ref.tobytes())
+            key = "mapped " + self.gravity.tobytes().hex() + " " + \
+                ("" if self.q_ref is None else self.q_ref.tobytes().hex())
             if key in self.arm.cache:  # built and checked for this arm, gravity and seed
                 self._mapped = self.arm.cache[key]  # type: ignore[assignment]
                 return self._mapped  # type: ignore[return-value]

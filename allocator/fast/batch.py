@@ -35,6 +35,7 @@ from .lp import (
     make_engine,
 )
 from .stacked import (
+    CHUNK,
     ClosedForms,
     Stacked,
     Team,
@@ -51,7 +52,6 @@ __all__ = [
     "dense_is_cheaper", "make_engine", "scale_limit_segments", "stack", "stack_one", "team_of",
 ]
 
-CHUNK = 2048  # samples whose LP data are held at once by `batch_metrics` (bounds memory)
 
 
 @dataclass(frozen=True)
@@ -121,7 +121,7 @@ def batch_metrics(samples: Samples, rule: str = DEFAULT_RULE, chunk: int = CHUNK
     time (so memory stays bounded for long trajectories).
 
     Args:
-        samples: the trajectory (states.build_samples, or any arrays).
+        samples: the trajectory (`arms.states.build_samples`, or any arrays).
         rule: the K1 rule (capability.RULES); P2's β is the rule's β.
         chunk: samples per fill of the LP data.
         backend: the LP engine, ``"auto"``, ``"daqp"`` or ``"highs"`` (`make_engine`).

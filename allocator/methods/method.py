@@ -2,9 +2,10 @@
 
 A `Method` says which column it fills, which program of FORMULATIONS.md it solves,
 what its number claims, how it is evaluated at one instant, how it is continued along
-a trajectory, and how its allocation is certified. `registry.METHODS` lists them;
-`study`, `compare`, the reports and the CLI enumerate that list, so adding a method is
-one new entry there.
+a trajectory (by the reference path and by the fast engine), what it needs from other
+methods, which columns it writes, and how its allocation is certified.
+`registry.METHODS` lists them; `study`, `compare`, `solve`, the sweeps, the fast engine
+and the CLI enumerate that list, so adding a method is one new entry there.
 """
 
 from __future__ import annotations
@@ -16,15 +17,13 @@ from typing import Any, Literal
 import numpy as np
 
 from ..errors import SolverFailed
+from ..fast.series import Readout
 from ..programs.certify import Certification, certify_wrenches
 from ..programs.closed_form import self_supporting
 from ..programs.form import Program
 from ..programs.joint import as_samples
 from ..sample import Sample, Samples
-
-# HiGHS: the most robust LP backend here. DAQP is ~20× faster on these small LPs but
-# stops at its iteration limit on some degenerate P2 (α free) instances of the paper.
-DEFAULT_SOLVER = "highs"
+from ..solvers.dispatch import DEFAULT_SOLVER
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -71,8 +70,18 @@ class Method:
         programs: the programs `compare` hands to every installed backend, and
             ``combine`` (``max`` or ``sum``) of their values.
         headline: shown in the study's summary and printed table.
-        uses_solver: solved by an LP backend chosen with ``solver=`` (False for the
-            closed forms and for the NLP, which IPOPT solves).
+        kind: how its number is found: ``closed_form`` (P0, P1), ``lp`` (an LP backend
+            chosen with ``solver=``) or ``global`` (P3′'s branch and bound, its own LPs).
+        needs: the methods whose results it uses (K1 and P2 use P0's β = k / Σk); a study
+            that asks for a method computes these too.
+        study_columns: ``samples -> columns`` it writes beside its value (per-arm k, K1
+            under every rule), or None.
+        also_metrics: headline columns among those (``K1_<rule>``), which a study or a
+            sweep may ask for by name.
+        fast: its evaluation on the fast engine (`allocator.fast.series.Readout`: the LPs
+            it solves over the trajectory and how their solutions read as its value and
+            allocation); None: the fast engine uses `series` (P3′, whose branch and bound
+            is its own warm-started loop).
     """
 
     name: str
@@ -86,7 +95,22 @@ class Method:
     programs: Programs | None = None
     combine: Literal["max", "sum"] = "max"
     headline: bool = True
-    uses_solver: bool = True
+    kind: Literal["closed_form", "lp", "global"] = "lp"
+    needs: tuple[str, ...] = ()
+    study_columns: Callable[[Samples], dict[str, np.ndarray]] | None = None
+    also_metrics: tuple[str, ...] = ()
+    fast: Readout | None = None
+
+    @property
+    def uses_solver(self) -> bool:
+        """Solved by an LP backend chosen with ``solver=`` (not a closed form, not P3′)."""
+        return self.kind == "lp"
+
+    @property
+    def kind_text(self) -> str:
+        """``kind`` in words, for messages."""
+        return {"closed_form": "a closed form", "lp": "an LP",
+                "global": "a branch and bound over its own LPs"}[self.kind]
 
     def claims(self, value: np.ndarray | float) -> np.ndarray:
         """Whether ``value`` claims the task feasible (NaN never does)."""

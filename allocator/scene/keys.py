@@ -14,7 +14,6 @@ The one parser of key paths: sweep axes (`allocator.sweep.spec`) and every comma
 from __future__ import annotations
 
 import copy
-import difflib
 import re
 from collections.abc import Sequence
 from pathlib import Path
@@ -22,18 +21,10 @@ from typing import Any
 
 import tomllib
 
-from ..errors import ScenarioError
+from ..errors import ScenarioError, suggest
 
 Value = float | bool | str | list[Any]
 Step = tuple[str, Any]  # ("key", name) | ("index", i): one step of a concrete key path
-
-
-def suggest(name: str, known: list[str]) -> str:
-    """`` (did you mean 'x'?)`` for a close name, else the known names."""
-    close = difflib.get_close_matches(name, known, n=1)
-    if close:
-        return f" (did you mean '{close[0]}'?)"
-    return f"; known: {', '.join(known)}" if known else ""
 
 
 def read_toml(path: Path, fail: Any) -> dict[str, Any]:

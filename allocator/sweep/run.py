@@ -31,7 +31,7 @@ import numpy as np
 
 from ..errors import AllocatorError, ScenarioError, SelfSupportWarning
 from .outputs import Rows
-from .spec import Point, SweepSpec, paper_metrics_names, point_scenario_data
+from .spec import Point, SweepSpec, point_scenario_data
 
 Row = dict[str, Any]
 Evaluate = Callable[[SweepSpec, Point], Row]
@@ -55,27 +55,16 @@ class SweepResult:
 def study_point(scenario: Any, rate: float | None, metrics: tuple[str, ...]) -> Any:
     """The study of one point: `allocator.study.run_study` of the requested metrics only.
 
-    The arm states come from the worker's caches (`allocator.arms.cache`): a point that
-    changes only the object, the limits or nothing the arms read reuses them.
+    Only the requested metrics, the methods they need and their certificates are
+    computed (`allocator.study.study_plan`). The arm states come from the worker's
+    caches (`allocator.arms.cache`): a point that changes only the object, the limits
+    or nothing the arms read reuses them.
     """
     from ..arms.cache import cached_samples
     from ..study import run_study
 
     samples = cached_samples(scenario, rate)
-    return run_study(scenario, rate=rate, samples=samples, **_only(metrics))
-
-
-def _only(metrics: tuple[str, ...]) -> dict[str, Any]:
-    """run_study's arguments that compute ``metrics`` and what they need, nothing else."""
-    import inspect
-
-    from ..study import PAPER_ONLY, run_study
-
-    if "metrics" in inspect.signature(run_study).parameters:
-        return {"metrics": list(metrics)}
-    if set(metrics) <= paper_metrics_names():
-        return {"providers": PAPER_ONLY}
-    return {}
+    return run_study(scenario, rate=rate, samples=samples, metrics=metrics)
 
 
 def nan_reason(metric: str, values: np.ndarray, t: np.ndarray, samples: Any) -> str:
