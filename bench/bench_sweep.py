@@ -1,36 +1,52 @@
-"""Sweep throughput on Dask: 1 and 2 workers, the per-point overhead, a 1,000-point sweep.
+"""Sweeps: a point against a naive script, Dask throughput, per-task overhead, a big sweep.
 
-    python bench/bench_sweep.py [--repeats 3] [--points 40] [--full-points 12] [--big 1000]
+    python bench/bench_sweep.py [--repeats 5] [--points 24] [--dask-points 400]
+    python bench/bench_sweep.py --big 100000 [--workers 2]   # the big sweep alone
 
-- throughput: points per second of one sweep of the paper scenario (mass × torque limit),
-  on a `LocalCluster` of 1 and of 2 worker processes (started once, outside the timing),
-  and in-process (``--workers 0``); interleaved, ratios within each repeat. Two kinds of
-  point: ``closed`` (K0 and K1 only: the closed forms, ~0.1 s a point at 20 Hz) and
-  ``full`` (every metric, λ* and the NLP included);
-- per-point overhead: (wall of the sweep − Σ of the same points' `evaluate_point` called
-  directly in this process) / points, for the in-process runner (part store and the three
-  files) and for one Dask worker (scheduling, pickling, the part store);
-- big: ``--big`` points of the paper scenario at 20 Hz (K0, K1) on 2 workers, as
-  `allocator sweep` runs it: cluster start-up and the files included; wall time once.
+Writes bench/results/bench_sweep.json (``--big`` adds its entry under ``big`` and keeps
+the rest of the file).
+
+- ``point``: the marginal cost of a K0 + λ* point of the paper team at 10 Hz (101
+  samples) over mass × torque limit, against the naive script (`naive_point`: per point,
+  Pinocchio IK per arm and sample warm-started from the last, q̇ and q̈ from J, J and τ'
+  by Pinocchio, then one scipy/HiGHS LP per sample for K0 (P0) and one for λ* (P4)).
+  The sweep's marginal cost is (T(n₂) − T(n₁)) / (n₂ − n₁) of two in-process sweeps
+  (``run_sweep(..., workers=0)``, the part store and the three files included), so
+  start-up costs cancel; the naive script's cost is per point, its models loaded once
+  outside the loop. Interleaved; the ratio naive / sweep is taken within each repeat.
+- ``dask``: points per second of a K0 + λ* sweep at 5 Hz on a LocalCluster of 1 and of 2
+  worker processes (started once, outside the timing), and Dask's per-task overhead:
+  the wall time per task of a no-op task mapped over the cluster.
+- ``big``: ``--big N`` points (K0 and λ*, 5 Hz) on ``--workers`` workers as
+  `allocator sweep` runs them (cluster start-up and files included): wall time, points
+  per second, and the peak resident memory of the client and of each worker. Run at two
+  sizes, the peaks tell whether memory grows with the number of points. The projection
+  to 64 workers scales the 2-worker rate by 32 (points are independent; Dask's per-task
+  overhead, measured, is far below a task's work).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import resource
 import shutil
 import tempfile
 from pathlib import Path
 from time import perf_counter
 
 import numpy as np
-from common import PAPER, fmt, interleaved, save, stats
+from common import PAPER, RESULTS, fmt, interleaved, machine, stats
+from scipy.optimize import linprog
 
 from allocator.sweep import parse_sweep, run_sweep
-from allocator.sweep.run import evaluate_point
+
+RATE = 10.0  # [Hz]: 101 samples over the paper's 10 s
+METRICS = ["K0", "lambda_opt"]
 
 
-def spec_of(n: int, metrics: list[str], rate: float):
+def spec_of(n: int, rate: float = RATE, metrics: list[str] = METRICS):
     """A mass × torque-limit grid of about ``n`` points of the paper scenario."""
     a = max(1, int(math.sqrt(n)))
     b = math.ceil(n / a)
@@ -40,72 +56,240 @@ def spec_of(n: int, metrics: list[str], rate: float):
     return parse_sweep(data, base_dir=PAPER.parent, path="bench_sweep.toml")
 
 
-def throughput(kind: str, spec, repeats: int, clients: dict, tmp: Path) -> dict:
-    """Points per second in-process and on each client; overhead per point."""
+# -- the naive script ---------------------------------------------------------------------
+
+def _lp(c, A_ub, b_ub, A_eq=None, b_eq=None, bounds=None):
+    r = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=bounds, method="highs")
+    return (r.fun, r.x) if r.status == 0 else (np.nan, None)
+
+
+def naive_k0_lambda(Js, taus, tau_max, r, h_o):
+    """K0 (P0, one LP) and λ* (P4, one LP) at one planar sample, by scipy's HiGHS."""
+    import pinocchio  # noqa: F401  (the script's own dependency)
+
+    N = len(Js)
+    a = [J.T @ h_o for J in Js]
+    lo = [-tm - b for b, tm in zip(taus, tau_max)]
+    hi = [tm - b for b, tm in zip(taus, tau_max)]
+    A, b = [], []
+    for i in range(N):
+        for j in range(a[i].size):
+            row = np.zeros(N)
+            row[i] = a[i][j]
+            A += [row, -row]
+            b += [hi[i][j], -lo[i][j]]
+    v0, _ = _lp(-np.ones(N), np.array(A), np.array(b), bounds=[(0, None)] * N)
+    n = 3 * N + 1
+    G = np.zeros((3, n))
+    for i in range(N):
+        G[:, 3 * i:3 * i + 3] = np.eye(3)
+        G[2, 3 * i] += r[i, 2]
+        G[2, 3 * i + 1] -= r[i, 0]
+    Jt = np.zeros((sum(t.size for t in taus), n))
+    k = 0
+    for i, J in enumerate(Js):
+        Jt[k:k + J.shape[1], 3 * i:3 * i + 3] = J.T
+        k += J.shape[1]
+    G[:, -1] = -h_o
+    v4, _ = _lp(-np.eye(n)[-1], np.vstack([Jt, -Jt]),
+                np.concatenate([np.concatenate(hi), -np.concatenate(lo)]), G, np.zeros(3),
+                [(None, None)] * (n - 1) + [(0, None)])
+    return -v0, -v4
+
+
+def naive_point(arms, scenario, rate):
+    """Min K0 and min λ* of one scenario: Pinocchio IK per sample, two HiGHS LPs per sample."""
+    import pinocchio as pin
+
+    from allocator.arms.states import grasp_target_arrays
+    from allocator.scene.trajectory import object_motion
+    from allocator.spatial import object_wrench
+
+    motion = object_motion(scenario.trajectory, rate)
+    inertia = motion.rotation @ scenario.object.inertia @ motion.rotation.transpose(0, 2, 1)
+    wrench = object_wrench(scenario.object.mass, inertia, motion.accel, motion.omega,
+                           motion.omega_dot, scenario.gravity, 3)
+    rows = [0, 2, 4]
+    tau_max = [np.broadcast_to(np.asarray(a.torque_limit, float), (arm.n,))
+               for a, arm in zip(scenario.arms, arms)]
+    per_arm = []
+    for arm in arms:
+        g = grasp_target_arrays(arm, motion)
+        q = np.asarray(arm.spec.ik_seed, float)
+        Js, taus = [], []
+        for k in range(motion.t.size):
+            q = arm.inverse_kinematics(pin.SE3(g.rotation[k], g.position[k]), q,
+                                       t=float(motion.t[k]), q_reference=arm.spec.ik_seed)
+            model, data, R = arm.model, arm.data, arm.rotation_base_to_world
+            J6 = pin.computeFrameJacobian(model, data, q, arm.frame_id, pin.LOCAL_WORLD_ALIGNED)
+            J = np.vstack([R @ J6[:3], R @ J6[3:]])[rows]
+            Jp = np.linalg.pinv(J)
+            dq = Jp @ g.twist[k][rows]
+            pin.forwardKinematics(model, data, q, dq, np.zeros(arm.n))
+            drift = pin.getFrameClassicalAcceleration(model, data, arm.frame_id,
+                                                      pin.LOCAL_WORLD_ALIGNED)
+            d6 = np.concatenate([R @ drift.linear, R @ drift.angular])
+            ddq = Jp @ (g.accel[k] - d6)[rows]
+            model.gravity.linear = R.T @ scenario.gravity
+            taus.append(pin.rnea(model, data, q, dq, ddq) + model.damping * dq)
+            Js.append(J)
+        per_arm.append((Js, taus, g.offset))
+    k0, lam = [], []
+    for k in range(motion.t.size):
+        r = np.array([p[2][k] for p in per_arm])
+        a, b = naive_k0_lambda([p[0][k] for p in per_arm], [p[1][k] for p in per_arm],
+                               tau_max, r, wrench[k])
+        k0.append(a)
+        lam.append(b)
+    return float(np.min(k0)), float(np.min(lam))
+
+
+def check_naive(spec, arms, points) -> float:
+    """Largest |naive − sweep| of min K0 and min λ* over ``points`` (the two must agree)."""
+    from allocator.scene.scenario import parse_scenario
+    from allocator.sweep.run import evaluate_point
+    from allocator.sweep.spec import point_scenario_data
+
+    worst = 0.0
+    for p in points:
+        sc = parse_scenario(point_scenario_data(spec, p), base_dir=spec.base_dir,
+                            path=spec.scenario_path)
+        k0, lam = naive_point(arms, sc, spec.rate)
+        row = evaluate_point(spec, p)
+        worst = max(worst, abs(k0 - row["K0_min"]), abs(lam - row["lambda_opt_min"]))
+    return worst
+
+
+def point_cost(repeats: int, n_points: int, tmp: Path) -> dict:
+    """Marginal cost of a sweep point against the naive script's point, same run."""
+    from allocator.arms.states import load_arms
+    from allocator.scene.scenario import load_scenario, parse_scenario
+    from allocator.sweep.spec import point_scenario_data
+
+    small, large = spec_of(max(2, n_points // 4)), spec_of(n_points)
+    n1, n2 = len(small.points), len(large.points)
+    arms = load_arms(load_scenario(PAPER))
+    naive_pts = large.points[:3]
+    scen = [parse_scenario(point_scenario_data(large, p), base_dir=large.base_dir,
+                           path=large.scenario_path) for p in naive_pts]
+    agree = check_naive(large, arms, naive_pts)
+    times = interleaved({
+        "sweep_small": lambda: run_sweep(small, tmp / "small", workers=0),
+        "sweep_large": lambda: run_sweep(large, tmp / "large", workers=0),
+        "naive": lambda: [naive_point(arms, s, RATE) for s in scen],
+    }, repeats, warmup=True)
+    marginal = (times["sweep_large"] - times["sweep_small"]) / (n2 - n1)
+    naive = times["naive"] / len(scen)
+    out = {"rate_hz": RATE, "samples": int(round(10.0 * RATE)) + 1, "metrics": METRICS,
+           "points": [n1, n2], "sweep_marginal_s": stats(marginal),
+           "naive_point_s": stats(naive), "naive_over_sweep": stats(naive / marginal),
+           "naive_agrees_to": agree}
+    print(f"--- a K0 + λ* point at {RATE:g} Hz: sweep marginal "
+          f"{fmt(out['sweep_marginal_s'], 1e3, ' ms')}, naive {fmt(out['naive_point_s'], 1e3, ' ms')}"
+          f", naive / sweep {fmt(out['naive_over_sweep'], unit='×')} "
+          f"(values agree to {agree:.1e})")
+    return out
+
+
+# -- Dask ----------------------------------------------------------------------------------
+
+def _noop(x):
+    return x
+
+
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: kB
+
+
+def dask_throughput(repeats: int, n_points: int, tmp: Path) -> dict:
+    """Points/s on 1 and 2 workers (K0 + λ*, 5 Hz), and the per-task overhead."""
+    from distributed import Client, LocalCluster
+
+    spec = spec_of(n_points, rate=5.0)
+    clusters = {w: LocalCluster(n_workers=w, threads_per_worker=1, host="127.0.0.1",
+                                dashboard_address="127.0.0.1:0") for w in (1, 2)}
+    clients = {w: Client(c) for w, c in clusters.items()}
+    try:
+        for c in clients.values():  # warm the workers' caches and imports
+            run_sweep(spec_of(4, rate=5.0), tmp / "warm", client=c)
+        times = interleaved({f"workers={w}": (lambda c=c, w=w: run_sweep(
+            spec, tmp / f"w{w}", client=c)) for w, c in clients.items()}, repeats, warmup=False)
+        n_tasks = 1000
+        c2 = clients[2]
+        c2.gather(c2.map(_noop, range(50), pure=False))
+        task = []
+        for _ in range(repeats):
+            t0 = perf_counter()
+            c2.gather(c2.map(_noop, range(n_tasks), pure=False))
+            task.append((perf_counter() - t0) / n_tasks)
+    finally:
+        for w in clients:
+            clients[w].close()
+            clusters[w].close()
     n = len(spec.points)
-    variants = {"direct": lambda: [evaluate_point(spec, p) for p in spec.points],
-                "workers=0": lambda: run_sweep(spec, tmp / "w0", workers=0)}
-    for name, c in clients.items():
-        variants[name] = lambda c=c, name=name: run_sweep(spec, tmp / name, client=c)
-    times = interleaved(variants, repeats, warmup=True)
-    out = {"points": n, "rate_hz": spec.rate, "metrics": list(spec.metrics)}
+    out = {"points": n, "rate_hz": 5.0, "metrics": METRICS}
     for name, t in times.items():
         out[f"points_per_s_{name}"] = stats(n / t)
     out["speedup_2_over_1_workers"] = stats(times["workers=1"] / times["workers=2"])
-    out["overhead_per_point_s_workers=0"] = stats((times["workers=0"] - times["direct"]) / n)
-    out["overhead_per_point_s_workers=1"] = stats((times["workers=1"] - times["direct"]) / n)
-    print(f"--- {kind}: {n} points at {spec.rate} Hz, metrics {', '.join(spec.metrics)}")
-    for name, t in times.items():
-        print(f"  {name:10s} {fmt(stats(n / t))} points/s")
-    print(f"  2 workers / 1 worker: {fmt(out['speedup_2_over_1_workers'], unit='×')}")
-    for w in ("0", "1"):
-        print(f"  overhead per point, workers={w}: "
-              f"{fmt(out[f'overhead_per_point_s_workers={w}'], 1e3, ' ms')}")
+    out["task_overhead_s"] = stats(np.array(task))
+    print(f"--- Dask: {n} points at 5 Hz: " + ", ".join(
+        f"{k} {fmt(out[f'points_per_s_{k}'])} points/s" for k in times) +
+        f"; 2/1 workers {fmt(out['speedup_2_over_1_workers'], unit='×')}; per-task overhead "
+        f"{fmt(out['task_overhead_s'], 1e3, ' ms')} (2 workers, no-op tasks)")
+    return out
+
+
+def big(n: int, workers: int, tmp: Path) -> dict:
+    """``n`` points on a new LocalCluster, as `allocator sweep` runs it; wall and peak memory."""
+    from distributed import Client, LocalCluster
+
+    spec = spec_of(n, rate=5.0)
+    t0 = perf_counter()
+    with LocalCluster(n_workers=workers, threads_per_worker=1, host="127.0.0.1",
+                      dashboard_address="127.0.0.1:0") as cluster, Client(cluster) as client:
+        res = run_sweep(spec, tmp / "big", client=client)
+        worker_peaks = client.run(_peak_rss_mb)
+    wall = perf_counter() - t0
+    seconds = np.asarray(res.rows.table.column("seconds").to_numpy(), dtype=float)
+    rate = len(spec.points) / wall
+    out = {"points": len(spec.points), "rate_hz": 5.0, "metrics": METRICS, "workers": workers,
+           "wall_s": wall, "points_per_s": rate, "point_seconds": stats(seconds),
+           "counts": res.counts, "peak_rss_mb_client": _peak_rss_mb(),
+           "peak_rss_mb_workers": sorted(worker_peaks.values()),
+           "projected_s_64_workers": len(spec.points) / (rate * 64 / workers)}
+    print(f"--- big: {len(spec.points)} points on {workers} workers: {wall:.1f} s "
+          f"({rate:.1f} points/s); peak RSS client {out['peak_rss_mb_client']:.0f} MB, "
+          f"workers {', '.join(f'{m:.0f}' for m in out['peak_rss_mb_workers'])} MB; "
+          f"64 workers: {out['projected_s_64_workers']:.1f} s; {res.counts}")
     return out
 
 
 def main() -> None:
-    """Run the three measurements and save bench/results/sweep.json."""
+    """Run the measurements and save bench/results/bench_sweep.json."""
     p = argparse.ArgumentParser()
-    p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--points", type=int, default=40, help="points of the closed-form sweep")
-    p.add_argument("--full-points", type=int, default=12, help="points of the full sweep")
-    p.add_argument("--big", type=int, default=1000, help="points of the big sweep (0: skip; "
-                   "the results then go to sweep_throughput.json)")
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--points", type=int, default=24, help="points of the larger sweep of the "
+                   "marginal cost (the smaller has a quarter)")
+    p.add_argument("--dask-points", type=int, default=400)
+    p.add_argument("--big", type=int, default=0, help="run only the big sweep of N points")
+    p.add_argument("--workers", type=int, default=2, help="workers of the big sweep")
     args = p.parse_args()
-    from distributed import Client, LocalCluster
-
     tmp = Path(tempfile.mkdtemp(prefix="bench-sweep-"))
-    result: dict = {}
+    path = RESULTS / "bench_sweep.json"
+    result = json.loads(path.read_text()) if path.is_file() else {}
     try:
-        clusters = {f"workers={w}": LocalCluster(n_workers=w, threads_per_worker=1,
-                                                 host="127.0.0.1",
-                                                 dashboard_address="127.0.0.1:0")
-                    for w in (1, 2)}
-        clients = {k: Client(c) for k, c in clusters.items()}
-        result["closed"] = throughput("closed", spec_of(args.points, ["K0", "K1"], 20.0),
-                                      args.repeats, clients, tmp)
-        result["full"] = throughput("full", spec_of(args.full_points, ["K1", "lambda_opt"],
-                                                    5.0), args.repeats, clients, tmp)
-        for k in clients:
-            clients[k].close()
-            clusters[k].close()
         if args.big:
-            spec = spec_of(args.big, ["K0", "K1"], 20.0)
-            t0 = perf_counter()
-            res = run_sweep(spec, tmp / "big", workers=2)
-            wall = perf_counter() - t0
-            seconds = np.array([r["seconds"] for r in res.rows])
-            result["big"] = {"points": len(spec.points), "rate_hz": 20.0,
-                             "metrics": ["K0", "K1"], "workers": 2, "wall_s": wall,
-                             "points_per_s": len(spec.points) / wall,
-                             "point_seconds": stats(seconds), "counts": res.counts}
-            print(f"--- big: {len(spec.points)} points at 20 Hz on 2 workers: {wall:.1f} s "
-                  f"wall ({len(spec.points) / wall:.1f} points/s), per point "
-                  f"{fmt(stats(seconds), 1e3, ' ms')}; {res.counts}")
+            result.setdefault("big", {})[str(args.big)] = {"machine": machine(),
+                                                            **big(args.big, args.workers, tmp)}
+        else:
+            result["machine"] = machine()
+            result["point"] = point_cost(args.repeats, args.points, tmp)
+            result["dask"] = dask_throughput(max(1, args.repeats // 2), args.dask_points, tmp)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    print(f"wrote {save('sweep' if args.big else 'sweep_throughput', result)}")
+    RESULTS.mkdir(exist_ok=True)
+    path.write_text(json.dumps(result, indent=2))
+    print(f"wrote {path}")
 
 
 if __name__ == "__main__":

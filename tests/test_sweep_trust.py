@@ -377,3 +377,20 @@ def test_a_nan_statistic_has_its_reason_in_the_row(base_file, tmp_path):
     assert ok["reason"] == "" and ok["K1_infeasible"] == 0
     t = read_table(tmp_path / "out")
     assert t.column("reason").to_pylist() == [low["reason"], ""]
+
+
+def test_point_data_leave_the_base_scenario_untouched(base_file):
+    import copy
+
+    from allocator.sweep.spec import point_scenario_data, set_key
+
+    sp = spec(base_file, '[[axes]]\nkey="object.mass"\nvalues=[1.0, 2.0]\n[[axes]]\n'
+              'key="arms.*.torque_limit"\nvalues=[0.9, 1.5]\n[[axes]]\n'
+              'key="arms.arm2.grasp.point[2]"\nvalues=[-0.07]\n')
+    before = copy.deepcopy(sp.scenario_data)
+    for p in sp.points:
+        want = sp.scenario_data
+        for k, v in p.values:
+            want = set_key(want, k, v)
+        assert point_scenario_data(sp, p) == want
+    assert sp.scenario_data == before

@@ -26,6 +26,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import hashlib
+import os
 import warnings
 from collections import OrderedDict
 from pathlib import Path
@@ -65,18 +66,18 @@ class _Lru:
 
 _ARMS = _Lru(MAX_ARMS)
 _STATES = _Lru(MAX_STATES)
-_DIGESTS: dict[tuple[str, int, int], str] = {}  # (path, mtime_ns, size) -> sha256 of the file
+_DIGESTS: dict[tuple[str, int, int, int], str] = {}  # (path, mtime, size, inode) -> sha256
 
 
 def file_digest(path: str | Path) -> str:
     """SHA-256 of a file's bytes (kept while its modification time and size stay)."""
-    p = Path(path)
-    st = p.stat()
-    key = (str(p.resolve()), st.st_mtime_ns, st.st_size)
+    name = os.fspath(path)
+    st = os.stat(name)
+    key = (name, st.st_mtime_ns, st.st_size, st.st_ino)
     if key not in _DIGESTS:
         if len(_DIGESTS) > 4096:
             _DIGESTS.clear()
-        _DIGESTS[key] = hashlib.sha256(p.read_bytes()).hexdigest()
+        _DIGESTS[key] = hashlib.sha256(Path(name).read_bytes()).hexdigest()
     return _DIGESTS[key]
 
 
@@ -107,15 +108,18 @@ def _with_spec(base: Any, spec: ArmSpec) -> Any:
     return arm
 
 
-def cached_arms(scenario: Scenario) -> tuple[Any, ...]:
-    """`allocator.arms.states.load_arms` through the model cache (same models, same errors)."""
+def cached_arms(scenario: Scenario, keys: list[tuple] | None = None) -> tuple[Any, ...]:
+    """`allocator.arms.states.load_arms` through the model cache (same models, same errors).
+
+    ``keys``: the arms' `arm_key`, if already made.
+    """
     from ..errors import ScenarioError
     from .model import ArmModel
 
     out = []
     for i, spec in enumerate(scenario.arms):
         where = f"arms[{i}]"
-        key = arm_key(spec, scenario.path, where)
+        key = keys[i] if keys else arm_key(spec, scenario.path, where)
         base = _ARMS.get(key)
         if base is None:
             base = ArmModel(spec, path=scenario.path, where=where)
@@ -143,11 +147,15 @@ def _trajectory_key(scenario: Scenario) -> tuple:
     return tuple(out)
 
 
-def states_key(scenario: Scenario, rate: float | None) -> tuple:
-    """What the arm states depend on: everything but the object's mass, inertia and limits."""
-    arms = tuple(arm_key(a, scenario.path, f"arms[{i}]") +
-                 (_array(a.grasp_point), _array(a.grasp_rpy_deg))
-                 for i, a in enumerate(scenario.arms))
+def states_key(scenario: Scenario, rate: float | None, keys: list[tuple] | None = None
+               ) -> tuple:
+    """What the arm states depend on: everything but the object's mass, inertia and limits.
+
+    ``keys``: the arms' `arm_key`, if already made.
+    """
+    keys = keys or [arm_key(a, scenario.path, f"arms[{i}]") for i, a in enumerate(scenario.arms)]
+    arms = tuple(k + (_array(a.grasp_point), _array(a.grasp_rpy_deg))
+                 for k, a in zip(keys, scenario.arms))
     hz = float(rate or scenario.trajectory.sample_rate)
     return (arms, _trajectory_key(scenario), hz, _array(scenario.gravity), scenario.task_space)
 
@@ -167,10 +175,11 @@ def cached_samples(scenario: Scenario, rate: float | None = None) -> Samples:
     from .states import _check_finite, build_samples, check_rate
 
     check_rate(rate)
-    key = states_key(scenario, rate)
+    keys = [arm_key(a, scenario.path, f"arms[{i}]") for i, a in enumerate(scenario.arms)]
+    key = states_key(scenario, rate, keys)
     hit: _States | None = _STATES.get(key)
     if hit is None:
-        arms = cached_arms(scenario)
+        arms = cached_arms(scenario, keys)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             samples = build_samples(scenario, rate, arms=arms)
@@ -191,7 +200,7 @@ def cached_samples(scenario: Scenario, rate: float | None = None) -> Samples:
         wrench = object_wrench(scenario.object.mass, inertia_world, m.accel, m.omega,
                                m.omega_dot, scenario.gravity, scenario.d)
     _check_finite(scenario, hit.samples.t, "object wrench h_o^d", wrench)
-    arms = cached_arms(scenario)  # the limits' checks, and τ_max
+    arms = cached_arms(scenario, keys)  # the limits' checks, and τ_max
     return dataclasses.replace(hit.samples, wrench_object=wrench,
                                tau_max=tuple(a.tau_max for a in arms))
 

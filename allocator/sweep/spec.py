@@ -472,9 +472,14 @@ def _points(path: str, axes: tuple[Axis, ...], mode: str, samples: int | None,
 
 def point_scenario_data(spec: SweepSpec, point: Point) -> dict[str, Any]:
     """The scenario's TOML data with the point's values set (and the sweep's rate)."""
-    data = copy.deepcopy(spec.scenario_data)
+    data = dict(spec.scenario_data)  # copied along the paths set, shared elsewhere
     by_key = point.as_dict()
     for a in spec.axes:
         for p in a.paths:
-            assign(data, p, by_key[a.key])
+            node: Any = data
+            for _, step in p[:-1]:
+                node[step] = dict(node[step]) if isinstance(node[step], dict) else \
+                    list(node[step])
+                node = node[step]
+            node[p[-1][1]] = copy.deepcopy(by_key[a.key])
     return data
