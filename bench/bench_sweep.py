@@ -9,7 +9,7 @@ the rest of the file).
 - ``point``: the marginal cost of a K0 + λ* point of the paper team at 10 Hz (101
   samples) over mass × torque limit, against the naive script (`naive_point`: per point,
   Pinocchio IK per arm and sample warm-started from the last, q̇ and q̈ from J, J and τ'
-  by Pinocchio, then one scipy/HiGHS LP per sample for K0 (P0) and one for λ* (P4)).
+  by Pinocchio, K0 per arm in closed form, and one scipy/HiGHS LP per sample for λ*).
   The sweep's marginal cost is (T(n₂) − T(n₁)) / (n₂ − n₁) of two in-process sweeps
   (``run_sweep(..., workers=0)``, the part store and the three files included), so
   start-up costs cancel; the naive script's cost is per point, its models loaded once
@@ -64,21 +64,18 @@ def _lp(c, A_ub, b_ub, A_eq=None, b_eq=None, bounds=None):
 
 
 def naive_k0_lambda(Js, taus, tau_max, r, h_o):
-    """K0 (P0, one LP) and λ* (P4, one LP) at one planar sample, by scipy's HiGHS."""
-    import pinocchio  # noqa: F401  (the script's own dependency)
-
+    """K0 (P0 per arm in closed form) and λ* (P4, one LP) at one planar sample, by HiGHS."""
     N = len(Js)
-    a = [J.T @ h_o for J in Js]
     lo = [-tm - b for b, tm in zip(taus, tau_max)]
     hi = [tm - b for b, tm in zip(taus, tau_max)]
-    A, b = [], []
-    for i in range(N):
-        for j in range(a[i].size):
-            row = np.zeros(N)
-            row[i] = a[i][j]
-            A += [row, -row]
-            b += [hi[i][j], -lo[i][j]]
-    v0, _ = _lp(-np.ones(N), np.array(A), np.array(b), bounds=[(0, None)] * N)
+    k0 = 0.0
+    for J, lo_i, hi_i in zip(Js, lo, hi):  # max k s.t. lo ≤ (J_iᵀ h_o) k ≤ hi, k ≥ 0
+        a = J.T @ h_o
+        if np.any(lo_i > 0) or np.any(hi_i < 0):
+            k0 = np.nan
+            break
+        with np.errstate(divide="ignore", invalid="ignore"):
+            k0 += np.min(np.where(a > 0, hi_i / a, np.where(a < 0, lo_i / a, np.inf)))
     n = 3 * N + 1
     G = np.zeros((3, n))
     for i in range(N):
@@ -94,7 +91,7 @@ def naive_k0_lambda(Js, taus, tau_max, r, h_o):
     v4, _ = _lp(-np.eye(n)[-1], np.vstack([Jt, -Jt]),
                 np.concatenate([np.concatenate(hi), -np.concatenate(lo)]), G, np.zeros(3),
                 [(None, None)] * (n - 1) + [(0, None)])
-    return -v0, -v4
+    return k0, -v4
 
 
 def naive_point(arms, scenario, rate):
@@ -185,7 +182,8 @@ def point_cost(repeats: int, n_points: int, tmp: Path) -> dict:
            "naive_point_s": stats(naive), "naive_over_sweep": stats(naive / marginal),
            "naive_agrees_to": agree}
     print(f"--- a K0 + λ* point at {RATE:g} Hz: sweep marginal "
-          f"{fmt(out['sweep_marginal_s'], 1e3, ' ms')}, naive {fmt(out['naive_point_s'], 1e3, ' ms')}"
+          f"{fmt(out['sweep_marginal_s'], 1e3, ' ms')}, naive "
+          f"{fmt(out['naive_point_s'], 1e3, ' ms')}"
           f", naive / sweep {fmt(out['naive_over_sweep'], unit='×')} "
           f"(values agree to {agree:.1e})")
     return out
