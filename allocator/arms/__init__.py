@@ -5,6 +5,8 @@
 - `states`: `build_samples`, every arm's q, q̇, q̈ and τ' along the trajectory from the
   rigid grasp, as the `Samples` arrays every program takes;
 - `posture`: the posture rule of redundant arms (IK pulled toward ``ik_seed``);
+- `cache`: arm models and arm states kept per process, keyed by what they depend on
+  (`cached_arms`, `cached_samples`: a sweep's points reuse them);
 - `symbolic`: the same dynamics as CasADi expressions, through `adam_` (adam-robotics)
   or `pinocchio_` (``pinocchio.casadi``, where the installed Pinocchio has it).
 

@@ -2,6 +2,8 @@
 
 - `scenario`: `load_scenario` / `parse_scenario` → `Scenario` (`ObjectSpec`,
   `TrajectorySpec`, `ArmSpec`), every check a file can fail;
+- `keys`: key paths into a scenario's TOML (``arms.*.torque_limit``) and scenarios edited
+  by them (`edit_scenario`, ``--set KEY=VALUE``), one parser for sweeps and commands;
 - `write`: a `Scenario` back to TOML (the design programs write their results so);
 - `trajectory`: `object_motion`, the object's pose, twist and acceleration per sample;
 - `models`: ``package://`` robot models shipped by packages (example-robot-data).
