@@ -212,7 +212,8 @@ def cache_info() -> dict[str, int]:
 
 
 def clear() -> None:
-    """Empty both caches (and the file digests)."""
-    _ARMS.items.clear()
-    _STATES.items.clear()
+    """Empty both caches (and the file digests); their counts start again at 0."""
+    for c in (_ARMS, _STATES):
+        c.items.clear()
+        c.hits = c.misses = 0
     _DIGESTS.clear()
