@@ -394,3 +394,34 @@ def test_point_data_leave_the_base_scenario_untouched(base_file):
             want = set_key(want, k, v)
         assert point_scenario_data(sp, p) == want
     assert sp.scenario_data == before
+
+
+def table_line(tmp_path: Path) -> Path:
+    """The paper team on its line scenario, run by a tabulated time law (a CSV beside it)."""
+    import dataclasses
+
+    from allocator.design.min_time import law_times
+    from allocator.scene.write import write_scenario
+
+    line = load_scenario(ROOT / "problems" / "paper_omx4_line.toml")
+    law = np.array([[0.0, 0.0, 1.0], [0.05, 0.3162277660168379, -1.0], [0.1, 0.0, 0.0]])
+    fast = dataclasses.replace(line, trajectory=dataclasses.replace(
+        line.trajectory, time_law="table", law=law, duration=float(law_times(law)[-1])))
+    return write_scenario(fast, tmp_path / "table.toml")
+
+
+def test_time_law_csv_with_bom_and_crlf_is_read_and_its_content_fingerprinted(tmp_path):
+    scn = table_line(tmp_path)
+    csv = next(tmp_path.glob("*.csv"))
+    plain = load_scenario(scn).trajectory.law
+    csv.write_bytes(b"\xef\xbb\xbf" + csv.read_bytes().replace(b"\n", b"\r\n"))
+    assert np.array_equal(load_scenario(scn).trajectory.law, plain)
+    sweep = tmp_path / "s.toml"
+    sweep.write_text(f'scenario = "{scn.name}"\nmetrics=["K0"]\n[[axes]]\n'
+                     'key="object.mass"\nvalues=[1.0, 2.0]\n')
+    first = load_sweep(sweep)
+    assert str(csv.resolve()) in dict(first.files)
+    run_sweep(first, tmp_path / "out", workers=0)
+    csv.write_bytes(csv.read_bytes() + b"# edited\r\n")  # the file's content changed
+    with pytest.raises(ScenarioError, match="another sweep"):
+        run_sweep(load_sweep(sweep), tmp_path / "out", workers=0, resume=True)

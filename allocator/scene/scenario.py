@@ -409,7 +409,8 @@ def _law_table(r: _Reader, base_dir: Path) -> tuple[np.ndarray, str]:
     name = r.string("time_law_table")
     path = base_dir / name
     try:
-        data = np.loadtxt(path, delimiter=",", comments="#", ndmin=2)
+        text = path.read_bytes().decode("utf-8-sig")  # with or without a BOM; LF or CRLF
+        data = np.loadtxt(text.splitlines(), delimiter=",", comments="#", ndmin=2)
     except (OSError, ValueError) as e:
         raise r.fail("time_law_table", f"cannot read {name!r} as CSV rows s, ṡ, s̈: "
                      f"{str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
