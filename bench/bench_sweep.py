@@ -18,8 +18,9 @@ the rest of the file).
   worker processes (started once, outside the timing), and Dask's per-task overhead:
   the wall time per task of a no-op task mapped over the cluster.
 - ``big``: ``--big N`` points (K0 and λ*, 5 Hz) on ``--workers`` workers as
-  `allocator sweep` runs them (cluster start-up and files included): wall time, points
-  per second, and the peak resident memory of the client and of each worker. Run at two
+  `allocator sweep` runs them (files included): wall time, points per second after the
+  cluster's start, and the peak resident memory of the client and of each worker;
+  ``--stop-after S`` interrupts it after S seconds and reports the points finished. Run at two
   sizes, the peaks tell whether memory grows with the number of points. The projection
   to 64 workers scales the 2-worker rate by 32 (points are independent; Dask's per-task
   overhead, measured, is far below a task's work).
@@ -237,28 +238,55 @@ def dask_throughput(repeats: int, n_points: int, tmp: Path) -> dict:
     return out
 
 
-def big(n: int, workers: int, tmp: Path) -> dict:
-    """``n`` points on a new LocalCluster, as `allocator sweep` runs it; wall and peak memory."""
+def big(n: int, workers: int, tmp: Path, stop_after: float | None = None) -> dict:
+    """``n`` points on a new LocalCluster, as `allocator sweep` runs it; wall and peak memory.
+
+    ``stop_after`` [s]: interrupt the sweep then (as Ctrl-C does: finished batches stay in
+    the part store) and report the points finished so far and their rate.
+    """
+    import _thread
+    import threading
+
+    import pyarrow.parquet as pq
     from distributed import Client, LocalCluster
 
     spec = spec_of(n, rate=5.0)
+    timer = threading.Timer(stop_after, _thread.interrupt_main) if stop_after else None
     t0 = perf_counter()
+    done = True
     with LocalCluster(n_workers=workers, threads_per_worker=1, host="127.0.0.1",
                       dashboard_address="127.0.0.1:0") as cluster, Client(cluster) as client:
-        res = run_sweep(spec, tmp / "big", client=client)
+        t_up = perf_counter() - t0
+        if timer:
+            timer.start()
+        try:
+            res = run_sweep(spec, tmp / "big", client=client)
+            seconds = np.asarray(res.rows.table.column("seconds").to_numpy(), dtype=float)
+            counts = res.counts
+        except KeyboardInterrupt:
+            done = False
+            parts = sorted((tmp / "big" / "sweep.parts").glob("part-*.parquet"))
+            seconds = np.concatenate([pq.read_table(f).column("seconds").to_numpy()
+                                      for f in parts]) if parts else np.array([np.nan])
+            counts = {"finished": int(np.isfinite(seconds).sum())}
+        finally:
+            if timer:
+                timer.cancel()
+        wall = perf_counter() - t0
         worker_peaks = client.run(_peak_rss_mb)
-    wall = perf_counter() - t0
-    seconds = np.asarray(res.rows.table.column("seconds").to_numpy(), dtype=float)
-    rate = len(spec.points) / wall
-    out = {"points": len(spec.points), "rate_hz": 5.0, "metrics": METRICS, "workers": workers,
-           "wall_s": wall, "points_per_s": rate, "point_seconds": stats(seconds),
-           "counts": res.counts, "peak_rss_mb_client": _peak_rss_mb(),
+    finished = len(spec.points) if done else int(np.isfinite(seconds).sum())
+    rate = finished / (wall - t_up)
+    out = {"points": len(spec.points), "finished": finished, "completed": done,
+           "rate_hz": 5.0, "metrics": METRICS, "workers": workers, "wall_s": wall,
+           "cluster_start_s": t_up, "points_per_s": rate, "point_seconds": stats(seconds),
+           "counts": counts, "peak_rss_mb_client": _peak_rss_mb(),
            "peak_rss_mb_workers": sorted(worker_peaks.values()),
            "projected_s_64_workers": len(spec.points) / (rate * 64 / workers)}
-    print(f"--- big: {len(spec.points)} points on {workers} workers: {wall:.1f} s "
-          f"({rate:.1f} points/s); peak RSS client {out['peak_rss_mb_client']:.0f} MB, "
-          f"workers {', '.join(f'{m:.0f}' for m in out['peak_rss_mb_workers'])} MB; "
-          f"64 workers: {out['projected_s_64_workers']:.1f} s; {res.counts}")
+    print(f"--- big: {finished} of {len(spec.points)} points on {workers} workers in "
+          f"{wall:.1f} s ({rate:.1f} points/s after a {t_up:.1f} s start); peak RSS client "
+          f"{out['peak_rss_mb_client']:.0f} MB, workers "
+          f"{', '.join(f'{m:.0f}' for m in out['peak_rss_mb_workers'])} MB; 64 workers: "
+          f"{out['projected_s_64_workers']:.1f} s; {counts}")
     return out
 
 
@@ -271,6 +299,8 @@ def main() -> None:
     p.add_argument("--dask-points", type=int, default=400)
     p.add_argument("--big", type=int, default=0, help="run only the big sweep of N points")
     p.add_argument("--workers", type=int, default=2, help="workers of the big sweep")
+    p.add_argument("--stop-after", type=float, help="big sweep: interrupt it after this many "
+                   "seconds and report the points finished")
     args = p.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench-sweep-"))
     path = RESULTS / "bench_sweep.json"
@@ -278,7 +308,8 @@ def main() -> None:
     try:
         if args.big:
             result.setdefault("big", {})[str(args.big)] = {"machine": machine(),
-                                                            **big(args.big, args.workers, tmp)}
+                                                            **big(args.big, args.workers, tmp,
+                                                                args.stop_after)}
         else:
             result["machine"] = machine()
             result["point"] = point_cost(args.repeats, args.points, tmp)
