@@ -93,9 +93,10 @@ def load(args: argparse.Namespace) -> Any:
     from .scene.examples import scenario_file
 
     path = scenario_file(args.scenario)  # a missing file is reported before numpy is loaded
-    from .scene.scenario import load_scenario
+    from .scene.keys import edit_scenario
 
-    return load_scenario(path)
+    # ``--set KEY=VALUE`` edits, with the key paths and checks of a sweep's axes
+    return edit_scenario(path, getattr(args, "set", None), rate=getattr(args, "rate", None))
 
 
 def _table(rows: list[list[str]], header: list[str]) -> str:
@@ -143,6 +144,13 @@ def _check_rate(scenario, rate: float | None) -> None:
     check_rate(rate)
     if rate is not None:
         check_sample_grid(scenario.trajectory.duration, rate, scenario.path, "--rate")
+
+
+def add_set_flag(parser: argparse.ArgumentParser) -> None:
+    """``--set KEY=VALUE`` (repeatable): edit the scenario by key path, as a sweep's axes do."""
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="set a scenario key before the run, e.g. object.mass=2.5 or "
+                        "'arms.*.torque_limit=1.2' (repeatable; key paths as in sweeps)")
 
 
 def cmd_study(args: argparse.Namespace) -> int:
@@ -497,6 +505,7 @@ def _scenario_command(sub: Any, name: str, help: str, run: Command) -> argparse.
     """A subcommand that reads a scenario (its first argument), run by ``run``."""
     p = sub.add_parser(name, help=help, description=help)
     p.add_argument("scenario", help=SCENARIO_HELP)
+    add_set_flag(p)
     p.set_defaults(run=run)
     return p
 

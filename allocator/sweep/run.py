@@ -14,13 +14,14 @@ points' order, so it does not depend on the order in which batches finish.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import shutil
 import sys
 import time
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,13 +30,15 @@ from typing import IO, Any
 import numpy as np
 
 from ..errors import AllocatorError, ScenarioError, SelfSupportWarning
+from .outputs import Rows
 from .spec import Point, SweepSpec, point_scenario_data
 
 Row = dict[str, Any]
 Evaluate = Callable[[SweepSpec, Point], Row]
 KILLED = "KilledWorker"  # status of a point whose worker died on every try
 PARTS = "sweep.parts"
-MAX_BATCH = 16  # points per task at most, when the sweep file does not say
+MAX_BATCH = 64  # points per task at most, when the sweep file does not say
+SCHEDULER_TIMEOUT = "10s"  # to reach a running scheduler
 
 
 @dataclass(frozen=True)
@@ -43,21 +46,51 @@ class SweepResult:
     """A finished sweep: its rows in the points' order, the counts and the files."""
 
     spec: SweepSpec
-    rows: list[Row] = field(repr=False)
+    rows: Sequence[Row] = field(repr=False)  # read from the table as dicts (`outputs.Rows`)
     counts: dict[str, int]
     computed: int  # points computed by this run (the rest came from the part store)
     files: tuple[Path, ...] = ()
 
 
 def study_point(scenario: Any, rate: float | None, metrics: tuple[str, ...]) -> Any:
-    """The study of one point: `allocator.study.run_study`, the one call of the sweep.
+    """The study of one point: `allocator.study.run_study` of the requested metrics only.
 
     Only the requested metrics, the methods they need and their certificates are
-    computed (`allocator.study.study_plan`).
+    computed (`allocator.study.study_plan`). The arm states come from the worker's
+    caches (`allocator.arms.cache`): a point that changes only the object, the limits
+    or nothing the arms read reuses them.
     """
+    from ..arms.cache import cached_samples
     from ..study import run_study
 
-    return run_study(scenario, rate=rate, metrics=metrics)
+    samples = cached_samples(scenario, rate)
+    return run_study(scenario, rate=rate, samples=samples, metrics=metrics)
+
+
+def nan_reason(metric: str, values: np.ndarray, t: np.ndarray, samples: Any) -> str:
+    """Why a metric has no minimum: where it is infeasible (or unbounded), first time, cause.
+
+    ``infeasible`` is no allocation within the torque limits at that sample; where an arm
+    cannot even move itself (|τ'| > τ_max) the cause names the arm and joint.
+    """
+    bad = ~np.isfinite(values)
+    if not bad.any():
+        return ""
+    k = int(np.argmax(bad))
+    kind = "unbounded" if np.isinf(values[k]) else "infeasible"
+    why = "no allocation within the torque limits" if kind == "infeasible" else \
+        "the task wrench loads no joint"
+    if samples is not None and kind == "infeasible":
+        from ..programs.closed_form import SelfSupport
+
+        sup = SelfSupport.of(samples)
+        over = sup.ratio[k] > 1.0
+        if over.any():
+            i = int(np.argmax(sup.ratio[k]))
+            why = (f"arm '{sup.arm_names[i]}' cannot move itself: joint {int(sup.joint[k, i])} "
+                   f"needs {sup.need[k, i]:.4g} N·m, limit {sup.limit[k, i]:.4g} N·m")
+    return (f"{metric}: {kind} at {int(bad.sum())} of {values.size} samples, first at "
+            f"t = {float(t[k]):.4g} s ({why})")
 
 
 def _one_line(e: BaseException) -> str:
@@ -72,10 +105,7 @@ def evaluate_point(spec: SweepSpec, point: Point) -> Row:
     from ..scene.scenario import parse_scenario
 
     start = time.perf_counter()
-    row: Row = {"point": point.id, **point.as_dict()}
-    nan = float("nan")
-    for m in spec.metrics:
-        row[f"{m}_min"] = row[f"{m}_mean"] = row[f"{m}_t_at_min"] = nan
+    row = failed_row(spec, point, "", "")
     try:
         scenario = parse_scenario(point_scenario_data(spec, point), base_dir=spec.base_dir,
                                   path=spec.scenario_path)
@@ -83,20 +113,28 @@ def evaluate_point(spec: SweepSpec, point: Point) -> Row:
             warnings.simplefilter("always")
             result = study_point(scenario, spec.rate, spec.metrics)
         summary = result.summary()
+        reasons = []
         for m in spec.metrics:
             s = summary.get(m, {})
-            for stat in ("min", "mean", "t_at_min"):
-                v = s.get(stat)
-                row[f"{m}_{stat}"] = nan if v is None else float(v)
             v = result.columns.get(m)
-            if v is not None and np.isnan(v).any():  # infeasible somewhere: no minimum
-                row[f"{m}_min"] = nan
-                row[f"{m}_t_at_min"] = float(result.t[int(np.argmax(np.isnan(v)))])
+            if v is None:
+                raise AllocatorError(f"the study of this point has no metric '{m}'")
+            for stat in ("min", "mean", "t_at_min"):
+                x = s.get(stat)
+                row[f"{m}_{stat}"] = float("nan") if x is None else float(x)
+            bad = ~np.isfinite(v)
+            row[f"{m}_infeasible"] = int(bad.sum())
+            if bad.any():  # infeasible somewhere: no minimum; t_at_min is the first such time
+                row[f"{m}_min"] = float("nan")
+                row[f"{m}_t_at_min"] = float(result.t[int(np.argmax(bad))])
+                reasons.append(nan_reason(m, v, result.t, result.samples))
         row["status"] = "ok"
+        row["reason"] = "; ".join(reasons)
         row["error"] = " ".join(f"warning: {_one_line(Exception(str(w.message)))}"
                                 for w in caught if issubclass(w.category, SelfSupportWarning))
     except Exception as e:  # noqa: BLE001 - every failure of a point is a recorded result
         row["status"], row["error"] = type(e).__name__, _one_line(e)
+        row["reason"] = f"not computed ({row['status']}): {row['error']}"
     row["seconds"] = time.perf_counter() - start
     return row
 
@@ -114,7 +152,9 @@ def failed_row(spec: SweepSpec, point: Point, status: str, error: str) -> Row:
     row: Row = {"point": point.id, **point.as_dict()}
     for m in spec.metrics:
         row[f"{m}_min"] = row[f"{m}_mean"] = row[f"{m}_t_at_min"] = nan
-    row.update(status=status, error=error, seconds=nan)
+        row[f"{m}_infeasible"] = None
+    row.update(status=status, reason=f"not computed ({status}): {error}" if status else "",
+               error=error, seconds=nan)
     return row
 
 
@@ -142,15 +182,59 @@ class PartStore:
         write_text(stamp, spec.fingerprint() + "\n")
         self._n = len(list(self.dir.glob("part-*.parquet")))
 
-    def rows(self) -> dict[str, Row]:
-        """{point id: row} of every stored row (the first one if a point is stored twice)."""
+    def parts(self) -> Iterator[Any]:
+        """Each stored part as a `pyarrow.Table`, in file order.
+
+        A part that cannot be read as this sweep's table (truncated, corrupt, another
+        layout) is set aside as ``*.parquet.bad`` with a warning: its points are computed
+        again.
+        """
+        import pyarrow as pa
         import pyarrow.parquet as pq
 
-        out: dict[str, Row] = {}
+        from .outputs import columns
+
+        names = columns(self.spec)
         for f in sorted(self.dir.glob("part-*.parquet")):
-            for row in pq.read_table(f).to_pylist():
-                out.setdefault(row["point"], row)
+            try:
+                table = pq.read_table(f)
+                if table.column_names != names:
+                    raise ValueError(f"its columns are {table.column_names}, not {names}")
+            except (pa.ArrowException, OSError, ValueError) as e:
+                f.replace(f.with_name(f.name + ".bad"))
+                warnings.warn(f"sweep: {f} cannot be read ({_one_line(e)}); set aside as "
+                              f"{f.name}.bad, its points are computed again", stacklevel=3)
+                continue
+            yield table
+
+    def statuses(self) -> dict[str, str]:
+        """{point id: status} of every stored point (the first row if one is stored twice)."""
+        out: dict[str, str] = {}
+        for t in self.parts():
+            for pid, status in zip(t.column("point").to_pylist(),
+                                   t.column("status").to_pylist()):
+                out.setdefault(pid, status)
         return out
+
+    def table(self, points: tuple[Point, ...]) -> Any:
+        """The stored rows of ``points``, in their order, as one `pyarrow.Table`.
+
+        Columnar all the way: memory is a few bytes per point and number, no dicts.
+        """
+        import pyarrow as pa
+
+        from .outputs import to_arrow
+
+        parts = list(self.parts())
+        table = pa.concat_tables(parts) if parts else to_arrow(self.spec, [])
+        first: dict[str, int] = {}
+        for i, pid in enumerate(table.column("point").to_pylist()):
+            first.setdefault(pid, i)
+        missing = [p.id for p in points if p.id not in first]
+        if missing:
+            raise AllocatorError(f"sweep: {len(missing)} points are missing from "
+                                 f"{self.dir} (first: {missing[0]})")
+        return table.take(pa.array([first[p.id] for p in points], type=pa.int64()))
 
     def write(self, rows: list[Row]) -> None:
         """Store one batch's rows (atomically: a part is whole or absent)."""
@@ -213,18 +297,61 @@ def batch_size(spec: SweepSpec, n_todo: int, n_workers: int) -> int:
     return max(1, min(MAX_BATCH, math.ceil(n_todo / (4 * max(n_workers, 1)))))
 
 
+def scheduler_address(scheduler: str) -> str:
+    """The address of ``--scheduler`` (an address, or a scheduler file), checked.
+
+    Raises `ScenarioError` (key ``--scheduler``) with one line for an empty value, a
+    directory, a file that is not a scheduler file, or an unknown address scheme.
+    """
+    import json
+
+    from distributed.comm.registry import backends
+
+    def fail(why: str) -> ScenarioError:
+        return ScenarioError("", "--scheduler", why)
+
+    text = scheduler.strip()
+    if not text:
+        raise fail("is empty: give a scheduler address (tcp://HOST:PORT) or a scheduler file "
+                   "(dask scheduler --scheduler-file FILE)")
+    path = Path(text)
+    if "://" not in text and path.exists():
+        if not path.is_file():
+            raise fail(f"{text} is a directory, not a scheduler file")
+        try:
+            data = json.loads(path.read_bytes().decode("utf-8-sig"))
+        except (OSError, UnicodeDecodeError, ValueError) as e:
+            raise fail(f"{text} is not a Dask scheduler file (JSON written by "
+                       f"'dask scheduler --scheduler-file'): {_one_line(e)}") from None
+        if not isinstance(data, dict) or not isinstance(data.get("address"), str):
+            raise fail(f"{text} is not a Dask scheduler file: it has no \"address\" (the "
+                       "file 'dask scheduler --scheduler-file' writes)")
+        text = data["address"]
+    elif "://" not in text and (text.endswith(".json") or "/" in text):
+        raise fail(f"no scheduler file {text}; give tcp://HOST:PORT or an existing file")
+    scheme, sep, rest = text.partition("://")
+    if sep and scheme not in backends:
+        raise fail(f"unknown scheme '{scheme}://' in {text}; schemes are "
+                   f"{', '.join(s + '://' for s in sorted(backends))}")
+    host, colon, port = (rest if sep else text).rpartition(":")
+    if scheme in ("tcp", "tls", "ws", "wss", text) and (not colon or not host or
+                                                        not port.isdigit()):
+        raise fail(f"'{text}' is not an address: give tcp://HOST:PORT")
+    return text if sep else f"tcp://{text}"
+
+
 @contextmanager
 def _client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
     """A Dask client: on ``scheduler`` (address or scheduler file) or a new LocalCluster."""
     from distributed import Client, LocalCluster
 
-    if scheduler:
-        kw = {"scheduler_file": scheduler} if Path(scheduler).is_file() else \
-            {"address": scheduler}
+    if scheduler is not None:
+        address = scheduler_address(scheduler)
         try:
-            client = Client(timeout="20s", **kw)
-        except (OSError, TimeoutError) as e:
-            raise AllocatorError(f"cannot reach the Dask scheduler {scheduler}: {e}") from e
+            client = Client(address, timeout=SCHEDULER_TIMEOUT)
+        except (OSError, TimeoutError, ValueError) as e:
+            raise AllocatorError(f"cannot reach the Dask scheduler at {address} "
+                                 f"(--scheduler {scheduler}): {_one_line(e)}") from e
         with client:
             yield client
         return
@@ -266,13 +393,13 @@ def run_sweep(spec: SweepSpec, out: str | Path, workers: int | None = None,
     from .outputs import write_outputs
 
     with ExitStack() as stack:
-        if client is None and (workers != 0 or scheduler):  # connect before touching DIR
+        if client is None and (workers != 0 or scheduler is not None):  # before touching DIR
             client = stack.enter_context(_client(workers, scheduler))
         store = PartStore(out, spec, resume)
-        done = {pid: r for pid, r in store.rows().items() if r["status"] != KILLED}
+        done = {pid: st for pid, st in store.statuses().items() if st != KILLED}
         todo = [p for p in spec.points if p.id not in done]
         bar = Progress(len(spec.points), len(done),
-                       sum(r["status"] != "ok" for r in done.values()), progress)
+                       sum(st != "ok" for st in done.values()), progress)
         if todo and client is not None:
             _on_dask(client, spec, todo, store, bar, evaluate)
         elif todo:
@@ -281,13 +408,12 @@ def run_sweep(spec: SweepSpec, out: str | Path, workers: int | None = None,
                 rows = run_batch(spec, todo[i:i + size], evaluate)
                 store.write(rows)
                 bar.update(rows)
-    by_id = store.rows()
-    rows = [by_id[p.id] for p in spec.points]
+    table = store.table(spec.points)
     counts: dict[str, int] = {}
-    for r in rows:
-        counts[r["status"]] = counts.get(r["status"], 0) + 1
-    files = write_outputs(spec, rows, out)
-    return SweepResult(spec=spec, rows=rows, counts=counts, computed=len(todo),
+    for st in table.column("status").to_pylist():
+        counts[st] = counts.get(st, 0) + 1
+    files = write_outputs(spec, table, out)
+    return SweepResult(spec=spec, rows=Rows(table), counts=counts, computed=len(todo),
                        files=tuple(files))
 
 
@@ -301,10 +427,12 @@ def _on_dask(client: Any, spec: SweepSpec, todo: list[Point], store: PartStore,
 
     tag = f"{spec.fingerprint()}-{uuid.uuid4().hex[:8]}"  # one run's keys, never reused
     live: dict[str, tuple[Any, list[Point]]] = {}  # key: (future, its points)
+    # the spec goes to every worker once, without its points (each task carries its own)
+    [shared] = client.scatter([dataclasses.replace(spec, points=())], broadcast=True)
 
     def submit(points: list[Point]) -> Any:
         key = f"sweep-{tag}-{points[0].index}-{len(points)}"
-        fut = client.submit(run_batch, spec, points, evaluate, key=key, pure=False)
+        fut = client.submit(run_batch, shared, points, evaluate, key=key, pure=False)
         live[fut.key] = (fut, points)
         return fut
 

@@ -28,23 +28,34 @@ import hashlib
 import itertools
 import json
 import math
-import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import tomllib
 
 from ..errors import ScenarioError, suggest
+from ..scene.keys import (
+    Step,
+    Value,
+    assign,
+    get_path,
+    normal,
+    parse_key,
+    read_toml,
+    resolve_key,
+    same_kind,
+    set_key,
+)
 
 MODES = ("grid", "zip", "random")
 MAX_POINTS = 1_000_000  # largest sweep accepted
+TABLE_LAYOUT = 2  # the table's columns (outputs.columns); parts of another layout are not reused
 TOP_KEYS = ("scenario", "metrics", "rate", "mode", "samples", "seed", "batch", "axes")
 AXIS_KEYS = ("key", "values", "start", "stop", "num")
 
-Value = float | bool | str | list[Any]
-Step = tuple[str, Any]  # ("key", name) | ("index", i): one step of a concrete key path
+__all__ = ["Axis", "Point", "SweepSpec", "get_path", "load_sweep", "parse_key", "parse_sweep",
+           "resolve_key", "set_key"]
 
 
 @dataclass(frozen=True)
@@ -86,6 +97,7 @@ class SweepSpec:
     samples: int | None = None
     seed: int = 0
     batch: int | None = None
+    files: tuple[tuple[str, str], ...] = ()  # (path, SHA-256) of every file a point reads
 
     @property
     def base_dir(self) -> Path:
@@ -105,7 +117,8 @@ class SweepSpec:
     def fingerprint(self) -> str:
         """A hash of everything that decides the table: resumed parts must match it."""
         blob = json.dumps({"scenario": self.scenario_data, "metrics": self.metrics,
-                           "rate": self.rate, "points": [p.id for p in self.points]},
+                           "rate": self.rate, "points": [p.id for p in self.points],
+                           "files": self.files, "table": TABLE_LAYOUT},
                           sort_keys=True, default=str)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
@@ -121,23 +134,10 @@ def _fail(path: str, key: str, why: str) -> ScenarioError:
     return ScenarioError(path, key, why)
 
 
-def _suggest(name: str, known: list[str]) -> str:
-    return suggest(name, known, "known")
-
-
 def load_sweep(path: str | Path) -> SweepSpec:
     """Read and check a sweep file and the scenario it names. Raises `ScenarioError`."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise _fail(str(path), "", "file not found") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise _fail(str(path), "", f"cannot read: {e}") from e
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise _fail(str(path), "", f"malformed TOML: {e}") from e
+    data = read_toml(path, lambda why: _fail(str(path), "", why))
     return parse_sweep(data, base_dir=path.parent, path=str(path))
 
 
@@ -162,19 +162,14 @@ def parse_sweep(data: dict[str, Any], base_dir: str | Path = ".", path: str = ""
 
     for k in data:
         if k not in TOP_KEYS:
-            raise _fail(path, k, "unknown key" + _suggest(k, list(TOP_KEYS)))
+            raise _fail(path, k, "unknown key" + suggest(k, list(TOP_KEYS)))
     if "scenario" not in data:
         raise _fail(path, "scenario", "missing (the scenario file, relative to this file)")
     if not isinstance(data["scenario"], str):
         raise _fail(path, "scenario", f"must be a file name, got {data['scenario']!r}")
     scenario_path = Path(base_dir) / data["scenario"]
-    try:
-        scenario_data = tomllib.loads(scenario_path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise _fail(path, "scenario", f"file not found: {scenario_path}") from None
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as e:
-        raise _fail(path, "scenario", f"cannot read {scenario_path}: {e}") from e
-    load_scenario(scenario_path)  # the base scenario itself must be valid
+    scenario_data = read_toml(scenario_path, lambda why: _fail(path, "scenario", why))
+    base = load_scenario(scenario_path)  # the base scenario itself must be valid
 
     known = list(known_metrics())
     metrics_raw = data.get("metrics", known)
@@ -183,7 +178,7 @@ def parse_sweep(data: dict[str, Any], base_dir: str | Path = ".", path: str = ""
         raise _fail(path, "metrics", "must be a non-empty list of metric names")
     for i, m in enumerate(metrics_raw):
         if m not in known:
-            raise _fail(path, f"metrics[{i}]", f"unknown metric '{m}'" + _suggest(m, known))
+            raise _fail(path, f"metrics[{i}]", f"unknown metric '{m}'" + suggest(m, known))
         if m in metrics_raw[:i]:
             raise _fail(path, f"metrics[{i}]", f"'{m}' is listed twice")
     rate = _number(path, "rate", data["rate"], positive=True) if "rate" in data else None
@@ -206,6 +201,12 @@ def parse_sweep(data: dict[str, Any], base_dir: str | Path = ".", path: str = ""
     if not isinstance(axes_raw, list) or not axes_raw or \
             not all(isinstance(a, dict) for a in axes_raw):
         raise _fail(path, "axes", "must be a non-empty array of tables ([[axes]])")
+    sizes = [len(a["values"]) if isinstance(a.get("values"), list) else
+             a["num"] if isinstance(a.get("num"), int) and not isinstance(a["num"], bool)
+             else 1 for a in axes_raw]
+    if mode == "grid" and math.prod(sizes) > MAX_POINTS:  # before any axis is built
+        raise _fail(path, "axes", f"the grid has {math.prod(sizes)} points, more than "
+                    f"{MAX_POINTS}")
     axes = tuple(_axis(path, f"axes[{i}]", a, scenario_data, mode)
                  for i, a in enumerate(axes_raw))
     keys = [a.key for a in axes]
@@ -218,132 +219,142 @@ def parse_sweep(data: dict[str, Any], base_dir: str | Path = ".", path: str = ""
             if i2 != i and (p[:len(p2)] == p2 or p2[:len(p)] == p):
                 raise _fail(path, f"axes[{i}].key", f"sets the same scenario key as "
                             f"axes[{i2}] ('{axes[i2].key}')")
+    for i, a in enumerate(axes):
+        _check_effect(path, f"axes[{i}]", a, scenario_data, scenario_path, rate)
     points = _points(path, axes, mode, samples, seed or 0)
+    files = tuple((str(f), file_digest(f)) for f in
+                  read_files(base, axes, scenario_path.parent))
     return SweepSpec(path=path, scenario_path=str(scenario_path), scenario_data=scenario_data,
                      metrics=tuple(metrics_raw), axes=axes, points=points, mode=mode,
-                     rate=rate, samples=samples, seed=seed or 0, batch=batch)
+                     rate=rate, samples=samples, seed=seed or 0, batch=batch, files=files)
 
 
-_PART = re.compile(r"(\*|[A-Za-z0-9_-]+)((?:\[\d+\])*)$")
+def read_files(scenario: Any, axes: tuple[Axis, ...] = (), base_dir: Path = Path(".")
+               ) -> list[Path]:
+    """Every file the points of a sweep read: URDFs, their meshes, time-law tables.
 
-
-def parse_key(key: str) -> list[tuple[str, Any]]:
-    """``arms.arm1.grasp.point[2]`` → [("key", "arms"), ("key", "arm1"), …, ("index", 2)].
-
-    Raises ValueError if it is not a key path.
+    Those of the base scenario, and every existing file an axis of strings names
+    (relative to the scenario's directory), in a stable order.
     """
-    steps: list[tuple[str, Any]] = []
-    if not key:
-        raise ValueError("empty key path")
-    for part in key.split("."):
-        m = _PART.match(part)
-        if not m:
-            raise ValueError(f"'{part}' is not a key (letters, digits, '_', '-', '*', "
-                             f"then [index]s)")
-        steps.append(("key", m.group(1)))
-        steps.extend(("index", int(i)) for i in re.findall(r"\[(\d+)\]", m.group(2)))
-    return steps
+    found: list[Path] = []
+    for arm in scenario.arms:
+        found.append(Path(arm.urdf))
+        found.extend(mesh_files(Path(arm.urdf)))
+    if scenario.trajectory.law_file:
+        found.append(base_dir / scenario.trajectory.law_file)
+    for a in axes:
+        for v in a.values:
+            if isinstance(v, str) and v and (base_dir / v).is_file():
+                found.append(base_dir / v)
+                if v.lower().endswith(".urdf"):
+                    found.extend(mesh_files(base_dir / v))
+    out: dict[str, Path] = {}
+    for f in found:
+        out.setdefault(str(f.resolve()), f.resolve())
+    return [out[k] for k in sorted(out)]
 
 
-def resolve_key(data: Any, key: str) -> list[tuple[Step, ...]]:
-    """The concrete paths of a key path in ``data``. Raises ValueError with a suggestion."""
-    steps = parse_key(key)
-    paths: list[tuple[Step, ...]] = [()]
-    node_of: dict[tuple[Step, ...], Any] = {(): data}
-    shown = ""
-    for kind, name in steps:
-        new: list[tuple[Step, ...]] = []
-        for p in paths:
-            node = node_of[p]
-            if kind == "index":
-                if not isinstance(node, list):
-                    raise ValueError(f"'{shown}' is not a list, so [{name}] does not apply")
-                if name >= len(node):
-                    raise ValueError(f"'{shown}' has {len(node)} entries, no [{name}]")
-                q = p + (("index", name),)
-                new.append(q)
-                node_of[q] = node[name]
-            elif isinstance(node, list) and node and all(isinstance(x, dict) for x in node):
-                arm_names = [str(x.get("name", "")) for x in node]
-                picks = range(len(node)) if name == "*" else \
-                    [arm_names.index(name)] if name in arm_names else []
-                if not picks:
-                    raise ValueError(f"'{shown}' has no entry named '{name}'"
-                                     + _suggest(name, arm_names + ["*"]))
-                for j in picks:
-                    q = p + (("index", j),)
-                    new.append(q)
-                    node_of[q] = node[j]
-            elif isinstance(node, dict):
-                if name not in node:
-                    where = f"'{shown}'" if shown else "the scenario"
-                    raise ValueError(f"{where} has no key '{name}'"
-                                     + _suggest(name, [str(k) for k in node]))
-                q = p + (("key", name),)
-                new.append(q)
-                node_of[q] = node[name]
-            else:
-                raise ValueError(f"'{shown}' is a value, it has no key '{name}'")
-        paths = new
-        shown = f"{shown}.{name}" if kind == "key" and shown else \
-            (name if kind == "key" else f"{shown}[{name}]")
-    for p in paths:
-        if isinstance(node_of[p], dict) or (isinstance(node_of[p], list) and node_of[p]
-                                            and isinstance(node_of[p][0], dict)):
-            raise ValueError(f"'{key}' is a table; sweep one of its keys")
-    return paths
+def mesh_files(urdf: Path) -> list[Path]:
+    """The mesh files a URDF names that exist (relative to it, or ``package://`` found above it)."""
+    import xml.etree.ElementTree as ET
 
-
-def get_path(data: Any, path: tuple[Step, ...]) -> Any:
-    """The value at a concrete path."""
-    for _, name in path:
-        data = data[name]
-    return data
-
-
-def set_key(data: dict[str, Any], key: str, value: Value) -> dict[str, Any]:
-    """A deep copy of a scenario's TOML data with ``key`` (a key path) set to ``value``.
-
-    Raises ValueError if ``key`` does not exist in ``data``.
-    """
-    out = copy.deepcopy(data)
-    for p in resolve_key(out, key):
-        _assign(out, p, value)
+    try:
+        root = ET.parse(urdf).getroot()
+    except (OSError, ET.ParseError):
+        return []
+    out: list[Path] = []
+    for el in root.iter("mesh"):
+        name = el.get("filename", "")
+        if name.startswith("package://"):
+            pkg, _, rest = name[len("package://"):].partition("/")
+            cands = [d / rest for d in urdf.resolve().parents if d.name == pkg]
+        elif name.startswith("file://"):
+            cands = [Path(name[len("file://"):])]
+        else:
+            cands = [urdf.parent / name]
+        out.extend(c for c in cands if c.is_file())
     return out
 
 
-def _assign(data: Any, path: tuple[Step, ...], value: Value) -> None:
-    node = get_path(data, path[:-1])
-    node[path[-1][1]] = copy.deepcopy(value)
+def file_digest(path: Path) -> str:
+    """SHA-256 of a file's content ("missing" if it cannot be read)."""
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError:
+        return "missing"
 
 
-def _same_kind(old: Any, v: Any) -> bool:
-    if isinstance(old, bool) or isinstance(v, bool):
-        return isinstance(old, bool) and isinstance(v, bool)
-    if isinstance(old, (int, float)):
-        return isinstance(v, (int, float))
-    if isinstance(old, str):
-        return isinstance(v, str)
-    if isinstance(old, list):
-        return isinstance(v, list) and len(v) == len(old) and all(
-            _same_kind(a, b) for a, b in zip(old, v))
-    return False
+def study_inputs(scenario: Any, rate: float | None) -> Any:
+    """Everything of a loaded scenario that the study reads, as plain data.
+
+    The sweep's ``rate`` replaces ``trajectory.sample_rate`` (the study samples at it).
+    """
+    import dataclasses
+
+    def plain(x: Any) -> Any:
+        if dataclasses.is_dataclass(x) and not isinstance(x, type):
+            return {f.name: plain(getattr(x, f.name)) for f in dataclasses.fields(x)}
+        if isinstance(x, np.ndarray):
+            return [x.shape, x.tolist()]
+        if isinstance(x, (list, tuple)):
+            return [plain(v) for v in x]
+        if isinstance(x, dict):
+            return {str(k): plain(v) for k, v in sorted(x.items())}
+        if isinstance(x, Path):
+            return str(x)
+        return x
+
+    out = plain(scenario)
+    out.pop("path", None)
+    if rate is not None:
+        out["trajectory"]["sample_rate"] = rate
+    return out
 
 
-def _normal(v: Any) -> Value:
-    """Numbers as floats, so that 2 and 2.0 are one value (one id, one column type)."""
-    if isinstance(v, bool) or isinstance(v, str):
-        return v
-    if isinstance(v, (int, float)):
-        return float(v)
-    return [_normal(x) for x in v]
+def _check_effect(path: str, where: str, axis: Axis, scenario_data: dict[str, Any],
+                  scenario_path: Path, rate: float | None) -> None:
+    """An axis must change what the study reads: one that the sweep overrides is an error.
+
+    The scenario is loaded at two of the axis' values (start and stop of a random axis)
+    and what its study reads (`study_inputs`, the sweep's rate applied) compared. Values
+    the loader refuses are left to the points, which record the error.
+    """
+    from ..errors import AllocatorError
+    from ..scene.scenario import parse_scenario
+
+    if rate is not None and any(p[:2] == (("key", "trajectory"), ("key", "sample_rate"))
+                                for p in axis.paths):
+        raise _fail(path, f"{where}.key", f"'{axis.key}' is overridden by the sweep's rate = "
+                    f"{rate:g} Hz: every point would be studied at {rate:g} Hz; drop rate "
+                    "or this axis")
+    first = json.dumps(axis.values[0])
+    other = next((json.dumps(v) for v in axis.values[1:] if json.dumps(v) != first), None)
+    values = [first] if other is None else [first, other]
+    if axis.start is not None and axis.stop is not None:
+        values = [json.dumps(axis.start), json.dumps(axis.stop)]
+    if len(values) < 2 or values[0] == values[1]:
+        return
+    seen = []
+    for v in values:
+        data = copy.deepcopy(scenario_data)
+        for p in axis.paths:
+            assign(data, p, json.loads(v))
+        try:
+            sc = parse_scenario(data, base_dir=scenario_path.parent, path=str(scenario_path))
+        except AllocatorError:
+            return
+        seen.append(study_inputs(sc, rate))
+    if seen[0] == seen[1]:
+        raise _fail(path, f"{where}.key", f"'{axis.key}' does not change the study: its "
+                    f"values {values[0]} and {values[1]} give the same inputs (a key the "
+                    "study does not read, or one the sweep overrides)")
 
 
 def _axis(path: str, where: str, a: dict[str, Any], scenario: dict[str, Any],
           mode: str) -> Axis:
     for k in a:
         if k not in AXIS_KEYS:
-            raise _fail(path, f"{where}.{k}", "unknown key" + _suggest(k, list(AXIS_KEYS)))
+            raise _fail(path, f"{where}.{k}", "unknown key" + suggest(k, list(AXIS_KEYS)))
     if not isinstance(a.get("key"), str):
         raise _fail(path, f"{where}.key", "missing (a scenario key path such as object.mass)")
     key = a["key"]
@@ -362,11 +373,14 @@ def _axis(path: str, where: str, a: dict[str, Any], scenario: dict[str, Any],
         raw = a["values"]
         if not isinstance(raw, list) or not raw:
             raise _fail(path, f"{where}.values", "must be a non-empty list")
+        if len(raw) > MAX_POINTS:
+            raise _fail(path, f"{where}.values", f"has {len(raw)} values, more than "
+                        f"{MAX_POINTS} (the most points a sweep has)")
         for i, v in enumerate(raw):
-            if not _same_kind(old, v):
+            if not same_kind(old, v):
                 raise _fail(path, f"{where}.values[{i}]",
                             f"{v!r} does not fit '{key}', whose scenario value is {old!r}")
-        values = tuple(_normal(v) for v in raw)
+        values = tuple(normal(v) for v in raw)
     else:
         for k in ("start", "stop") + (() if mode == "random" else ("num",)):
             if k not in a:
@@ -376,10 +390,16 @@ def _axis(path: str, where: str, a: dict[str, Any], scenario: dict[str, Any],
                         "(set samples)")
         start = _number(path, f"{where}.start", a["start"])
         stop = _number(path, f"{where}.stop", a["stop"])
-        if not _same_kind(old, 0.0):
+        if not same_kind(old, 0.0):
             raise _fail(path, f"{where}.key", f"'{key}' holds {old!r}; start/stop need a "
                         "number")
         num = _integer(path, f"{where}.num", a["num"], 1) if mode != "random" else 2
+        if num > MAX_POINTS:
+            raise _fail(path, f"{where}.num", f"must be <= {MAX_POINTS} (the most points a "
+                        f"sweep has), got {num}")
+        if num == 1 and start != stop:
+            raise _fail(path, f"{where}.num", f"num = 1 gives one value, but start = {start:g} "
+                        f"and stop = {stop:g} differ; give num >= 2, or values = [{start:g}]")
         values = tuple(float(x) for x in np.linspace(start, stop, num))
     if mode == "random":
         if has_values:
@@ -396,24 +416,42 @@ def point_id(values: tuple[tuple[str, Value], ...]) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
 
-def _points(path: str, axes: tuple[Axis, ...], mode: str, samples: int | None,
-            seed: int) -> tuple[Point, ...]:
-    keys = [a.key for a in axes]
+def point_count(path: str, axes: tuple[Axis, ...], mode: str, samples: int | None) -> int:
+    """How many points the sweep has; more than `MAX_POINTS` (or axes that do not fit) raise.
+
+    Counted from the axes' lengths alone, so a cap is never reached by allocating.
+    """
     if mode == "grid":
         n = math.prod(len(a.values) for a in axes)
         if n > MAX_POINTS:
             raise _fail(path, "axes", f"the grid has {n} points, more than {MAX_POINTS}")
-        rows: list[tuple[Value, ...]] = list(itertools.product(*(a.values for a in axes)))
-    elif mode == "zip":
+        return n
+    if mode == "zip":
         lengths = {a.key: len(a.values) for a in axes}
         if len(set(lengths.values())) > 1:
             raise _fail(path, "axes", "mode = \"zip\" needs axes of one length, got " +
                         ", ".join(f"{k}: {n}" for k, n in lengths.items()))
+        n = next(iter(lengths.values()))
+        if n > MAX_POINTS:
+            raise _fail(path, "axes", f"mode = \"zip\" has {n} points, more than {MAX_POINTS}")
+        return n
+    if samples is None:
+        raise _fail(path, "samples", "missing (number of points of mode = \"random\")")
+    if samples > MAX_POINTS:
+        raise _fail(path, "samples", f"must be <= {MAX_POINTS}, got {samples}")
+    return samples
+
+
+def _points(path: str, axes: tuple[Axis, ...], mode: str, samples: int | None,
+            seed: int) -> tuple[Point, ...]:
+    keys = [a.key for a in axes]
+    n = point_count(path, axes, mode, samples)  # the cap, before any point exists
+    if mode == "grid":
+        rows: list[tuple[Value, ...]] = list(itertools.product(*(a.values for a in axes)))
+    elif mode == "zip":
         rows = list(zip(*(a.values for a in axes)))
     else:
-        assert samples is not None
-        if samples > MAX_POINTS:
-            raise _fail(path, "samples", f"must be <= {MAX_POINTS}, got {samples}")
+        samples = n
         rng = np.random.default_rng(seed)
         low = np.array([a.start for a in axes], dtype=float)  # set for every random axis
         high = np.array([a.stop for a in axes], dtype=float)
@@ -434,9 +472,14 @@ def _points(path: str, axes: tuple[Axis, ...], mode: str, samples: int | None,
 
 def point_scenario_data(spec: SweepSpec, point: Point) -> dict[str, Any]:
     """The scenario's TOML data with the point's values set (and the sweep's rate)."""
-    data = copy.deepcopy(spec.scenario_data)
+    data = dict(spec.scenario_data)  # copied along the paths set, shared elsewhere
     by_key = point.as_dict()
     for a in spec.axes:
         for p in a.paths:
-            _assign(data, p, by_key[a.key])
+            node: Any = data
+            for _, step in p[:-1]:
+                node[step] = dict(node[step]) if isinstance(node[step], dict) else \
+                    list(node[step])
+                node = node[step]
+            node[p[-1][1]] = copy.deepcopy(by_key[a.key])
     return data
