@@ -169,7 +169,7 @@ class Handed(BaseException):
 COMMANDS = {
     "study": ["--rate", "5"], "solve": ["--t", "0.2"], "compare": ["--rate", "5"],
     "design": ["--goal", "grasp"], "draw": ["--t", "0.2"], "animate": ["--rate", "5"],
-    "polytope": ["--t", "0.2"], "validate": ["--rate", "5"],
+    "polytope": ["--t", "0.2"], "validate": ["--rate", "5"], "simulate": ["--rate", "5"],
 }
 
 
@@ -179,13 +179,13 @@ def test_every_command_takes_set_and_gets_the_hand_edited_scenario(command, base
     import allocator.cli as cli
 
     seen = []
-    real = cli.load_scenario_arg
+    real = cli.load
 
     def spy(args):
         seen.append(real(args))
         raise Handed
 
-    monkeypatch.setattr(cli, "load_scenario_arg", spy)
+    monkeypatch.setattr(cli, "load", spy)
     with pytest.raises(Handed):
         main([command, str(base_file), *COMMANDS[command], "--set", "object.mass=2.5",
               "--set", "arms[1].grasp.point[2]=-0.07", "--set", "arms.*.torque_limit=1.2"])
