@@ -107,7 +107,7 @@ def method_columns(samples: Samples, plan: StudyPlan, engine: str = "fast",
             out.update(columns(samples))
     for m in plan.methods:
         c = certs[m]
-        if c.status is not None:  # the method's own outcome per sample (P3′'s search)
+        if c.status is not None and np.any(c.status != "ok"):  # its own outcome (P3′)
             out[f"status_{m}"] = c.status
         out[f"certified_{m}"] = c.certified.astype(float)
         out[f"util_{m}"] = c.worst_utilisation

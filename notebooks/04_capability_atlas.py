@@ -55,7 +55,7 @@ def sweep(name, axes, metrics=("K1", "lambda_opt"), rate=RATE, duration=5.0):
     spec = parse_sweep(data, base_dir=problems, path=f"{name}.toml")
     result = run_sweep(spec, out / name, workers=0)
     print(f"{name}: {len(result.rows)} points, {result.counts}")
-    return result.rows
+    return list(result.rows)  # one dict per point, read once (the table stays in Arrow)
 
 
 def grid_of(rows, kx, ky, col):

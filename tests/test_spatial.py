@@ -184,7 +184,7 @@ def test_cli_study(name, tmp_path, capsys):
     path = ROOT / "problems" / f"{name}.toml"
     assert main(["study", str(path), "--rate", "5", "--out", str(tmp_path / "out")]) == 0
     out = capsys.readouterr().out
-    assert f"6-D task, {SPATIAL[name]} arms" in out
+    assert f"spatial (d = 6), {SPATIAL[name]} arms" in out
     assert (tmp_path / "out" / "summary.json").is_file()
 
 

@@ -79,7 +79,11 @@ def as_table(spec: SweepSpec, rows: Any) -> Any:
 
 
 class Rows(Sequence[dict[str, Any]]):
-    """A table's rows as dicts, made when read: the rows of a large sweep cost no memory."""
+    """A table's rows as dicts, made when read: the rows of a large sweep cost no memory.
+
+    Each read makes new dicts, so editing one changes nothing stored; ``list(rows)``
+    gives dicts to edit.
+    """
 
     def __init__(self, table: Any) -> None:
         self.table = table
