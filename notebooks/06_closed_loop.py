@@ -34,14 +34,10 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from allocator import (
-    build_samples,
-    load_scenario,
-    scale_limits,
-    series,
-    simulate,
-    simulation_figure,
-)
+from allocator import build_samples, load_scenario, simulate
+from allocator.check.simulate import scale_limits
+from allocator.methods.registry import series
+from allocator.report.simulation import simulation_figure
 
 root = Path.cwd() if (Path.cwd() / "problems").is_dir() else Path.cwd().parent
 paper = load_scenario(root / "problems" / "paper_omx4.toml")
