@@ -361,8 +361,6 @@ def test_spatial_two_pandas_exit_equals_lambda_star(panda_sample, panda_full):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="Qhull's merged 'Qx' facets of two Pandas' 6-D set: rows "
-                   "refit to no exact plane; its force section is ~50 N off the LP section")
 def test_spatial_two_pandas_rows_are_facets(panda_full):
     assert panda_full.team is not None
     forces = coordinate_section(panda_full.team, (0, 1, 2))  # the LP section agrees with pycapacity

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
 
-from ..errors import Infeasible
+from ..errors import Infeasible, SolverFailed
 from ..sample import Sample
 from ..spatial import grasp_matrix
 
@@ -37,6 +37,8 @@ HULL_TOL = 1e-9  # a support value this far (relative) above a facet adds a poin
 # the warm engine of the support LPs: a simplex, so that support points are vertices
 # (DAQP's proximal-point LP lands ~1e-6 off them)
 SUPPORT_ENGINE = "highs"
+DISTINCT_TOL = 1e-8  # candidate normals this close are refitted once
+RANK_TOL = 1e-7  # a singular value of scaled vertices below this is a lost dimension
 REFIT_BLOCK = 2_000_000  # entries of one slab of vertex-to-facet gaps (16 MB)
 
 
@@ -183,6 +185,133 @@ def _refined_facets(A: np.ndarray, b: np.ndarray, vertices: np.ndarray
     return A[first], b[first], on[:, first]
 
 
+def _refit(V: np.ndarray, a: np.ndarray, tols: tuple[float, ...]
+           ) -> tuple[np.ndarray, np.ndarray] | None:
+    """The facet of conv(V) near the supporting plane of unit normal a, or None.
+
+    The vertices within each tolerance of the supporting plane (loose to tight) are fitted
+    by SVD; the facet is the final plane, exact to rounding, if its vertices span k − 1
+    dimensions and lie on it within FACET_TOL. Returns (unit normal, incidence over V).
+    """
+    k = V.shape[1]
+    for tol in tols:
+        height = V @ a
+        mine = height >= height.max() - tol
+        if mine.sum() < k:
+            return None
+        P = V[mine]
+        centre = P.mean(axis=0)
+        sv, vt = np.linalg.svd(P - centre, full_matrices=False)[1:]
+        if sv[k - 2] <= RANK_TOL:
+            return None  # fewer than k affinely independent vertices: a ridge or less
+        normal = vt[-1] if vt[-1] @ a >= 0 else -vt[-1]
+        if normal @ a < 0.999:
+            return None
+        a = normal
+    height = V @ a
+    on = height >= height.max() - FACET_TOL
+    P = V[on]
+    centre = P.mean(axis=0)
+    if np.abs((P - centre) @ a).max() > FACET_TOL:
+        return None
+    sv = np.linalg.svd(P - centre, compute_uv=False)
+    if sv[k - 2] <= RANK_TOL:
+        return None
+    return a, on
+
+
+def _simplex_planes(X: np.ndarray, simplices: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """Unit normals of the planes through each simplex's own points (NaN where flat).
+
+    Qhull's hyperplanes are of its joggled or merged copy; the plane through the
+    original points of one simplex is exact. Oriented like ``normals``.
+    """
+    k = X.shape[1]
+    out = np.full((simplices.shape[0], k), np.nan)
+    step = max(1, REFIT_BLOCK // (k * k))
+    for s0 in range(0, simplices.shape[0], step):
+        P = X[simplices[s0:s0 + step]]
+        sv, vt = np.linalg.svd(P - P.mean(axis=1, keepdims=True))[1:]
+        n = vt[:, -1]
+        n *= np.where(np.einsum("ij,ij->i", n, normals[s0:s0 + step]) < 0, -1.0, 1.0)[:, None]
+        n[sv[:, k - 2] <= RANK_TOL] = np.nan  # affinely dependent: no plane of its own
+        out[s0:s0 + step] = n
+    return out
+
+
+def _exact_facets(X: np.ndarray, hull: ConvexHull) -> tuple[np.ndarray, np.ndarray]:
+    """The facets of conv(X) in 5-D and up, exactly, from Qhull's (joggled) triangulation.
+
+    Qhull gives the adjacency: each of its simplices names k of the original points.
+    Where those are affinely independent, the plane through them is a candidate; where
+    they are not (a flat simplex of joggled coplanar points), Qhull's own hyperplane is.
+    Each candidate is refitted to the ORIGINAL vertices it touches (`_refit`), kept
+    only if it supports every vertex and touches k affinely independent ones, and
+    candidates touching the same vertices are one facet. Returns (A, on): unit normals
+    in X's coordinates and the (V, F) incidence over ``hull.vertices``.
+    """
+    V = X[hull.vertices]
+    normals = _simplex_planes(X, hull.simplices, hull.equations[:, :-1])
+    flat = np.isnan(normals[:, 0])
+    rows: list[np.ndarray] = []
+    incid: list[np.ndarray] = []
+    seen: set[bytes] = set()
+
+    def add(candidates: np.ndarray, tols: tuple[float, ...]) -> None:
+        for a in candidates:
+            fit = _refit(V, a, tols)
+            if fit is None:
+                continue
+            key = np.packbits(fit[1]).tobytes()
+            if key not in seen:
+                seen.add(key)
+                rows.append(fit[0])
+                incid.append(fit[1])
+
+    def distinct(normals_: np.ndarray) -> np.ndarray:
+        _, first = np.unique(np.round(normals_ / DISTINCT_TOL), axis=0, return_index=True)
+        return normals_[np.sort(first)]
+
+    add(distinct(normals[~flat]), (FACET_TOL,))
+    # a flat simplex is explained where all its points lie on one facet found above
+    index = np.full(X.shape[0], -1)
+    index[hull.vertices] = np.arange(V.shape[0])
+    left = np.flatnonzero(flat)
+    if left.size and rows:
+        bits = np.packbits(np.array(incid).T, axis=1)  # (V, ⌈F/8⌉)
+        step = max(1, REFIT_BLOCK // max(1, bits.shape[1] * X.shape[1]))
+        explained = np.zeros(left.size, bool)
+        for s0 in range(0, left.size, step):
+            idx = index[hull.simplices[left[s0:s0 + step]]]
+            common = np.bitwise_and.reduce(bits[idx], axis=1)
+            explained[s0:s0 + step] = common.any(axis=1)
+        left = left[~explained]
+    add(distinct(hull.equations[left, :-1]), (REFIT_TOL, 1e-7, FACET_TOL))
+    k = X.shape[1]
+    return np.array(rows).reshape(-1, k), np.array(incid).reshape(-1, V.shape[0]).T
+
+
+def _check_inside_faces(V: np.ndarray, A: np.ndarray, on: np.ndarray,
+                        dropped: np.ndarray) -> None:
+    """Each point dropped as no vertex is a convex combination of its face's vertices.
+
+    A point whose facets do not span every direction is inside a face, or a facet was
+    missed; an LP over the other points of the facets through it tells which.
+    """
+    from scipy.optimize import linprog
+
+    for v in np.flatnonzero(dropped):
+        face = np.all(on[:, on[v]], axis=1) if on[v].any() else np.ones(V.shape[0], bool)
+        face[v] = False
+        P = V[face]
+        res = linprog(np.zeros(P.shape[0]), A_eq=np.vstack([P.T, np.ones(P.shape[0])]),
+                      b_eq=np.append(V[v], 1.0), bounds=(0, None), method="highs")
+        if res.status != 0:
+            raise SolverFailed("qhull", "missing facet", why=f"point {v} of {V.shape[0]} is "
+                               f"a vertex but the {A.shape[0]} facets found through it do not "
+                               "fix it: a facet of the hull is missing")
+
+
 def from_vertices(points: np.ndarray) -> Polytope:
     """The convex hull of points (P, k), with its vertices and facets.
 
@@ -194,12 +323,10 @@ def from_vertices(points: np.ndarray) -> Polytope:
     # by 10×–100×); its facets are mapped back: a'·(x/s) ≤ b' is (a'/s)·x ≤ b'.
     scale = np.abs(points).max(axis=0) if points.size else np.ones(points.shape[1])
     scale = np.where(scale > 0, scale, 1.0)
+    if k > 4:
+        return _from_vertices_exact(points, scale)
     try:
-        try:
-            hull = ConvexHull(points / scale,
-                              qhull_options="Qx Q12" if points.shape[1] > 4 else None)
-        except QhullError:  # precision trouble in 5-D and up: joggle the input (≈1e-11)
-            hull = ConvexHull(points / scale, qhull_options="QJ")
+        hull = ConvexHull(points / scale)
     except QhullError as e:
         raise Infeasible(f"the set is flat or empty in {points.shape[1]}-D: no polytope "
                          f"({str(e).splitlines()[0]})") from e
@@ -207,23 +334,44 @@ def from_vertices(points: np.ndarray) -> Polytope:
     norms = np.linalg.norm(normals, axis=1)
     A, b = _merged_facets(np.hstack([normals, hull.equations[:, -1:]]) / norms[:, None])
     vertices = points[hull.vertices]
-    A, b, on = _refined_facets(A, b, vertices)
-    # a vertex is extreme where the facets through it span every direction. Qhull's
-    # merged facets ("Qx", 5-D and up) may keep a point that lies inside a facet; below,
-    # its triangulated output with "Qc" keeps such points out of the vertex set.
-    extreme = np.ones(vertices.shape[0], bool)
-    if k > 4:
-        extreme = np.array([on[v].sum() >= k and np.linalg.matrix_rank(A[on[v]], tol=1e-9) == k
-                            for v in range(vertices.shape[0])], bool)
-    if not extreme.all():  # rows that differ only at a dropped point are one row
-        _, first = np.unique(np.packbits(on[extreme], axis=0).T, axis=0, return_index=True)
-        first.sort()
-        A, b = A[first], b[first]
+    A, b, _ = _refined_facets(A, b, vertices)
     index = np.full(points.shape[0], -1)
-    kept = hull.vertices[extreme]
-    index[kept] = np.arange(kept.size)
+    index[hull.vertices] = np.arange(hull.vertices.size)
+    return Polytope(vertices=vertices, A=A, b=b, simplices=index[hull.simplices])
+
+
+def _from_vertices_exact(points: np.ndarray, scale: np.ndarray) -> Polytope:
+    """`from_vertices` in 5-D and up: Qhull's joggled hull for adjacency, exact facets.
+
+    Merged facets ('Qx') in 5-D and up carry averaged hyperplanes and may merge
+    distinct facets (on two Pandas' 6-D set Qhull stops with a wide-merge error after
+    a minute); the joggled hull ('QJ') has only simplices, each naming original points
+    (`_exact_facets`). A point kept by the joggle that lies inside a face is dropped.
+    """
+    k = points.shape[1]
+    X = points / scale
+    try:
+        hull = ConvexHull(X, qhull_options="QJ")
+    except QhullError as e:
+        raise Infeasible(f"the set is flat or empty in {k}-D: no polytope "
+                         f"({str(e).splitlines()[0]})") from e
+    An, on = _exact_facets(X, hull)
+    V = X[hull.vertices]
+    # a vertex is extreme where the facets through it span every direction
+    extreme = np.array([on[v].sum() >= k and np.linalg.matrix_rank(An[on[v]], tol=1e-9) == k
+                        for v in range(V.shape[0])], bool)
+    _check_inside_faces(V, An, on, ~extreme)
+    on = on[extreme]
+    _, first = np.unique(np.packbits(on, axis=0).T, axis=0, return_index=True)
+    first.sort()  # rows that differed only at a dropped point are one row
+    A = An[first] / scale  # back to physical coordinates
+    A /= np.linalg.norm(A, axis=1)[:, None]
+    vertices = points[hull.vertices[extreme]]
+    b = (vertices @ A.T).max(axis=0)
+    index = np.full(points.shape[0], -1)
+    index[hull.vertices[extreme]] = np.arange(vertices.shape[0])
     simplices = index[hull.simplices]
-    return Polytope(vertices=points[kept], A=A, b=b,
+    return Polytope(vertices=vertices, A=A, b=b,
                     simplices=simplices[np.all(simplices >= 0, axis=1)])
 
 
