@@ -7,6 +7,7 @@ from math import comb
 import numpy as np
 import pytest
 from scipy.optimize import linprog
+from scipy.spatial import ConvexHull
 
 from allocator.errors import Infeasible
 from allocator.methods.registry import LP_METHODS, evaluate, series
@@ -375,3 +376,62 @@ def test_a_6d_sum_of_parallelepipeds_has_the_zonotope_counts():
     assert z.A.shape[0] == 2 * comb(12, 5) and z.vertices.shape[0] == 2 * sum(
         comb(11, i) for i in range(6))
     assert_h_representation(z)
+
+
+def test_a_6d_box_with_points_on_its_faces_has_only_its_corners_and_facets():
+    """Points inside faces, on edges, inside, and repeated 1e-15 apart are no vertices."""
+    rng = np.random.default_rng(61)
+    size = np.array([1.0, 2.0, 3.0, 40.0, 50.0, 60.0])  # forces and moments differ in size
+    corners = np.array(np.meshgrid(*[[-1.0, 1.0]] * 6, indexing="ij")).reshape(6, -1).T * size
+    on_faces = corners[:20] * np.where(np.arange(6) < 3, 1.0, 0.5)
+    on_edges = (corners[:10] + corners[1:11]) / 2
+    inside = rng.uniform(-0.9, 0.9, size=(50, 6)) * size
+    box = from_vertices(np.vstack([corners, on_faces, on_edges, corners[:5] + 1e-15, inside]))
+    assert box.vertices.shape == (64, 6) and box.A.shape == (12, 6)
+    assert np.allclose(np.abs(box.A).max(axis=1), 1.0)  # the axis-aligned facets, exactly
+    assert np.allclose(np.sort(box.b), np.sort(np.concatenate([size, size])), rtol=1e-12)
+    assert_h_representation(box)
+
+
+@pytest.mark.parametrize("k", [5, 6])
+def test_points_in_general_position_give_qhulls_simplicial_facets(k):
+    points = np.random.default_rng(70 + k).normal(size=(60, k))
+    hull = ConvexHull(points)  # no degeneracy: Qhull's facets are the simplices, exactly
+    p = from_vertices(points)
+    assert p.vertices.shape[0] == hull.vertices.size and p.A.shape[0] == hull.simplices.shape[0]
+    assert np.allclose(np.sort(p.b), np.sort(-hull.equations[:, -1]), atol=1e-12)
+    assert_h_representation(p)
+
+
+def test_a_cross_polytope_and_a_redundant_6d_arm():
+    cross = from_vertices(np.vstack([np.eye(6), -np.eye(6)]))  # 2^6 facets ±1/√6
+    assert cross.A.shape == (64, 6) and np.allclose(cross.b, 1 / np.sqrt(6))
+    assert_h_representation(cross)
+    # J = [I | e_1]: |h_1| ≤ 1 twice, so every vertex of the box is degenerate
+    arm = arm_polytope(np.hstack([np.eye(6), np.eye(6)[:, :1]]), np.zeros(7), np.ones(7))
+    assert arm.vertices.shape == (64, 6) and arm.A.shape == (12, 6)
+    assert_h_representation(arm)
+
+
+def test_flat_points_in_6d_are_no_polytope():
+    rng = np.random.default_rng(80)
+    with pytest.raises(Infeasible, match="flat"):
+        from_vertices(np.hstack([rng.normal(size=(50, 5)), np.zeros((50, 1))]))
+    with pytest.raises(Infeasible, match="flat"):
+        from_vertices(rng.normal(size=(6, 6)))  # 6 points span 5 dimensions at most
+
+
+def test_a_missed_facet_in_6d_is_an_error_not_a_smaller_polytope(monkeypatch):
+    from allocator.errors import SolverFailed
+    from allocator.programs import polytope
+
+    exact = polytope._exact_facets
+
+    def one_short(X, hull):
+        A, on = exact(X, hull)
+        return A[1:], on[:, 1:]
+
+    monkeypatch.setattr(polytope, "_exact_facets", one_short)
+    corners = np.array(np.meshgrid(*[[-1.0, 1.0]] * 6, indexing="ij")).reshape(6, -1).T
+    with pytest.raises(SolverFailed, match="facet of the hull is missing"):
+        from_vertices(corners)

@@ -12,9 +12,11 @@ For a square J_i, H_i is the parallelepiped J_i⁻ᵀ(box − τ'_i) and T a zon
 general the vertices of H_i are enumerated from its half-spaces by Qhull
 (``scipy.spatial.HalfspaceIntersection``, from the Chebyshev centre); the sum is the
 convex hull (``scipy.spatial.ConvexHull``) of all sums of the arms' vertices, taken
-one arm at a time with the hull's vertices kept. The facets of T are the hull's
-equations, merged where Qhull split one facet into coplanar triangles. This is exact
-for d = 3 and d = 6; in space the H-representation is returned together with 3-D
+one arm at a time with the hull's vertices kept. The facets of T are planes refitted
+to the original vertices they touch, one row per facet: in the plane from Qhull's
+equations, merged where it split one facet into coplanar triangles; in 5-D and up
+from the simplices of Qhull's joggled hull ('QJ'), each naming k original points
+(`_exact_facets`). In space the H-representation is returned together with 3-D
 sections (`Polytope.section`: forces at zero moment, moments at zero force) for plots.
 """
 
@@ -37,6 +39,7 @@ HULL_TOL = 1e-9  # a support value this far (relative) above a facet adds a poin
 # the warm engine of the support LPs: a simplex, so that support points are vertices
 # (DAQP's proximal-point LP lands ~1e-6 off them)
 SUPPORT_ENGINE = "highs"
+FLAT_TOL = 1e-9  # points whose centred singular values fall this low (relative) are flat
 DISTINCT_TOL = 1e-8  # candidate normals this close are refitted once
 RANK_TOL = 1e-7  # a singular value of scaled vertices below this is a lost dimension
 REFIT_BLOCK = 2_000_000  # entries of one slab of vertex-to-facet gaps (16 MB)
@@ -128,12 +131,12 @@ def _refined_facets(A: np.ndarray, b: np.ndarray, vertices: np.ndarray
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The facets of conv(vertices): each candidate refitted to its vertices, merged, checked.
 
-    Qhull's merged facets in 5-D and up carry hyperplanes averaged over the merged
-    simplices, off by ~1e-6 relative, and one facet may come as several candidates; the
-    plane through the candidate's own vertices (least squares, by SVD) with b_f = max
-    over every vertex of a_f·v is exact to rounding. Candidates are then one facet when
-    they touch the same vertices, and a row is kept only if it touches k affinely
-    independent vertices (a facet, not a ridge or a sliver). Returns (A, b, on), on the
+    Used up to 4-D (5-D and up: `_exact_facets`). Qhull's merged facets may carry
+    hyperplanes averaged over the merged simplices, and one facet may come as several
+    candidates; the plane through the candidate's own vertices (least squares, by SVD)
+    with b_f = max over every vertex of a_f·v is exact to rounding. Candidates are then
+    one facet when they touch the same vertices, and a row is kept only if it touches k
+    affinely independent vertices (a facet, not a ridge or a sliver). Returns (A, b, on), on the
     (V, F) incidence of the kept rows.
     """
     scale = np.abs(vertices).max(axis=0)
@@ -350,6 +353,11 @@ def _from_vertices_exact(points: np.ndarray, scale: np.ndarray) -> Polytope:
     """
     k = points.shape[1]
     X = points / scale
+    # the joggle would give a flat set a sliver of volume: flatness is checked first
+    sv = np.linalg.svd(X - X.mean(axis=0), compute_uv=False) if X.shape[0] > k else np.zeros(1)
+    if sv.size < k or sv[-1] <= FLAT_TOL * max(float(sv[0]), 1e-300):
+        raise Infeasible(f"the set is flat or empty in {k}-D: no polytope ({X.shape[0]} points "
+                         f"span fewer than {k} dimensions)")
     try:
         hull = ConvexHull(X, qhull_options="QJ")
     except QhullError as e:
@@ -361,6 +369,9 @@ def _from_vertices_exact(points: np.ndarray, scale: np.ndarray) -> Polytope:
     extreme = np.array([on[v].sum() >= k and np.linalg.matrix_rank(An[on[v]], tol=1e-9) == k
                         for v in range(V.shape[0])], bool)
     _check_inside_faces(V, An, on, ~extreme)
+    # a vertex is its facets: points on the same facets are one vertex (repeats ≈1e-14 apart)
+    _, once = np.unique(np.packbits(on, axis=1), axis=0, return_index=True)
+    extreme &= np.isin(np.arange(V.shape[0]), once)
     on = on[extreme]
     _, first = np.unique(np.packbits(on, axis=0).T, axis=0, return_index=True)
     first.sort()  # rows that differed only at a dropped point are one row
@@ -642,9 +653,8 @@ def team_polytope(sample: Sample, full: bool | None = None) -> TeamPolytope:
 
     ``full`` (default: in the plane only) builds T's vertices and facets (the Minkowski
     sum by Qhull: seconds to minutes in 6-D); otherwise the ray's exit is one LP and the
-    spatial sections come from support LPs. In 6-D, ``full=True`` is not yet exact:
-    Qhull's merged facets leave rows that are not facets, and on two Pandas the force
-    section of the full T is ~50 N off the exact LP section (a strict-xfail test).
+    spatial sections come from support LPs. In 6-D every row of the full T is a facet
+    refitted to its vertices (`from_vertices`): its force section equals the LP section.
     Raises :class:`Infeasible` (naming the arm and t) when an arm's set is empty or flat.
     """
     d = sample.d
