@@ -43,6 +43,7 @@ FLAT_TOL = 1e-9  # points whose centred singular values fall this low (relative)
 DISTINCT_TOL = 1e-8  # candidate normals this close are refitted once
 RANK_TOL = 1e-7  # a singular value of scaled vertices below this is a lost dimension
 REFIT_BLOCK = 2_000_000  # entries of one slab of vertex-to-facet gaps (16 MB)
+SIMPLEX_BLOCK = 20_000  # Qhull simplices fitted between checks against the facets found
 
 
 @dataclass(frozen=True)
@@ -254,8 +255,9 @@ def _exact_facets(X: np.ndarray, hull: ConvexHull) -> tuple[np.ndarray, np.ndarr
     in X's coordinates and the (V, F) incidence over ``hull.vertices``.
     """
     V = X[hull.vertices]
-    normals = _simplex_planes(X, hull.simplices, hull.equations[:, :-1])
-    flat = np.isnan(normals[:, 0])
+    k = X.shape[1]
+    index = np.full(X.shape[0], -1)
+    index[hull.vertices] = np.arange(V.shape[0])
     rows: list[np.ndarray] = []
     incid: list[np.ndarray] = []
     seen: set[bytes] = set()
@@ -275,22 +277,30 @@ def _exact_facets(X: np.ndarray, hull: ConvexHull) -> tuple[np.ndarray, np.ndarr
         _, first = np.unique(np.round(normals_ / DISTINCT_TOL), axis=0, return_index=True)
         return normals_[np.sort(first)]
 
-    add(distinct(normals[~flat]), (FACET_TOL,))
-    # a flat simplex is explained where all its points lie on one facet found above
-    index = np.full(X.shape[0], -1)
-    index[hull.vertices] = np.arange(V.shape[0])
-    left = np.flatnonzero(flat)
-    if left.size and rows:
+    def unexplained(which: np.ndarray) -> np.ndarray:
+        """The simplices of ``which`` whose points lie on no one facet found so far."""
+        if not rows or not which.size:
+            return which
         bits = np.packbits(np.array(incid).T, axis=1)  # (V, ⌈F/8⌉)
-        step = max(1, REFIT_BLOCK // max(1, bits.shape[1] * X.shape[1]))
-        explained = np.zeros(left.size, bool)
-        for s0 in range(0, left.size, step):
-            idx = index[hull.simplices[left[s0:s0 + step]]]
-            common = np.bitwise_and.reduce(bits[idx], axis=1)
-            explained[s0:s0 + step] = common.any(axis=1)
-        left = left[~explained]
+        step = max(1, REFIT_BLOCK // max(1, bits.shape[1] * k))
+        keep = np.ones(which.size, bool)
+        for s0 in range(0, which.size, step):
+            common = np.bitwise_and.reduce(bits[index[hull.simplices[which[s0:s0 + step]]]],
+                                           axis=1)
+            keep[s0:s0 + step] = ~common.any(axis=1)
+        return which[keep]
+
+    # simplices a slab at a time; one whose points all lie on a facet already found gives
+    # that facet's plane again (or none, if flat), so only the others are fitted
+    flat: list[np.ndarray] = []
+    for s0 in range(0, hull.simplices.shape[0], SIMPLEX_BLOCK):
+        which = unexplained(np.arange(s0, min(s0 + SIMPLEX_BLOCK, hull.simplices.shape[0])))
+        normals = _simplex_planes(X, hull.simplices[which], hull.equations[which, :-1])
+        lost = np.isnan(normals[:, 0])
+        add(distinct(normals[~lost]), (FACET_TOL,))
+        flat.append(which[lost])
+    left = unexplained(np.concatenate(flat))
     add(distinct(hull.equations[left, :-1]), (REFIT_TOL, 1e-7, FACET_TOL))
-    k = X.shape[1]
     return np.array(rows).reshape(-1, k), np.array(incid).reshape(-1, V.shape[0]).T
 
 
@@ -299,13 +309,12 @@ def _check_inside_faces(V: np.ndarray, A: np.ndarray, on: np.ndarray,
     """Each point dropped as no vertex is a convex combination of its face's vertices.
 
     A point whose facets do not span every direction is inside a face, or a facet was
-    missed; an LP over the other points of the facets through it tells which.
+    missed; an LP over the kept vertices of the facets through it tells which.
     """
     from scipy.optimize import linprog
 
     for v in np.flatnonzero(dropped):
-        face = np.all(on[:, on[v]], axis=1) if on[v].any() else np.ones(V.shape[0], bool)
-        face[v] = False
+        face = np.all(on[:, on[v]], axis=1) & ~dropped  # the vertices of its face
         P = V[face]
         res = linprog(np.zeros(P.shape[0]), A_eq=np.vstack([P.T, np.ones(P.shape[0])]),
                       b_eq=np.append(V[v], 1.0), bounds=(0, None), method="highs")
