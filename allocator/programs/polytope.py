@@ -293,8 +293,10 @@ def _exact_facets(X: np.ndarray, hull: ConvexHull) -> tuple[np.ndarray, np.ndarr
     # simplices a slab at a time; one whose points all lie on a facet already found gives
     # that facet's plane again (or none, if flat), so only the others are fitted
     flat: list[np.ndarray] = []
-    for s0 in range(0, hull.simplices.shape[0], SIMPLEX_BLOCK):
-        which = unexplained(np.arange(s0, min(s0 + SIMPLEX_BLOCK, hull.simplices.shape[0])))
+    s0, size = 0, 256  # slabs doubling to SIMPLEX_BLOCK: the first few find most facets
+    while s0 < hull.simplices.shape[0]:
+        which = unexplained(np.arange(s0, min(s0 + size, hull.simplices.shape[0])))
+        s0, size = s0 + size, min(2 * size, SIMPLEX_BLOCK)
         normals = _simplex_planes(X, hull.simplices[which], hull.equations[which, :-1])
         lost = np.isnan(normals[:, 0])
         add(distinct(normals[~lost]), (FACET_TOL,))
