@@ -9,7 +9,13 @@ status and its message as ``error``; the sweep goes on.
 Finished batches go to a part store (``DIR/sweep.parts/``, one Parquet file per batch,
 each written atomically) as they come back, so an interrupted sweep keeps them and
 ``resume=True`` computes only the missing points. The table is always put in the
-points' order, so it does not depend on the order in which batches finish.
+points' order (each part keeps its points' positions), so it does not depend on the
+order in which batches finish.
+
+The client streams: points are made a batch at a time as they are submitted
+(`allocator.sweep.spec.Points`), at most `in_flight` batches are out at once, and
+what it keeps per point is two booleans and, at the end, the table in Arrow. Its
+memory is flat in the number of points.
 """
 
 from __future__ import annotations
@@ -38,6 +44,7 @@ Evaluate = Callable[[SweepSpec, Point], Row]
 KILLED = "KilledWorker"  # status of a point whose worker died on every try
 PARTS = "sweep.parts"
 MAX_BATCH = 64  # points per task at most, when the sweep file does not say
+IN_FLIGHT = 3  # tasks per worker submitted and not yet stored, at most (see `in_flight`)
 SCHEDULER_TIMEOUT = "10s"  # to reach a running scheduler
 
 
@@ -182,24 +189,36 @@ class PartStore:
         write_text(stamp, spec.fingerprint() + "\n")
         self._n = len(list(self.dir.glob("part-*.parquet")))
 
-    def parts(self) -> Iterator[Any]:
-        """Each stored part as a `pyarrow.Table`, in file order.
-
-        A part that cannot be read as this sweep's table (truncated, corrupt, another
-        layout) is set aside as ``*.parquet.bad`` with a warning: its points are computed
-        again.
-        """
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-
+    def columns(self) -> list[str]:
+        """A part's columns: the point's position in the sweep (``index``), then the table's."""
         from .outputs import columns
 
-        names = columns(self.spec)
+        return ["index", *columns(self.spec)]
+
+    def parts(self, names: list[str] | None = None) -> Iterator[Any]:
+        """Each stored part as a `pyarrow.Table` (only ``names`` if given), in file order.
+
+        A part that cannot be read as this sweep's table (truncated, corrupt, another
+        layout, an index outside the sweep) is set aside as ``*.parquet.bad`` with a
+        warning: its points are computed again.
+        """
+        import pyarrow as pa
+        import pyarrow.compute as pc
+        import pyarrow.parquet as pq
+
+        every = self.columns()
+        n = len(self.spec.points)
         for f in sorted(self.dir.glob("part-*.parquet")):
             try:
-                table = pq.read_table(f)
-                if table.column_names != names:
-                    raise ValueError(f"its columns are {table.column_names}, not {names}")
+                found = pq.read_schema(f).names
+                if found != every:
+                    raise ValueError(f"its columns are {found}, not {every}")
+                table = pq.read_table(f, columns=names)
+                if table.num_rows:
+                    lo, hi = pc.min_max(pq.read_table(f, columns=["index"])
+                                        .column("index")).values()
+                    if lo.as_py() is None or lo.as_py() < 0 or hi.as_py() >= n:
+                        raise ValueError(f"its points are not among the sweep's {n}")
             except (pa.ArrowException, OSError, ValueError) as e:
                 f.replace(f.with_name(f.name + ".bad"))
                 warnings.warn(f"sweep: {f} cannot be read ({_one_line(e)}); set aside as "
@@ -207,37 +226,47 @@ class PartStore:
                 continue
             yield table
 
-    def statuses(self) -> dict[str, str]:
-        """{point id: status} of every stored point (the first row if one is stored twice)."""
-        out: dict[str, str] = {}
-        for t in self.parts():
-            for pid, status in zip(t.column("point").to_pylist(),
-                                   t.column("status").to_pylist()):
-                out.setdefault(pid, status)
-        return out
+    def done(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per point of the sweep: stored (and not `KILLED`), and stored as not ``ok``.
 
-    def table(self, points: tuple[Point, ...]) -> Any:
-        """The stored rows of ``points``, in their order, as one `pyarrow.Table`.
+        A point stored twice counts by its last row (a later run recomputed it). Two
+        booleans per point, read a part at a time.
+        """
+        import pyarrow.compute as pc
 
-        Columnar all the way: memory is a few bytes per point and number, no dicts.
+        n = len(self.spec.points)
+        done, bad = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
+        for t in self.parts(["index", "status"]):
+            idx = t.column("index").to_numpy()
+            done[idx] = pc.not_equal(t.column("status"), KILLED).to_numpy(zero_copy_only=False)
+            bad[idx] = pc.not_equal(t.column("status"), "ok").to_numpy(zero_copy_only=False)
+        return done, bad & done
+
+    def table(self) -> Any:
+        """Every point's stored row, in the points' order, as one `pyarrow.Table`.
+
+        Columnar all the way (Arrow and NumPy): a few bytes per point and number, no
+        Python object per point. A point stored twice gives its last row.
         """
         import pyarrow as pa
 
         from .outputs import to_arrow
 
         parts = list(self.parts())
-        table = pa.concat_tables(parts) if parts else to_arrow(self.spec, [])
-        first: dict[str, int] = {}
-        for i, pid in enumerate(table.column("point").to_pylist()):
-            first.setdefault(pid, i)
-        missing = [p.id for p in points if p.id not in first]
-        if missing:
-            raise AllocatorError(f"sweep: {len(missing)} points are missing from "
-                                 f"{self.dir} (first: {missing[0]})")
-        return table.take(pa.array([first[p.id] for p in points], type=pa.int64()))
+        table = pa.concat_tables(parts) if parts else \
+            to_arrow(self.spec, []).add_column(0, "index", pa.array([], pa.int64()))
+        n = len(self.spec.points)
+        last = np.full(n, -1, dtype=np.int64)
+        np.maximum.at(last, table.column("index").to_numpy(), np.arange(table.num_rows))
+        missing = np.flatnonzero(last < 0)
+        if missing.size:
+            raise AllocatorError(f"sweep: {missing.size} points are missing from "
+                                 f"{self.dir} (first: {self.spec.points[int(missing[0])].id})")
+        return table.take(pa.array(last)).drop_columns(["index"]).combine_chunks()
 
-    def write(self, rows: list[Row]) -> None:
-        """Store one batch's rows (atomically: a part is whole or absent)."""
+    def write(self, points: Sequence[Point], rows: list[Row]) -> None:
+        """Store one batch's rows, ``rows[k]`` of ``points[k]`` (atomically: whole or absent)."""
+        import pyarrow as pa
         import pyarrow.parquet as pq
 
         from ..report.files import atomic_path
@@ -245,10 +274,14 @@ class PartStore:
 
         if not rows:
             return
+        if len(rows) != len(points) or any(r["point"] != p.id for r, p in zip(rows, points)):
+            raise AllocatorError("sweep: a batch's rows are not its points' rows")
+        table = to_arrow(self.spec, rows).add_column(
+            0, "index", pa.array([p.index for p in points], pa.int64()))
         path = self.dir / f"part-{self._n:06d}-{os.getpid()}.parquet"
         self._n += 1
         with atomic_path(path) as tmp:
-            pq.write_table(to_arrow(self.spec, rows), tmp)
+            pq.write_table(table, tmp)
 
 
 def format_progress(done: int, failed: int, total: int, rate: float) -> str:
@@ -396,48 +429,79 @@ def run_sweep(spec: SweepSpec, out: str | Path, workers: int | None = None,
         if client is None and (workers != 0 or scheduler is not None):  # before touching DIR
             client = stack.enter_context(_client(workers, scheduler))
         store = PartStore(out, spec, resume)
-        done = {pid: st for pid, st in store.statuses().items() if st != KILLED}
-        todo = [p for p in spec.points if p.id not in done]
-        bar = Progress(len(spec.points), len(done),
-                       sum(st != "ok" for st in done.values()), progress)
-        if todo and client is not None:
-            _on_dask(client, spec, todo, store, bar, evaluate)
-        elif todo:
-            size = batch_size(spec, len(todo), 1)
-            for i in range(0, len(todo), size):
-                rows = run_batch(spec, todo[i:i + size], evaluate)
-                store.write(rows)
+        done, failed = store.done()
+        n_todo = len(spec.points) - int(done.sum())
+        bar = Progress(len(spec.points), int(done.sum()), int(failed.sum()), progress)
+        if n_todo and client is not None:
+            size = batch_size(spec, n_todo, _n_workers(client))
+            _on_dask(client, spec, todo_batches(spec, done, size), store, bar, evaluate)
+        elif n_todo:
+            for points in todo_batches(spec, done, batch_size(spec, n_todo, 1)):
+                rows = run_batch(spec, points, evaluate)
+                store.write(points, rows)
                 bar.update(rows)
-    table = store.table(spec.points)
-    counts: dict[str, int] = {}
-    for st in table.column("status").to_pylist():
-        counts[st] = counts.get(st, 0) + 1
+        del done, failed
+    table = store.table()
+    names, first, n = np.unique(np.asarray(table.column("status").to_numpy(
+        zero_copy_only=False), dtype=str), return_index=True, return_counts=True)
+    counts = {str(names[k]): int(n[k]) for k in np.argsort(first)}  # in order of appearance
     files = write_outputs(spec, table, out)
-    return SweepResult(spec=spec, rows=Rows(table), counts=counts, computed=len(todo),
+    return SweepResult(spec=spec, rows=Rows(table), counts=counts, computed=n_todo,
                        files=tuple(files))
 
 
-def _on_dask(client: Any, spec: SweepSpec, todo: list[Point], store: PartStore,
-             bar: Progress, evaluate: Evaluate | None) -> None:
-    """Submit the batches, store each as it finishes; split a batch whose worker died."""
-    from distributed import KilledWorker, as_completed
+def todo_batches(spec: SweepSpec, done: np.ndarray, size: int) -> Iterator[list[Point]]:
+    """The points not ``done``, in order, ``size`` at a time, made as they are asked for."""
+    batch: list[Point] = []
+    for p in spec.points:
+        if not done[p.index]:
+            batch.append(p)
+            if len(batch) == size:
+                yield batch
+                batch = []
+    if batch:
+        yield batch
 
-    size = batch_size(spec, len(todo), _n_workers(client))
+
+def in_flight(n_workers: int) -> int:
+    """Tasks submitted and not yet stored at most: `IN_FLIGHT` per worker (and 4 or more)."""
+    return max(4, IN_FLIGHT * n_workers)
+
+
+def _on_dask(client: Any, spec: SweepSpec, batches: Iterator[list[Point]], store: PartStore,
+             bar: Progress, evaluate: Evaluate | None) -> None:
+    """Submit the batches, at most `in_flight` at a time, store each as it finishes.
+
+    A window slides over ``batches``: each stored batch lets the next one in, so the
+    client holds a bounded number of futures and points whatever the sweep's size. A
+    batch whose worker died is split into one task per point (to find the point that
+    kills).
+    """
     import uuid
 
+    from distributed import KilledWorker, as_completed
+
+    window = in_flight(_n_workers(client))
     tag = f"{spec.fingerprint()}-{uuid.uuid4().hex[:8]}"  # one run's keys, never reused
     live: dict[str, tuple[Any, list[Point]]] = {}  # key: (future, its points)
     # the spec goes to every worker once, without its points (each task carries its own)
     [shared] = client.scatter([dataclasses.replace(spec, points=())], broadcast=True)
+    ac = as_completed()
 
-    def submit(points: list[Point]) -> Any:
+    def submit(points: list[Point]) -> None:
         key = f"sweep-{tag}-{points[0].index}-{len(points)}"
         fut = client.submit(run_batch, shared, points, evaluate, key=key, pure=False)
         live[fut.key] = (fut, points)
-        return fut
+        ac.add(fut)
 
-    futures = [submit(todo[i:i + size]) for i in range(0, len(todo), size)]
-    ac = as_completed(futures)
+    def refill() -> None:
+        while len(live) < window:
+            points = next(batches, None)
+            if points is None:
+                return
+            submit(points)
+
+    refill()
     try:
         for fut in ac:
             points = live.pop(fut.key)[1]
@@ -446,14 +510,16 @@ def _on_dask(client: Any, spec: SweepSpec, todo: list[Point], store: PartStore,
             except KilledWorker as e:
                 if len(points) > 1:  # find the point that kills: one task per point
                     for p in points:
-                        ac.add(submit([p]))
+                        submit([p])
                     continue
                 rows = [failed_row(spec, points[0], KILLED, _one_line(e))]
             except Exception as e:  # noqa: BLE001 - e.g. a lost connection: record it
                 rows = [failed_row(spec, p, type(e).__name__, _one_line(e)) for p in points]
             fut.release()
-            store.write(rows)
+            del fut
+            store.write(points, rows)
             bar.update(rows)
+            refill()
     finally:  # Ctrl-C, SIGTERM or an error: drop what is still queued
         if live:
             client.cancel([f for f, _ in live.values()])

@@ -25,9 +25,9 @@ from __future__ import annotations
 
 import copy
 import hashlib
-import itertools
 import json
 import math
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -50,7 +50,7 @@ from ..scene.keys import (
 
 MODES = ("grid", "zip", "random")
 MAX_POINTS = 1_000_000  # largest sweep accepted
-TABLE_LAYOUT = 2  # the table's columns (outputs.columns); parts of another layout are not reused
+TABLE_LAYOUT = 3  # the table's columns (outputs.columns); parts of another layout are not reused
 TOP_KEYS = ("scenario", "metrics", "rate", "mode", "samples", "seed", "batch", "axes")
 AXIS_KEYS = ("key", "values", "start", "stop", "num")
 
@@ -91,7 +91,7 @@ class SweepSpec:
     scenario_data: dict[str, Any]
     metrics: tuple[str, ...]
     axes: tuple[Axis, ...]
-    points: tuple[Point, ...]
+    points: Sequence[Point]  # `Points`: made when read, a batch at a time
     mode: str = "grid"
     rate: float | None = None  # [Hz]
     samples: int | None = None
@@ -117,7 +117,7 @@ class SweepSpec:
     def fingerprint(self) -> str:
         """A hash of everything that decides the table: resumed parts must match it."""
         blob = json.dumps({"scenario": self.scenario_data, "metrics": self.metrics,
-                           "rate": self.rate, "points": [p.id for p in self.points],
+                           "rate": self.rate, "points": points_digest(self.points),
                            "files": self.files, "table": TABLE_LAYOUT},
                           sort_keys=True, default=str)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
@@ -442,32 +442,118 @@ def point_count(path: str, axes: tuple[Axis, ...], mode: str, samples: int | Non
     return samples
 
 
+CHUNK = 1024  # points made at a time when the points are read in order
+
+
+class Points(Sequence[Point]):
+    """A sweep's points, made when read: the i-th point costs the same for every i.
+
+    Grid points are the product of the axes in their order (the last axis fastest), zip
+    points the axes' i-th values, random points row i of ``rng.uniform(low, high,
+    (n, axes))`` of `numpy.random.default_rng(seed)` (reached with ``advance``, so a
+    batch costs what it holds). Nothing of size n is kept.
+    """
+
+    def __init__(self, axes: tuple[Axis, ...], mode: str, n: int, seed: int = 0) -> None:
+        self.axes, self.mode, self.n, self.seed = axes, mode, n, seed
+        self.keys = tuple(a.key for a in axes)
+        self.shape = tuple(len(a.values) for a in axes)
+        self._digest: str | None = None
+
+    def __len__(self) -> int:
+        return self.n
+
+    def rows(self, start: int, stop: int) -> list[tuple[Value, ...]]:
+        """The values of points ``start`` to ``stop - 1``."""
+        start, stop = max(0, start), min(self.n, stop)
+        if stop <= start:
+            return []
+        if self.mode == "random":
+            rng = np.random.default_rng(self.seed)
+            rng.bit_generator.advance(start * len(self.axes))  # type: ignore[attr-defined]
+            low = np.array([a.start for a in self.axes], dtype=float)
+            high = np.array([a.stop for a in self.axes], dtype=float)
+            draws = rng.uniform(low, high, size=(stop - start, len(self.axes)))
+            return [tuple(float(x) for x in r) for r in draws]
+        at = np.arange(start, stop)
+        idx = np.unravel_index(at, self.shape) if self.mode == "grid" else \
+            [at] * len(self.axes)
+        cols = [[a.values[int(k)] for k in ix] for a, ix in zip(self.axes, idx)]
+        return list(zip(*cols))
+
+    def batch(self, start: int, stop: int) -> list[Point]:
+        """Points ``start`` to ``stop - 1``."""
+        out = []
+        for i, r in enumerate(self.rows(start, stop), start=max(0, start)):
+            values = tuple(zip(self.keys, r))
+            out.append(Point(index=i, id=point_id(values), values=values))
+        return out
+
+    def batches(self, size: int = CHUNK) -> Iterator[list[Point]]:
+        """Every point in order, ``size`` at a time."""
+        for start in range(0, self.n, size):
+            yield self.batch(start, start + size)
+
+    def __iter__(self) -> Iterator[Point]:
+        for b in self.batches():
+            yield from b
+
+    def __getitem__(self, i: Any) -> Any:
+        if isinstance(i, slice):
+            start, stop, step = i.indices(self.n)
+            if step == 1:
+                return self.batch(start, stop)
+            return [self[k] for k in range(start, stop, step)]
+        if not -self.n <= i < self.n:
+            raise IndexError(i)
+        return self.batch(i % self.n, i % self.n + 1)[0]
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Sequence) or len(other) != len(self):
+            return False
+        if isinstance(other, Points):
+            return points_digest(self) == points_digest(other)
+        return all(a == b for a, b in zip(self, other))
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        return f"Points({self.n} points, mode {self.mode!r})"
+
+
+def points_digest(points: Sequence[Point]) -> str:
+    """A hash of the points' ids in order, read a batch at a time (cached on `Points`)."""
+    if isinstance(points, Points) and points._digest is not None:
+        return points._digest
+    h = hashlib.sha256()
+    for p in points:
+        h.update(p.id.encode())
+    if isinstance(points, Points):
+        points._digest = h.hexdigest()
+    return h.hexdigest()
+
+
 def _points(path: str, axes: tuple[Axis, ...], mode: str, samples: int | None,
-            seed: int) -> tuple[Point, ...]:
-    keys = [a.key for a in axes]
+            seed: int) -> Points:
+    """The points, checked: no two the same. One pass over them, 8 bytes per point kept."""
     n = point_count(path, axes, mode, samples)  # the cap, before any point exists
-    if mode == "grid":
-        rows: list[tuple[Value, ...]] = list(itertools.product(*(a.values for a in axes)))
-    elif mode == "zip":
-        rows = list(zip(*(a.values for a in axes)))
-    else:
-        samples = n
-        rng = np.random.default_rng(seed)
-        low = np.array([a.start for a in axes], dtype=float)  # set for every random axis
-        high = np.array([a.stop for a in axes], dtype=float)
-        draws = rng.uniform(low, high, size=(samples, len(axes)))
-        rows = [tuple(float(x) for x in r) for r in draws]
-    points = []
-    seen: dict[str, int] = {}
-    for i, r in enumerate(rows):
-        values = tuple(zip(keys, r))
-        pid = point_id(values)
-        if pid in seen:
-            raise _fail(path, "axes", f"points {seen[pid]} and {i} are the same point "
-                        f"({dict(values)})")
-        seen[pid] = i
-        points.append(Point(index=i, id=pid, values=values))
-    return tuple(points)
+    points = Points(axes, mode, n, seed)
+    ids = np.empty(n, dtype=np.uint64)  # the 48-bit ids as numbers
+    h = hashlib.sha256()
+    for b in points.batches():
+        for p in b:
+            ids[p.index] = int(p.id, 16)
+            h.update(p.id.encode())
+    points._digest = h.hexdigest()
+    order = np.argsort(ids, kind="stable")
+    s = ids[order]
+    dup = np.flatnonzero(s[1:] == s[:-1]) + 1
+    if dup.size:
+        j = int(order[dup].min())  # the first point that repeats an earlier one
+        i = int(np.flatnonzero(ids == ids[j])[0])
+        raise _fail(path, "axes", f"points {i} and {j} are the same point "
+                    f"({points[j].as_dict()})")
+    return points
 
 
 def point_scenario_data(spec: SweepSpec, point: Point) -> dict[str, Any]:
