@@ -521,3 +521,140 @@ def test_sigterm_keeps_finished_points_and_resume_completes(short, tmp_path):
     assert f"{400 - kept} computed now" in done.stdout
     t = read_table(out)
     assert t.num_rows == 400 and set(t.column("status").to_pylist()) == {"ok"}
+
+
+# -- streaming: points made when read, a bounded window of batches ------------------------
+
+def test_points_made_on_demand_are_the_grid_zip_and_random_points(tmp_path):
+    """Every access (index, slice, batches) gives the points built all at once."""
+    import itertools
+
+    grid = spec_of(tmp_path, "[[axes]]\nkey='object.mass'\nvalues=[1.0, 2.0, 3.0]\n"
+                   "[[axes]]\nkey='arms.*.torque_limit'\nvalues=[0.8, 0.9, 1.0, 1.1]\n"
+                   "[[axes]]\nkey='trajectory.angular_rate'\nstart=0.5\nstop=2.0\nnum=5\n")
+    zipped = spec_of(tmp_path, "mode='zip'\n[[axes]]\nkey='object.mass'\n"
+                     "values=[1.0, 2.0, 3.0, 1.0]\n[[axes]]\nkey='arms.*.torque_limit'\n"
+                     "values=[0.8, 0.9, 1.0, 1.1]\n")
+    rand = spec_of(tmp_path, "mode='random'\nsamples=37\nseed=5\n[[axes]]\n"
+                   "key='object.mass'\nstart=1.0\nstop=3.0\n[[axes]]\n"
+                   "key='arms.*.torque_limit'\nstart=0.8\nstop=1.4\n")
+    draws = np.random.default_rng(5).uniform([1.0, 0.8], [3.0, 1.4], size=(37, 2))
+    expected = {
+        "grid": list(itertools.product(*(a.values for a in grid.axes))),
+        "zip": list(zip(*(a.values for a in zipped.axes))),
+        "random": [tuple(float(x) for x in r) for r in draws],
+    }
+    for spec in (grid, zipped, rand):
+        want = expected[spec.mode]
+        pts = spec.points
+        assert len(pts) == len(want) and [p.index for p in pts] == list(range(len(want)))
+        assert [tuple(v for _, v in p.values) for p in pts] == want, spec.mode
+        assert [p.id for p in pts] == [point_id(tuple(zip((a.key for a in spec.axes), w)))
+                                       for w in want]
+        assert [pts[i] for i in range(len(pts))] == list(pts) == pts[:]
+        assert pts[-1] == list(pts)[-1] and pts[5:11] == list(pts)[5:11]
+        assert [p for b in pts.batches(7) for p in b] == list(pts)
+        with pytest.raises(IndexError):
+            pts[len(pts)]
+    dup = "mode='zip'\n[[axes]]\nkey='object.mass'\nvalues=[1.0, 2.0, 1.0, 2.0]\n" \
+        "[[axes]]\nkey='arms.*.torque_limit'\nvalues=[0.8, 0.9, 0.8, 0.9]\n"
+    with pytest.raises(ScenarioError, match="points 0 and 2 are the same point"):
+        spec_of(tmp_path, dup)
+
+
+def cheap_row(spec, point):
+    """A row without a study: K0_min = mass × torque limit (checks order and values)."""
+    from allocator.sweep.run import failed_row
+
+    row = failed_row(spec, point, "ok", "")
+    v = point.as_dict()
+    row.update(K0_min=v["object.mass"] * v["arms.*.torque_limit"], reason="", seconds=0.0)
+    return row
+
+
+class LivePoints:
+    """Counts the sweep's `Point` records alive at once (a subclass put in their place)."""
+
+    def __init__(self, monkeypatch) -> None:
+        import weakref
+
+        import allocator.sweep.spec as spec_module
+
+        self.live = self.peak = self.made = 0
+        counter = self
+
+        class Counted(spec_module.Point):
+            def __init__(self, *args, **kwargs) -> None:
+                super().__init__(*args, **kwargs)
+                counter.live += 1
+                counter.made += 1
+                counter.peak = max(counter.peak, counter.live)
+                weakref.finalize(self, counter.release)
+
+        monkeypatch.setattr(spec_module, "Point", Counted)
+        monkeypatch.setattr(spec_module, "CHUNK", 20)
+
+    def release(self) -> None:
+        """One record fewer (its finalizer)."""
+        self.live -= 1
+
+
+BIG = """
+metrics = ["K0"]
+batch = 4
+[[axes]]
+key = "object.mass"
+start = 1.0
+stop = 3.0
+num = 40
+[[axes]]
+key = "arms.*.torque_limit"
+start = 0.8
+stop = 1.4
+num = 30
+"""  # 1,200 points, 300 batches
+
+
+def check_big_table(spec, res) -> None:
+    import itertools
+
+    want = [m * t for m, t in itertools.product(*(a.values for a in spec.axes))]
+    t = res.rows.table
+    assert t.num_rows == 1200 and res.counts == {"ok": 1200}
+    assert t.column("point").to_pylist() == [p.id for p in spec.points]
+    assert t.column("K0_min").to_pylist() == want
+
+
+def test_an_in_process_sweep_holds_a_bounded_number_of_points(tmp_path, monkeypatch):
+    live = LivePoints(monkeypatch)
+    spec = load_sweep(sweep_file(tmp_path, PAPER, BIG))
+    res = run_sweep(spec, tmp_path / "out", workers=0, evaluate=cheap_row)
+    assert live.made >= 2 * 1200  # every point made at least twice: the check, the run
+    assert live.peak <= 2 * 20 + 4, live.peak  # a chunk and a batch, never the 1,200
+    check_big_table(spec, res)
+
+
+@pytest.mark.slow  # a Dask cluster and 300 tasks: several seconds
+def test_a_dask_sweep_keeps_a_bounded_window_of_futures(tmp_path, monkeypatch):
+    from distributed import Client, LocalCluster
+
+    from allocator.sweep.run import in_flight
+
+    live = LivePoints(monkeypatch)
+    spec = load_sweep(sweep_file(tmp_path, PAPER, BIG))
+    held: list[int] = []
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        submit = client.submit
+
+        def counted(*args, **kwargs):
+            fut = submit(*args, **kwargs)
+            held.append(len(client.futures))  # futures the client holds, this one too
+            return fut
+
+        monkeypatch.setattr(client, "submit", counted)
+        res = run_sweep(spec, tmp_path / "out", client=client, evaluate=cheap_row)
+    assert len(held) == 300  # one task per batch
+    assert max(held) <= in_flight(2) + 3, max(held)  # the window, the spec, releases
+    assert live.peak <= 2 * 20 + (in_flight(2) + 1) * 4, live.peak
+    check_big_table(spec, res)

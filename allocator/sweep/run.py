@@ -195,8 +195,8 @@ class PartStore:
 
         return ["index", *columns(self.spec)]
 
-    def parts(self, names: list[str] | None = None) -> Iterator[Any]:
-        """Each stored part as a `pyarrow.Table` (only ``names`` if given), in file order.
+    def parts(self) -> Iterator[Any]:
+        """Each stored part as a `pyarrow.Table`, in file order.
 
         A part that cannot be read as this sweep's table (truncated, corrupt, another
         layout, an index outside the sweep) is set aside as ``*.parquet.bad`` with a
@@ -210,14 +210,15 @@ class PartStore:
         n = len(self.spec.points)
         for f in sorted(self.dir.glob("part-*.parquet")):
             try:
-                found = pq.read_schema(f).names
-                if found != every:
-                    raise ValueError(f"its columns are {found}, not {every}")
-                table = pq.read_table(f, columns=names)
+                with pq.ParquetFile(f) as pf:
+                    found = pf.schema_arrow.names
+                    if found != every:
+                        raise ValueError(f"its columns are {found}, not {every}")
+                    table = pf.read()
+                idx = table.column("index")
                 if table.num_rows:
-                    lo, hi = pc.min_max(pq.read_table(f, columns=["index"])
-                                        .column("index")).values()
-                    if lo.as_py() is None or lo.as_py() < 0 or hi.as_py() >= n:
+                    lo, hi = (x.as_py() for x in pc.min_max(idx).values())
+                    if lo is None or lo < 0 or hi >= n:
                         raise ValueError(f"its points are not among the sweep's {n}")
             except (pa.ArrowException, OSError, ValueError) as e:
                 f.replace(f.with_name(f.name + ".bad"))
@@ -236,7 +237,7 @@ class PartStore:
 
         n = len(self.spec.points)
         done, bad = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
-        for t in self.parts(["index", "status"]):
+        for t in self.parts():  # whole parts: one that cannot be read is set aside now
             idx = t.column("index").to_numpy()
             done[idx] = pc.not_equal(t.column("status"), KILLED).to_numpy(zero_copy_only=False)
             bad[idx] = pc.not_equal(t.column("status"), "ok").to_numpy(zero_copy_only=False)
@@ -475,23 +476,30 @@ def _on_dask(client: Any, spec: SweepSpec, batches: Iterator[list[Point]], store
     A window slides over ``batches``: each stored batch lets the next one in, so the
     client holds a bounded number of futures and points whatever the sweep's size. A
     batch whose worker died is split into one task per point (to find the point that
-    kills).
+    kills). Workers that die may take the scattered spec with them: from the first
+    death on, tasks carry the spec themselves, and a task cancelled for lost data is
+    submitted again once.
     """
+    import itertools
     import uuid
 
     from distributed import KilledWorker, as_completed
+    from distributed.client import FutureCancelledError
 
     window = in_flight(_n_workers(client))
     tag = f"{spec.fingerprint()}-{uuid.uuid4().hex[:8]}"  # one run's keys, never reused
-    live: dict[str, tuple[Any, list[Point]]] = {}  # key: (future, its points)
+    seq = itertools.count()
+    live: dict[str, tuple[Any, list[Point], bool]] = {}  # key: (future, points, resent)
     # the spec goes to every worker once, without its points (each task carries its own)
-    [shared] = client.scatter([dataclasses.replace(spec, points=())], broadcast=True)
+    bare = dataclasses.replace(spec, points=())
+    [shared] = client.scatter([bare], broadcast=True)
+    state = {"spec": shared}
     ac = as_completed()
 
-    def submit(points: list[Point]) -> None:
-        key = f"sweep-{tag}-{points[0].index}-{len(points)}"
-        fut = client.submit(run_batch, shared, points, evaluate, key=key, pure=False)
-        live[fut.key] = (fut, points)
+    def submit(points: list[Point], resent: bool = False) -> None:
+        key = f"sweep-{tag}-{points[0].index}-{len(points)}-{next(seq)}"
+        fut = client.submit(run_batch, state["spec"], points, evaluate, key=key, pure=False)
+        live[fut.key] = (fut, points, resent)
         ac.add(fut)
 
     def refill() -> None:
@@ -504,15 +512,22 @@ def _on_dask(client: Any, spec: SweepSpec, batches: Iterator[list[Point]], store
     refill()
     try:
         for fut in ac:
-            points = live.pop(fut.key)[1]
+            _, points, resent = live.pop(fut.key)
             try:
                 rows = fut.result()
             except KilledWorker as e:
+                state["spec"] = bare  # the dead workers may have held the scattered spec
                 if len(points) > 1:  # find the point that kills: one task per point
                     for p in points:
                         submit([p])
                     continue
                 rows = [failed_row(spec, points[0], KILLED, _one_line(e))]
+            except FutureCancelledError as e:  # not by this loop: its input was lost
+                if not resent:
+                    state["spec"] = bare
+                    submit(points, resent=True)
+                    continue
+                rows = [failed_row(spec, p, type(e).__name__, _one_line(e)) for p in points]
             except Exception as e:  # noqa: BLE001 - e.g. a lost connection: record it
                 rows = [failed_row(spec, p, type(e).__name__, _one_line(e)) for p in points]
             fut.release()
@@ -522,4 +537,4 @@ def _on_dask(client: Any, spec: SweepSpec, batches: Iterator[list[Point]], store
             refill()
     finally:  # Ctrl-C, SIGTERM or an error: drop what is still queued
         if live:
-            client.cancel([f for f, _ in live.values()])
+            client.cancel([f for f, _, _ in live.values()])

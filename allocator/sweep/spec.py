@@ -489,8 +489,9 @@ class Points(Sequence[Point]):
             out.append(Point(index=i, id=point_id(values), values=values))
         return out
 
-    def batches(self, size: int = CHUNK) -> Iterator[list[Point]]:
-        """Every point in order, ``size`` at a time."""
+    def batches(self, size: int | None = None) -> Iterator[list[Point]]:
+        """Every point in order, ``size`` (default `CHUNK`) at a time."""
+        size = size or CHUNK
         for start in range(0, self.n, size):
             yield self.batch(start, start + size)
 
