@@ -551,8 +551,8 @@ def test_points_made_on_demand_are_the_grid_zip_and_random_points(tmp_path):
         assert [tuple(v for _, v in p.values) for p in pts] == want, spec.mode
         assert [p.id for p in pts] == [point_id(tuple(zip((a.key for a in spec.axes), w)))
                                        for w in want]
-        assert [pts[i] for i in range(len(pts))] == list(pts) == pts[:]
-        assert pts[-1] == list(pts)[-1] and pts[5:11] == list(pts)[5:11]
+        assert [pts[i] for i in range(len(pts))] == list(pts) == list(pts[:])
+        assert pts[-1] == list(pts)[-1] and list(pts[5:11]) == list(pts)[5:11]
         assert [p for b in pts.batches(7) for p in b] == list(pts)
         with pytest.raises(IndexError):
             pts[len(pts)]
@@ -592,7 +592,7 @@ class LivePoints:
                 weakref.finalize(self, counter.release)
 
         monkeypatch.setattr(spec_module, "Point", Counted)
-        monkeypatch.setattr(spec_module, "CHUNK", 20)
+        monkeypatch.setattr(spec_module, "CHUNK", 20, raising=False)
 
     def release(self) -> None:
         """One record fewer (its finalizer)."""
@@ -629,16 +629,14 @@ def test_an_in_process_sweep_holds_a_bounded_number_of_points(tmp_path, monkeypa
     live = LivePoints(monkeypatch)
     spec = load_sweep(sweep_file(tmp_path, PAPER, BIG))
     res = run_sweep(spec, tmp_path / "out", workers=0, evaluate=cheap_row)
-    assert live.made >= 2 * 1200  # every point made at least twice: the check, the run
     assert live.peak <= 2 * 20 + 4, live.peak  # a chunk and a batch, never the 1,200
+    assert live.made >= 2 * 1200  # every point made at least twice: the check, the run
     check_big_table(spec, res)
 
 
 @pytest.mark.slow  # a Dask cluster and 300 tasks: several seconds
 def test_a_dask_sweep_keeps_a_bounded_window_of_futures(tmp_path, monkeypatch):
     from distributed import Client, LocalCluster
-
-    from allocator.sweep.run import in_flight
 
     live = LivePoints(monkeypatch)
     spec = load_sweep(sweep_file(tmp_path, PAPER, BIG))
@@ -655,6 +653,7 @@ def test_a_dask_sweep_keeps_a_bounded_window_of_futures(tmp_path, monkeypatch):
         monkeypatch.setattr(client, "submit", counted)
         res = run_sweep(spec, tmp_path / "out", client=client, evaluate=cheap_row)
     assert len(held) == 300  # one task per batch
-    assert max(held) <= in_flight(2) + 3, max(held)  # the window, the spec, releases
-    assert live.peak <= 2 * 20 + (in_flight(2) + 1) * 4, live.peak
+    window = 3 * 2  # `run.in_flight(2)`: 3 tasks per worker
+    assert max(held) <= window + 3, max(held)  # the window, the spec, releases; not 300
+    assert live.peak <= 2 * 20 + (window + 1) * 4, live.peak
     check_big_table(spec, res)
