@@ -657,3 +657,30 @@ def test_a_dask_sweep_keeps_a_bounded_window_of_futures(tmp_path, monkeypatch):
     assert max(held) <= window + 3, max(held)  # the window, the spec, releases; not 300
     assert live.peak <= 2 * 20 + (window + 1) * 4, live.peak
     check_big_table(spec, res)
+
+
+def test_a_point_recorded_killed_is_computed_again_on_resume_and_its_new_row_kept(
+        tmp_path, monkeypatch):
+    from allocator.sweep.run import KILLED, failed_row
+
+    spec = load_sweep(sweep_file(tmp_path, PAPER, BIG.replace("num = 40", "num = 2")))
+    victim = spec.points[13].id
+
+    def dies_once(spec, point):
+        return failed_row(spec, point, KILLED, "worker died") if point.id == victim \
+            else cheap_row(spec, point)
+
+    first = run_sweep(spec, tmp_path / "out", workers=0, evaluate=dies_once)
+    assert first.counts == {"ok": 59, KILLED: 1} and first.rows[13]["status"] == KILLED
+    log: list[str] = []
+
+    def logged(spec, point):
+        log.append(point.id)
+        return cheap_row(spec, point)
+
+    again = run_sweep(spec, tmp_path / "out", workers=0, resume=True, evaluate=logged)
+    assert log == [victim] and again.computed == 1
+    assert again.counts == {"ok": 60} and again.rows[13]["status"] == "ok"
+    check = run_sweep(spec, tmp_path / "ref", workers=0, evaluate=cheap_row)
+    assert same_table(again.rows.table, check.rows.table)
+    assert same_table(read_table(tmp_path / "out"), read_table(tmp_path / "ref"))
