@@ -19,6 +19,10 @@ A key path is dotted keys of the scenario's TOML, with ``[i]`` for a list entry
 every arm (``*``) or an index (``arms[0]``). A key must exist in the scenario file;
 anything wrong raises :class:`~allocator.errors.ScenarioError` naming the sweep file
 and the key, with a "did you mean" for a misspelt one.
+
+A sweep's points (`Points`) are made when read, a batch at a time, by their position:
+loading a sweep of 10⁶ points checks them (no two the same) in one pass and keeps
+8 bytes per point while it does, and nothing after.
 """
 
 from __future__ import annotations
