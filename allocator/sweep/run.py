@@ -253,9 +253,14 @@ class PartStore:
 
         from .outputs import to_arrow
 
-        parts = list(self.parts())
-        table = pa.concat_tables(parts) if parts else \
-            to_arrow(self.spec, []).add_column(0, "index", pa.array([], pa.int64()))
+        table = to_arrow(self.spec, []).add_column(0, "index", pa.array([], pa.int64()))
+        group: list[Any] = []
+        for part in self.parts():  # a few contiguous chunks, not one per part
+            group.append(part)
+            if len(group) == 256:
+                table = pa.concat_tables([table, pa.concat_tables(group).combine_chunks()])
+                group = []
+        table = pa.concat_tables([table, *group])
         n = len(self.spec.points)
         last = np.full(n, -1, dtype=np.int64)
         np.maximum.at(last, table.column("index").to_numpy(), np.arange(table.num_rows))
@@ -263,7 +268,7 @@ class PartStore:
         if missing.size:
             raise AllocatorError(f"sweep: {missing.size} points are missing from "
                                  f"{self.dir} (first: {self.spec.points[int(missing[0])].id})")
-        return table.take(pa.array(last)).drop_columns(["index"]).combine_chunks()
+        return table.take(pa.array(last)).drop_columns(["index"])
 
     def write(self, points: Sequence[Point], rows: list[Row]) -> None:
         """Store one batch's rows, ``rows[k]`` of ``points[k]`` (atomically: whole or absent)."""
