@@ -125,14 +125,26 @@ def _values(table: Any, name: str) -> list[Any]:
     return col.to_pylist()
 
 
+def statuses(table: Any) -> tuple[list[str], np.ndarray]:
+    """The distinct statuses in order of first appearance, and each row's as its position.
+
+    In Arrow (a dictionary encoding): no Python string per row.
+    """
+    import pyarrow as pa
+
+    enc = table.column("status").combine_chunks().dictionary_encode()
+    if isinstance(enc, pa.ChunkedArray):
+        enc = enc.chunk(0) if enc.num_chunks else pa.array([], pa.string()).dictionary_encode()
+    codes = np.asarray(enc.indices.to_numpy(zero_copy_only=False), dtype=np.int64)
+    return [str(x) for x in enc.dictionary.to_pylist()], codes
+
+
 def summary(spec: SweepSpec, rows: Any) -> dict[str, Any]:
     """The content of ``sweep.json`` (``rows``: a list of rows or the table)."""
     table = as_table(spec, rows)
-    status = np.asarray(table.column("status").to_pylist(), dtype=object)
-    names, n = np.unique(status.astype(str), return_counts=True)
-    order = {s: i for i, s in reversed(list(enumerate(status)))}  # first appearance
-    counts = {str(k): int(c) for k, c in sorted(zip(names, n), key=lambda x: order[x[0]])}
-    ok = status == "ok"
+    names, codes = statuses(table)
+    counts = {k: int(c) for k, c in zip(names, np.bincount(codes, minlength=len(names)))}
+    ok = codes == (names.index("ok") if "ok" in names else -1)
     best_worst: dict[str, Any] = {}
     for m in spec.metrics:
         low = _column(table, f"{m}_min")
@@ -209,7 +221,8 @@ def plot_sweep(spec: SweepSpec, rows: Any, path: str | Path,
     keys = [a.key for a in spec.axes]
     cols: dict[str, Any] = {k: _values(table, k) for k in keys}
     cols[col] = _column(table, col)
-    cols["ok"] = np.asarray(table.column("status").to_pylist(), dtype=object) == "ok"
+    names, codes = statuses(table)
+    cols["ok"] = codes == (names.index("ok") if "ok" in names else -1)
     if len(keys) == 1:
         fig = Figure(figsize=(6, 4))
         ax = fig.subplots()

@@ -36,7 +36,7 @@ from typing import IO, Any
 import numpy as np
 
 from ..errors import AllocatorError, ScenarioError, SelfSupportWarning
-from .outputs import Rows
+from .outputs import Rows, statuses
 from .spec import Point, SweepSpec, point_scenario_data
 
 Row = dict[str, Any]
@@ -448,9 +448,8 @@ def run_sweep(spec: SweepSpec, out: str | Path, workers: int | None = None,
                 bar.update(rows)
         del done, failed
     table = store.table()
-    names, first, n = np.unique(np.asarray(table.column("status").to_numpy(
-        zero_copy_only=False), dtype=str), return_index=True, return_counts=True)
-    counts = {str(names[k]): int(n[k]) for k in np.argsort(first)}  # in order of appearance
+    names, codes = statuses(table)  # in order of first appearance
+    counts = {k: int(c) for k, c in zip(names, np.bincount(codes, minlength=len(names)))}
     files = write_outputs(spec, table, out)
     return SweepResult(spec=spec, rows=Rows(table), counts=counts, computed=n_todo,
                        files=tuple(files))
