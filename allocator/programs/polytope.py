@@ -313,14 +313,18 @@ def _check_inside_faces(V: np.ndarray, A: np.ndarray, on: np.ndarray,
     A point whose facets do not span every direction is inside a face, or a facet was
     missed; an LP over the kept vertices of the facets through it tells which.
     """
-    from scipy.optimize import linprog
+    from ..solvers.warm import LPArrays, make_engine
 
     for v in np.flatnonzero(dropped):
         face = np.all(on[:, on[v]], axis=1) & ~dropped  # the vertices of its face
         P = V[face]
-        res = linprog(np.zeros(P.shape[0]), A_eq=np.vstack([P.T, np.ones(P.shape[0])]),
-                      b_eq=np.append(V[v], 1.0), bounds=(0, None), method="highs")
-        if res.status != 0:
+        k = P.shape[1]
+        lp = LPArrays(P.shape[0], k + 1, name="convex combination")  # V[v] = Pᵀ w, Σw = 1
+        lp.A[0] = np.vstack([P.T, np.ones(P.shape[0])])
+        lp.bl[0, :P.shape[0]] = 0.0  # w ≥ 0
+        lp.bl[0, P.shape[0]:] = lp.bu[0, P.shape[0]:] = np.append(V[v], 1.0)
+        lp.equalities(slice(0, k + 1))
+        if make_engine(lp, "highs").solve() != "optimal":
             raise SolverFailed("qhull", "missing facet", why=f"point {v} of {V.shape[0]} is "
                                f"a vertex but the {A.shape[0]} facets found through it do not "
                                "fix it: a facet of the hull is missing")
