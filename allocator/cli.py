@@ -692,12 +692,18 @@ def main(argv: Sequence[str] | None = None) -> int:
             # sweep reports its own points; every other command reports through one activity
             with activity(args.command, enabled=args.command not in ("sweep", "examples")):
                 code = int(args.run(args))
+                sys.stdout.flush()  # a reader that left shows here, not at exit
         held.flush()
         return code
     except AllocatorError as e:
         message = " ".join(str(e).split())  # one line, whatever the message holds
         print(f"allocator: error: {message}{held.suffix()}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the reader left (`allocator examples | head`): stop quietly
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no error at exit
+        return 141  # 128 + SIGPIPE, as a shell reports it
     except KeyboardInterrupt as e:
         what = "terminated (SIGTERM)" if isinstance(e, _Terminated) else "interrupted"
         print(f"allocator: {what}; no output was left half-written (a run's files appear "

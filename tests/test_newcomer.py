@@ -386,3 +386,14 @@ def test_front_door_has_at_most_30_names_from_one_table():
     assert callable(allocator.design) and allocator.design.__name__ == "design"
     with pytest.raises(AttributeError):
         allocator.coordinate_section  # noqa: B018  (an internal: through its subpackage)
+
+
+def test_a_reader_that_leaves_early_gets_no_traceback():
+    """`allocator examples | head -1`: the pipe closes early; no traceback, exit 141."""
+    import subprocess
+
+    cmd = f"{sys.executable} -m allocator.cli examples | head -1"
+    r = subprocess.run(["bash", "-o", "pipefail", "-c", cmd], capture_output=True, text=True,
+                       cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert r.stdout.count("\n") == 1
+    assert "Traceback" not in r.stderr and "BrokenPipe" not in r.stderr, r.stderr
