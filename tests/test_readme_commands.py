@@ -44,5 +44,6 @@ def test_readme_command_runs(command, tmp_path):
     assert done.returncode == 0, done.stderr
     assert "Traceback" not in done.stderr
     progress = re.compile(r"^[\w ]+: \d+/\d+ ")  # a progress line: "sweep: 2/16 points, …"
+    # every line with text is ours (IPOPT may end a solve with an empty line on stderr)
     assert all(line.startswith("allocator: ") or progress.match(line)
-               for line in done.stderr.splitlines()), done.stderr
+               for line in done.stderr.splitlines() if line.strip()), done.stderr
