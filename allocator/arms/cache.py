@@ -113,8 +113,8 @@ def cached_arms(scenario: Scenario, keys: list[tuple] | None = None) -> tuple[An
 
     ``keys``: the arms' `arm_key`, if already made.
     """
-    from ..errors import ScenarioError
     from .model import ArmModel
+    from .states import check_arm
 
     out = []
     for i, spec in enumerate(scenario.arms):
@@ -124,18 +124,7 @@ def cached_arms(scenario: Scenario, keys: list[tuple] | None = None) -> tuple[An
         if base is None:
             base = ArmModel(spec, path=scenario.path, where=where)
             _ARMS.put(key, base)
-        arm = _with_spec(base, spec)
-        if arm.n < scenario.d:  # the checks of load_arms, in its order
-            raise ScenarioError(
-                scenario.path, f"{where}.locked_joints",
-                f"arm '{arm.name}' has {arm.n} free joints ({', '.join(arm.joint_names)}), "
-                f"a {scenario.task_space} task needs at least {scenario.d}")
-        if spec.ik_seed is not None and len(spec.ik_seed) != arm.n:
-            raise ScenarioError(
-                scenario.path, f"{where}.ik_seed",
-                f"has {len(spec.ik_seed)} entries, arm '{arm.name}' has {arm.n} free joints "
-                f"({', '.join(arm.joint_names)})")
-        out.append(arm)
+        out.append(check_arm(scenario, i, _with_spec(base, spec)))  # as load_arms checks
     return tuple(out)
 
 

@@ -36,21 +36,24 @@ def task_rows(scenario: Scenario) -> tuple[int, ...]:
 
 def load_arms(scenario: Scenario) -> tuple[ArmModel, ...]:
     """One :class:`ArmModel` per arm, each checked against the task space and its ik_seed."""
-    arms = []
-    for i, spec in enumerate(scenario.arms):
-        arm = ArmModel(spec, path=scenario.path, where=f"arms[{i}]")
-        if arm.n < scenario.d:
-            raise ScenarioError(
-                scenario.path, f"arms[{i}].locked_joints",
-                f"arm '{arm.name}' has {arm.n} free joints ({', '.join(arm.joint_names)}), "
-                f"a {scenario.task_space} task needs at least {scenario.d}")
-        if spec.ik_seed is not None and len(spec.ik_seed) != arm.n:
-            raise ScenarioError(
-                scenario.path, f"arms[{i}].ik_seed",
-                f"has {len(spec.ik_seed)} entries, arm '{arm.name}' has {arm.n} free joints "
-                f"({', '.join(arm.joint_names)})")
-        arms.append(arm)
-    return tuple(arms)
+    return tuple(check_arm(scenario, i, ArmModel(spec, path=scenario.path, where=f"arms[{i}]"))
+                 for i, spec in enumerate(scenario.arms))
+
+
+def check_arm(scenario: Scenario, i: int, arm: ArmModel) -> ArmModel:
+    """Arm i's model checked against the task space and its ik_seed (`ScenarioError`)."""
+    spec, where = scenario.arms[i], f"arms[{i}]"
+    if arm.n < scenario.d:
+        raise ScenarioError(
+            scenario.path, f"{where}.locked_joints",
+            f"arm '{arm.name}' has {arm.n} free joints ({', '.join(arm.joint_names)}), "
+            f"a {scenario.task_space} task needs at least {scenario.d}")
+    if spec.ik_seed is not None and len(spec.ik_seed) != arm.n:
+        raise ScenarioError(
+            scenario.path, f"{where}.ik_seed",
+            f"has {len(spec.ik_seed)} entries, arm '{arm.name}' has {arm.n} free joints "
+            f"({', '.join(arm.joint_names)})")
+    return arm
 
 
 class GraspTargets(NamedTuple):
