@@ -238,3 +238,108 @@ def test_the_loop_over_instances_checks_every_answer_too():
     assert value[0] == pytest.approx(4.0, abs=1e-9) and value[2] == np.inf
     np.testing.assert_allclose(x[0], [4.0, 0.0], atol=1e-9)
     assert eng.fallbacks == 3  # the false optimum, then the infeasible and unbounded LPs
+
+
+def test_the_one_instance_check_is_the_stacked_check():
+    """`WarmEngine.admits` (buffers, one matvec) and `points_of` give the same verdict."""
+    from allocator.solvers.warm import points_of
+
+    rng = np.random.default_rng(7)
+    d = random_lp(rng, size=4)
+    eng = DaqpEngine(d)
+    verdicts = set()
+    for trial in range(400):
+        k = trial % d.size
+        assert eng.solve(k) == "optimal"
+        x = eng.x.copy()
+        scale = 10.0 ** rng.uniform(-9, -2)  # from inside the tolerance to far outside
+        x += scale * rng.normal(size=x.size) * (rng.random(x.size) < 0.5)
+        if trial % 50 == 7:
+            x[rng.integers(x.size)] = rng.choice([np.nan, np.inf, -np.inf, 2 * X_SUSPECT])
+        exact = bool(points_of(x[None], d.A[k:k + 1], d.bl[k:k + 1], d.bu[k:k + 1])[0])
+        assert eng.admits(x, k) == exact, (trial, x)
+        np.copyto(eng.x, x)  # the engine's own buffer: the solve's path
+        assert eng.admits(eng.x, k) == exact
+        verdicts.add(exact)
+    assert verdicts == {True, False}  # both verdicts were exercised
+
+
+@pytest.mark.parametrize("bad", ["bound", "row", "nan", "huge"])
+def test_a_planted_false_optimum_is_caught_on_the_one_instance_path(bad):
+    """`WarmEngine.solve` (the monitor's and every single solve's path) checks each answer."""
+    d = three_cases()
+    x = {"bound": [4.0 + 1e-3, -1e-4], "row": [4.0, 1e-4], "nan": [np.nan, 0.0],
+         "huge": [2 * X_SUSPECT, 0.0]}[bad]
+    eng = _false_daqp(d, np.array(x))
+    assert eng.solve(0) == "optimal" and eng.fallbacks == 1  # settled by the cold HiGHS
+    np.testing.assert_allclose(eng.x, [4.0, 0.0], atol=1e-9)
+    assert eng.value == pytest.approx(4.0, abs=1e-9)
+    eng._model = FalseOptimum(np.array([4.0, 0.0]), d.m)  # a true optimum is kept
+    assert eng.solve(0) == "optimal" and eng.fallbacks == 1
+
+
+class CountingHighs(HighsEngine):
+    """A HiGHS engine that counts the calls that change its model."""
+
+    def __init__(self, data):
+        super().__init__(data)
+        self.calls: dict[str, int] = {}
+        self._h = _Spy(self._h, self.calls)
+
+
+class _Spy:
+    """Forwards to a ``highspy.Highs``, counting each method fetched."""
+
+    def __init__(self, h, calls):
+        self._h, self._calls = h, calls
+
+    def __getattr__(self, name):
+        self._calls[name] = self._calls.get(name, 0) + 1
+        return getattr(self._h, name)
+
+
+def _fresh_value(d: LPArrays, k: int) -> float:
+    eng = HighsEngine(d)
+    assert eng.solve(k) == "optimal"
+    return eng.value
+
+
+@pytest.mark.parametrize("change", ["cost", "col_bounds", "row_bounds", "few_coeffs",
+                                    "many_coeffs"])
+def test_highs_is_changed_in_place_and_agrees_with_a_fresh_model(change):
+    """Each kind of change reaches HiGHS (values equal a fresh model's); few are passed whole."""
+    rng = np.random.default_rng(11)
+    base = random_lp(rng, n=8, m=6, size=1)
+    size = 6
+    d = LPArrays(8, 6, size=size, maximise=True)
+    d.A[:] = base.A[0]
+    d.bl[:], d.bu[:] = base.bl[0], base.bu[0]
+    d.f[:] = base.f
+    eng = CountingHighs(d)
+    for k in range(size):
+        if k:
+            if change == "cost":
+                d.f[:] = -rng.uniform(0.2, 1.0, d.n)
+            elif change == "col_bounds":
+                d.bu[k, :d.n] = rng.uniform(0.5, 1.0, d.n)
+            elif change == "row_bounds":
+                d.bu[k, d.n:] += rng.uniform(0.0, 0.3, d.m)
+            elif change == "few_coeffs":
+                d.A[k, rng.integers(d.m), rng.integers(d.n)] *= 1.1
+            else:
+                d.A[k] *= 1.0 + 0.01 * rng.normal(size=d.A[k].shape)
+                d.bl[k, d.n:] = np.minimum(d.bl[k, d.n:], d.A[k] @ np.full(d.n, 0.5) - 0.1)
+                d.bu[k, d.n:] = np.maximum(d.bu[k, d.n:], d.A[k] @ np.full(d.n, 0.5) + 0.1)
+        assert eng.solve(k) == "optimal"
+        assert eng.value == pytest.approx(_fresh_value(d, k), rel=1e-9, abs=1e-9)
+        value, _ = scipy_answer(d, k)
+        assert eng.value == pytest.approx(value, rel=1e-8, abs=1e-8)
+    passes = eng.calls.get("passModel", 0)
+    if change == "many_coeffs":
+        assert passes == size  # every entry changed: the model passed whole each time
+    else:
+        assert passes == 1  # only the first; the rest changed in place
+        key = {"cost": "changeColsCost", "col_bounds": "changeColsBounds",
+               "row_bounds": "changeRowsBounds", "few_coeffs": "changeCoeff"}[change]
+        assert eng.calls.get(key, 0) >= size - 1
+    assert eng.fallbacks == 0

@@ -68,6 +68,7 @@ DAQP_SETTINGS = {  # DAQP's LP mode is proximal point; these make it agree with 
 }
 _HS = highspy.HighsModelStatus
 _DAQP_OPTIMAL = f"daqp 1 ({EXIT_FLAGS[1]})"
+_X_SUSPECT2 = X_SUSPECT * X_SUSPECT  # ‖[x; A x]‖² below which every |x_j| ≤ X_SUSPECT
 
 
 class LPArrays:
@@ -135,7 +136,14 @@ class WarmEngine:
     def __init__(self, data: LPArrays) -> None:
         self.data = data
         n, m = data.n, data.m
-        self.x = np.full(n, np.nan)
+        # the check's buffers, kept between solves: [x; A x] (x is a view of its head)
+        self._z = np.full(n + m, np.nan)
+        self._rows = self._z[n:]
+        self.x = self._z[:n]
+        self._z_other = np.empty(n + m)  # for a point other than ``x`` (`admits`)
+        self._scaled = np.empty(n + m)
+        self._excess = np.empty(n + m)
+        self._below = np.empty(n + m)
         self.y = np.full(m, np.nan)
         self.value = np.nan
         self.code, self.outcome, self.status = FAILED, "failed", "not solved"
@@ -163,9 +171,33 @@ class WarmEngine:
         return self._finish(code)
 
     def admits(self, x: np.ndarray, k: int = 0) -> bool:
-        """Whether x is a point of instance k (`points_of`)."""
-        return bool(points_of(x[None], self.data.A[k:k + 1], self.data.bl[k:k + 1],
-                              self.data.bu[k:k + 1])[0])
+        """Whether x is a point of instance k: the predicate of `points_of`, for one instance.
+
+        The hot path of every solve: one preallocated matrix-vector product and a few
+        ufuncs into buffers kept between calls (no stacking, no allocation of arrays).
+        Where [x; A x] is not finite or ‖[x; A x]‖ > `X_SUSPECT` (so some |x_j| may exceed
+        it), `points_of` itself decides; so both always agree.
+        """
+        dt = self.data
+        n = dt.n
+        if x is self.x:
+            z = self._z
+        else:
+            z = self._z_other
+            z[:n] = x
+        rows = z[n:]
+        np.dot(dt.A[k], z[:n], out=rows)
+        if not float(z @ z) <= _X_SUSPECT2:  # NaN, ±inf or large: the stacked check decides
+            return bool(points_of(z[None, :n], dt.A[k:k + 1], dt.bl[k:k + 1],
+                                  dt.bu[k:k + 1])[0])
+        excess, below, scaled = self._excess, self._below, self._scaled
+        np.subtract(z, dt.bu[k], out=excess)  # above the upper side
+        np.subtract(dt.bl[k], z, out=below)  # below the lower side
+        np.maximum(excess, below, out=excess)
+        np.abs(z, out=scaled)
+        scaled *= FEAS_TOL
+        excess -= scaled  # as points_of: max(v − bu, bl − v) − FEAS_TOL·|v| ≤ FEAS_TOL
+        return bool(excess[excess.argmax()] <= FEAS_TOL)  # NaN (a NaN bound) fails
 
     def _solve_warm(self, k: int) -> bool:
         """Try instance k warm: True with ``x``, ``y`` written if the solver reports an optimum."""
@@ -187,14 +219,16 @@ class WarmEngine:
 def points_of(x: np.ndarray, A: np.ndarray, bl: np.ndarray, bu: np.ndarray) -> np.ndarray:
     """(K,) bool: x[k] is a point of its LP, bl ≤ [x; A x] ≤ bu to `FEAS_TOL`, |x| ≤ `X_SUSPECT`.
 
-    Every bound and every row is checked, each to FEAS_TOL · (1 + |its value|); NaN
-    anywhere fails. x (K, n), A (K, m, n), bl and bu (K, n + m).
+    Every bound and every row is checked: max(v − bu, bl − v) − FEAS_TOL·|v| ≤ FEAS_TOL
+    (a violation of at most FEAS_TOL · (1 + |v|)) for each of its values v; NaN anywhere
+    fails. x (K, n), A (K, m, n), bl and bu (K, n + m).
+    `WarmEngine.admits` is the same predicate for one instance.
     """
     rows = np.concatenate([x, np.einsum("kmn,kn->km", A, x)], axis=1)
-    tol = FEAS_TOL * (1.0 + np.abs(rows))
     with np.errstate(invalid="ignore"):
-        ok = (rows >= bl - tol) & (rows <= bu + tol)
-        return np.asarray(ok.all(axis=1) & (np.abs(x).max(axis=1, initial=0.0) <= X_SUSPECT))
+        excess = np.maximum(rows - bu, bl - rows) - FEAS_TOL * np.abs(rows)
+        ok = (excess <= FEAS_TOL).all(axis=1)
+        return np.asarray(ok & (np.abs(x).max(axis=1, initial=0.0) <= X_SUSPECT))
 
 
 class DaqpEngine(WarmEngine):
@@ -242,64 +276,120 @@ class DaqpEngine(WarmEngine):
             self.status = f"daqp {flag} ({EXIT_FLAGS.get(flag, 'unknown')})"
             return False
         self.status = _DAQP_OPTIMAL
-        self.x[:] = x
+        np.copyto(self.x, x)
         np.negative(info["lam"][dt.n:], out=self.y)  # DAQP's KKT: f + [I; A]ᵀλ = 0
         return True
 
 
 class HighsEngine(WarmEngine):
-    """One persistent HiGHS (dual simplex) for one `LPArrays`, hot-started from the last basis.
+    """One persistent HiGHS (dual simplex) for one `LPArrays`, hot-started from its last basis.
 
-    Each solve passes the instance's numbers in the fixed sparse pattern of
-    `LPArrays.pattern` (taken at the first solve) and restarts from the previous
-    optimal basis. The cost grows with the nonzeros, from a floor of ~50 µs per call:
-    it beats DAQP's dense update on large programs.
+    The first solve passes the model in the fixed sparse pattern of `LPArrays.pattern`.
+    Each later one changes in HiGHS only what differs from the numbers it holds (the
+    structure is fixed): the costs (``changeColsCost``), the column and row bounds
+    (``changeColsBounds``, ``changeRowsBounds``) and, where few entries of A changed, those
+    entries (``changeCoeff``); HiGHS then re-solves from the basis it holds. Where many
+    entries changed, the model is passed again and the last basis restored. The cost
+    grows with the nonzeros, from a floor of tens of µs per call: it beats DAQP's dense
+    update on large programs.
     """
 
     backend = "highs"
+    COEFF_CHANGES = 32  # entries of A changed one by one at most; more: the model passed again
 
     def __init__(self, data: LPArrays, **options: Any) -> None:
         super().__init__(data)
         self._h = _new_highs(options)
         self._start: np.ndarray | None = None
-        self._basis: Any = None
+        self._basis_valid = False  # HiGHS holds an optimal basis of the previous solve
+        self.passes = 0  # models passed whole (the first, and where many entries changed)
 
     def reset(self) -> None:
         """Start the next solve without a basis."""
-        self._basis = None
+        self._basis_valid = False
 
     def _layout(self) -> None:
         dt = self.data
         rows, cols = np.nonzero(dt.pattern.T)  # column-major: cols of A are rows here
         self._start = np.searchsorted(rows, np.arange(dt.n + 1)).astype(np.int32)
         self._index = cols.astype(np.int32)
+        self._col_of = rows.astype(np.int32)  # the column of each stored entry
         self._flat = cols * dt.n + rows  # positions in A[k].reshape(-1), in CSC order
-        self._values = np.empty(cols.size)
+        self._values = np.empty(cols.size)  # the entries HiGHS holds
+        self._new = np.empty(cols.size)
         self._integrality = np.zeros(dt.n, dtype=np.int32)
+        self._cols = np.arange(dt.n, dtype=np.int32)
+        self._row_ids = np.arange(dt.m, dtype=np.int32)
+        self._f = np.empty(dt.n)  # the numbers HiGHS holds
+        self._bl = np.empty(dt.n + dt.m)
+        self._bu = np.empty(dt.n + dt.m)
 
-    def _solve_warm(self, k: int) -> bool:
+    def _pass(self, k: int, basis: Any) -> bool:
+        """Pass instance k whole; restore ``basis`` (if any) for a hot start."""
         dt, h, n = self.data, self._h, self.data.n
-        if self._start is None:
-            self._layout()
-        np.take(dt.A2[k], self._flat, out=self._values)
+        self._values[:] = self._new
         status = h.passModel(n, dt.m, self._index.size, _COLWISE, _MINIMISE, 0.0, dt.f,
                              dt.bl[k, :n], dt.bu[k, :n], dt.bl[k, n:], dt.bu[k, n:],
                              self._start, self._index, self._values, self._integrality)
+        self.passes += 1
         if status == highspy.HighsStatus.kError:
+            self._start = None  # the next solve lays the model out again
             self.status = "highs passModel error"
             return False
-        if self._basis is not None:
-            h.setBasis(self._basis)
+        self._f[:] = dt.f
+        self._bl[:] = dt.bl[k]
+        self._bu[:] = dt.bu[k]
+        if basis is not None:
+            h.setBasis(basis)
+        return True
+
+    def _update(self, k: int) -> bool:
+        """Bring HiGHS' model to instance k by changes only (False: passed whole instead)."""
+        dt, h, n = self.data, self._h, self.data.n
+        changed = np.flatnonzero(self._new != self._values)
+        if changed.size > self.COEFF_CHANGES:
+            return False
+        for e in changed.tolist():
+            h.changeCoeff(int(self._index[e]), int(self._col_of[e]), float(self._new[e]))
+            self._values[e] = self._new[e]
+        f, bl, bu = dt.f, dt.bl[k], dt.bu[k]
+        if f.tobytes() != self._f.tobytes():
+            h.changeColsCost(n, self._cols, f)
+            self._f[:] = f
+        if bl[:n].tobytes() != self._bl[:n].tobytes() or bu[:n].tobytes() != self._bu[:n].tobytes():
+            h.changeColsBounds(n, self._cols, bl[:n], bu[:n])
+        if bl[n:].tobytes() != self._bl[n:].tobytes() or bu[n:].tobytes() != self._bu[n:].tobytes():
+            h.changeRowsBounds(dt.m, self._row_ids, bl[n:], bu[n:])
+        self._bl[:] = bl
+        self._bu[:] = bu
+        return True
+
+    def _solve_warm(self, k: int) -> bool:
+        dt, h = self.data, self._h
+        first = self._start is None
+        if first:
+            self._layout()
+        np.take(dt.A2[k], self._flat, out=self._new)
+        if first:
+            if not self._pass(k, None):
+                return False
+        elif not self._update(k):
+            if not self._pass(k, h.getBasis() if self._basis_valid else None):
+                return False
+        if not self._basis_valid:
+            h.clearSolver()  # no basis: the dual simplex starts from the slack basis
         h.run()
         ms = h.getModelStatus()
         self.iterations += h.getInfo().simplex_iteration_count
-        self.status = h.modelStatusToString(ms)
         if ms != _HS.kOptimal:
+            self._basis_valid = False
+            self.status = h.modelStatusToString(ms)
             return False
+        self.status = "Optimal"
+        self._basis_valid = True
         sol = h.getSolution()
         self.x[:] = sol.col_value
         self.y[:] = sol.row_dual
-        self._basis = h.getBasis()
         return True
 
 
