@@ -30,7 +30,13 @@ run), if the OS grants it; the result records whether it did.
 ``bench/results/bench_tick.json``: p50, p99, p99.9 and max, wall and thread CPU time,
 of the full tick with Python's default GC and inside `CapabilityMonitor.steady` (GC
 collected, frozen and off in the loop), and of the numpy control (the machine's own
-noise, the same run), passes interleaved; with the load average before and after.
+noise, the same run), passes interleaved; with the load average before and after, and
+the garbage collections that ran during the default-GC passes.
+
+``--against REV`` (with ``--tail``): the same full tick of the code at git revision REV
+(e.g. 14e9ed3) in the same run (`bench_against`): REV is checked out into a throw-away
+worktree, and passes of ours and of REV alternate, each in a fresh interpreter with its
+own tree on the path; the medians' ratio and both tails are added to the JSON.
 """
 
 from __future__ import annotations
@@ -40,6 +46,7 @@ import cProfile
 import gc
 import os
 import pstats
+import sys
 import warnings
 from time import perf_counter_ns, thread_time_ns
 
@@ -391,24 +398,108 @@ def bench_tail(samples, repeats: int) -> dict:
         timed(fn, perf_counter_ns, steady)
     load0 = os.getloadavg()
     pooled = {name: {"wall": [], "cpu": []} for name in variants}
-    for r in range(repeats):
-        names = list(variants)
-        for name in names[r % len(names):] + names[:r % len(names)]:
-            fn, steady = variants[name]
-            for clock, key in ((perf_counter_ns, "wall"), (thread_time_ns, "cpu")):
-                pooled[name][key].append(timed(fn, clock, steady))
+    collections = [0, 0, 0]  # by generation, during the full tick's default-GC passes
+    counting = [False]
+
+    def on_gc(phase, info):
+        if phase == "start" and counting[0]:
+            collections[info["generation"]] += 1
+
+    gc.callbacks.append(on_gc)
+    try:
+        for r in range(repeats):
+            names = list(variants)
+            for name in names[r % len(names):] + names[:r % len(names)]:
+                fn, steady = variants[name]
+                for clock, key in ((perf_counter_ns, "wall"), (thread_time_ns, "cpu")):
+                    counting[0] = name == "full_tick"
+                    pooled[name][key].append(timed(fn, clock, steady))
+                    counting[0] = False
+    finally:
+        gc.callbacks.remove(on_gc)
     out = {name: {key: _tail(np.concatenate(v)) for key, v in d.items()}
            for name, d in pooled.items()}
+    out["gc_collections_default_by_generation"] = collections
     out["load_average_before_after"] = [load0[0], os.getloadavg()[0]]
     out["fallbacks"] = {e: getattr(mon, e).fallbacks for e in ("p2", "p4", "p5")}
     print(f"\nfull tick tail over {len(seq)} ticks × {repeats} passes [µs] "
-          f"(load average {load0[0]:.1f} → {out['load_average_before_after'][1]:.1f})")
+          f"(load average {load0[0]:.1f} → {out['load_average_before_after'][1]:.1f}; "
+          f"collections with the default GC, generations 0/1/2: {collections})")
     for name in variants:
         for key in ("wall", "cpu"):
             d = out[name][key]
             print(f"  {name:18s} {key:4s} p50 {d['p50']:7.1f}  p99 {d['p99']:8.1f}  "
                   f"p99.9 {d['p99.9']:8.1f}  max {d['max']:8.0f}  p99/p50 {d['p99_over_p50']:.2f}")
     return out
+
+
+_CHILD = r"""
+import gc, sys
+from time import perf_counter_ns
+import numpy as np
+from allocator.arms.states import build_samples
+from allocator.scene.scenario import load_scenario
+from allocator.fast.monitor import CapabilityMonitor
+samples = build_samples(load_scenario(sys.argv[1]), float(sys.argv[2]))
+seq = [samples[k] for k in range(len(samples))]
+mon = CapabilityMonitor(samples.tau_max, samples.d)
+def per_tick():
+    out = np.empty(len(seq), np.int64)
+    for k, s in enumerate(seq):
+        t0 = perf_counter_ns()
+        mon.tick(s)
+        out[k] = perf_counter_ns() - t0
+    return out
+per_tick()  # warm-up
+default = per_tick()
+gc.collect(); gc.freeze(); gc.disable()  # CapabilityMonitor.steady, for trees without it
+steady = per_tick()
+gc.enable(); gc.unfreeze()
+np.save(sys.argv[3], np.stack([default, steady]))
+"""
+
+
+def bench_against(rev: str, rate: float, repeats: int) -> dict:
+    """The full tick (wall; default GC, steady) of ours and of git revision ``rev``, alternating."""
+    import subprocess
+    import tempfile
+    from pathlib import Path
+
+    from common import PAPER, ROOT
+
+    with tempfile.TemporaryDirectory() as tmp:
+        base = Path(tmp) / "base"
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(base), rev],
+                       check=True, capture_output=True)
+        try:
+            trees = {"ours": ROOT, rev: base}
+            pooled: dict[str, list[np.ndarray]] = {name: [] for name in trees}
+            for r in range(repeats):
+                names = list(trees)
+                for name in names[r % 2:] + names[:r % 2]:
+                    out = Path(tmp) / f"{name}_{r}.npy"
+                    env = {**os.environ, "PYTHONPATH": str(trees[name])}
+                    subprocess.run([sys.executable, "-c", _CHILD, str(PAPER), str(rate), str(out)],
+                                   check=True, env=env, cwd=tmp)
+                    pooled[name].append(np.load(out))
+        finally:
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(base)],
+                           check=False, capture_output=True)
+    res: dict = {"revision": rev}
+    for name, runs in pooled.items():
+        ns = np.concatenate(runs, axis=1)
+        res[name] = {"default_gc": _tail(ns[0]), "steady": _tail(ns[1])}
+    for mode in ("default_gc", "steady"):
+        res[f"p50_ours_over_{rev}_{mode}"] = res["ours"][mode]["p50"] / res[rev][mode]["p50"]
+    print(f"\nfull tick, ours against {rev}, {repeats} passes each, alternating [µs, wall]")
+    for name in trees:
+        for mode in ("default_gc", "steady"):
+            d = res[name][mode]
+            print(f"  {name:8s} {mode:10s} p50 {d['p50']:7.1f}  p99 {d['p99']:8.1f}  "
+                  f"p99.9 {d['p99.9']:8.1f}  max {d['max']:8.0f}  p99/p50 {d['p99_over_p50']:.2f}")
+    for mode in ("default_gc", "steady"):
+        print(f"  p50 ours / {rev} ({mode}): {res[f'p50_ours_over_{rev}_{mode}']:.2f}")
+    return res
 
 
 def realtime() -> str:
@@ -434,6 +525,8 @@ def main() -> None:
                     help="--latency, --tail: sample rate [Hz]")
     ap.add_argument("--tail", action="store_true",
                     help="the full tick's p50/p99/p99.9/max only (bench_tail), to bench_tick.json")
+    ap.add_argument("--against", metavar="REV",
+                    help="--tail: also the full tick of git revision REV, passes alternating")
     ap.add_argument("--realtime", action="store_true",
                     help="--latency: time on one core under SCHED_FIFO if permitted")
     args = ap.parse_args()
@@ -441,6 +534,8 @@ def main() -> None:
         samples = paper_samples(args.rate)
         res = {"rate": args.rate, "ticks": len(samples), "repeats": args.repeats,
                "scheduling": "SCHED_OTHER (default)", **bench_tail(samples, args.repeats)}
+        if args.against:
+            res["against"] = bench_against(args.against, args.rate, args.repeats)
         print(f"\nwritten {save('bench_tick', res)}")
         return
     if args.latency:

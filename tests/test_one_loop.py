@@ -287,3 +287,27 @@ def test_every_path_equals_the_reference_on_every_bundled_scenario(name):
             _same([getattr(t, m) for t in ticks], want[m].value, f"{name} {backend} tick {m}")
         np.testing.assert_array_equal(b.certification_lambda.certified,
                                       want["lambda_opt"].certified)
+
+
+def test_the_one_sample_lambda_allocation_is_the_stacked_policy():
+    """`lambda_allocation_at` (the monitor's) equals `lambda_allocation` in every case."""
+    import itertools
+
+    from allocator.fast.loop import lambda_allocation as stacked
+    from allocator.fast.loop import lambda_allocation_at
+    from allocator.solvers.warm import FAILED, INFEASIBLE, OPTIMAL, UNBOUNDED
+
+    rng = np.random.default_rng(3)
+    N, d = 3, 3
+    seen = set()
+    for code, supported, lam in itertools.product(
+            (OPTIMAL, INFEASIBLE, UNBOUNDED, FAILED), (True, False), (0.0, 0.7, 2.5)):
+        x4, x5 = rng.normal(size=N * d + 1), rng.normal(size=N * d + 1)
+        value = np.inf if code == UNBOUNDED else lam
+        want = stacked(x4[None], np.array([value]), np.array([code], np.int8), x5[None],
+                       np.array([supported]), N, d).reshape(-1)
+        got = lambda_allocation_at(x4, value, code, x5, supported, N * d)
+        np.testing.assert_array_equal(got, want)
+        seen.add("nan" if np.isnan(got).all() else "p5" if np.array_equal(got, x5[:-1])
+                 else "scaled" if lam and code == OPTIMAL else "h")
+    assert seen == {"nan", "p5", "scaled", "h"}

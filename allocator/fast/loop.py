@@ -42,8 +42,9 @@ from ..solvers.warm import (
 from .lp import LPData, P4Data, P5Data, make_engine
 from .stacked import CHUNK, ClosedForms, Stacked, self_supporting, stack, team_of
 
-__all__ = ["CHUNK", "LPSeries", "LambdaSeries", "lambda_allocation", "lambda_series",
-           "lp_series", "needs_p5", "nominal_series", "per_arm_infeasible", "stacked_fill"]
+__all__ = ["CHUNK", "LPSeries", "LambdaSeries", "lambda_allocation", "lambda_allocation_at",
+           "lambda_series", "lp_series", "needs_p5", "nominal_series", "per_arm_infeasible",
+           "stacked_fill"]
 
 Fill = Callable[[slice], None]
 """Writes the samples of a slice into rows 0 … len(slice) of the program's data."""
@@ -160,6 +161,26 @@ def lambda_allocation(x4: np.ndarray, value4: np.ndarray, code4: np.ndarray,
         h[p5] = x5[p5, :Nd]
     h[(code4 == INFEASIBLE) | (code4 == FAILED)] = np.nan
     return h.reshape(S, n_arms, d)
+
+
+def lambda_allocation_at(x4: np.ndarray, value4: float, code4: int, x5: np.ndarray | None,
+                         supported: bool, Nd: int) -> np.ndarray:
+    """`lambda_allocation` at one sample (N·d,), the same policy without the stacking.
+
+    x4: P4's x = [h, λ]; value4: λ*; code4: its outcome code; x5: P5's x (needed where
+    `needs_p5`); supported: every arm moves itself; Nd: N·d. A new array.
+    """
+    if code4 == INFEASIBLE or code4 == FAILED:
+        return np.full(Nd, np.nan)
+    if (code4 == OPTIMAL and not supported) or code4 == UNBOUNDED:  # needs_p5
+        if x5 is None:
+            raise ValueError("P5's solutions are needed where an arm cannot move itself "
+                             "or P4 is unbounded")
+        return x5[:Nd].copy()
+    h = x4[:Nd].copy()
+    if code4 == OPTIMAL and value4 > 0:
+        h /= value4
+    return h
 
 
 def per_arm_infeasible(value: np.ndarray, code: np.ndarray,

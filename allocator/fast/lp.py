@@ -34,11 +34,11 @@ from ..solvers.warm import (
 )
 from .stacked import ClosedForms, Stacked, Team
 
-__all__ = ["DAQP_SETTINGS", "EQUALITY", "DaqpEngine", "HighsEngine", "LPData", "P2Data",
-           "P4Data", "P5Data", "WarmEngine", "dense_is_cheaper", "make_engine"]
+__all__ = ["DAQP_SETTINGS", "EQUALITY", "G_ENTRIES", "DaqpEngine", "HighsEngine", "LPData",
+           "P2Data", "P4Data", "P5Data", "WarmEngine", "dense_is_cheaper", "make_engine"]
 
 # G_i's entries that depend on r_i: (row, column within arm i's block, component of r, sign)
-_G_ENTRIES = {3: ((2, 0, 2, 1.0), (2, 1, 0, -1.0)),  # t_y += r_z f_x − r_x f_z
+G_ENTRIES = {3: ((2, 0, 2, 1.0), (2, 1, 0, -1.0)),  # t_y += r_z f_x − r_x f_z
               6: ((3, 1, 2, -1.0), (3, 2, 1, 1.0), (4, 0, 2, 1.0), (4, 2, 0, -1.0),
                   (5, 0, 1, -1.0), (5, 1, 0, 1.0))}  # t += S(r) f
 
@@ -67,7 +67,7 @@ class LPData(LPArrays):
         d, N = self.team.d, self.team.n_arms
         for i in range(N):
             self.A[:, row0 + np.arange(d), i * d + np.arange(d)] = 1.0
-        ent = _G_ENTRIES[d]
+        ent = G_ENTRIES[d]
         rows = np.array([row0 + e[0] for _ in range(N) for e in ent])
         cols = np.array([i * d + e[1] for i in range(N) for e in ent])
         self._g_flat = rows * self.n + cols

@@ -36,10 +36,10 @@ from ..sample import Sample
 from ..scene.scenario import Scenario
 from ..scene.trajectory import ObjectMotion, ObjectState
 from ..solvers.warm import WarmEngine
-from ..spatial import net_wrench, object_wrench
-from .loop import lambda_allocation
-from .lp import LPData, P2Data, P4Data, P5Data, make_engine
-from .stacked import ClosedForms, Stacked, Team, closed_forms, self_supporting, stack_one
+from ..spatial import object_wrench
+from .loop import lambda_allocation_at
+from .lp import G_ENTRIES, LPData, P2Data, P4Data, P5Data, make_engine
+from .stacked import ClosedForms, Stacked, Team, closed_forms, stack_one
 
 
 @dataclass(frozen=True)
@@ -113,6 +113,7 @@ class CapabilityMonitor:
         self.p5 = make_engine(self._p5_data, backend, **settings)
         self._robots: _Robots | None = None
         self._shapes = tuple((self.team.d, n) for n in self.team.n_joints)
+        self._eval = _Evaluation(self.team)
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, arms: tuple | None = None,
@@ -195,7 +196,7 @@ class CapabilityMonitor:
         t = float(st.t[0])
         self._check(st)
         cf = closed_forms(st, self.team, self.rule)
-        supported = bool(self_supporting(st, self.team).all())
+        supported = bool(cf.supported.all())
         N, d = self.team.n_arms, self.team.d
         x2 = self._solve(self.p2, self._p2_data, st, cf)
         K_alpha = self.p2.value if supported else np.nan
@@ -207,8 +208,7 @@ class CapabilityMonitor:
         lam, u = self.p4.value, self.p5.value
         h = np.empty((2, N * d))
         h[0] = x5[:N * d]
-        h[1] = lambda_allocation(x4[None], np.array([lam]), np.array([self.p4.code], np.int8),
-                                 x5[None], np.array([supported]), N, d).reshape(-1)
+        h[1] = lambda_allocation_at(x4, lam, self.p4.code, x5, supported, N * d)
         a_u, a_lam = self.certify(st, h, (u, lam), (u <= 1.0, lam >= 1.0))
         return Metrics(t=t, k0=cf.k0[0], k1=cf.k1[0], alpha=cf.alpha[0], beta=cf.beta[0],
                        K_alpha=float(K_alpha), k_alpha=x2[:N], alpha_opt=x2[N:],
@@ -239,7 +239,7 @@ class CapabilityMonitor:
         cf = closed_forms(st, self.team, self.rule, with_k1=False)
         x = self._solve(self.p2, self._p2_data, st, cf)
         N = self.team.n_arms
-        if not self_supporting(st, self.team).all():
+        if not cf.supported.all():
             return np.nan, np.full(N, np.nan), np.full(N, np.nan)
         return self.p2.value, x[:N], x[N:]
 
@@ -274,23 +274,21 @@ class CapabilityMonitor:
         Computed from this tick's J_i and r_i (the stacked sample), never read back out of
         the solvers' matrices: τ_i = τ'_i + J_iᵀ h_i and Σ_i G_i h_i (`spatial.net_wrench`).
         """
-        team, d = self.team, self.team.d
-        hN = h.reshape(2, team.n_arms, d)
-        tau = st.bias[0] + np.einsum("rd,krd->kr", st.Jt[0],
-                                     hN[:, team.arm_of_joint, :])  # [N·m]
-        util = np.maximum.reduceat(np.abs(tau) / team.tau_max, team.starts, axis=1)
+        team, d, ev = self.team, self.team.d, self._eval
+        tau, res = ev.torques_and_residuals(st, h)  # (2, Σn_i) [N·m], (2, d)
+        util = np.maximum.reduceat(np.abs(tau) * ev.inv_tau_max, team.starts, axis=1)
         worst = util.max(axis=1)
         h_o = st.wrench_object[0]
-        res = net_wrench(st.grasp_offsets[0], hN) - h_o
         residual = np.sqrt((res * res).sum(axis=1))
         tol = RESIDUAL_TOL * max(1.0, float(np.sqrt(h_o @ h_o)))
         out = []
         for k, method in enumerate(("u_opt", "lambda_opt")):
             ok = bool(claimed[k] and worst[k] <= 1.0 + UTIL_TOL and residual[k] <= tol
                       and not np.isnan(values[k]))
+            tk = tau[k]
             out.append(Certificate(method=method, t=float(st.t[0]), value=float(values[k]),
                                    wrenches=h[k].reshape(team.n_arms, d),
-                                   torques=tuple(np.split(tau[k], team.starts[1:])),
+                                   torques=tuple(tk[sl] for sl in ev.arm_slices),
                                    utilisation=util[k], worst_utilisation=float(worst[k]),
                                    residual=float(residual[k]), claimed=bool(claimed[k]),
                                    certified=ok))
@@ -302,6 +300,43 @@ class CapabilityMonitor:
                                  "CapabilityMonitor.from_scenario to tick from joint or "
                                  "object states")
         return self._robots
+
+
+class _Evaluation:
+    """A tick's [G_1 … G_N] and block-diagonal [J_iᵀ] in buffers kept between ticks, for `certify`.
+
+    Both are written from the tick's own r_i and J_i (never read back out of the
+    solvers' matrices): τ = τ' + blockdiag(J_iᵀ) h and Σ_i G_i h_i = [G_1 … G_N] h, with
+    G_i = [[I, 0], [S(r_i), I]] (its planar rows x, z, ω_y), as `allocator.spatial.net_wrench`.
+    """
+
+    def __init__(self, team: Team) -> None:
+        d, N, J = team.d, team.n_arms, team.n_total
+        self.G = np.zeros((d, N * d))
+        for i in range(N):
+            self.G[np.arange(d), i * d + np.arange(d)] = 1.0
+        ent = G_ENTRIES[d]
+        self._g_flat = np.array([e[0] * N * d + i * d + e[1] for i in range(N) for e in ent])
+        self._g_src = np.array([i * 3 + e[2] for i in range(N) for e in ent])
+        self._g_sign = np.array([e[3] for _ in range(N) for e in ent])
+        self.JT = np.zeros((J, N * d))
+        self._j_flat = (np.arange(J)[:, None] * (N * d) + team.arm_of_joint[:, None] * d
+                        + np.arange(d)).reshape(-1)
+        self.inv_tau_max = 1.0 / team.tau_max
+        ends = np.append(team.starts[1:], J)
+        self.arm_slices = tuple(slice(int(a), int(b)) for a, b in zip(team.starts, ends,
+                                                                    strict=True))
+
+    def torques_and_residuals(self, st: Stacked, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """τ (K, Σn_i) [N·m] and Σ G_i h_i − h_o^d (K, d) of allocations h (K, N·d) at tick 0."""
+        G1, J1 = self.G.reshape(-1), self.JT.reshape(-1)
+        G1[self._g_flat] = self._g_sign * st.grasp_offsets[0].reshape(-1)[self._g_src]
+        J1[self._j_flat] = st.Jt[0].reshape(-1)
+        tau = h @ self.JT.T
+        tau += st.bias[0]
+        res = h @ self.G.T
+        res -= st.wrench_object[0]
+        return tau, res
 
 
 class _Robots:

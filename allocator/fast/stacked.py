@@ -173,6 +173,7 @@ class ClosedForms:
         k0, k1: (S, N) k_i of P0 and of P1 under the rule. alpha, beta: (S, N) the rule's α, β.
         rate: (S, Σn_i) a = J_iᵀ h_o^d. counter: (S, Σn_i) c = J_iᵀ h_Δ [N·m].
         t_delta: (S, 3) t_Δ = (Σ β_i r_i) × f_o [N·m].
+        supported: (S, N) bool, arm i moves itself (`self_supporting`).
     """
 
     k0: np.ndarray
@@ -182,6 +183,7 @@ class ClosedForms:
     rate: np.ndarray
     counter: np.ndarray
     t_delta: np.ndarray
+    supported: np.ndarray
 
 
 def _beta_rule(rule: str, k0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -190,6 +192,9 @@ def _beta_rule(rule: str, k0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return rule_coefficients(rule, k0)
     total = k0.sum(axis=1, keepdims=True)
     positive = total > 0  # False for NaN: uniform β, as capability._proportional
+    if total.size == 1 and float(total[0, 0]) < np.inf:  # one finite sample: no inf/inf
+        beta = k0 / float(total[0, 0]) if positive[0, 0] else np.full_like(k0, 1.0 / k0.shape[1])
+        return beta, beta
     with np.errstate(invalid="ignore"):  # K0 = inf: β = inf/inf is NaN (P2 then ignores α)
         beta = np.where(positive, k0 / np.where(positive, total, 1.0), 1.0 / k0.shape[1])
     return beta, beta
@@ -237,5 +242,5 @@ def closed_forms(st: Stacked, team: Team, rule: str = DEFAULT_RULE,
           else np.full_like(k0, np.nan))
     if with_k1 and not supported.all():
         k1 = np.where(supported, k1, np.nan)
-    return ClosedForms(k0, k1, alpha, beta, rate, counter, td)
+    return ClosedForms(k0, k1, alpha, beta, rate, counter, td, supported)
 
