@@ -144,12 +144,21 @@ class WarmEngine:
         self._scaled = np.empty(n + m)
         self._excess = np.empty(n + m)
         self._below = np.empty(n + m)
-        self.y = np.full(m, np.nan)
+        self._y = np.full(m, np.nan)
+        self._lam: np.ndarray | None = None  # DAQP's multipliers, read into y when asked for
         self.value = np.nan
         self.code, self.outcome, self.status = FAILED, "failed", "not solved"
         self.iterations = 0
         self.fallbacks = 0
         self._cold: _ColdHighs | None = None
+
+    @property
+    def y(self) -> np.ndarray:
+        """(m,) the last answer's row multipliers (a buffer reused by the next solve)."""
+        if self._lam is not None:  # DAQP's KKT: f + [I; A]ᵀλ = 0
+            np.negative(self._lam[self.data.n:], out=self._y)
+            self._lam = None
+        return self._y
 
     def reset(self) -> None:
         """Start the next solve cold."""
@@ -166,7 +175,8 @@ class WarmEngine:
         self.fallbacks += 1
         if self._cold is None:
             self._cold = _ColdHighs(self.data)
-        code, self.status = self._cold.solve(k, self.x, self.y)
+        self._lam = None
+        code, self.status = self._cold.solve(k, self.x, self._y)
         self.iterations += self._cold.iterations
         return self._finish(code)
 
@@ -211,7 +221,8 @@ class WarmEngine:
             self.value = -v if dt.maximise else v
         else:
             self.x.fill(np.nan)
-            self.y.fill(np.nan)
+            self._lam = None
+            self._y.fill(np.nan)
             self.value = (np.inf if dt.maximise else -np.inf) if code == UNBOUNDED else np.nan
         return self.outcome
 
@@ -277,7 +288,7 @@ class DaqpEngine(WarmEngine):
             return False
         self.status = _DAQP_OPTIMAL
         np.copyto(self.x, x)
-        np.negative(info["lam"][dt.n:], out=self.y)  # DAQP's KKT: f + [I; A]ᵀλ = 0
+        self._lam = info["lam"]  # y on demand (`WarmEngine.y`)
         return True
 
 
@@ -389,7 +400,8 @@ class HighsEngine(WarmEngine):
         self._basis_valid = True
         sol = h.getSolution()
         self.x[:] = sol.col_value
-        self.y[:] = sol.row_dual
+        self._lam = None
+        self._y[:] = sol.row_dual
         return True
 
 
