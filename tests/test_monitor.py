@@ -291,3 +291,43 @@ def test_ticks_leave_no_reference_cycle_and_steady_restores_the_gc(paper_samples
             mon.lambda_opt(paper_samples[k])
         assert gc.collect() == 0  # nothing the ticks allocated is left in a cycle
     assert gc.isenabled() and gc.get_freeze_count() == 0
+
+
+def test_with_the_default_gc_ticks_keep_nothing_alive_and_never_start_a_full_pass(
+        paper_samples):
+    """Without `steady`, what a user gets by default: the GC only ever sees young objects.
+
+    A tick keeps no tracked object alive (so nothing accumulates for the collector to
+    scan), and over thousands of ticks no full (generation-2) collection starts.
+    """
+    import gc
+
+    mon = CapabilityMonitor(paper_samples.tau_max, paper_samples.d)
+    ticks = [paper_samples[k] for k in range(len(paper_samples))]
+    for s in ticks:
+        mon.tick(s)
+    gc.collect()
+    gc.disable()
+    try:
+        alive = len(gc.get_objects())
+        for s in ticks:
+            mon.tick(s)
+        grown = len(gc.get_objects()) - alive
+    finally:
+        gc.enable()
+    assert grown <= 2, grown  # the loop's own bookkeeping at most, not one per tick
+    started: list[int] = []
+
+    def on_gc(phase, info):
+        if phase == "start":
+            started.append(info["generation"])
+
+    gc.collect()
+    gc.callbacks.append(on_gc)
+    try:
+        for _ in range(3):
+            for s in ticks:
+                mon.tick(s)
+    finally:
+        gc.callbacks.remove(on_gc)
+    assert 2 not in started
