@@ -529,15 +529,17 @@ def solve_rows(engine: WarmEngine, count: int | None = None, *, start: int = 0,
     out = slice(start, S)
     xs, vs, cs = x[out], value[out], code[out]
     warm = np.zeros(count, bool)  # a warm optimum, to be checked (all at once, below)
+    skipped = [False] * count if skip is None else np.asarray(skip, bool).tolist()
+    solve_warm, answer = engine._solve_warm, engine.x  # x: the engine's buffer, written in place
     for k in range(count):
-        if skip is not None and skip[k]:
+        if skipped[k]:
             xs[k], vs[k], cs[k] = np.nan, np.nan, FAILED
-        elif engine._solve_warm(k):
-            xs[k] = engine.x
+        elif solve_warm(k):
+            xs[k] = answer
             warm[k] = True
         else:
             engine.settle(k)
-            xs[k], vs[k], cs[k] = engine.x, engine.value, engine.code
+            xs[k], vs[k], cs[k] = answer, engine.value, engine.code
     ok = warm.copy()
     if warm.any():
         ok[warm] = points_of(xs[warm], dt.A[:count][warm], dt.bl[:count][warm],
