@@ -33,8 +33,9 @@ collected, frozen and off in the loop), and of the numpy control (the machine's 
 noise, the same run), passes interleaved; with the load average before and after, and
 the garbage collections that ran during the default-GC passes.
 
-``--against REV`` (with ``--tail``): the same full tick of the code at git revision REV
-(e.g. 14e9ed3) in the same run (`bench_against`): REV is checked out into a throw-away
+``--against REV`` (with ``--tail``; default `BASELINE_REV`, the monitor before it moved
+onto the warm layer): the same full tick of the code at git revision REV in the same run
+(`bench_against`): REV is checked out into a throw-away
 worktree, and passes of ours and of REV alternate, each in a fresh interpreter with its
 own tree on the path; the medians' ratio and both tails are added to the JSON.
 """
@@ -433,6 +434,7 @@ def bench_tail(samples, repeats: int) -> dict:
     return out
 
 
+BASELINE_REV = "14e9ed3"  # the monitor before it moved onto the warm layer (solvers.warm)
 _CHILD = r"""
 import gc, sys
 from time import perf_counter_ns
@@ -525,8 +527,9 @@ def main() -> None:
                     help="--latency, --tail: sample rate [Hz]")
     ap.add_argument("--tail", action="store_true",
                     help="the full tick's p50/p99/p99.9/max only (bench_tail), to bench_tick.json")
-    ap.add_argument("--against", metavar="REV",
-                    help="--tail: also the full tick of git revision REV, passes alternating")
+    ap.add_argument("--against", metavar="REV", default=BASELINE_REV,
+                    help="--tail: also the full tick of git revision REV, passes alternating "
+                         f"(default {BASELINE_REV}, before the warm layer; '' for none)")
     ap.add_argument("--realtime", action="store_true",
                     help="--latency: time on one core under SCHED_FIFO if permitted")
     args = ap.parse_args()
