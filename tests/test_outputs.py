@@ -104,6 +104,27 @@ def test_csv_numbers_round_trip_bit_for_bit(tmp_path):
     assert np.array_equal(back["y"], x[::-1], equal_nan=True)
 
 
+def test_csv_text_is_each_value_by_format_number(tmp_path):
+    """Columns formatted at once give the text of one `format_number` per value (or the word)."""
+    from allocator.report.files import format_number
+
+    rng = np.random.default_rng(2)
+    S = 60
+    x = rng.normal(size=S) * 10.0 ** rng.integers(-300, 300, S)
+    x[::7], x[::11], x[5] = np.nan, -np.inf, -0.0
+    cols = {"x": x, "i": np.arange(S), "b": rng.random(S) < 0.5,
+            "f32": rng.normal(size=S).astype(np.float32),
+            "word": np.array(["optimal", "infeasible", "unbounded"] * (S // 3)),
+            "mixed": np.array(["failed", 2.5] * (S // 2), dtype=object)}
+    write_csv(tmp_path / "x.csv", cols)
+    lines = (tmp_path / "x.csv").read_text().splitlines()
+    assert lines[0] == ",".join(cols)
+    for k, line in enumerate(lines[1:]):
+        want = [v if isinstance(v, str) else format_number(v)
+                for v in (np.asarray(c)[k] for c in cols.values())]
+        assert line.split(",") == want
+
+
 def test_json_with_nan_is_refused_before_anything_is_written(tmp_path):
     with pytest.raises(ValueError):
         write_json(tmp_path / "summary.json", {"K0": float("nan")})

@@ -84,13 +84,19 @@ def format_number(x: float) -> str:
     return repr(float(x)) if np.isfinite(x) else str(float(x))
 
 
+def _column_text(values: np.ndarray) -> list[str]:
+    """Each entry as `write_csv` writes it: text as it is, a number by `format_number`."""
+    if values.dtype.kind in "biuf":  # numbers: repr of the Python float, column at once
+        return list(map(repr, values.astype(float).tolist()))
+    return [v if isinstance(v, str) else format_number(v) for v in values.tolist()]
+
+
 def write_csv(path: str | Path, columns: dict[str, np.ndarray]) -> None:
     """One header row, then one row per sample; numbers round-trip exactly."""
     names = list(columns)
-    data = [np.asarray(columns[n]) for n in names]
+    data = [_column_text(np.asarray(columns[n])) for n in names]
     lines = [",".join(names)]
-    for row in zip(*data, strict=True):
-        lines.append(",".join(v if isinstance(v, str) else format_number(v) for v in row))
+    lines.extend(map(",".join, zip(*data, strict=True)))
     write_text(path, "\n".join(lines) + "\n")
 
 
