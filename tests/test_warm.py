@@ -343,3 +343,14 @@ def test_highs_is_changed_in_place_and_agrees_with_a_fresh_model(change):
                "row_bounds": "changeRowsBounds", "few_coeffs": "changeCoeff"}[change]
         assert eng.calls.get(key, 0) >= size - 1
     assert eng.fallbacks == 0
+
+
+def test_highs_in_place_after_bad_numbers_recovers():
+    """A NaN entry or bound is ``failed`` (never a number); the next clean instance is right."""
+    d = random_lp(np.random.default_rng(12), size=4)
+    d.A[1, 2, 3] = np.nan
+    d.bu[2, d.n + 1] = np.nan
+    eng = HighsEngine(d)
+    outcomes = [eng.solve(k) for k in range(4)]
+    assert outcomes == ["optimal", "failed", "failed", "optimal"]
+    assert eng.value == pytest.approx(scipy_answer(d, 3)[0], rel=1e-9)

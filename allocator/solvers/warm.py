@@ -138,7 +138,6 @@ class WarmEngine:
         n, m = data.n, data.m
         # the check's buffers, kept between solves: [x; A x] (x is a view of its head)
         self._z = np.full(n + m, np.nan)
-        self._rows = self._z[n:]
         self.x = self._z[:n]
         self._z_other = np.empty(n + m)  # for a point other than ``x`` (`admits`)
         self._scaled = np.empty(n + m)
@@ -355,25 +354,33 @@ class HighsEngine(WarmEngine):
         return True
 
     def _update(self, k: int) -> bool:
-        """Bring HiGHS' model to instance k by changes only (False: passed whole instead)."""
+        """Bring HiGHS' model to instance k by changes only.
+
+        False where many entries changed, or HiGHS refused a change (a NaN, say): the
+        caller then passes the model whole, which reports what is wrong.
+        """
         dt, h, n = self.data, self._h, self.data.n
         changed = np.flatnonzero(self._new != self._values)
         if changed.size > self.COEFF_CHANGES:
             return False
+        status = []
         for e in changed.tolist():
-            h.changeCoeff(int(self._index[e]), int(self._col_of[e]), float(self._new[e]))
-            self._values[e] = self._new[e]
+            status.append(h.changeCoeff(int(self._index[e]), int(self._col_of[e]),
+                                        float(self._new[e])))
+        self._values[changed] = self._new[changed]
         f, bl, bu = dt.f, dt.bl[k], dt.bu[k]
         if f.tobytes() != self._f.tobytes():
-            h.changeColsCost(n, self._cols, f)
+            status.append(h.changeColsCost(n, self._cols, f))
             self._f[:] = f
-        if bl[:n].tobytes() != self._bl[:n].tobytes() or bu[:n].tobytes() != self._bu[:n].tobytes():
-            h.changeColsBounds(n, self._cols, bl[:n], bu[:n])
-        if bl[n:].tobytes() != self._bl[n:].tobytes() or bu[n:].tobytes() != self._bu[n:].tobytes():
-            h.changeRowsBounds(dt.m, self._row_ids, bl[n:], bu[n:])
+        b_old, b_new = (self._bl[:n], self._bu[:n]), (bl[:n], bu[:n])
+        if any(a.tobytes() != b.tobytes() for a, b in zip(b_old, b_new, strict=True)):
+            status.append(h.changeColsBounds(n, self._cols, bl[:n], bu[:n]))
+        b_old, b_new = (self._bl[n:], self._bu[n:]), (bl[n:], bu[n:])
+        if any(a.tobytes() != b.tobytes() for a, b in zip(b_old, b_new, strict=True)):
+            status.append(h.changeRowsBounds(dt.m, self._row_ids, bl[n:], bu[n:]))
         self._bl[:] = bl
         self._bu[:] = bu
-        return True
+        return _ERROR not in status
 
     def _solve_warm(self, k: int) -> bool:
         dt, h = self.data, self._h
@@ -405,6 +412,7 @@ class HighsEngine(WarmEngine):
         return True
 
 
+_ERROR = highspy.HighsStatus.kError
 _COLWISE = int(highspy.MatrixFormat.kColwise)
 _MINIMISE = int(highspy.ObjSense.kMinimize)
 
