@@ -352,8 +352,7 @@ def _infeasible_where(samples: Samples, cert: Certification, mask: np.ndarray) -
 
 def _rule_coefficients(cf: ClosedForms) -> tuple[np.ndarray, np.ndarray]:
     """α, β of the ``prop`` rule from P0's k (NaN read as 0), as methods.registry does."""
-    with np.errstate(over="ignore"):  # K0 = inf: nan_to_num gives the largest float
-        return rule_coefficients("prop", np.nan_to_num(cf.k0))
+    return rule_coefficients("prop", cf.k0)
 
 
 def read_k0(ctx: FastContext) -> Certification:

@@ -184,17 +184,6 @@ class ClosedForms:
     t_delta: np.ndarray
 
 
-def _beta_rule(rule: str, k0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """capability.rule_coefficients, with the default rule (β ∝ k0, α = β) inlined for speed."""
-    if rule != "prop":
-        return rule_coefficients(rule, k0)
-    total = k0.sum(axis=1, keepdims=True)
-    positive = total > 0  # False for NaN: uniform β, as capability._proportional
-    with np.errstate(invalid="ignore"):  # K0 = inf: β = inf/inf is NaN (P2 then ignores α)
-        beta = np.where(positive, k0 / np.where(positive, total, 1.0), 1.0 / k0.shape[1])
-    return beta, beta
-
-
 SELF_SUPPORT_SLACK = 1e-12  # |τ'_ij| ≤ τ_max,ij (1 + this), as programs.closed_form.self_supporting
 
 
@@ -219,7 +208,7 @@ def closed_forms(st: Stacked, team: Team, rule: str = DEFAULT_RULE,
     k0 = rates.limit(st.bias, team)
     if not supported.all():
         k0 = np.where(supported, k0, np.nan)
-    alpha, beta = _beta_rule(rule, k0)
+    alpha, beta = rule_coefficients(rule, k0)
     delta = (beta[:, None, :] @ st.grasp_offsets)[:, 0]  # Σ β_i r_i [m]
     if team.d == 3:  # f_o = (f_x, 0, f_z); only t_y enters the plane
         td = np.zeros((len(st), 3))

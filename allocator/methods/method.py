@@ -173,7 +173,7 @@ class Method:
                 values[s], wrenches[s] = r.value, r.wrenches
                 if tick is not None:
                     tick(1)
-        claimed = self.claims(values) & np.isfinite(values)
+        claimed = self.claims(values)  # NaN claims nothing; ±inf claims by the method's rule
         cert = certify_wrenches(samples, wrenches, values, self.name, claimed=claimed)
         if status is None:
             return cert

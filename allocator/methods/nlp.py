@@ -222,7 +222,7 @@ def default_starts(sample: Sample, n_random: int = 2, seed: int = 0) -> list[Sta
     k0 = capability_p0(as_samples(sample))
     out = []
     for rule in ("prop", "uniform", "prop_alpha_uniform"):
-        alpha, beta = rule_coefficients(rule, np.nan_to_num(k0, nan=0.0))
+        alpha, beta = rule_coefficients(rule, k0)
         out.append(Start(rule, alpha[0], beta[0], rule == "prop"))
     N = sample.n_arms
     out += [Start(f"vertex{j}", np.full(N, 1.0 / N), np.eye(N)[j], True) for j in range(N)]

@@ -67,21 +67,22 @@ def _coefficient_allocation(sample: Sample, alpha: np.ndarray | None,
 def _paper(samples: Samples, which: str) -> tuple[np.ndarray, np.ndarray]:
     """K0 or K1 (rule ``prop``) at every sample, with the allocation each implies."""
     k0 = capability_p0(samples)
-    alpha, beta = rule_coefficients("prop", np.nan_to_num(k0))
+    alpha, beta = rule_coefficients("prop", k0)
     if which == "K0":
         values = k0.sum(axis=1)
         h = allocation_from_coefficients(samples, None, beta)
     else:
         values = capability_k1(samples, "prop", k0).sum(axis=1)
         h = allocation_from_coefficients(samples, alpha, beta)
-    return values, np.where(np.isfinite(values)[:, None, None], h, np.nan)
+    # +inf (nothing limits the load) keeps its allocation, as on the fast engine
+    return values, np.where(np.isnan(values)[:, None, None], np.nan, h)
 
 
 def _paper_at(which: str):
     def at_instant(sample: Sample, solver: str) -> MethodValue:
         S = as_samples(sample)
         k0 = capability_p0(S)
-        alpha, beta = rule_coefficients("prop", np.nan_to_num(k0))
+        alpha, beta = rule_coefficients("prop", k0)
         values, h = _paper(S, which)
         k = k0 if which == "K0" else capability_k1(S, "prop", k0)
         extras = {"k": k[0], "beta": beta[0]} | ({} if which == "K0" else {"alpha": alpha[0]})
@@ -95,7 +96,15 @@ def _paper_at(which: str):
 def _p2_at(alpha_nonneg: bool):
     def at_instant(sample: Sample, solver: str) -> MethodValue:
         beta = rule_beta(sample)
-        sol = solve(build_p2(sample, beta, alpha_nonneg=alpha_nonneg), solver)
+        try:
+            sol = solve(build_p2(sample, beta, alpha_nonneg=alpha_nonneg), solver)
+        except SolverFailed as e:
+            if e.outcome != "unbounded":
+                raise
+            # nothing limits k: α = β, as the fast engine reads an unbounded P2
+            return MethodValue(value=np.inf, wrenches=_coefficient_allocation(sample, beta, beta),
+                               claimed=True, outcome="unbounded",
+                               extras={"alpha": beta, "beta": beta})
         alpha = p2_alpha(sol.program, sol.x_found)
         return MethodValue(value=sol.value, wrenches=_coefficient_allocation(sample, alpha, beta),
                            claimed=sol.value >= 1,
@@ -135,7 +144,7 @@ def _p3_consistent_series(samples: Samples) -> tuple[np.ndarray, np.ndarray, np.
     ser = p3_consistent_series(samples)
     h = allocation_from_coefficients(samples, ser.alpha, ser.beta)
     status = np.array(["ok" if s == "optimal" else s for s in ser.status], dtype=object)
-    return ser.value, np.where(np.isfinite(ser.value)[:, None, None], h, np.nan), status
+    return ser.value, np.where(np.isnan(ser.value)[:, None, None], np.nan, h), status
 
 
 # --- the load distributions (P4, P5) -----------------------------------------------------
@@ -147,7 +156,14 @@ def _lambda_at(sample: Sample, solver: str) -> MethodValue:
     of h* and h = 0); otherwise the nominal allocation is P5's, which is within the
     limits exactly when the task is feasible.
     """
-    sol = solve(build_p4(sample), solver)
+    try:
+        sol = solve(build_p4(sample), solver)
+    except SolverFailed as e:
+        if e.outcome != "unbounded":
+            raise
+        # nothing limits λ: the nominal allocation is P5's, as on the fast engine
+        h = solve(build_p5_lp(sample), solver).part("h")
+        return MethodValue(value=np.inf, wrenches=h, claimed=True, outcome="unbounded")
     lam = sol.value
     if self_supporting(as_samples(sample)).all():
         h = sol.part("h") / lam if lam > 0 else sol.part("h")
@@ -241,7 +257,7 @@ def evaluate(sample: Sample, method: str, solver: str = DEFAULT_SOLVER) -> Metho
 def certify_method(sample: Sample, method: str, result: MethodValue) -> Certification:
     """The certificate of one method's allocation at one instant (a length-1 series)."""
     m = _method(method)
-    claimed = m.claims(result.value) & np.isfinite(result.value)
+    claimed = m.claims(result.value)  # NaN claims nothing; ±inf by the method's rule
     return certify_wrenches(as_samples(sample), result.wrenches[None], np.array([result.value]),
                             method, claimed=np.atleast_1d(claimed))
 

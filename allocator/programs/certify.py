@@ -210,7 +210,7 @@ def certify_coefficients(samples: Samples, alpha: np.ndarray | None, beta: np.nd
 def certify_k0(samples: Samples, k0: np.ndarray | None = None) -> Certification:
     """K0 = Σ k_i of P0, with h_i = β_i h_o^d, β_i = k_i / K0 (β uniform where K0 = 0)."""
     k0 = capability_p0(samples) if k0 is None else k0
-    _, beta = rule_coefficients("prop", np.nan_to_num(k0, nan=0.0))
+    _, beta = rule_coefficients("prop", k0)
     return certify_coefficients(samples, None, beta, k0.sum(axis=1), "K0")
 
 

@@ -104,9 +104,21 @@ def capability_p1(samples: Samples, alpha: np.ndarray, beta: np.ndarray) -> np.n
 # --- named α/β rules -----------------------------------------------------------------
 
 def _proportional(k0: np.ndarray) -> np.ndarray:
-    total = k0.sum(axis=1, keepdims=True)
+    """β_i = k_i / Σ_j k_j; uniform where Σk = 0; NaN read as 0.
+
+    Where some k_i are +inf (J_iᵀ h_o^d = 0: nothing limits arm i's share), β is the
+    limit of k_i / Σ_j k_j as those grow: the unlimited arms share equally, the others
+    get 0, so that β always sums to 1 (huge finite stand-ins for inf would overflow Σk
+    and give β = 0).
+    """
+    k0 = np.nan_to_num(np.asarray(k0, float), nan=0.0, posinf=np.inf)
+    unlimited = np.isposinf(k0)
+    n_unlimited = unlimited.sum(axis=1, keepdims=True)
+    finite = np.where(unlimited, 0.0, k0)
+    total = finite.sum(axis=1, keepdims=True)
     with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(total > 0, k0 / total, 1.0 / k0.shape[1])
+        beta = np.where(total > 0, finite / total, 1.0 / k0.shape[1])
+        return np.where(n_unlimited > 0, unlimited / np.maximum(n_unlimited, 1), beta)
 
 
 def _uniform(k0: np.ndarray) -> np.ndarray:

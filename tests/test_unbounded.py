@@ -1,0 +1,64 @@
+"""Where nothing limits the load (h_o^d = 0): every method +inf on both engines, certified alike.
+
+With zero gravity and a trajectory that stands still, the object needs no wrench: P0's
+k_i, P1, P2, P3, P3′ and λ* are unbounded. The reference engine (one program per sample)
+and the fast engine (warm LPs) must report the same values and the same certificates,
+and `allocator solve` the same table as the study. β of the ``prop`` rule is the limit
+of k_i / Σk where some k_i are +inf: it still sums to 1.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from allocator.arms.states import build_samples
+from allocator.methods.registry import METHODS, certify_method, evaluate, series
+from allocator.programs.closed_form import rule_coefficients
+from allocator.scene.keys import edit_scenario
+
+from .problems import PAPER
+
+STILL = ["gravity=[0, 0, 0]", "trajectory.angular_rate=0"]
+
+
+@pytest.fixture(scope="module")
+def still_samples():
+    return build_samples(edit_scenario(PAPER, STILL + ["trajectory.duration=2.0"]), 2.0)
+
+
+def test_prop_beta_with_unlimited_arms_sums_to_one():
+    k0 = np.array([[np.inf, np.inf, 1.0, 2.0],  # two unlimited arms share equally
+                   [np.inf, 3.0, 1.0, 2.0],  # one takes the whole task
+                   [np.nan, 1.0, 3.0, 0.0],  # NaN read as 0
+                   [0.0, 0.0, 0.0, 0.0],  # uniform where Σk = 0
+                   [1.0, 1.0, 2.0, 4.0]])
+    alpha, beta = rule_coefficients("prop", k0)
+    np.testing.assert_allclose(beta, [[0.5, 0.5, 0, 0], [1, 0, 0, 0], [0, 0.25, 0.75, 0],
+                                      [0.25] * 4, [0.125, 0.125, 0.25, 0.5]])
+    np.testing.assert_array_equal(alpha, beta)
+    assert np.all(np.isfinite(beta))
+
+
+def test_both_engines_agree_where_nothing_limits_the_load(still_samples):
+    ref = series(still_samples, engine="reference")
+    fast = series(still_samples, engine="fast")
+    for m in METHODS:
+        np.testing.assert_array_equal(ref[m].value, fast[m].value, err_msg=m)
+        np.testing.assert_array_equal(ref[m].certified, fast[m].certified, err_msg=m)
+    for m in ("K0", "K1", "K_alpha", "K_alpha_free", "K_alpha_beta", "lambda_opt"):
+        assert np.all(np.isposinf(ref[m].value)), m
+    # the allocation at the nominal load (zero wrench) is within the limits
+    for m in ("K0", "K1", "K_alpha", "lambda_opt"):
+        assert ref[m].certified.all(), m
+
+
+def test_solve_at_an_instant_matches_the_series(still_samples):
+    ref = series(still_samples, methods=["K0", "K_alpha", "lambda_opt", "u_opt"],
+                 engine="reference")
+    sample = still_samples[1]
+    for m, cert in ref.items():
+        r = evaluate(sample, m)
+        c = certify_method(sample, m, r)[0]
+        assert r.value == cert.value[1], m
+        assert c.certified == cert.certified[1], m
