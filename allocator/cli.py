@@ -292,6 +292,11 @@ def cmd_solve(args: argparse.Namespace) -> int:
     return 0
 
 
+def _statistic(v: float | None) -> str:
+    """A statistic over the finite values: "—" where there were none."""
+    return "—" if v is None else f"{v:.6f}"
+
+
 def cmd_compare(args: argparse.Namespace) -> int:
     """`allocator compare`: every method on every installed solver."""
     scenario = load(args)
@@ -310,11 +315,15 @@ def cmd_compare(args: argparse.Namespace) -> int:
     summary = {m: mc.summary(n) for m, mc in result.items()}
     rows = []
     for m, s in summary.items():
+        differs = s["outcome_mismatches"]
         for solver, v in s["solvers"].items():
-            rows.append([m, solver, f"{v['min']:.6f}", f"{v['mean']:.6f}",
-                         f"{s['max_disagreement']:.1e}", f"{v['ms_per_sample']:.3f}"])
+            rows.append([m, solver, _statistic(v["min"]), _statistic(v["mean"]), str(v["unbounded"]),
+                         str(v["infeasible"]), f"{s['max_disagreement']:.1e}"
+                         + (f" (outcome differs at {differs})" if differs else ""),
+                         f"{v['ms_per_sample']:.3f}"])
     print(task_header(scenario, n))
-    print(_table(rows, ["method", "solver", "min", "mean", "max disagreement", "ms/sample"]))
+    print(_table(rows, ["method", "solver", "min", "mean", "unbounded", "infeasible",
+                        "max disagreement", "ms/sample"]))
     cols: dict[str, np.ndarray] = {"t": samples.t}
     for m, mc in result.items():
         for solver, v in mc.values.items():

@@ -62,3 +62,46 @@ def test_solve_at_an_instant_matches_the_series(still_samples):
         c = certify_method(sample, m, r)[0]
         assert r.value == cert.value[1], m
         assert c.certified == cert.certified[1], m
+
+
+def test_compare_reports_unbounded_on_every_solver(still_samples):
+    from allocator.methods.compare import compare
+
+    result = compare(still_samples)
+    S = len(still_samples)
+    for m, mc in result.items():
+        s = mc.summary(S)
+        assert s["outcome_mismatches"] == 0, m
+        if m in ("u_opt", "P5_qp"):  # the minimum utilisation is 0: no wrench to carry
+            assert all(v["unbounded"] == 0 and abs(v["min"]) < 1e-9
+                       for v in s["solvers"].values()), m
+        else:
+            assert all(v["unbounded"] == S and v["min"] is None
+                       for v in s["solvers"].values()), (m, s)
+
+
+def test_compare_counts_an_outcome_mismatch():
+    from allocator.methods.compare import MethodComparison
+
+    mc = MethodComparison("K0", "LP", values={"a": np.array([1.0, np.inf, np.nan, 2.0]),
+                                              "b": np.array([1.0 + 1e-3, np.inf, 3.0, 2.0])},
+                          seconds={"a": 1.0, "b": 1.0})
+    assert mc.outcome_mismatches() == 1  # NaN against 3.0
+    assert mc.disagreement() == pytest.approx(1e-3 / (1 + 1e-3))  # over the finite samples
+    s = mc.summary(4)
+    assert s["solvers"]["a"] == {"min": 1.0, "mean": 1.5, "infeasible": 1, "unbounded": 1,
+                                 "ms_per_sample": 250.0}
+
+
+def test_cli_compare_where_nothing_limits_the_load(tmp_path, capsys):
+    import json
+
+    from allocator.cli import main
+
+    args = ["compare", str(PAPER), "--rate", "5", "--out", str(tmp_path / "out")]
+    for s in STILL + ["trajectory.duration=0.4"]:
+        args += ["--set", s]
+    assert main(args) == 0
+    data = json.loads((tmp_path / "out" / "compare.json").read_text())
+    assert data["methods"]["lambda_opt"]["unbounded"] == data["n_samples"]
+    assert "lambda_opt" in capsys.readouterr().out

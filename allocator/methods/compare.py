@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import SolverFailed
 from ..fast.series import fast_series
 from ..programs.form import Program
 from ..programs.load import build_p5_qp
@@ -46,36 +47,87 @@ class MethodComparison:
     reference: np.ndarray | None = None  # the closed form (K0, K1), or the exact LP of P3
     reference_is_bound: bool = False  # the reference is only an upper bound (P3 in space)
 
+    def _columns(self) -> np.ndarray:
+        cols = list(self.values.values()) + ([self.reference] if self.reference is not None
+                                             else [])
+        return np.vstack(cols)
+
+    def outcome_mismatches(self) -> int:
+        """Samples where the solvers (and the reference) disagree on infeasible or unbounded."""
+        V = self._columns()
+        kind = np.where(np.isnan(V), 0, np.where(np.isinf(V), 2 + np.sign(V), 1))
+        return int(np.any(kind != kind[:1], axis=0).sum())
+
     def disagreement(self) -> float:
         """Largest relative difference between any two solvers (and the reference).
 
         Against a reference that is only an upper bound, the amount by which a solver
-        exceeds it (0 when every value stays below).
+        exceeds it (0 when every value stays below). Over the samples where every column
+        is finite; disagreement on infeasible or unbounded is `outcome_mismatches`.
         """
-        if self.reference_is_bound and self.reference is not None:
-            V = np.vstack(list(self.values.values()))
-            excess = (V - self.reference) / np.maximum(1.0, np.abs(self.reference))
-            return float(max(excess.max(), 0.0))
-        cols = list(self.values.values()) + ([self.reference] if self.reference is not None
-                                             else [])
-        if len(cols) < 2:
+        V = self._columns()
+        if len(V) < 2:
             return 0.0
-        V = np.vstack(cols)
+        V = V[:, np.isfinite(V).all(axis=0)]
+        if V.shape[1] == 0:
+            return 0.0
+        if self.reference_is_bound and self.reference is not None:
+            ref = V[-1]
+            excess = (V[:-1] - ref) / np.maximum(1.0, np.abs(ref))
+            return float(max(excess.max(), 0.0))
         scale = np.maximum(1.0, np.abs(V).max(axis=0))
         return float(((V.max(axis=0) - V.min(axis=0)) / scale).max())
 
     def summary(self, n: int) -> dict[str, Any]:
-        """Min, mean, disagreement and per-solver figures over ``n`` samples (JSON-ready)."""
+        """Min, mean, disagreement and per-solver figures over ``n`` samples (JSON-ready).
+
+        Min and mean are over the finite values (None where there are none), with the
+        samples that are infeasible (NaN) and unbounded (±inf) counted, as in a study.
+        """
         first = next(iter(self.values.values()))
-        out: dict[str, Any] = {"kind": self.kind, "min": float(first.min()),
-                               "mean": float(first.mean()),
-                               "max_disagreement": self.disagreement()}
+        out: dict[str, Any] = {"kind": self.kind, **_stats(first),
+                               "max_disagreement": self.disagreement(),
+                               "outcome_mismatches": self.outcome_mismatches()}
         if self.reference_is_bound and self.reference is not None:
-            out["below_upper_bound_by"] = float((self.reference - first).max())
+            gap = self.reference - first
+            gap = gap[np.isfinite(gap)]
+            out["below_upper_bound_by"] = float(gap.max()) if gap.size else None
         return {**out,
-                "solvers": {k: {"min": float(v.min()), "mean": float(v.mean()),
-                                "ms_per_sample": 1e3 * self.seconds[k] / n}
+                "solvers": {k: {**_stats(v), "ms_per_sample": 1e3 * self.seconds[k] / n}
                             for k, v in self.values.items()}}
+
+
+def _stats(v: np.ndarray) -> dict[str, Any]:
+    """Min and mean over the finite values (None: none), and the NaN and ±inf counted."""
+    finite = v[np.isfinite(v)]
+    return {"min": float(finite.min()) if finite.size else None,
+            "mean": float(finite.mean()) if finite.size else None,
+            "infeasible": int(np.isnan(v).sum()), "unbounded": int(np.isinf(v).sum())}
+
+
+def _value(program: Program, solver: str) -> float:
+    """The program's optimum by ``solver``: NaN where infeasible, ±inf where unbounded.
+
+    Raises:
+        SolverFailed: the backend gave up (no number is reported that no solver proved).
+    """
+    try:
+        return solve(program, solver).value
+    except SolverFailed as e:
+        if e.outcome == "infeasible":
+            return float("nan")
+        if e.outcome == "unbounded":
+            return float("inf") if program.sense == "max" else float("-inf")
+        raise
+
+
+def _combine(values: list[float], combine: str) -> float:
+    """Σ (any NaN: NaN) or the best of the values that exist (all NaN: NaN)."""
+    v = np.asarray(values, float)
+    if combine == "sum":
+        return float(v.sum())
+    solved = v[~np.isnan(v)]
+    return float(solved.max()) if solved.size else float("nan")
 
 
 def _add_fast_engine(samples: Samples, out: dict[str, MethodComparison]) -> None:
@@ -90,6 +142,20 @@ def _add_fast_engine(samples: Samples, out: dict[str, MethodComparison]) -> None
         if m in fs.certifications:
             mc.values["fast"] = fs.certifications[m].value
             mc.seconds["fast"] = fs.method_times[m]
+
+
+def _nlp_values(samples: Samples, value: Callable[[Sample], float],
+                proven: np.ndarray | None) -> np.ndarray:
+    """IPOPT's value at every sample where the program has an optimum.
+
+    Where an exact method (``proven``) shows that it has none (infeasible: NaN,
+    unbounded: ±inf) there is no local optimum to find: IPOPT is not run and the
+    column holds the proven outcome. A failure anywhere else raises.
+    """
+    out = np.empty(len(samples))
+    for s in range(len(samples)):
+        out[s] = value(samples[s]) if proven is None or np.isfinite(proven[s]) else proven[s]
+    return out
 
 
 def compare(samples: Samples, methods: tuple[str, ...] | None = None,
@@ -112,8 +178,7 @@ def compare(samples: Samples, methods: tuple[str, ...] | None = None,
             vals = np.empty(S)
             t0 = perf_counter()
             for s in range(S):
-                objs = [solve(p, name).value for p in progs[s]]
-                vals[s] = sum(objs) if combine == "sum" else max(objs)
+                vals[s] = _combine([_value(p, name) for p in progs[s]], combine)
             mc.values[name], mc.seconds[name] = vals, perf_counter() - t0
         out[method] = mc
     if fast:
@@ -125,12 +190,13 @@ def compare(samples: Samples, methods: tuple[str, ...] | None = None,
         from ..methods.nlp import solve_p3
 
         mc = MethodComparison("K_alpha_beta_ipopt", "NLP")
-        t0 = perf_counter()
-        mc.values["ipopt"] = np.array([solve_p3(samples[s], True).value for s in range(S)])
-        mc.seconds["ipopt"] = perf_counter() - t0
         if "K_alpha_beta" in out:  # IPOPT's local optima against the exact LP
             mc.reference = next(iter(out["K_alpha_beta"].values.values()))
             mc.reference_is_bound = samples.d == 6  # in space the LP is an upper bound
+        t0 = perf_counter()
+        mc.values["ipopt"] = _nlp_values(samples, lambda s: solve_p3(s, True).value,
+                                         mc.reference)
+        mc.seconds["ipopt"] = perf_counter() - t0
         out["K_alpha_beta_ipopt"] = mc
     if nlp and (methods is None or "K_beta_consistent" in methods):
         from .nlp import solve_p3_consistent
@@ -140,7 +206,8 @@ def compare(samples: Samples, methods: tuple[str, ...] | None = None,
         mc.values["global"] = series(samples, ("K_beta_consistent",))["K_beta_consistent"].value
         mc.seconds["global"] = perf_counter() - t0
         t0 = perf_counter()  # IPOPT multi-start: local optima, never above the global value
-        mc.values["ipopt"] = np.array([solve_p3_consistent(samples[s]).value for s in range(S)])
+        mc.values["ipopt"] = _nlp_values(samples, lambda s: solve_p3_consistent(s).value,
+                                         mc.values["global"])
         mc.seconds["ipopt"] = perf_counter() - t0
         out["K_beta_consistent"] = mc
     return out

@@ -75,9 +75,25 @@ def solve(program: Program, time_limit: float | None = None, max_iter: int | Non
     stats = f.stats()
     ok = bool(stats.get("success", False))
     x = np.array(out["x"]).ravel() if ok else None
-    return finish(program, NAME, ok, stats.get("return_status", "unknown"), x,
-                  float(out["cost"]) if ok else None, tb.seconds, ts.seconds, plugin=plugin,
+    status = stats.get("return_status", "unknown")
+    return finish(program, NAME, ok, status, x,
+                  float(out["cost"]) if ok else None, tb.seconds, ts.seconds,
+                  outcome=_outcome(str(status)), plugin=plugin,
                   iterations=stats.get("iter_count"))
+
+
+def _outcome(status: str) -> str | None:
+    """The plugin's own word for a program without an optimum, else None (``failed``).
+
+    qpOASES: "Initial QP could not be solved due to unboundedness!" / "... infeasibility!",
+    "QP problem is unbounded" / "... infeasible"; HiGHS: "Unbounded", "Infeasible". A
+    status naming both ("primal infeasible or unbounded") decides nothing.
+    """
+    s = status.lower()
+    unbounded, infeasible = "unbounded" in s, "infeasib" in s
+    if unbounded != infeasible:
+        return "unbounded" if unbounded else "infeasible"
+    return None
 
 
 BACKEND = Backend(NAME, frozenset({"LP", "QP"}), solve, "pip install casadi")
