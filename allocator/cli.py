@@ -317,8 +317,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
     for m, s in summary.items():
         differs = s["outcome_mismatches"]
         for solver, v in s["solvers"].items():
-            rows.append([m, solver, _statistic(v["min"]), _statistic(v["mean"]), str(v["unbounded"]),
-                         str(v["infeasible"]), f"{s['max_disagreement']:.1e}"
+            rows.append([m, solver, _statistic(v["min"]), _statistic(v["mean"]),
+                         str(v["unbounded"]), str(v["infeasible"]),
+                         f"{s['max_disagreement']:.1e}"
                          + (f" (outcome differs at {differs})" if differs else ""),
                          f"{v['ms_per_sample']:.3f}"])
     print(task_header(scenario, n))

@@ -105,3 +105,25 @@ def test_cli_compare_where_nothing_limits_the_load(tmp_path, capsys):
     data = json.loads((tmp_path / "out" / "compare.json").read_text())
     assert data["methods"]["lambda_opt"]["unbounded"] == data["n_samples"]
     assert "lambda_opt" in capsys.readouterr().out
+
+
+def test_design_refuses_a_task_that_needs_no_wrench():
+    from allocator.design.goals import GOALS, design
+    from allocator.errors import AllocatorError
+
+    still = edit_scenario(PAPER, STILL)
+    for goal in GOALS:
+        with pytest.raises(AllocatorError, match="nothing to design"):
+            design(still, goal)
+
+
+def test_a_circle_at_rest_is_sampled_over_its_duration():
+    from allocator.design.samples import cycle_scenario
+    from allocator.scene.trajectory import object_motion
+
+    at_rest = edit_scenario(PAPER, ["trajectory.angular_rate=0", "trajectory.duration=2.0"])
+    tr = cycle_scenario(at_rest, 5).trajectory
+    m = object_motion(tr)
+    assert len(m.position) == 5
+    np.testing.assert_allclose(m.position, m.position[:1].repeat(5, axis=0))
+    np.testing.assert_allclose(m.accel, 0.0, atol=1e-12)

@@ -145,14 +145,19 @@ def compare_scenarios(before: Scenario, after: Scenario, rule: str = DEFAULT_RUL
     """
     from .samples import cycle_time
 
+    def cycle(s: Scenario) -> float | None:  # None: a circle at rest has no cycle
+        tr = s.trajectory
+        still = tr.kind == "circle" and tr.time_law != "table" and tr.angular_rate == 0
+        return None if still else cycle_time(s)
+
     b, a = evaluate_scenario(before, rule, solver), evaluate_scenario(after, rule, solver)
     rows = [SummaryRow("min λ*", _num(b["lambda"]), _num(a["lambda"]), "-"),
             SummaryRow(f"min K1 ({rule})", _num(b["K1"]), _num(a["K1"]), "-"),
-            SummaryRow("cycle time", _num(cycle_time(before)), _num(cycle_time(after)), "s")]
+            SummaryRow("cycle time", _num(cycle(before)), _num(cycle(after)), "s")]
     numbers: dict[str, Any] = {"before": {"min_lambda": b["lambda"], "min_K1": b["K1"],
-                                          "cycle_time_s": cycle_time(before)},
+                                          "cycle_time_s": cycle(before)},
                                "after": {"min_lambda": a["lambda"], "min_K1": a["K1"],
-                                         "cycle_time_s": cycle_time(after)}, "arms": {}}
+                                         "cycle_time_s": cycle(after)}, "arms": {}}
     for ab, aa in zip(before.arms, after.arms, strict=True):
         rows.append(SummaryRow(f"{ab.name} grasp point", _vec(ab.grasp_point),
                                _vec(aa.grasp_point), "m"))
@@ -302,6 +307,25 @@ GOALS: dict[str, Goal] = {g.name: g for g in (
 METRICS = {"lambda": "λ*", "K1": "K1"}  # what a goal may design for, and its symbol
 
 
+def _check_loaded(scenario: Scenario) -> None:
+    """Raise where the object needs no wrench at any instant: nothing limits λ* or K1.
+
+    With zero gravity and an object at rest (or moving at constant velocity) h_o^d = 0
+    at every sample, every capability is +inf, and no design can change that.
+    """
+    from ..scene.trajectory import object_motion
+    from ..spatial import object_wrench
+
+    m = object_motion(scenario.trajectory)
+    Iw = m.rotation @ scenario.object.inertia @ m.rotation.transpose(0, 2, 1)
+    h = object_wrench(scenario.object.mass, Iw, m.accel, m.omega, m.omega_dot,
+                      scenario.gravity, scenario.d)
+    if not np.any(np.abs(h) > 1e-12):
+        raise AllocatorError(
+            f"{scenario.name}: nothing to design: the object needs no wrench at any instant "
+            "(no gravity and no acceleration), so λ* and K1 are unbounded everywhere")
+
+
 def design(scenario: Scenario, goal: str, metric: str = "lambda", out: Path | str | None = None,
            rule: str = DEFAULT_RULE, check: bool = True, **options: Any) -> DesignResult:
     """Run one design goal of `GOALS` on ``scenario`` and compare the result with it.
@@ -332,6 +356,7 @@ def design(scenario: Scenario, goal: str, metric: str = "lambda", out: Path | st
     if metric not in g.metrics:
         labels = " or ".join(METRICS[m] for m in g.metrics)
         raise AllocatorError(f"{goal} design maximises {labels}; use metric '{g.metrics[0]}'")
+    _check_loaded(scenario)
     t0 = perf_counter()
     details = g.run(scenario, metric, rule, options)
     extra, rows_extra = g.summary(scenario, details, metric, rule, check)

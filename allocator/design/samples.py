@@ -43,12 +43,16 @@ def cycle_scenario(scenario: Scenario, per_cycle: int) -> Scenario:
     """The scenario sampled at ``per_cycle`` instants of one cycle.
 
     Circle: t_k = k T / K, k = 0 … K − 1, with T = 2π/|ω| the period. Line:
-    K instants from start to end, both included.
+    K instants from start to end, both included (so is a circle with angular_rate 0,
+    an object at rest).
     """
     if per_cycle < 2:
         raise AllocatorError(f"per_cycle must be at least 2, got {per_cycle}")
     tr = scenario.trajectory
-    if tr.kind == "circle":
+    if tr.kind == "circle" and tr.time_law != "table" and tr.angular_rate == 0:
+        # an object at rest on the circle: every instant of the duration is one cycle
+        tr = dataclasses.replace(tr, sample_rate=(per_cycle - 1) / tr.duration)
+    elif tr.kind == "circle":
         period = cycle_time(scenario)  # [s]
         tr = dataclasses.replace(tr, duration=period * (per_cycle - 1) / per_cycle,
                                  sample_rate=per_cycle / period)
