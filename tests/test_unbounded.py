@@ -49,7 +49,7 @@ def test_both_engines_agree_where_nothing_limits_the_load(still_samples):
     for m in ("K0", "K1", "K_alpha", "K_alpha_free", "K_alpha_beta", "lambda_opt"):
         assert np.all(np.isposinf(ref[m].value)), m
     # the allocation at the nominal load (zero wrench) is within the limits
-    for m in ("K0", "K1", "K_alpha", "lambda_opt"):
+    for m in ("K0", "K1", "K_alpha", "K_beta_consistent", "lambda_opt"):
         assert ref[m].certified.all(), m
 
 

@@ -177,5 +177,8 @@ class Method:
         cert = certify_wrenches(samples, wrenches, values, self.name, claimed=claimed)
         if status is None:
             return cert
-        return dataclasses.replace(cert, certified=cert.certified & (status == "ok"),
+        # the method's own words (P3′'s gap_not_reached) withhold the certificate;
+        # ok, infeasible and unbounded leave it to the allocation's check
+        own = np.isin(status.astype(str), list(self.statuses))
+        return dataclasses.replace(cert, certified=cert.certified & ~own,
                                    status=status)
