@@ -32,17 +32,20 @@ q̈ = J⁻¹(a − J̇q̇), whatever q_ref is.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import casadi as cs
 import numpy as np
+import pinocchio as pin
 
 from ..errors import AllocatorError, SingularConfiguration
 from .model import ArmModel
 from .symbolic import SymbolicArm
 
 KKT_CONDITION = 1e10  # cond of the KKT matrix above which the rates are refused
+JACOBIAN_AGREEMENT = 1e-10  # largest |J_rule − J_numeric| (relative) accepted by rule_of_arm
 
 
 class PostureRates(NamedTuple):
@@ -112,6 +115,8 @@ class PostureRule:
 
 
 _CACHE: dict[int, tuple[cs.Function, PostureRule]] = {}
+# (id of the base kinematics, R_b) → (that function, the rule)
+_KINDS: dict[tuple[int, bytes], tuple[cs.Function, PostureRule]] = {}
 
 
 def posture_rule(arm: SymbolicArm) -> PostureRule:
@@ -119,12 +124,68 @@ def posture_rule(arm: SymbolicArm) -> PostureRule:
     hit = _CACHE.get(id(arm.jacobian))
     if hit is not None and hit[0] is arm.jacobian:
         return hit[1]
-    n = arm.n
+    rule = _rule_of_jacobian(arm.name, arm.n, arm.jacobian)
+    _CACHE[id(arm.jacobian)] = (arm.jacobian, rule)
+    return rule
+
+
+def model_posture_rule(arm: ArmModel) -> PostureRule:
+    """The posture rule of a numeric arm, built once per kind of arm and base rotation.
+
+    J is the base-frame Jacobian of the arm's batched functions
+    (:mod:`allocator.arms.batched`, one build per URDF, locks and inertias, shared by
+    arms that differ only by their placement) turned into world axes by R_b; arms of
+    one kind and one base rotation share the rule's functions (under their own
+    ``name``). That J is checked against the numeric model's at ``ik_seed`` (or the
+    neutral posture); where adam is missing or disagrees, the rule is built on
+    :func:`allocator.arms.symbolic.symbolic_arm`, as `posture_rule`.
+
+    Raises:
+        SolverNotFound: no symbolic backend imports.
+    """
+    try:
+        from .batched import _base_functions
+
+        kinematics = _base_functions(arm).kinematics
+    except ImportError:  # no adam: the symbolic layer's own backends
+        kinematics = None
+    R_b = np.asarray(arm.rotation_base_to_world, float)
+    key = (id(kinematics), R_b.tobytes())
+    hit = _KINDS.get(key)
+    rule = hit[1] if hit is not None and hit[0] is kinematics else None
+    if rule is None and kinematics is not None:
+        q = cs.SX.sym("q", arm.n)
+        J_base = kinematics(q)[2]
+        Rb = cs.DM(R_b)
+        J = cs.vertcat(cs.mtimes(Rb, J_base[:3, :]), cs.mtimes(Rb, J_base[3:, :]))
+        jacobian = cs.Function(f"{arm.name}_jacobian", [q], [J], ["q"], ["J"])
+        seed = arm.spec.ik_seed
+        q0 = np.asarray(seed, float) if seed is not None and len(seed) == arm.n else \
+            pin.neutral(arm.model)
+        J_num = arm.jacobian_in_world(q0)
+        if np.all(np.abs(np.asarray(jacobian(q0)) - J_num) <=
+                  JACOBIAN_AGREEMENT * max(1.0, float(np.abs(J_num).max()))):
+            rule = _rule_of_jacobian(arm.name, arm.n, jacobian)
+            _KINDS[key] = (kinematics, rule)
+    if rule is None:
+        from .symbolic import symbolic_arm
+
+        return posture_rule(symbolic_arm(arm, np.zeros(3)))
+    return rule if rule.name == arm.name else dataclasses.replace(rule, name=arm.name)
+
+
+def _rule_of_jacobian(name: str, n: int, jacobian: cs.Function) -> PostureRule:
+    """The rule's functions on the world-aligned Jacobian function q -> J (6, n).
+
+    J's expression is the function's own, already shared (CSE'd) where it was built;
+    a CSE pass over the rule's expressions would cost ~50× the build here and leave
+    about as many instructions, so none is run.
+    """
     q, q_ref = cs.SX.sym("q", n), cs.SX.sym("q_ref", n)
     dq, ddq = cs.SX.sym("dq", n), cs.SX.sym("ddq", n)
     mu, dmu, ddmu = cs.SX.sym("mu", 6), cs.SX.sym("dmu", 6), cs.SX.sym("ddmu", 6)
     v, a = cs.SX.sym("twist", 6), cs.SX.sym("accel", 6)
-    J = arm.jacobian(q)
+    J = jacobian(q)
     g = cs.mtimes(J.T, mu)  # J(q)ᵀ μ
     g_q = cs.jacobian(g, q)  # n × n
     g_qq = cs.jtimes(cs.mtimes(g_q, dq), q, dq)  # ∂(g_q q̇)/∂q q̇
@@ -138,19 +199,16 @@ def posture_rule(arm: SymbolicArm) -> PostureRule:
         cs.mtimes(A, dq) - cs.mtimes(J.T, dmu), cs.mtimes(J, dq) - v,
         cs.mtimes(A, ddq) - cs.mtimes(J.T, ddmu) - top, cs.mtimes(J, ddq) + Jdot_dq - a,
     )
-    opts = {"cse": True}
-    rule = PostureRule(
-        name=arm.name, n=n, jacobian=arm.jacobian,
-        kkt=cs.Function(f"{arm.name}_posture_kkt", [q, mu], [K], ["q", "mu"], ["K"], opts),
-        velocity_rhs=cs.Function(f"{arm.name}_posture_rhs", [q, mu, dq, dmu], [top, Jdot_dq],
-                                 ["q", "mu", "dq", "dmu"], ["top", "Jdot_dq"], opts),
-        residuals=cs.Function(f"{arm.name}_posture_residuals",
+    return PostureRule(
+        name=name, n=n, jacobian=jacobian,
+        kkt=cs.Function(f"{name}_posture_kkt", [q, mu], [K], ["q", "mu"], ["K"]),
+        velocity_rhs=cs.Function(f"{name}_posture_rhs", [q, mu, dq, dmu], [top, Jdot_dq],
+                                 ["q", "mu", "dq", "dmu"], ["top", "Jdot_dq"]),
+        residuals=cs.Function(f"{name}_posture_residuals",
                               [q, q_ref, mu, dq, dmu, ddq, ddmu, v, a], [residuals],
                               ["q", "q_ref", "mu", "dq", "dmu", "ddq", "ddmu", "twist", "accel"],
-                              ["residuals"], opts),
+                              ["residuals"]),
     )
-    _CACHE[id(arm.jacobian)] = (arm.jacobian, rule)
-    return rule
 
 
 def posture_rates(arm: SymbolicArm | PostureRule, q: np.ndarray, q_ref: np.ndarray,

@@ -194,11 +194,10 @@ def posture_rule_of(arm: ArmModel):  # -> posture.PostureRule | None
     derivatives of the IK's q(t)), with a warning.
     """
     if "posture_rule" not in arm.cache:
-        from .posture import posture_rule
-        from .symbolic import symbolic_arm
+        from .posture import model_posture_rule
 
         try:
-            arm.cache["posture_rule"] = posture_rule(symbolic_arm(arm, np.zeros(3)))
+            arm.cache["posture_rule"] = model_posture_rule(arm)
         except AllocatorError as e:
             warnings.warn(f"arm '{arm.name}': no symbolic backend for the posture rule ({e}); "
                           "using minimum-norm joint rates", ConditioningWarning, stacklevel=3)
