@@ -435,3 +435,33 @@ def test_a_missed_facet_in_6d_is_an_error_not_a_smaller_polytope(monkeypatch):
     corners = np.array(np.meshgrid(*[[-1.0, 1.0]] * 6, indexing="ij")).reshape(6, -1).T
     with pytest.raises(SolverFailed, match="facet of the hull is missing"):
         from_vertices(corners)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_faces_are_the_facets_as_convex_polygons_that_close_the_surface(seed):
+    """One polygon per facet (what the picture draws): its vertices on its plane, in convex
+    order counter-clockwise seen from outside, the areas summing to Qhull's surface area,
+    and every vertex on at least three faces.
+    """
+    rng = np.random.default_rng(seed)
+    sample = random_sample(rng, 3, (3, 3, 4))
+    tp = team_polytope(sample)
+    p = tp.team
+    assert p is not None
+    faces = p.faces()
+    assert len(faces) == p.A.shape[0]
+    area = 0.0
+    for a, b, P in zip(p.A, p.b, faces, strict=True):
+        assert P.shape[0] >= 3
+        assert np.abs(P @ a - b).max() <= 1e-6 * max(1.0, abs(b))
+        edges = np.roll(P, -1, axis=0) - P
+        turns = np.cross(edges, np.roll(edges, -1, axis=0)) @ a
+        assert np.all(turns > 0)  # convex, counter-clockwise about the outward normal
+        area += 0.5 * np.cross(P - P[0], np.roll(P, -1, axis=0) - P[0]).sum(axis=0) @ a
+    assert area == pytest.approx(ConvexHull(p.vertices).area, rel=1e-9)
+    counts = np.zeros(p.vertices.shape[0], int)
+    for P in faces:
+        counts[[int(np.flatnonzero(np.all(p.vertices == v, axis=1))[0]) for v in P]] += 1
+    assert counts.min() >= 3
+    with pytest.raises(ValueError):
+        from_vertices(rng.normal(size=(30, 4))).faces()

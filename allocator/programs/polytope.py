@@ -100,6 +100,24 @@ class Polytope:
         b = self.b - self.A @ np.asarray(origin, float)
         return from_halfspaces(A, b)
 
+    def faces(self) -> list[np.ndarray]:
+        """In 3-D, each facet's vertices (m_f, 3) in order around it, one array per row of A.
+
+        For drawing: one polygon per facet instead of Qhull's triangles.
+        """
+        if self.dim != 3:
+            raise ValueError(f"faces: a polytope in 3-D only, not {self.dim}-D")
+        on = _incidence(self.A, self.b, self.vertices, REFIT_TOL)
+        out = []
+        for f, a in enumerate(self.A):
+            P = self.vertices[on[:, f]]
+            centre = P.mean(axis=0)
+            e1 = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+            e1 /= np.linalg.norm(e1)
+            e2 = np.cross(a, e1)  # (e1, e2, a) right-handed: counter-clockwise seen from outside
+            out.append(P[np.argsort(np.arctan2((P - centre) @ e2, (P - centre) @ e1))])
+        return out
+
     def projection(self, rows: tuple[int, ...] | list[int]) -> Polytope:
         """The shadow of the polytope on the coordinates ``rows`` (hull of the vertices')."""
         return from_vertices(self.vertices[:, list(rows)])

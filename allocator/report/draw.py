@@ -411,9 +411,8 @@ def plot_polytope(fig: Any, tp: Any, k1: float, planar: bool, name: str = "",
                    ("t_x [N·m]", "t_y [N·m]", "t_z [N·m]"), "team moments at zero force")]
     for p, (body, ray, labels, title) in enumerate(bodies):
         ax = fig.add_subplot(1, panels, p + 1, projection="3d")
-        tris = body.vertices[body.simplices]
-        ax.add_collection3d(Poly3DCollection(tris, facecolor="0.8", edgecolor="0.55",
-                                             lw=0.2, alpha=0.35, label="team set"))
+        ax.add_collection3d(Poly3DCollection(body.faces(), facecolor="0.8", edgecolor="0.45",
+                                             lw=0.3, alpha=0.35, label="team set"))
         if np.linalg.norm(ray) > 0:
             ends = np.array([np.zeros(3), 1.25 * lam * ray])
             ax.plot(*ends.T, color="black", lw=1.4, label="task ray s·h_o^d")
@@ -485,14 +484,14 @@ def write_polytope(scenario: Scenario, out: str | Path, t: float | None = None) 
     check_time(scenario, t)
     path = check_output(out, (".png",))
     tp, k1, t_drawn = polytope_at(scenario, t)
-    _use_agg()
-    import matplotlib.pyplot as plt
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     from .plots import save_figure
 
-    fig = plt.figure(figsize=(12 if scenario.d == 3 else 17, 5))
+    fig = Figure(figsize=(12 if scenario.d == 3 else 17, 5))  # Agg, without pyplot's state
+    FigureCanvasAgg(fig)
     fig.subplots_adjust(wspace=0.35)
     plot_polytope(fig, tp, k1, scenario.d == 3, scenario.name, t_drawn)
     save_figure(fig, str(path))
-    plt.close(fig)
     return tp
