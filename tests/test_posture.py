@@ -236,3 +236,36 @@ def test_design_needs_an_ik_seed(scenario):
     arms = (dataclasses.replace(scenario.arms[0], ik_seed=None),) + scenario.arms[1:]
     with pytest.raises(AllocatorError, match="ik_seed"):
         dp.design_posture(dataclasses.replace(scenario, arms=arms), t=0.0, starts=0)
+
+
+def test_the_rule_of_a_model_is_the_symbolic_rule_shared_by_arms_of_one_kind(scenario, left):
+    """`model_posture_rule` (J of the batched functions, no CSE pass) equals the rule on the
+    symbolic arm at random states; the two Pandas (one kind, one base rotation) share its
+    functions under their own names, and a rotated base gets a rule of its own.
+    """
+    from allocator.arms.posture import model_posture_rule
+
+    arms = load_arms(scenario)
+    arm, ref = left
+    r0, r1 = model_posture_rule(arms[0]), model_posture_rule(arms[1])
+    assert (r0.name, r1.name) == (arms[0].name, arms[1].name)
+    assert r0.kkt is r1.kkt and r0.velocity_rhs is r1.velocity_rhs
+    rng = np.random.default_rng(3)
+    n = arm.n
+    for _ in range(3):
+        q, dq, ddq = (rng.uniform(-1, 1, n) for _ in range(3))
+        mu, dmu, ddmu, v, a = (rng.normal(size=6) for _ in range(5))
+        pairs = [(r0.jacobian(q), ref.jacobian(q)), (r0.kkt(q, mu), ref.kkt(q, mu)),
+                 *zip(r0.velocity_rhs(q, mu, dq, dmu), ref.velocity_rhs(q, mu, dq, dmu),
+                      strict=True),
+                 (r0.residuals(q, q, mu, dq, dmu, ddq, ddmu, v, a),
+                  ref.residuals(q, q, mu, dq, dmu, ddq, ddmu, v, a))]
+        for x, y in pairs:
+            x, y = np.asarray(x), np.asarray(y)
+            assert np.abs(x - y).max() <= 1e-10 * max(1.0, np.abs(y).max())
+    turned = ArmModel(dataclasses.replace(arms[0].spec, base_rpy_deg=np.array([0.0, 0.0, 30.0])))
+    r2 = model_posture_rule(turned)
+    assert r2.kkt is not r0.kkt
+    q = np.asarray(turned.spec.ik_seed, float)
+    assert np.abs(np.asarray(r2.jacobian(q)) - turned.jacobian_in_world(q)).max() <= 1e-10
+    assert np.abs(np.asarray(r2.jacobian(q)) - np.asarray(r0.jacobian(q))).max() > 0.1
