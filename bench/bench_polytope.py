@@ -1,12 +1,18 @@
 """The team's wrench polytope: the `allocator polytope` command, the 6-D sections, the plane.
 
-    python bench/bench_polytope.py [--repeats 3] [--rate 2] [--quick]
+    python bench/bench_polytope.py [--repeats 5] [--rate 2] [--quick] [--baseline SRC]
 
 Measured in one run, each variant interleaved with its baseline:
-- ``command``: ``allocator polytope problems/dual_panda_box.toml --t 1`` in a fresh process,
-  imports included (the ≤ 8 s target), against ``command_full``, the same picture from the
-  full 6-D H-representation (``team_polytope(full=True)``: the vertex enumeration and Qhull
-  in 6-D the command used before); ``--quick`` runs the full one once only;
+- ``command``: ``allocator polytope problems/dual_panda_box.toml --t 1`` as a user runs it:
+  the ``allocator`` console script in a fresh process, imports included, in the
+  environment this script was started in less ``PYTHONDONTWRITEBYTECODE`` (a user's
+  Python keeps its bytecode cache; one untimed run writes it), the median, quartiles,
+  minimum and maximum over at least 3 runs (the ≤ 8 s target), with its CPU time and
+  the load average before and after; against ``command_full``, the same picture from
+  the full 6-D H-representation (``team_polytope(full=True)``: the vertex enumeration
+  and Qhull in 6-D the command used before), skipped by ``--quick``; and, with
+  ``--baseline SRC`` (a source tree of another version, e.g. from ``git archive``), the
+  same command on that tree, interleaved run by run (``command_baseline``);
 - ``sections`` / ``full_6d``: `team_polytope` of that sample in-process, its two sections
   from support LPs against T's full H-representation;
 - in the plane, on the paper trajectory: ``polytope`` (four parallelepipeds, their
@@ -19,10 +25,12 @@ Measured in one run, each variant interleaved with its baseline:
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import resource
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 from common import ROOT, fmt, interleaved, paper_samples, ratio, save, stats
@@ -32,8 +40,9 @@ from allocator.programs.polytope import arm_polytope, minkowski_sum, team_polyto
 from allocator.solvers.dispatch import solve
 
 PANDA = ROOT / "problems" / "dual_panda_box.toml"
-COMMAND = [sys.executable, "-m", "allocator.cli", "polytope", str(PANDA), "--t", "1",
-           "--out", "/tmp/bench_polytope_spatial.png"]
+ARGS = ["polytope", str(PANDA), "--t", "1", "--out", "/tmp/bench_polytope_spatial.png"]
+SCRIPT = Path(sys.executable).with_name("allocator")  # the console script a user types
+COMMAND = [str(SCRIPT), *ARGS]
 FULL = [sys.executable, "-c", """
 import sys
 from allocator.cli import main
@@ -41,16 +50,25 @@ import allocator.programs.polytope as p
 team = p.team_polytope
 p.team_polytope = lambda s, full=None: team(s, full=True)
 sys.exit(main(sys.argv[1:]))
-""", *COMMAND[3:]]
+""", *ARGS]
+MIN_COMMAND_RUNS = 3
+
+
+def user_env(source: Path = ROOT) -> dict[str, str]:
+    """This environment as a user's shell has it, the library read from ``source``."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env["PYTHONPATH"] = str(source)
+    return env
 
 
 CPU: dict[str, list[float]] = {}  # CPU seconds (user + system) of each command run
 
 
-def run(cmd: list[str], name: str = "") -> str:
+def run(cmd: list[str], name: str = "", source: Path = ROOT) -> str:
     """The command's standard output; raises if it fails. Its CPU time goes to CPU[name]."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=True)
+    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=True,
+                          env=user_env(source))
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if name:
         CPU.setdefault(name, []).append(after.ru_utime - before.ru_utime
@@ -58,12 +76,20 @@ def run(cmd: list[str], name: str = "") -> str:
     return done.stdout
 
 
+def spread(values: np.ndarray) -> dict[str, float]:
+    """`stats` with the minimum and maximum."""
+    return {**stats(values), "min": float(np.min(values)), "max": float(np.max(values))}
+
+
 def main() -> None:
     """Time the variants, print medians and ratios, save bench/results/polytope.json."""
     ap = argparse.ArgumentParser()
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--rate", type=float, default=2.0, help="paper samples per second [Hz]")
-    ap.add_argument("--quick", action="store_true", help="one repeat; the full 6-D path once")
+    ap.add_argument("--quick", action="store_true",
+                    help="one repeat in-process; the command still 3 times; no full 6-D path")
+    ap.add_argument("--baseline", type=Path, default=None,
+                    help="a source tree of another version: its command, interleaved")
     args = ap.parse_args()
     repeats = 1 if args.quick else args.repeats
     from pycapacity.robot import force_polytope_sum
@@ -73,16 +99,30 @@ def main() -> None:
     from allocator.report.draw import samples_through, worst_instant
     from allocator.scene.scenario import load_scenario
 
-    # the command, in fresh processes, against the full 6-D path
+    # the command as a user runs it, in fresh processes (one untimed run writes the
+    # bytecode cache), against the full 6-D path and an optional baseline tree
+    load_before = " ".join(f"{x:.2f}" for x in os.getloadavg())
     out = run(COMMAND)
-    command_times = interleaved({"command": lambda: run(COMMAND, "command")}, repeats,
-                                warmup=False)
+    commands = {"command": lambda: run(COMMAND, "command")}
+    if args.baseline is not None:
+        run(COMMAND, source=args.baseline.resolve())
+        commands["command_baseline"] = lambda: run(COMMAND, "command_baseline",
+                                                   args.baseline.resolve())
+    command_times = interleaved(commands, max(repeats, MIN_COMMAND_RUNS), warmup=False)
+    baseline = {}
+    if args.baseline is not None:  # run by run, before the full path's extra run
+        baseline = {"baseline": str(args.baseline),
+                    "command_baseline_over_command": ratio(command_times, "command_baseline",
+                                                           "command"),
+                    "command_baseline_over_command_cpu": stats(
+                        np.array(CPU["command_baseline"]) / np.array(CPU["command"]))}
     if not args.quick:
         cmd_times = interleaved({"command": lambda: run(COMMAND, "command"),
                                  "command_full": lambda: run(FULL, "command_full")}, 1,
                                 warmup=False)
         command_times["command_full"] = cmd_times["command_full"]
         command_times["command"] = np.concatenate([command_times["command"], cmd_times["command"]])
+    load_after = " ".join(f"{x:.2f}" for x in os.getloadavg())
     print(out.strip())
 
     # in-process, one sample of the Pandas: sections from LPs against the 6-D H-representation
@@ -128,15 +168,18 @@ def main() -> None:
     tp3 = team_polytope(paper_all[k_worst])
     assert tp3.team is not None
     forces, moments = tp6.sections["forces"], tp6.sections["moments"]
-    command = {k: stats(v) for k, v in command_times.items()}
+    command = {k: spread(v) for k, v in command_times.items()}
     for k, s in command.items():
         print(f"{k:16s} wall {fmt(s, 1.0, ' s')}, CPU {np.median(CPU[k]):.3g} s")
     sec6 = {k: stats(v) for k, v in t6.items()}
     payload = {
         "samples": len(picks), "repeats": repeats, "quick": args.quick,
         "command": "allocator polytope problems/dual_panda_box.toml --t 1",
+        "command_how": "the allocator console script, a fresh process per run, imports "
+                       "included, bytecode cache written by one untimed run",
         "command_wall_s": command,
-        "command_cpu_s": {k: stats(np.array(v)) for k, v in CPU.items()},
+        "command_cpu_s": {k: spread(np.array(v)) for k, v in CPU.items()},
+        "load_average": {"before": load_before, "after": load_after},
         "command_output": out.strip().splitlines()[0],
         "spatial_in_process_s": sec6,
         "per_sample_s": per, "polytope_over_p4": r_lp,
@@ -150,7 +193,10 @@ def main() -> None:
                          "facets": int(tp3.team.A.shape[0]), "exit": tp3.exit_scale},
     }
     cpu = float(np.median(CPU["command"]))
-    figures = {"command_s": f"{command['command']['median']:.1f} s",
+    wall = command["command"]
+    figures = {"command_s": f"{wall['median']:.1f} s",
+               "command_range_s": f"{wall['min']:.1f}–{wall['max']:.1f} s over "
+                                  f"{wall['n']} runs",
                "command_cpu_s": f"{cpu:.1f} s",
                "draw_t": f"{float(paper_all.t[k_worst]):.2f} s",
                "spatial_counts": (f"forces at zero moment {forces.vertices.shape[0]} vertices "
@@ -169,6 +215,10 @@ def main() -> None:
                                   f"{full6.team.A.shape[0]} facets")
         print(f"full 6-D: {figures['full_counts']}; command full / sections "
               f"{payload['command_full_over_command']['median']:.3g}×")
+    if baseline:
+        payload.update(baseline)
+        print(f"baseline / command: wall {fmt(baseline['command_baseline_over_command'])}, "
+              f"CPU {fmt(baseline['command_baseline_over_command_cpu'])}")
     path = save("polytope", payload, figures=figures)
     print(f"wrote {path}")
     assert re.search(r"λ\* = [0-9.]+", out)
