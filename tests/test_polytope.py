@@ -465,3 +465,28 @@ def test_faces_are_the_facets_as_convex_polygons_that_close_the_surface(seed):
     assert counts.min() >= 3
     with pytest.raises(ValueError):
         from_vertices(rng.normal(size=(30, 4))).faces()
+
+
+def test_spatial_arm_sets_wait_for_first_use_but_their_errors_do_not(monkeypatch):
+    """In 6-D without ``full`` no W_i is enumerated until asked for; then they are
+    `arm_polytope`'s, and an arm that cannot hold itself is still an error at once.
+    """
+    import allocator.programs.polytope as poly
+
+    s = random_sample(np.random.default_rng(501), 6, (7, 6))
+    calls = []
+    real = poly.from_halfspaces
+    monkeypatch.setattr(poly, "from_halfspaces", lambda A, b: calls.append(1) or real(A, b))
+    tp = team_polytope(s)
+    assert calls == []
+    arms = tp.arms
+    assert len(calls) == 1 and tp.arms is arms  # the 7-joint arm by half-spaces, built once
+    for W, J, b, m, r in zip(arms, s.jacobians, s.tau_bias, s.tau_max, s.grasp_offsets,
+                             strict=True):
+        ref = arm_polytope(J, b, m, r)
+        assert np.allclose(np.sort(W.vertices, axis=0), np.sort(ref.vertices, axis=0))
+    weak = Sample(wrench_object=s.wrench_object, grasp_offsets=s.grasp_offsets,
+                  jacobians=s.jacobians, tau_bias=(s.tau_bias[0] + 50.0, s.tau_bias[1]),
+                  tau_max=s.tau_max, t=0.25)
+    with pytest.raises(Infeasible, match=r"arm 0 at t = 0\.2500 s"):
+        team_polytope(weak)

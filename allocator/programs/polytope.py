@@ -23,6 +23,7 @@ sections (`Polytope.section`: forces at zero moment, moments at zero force) for 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
@@ -444,6 +445,16 @@ def from_halfspaces(A: np.ndarray, b: np.ndarray) -> Polytope:
 
     Raises :class:`Infeasible` if it is empty or has no interior.
     """
+    A, b, centre = _interior_point(A, b)
+    hs = HalfspaceIntersection(np.hstack([A, -b[:, None]]), centre)
+    return from_vertices(hs.intersections)
+
+
+def _interior_point(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(A, b) with unit rows, the redundant near-zero rows dropped, and a strictly inner point.
+
+    Raises :class:`Infeasible` if {x : A x ≤ b} is empty, unbounded or has no interior.
+    """
     A, b = np.asarray(A, float), np.asarray(b, float)
     norms = np.linalg.norm(A, axis=1)
     # a row almost orthogonal to the space (a section of a facet nearly parallel to it)
@@ -456,8 +467,7 @@ def from_halfspaces(A: np.ndarray, b: np.ndarray) -> Polytope:
     if radius <= 1e-12 * max(1.0, float(np.abs(b).max())):
         raise Infeasible(f"the set {{x : A x ≤ b}} has no interior (Chebyshev radius "
                          f"{radius:.3g})")
-    hs = HalfspaceIntersection(np.hstack([A, -b[:, None]]), centre)
-    return from_vertices(hs.intersections)
+    return A, b, centre
 
 
 def arm_polytope(jacobian: np.ndarray, tau_bias: np.ndarray, tau_max: np.ndarray,
@@ -475,6 +485,14 @@ def arm_polytope(jacobian: np.ndarray, tau_bias: np.ndarray, tau_max: np.ndarray
         the polytope in object-wrench space (d-D) [N, N·m]. Raises :class:`Infeasible`
         if the arm cannot hold itself (|τ'_i| > τ_max,i leaves no h) or H_i is flat.
     """
+    polytope = _arm_set(jacobian, tau_bias, tau_max, grasp_offset, check_only=False)
+    assert polytope is not None
+    return polytope
+
+
+def _arm_set(jacobian: np.ndarray, tau_bias: np.ndarray, tau_max: np.ndarray,
+             grasp_offset: np.ndarray | None, check_only: bool) -> Polytope | None:
+    """`arm_polytope`; with ``check_only``, its errors alone (no vertex enumeration), None."""
     J = np.asarray(jacobian, float)
     d, n = J.shape
     bias, tmax = np.asarray(tau_bias, float), np.asarray(tau_max, float)
@@ -485,9 +503,13 @@ def arm_polytope(jacobian: np.ndarray, tau_bias: np.ndarray, tau_max: np.ndarray
             h = np.linalg.solve(J.T, (corners * tmax - bias).T).T
         except np.linalg.LinAlgError as e:
             raise Infeasible("J_i is singular: its wrench set is unbounded") from e
-        return from_vertices(h @ G.T)
+        return None if check_only else from_vertices(h @ G.T)
     A = np.vstack([J.T, -J.T]) @ np.linalg.inv(G)
-    return from_halfspaces(A, np.concatenate([tmax - bias, tmax + bias]))
+    b = np.concatenate([tmax - bias, tmax + bias])
+    if check_only:
+        _interior_point(A, b)
+        return None
+    return from_halfspaces(A, b)
 
 
 def minkowski_sum(polytopes: list[Polytope] | tuple[Polytope, ...]) -> Polytope:
@@ -648,7 +670,8 @@ class TeamPolytope:
     """The team's wrench set at one instant, each arm's, and the task ray.
 
     Attributes:
-        arms: W_i per arm, object wrenches about the CoM [N, N·m].
+        arms: W_i per arm, object wrenches about the CoM [N, N·m]; in space without
+            ``full`` enumerated on first use (a picture of the sections needs none).
         team: T = ⊕ W_i with its vertices and facets; None where it was not built (in
             space by default: a picture needs only ``sections``).
         task: h_o^d, (d,) [N, N·m], the ray's direction.
@@ -658,12 +681,17 @@ class TeamPolytope:
             (the moments at zero force), exact, from LPs; empty in the plane.
     """
 
-    arms: tuple[Polytope, ...]
     team: Polytope | None
     task: np.ndarray
     exit_scale: float
     lifted: TeamSet
     sections: dict[str, Polytope]
+    sample: Sample  # the instant's arrays, the arms' sets built from them
+
+    @cached_property
+    def arms(self) -> tuple[Polytope, ...]:
+        """W_i per arm (`arm_polytope`), built once."""
+        return _arm_polytopes(self.sample, check_only=False)
 
     @property
     def exit_point(self) -> np.ndarray:
@@ -692,14 +720,8 @@ def team_polytope(sample: Sample, full: bool | None = None) -> TeamPolytope:
     """
     d = sample.d
     full = d == 3 if full is None else full
-    arms = []
-    for i in range(sample.n_arms):
-        try:
-            arms.append(arm_polytope(sample.jacobians[i], sample.tau_bias[i],
-                                     sample.tau_max[i], sample.grasp_offsets[i]))
-        except Infeasible as e:
-            raise Infeasible(f"arm {i} at t = {sample.t:.4f} s has no wrench polytope: "
-                             f"{e}") from e
+    eager = full or d != 6  # in space, the sections and the exit are LPs: W_i wait
+    arms = _arm_polytopes(sample, check_only=not eager)
     lifted = TeamSet.of(sample)
     task = np.asarray(sample.wrench_object, float)
     team = minkowski_sum(arms) if full else None
@@ -712,8 +734,26 @@ def team_polytope(sample: Sample, full: bool | None = None) -> TeamPolytope:
                 raise Infeasible(f"the team's {name} section at t = {sample.t:.4f} s: "
                                  f"{e}") from e
     exit_scale = team.ray_exit(task) if team is not None else lifted.ray_exit(task)
-    return TeamPolytope(arms=tuple(arms), team=team, task=task, exit_scale=exit_scale,
-                        lifted=lifted, sections=sections)
+    tp = TeamPolytope(team=team, task=task, exit_scale=exit_scale, lifted=lifted,
+                      sections=sections, sample=sample)
+    if eager:
+        tp.__dict__["arms"] = arms  # the cached property's value, already built
+    return tp
+
+
+def _arm_polytopes(sample: Sample, check_only: bool) -> tuple[Polytope, ...]:
+    """W_i of every arm, or (``check_only``) only their errors, naming the arm and t."""
+    out: list[Polytope] = []
+    for i in range(sample.n_arms):
+        try:
+            p = _arm_set(sample.jacobians[i], sample.tau_bias[i], sample.tau_max[i],
+                         sample.grasp_offsets[i], check_only)
+        except Infeasible as e:
+            raise Infeasible(f"arm {i} at t = {sample.t:.4f} s has no wrench polytope: "
+                             f"{e}") from e
+        if p is not None:
+            out.append(p)
+    return tuple(out)
 
 
 FORCE_ROWS = {3: (0, 1), 6: (0, 1, 2)}  # force coordinates of a d-D wrench
