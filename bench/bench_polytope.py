@@ -87,7 +87,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--rate", type=float, default=2.0, help="paper samples per second [Hz]")
     ap.add_argument("--quick", action="store_true",
-                    help="one repeat in-process; the command still 3 times; no full 6-D path")
+                    help="one repeat in-process, no full 6-D path (the command: --repeats, ≥ 3)")
     ap.add_argument("--baseline", type=Path, default=None,
                     help="a source tree of another version: its command, interleaved")
     args = ap.parse_args()
@@ -108,7 +108,7 @@ def main() -> None:
         run(COMMAND, source=args.baseline.resolve())
         commands["command_baseline"] = lambda: run(COMMAND, "command_baseline",
                                                    args.baseline.resolve())
-    command_times = interleaved(commands, max(repeats, MIN_COMMAND_RUNS), warmup=False)
+    command_times = interleaved(commands, max(args.repeats, MIN_COMMAND_RUNS), warmup=False)
     baseline = {}
     if args.baseline is not None:  # run by run, before the full path's extra run
         baseline = {"baseline": str(args.baseline),
