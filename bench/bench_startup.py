@@ -5,7 +5,9 @@ with two baselines measured in the same run: a bare interpreter (``python -c pas
 the floor) and the import of the library's heavy layers (``import allocator.study,
 allocator.design.goals``: pinocchio, casadi, adam, cvxpy, what every command paid
 before it could answer). Figures are medians over the repeats and the ratio of each
-command to the heavy import; the absolute times are of this (shared) machine.
+command to the heavy import; the absolute times are of this (shared) machine. The heavy
+modules each command has imported are listed, ``allocator polytope`` on the paper
+scenario's (a command that computes) among them.
 
     python bench/bench_startup.py [--repeats 9]
 
@@ -88,6 +90,11 @@ def main() -> None:
         out["heavy_modules_imported"][name] = imported(argv)
         print(f"{name:>16} / heavy import: {fmt(r)}; heavy modules imported: "
               f"{out['heavy_modules_imported'][name] or 'none'}")
+    # a command that computes: only the layers it uses (no cvxpy, dask or mujoco)
+    polytope = ["polytope", "paper_omx4", "--t", "0.5", "--out", "/tmp/bench_startup.png"]
+    out["heavy_modules_imported"]["polytope"] = imported(polytope)
+    print(f"{'polytope':>16}: heavy modules imported: "
+          f"{' '.join(out['heavy_modules_imported']['polytope'])}")
     print(f"wrote {save('bench_startup', out)}")
 
 
