@@ -137,8 +137,9 @@ def model_posture_rule(arm: ArmModel) -> PostureRule:
     arms that differ only by their placement) turned into world axes by R_b; arms of
     one kind and one base rotation share the rule's functions (under their own
     ``name``). That J is checked against the numeric model's at ``ik_seed`` (or the
-    neutral posture); where adam is missing or disagrees, the rule is built on
-    :func:`allocator.arms.symbolic.symbolic_arm`, as `posture_rule`.
+    neutral posture); where adam is missing, cannot build the arm or disagrees, the
+    rule is built on :func:`allocator.arms.symbolic.symbolic_arm`, as `posture_rule`
+    (whose errors are then the rule's).
 
     Raises:
         SolverNotFound: no symbolic backend imports.
@@ -147,7 +148,7 @@ def model_posture_rule(arm: ArmModel) -> PostureRule:
         from .batched import _base_functions
 
         kinematics = _base_functions(arm).kinematics
-    except ImportError:  # no adam: the symbolic layer's own backends
+    except Exception:  # no adam, or a model it cannot build: the symbolic layer decides
         kinematics = None
     R_b = np.asarray(arm.rotation_base_to_world, float)
     key = (id(kinematics), R_b.tobytes())
