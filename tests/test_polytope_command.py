@@ -31,3 +31,20 @@ def test_the_polytope_command_imports_no_package_it_does_not_use(tmp_path):
     assert lines["UNUSED"] == []
     assert lines["USED"] == ["matplotlib.figure", "scipy.spatial", "highspy", "pinocchio"]
     assert out.stat().st_size > 10_000 and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_committed_timing_is_of_the_command_as_a_user_runs_it():
+    """bench/results/polytope.json: ≥ 3 runs of the console script, with their spread, and
+    the exit it printed is the λ* of the same sample.
+    """
+    import json
+    import re
+
+    data = json.loads((ROOT / "bench" / "results" / "polytope.json").read_text())
+    wall, cpu = data["command_wall_s"]["command"], data["command_cpu_s"]["command"]
+    assert wall["n"] >= 3 and cpu["n"] == wall["n"]
+    assert wall["min"] <= wall["q1"] <= wall["median"] <= wall["q3"] <= wall["max"]
+    assert "console script" in data["command_how"] and data["load_average"]["before"]
+    printed = float(re.search(r"λ\* = ([0-9.]+)", data["command_output"]).group(1))
+    assert abs(printed - data["spatial"]["lambda_opt"]) <= 5e-7
+    assert abs(data["spatial"]["exit"] - data["spatial"]["lambda_opt"]) <= 1e-8 * printed
