@@ -90,6 +90,8 @@ def main() -> None:
                     help="one repeat in-process, no full 6-D path (the command: --repeats, ≥ 3)")
     ap.add_argument("--baseline", type=Path, default=None,
                     help="a source tree of another version: its command, interleaved")
+    ap.add_argument("--baseline-label", default=None,
+                    help="what the baseline tree is (e.g. its commit); default: its path")
     args = ap.parse_args()
     repeats = 1 if args.quick else args.repeats
     from pycapacity.robot import force_polytope_sum
@@ -111,7 +113,7 @@ def main() -> None:
     command_times = interleaved(commands, max(args.repeats, MIN_COMMAND_RUNS), warmup=False)
     baseline = {}
     if args.baseline is not None:  # run by run, before the full path's extra run
-        baseline = {"baseline": str(args.baseline),
+        baseline = {"baseline": args.baseline_label or str(args.baseline),
                     "command_baseline_over_command": ratio(command_times, "command_baseline",
                                                            "command"),
                     "command_baseline_over_command_cpu": stats(
