@@ -468,8 +468,11 @@ def cmd_polytope(args: argparse.Namespace) -> int:
 
     out = Path(args.out or Path("out") / scenario.name / "polytope.png")
     tp = write_polytope(scenario, out, t=args.t)
-    print(f"{scenario.name}: {tp.summary()}; the task ray leaves it at λ* = "
-          f"{tp.exit_scale:.6f}")
+    lam = tp.exit_scale
+    exit_ = (f"the task ray leaves it at λ* = {lam:.6f}" if math.isfinite(lam) else
+             "the task needs no wrench here (h_o^d = 0): nothing limits the load, λ* = inf"
+             if lam > 0 else "the task ray misses it: the task is infeasible here (λ* = NaN)")
+    print(f"{scenario.name}: {tp.summary()}; {exit_}")
     print(f"wrote {out}")
     return 0
 

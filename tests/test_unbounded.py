@@ -127,3 +127,19 @@ def test_a_circle_at_rest_is_sampled_over_its_duration():
     assert len(m.position) == 5
     np.testing.assert_allclose(m.position, m.position[:1].repeat(5, axis=0))
     np.testing.assert_allclose(m.accel, 0.0, atol=1e-12)
+
+
+def test_polytope_command_where_nothing_limits_the_load(tmp_path, capsys):
+    import warnings
+
+    from allocator.cli import main
+
+    args = ["polytope", str(PAPER), "--t", "0.2", "--out", str(tmp_path / "p.png")]
+    for s in STILL + ["trajectory.duration=0.4"]:
+        args += ["--set", s]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no NaN drawn from inf · 0
+        assert main(args) == 0
+    out = capsys.readouterr()
+    assert "nothing limits the load, λ* = inf" in out.out and "warning" not in out.err
+    assert (tmp_path / "p.png").stat().st_size > 0

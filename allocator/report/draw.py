@@ -413,7 +413,7 @@ def plot_polytope(fig: Any, tp: Any, k1: float, planar: bool, name: str = "",
         ax = fig.add_subplot(1, panels, p + 1, projection="3d")
         ax.add_collection3d(Poly3DCollection(body.faces(), facecolor="0.8", edgecolor="0.45",
                                              lw=0.3, alpha=0.35, label="team set"))
-        if np.linalg.norm(ray) > 0:
+        if np.linalg.norm(ray) > 0 and np.isfinite(lam):
             ends = np.array([np.zeros(3), 1.25 * lam * ray])
             ax.plot(*ends.T, color="black", lw=1.4, label="task ray s·h_o^d")
             ax.scatter(*ray, marker="s", color="0.4", s=30, label="h_o^d (s = 1)")
@@ -450,12 +450,13 @@ def plot_polytope(fig: Any, tp: Any, k1: float, planar: bool, name: str = "",
         ax2.set_title("forces at zero moment, f_y = 0", fontsize="small")
     _polygon(ax2, sl, facecolor="0.85", edgecolor="0.3", hatch="//", lw=1.0,
              label="slice of T")
-    s_max = 1.25 * lam
-    ax2.plot([0, s_max * ray2[0]], [0, s_max * ray2[1]], color="black", lw=1.4,
-             label="task ray")
-    ax2.plot(*(lam * ray2), marker="*", color="black", ms=13, ls="", label="exit (λ*)")
-    ax2.plot(*ray2, marker="s", color="0.4", ms=8, ls="", label="h_o^d (s = 1)")
-    if np.isfinite(k1):
+    if np.linalg.norm(ray2) > 0 and np.isfinite(lam):  # h_o^d = 0 (λ* = inf): no ray
+        s_max = 1.25 * lam
+        ax2.plot([0, s_max * ray2[0]], [0, s_max * ray2[1]], color="black", lw=1.4,
+                 label="task ray")
+        ax2.plot(*(lam * ray2), marker="*", color="black", ms=13, ls="", label="exit (λ*)")
+        ax2.plot(*ray2, marker="s", color="0.4", ms=8, ls="", label="h_o^d (s = 1)")
+    if np.isfinite(k1) and np.linalg.norm(ray2) > 0:
         ax2.plot(*(k1 * ray2), marker="o", mfc="white", mec="black", ls="", ms=6,
                  label=f"K1 = {k1:.4f}")
     ax2.grid(True, alpha=0.3)
