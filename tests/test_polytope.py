@@ -435,3 +435,58 @@ def test_a_missed_facet_in_6d_is_an_error_not_a_smaller_polytope(monkeypatch):
     corners = np.array(np.meshgrid(*[[-1.0, 1.0]] * 6, indexing="ij")).reshape(6, -1).T
     with pytest.raises(SolverFailed, match="facet of the hull is missing"):
         from_vertices(corners)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_faces_are_the_facets_as_convex_polygons_that_close_the_surface(seed):
+    """One polygon per facet (what the picture draws): its vertices on its plane, in convex
+    order counter-clockwise seen from outside, the areas summing to Qhull's surface area,
+    and every vertex on at least three faces.
+    """
+    rng = np.random.default_rng(seed)
+    sample = random_sample(rng, 3, (3, 3, 4))
+    tp = team_polytope(sample)
+    p = tp.team
+    assert p is not None
+    faces = p.faces()
+    assert len(faces) == p.A.shape[0]
+    area = 0.0
+    for a, b, P in zip(p.A, p.b, faces, strict=True):
+        assert P.shape[0] >= 3
+        assert np.abs(P @ a - b).max() <= 1e-6 * max(1.0, abs(b))
+        edges = np.roll(P, -1, axis=0) - P
+        turns = np.cross(edges, np.roll(edges, -1, axis=0)) @ a
+        assert np.all(turns > 0)  # convex, counter-clockwise about the outward normal
+        area += 0.5 * np.cross(P - P[0], np.roll(P, -1, axis=0) - P[0]).sum(axis=0) @ a
+    assert area == pytest.approx(ConvexHull(p.vertices).area, rel=1e-9)
+    counts = np.zeros(p.vertices.shape[0], int)
+    for P in faces:
+        counts[[int(np.flatnonzero(np.all(p.vertices == v, axis=1))[0]) for v in P]] += 1
+    assert counts.min() >= 3
+    with pytest.raises(ValueError):
+        from_vertices(rng.normal(size=(30, 4))).faces()
+
+
+def test_spatial_arm_sets_wait_for_first_use_but_their_errors_do_not(monkeypatch):
+    """In 6-D without ``full`` no W_i is enumerated until asked for; then they are
+    `arm_polytope`'s, and an arm that cannot hold itself is still an error at once.
+    """
+    import allocator.programs.polytope as poly
+
+    s = random_sample(np.random.default_rng(501), 6, (7, 6))
+    calls = []
+    real = poly.from_halfspaces
+    monkeypatch.setattr(poly, "from_halfspaces", lambda A, b: calls.append(1) or real(A, b))
+    tp = team_polytope(s)
+    assert calls == []
+    arms = tp.arms
+    assert len(calls) == 1 and tp.arms is arms  # the 7-joint arm by half-spaces, built once
+    for W, J, b, m, r in zip(arms, s.jacobians, s.tau_bias, s.tau_max, s.grasp_offsets,
+                             strict=True):
+        ref = arm_polytope(J, b, m, r)
+        assert np.allclose(np.sort(W.vertices, axis=0), np.sort(ref.vertices, axis=0))
+    weak = Sample(wrench_object=s.wrench_object, grasp_offsets=s.grasp_offsets,
+                  jacobians=s.jacobians, tau_bias=(s.tau_bias[0] + 50.0, s.tau_bias[1]),
+                  tau_max=s.tau_max, t=0.25)
+    with pytest.raises(Infeasible, match=r"arm 0 at t = 0\.2500 s"):
+        team_polytope(weak)

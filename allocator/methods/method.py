@@ -173,9 +173,12 @@ class Method:
                 values[s], wrenches[s] = r.value, r.wrenches
                 if tick is not None:
                     tick(1)
-        claimed = self.claims(values) & np.isfinite(values)
+        claimed = self.claims(values)  # NaN claims nothing; ±inf claims by the method's rule
         cert = certify_wrenches(samples, wrenches, values, self.name, claimed=claimed)
         if status is None:
             return cert
-        return dataclasses.replace(cert, certified=cert.certified & (status == "ok"),
+        # the method's own words (P3′'s gap_not_reached) withhold the certificate;
+        # ok, infeasible and unbounded leave it to the allocation's check
+        own = np.isin(status.astype(str), list(self.statuses))
+        return dataclasses.replace(cert, certified=cert.certified & ~own,
                                    status=status)
