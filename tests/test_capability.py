@@ -218,3 +218,25 @@ def test_rules_sum_to_one(paper_samples):
         alpha, beta = rule_coefficients(rule, k0)
         assert np.allclose(alpha.sum(axis=1), 1) and np.allclose(beta.sum(axis=1), 1)
         assert np.all(beta >= 0)
+
+
+def test_prop_rule_is_k_over_its_sum_and_the_limit_at_inf():
+    """β ∝ k: k / Σk row by row (uniform where Σk = 0), NaN read as 0, +inf arms share."""
+    rng = np.random.default_rng(5)
+    k0 = rng.uniform(0.0, 3.0, (40, 4))
+    k0[3] = 0.0
+    _, beta = rule_coefficients("prop", k0)
+    total = k0.sum(axis=1, keepdims=True)
+    want = k0 / np.where(total > 0, total, 1.0)
+    want[3] = 0.25
+    np.testing.assert_array_equal(beta, want)
+    odd = k0.copy()
+    odd[5, 1], odd[7, :2], odd[9, 2] = np.nan, np.inf, np.inf  # the masked path, row by row
+    _, b = rule_coefficients("prop", odd)
+    keep = np.setdiff1d(np.arange(40), [5, 7, 9])
+    np.testing.assert_array_equal(b[keep], want[keep])
+    r5 = odd[5].copy()
+    r5[1] = 0.0
+    np.testing.assert_allclose(b[5], r5 / r5.sum(), rtol=1e-15)
+    np.testing.assert_array_equal(b[7], [0.5, 0.5, 0.0, 0.0])
+    np.testing.assert_array_equal(b[9], [0.0, 0.0, 1.0, 0.0])

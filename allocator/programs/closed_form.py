@@ -111,7 +111,12 @@ def _proportional(k0: np.ndarray) -> np.ndarray:
     get 0, so that β always sums to 1 (huge finite stand-ins for inf would overflow Σk
     and give β = 0).
     """
-    k0 = np.nan_to_num(np.asarray(k0, float), nan=0.0, posinf=np.inf)
+    k0 = np.asarray(k0, float)
+    if np.isfinite(k0.sum()):  # no NaN, no inf (the usual case): the plain ratio, no masks
+        total = k0.sum(axis=1, keepdims=True)
+        positive = total > 0
+        return np.where(positive, k0 / np.where(positive, total, 1.0), 1.0 / k0.shape[1])
+    k0 = np.nan_to_num(k0, nan=0.0, posinf=np.inf)
     unlimited = np.isposinf(k0)
     n_unlimited = unlimited.sum(axis=1, keepdims=True)
     finite = np.where(unlimited, 0.0, k0)
