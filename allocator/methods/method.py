@@ -179,6 +179,6 @@ class Method:
             return cert
         # the method's own words (P3′'s gap_not_reached) withhold the certificate;
         # ok, infeasible and unbounded leave it to the allocation's check
-        own = np.isin(status.astype(str), list(self.statuses))
-        return dataclasses.replace(cert, certified=cert.certified & ~own,
+        withheld = np.isin(status.astype(str), list(self.statuses))
+        return dataclasses.replace(cert, certified=cert.certified & ~withheld,
                                    status=status)
