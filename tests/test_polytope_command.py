@@ -48,3 +48,24 @@ def test_the_committed_timing_is_of_the_command_as_a_user_runs_it():
     printed = float(re.search(r"λ\* = ([0-9.]+)", data["command_output"]).group(1))
     assert abs(printed - data["spatial"]["lambda_opt"]) <= 5e-7
     assert abs(data["spatial"]["exit"] - data["spatial"]["lambda_opt"]) <= 1e-8 * printed
+
+
+def test_a_study_imports_only_the_backends_it_solves_with(tmp_path):
+    """The solver registry imports a backend's package on first look-up (`solvers.backends`):
+    a study solves on the warm layer (HiGHS, DAQP) and never imports cvxpy or clarabel,
+    while listing the installed backends still finds every one.
+    """
+    code = (
+        "import sys\nfrom allocator.cli import main\n"
+        f"code = main(['study', 'paper_omx4', '--rate', '2', '--out', {str(tmp_path)!r}])\n"
+        "print('AFTER_STUDY', *[m for m in ('cvxpy', 'clarabel') if m in sys.modules])\n"
+        "from allocator.solvers import installed_solvers\n"
+        "print('LISTED', *installed_solvers())\nsys.exit(code)\n")
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    lines = {ln.split()[0]: ln.split()[1:] for ln in done.stdout.splitlines()
+             if ln.split() and ln.split()[0] in ("AFTER_STUDY", "LISTED")}
+    assert lines["AFTER_STUDY"] == []
+    assert lines["LISTED"] == ["highs", "clarabel", "daqp", "cvxpy", "casadi"]
