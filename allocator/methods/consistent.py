@@ -41,7 +41,7 @@ import numpy as np
 
 from ..errors import AllocatorError, SolverFailed
 from ..sample import Sample, Samples
-from ..solvers.warm import LPArrays, WarmEngine, make_engine
+from ..solvers.warm import LeanDaqpEngine, LPArrays, WarmEngine, make_engine, polish
 from ..spatial import force_part
 
 GAP = 1e-9  # default absolute gap on Σk (dimensionless) between the bound and the value
@@ -54,6 +54,7 @@ HOLD = 20  # samples before the halves of a failed merge may merge again
 SPLIT_AROUND = 1e-3  # a cell holding the incumbent is cut to 2·this of its width around it
 SLACK_COST = 1.0  # cost of the slack e in a cell's objective Σk − SLACK_COST·e (any ≥ 0 is valid)
 PRECISE_BAND = 1e-7  # a DAQP bound this close above the incumbent is re-solved by HiGHS
+STACK = 256  # samples whose cell numbers a series computes at once
 ENGINES = ("daqp", "highs")  # the LP layer's engines a search can run on
 HIGHS_OPTIONS: dict[str, Any] = {
     "primal_feasibility_tolerance": 1e-10,  # [utilisation] rows of the torque limits
@@ -136,24 +137,51 @@ def moment_hull(sample: Sample) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         affine hull (p = 0 where every c_i is equal, e.g. f_o = 0 or r_i ∥ f_o);
         U (N, p), the coordinates u_i of c_i = μ₀ + Eᵀ u_i.
     """
-    f = force_part(sample.wrench_object)
-    r = sample.grasp_offsets
-    c = np.empty_like(r)  # −(r × f), written out: np.cross costs more than the rest here
-    c[:, 0] = r[:, 2] * f[1] - r[:, 1] * f[2]
-    c[:, 1] = r[:, 0] * f[2] - r[:, 2] * f[0]
-    c[:, 2] = r[:, 1] * f[0] - r[:, 0] * f[1]  # [N·m]
-    if sample.d == 3:
-        c[:, [0, 2]] = 0.0  # the plane's moment is the y component
-    mu0 = c.mean(axis=0)
-    D = c - mu0
-    if sample.n_arms < 2 or not np.any(D):
-        return mu0, np.zeros((0, 3)), np.zeros((sample.n_arms, 0))
-    _, s, vt = np.linalg.svd(D, full_matrices=False)
-    p = int(np.sum(s > RANK_TOL))
-    E = vt[:p]
-    if p == 1:  # one orientation of the line, so that its fractions carry from sample to sample
-        E = E * np.sign(E[0, np.argmax(np.abs(E[0]))])
-    return mu0, E, D @ E.T
+    mu0, E, U, p = moment_hulls(sample.wrench_object[None], sample.grasp_offsets[None])
+    q = int(p[0])
+    return mu0[0], E[0, :q], U[0, :, :q]
+
+
+def moment_hulls(wrench: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, ...]:
+    """`moment_hull` of S samples at once: wrench (S, d), offsets (S, N, 3).
+
+    Returns:
+        μ₀ (S, 3); E (S, 2, 3) and U (S, N, 2), of which the first p[s] rows (columns)
+        are sample s's; p (S,) int.
+    """
+    S, N = offsets.shape[:2]
+    f = force_part(wrench)[:, None, :]  # (S, 1, 3)
+    r = offsets
+    c = np.empty_like(r)  # −(r × f), written out
+    c[..., 0] = r[..., 2] * f[..., 1] - r[..., 1] * f[..., 2]
+    c[..., 1] = r[..., 0] * f[..., 2] - r[..., 2] * f[..., 0]
+    c[..., 2] = r[..., 1] * f[..., 0] - r[..., 0] * f[..., 1]  # [N·m]
+    E = np.zeros((S, 2, 3))
+    U = np.zeros((S, N, 2))
+    if wrench.shape[1] == 3:  # the plane's moment is the y component: E = e_y where it varies
+        c[..., 0] = c[..., 2] = 0.0
+        mu0 = c.mean(axis=1)
+        D = c[..., 1] - mu0[:, 1:2]  # (S, N)
+        p = (np.sqrt(np.einsum("sn,sn->s", D, D)) > RANK_TOL).astype(int)
+        if N < 2:
+            p[:] = 0
+        E[p == 1, 0, 1] = 1.0
+        U[:, :, 0] = np.where(p[:, None] == 1, D, 0.0)
+        return mu0, E, U, p
+    mu0 = c.mean(axis=1)
+    D = c - mu0[:, None, :]
+    _, sv, vt = np.linalg.svd(D, full_matrices=False)  # (S, min(N, 3)), (S, ·, 3)
+    p = np.minimum(np.sum(sv > RANK_TOL, axis=1), 2) if N >= 2 else np.zeros(S, int)
+    p[~np.any(D.reshape(S, -1), axis=1)] = 0
+    for q in range(2):
+        has = p > q
+        E[has, q] = vt[has, q]
+    one = p == 1  # one orientation of the line, so that its fractions carry along
+    if one.any():
+        e = E[one, 0]
+        E[one, 0] = e * np.sign(e[np.arange(e.shape[0]), np.argmax(np.abs(e), axis=1)])[:, None]
+    U = np.einsum("snk,sqk->snq", D, E)
+    return mu0, E, U, p
 
 
 class _Layout(LPArrays):
@@ -242,6 +270,11 @@ class _Layout(LPArrays):
         pattern[rows[:, None], self.iw[arm]] = True
         pattern[self.r_sum[:, None], self.ik[None]] = True
         self._pattern = pattern
+        self.A0_flat = A.reshape(-1).copy()
+        self.pos_k = rows * n + self.ik[arm]  # where a sample writes its numbers in A
+        self.pos_a = rows * n + self.ia[arm]
+        self.pos_w = rows[:, None] * n + self.iw[arm]  # (nt, p)
+        self.pos_sum = self.r_sum[:, None] * n + self.ik[None]  # (p, N)
         # the bounds of [x; A x] at a cell and at a point, before the per-cell numbers
         bl, bu = np.full(n + m, -np.inf), np.full(n + m, np.inf)
         bl[self.ik], bl[self.iK], bl[self.ia], bu[self.ia] = 0.0, 0.0, 0.0, 1.0
@@ -307,36 +340,106 @@ class _Layout(LPArrays):
         return self._pattern
 
 
+@dataclass(frozen=True)
+class _Stack:
+    """The numbers of S samples' cell LPs, computed at once (`stack`); `_Cells` takes one row.
+
+    Attributes (nt torque rows of the team, scaled by 1/τ_max):
+        t (S,); p (S,) the hull's dimension; mu0 (S, 3), E (S, 2, 3), U (S, N, 2) the
+        hull (`moment_hulls`); colk (S, nt) the rows' coefficient of k_i; cola (S, nt)
+        of α_i (the moment μ₀); colw (S, nt, 2) of w_i; row_lo, row_hi (S, nt) the rows'
+        bounds; root_lo, root_hi (S, 2) the box of the u_i; k_bar (S,) a bound of K from
+        each row alone (`_Cells.k_bar`).
+    """
+
+    t: np.ndarray
+    p: np.ndarray
+    mu0: np.ndarray
+    E: np.ndarray
+    U: np.ndarray
+    colk: np.ndarray
+    cola: np.ndarray
+    colw: np.ndarray
+    row_lo: np.ndarray
+    row_hi: np.ndarray
+    root_lo: np.ndarray
+    root_hi: np.ndarray
+    k_bar: np.ndarray
+
+
+def stack(wrench: np.ndarray, offsets: np.ndarray, jacobians: tuple[np.ndarray, ...],
+          tau_bias: tuple[np.ndarray, ...], tau_max: tuple[np.ndarray, ...],
+          t: np.ndarray) -> _Stack:
+    """`_Stack` of S samples: wrench (S, d), offsets (S, N, 3), per arm J (S, d, n_i), τ' (S, n_i)."""
+    mu0, E, U, p = moment_hulls(wrench, offsets)
+    S, d = wrench.shape
+    tm = np.concatenate(tau_max)
+    Js = np.concatenate([np.swapaxes(J, 1, 2) for J in jacobians], axis=1) / tm[:, None]
+    b = np.concatenate(tau_bias, axis=1) / tm  # (S, nt)
+    if d == 3:
+        Mm = np.zeros(Js.shape[:2] + (3,))
+        Mm[..., 1] = Js[..., 2]  # the plane's moment is the y component
+    else:
+        Mm = Js[..., 3:]
+    colk = np.einsum("snd,sd->sn", Js, wrench)  # per unit k
+    cola = np.einsum("snk,sk->sn", Mm, mu0)
+    colw = np.einsum("snk,sqk->snq", Mm, E)
+    row_lo, row_hi = -1.0 - b, 1.0 - b
+    has = np.arange(2)[None, :] < p[:, None]  # (S, 2) coordinates in use
+    root_lo = np.where(has, U.min(axis=1), 0.0)
+    root_hi = np.where(has, U.max(axis=1), 0.0)
+    # K̄: the moment term of row j, t_j = cola_j + colw_j · u, over the corners of the box
+    t_lo, t_hi = cola.copy(), cola.copy()
+    for q in range(2):
+        ends = np.stack([colw[..., q] * root_lo[:, q:q + 1], colw[..., q] * root_hi[:, q:q + 1]])
+        t_lo += ends.min(axis=0)
+        t_hi += ends.max(axis=0)
+    t_lo, t_hi = np.minimum(t_lo, 0.0), np.maximum(t_hi, 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cap = np.where(colk > 1e-12, (row_hi - t_lo) / colk,
+                       np.where(colk < -1e-12, (row_lo - t_hi) / colk, np.inf))
+    arm = np.repeat(np.arange(len(jacobians)), [J.shape[2] for J in jacobians])
+    per_arm = np.full((S, len(jacobians)), np.inf)
+    for i in range(len(jacobians)):
+        per_arm[:, i] = cap[:, arm == i].min(axis=1)
+    k_bar = np.maximum(per_arm, 0.0).sum(axis=1)
+    return _Stack(t=np.asarray(t, float), p=p, mu0=mu0, E=E, U=U, colk=colk, cola=cola,
+                  colw=colw, row_lo=row_lo, row_hi=row_hi, root_lo=root_lo, root_hi=root_hi,
+                  k_bar=k_bar)
+
+
+def _stack_of(sample: Sample) -> _Stack:
+    return stack(sample.wrench_object[None], sample.grasp_offsets[None],
+                 tuple(J[None] for J in sample.jacobians),
+                 tuple(b[None] for b in sample.tau_bias), sample.tau_max,
+                 np.array([sample.t]))
+
+
 class _Cells:
     """One sample's cell LPs: `_Layout`'s numbers at that sample, filled for many cells at once."""
 
-    def __init__(self, lay: _Layout, sample: Sample, mu0: np.ndarray, E: np.ndarray,
-                 U: np.ndarray) -> None:
-        self.lay, self.t = lay, sample.t
-        p, nt = lay.p, lay.nt
-        A = lay.A0.copy()
-        J = np.concatenate([Ji.T for Ji in sample.jacobians])  # (nt, d) stacked Jᵢᵀ
-        tm = np.concatenate(sample.tau_max)
-        b = np.concatenate(sample.tau_bias)
-        Js = J / tm[:, None]  # utilisation per unit wrench
-        if sample.d == 3:
-            Mm = np.zeros((nt, 3))
-            Mm[:, 1] = Js[:, 2]  # the plane's moment is the y component
-        else:
-            Mm = Js[:, 3:]
-        arm = lay.torque_rows
-        rows = np.arange(nt)
-        A[rows, lay.ik[arm]] = Js @ sample.wrench_object  # per unit k
-        A[rows, lay.ia[arm]] = Mm @ mu0
+    def __init__(self, lay: _Layout, sample: Sample | None = None, mu0: np.ndarray | None = None,
+                 E: np.ndarray | None = None, U: np.ndarray | None = None, *,
+                 stacked: _Stack | None = None, s: int = 0) -> None:
+        """The cells of ``sample`` (its hull ``mu0, E, U`` as `moment_hull` gives it),
+        or of row ``s`` of ``stacked`` (`stack`)."""
+        if stacked is None:
+            assert sample is not None
+            stacked, s = _stack_of(sample), 0
+        st = stacked
+        self.lay, self.t = lay, float(st.t[s])
+        p, nt, n = lay.p, lay.nt, lay.n
+        A1 = lay.A0_flat.copy()
+        A1[lay.pos_k] = st.colk[s]
+        A1[lay.pos_a] = st.cola[s]
         if p:
-            A[rows[:, None], lay.iw[arm]] = Mm @ E.T
-            A[lay.r_sum[:, None], lay.ik[None]] = U.T  # Σ u_i k_i = z
-        self.A = A
-        self.row_lo, self.row_hi = -1.0 - b / tm, 1.0 - b / tm
-        self.root_lo = U.min(axis=0) if p else np.zeros(0)
-        self.root_hi = U.max(axis=0) if p else np.zeros(0)
-        self.A1 = A.reshape(-1)
-        n = lay.n
+            A1[lay.pos_w] = st.colw[s, :, :p]
+            A1[lay.pos_sum] = st.U[s, :, :p].T  # Σ u_i k_i = z
+        self.A1 = A1
+        self.A = A1.reshape(lay.m, n)
+        self.row_lo, self.row_hi = st.row_lo[s], st.row_hi[s]
+        self.root_lo, self.root_hi = st.root_lo[s, :p].copy(), st.root_hi[s, :p].copy()
+        self._k_bar = float(st.k_bar[s])
         self.templates = {}
         for mode, (tl, tu) in lay.templates.items():
             tl, tu = tl.copy(), tu.copy()
@@ -394,24 +497,9 @@ class _Cells:
 
         Row j of arm i, b_j + k_i a_j + t_j ≤ 1 and ≥ −1, where the moment term t_j lies
         between its values at α_i = 0 and at α_i = 1 with u at a corner of the hull's box,
-        bounds k_i by itself; the least such bound of each arm, summed, bounds K.
+        bounds k_i by itself; the least such bound of each arm, summed, bounds K (`stack`).
         """
-        lay = self.lay
-        nt, arm = lay.nt, lay.torque_rows
-        a = self.A[np.arange(nt), lay.ik[arm]]
-        corners = np.array(np.meshgrid(*zip(self.root_lo, self.root_hi, strict=True),
-                                       indexing="ij")).reshape(lay.p, -1)
-        t = self.A[np.arange(nt), lay.ia[arm]][:, None]
-        if lay.p:
-            Wt = self.A[np.arange(nt)[:, None], lay.iw[arm]]  # (nt, p)
-            t = t + Wt @ corners
-        t_lo, t_hi = np.minimum(t.min(axis=1), 0.0), np.maximum(t.max(axis=1), 0.0)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            cap = np.where(a > 1e-12, (self.row_hi - t_lo) / a,
-                           np.where(a < -1e-12, (self.row_lo - t_hi) / a, np.inf))
-        per_arm = np.full(lay.N, np.inf)
-        np.minimum.at(per_arm, arm, cap)
-        return float(np.maximum(per_arm, 0.0).sum())
+        return self._k_bar
 
 
 @dataclass(eq=False)
@@ -520,14 +608,19 @@ class _Search:
         self.y: np.ndarray | None = None  # the multipliers of the last cell LP
         self.n_lps = self.n_cells = self.counter = 0
         self.precise_points = False  # every point by HiGHS (a second search)
+        self.gap = GAP  # of the sample being solved
+        self.polished = False  # the last cell LP's multipliers were re-solved (`polish`)
+        self.lam: np.ndarray | None = None  # DAQP's multipliers of the last point LP
+        self.best_lam: np.ndarray | None = None  # and of the incumbent's
 
     # --- the LPs ---------------------------------------------------------------------------
     def _layout(self, sample: Sample, p: int) -> _Layout:
         key = (tuple(J.shape[1] for J in sample.jacobians), p)
         if key not in self._lps:
             lay = _Layout(key[0], p)
-            opts = {} if self.engine == "daqp" else HIGHS_OPTIONS
-            self._lps[key] = (lay, make_engine(lay, self.engine, **opts))
+            eng = LeanDaqpEngine(lay) if self.engine == "daqp" \
+                else make_engine(lay, "highs", **HIGHS_OPTIONS)
+            self._lps[key] = (lay, eng)
         if key != self.key:
             self.at, self.at_prev, self.key = None, None, key
         return self._lps[key][0]
@@ -562,12 +655,28 @@ class _Search:
         eng = self._engine(precise)
         out = eng.solve()
         self.n_lps += 1
+        self.polished = False
         if out == "optimal":
             val = float(eng.x[lay.ik].sum())
-            ub = val if point else max(c.bound(eng.y, lay.A[0], lay.bl[0], lay.bu[0]), k_low)
-            self.y = None if point else eng.y.copy()
-            return out, val, ub, eng.x.copy()
-        self.y = None
+            if point:
+                self.y = None
+                self.lam = eng.lam.copy() if isinstance(eng, LeanDaqpEngine) else None
+                return out, val, val, eng.x.copy()
+            A, bl, bu = lay.A[0], lay.bl[0], lay.bu[0]
+            y = eng.y
+            ub = c.bound(y, A, bl, bu)
+            if isinstance(eng, LeanDaqpEngine) and self.best + 0.5 * self.gap < ub \
+                    <= self.best + PRECISE_BAND:
+                # DAQP's multipliers are accurate to ~1e-9: re-solved on its working set
+                sol = polish(A, bl, bu, lay.f, eng.x, eng.lam)
+                if sol is not None:
+                    self.polished = True
+                    ub2 = c.bound(sol[1], A, bl, bu)
+                    if ub2 < ub:
+                        ub, y = ub2, sol[1]
+            self.y = y.copy()
+            return out, val, max(ub, k_low), eng.x.copy()
+        self.y = self.lam = None
         if out == "infeasible":
             return out, -np.inf, -np.inf, np.empty(0)
         raise SolverFailed(eng.backend, eng.status, why=f"P3′ cell LP at t = {c.t:.4f} s")
@@ -585,7 +694,7 @@ class _Search:
         self.tried.add(key)
         status, val, _, x = self._lp(u, u, self.k_cap, point=True, precise=self.precise_points)
         if status == "optimal" and val > self.best:
-            self.best, self.best_x, self.best_u = val, x, u.copy()
+            self.best, self.best_x, self.best_u, self.best_lam = val, x, u.copy(), self.lam
 
     def _exact_point(self, u: np.ndarray, x: np.ndarray) -> bool:
         """Whether x is a point of the LP at u to `POINT_TOL` (then no simplex is needed)."""
@@ -594,6 +703,26 @@ class _Search:
         self.cells.fill(u, u, self.k_cap, True, A, bl, bu)
         r = np.concatenate([x, A @ x])
         return bool(np.all(r >= bl - POINT_TOL) and np.all(r <= bu + POINT_TOL))
+
+    def _polish_point(self, upper: float, gap: float) -> bool:
+        """The incumbent's x re-solved on DAQP's working set (`polish`); True if now exact.
+
+        Kept only if the polished x is a point of the LP at the incumbent's u to
+        `POINT_TOL` (`_exact_point`, which fills that LP) and its Σk leaves the gap met.
+        """
+        if self.best_lam is None:
+            return False
+        lay = self.cells.lay
+        self.cells.fill(self.best_u, self.best_u, self.k_cap, True, lay.A[0], lay.bl[0],
+                        lay.bu[0])
+        sol = polish(lay.A[0], lay.bl[0], lay.bu[0], lay.f, self.best_x, self.best_lam)
+        if sol is None or not self._exact_point(self.best_u, sol[0]):
+            return False
+        val = float(sol[0][lay.ik].sum())
+        if upper - val > gap:
+            return False
+        self.best, self.best_x = val, sol[0]
+        return True
 
     def _k_low(self, gap: float) -> float:
         """K̲ of the cells: only points above the incumbent by a quarter of the gap need a bound."""
@@ -614,7 +743,8 @@ class _Search:
                 self.closed.append(cell)
                 return
         st, _, ub, x = self._lp(lo, hi, k_bar, k_low=k_low)
-        if st == "optimal" and self.best + 0.5 * gap < ub <= self.best + PRECISE_BAND:
+        if st == "optimal" and not self.polished \
+                and self.best + 0.5 * gap < ub <= self.best + PRECISE_BAND:
             st, _, ub, x = self._lp(lo, hi, k_bar, precise=True, k_low=k_low)
         cell.y = self.y
         self.n_cells += 1
@@ -702,17 +832,24 @@ class _Search:
             self._open(piece, ub, gap)
 
     def solve(self, sample: Sample, gap: float = GAP, max_lps: int = MAX_LPS,
-              mu_start: np.ndarray | None = None) -> ConsistentResult:
-        """P3′ at one sample (`p3_consistent`), warm from the last sample solved here."""
+              mu_start: np.ndarray | None = None, stacked: _Stack | None = None,
+              s: int = 0) -> ConsistentResult:
+        """P3′ at one sample (`p3_consistent`), warm from the last sample solved here.
+
+        ``stacked``: the sample's numbers as row ``s`` of a `stack` (else computed here).
+        """
         if not gap > 0:
             raise AllocatorError(f"P3′: gap must be positive, got {gap}")
         t0 = perf_counter()
-        mu0, E, U = moment_hull(sample)
-        p = E.shape[0]
+        if stacked is None:
+            stacked, s = _stack_of(sample), 0
+        p = int(stacked.p[s])
+        mu0, E = stacked.mu0[s], stacked.E[s, :p]
         lay = self._layout(sample, p)
-        c = self.cells = _Cells(lay, sample, mu0, E, U)
+        c = self.cells = _Cells(lay, stacked=stacked, s=s)
         self.n_lps = self.n_cells = self.counter = 0
         self.best, self.best_x, self.best_u = -np.inf, np.empty(0), np.zeros(0)
+        self.best_lam, self.gap = None, gap
         self.stuck = self.pruned = -np.inf
         self.heap, self.tried, self.closed, self.k_cap = [], set(), [], K_CAP
         k_bar = c.k_bar() if p else np.inf
@@ -744,7 +881,8 @@ class _Search:
         open_ub = -self.heap[0][0] if self.heap else -np.inf
         upper = max(self.best, self.stuck, self.pruned, open_ub)
         if self.engine == "daqp" and p and not self.precise_points \
-                and not self._exact_point(self.best_u, self.best_x):
+                and not self._exact_point(self.best_u, self.best_x) \
+                and not self._polish_point(upper, gap):
             # the reported point by simplex, whose value is exact to its tolerance
             st, val, _, x = self._lp(self.best_u, self.best_u, self.k_cap, point=True,
                                      precise=True)
@@ -753,7 +891,7 @@ class _Search:
                 # search again with every point solved by HiGHS
                 self.precise_points, first = True, (self.n_lps, self.n_cells)
                 try:
-                    r = self.solve(sample, gap, max_lps, mu_start)
+                    r = self.solve(sample, gap, max_lps, mu_start, stacked, s)
                 finally:
                     self.precise_points = False
                 return dataclasses.replace(r, n_lps=r.n_lps + first[0],
@@ -853,9 +991,16 @@ def p3_consistent_series(samples: Samples, gap: float = GAP, max_lps: int = MAX_
     runs: list[ConsistentResult] = []
     search = _Search(engine)
     mu_prev: np.ndarray | None = None
+    st: _Stack | None = None
     with progress_bar(S, "P3′", enabled=progress) as tick:
         for s in range(S):
-            r = search.solve(samples[s], gap, max_lps, mu_prev)
+            if s % STACK == 0:  # the next samples' numbers, at once
+                sl = slice(s, min(s + STACK, S))
+                st = stack(samples.wrench_object[sl], samples.grasp_offsets[sl],
+                           tuple(J[sl] for J in samples.jacobians),
+                           tuple(b[sl] for b in samples.tau_bias), samples.tau_max,
+                           samples.t[sl])
+            r = search.solve(samples[s], gap, max_lps, mu_prev, st, s % STACK)
             runs.append(r)
             if np.all(np.isfinite(r.mu)):
                 mu_prev = r.mu

@@ -453,3 +453,155 @@ def solve_rows(engine: WarmEngine, count: int | None = None, *, start: int = 0,
 def outcome_names(code: np.ndarray) -> np.ndarray:
     """The words of `OUTCOMES` for an array of outcome codes."""
     return np.asarray(OUTCOMES, dtype=object)[np.asarray(code, dtype=np.intp)]
+
+
+# --- One small dense LP solved many times in a row, with exact multipliers on demand -----------
+
+
+class LeanDaqpEngine(DaqpEngine):
+    """`DaqpEngine` for a program re-solved many times per second from one instance (k = 0).
+
+    The same policy (`WarmEngine`), with two differences for programs of a few dozen
+    rows solved thousands of times: the check of an answer is one mat-vec on that
+    instance (the same test as `points_of`), and DAQP's full multipliers are kept in
+    ``lam`` (n + m,) (DAQP's KKT: f + [I; A]ᵀ lam = 0; NaN unless the warm solve was
+    optimal), so that `polish` can re-solve x and y exactly on DAQP's working set.
+    """
+
+    def __init__(self, data: LPArrays, **settings: float) -> None:
+        super().__init__(data, **settings)
+        self.lam = np.full(data.n + data.m, np.nan)
+
+    def admits(self, x: np.ndarray, k: int = 0) -> bool:
+        """Whether x is a point of instance k: `points_of` for one instance, without stacking."""
+        dt = self.data
+        rows = np.concatenate((x, dt.A[k] @ x))
+        tol = FEAS_TOL * (1.0 + np.abs(rows))
+        with np.errstate(invalid="ignore"):
+            return bool((rows >= dt.bl[k] - tol).all() and (rows <= dt.bu[k] + tol).all()
+                        and np.abs(x).max(initial=0.0) <= X_SUSPECT)
+
+    def _solve_warm(self, k: int) -> bool:
+        dt = self.data
+        if self._model is None:
+            model = daqp.Model()
+            flag, _ = model.setup(np.zeros((dt.n, dt.n)), dt.f, dt.A[k], dt.bu[k], dt.bl[k],
+                                  dt.sense)
+            if flag < 0:
+                self.status = f"daqp setup {flag}"
+                return False
+            s = model.settings
+            s.update(self.settings)
+            model.settings = s
+            self._model = model
+            self._f[:] = dt.f
+        elif np.array_equal(self._f, dt.f):
+            self._model.update(A=dt.A[k], bupper=dt.bu[k], blower=dt.bl[k])
+        else:
+            self._model.update(f=dt.f, A=dt.A[k], bupper=dt.bu[k], blower=dt.bl[k])
+            self._f[:] = dt.f
+        x, _, flag, info = self._model.solve()
+        self.iterations += info["iterations"]
+        if flag != 1:
+            self.status = f"daqp {flag} ({EXIT_FLAGS.get(flag, 'unknown')})"
+            self.lam.fill(np.nan)
+            return False
+        self.status = _DAQP_OPTIMAL
+        self.x[:] = x
+        self.lam[:] = info["lam"]
+        np.negative(self.lam[dt.n:], out=self.y)
+        return True
+
+    def settle(self, k: int) -> str:
+        """As `WarmEngine.settle`; ``lam`` is NaN after it (HiGHS' answer has no working set)."""
+        self.lam.fill(np.nan)
+        return super().settle(k)
+
+
+POLISH_TOL = 1e-13  # relative violation of a constraint that `polish` moves into its working set
+POLISH_PIVOTS = 8  # dual simplex pivots `polish` may take before it gives up
+POLISH_ZERO = 1e-12  # a multiplier (relative to the largest) below which its sign is noise
+
+
+def polish(A: np.ndarray, bl: np.ndarray, bu: np.ndarray, f: np.ndarray, x: np.ndarray,
+           lam: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """x and the row multipliers y of min fᵀx s.t. bl ≤ [x; A x] ≤ bu, exact on a working set.
+
+    An active-set solver's answer meets its rows to its primal tolerance (DAQP: 1e-9),
+    and its multipliers are as accurate. This re-solves both in floating point on
+    DAQP's working set W, where ``lam`` (f + [I; A]ᵀ lam = 0) is nonzero: the upper
+    side of a constraint where lam > 0, the lower where lam < 0. x is moved onto W
+    (least squares where W holds fewer than n constraints) and lam_W re-solved from
+    f + M_Wᵀ lam_W = 0. Where the polished x violates a constraint outside W by more
+    than `POLISH_TOL` (relative), W was not quite the optimal working set: a dual
+    simplex pivot brings that constraint in and the one whose multiplier reaches zero
+    first out (multipliers keep their signs), up to `POLISH_PIVOTS` times.
+
+    Returns:
+        (x (n,), y (m,)) with y_r = −lam of row r; or None where W is empty or larger
+        than n, touches an infinite side, a re-solved multiplier has the wrong sign,
+        no pivot restores its signs, or the pivots run out. Neither is to be trusted
+        blindly: check x against every row and bound, and use y only in a bound that
+        holds for any multipliers (as P3′'s safe bound does).
+    """
+    m, n = A.shape
+    if not np.all(np.isfinite(lam)):
+        return None
+    G = np.concatenate((np.eye(n), A))  # the constraints' normals, [I; A]
+    W = np.flatnonzero(lam)
+    up = lam[W] > 0
+    if W.size == 0 or W.size > n:
+        return None
+    for _ in range(POLISH_PIVOTS + 1):
+        side = np.where(up, bu[W], bl[W])
+        if not np.all(np.isfinite(side)):
+            return None
+        M = G[W]
+        try:
+            if W.size == n:
+                x = np.linalg.solve(M, side)
+                lw = np.linalg.solve(M.T, -f)
+            else:
+                x = x + np.linalg.lstsq(M, side - M @ x, rcond=None)[0]
+                lw = np.linalg.lstsq(M.T, -f, rcond=None)[0]
+        except np.linalg.LinAlgError:
+            return None
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(lw))):
+            return None
+        one_sided = bl[W] != bu[W]  # an equality's multiplier may take either sign
+        s_k = np.where(up, 1.0, -1.0)
+        signed = s_k * lw  # ≥ 0 where the multiplier has its side's sign
+        if np.any(one_sided & (signed < -POLISH_ZERO * (1.0 + np.abs(lw).max()))):
+            return None
+        signed = np.maximum(signed, 0.0)  # a degenerate multiplier: zero, not of either sign
+        r = G @ x
+        tol = POLISH_TOL * (1.0 + np.abs(r))
+        over, under = r - bu - tol, bl - r - tol
+        viol = np.maximum(over, under)
+        viol[W] = -np.inf
+        j = int(np.argmax(viol))
+        if viol[j] <= 0:
+            y = np.zeros(m)
+            rows = W >= n
+            y[W[rows] - n] = -lw[rows]
+            return x, y
+        s_j = 1.0 if over[j] > under[j] else -1.0  # the side of j that is violated
+        # a_j = Σ_W v_k a_k; adding j with lam_j = s_j θ moves lam_W to lam_W − s_j θ v
+        if W.size == n:
+            try:
+                v = np.linalg.solve(M.T, G[j])
+            except np.linalg.LinAlgError:
+                return None
+        else:
+            v, *_ = np.linalg.lstsq(M.T, G[j], rcond=None)
+            if np.abs(M.T @ v - G[j]).max() > 1e-9 * (1.0 + np.abs(G[j]).max()):
+                W, up = np.append(W, j), np.append(up, s_j > 0)  # j is independent: add it
+                continue
+        shrink = one_sided & (s_j * s_k * v > POLISH_ZERO)
+        if not shrink.any():
+            return None  # no multiplier bounds θ: the constraints cannot all hold
+        ratio = np.where(shrink, signed / np.where(shrink, s_j * s_k * v, 1.0), np.inf)
+        i = int(np.argmin(ratio))
+        W, up = W.copy(), up.copy()
+        W[i], up[i] = j, s_j > 0
+    return None
