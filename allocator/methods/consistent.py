@@ -370,7 +370,10 @@ class _Stack:
 def stack(wrench: np.ndarray, offsets: np.ndarray, jacobians: tuple[np.ndarray, ...],
           tau_bias: tuple[np.ndarray, ...], tau_max: tuple[np.ndarray, ...],
           t: np.ndarray) -> _Stack:
-    """`_Stack` of S samples: wrench (S, d), offsets (S, N, 3), per arm J (S, d, n_i), τ' (S, n_i)."""
+    """`_Stack` of S samples: wrench (S, d), offsets (S, N, 3), per arm J (S, d, n_i), τ' (S, n_i).
+
+    The same numbers as `moment_hull` and one sample's rows give, for every sample at once.
+    """
     mu0, E, U, p = moment_hulls(wrench, offsets)
     S, d = wrench.shape
     tm = np.concatenate(tau_max)
@@ -421,8 +424,11 @@ class _Cells:
     def __init__(self, lay: _Layout, sample: Sample | None = None, mu0: np.ndarray | None = None,
                  E: np.ndarray | None = None, U: np.ndarray | None = None, *,
                  stacked: _Stack | None = None, s: int = 0) -> None:
-        """The cells of ``sample`` (its hull ``mu0, E, U`` as `moment_hull` gives it),
-        or of row ``s`` of ``stacked`` (`stack`)."""
+        """The cells of ``sample``, or of row ``s`` of ``stacked`` (`stack`).
+
+        ``mu0, E, U`` (`moment_hull`) are accepted for the older call; the hull is the
+        stack's.
+        """
         if stacked is None:
             assert sample is not None
             stacked, s = _stack_of(sample), 0

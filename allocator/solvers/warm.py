@@ -525,7 +525,7 @@ POLISH_ZERO = 1e-12  # a multiplier (relative to the largest) below which its si
 
 def polish(A: np.ndarray, bl: np.ndarray, bu: np.ndarray, f: np.ndarray, x: np.ndarray,
            lam: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """x and the row multipliers y of min fᵀx s.t. bl ≤ [x; A x] ≤ bu, exact on a working set.
+    """The point x and row multipliers y of min fᵀx s.t. bl ≤ [x; A x] ≤ bu, exact on a working set.
 
     An active-set solver's answer meets its rows to its primal tolerance (DAQP: 1e-9),
     and its multipliers are as accurate. This re-solves both in floating point on
