@@ -41,7 +41,7 @@ import numpy as np
 
 from ..errors import AllocatorError, SolverFailed
 from ..sample import Sample, Samples
-from ..solvers.warm import LeanDaqpEngine, LPArrays, WarmEngine, make_engine, polish
+from ..solvers.warm import LeanDaqpEngine, LPArrays, StackedDaqp, WarmEngine, make_engine, polish
 from ..spatial import force_part
 
 GAP = 1e-9  # default absolute gap on Σk (dimensionless) between the bound and the value
@@ -481,6 +481,40 @@ class _Cells:
         for out, (pos, src, sign) in ((A2, g["A"]), (bl, g["bl"]), (bu, g["bu"])):
             out[pos] = theta[src] * sign
 
+    def fill_many(self, lo: np.ndarray, hi: np.ndarray, k_bar: float, k_low: float
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """`fill` of C cells at once (lo, hi (C, p)): A (C, m, n), bl and bu (C, n + m)."""
+        lay = self.lay
+        kb, kl = float(k_bar), float(k_low)
+        C = lo.shape[0]
+        lo0, hi0 = np.minimum(lo, 0.0), np.maximum(hi, 0.0)
+        span = np.maximum(np.abs(lo).max(axis=1, initial=0.0), np.abs(hi).max(axis=1, initial=0.0))
+        e_max = kb * (1.0 + span) if kl else np.zeros(C)
+        theta = np.concatenate((lo, hi, lo0, hi0, kb * lo0, kb * hi0, -kb * hi, -kb * lo,
+                                -kl * lo, -kl * hi, np.full((C, 1), kb), np.full((C, 1), kl),
+                                e_max[:, None]), axis=1)
+        g = lay.gathers[False]
+        A = np.tile(self.A1, (C, 1))
+        tl, tu = self.templates[False]
+        bl, bu = np.tile(tl, (C, 1)), np.tile(tu, (C, 1))
+        for out, (pos, src, sign) in ((A, g["A"]), (bl, g["bl"]), (bu, g["bu"])):
+            out[:, pos] = theta[:, src] * sign
+        return A.reshape(C, lay.m, lay.n), bl, bu
+
+    def bounds(self, y: np.ndarray, A: np.ndarray, bl: np.ndarray, bu: np.ndarray
+               ) -> np.ndarray:
+        """`bound` of C cells at once: y (C, m), A (C, m, n), bl and bu (C, n + m); (C,)."""
+        n = self.lay.n
+        rl, ru = bl[:, n:], bu[:, n:]
+        lo_ok, hi_ok = np.isfinite(rl), np.isfinite(ru)
+        y_lo = np.where(lo_ok & (y > 0), y, 0.0)
+        y_hi = np.where(hi_ok & (y < 0), y, 0.0)
+        g = self.lay.f - np.einsum("cm,cmn->cn", y_lo + y_hi, A)
+        low = np.minimum(g * bl[:, :n], g * bu[:, :n]).sum(axis=1)
+        low += np.einsum("cm,cm->c", y_lo, np.where(lo_ok, rl, 0.0))
+        low += np.einsum("cm,cm->c", y_hi, np.where(hi_ok, ru, 0.0))
+        return -low
+
     def bound(self, y: np.ndarray, A: np.ndarray, bl: np.ndarray, bu: np.ndarray) -> float:
         """A rigorous bound on max Σk − SLACK_COST·e over the filled LP from any row multipliers y.
 
@@ -599,6 +633,8 @@ class _Search:
         self.engine = engine
         self._lps: dict[tuple[tuple[int, ...], int], tuple[_Layout, WarmEngine]] = {}
         self._precise: dict[tuple[tuple[int, ...], int], WarmEngine] = {}
+        self._stacked: dict[tuple[tuple[int, ...], int], StackedDaqp | None] = {}
+        self.stacked: StackedDaqp | None = None  # the cells of a layout at once (DAQP only)
         self.at: np.ndarray | None = None  # the last optimum, as fractions of the root box
         self.at_prev: np.ndarray | None = None  # and the one before
         self.key: tuple[tuple[int, ...], int] | None = None
@@ -627,8 +663,10 @@ class _Search:
             eng = LeanDaqpEngine(lay) if self.engine == "daqp" \
                 else make_engine(lay, "highs", **HIGHS_OPTIONS)
             self._lps[key] = (lay, eng)
+            self._stacked[key] = StackedDaqp(lay) if self.engine == "daqp" else None
         if key != self.key:
             self.at, self.at_prev, self.key = None, None, key
+        self.stacked = self._stacked[key]
         return self._lps[key][0]
 
     def _engine(self, precise: bool) -> WarmEngine:
@@ -659,7 +697,9 @@ class _Search:
         k_low = min(k_low, k_bar) if not point else 0.0
         c.fill(lo, hi, k_bar, point, lay.A[0], lay.bl[0], lay.bu[0], k_low)
         eng = self._engine(precise)
-        out = eng.solve()
+        # a cell's answer enters only its safe bound and a candidate point: DAQP's as it is
+        out = eng.solve_unchecked() if not point and isinstance(eng, LeanDaqpEngine) \
+            else eng.solve()
         self.n_lps += 1
         self.polished = False
         if out == "optimal":
@@ -775,6 +815,53 @@ class _Search:
             cell.empty = ub <= self._k_low(gap)
             self.closed.append(cell)
 
+    def _open_many(self, cells: list[_Cell], parent_ub: float, gap: float) -> None:
+        """`_open` of many cells at once: their safe bounds stacked, one LP for them all.
+
+        Every cell is filled at once (`_Cells.fill_many`). A cell with the multipliers
+        of its LP at an earlier sample is bounded by them first (any multipliers give a
+        valid bound); the cells left open are solved together as one block-diagonal LP
+        (`StackedDaqp`) and bounded by its multipliers. A cell whose bound is then within
+        half the gap of the incumbent closes; every other goes through `_open`.
+        """
+        if not cells:
+            return
+        if self.stacked is None or self.precise_points or len(cells) == 1:
+            for cell in cells:
+                self._open(cell, parent_ub, gap)
+            return
+        c = self.cells
+        k_bar = min(_above(parent_ub), K_CAP)
+        k_low = min(self._k_low(gap), k_bar)
+        lo = np.array([self._u(cl.lo) for cl in cells])
+        hi = np.array([self._u(cl.hi) for cl in cells])
+        A, bl, bu = c.fill_many(lo, hi, k_bar, k_low)
+        ub = np.full(len(cells), np.inf)
+        old = [j for j, cl in enumerate(cells) if cl.y is not None]
+        if old:
+            Y = np.array([cells[j].y for j in old])
+            ub[old] = c.bounds(Y, A[old], bl[old], bu[old])
+        thr = self.best + 0.5 * gap
+        todo = np.flatnonzero(np.maximum(ub, k_low) > thr)
+        if todo.size:
+            _, Y, ok = self.stacked.solve(A[todo], bl[todo], bu[todo])
+            self.n_lps += todo.size
+            self.n_cells += todo.size
+            new = c.bounds(Y, A[todo], bl[todo], bu[todo])
+            for j, yj, bj, okj in zip(todo.tolist(), Y, new.tolist(), ok.tolist(), strict=True):
+                if okj and bj < ub[j]:
+                    ub[j] = bj
+                    cells[j].y = yj
+        ub = np.minimum(np.maximum(ub, k_low), parent_ub)
+        for j, cell in enumerate(cells):
+            if ub[j] <= thr:  # closed
+                self.pruned = max(self.pruned, float(ub[j]))
+                cell.empty = bool(ub[j] <= k_low)
+                self.closed.append(cell)
+            else:
+                cell.y = None  # its bound at this sample is known: solve it alone
+                self._open(cell, parent_ub, gap)
+
     def _cold_start(self, mu_start: np.ndarray | None, mu0: np.ndarray, E: np.ndarray,
                     gap: float) -> str:
         """Bound the root with K ≤ `K_CAP`; its first points. Returns the root's status."""
@@ -810,8 +897,8 @@ class _Search:
             pieces = _carved(self.cover, at, half)
         else:
             pieces, _ = _pieces(np.zeros(p), np.ones(p), at, half)
-        for cell in pieces:  # the middle one first: its candidate lifts the incumbent
-            self._open(cell, k_bar, gap)
+        self._open(pieces[0], k_bar, gap)  # the middle one first: its candidate lifts the incumbent
+        self._open_many(pieces[1:], k_bar, gap)
         if self.heap:
             self.k_cap = min(self.k_cap, _above(max(-self.heap[0][0], self.best, self.pruned)))
 

@@ -46,6 +46,7 @@ from typing import Any
 import daqp
 import highspy
 import numpy as np
+from scipy.linalg import lapack
 
 from ..errors import SolverNotFound
 from .base import OUTCOMES, quiet_stdout
@@ -512,6 +513,18 @@ class LeanDaqpEngine(DaqpEngine):
         np.negative(self.lam[dt.n:], out=self.y)
         return True
 
+    def solve_unchecked(self, k: int = 0) -> str:
+        """`solve` without the check that x is a point of the LP.
+
+        For a caller whose use of the answer holds for any x and y (a safe dual bound,
+        a candidate it evaluates). DAQP's optimum is taken as it is; anything else is
+        settled by the cold HiGHS.
+        """
+        if self._solve_warm(k):
+            self.code, self.outcome = OPTIMAL, OUTCOMES[OPTIMAL]
+            return self.outcome
+        return self.settle(k)
+
     def settle(self, k: int) -> str:
         """As `WarmEngine.settle`; ``lam`` is NaN after it (HiGHS' answer has no working set)."""
         self.lam.fill(np.nan)
@@ -521,6 +534,16 @@ class LeanDaqpEngine(DaqpEngine):
 POLISH_TOL = 1e-13  # relative violation of a constraint that `polish` moves into its working set
 POLISH_PIVOTS = 8  # dual simplex pivots `polish` may take before it gives up
 POLISH_ZERO = 1e-12  # a multiplier (relative to the largest) below which its sign is noise
+POLISH_RESIDUAL = 1e-12  # relative residual of the working set's solve above which W is singular
+
+
+_EYES: dict[int, np.ndarray] = {}
+
+
+def _eye(n: int) -> np.ndarray:
+    if n not in _EYES:
+        _EYES[n] = np.eye(n)
+    return _EYES[n]
 
 
 def polish(A: np.ndarray, bl: np.ndarray, bu: np.ndarray, f: np.ndarray, x: np.ndarray,
@@ -531,8 +554,9 @@ def polish(A: np.ndarray, bl: np.ndarray, bu: np.ndarray, f: np.ndarray, x: np.n
     and its multipliers are as accurate. This re-solves both in floating point on
     DAQP's working set W, where ``lam`` (f + [I; A]ᵀ lam = 0) is nonzero: the upper
     side of a constraint where lam > 0, the lower where lam < 0. x is moved onto W
-    (least squares where W holds fewer than n constraints) and lam_W re-solved from
-    f + M_Wᵀ lam_W = 0. Where the polished x violates a constraint outside W by more
+    and lam_W re-solved from f + M_Wᵀ lam_W = 0 (where W holds fewer than n constraints,
+    a degenerate answer, it is completed by the constraints nearest to tight, with
+    multipliers 0). Where the polished x violates a constraint outside W by more
     than `POLISH_TOL` (relative), W was not quite the optimal working set: a dual
     simplex pivot brings that constraint in and the one whose multiplier reaches zero
     first out (multipliers keep their signs), up to `POLISH_PIVOTS` times.
@@ -545,29 +569,37 @@ def polish(A: np.ndarray, bl: np.ndarray, bu: np.ndarray, f: np.ndarray, x: np.n
         holds for any multipliers (as P3′'s safe bound does).
     """
     m, n = A.shape
-    if not np.all(np.isfinite(lam)):
+    if not np.all(np.isfinite(lam)) or not np.all(np.isfinite(x)):
         return None
-    G = np.concatenate((np.eye(n), A))  # the constraints' normals, [I; A]
+    G = np.empty((n + m, n))  # the constraints' normals, [I; A]
+    G[:n] = _eye(n)
+    G[n:] = A
     W = np.flatnonzero(lam)
-    up = lam[W] > 0
     if W.size == 0 or W.size > n:
         return None
+    up = lam[W] > 0
+    if W.size < n:  # a degenerate answer: the constraints nearest to tight, multiplier 0
+        r = G @ x
+        slack = np.minimum(bu - r, r - bl) / (1.0 + np.abs(r))
+        slack[W] = np.inf
+        extra = np.argpartition(slack, n - W.size - 1)[:n - W.size]
+        if not np.all(np.isfinite(slack[extra])):
+            return None
+        W = np.concatenate((W, extra))
+        up = np.concatenate((up, (bu - r)[extra] < (r - bl)[extra]))
     for _ in range(POLISH_PIVOTS + 1):
         side = np.where(up, bu[W], bl[W])
         if not np.all(np.isfinite(side)):
             return None
         M = G[W]
-        try:
-            if W.size == n:
-                x = np.linalg.solve(M, side)
-                lw = np.linalg.solve(M.T, -f)
-            else:
-                x = x + np.linalg.lstsq(M, side - M @ x, rcond=None)[0]
-                lw = np.linalg.lstsq(M.T, -f, rcond=None)[0]
-        except np.linalg.LinAlgError:
-            return None
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(lw))):
-            return None
+        lu, piv, info = lapack.dgetrf(M)
+        if info != 0:
+            return None  # singular
+        x, _ = lapack.dgetrs(lu, piv, side)
+        lw, _ = lapack.dgetrs(lu, piv, -f, trans=1)
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(lw))) \
+                or np.abs(M @ x - side).max() > POLISH_RESIDUAL * (1.0 + np.abs(side).max()):
+            return None  # (nearly) singular: W does not fix a vertex
         one_sided = bl[W] != bu[W]  # an equality's multiplier may take either sign
         s_k = np.where(up, 1.0, -1.0)
         signed = s_k * lw  # ≥ 0 where the multiplier has its side's sign
@@ -587,16 +619,7 @@ def polish(A: np.ndarray, bl: np.ndarray, bu: np.ndarray, f: np.ndarray, x: np.n
             return x, y
         s_j = 1.0 if over[j] > under[j] else -1.0  # the side of j that is violated
         # a_j = Σ_W v_k a_k; adding j with lam_j = s_j θ moves lam_W to lam_W − s_j θ v
-        if W.size == n:
-            try:
-                v = np.linalg.solve(M.T, G[j])
-            except np.linalg.LinAlgError:
-                return None
-        else:
-            v, *_ = np.linalg.lstsq(M.T, G[j], rcond=None)
-            if np.abs(M.T @ v - G[j]).max() > 1e-9 * (1.0 + np.abs(G[j]).max()):
-                W, up = np.append(W, j), np.append(up, s_j > 0)  # j is independent: add it
-                continue
+        v, _ = lapack.dgetrs(lu, piv, G[j], trans=1)
         shrink = one_sided & (s_j * s_k * v > POLISH_ZERO)
         if not shrink.any():
             return None  # no multiplier bounds θ: the constraints cannot all hold
@@ -605,3 +628,56 @@ def polish(A: np.ndarray, bl: np.ndarray, bu: np.ndarray, f: np.ndarray, x: np.n
         W, up = W.copy(), up.copy()
         W[i], up[i] = j, s_j > 0
     return None
+
+
+class StackedDaqp:
+    """C instances of one `LPArrays` program solved in one call, one DAQP model warm through them.
+
+    The instances share f and the sense of every row; each has its own A, bl, bu. One
+    block-diagonal program would be the same LP, but DAQP's dense update costs
+    O(m·n²) of the whole, so the blocks are solved in turn, each from the last one's
+    working set, with nothing but the solve between them. The answers are not
+    checked as points here: they are for callers whose use of x and y holds for any
+    x and y (a safe dual bound, a candidate to evaluate), and who solve an instance
+    alone where it matters.
+    """
+
+    def __init__(self, data: LPArrays, **settings: float) -> None:
+        self.data = data
+        self.settings = {**DAQP_SETTINGS, **settings}
+        self._model: Any = None
+        self.iterations = 0
+
+    def solve(self, A: np.ndarray, bl: np.ndarray, bu: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Solve instances A (C, m, n), bl and bu (C, n + m) in turn.
+
+        Returns x (C, n), row multipliers y (C, m) and ok (C,): ``ok[c]`` False where
+        DAQP did not report an optimum (x, y NaN there; the caller solves that instance
+        alone).
+        """
+        dt = self.data
+        n, m = dt.n, dt.m
+        C = A.shape[0]
+        x = np.full((C, n), np.nan)
+        lam = np.full((C, n + m), np.nan)
+        ok = np.zeros(C, bool)
+        for c in range(C):
+            if self._model is None:
+                model = daqp.Model()
+                flag, _ = model.setup(np.zeros((n, n)), dt.f, A[c], bu[c], bl[c], dt.sense)
+                if flag < 0:
+                    continue
+                st = model.settings
+                st.update(self.settings)
+                model.settings = st
+                self._model = model
+            else:
+                self._model.update(A=A[c], bupper=bu[c], blower=bl[c])
+            xc, _, flag, info = self._model.solve()
+            self.iterations += info["iterations"]
+            if flag == 1:
+                x[c], lam[c], ok[c] = xc, info["lam"], True
+            else:
+                self._model = None  # the next one cold
+        return x, -lam[:, n:], ok
