@@ -292,6 +292,19 @@ class _Layout(LPArrays):
         self.sides_ok = {mode: (np.isfinite(t[0][n:]), np.isfinite(t[1][n:]))
                          for mode, t in self.templates.items()}
         self.gathers = {mode: self._gathers(mode) for mode in (False, True)}
+        # the one instance's A, bl, bu as views of one buffer, which a cell writes at once
+        mn = m * n
+        self.buf = np.concatenate((self.A.reshape(-1), self.bl.reshape(-1), self.bu.reshape(-1)))
+        self.A = self.buf[:mn].reshape(1, m, n)
+        self.A2 = self.A.reshape(1, mn)
+        self.bl = self.buf[mn:mn + n + m].reshape(1, n + m)
+        self.bu = self.buf[mn + n + m:].reshape(1, n + m)
+        self.scatter = {}  # per mode: (where in buf, θ index, ±1), the gathers in one
+        for mode, g in self.gathers.items():
+            pos = np.concatenate((g["A"][0], mn + g["bl"][0], mn + n + m + g["bu"][0]))
+            src = np.concatenate((g["A"][1], g["bl"][1], g["bu"][1]))
+            sign = np.concatenate((g["A"][2], g["bl"][2], g["bu"][2]))
+            self.scatter[mode] = (pos, src, sign)
 
     # θ, the numbers a cell writes: lo, hi, lo0 = min(lo, 0), hi0 = max(hi, 0), K̄ lo0,
     # K̄ hi0, −K̄ hi, −K̄ lo, −K̲ lo, −K̲ hi (p each), then K̄, K̲, e_max
@@ -447,10 +460,12 @@ class _Cells:
         self.root_lo, self.root_hi = st.root_lo[s, :p].copy(), st.root_hi[s, :p].copy()
         self._k_bar = float(st.k_bar[s])
         self.templates = {}
+        self.buffers = {}  # per mode: A, bl, bu before a cell's numbers, as `_Layout.buf`
         for mode, (tl, tu) in lay.templates.items():
             tl, tu = tl.copy(), tu.copy()
             tl[n:n + nt], tu[n:n + nt] = self.row_lo, self.row_hi
             self.templates[mode] = (tl, tu)
+            self.buffers[mode] = np.concatenate((A1, tl, tu))
 
     def fill(self, lo: np.ndarray, hi: np.ndarray, k_bar: float, point: bool,
              A: np.ndarray, bl: np.ndarray, bu: np.ndarray, k_low: float = 0.0) -> None:
@@ -465,13 +480,7 @@ class _Cells:
         of the LP bounds those points' Σk.
         """
         lay = self.lay
-        kb, kl = float(k_bar), (0.0 if point else float(k_low))
-        lo_l, hi_l = lo.tolist(), hi.tolist()
-        lo0, hi0 = [min(v, 0.0) for v in lo_l], [max(v, 0.0) for v in hi_l]
-        e_max = kb * (1.0 + max([abs(v) for v in lo_l + hi_l], default=0.0)) if kl else 0.0
-        theta = np.array(lo_l + hi_l + lo0 + hi0 + [kb * v for v in lo0] + [kb * v for v in hi0]
-                         + [-kb * v for v in hi_l] + [-kb * v for v in lo_l]
-                         + [-kl * v for v in lo_l] + [-kl * v for v in hi_l] + [kb, kl, e_max])
+        theta = self._theta(lo, hi, k_bar, 0.0 if point else float(k_low))
         g = lay.gathers[point]
         A2 = A.reshape(-1)
         A2[:] = self.A1
@@ -480,6 +489,27 @@ class _Cells:
         bu[:] = tu
         for out, (pos, src, sign) in ((A2, g["A"]), (bl, g["bl"]), (bu, g["bu"])):
             out[pos] = theta[src] * sign
+
+    @staticmethod
+    def _theta(lo: np.ndarray, hi: np.ndarray, k_bar: float, k_low: float) -> np.ndarray:
+        """θ of the cell [lo, hi] with K̲ ≤ K ≤ K̄ (`_Layout._THETA`)."""
+        kb, kl = float(k_bar), float(k_low)
+        lo_l, hi_l = lo.tolist(), hi.tolist()
+        lo0, hi0 = [min(v, 0.0) for v in lo_l], [max(v, 0.0) for v in hi_l]
+        e_max = kb * (1.0 + max([abs(v) for v in lo_l + hi_l], default=0.0)) if kl else 0.0
+        return np.array(lo_l + hi_l + lo0 + hi0 + [kb * v for v in lo0] + [kb * v for v in hi0]
+                        + [-kb * v for v in hi_l] + [-kb * v for v in lo_l]
+                        + [-kl * v for v in lo_l] + [-kl * v for v in hi_l] + [kb, kl, e_max])
+
+    def fill_own(self, lo: np.ndarray, hi: np.ndarray, k_bar: float, point: bool,
+                 k_low: float = 0.0) -> None:
+        """`fill` into the layout's own instance (`_Layout.buf`): one copy and one scatter."""
+        lay = self.lay
+        theta = self._theta(lo, hi, k_bar, 0.0 if point else float(k_low))
+        pos, src, sign = lay.scatter[point]
+        buf = lay.buf
+        buf[:] = self.buffers[point]
+        buf[pos] = theta[src] * sign
 
     def fill_many(self, lo: np.ndarray, hi: np.ndarray, k_bar: float, k_low: float
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -695,7 +725,7 @@ class _Search:
         lay = c.lay
         k_bar = min(k_bar, K_CAP)
         k_low = min(k_low, k_bar) if not point else 0.0
-        c.fill(lo, hi, k_bar, point, lay.A[0], lay.bl[0], lay.bu[0], k_low)
+        c.fill_own(lo, hi, k_bar, point, k_low)
         eng = self._engine(precise)
         # a cell's answer enters only its safe bound and a candidate point: DAQP's as it is
         out = eng.solve_unchecked() if not point and isinstance(eng, LeanDaqpEngine) \
@@ -746,7 +776,7 @@ class _Search:
         """Whether x is a point of the LP at u to `POINT_TOL` (then no simplex is needed)."""
         lay = self.cells.lay
         A, bl, bu = lay.A[0], lay.bl[0], lay.bu[0]
-        self.cells.fill(u, u, self.k_cap, True, A, bl, bu)
+        self.cells.fill_own(u, u, self.k_cap, True)
         r = np.concatenate([x, A @ x])
         return bool(np.all(r >= bl - POINT_TOL) and np.all(r <= bu + POINT_TOL))
 
@@ -759,8 +789,7 @@ class _Search:
         if self.best_lam is None:
             return False
         lay = self.cells.lay
-        self.cells.fill(self.best_u, self.best_u, self.k_cap, True, lay.A[0], lay.bl[0],
-                        lay.bu[0])
+        self.cells.fill_own(self.best_u, self.best_u, self.k_cap, True)
         sol = polish(lay.A[0], lay.bl[0], lay.bu[0], lay.f, self.best_x, self.best_lam)
         if sol is None or not self._exact_point(self.best_u, sol[0]):
             return False
