@@ -152,7 +152,7 @@ def test_safe_bound_holds_for_any_multipliers():
     smp = random_sample(4, n_arms=4, d=6)
     mu0, E, U = C.moment_hull(smp)
     lay = C._Layout(tuple(J.shape[1] for J in smp.jacobians), E.shape[0])
-    cells = C._Cells(lay, smp, mu0, E, U)
+    cells = C._Cells(lay, smp)
     lo, hi = U.min(axis=0), U.max(axis=0)
     A, bl, bu = lay.A[0], lay.bl[0], lay.bu[0]
     for k_low in (0.0, 0.05):  # K̲ > 0: the rows of K ≥ K̲ and their slack

@@ -434,14 +434,9 @@ def _stack_of(sample: Sample) -> _Stack:
 class _Cells:
     """One sample's cell LPs: `_Layout`'s numbers at that sample, filled for many cells at once."""
 
-    def __init__(self, lay: _Layout, sample: Sample | None = None, mu0: np.ndarray | None = None,
-                 E: np.ndarray | None = None, U: np.ndarray | None = None, *,
+    def __init__(self, lay: _Layout, sample: Sample | None = None, *,
                  stacked: _Stack | None = None, s: int = 0) -> None:
-        """The cells of ``sample``, or of row ``s`` of ``stacked`` (`stack`).
-
-        ``mu0, E, U`` (`moment_hull`) are accepted for the older call; the hull is the
-        stack's.
-        """
+        """The cells of ``sample``, or of row ``s`` of ``stacked`` (`stack`)."""
         if stacked is None:
             assert sample is not None
             stacked, s = _stack_of(sample), 0
