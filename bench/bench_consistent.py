@@ -7,6 +7,8 @@ each sample warm from the last):
 - ``now``: this version;
 - ``before``: `methods/consistent.py` at commit `BASELINE` (read from git), on the same
   samples: the version that cost ~93 % of a study.
+``--agree``: the scenarios (at their own rate) on which both also run every sample, for
+the largest |now − before| there (default ``dual_panda_box``).
 The trajectory is cut into chunks of ``--chunk`` samples; both solve each chunk, in
 rotating order, so that the machine's load hits them alike. Ratios are per chunk
 (before / now), summarised by median and IQR; with them LPs and cells per sample, µs
@@ -126,6 +128,18 @@ def cost(samples, size: int, commit: str) -> dict:
     return out
 
 
+def agreement(name: str, commit: str) -> dict:
+    """Now against ``commit`` on every sample of ``problems/<name>.toml`` at its own rate."""
+    old = before_module(commit)
+    samples = samples_of(name)
+    now, before = p3_consistent_series(samples), old.p3_consistent_series(samples)
+    return {"samples": len(samples),
+            "max_abs_now_minus_before": float(np.nanmax(np.abs(now.value - before.value))),
+            "certified_now": int(np.sum(now.certified)),
+            "certified_before": int(np.sum(before.certified)),
+            "same_status": bool(tuple(now.status) == tuple(before.status))}
+
+
 def ipopt_series(samples, multi: bool) -> np.ndarray:
     """IPOPT's P3′ at every sample: multi-start, or one start continued from the last."""
     values = np.full(len(samples), np.nan)
@@ -182,6 +196,8 @@ def main() -> None:
     ap.add_argument("--chunk", type=int, default=50)
     ap.add_argument("--baseline", default=BASELINE)
     ap.add_argument("--misses", action="store_true")
+    ap.add_argument("--agree", nargs="*", default=["dual_panda_box"],
+                    help="scenarios on which now and before must agree at every sample")
     ap.add_argument("--scenarios", nargs="*",
                     default=["paper_omx4", "dual_panda_box", "tri_panda_tray"])
     args = ap.parse_args()
@@ -199,6 +215,12 @@ def main() -> None:
               f"certified {r['certified']}")
     print(f"  before / now {fmt(c['ratio_before_over_now'], 1, '×')}; "
           f"max |now − before| {c['max_abs_now_minus_before']:.2g}")
+    out["agreement"] = {}
+    for name in args.agree:
+        a = out["agreement"][name] = agreement(name, args.baseline)
+        print(f"  {name}: {a['samples']} samples, max |now − before| "
+              f"{a['max_abs_now_minus_before']:.2g}, certified {a['certified_now']} "
+              f"(before {a['certified_before']}), same statuses {a['same_status']}")
     figures = {"p3_speedup": f"{c['ratio_before_over_now']['median']:.1f}×",
                "p3_lps_per_sample": f"{c['now']['lps_per_sample']:.1f}",
                "p3_lps_per_sample_before": f"{c['before']['lps_per_sample']:.1f}"}

@@ -518,13 +518,11 @@ class _Cells:
         theta = np.concatenate((lo, hi, lo0, hi0, kb * lo0, kb * hi0, -kb * hi, -kb * lo,
                                 -kl * lo, -kl * hi, np.full((C, 1), kb), np.full((C, 1), kl),
                                 e_max[:, None]), axis=1)
-        g = lay.gathers[False]
-        A = np.tile(self.A1, (C, 1))
-        tl, tu = self.templates[False]
-        bl, bu = np.tile(tl, (C, 1)), np.tile(tu, (C, 1))
-        for out, (pos, src, sign) in ((A, g["A"]), (bl, g["bl"]), (bu, g["bu"])):
-            out[:, pos] = theta[:, src] * sign
-        return A.reshape(C, lay.m, lay.n), bl, bu
+        pos, src, sign = lay.scatter[False]
+        buf = np.tile(self.buffers[False], (C, 1))  # each row as `_Layout.buf`
+        buf[:, pos] = theta[:, src] * sign
+        mn, nm = lay.m * lay.n, lay.n + lay.m
+        return (buf[:, :mn].reshape(C, lay.m, lay.n), buf[:, mn:mn + nm], buf[:, mn + nm:])
 
     def bounds(self, y: np.ndarray, A: np.ndarray, bl: np.ndarray, bu: np.ndarray
                ) -> np.ndarray:
@@ -549,13 +547,14 @@ class _Cells:
         """
         n = self.lay.n
         rl, ru = bl[n:], bu[n:]
-        lo_ok, hi_ok = np.isfinite(rl), np.isfinite(ru)
+        lo_ok, hi_ok = rl > -np.inf, ru < np.inf
         y_lo = np.where(lo_ok & (y > 0), y, 0.0)  # multipliers of a row's lower side
         y_hi = np.where(hi_ok & (y < 0), y, 0.0)
         g = self.lay.f - (y_lo + y_hi) @ A
-        low = float(np.minimum(g * bl[:n], g * bu[:n]).sum())
-        low += float(y_lo @ np.where(lo_ok, rl, 0.0) + y_hi @ np.where(hi_ok, ru, 0.0))
-        return -low
+        gl, gu = g * bl[:n], g * bu[:n]
+        low = np.minimum(gl, gu).sum() + y_lo @ np.where(lo_ok, rl, 0.0) \
+            + y_hi @ np.where(hi_ok, ru, 0.0)
+        return -float(low)
 
     def k_bar(self) -> float:
         """A bound on K = Σk from each torque row alone (K̄ of the first cells; inf if none).
