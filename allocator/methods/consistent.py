@@ -661,6 +661,7 @@ class _Search:
         self.stacked: StackedDaqp | None = None  # the cells of a layout at once (DAQP only)
         self.at: np.ndarray | None = None  # the last optimum, as fractions of the root box
         self.at_prev: np.ndarray | None = None  # and the one before
+        self.at_prev2: np.ndarray | None = None  # and the one before that
         self.key: tuple[tuple[int, ...], int] | None = None
         # the sample being solved (`solve` resets them)
         self.cells: _Cells
@@ -689,7 +690,7 @@ class _Search:
             self._lps[key] = (lay, eng)
             self._stacked[key] = StackedDaqp(lay) if self.engine == "daqp" else None
         if key != self.key:
-            self.at, self.at_prev, self.key = None, None, key
+            self.at, self.at_prev, self.at_prev2, self.key = None, None, None, key
         self.stacked = self._stacked[key]
         return self._lps[key][0]
 
@@ -912,6 +913,8 @@ class _Search:
         assert self.at is not None
         p = self.cells.lay.p
         step = np.zeros(p) if self.at_prev is None else self.at - self.at_prev
+        if self.at_prev2 is not None and self.at_prev is not None:  # the second difference too
+            step = step + (self.at - 2.0 * self.at_prev + self.at_prev2)
         at = np.clip(self.at + step, 0.0, 1.0)
         half = np.clip(2.0 * np.abs(step), 1e-6, 0.05)
         self.k_cap = k_bar
@@ -1013,6 +1016,7 @@ class _Search:
                 return dataclasses.replace(r, n_lps=r.n_lps + first[0],
                                            n_cells=r.n_cells + first[1])
             self.best, self.best_x = val, x
+        self.at_prev2 = self.at_prev
         self.at_prev = self.at
         self.at = (self.best_u - c.root_lo) / np.where(width > 0, width, 1.0)
         self.cover = sorted(self.closed + [h[2] for h in self.heap],
@@ -1021,7 +1025,7 @@ class _Search:
                        self.n_lps, self.n_cells, perf_counter() - t0)
 
     def _done(self, sample: Sample, status: str, t0: float) -> ConsistentResult:
-        self.at = self.at_prev = self.cover = None
+        self.at = self.at_prev = self.at_prev2 = self.cover = None
         return _nan_result(sample, status, self.n_lps, self.n_cells, perf_counter() - t0)
 
 

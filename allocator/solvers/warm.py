@@ -555,11 +555,12 @@ def polish(A: np.ndarray, bl: np.ndarray, bu: np.ndarray, f: np.ndarray, x: np.n
     DAQP's working set W, where ``lam`` (f + [I; A]ᵀ lam = 0) is nonzero: the upper
     side of a constraint where lam > 0, the lower where lam < 0. x is moved onto W
     and lam_W re-solved from f + M_Wᵀ lam_W = 0 (where W holds fewer than n constraints,
-    a degenerate answer, it is completed by the constraints nearest to tight, with
-    multipliers 0). Where the polished x violates a constraint outside W by more
-    than `POLISH_TOL` (relative), W was not quite the optimal working set: a dual
-    simplex pivot brings that constraint in and the one whose multiplier reaches zero
-    first out (multipliers keep their signs), up to `POLISH_PIVOTS` times.
+    a degenerate answer, it is first completed by the constraints nearest to tight,
+    with multipliers 0, and else solved by least squares as it is). Where the polished x
+    violates a constraint outside W by more than `POLISH_TOL` (relative), W was not quite
+    the optimal working set: a dual simplex pivot brings that constraint in and the one
+    whose multiplier reaches zero first out (multipliers keep their signs), up to
+    `POLISH_PIVOTS` times.
 
     Returns:
         (x (n,), y (m,)) with y_r = −lam of row r; or None where W is empty or larger
@@ -578,28 +579,45 @@ def polish(A: np.ndarray, bl: np.ndarray, bu: np.ndarray, f: np.ndarray, x: np.n
     if W.size == 0 or W.size > n:
         return None
     up = lam[W] > 0
-    if W.size < n:  # a degenerate answer: the constraints nearest to tight, multiplier 0
-        r = G @ x
-        slack = np.minimum(bu - r, r - bl) / (1.0 + np.abs(r))
-        slack[W] = np.inf
-        extra = np.argpartition(slack, n - W.size - 1)[:n - W.size]
-        if not np.all(np.isfinite(slack[extra])):
-            return None
-        W = np.concatenate((W, extra))
-        up = np.concatenate((up, (bu - r)[extra] < (r - bl)[extra]))
+    if W.size == n:
+        return _pivots(G, bl, bu, f, x, W, up)
+    # a degenerate answer: first W completed by the constraints nearest to tight (multipliers
+    # 0), a vertex; where that is singular, W as it is, by least squares
+    r = G @ x
+    slack = np.minimum(bu - r, r - bl) / (1.0 + np.abs(r))
+    slack[W] = np.inf
+    extra = np.argpartition(slack, n - W.size - 1)[:n - W.size]
+    if np.all(np.isfinite(slack[extra])):
+        out = _pivots(G, bl, bu, f, x, np.concatenate((W, extra)),
+                      np.concatenate((up, (bu - r)[extra] < (r - bl)[extra])))
+        if out is not None:
+            return out
+    return _pivots(G, bl, bu, f, x, W, up)
+
+
+def _pivots(G: np.ndarray, bl: np.ndarray, bu: np.ndarray, f: np.ndarray, x: np.ndarray,
+            W: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """`polish` from the working set W (sides ``up``): solve on W, pivot, up to `POLISH_PIVOTS`."""
+    n = G.shape[1]
+    m = G.shape[0] - n
     for _ in range(POLISH_PIVOTS + 1):
         side = np.where(up, bu[W], bl[W])
         if not np.all(np.isfinite(side)):
             return None
         M = G[W]
-        lu, piv, info = lapack.dgetrf(M)
-        if info != 0:
-            return None  # singular
-        x, _ = lapack.dgetrs(lu, piv, side)
-        lw, _ = lapack.dgetrs(lu, piv, -f, trans=1)
+        square = W.size == n
+        if square:
+            lu, piv, info = lapack.dgetrf(M)
+            if info != 0:
+                return None  # singular
+            x, _ = lapack.dgetrs(lu, piv, side)
+            lw, _ = lapack.dgetrs(lu, piv, -f, trans=1)
+        else:
+            x = x + np.linalg.lstsq(M, side - M @ x, rcond=None)[0]
+            lw = np.linalg.lstsq(M.T, -f, rcond=None)[0]
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(lw))) \
                 or np.abs(M @ x - side).max() > POLISH_RESIDUAL * (1.0 + np.abs(side).max()):
-            return None  # (nearly) singular: W does not fix a vertex
+            return None  # (nearly) singular: W does not fix its constraints
         one_sided = bl[W] != bu[W]  # an equality's multiplier may take either sign
         s_k = np.where(up, 1.0, -1.0)
         signed = s_k * lw  # ≥ 0 where the multiplier has its side's sign
@@ -619,7 +637,13 @@ def polish(A: np.ndarray, bl: np.ndarray, bu: np.ndarray, f: np.ndarray, x: np.n
             return x, y
         s_j = 1.0 if over[j] > under[j] else -1.0  # the side of j that is violated
         # a_j = Σ_W v_k a_k; adding j with lam_j = s_j θ moves lam_W to lam_W − s_j θ v
-        v, _ = lapack.dgetrs(lu, piv, G[j], trans=1)
+        if square:
+            v, _ = lapack.dgetrs(lu, piv, G[j], trans=1)
+        else:
+            v = np.linalg.lstsq(M.T, G[j], rcond=None)[0]
+            if np.abs(M.T @ v - G[j]).max() > 1e-9 * (1.0 + np.abs(G[j]).max()):
+                W, up = np.append(W, j), np.append(up, s_j > 0)  # j is independent: add it
+                continue
         shrink = one_sided & (s_j * s_k * v > POLISH_ZERO)
         if not shrink.any():
             return None  # no multiplier bounds θ: the constraints cannot all hold
