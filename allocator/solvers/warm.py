@@ -46,7 +46,7 @@ from typing import Any
 import daqp
 import highspy
 import numpy as np
-from scipy.linalg import lapack
+from scipy.linalg import lapack, qr
 
 from ..errors import SolverNotFound
 from .base import OUTCOMES, quiet_stdout
@@ -534,6 +534,7 @@ class LeanDaqpEngine(DaqpEngine):
 POLISH_TOL = 1e-13  # relative violation of a constraint that `polish` moves into its working set
 POLISH_PIVOTS = 8  # dual simplex pivots `polish` may take before it gives up
 POLISH_ZERO = 1e-12  # a multiplier (relative to the largest) below which its sign is noise
+POLISH_NEAR = 1e-6  # relative slack of a constraint that may complete a degenerate working set
 POLISH_RESIDUAL = 1e-12  # relative residual of the working set's solve above which W is singular
 
 
@@ -583,16 +584,41 @@ def polish(A: np.ndarray, bl: np.ndarray, bu: np.ndarray, f: np.ndarray, x: np.n
         return _pivots(G, bl, bu, f, x, W, up)
     # a degenerate answer: first W completed by the constraints nearest to tight (multipliers
     # 0), a vertex; where that is singular, W as it is, by least squares
-    r = G @ x
-    slack = np.minimum(bu - r, r - bl) / (1.0 + np.abs(r))
-    slack[W] = np.inf
-    extra = np.argpartition(slack, n - W.size - 1)[:n - W.size]
-    if np.all(np.isfinite(slack[extra])):
+    extra = _completion(G, bl, bu, x, W)
+    if extra is not None:
+        r = G[extra] @ x
         out = _pivots(G, bl, bu, f, x, np.concatenate((W, extra)),
-                      np.concatenate((up, (bu - r)[extra] < (r - bl)[extra])))
+                      np.concatenate((up, bu[extra] - r < r - bl[extra])))
         if out is not None:
             return out
     return _pivots(G, bl, bu, f, x, W, up)
+
+
+def _completion(G: np.ndarray, bl: np.ndarray, bu: np.ndarray, x: np.ndarray,
+                W: np.ndarray) -> np.ndarray | None:
+    """The n − |W| constraints that make W a vertex: the nearest to tight of the independent.
+
+    The candidates' normals projected on the null space of W's, weighted by how near to
+    tight each is, and picked by QR with column pivoting (the largest remaining first).
+    None where no such set is near enough to tight (`POLISH_NEAR`).
+    """
+    n = G.shape[1]
+    d = n - W.size
+    _, sv, vt = np.linalg.svd(G[W])
+    if sv.size and sv[-1] <= 1e-12 * sv[0]:
+        return None  # W itself is dependent
+    N = vt[W.size:]  # (d, n) its null space
+    r = G @ x
+    slack = np.minimum(bu - r, r - bl) / (1.0 + np.abs(r))
+    slack[W] = np.inf
+    cand = np.flatnonzero(slack <= POLISH_NEAR)
+    if cand.size < d:
+        return None
+    P = (G[cand] @ N.T) / (slack[cand] + 1e-14)[:, None]  # (K, d), the tightest weigh most
+    _, R, order = qr(P.T, mode="economic", pivoting=True)
+    if abs(R[d - 1, d - 1]) <= 1e-10 * abs(R[0, 0]):
+        return None
+    return cand[order[:d]]
 
 
 def _pivots(G: np.ndarray, bl: np.ndarray, bu: np.ndarray, f: np.ndarray, x: np.ndarray,
