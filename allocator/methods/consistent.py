@@ -24,9 +24,13 @@ gap: upper_bound − value ≤ ``gap`` on Σk.
 
 Every bound is a safe dual bound (`_Cells.bound`): valid for any multipliers,
 tight for the solver's. The LPs are one dense program per sample refilled in
-place: DAQP (warm-started) bounds the cells and evaluates the points; HiGHS'
-simplex (one persistent model, only changed entries passed) re-solves the cells
-whose bound is within `PRECISE_BAND` of the incumbent and the reported point.
+place: DAQP (warm-started) bounds the cells and evaluates the points. Where
+precision decides (a cell whose bound is within `PRECISE_BAND` of the incumbent,
+the reported point unless DAQP's meets every row to `POINT_TOL`), DAQP's answer is
+polished on its working set (`solvers.warm.polish`); where that fails, HiGHS'
+simplex re-solves it. Along a trajectory (`p3_consistent_series`) the samples'
+numbers are computed at once (`stack`), and the cells kept from the last sample are
+bounded together (`_Search._open_many`).
 """
 
 from __future__ import annotations
