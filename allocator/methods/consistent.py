@@ -610,8 +610,9 @@ def _pieces(lo: np.ndarray, hi: np.ndarray, at: np.ndarray,
 def _carved(cover: list[_Cell], at: np.ndarray, half: np.ndarray) -> list[_Cell]:
     """The last sample's cells (p = 1) with [at − half, at + half] cut out, that cell first.
 
-    Neighbours that both held no point above the incumbent are merged in pairs (a merge
-    that fails splits back at its ``cut``), so the cells do not pile up along the path.
+    Runs of neighbours that held no point above the incumbent are merged into one (a merge
+    that fails splits back at its ``cut``, its last join), so the cells do not pile up
+    along the path.
     """
     a, b = max(float(at[0] - half[0]), 0.0), min(float(at[0] + half[0]), 1.0)
     rest: list[_Cell] = []
@@ -632,8 +633,12 @@ def _carved(cover: list[_Cell], at: np.ndarray, half: np.ndarray) -> list[_Cell]
         c1 = rest[j + 1] if j + 1 < len(rest) else None
         if c1 is not None and c0.empty and c1.empty and not c0.hold and not c1.hold \
                 and c0.hi[0] == c1.lo[0]:
-            merged.append(_Cell(c0.lo, c1.hi, cut=float(c0.hi[0])))
-            j += 2
+            k = j + 2  # and the empty cells after them: one cell, split back at the last join
+            while k < len(rest) and rest[k].empty and not rest[k].hold \
+                    and rest[k].lo[0] == rest[k - 1].hi[0]:
+                k += 1
+            merged.append(_Cell(c0.lo, rest[k - 1].hi, cut=float(rest[k - 1].lo[0])))
+            j = k
         else:
             merged.append(c0)
             j += 1
