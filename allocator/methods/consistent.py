@@ -55,6 +55,7 @@ RANK_TOL = 1e-10  # [N·m] singular value of the c_i below which their hull is f
 MIN_WIDTH = 1e-13  # [N·m] cell width below which a cell is not split further
 POINT_TOL = 1e-10  # [utilisation] a DAQP point within this of every row and bound is exact
 HOLD = 20  # samples before the halves of a failed merge may merge again
+JUMP = 4.0  # a step of the optimum this many times the last one is a jump, not a motion
 SPLIT_AROUND = 1e-3  # a cell holding the incumbent is cut to 2·this of its width around it
 SLACK_COST = 1.0  # cost of the slack e in a cell's objective Σk − SLACK_COST·e (any ≥ 0 is valid)
 PRECISE_BAND = 1e-7  # a DAQP bound this close above the incumbent is re-solved by HiGHS
@@ -922,8 +923,12 @@ class _Search:
         assert self.at is not None
         p = self.cells.lay.p
         step = np.zeros(p) if self.at_prev is None else self.at - self.at_prev
-        if self.at_prev2 is not None and self.at_prev is not None:  # the second difference too
-            step = step + (self.at - 2.0 * self.at_prev + self.at_prev2)
+        if self.at_prev2 is not None and self.at_prev is not None:
+            before = self.at_prev - self.at_prev2
+            if np.max(np.abs(step)) > JUMP * np.max(np.abs(before)) + 1e-4:
+                step = np.zeros(p)  # the optimum jumped (another local maximum took over)
+            else:  # the second difference too
+                step = step + (step - before)
         at = np.clip(self.at + step, 0.0, 1.0)
         half = np.clip(2.0 * np.abs(step), 1e-6, 0.05)
         self.k_cap = k_bar
