@@ -101,6 +101,17 @@ def test_stack_equals_one_sample(seed, n_arms, d):
         np.testing.assert_allclose(one.A[k, lay.ik[lay.torque_rows]],
                                    J @ smp.wrench_object / tm, atol=1e-13)
         np.testing.assert_allclose(one.row_hi, 1.0 - np.concatenate(smp.tau_bias) / tm)
+        # K̄ from its definition: each row alone, the moment term at every corner of the box
+        corners = np.array(np.meshgrid(*zip(one.root_lo, one.root_hi, strict=True),
+                                       indexing="ij")).reshape(p, -1)
+        a = one.A[k, lay.ik[lay.torque_rows]]
+        t = one.A[k, lay.ia[lay.torque_rows]][:, None] + (
+            one.A[k[:, None], lay.iw[lay.torque_rows]] @ corners if p else 0.0)
+        t_lo, t_hi = np.minimum(t.min(axis=1), 0.0), np.maximum(t.max(axis=1), 0.0)
+        caps = [min(((one.row_hi[j] - t_lo[j]) / a[j] if a[j] > 1e-12 else
+                     (one.row_lo[j] - t_hi[j]) / a[j] if a[j] < -1e-12 else np.inf)
+                    for j in np.flatnonzero(lay.torque_rows == i)) for i in range(n_arms)]
+        assert many.k_bar() == pytest.approx(sum(max(cp, 0.0) for cp in caps), rel=1e-12)
 
 
 def test_stacked_bounds_are_the_one_cell_bound_and_safe_for_planted_multipliers():
