@@ -686,8 +686,9 @@ class _Search:
         self.n_lps = self.n_cells = self.counter = 0
         self.precise_points = False  # every point by HiGHS (a second search)
         self.gap = GAP  # of the sample being solved
-        self.polished = False  # the last cell LP's multipliers were re-solved (`polish`)
-        self.lam: np.ndarray | None = None  # DAQP's multipliers of the last point LP
+        self.lam: np.ndarray | None = None  # DAQP's multipliers of the last LP
+        # the last cell LP: lo, hi, K̄, K̲, x and DAQP's multipliers (None by HiGHS)
+        self.last_cell: tuple[Any, ...] = ()
         self.best_lam: np.ndarray | None = None  # and of the incumbent's
 
     # --- the LPs ---------------------------------------------------------------------------
@@ -736,27 +737,16 @@ class _Search:
         out = eng.solve_unchecked() if not point and isinstance(eng, LeanDaqpEngine) \
             else eng.solve()
         self.n_lps += 1
-        self.polished = False
         if out == "optimal":
             val = float(eng.x[lay.ik].sum())
+            self.lam = eng.lam.copy() if isinstance(eng, LeanDaqpEngine) else None
+            x = eng.x.copy()
             if point:
                 self.y = None
-                self.lam = eng.lam.copy() if isinstance(eng, LeanDaqpEngine) else None
-                return out, val, val, eng.x.copy()
-            A, bl, bu = lay.A[0], lay.bl[0], lay.bu[0]
-            y = eng.y
-            ub = c.bound(y, A, bl, bu)
-            if isinstance(eng, LeanDaqpEngine) and self.best + 0.5 * self.gap < ub \
-                    <= self.best + PRECISE_BAND:
-                # DAQP's multipliers are accurate to ~1e-9: re-solved on its working set
-                sol = polish(A, bl, bu, lay.f, eng.x, eng.lam)
-                if sol is not None:
-                    self.polished = True
-                    ub2 = c.bound(sol[1], A, bl, bu)
-                    if ub2 < ub:
-                        ub, y = ub2, sol[1]
-            self.y = y.copy()
-            return out, val, max(ub, k_low), eng.x.copy()
+                return out, val, val, x
+            self.y = eng.y.copy()
+            self.last_cell = (lo, hi, k_bar, k_low, x, self.lam)
+            return out, val, max(c.bound(self.y, lay.A[0], lay.bl[0], lay.bu[0]), k_low), x
         self.y = self.lam = None
         if out == "infeasible":
             return out, -np.inf, -np.inf, np.empty(0)
@@ -823,9 +813,6 @@ class _Search:
                 self.closed.append(cell)
                 return
         st, _, ub, x = self._lp(lo, hi, k_bar, k_low=k_low)
-        if st == "optimal" and not self.polished \
-                and self.best + 0.5 * gap < ub <= self.best + PRECISE_BAND:
-            st, _, ub, x = self._lp(lo, hi, k_bar, precise=True, k_low=k_low)
         cell.y = self.y
         self.n_cells += 1
         if st != "optimal":
@@ -840,7 +827,12 @@ class _Search:
                 # a better incumbent raises K̲: the same cell once more, tighter
                 st, _, ub2, _ = self._lp(lo, hi, _above(ub), precise=self.precise_points,
                                          k_low=self._k_low(gap))
-                ub = min(ub, ub2) if st == "optimal" else -np.inf
+                if st == "optimal" and ub2 < ub:
+                    ub, cell.y = ub2, self.y
+                elif st != "optimal":
+                    ub = -np.inf
+        if self.best + 0.5 * gap < ub <= self.best + PRECISE_BAND:
+            ub = min(ub, self._precise_bound(cell))
         if ub > self.best + 0.5 * gap:
             heapq.heappush(self.heap, (-ub, self.counter, cell))
             self.counter += 1
@@ -848,6 +840,31 @@ class _Search:
             self.pruned = max(self.pruned, ub)
             cell.empty = ub <= self._k_low(gap)
             self.closed.append(cell)
+
+    def _precise_bound(self, cell: _Cell) -> float:
+        """The last cell LP's bound with exact multipliers: DAQP's polished, else HiGHS'.
+
+        DAQP's multipliers are accurate to ~1e-9, so a bound within `PRECISE_BAND` of the
+        incumbent may be above it by their error only. The cell LP is filled again and
+        DAQP's answer polished on its working set (`polish`); where that fails, HiGHS'
+        simplex solves it. Either bound is safe (`_Cells.bound`); ``cell.y`` takes the
+        multipliers of the smaller.
+        """
+        lo, hi, k_bar, k_low, x, lam = self.last_cell
+        c, lay = self.cells, self.cells.lay
+        if lam is not None:
+            c.fill_own(lo, hi, k_bar, False, k_low)
+            A, bl, bu = lay.A[0], lay.bl[0], lay.bu[0]
+            sol = polish(A, bl, bu, lay.f, x, lam)
+            if sol is not None:
+                ub = max(c.bound(sol[1], A, bl, bu), k_low)
+                cell.y = sol[1]
+                return ub
+        st, _, ub, _ = self._lp(lo, hi, k_bar, precise=True, k_low=k_low)
+        if st != "optimal":
+            return -np.inf
+        cell.y = self.y
+        return ub
 
     def _open_many(self, cells: list[_Cell], parent_ub: float, gap: float) -> None:
         """`_open` of many cells at once: their safe bounds stacked, one LP for them all.
