@@ -283,3 +283,31 @@ def test_sample_type_is_unchanged():
     h = C.p3_consistent(smp, engine="highs")
     assert r.certified and h.certified
     assert r.value == pytest.approx(h.value, abs=GAP2)
+
+
+def test_a_false_daqp_point_is_never_reported(monkeypatch):
+    """DAQP's answers are taken unchecked during the search; one that is not a point of its
+    LP (here every third, Σk inflated) may mislead the search but is never reported: the
+    incumbent is checked, polished or re-solved, and the search repeated by HiGHS.
+    """
+    from .test_consistent import worst_row
+
+    smps = [random_sample(seed, n_arms=3, d=3) for seed in (12, 13)]
+    clean = [C.p3_consistent(smp, engine="highs") for smp in smps]
+    original = LeanDaqpEngine._solve_warm
+    calls = {"n": 0}
+
+    def lying(self, k):
+        ok = original(self, k)
+        calls["n"] += 1
+        if ok and calls["n"] % 3 == 0:
+            self.x[self.data.ik] += 1e-3  # type: ignore[attr-defined]
+        return ok
+
+    monkeypatch.setattr(LeanDaqpEngine, "_solve_warm", lying)
+    for smp, ref in zip(smps, clean, strict=True):
+        r = C.p3_consistent(smp)
+        assert r.certified
+        assert r.value == pytest.approx(ref.value, abs=GAP2)
+        assert worst_row(smp, r) <= 1e-8
+    assert calls["n"] > 3

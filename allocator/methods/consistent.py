@@ -733,9 +733,10 @@ class _Search:
         k_low = min(k_low, k_bar) if not point else 0.0
         c.fill_own(lo, hi, k_bar, point, k_low)
         eng = self._engine(precise)
-        # a cell's answer enters only its safe bound and a candidate point: DAQP's as it is
-        out = eng.solve_unchecked() if not point and isinstance(eng, LeanDaqpEngine) \
-            else eng.solve()
+        # DAQP's answer as it is: a cell's enters only its safe bound and a candidate point;
+        # a point's only the incumbent, and the reported incumbent is checked as a point of
+        # its LP (`_exact_point`, else polished or re-solved by HiGHS) before it is reported
+        out = eng.solve_unchecked() if isinstance(eng, LeanDaqpEngine) else eng.solve()
         self.n_lps += 1
         if out == "optimal":
             val = float(eng.x[lay.ik].sum())
