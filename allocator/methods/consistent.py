@@ -868,12 +868,13 @@ class _Search:
         return ub
 
     def _open_many(self, cells: list[_Cell], parent_ub: float, gap: float) -> None:
-        """`_open` of many cells at once: their safe bounds stacked, one LP for them all.
+        """`_open` of many cells at once: filled and bounded as stacked arrays.
 
         Every cell is filled at once (`_Cells.fill_many`). A cell with the multipliers
         of its LP at an earlier sample is bounded by them first (any multipliers give a
-        valid bound); the cells left open are solved together as one block-diagonal LP
-        (`StackedDaqp`) and bounded by its multipliers. A cell whose bound is then within
+        valid bound, so stale ones can only fail to close it); the cells left open are
+        solved in one call (`StackedDaqp`, one DAQP model warm through them) and bounded
+        by their new multipliers (`_Cells.bounds`). A cell whose bound is then within
         half the gap of the incumbent closes; every other goes through `_open`.
         """
         if not cells:
