@@ -311,3 +311,15 @@ def test_a_false_daqp_point_is_never_reported(monkeypatch):
         assert r.value == pytest.approx(ref.value, abs=GAP2)
         assert worst_row(smp, r) <= 1e-8
     assert calls["n"] > 3
+
+
+@pytest.mark.parametrize(("lo", "hi", "k_low"),
+                         [(-0.3, 0.2, 0.5), (0.1, 0.4, 0.0), (-0.5, -0.2, 1.0)])
+def test_cell_numbers_of_a_line_are_the_general_ones(lo, hi, k_low):
+    """θ of a 1-D cell (written out) against the same numbers of a 2-D cell, coordinate 0."""
+    kb = 1.7
+    one = C._Cells._theta(np.array([lo]), np.array([hi]), kb, k_low)
+    two = C._Cells._theta(np.array([lo, 0.0]), np.array([hi, 0.0]), kb, k_low)
+    np.testing.assert_array_equal(one[:10], two[0:20:2])  # each name's first coordinate
+    assert one[10:12].tolist() == [kb, k_low]
+    assert one[12] == pytest.approx(kb * (1 + max(abs(lo), abs(hi))) if k_low else 0.0)

@@ -494,6 +494,12 @@ class _Cells:
     def _theta(lo: np.ndarray, hi: np.ndarray, k_bar: float, k_low: float) -> np.ndarray:
         """θ of the cell [lo, hi] with K̲ ≤ K ≤ K̄ (`_Layout._THETA`)."""
         kb, kl = float(k_bar), float(k_low)
+        if lo.size == 1:  # the plane and the line in space: the same numbers, written out
+            lw, hg = float(lo[0]), float(hi[0])
+            lw0, hg0 = min(lw, 0.0), max(hg, 0.0)
+            em = kb * (1.0 + max(abs(lw), abs(hg))) if kl else 0.0
+            return np.array((lw, hg, lw0, hg0, kb * lw0, kb * hg0, -kb * hg, -kb * lw,
+                             -kl * lw, -kl * hg, kb, kl, em))
         lo_l, hi_l = lo.tolist(), hi.tolist()
         lo0, hi0 = [min(v, 0.0) for v in lo_l], [max(v, 0.0) for v in hi_l]
         e_max = kb * (1.0 + max([abs(v) for v in lo_l + hi_l], default=0.0)) if kl else 0.0
