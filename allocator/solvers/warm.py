@@ -46,7 +46,6 @@ from typing import Any
 import daqp
 import highspy
 import numpy as np
-from scipy.linalg import lapack, qr
 
 from ..errors import SolverNotFound
 from .base import OUTCOMES, quiet_stdout
@@ -457,6 +456,8 @@ def outcome_names(code: np.ndarray) -> np.ndarray:
 
 
 # --- One small dense LP solved many times in a row, with exact multipliers on demand -----------
+
+from scipy.linalg import lapack, qr  # noqa: E402  (LAPACK's LU and QR for `polish`)
 
 
 class LeanDaqpEngine(DaqpEngine):
