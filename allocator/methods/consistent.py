@@ -892,8 +892,9 @@ class _Search:
         c = self.cells
         k_bar = min(_above(parent_ub), K_CAP)
         k_low = min(self._k_low(gap), k_bar)
-        lo = np.array([self._u(cl.lo) for cl in cells])
-        hi = np.array([self._u(cl.hi) for cl in cells])
+        width = c.root_hi - c.root_lo
+        lo = c.root_lo + np.array([cl.lo for cl in cells]) * width
+        hi = c.root_lo + np.array([cl.hi for cl in cells]) * width
         A, bl, bu = c.fill_many(lo, hi, k_bar, k_low)
         ub = np.full(len(cells), np.inf)
         old = [j for j, cl in enumerate(cells) if cl.y is not None]
