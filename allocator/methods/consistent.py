@@ -751,9 +751,24 @@ class _Search:
             if point:
                 self.y = None
                 return out, val, val, x
+            ub = max(c.bound(eng.y, lay.A[0], lay.bl[0], lay.bu[0]), k_low)
+            if ub > self.best + 0.5 * self.gap and isinstance(eng, LeanDaqpEngine) \
+                    and not eng.admits(eng.x):
+                # the cell stays open on this answer: DAQP's LP mode may report an optimum
+                # of an infeasible cell, so HiGHS settles it
+                out = eng.settle(0)
+                if out != "optimal":
+                    self.y = self.lam = None
+                    if out == "infeasible":
+                        return out, -np.inf, -np.inf, np.empty(0)
+                    raise SolverFailed(eng.backend, eng.status,
+                                       why=f"P3′ cell LP at t = {c.t:.4f} s")
+                x, self.lam = eng.x.copy(), None
+                val = float(x[lay.ik].sum())
+                ub = max(c.bound(eng.y, lay.A[0], lay.bl[0], lay.bu[0]), k_low)
             self.y = eng.y.copy()
             self.last_cell = (lo, hi, k_bar, k_low, x, self.lam)
-            return out, val, max(c.bound(self.y, lay.A[0], lay.bl[0], lay.bu[0]), k_low), x
+            return out, val, ub, x
         self.y = self.lam = None
         if out == "infeasible":
             return out, -np.inf, -np.inf, np.empty(0)
