@@ -460,7 +460,7 @@ class _Cells:
         self.root_lo, self.root_hi = st.root_lo[s, :p].copy(), st.root_hi[s, :p].copy()
         self._k_bar = float(st.k_bar[s])
         self.templates = {}
-        self.buffers = {}  # per mode: A, bl, bu before a cell's numbers, as `_Layout.buf`
+        self.buffers = {}  # per mode: A, bl, bu before a cell's numbers, as ``_Layout.buf``
         for mode, (tl, tu) in lay.templates.items():
             tl, tu = tl.copy(), tu.copy()
             tl[n:n + nt], tu[n:n + nt] = self.row_lo, self.row_hi
@@ -509,7 +509,7 @@ class _Cells:
 
     def fill_own(self, lo: np.ndarray, hi: np.ndarray, k_bar: float, point: bool,
                  k_low: float = 0.0) -> None:
-        """`fill` into the layout's own instance (`_Layout.buf`): one copy and one scatter."""
+        """`fill` into the layout's own instance (``_Layout.buf``): one copy and one scatter."""
         lay = self.lay
         theta = self._theta(lo, hi, k_bar, 0.0 if point else float(k_low))
         pos, src, sign = lay.scatter[point]
@@ -530,7 +530,7 @@ class _Cells:
                                 -kl * lo, -kl * hi, np.full((C, 1), kb), np.full((C, 1), kl),
                                 e_max[:, None]), axis=1)
         pos, src, sign = lay.scatter[False]
-        buf = np.tile(self.buffers[False], (C, 1))  # each row as `_Layout.buf`
+        buf = np.tile(self.buffers[False], (C, 1))  # each row as ``_Layout.buf``
         buf[:, pos] = theta[:, src] * sign
         mn, nm = lay.m * lay.n, lay.n + lay.m
         return (buf[:, :mn].reshape(C, lay.m, lay.n), buf[:, mn:mn + nm], buf[:, mn + nm:])
