@@ -24,9 +24,13 @@ gap: upper_bound − value ≤ ``gap`` on Σk.
 
 Every bound is a safe dual bound (`_Cells.bound`): valid for any multipliers,
 tight for the solver's. The LPs are one dense program per sample refilled in
-place: DAQP (warm-started) bounds the cells and evaluates the points; HiGHS'
-simplex (one persistent model, only changed entries passed) re-solves the cells
-whose bound is within `PRECISE_BAND` of the incumbent and the reported point.
+place: DAQP (warm-started) bounds the cells and evaluates the points. Where
+precision decides (a cell whose bound is within `PRECISE_BAND` of the incumbent,
+the reported point unless DAQP's meets every row to `POINT_TOL`), DAQP's answer is
+polished on its working set (`solvers.warm.polish`); where that fails, HiGHS'
+simplex re-solves it. Along a trajectory (`p3_consistent_series`) the samples'
+numbers are computed at once (`stack`), and the cells kept from the last sample are
+bounded together (`_Search._open_many`).
 """
 
 from __future__ import annotations
@@ -41,7 +45,7 @@ import numpy as np
 
 from ..errors import AllocatorError, SolverFailed
 from ..sample import Sample, Samples
-from ..solvers.warm import LPArrays, WarmEngine, make_engine
+from ..solvers.warm import LeanDaqpEngine, LPArrays, StackedDaqp, WarmEngine, make_engine, polish
 from ..spatial import force_part
 
 GAP = 1e-9  # default absolute gap on Σk (dimensionless) between the bound and the value
@@ -51,9 +55,11 @@ RANK_TOL = 1e-10  # [N·m] singular value of the c_i below which their hull is f
 MIN_WIDTH = 1e-13  # [N·m] cell width below which a cell is not split further
 POINT_TOL = 1e-10  # [utilisation] a DAQP point within this of every row and bound is exact
 HOLD = 20  # samples before the halves of a failed merge may merge again
+JUMP = 4.0  # a step of the optimum this many times the last one is a jump, not a motion
 SPLIT_AROUND = 1e-3  # a cell holding the incumbent is cut to 2·this of its width around it
 SLACK_COST = 1.0  # cost of the slack e in a cell's objective Σk − SLACK_COST·e (any ≥ 0 is valid)
 PRECISE_BAND = 1e-7  # a DAQP bound this close above the incumbent is re-solved by HiGHS
+STACK = 256  # samples whose cell numbers a series computes at once
 ENGINES = ("daqp", "highs")  # the LP layer's engines a search can run on
 HIGHS_OPTIONS: dict[str, Any] = {
     "primal_feasibility_tolerance": 1e-10,  # [utilisation] rows of the torque limits
@@ -136,24 +142,51 @@ def moment_hull(sample: Sample) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         affine hull (p = 0 where every c_i is equal, e.g. f_o = 0 or r_i ∥ f_o);
         U (N, p), the coordinates u_i of c_i = μ₀ + Eᵀ u_i.
     """
-    f = force_part(sample.wrench_object)
-    r = sample.grasp_offsets
-    c = np.empty_like(r)  # −(r × f), written out: np.cross costs more than the rest here
-    c[:, 0] = r[:, 2] * f[1] - r[:, 1] * f[2]
-    c[:, 1] = r[:, 0] * f[2] - r[:, 2] * f[0]
-    c[:, 2] = r[:, 1] * f[0] - r[:, 0] * f[1]  # [N·m]
-    if sample.d == 3:
-        c[:, [0, 2]] = 0.0  # the plane's moment is the y component
-    mu0 = c.mean(axis=0)
-    D = c - mu0
-    if sample.n_arms < 2 or not np.any(D):
-        return mu0, np.zeros((0, 3)), np.zeros((sample.n_arms, 0))
-    _, s, vt = np.linalg.svd(D, full_matrices=False)
-    p = int(np.sum(s > RANK_TOL))
-    E = vt[:p]
-    if p == 1:  # one orientation of the line, so that its fractions carry from sample to sample
-        E = E * np.sign(E[0, np.argmax(np.abs(E[0]))])
-    return mu0, E, D @ E.T
+    mu0, E, U, p = moment_hulls(sample.wrench_object[None], sample.grasp_offsets[None])
+    q = int(p[0])
+    return mu0[0], E[0, :q], U[0, :, :q]
+
+
+def moment_hulls(wrench: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, ...]:
+    """`moment_hull` of S samples at once: wrench (S, d), offsets (S, N, 3).
+
+    Returns:
+        μ₀ (S, 3); E (S, 2, 3) and U (S, N, 2), of which the first p[s] rows (columns)
+        are sample s's; p (S,) int.
+    """
+    S, N = offsets.shape[:2]
+    f = force_part(wrench)[:, None, :]  # (S, 1, 3)
+    r = offsets
+    c = np.empty_like(r)  # −(r × f), written out
+    c[..., 0] = r[..., 2] * f[..., 1] - r[..., 1] * f[..., 2]
+    c[..., 1] = r[..., 0] * f[..., 2] - r[..., 2] * f[..., 0]
+    c[..., 2] = r[..., 1] * f[..., 0] - r[..., 0] * f[..., 1]  # [N·m]
+    E = np.zeros((S, 2, 3))
+    U = np.zeros((S, N, 2))
+    if wrench.shape[1] == 3:  # the plane's moment is the y component: E = e_y where it varies
+        c[..., 0] = c[..., 2] = 0.0
+        mu0 = c.mean(axis=1)
+        D = c[..., 1] - mu0[:, 1:2]  # (S, N)
+        p = (np.sqrt(np.einsum("sn,sn->s", D, D)) > RANK_TOL).astype(int)
+        if N < 2:
+            p[:] = 0
+        E[p == 1, 0, 1] = 1.0
+        U[:, :, 0] = np.where(p[:, None] == 1, D, 0.0)
+        return mu0, E, U, p
+    mu0 = c.mean(axis=1)
+    D = c - mu0[:, None, :]
+    _, sv, vt = np.linalg.svd(D, full_matrices=False)  # (S, min(N, 3)), (S, ·, 3)
+    p = np.minimum(np.sum(sv > RANK_TOL, axis=1), 2) if N >= 2 else np.zeros(S, int)
+    p[~np.any(D.reshape(S, -1), axis=1)] = 0
+    for q in range(2):
+        has = p > q
+        E[has, q] = vt[has, q]
+    one = p == 1  # one orientation of the line, so that its fractions carry along
+    if one.any():
+        e = E[one, 0]
+        E[one, 0] = e * np.sign(e[np.arange(e.shape[0]), np.argmax(np.abs(e), axis=1)])[:, None]
+    U = np.einsum("snk,sqk->snq", D, E)
+    return mu0, E, U, p
 
 
 class _Layout(LPArrays):
@@ -242,6 +275,11 @@ class _Layout(LPArrays):
         pattern[rows[:, None], self.iw[arm]] = True
         pattern[self.r_sum[:, None], self.ik[None]] = True
         self._pattern = pattern
+        self.A0_flat = A.reshape(-1).copy()
+        self.pos_k = rows * n + self.ik[arm]  # where a sample writes its numbers in A
+        self.pos_a = rows * n + self.ia[arm]
+        self.pos_w = rows[:, None] * n + self.iw[arm]  # (nt, p)
+        self.pos_sum = self.r_sum[:, None] * n + self.ik[None]  # (p, N)
         # the bounds of [x; A x] at a cell and at a point, before the per-cell numbers
         bl, bu = np.full(n + m, -np.inf), np.full(n + m, np.inf)
         bl[self.ik], bl[self.iK], bl[self.ia], bu[self.ia] = 0.0, 0.0, 0.0, 1.0
@@ -259,6 +297,19 @@ class _Layout(LPArrays):
         self.sides_ok = {mode: (np.isfinite(t[0][n:]), np.isfinite(t[1][n:]))
                          for mode, t in self.templates.items()}
         self.gathers = {mode: self._gathers(mode) for mode in (False, True)}
+        # the one instance's A, bl, bu as views of one buffer, which a cell writes at once
+        mn = m * n
+        self.buf = np.concatenate((self.A.reshape(-1), self.bl.reshape(-1), self.bu.reshape(-1)))
+        self.A = self.buf[:mn].reshape(1, m, n)
+        self.A2 = self.A.reshape(1, mn)
+        self.bl = self.buf[mn:mn + n + m].reshape(1, n + m)
+        self.bu = self.buf[mn + n + m:].reshape(1, n + m)
+        self.scatter = {}  # per mode: (where in buf, θ index, ±1), the gathers in one
+        for mode, g in self.gathers.items():
+            pos = np.concatenate((g["A"][0], mn + g["bl"][0], mn + n + m + g["bu"][0]))
+            src = np.concatenate((g["A"][1], g["bl"][1], g["bu"][1]))
+            sign = np.concatenate((g["A"][2], g["bl"][2], g["bu"][2]))
+            self.scatter[mode] = (pos, src, sign)
 
     # θ, the numbers a cell writes: lo, hi, lo0 = min(lo, 0), hi0 = max(hi, 0), K̄ lo0,
     # K̄ hi0, −K̄ hi, −K̄ lo, −K̲ lo, −K̲ hi (p each), then K̄, K̲, e_max
@@ -307,41 +358,114 @@ class _Layout(LPArrays):
         return self._pattern
 
 
+@dataclass(frozen=True)
+class _Stack:
+    """The numbers of S samples' cell LPs, computed at once (`stack`); `_Cells` takes one row.
+
+    Attributes (nt torque rows of the team, scaled by 1/τ_max):
+        t (S,); p (S,) the hull's dimension; mu0 (S, 3), E (S, 2, 3), U (S, N, 2) the
+        hull (`moment_hulls`); colk (S, nt) the rows' coefficient of k_i; cola (S, nt)
+        of α_i (the moment μ₀); colw (S, nt, 2) of w_i; row_lo, row_hi (S, nt) the rows'
+        bounds; root_lo, root_hi (S, 2) the box of the u_i; k_bar (S,) a bound of K from
+        each row alone (`_Cells.k_bar`).
+    """
+
+    t: np.ndarray
+    p: np.ndarray
+    mu0: np.ndarray
+    E: np.ndarray
+    U: np.ndarray
+    colk: np.ndarray
+    cola: np.ndarray
+    colw: np.ndarray
+    row_lo: np.ndarray
+    row_hi: np.ndarray
+    root_lo: np.ndarray
+    root_hi: np.ndarray
+    k_bar: np.ndarray
+
+
+def stack(wrench: np.ndarray, offsets: np.ndarray, jacobians: tuple[np.ndarray, ...],
+          tau_bias: tuple[np.ndarray, ...], tau_max: tuple[np.ndarray, ...],
+          t: np.ndarray) -> _Stack:
+    """`_Stack` of S samples: wrench (S, d), offsets (S, N, 3), per arm J (S, d, n_i), τ' (S, n_i).
+
+    The same numbers as `moment_hull` and one sample's rows give, for every sample at once.
+    """
+    mu0, E, U, p = moment_hulls(wrench, offsets)
+    S, d = wrench.shape
+    tm = np.concatenate(tau_max)
+    Js = np.concatenate([np.swapaxes(J, 1, 2) for J in jacobians], axis=1) / tm[:, None]
+    b = np.concatenate(tau_bias, axis=1) / tm  # (S, nt)
+    if d == 3:
+        Mm = np.zeros(Js.shape[:2] + (3,))
+        Mm[..., 1] = Js[..., 2]  # the plane's moment is the y component
+    else:
+        Mm = Js[..., 3:]
+    colk = np.einsum("snd,sd->sn", Js, wrench)  # per unit k
+    cola = np.einsum("snk,sk->sn", Mm, mu0)
+    colw = np.einsum("snk,sqk->snq", Mm, E)
+    row_lo, row_hi = -1.0 - b, 1.0 - b
+    has = np.arange(2)[None, :] < p[:, None]  # (S, 2) coordinates in use
+    root_lo = np.where(has, U.min(axis=1), 0.0)
+    root_hi = np.where(has, U.max(axis=1), 0.0)
+    # K̄: the moment term of row j, t_j = cola_j + colw_j · u, over the corners of the box
+    t_lo, t_hi = cola.copy(), cola.copy()
+    for q in range(2):
+        ends = np.stack([colw[..., q] * root_lo[:, q:q + 1], colw[..., q] * root_hi[:, q:q + 1]])
+        t_lo += ends.min(axis=0)
+        t_hi += ends.max(axis=0)
+    t_lo, t_hi = np.minimum(t_lo, 0.0), np.maximum(t_hi, 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cap = np.where(colk > 1e-12, (row_hi - t_lo) / colk,
+                       np.where(colk < -1e-12, (row_lo - t_hi) / colk, np.inf))
+    arm = np.repeat(np.arange(len(jacobians)), [J.shape[2] for J in jacobians])
+    per_arm = np.full((S, len(jacobians)), np.inf)
+    for i in range(len(jacobians)):
+        per_arm[:, i] = cap[:, arm == i].min(axis=1)
+    k_bar = np.maximum(per_arm, 0.0).sum(axis=1)
+    return _Stack(t=np.asarray(t, float), p=p, mu0=mu0, E=E, U=U, colk=colk, cola=cola,
+                  colw=colw, row_lo=row_lo, row_hi=row_hi, root_lo=root_lo, root_hi=root_hi,
+                  k_bar=k_bar)
+
+
+def _stack_of(sample: Sample) -> _Stack:
+    return stack(sample.wrench_object[None], sample.grasp_offsets[None],
+                 tuple(J[None] for J in sample.jacobians),
+                 tuple(b[None] for b in sample.tau_bias), sample.tau_max,
+                 np.array([sample.t]))
+
+
 class _Cells:
     """One sample's cell LPs: `_Layout`'s numbers at that sample, filled for many cells at once."""
 
-    def __init__(self, lay: _Layout, sample: Sample, mu0: np.ndarray, E: np.ndarray,
-                 U: np.ndarray) -> None:
-        self.lay, self.t = lay, sample.t
-        p, nt = lay.p, lay.nt
-        A = lay.A0.copy()
-        J = np.concatenate([Ji.T for Ji in sample.jacobians])  # (nt, d) stacked Jᵢᵀ
-        tm = np.concatenate(sample.tau_max)
-        b = np.concatenate(sample.tau_bias)
-        Js = J / tm[:, None]  # utilisation per unit wrench
-        if sample.d == 3:
-            Mm = np.zeros((nt, 3))
-            Mm[:, 1] = Js[:, 2]  # the plane's moment is the y component
-        else:
-            Mm = Js[:, 3:]
-        arm = lay.torque_rows
-        rows = np.arange(nt)
-        A[rows, lay.ik[arm]] = Js @ sample.wrench_object  # per unit k
-        A[rows, lay.ia[arm]] = Mm @ mu0
+    def __init__(self, lay: _Layout, sample: Sample | None = None, *,
+                 stacked: _Stack | None = None, s: int = 0) -> None:
+        """The cells of ``sample``, or of row ``s`` of ``stacked`` (`stack`)."""
+        if stacked is None:
+            assert sample is not None
+            stacked, s = _stack_of(sample), 0
+        st = stacked
+        self.lay, self.t = lay, float(st.t[s])
+        p, nt, n = lay.p, lay.nt, lay.n
+        A1 = lay.A0_flat.copy()
+        A1[lay.pos_k] = st.colk[s]
+        A1[lay.pos_a] = st.cola[s]
         if p:
-            A[rows[:, None], lay.iw[arm]] = Mm @ E.T
-            A[lay.r_sum[:, None], lay.ik[None]] = U.T  # Σ u_i k_i = z
-        self.A = A
-        self.row_lo, self.row_hi = -1.0 - b / tm, 1.0 - b / tm
-        self.root_lo = U.min(axis=0) if p else np.zeros(0)
-        self.root_hi = U.max(axis=0) if p else np.zeros(0)
-        self.A1 = A.reshape(-1)
-        n = lay.n
+            A1[lay.pos_w] = st.colw[s, :, :p]
+            A1[lay.pos_sum] = st.U[s, :, :p].T  # Σ u_i k_i = z
+        self.A1 = A1
+        self.A = A1.reshape(lay.m, n)
+        self.row_lo, self.row_hi = st.row_lo[s], st.row_hi[s]
+        self.root_lo, self.root_hi = st.root_lo[s, :p].copy(), st.root_hi[s, :p].copy()
+        self._k_bar = float(st.k_bar[s])
         self.templates = {}
+        self.buffers = {}  # per mode: A, bl, bu before a cell's numbers, as ``_Layout.buf``
         for mode, (tl, tu) in lay.templates.items():
             tl, tu = tl.copy(), tu.copy()
             tl[n:n + nt], tu[n:n + nt] = self.row_lo, self.row_hi
             self.templates[mode] = (tl, tu)
+            self.buffers[mode] = np.concatenate((A1, tl, tu))
 
     def fill(self, lo: np.ndarray, hi: np.ndarray, k_bar: float, point: bool,
              A: np.ndarray, bl: np.ndarray, bu: np.ndarray, k_low: float = 0.0) -> None:
@@ -356,13 +480,7 @@ class _Cells:
         of the LP bounds those points' Σk.
         """
         lay = self.lay
-        kb, kl = float(k_bar), (0.0 if point else float(k_low))
-        lo_l, hi_l = lo.tolist(), hi.tolist()
-        lo0, hi0 = [min(v, 0.0) for v in lo_l], [max(v, 0.0) for v in hi_l]
-        e_max = kb * (1.0 + max([abs(v) for v in lo_l + hi_l], default=0.0)) if kl else 0.0
-        theta = np.array(lo_l + hi_l + lo0 + hi0 + [kb * v for v in lo0] + [kb * v for v in hi0]
-                         + [-kb * v for v in hi_l] + [-kb * v for v in lo_l]
-                         + [-kl * v for v in lo_l] + [-kl * v for v in hi_l] + [kb, kl, e_max])
+        theta = self._theta(lo, hi, k_bar, 0.0 if point else float(k_low))
         g = lay.gathers[point]
         A2 = A.reshape(-1)
         A2[:] = self.A1
@@ -371,6 +489,65 @@ class _Cells:
         bu[:] = tu
         for out, (pos, src, sign) in ((A2, g["A"]), (bl, g["bl"]), (bu, g["bu"])):
             out[pos] = theta[src] * sign
+
+    @staticmethod
+    def _theta(lo: np.ndarray, hi: np.ndarray, k_bar: float, k_low: float) -> np.ndarray:
+        """θ of the cell [lo, hi] with K̲ ≤ K ≤ K̄ (`_Layout._THETA`)."""
+        kb, kl = float(k_bar), float(k_low)
+        if lo.size == 1:  # the plane and the line in space: the same numbers, written out
+            lw, hg = float(lo[0]), float(hi[0])
+            lw0, hg0 = min(lw, 0.0), max(hg, 0.0)
+            em = kb * (1.0 + max(abs(lw), abs(hg))) if kl else 0.0
+            return np.array((lw, hg, lw0, hg0, kb * lw0, kb * hg0, -kb * hg, -kb * lw,
+                             -kl * lw, -kl * hg, kb, kl, em))
+        lo_l, hi_l = lo.tolist(), hi.tolist()
+        lo0, hi0 = [min(v, 0.0) for v in lo_l], [max(v, 0.0) for v in hi_l]
+        e_max = kb * (1.0 + max([abs(v) for v in lo_l + hi_l], default=0.0)) if kl else 0.0
+        return np.array(lo_l + hi_l + lo0 + hi0 + [kb * v for v in lo0] + [kb * v for v in hi0]
+                        + [-kb * v for v in hi_l] + [-kb * v for v in lo_l]
+                        + [-kl * v for v in lo_l] + [-kl * v for v in hi_l] + [kb, kl, e_max])
+
+    def fill_own(self, lo: np.ndarray, hi: np.ndarray, k_bar: float, point: bool,
+                 k_low: float = 0.0) -> None:
+        """`fill` into the layout's own instance (``_Layout.buf``): one copy and one scatter."""
+        lay = self.lay
+        theta = self._theta(lo, hi, k_bar, 0.0 if point else float(k_low))
+        pos, src, sign = lay.scatter[point]
+        buf = lay.buf
+        buf[:] = self.buffers[point]
+        buf[pos] = theta[src] * sign
+
+    def fill_many(self, lo: np.ndarray, hi: np.ndarray, k_bar: float, k_low: float
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """`fill` of C cells at once (lo, hi (C, p)): A (C, m, n), bl and bu (C, n + m)."""
+        lay = self.lay
+        kb, kl = float(k_bar), float(k_low)
+        C = lo.shape[0]
+        lo0, hi0 = np.minimum(lo, 0.0), np.maximum(hi, 0.0)
+        span = np.maximum(np.abs(lo).max(axis=1, initial=0.0), np.abs(hi).max(axis=1, initial=0.0))
+        e_max = kb * (1.0 + span) if kl else np.zeros(C)
+        theta = np.concatenate((lo, hi, lo0, hi0, kb * lo0, kb * hi0, -kb * hi, -kb * lo,
+                                -kl * lo, -kl * hi, np.full((C, 1), kb), np.full((C, 1), kl),
+                                e_max[:, None]), axis=1)
+        pos, src, sign = lay.scatter[False]
+        buf = np.tile(self.buffers[False], (C, 1))  # each row as ``_Layout.buf``
+        buf[:, pos] = theta[:, src] * sign
+        mn, nm = lay.m * lay.n, lay.n + lay.m
+        return (buf[:, :mn].reshape(C, lay.m, lay.n), buf[:, mn:mn + nm], buf[:, mn + nm:])
+
+    def bounds(self, y: np.ndarray, A: np.ndarray, bl: np.ndarray, bu: np.ndarray
+               ) -> np.ndarray:
+        """`bound` of C cells at once: y (C, m), A (C, m, n), bl and bu (C, n + m); (C,)."""
+        n = self.lay.n
+        rl, ru = bl[:, n:], bu[:, n:]
+        lo_ok, hi_ok = np.isfinite(rl), np.isfinite(ru)
+        y_lo = np.where(lo_ok & (y > 0), y, 0.0)
+        y_hi = np.where(hi_ok & (y < 0), y, 0.0)
+        g = self.lay.f - np.einsum("cm,cmn->cn", y_lo + y_hi, A)
+        low = np.minimum(g * bl[:, :n], g * bu[:, :n]).sum(axis=1)
+        low += np.einsum("cm,cm->c", y_lo, np.where(lo_ok, rl, 0.0))
+        low += np.einsum("cm,cm->c", y_hi, np.where(hi_ok, ru, 0.0))
+        return -low
 
     def bound(self, y: np.ndarray, A: np.ndarray, bl: np.ndarray, bu: np.ndarray) -> float:
         """A rigorous bound on max Σk − SLACK_COST·e over the filled LP from any row multipliers y.
@@ -381,37 +558,23 @@ class _Cells:
         """
         n = self.lay.n
         rl, ru = bl[n:], bu[n:]
-        lo_ok, hi_ok = np.isfinite(rl), np.isfinite(ru)
+        lo_ok, hi_ok = rl > -np.inf, ru < np.inf
         y_lo = np.where(lo_ok & (y > 0), y, 0.0)  # multipliers of a row's lower side
         y_hi = np.where(hi_ok & (y < 0), y, 0.0)
         g = self.lay.f - (y_lo + y_hi) @ A
-        low = float(np.minimum(g * bl[:n], g * bu[:n]).sum())
-        low += float(y_lo @ np.where(lo_ok, rl, 0.0) + y_hi @ np.where(hi_ok, ru, 0.0))
-        return -low
+        gl, gu = g * bl[:n], g * bu[:n]
+        low = np.minimum(gl, gu).sum() + y_lo @ np.where(lo_ok, rl, 0.0) \
+            + y_hi @ np.where(hi_ok, ru, 0.0)
+        return -float(low)
 
     def k_bar(self) -> float:
         """A bound on K = Σk from each torque row alone (K̄ of the first cells; inf if none).
 
         Row j of arm i, b_j + k_i a_j + t_j ≤ 1 and ≥ −1, where the moment term t_j lies
         between its values at α_i = 0 and at α_i = 1 with u at a corner of the hull's box,
-        bounds k_i by itself; the least such bound of each arm, summed, bounds K.
+        bounds k_i by itself; the least such bound of each arm, summed, bounds K (`stack`).
         """
-        lay = self.lay
-        nt, arm = lay.nt, lay.torque_rows
-        a = self.A[np.arange(nt), lay.ik[arm]]
-        corners = np.array(np.meshgrid(*zip(self.root_lo, self.root_hi, strict=True),
-                                       indexing="ij")).reshape(lay.p, -1)
-        t = self.A[np.arange(nt), lay.ia[arm]][:, None]
-        if lay.p:
-            Wt = self.A[np.arange(nt)[:, None], lay.iw[arm]]  # (nt, p)
-            t = t + Wt @ corners
-        t_lo, t_hi = np.minimum(t.min(axis=1), 0.0), np.maximum(t.max(axis=1), 0.0)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            cap = np.where(a > 1e-12, (self.row_hi - t_lo) / a,
-                           np.where(a < -1e-12, (self.row_lo - t_hi) / a, np.inf))
-        per_arm = np.full(lay.N, np.inf)
-        np.minimum.at(per_arm, arm, cap)
-        return float(np.maximum(per_arm, 0.0).sum())
+        return self._k_bar
 
 
 @dataclass(eq=False)
@@ -454,8 +617,9 @@ def _pieces(lo: np.ndarray, hi: np.ndarray, at: np.ndarray,
 def _carved(cover: list[_Cell], at: np.ndarray, half: np.ndarray) -> list[_Cell]:
     """The last sample's cells (p = 1) with [at − half, at + half] cut out, that cell first.
 
-    Neighbours that both held no point above the incumbent are merged in pairs (a merge
-    that fails splits back at its ``cut``), so the cells do not pile up along the path.
+    Runs of neighbours that held no point above the incumbent are merged into one (a merge
+    that fails splits back at its ``cut``, its last join), so the cells do not pile up
+    along the path.
     """
     a, b = max(float(at[0] - half[0]), 0.0), min(float(at[0] + half[0]), 1.0)
     rest: list[_Cell] = []
@@ -476,8 +640,12 @@ def _carved(cover: list[_Cell], at: np.ndarray, half: np.ndarray) -> list[_Cell]
         c1 = rest[j + 1] if j + 1 < len(rest) else None
         if c1 is not None and c0.empty and c1.empty and not c0.hold and not c1.hold \
                 and c0.hi[0] == c1.lo[0]:
-            merged.append(_Cell(c0.lo, c1.hi, cut=float(c0.hi[0])))
-            j += 2
+            k = j + 2  # and the empty cells after them: one cell, split back at the last join
+            while k < len(rest) and rest[k].empty and not rest[k].hold \
+                    and rest[k].lo[0] == rest[k - 1].hi[0]:
+                k += 1
+            merged.append(_Cell(c0.lo, rest[k - 1].hi, cut=float(rest[k - 1].lo[0])))
+            j = k
         else:
             merged.append(c0)
             j += 1
@@ -505,8 +673,11 @@ class _Search:
         self.engine = engine
         self._lps: dict[tuple[tuple[int, ...], int], tuple[_Layout, WarmEngine]] = {}
         self._precise: dict[tuple[tuple[int, ...], int], WarmEngine] = {}
+        self._stacked: dict[tuple[tuple[int, ...], int], StackedDaqp | None] = {}
+        self.stacked: StackedDaqp | None = None  # the cells of a layout at once (DAQP only)
         self.at: np.ndarray | None = None  # the last optimum, as fractions of the root box
         self.at_prev: np.ndarray | None = None  # and the one before
+        self.at_prev2: np.ndarray | None = None  # and the one before that
         self.key: tuple[tuple[int, ...], int] | None = None
         # the sample being solved (`solve` resets them)
         self.cells: _Cells
@@ -520,16 +691,24 @@ class _Search:
         self.y: np.ndarray | None = None  # the multipliers of the last cell LP
         self.n_lps = self.n_cells = self.counter = 0
         self.precise_points = False  # every point by HiGHS (a second search)
+        self.gap = GAP  # of the sample being solved
+        self.lam: np.ndarray | None = None  # DAQP's multipliers of the last LP
+        # the last cell LP: lo, hi, K̄, K̲, x and DAQP's multipliers (None by HiGHS)
+        self.last_cell: tuple[Any, ...] = ()
+        self.best_lam: np.ndarray | None = None  # and of the incumbent's
 
     # --- the LPs ---------------------------------------------------------------------------
     def _layout(self, sample: Sample, p: int) -> _Layout:
         key = (tuple(J.shape[1] for J in sample.jacobians), p)
         if key not in self._lps:
             lay = _Layout(key[0], p)
-            opts = {} if self.engine == "daqp" else HIGHS_OPTIONS
-            self._lps[key] = (lay, make_engine(lay, self.engine, **opts))
+            eng = LeanDaqpEngine(lay) if self.engine == "daqp" \
+                else make_engine(lay, "highs", **HIGHS_OPTIONS)
+            self._lps[key] = (lay, eng)
+            self._stacked[key] = StackedDaqp(lay) if self.engine == "daqp" else None
         if key != self.key:
-            self.at, self.at_prev, self.key = None, None, key
+            self.at, self.at_prev, self.at_prev2, self.key = None, None, None, key
+        self.stacked = self._stacked[key]
         return self._lps[key][0]
 
     def _engine(self, precise: bool) -> WarmEngine:
@@ -558,16 +737,39 @@ class _Search:
         lay = c.lay
         k_bar = min(k_bar, K_CAP)
         k_low = min(k_low, k_bar) if not point else 0.0
-        c.fill(lo, hi, k_bar, point, lay.A[0], lay.bl[0], lay.bu[0], k_low)
+        c.fill_own(lo, hi, k_bar, point, k_low)
         eng = self._engine(precise)
-        out = eng.solve()
+        # DAQP's answer as it is: a cell's enters only its safe bound and a candidate point;
+        # a point's only the incumbent, and the reported incumbent is checked as a point of
+        # its LP (`_exact_point`, else polished or re-solved by HiGHS) before it is reported
+        out = eng.solve_unchecked() if isinstance(eng, LeanDaqpEngine) else eng.solve()
         self.n_lps += 1
         if out == "optimal":
             val = float(eng.x[lay.ik].sum())
-            ub = val if point else max(c.bound(eng.y, lay.A[0], lay.bl[0], lay.bu[0]), k_low)
-            self.y = None if point else eng.y.copy()
-            return out, val, ub, eng.x.copy()
-        self.y = None
+            self.lam = eng.lam.copy() if isinstance(eng, LeanDaqpEngine) else None
+            x = eng.x.copy()
+            if point:
+                self.y = None
+                return out, val, val, x
+            ub = max(c.bound(eng.y, lay.A[0], lay.bl[0], lay.bu[0]), k_low)
+            if ub > self.best + 0.5 * self.gap and isinstance(eng, LeanDaqpEngine) \
+                    and not eng.admits(eng.x):
+                # the cell stays open on this answer: DAQP's LP mode may report an optimum
+                # of an infeasible cell, so HiGHS settles it
+                out = eng.settle(0)
+                if out != "optimal":
+                    self.y = self.lam = None
+                    if out == "infeasible":
+                        return out, -np.inf, -np.inf, np.empty(0)
+                    raise SolverFailed(eng.backend, eng.status,
+                                       why=f"P3′ cell LP at t = {c.t:.4f} s")
+                x, self.lam = eng.x.copy(), None
+                val = float(x[lay.ik].sum())
+                ub = max(c.bound(eng.y, lay.A[0], lay.bl[0], lay.bu[0]), k_low)
+            self.y = eng.y.copy()
+            self.last_cell = (lo, hi, k_bar, k_low, x, self.lam)
+            return out, val, ub, x
+        self.y = self.lam = None
         if out == "infeasible":
             return out, -np.inf, -np.inf, np.empty(0)
         raise SolverFailed(eng.backend, eng.status, why=f"P3′ cell LP at t = {c.t:.4f} s")
@@ -585,15 +787,34 @@ class _Search:
         self.tried.add(key)
         status, val, _, x = self._lp(u, u, self.k_cap, point=True, precise=self.precise_points)
         if status == "optimal" and val > self.best:
-            self.best, self.best_x, self.best_u = val, x, u.copy()
+            self.best, self.best_x, self.best_u, self.best_lam = val, x, u.copy(), self.lam
 
     def _exact_point(self, u: np.ndarray, x: np.ndarray) -> bool:
         """Whether x is a point of the LP at u to `POINT_TOL` (then no simplex is needed)."""
         lay = self.cells.lay
         A, bl, bu = lay.A[0], lay.bl[0], lay.bu[0]
-        self.cells.fill(u, u, self.k_cap, True, A, bl, bu)
+        self.cells.fill_own(u, u, self.k_cap, True)
         r = np.concatenate([x, A @ x])
         return bool(np.all(r >= bl - POINT_TOL) and np.all(r <= bu + POINT_TOL))
+
+    def _polish_point(self, upper: float, gap: float) -> bool:
+        """The incumbent's x re-solved on DAQP's working set (`polish`); True if now exact.
+
+        Kept only if the polished x is a point of the LP at the incumbent's u to
+        `POINT_TOL` (`_exact_point`, which fills that LP) and its Σk leaves the gap met.
+        """
+        if self.best_lam is None:
+            return False
+        lay = self.cells.lay
+        self.cells.fill_own(self.best_u, self.best_u, self.k_cap, True)
+        sol = polish(lay.A[0], lay.bl[0], lay.bu[0], lay.f, self.best_x, self.best_lam)
+        if sol is None or not self._exact_point(self.best_u, sol[0]):
+            return False
+        val = float(sol[0][lay.ik].sum())
+        if upper - val > gap:
+            return False
+        self.best, self.best_x = val, sol[0]
+        return True
 
     def _k_low(self, gap: float) -> float:
         """K̲ of the cells: only points above the incumbent by a quarter of the gap need a bound."""
@@ -614,8 +835,6 @@ class _Search:
                 self.closed.append(cell)
                 return
         st, _, ub, x = self._lp(lo, hi, k_bar, k_low=k_low)
-        if st == "optimal" and self.best + 0.5 * gap < ub <= self.best + PRECISE_BAND:
-            st, _, ub, x = self._lp(lo, hi, k_bar, precise=True, k_low=k_low)
         cell.y = self.y
         self.n_cells += 1
         if st != "optimal":
@@ -630,7 +849,12 @@ class _Search:
                 # a better incumbent raises K̲: the same cell once more, tighter
                 st, _, ub2, _ = self._lp(lo, hi, _above(ub), precise=self.precise_points,
                                          k_low=self._k_low(gap))
-                ub = min(ub, ub2) if st == "optimal" else -np.inf
+                if st == "optimal" and ub2 < ub:
+                    ub, cell.y = ub2, self.y
+                elif st != "optimal":
+                    ub = -np.inf
+        if self.best + 0.5 * gap < ub <= self.best + PRECISE_BAND:
+            ub = min(ub, self._precise_bound(cell))
         if ub > self.best + 0.5 * gap:
             heapq.heappush(self.heap, (-ub, self.counter, cell))
             self.counter += 1
@@ -638,6 +862,80 @@ class _Search:
             self.pruned = max(self.pruned, ub)
             cell.empty = ub <= self._k_low(gap)
             self.closed.append(cell)
+
+    def _precise_bound(self, cell: _Cell) -> float:
+        """The last cell LP's bound with exact multipliers: DAQP's polished, else HiGHS'.
+
+        DAQP's multipliers are accurate to ~1e-9, so a bound within `PRECISE_BAND` of the
+        incumbent may be above it by their error only. The cell LP is filled again and
+        DAQP's answer polished on its working set (`polish`); where that fails, HiGHS'
+        simplex solves it. Either bound is safe (`_Cells.bound`); ``cell.y`` takes the
+        multipliers of the smaller.
+        """
+        lo, hi, k_bar, k_low, x, lam = self.last_cell
+        c, lay = self.cells, self.cells.lay
+        if lam is not None:
+            c.fill_own(lo, hi, k_bar, False, k_low)
+            A, bl, bu = lay.A[0], lay.bl[0], lay.bu[0]
+            sol = polish(A, bl, bu, lay.f, x, lam)
+            if sol is not None:
+                ub = max(c.bound(sol[1], A, bl, bu), k_low)
+                cell.y = sol[1]
+                return ub
+        st, _, ub, _ = self._lp(lo, hi, k_bar, precise=True, k_low=k_low)
+        if st != "optimal":
+            return -np.inf
+        cell.y = self.y
+        return ub
+
+    def _open_many(self, cells: list[_Cell], parent_ub: float, gap: float) -> None:
+        """`_open` of many cells at once: filled and bounded as stacked arrays.
+
+        Every cell is filled at once (`_Cells.fill_many`). A cell with the multipliers
+        of its LP at an earlier sample is bounded by them first (any multipliers give a
+        valid bound, so stale ones can only fail to close it); the cells left open are
+        solved in one call (`StackedDaqp`, one DAQP model warm through them) and bounded
+        by their new multipliers (`_Cells.bounds`). A cell whose bound is then within
+        half the gap of the incumbent closes; every other goes through `_open`.
+        """
+        if not cells:
+            return
+        if self.stacked is None or self.precise_points or len(cells) == 1:
+            for cell in cells:
+                self._open(cell, parent_ub, gap)
+            return
+        c = self.cells
+        k_bar = min(_above(parent_ub), K_CAP)
+        k_low = min(self._k_low(gap), k_bar)
+        width = c.root_hi - c.root_lo
+        lo = c.root_lo + np.array([cl.lo for cl in cells]) * width
+        hi = c.root_lo + np.array([cl.hi for cl in cells]) * width
+        A, bl, bu = c.fill_many(lo, hi, k_bar, k_low)
+        ub = np.full(len(cells), np.inf)
+        old = [j for j, cl in enumerate(cells) if cl.y is not None]
+        if old:
+            Y = np.array([cells[j].y for j in old])
+            ub[old] = c.bounds(Y, A[old], bl[old], bu[old])
+        thr = self.best + 0.5 * gap
+        todo = np.flatnonzero(np.maximum(ub, k_low) > thr)
+        if todo.size:
+            _, Y, ok = self.stacked.solve(A[todo], bl[todo], bu[todo])
+            self.n_lps += todo.size
+            self.n_cells += todo.size
+            new = c.bounds(Y, A[todo], bl[todo], bu[todo])
+            for j, yj, bj, okj in zip(todo.tolist(), Y, new.tolist(), ok.tolist(), strict=True):
+                if okj and bj < ub[j]:
+                    ub[j] = bj
+                    cells[j].y = yj
+        ub = np.minimum(np.maximum(ub, k_low), parent_ub)
+        for j, cell in enumerate(cells):
+            if ub[j] <= thr:  # closed
+                self.pruned = max(self.pruned, float(ub[j]))
+                cell.empty = bool(ub[j] <= k_low)
+                self.closed.append(cell)
+            else:
+                cell.y = None  # its bound at this sample is known: solve it alone
+                self._open(cell, parent_ub, gap)
 
     def _cold_start(self, mu_start: np.ndarray | None, mu0: np.ndarray, E: np.ndarray,
                     gap: float) -> str:
@@ -666,6 +964,12 @@ class _Search:
         assert self.at is not None
         p = self.cells.lay.p
         step = np.zeros(p) if self.at_prev is None else self.at - self.at_prev
+        if self.at_prev2 is not None and self.at_prev is not None:
+            before = self.at_prev - self.at_prev2
+            if np.max(np.abs(step)) > JUMP * np.max(np.abs(before)) + 1e-4:
+                step = np.zeros(p)  # the optimum jumped (another local maximum took over)
+            else:  # the second difference too
+                step = step + (step - before)
         at = np.clip(self.at + step, 0.0, 1.0)
         half = np.clip(2.0 * np.abs(step), 1e-6, 0.05)
         self.k_cap = k_bar
@@ -674,8 +978,8 @@ class _Search:
             pieces = _carved(self.cover, at, half)
         else:
             pieces, _ = _pieces(np.zeros(p), np.ones(p), at, half)
-        for cell in pieces:  # the middle one first: its candidate lifts the incumbent
-            self._open(cell, k_bar, gap)
+        self._open(pieces[0], k_bar, gap)  # the middle one first: its candidate lifts the incumbent
+        self._open_many(pieces[1:], k_bar, gap)
         if self.heap:
             self.k_cap = min(self.k_cap, _above(max(-self.heap[0][0], self.best, self.pruned)))
 
@@ -702,17 +1006,24 @@ class _Search:
             self._open(piece, ub, gap)
 
     def solve(self, sample: Sample, gap: float = GAP, max_lps: int = MAX_LPS,
-              mu_start: np.ndarray | None = None) -> ConsistentResult:
-        """P3′ at one sample (`p3_consistent`), warm from the last sample solved here."""
+              mu_start: np.ndarray | None = None, stacked: _Stack | None = None,
+              s: int = 0) -> ConsistentResult:
+        """P3′ at one sample (`p3_consistent`), warm from the last sample solved here.
+
+        ``stacked``: the sample's numbers as row ``s`` of a `stack` (else computed here).
+        """
         if not gap > 0:
             raise AllocatorError(f"P3′: gap must be positive, got {gap}")
         t0 = perf_counter()
-        mu0, E, U = moment_hull(sample)
-        p = E.shape[0]
+        if stacked is None:
+            stacked, s = _stack_of(sample), 0
+        p = int(stacked.p[s])
+        mu0, E = stacked.mu0[s], stacked.E[s, :p]
         lay = self._layout(sample, p)
-        c = self.cells = _Cells(lay, sample, mu0, E, U)
+        c = self.cells = _Cells(lay, stacked=stacked, s=s)
         self.n_lps = self.n_cells = self.counter = 0
         self.best, self.best_x, self.best_u = -np.inf, np.empty(0), np.zeros(0)
+        self.best_lam, self.gap = None, gap
         self.stuck = self.pruned = -np.inf
         self.heap, self.tried, self.closed, self.k_cap = [], set(), [], K_CAP
         k_bar = c.k_bar() if p else np.inf
@@ -744,7 +1055,8 @@ class _Search:
         open_ub = -self.heap[0][0] if self.heap else -np.inf
         upper = max(self.best, self.stuck, self.pruned, open_ub)
         if self.engine == "daqp" and p and not self.precise_points \
-                and not self._exact_point(self.best_u, self.best_x):
+                and not self._exact_point(self.best_u, self.best_x) \
+                and not self._polish_point(upper, gap):
             # the reported point by simplex, whose value is exact to its tolerance
             st, val, _, x = self._lp(self.best_u, self.best_u, self.k_cap, point=True,
                                      precise=True)
@@ -753,12 +1065,13 @@ class _Search:
                 # search again with every point solved by HiGHS
                 self.precise_points, first = True, (self.n_lps, self.n_cells)
                 try:
-                    r = self.solve(sample, gap, max_lps, mu_start)
+                    r = self.solve(sample, gap, max_lps, mu_start, stacked, s)
                 finally:
                     self.precise_points = False
                 return dataclasses.replace(r, n_lps=r.n_lps + first[0],
                                            n_cells=r.n_cells + first[1])
             self.best, self.best_x = val, x
+        self.at_prev2 = self.at_prev
         self.at_prev = self.at
         self.at = (self.best_u - c.root_lo) / np.where(width > 0, width, 1.0)
         self.cover = sorted(self.closed + [h[2] for h in self.heap],
@@ -767,7 +1080,7 @@ class _Search:
                        self.n_lps, self.n_cells, perf_counter() - t0)
 
     def _done(self, sample: Sample, status: str, t0: float) -> ConsistentResult:
-        self.at = self.at_prev = self.cover = None
+        self.at = self.at_prev = self.at_prev2 = self.cover = None
         return _nan_result(sample, status, self.n_lps, self.n_cells, perf_counter() - t0)
 
 
@@ -853,9 +1166,16 @@ def p3_consistent_series(samples: Samples, gap: float = GAP, max_lps: int = MAX_
     runs: list[ConsistentResult] = []
     search = _Search(engine)
     mu_prev: np.ndarray | None = None
+    st: _Stack | None = None
     with progress_bar(S, "P3′", enabled=progress) as tick:
         for s in range(S):
-            r = search.solve(samples[s], gap, max_lps, mu_prev)
+            if s % STACK == 0:  # the next samples' numbers, at once
+                sl = slice(s, min(s + STACK, S))
+                st = stack(samples.wrench_object[sl], samples.grasp_offsets[sl],
+                           tuple(J[sl] for J in samples.jacobians),
+                           tuple(b[sl] for b in samples.tau_bias), samples.tau_max,
+                           samples.t[sl])
+            r = search.solve(samples[s], gap, max_lps, mu_prev, st, s % STACK)
             runs.append(r)
             if np.all(np.isfinite(r.mu)):
                 mu_prev = r.mu
