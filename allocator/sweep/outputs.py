@@ -12,6 +12,13 @@
 - ``sweep.png``: the minimum of one metric (``lambda_opt`` if swept, else the first)
   over the axes: a line for one axis, a heatmap with its contour at 1 for two, small
   multiples over the first two for more; failed points marked ×.
+
+The three are made in one pass over the table's rows in order, a chunk of at most
+`CHUNK_ROWS` rows at a time (`write_outputs` of an iterator of Arrow tables): the
+Parquet file is written a row group per chunk, ``sweep.json``'s counts, best and worst
+are kept as they go (`Summary`), and the picture keeps the few numbers per point it
+draws (`Picture`: the coordinates, the plotted minimum, ok or not). Nothing holds the
+whole table, in Arrow or in Python.
 """
 
 from __future__ import annotations
@@ -26,6 +33,8 @@ import numpy as np
 from .spec import SweepSpec
 
 STATS = ("min", "mean", "t_at_min", "infeasible")
+CHUNK_ROWS = 8192  # rows of the table in memory at once while its files are written
+MAX_PANELS = 12  # small multiples of sweep.png at most
 
 
 def columns(spec: SweepSpec) -> list[str]:
@@ -35,8 +44,8 @@ def columns(spec: SweepSpec) -> list[str]:
             ["status", "reason", "error", "seconds"])
 
 
-def to_arrow(spec: SweepSpec, rows: list[dict[str, Any]]) -> Any:
-    """The rows as a `pyarrow.Table` with the schema of `columns` (axis types from values)."""
+def schema(spec: SweepSpec) -> Any:
+    """The table's `pyarrow.Schema`: the columns of `columns` (axis types from their values)."""
     import pyarrow as pa
 
     fields = [pa.field("point", pa.string())]
@@ -46,8 +55,15 @@ def to_arrow(spec: SweepSpec, rows: list[dict[str, Any]]) -> Any:
                for m in spec.metrics for s in STATS]
     fields += [pa.field("status", pa.string()), pa.field("reason", pa.string()),
                pa.field("error", pa.string()), pa.field("seconds", pa.float64())]
-    schema = pa.schema(fields)
-    return pa.Table.from_pylist([{n: r[n] for n in schema.names} for r in rows], schema=schema)
+    return pa.schema(fields)
+
+
+def to_arrow(spec: SweepSpec, rows: Sequence[dict[str, Any]]) -> Any:
+    """The rows as a `pyarrow.Table` with the sweep's `schema`."""
+    import pyarrow as pa
+
+    sch = schema(spec)
+    return pa.Table.from_pylist([{n: r[n] for n in sch.names} for r in rows], schema=sch)
 
 
 def read_table(path: str | Path) -> Any:
@@ -63,33 +79,75 @@ def plotted_metric(spec: SweepSpec) -> str:
     return "lambda_opt" if "lambda_opt" in spec.metrics else spec.metrics[0]
 
 
-def _finite(x: Any) -> bool:
-    return isinstance(x, float) and math.isfinite(x)
+def chunks(spec: SweepSpec, rows: Any) -> Iterator[Any]:
+    """The rows as Arrow tables of at most `CHUNK_ROWS` rows, in order.
 
-
-def as_table(spec: SweepSpec, rows: Any) -> Any:
-    """The rows as a `pyarrow.Table` (a table as it is; a `Rows` view as its table)."""
+    ``rows``: a `pyarrow.Table`, a `Rows` view, a list of row dicts, or an iterator of
+    Arrow tables (passed on as they come: `allocator.sweep.run.PartStore.ordered`).
+    """
     import pyarrow as pa
 
-    if isinstance(rows, pa.Table):
-        return rows
     if isinstance(rows, Rows):
-        return rows.table
-    return to_arrow(spec, list(rows))
+        yield from rows.chunks()
+    elif isinstance(rows, pa.Table):
+        yield from _table_chunks(rows)
+    elif isinstance(rows, Sequence):
+        for start in range(0, len(rows), CHUNK_ROWS):
+            yield to_arrow(spec, rows[start:start + CHUNK_ROWS])
+    else:
+        yield from rows
+
+
+def _table_chunks(table: Any) -> Iterator[Any]:
+    import pyarrow as pa
+
+    for b in table.to_batches(max_chunksize=CHUNK_ROWS):
+        yield pa.Table.from_batches([b], schema=table.schema)
 
 
 class Rows(Sequence[dict[str, Any]]):
     """A table's rows as dicts, made when read: the rows of a large sweep cost no memory.
 
-    Each read makes new dicts, so editing one changes nothing stored; ``list(rows)``
-    gives dicts to edit.
+    Over a `pyarrow.Table`, or over a Parquet file (``sweep.parquet``), read a row group
+    at a time when asked. The file is opened once: a later run that replaces it does
+    not change the rows of this one. Each read makes new dicts, so editing one changes
+    nothing stored; ``list(rows)`` gives dicts to edit.
     """
 
-    def __init__(self, table: Any) -> None:
-        self.table = table
+    def __init__(self, source: Any) -> None:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        if isinstance(source, pa.Table):
+            self._table, self._file = source, None
+        else:
+            self._table, self._file = None, pq.ParquetFile(pa.OSFile(str(source)))
+
+    @property
+    def table(self) -> Any:
+        """The whole table as a `pyarrow.Table` (read from the file when over one)."""
+        return self._table if self._file is None else self._file.read()
+
+    def column(self, name: str) -> Any:
+        """One column (a `pyarrow.ChunkedArray`), read alone."""
+        if self._file is None:
+            return self._table.column(name)
+        return self._file.read(columns=[name]).column(name)
+
+    def chunks(self) -> Iterator[Any]:
+        """The rows as Arrow tables of at most `CHUNK_ROWS` rows, in order."""
+        import pyarrow as pa
+
+        if self._file is None:
+            yield from _table_chunks(self._table)
+            return
+        for b in self._file.iter_batches(batch_size=CHUNK_ROWS):
+            yield pa.Table.from_batches([b])
 
     def __len__(self) -> int:
-        return int(self.table.num_rows)
+        if self._file is None:
+            return int(self._table.num_rows)
+        return int(self._file.metadata.num_rows)
 
     def __getitem__(self, i: Any) -> Any:
         if isinstance(i, slice):
@@ -97,11 +155,21 @@ class Rows(Sequence[dict[str, Any]]):
         n = len(self)
         if not -n <= i < n:
             raise IndexError(i)
-        return self.table.slice(i % n, 1).to_pylist()[0]
+        i %= n
+        if self._file is None:
+            return self._table.slice(i, 1).to_pylist()[0]
+        meta = self._file.metadata
+        for g in range(meta.num_row_groups):  # the row group that holds row i
+            rows = meta.row_group(g).num_rows
+            if i < rows:
+                return self._file.read_row_group(g).slice(i, 1).to_pylist()[0]
+            i -= rows
+        raise IndexError(i)  # pragma: no cover - the row groups add up to len(self)
 
     def __iter__(self) -> Iterator[dict[str, Any]]:
-        for batch in self.table.to_batches(max_chunksize=4096):
-            yield from batch.to_pylist()
+        for chunk in self.chunks():
+            for batch in chunk.to_batches(max_chunksize=4096):
+                yield from batch.to_pylist()
 
     def __eq__(self, other: object) -> bool:
         return isinstance(other, Sequence) and list(self) == list(other)
@@ -113,16 +181,6 @@ class Rows(Sequence[dict[str, Any]]):
 def _column(table: Any, name: str) -> np.ndarray:
     """A numeric column as floats (None as NaN)."""
     return np.asarray(table.column(name).to_numpy(zero_copy_only=False), dtype=float)
-
-
-def _values(table: Any, name: str) -> list[Any]:
-    """An axis column as Python values (numbers as floats)."""
-    import pyarrow as pa
-
-    col = table.column(name)
-    if pa.types.is_floating(col.type):
-        return list(_column(table, name))
-    return col.to_pylist()
 
 
 def statuses(table: Any) -> tuple[list[str], np.ndarray]:
@@ -139,55 +197,109 @@ def statuses(table: Any) -> tuple[list[str], np.ndarray]:
     return [str(x) for x in enc.dictionary.to_pylist()], codes
 
 
-def summary(spec: SweepSpec, rows: Any) -> dict[str, Any]:
-    """The content of ``sweep.json`` (``rows``: a list of rows or the table)."""
-    table = as_table(spec, rows)
+def _ok(table: Any) -> np.ndarray:
+    """Per row: its status is ``ok``."""
     names, codes = statuses(table)
-    counts = {k: int(c) for k, c in zip(names, np.bincount(codes, minlength=len(names)))}
-    ok = codes == (names.index("ok") if "ok" in names else -1)
-    best_worst: dict[str, Any] = {}
-    for m in spec.metrics:
-        low = _column(table, f"{m}_min")
-        bad = _column(table, f"{m}_infeasible") if f"{m}_infeasible" in table.column_names \
-            else np.zeros(len(low))
-        finite = np.isfinite(low)
-        if not ok.any():
-            best_worst[m] = {"best": None, "worst": None, "infeasible_points": 0}
-            continue
-        # rank, larger is better: feasible throughout by its minimum; a point infeasible
-        # at some samples below all of them, the more such samples the lower
-        rank_major = np.where(finite, 0.0, -np.nan_to_num(bad, nan=0.0) - 1.0)
-        rank_minor = np.where(finite, low, -np.inf)
+    return codes == (names.index("ok") if "ok" in names else -1)
+
+
+class Summary:
+    """The content of ``sweep.json``, kept a chunk of rows at a time (`add`, then `result`).
+
+    Per metric, among the ``ok`` points: the best and the worst by the rank of the module
+    doc (ties: the earlier point), each with its row's entry, and the number of points
+    with no minimum. What it keeps does not grow with the rows.
+    """
+
+    def __init__(self, spec: SweepSpec) -> None:
+        self.spec, self.n = spec, 0
+        self.counts: dict[str, int] = {}
+        self.best: dict[str, tuple[tuple[float, float, int], dict[str, Any]]] = {}
+        self.worst: dict[str, tuple[tuple[float, float, int], dict[str, Any]]] = {}
+        self.no_min = dict.fromkeys(spec.metrics, 0)
+
+    def add(self, table: Any) -> None:
+        """Count and rank the rows of one chunk (the rows after those already added)."""
+        names, codes = statuses(table)
+        for k, c in zip(names, np.bincount(codes, minlength=len(names))):
+            self.counts[k] = self.counts.get(k, 0) + int(c)
+        ok = codes == (names.index("ok") if "ok" in names else -1)
         idx = np.flatnonzero(ok)
-        keys = np.lexsort((idx, -rank_minor[idx], -rank_major[idx]))  # best first, ties: earlier
-        best = int(idx[keys[0]])
-        keys_w = np.lexsort((idx, rank_minor[idx], rank_major[idx]))  # worst first
-        worst = int(idx[keys_w[0]])
+        for m in self.spec.metrics if idx.size else ():
+            low = _column(table, f"{m}_min")
+            bad = _column(table, f"{m}_infeasible") if f"{m}_infeasible" in \
+                table.column_names else np.zeros(len(low))
+            finite = np.isfinite(low)
+            # rank, larger is better: feasible throughout by its minimum; a point infeasible
+            # at some samples below all of them, the more such samples the lower
+            major = np.where(finite, 0.0, -np.nan_to_num(bad, nan=0.0) - 1.0)
+            minor = np.where(finite, low, -np.inf)
+            b = int(idx[np.lexsort((idx, -minor[idx], -major[idx]))[0]])  # best, ties: earlier
+            w = int(idx[np.lexsort((idx, minor[idx], major[idx]))[0]])  # worst, ties: earlier
+            key_b = (-float(major[b]), -float(minor[b]), self.n + b)  # smaller is better
+            key_w = (float(major[w]), float(minor[w]), self.n + w)  # smaller is worse
+            if m not in self.best or key_b < self.best[m][0]:
+                self.best[m] = (key_b, self._entry(table, b, m))
+            if m not in self.worst or key_w < self.worst[m][0]:
+                self.worst[m] = (key_w, self._entry(table, w, m))
+            self.no_min[m] += int((ok & ~finite).sum())
+        self.n += int(table.num_rows)
 
-        def entry(k: int, m: str = m) -> dict[str, Any]:
-            r = table.slice(k, 1).to_pylist()[0]
-            return {"point": r["point"], "values": {a.key: r[a.key] for a in spec.axes},
-                    "min": r[f"{m}_min"], "t_at_min": r[f"{m}_t_at_min"],
-                    "infeasible_samples": r.get(f"{m}_infeasible"), "reason": r.get("reason")}
+    def _entry(self, table: Any, k: int, m: str) -> dict[str, Any]:
+        r = table.slice(k, 1).to_pylist()[0]
+        return {"point": r["point"], "values": {a.key: r[a.key] for a in self.spec.axes},
+                "min": r[f"{m}_min"], "t_at_min": r[f"{m}_t_at_min"],
+                "infeasible_samples": r.get(f"{m}_infeasible"), "reason": r.get("reason")}
 
-        best_worst[m] = {"best": entry(best), "worst": entry(worst),
-                         "infeasible_points": int((ok & ~finite).sum())}
-    return {"definition": spec.definition(), "counts": counts, "metrics": best_worst}
+    def result(self) -> dict[str, Any]:
+        """``sweep.json``: the definition, the counts by status, each metric's best and worst."""
+        best_worst: dict[str, Any] = {}
+        for m in self.spec.metrics:
+            if m not in self.best:
+                best_worst[m] = {"best": None, "worst": None, "infeasible_points": 0}
+            else:
+                best_worst[m] = {"best": self.best[m][1], "worst": self.worst[m][1],
+                                 "infeasible_points": self.no_min[m]}
+        return {"definition": self.spec.definition(), "counts": dict(self.counts),
+                "metrics": best_worst}
+
+
+def summary(spec: SweepSpec, rows: Any) -> dict[str, Any]:
+    """The content of ``sweep.json`` (``rows``: as for `chunks`)."""
+    s = Summary(spec)
+    for chunk in chunks(spec, rows):
+        s.add(chunk)
+    return s.result()
 
 
 def write_outputs(spec: SweepSpec, rows: Any, out: str | Path) -> list[Path]:
-    """Write the three files to ``out`` (``rows``: a list of rows or the table); their paths."""
+    """Write the three files to ``out`` in one pass over ``rows`` (as for `chunks`); their paths."""
+    return write_streamed(spec, rows, out)[0]
+
+
+def write_streamed(spec: SweepSpec, rows: Any, out: str | Path
+                   ) -> tuple[list[Path], dict[str, Any]]:
+    """`write_outputs`, and the content of ``sweep.json`` (its counts for the caller).
+
+    ``sweep.parquet`` is written a row group per chunk; ``sweep.json`` and ``sweep.png``
+    from what `Summary` and `Picture` kept of the chunks. Each file is atomic.
+    """
     import pyarrow.parquet as pq
 
     from ..report.files import atomic_path, ensure_dir, write_json
 
-    table = as_table(spec, rows)
     out = ensure_dir(out)
-    with atomic_path(out / "sweep.parquet") as tmp:
-        pq.write_table(table, tmp)
-    write_json(out / "sweep.json", _json_safe(summary(spec, table)))
-    plot_sweep(spec, table, out / "sweep.png")
-    return [out / "sweep.parquet", out / "sweep.json", out / "sweep.png"]
+    digest, picture, sch = Summary(spec), Picture(spec), schema(spec)
+    with atomic_path(out / "sweep.parquet") as tmp, pq.ParquetWriter(tmp, sch) as writer:
+        for chunk in chunks(spec, rows):
+            chunk = chunk.select(sch.names).cast(sch)
+            writer.write_table(chunk, row_group_size=CHUNK_ROWS)
+            digest.add(chunk)
+            picture.add(chunk)
+    content = digest.result()
+    write_json(out / "sweep.json", _json_safe(content))
+    picture.draw(out / "sweep.png")
+    return [out / "sweep.parquet", out / "sweep.json", out / "sweep.png"], content
 
 
 def _json_safe(x: Any) -> Any:
@@ -200,60 +312,107 @@ def _json_safe(x: Any) -> Any:
     return x
 
 
-def _coordinate(values: Any) -> tuple[np.ndarray, list[str] | None]:
-    """Numbers as they are; other values (lists, strings) by their index, with labels."""
-    if isinstance(values, np.ndarray) or all(isinstance(v, float) for v in values):
-        return np.array(values, dtype=float), None
-    labels = list(dict.fromkeys(str(v) for v in values))
-    return np.array([labels.index(str(v)) for v in values], dtype=float), labels
+class Picture:
+    """What ``sweep.png`` draws, kept a chunk of rows at a time (`add`, then `draw`).
+
+    Per row: the first two axes as coordinates (floats as they are; other values, such
+    as lists or strings, by their index among the distinct values in order of first
+    appearance), the minimum of the plotted metric, ok or not, and its panel (by the
+    values of the other axes, the first `MAX_PANELS` of them; one panel for a random
+    design). A few numbers per point: no row, no Python object per point.
+    """
+
+    def __init__(self, spec: SweepSpec, metric: str | None = None) -> None:
+        self.spec = spec
+        self.metric = metric or plotted_metric(spec)
+        self.col = f"{self.metric}_min"
+        self.keys = [a.key for a in spec.axes]
+        self.shown = self.keys[:2]
+        self.rest = self.keys[2:] if spec.mode != "random" else []
+        self.labels: dict[str, dict[str, int] | None] = {}  # None: a numeric axis
+        self.coords: dict[str, list[np.ndarray]] = {k: [] for k in self.shown}
+        self.z: list[np.ndarray] = []
+        self.ok: list[np.ndarray] = []
+        self.panel: list[np.ndarray] = []
+        self.panels: dict[tuple[str, ...], int] = {}  # panel label: its position
+
+    def add(self, table: Any) -> None:
+        """Keep one chunk's coordinates, minima, statuses and panels."""
+        import pyarrow as pa
+
+        for k in self.shown:
+            col = table.column(k)
+            if k not in self.labels:
+                self.labels[k] = None if pa.types.is_floating(col.type) else {}
+            codes = self.labels[k]
+            if codes is None:
+                self.coords[k].append(_column(table, k))
+            else:
+                self.coords[k].append(np.array(
+                    [codes.setdefault(str(v), len(codes)) for v in col.to_pylist()], dtype=float))
+        self.z.append(_column(table, self.col))
+        self.ok.append(_ok(table))
+        if self.rest:
+            values = [[str(v) for v in (_column(table, k) if pa.types.is_floating(
+                table.column(k).type) else table.column(k).to_pylist())] for k in self.rest]
+            at = np.full(table.num_rows, -1, dtype=np.int16)
+            for i, label in enumerate(zip(*values)):
+                if label not in self.panels and len(self.panels) < MAX_PANELS:
+                    self.panels[label] = len(self.panels)
+                at[i] = self.panels.get(label, -1)
+        else:
+            self.panels.setdefault((), 0)
+            at = np.zeros(table.num_rows, dtype=np.int16)
+        self.panel.append(at)
+
+    def draw(self, path: str | Path) -> None:
+        """Write the picture (see the module doc)."""
+        from matplotlib.figure import Figure  # no pyplot: the caller's backend is left alone
+
+        from ..report.plots import save_figure
+
+        def cat(parts: list[np.ndarray], dtype: Any = float) -> np.ndarray:
+            return np.concatenate(parts) if parts else np.zeros(0, dtype=dtype)
+
+        def labels(k: str) -> list[str] | None:
+            codes = self.labels.get(k)
+            return None if codes is None else list(codes)
+
+        z, ok, panel = cat(self.z), cat(self.ok, bool), cat(self.panel, np.int16)
+        coords = {k: (cat(self.coords[k]), labels(k)) for k in self.shown}
+        if len(self.keys) == 1:
+            fig = Figure(figsize=(6, 4))
+            ax = fig.subplots()
+            _line(ax, *coords[self.keys[0]], z, ok, self.keys[0], self.metric)
+        else:
+            kx, ky = self.shown
+            n = max(1, len(self.panels))
+            ncol = min(n, 3)
+            nrow = math.ceil(n / ncol)
+            fig = Figure(figsize=(5.2 * ncol, 4.2 * nrow))
+            axs = fig.subplots(nrow, ncol, squeeze=False)
+            for ax, (label, j) in zip(axs.flat, self.panels.items()):
+                ix = panel == j
+                title = ", ".join(f"{k} = {v}" for k, v in zip(self.rest, label))
+                (x, xl), (y, yl) = coords[kx], coords[ky]
+                _map(fig, ax, self.spec, x[ix], xl, y[ix], yl, z[ix], ok[ix], kx, ky,
+                     self.metric, title)
+            for ax in list(axs.flat)[len(self.panels):]:
+                ax.set_visible(False)
+        save_figure(fig, str(path))
 
 
 def plot_sweep(spec: SweepSpec, rows: Any, path: str | Path,
                metric: str | None = None) -> None:
     """``sweep.png``: the minimum of ``metric`` over the first two axes (see module doc)."""
-    from matplotlib.figure import Figure  # no pyplot: the caller's backend is left alone
-
-    from ..report.plots import save_figure
-
-    table = as_table(spec, rows)
-    metric = metric or plotted_metric(spec)
-    col = f"{metric}_min"
-    keys = [a.key for a in spec.axes]
-    cols: dict[str, Any] = {k: _values(table, k) for k in keys}
-    cols[col] = _column(table, col)
-    names, codes = statuses(table)
-    cols["ok"] = codes == (names.index("ok") if "ok" in names else -1)
-    if len(keys) == 1:
-        fig = Figure(figsize=(6, 4))
-        ax = fig.subplots()
-        _line(ax, cols, keys[0], col, metric)
-    else:
-        rest = keys[2:]
-        members: dict[tuple[str, ...], list[int]] = {}
-        for i in range(len(cols["ok"])):
-            members.setdefault(tuple(str(cols[k][i]) for k in rest), []).append(i)
-        if spec.mode == "random" and rest:  # no grid over the other axes: one panel
-            members = {(): list(range(len(cols["ok"])))}
-        groups = {label: {k: ([v[i] for i in ix] if isinstance(v, list) else v[ix])
-                          for k, v in cols.items()} for label, ix in members.items()}
-        items = list(groups.items())[:12]
-        n = len(items)
-        ncol = min(n, 3)
-        nrow = math.ceil(n / ncol)
-        fig = Figure(figsize=(5.2 * ncol, 4.2 * nrow))
-        axs = fig.subplots(nrow, ncol, squeeze=False)
-        for ax, (label, group) in zip(axs.flat, items):
-            title = ", ".join(f"{k} = {v}" for k, v in zip(rest, label))
-            _map(fig, ax, spec, group, keys[0], keys[1], col, metric, title)
-        for ax in list(axs.flat)[n:]:
-            ax.set_visible(False)
-    save_figure(fig, str(path))
+    picture = Picture(spec, metric)
+    for chunk in chunks(spec, rows):
+        picture.add(chunk)
+    picture.draw(path)
 
 
-def _line(ax: Any, cols: dict[str, Any], key: str, col: str, metric: str) -> None:
-    x, labels = _coordinate(cols[key])
-    y = np.asarray(cols[col], dtype=float)
-    ok = np.asarray(cols["ok"], dtype=bool)
+def _line(ax: Any, x: np.ndarray, labels: list[str] | None, y: np.ndarray, ok: np.ndarray,
+          key: str, metric: str) -> None:
     order = np.argsort(x, kind="stable")
     ax.plot(x[order][ok[order]], y[order][ok[order]], "k-o", ms=4, label=f"min {metric}")
     if (~ok).any():
@@ -281,13 +440,11 @@ def _one_line(ax: Any, contour: Any) -> None:
         text.set_path_effects(outline)
 
 
-def _map(fig: Any, ax: Any, spec: SweepSpec, cols: dict[str, Any], kx: str, ky: str,
-         col: str, metric: str, title: str) -> None:
-    x, xl = _coordinate(cols[kx])
-    y, yl = _coordinate(cols[ky])
-    z = np.asarray(cols[col], dtype=float)
-    failed = ~np.asarray(cols["ok"], dtype=bool)
-    ok = ~failed & np.isfinite(z)
+def _map(fig: Any, ax: Any, spec: SweepSpec, x: np.ndarray, xl: list[str] | None,
+         y: np.ndarray, yl: list[str] | None, z: np.ndarray, is_ok: np.ndarray, kx: str,
+         ky: str, metric: str, title: str) -> None:
+    failed = ~is_ok
+    ok = is_ok & np.isfinite(z)
     if spec.mode == "grid":
         ux, uy = np.unique(x), np.unique(y)
         grid = np.full((len(uy), len(ux)), np.nan)

@@ -14,8 +14,11 @@ order in which batches finish.
 
 The client streams: points are made a batch at a time as they are submitted
 (`allocator.sweep.spec.Points`), at most `in_flight` batches are out at once, and
-what it keeps per point is two booleans and, at the end, the table in Arrow. Its
-memory is flat in the number of points.
+what it keeps per point is two booleans while it runs, then, to write the files, the
+part and row of each point's row and the few numbers the picture draws
+(`PartStore.ordered`, `allocator.sweep.outputs.write_streamed`). Dask's own logs of
+recent messages are kept short (`dask_client`). Its memory is flat in the number of
+points.
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ from typing import IO, Any
 import numpy as np
 
 from ..errors import AllocatorError, ScenarioError, SelfSupportWarning
-from .outputs import Rows, statuses
+from .outputs import Rows
 from .spec import Point, SweepSpec, point_scenario_data
 
 Row = dict[str, Any]
@@ -46,6 +49,7 @@ PARTS = "sweep.parts"
 MAX_BATCH = 64  # points per task at most, when the sweep file does not say
 IN_FLIGHT = 3  # tasks per worker submitted and not yet stored, at most (see `in_flight`)
 SCHEDULER_TIMEOUT = "10s"  # to reach a running scheduler
+LOG_LENGTH = 16  # Dask's low-level logs kept per connection, at most (see `dask_client`)
 
 
 @dataclass(frozen=True)
@@ -53,7 +57,7 @@ class SweepResult:
     """A finished sweep: its rows in the points' order, the counts and the files."""
 
     spec: SweepSpec
-    rows: Sequence[Row] = field(repr=False)  # read from the table as dicts (`outputs.Rows`)
+    rows: Sequence[Row] = field(repr=False)  # read from sweep.parquet when asked (`outputs.Rows`)
     counts: dict[str, int]
     computed: int  # points computed by this run (the rest came from the part store)
     files: tuple[Path, ...] = ()
@@ -202,6 +206,11 @@ class PartStore:
         layout, an index outside the sweep) is set aside as ``*.parquet.bad`` with a
         warning: its points are computed again.
         """
+        for _, table in self._parts():
+            yield table
+
+    def _parts(self) -> Iterator[tuple[Path, Any]]:
+        """(file, table) of each readable part, in file order (see `parts`)."""
         import pyarrow as pa
         import pyarrow.compute as pc
         import pyarrow.parquet as pq
@@ -223,9 +232,9 @@ class PartStore:
             except (pa.ArrowException, OSError, ValueError) as e:
                 f.replace(f.with_name(f.name + ".bad"))
                 warnings.warn(f"sweep: {f} cannot be read ({_one_line(e)}); set aside as "
-                              f"{f.name}.bad, its points are computed again", stacklevel=3)
+                              f"{f.name}.bad, its points are computed again", stacklevel=4)
                 continue
-            yield table
+            yield f, table
 
     def done(self) -> tuple[np.ndarray, np.ndarray]:
         """Per point of the sweep: stored (and not `KILLED`), and stored as not ``ok``.
@@ -243,32 +252,46 @@ class PartStore:
             bad[idx] = pc.not_equal(t.column("status"), "ok").to_numpy(zero_copy_only=False)
         return done, bad & done
 
-    def table(self) -> Any:
-        """Every point's stored row, in the points' order, as one `pyarrow.Table`.
+    def ordered(self) -> Iterator[Any]:
+        """Every point's stored row, in the points' order, as Arrow tables of a few rows.
 
-        Columnar all the way (Arrow and NumPy): a few bytes per point and number, no
-        Python object per point. A point stored twice gives its last row.
+        A first pass reads each part's ``index`` and keeps, per point, the part and row
+        of its last stored row (a point stored twice gives its last row; 8 bytes per
+        point); a point with none raises `AllocatorError` before anything is yielded.
+        Then the rows go out `outputs.CHUNK_ROWS` at a time, each chunk taken from the
+        few parts that hold it: no table of the whole sweep, in Arrow or in Python.
         """
-        import pyarrow as pa
-
-        from .outputs import to_arrow
-
-        table = to_arrow(self.spec, []).add_column(0, "index", pa.array([], pa.int64()))
-        group: list[Any] = []
-        for part in self.parts():  # a few contiguous chunks, not one per part
-            group.append(part)
-            if len(group) == 256:
-                table = pa.concat_tables([table, pa.concat_tables(group).combine_chunks()])
-                group = []
-        table = pa.concat_tables([table, *group])
+        files: list[Path] = []
         n = len(self.spec.points)
-        last = np.full(n, -1, dtype=np.int64)
-        np.maximum.at(last, table.column("index").to_numpy(), np.arange(table.num_rows))
-        missing = np.flatnonzero(last < 0)
+        part = np.full(n, -1, dtype=np.int32)
+        row = np.zeros(n, dtype=np.int32)
+        for f, t in self._parts():
+            idx = t.column("index").to_numpy()
+            part[idx], row[idx] = len(files), np.arange(idx.size, dtype=np.int32)
+            files.append(f)
+        missing = np.flatnonzero(part < 0)
         if missing.size:
             raise AllocatorError(f"sweep: {missing.size} points are missing from "
                                  f"{self.dir} (first: {self.spec.points[int(missing[0])].id})")
-        return table.take(pa.array(last)).drop_columns(["index"])
+        return self._chunks(files, part, row)
+
+    def _chunks(self, files: list[Path], part: np.ndarray, row: np.ndarray) -> Iterator[Any]:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        from .outputs import CHUNK_ROWS
+
+        cache: dict[int, Any] = {}  # the parts of the last chunk: a part may span two
+        for start in range(0, part.size, CHUNK_ROWS):
+            p, r = part[start:start + CHUNK_ROWS], row[start:start + CHUNK_ROWS]
+            order = np.argsort(p, kind="stable")  # this chunk's rows grouped by part
+            used, first = np.unique(p[order], return_index=True)
+            tables = {int(u): cache[int(u)] if int(u) in cache else
+                      pq.read_table(files[int(u)]).drop_columns(["index"]) for u in used}
+            pieces = [tables[int(u)].take(pa.array(r[order[a:b]]))
+                      for u, a, b in zip(used, first, [*first[1:], order.size])]
+            cache = tables
+            yield pa.concat_tables(pieces).take(pa.array(np.argsort(order)))
 
     def write(self, points: Sequence[Point], rows: list[Row]) -> None:
         """Store one batch's rows, ``rows[k]`` of ``points[k]`` (atomically: whole or absent)."""
@@ -380,25 +403,38 @@ def scheduler_address(scheduler: str) -> str:
 
 
 @contextmanager
-def _client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
-    """A Dask client: on ``scheduler`` (address or scheduler file) or a new LocalCluster."""
+def dask_client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
+    """A Dask client: on ``scheduler`` (address or scheduler file) or a new LocalCluster.
+
+    Distributed keeps, per connection and for the scheduler's transitions and events,
+    the last ``distributed.admin.low-level-log-length`` messages (1,000 by default) for
+    debugging. A sweep's messages carry its points (a task's batch), so those logs
+    would hold ~1,000 tasks' points per worker, in this process (the client's stream
+    and a LocalCluster's scheduler) and in each worker: memory that grows with the
+    sweep up to a few hundred MB. While the client lives (workers restarted by their
+    nanny included), the length is at most `LOG_LENGTH`.
+    """
+    import dask
     from distributed import Client, LocalCluster
 
-    if scheduler is not None:
-        address = scheduler_address(scheduler)
-        try:
-            client = Client(address, timeout=SCHEDULER_TIMEOUT)
-        except (OSError, TimeoutError, ValueError) as e:
-            raise AllocatorError(f"cannot reach the Dask scheduler at {address} "
-                                 f"(--scheduler {scheduler}): {_one_line(e)}") from e
-        with client:
+    key = "distributed.admin.low-level-log-length"
+    with dask.config.set({key: min(int(dask.config.get(key, LOG_LENGTH)), LOG_LENGTH)}):
+        if scheduler is not None:
+            address = scheduler_address(scheduler)
+            try:
+                client = Client(address, timeout=SCHEDULER_TIMEOUT)
+            except (OSError, TimeoutError, ValueError) as e:
+                raise AllocatorError(f"cannot reach the Dask scheduler at {address} "
+                                     f"(--scheduler {scheduler}): {_one_line(e)}") from e
+            with client:
+                yield client
+            return
+        n = workers or os.cpu_count() or 1
+        # everything on the loopback interface; the scheduler's HTTP port is any free one
+        with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                          dashboard_address="127.0.0.1:0") as cluster, \
+                Client(cluster) as client:
             yield client
-        return
-    n = workers or os.cpu_count() or 1
-    # everything on the loopback interface; the scheduler's HTTP port is any free one
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address="127.0.0.1:0") as cluster, Client(cluster) as client:
-        yield client
 
 
 def _n_workers(client: Any) -> int:
@@ -429,11 +465,11 @@ def run_sweep(spec: SweepSpec, out: str | Path, workers: int | None = None,
     """
     from contextlib import ExitStack
 
-    from .outputs import write_outputs
+    from .outputs import write_streamed
 
     with ExitStack() as stack:
         if client is None and (workers != 0 or scheduler is not None):  # before touching DIR
-            client = stack.enter_context(_client(workers, scheduler))
+            client = stack.enter_context(dask_client(workers, scheduler))
         store = PartStore(out, spec, resume)
         done, failed = store.done()
         n_todo = len(spec.points) - int(done.sum())
@@ -447,12 +483,9 @@ def run_sweep(spec: SweepSpec, out: str | Path, workers: int | None = None,
                 store.write(points, rows)
                 bar.update(rows)
         del done, failed
-    table = store.table()
-    names, codes = statuses(table)  # in order of first appearance
-    counts = {k: int(c) for k, c in zip(names, np.bincount(codes, minlength=len(names)))}
-    files = write_outputs(spec, table, out)
-    return SweepResult(spec=spec, rows=Rows(table), counts=counts, computed=n_todo,
-                       files=tuple(files))
+    files, content = write_streamed(spec, store.ordered(), out)  # a chunk of rows at a time
+    return SweepResult(spec=spec, rows=Rows(Path(out) / "sweep.parquet"),
+                       counts=content["counts"], computed=n_todo, files=tuple(files))
 
 
 def todo_batches(spec: SweepSpec, done: np.ndarray, size: int) -> Iterator[list[Point]]:
