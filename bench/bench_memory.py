@@ -1,6 +1,7 @@
-"""Peak memory of the full paper study at 1 kHz (10,001 samples, every metric).
+"""Peak memory: the full paper study at 1 kHz (10,001 samples), and a sweep's client.
 
     python bench/bench_memory.py [--rate 1000]
+    python bench/bench_memory.py --sweep [--points 2000 20000 100000]
 
 Each measurement runs in a fresh subprocess and reports its peak resident set size
 (``resource.getrusage(RUSAGE_SELF).ru_maxrss``):
@@ -9,6 +10,17 @@ Each measurement runs in a fresh subprocess and reports its peak resident set si
 - ``metrics_only``: batch_metrics on samples loaded from a file written beforehand.
 For the metrics it also reports tracemalloc's peak of Python-level allocations
 (numpy arrays included) during batch_metrics.
+
+``--sweep`` (bench/results/memory_sweep.json): the client's memory of `run_sweep` alone,
+without the studies: each point is a stand-in row (`stand_in_row`, no study), so a
+sweep of 10⁵ points takes about a minute and what grows is the runner's (the part
+store, the final table, sweep.json and the picture) and Dask's. For each number of
+points (the paper's mass × torque-limit grid of `bench_sweep.spec_of`, 64 points per
+task), in-process (``workers=0``) and on a LocalCluster of 2 worker processes started
+by `allocator.sweep.run.dask_client` (its scheduler runs in the client process, as for
+`allocator sweep`), in a fresh subprocess: the peak RSS after the imports and the
+cluster's start, before the final files, and at the end, and the growth per 10⁴ points
+between the smallest and the largest sweep.
 """
 
 from __future__ import annotations
@@ -50,6 +62,78 @@ print(json.dumps(out))
 """
 
 
+SWEEP_CHILD = r"""
+import json, sys, tempfile
+sys.path.insert(0, {bench!r})
+import bench_memory, bench_sweep
+from allocator.sweep import run, run_sweep
+from allocator.sweep import outputs
+
+def peak_mb():
+    for line in open("/proc/self/status"):
+        if line.startswith("VmHWM"):
+            return int(line.split()[1]) / 1024
+
+def main():
+    n, where = int(sys.argv[1]), sys.argv[2]
+    spec = bench_sweep.spec_of(n, rate=5.0)
+    out = {{"points": len(spec.points), "where": where}}
+    write = outputs.write_streamed
+    def marked(*args, **kwargs):
+        out["peak_before_files_mb"] = peak_mb()
+        return write(*args, **kwargs)
+    outputs.write_streamed = marked
+    with tempfile.TemporaryDirectory() as tmp:
+        if where == "dask":
+            with run.dask_client(2, None) as client:
+                out["peak_start_mb"] = peak_mb()
+                run_sweep(spec, tmp, client=client, evaluate=bench_memory.stand_in_row)
+        else:
+            out["peak_start_mb"] = peak_mb()
+            run_sweep(spec, tmp, workers=0, evaluate=bench_memory.stand_in_row)
+    out["peak_mb"] = peak_mb()
+    print(json.dumps(out))
+
+if __name__ == "__main__":
+    main()
+"""
+
+
+def stand_in_row(spec, point):
+    """A point's row without its study (K0_min = mass × torque limit); a few µs."""
+    from allocator.sweep.run import failed_row
+
+    row = failed_row(spec, point, "ok", "")
+    v = point.as_dict()
+    row.update(K0_min=v["object.mass"] * v["arms.*.torque_limit"], reason="", seconds=0.0)
+    return row
+
+
+def sweep_memory(points: list[int]) -> dict:
+    """The client's peaks for each number of points, in-process and on Dask."""
+    with tempfile.TemporaryDirectory() as tmp:
+        script = Path(tmp) / "sweep_child.py"  # a file: Dask's spawned workers import it
+        script.write_text(SWEEP_CHILD.format(bench=str(HERE)))
+        out: dict = {}
+        for where in ("in_process", "dask"):
+            runs = []
+            for n in points:
+                res = subprocess.run([sys.executable, str(script), str(n), where], check=True,
+                                     capture_output=True, text=True)
+                runs.append(json.loads(res.stdout.strip().splitlines()[-1]))
+                r = runs[-1]
+                print(f"  {where:10s} {r['points']:7,d} points: peak {r['peak_mb']:.0f} MB "
+                      f"(start {r['peak_start_mb']:.0f}, before the files "
+                      f"{r['peak_before_files_mb']:.0f})")
+            lo, hi = runs[0], runs[-1]
+            per = 1e4 / max(hi["points"] - lo["points"], 1)
+            out[where] = {"runs": runs,
+                          "growth_mb_per_1e4_points": (hi["peak_mb"] - lo["peak_mb"]) * per,
+                          "growth_before_files_mb_per_1e4_points":
+                              (hi["peak_before_files_mb"] - lo["peak_before_files_mb"]) * per}
+    return out
+
+
 def run(mode: str, rate: float, path: str) -> dict:
     """One measurement in a fresh interpreter."""
     code = CHILD.format(bench=str(HERE))
@@ -62,7 +146,16 @@ def main() -> None:
     """Run and print the measurements."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rate", type=float, default=1000.0)
+    ap.add_argument("--sweep", action="store_true", help="the memory of a sweep's client")
+    ap.add_argument("--points", type=int, nargs="+", default=[2000, 20000, 100000])
     args = ap.parse_args()
+    if args.sweep:
+        res = sweep_memory(args.points)
+        for where, r in res.items():
+            print(f"{where}: {r['growth_mb_per_1e4_points']:+.2f} MB per 10^4 points "
+                  f"({r['growth_before_files_mb_per_1e4_points']:+.2f} before the files)")
+        print(f"written {save('memory_sweep', {'points': args.points, **res})}")
+        return
     with tempfile.TemporaryDirectory() as tmp:
         path = str(Path(tmp) / "samples.pkl")
         out = {"imports": run("imports", args.rate, path),

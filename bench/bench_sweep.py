@@ -19,7 +19,8 @@ the rest of the file).
   the wall time per task of a no-op task mapped over the cluster.
 - ``big``: ``--big N`` points (K0 and λ*, 5 Hz) on ``--workers`` workers as
   `allocator sweep` runs them (files included): wall time, points per second after the
-  cluster's start, and the peak resident memory of the client and of each worker;
+  cluster's start, and the peak resident memory of the client and of each worker (the
+  cluster and client of `allocator.sweep.run.dask_client`, as `allocator sweep` starts);
   ``--stop-after S`` interrupts it after S seconds and reports the points finished. Run at two
   sizes, the peaks tell whether memory grows with the number of points. The projection
   to 64 workers scales the 2-worker rate by 32 (points are independent; Dask's per-task
@@ -33,6 +34,7 @@ import json
 import math
 import resource
 import shutil
+import sys
 import tempfile
 from pathlib import Path
 from time import perf_counter
@@ -248,20 +250,20 @@ def big(n: int, workers: int, tmp: Path, stop_after: float | None = None) -> dic
     import threading
 
     import pyarrow.parquet as pq
-    from distributed import Client, LocalCluster
+
+    from allocator.sweep.run import dask_client
 
     spec = spec_of(n, rate=5.0)
     timer = threading.Timer(stop_after, _thread.interrupt_main) if stop_after else None
     t0 = perf_counter()
     done = True
-    with LocalCluster(n_workers=workers, threads_per_worker=1, host="127.0.0.1",
-                      dashboard_address="127.0.0.1:0") as cluster, Client(cluster) as client:
+    with dask_client(workers, None) as client:  # the cluster `allocator sweep` starts
         t_up = perf_counter() - t0
         if timer:
             timer.start()
         try:
             res = run_sweep(spec, tmp / "big", client=client)
-            seconds = np.asarray(res.rows.table.column("seconds").to_numpy(), dtype=float)
+            seconds = np.asarray(res.rows.column("seconds").to_numpy(), dtype=float)
             counts = res.counts
         except KeyboardInterrupt:
             done = False
@@ -307,11 +309,12 @@ def main() -> None:
     result = json.loads(path.read_text()) if path.is_file() else {}
     try:
         if args.big:
-            result.setdefault("big", {})[str(args.big)] = {"machine": machine(),
-                                                            **big(args.big, args.workers, tmp,
-                                                                args.stop_after)}
+            result.setdefault("big", {})[str(args.big)] = {
+                "machine": machine(), "argv": ["python", "bench/bench_sweep.py", *sys.argv[1:]],
+                **big(args.big, args.workers, tmp, args.stop_after)}
         else:
             result["machine"] = machine()
+            result["argv"] = ["python", "bench/bench_sweep.py", *sys.argv[1:]]
             result["point"] = point_cost(args.repeats, args.points, tmp)
             result["dask"] = dask_throughput(max(1, args.repeats // 2), args.dask_points, tmp)
     finally:

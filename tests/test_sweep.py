@@ -684,3 +684,205 @@ def test_a_point_recorded_killed_is_computed_again_on_resume_and_its_new_row_kep
     check = run_sweep(spec, tmp_path / "ref", workers=0, evaluate=cheap_row)
     assert same_table(again.rows.table, check.rows.table)
     assert same_table(read_table(tmp_path / "out"), read_table(tmp_path / "ref"))
+
+
+# -- the final files, streamed --------------------------------------------------------------
+
+class Writes:
+    """Each write of ``sweep.parquet``: its rows, and Arrow's bytes allocated at that moment."""
+
+    def __init__(self, monkeypatch) -> None:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        self.rows: list[int] = []
+        self.arrow: list[int] = []
+        write = pq.ParquetWriter.write_table
+
+        def spied(writer, table, *args, **kwargs):
+            if "sweep.parquet" in str(writer.where) and "sweep.parts" not in str(writer.where):
+                self.rows.append(table.num_rows)
+                self.arrow.append(pa.total_allocated_bytes())
+            return write(writer, table, *args, **kwargs)
+
+        monkeypatch.setattr(pq.ParquetWriter, "write_table", spied)
+
+
+def test_the_final_table_is_written_a_chunk_at_a_time_never_whole(tmp_path, monkeypatch):
+    """Rows per write of sweep.parquet: a chunk at most; Arrow's memory does not grow
+    with the table (four times the points: a small part of four times its bytes).
+    """
+    import pyarrow as pa
+
+    import allocator.sweep.outputs as outputs
+
+    monkeypatch.setattr(outputs, "CHUNK_ROWS", 100, raising=False)
+    found = {}
+    for n in (30, 120):  # 1,200 and 4,800 points
+        writes = Writes(monkeypatch)
+        spec = load_sweep(sweep_file(tmp_path, PAPER, BIG.replace("num = 30", f"num = {n}")
+                                     .replace("batch = 4", "batch = 25"), f"s{n}.toml"))
+        before = pa.total_allocated_bytes()
+        res = run_sweep(spec, tmp_path / f"out{n}", workers=0, evaluate=cheap_row)
+        whole = read_table(tmp_path / f"out{n}").nbytes  # what a whole table holds
+        assert sum(writes.rows) == 40 * n and max(writes.rows) <= 100, writes.rows[:5]
+        found[n] = (max(writes.arrow) - before, whole)
+        assert len(res.rows) == 40 * n and res.rows[-1]["point"] == spec.points[-1].id
+        if n == 30:
+            check_big_table(spec, res)  # in the points' order, every value right
+    (small, small_whole), (large, large_whole) = found[30], found[120]
+    assert large - small < 0.3 * (large_whole - small_whole), found
+
+
+def test_the_final_table_is_in_order_when_parts_are_scattered_and_stored_twice(
+        tmp_path, monkeypatch):
+    """Parts in any order, a point in two parts (the later wins), chunks across parts."""
+    import allocator.sweep.outputs as outputs
+    from allocator.sweep.run import PartStore
+
+    monkeypatch.setattr(outputs, "CHUNK_ROWS", 7, raising=False)
+    spec = load_sweep(sweep_file(tmp_path, PAPER, BIG.replace("num = 40", "num = 3")))  # 90
+    store = PartStore(tmp_path / "out", spec, resume=False)
+    rng = np.random.default_rng(3)
+    order = rng.permutation(len(spec.points))
+    for chunk in np.array_split(order, 13):  # parts of scattered points
+        pts = [spec.points[int(i)] for i in chunk]
+        store.write(pts, [cheap_row(spec, p) | {"K0_mean": -1.0} for p in pts])
+    again = sorted(int(i) for i in rng.choice(len(spec.points), 11, replace=False))
+    pts = [spec.points[i] for i in again]
+    store.write(pts, [cheap_row(spec, p) | {"K0_mean": float(p.index)} for p in pts])
+    got = [t for t in store.ordered()]
+    assert max(t.num_rows for t in got) <= 7
+    import pyarrow as pa
+
+    table = pa.concat_tables(got)
+    assert table.column("point").to_pylist() == [p.id for p in spec.points]
+    want = [float(i) if i in again else -1.0 for i in range(len(spec.points))]
+    assert table.column("K0_mean").to_pylist() == want
+
+
+def test_sweep_json_best_and_worst_streamed_equal_an_exhaustive_ranking(tmp_path, monkeypatch):
+    """Chunks of 3 rows against a sort of every row by the rule of `outputs` (ties: earlier)."""
+    import allocator.sweep.outputs as outputs
+    from allocator.sweep.outputs import summary
+    from allocator.sweep.run import failed_row
+
+    sp = load_sweep(sweep_file(tmp_path, PAPER, 'metrics = ["K1", "K0"]\n[[axes]]\n'
+                               'key = "object.mass"\nstart = 1.0\nstop = 2.0\nnum = 40\n'))
+    rng = np.random.default_rng(7)
+    rows = []
+    for p in sp.points:
+        status = str(rng.choice(["ok", "ok", "ok", "ScenarioError"]))
+        row = failed_row(sp, p, status, "" if status == "ok" else "bad")
+        for m in sp.metrics:
+            n_bad = int(rng.choice([0, 0, 0, 1, 2]))
+            row[f"{m}_min"] = float(rng.choice([0.5, 0.7, 1.1])) if n_bad == 0 else float("nan")
+            row[f"{m}_infeasible"] = n_bad
+        rows.append(row)
+    for size in (3, 1000):
+        monkeypatch.setattr(outputs, "CHUNK_ROWS", size, raising=False)
+        got = summary(sp, rows)
+        assert got["counts"] == {s: sum(r["status"] == s for r in rows)
+                                 for s in dict.fromkeys(r["status"] for r in rows)}
+        for m in sp.metrics:
+            ok = [(i, r) for i, r in enumerate(rows) if r["status"] == "ok"]
+
+            def rank(item, m=m):  # larger is better
+                i, r = item
+                v = r[f"{m}_min"]
+                return (0.0, v) if np.isfinite(v) else (-1.0 - r[f"{m}_infeasible"], -np.inf)
+
+            best = max(ok, key=lambda it: (rank(it), -it[0]))
+            worst = min(ok, key=lambda it: (rank(it), it[0]))
+            assert got["metrics"][m]["best"]["point"] == best[1]["point"], (m, size)
+            assert got["metrics"][m]["worst"]["point"] == worst[1]["point"], (m, size)
+            assert got["metrics"][m]["infeasible_points"] == sum(
+                not np.isfinite(r[f"{m}_min"]) for _, r in ok)
+
+
+def test_the_picture_kept_chunk_by_chunk_is_the_picture_of_the_whole(tmp_path, monkeypatch):
+    """Three axes (one of lists): coordinates, labels and panels do not depend on chunks."""
+    import allocator.sweep.outputs as outputs
+
+    spec = load_sweep(sweep_file(tmp_path, PAPER, """
+metrics = ["K0"]
+[[axes]]
+key = "object.mass"
+values = [1.0, 2.0, 3.0]
+[[axes]]
+key = "arms.arm1.grasp.point"
+values = [[0.0, 0.0, 0.0], [0.01, 0.0, 0.0]]
+[[axes]]
+key = "arms.*.torque_limit"
+values = [0.9, 1.1, 1.3, 1.5]
+"""))
+    rows = [cheap_row(spec, p) | {"status": "ok" if p.index % 5 else "ValueError"}
+            for p in spec.points]
+    pics = {}
+    for size in (5, 10_000):
+        monkeypatch.setattr(outputs, "CHUNK_ROWS", size, raising=False)
+        pic = outputs.Picture(spec)
+        for chunk in outputs.chunks(spec, rows):
+            pic.add(chunk)
+        pics[size] = pic
+    a, b = pics[5], pics[10_000]
+    assert list(a.panels) == [(str(v),) for v in (0.9, 1.1, 1.3, 1.5)] == list(b.panels)
+    assert a.labels == b.labels and list(a.labels["arms.arm1.grasp.point"]) == \
+        ["[0.0, 0.0, 0.0]", "[0.01, 0.0, 0.0]"]
+    for name in ("z", "ok", "panel"):
+        assert np.array_equal(np.concatenate(getattr(a, name)),
+                              np.concatenate(getattr(b, name)), equal_nan=True)
+    panel = np.concatenate(a.panel)
+    assert np.array_equal(panel, [i % 4 for i in range(len(spec.points))])  # torque limit
+    assert np.array_equal(np.concatenate(a.ok), [p.index % 5 != 0 for p in spec.points])
+    x = np.concatenate(a.coords["arms.arm1.grasp.point"])
+    assert np.array_equal(x, [(i // 4) % 2 for i in range(len(spec.points))])
+    a.draw(tmp_path / "a.png")
+    assert (tmp_path / "a.png").stat().st_size > 5000
+
+
+# -- Dask's logs ----------------------------------------------------------------------------
+
+def test_the_dask_client_keeps_distributed_low_level_logs_short(monkeypatch):
+    import dask
+    import distributed
+
+    from allocator.sweep.run import LOG_LENGTH, dask_client
+
+    key = "distributed.admin.low-level-log-length"
+    seen: list[int] = []
+
+    class Fake:
+        def __init__(self, *args, **kwargs) -> None:
+            seen.append(dask.config.get(key))
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc) -> None:
+            seen.append(dask.config.get(key))
+
+    monkeypatch.setattr(distributed, "LocalCluster", Fake)
+    monkeypatch.setattr(distributed, "Client", Fake)
+    outside = dask.config.get(key)
+    with dask_client(2, None):
+        seen.append(dask.config.get(key))  # while the sweep runs: restarted workers too
+    assert seen and max(seen) <= LOG_LENGTH < outside, (seen, outside)
+    assert dask.config.get(key) == outside
+
+
+@pytest.mark.slow  # a LocalCluster of processes and 300 tasks: several seconds
+def test_a_dask_sweep_leaves_no_batch_of_points_in_the_client_process(tmp_path):
+    """The scheduler of a LocalCluster lives here: its logs must not keep the tasks' points."""
+    import gc
+
+    from allocator.sweep.run import LOG_LENGTH, dask_client
+    from allocator.sweep.spec import Point
+
+    spec = load_sweep(sweep_file(tmp_path, PAPER, BIG))  # 300 tasks of 4 points
+    with dask_client(2, None) as client:
+        res = run_sweep(spec, tmp_path / "out", client=client, evaluate=cheap_row)
+        gc.collect()
+        alive = sum(isinstance(o, Point) for o in gc.get_objects())
+    assert alive <= 4 * LOG_LENGTH * 3, alive  # a few logged messages per stream, not 1,200
+    check_big_table(spec, res)

@@ -33,7 +33,7 @@ import numpy as np
 from .spec import SweepSpec
 
 STATS = ("min", "mean", "t_at_min", "infeasible")
-CHUNK_ROWS = 8192  # rows of the table in memory at once while its files are written
+CHUNK_ROWS = 2048  # rows of the table in memory at once while its files are written
 MAX_PANELS = 12  # small multiples of sweep.png at most
 
 

@@ -223,7 +223,7 @@ class PartStore:
                     found = pf.schema_arrow.names
                     if found != every:
                         raise ValueError(f"its columns are {found}, not {every}")
-                    table = pf.read()
+                    table = pf.read(use_threads=False)
                 idx = table.column("index")
                 if table.num_rows:
                     lo, hi = (x.as_py() for x in pc.min_max(idx).values())
@@ -286,8 +286,8 @@ class PartStore:
             p, r = part[start:start + CHUNK_ROWS], row[start:start + CHUNK_ROWS]
             order = np.argsort(p, kind="stable")  # this chunk's rows grouped by part
             used, first = np.unique(p[order], return_index=True)
-            tables = {int(u): cache[int(u)] if int(u) in cache else
-                      pq.read_table(files[int(u)]).drop_columns(["index"]) for u in used}
+            tables = {int(u): cache[int(u)] if int(u) in cache else pq.read_table(
+                files[int(u)], use_threads=False).drop_columns(["index"]) for u in used}
             pieces = [tables[int(u)].take(pa.array(r[order[a:b]]))
                       for u, a, b in zip(used, first, [*first[1:], order.size])]
             cache = tables
