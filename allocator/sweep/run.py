@@ -255,9 +255,10 @@ class PartStore:
     def ordered(self) -> Iterator[Any]:
         """Every point's stored row, in the points' order, as Arrow tables of a few rows.
 
-        A first pass reads each part's ``index`` and keeps, per point, the part and row
-        of its last stored row (a point stored twice gives its last row; 8 bytes per
-        point); a point with none raises `AllocatorError` before anything is yielded.
+        A first pass reads the parts one at a time (each checked as in `parts`) and
+        keeps, per point, the part and row of its last stored row (a point stored twice
+        gives its last row; 8 bytes per point); a point with none raises
+        `AllocatorError` before anything is yielded.
         Then the rows go out `outputs.CHUNK_ROWS` at a time, each chunk taken from the
         few parts that hold it: no table of the whole sweep, in Arrow or in Python.
         """
