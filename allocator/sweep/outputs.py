@@ -391,10 +391,11 @@ class Picture:
             nrow = math.ceil(n / ncol)
             fig = Figure(figsize=(5.2 * ncol, 4.2 * nrow))
             axs = fig.subplots(nrow, ncol, squeeze=False)
+            (x, xl), (y, yl) = coords[kx], coords[ky]
             for ax, (label, j) in zip(axs.flat, self.panels.items()):
-                ix = panel == j
+                ix = slice(None) if len(self.panels) == 1 and not (panel < 0).any() \
+                    else panel == j  # one panel of every point: no copies
                 title = ", ".join(f"{k} = {v}" for k, v in zip(self.rest, label))
-                (x, xl), (y, yl) = coords[kx], coords[ky]
                 _map(fig, ax, self.spec, x[ix], xl, y[ix], yl, z[ix], ok[ix], kx, ky,
                      self.metric, title)
             for ax in list(axs.flat)[len(self.panels):]:
@@ -440,6 +441,32 @@ def _one_line(ax: Any, contour: Any) -> None:
         text.set_path_effects(outline)
 
 
+def _edges(u: np.ndarray) -> tuple[float, float]:
+    """The outer edges of cells centred on the sorted values ``u`` (half a step beyond)."""
+    if u.size == 1:
+        return float(u[0]) - 0.5, float(u[0]) + 0.5
+    return float(u[0] - (u[1] - u[0]) / 2), float(u[-1] + (u[-1] - u[-2]) / 2)
+
+
+def _heatmap(ax: Any, ux: np.ndarray, uy: np.ndarray, grid: np.ndarray) -> Any:
+    """``grid`` (rows over ``uy``, columns over ``ux``) as an image of nearest cells.
+
+    The cells of ``pcolormesh(..., shading="nearest")`` (edges half-way between values),
+    drawn as one image of the axes' pixels rather than one quadrilateral per point: the
+    picture of 10⁵ points costs what that of 10³ does. NaN cells are left blank.
+    """
+    from matplotlib.image import NonUniformImage
+
+    (x0, x1), (y0, y1) = _edges(ux), _edges(uy)
+    image = NonUniformImage(ax, interpolation="nearest", cmap="viridis",
+                            extent=(x0, x1, y0, y1))
+    image.set_data(ux, uy, np.ma.masked_invalid(grid))
+    ax.add_image(image)
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    return image
+
+
 def _map(fig: Any, ax: Any, spec: SweepSpec, x: np.ndarray, xl: list[str] | None,
          y: np.ndarray, yl: list[str] | None, z: np.ndarray, is_ok: np.ndarray, kx: str,
          ky: str, metric: str, title: str) -> None:
@@ -449,8 +476,9 @@ def _map(fig: Any, ax: Any, spec: SweepSpec, x: np.ndarray, xl: list[str] | None
         ux, uy = np.unique(x), np.unique(y)
         grid = np.full((len(uy), len(ux)), np.nan)
         grid[np.searchsorted(uy, y[ok]), np.searchsorted(ux, x[ok])] = z[ok]
-        mesh = ax.pcolormesh(ux, uy, grid, shading="nearest", cmap="viridis")
-        if len(ux) > 1 and len(uy) > 1 and np.nanmin(grid) < 1 < np.nanmax(grid):
+        mesh = _heatmap(ax, ux, uy, grid)
+        finite = grid[np.isfinite(grid)]
+        if len(ux) > 1 and len(uy) > 1 and finite.size and finite.min() < 1 < finite.max():
             _one_line(ax, ax.contour(ux, uy, grid, levels=[1.0], **ONE_LINE))
     else:
         mesh = ax.scatter(x[ok], y[ok], c=z[ok], cmap="viridis", s=25)
