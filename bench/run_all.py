@@ -65,12 +65,16 @@ RUNS: tuple[Run, ...] = (
         ("--repeats", "1", "--samples", "101"), ("block_101_1001",)),
     Run("bench_block.py", ("--repeats", "1", "--samples", "10001"), None, ("block_10001",)),
     Run("bench_memory.py", (), ("--rate", "50"), ("memory",)),
+    Run("bench_memory.py", ("--sweep",), ("--sweep", "--points", "500", "2000"),
+        ("memory_sweep",)),
     Run("bench_min_time.py", ("--repeats", "7", "--intervals", "100"),
         ("--repeats", "1", "--intervals", "20"), ("min_time",)),
     Run("bench_casadi.py", ("--repeats", "7"), ("--repeats", "1", "--programs", "5"), ("casadi",)),
     Run("bench_polytope.py", ("--repeats", "3"), ("--quick",), ("polytope",)),
     Run("bench_sweep.py", ("--repeats", "3", "--points", "36", "--dask-points", "400"),
         ("--repeats", "1", "--points", "12", "--dask-points", "40"), ("bench_sweep",)),
+    Run("bench_sweep.py", ("--big", "2000"), None, ("bench_sweep",)),
+    Run("bench_sweep.py", ("--big", "20000"), None, ("bench_sweep",)),
     Run("bench_sweep.py", ("--big", "100000"), None, ("bench_sweep",)),
 )
 SCRIPTS = tuple(dict.fromkeys(r.script for r in RUNS))
