@@ -459,7 +459,8 @@ def run_sweep(spec: SweepSpec, out: str | Path, workers: int | None = None,
         progress: report points done, failed, rate and time left on stderr.
         evaluate: the function of one point (default `evaluate_point`); it must be
             importable by the workers.
-        client: an existing `distributed.Client` to use (overrides both above).
+        client: an existing `distributed.Client` to use (overrides both above); its
+            logs are as it was made with (`dask_client` makes one that keeps them short).
 
     Returns:
         The rows in the points' order, counts by status, and the files written.
