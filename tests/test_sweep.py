@@ -759,6 +759,7 @@ def test_the_final_table_is_in_order_when_parts_are_scattered_and_stored_twice(
     assert table.column("point").to_pylist() == [p.id for p in spec.points]
     want = [float(i) if i in again else -1.0 for i in range(len(spec.points))]
     assert table.column("K0_mean").to_pylist() == want
+    assert same_table(store.table(), table)  # the whole table, for a caller that wants it
 
 
 def test_sweep_json_best_and_worst_streamed_equal_an_exhaustive_ranking(tmp_path, monkeypatch):

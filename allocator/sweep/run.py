@@ -276,6 +276,19 @@ class PartStore:
                                  f"{self.dir} (first: {self.spec.points[int(missing[0])].id})")
         return self._chunks(files, part, row)
 
+    def table(self) -> Any:
+        """Every point's stored row, in the points' order, as one `pyarrow.Table`.
+
+        The whole sweep in memory, for a caller that wants it so; `run_sweep` writes
+        its files from `ordered` instead.
+        """
+        import pyarrow as pa
+
+        from .outputs import schema
+
+        return pa.Table.from_batches([b for t in self.ordered() for b in t.to_batches()],
+                                     schema=schema(self.spec))
+
     def _chunks(self, files: list[Path], part: np.ndarray, row: np.ndarray) -> Iterator[Any]:
         import pyarrow as pa
         import pyarrow.parquet as pq
