@@ -887,3 +887,60 @@ def test_a_dask_sweep_leaves_no_batch_of_points_in_the_client_process(tmp_path):
         alive = sum(isinstance(o, Point) for o in gc.get_objects())
     assert alive <= 4 * LOG_LENGTH * 3, alive  # a few logged messages per stream, not 1,200
     check_big_table(spec, res)
+
+
+# -- unbounded points and the direction of each metric ----------------------------------
+
+STILL_AXES = """
+metrics = ["K0", "lambda_opt", "u_opt"]
+rate = 5.0
+[[axes]]
+key = "gravity"
+values = [[0.0, 0.0, 0.0], [0.0, 0.0, -9.8067]]
+[[axes]]
+key = "trajectory.angular_rate"
+values = [0.0, 1.2566370614359172]
+"""  # zero gravity, at rest: the object needs no wrench, every capability is +inf
+
+
+def test_an_unbounded_point_is_the_best_and_u_star_is_judged_by_its_largest_value(
+        short, tmp_path):
+    import json
+
+    spec = load_sweep(sweep_file(tmp_path, short, STILL_AXES))
+    assert columns(spec)[3:7] == ["K0_min", "K0_mean", "K0_t_at_min", "K0_infeasible"]
+    assert columns(spec)[11:15] == ["u_opt_max", "u_opt_mean", "u_opt_t_at_max",
+                                    "u_opt_infeasible"]
+    run_sweep(spec, tmp_path / "out", workers=0)
+    rows = read_table(tmp_path / "out").to_pylist()
+    by = {(r["gravity"][2], r["trajectory.angular_rate"]): r for r in rows}
+    still = by[0.0, 0.0]
+    for m in ("K0", "lambda_opt"):  # +inf at every sample: a value, not infeasible
+        assert still[f"{m}_min"] == np.inf and still[f"{m}_infeasible"] == 0
+        assert f"{m}: unbounded at 6 of 6 samples" in still["reason"]
+    for key, r in by.items():  # each row is the study of its scenario
+        want = run_study(_scenario_with(short, key), rate=5.0)
+        u = want.columns["u_opt"]
+        assert r["u_opt_max"] == pytest.approx(u.max(), abs=1e-12)
+        assert r["u_opt_t_at_max"] == want.t[int(np.argmax(u))]
+        if key != (0.0, 0.0):
+            assert r["lambda_opt_min"] == pytest.approx(want.columns["lambda_opt"].min(),
+                                                        rel=1e-12)
+    js = json.loads((tmp_path / "out" / "sweep.json").read_text())["metrics"]
+    for m in ("K0", "lambda_opt"):
+        assert js[m]["best"]["values"] == {"gravity": [0.0, 0.0, 0.0],
+                                           "trajectory.angular_rate": 0.0}
+        assert js[m]["infeasible_points"] == 0
+        assert js[m]["worst"]["values"]["gravity"] == [0.0, 0.0, -9.8067]
+    worst_u = max(by.values(), key=lambda r: r["u_opt_max"])
+    best_u = min(by.values(), key=lambda r: r["u_opt_max"])
+    assert js["u_opt"]["worst"]["point"] == worst_u["point"]
+    assert js["u_opt"]["best"]["point"] == best_u["point"]
+    assert js["u_opt"]["worst"]["max"] == worst_u["u_opt_max"]
+
+
+def _scenario_with(path: Path, key: tuple[float, float]):
+    from allocator.scene.keys import edit_scenario
+
+    g, w = key
+    return edit_scenario(path, [f"gravity=[0, 0, {g}]", f"trajectory.angular_rate={w}"])

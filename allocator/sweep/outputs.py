@@ -1,15 +1,19 @@
 """A sweep's files: ``sweep.parquet``, ``sweep.json`` and ``sweep.png``, each written atomically.
 
 - ``sweep.parquet``: one row per point, in the points' order: ``point``, one column per
-  axis (named by its key), ``<metric>_min``, ``<metric>_mean``, ``<metric>_t_at_min``
-  and ``<metric>_infeasible`` (samples where it is not finite) per metric, ``status``,
-  ``reason`` (why a statistic is NaN: which samples, the first time, the cause),
-  ``error``, ``seconds``;
+  axis (named by its key), then per metric its value at its worst sample, ``<metric>_min``
+  for a capability (K0, K1, λ*, …: larger is better) and ``<metric>_max`` for u*
+  (smaller is better, `worst_stat`), ``<metric>_mean`` (over the finite samples),
+  ``<metric>_t_at_min`` (or ``_t_at_max``) and ``<metric>_infeasible`` (samples where
+  it is NaN: no allocation within the limits); then ``status``, ``reason`` (why a
+  statistic is NaN or infinite: which samples, the first time, the cause), ``error``,
+  ``seconds``. A metric that is +inf (nothing limits the load) at every sample has
+  ``<metric>_min`` = +inf; +inf samples never lower a minimum;
 - ``sweep.json``: the sweep's definition, the counts by status and, per metric, its
   best and worst point among the points whose status is ``ok``: a point infeasible at
   some samples ranks below every point feasible throughout (more infeasible samples
-  rank lower), then by ``<metric>_min``; with the number of such points;
-- ``sweep.png``: the minimum of one metric (``lambda_opt`` if swept, else the first)
+  rank lower), then by its worst value (`worst_stat`); with the number of such points;
+- ``sweep.png``: the worst value of one metric (``lambda_opt`` if swept, else the first)
   over the axes: a line for one axis, a heatmap with its contour at 1 for two, small
   multiples over the first two for more; failed points marked ×.
 
@@ -32,15 +36,32 @@ import numpy as np
 
 from .spec import SweepSpec
 
-STATS = ("min", "mean", "t_at_min", "infeasible")
 CHUNK_ROWS = 2048  # rows of the table in memory at once while its files are written
 MAX_PANELS = 12  # small multiples of sweep.png at most
+
+
+def worst_stat(metric: str) -> str:
+    """``"max"`` for a metric that claims the task when at most 1 (u*), else ``"min"``.
+
+    A sweep reports each metric at its worst sample: the least capability, the largest
+    utilisation (`allocator.methods.method.Method.claim`).
+    """
+    from ..methods.registry import METHODS
+
+    method = METHODS.get(metric)
+    return "max" if method is not None and method.claim == "at_most_one" else "min"
+
+
+def stats(metric: str) -> tuple[str, str, str, str]:
+    """The statistics of one metric, in column order: worst, mean, its time, infeasible."""
+    w = worst_stat(metric)
+    return (w, "mean", f"t_at_{w}", "infeasible")
 
 
 def columns(spec: SweepSpec) -> list[str]:
     """The table's columns, in order."""
     return (["point"] + [a.key for a in spec.axes] +
-            [f"{m}_{s}" for m in spec.metrics for s in STATS] +
+            [f"{m}_{s}" for m in spec.metrics for s in stats(m)] +
             ["status", "reason", "error", "seconds"])
 
 
@@ -52,7 +73,7 @@ def schema(spec: SweepSpec) -> Any:
     for a in spec.axes:
         fields.append(pa.field(a.key, pa.array(list(a.values)).type))
     fields += [pa.field(f"{m}_{s}", pa.int64() if s == "infeasible" else pa.float64())
-               for m in spec.metrics for s in STATS]
+               for m in spec.metrics for s in stats(m)]
     fields += [pa.field("status", pa.string()), pa.field("reason", pa.string()),
                pa.field("error", pa.string()), pa.field("seconds", pa.float64())]
     return pa.schema(fields)
@@ -226,14 +247,16 @@ class Summary:
         ok = codes == (names.index("ok") if "ok" in names else -1)
         idx = np.flatnonzero(ok)
         for m in self.spec.metrics if idx.size else ():
-            low = _column(table, f"{m}_min")
+            stat = worst_stat(m)
+            low = _column(table, f"{m}_{stat}")
             bad = _column(table, f"{m}_infeasible") if f"{m}_infeasible" in \
                 table.column_names else np.zeros(len(low))
-            finite = np.isfinite(low)
-            # rank, larger is better: feasible throughout by its minimum; a point infeasible
-            # at some samples below all of them, the more such samples the lower
-            major = np.where(finite, 0.0, -np.nan_to_num(bad, nan=0.0) - 1.0)
-            minor = np.where(finite, low, -np.inf)
+            has = ~np.isnan(low)  # +inf (nothing limits the load) is a value, the best
+            # rank, larger is better: feasible throughout by its worst value (u*: the
+            # smaller the better); a point infeasible at some samples below all of them,
+            # the more such samples the lower
+            major = np.where(has, 0.0, -np.nan_to_num(bad, nan=0.0) - 1.0)
+            minor = np.where(has, low if stat == "min" else -low, -np.inf)
             b = int(idx[np.lexsort((idx, -minor[idx], -major[idx]))[0]])  # best, ties: earlier
             w = int(idx[np.lexsort((idx, minor[idx], major[idx]))[0]])  # worst, ties: earlier
             key_b = (-float(major[b]), -float(minor[b]), self.n + b)  # smaller is better
@@ -242,13 +265,14 @@ class Summary:
                 self.best[m] = (key_b, self._entry(table, b, m))
             if m not in self.worst or key_w < self.worst[m][0]:
                 self.worst[m] = (key_w, self._entry(table, w, m))
-            self.no_min[m] += int((ok & ~finite).sum())
+            self.no_min[m] += int((ok & ~has).sum())
         self.n += int(table.num_rows)
 
     def _entry(self, table: Any, k: int, m: str) -> dict[str, Any]:
         r = table.slice(k, 1).to_pylist()[0]
+        w = worst_stat(m)
         return {"point": r["point"], "values": {a.key: r[a.key] for a in self.spec.axes},
-                "min": r[f"{m}_min"], "t_at_min": r[f"{m}_t_at_min"],
+                w: r[f"{m}_{w}"], f"t_at_{w}": r[f"{m}_t_at_{w}"],
                 "infeasible_samples": r.get(f"{m}_infeasible"), "reason": r.get("reason")}
 
     def result(self) -> dict[str, Any]:
@@ -325,7 +349,7 @@ class Picture:
     def __init__(self, spec: SweepSpec, metric: str | None = None) -> None:
         self.spec = spec
         self.metric = metric or plotted_metric(spec)
-        self.col = f"{self.metric}_min"
+        self.col = f"{self.metric}_{worst_stat(self.metric)}"
         self.keys = [a.key for a in spec.axes]
         self.shown = self.keys[:2]
         self.rest = self.keys[2:] if spec.mode != "random" else []

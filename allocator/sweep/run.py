@@ -1,10 +1,11 @@
 """Running a sweep: one study per point, in batches, in-process or on Dask.
 
-Every point is a row: ``point`` (its id), one column per axis, ``<metric>_min``,
-``<metric>_mean`` and ``<metric>_t_at_min`` for each metric (over the samples where
-the metric is finite, as in the study's ``summary.json``), then ``status``, ``error``
-and ``seconds``. A point that raises records the exception's class name as its
-status and its message as ``error``; the sweep goes on.
+Every point is a row: ``point`` (its id), one column per axis, for each metric its
+value at its worst sample (``<metric>_min``; ``<metric>_max`` for u*), ``<metric>_mean``
+(over the samples where it is finite, as in the study's ``summary.json``), the time of
+the worst sample and the number of infeasible ones (`allocator.sweep.outputs`), then
+``status``, ``reason``, ``error`` and ``seconds``. A point that raises records the
+exception's class name as its status and its message as ``error``; the sweep goes on.
 
 Finished batches go to a part store (``DIR/sweep.parts/``, one Parquet file per batch,
 each written atomically) as they come back, so an interrupted sweep keeps them and
@@ -39,7 +40,7 @@ from typing import IO, Any
 import numpy as np
 
 from ..errors import AllocatorError, ScenarioError, SelfSupportWarning
-from .outputs import Rows
+from .outputs import Rows, worst_stat
 from .spec import Point, SweepSpec, point_scenario_data
 
 Row = dict[str, Any]
@@ -79,29 +80,31 @@ def study_point(scenario: Any, rate: float | None, metrics: tuple[str, ...]) -> 
 
 
 def nan_reason(metric: str, values: np.ndarray, t: np.ndarray, samples: Any) -> str:
-    """Why a metric has no minimum: where it is infeasible (or unbounded), first time, cause.
+    """Where a metric is not finite, by kind: how many samples, the first time, the cause.
 
-    ``infeasible`` is no allocation within the torque limits at that sample; where an arm
-    cannot even move itself (|τ'| > τ_max) the cause names the arm and joint.
+    ``infeasible`` (NaN) is no allocation within the torque limits at that sample; where
+    an arm cannot even move itself (|τ'| > τ_max) the cause names the arm and joint.
+    ``unbounded`` (+inf) is a sample where nothing limits the load.
     """
-    bad = ~np.isfinite(values)
-    if not bad.any():
-        return ""
-    k = int(np.argmax(bad))
-    kind = "unbounded" if np.isinf(values[k]) else "infeasible"
-    why = "no allocation within the torque limits" if kind == "infeasible" else \
-        "the task wrench loads no joint"
-    if samples is not None and kind == "infeasible":
-        from ..programs.closed_form import SelfSupport
+    parts = []
+    for kind, at in (("infeasible", np.isnan(values)), ("unbounded", np.isinf(values))):
+        if not at.any():
+            continue
+        k = int(np.argmax(at))
+        why = "no allocation within the torque limits" if kind == "infeasible" else \
+            "the task wrench loads no joint"
+        if samples is not None and kind == "infeasible":
+            from ..programs.closed_form import SelfSupport
 
-        sup = SelfSupport.of(samples)
-        over = sup.ratio[k] > 1.0
-        if over.any():
-            i = int(np.argmax(sup.ratio[k]))
-            why = (f"arm '{sup.arm_names[i]}' cannot move itself: joint {int(sup.joint[k, i])} "
-                   f"needs {sup.need[k, i]:.4g} N·m, limit {sup.limit[k, i]:.4g} N·m")
-    return (f"{metric}: {kind} at {int(bad.sum())} of {values.size} samples, first at "
-            f"t = {float(t[k]):.4g} s ({why})")
+            sup = SelfSupport.of(samples)
+            if (sup.ratio[k] > 1.0).any():
+                i = int(np.argmax(sup.ratio[k]))
+                why = (f"arm '{sup.arm_names[i]}' cannot move itself: joint "
+                       f"{int(sup.joint[k, i])} needs {sup.need[k, i]:.4g} N·m, limit "
+                       f"{sup.limit[k, i]:.4g} N·m")
+        parts.append(f"{kind} at {int(at.sum())} of {values.size} samples, first at "
+                     f"t = {float(t[k]):.4g} s ({why})")
+    return f"{metric}: {'; '.join(parts)}" if parts else ""
 
 
 def _one_line(e: BaseException) -> str:
@@ -130,14 +133,22 @@ def evaluate_point(spec: SweepSpec, point: Point) -> Row:
             v = result.columns.get(m)
             if v is None:
                 raise AllocatorError(f"the study of this point has no metric '{m}'")
-            for stat in ("min", "mean", "t_at_min"):
-                x = s.get(stat)
-                row[f"{m}_{stat}"] = float("nan") if x is None else float(x)
-            bad = ~np.isfinite(v)
-            row[f"{m}_infeasible"] = int(bad.sum())
-            if bad.any():  # infeasible somewhere: no minimum; t_at_min is the first such time
-                row[f"{m}_min"] = float("nan")
-                row[f"{m}_t_at_min"] = float(result.t[int(np.argmax(bad))])
+            w = worst_stat(m)
+            x = s.get("mean")
+            row[f"{m}_mean"] = float("nan") if x is None else float(x)
+            nan = np.isnan(v)
+            row[f"{m}_infeasible"] = int(nan.sum())
+            if nan.any():  # infeasible somewhere: no worst value; its time is the first such
+                row[f"{m}_{w}"] = float("nan")
+                row[f"{m}_t_at_{w}"] = float(result.t[int(np.argmax(nan))])
+            elif s.get(w) is not None:  # the study's statistic over the finite samples
+                row[f"{m}_{w}"] = float(s[w])
+                row[f"{m}_t_at_{w}"] = float(s["t_at_min"]) if w == "min" else \
+                    float(result.t[int(np.argmax(np.where(np.isfinite(v), v, -np.inf)))])
+            else:  # ±inf at every sample (+inf: nothing limits the load)
+                row[f"{m}_{w}"] = float(v[0])
+                row[f"{m}_t_at_{w}"] = float(result.t[0])
+            if not np.isfinite(v).all():
                 reasons.append(nan_reason(m, v, result.t, result.samples))
         row["status"] = "ok"
         row["reason"] = "; ".join(reasons)
@@ -162,7 +173,8 @@ def failed_row(spec: SweepSpec, point: Point, status: str, error: str) -> Row:
     nan = float("nan")
     row: Row = {"point": point.id, **point.as_dict()}
     for m in spec.metrics:
-        row[f"{m}_min"] = row[f"{m}_mean"] = row[f"{m}_t_at_min"] = nan
+        w = worst_stat(m)
+        row[f"{m}_{w}"] = row[f"{m}_mean"] = row[f"{m}_t_at_{w}"] = nan
         row[f"{m}_infeasible"] = None
     row.update(status=status, reason=f"not computed ({status}): {error}" if status else "",
                error=error, seconds=nan)

@@ -54,7 +54,7 @@ from ..scene.keys import (
 
 MODES = ("grid", "zip", "random")
 MAX_POINTS = 1_000_000  # largest sweep accepted
-TABLE_LAYOUT = 3  # the table's columns (outputs.columns); parts of another layout are not reused
+TABLE_LAYOUT = 4  # the table's columns (outputs.columns); parts of another layout are not reused
 TOP_KEYS = ("scenario", "metrics", "rate", "mode", "samples", "seed", "batch", "axes")
 AXIS_KEYS = ("key", "values", "start", "stop", "num")
 
