@@ -1,12 +1,17 @@
 """P3′ (K_beta_consistent): the branch and bound against its previous version and against IPOPT.
 
-    python bench/bench_consistent.py [--rate 100] [--chunk 50] [--misses] [--scenarios ...]
+    python bench/bench_consistent.py [--rate 100] [--chunk 50] [--scenarios NAME ...]
+                                     [--scenario-rate 20] [--scenario-chunk 5] [--misses [NAME ...]]
 
 Cost, on the paper's trajectory at ``--rate`` as a study solves it (`p3_consistent_series`,
 each sample warm from the last):
 - ``now``: this version;
 - ``before``: `methods/consistent.py` at commit `BASELINE` (read from git), on the same
   samples: the version that cost ~93 % of a study.
+``--scenarios``: the same comparison on other scenarios (e.g. ``tri_panda_tray``, where
+the parameter u is 2-D), at ``--scenario-rate`` in chunks of ``--scenario-chunk``; there
+the total time and LPs over every sample count too (`s_total_per_sample`), since a few
+samples hold most of the cost.
 ``--agree``: the scenarios (at their own rate) on which both also run every sample, for
 the largest |now − before| there (default ``dual_panda_box``).
 The trajectory is cut into chunks of ``--chunk`` samples; both solve each chunk, in
@@ -15,12 +20,12 @@ rotating order, so that the machine's load hits them alike. Ratios are per chunk
 per LP (chunk time / LPs) and µs per cell (chunk time / cells), and the largest
 |now − before| (both are certified to a gap of 1e-9, so it is ≤ 2e-9).
 
-``--misses``: on each scenario at its own rate, IPOPT against the global optimum
-(`p3_consistent_series`): single start (the study's path before the global solver:
-each sample from the previous sample's α, β, the first from ``prop``) and multi-start
-(`nlp.default_starts`, 9 starts per sample). How many samples IPOPT misses the global
-optimum by more than 1e-9, the largest miss (absolute, relative, at which t), the
-means both ways and the certified gaps.
+``--misses [NAME ...]``: on each scenario (default the three) at its own rate, IPOPT
+against the global optimum (`p3_consistent_series`): single start (the study's path
+before the global solver: each sample from the previous sample's α, β, the first from
+``prop``) and multi-start (`nlp.default_starts`, 9 starts per sample). How many samples
+IPOPT misses the global optimum by more than 1e-9, the largest miss (absolute, relative,
+at which t), the means both ways and the certified gaps.
 """
 
 from __future__ import annotations
@@ -113,6 +118,7 @@ def cost(samples, size: int, commit: str) -> dict:
         p = {k: np.array(v) for k, v in per[name].items()}
         out[name] = {
             "s_per_sample": stats(p["s"] / p["n"]),
+            "s_total_per_sample": float(p["s"].sum() / p["n"].sum()),
             "lps_per_sample": float(p["lps"].sum() / p["n"].sum()),
             "us_per_lp": stats(1e6 * p["s"] / p["lps"]),
             "certified": certified[name],
@@ -123,8 +129,10 @@ def cost(samples, size: int, commit: str) -> dict:
     t_now = np.array(per["now"]["s"])
     t_before = np.array(per["before"]["s"])
     out["ratio_before_over_now"] = stats(t_before / t_now)
+    out["ratio_total_before_over_now"] = float(t_before.sum() / t_now.sum())
     v_now, v_before = np.concatenate(values["now"]), np.concatenate(values["before"])
     out["max_abs_now_minus_before"] = float(np.nanmax(np.abs(v_now - v_before)))
+    out["_values"] = {"now": v_now, "before": v_before}
     return out
 
 
@@ -195,15 +203,19 @@ def main() -> None:
     ap.add_argument("--rate", type=float, default=100.0)
     ap.add_argument("--chunk", type=int, default=50)
     ap.add_argument("--baseline", default=BASELINE)
-    ap.add_argument("--misses", action="store_true")
+    ap.add_argument("--misses", nargs="*", default=None,
+                    help="IPOPT against the global optimum on these scenarios (default the three)")
     ap.add_argument("--agree", nargs="*", default=["dual_panda_box"],
                     help="scenarios on which now and before must agree at every sample")
-    ap.add_argument("--scenarios", nargs="*",
-                    default=["paper_omx4", "dual_panda_box", "tri_panda_tray"])
+    ap.add_argument("--scenarios", nargs="*", default=[],
+                    help="scenarios on which now and before are also costed (e.g. tri_panda_tray)")
+    ap.add_argument("--scenario-rate", type=float, default=20.0)
+    ap.add_argument("--scenario-chunk", type=int, default=5)
     args = ap.parse_args()
     out: dict = {}
     paper = samples_of("paper_omx4", args.rate)
     out["cost"] = c = cost(paper, args.chunk, args.baseline)
+    c.pop("_values")
     print(f"P3′ on the paper trajectory at {args.rate:g} Hz ({c['samples']} samples, chunks of "
           f"{args.chunk}), now against {args.baseline}:")
     for n in ("before", "now"):
@@ -215,6 +227,28 @@ def main() -> None:
               f"certified {r['certified']}")
     print(f"  before / now {fmt(c['ratio_before_over_now'], 1, '×')}; "
           f"max |now − before| {c['max_abs_now_minus_before']:.2g}")
+    out["scenarios"] = {}
+    for name in args.scenarios:
+        sc = out["scenarios"][name] = cost(samples_of(name, args.scenario_rate),
+                                           args.scenario_chunk, args.baseline)
+        sc["rate"] = args.scenario_rate
+        # the HiGHS-only engine (every LP by simplex) as the referee of both
+        ref = p3_consistent_series(samples_of(name, args.scenario_rate), engine="highs")
+        for n, v in sc.pop("_values").items():
+            sc[f"max_abs_{n}_minus_highs"] = float(np.nanmax(np.abs(v - ref.value)))
+        sc["certified_highs"] = int(np.sum(ref.certified))
+        print(f"P3′ on {name} at {args.scenario_rate:g} Hz ({sc['samples']} samples, chunks of "
+              f"{args.scenario_chunk}):")
+        for n in ("before", "now"):
+            r = sc[n]
+            print(f"  {n:6s} {fmt(r['s_per_sample'], 1e3, ' ms/sample')} (all samples "
+                  f"{1e3 * r['s_total_per_sample']:.2f} ms/sample), "
+                  f"{r['lps_per_sample']:.1f} LPs/sample; certified {r['certified']}")
+        print(f"  before / now {fmt(sc['ratio_before_over_now'], 1, '×')} per chunk, "
+              f"{sc['ratio_total_before_over_now']:.2f}× in all; max |now − before| "
+              f"{sc['max_abs_now_minus_before']:.2g}; against the HiGHS-only engine (certified "
+              f"{sc['certified_highs']}): now {sc['max_abs_now_minus_highs']:.2g}, before "
+              f"{sc['max_abs_before_minus_highs']:.2g}")
     out["agreement"] = {}
     for name in args.agree:
         a = out["agreement"][name] = agreement(name, args.baseline)
@@ -224,9 +258,9 @@ def main() -> None:
     figures = {"p3_speedup": f"{c['ratio_before_over_now']['median']:.1f}×",
                "p3_lps_per_sample": f"{c['now']['lps_per_sample']:.1f}",
                "p3_lps_per_sample_before": f"{c['before']['lps_per_sample']:.1f}"}
-    if args.misses:
+    if args.misses is not None:
         out["misses"] = {}
-        for name in args.scenarios:
+        for name in args.misses or ["paper_omx4", "dual_panda_box", "tri_panda_tray"]:
             m = out["misses"][name] = misses(name)
             print(f"{name}: {m['samples']} samples; global certified {m['n_certified']}, max gap "
                   f"{m['max_gap']:.2g}, LPs median {m['n_lps_median']:g}, max {m['n_lps_max']}")

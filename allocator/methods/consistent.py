@@ -57,6 +57,7 @@ POINT_TOL = 1e-10  # [utilisation] a DAQP point within this of every row and bou
 HOLD = 20  # samples before the halves of a failed merge may merge again
 JUMP = 4.0  # a step of the optimum this many times the last one is a jump, not a motion
 SPLIT_AROUND = 1e-3  # a cell holding the incumbent is cut to 2·this of its width around it
+CLOSE = 1.0  # a cell closes where its bound is within this fraction of the gap of the incumbent
 SLACK_COST = 1.0  # cost of the slack e in a cell's objective Σk − SLACK_COST·e (any ≥ 0 is valid)
 PRECISE_BAND = 1e-7  # a DAQP bound this close above the incumbent is re-solved by HiGHS
 STACK = 256  # samples whose cell numbers a series computes at once
@@ -696,6 +697,10 @@ class _Search:
         # the last cell LP: lo, hi, K̄, K̲, x and DAQP's multipliers (None by HiGHS)
         self.last_cell: tuple[Any, ...] = ()
         self.best_lam: np.ndarray | None = None  # and of the incumbent's
+        self.best_exact = False  # the incumbent's value is its LP's to `POINT_TOL` (`_settle`)
+        self.best_checked = False  # `_settle` tried at this incumbent
+        self.exact_prev: tuple[float, np.ndarray, np.ndarray, np.ndarray | None] | None = None
+        self.n_settled = 0  # incumbents made exact at this sample
 
     # --- the LPs ---------------------------------------------------------------------------
     def _layout(self, sample: Sample, p: int) -> _Layout:
@@ -787,7 +792,11 @@ class _Search:
         self.tried.add(key)
         status, val, _, x = self._lp(u, u, self.k_cap, point=True, precise=self.precise_points)
         if status == "optimal" and val > self.best:
+            if self.best_exact:  # kept: DAQP's value may lie above V(u) (`_settle`)
+                self.exact_prev = (self.best, self.best_x, self.best_u, self.best_lam)
             self.best, self.best_x, self.best_u, self.best_lam = val, x, u.copy(), self.lam
+            self.best_exact = self.precise_points or self.engine == "highs"
+            self.best_checked = self.best_exact
 
     def _exact_point(self, u: np.ndarray, x: np.ndarray) -> bool:
         """Whether x is a point of the LP at u to `POINT_TOL` (then no simplex is needed)."""
@@ -797,28 +806,47 @@ class _Search:
         r = np.concatenate([x, A @ x])
         return bool(np.all(r >= bl - POINT_TOL) and np.all(r <= bu + POINT_TOL))
 
-    def _polish_point(self, upper: float, gap: float) -> bool:
-        """The incumbent's x re-solved on DAQP's working set (`polish`); True if now exact.
-
-        Kept only if the polished x is a point of the LP at the incumbent's u to
-        `POINT_TOL` (`_exact_point`, which fills that LP) and its Σk leaves the gap met.
-        """
-        if self.best_lam is None:
-            return False
-        lay = self.cells.lay
-        self.cells.fill_own(self.best_u, self.best_u, self.k_cap, True)
-        sol = polish(lay.A[0], lay.bl[0], lay.bu[0], lay.f, self.best_x, self.best_lam)
-        if sol is None or not self._exact_point(self.best_u, sol[0]):
-            return False
-        val = float(sol[0][lay.ik].sum())
-        if upper - val > gap:
-            return False
-        self.best, self.best_x = val, sol[0]
-        return True
-
     def _k_low(self, gap: float) -> float:
         """K̲ of the cells: only points above the incumbent by a quarter of the gap need a bound."""
         return self.best + 0.25 * gap if self.best > 0 else 0.0
+
+    def _settle(self, ub: float) -> None:
+        """Make the incumbent exact before a bound ``ub`` within `PRECISE_BAND` of it decides.
+
+        DAQP's point meets its rows to ~1e-9, so its Σk may lie ~1e-9 above or below
+        V(u). Below, every cell around the optimum keeps a bound above it by more than
+        half the gap and is split to `MIN_WIDTH` in vain; above, cells close against a
+        value that is not there, and the reported point (made exact at the end) misses
+        the gap. So where a cell's bound is within `PRECISE_BAND` of the incumbent and
+        closes or splits on it, the incumbent is made exact once (`_exact_point`, else
+        `polish`, else HiGHS' simplex). Every bound stays valid whatever the incumbent
+        (a cell's bound is at least its K̲), so nothing is bounded again; where the exact
+        value lies below the last exact incumbent's, that one is the incumbent again.
+        """
+        if self.best_checked or not ub > self.best - PRECISE_BAND or self.cells.lay.p == 0:
+            return
+        self.best_checked = self.best_exact = True
+        self.n_settled += 1
+        u, lay = self.best_u, self.cells.lay
+        if self._exact_point(u, self.best_x):
+            return
+        exact: tuple[float, np.ndarray] | None = None
+        if self.best_lam is not None:
+            self.cells.fill_own(u, u, self.k_cap, True)
+            sol = polish(lay.A[0], lay.bl[0], lay.bu[0], lay.f, self.best_x, self.best_lam)
+            if sol is not None and self._exact_point(u, sol[0]):
+                exact = float(sol[0][lay.ik].sum()), sol[0]
+        if exact is None:
+            st, val, _, x = self._lp(u, u, self.k_cap, point=True, precise=True)
+            if st == "optimal":
+                exact = val, x
+        prev = self.exact_prev
+        if exact is not None and (prev is None or exact[0] >= prev[0]):
+            self.best, self.best_x = exact
+        elif prev is not None:  # the last exact incumbent is better
+            self.best, self.best_x, self.best_u, self.best_lam = prev
+        else:  # the simplex finds no point there: the reported point's check settles it
+            self.best_exact = False
 
     def _open(self, cell: _Cell, parent_ub: float, gap: float) -> None:
         """Bound a cell by its LP (K̄ from ``parent_ub``); push it unless it closes."""
@@ -829,7 +857,9 @@ class _Search:
             self.cells.fill(lo, hi, min(k_bar, K_CAP), False, lay.A[0], lay.bl[0], lay.bu[0],
                             min(k_low, k_bar))
             ub = max(self.cells.bound(cell.y, lay.A[0], lay.bl[0], lay.bu[0]), k_low)
-            if ub <= self.best + 0.5 * gap:  # still valid (any multipliers are): closed
+            if ub <= self.best + CLOSE * gap:
+                self._settle(ub)
+            if ub <= self.best + CLOSE * gap:  # still valid (any multipliers are): closed
                 self.pruned = max(self.pruned, ub)
                 cell.empty = ub <= k_low
                 self.closed.append(cell)
@@ -842,10 +872,10 @@ class _Search:
             self.closed.append(cell)
             return
         ub = min(ub, parent_ub)
-        if ub > self.best + 0.5 * gap:
+        if ub > self.best + CLOSE * gap:
             before = self.best
             self._evaluate(_candidate(self.cells, x, lo, hi))
-            if self.best > before + 0.5 * gap and ub > self.best + 0.5 * gap:
+            if self.best > before + CLOSE * gap and ub > self.best + CLOSE * gap:
                 # a better incumbent raises K̲: the same cell once more, tighter
                 st, _, ub2, _ = self._lp(lo, hi, _above(ub), precise=self.precise_points,
                                          k_low=self._k_low(gap))
@@ -853,9 +883,11 @@ class _Search:
                     ub, cell.y = ub2, self.y
                 elif st != "optimal":
                     ub = -np.inf
-        if self.best + 0.5 * gap < ub <= self.best + PRECISE_BAND:
+        if ub <= self.best + PRECISE_BAND:
+            self._settle(ub)
+        if self.best + CLOSE * gap < ub <= self.best + PRECISE_BAND:
             ub = min(ub, self._precise_bound(cell))
-        if ub > self.best + 0.5 * gap:
+        if ub > self.best + CLOSE * gap:
             heapq.heappush(self.heap, (-ub, self.counter, cell))
             self.counter += 1
         else:
@@ -916,7 +948,7 @@ class _Search:
         if old:
             Y = np.array([cells[j].y for j in old])
             ub[old] = c.bounds(Y, A[old], bl[old], bu[old])
-        thr = self.best + 0.5 * gap
+        thr = self.best + CLOSE * gap
         todo = np.flatnonzero(np.maximum(ub, k_low) > thr)
         if todo.size:
             _, Y, ok = self.stacked.solve(A[todo], bl[todo], bu[todo])
@@ -928,6 +960,10 @@ class _Search:
                     ub[j] = bj
                     cells[j].y = yj
         ub = np.minimum(np.maximum(ub, k_low), parent_ub)
+        near = ub[(ub <= thr) & (ub > self.best - PRECISE_BAND)]
+        if near.size:
+            self._settle(float(near.max()))
+            thr = self.best + CLOSE * gap
         for j, cell in enumerate(cells):
             if ub[j] <= thr:  # closed
                 self.pruned = max(self.pruned, float(ub[j]))
@@ -938,8 +974,12 @@ class _Search:
                 self._open(cell, parent_ub, gap)
 
     def _cold_start(self, mu_start: np.ndarray | None, mu0: np.ndarray, E: np.ndarray,
-                    gap: float) -> str:
-        """Bound the root with K ≤ `K_CAP`; its first points. Returns the root's status."""
+                    gap: float, first: np.ndarray | None = None) -> str:
+        """Bound the root with K ≤ `K_CAP`; its first points. Returns the root's status.
+
+        ``first`` (fractions of the root box, e.g. the extrapolated optimum) is evaluated
+        before ``mu_start``'s projection and the root's candidate.
+        """
         c, p = self.cells, self.cells.lay.p
         st, val0, ub0, x0 = self._lp(c.root_lo, c.root_hi, K_CAP, precise=p == 0)
         self.n_cells += 1
@@ -951,6 +991,8 @@ class _Search:
             return st
         if ub0 < K_CAP * (1 - 1e-9):  # points need no larger K̄ than the root's bound
             self.k_cap = _above(ub0)
+        if first is not None:
+            self._evaluate(self._u(first))
         if mu_start is not None and np.all(np.isfinite(mu_start)):
             self._evaluate(np.clip(E @ (np.asarray(mu_start, float) - mu0), c.root_lo,
                                    c.root_hi))
@@ -959,25 +1001,30 @@ class _Search:
         self.counter += 1
         return st
 
-    def _warm_start(self, k_bar: float, gap: float) -> None:
-        """The root cut around the optimum extrapolated from the last two samples."""
+    def _predicted(self) -> tuple[np.ndarray, np.ndarray]:
+        """The optimum extrapolated from the last three samples, and the half-width around it.
+
+        Both as fractions of the root box: second order from three, first from two, none
+        across a jump of the optimum (another local maximum took over).
+        """
         assert self.at is not None
         p = self.cells.lay.p
         step = np.zeros(p) if self.at_prev is None else self.at - self.at_prev
         if self.at_prev2 is not None and self.at_prev is not None:
             before = self.at_prev - self.at_prev2
             if np.max(np.abs(step)) > JUMP * np.max(np.abs(before)) + 1e-4:
-                step = np.zeros(p)  # the optimum jumped (another local maximum took over)
+                step = np.zeros(p)  # the optimum jumped
             else:  # the second difference too
                 step = step + (step - before)
-        at = np.clip(self.at + step, 0.0, 1.0)
-        half = np.clip(2.0 * np.abs(step), 1e-6, 0.05)
+        return np.clip(self.at + step, 0.0, 1.0), np.clip(2.0 * np.abs(step), 1e-6, 0.05)
+
+    def _warm_start(self, k_bar: float, gap: float) -> None:
+        """The last sample's cells (p = 1), cut around the optimum extrapolated from the last."""
+        at, half = self._predicted()
         self.k_cap = k_bar
         self._evaluate(self._u(at))
-        if p == 1 and self.cover:
-            pieces = _carved(self.cover, at, half)
-        else:
-            pieces, _ = _pieces(np.zeros(p), np.ones(p), at, half)
+        pieces = _carved(self.cover, at, half) if self.cover \
+            else _pieces(np.zeros(1), np.ones(1), at, half)[0]
         self._open(pieces[0], k_bar, gap)  # the middle one first: its candidate lifts the incumbent
         self._open_many(pieces[1:], k_bar, gap)
         if self.heap:
@@ -993,7 +1040,7 @@ class _Search:
         if cell.cut is not None and cell.lo[0] < cell.cut < cell.hi[0]:  # a merge, undone
             pieces = [_Cell(cell.lo, np.array([cell.cut]), hold=HOLD),
                       _Cell(np.array([cell.cut]), cell.hi, hold=HOLD)]
-        elif at is not None and np.all(cell.lo < at) and np.all(at < cell.hi):
+        elif at is not None and at.size == 1 and cell.lo[0] < at[0] < cell.hi[0]:
             half = np.where(np.arange(at.size) == q, SPLIT_AROUND * w, np.inf)
             half[q] = max(half[q], MIN_WIDTH / max(width[q], MIN_WIDTH))
             pieces, _ = _pieces(cell.lo, cell.hi, at, half)
@@ -1024,21 +1071,26 @@ class _Search:
         self.n_lps = self.n_cells = self.counter = 0
         self.best, self.best_x, self.best_u = -np.inf, np.empty(0), np.zeros(0)
         self.best_lam, self.gap = None, gap
+        self.best_exact = self.best_checked = False
+        self.n_settled, self.exact_prev = 0, None
         self.stuck = self.pruned = -np.inf
         self.heap, self.tried, self.closed, self.k_cap = [], set(), [], K_CAP
         k_bar = c.k_bar() if p else np.inf
-        if self.at is not None and p and k_bar < K_CAP * (1 - 1e-9):
+        if self.at is not None and p == 1 and k_bar < K_CAP * (1 - 1e-9):
             self._warm_start(k_bar, gap)
-        elif self._cold_start(mu_start, mu0, E, gap) == "infeasible":
+        elif self._cold_start(mu_start, mu0, E, gap, self._predicted()[0]
+                              if self.at is not None and p else None) == "infeasible":
             return self._done(sample, "infeasible", t0)
         width = c.root_hi - c.root_lo
         while self.heap and self.n_lps < max_lps:
             neg_ub, _, cell = self.heap[0]
             ub = -neg_ub
-            if ub - self.best <= 0.5 * gap:
+            if ub <= self.best + PRECISE_BAND:
+                self._settle(ub)
+            if ub - self.best <= CLOSE * gap:
                 break
             heapq.heappop(self.heap)
-            if ub <= self.best + 0.5 * gap:  # the incumbent rose since the cell was pushed
+            if ub <= self.best + CLOSE * gap:  # the incumbent rose since the cell was pushed
                 self.pruned = max(self.pruned, ub)
                 self.closed.append(cell)
                 continue
@@ -1052,17 +1104,13 @@ class _Search:
             # the relaxation is feasible but no point was: only an exhausted search proves that
             exhausted = not self.heap and self.stuck == -np.inf
             return self._done(sample, "infeasible" if exhausted else "gap_not_reached", t0)
-        open_ub = -self.heap[0][0] if self.heap else -np.inf
-        upper = max(self.best, self.stuck, self.pruned, open_ub)
-        if self.engine == "daqp" and p and not self.precise_points \
-                and not self._exact_point(self.best_u, self.best_x) \
-                and not self._polish_point(upper, gap):
-            # the reported point by simplex, whose value is exact to its tolerance
-            st, val, _, x = self._lp(self.best_u, self.best_u, self.k_cap, point=True,
-                                     precise=True)
-            if st != "optimal" or upper - val > gap:
-                # DAQP's point was above the simplex's by more than the gap allows:
-                # search again with every point solved by HiGHS
+        if self.engine == "daqp" and p and not self.precise_points:
+            self._settle(np.inf)  # the reported point exact (a no-op if it is already)
+            rest = max(self.stuck, -self.heap[0][0] if self.heap else -np.inf)
+            if not self.best_exact or (self.pruned - self.best > gap and rest - self.best <= gap):
+                # no exact point at the incumbent's u, or cells closed against a DAQP value
+                # above the exact one by more than the gap allows (and nothing else keeps
+                # the gap open): search again with every point solved by HiGHS
                 self.precise_points, first = True, (self.n_lps, self.n_cells)
                 try:
                     r = self.solve(sample, gap, max_lps, mu_start, stacked, s)
@@ -1070,7 +1118,8 @@ class _Search:
                     self.precise_points = False
                 return dataclasses.replace(r, n_lps=r.n_lps + first[0],
                                            n_cells=r.n_cells + first[1])
-            self.best, self.best_x = val, x
+        open_ub = -self.heap[0][0] if self.heap else -np.inf
+        upper = max(self.best, self.stuck, self.pruned, open_ub)
         self.at_prev2 = self.at_prev
         self.at_prev = self.at
         self.at = (self.best_u - c.root_lo) / np.where(width > 0, width, 1.0)
