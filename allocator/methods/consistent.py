@@ -54,6 +54,7 @@ MAX_LPS = 20000  # LPs per sample before the search stops with the gap it reache
 RANK_TOL = 1e-10  # [N·m] singular value of the c_i below which their hull is flat there
 MIN_WIDTH = 1e-13  # [N·m] cell width below which a cell is not split further
 POINT_TOL = 1e-10  # [utilisation] a DAQP point within this of every row and bound is exact
+OPTIMAL_TOL = 1e-12  # a polished point whose safe bound is this close to its Σk is V(u)
 HOLD = 20  # samples before the halves of a failed merge may merge again
 JUMP = 4.0  # a step of the optimum this many times the last one is a jump, not a motion
 SPLIT_AROUND = 1e-3  # a cell holding the incumbent is cut to 2·this of its width around it
@@ -818,8 +819,10 @@ class _Search:
         half the gap and is split to `MIN_WIDTH` in vain; above, cells close against a
         value that is not there, and the reported point (made exact at the end) misses
         the gap. So where a cell's bound is within `PRECISE_BAND` of the incumbent and
-        closes or splits on it, the incumbent is made exact once (`_exact_point`, else
-        `polish`, else HiGHS' simplex). Every bound stays valid whatever the incumbent
+        closes or splits on it, the incumbent is made exact once: DAQP's answer polished
+        on its working set (`polish`), kept where it meets every row to `POINT_TOL` and
+        its multipliers' safe bound is within `OPTIMAL_TOL` of its Σk (then it is V(u)),
+        else the point's LP by HiGHS' simplex. Every bound stays valid whatever the incumbent
         (a cell's bound is at least its K̲), so nothing is bounded again; where the exact
         value lies below the last exact incumbent's, that one is the incumbent again.
         """
@@ -828,14 +831,15 @@ class _Search:
         self.best_checked = self.best_exact = True
         self.n_settled += 1
         u, lay = self.best_u, self.cells.lay
-        if self._exact_point(u, self.best_x):
-            return
         exact: tuple[float, np.ndarray] | None = None
-        if self.best_lam is not None:
+        if self.best_lam is not None:  # optimal on DAQP's working set: V(u) itself
             self.cells.fill_own(u, u, self.k_cap, True)
             sol = polish(lay.A[0], lay.bl[0], lay.bu[0], lay.f, self.best_x, self.best_lam)
-            if sol is not None and self._exact_point(u, sol[0]):
-                exact = float(sol[0][lay.ik].sum()), sol[0]
+            if sol is not None and self._exact_point(u, sol[0]):  # (fills the point's LP)
+                val = float(sol[0][lay.ik].sum())
+                # optimal where its multipliers' safe bound meets its value
+                if self.cells.bound(sol[1], lay.A[0], lay.bl[0], lay.bu[0]) - val <= OPTIMAL_TOL:
+                    exact = val, sol[0]
         if exact is None:
             st, val, _, x = self._lp(u, u, self.k_cap, point=True, precise=True)
             if st == "optimal":

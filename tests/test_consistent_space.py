@@ -1,0 +1,90 @@
+"""P3′ in space (methods/consistent.py, p = 2): what DAQP's inexact points cost the search.
+
+DAQP meets its rows to ~1e-9, so the Σk of a point it solves may lie ~1e-9 above or
+below V(u). The search makes the incumbent exact before a bound within `PRECISE_BAND`
+of it decides (`_Search._settle`), so that
+- an incumbent below V(u) does not keep every cell around the optimum open, to be split
+  to `MIN_WIDTH` (the search stops at its LP budget, short of the gap);
+- an incumbent above V(u) closes no cell on a value that is not there (the reported
+  point, made exact at the end, would miss the gap and the sample be searched again).
+Checked with DAQP's points biased both ways, and on tri_panda_tray (three Pandas), where
+the series' LPs per sample are compared with the HiGHS-only engine's (exact points) and
+with cold per-sample searches, and every value with the fixed-μ LP at its own μ.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from allocator.methods import consistent as C
+from allocator.sample import Samples
+from allocator.solvers.dispatch import solve
+from allocator.solvers.warm import LeanDaqpEngine
+
+from .problems import random_unit_limit_sample as random_sample
+from .test_consistent import fixed_mu_lp
+
+BUDGET = 1000  # LPs per sample: the samples here need < 100 at either engine
+RATE = 20.0  # [Hz] tri_panda_tray at 41 samples
+
+
+@pytest.mark.parametrize("bias", [-5e-9, 5e-9])
+def test_biased_daqp_points_neither_stall_nor_repeat_the_search(monkeypatch, bias):
+    """Every DAQP answer's Σk moved by ``bias`` (a point meeting its rows to ~1e-9 only):
+    the search still certifies within its budget, at the HiGHS-only engine's value and at
+    no more than twice its LPs.
+    """
+    smps = [random_sample(seed, n_arms=3, d=6) for seed in (21, 22, 23)]
+    exact = [C.p3_consistent(smp, engine="highs") for smp in smps]
+    assert all(r.dim == 2 and r.certified for r in exact)
+    original = LeanDaqpEngine._solve_warm
+
+    def biased(self, k):
+        ok = original(self, k)
+        if ok:
+            ik = self.data.ik  # type: ignore[attr-defined]
+            self.x[ik] += bias / ik.size
+        return ok
+
+    monkeypatch.setattr(LeanDaqpEngine, "_solve_warm", biased)
+    for smp, ref in zip(smps, exact, strict=True):
+        r = C.p3_consistent(smp, max_lps=BUDGET)
+        assert r.certified, f"gap {r.gap:.3g} after {r.n_lps} LPs"
+        assert r.value == pytest.approx(ref.value, abs=C.GAP)
+        assert r.n_lps <= 2 * ref.n_lps + 10
+
+
+@pytest.fixture(scope="module")
+def tray() -> Samples:
+    """tri_panda_tray at `RATE`, from t = 0.8 s (after its hardest sample, t = 0.75 s)."""
+    from allocator.arms.states import build_samples
+
+    from .problems import load_spatial
+
+    S = build_samples(load_spatial("tri_panda_tray"), RATE)
+    sl = slice(16, len(S))
+    return Samples(t=S.t[sl], wrench_object=S.wrench_object[sl],
+                   grasp_offsets=S.grasp_offsets[sl],
+                   jacobians=tuple(J[sl] for J in S.jacobians),
+                   tau_bias=tuple(b[sl] for b in S.tau_bias), tau_max=S.tau_max,
+                   arm_names=S.arm_names)
+
+
+def test_spatial_series_costs_what_exact_points_and_cold_searches_cost(tray):
+    """On tri_panda_tray (p = 2) the DAQP series certifies every sample within its budget,
+    at no more LPs per sample than the HiGHS-only engine (+25 %, + 10) and in all no more
+    than cold per-sample searches; its values are the HiGHS-only engine's to the gap, and
+    never above the fixed-μ LP's (built independently, solved by HiGHS) at its own μ.
+    """
+    ser = C.p3_consistent_series(tray, max_lps=BUDGET)
+    ref = C.p3_consistent_series(tray, max_lps=BUDGET, engine="highs")
+    assert ser.certified.all(), f"uncertified at t = {tray.t[~ser.certified]}"
+    assert ref.certified.all()
+    assert np.all(ser.n_lps <= 1.25 * ref.n_lps + 10), (ser.n_lps, ref.n_lps)
+    cold = [C.p3_consistent(tray[s], max_lps=BUDGET) for s in range(len(tray))]
+    assert ser.n_lps.sum() <= sum(c.n_lps for c in cold)
+    np.testing.assert_allclose(ser.value, ref.value, atol=C.GAP)
+    for s in range(0, len(tray), 3):  # the reported μ carries the reported value, no more
+        v = solve(fixed_mu_lp(tray[s], ser.mu[s]), "highs").value
+        assert v - 2 * C.GAP <= ser.value[s] <= v + 1e-9
