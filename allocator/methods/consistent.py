@@ -663,10 +663,13 @@ class _Search:
     """P3′ of one team sample after sample: the cell LP, its warm engines, the last optimum.
 
     Along a trajectory μ* moves continuously. A search started from a previous
-    sample extrapolates the optimum from the last two, evaluates it, and cuts the root
-    into a small cell around it and the slabs beside it (`_pieces`); with K̲ at the
-    incumbent the slabs usually close at once, and the small cell's candidate point
-    reaches the optimum. Whatever does not close is searched as from the root.
+    sample extrapolates the optimum from the last ones (`_predicted`) and evaluates it.
+    With p = 1 it cuts the last sample's cells around it (`_carved`); with K̲ at the
+    incumbent the other cells usually close at once, and the small cell's candidate
+    point reaches the optimum. With p = 2 it searches from the root (in a box the slabs
+    beside a small cell are long and thin where they touch the optimum, and cost more
+    to split than the root's halves). Whatever does not close is searched as from the
+    root. The incumbent is made exact where a bound near it decides (`_settle`).
     """
 
     def __init__(self, engine: str = "daqp") -> None:
@@ -816,7 +819,7 @@ class _Search:
 
         DAQP's point meets its rows to ~1e-9, so its Σk may lie ~1e-9 above or below
         V(u). Below, every cell around the optimum keeps a bound above it by more than
-        half the gap and is split to `MIN_WIDTH` in vain; above, cells close against a
+        the gap and is split to `MIN_WIDTH` in vain; above, cells close against a
         value that is not there, and the reported point (made exact at the end) misses
         the gap. So where a cell's bound is within `PRECISE_BAND` of the incumbent and
         closes or splits on it, the incumbent is made exact once: DAQP's answer polished
@@ -932,7 +935,7 @@ class _Search:
         valid bound, so stale ones can only fail to close it); the cells left open are
         solved in one call (`StackedDaqp`, one DAQP model warm through them) and bounded
         by their new multipliers (`_Cells.bounds`). A cell whose bound is then within
-        half the gap of the incumbent closes; every other goes through `_open`.
+        the gap (`CLOSE`) of the incumbent closes; every other goes through `_open`.
         """
         if not cells:
             return
