@@ -88,3 +88,17 @@ def test_spatial_series_costs_what_exact_points_and_cold_searches_cost(tray):
     for s in range(0, len(tray), 3):  # the reported μ carries the reported value, no more
         v = solve(fixed_mu_lp(tray[s], ser.mu[s]), "highs").value
         assert v - 2 * C.GAP <= ser.value[s] <= v + 1e-9
+
+
+@pytest.mark.parametrize(("lo", "hi", "k_low"), [((-0.3, 0.1), (0.2, 0.4), 0.5),
+                                                 ((0.1, -0.7), (0.4, -0.2), 0.0)])
+def test_cell_numbers_of_a_box_are_their_definition(lo, hi, k_low):
+    """θ of a 2-D cell (written out) against `_Layout._THETA`'s definitions, as arrays."""
+    kb = 1.7
+    lo, hi = np.array(lo), np.array(hi)
+    got = C._Cells._theta(lo, hi, kb, k_low)
+    lo0, hi0 = np.minimum(lo, 0.0), np.maximum(hi, 0.0)
+    em = kb * (1.0 + max(np.abs(lo).max(), np.abs(hi).max())) if k_low else 0.0
+    want = np.concatenate((lo, hi, lo0, hi0, kb * lo0, kb * hi0, -kb * hi, -kb * lo,
+                           -k_low * lo, -k_low * hi, [kb, k_low, em]))
+    np.testing.assert_array_equal(got, want)

@@ -54,7 +54,7 @@ MAX_LPS = 20000  # LPs per sample before the search stops with the gap it reache
 RANK_TOL = 1e-10  # [N·m] singular value of the c_i below which their hull is flat there
 MIN_WIDTH = 1e-13  # [N·m] cell width below which a cell is not split further
 POINT_TOL = 1e-10  # [utilisation] a DAQP point within this of every row and bound is exact
-OPTIMAL_TOL = 1e-12  # a polished point whose safe bound is this close to its Σk is V(u)
+OPTIMAL_TOL = 1e-10  # a point whose safe bound is this close to its Σk is V(u) to it
 HOLD = 20  # samples before the halves of a failed merge may merge again
 JUMP = 4.0  # a step of the optimum this many times the last one is a jump, not a motion
 SPLIT_AROUND = 1e-3  # a cell holding the incumbent is cut to 2·this of its width around it
@@ -502,6 +502,14 @@ class _Cells:
             em = kb * (1.0 + max(abs(lw), abs(hg))) if kl else 0.0
             return np.array((lw, hg, lw0, hg0, kb * lw0, kb * hg0, -kb * hg, -kb * lw,
                              -kl * lw, -kl * hg, kb, kl, em))
+        if lo.size == 2:  # a box in space: the same numbers, written out
+            a, b = lo.tolist()
+            c, d = hi.tolist()
+            a0, b0, c0, d0 = min(a, 0.0), min(b, 0.0), max(c, 0.0), max(d, 0.0)
+            em = kb * (1.0 + max(abs(a), abs(b), abs(c), abs(d))) if kl else 0.0
+            return np.array((a, b, c, d, a0, b0, c0, d0, kb * a0, kb * b0, kb * c0, kb * d0,
+                             -kb * c, -kb * d, -kb * a, -kb * b, -kl * a, -kl * b, -kl * c,
+                             -kl * d, kb, kl, em))
         lo_l, hi_l = lo.tolist(), hi.tolist()
         lo0, hi0 = [min(v, 0.0) for v in lo_l], [max(v, 0.0) for v in hi_l]
         e_max = kb * (1.0 + max([abs(v) for v in lo_l + hi_l], default=0.0)) if kl else 0.0
@@ -822,12 +830,13 @@ class _Search:
         the gap and is split to `MIN_WIDTH` in vain; above, cells close against a
         value that is not there, and the reported point (made exact at the end) misses
         the gap. So where a cell's bound is within `PRECISE_BAND` of the incumbent and
-        closes or splits on it, the incumbent is made exact once: DAQP's answer polished
-        on its working set (`polish`), kept where it meets every row to `POINT_TOL` and
-        its multipliers' safe bound is within `OPTIMAL_TOL` of its Σk (then it is V(u)),
-        else the point's LP by HiGHS' simplex. Every bound stays valid whatever the incumbent
-        (a cell's bound is at least its K̲), so nothing is bounded again; where the exact
-        value lies below the last exact incumbent's, that one is the incumbent again.
+        closes or splits on it, the incumbent is made exact once: DAQP's answer is kept
+        where it meets every row to `POINT_TOL` and its own multipliers' safe bound is
+        within `OPTIMAL_TOL` of its Σk (then it is V(u) to that), else the same test on
+        it polished on its working set (`polish`), else the point's LP by HiGHS' simplex.
+        Every bound stays valid whatever the incumbent (a cell's bound is at least its
+        K̲), so nothing is bounded again; where the exact value lies below the last exact
+        incumbent's, that one is the incumbent again.
         """
         if self.best_checked or not ub > self.best - PRECISE_BAND or self.cells.lay.p == 0:
             return
@@ -835,14 +844,17 @@ class _Search:
         self.n_settled += 1
         u, lay = self.best_u, self.cells.lay
         exact: tuple[float, np.ndarray] | None = None
-        if self.best_lam is not None:  # optimal on DAQP's working set: V(u) itself
-            self.cells.fill_own(u, u, self.k_cap, True)
-            sol = polish(lay.A[0], lay.bl[0], lay.bu[0], lay.f, self.best_x, self.best_lam)
-            if sol is not None and self._exact_point(u, sol[0]):  # (fills the point's LP)
-                val = float(sol[0][lay.ik].sum())
-                # optimal where its multipliers' safe bound meets its value
-                if self.cells.bound(sol[1], lay.A[0], lay.bl[0], lay.bu[0]) - val <= OPTIMAL_TOL:
-                    exact = val, sol[0]
+        lam = self.best_lam
+        if lam is not None and self._exact_point(u, self.best_x):  # (fills the point's LP)
+            A, bl, bu = lay.A[0], lay.bl[0], lay.bu[0]
+            if self.cells.bound(-lam[lay.n:], A, bl, bu) - self.best <= OPTIMAL_TOL:
+                exact = self.best, self.best_x  # a point, and V(u) by its own multipliers
+            else:  # polished on DAQP's working set
+                sol = polish(A, bl, bu, lay.f, self.best_x, lam)
+                if sol is not None and self._exact_point(u, sol[0]):
+                    val = float(sol[0][lay.ik].sum())
+                    if self.cells.bound(sol[1], A, bl, bu) - val <= OPTIMAL_TOL:
+                        exact = val, sol[0]
         if exact is None:
             st, val, _, x = self._lp(u, u, self.k_cap, point=True, precise=True)
             if st == "optimal":
