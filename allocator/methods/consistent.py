@@ -845,9 +845,10 @@ class _Search:
         u, lay = self.best_u, self.cells.lay
         exact: tuple[float, np.ndarray] | None = None
         lam = self.best_lam
-        if lam is not None and self._exact_point(u, self.best_x):  # (fills the point's LP)
+        if lam is not None:
             A, bl, bu = lay.A[0], lay.bl[0], lay.bu[0]
-            if self.cells.bound(-lam[lay.n:], A, bl, bu) - self.best <= OPTIMAL_TOL:
+            if self._exact_point(u, self.best_x) and self.cells.bound(  # (fills the point's LP)
+                    -lam[lay.n:], A, bl, bu) - self.best <= OPTIMAL_TOL:
                 exact = self.best, self.best_x  # a point, and V(u) by its own multipliers
             else:  # polished on DAQP's working set
                 sol = polish(A, bl, bu, lay.f, self.best_x, lam)
