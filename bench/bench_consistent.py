@@ -44,7 +44,7 @@ from common import RESULTS, ROOT, fmt, save, stats
 from allocator.methods.consistent import p3_consistent_series
 from allocator.methods.nlp import Start, default_starts, solve_p3_consistent
 
-BASELINE = "14e9ed3"  # the commit whose P3′ the issue measured (~146 µs a cell, 28.5 cells)
+BASELINE = "14e9ed3"  # the P3′ measured before its warm start (~146 µs a cell, 28.5 cells)
 MISS_TOL = 1e-9  # Σk by which IPOPT counts as missing the global optimum
 
 
