@@ -575,9 +575,7 @@ from scipy.linalg import lapack, qr  # noqa: E402  (LAPACK's LU and QR for `poli
 class LeanDaqpEngine(DaqpEngine):
     """`DaqpEngine` for a program re-solved many times per second from one instance (k = 0).
 
-    The same policy (`WarmEngine`), with two differences for programs of a few dozen
-    rows solved thousands of times: the check of an answer is one mat-vec on that
-    instance (the same test as `points_of`), and DAQP's full multipliers are kept in
+    The same policy and check (`WarmEngine`); DAQP's full multipliers are kept in
     ``lam`` (n + m,) (DAQP's KKT: f + [I; A]ᵀ lam = 0; NaN unless the warm solve was
     optimal), so that `polish` can re-solve x and y exactly on DAQP's working set.
     """
@@ -586,44 +584,12 @@ class LeanDaqpEngine(DaqpEngine):
         super().__init__(data, **settings)
         self.lam = np.full(data.n + data.m, np.nan)
 
-    def admits(self, x: np.ndarray, k: int = 0) -> bool:
-        """Whether x is a point of instance k: `points_of` for one instance, without stacking."""
-        dt = self.data
-        rows = np.concatenate((x, dt.A[k] @ x))
-        tol = FEAS_TOL * (1.0 + np.abs(rows))
-        with np.errstate(invalid="ignore"):
-            return bool((rows >= dt.bl[k] - tol).all() and (rows <= dt.bu[k] + tol).all()
-                        and np.abs(x).max(initial=0.0) <= X_SUSPECT)
-
     def _solve_warm(self, k: int) -> bool:
-        dt = self.data
-        if self._model is None:
-            model = daqp.Model()
-            flag, _ = model.setup(np.zeros((dt.n, dt.n)), dt.f, dt.A[k], dt.bu[k], dt.bl[k],
-                                  dt.sense)
-            if flag < 0:
-                self.status = f"daqp setup {flag}"
-                return False
-            s = model.settings
-            s.update(self.settings)
-            model.settings = s
-            self._model = model
-            self._f[:] = dt.f
-        elif np.array_equal(self._f, dt.f):
-            self._model.update(A=dt.A[k], bupper=dt.bu[k], blower=dt.bl[k])
-        else:
-            self._model.update(f=dt.f, A=dt.A[k], bupper=dt.bu[k], blower=dt.bl[k])
-            self._f[:] = dt.f
-        x, _, flag, info = self._model.solve()
-        self.iterations += info["iterations"]
-        if flag != 1:
-            self.status = f"daqp {flag} ({EXIT_FLAGS.get(flag, 'unknown')})"
+        """`DaqpEngine`'s warm solve, with DAQP's full multipliers kept in ``lam``."""
+        if not super()._solve_warm(k):
             self.lam.fill(np.nan)
             return False
-        self.status = _DAQP_OPTIMAL
-        self.x[:] = x
-        self.lam[:] = info["lam"]
-        np.negative(self.lam[dt.n:], out=self.y)
+        self.lam[:] = self._lam  # y stays on demand (`WarmEngine.y`)
         return True
 
     def solve_unchecked(self, k: int = 0) -> str:
