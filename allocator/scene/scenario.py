@@ -181,7 +181,8 @@ class _Reader:
         if not np.all(np.isfinite(a)):
             raise self.fail(name, "must be finite (no nan or inf)")
         if a.size and self.key(name) == "gravity":
-            self.in_range(name, float(np.linalg.norm(a)))
+            with np.errstate(over="ignore"):  # |g| of huge entries is inf: out of range
+                self.in_range(name, float(np.linalg.norm(a)))
         elif a.size:
             k = int(np.argmax(np.abs(a)))
             self.in_range(name, float(a[k]), f"[{k}]")
