@@ -87,6 +87,9 @@ def test_compare_counts_an_outcome_mismatch():
                                               "b": np.array([1.0 + 1e-3, np.inf, 3.0, 2.0])},
                           seconds={"a": 1.0, "b": 1.0})
     assert mc.outcome_mismatches() == 1  # NaN against 3.0
+    mc.values["c"] = np.array([1.0, np.inf, np.nan, -np.inf])  # −inf against 2.0
+    assert mc.outcome_mismatches() == 2
+    del mc.values["c"]
     assert mc.disagreement() == pytest.approx(1e-3 / (1 + 1e-3))  # over the finite samples
     s = mc.summary(4)
     assert s["solvers"]["a"] == {"min": 1.0, "mean": 1.5, "infeasible": 1, "unbounded": 1,

@@ -55,7 +55,7 @@ class MethodComparison:
     def outcome_mismatches(self) -> int:
         """Samples where the solvers (and the reference) disagree on infeasible or unbounded."""
         V = self._columns()
-        kind = np.where(np.isnan(V), 0, np.where(np.isinf(V), 2 + np.sign(V), 1))
+        kind = np.select([np.isnan(V), np.isposinf(V), np.isneginf(V)], [0, 1, 2], 3)
         return int(np.any(kind != kind[:1], axis=0).sum())
 
     def disagreement(self) -> float:
