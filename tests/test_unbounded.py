@@ -146,3 +146,22 @@ def test_polytope_command_where_nothing_limits_the_load(tmp_path, capsys):
     out = capsys.readouterr()
     assert "nothing limits the load, λ* = inf" in out.out and "warning" not in out.err
     assert (tmp_path / "p.png").stat().st_size > 0
+
+
+def test_compare_asks_the_backends_what_the_methods_ask_where_an_arm_cannot_move_itself():
+    """Arm 2 at 0.2 N·m cannot hold itself: the per-arm methods are infeasible there
+    (`Method.evaluate`), though their raw LPs may have optima; every backend column says
+    the same as the fast engine, and λ*, u* are solved as usual.
+    """
+    from allocator.methods.compare import compare
+    from allocator.methods.registry import METHODS
+
+    weak = build_samples(edit_scenario(PAPER, ["arms.arm2.torque_limit=0.2",
+                                               "trajectory.duration=1.0"]), 2.0)
+    result = compare(weak, nlp=False)
+    for m, mc in result.items():
+        assert mc.outcome_mismatches() == 0, m
+        if m in METHODS and METHODS[m].per_arm:
+            assert all(np.isnan(v).all() for v in mc.values.values()), m
+    assert np.isfinite(result["lambda_opt"].values["highs"]).all()
+    assert np.isfinite(result["u_opt"].values["highs"]).all()

@@ -18,6 +18,7 @@ import numpy as np
 
 from ..errors import SolverFailed
 from ..fast.series import fast_series
+from ..programs.closed_form import self_supporting
 from ..programs.form import Program
 from ..programs.load import build_p5_qp
 from ..sample import Sample, Samples
@@ -168,17 +169,23 @@ def compare(samples: Samples, methods: tuple[str, ...] | None = None,
     out: dict[str, MethodComparison] = {}
     S = len(samples)
     table = programs()
+    supported = self_supporting(samples).all(axis=1)  # (S,) every arm moves itself
     for method in methods or tuple(table):
         build, combine = table[method]
         kind = build(samples[0])[0].kind
         names = [s for s in (solvers or installed_solvers(kind)) if s in installed_solvers(kind)]
         mc = MethodComparison(method, kind)
-        progs = [build(samples[s]) for s in range(S)]
+        # a per-arm method is infeasible where an arm cannot move itself, whatever its
+        # program says (`Method.evaluate`): the backends answer the same question there
+        asked = ~supported if method in METHODS and METHODS[method].per_arm \
+            else np.zeros(S, bool)
+        progs = [None if asked[s] else build(samples[s]) for s in range(S)]
         for name in names:
-            vals = np.empty(S)
+            vals = np.full(S, np.nan)
             t0 = perf_counter()
-            for s in range(S):
-                vals[s] = _combine([_value(p, name) for p in progs[s]], combine)
+            for s, ps in enumerate(progs):
+                if ps is not None:
+                    vals[s] = _combine([_value(p, name) for p in ps], combine)
             mc.values[name], mc.seconds[name] = vals, perf_counter() - t0
         out[method] = mc
     if fast:
