@@ -177,9 +177,9 @@ def compare(samples: Samples, methods: tuple[str, ...] | None = None,
         mc = MethodComparison(method, kind)
         # a per-arm method is infeasible where an arm cannot move itself, whatever its
         # program says (`Method.evaluate`): the backends answer the same question there
-        asked = ~supported if method in METHODS and METHODS[method].per_arm \
+        skip: np.ndarray = ~supported if method in METHODS and METHODS[method].per_arm \
             else np.zeros(S, bool)
-        progs = [None if asked[s] else build(samples[s]) for s in range(S)]
+        progs = [None if skip[s] else build(samples[s]) for s in range(S)]
         for name in names:
             vals = np.full(S, np.nan)
             t0 = perf_counter()
