@@ -169,7 +169,8 @@ def compare(samples: Samples, methods: tuple[str, ...] | None = None,
     out: dict[str, MethodComparison] = {}
     S = len(samples)
     table = programs()
-    supported = self_supporting(samples).all(axis=1)  # (S,) every arm moves itself
+    # (S,) where every arm moves itself
+    supported = np.asarray(self_supporting(samples).all(axis=1), bool)
     for method in methods or tuple(table):
         build, combine = table[method]
         kind = build(samples[0])[0].kind
