@@ -143,12 +143,10 @@ def compare_scenarios(before: Scenario, after: Scenario, rule: str = DEFAULT_RUL
 
     They are min λ*, min K1, the cycle time, the grasps and the IK seeds.
     """
-    from .samples import cycle_time
+    from .samples import at_rest, cycle_time
 
-    def cycle(s: Scenario) -> float | None:  # None: a circle at rest has no cycle
-        tr = s.trajectory
-        still = tr.kind == "circle" and tr.time_law != "table" and tr.angular_rate == 0
-        return None if still else cycle_time(s)
+    def cycle(s: Scenario) -> float | None:  # None: an object at rest has no cycle
+        return None if at_rest(s) else cycle_time(s)
 
     b, a = evaluate_scenario(before, rule, solver), evaluate_scenario(after, rule, solver)
     rows = [SummaryRow("min λ*", _num(b["lambda"]), _num(a["lambda"]), "-"),
@@ -314,12 +312,9 @@ def _check_loaded(scenario: Scenario) -> None:
     at every sample, every capability is +inf, and no design can change that.
     """
     from ..scene.trajectory import object_motion
-    from ..spatial import object_wrench
+    from .nlp import object_wrenches  # every goal's programs are built there anyway
 
-    m = object_motion(scenario.trajectory)
-    Iw = m.rotation @ scenario.object.inertia @ m.rotation.transpose(0, 2, 1)
-    h = object_wrench(scenario.object.mass, Iw, m.accel, m.omega, m.omega_dot,
-                      scenario.gravity, scenario.d)
+    h = object_wrenches(scenario, object_motion(scenario.trajectory))
     if not np.any(np.abs(h) > 1e-12):
         raise AllocatorError(
             f"{scenario.name}: nothing to design: the object needs no wrench at any instant "

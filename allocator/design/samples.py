@@ -24,6 +24,12 @@ from ..scene.scenario import Scenario
 METRICS = ("lambda", "K1")
 
 
+def at_rest(scenario: Scenario) -> bool:
+    """A circle with angular_rate 0 (and no time-law table): the object stands still."""
+    tr = scenario.trajectory
+    return tr.kind == "circle" and tr.time_law != "table" and tr.angular_rate == 0
+
+
 def cycle_time(scenario: Scenario) -> float:
     """The circle's period 2π/|ω| or the line's duration [s]."""
     tr = scenario.trajectory
@@ -49,8 +55,7 @@ def cycle_scenario(scenario: Scenario, per_cycle: int) -> Scenario:
     if per_cycle < 2:
         raise AllocatorError(f"per_cycle must be at least 2, got {per_cycle}")
     tr = scenario.trajectory
-    if tr.kind == "circle" and tr.time_law != "table" and tr.angular_rate == 0:
-        # an object at rest on the circle: every instant of the duration is one cycle
+    if at_rest(scenario):  # every instant of the duration is one cycle
         tr = dataclasses.replace(tr, sample_rate=(per_cycle - 1) / tr.duration)
     elif tr.kind == "circle":
         period = cycle_time(scenario)  # [s]
