@@ -241,6 +241,31 @@ def points_of(x: np.ndarray, A: np.ndarray, bl: np.ndarray, bu: np.ndarray) -> n
         return np.asarray(ok & (np.abs(x).max(axis=1, initial=0.0) <= X_SUSPECT))
 
 
+def daqp_warm(model: Any, settings: dict[str, float], f: np.ndarray, A: np.ndarray,
+              bl: np.ndarray, bu: np.ndarray, sense: np.ndarray, new_f: bool = False
+              ) -> tuple[Any, np.ndarray, int, dict[str, Any] | None]:
+    """One DAQP solve of min fᵀx s.t. bl ≤ [x; A x] ≤ bu, warm from ``model``'s working set.
+
+    ``model`` None: set up cold with ``settings``; else A and the bounds (and f if
+    ``new_f``) are updated in place. Returns (model, x, flag, info); where the set-up
+    fails, (None, an empty x, its flag, None).
+    """
+    if model is None:
+        model = daqp.Model()
+        flag, _ = model.setup(np.zeros((f.size, f.size)), f, A, bu, bl, sense)
+        if flag < 0:
+            return None, np.empty(0), flag, None
+        s = model.settings
+        s.update(settings)
+        model.settings = s
+    elif new_f:
+        model.update(f=f, A=A, bupper=bu, blower=bl)
+    else:
+        model.update(A=A, bupper=bu, blower=bl)
+    x, _, flag, info = model.solve()
+    return model, x, flag, info
+
+
 class DaqpEngine(WarmEngine):
     """DAQP for one `LPArrays`: the dense workspace updated in place, warm from the last active set.
 
@@ -263,24 +288,15 @@ class DaqpEngine(WarmEngine):
 
     def _solve_warm(self, k: int) -> bool:
         dt = self.data
-        if self._model is None:
-            model = daqp.Model()
-            flag, _ = model.setup(np.zeros((dt.n, dt.n)), dt.f, dt.A[k], dt.bu[k], dt.bl[k],
-                                  dt.sense)
-            if flag < 0:  # e.g. a row no x satisfies: left to the cold HiGHS to settle
-                self.status = f"daqp setup {flag}"
-                return False
-            s = model.settings
-            s.update(self.settings)
-            model.settings = s
-            self._model = model
+        cold = self._model is None
+        new_f = not cold and self._f.tobytes() != dt.f.tobytes()  # rare
+        self._model, x, flag, info = daqp_warm(self._model, self.settings, dt.f, dt.A[k],
+                                               dt.bl[k], dt.bu[k], dt.sense, new_f)
+        if info is None:  # e.g. a row no x satisfies: left to the cold HiGHS to settle
+            self.status = f"daqp setup {flag}"
+            return False
+        if cold or new_f:
             self._f[:] = dt.f
-        elif self._f.tobytes() == dt.f.tobytes():  # the cost is unchanged (the usual case)
-            self._model.update(A=dt.A[k], bupper=dt.bu[k], blower=dt.bl[k])
-        else:
-            self._model.update(f=dt.f, A=dt.A[k], bupper=dt.bu[k], blower=dt.bl[k])
-            self._f[:] = dt.f
-        x, _, flag, info = self._model.solve()
         self.iterations += info["iterations"]
         if flag != 1:
             self.status = f"daqp {flag} ({EXIT_FLAGS.get(flag, 'unknown')})"
@@ -792,18 +808,10 @@ class StackedDaqp:
         lam = np.full((C, n + m), np.nan)
         ok = np.zeros(C, bool)
         for c in range(C):
-            if self._model is None:
-                model = daqp.Model()
-                flag, _ = model.setup(np.zeros((n, n)), dt.f, A[c], bu[c], bl[c], dt.sense)
-                if flag < 0:
-                    continue
-                st = model.settings
-                st.update(self.settings)
-                model.settings = st
-                self._model = model
-            else:
-                self._model.update(A=A[c], bupper=bu[c], blower=bl[c])
-            xc, _, flag, info = self._model.solve()
+            self._model, xc, flag, info = daqp_warm(self._model, self.settings, dt.f, A[c],
+                                                    bl[c], bu[c], dt.sense)
+            if info is None:
+                continue
             self.iterations += info["iterations"]
             if flag == 1:
                 x[c], lam[c], ok[c] = xc, info["lam"], True
