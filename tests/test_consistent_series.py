@@ -285,10 +285,12 @@ def test_sample_type_is_unchanged():
     assert r.value == pytest.approx(h.value, abs=GAP2)
 
 
-def test_a_false_daqp_point_is_never_reported(monkeypatch):
+@pytest.mark.parametrize("search", C.SEARCHES)
+def test_a_false_daqp_point_is_never_reported(monkeypatch, search):
     """DAQP's answers are taken unchecked during the search; one that is not a point of its
     LP (here every third, Σk inflated) may mislead the search but is never reported: the
-    incumbent is checked, polished or re-solved, and the search repeated by HiGHS.
+    incumbent is checked, polished or re-solved (the cells), or moved onto its working set
+    and checked (the plane's envelope), and the search repeated by HiGHS.
     """
     from .test_consistent import worst_row
 
@@ -301,12 +303,12 @@ def test_a_false_daqp_point_is_never_reported(monkeypatch):
         ok = original(self, k)
         calls["n"] += 1
         if ok and calls["n"] % 3 == 0:
-            self.x[self.data.ik] += 1e-3  # type: ignore[attr-defined]
+            self.x[:3] += 1e-3  # k, the first columns of both LPs (3 arms)
         return ok
 
     monkeypatch.setattr(LeanDaqpEngine, "_solve_warm", lying)
     for smp, ref in zip(smps, clean, strict=True):
-        r = C.p3_consistent(smp)
+        r = C.p3_consistent(smp, search=search)
         assert r.certified
         assert r.value == pytest.approx(ref.value, abs=GAP2)
         assert worst_row(smp, r) <= 1e-8

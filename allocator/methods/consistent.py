@@ -46,6 +46,7 @@ import numpy as np
 from ..errors import AllocatorError, SolverFailed
 from ..sample import Sample, Samples
 from ..solvers.warm import LeanDaqpEngine, LPArrays, StackedDaqp, WarmEngine, make_engine, polish
+from .consistent_plane import PlaneData, PlaneOutcome, PlaneSearch
 from ..spatial import force_part
 
 GAP = 1e-9  # default absolute gap on Σk (dimensionless) between the bound and the value
@@ -63,6 +64,7 @@ SLACK_COST = 1.0  # cost of the slack e in a cell's objective Σk − SLACK_COST
 PRECISE_BAND = 1e-7  # a DAQP bound this close above the incumbent is re-solved by HiGHS
 STACK = 256  # samples whose cell numbers a series computes at once
 ENGINES = ("daqp", "highs")  # the LP layer's engines a search can run on
+SEARCHES = ("auto", "cells")  # the plane's exact envelope where it applies, or cells always
 HIGHS_OPTIONS: dict[str, Any] = {
     "primal_feasibility_tolerance": 1e-10,  # [utilisation] rows of the torque limits
     "dual_feasibility_tolerance": 1e-10,
@@ -368,8 +370,9 @@ class _Stack:
         t (S,); p (S,) the hull's dimension; mu0 (S, 3), E (S, 2, 3), U (S, N, 2) the
         hull (`moment_hulls`); colk (S, nt) the rows' coefficient of k_i; cola (S, nt)
         of α_i (the moment μ₀); colw (S, nt, 2) of w_i; row_lo, row_hi (S, nt) the rows'
-        bounds; root_lo, root_hi (S, 2) the box of the u_i; k_bar (S,) a bound of K from
-        each row alone (`_Cells.k_bar`).
+        bounds; root_lo, root_hi (S, 2) the box of the u_i; k_arm (S, N) a bound of each
+        k_i from its arm's rows alone, k_bar (S,) their sum, a bound of K (`_Cells.k_bar`);
+        plane: whether the samples are planar (the moment is its y component).
     """
 
     t: np.ndarray
@@ -384,7 +387,9 @@ class _Stack:
     row_hi: np.ndarray
     root_lo: np.ndarray
     root_hi: np.ndarray
+    k_arm: np.ndarray
     k_bar: np.ndarray
+    plane: bool
 
 
 def stack(wrench: np.ndarray, offsets: np.ndarray, jacobians: tuple[np.ndarray, ...],
@@ -425,10 +430,10 @@ def stack(wrench: np.ndarray, offsets: np.ndarray, jacobians: tuple[np.ndarray, 
     per_arm = np.full((S, len(jacobians)), np.inf)
     for i in range(len(jacobians)):
         per_arm[:, i] = cap[:, arm == i].min(axis=1)
-    k_bar = np.maximum(per_arm, 0.0).sum(axis=1)
+    k_arm = np.maximum(per_arm, 0.0)
     return _Stack(t=np.asarray(t, float), p=p, mu0=mu0, E=E, U=U, colk=colk, cola=cola,
                   colw=colw, row_lo=row_lo, row_hi=row_hi, root_lo=root_lo, root_hi=root_hi,
-                  k_bar=k_bar)
+                  k_arm=k_arm, k_bar=k_arm.sum(axis=1), plane=d == 3)
 
 
 def _stack_of(sample: Sample) -> _Stack:
@@ -1165,7 +1170,8 @@ def _nan_result(sample: Sample, status: str, n_lps: int, n_cells: int, dt: float
 
 
 def p3_consistent(sample: Sample, gap: float = GAP, mu_start: np.ndarray | None = None,
-                  max_lps: int = MAX_LPS, engine: str = "daqp") -> ConsistentResult:
+                  max_lps: int = MAX_LPS, engine: str = "daqp",
+                  search: str = "auto") -> ConsistentResult:
     """P3′ at one instant, globally, by branch and bound over μ = T(β) (module docstring).
 
     Args:
@@ -1176,6 +1182,9 @@ def p3_consistent(sample: Sample, gap: float = GAP, mu_start: np.ndarray | None 
         max_lps: stop after this many LPs, reporting the gap reached.
         engine: ``"daqp"`` (dense, warm-started; HiGHS where the LP layer's check
             fails or where precision decides) or ``"highs"`` (HiGHS' simplex only).
+        search: ``"auto"``: in the plane (p = 1, K bounded, engine ``"daqp"``) by the
+            exact envelope of V (`consistent_plane`), else by the branch and bound;
+            ``"cells"``: the branch and bound always.
 
     Returns:
         The optimum and its certificate. ``status`` is ``"infeasible"`` (value NaN)
@@ -1185,10 +1194,26 @@ def p3_consistent(sample: Sample, gap: float = GAP, mu_start: np.ndarray | None 
         (`_Cells.bound`), so the gap does not rest on the LP solver's tolerances.
 
     Raises:
-        AllocatorError: ``gap`` not positive, or an unknown engine.
+        AllocatorError: ``gap`` not positive, an unknown engine or search.
         SolverFailed: the LP layer returned neither an optimum nor infeasibility.
     """
-    return _Search(engine).solve(sample, gap, max_lps, mu_start)
+    if search not in SEARCHES:
+        raise AllocatorError(f"P3′: search must be one of {', '.join(SEARCHES)}, got {search!r}")
+    cells = _Search(engine)
+    if not gap > 0:
+        raise AllocatorError(f"P3′: gap must be positive, got {gap}")
+    st = _stack_of(sample)
+    if _plane_rows(st, engine, search)[0]:
+        t0 = perf_counter()
+        out = PlaneSearch(_row_arms(sample), sample.n_arms).solve(
+            _plane_data(st, np.array([0])), gap, max_lps)
+        if out.stage[0] < 2:
+            f = {key: v[0] for key, v in _plane_fields(out, np.array([0]), sample.n_arms,
+                                                       gap).items()}
+            return ConsistentResult(**f, m=f["alpha"][:, None] * f["mu"][None],
+                                    status="optimal" if f["certified"] else "gap_not_reached",
+                                    dim=1, solve_time=perf_counter() - t0, t=sample.t)
+    return cells.solve(sample, gap, max_lps, mu_start, st, 0)
 
 
 def _candidate(cells: _Cells, x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -1222,45 +1247,108 @@ def _result(sample: Sample, cells: _Cells, x: np.ndarray, u: np.ndarray, mu0: np
                             status="optimal" if g <= gap else "gap_not_reached", **common)
 
 
+def _plane_rows(st: _Stack, engine: str, search: str) -> np.ndarray:
+    """The samples of a stack P3′ in the plane (`consistent_plane`) takes: p = 1, K bounded."""
+    if search != "auto" or engine != "daqp" or not st.plane:
+        return np.zeros(st.p.size, bool)
+    return (st.p == 1) & (st.k_bar < K_CAP * (1 - 1e-9))
+
+
+def _plane_data(st: _Stack, rows: np.ndarray) -> PlaneData:
+    """`PlaneData` of the stack's samples ``rows`` (E = e_y: u_i = c_i − μ₀)."""
+    return PlaneData(colk=st.colk[rows], mcol=st.colw[rows, :, 0], row_lo=st.row_lo[rows],
+                     row_hi=st.row_hi[rows], c=st.mu0[rows, 1][:, None] + st.U[rows, :, 0],
+                     k_arm=st.k_arm[rows])
+
+
+def _plane_fields(out: PlaneOutcome, rows: np.ndarray, N: int, gap: float
+                  ) -> dict[str, np.ndarray]:
+    """The `ConsistentSeries` fields of the samples ``rows`` of a `PlaneSearch.solve`.
+
+    α_i = m_i / s (each ≥ 0 and Σα = 1 by the LP's rows); where s = 0 there is no
+    moment to share and α is β.
+    """
+    x, s = out.x[rows], out.s[rows]
+    k = np.maximum(x[:, :N], 0.0)
+    K = k.sum(axis=1, keepdims=True)
+    beta = np.where(K > 0, k / np.where(K > 0, K, 1.0), 1.0 / N)
+    moving = s != 0.0
+    alpha = beta.copy()
+    if moving.any():
+        a = np.clip(x[moving, N:] / s[moving, None], 0.0, None)
+        alpha[moving] = a / a.sum(axis=1, keepdims=True)
+    mu = np.zeros((rows.size, 3))
+    mu[:, 1] = s
+    value, upper = out.value[rows], out.upper[rows]
+    value = np.where(value > -np.inf, value, np.nan)  # a budget spent before any point
+    g = np.maximum(upper - value, 0.0)
+    return {"value": value, "k": k, "alpha": alpha, "beta": beta, "mu": mu,
+            "upper_bound": np.maximum(upper, value), "gap": g, "certified": g <= gap,
+            "n_lps": out.n_lps[rows], "n_cells": np.zeros(rows.size, int)}
+
+
+def _row_arms(sample: Sample | Samples) -> np.ndarray:
+    """(nt,) the arm of each torque row."""
+    return np.repeat(np.arange(len(sample.jacobians)),
+                     [J.shape[-1] for J in sample.jacobians])
+
+
 def p3_consistent_series(samples: Samples, gap: float = GAP, max_lps: int = MAX_LPS,
-                         engine: str = "daqp", progress: bool = False) -> ConsistentSeries:
-    """`p3_consistent` at every sample, each warm from the previous one (`_Search`).
+                         engine: str = "daqp", progress: bool = False,
+                         search: str = "auto") -> ConsistentSeries:
+    """`p3_consistent` at every sample, each warm from the previous one.
+
+    In the plane (p = 1, K bounded, engine ``"daqp"``) the samples of each stack are
+    solved by `consistent_plane.PlaneSearch`, its cuts kept from stack to stack; the
+    rest, and any sample it leaves, by the branch and bound (`_Search`), warm from the
+    previous sample. ``search="cells"`` takes the branch and bound everywhere.
+    A sample's ``solve_time`` in the plane is its share of its stack's time.
 
     Raises:
+        AllocatorError: an unknown ``search`` (or as `p3_consistent`).
         SolverFailed: as `p3_consistent`, naming the sample's time.
     """
     from ..progress import progress_bar
 
+    if search not in SEARCHES:
+        raise AllocatorError(f"P3′: search must be one of {', '.join(SEARCHES)}, got {search!r}")
     S, N = len(samples), samples.n_arms
-    runs: list[ConsistentResult] = []
-    search = _Search(engine)
+    cols = {"value": np.full(S, np.nan), "k": np.full((S, N), np.nan),
+            "alpha": np.full((S, N), np.nan), "beta": np.full((S, N), np.nan),
+            "mu": np.full((S, 3), np.nan), "upper_bound": np.full(S, np.nan),
+            "gap": np.full(S, np.nan), "certified": np.zeros(S, bool),
+            "n_lps": np.zeros(S, int), "n_cells": np.zeros(S, int), "solve_time": np.zeros(S)}
+    status = [""] * S
+    search_cells = _Search(engine)
+    plane = PlaneSearch(_row_arms(samples), N) if S else None
     mu_prev: np.ndarray | None = None
-    st: _Stack | None = None
     with progress_bar(S, "P3′", enabled=progress) as tick:
-        for s in range(S):
-            if s % STACK == 0:  # the next samples' numbers, at once
-                sl = slice(s, min(s + STACK, S))
-                st = stack(samples.wrench_object[sl], samples.grasp_offsets[sl],
-                           tuple(J[sl] for J in samples.jacobians),
-                           tuple(b[sl] for b in samples.tau_bias), samples.tau_max,
-                           samples.t[sl])
-            r = search.solve(samples[s], gap, max_lps, mu_prev, st, s % STACK)
-            runs.append(r)
-            if np.all(np.isfinite(r.mu)):
-                mu_prev = r.mu
-            tick(1)
-    if not runs:
-        empty = np.zeros((0, N))
-        return ConsistentSeries(value=np.zeros(0), k=empty, alpha=empty, beta=empty,
-                                mu=np.zeros((0, 3)), upper_bound=np.zeros(0), gap=np.zeros(0),
-                                certified=np.zeros(0, bool), status=(),
-                                n_lps=np.zeros(0, int), n_cells=np.zeros(0, int),
-                                solve_time=np.zeros(0))
-    return ConsistentSeries(
-        value=np.array([r.value for r in runs]), k=np.array([r.k for r in runs]),
-        alpha=np.array([r.alpha for r in runs]), beta=np.array([r.beta for r in runs]),
-        mu=np.array([r.mu for r in runs]), upper_bound=np.array([r.upper_bound for r in runs]),
-        gap=np.array([r.gap for r in runs]), certified=np.array([r.certified for r in runs]),
-        status=tuple(r.status for r in runs), n_lps=np.array([r.n_lps for r in runs]),
-        n_cells=np.array([r.n_cells for r in runs]),
-        solve_time=np.array([r.solve_time for r in runs]))
+        for start in range(0, S, STACK):
+            sl = slice(start, min(start + STACK, S))
+            st = stack(samples.wrench_object[sl], samples.grasp_offsets[sl],
+                       tuple(J[sl] for J in samples.jacobians),
+                       tuple(b[sl] for b in samples.tau_bias), samples.tau_max, samples.t[sl])
+            left = np.ones(sl.stop - start, bool)  # the samples the branch and bound solves
+            rows = np.flatnonzero(_plane_rows(st, engine, search))
+            if rows.size and plane is not None:
+                t0 = perf_counter()
+                out = plane.solve(_plane_data(st, rows), gap, max_lps)
+                took = np.flatnonzero(out.stage < 2)
+                at = start + rows[took]
+                for key, v in _plane_fields(out, took, N, gap).items():
+                    cols[key][at] = v
+                cols["solve_time"][at] = (perf_counter() - t0) / rows.size
+                for i, ok in zip(at.tolist(), cols["certified"][at].tolist(), strict=True):
+                    status[i] = "optimal" if ok else "gap_not_reached"
+                left[rows[took]] = False
+            for i in range(sl.stop - start):
+                g = start + i
+                if left[i]:
+                    r = search_cells.solve(samples[g], gap, max_lps, mu_prev, st, i)
+                    for key, v in cols.items():
+                        v[g] = getattr(r, key)
+                    status[g] = r.status
+                if np.all(np.isfinite(cols["mu"][g])):
+                    mu_prev = cols["mu"][g]
+                tick(1)
+    return ConsistentSeries(**cols, status=tuple(status))
