@@ -46,7 +46,7 @@ import numpy as np
 from ..errors import AllocatorError, SolverFailed
 from ..sample import Sample, Samples
 from ..solvers.warm import LeanDaqpEngine, LPArrays, StackedDaqp, WarmEngine, make_engine, polish
-from .consistent_plane import PlaneData, PlaneOutcome, PlaneSearch
+from .consistent_plane import DEFER, INFEASIBLE, PlaneData, PlaneOutcome, PlaneSearch
 from ..spatial import force_part
 
 GAP = 1e-9  # default absolute gap on Σk (dimensionless) between the bound and the value
@@ -1207,12 +1207,12 @@ def p3_consistent(sample: Sample, gap: float = GAP, mu_start: np.ndarray | None 
         t0 = perf_counter()
         out = PlaneSearch(_row_arms(sample), sample.n_arms).solve(
             _plane_data(st, np.array([0])), gap, max_lps)
-        if out.stage[0] < 2:
-            f = {key: v[0] for key, v in _plane_fields(out, np.array([0]), sample.n_arms,
-                                                       gap).items()}
+        if out.stage[0] != DEFER:
+            f = {key: v[0].item() if v.ndim == 1 else v[0]
+                 for key, v in _plane_fields(out, np.array([0]), sample.n_arms, gap).items()}
             return ConsistentResult(**f, m=f["alpha"][:, None] * f["mu"][None],
-                                    status="optimal" if f["certified"] else "gap_not_reached",
-                                    dim=1, solve_time=perf_counter() - t0, t=sample.t)
+                                    dim=1 if f["status"] != "infeasible" else -1,
+                                    solve_time=perf_counter() - t0, t=sample.t)
     return cells.solve(sample, gap, max_lps, mu_start, st, 0)
 
 
@@ -1263,10 +1263,11 @@ def _plane_data(st: _Stack, rows: np.ndarray) -> PlaneData:
 
 def _plane_fields(out: PlaneOutcome, rows: np.ndarray, N: int, gap: float
                   ) -> dict[str, np.ndarray]:
-    """The `ConsistentSeries` fields of the samples ``rows`` of a `PlaneSearch.solve`.
+    """The `ConsistentSeries` fields of the samples ``rows`` of a `PlaneSearch.solve` (none
+    deferred), with ``status``.
 
     α_i = m_i / s (each ≥ 0 and Σα = 1 by the LP's rows); where s = 0 there is no
-    moment to share and α is β.
+    moment to share and α is β. Infeasible: NaN, certified (as the branch and bound).
     """
     x, s = out.x[rows], out.s[rows]
     k = np.maximum(x[:, :N], 0.0)
@@ -1282,9 +1283,17 @@ def _plane_fields(out: PlaneOutcome, rows: np.ndarray, N: int, gap: float
     value, upper = out.value[rows], out.upper[rows]
     value = np.where(value > -np.inf, value, np.nan)  # a budget spent before any point
     g = np.maximum(upper - value, 0.0)
-    return {"value": value, "k": k, "alpha": alpha, "beta": beta, "mu": mu,
-            "upper_bound": np.maximum(upper, value), "gap": g, "certified": g <= gap,
-            "n_lps": out.n_lps[rows], "n_cells": np.zeros(rows.size, int)}
+    stage = out.stage[rows]
+    none = stage == INFEASIBLE
+    fields = {"value": value, "k": k, "alpha": alpha, "beta": beta, "mu": mu,
+              "upper_bound": np.maximum(upper, value), "gap": g, "certified": g <= gap,
+              "n_lps": out.n_lps[rows], "n_cells": np.zeros(rows.size, int)}
+    for key in ("value", "k", "alpha", "beta", "mu", "upper_bound"):
+        fields[key][none] = np.nan
+    fields["gap"][none], fields["certified"][none] = 0.0, True
+    fields["status"] = np.where(none, "infeasible",
+                                np.where(fields["certified"], "optimal", "gap_not_reached"))
+    return fields
 
 
 def _row_arms(sample: Sample | Samples) -> np.ndarray:
@@ -1333,13 +1342,14 @@ def p3_consistent_series(samples: Samples, gap: float = GAP, max_lps: int = MAX_
             if rows.size and plane is not None:
                 t0 = perf_counter()
                 out = plane.solve(_plane_data(st, rows), gap, max_lps)
-                took = np.flatnonzero(out.stage < 2)
+                took = np.flatnonzero(out.stage != DEFER)
                 at = start + rows[took]
-                for key, v in _plane_fields(out, took, N, gap).items():
+                fields = _plane_fields(out, took, N, gap)
+                for i, word in zip(at.tolist(), fields.pop("status").tolist(), strict=True):
+                    status[i] = word
+                for key, v in fields.items():
                     cols[key][at] = v
                 cols["solve_time"][at] = (perf_counter() - t0) / rows.size
-                for i, ok in zip(at.tolist(), cols["certified"][at].tolist(), strict=True):
-                    status[i] = "optimal" if ok else "gap_not_reached"
                 left[rows[took]] = False
             for i in range(sl.stop - start):
                 g = start + i

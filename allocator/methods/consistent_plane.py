@@ -54,20 +54,21 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import SolverFailed
-from ..solvers.warm import LeanDaqpEngine, LPArrays, WarmEngine, make_engine
+from ..solvers.warm import LeanDaqpEngine, LPArrays, WarmEngine, make_engine, polish
 
-REFINE = 0  # steps of refinement after the normal equations (`_on_sets`)
 ENV_TOL = 1e-12  # relative: a denominator this small is a pole; bounds this close leave a point
 POINT_TOL = 1e-10  # [utilisation] a point within this of every row and bound is a point
 KEEP = 10  # cuts of a half kept from sample to sample
+ROOM = 32  # cuts a half holds before its buffers grow
 SLIVER = 1e-9  # relative to the range: a piece this narrow is not kept in a shape (`shape_of`)
 OFFSET = 1e-6  # relative to the range: the step from a crossing into the piece to solve
 ACTIVE = 1e-9  # a cut within this (relative) of the envelope somewhere is active there
 NEAR = 1e-6  # a cold search's gap below which its cuts are re-solved on their working sets
-SEEDS = 8  # LPs that seed a half without cuts, evenly inside its range
+SEEDS = 4  # LPs that seed a half without cuts, evenly inside its range
 WINDOW = 256  # samples tried at once by the kept cuts
 MIN_WINDOW = 64  # and after a sample they left (doubled after each window they certify)
-STAGES = ("optimal", "gap_not_reached", "defer")  # outcomes of a sample here
+STAGES = ("optimal", "gap_not_reached", "defer", "infeasible")  # outcomes of a sample here
+OPTIMAL, SHORT, DEFER, INFEASIBLE = range(4)
 
 
 @dataclass(frozen=True)
@@ -96,9 +97,11 @@ class PlaneOutcome:
     Attributes:
         value: (S,) Σk at the best point found (−inf where none). upper: (S,) the bound.
         s: (S,) the moment at that point [N·m]. x: (S, 2N) its (k, m).
-        stage: (S,) index into `STAGES`; ``defer`` where this method did not finish
-            (an LP it could not settle, a point it could not make exact): the caller
-            solves those samples otherwise.
+        stage: (S,) index into `STAGES`: ``optimal`` (the gap closed), ``gap_not_reached``
+            (the LP budget spent), ``infeasible`` (no s has a point: every half's bound
+            is −inf, or its torque rows and boxes alone have none), ``defer`` where this
+            method did not finish (an LP it could not settle, no progress at a point):
+            the caller solves those samples otherwise.
         n_lps: (S,) LPs solved for the sample (0 where the kept cuts certified it).
     """
 
@@ -108,6 +111,14 @@ class PlaneOutcome:
     x: np.ndarray
     stage: np.ndarray
     n_lps: np.ndarray
+
+
+class _Empty(Exception):
+    """A half of s with no point at all at the sample being searched (`PlaneSearch._lp`)."""
+
+    def __init__(self, half: int) -> None:
+        super().__init__(half)
+        self.half = half
 
 
 _PAIRS: dict[int, tuple[np.ndarray, np.ndarray]] = {}
@@ -133,8 +144,8 @@ def envelope(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray, lo: np.
         (`OFFSET` of the range, at most half the piece), else 0. ``at`` is then where
         two cuts cross, and an LP there is degenerate; a step in gives the LP of the
         piece's own facet;
-        shape: the last sample's pieces (their least upper cuts, −1 where no K is left)
-        and the breaks between them, for `along`.
+        (least, z): each piece's least upper cut (S, Z − 1) (−1 where no K is left) and
+        the candidates (S, Z), for `shape_of`.
     """
     S, F = a.shape
     i, j = _pairs(F)
@@ -184,85 +195,87 @@ def envelope(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray, lo: np.
         ub = np.where(better, piece[rows, lp], ub)
         step = np.minimum(OFFSET * (hi - lo), 0.5 * (z[rows, lp + 1] - z[rows, lp]))
         into = np.where(better, np.where(left, step, -step), 0.0)
-    # the cuts at ``at``, by their upper bound there
-    den_at = c + d * at[:, None]
-    ok_at = den_at > ENV_TOL * (np.abs(c) + np.abs(d) * np.abs(at)[:, None])
-    phi_at = np.where(ok_at, (a + b * at[:, None]) / np.where(ok_at, den_at, 1.0), np.inf)
-    order = np.argsort(phi_at, axis=1)
+    order = _order_at(a, b, c, d, at)
     near = (phi_u <= U[:, None] + ACTIVE * (1.0 + np.abs(U[:, None]))) | (dn & (phi > U[:, None]))
     # each piece's least upper cut (−1 where the bounds leave no K), for `shape_of`
     least = np.where(feas[:, Z:], np.argmin(np.where(up[:, :, Z:], top, np.inf), axis=1), -1)
     return ub, at, order, near.any(axis=2), into, (least, z)
 
 
-def shape_of(least: np.ndarray, z: np.ndarray, F: int) -> tuple[np.ndarray, np.ndarray] | None:
-    """One sample's pieces for `along`: its least cut per nonempty piece, runs merged.
+def shape_of(least: np.ndarray, z: np.ndarray, F: int) -> np.ndarray | None:
+    """The cuts one sample's envelope is made of, for `along`: (q,) sorted, −2 the cap.
 
-    ``least`` (Z − 1,) and ``z`` (Z,) as `envelope` returns them for that sample; an index
-    ≥ F (the cap, or its copies) becomes −2. None where a piece has no K at all (a
-    lower bound decides there, which `along` does not use).
+    ``least`` (Z − 1,) and ``z`` (Z,) as `envelope` returns them for that sample (pieces
+    narrower than `SLIVER` of the range left out); an index ≥ F (the cap, or its copies)
+    becomes −2. None where a piece has no K at all (a lower bound decides there, which
+    `along` does not use).
     """
     wide = z[1:] - z[:-1] > SLIVER * (z[-1] - z[0])
     cut = np.where(least >= F, -2, least)[wide]
     if not cut.size or np.any(cut == -1):
         return None
-    run = np.concatenate(([True], cut[1:] != cut[:-1]))
-    return cut[run], z[1:][wide][run][1:] if run.sum() > 1 else np.zeros(0)
+    return np.unique(cut)
 
 
 def along(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray, lo: np.ndarray,
-          hi: np.ndarray, pieces: np.ndarray, breaks: np.ndarray
+          hi: np.ndarray, made_of: np.ndarray
           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The bound of S samples' cuts on given pieces: the last sample's envelope, moved.
+    """The bound of S samples' cuts from the pieces of the last sample's envelope, moved.
 
-    ``pieces`` (q,): a cut for each piece of [lo, hi], in order (−2: the cap, the last
-    column of the cuts); ``breaks`` (q − 1,): where
-    they met at the last sample. Each piece ends where its cut crosses the next one (the
-    root nearest the old break), the ends kept in [lo, hi] and in order; its bound is the
-    least, over the cuts that bound K from above on it, of the larger of the cut's two
-    end values (a cut is monotone there).
-    Any pieces that cover [lo, hi] give a valid bound; these make it tight while the
-    envelope keeps its shape. Lower bounds (phase-1 cuts) are not used here.
+    ``made_of`` (q,): the cuts the last sample's envelope was made of (−2: the cap, the
+    last column). The pieces here end where two of them cross (every pair, both roots),
+    in [lo, hi]; a piece's bound is the least, over all the cuts that bound K from
+    above at both its ends (hence on it: monotone there), of the larger end value. Any
+    pieces that cover [lo, hi] give a valid bound; these make it tight while the same
+    cuts make the envelope. Lower bounds (phase-1 cuts) are not used here.
 
-    Returns ub (S,), at (S,), the cuts of the pieces on either side of ``at`` (S, 2), and
-    the step into its piece (S,) (as `envelope`).
+    Returns ub (S,), at (S,), the two least cuts at ``at`` (S, 2), and the step into its
+    piece (S,) (as `envelope`).
     """
-    S = a.shape[0]
-    f = np.where(pieces == -2, a.shape[1] - 1, pieces)  # the cap: the last column
-    if f.size > 1:
-        i, j = f[:-1], f[1:]
-        A2 = b[:, i] * d[:, j] - b[:, j] * d[:, i]
-        B1 = a[:, i] * d[:, j] + b[:, i] * c[:, j] - a[:, j] * d[:, i] - b[:, j] * c[:, i]
-        C0 = a[:, i] * c[:, j] - a[:, j] * c[:, i]
-        disc = np.maximum(B1 * B1 - 4.0 * A2 * C0, 0.0)
-        q = -0.5 * (B1 + np.copysign(np.sqrt(disc), B1))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            lin = np.abs(A2) <= 1e-13 * (np.abs(B1) + np.abs(C0))
-            r1 = np.where(lin, -C0 / B1, q / A2)
-            r2 = np.where(lin, r1, C0 / q)
-        r = np.where(np.abs(r1 - breaks) <= np.abs(r2 - breaks), r1, r2)
-        r = np.where(np.isfinite(r), r, breaks)
-        inner = np.maximum.accumulate(np.clip(r, lo[:, None], hi[:, None]), axis=1)
-        z = np.concatenate((lo[:, None], inner, hi[:, None]), axis=1)
-    else:
-        z = np.stack((lo, hi), axis=1)
-    # every cut at every end: a piece's bound is the least, over the cuts that bound K from
-    # above at both its ends (hence on it), of the larger end value
+    S, F = a.shape
+    f = np.where(made_of == -2, F - 1, made_of)  # the cap: the last column
+    i, j = _pairs(f.size)
+    i, j = f[i], f[j]
+    A2 = b[:, i] * d[:, j] - b[:, j] * d[:, i]
+    B1 = a[:, i] * d[:, j] + b[:, i] * c[:, j] - a[:, j] * d[:, i] - b[:, j] * c[:, i]
+    C0 = a[:, i] * c[:, j] - a[:, j] * c[:, i]
+    disc = B1 * B1 - 4.0 * A2 * C0
+    q = -0.5 * (B1 + np.copysign(np.sqrt(np.abs(disc)), B1))
+    lin = np.abs(A2) <= 1e-13 * (np.abs(B1) + np.abs(C0))
+    real = disc >= 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = np.concatenate((np.where(lin, -C0 / B1, np.where(real, q / A2, np.nan)),
+                            np.where(real & ~lin, C0 / q, np.nan)), axis=1)
+    inside = (r > lo[:, None]) & (r < hi[:, None])
+    z = np.sort(np.where(inside, r, hi[:, None]), axis=1)  # outside: hi, an empty piece
+    z = np.concatenate((lo[:, None], z, hi[:, None]), axis=1)
     den = c[:, :, None] + d[:, :, None] * z[:, None]
     ok = den > ENV_TOL * (np.abs(c)[:, :, None] + np.abs(d)[:, :, None] * np.abs(z)[:, None])
-    phi = np.where(ok, (a[:, :, None] + b[:, :, None] * z[:, None]) / np.where(ok, den, 1.0),
-                   np.inf)  # (S, F, q + 1)
-    top = np.maximum(phi[:, :, :-1], phi[:, :, 1:])  # (S, F, q)
-    least = np.argmin(top, axis=1)  # (S, q)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        phi = np.where(ok, (a[:, :, None] + b[:, :, None] * z[:, None]) / np.where(ok, den, 1.0),
+                       np.inf)  # (S, F, Z)
+    top = np.maximum(phi[:, :, :-1], phi[:, :, 1:])  # (S, F, Z − 1)
+    least = np.argmin(top, axis=1)  # (S, Z − 1)
     rows = np.arange(S)
-    bound = np.take_along_axis(top, least[:, None], axis=1)[:, 0]  # (S, q)
+    bound = np.take_along_axis(top, least[:, None], axis=1)[:, 0]
     k = np.argmax(bound, axis=1)
     g = least[rows, k]
     left = phi[rows, g, k] >= phi[rows, g, k + 1]
     at = np.where(left, z[rows, k], z[rows, k + 1])
     step = np.minimum(OFFSET * (hi - lo), 0.5 * (z[rows, k + 1] - z[rows, k]))
-    other = least[rows, np.clip(np.where(left, k - 1, k + 1), 0, f.size - 1)]
-    return bound[rows, k], at, np.stack((g, other), axis=1), np.where(left, step, -step)
+    near = _order_at(a, b, c, d, at)[:, :2]
+    if near.shape[1] < 2:  # the cap alone: twice
+        near = np.repeat(near, 2, axis=1)
+    return bound[rows, k], at, near, np.where(left, step, -step)
+
+
+def _order_at(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray, at: np.ndarray
+              ) -> np.ndarray:
+    """(S, F): the cuts by their upper bound at ``at`` (S,), least first (no bound: last)."""
+    den = c + d * at[:, None]
+    ok = den > ENV_TOL * (np.abs(c) + np.abs(d) * np.abs(at)[:, None])
+    return np.argsort(np.where(ok, (a + b * at[:, None]) / np.where(ok, den, 1.0), np.inf),
+                      axis=1)
 
 
 class _Half:
@@ -296,16 +309,20 @@ class _Half:
         self._phase1_engine: WarmEngine | None = None
         # the kept cuts: multipliers Y (F, m) at s0 (F,) with weight w (F,); where has_W,
         # the working set of its LP: W (F, n) constraint indices in [x; A x] (``valid``
-        # (F, n) marks the |W| ≤ n real ones), their sides ``up``, and its point x0 (F, n)
-        self.Y = np.zeros((0, m))
-        self.s0 = np.zeros(0)
-        self.w = np.zeros(0)
-        self.W = np.zeros((0, n), np.intp)
-        self.valid = np.zeros((0, n), bool)
-        self.up = np.zeros((0, n), bool)
-        self.x0 = np.zeros((0, n))
-        self.has_W = np.zeros(0, bool)
-        self.shape: tuple[np.ndarray, np.ndarray] | None = None  # the last envelope (`along`)
+        # (F, n) marks the |W| ≤ n real ones), their sides ``up``, and its point x0 (F, n);
+        # Y0 the multipliers as its LP found them. Held in buffers of room for `ROOM` cuts,
+        # the first F of them kept (the attributes are views)
+        self._buf = {"Y": np.zeros((ROOM, m)), "Y0": np.zeros((ROOM, m)), "s0": np.zeros(ROOM),
+                     "w": np.zeros(ROOM), "W": np.zeros((ROOM, n), np.intp),
+                     "valid": np.zeros((ROOM, n), bool), "up": np.zeros((ROOM, n), bool),
+                     "x0": np.zeros((ROOM, n)), "has_W": np.zeros(ROOM, bool)}
+        self._views(0)
+        self.shape: np.ndarray | None = None  # the cuts of the last envelope (`along`)
+
+    def _views(self, F: int) -> None:
+        self.F = F
+        for key, buf in self._buf.items():
+            setattr(self, key, buf[:F])
 
     @property
     def phase1_engine(self) -> WarmEngine:
@@ -320,41 +337,41 @@ class _Half:
 
         A cut on a working set already kept replaces that one (the same facet).
         """
-        n = self.n
+        n, F = self.n, self.F
         Wp, valid, upp = np.zeros(n, np.intp), np.zeros(n, bool), np.zeros(n, bool)
+        j = F
         if W is not None:
             Wp[:W.size], valid[:W.size], upp[:W.size] = W, True, up
             same = self.has_W & np.all((self.W == Wp) & (self.valid == valid)
                                        & (self.up == upp), axis=1)
             if same.any():  # the same working set: the same facet, found again
                 j = int(np.flatnonzero(same)[0])
-                self.Y[j], self.s0[j], self.w[j], self.x0[j] = y, s0, w, x0
-                return
-        self.Y = np.vstack((self.Y, y))
-        self.s0 = np.append(self.s0, s0)
-        self.w = np.append(self.w, w)
-        self.W = np.vstack((self.W, Wp))
-        self.valid = np.vstack((self.valid, valid))
-        self.up = np.vstack((self.up, upp))
-        self.x0 = np.vstack((self.x0, x0 if x0 is not None else np.zeros(n)))
-        self.has_W = np.append(self.has_W, W is not None)
+        if j == F:
+            if F == self._buf["s0"].size:  # more room
+                self._buf = {key: np.concatenate((buf, np.zeros_like(buf)))
+                             for key, buf in self._buf.items()}
+            self._views(F + 1)
+        b = self._buf
+        b["Y"][j], b["Y0"][j], b["s0"][j], b["w"][j] = y, y, s0, w
+        b["W"][j], b["valid"][j], b["up"][j], b["has_W"][j] = Wp, valid, upp, W is not None
+        b["x0"][j] = x0 if x0 is not None else 0.0
 
     def keep(self, mask: np.ndarray) -> None:
         """Keep the cuts of ``mask``, the last `KEEP` of them (the shape follows, or is dropped)."""
         idx = np.flatnonzero(mask)[-KEEP:]
         if self.shape is not None:
-            cut = self.shape[0]
+            cut = self.shape
             real = cut >= 0
             pos = np.searchsorted(idx, cut[real])
             if np.all(pos < idx.size) and np.all(idx[np.minimum(pos, idx.size - 1)] == cut[real]):
                 cut = cut.copy()
                 cut[real] = pos
-                self.shape = (cut, self.shape[1])
+                self.shape = cut
             else:
                 self.shape = None
-        self.Y, self.s0, self.w = self.Y[idx], self.s0[idx], self.w[idx]
-        self.W, self.valid, self.up = self.W[idx], self.valid[idx], self.up[idx]
-        self.x0, self.has_W = self.x0[idx], self.has_W[idx]
+        for buf in self._buf.values():
+            buf[:idx.size] = buf[idx]
+        self._views(idx.size)
 
 
 class _Numbers:
@@ -492,8 +509,8 @@ def _on_sets(GW: np.ndarray, valid: np.ndarray, x0: np.ndarray | None, rhs: np.n
 
     dual: λ (R, f, n) minimising ‖G_Wᵀ λ − rhs‖ (rhs (R, f, n)), 0 on the padding;
     else: x (R, f, n), x0 moved the least onto G_W x = rhs. Both through the normal
-    equations M = G_W G_Wᵀ (+ I on the padding), with one step of refinement; NaN
-    where M is singular.
+    equations M = G_W G_Wᵀ (+ I on the padding); NaN where M is singular. Neither is
+    trusted: a cut holds for any multipliers, and a point is checked against every row.
     """
     pad = ~valid
     M = GW @ np.swapaxes(GW, 2, 3)
@@ -505,16 +522,9 @@ def _on_sets(GW: np.ndarray, valid: np.ndarray, x0: np.ndarray | None, rhs: np.n
         return _solve_many(M2, r.reshape(-1, shape[-1])).reshape(shape[:-1])
 
     if dual:
-        lam = solve(np.einsum("rfkn,rfn->rfk", GW, rhs))
-        if REFINE:
-            res = rhs - np.einsum("rfkn,rfk->rfn", GW, lam)
-            lam = lam + solve(np.einsum("rfkn,rfn->rfk", GW, res))
-        return lam
-    x = np.broadcast_to(x0, GW.shape[:3]).copy()
-    for _ in range(1 + REFINE):
-        res = np.where(valid, rhs - np.einsum("rfkn,rfn->rfk", GW, x), 0.0)
-        x = x + np.einsum("rfkn,rfk->rfn", GW, solve(res))
-    return x
+        return solve(np.einsum("rfkn,rfn->rfk", GW, rhs))
+    res = np.where(valid, rhs - np.einsum("rfkn,rfn->rfk", GW, x0), 0.0)
+    return x0 + np.einsum("rfkn,rfk->rfn", GW, solve(res))
 
 
 def _cost(N: int) -> np.ndarray:
@@ -561,7 +571,7 @@ class PlaneSearch:
         S, n = nb.S, nb.n
         out = {"value": np.full(S, -np.inf), "upper": np.full(S, np.inf),
                "s": np.full(S, np.nan), "x": np.full((S, n), np.nan),
-               "stage": np.full(S, 2, np.intp), "n_lps": np.zeros(S, np.intp)}
+               "stage": np.full(S, DEFER, np.intp), "n_lps": np.zeros(S, np.intp)}
         pending = np.arange(S)
         size = WINDOW
         while pending.size:
@@ -625,7 +635,7 @@ class PlaneSearch:
         if shaped:
             res = {}
             for h, (a, b, c, d, lo, hi, present, _) in cuts.items():
-                ub, at, near, into = along(a, b, c, d, lo, hi, *self.halves[h].shape)
+                ub, at, near, into = along(a, b, c, d, lo, hi, self.halves[h].shape)
                 res[h] = (np.where(present, ub, -np.inf), at, near, at + into)
             self._points(nb, rows, todo, res, found)
             todo = np.flatnonzero(found["upper"] - found["best"] > gap)
@@ -636,7 +646,7 @@ class PlaneSearch:
                         cv[q][todo] = v
                     a, b, c, d, lo, hi, present, _ = (v[todo] if isinstance(v, np.ndarray)
                                                       else v for v in cv)
-                    ub, at, near, into = along(a, b, c, d, lo, hi, *self.halves[h].shape)
+                    ub, at, near, into = along(a, b, c, d, lo, hi, self.halves[h].shape)
                     for q, v in enumerate((np.where(present, ub, -np.inf), at, near, at + into)):
                         res[h][q][todo] = v
                     sub = {k: tuple(v[todo] for v in r) for k, r in res.items()}
@@ -644,7 +654,8 @@ class PlaneSearch:
                     todo = todo[found["upper"][todo] - found["best"][todo] > gap]
             for h, r in res.items():
                 start[h] = r
-        if todo.size:
+        def whole(todo: np.ndarray) -> None:
+            """The whole envelope at rows[todo]: bound, point, pruning and pieces."""
             T = todo.size
             parts = {h: tuple(v[todo] for v in cv[:7]) for h, cv in cuts.items()}
             F = max(p[0].shape[1] for p in parts.values())
@@ -676,13 +687,18 @@ class PlaneSearch:
                         start[h][q][todo] = r[q][:, :2] if q == 2 else r[q]
                 else:
                     start[h] = r
+
+        if todo.size:  # the first sample left: where the whole envelope closes it, the rest
+            whole(todo[:1])  # too (else a cut is missing, and `_search` adds it)
+            if todo.size > 1 and found["upper"][todo[0]] - found["best"][todo[0]] <= gap:
+                whole(todo[1:])
         if start:  # the half whose bound was the larger at the last sample
             self.lead = max(start, key=lambda h: float(start[h][0][-1]))
         done = found["upper"] - found["best"] <= gap
         idx = rows[done]
         out["value"][idx], out["upper"][idx] = found["best"][done], found["upper"][done]
         out["s"][idx], out["x"][idx] = found["s"][done], found["x"][done]
-        out["stage"][idx] = 0
+        out["stage"][idx] = OPTIMAL
         return done, {h: (r[0], r[1], r[3]) for h, r in start.items()}
 
     def _points(self, nb: _Numbers, rows: np.ndarray, sub: np.ndarray,
@@ -731,7 +747,7 @@ class PlaneSearch:
         row = np.array([s])
         best, x_best, s_best = -np.inf, np.full(nb.n, np.nan), np.nan
         tried: set[tuple[int, float]] = set()
-        n_lps, stage, upper = 0, 2, np.inf
+        n_lps, stage, upper = 0, DEFER, np.inf
         res: dict[int, tuple[float, float, float]] = {}  # per half: ub, at, the LP's s
 
         def take(found: tuple[int, np.ndarray | None], at: float) -> None:
@@ -748,19 +764,37 @@ class PlaneSearch:
             nonlocal best, x_best, s_best
             half = self.halves[h]
             lo, hi = nb.range[h][0][row], nb.range[h][1][row]
-            Y = nb.resolve(row, half) if exact[h] else half.Y[None]
-            a, b, c, d = nb.cuts(row, h, Y, half.s0, half.w)
+            F = half.s0.size
+            if exact[h]:  # re-solved on the working sets, and as found (a working set
+                # DAQP ends on need not be optimal: its least squares may be the looser)
+                Y = np.concatenate((nb.resolve(row, half), half.Y0[None]), axis=1)
+                a, b, c, d = nb.cuts(row, h, Y, np.tile(half.s0, 2), np.tile(half.w, 2))
+            else:
+                a, b, c, d = nb.cuts(row, h, half.Y0[None], half.s0, half.w)
             ub, at, order, _, into, shape = envelope(np.hstack((a, nb.k_bar[row][:, None])),
                                         np.hstack((b, [[0.0]])), np.hstack((c, [[1.0]])),
                                         np.hstack((d, [[0.0]])), lo, np.maximum(hi, lo))
             res[h] = (float(ub[0]), float(at[0]), float(at[0] + into[0]))
-            F = half.s0.size
-            half.shape = shape_of(shape[0][0], shape[1][0], F)
+            least = shape[0][0]  # (with both copies of a cut: the same cut)
+            cap = a.shape[1]  # the cap's column; before it the cuts (twice where exact)
+            same = np.where((least >= 0) & (least < cap), least % max(F, 1),
+                            np.where(least < 0, least, F))
+            half.shape = shape_of(same, shape[1][0], F)
             for f in order[0][:2]:  # the point from the bounding cuts' working sets
+                f = f % F if f < cap else F
                 if f < F and half.has_W[f] and best < ub[0] - gap:
                     x, ok = nb.point(row, h, at, half, np.array([f]))
                     if ok[0] and x[0, :N].sum() > best:
                         best, x_best, s_best = float(x[0, :N].sum()), x[0], float(at[0])
+
+        empty: set[int] = set()  # halves with no point at this sample
+
+        def lp(h: int, at: float, upper: float = np.inf) -> None:
+            try:
+                take(self._lp(nb, s, h, at, upper), at)
+            except _Empty:
+                empty.add(h)
+                res[h] = (-np.inf, at, at)
 
         try:
             for h, half in self.halves.items():
@@ -772,16 +806,18 @@ class PlaneSearch:
                 if not half.s0.size:  # seeds
                     lo, hi = nb.range[h][0][s], nb.range[h][1][s]
                     for at in (lo + (hi - lo) * (np.arange(SEEDS) + 0.5) / SEEDS).tolist():
-                        if n_lps < max_lps:
-                            take(self._lp(nb, s, h, at), at)
-                bound(h)
+                        if n_lps < max_lps and h not in empty:
+                            lp(h, at)
+                if h not in empty:
+                    bound(h)
             while res:
                 h = max(res, key=lambda key: res[key][0])
                 upper, at, into = res[h]
-                if upper == -np.inf:  # no point anywhere: the caller proves it
+                if upper == -np.inf:  # no point anywhere
+                    stage = INFEASIBLE
                     break
                 if upper - best <= gap:
-                    stage = 0
+                    stage = OPTIMAL
                     break
                 if upper - best <= NEAR and not all(exact[k] for k in res):
                     for k in res:
@@ -790,22 +826,34 @@ class PlaneSearch:
                             bound(k)
                     continue
                 if n_lps >= max_lps:  # the budget: the best point, if any, and the bound
-                    stage = 1
+                    stage = SHORT
                     break
                 if (h, into) in tried:  # no progress here: the caller solves it
                     break
                 tried.add((h, into))
-                take(self._lp(nb, s, h, into), into)
-                bound(h)
+                lp(h, into, upper)
+                if h not in empty:
+                    bound(h)
+            for h in res:  # the pieces the next samples start from, by the final cuts
+                shape = self.halves[h].shape
+                if h not in empty and (shape is None or np.any(shape == -2)):
+                    exact[h] = True
+                    bound(h)
         except SolverFailed:
-            stage = 2
+            stage = DEFER
         out["value"][s], out["upper"][s], out["s"][s], out["x"][s] = best, upper, s_best, x_best
         out["stage"][s], out["n_lps"][s] = stage, n_lps
 
-    def _lp(self, nb: _Numbers, s: int, h: int, at: float) -> tuple[int, np.ndarray | None]:
+    def _lp(self, nb: _Numbers, s: int, h: int, at: float, upper: float = np.inf
+            ) -> tuple[int, np.ndarray | None]:
         """The half's LP at ``at``; its cut added. Returns (LPs solved, a point or None).
 
+        DAQP's point is a point where it meets every row to `POINT_TOL`; else, where its
+        Σk is within `NEAR` of ``upper`` (it may close the gap), it is polished on its
+        working set (`solvers.warm.polish`) and checked again.
+
         Raises:
+            _Empty: the phase-1 LP has no point: no s of this half has one, at this sample.
             SolverFailed: neither the LP nor its phase 1 could be settled.
         """
         half, dt = self.halves[h], nb.data
@@ -817,20 +865,31 @@ class PlaneSearch:
         lp.bl[0, n + nt] = lp.bu[0, n + nt] = at
         outcome = eng.solve_unchecked()
         if outcome == "optimal":
-            lam, x = eng.lam, eng.x.copy()
-            if np.all(np.isfinite(lam)):  # its multipliers are re-solved where it is used
-                W = np.flatnonzero(lam)
-                half.add(eng.y.copy(), at, 1.0, W, lam[W] > 0, x)
-            else:  # HiGHS' answer: no working set
-                half.add(eng.y.copy(), at, 1.0)
-            r = np.concatenate((x, lp.A[0] @ x))
-            ok = np.all(r >= lp.bl[0] - POINT_TOL) and np.all(r <= lp.bu[0] + POINT_TOL)
-            return 1, x if ok else None
+            lam, x, y = eng.lam, eng.x.copy(), eng.y.copy()
+            A, bl, bu = lp.A[0], lp.bl[0], lp.bu[0]
+
+            def is_point(v: np.ndarray) -> bool:
+                r = np.concatenate((v, A @ v))
+                return bool(np.all(r >= bl - POINT_TOL) and np.all(r <= bu + POINT_TOL))
+
+            if not np.all(np.isfinite(lam)):  # HiGHS' answer: no working set
+                half.add(y, at, 1.0)
+                return 1, x if is_point(x) else None
+            W = np.flatnonzero(lam)
+            point = x if is_point(x) else None
+            if point is None and x[:N].sum() >= upper - NEAR:  # DAQP meets its rows to ~1e-9
+                sol = polish(A, bl, bu, lp.f, x, lam)
+                if sol is not None and is_point(sol[0]):
+                    point = sol[0]
+            half.add(y, at, 1.0, W, lam[W] > 0, x if point is None else point)
+            return 1, point
         if outcome == "infeasible":
             ph = half.phase1
             ph.A[0, :, :n] = lp.A[0]
             ph.bl[0, n + 4:], ph.bu[0, n + 4:] = lp.bl[0, n:], lp.bu[0, n:]
             ph_out = half.phase1_engine.solve()
+            if ph_out == "infeasible":  # not even the torque rows and boxes: the half is empty
+                raise _Empty(h)
             if ph_out != "optimal":
                 raise SolverFailed("highs", half.phase1_engine.status,
                                    why=f"P3′ phase 1 at s = {at:.6g} N·m")

@@ -1,0 +1,236 @@
+"""P3′ in the plane by its exact envelope (methods/consistent_plane.py), against independent
+computations:
+
+- `envelope` against a fine grid of the bounds it is given, lower bounds and bounds with
+  no K at all included: never below the grid's maximum, and reached where it says;
+- `along` on any pieces never below the grid, and on the envelope's own pieces equal to it;
+- the cut of any multipliers never below V(s) of the fixed-μ LP in (k, α) (HiGHS, built
+  from the sample's own numbers), and the LP in (k, m) equal to that LP;
+- the search against the branch and bound (HiGHS only) on random planar samples and
+  trajectories, where some moments have no point (the phase-1 cuts), on a budget, and
+  where the LPs fail (every sample left to the branch and bound);
+- every reported point meets every constraint of P3′, recomputed from (k, α, β).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from allocator.errors import SolverFailed
+from allocator.methods import consistent as C
+from allocator.methods import consistent_plane as P
+from allocator.solvers.dispatch import solve
+
+from .problems import random_sample, random_trajectory
+from .test_consistent import _slice, fixed_mu_lp, worst_row
+
+GAP2 = 2 * C.GAP
+
+
+def _grid_bound(a, b, c, d, s, lower=True):
+    """The largest K the cuts allow at each s (−inf where none): min of the upper bounds, if
+    the lower bounds (and K ≥ 0, and the cuts with no K term) leave room."""
+    num = a[:, None] + b[:, None] * s[None]
+    den = c[:, None] + d[:, None] * s[None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        phi = num / den
+    U = np.where(den > 0, phi, np.inf).min(axis=0)
+    if not lower:
+        return U
+    L = np.maximum(np.where(den < 0, phi, -np.inf).max(axis=0), 0.0)
+    flat = np.any((den == 0) & (num < 0), axis=0)
+    return np.where((L <= U) & ~flat, U, -np.inf)
+
+
+def _random_cuts(rng, F, lower, steep=2.0):
+    """F cuts, each through (s0, v) with a random slope; with ``lower`` some bound K from below."""
+    s0 = rng.uniform(-1.0, 1.0, F)
+    v = rng.uniform(0.5, 1.5, F)
+    slope = rng.normal(0.0, steep, F)
+    d = rng.normal(0.0, 0.3, F)
+    c = 1.0 - d * s0  # c + d s0 = 1: the cut equals v at s0
+    b = slope + v * d
+    a = v - b * s0
+    if lower:
+        flip = rng.random(F) < 0.3
+        c, d = np.where(flip, -c, c), np.where(flip, -d, d)
+        a, b = np.where(flip, -0.2 * a, a), np.where(flip, -0.2 * b, b)
+    return a, b, c, d
+
+
+@pytest.mark.parametrize("lower", [False, True])
+def test_envelope_is_never_below_a_fine_grid_and_is_reached(lower):
+    rng = np.random.default_rng(3 + lower)
+    grid = np.linspace(-1.0, 1.0, 40001)
+    reached = finite = 0
+    for _ in range(60):
+        F = int(rng.integers(1, 7))
+        cuts = [np.append(v, cap) for v, cap in zip(_random_cuts(rng, F, lower),
+                                                      (3.0, 0.0, 1.0, 0.0), strict=True)]
+        ub, at, order, active, into, _ = P.envelope(*(v[None] for v in cuts),
+                                                     np.array([-1.0]), np.array([1.0]))
+        best = np.max(_grid_bound(*cuts, grid))  # K ≥ 0 always holds
+        assert ub[0] >= best - 1e-12
+        assert -1.0 <= at[0] <= 1.0 and abs(into[0]) <= 1e-6 * 2.0 + 1e-15
+        if np.isfinite(ub[0]):
+            # at ``at`` (or just inside the piece it names) the bounds allow ub
+            there = _grid_bound(*cuts, np.array([at[0], at[0] + into[0]]))
+            reached += bool(abs(np.max(there) - ub[0]) <= 1e-6 * (1 + abs(ub[0])))
+            finite += 1
+            assert active[0].any()
+        else:
+            assert best == -np.inf
+    assert finite >= 30 and reached == finite
+
+
+def test_along_bounds_from_any_cuts_and_is_the_envelope_from_its_own():
+    rng = np.random.default_rng(7)
+    grid = np.linspace(-1.0, 1.0, 20001)
+    shaped = 0
+    for _ in range(40):
+        F = int(rng.integers(2, 7))
+        cuts = [np.append(v, cap) for v, cap in zip(_random_cuts(rng, F, False, 0.4),
+                                                      (3.0, 0.0, 1.0, 0.0), strict=True)]
+        row = [v[None] for v in cuts]
+        lo, hi = np.array([-1.0]), np.array([1.0])
+        best = np.max(_grid_bound(*cuts, grid, lower=False))
+        q = int(rng.integers(1, 5))  # any cuts
+        made_of = np.unique(rng.integers(0, F + 1, q))
+        ub, *_ = P.along(*row, lo, hi, np.where(made_of == F, -2, made_of))
+        assert ub[0] >= best - 1e-12
+        env = P.envelope(*row, lo, hi)
+        shape = P.shape_of(env[5][0][0], env[5][1][0], F)
+        if shape is None:  # a piece with no K ≥ 0: the bound is below 0 somewhere
+            assert np.min(_grid_bound(*cuts, grid, lower=False)) < 1e-9
+            continue
+        shaped += 1
+        ub2, at2, *_ = P.along(*row, lo, hi, shape)
+        assert ub2[0] == pytest.approx(env[0][0], abs=1e-12)
+        assert ub2[0] >= best - 1e-12
+    assert shaped >= 20
+
+
+def _plane(seed: int, n_arms: int, load: float = 1.0, bias: float = 0.6):
+    smp = random_sample(seed, n_arms=n_arms, d=3, load=load, bias=bias)
+    st = C._stack_of(smp)
+    return smp, st, C._plane_data(st, np.array([0]))
+
+
+def _v_alpha(smp, s: float) -> float:
+    """V(s) by the fixed-μ LP in (k, α) (HiGHS); −inf where it has no point."""
+    try:
+        return solve(fixed_mu_lp(smp, np.array([0.0, s, 0.0])), "highs").value
+    except SolverFailed:
+        return -np.inf
+
+
+@pytest.mark.parametrize("seed", [0, 4, 8])
+def test_cuts_of_any_multipliers_bound_v_and_the_m_form_is_the_alpha_form(seed):
+    smp, st, data = _plane(seed, 3, load=3.0, bias=0.9)
+    if not C._plane_rows(st, "daqp", "auto")[0]:
+        pytest.skip("not a plane sample with a bounded K")
+    nb = P._Numbers(data, C._row_arms(smp))
+    rng = np.random.default_rng(seed)
+    lo, hi = float(data.c.min()), float(data.c.max())
+    ss = np.linspace(lo, hi, 41)
+    V = np.array([_v_alpha(smp, s) for s in ss])
+    search = P.PlaneSearch(C._row_arms(smp), smp.n_arms)
+    checked = 0
+    for h, half in search.halves.items():
+        on = (ss * h > 0) | (ss == 0)
+        for s in ss[on]:  # the LP in (k, m) at s against the LP in (k, α)
+            n_lps, x = search._lp(nb, 0, h, float(s))
+            ref = _v_alpha(smp, float(s))
+            if half.w[-1] == 1.0 and x is not None:
+                assert x[:smp.n_arms].sum() == pytest.approx(ref, abs=1e-8)
+            elif half.w[-1] == 0.0:
+                assert ref == -np.inf
+        F = half.s0.size
+        planted = half.Y + rng.normal(0.0, 0.5, half.Y.shape)  # any multipliers
+        for Y in (half.Y, planted):
+            a, b, c, d = nb.cuts(np.array([0]), h, Y[None], half.s0, half.w)
+            for f in range(F):
+                den = c[0, f] + d[0, f] * ss[on]
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    phi = (a[0, f] + b[0, f] * ss[on]) / den
+                ok = (den > 1e-9) & np.isfinite(V[on])
+                assert np.all(phi[ok] >= V[on][ok] - 1e-9)
+                zero = (np.abs(den) <= 1e-12) & np.isfinite(V[on])  # no K term: a + bs ≥ 0
+                assert np.all(a[0, f] + b[0, f] * ss[on][zero] >= -1e-9)
+                checked += int(ok.sum())
+    assert checked > 50
+
+
+def test_search_equals_the_branch_and_bound_on_random_plane_samples():
+    """Agreement to the gap, or the search's value is the true one where the branch and
+    bound's point breaks a row (its points are taken at the LP layer's tolerance)."""
+    agree = phase1 = infeasible = 0
+    for seed in range(30):
+        for n_arms in (2, 3, 4):
+            for load, bias in ((1.0, 0.6), (3.0, 0.9), (0.3, 1.2)):
+                smp = random_sample(seed, n_arms=n_arms, d=3, load=load, bias=bias)
+                a = C.p3_consistent(smp)
+                b = C.p3_consistent(smp, engine="highs")
+                assert a.status == b.status
+                if a.status != "optimal":
+                    assert np.isnan(a.value) and a.certified and a.n_cells == 0
+                    infeasible += 1
+                    continue
+                assert a.certified and a.dim == 1 and a.n_cells == 0
+                assert worst_row(smp, a) <= 1e-9
+                if abs(a.value - b.value) <= GAP2:
+                    agree += 1
+                else:  # the other's point gains by breaking a row (within its tolerance)
+                    assert a.value < b.value and worst_row(smp, b) > 1e-11
+                    assert worst_row(smp, a) <= 1e-12
+                phase1 += a.n_lps > P.SEEDS * 2 + 2
+    assert agree >= 150 and phase1 > 0 and infeasible > 0
+
+
+@pytest.mark.parametrize(("seed", "n_arms"), [(1, 3), (2, 4), (5, 2)])
+def test_series_equals_the_branch_and_bound_and_certifies_most_samples_without_an_lp(seed,
+                                                                                    n_arms):
+    S = random_trajectory(seed, n_arms=n_arms, d=3, S=80)
+    a = C.p3_consistent_series(S)
+    b = C.p3_consistent_series(S, engine="highs")
+    assert a.status == b.status
+    ok = np.isfinite(a.value)
+    np.testing.assert_allclose(a.value[ok], b.value[ok], atol=GAP2)
+    assert np.all(a.n_cells[ok] == 0)
+
+
+def test_paper_trajectory_by_kept_cuts(paper_samples):
+    """Along the paper's trajectory the kept cuts certify almost every sample without an LP,
+    and the values are the branch and bound's."""
+    sub = _slice(paper_samples, slice(None, None, 5))
+    a = C.p3_consistent_series(sub)
+    b = C.p3_consistent_series(sub, search="cells")
+    assert np.all(a.certified)
+    np.testing.assert_allclose(a.value, b.value, atol=GAP2)
+    assert np.mean(a.n_lps == 0) > 0.8
+    assert np.all(a.mu[:, [0, 2]] == 0.0)
+    np.testing.assert_allclose(a.alpha.sum(axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(a.beta.sum(axis=1), 1.0, atol=1e-12)
+
+
+def test_failed_lps_leave_every_sample_to_the_branch_and_bound(monkeypatch):
+    S = random_trajectory(4, n_arms=3, d=3, S=12)
+    ref = C.p3_consistent_series(S, search="cells")
+
+    def fail(self, *args):
+        raise SolverFailed("daqp", "planted", why="test")
+
+    monkeypatch.setattr(P.PlaneSearch, "_lp", fail)
+    got = C.p3_consistent_series(S)
+    np.testing.assert_allclose(np.nan_to_num(got.value, nan=-1.0),
+                               np.nan_to_num(ref.value, nan=-1.0), atol=GAP2)
+    assert got.status == ref.status
+    ok = np.isfinite(got.value)
+    assert np.all(got.n_cells[ok] > 0)  # the cells did it
+
+
+def test_unknown_search_is_refused():
+    smp = random_sample(0, n_arms=3, d=3)
+    with pytest.raises(C.AllocatorError, match="search"):
+        C.p3_consistent(smp, search="grid")
