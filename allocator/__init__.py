@@ -36,7 +36,7 @@ if TYPE_CHECKING:
     from .study import StudyResult, run_study
     from .sweep import SweepResult, load_sweep, read_table, run_sweep
 
-__version__ = "0.4.0"
+__version__ = "0.5.0"
 
 # Each public name → the module it lives in (imported on first use, PEP 562).
 _HOME = {

@@ -5,7 +5,8 @@
 
 Cost, on the paper's trajectory at ``--rate`` as a study solves it (`p3_consistent_series`,
 each sample warm from the last):
-- ``now``: this version;
+- ``now``: this version (in the plane its exact envelope, `consistent_plane`);
+- ``cells``: this version's branch and bound everywhere (``search="cells"``);
 - ``before``: `methods/consistent.py` at commit `BASELINE` (read from git), on the same
   samples: the version that cost ~93 % of a study.
 ``--scenarios``: the same comparison on other scenarios (e.g. ``tri_panda_tray``, where
@@ -14,7 +15,7 @@ the total time and LPs over every sample count too (`s_total_per_sample`), since
 samples hold most of the cost.
 ``--agree``: the scenarios (at their own rate) on which both also run every sample, for
 the largest |now − before| there (default ``dual_panda_box``).
-The trajectory is cut into chunks of ``--chunk`` samples; both solve each chunk, in
+The trajectory is cut into chunks of ``--chunk`` samples; each solves each chunk, in
 rotating order, so that the machine's load hits them alike. Ratios are per chunk
 (before / now), summarised by median and IQR; with them LPs and cells per sample, µs
 per LP (chunk time / LPs) and µs per cell (chunk time / cells), and the largest
@@ -31,6 +32,7 @@ at which t), the means both ways and the certified gaps.
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib.util
 import json
 import subprocess
@@ -87,10 +89,16 @@ def chunk(samples, start: int, stop: int):
                    arm_names=samples.arm_names)
 
 
-def cost(samples, size: int, commit: str) -> dict:
-    """Per-chunk cost of the series now and at ``commit``, interleaved (rotating order)."""
+def cost(samples, size: int, commit: str, cells: bool = True) -> dict:
+    """Per-chunk cost of the series now and at ``commit``, interleaved (rotating order).
+
+    ``cells``: also this version's branch and bound everywhere (``search="cells"``), the
+    plane's method before its exact envelope.
+    """
     old = before_module(commit)
     runs = {"now": p3_consistent_series, "before": old.p3_consistent_series}
+    if cells:
+        runs["cells"] = functools.partial(p3_consistent_series, search="cells")
     names = list(runs)
     first = chunk(samples, 0, min(3, len(samples)))
     for f in runs.values():  # warm-up: imports, first LPs
@@ -101,7 +109,7 @@ def cost(samples, size: int, commit: str) -> dict:
     certified = {n: 0 for n in names}
     for j, start in enumerate(range(0, len(samples), size)):
         sub = chunk(samples, start, min(start + size, len(samples)))
-        for name in names[j % 2:] + names[:j % 2]:
+        for name in names[j % len(names):] + names[:j % len(names)]:
             t0 = perf_counter()
             ser = runs[name](sub)
             dt = perf_counter() - t0
@@ -125,14 +133,19 @@ def cost(samples, size: int, commit: str) -> dict:
         }
         if np.isfinite(p["cells"]).all():
             out[name]["cells_per_sample"] = float(p["cells"].sum() / p["n"].sum())
-            out[name]["us_per_cell"] = stats(1e6 * p["s"] / p["cells"])
+            if np.all(p["cells"] > 0):
+                out[name]["us_per_cell"] = stats(1e6 * p["s"] / p["cells"])
     t_now = np.array(per["now"]["s"])
     t_before = np.array(per["before"]["s"])
     out["ratio_before_over_now"] = stats(t_before / t_now)
     out["ratio_total_before_over_now"] = float(t_before.sum() / t_now.sum())
-    v_now, v_before = np.concatenate(values["now"]), np.concatenate(values["before"])
-    out["max_abs_now_minus_before"] = float(np.nanmax(np.abs(v_now - v_before)))
-    out["_values"] = {"now": v_now, "before": v_before}
+    if cells:
+        out["ratio_cells_over_now"] = stats(np.array(per["cells"]["s"]) / t_now)
+    v = {n: np.concatenate(values[n]) for n in names}
+    out["max_abs_now_minus_before"] = float(np.nanmax(np.abs(v["now"] - v["before"])))
+    if cells:
+        out["max_abs_now_minus_cells"] = float(np.nanmax(np.abs(v["now"] - v["cells"])))
+    out["_values"] = v
     return out
 
 
@@ -218,19 +231,21 @@ def main() -> None:
     c.pop("_values")
     print(f"P3′ on the paper trajectory at {args.rate:g} Hz ({c['samples']} samples, chunks of "
           f"{args.chunk}), now against {args.baseline}:")
-    for n in ("before", "now"):
+    for n in ("before", "cells", "now"):
         r = c[n]
-        cells = (f", {r['cells_per_sample']:.2f} cells/sample, "
-                 f"{fmt(r['us_per_cell'], 1, ' µs/cell')}" if "cells_per_sample" in r else "")
+        cells = (f", {r['cells_per_sample']:.2f} cells/sample"
+                 + (f", {fmt(r['us_per_cell'], 1, ' µs/cell')}" if "us_per_cell" in r else "")
+                 if "cells_per_sample" in r else "")
         print(f"  {n:6s} {fmt(r['s_per_sample'], 1e3, ' ms/sample')}, "
               f"{r['lps_per_sample']:.2f} LPs/sample, {fmt(r['us_per_lp'], 1, ' µs/LP')}{cells}; "
               f"certified {r['certified']}")
-    print(f"  before / now {fmt(c['ratio_before_over_now'], 1, '×')}; "
-          f"max |now − before| {c['max_abs_now_minus_before']:.2g}")
+    print(f"  before / now {fmt(c['ratio_before_over_now'], 1, '×')}; cells / now "
+          f"{fmt(c['ratio_cells_over_now'], 1, '×')}; max |now − before| "
+          f"{c['max_abs_now_minus_before']:.2g}, |now − cells| {c['max_abs_now_minus_cells']:.2g}")
     out["scenarios"] = {}
     for name in args.scenarios:
         sc = out["scenarios"][name] = cost(samples_of(name, args.scenario_rate),
-                                           args.scenario_chunk, args.baseline)
+                                           args.scenario_chunk, args.baseline, cells=False)
         sc["rate"] = args.scenario_rate
         # the HiGHS-only engine (every LP by simplex) as the referee of both
         ref = p3_consistent_series(samples_of(name, args.scenario_rate), engine="highs")

@@ -246,7 +246,7 @@ CLI_CASES = {  # id: (argv with {tmp} and {paper}, fragment of the one stderr li
                                  "--solver: method 'K1' uses no LP solver (it is a closed form)"),
     "solve_solver_global": (["solve", "{paper}", "--t", "0", "--method", "K_beta_consistent",
                              "--solver", "highs"],
-                            "uses no LP solver (it is a branch and bound over its own LPs)"),
+                            "uses no LP solver (it is a global search over its own LPs)"),
     "solve_unknown_solver": (["solve", "{paper}", "--t", "0", "--method", "lambda_opt",
                               "--solver", "gurobi9"], "solver 'gurobi9' is not available"),
     "solve_t_past_end": (["solve", "{paper}", "--t", "11"], "--t: must be in [0, 10.0] s"),

@@ -1,5 +1,6 @@
-"""P3′ in the plane by its exact envelope (methods/consistent_plane.py), against independent
-computations:
+"""P3′ in the plane by its exact envelope (methods/consistent_plane.py), against others.
+
+Each against an independent computation:
 
 - `envelope` against a fine grid of the bounds it is given, lower bounds and bounds with
   no K at all included: never below the grid's maximum, and reached where it says;
@@ -30,7 +31,8 @@ GAP2 = 2 * C.GAP
 
 def _grid_bound(a, b, c, d, s, lower=True):
     """The largest K the cuts allow at each s (−inf where none): min of the upper bounds, if
-    the lower bounds (and K ≥ 0, and the cuts with no K term) leave room."""
+    the lower bounds (and K ≥ 0, and the cuts with no K term) leave room.
+    """
     num = a[:, None] + b[:, None] * s[None]
     den = c[:, None] + d[:, None] * s[None]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -164,7 +166,8 @@ def test_cuts_of_any_multipliers_bound_v_and_the_m_form_is_the_alpha_form(seed):
 
 def test_search_equals_the_branch_and_bound_on_random_plane_samples():
     """Agreement to the gap, or the search's value is the true one where the branch and
-    bound's point breaks a row (its points are taken at the LP layer's tolerance)."""
+    bound's point breaks a row (its points are taken at the LP layer's tolerance).
+    """
     agree = phase1 = infeasible = 0
     for seed in range(30):
         for n_arms in (2, 3, 4):
@@ -202,7 +205,8 @@ def test_series_equals_the_branch_and_bound_and_certifies_most_samples_without_a
 
 def test_paper_trajectory_by_kept_cuts(paper_samples):
     """Along the paper's trajectory the kept cuts certify almost every sample without an LP,
-    and the values are the branch and bound's."""
+    and the values are the branch and bound's.
+    """
     sub = _slice(paper_samples, slice(None, None, 5))
     a = C.p3_consistent_series(sub)
     b = C.p3_consistent_series(sub, search="cells")

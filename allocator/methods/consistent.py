@@ -31,6 +31,9 @@ polished on its working set (`solvers.warm.polish`); where that fails, HiGHS'
 simplex re-solves it. Along a trajectory (`p3_consistent_series`) the samples'
 numbers are computed at once (`stack`), and the cells kept from the last sample are
 bounded together (`_Search._open_many`).
+
+In the plane (p = 1, K bounded) the search here is replaced by the exact envelope of
+V (`consistent_plane`), which needs no relaxation; ``search="cells"`` keeps this one.
 """
 
 from __future__ import annotations
@@ -46,8 +49,8 @@ import numpy as np
 from ..errors import AllocatorError, SolverFailed
 from ..sample import Sample, Samples
 from ..solvers.warm import LeanDaqpEngine, LPArrays, StackedDaqp, WarmEngine, make_engine, polish
-from .consistent_plane import DEFER, INFEASIBLE, PlaneData, PlaneOutcome, PlaneSearch
 from ..spatial import force_part
+from .consistent_plane import DEFER, INFEASIBLE, PlaneData, PlaneOutcome, PlaneSearch
 
 GAP = 1e-9  # default absolute gap on Σk (dimensionless) between the bound and the value
 K_CAP = 1e6  # bound on K = Σk; a value at the cap is reported as unbounded (inf)
@@ -1172,13 +1175,14 @@ def _nan_result(sample: Sample, status: str, n_lps: int, n_cells: int, dt: float
 def p3_consistent(sample: Sample, gap: float = GAP, mu_start: np.ndarray | None = None,
                   max_lps: int = MAX_LPS, engine: str = "daqp",
                   search: str = "auto") -> ConsistentResult:
-    """P3′ at one instant, globally, by branch and bound over μ = T(β) (module docstring).
+    """P3′ at one instant, globally: in the plane by its exact envelope, else by branch and bound.
 
     Args:
         sample: the instant.
         gap: the absolute gap on Σk to prove: stop when upper_bound − value ≤ gap.
         mu_start: (3,) [N·m] a guess of the optimal μ (e.g. the previous sample's);
-            its projection onto the hull of the c_i is the first point evaluated.
+            its projection onto the hull of the c_i is the branch and bound's first point
+            evaluated (the plane's envelope needs none).
         max_lps: stop after this many LPs, reporting the gap reached.
         engine: ``"daqp"`` (dense, warm-started; HiGHS where the LP layer's check
             fails or where precision decides) or ``"highs"`` (HiGHS' simplex only).
@@ -1263,9 +1267,9 @@ def _plane_data(st: _Stack, rows: np.ndarray) -> PlaneData:
 
 def _plane_fields(out: PlaneOutcome, rows: np.ndarray, N: int, gap: float
                   ) -> dict[str, np.ndarray]:
-    """The `ConsistentSeries` fields of the samples ``rows`` of a `PlaneSearch.solve` (none
-    deferred), with ``status``.
+    """The `ConsistentSeries` fields, and ``status``, of samples ``rows`` of a `PlaneSearch.solve`.
 
+    None of ``rows`` is deferred.
     α_i = m_i / s (each ≥ 0 and Σα = 1 by the LP's rows); where s = 0 there is no
     moment to share and α is β. Infeasible: NaN, certified (as the branch and bound).
     """
@@ -1321,6 +1325,8 @@ def p3_consistent_series(samples: Samples, gap: float = GAP, max_lps: int = MAX_
 
     if search not in SEARCHES:
         raise AllocatorError(f"P3′: search must be one of {', '.join(SEARCHES)}, got {search!r}")
+    if not gap > 0:
+        raise AllocatorError(f"P3′: gap must be positive, got {gap}")
     S, N = len(samples), samples.n_arms
     cols = {"value": np.full(S, np.nan), "k": np.full((S, N), np.nan),
             "alpha": np.full((S, N), np.nan), "beta": np.full((S, N), np.nan),

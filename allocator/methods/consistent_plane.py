@@ -35,14 +35,15 @@ values, and whether the bounds leave any K ≥ 0 at all is decided at the midpoi
 an increasing cut meets a decreasing one, or at an end.
 
 **Working sets.** A cut is kept with the working set of its LP (DAQP's active
-constraints, n of them). At the next sample its multipliers are re-solved on that
-working set with the new numbers (one n × n solve): while the working set stays
-optimal the cut is the same facet, exact. The point at the envelope's maximum is
-solved on the working set of the cut that bounds it there and checked against every
-row (`POINT_TOL`). So along a trajectory most samples are certified by a few small
-linear solves for a whole stack of samples at once (`PlaneSearch.solve`), without an
-LP; a sample the cuts do not certify adds cuts (Kelley's method: an LP where the
-envelope is largest, its cut, again) until the gap closes.
+constraints, at most n of them). At the next sample its multipliers are re-solved on
+that working set with the new numbers (least squares, `_on_sets`): while the working
+set stays optimal the cut is the same facet, exact. The point at the envelope's
+maximum is the bounding cut's LP point moved onto its working set, checked against
+every row (`POINT_TOL`). So along a trajectory most samples are certified by a few
+small linear solves for a window of samples at once (`PlaneSearch._at_once`: first on
+the pieces between the crossings of the cuts the last envelope was made of, `along`),
+without an LP; a sample the kept cuts leave is searched alone (Kelley's method: an LP
+where the envelope is largest, its cut, again, `PlaneSearch._search`) and adds cuts.
 
 Everything here is arrays; `consistent.p3_consistent_series` builds the results.
 """
@@ -131,7 +132,8 @@ def _pairs(F: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def envelope(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray, lo: np.ndarray,
-             hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+             hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                      tuple[np.ndarray, np.ndarray]]:
     """The largest K of S samples' cuts K(c + ds) ≤ a + bs (a.. (S, F)), K ≥ 0, s in [lo, hi].
 
     Returns:
@@ -320,9 +322,12 @@ class _Half:
         self.shape: np.ndarray | None = None  # the cuts of the last envelope (`along`)
 
     def _views(self, F: int) -> None:
+        """The first F cuts of the buffers as the attributes."""
+        b = self._buf
         self.F = F
-        for key, buf in self._buf.items():
-            setattr(self, key, buf[:F])
+        self.Y, self.Y0, self.s0, self.w = b["Y"][:F], b["Y0"][:F], b["s0"][:F], b["w"][:F]
+        self.W, self.valid, self.up = b["W"][:F], b["valid"][:F], b["up"][:F]
+        self.x0, self.has_W = b["x0"][:F], b["has_W"][:F]
 
     @property
     def phase1_engine(self) -> WarmEngine:
@@ -462,7 +467,7 @@ class _Numbers:
 
     def cuts(self, rows: np.ndarray, h: int, Y: np.ndarray, s0: np.ndarray,
              w: np.ndarray) -> np.ndarray:
-        """(4, R, F): a, b, c, d of the cuts with multipliers Y (R, F, m) at the samples ``rows``."""
+        """(4, R, F): a, b, c, d of the cuts with multipliers Y (R, F, m) at samples ``rows``."""
         N, nt, n = self.N, self.nt, self.n
         dt = self.data
         AT = self.G0[rows, n:n + nt]  # (R, nt, n)
@@ -479,7 +484,7 @@ class _Numbers:
 
     def point(self, rows: np.ndarray, h: int, s: np.ndarray, half: _Half, f: np.ndarray
               ) -> tuple[np.ndarray, np.ndarray]:
-        """The points x (R, n) on the working sets of cuts f (R,) at s (R,), and whether each is one.
+        """The points x (R, n) on the working sets of cuts f (R,) at s (R,); whether each is one.
 
         x is the cut's LP point x0 moved onto its working set at s (least squares,
         `_on_sets`); it is a point where every bound and row of the half's LP at s holds
@@ -523,12 +528,13 @@ def _on_sets(GW: np.ndarray, valid: np.ndarray, x0: np.ndarray | None, rhs: np.n
 
     if dual:
         return solve(np.einsum("rfkn,rfn->rfk", GW, rhs))
+    assert x0 is not None
     res = np.where(valid, rhs - np.einsum("rfkn,rfn->rfk", GW, x0), 0.0)
     return x0 + np.einsum("rfkn,rfk->rfn", GW, solve(res))
 
 
 def _cost(N: int) -> np.ndarray:
-    """f of the LP (min −Σk) over (k, m)."""
+    """The LP's f (min −Σk) over (k, m)."""
     return np.concatenate((-np.ones(N), np.zeros(N)))
 
 
@@ -617,47 +623,50 @@ class PlaneSearch:
             return [np.hstack((a, nb.k_bar[rows[sub]][:, None])), np.hstack((b, 0 * one)),
                     np.hstack((c, one)), np.hstack((d, 0 * one))]
 
-        cuts = {}
-        shaped = all(self.halves[h].shape is not None for h in self.halves
-                     if nb.present[h][rows].any())
+        abcd: dict[int, list[np.ndarray]] = {}  # per half present: a, b, c, d (R, F + 1)
+        span: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # lo, hi, present
+        fresh: dict[int, bool] = {}
         for h in self.halves:
             present = nb.present[h][rows]
             if present.any():
                 lo, hi = nb.range[h][0][rows], nb.range[h][1][rows]
-                # the half that bounded last is re-solved; the other first as it was kept
-                fresh = h == self.lead or not shaped
-                cuts[h] = [*cuts_of(h, everything, fresh), lo, np.maximum(hi, lo), present,
-                           fresh]
+                span[h] = (lo, np.maximum(hi, lo), present)
+        made_of = {h: s for h in span if (s := self.halves[h].shape) is not None}
+        shaped = len(made_of) == len(span)
+        for h in span:  # the half that bounded last is re-solved; the other first as kept
+            fresh[h] = h == self.lead or not shaped
+            abcd[h] = cuts_of(h, everything, fresh[h])
         found = {"best": np.full(R, -np.inf), "x": np.full((R, nb.n), np.nan),
                  "s": np.full(R, np.nan), "upper": np.full(R, np.inf)}
         start: dict[int, tuple[np.ndarray, ...]] = {}
         todo = everything
+
+        def moved(h: int, sub: np.ndarray) -> tuple[np.ndarray, ...]:
+            """`along` at rows[sub]: (ub, at, the cuts at it, the s of its LP)."""
+            lo, hi, present = (v[sub] for v in span[h])
+            a, b, c, d = (v[sub] for v in abcd[h])
+            ub, at, near, into = along(a, b, c, d, lo, hi, made_of[h])
+            return np.where(present, ub, -np.inf), at, near, at + into
+
         if shaped:
-            res = {}
-            for h, (a, b, c, d, lo, hi, present, _) in cuts.items():
-                ub, at, near, into = along(a, b, c, d, lo, hi, self.halves[h].shape)
-                res[h] = (np.where(present, ub, -np.inf), at, near, at + into)
+            res = {h: moved(h, todo) for h in span}
             self._points(nb, rows, todo, res, found)
             todo = np.flatnonzero(found["upper"] - found["best"] > gap)
-            for h, cv in cuts.items():
-                if todo.size and not cv[7]:  # where it did not close: re-solved after all
-                    cv[:4] = [np.array(v) for v in cv[:4]]
+            for h in span:
+                if todo.size and not fresh[h]:  # where it did not close: re-solved after all
                     for q, v in enumerate(cuts_of(h, todo, True)):
-                        cv[q][todo] = v
-                    a, b, c, d, lo, hi, present, _ = (v[todo] if isinstance(v, np.ndarray)
-                                                      else v for v in cv)
-                    ub, at, near, into = along(a, b, c, d, lo, hi, self.halves[h].shape)
-                    for q, v in enumerate((np.where(present, ub, -np.inf), at, near, at + into)):
+                        abcd[h][q][todo] = v
+                    for q, v in enumerate(moved(h, todo)):
                         res[h][q][todo] = v
                     sub = {k: tuple(v[todo] for v in r) for k, r in res.items()}
                     self._points(nb, rows, todo, sub, found)
                     todo = todo[found["upper"][todo] - found["best"][todo] > gap]
-            for h, r in res.items():
-                start[h] = r
+            start.update(res)
+
         def whole(todo: np.ndarray) -> None:
             """The whole envelope at rows[todo]: bound, point, pruning and pieces."""
             T = todo.size
-            parts = {h: tuple(v[todo] for v in cv[:7]) for h, cv in cuts.items()}
+            parts = {h: (*(v[todo] for v in abcd[h]), *(v[todo] for v in span[h])) for h in span}
             F = max(p[0].shape[1] for p in parts.values())
             used = list(parts)
 
@@ -666,9 +675,10 @@ class PlaneSearch:
 
             stacked = [np.vstack([padded(parts[h][q]) for h in used]) for q in range(4)]
             ub, at, order, active, into, (least, z) = envelope(
-                *stacked, np.concatenate([parts[h][4] for h in used]),
+                stacked[0], stacked[1], stacked[2], stacked[3],
+                np.concatenate([parts[h][4] for h in used]),
                 np.concatenate([parts[h][5] for h in used]))
-            res = {}
+            res: dict[int, tuple[np.ndarray, ...]] = {}
             for j, h in enumerate(used):
                 sl = slice(j * T, (j + 1) * T)
                 present = parts[h][6]
@@ -682,11 +692,11 @@ class PlaneSearch:
                 half.keep(mask)
             self._points(nb, rows, todo, res, found)
             for h, r in res.items():
-                if h in start:
-                    for q in range(4):
-                        start[h][q][todo] = r[q][:, :2] if q == 2 else r[q]
-                else:
-                    start[h] = r
+                if h not in start:  # (R,) each, written where the envelope was taken
+                    start[h] = (np.full(R, -np.inf), np.zeros(R), np.zeros((R, 2), np.intp),
+                                np.zeros(R))
+                for q in range(4):  # (of the cuts at ``at``, the two least)
+                    start[h][q][todo] = r[q][:, :2] if q == 2 else r[q]
 
         if todo.size:  # the first sample left: where the whole envelope closes it, the rest
             whole(todo[:1])  # too (else a cut is missing, and `_search` adds it)
@@ -737,8 +747,8 @@ class PlaneSearch:
                 start: dict[int, tuple[float, float, float]] | None = None) -> None:
         """One sample by Kelley's method: an LP where the envelope is largest, its cut, again.
 
-        ``start``: each half's envelope (ub, at, s of its LP) by the kept cuts, where `_at_once` just
-        computed it (its point did not close the gap). A half without cuts is first
+        ``start``: each half's envelope (ub, at, s of its LP) by the kept cuts, where
+        `_at_once` just computed it (its point did not close the gap). A half without cuts is first
         seeded by its LP at `SEEDS` points inside its range; until its gap is within
         `NEAR` it bounds by its LPs' own multipliers. After an LP only its half's
         envelope is computed again.
@@ -834,11 +844,6 @@ class PlaneSearch:
                 lp(h, into, upper)
                 if h not in empty:
                     bound(h)
-            for h in res:  # the pieces the next samples start from, by the final cuts
-                shape = self.halves[h].shape
-                if h not in empty and (shape is None or np.any(shape == -2)):
-                    exact[h] = True
-                    bound(h)
         except SolverFailed:
             stage = DEFER
         out["value"][s], out["upper"][s], out["s"][s], out["x"][s] = best, upper, s_best, x_best
@@ -856,7 +861,7 @@ class PlaneSearch:
             _Empty: the phase-1 LP has no point: no s of this half has one, at this sample.
             SolverFailed: neither the LP nor its phase 1 could be settled.
         """
-        half, dt = self.halves[h], nb.data
+        half = self.halves[h]
         n, N, nt = nb.n, nb.N, nb.nt
         lp, eng = half.lp, half.engine
         lp.A[0] = nb.G0[s, n:]

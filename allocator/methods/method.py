@@ -67,14 +67,14 @@ class Method:
             sample where some arm cannot move itself (|τ'_i| > τ_max,i).
         at_instant: ``(sample, solver) -> MethodValue``.
         over_samples: ``samples -> (values, wrenches)``: the whole trajectory at once
-            (the closed forms, vectorised; P3′'s warm-started branch and bound), or
+            (the closed forms, vectorised; P3′'s warm-started global search), or
             ``(values, wrenches, status)`` where the method reports its own outcome
             per sample (`Certification.status`); ``certified`` then also needs ``ok``.
         programs: the programs `compare` hands to every installed backend, and
             ``combine`` (``max`` or ``sum``) of their values.
         headline: shown in the study's summary and printed table.
         kind: how its number is found: ``closed_form`` (P0, P1), ``lp`` (an LP backend
-            chosen with ``solver=``) or ``global`` (P3′'s branch and bound, its own LPs).
+            chosen with ``solver=``) or ``global`` (P3′'s global search, its own LPs).
         needs: the methods whose results it uses (K1 and P2 use P0's β = k / Σk); a study
             that asks for a method computes these too.
         study_columns: ``samples -> columns`` it writes beside its value (per-arm k, K1
@@ -83,7 +83,7 @@ class Method:
             sweep may ask for by name.
         fast: its evaluation on the fast engine (`allocator.fast.series.Readout`: the LPs
             it solves over the trajectory and how their solutions read as its value and
-            allocation); None: the fast engine uses `series` (P3′, whose branch and bound
+            allocation); None: the fast engine uses `series` (P3′, whose global search
             is its own warm-started loop).
         statuses: the outcome words it reports beyond ``ok``, ``infeasible`` and
             ``unbounded`` (P3′: ``gap_not_reached``), counted in the study's summary.
@@ -116,7 +116,7 @@ class Method:
     def kind_text(self) -> str:
         """``kind`` in words, for messages."""
         return {"closed_form": "a closed form", "lp": "an LP",
-                "global": "a branch and bound over its own LPs"}[self.kind]
+                "global": "a global search over its own LPs"}[self.kind]
 
     def claims(self, value: np.ndarray | float) -> np.ndarray:
         """Whether ``value`` claims the task feasible (NaN never does)."""

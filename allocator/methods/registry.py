@@ -5,7 +5,7 @@
 ``K_alpha``               P2, joint α ≥ 0, β from the ``prop`` rule (LP)
 ``K_alpha_free``          P2 with α free (LP)
 ``K_alpha_beta``          P3, joint α ≥ 0 and β, by its exact LP reformulation
-``K_beta_consistent``     P3′, β_i = k_i / Σ k, α ≥ 0, globally (branch and bound)
+``K_beta_consistent``     P3′, β_i = k_i / Σ k, α ≥ 0, globally (envelope / branch and bound)
 ``lambda_opt``            P4, the optimal load distribution λ* (LP)
 ``u_opt``                 P5, the minimum worst-joint utilisation u* (LP)
 ========================  ==========================================================
@@ -226,7 +226,8 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            per_arm=True, programs=_p3_programs, fast=read_p3),
     Method(name="K_beta_consistent", program="P3′",
            doc="P3′, β = k / Σk, α ≥ 0 (global, gap ≤ 1e-9)",
-           solved_by="branch and bound over μ = T(β), an LP per cell (certified gap 1e-9)",
+           solved_by="in the plane the exact envelope of its fixed-moment LP, in space a branch "
+                     "and bound over μ = T(β), an LP per cell (certified gap 1e-9)",
            at_instant=_p3_consistent_at, over_samples=_p3_consistent_series, per_arm=True,
            kind="global", statuses=("gap_not_reached",)),
     Method(name="lambda_opt", program="P4", doc="P4, optimal load distribution λ*",

@@ -23,11 +23,11 @@ from ..errors import ScenarioError, close_match, suggest
 from .ranges import out_of_range
 
 # Most samples a study may have. Measured on the 2-core machine with
-# bench/bench_sample_cost.py: build_samples + run_study (every method, the fast engine)
-# cost 2.6 ms per sample of the paper's four-arm scenario (P3′'s branch and bound is
-# 2.3 ms of it). A study streams its samples in chunks of 10 000, so its memory is the
-# output columns, ~1.2 kB per sample: 200 000 samples (1 kHz for 200 s) take about
-# 9 min and ~250 MB. 1e6 samples would take ~45 min and ~1.2 GB of columns.
+# bench/bench_sample_cost.py (results/sample_cost.json, `cap`): build_samples + run_study
+# (every method, the fast engine) per sample of the paper's four-arm scenario. A study
+# streams its samples in chunks of 10 000, so its memory is the output columns, ~1.2 kB
+# per sample: 200 000 samples (1 kHz for 200 s) take ~250 MB; 1e6 samples would take
+# ~1.2 GB of columns.
 MAX_SAMPLES = 200_000
 MAX_NAME_BYTES = 200  # a name is a directory name: NAME_MAX (255) less room for temporary names
 
