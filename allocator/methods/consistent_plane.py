@@ -131,6 +131,25 @@ def _pairs(F: int) -> tuple[np.ndarray, np.ndarray]:
     return _PAIRS[F]
 
 
+def _crossings(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray, i: np.ndarray,
+               j: np.ndarray) -> np.ndarray:
+    """(S, 2P): where cuts i and j (P pairs) cross, both roots (NaN: none).
+
+    (a_i + b_i s)(c_j + d_j s) = (a_j + b_j s)(c_i + d_i s), a quadratic in s, solved
+    without cancellation (the smaller root from the larger).
+    """
+    A2 = b[:, i] * d[:, j] - b[:, j] * d[:, i]
+    B1 = a[:, i] * d[:, j] + b[:, i] * c[:, j] - a[:, j] * d[:, i] - b[:, j] * c[:, i]
+    C0 = a[:, i] * c[:, j] - a[:, j] * c[:, i]
+    disc = B1 * B1 - 4.0 * A2 * C0
+    q = -0.5 * (B1 + np.copysign(np.sqrt(np.abs(disc)), B1))
+    lin = np.abs(A2) <= 1e-13 * (np.abs(B1) + np.abs(C0))
+    real = disc >= 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.concatenate((np.where(lin, -C0 / B1, np.where(real, q / A2, np.nan)),
+                               np.where(real & ~lin, C0 / q, np.nan)), axis=1)
+
+
 def envelope(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray, lo: np.ndarray,
              hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
                                       tuple[np.ndarray, np.ndarray]]:
@@ -151,16 +170,8 @@ def envelope(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray, lo: np.
     """
     S, F = a.shape
     i, j = _pairs(F)
-    A2 = b[:, i] * d[:, j] - b[:, j] * d[:, i]
-    B1 = a[:, i] * d[:, j] + b[:, i] * c[:, j] - a[:, j] * d[:, i] - b[:, j] * c[:, i]
-    C0 = a[:, i] * c[:, j] - a[:, j] * c[:, i]
-    disc = B1 * B1 - 4.0 * A2 * C0
-    q = -0.5 * (B1 + np.copysign(np.sqrt(np.abs(disc)), B1))
-    lin = np.abs(A2) <= 1e-13 * (np.abs(B1) + np.abs(C0))
-    real = disc >= 0
     with np.errstate(divide="ignore", invalid="ignore"):
-        r = np.concatenate((np.where(lin, -C0 / B1, np.where(real, q / A2, np.nan)),
-                            np.where(real & ~lin, C0 / q, np.nan), -c / d, -a / b), axis=1)
+        r = np.concatenate((_crossings(a, b, c, d, i, j), -c / d, -a / b), axis=1)
     inside = (r > lo[:, None]) & (r < hi[:, None])  # NaN is outside
     r = np.where(inside, r, np.inf)
     r.sort(axis=1)
@@ -237,17 +248,7 @@ def along(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray, lo: np.nda
     S, F = a.shape
     f = np.where(made_of == -2, F - 1, made_of)  # the cap: the last column
     i, j = _pairs(f.size)
-    i, j = f[i], f[j]
-    A2 = b[:, i] * d[:, j] - b[:, j] * d[:, i]
-    B1 = a[:, i] * d[:, j] + b[:, i] * c[:, j] - a[:, j] * d[:, i] - b[:, j] * c[:, i]
-    C0 = a[:, i] * c[:, j] - a[:, j] * c[:, i]
-    disc = B1 * B1 - 4.0 * A2 * C0
-    q = -0.5 * (B1 + np.copysign(np.sqrt(np.abs(disc)), B1))
-    lin = np.abs(A2) <= 1e-13 * (np.abs(B1) + np.abs(C0))
-    real = disc >= 0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        r = np.concatenate((np.where(lin, -C0 / B1, np.where(real, q / A2, np.nan)),
-                            np.where(real & ~lin, C0 / q, np.nan)), axis=1)
+    r = _crossings(a, b, c, d, f[i], f[j])
     inside = (r > lo[:, None]) & (r < hi[:, None])
     z = np.sort(np.where(inside, r, hi[:, None]), axis=1)  # outside: hi, an empty piece
     z = np.concatenate((lo[:, None], z, hi[:, None]), axis=1)
@@ -659,7 +660,7 @@ class PlaneSearch:
                     for q, v in enumerate(moved(h, todo)):
                         res[h][q][todo] = v
                     sub = {k: tuple(v[todo] for v in r) for k, r in res.items()}
-                    self._points(nb, rows, todo, sub, found)
+                    self._points(nb, rows, todo, sub, found)  # (the winning half may change)
                     todo = todo[found["upper"][todo] - found["best"][todo] > gap]
             start.update(res)
 
@@ -727,7 +728,7 @@ class PlaneSearch:
             win = ub >= upper
             for rank in range(min(2, near.shape[1])):
                 f = near[:, rank]
-                fc = np.clip(f, 0, max(F - 1, 0))
+                fc = np.minimum(np.maximum(f, 0), max(F - 1, 0))
                 use = win & (f >= 0) & (f < F) & (best == -np.inf)
                 if F:
                     use &= half.has_W[fc]
