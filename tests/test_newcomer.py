@@ -70,7 +70,8 @@ def test_library_loops_report_to_the_commands_activity():
 
 @pytest.mark.slow  # ~10 s: a real design in a pipe
 def test_design_shows_progress_in_a_pipe(tmp_path):
-    env = dict(ENV, ALLOCATOR_PROGRESS_SECONDS="0.3")
+    # lines every 0.05 s: the design takes a few seconds, however fast its solves get
+    env = dict(ENV, ALLOCATOR_PROGRESS_SECONDS="0.05")
     done = subprocess.run([sys.executable, "-m", "allocator.cli", "design", str(LINE), "--goal",
                            "min-time", "--intervals", "20", "--out", str(tmp_path)],
                           env=env, capture_output=True, text=True, timeout=600)
