@@ -15,6 +15,16 @@ UNUSED = ("cvxpy", "clarabel", "dask", "distributed", "mujoco", "matplotlib.pypl
           "allocator.study", "allocator.design")
 
 
+def _probe(code: str, where: Path, keys: tuple[str, ...]) -> dict[str, list[str]]:
+    """Run ``code`` in a fresh interpreter in ``where``; its printed lines ``KEY word …``."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    done = subprocess.run([sys.executable, "-c", code], cwd=where, env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    return {ln.split()[0]: ln.split()[1:] for ln in done.stdout.splitlines()
+            if ln.split() and ln.split()[0] in keys}
+
+
 def test_the_polytope_command_imports_no_package_it_does_not_use(tmp_path):
     out = tmp_path / "p.png"
     code = (
@@ -23,11 +33,7 @@ def test_the_polytope_command_imports_no_package_it_does_not_use(tmp_path):
         f"print('UNUSED', *[m for m in {UNUSED!r} if m in sys.modules])\n"
         "print('USED', *[m for m in ('matplotlib.figure', 'scipy.spatial', 'highspy', "
         "'pinocchio') if m in sys.modules])\nsys.exit(code)\n")
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env,
-                          capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr
-    lines = {ln.split()[0]: ln.split()[1:] for ln in done.stdout.splitlines() if ln.strip()}
+    lines = _probe(code, tmp_path, ("UNUSED", "USED"))
     assert lines["UNUSED"] == []
     assert lines["USED"] == ["matplotlib.figure", "scipy.spatial", "highspy", "pinocchio"]
     assert out.stat().st_size > 10_000 and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -61,11 +67,6 @@ def test_a_study_imports_only_the_backends_it_solves_with(tmp_path):
         "print('AFTER_STUDY', *[m for m in ('cvxpy', 'clarabel') if m in sys.modules])\n"
         "from allocator.solvers import installed_solvers\n"
         "print('LISTED', *installed_solvers())\nsys.exit(code)\n")
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env,
-                          capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr
-    lines = {ln.split()[0]: ln.split()[1:] for ln in done.stdout.splitlines()
-             if ln.split() and ln.split()[0] in ("AFTER_STUDY", "LISTED")}
+    lines = _probe(code, tmp_path, ("AFTER_STUDY", "LISTED"))
     assert lines["AFTER_STUDY"] == []
     assert lines["LISTED"] == ["highs", "clarabel", "daqp", "cvxpy", "casadi"]
