@@ -98,3 +98,35 @@ class Samples:
             tau_max=self.tau_max,
             t=float(self.t[k]),
         )
+
+
+TIE_TOL = 1e-9  # relative: values this close to a series' extreme are ties (`first_minimum`)
+
+
+def first_minimum(values: np.ndarray, tol: float = TIE_TOL) -> int | None:
+    """Index of the first sample at the minimum of a series, ties within ``tol``.
+
+    The minimum is over the samples that are not NaN (±inf included: −inf is the
+    smallest). A finite sample ``v`` ties with a finite minimum ``low`` where
+    ``v ≤ low + tol·max(1, |low|)``; an infinite minimum ties only with itself. On a
+    periodic trajectory every cycle repeats its minimum to a rounding, and the rounding
+    must not pick the cycle: the first one is reported. None where every sample is NaN.
+
+    Every "time at the minimum" the toolkit reports (the study's summary and table, a
+    sweep's columns, the failure summary, the figures' worst instant) is this index.
+    """
+    v = np.asarray(values, float)
+    seen = ~np.isnan(v)
+    if not seen.any():
+        return None
+    low = float(v[seen].min())
+    at = v == low if not np.isfinite(low) else seen & (v <= low + tol * max(1.0, abs(low)))
+    return int(np.flatnonzero(at)[0])
+
+
+def first_maximum(values: np.ndarray, tol: float = TIE_TOL) -> int | None:
+    """Index of the first sample at the maximum of a series, ties within ``tol``.
+
+    `first_minimum` of the negated series: NaN samples are left out, +inf is the largest.
+    """
+    return first_minimum(-np.asarray(values, float), tol)

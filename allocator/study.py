@@ -22,12 +22,11 @@ from .errors import AllocatorError, SelfSupportWarning, UnknownMetric
 from .methods.failure import failure_study, failure_summary
 from .methods.registry import ENGINES, METHODS, series
 from .programs.closed_form import SelfSupport
-from .sample import Samples
+from .sample import Samples, first_minimum
 from .scene.scenario import Scenario, sample_count
 
 Columns = dict[str, np.ndarray]
 
-TIE_TOL = 1e-9  # relative: values this close to a metric's minimum are ties for t_at_min
 FAILURE = "failure"  # the name that asks for P7's columns (`methods.failure`)
 
 
@@ -152,7 +151,9 @@ class StudyResult:
         The statistics are over the samples where the metric is finite; ``infeasible``
         and ``unbounded`` count the samples where it is NaN and ±inf; each of the method's
         own `Method.statuses` (P3′'s ``gap_not_reached``: its global search stopped short of
-        its gap) counts the samples with that status.
+        its gap) counts the samples with that status. ``t_at_min`` is the time of the
+        first finite sample at the minimum, ties within `allocator.sample.TIE_TOL`
+        (`allocator.sample.first_minimum`).
         """
         out: dict[str, dict[str, float | None]] = {}
         for name in self.metrics:
@@ -166,10 +167,9 @@ class StudyResult:
             if not ok.any():
                 out[name] = {"min": None, "mean": None, "max": None, "t_at_min": None, **counts}
                 continue
-            low = v[ok].min()  # the first instant at the minimum, to 1e-9: on a periodic
-            # trajectory each cycle repeats it, and rounding must not pick the cycle
-            k = int(np.flatnonzero(ok & (v <= low + TIE_TOL * max(1.0, abs(low))))[0])
-            out[name] = {"min": float(low), "mean": float(v[ok].mean()),
+            k = first_minimum(np.where(ok, v, np.nan))  # the first cycle's, to `TIE_TOL`
+            assert k is not None
+            out[name] = {"min": float(v[ok].min()), "mean": float(v[ok].mean()),
                          "max": float(v[ok].max()), "t_at_min": float(self.t[k]), **counts}
         return out
 

@@ -3,18 +3,23 @@
 from __future__ import annotations
 
 import dataclasses
+import tomllib
 import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
+import tomli_w
 
 from allocator.arms import cache
 from allocator.arms.states import build_samples
 from allocator.scene.keys import edit_scenario
+from allocator.scene.scenario import ArmSpec, load_scenario
 
 PAPER = Path(__file__).resolve().parent.parent / "problems" / "paper_omx4.toml"
 SHORT = ["trajectory.duration=1.0"]
+PANDA = PAPER.parent / "dual_panda_box.toml"
+PANDA_SHORT, PANDA_RATE = ["trajectory.duration=0.5"], 4.0  # 3 samples
 
 
 def same_samples(a, b) -> bool:
@@ -94,3 +99,61 @@ def test_failures_are_raised_again_not_kept():
         with pytest.raises(type(e.value)) as want:
             build_samples(far, 5.0)
         assert str(e.value) == str(want.value)
+
+
+@pytest.fixture(scope="module")
+def panda(tmp_path_factory) -> Path:
+    """dual_panda_box, its URDFs by absolute path, with a ``massless_links`` key to edit.
+
+    Every field of an arm's model changes its states here: the Pandas are redundant
+    (``ik_seed`` is their posture's q_ref) and spatial (a finger's lock moves its mass
+    off every joint axis); in the planar paper team ik_seed picks the one IK branch to
+    a rounding and the fingers move along the joints' axes.
+    """
+    data = tomllib.loads(PANDA.read_text())
+    for arm, spec in zip(data["arms"], load_scenario(PANDA).arms, strict=True):
+        arm["urdf"] = str(spec.urdf)
+        arm["massless_links"] = ["panda_link0"]  # the base: it loads no joint
+    path = tmp_path_factory.mktemp("panda") / "panda.toml"
+    path.write_text(tomli_w.dumps(data))
+    return path
+
+
+# An edit of each spec field the arm model depends on, to the left arm only.
+MODEL_EDITS = {
+    "position": "arms.left.placement.position[2]=0.01",
+    "base_rpy_deg": "arms.left.placement.rpy_deg[2]=3.0",
+    "ik_seed": "arms.left.ik_seed[0]=0.2",
+    "locked_joints": "arms.left.locked_joints.panda_finger_joint1=0.03",
+    "massless_links": 'arms.left.massless_links=["panda_hand"]',
+}
+
+
+def changed_fields(a: ArmSpec, b: ArmSpec) -> list[str]:
+    def same(x, y) -> bool:
+        if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+            return x is not None and y is not None and np.array_equal(x, y)
+        return x == y
+
+    return [f.name for f in dataclasses.fields(ArmSpec)
+            if not same(getattr(a, f.name), getattr(b, f.name))]
+
+
+@pytest.mark.parametrize("field", list(MODEL_EDITS))
+def test_an_edit_of_any_model_field_misses_and_equals_the_uncached_states(field, panda):
+    base = edit_scenario(panda, PANDA_SHORT)
+    point = edit_scenario(panda, PANDA_SHORT + [MODEL_EDITS[field]])
+    assert changed_fields(base.arms[0], point.arms[0]) == [field]  # that field only
+    assert changed_fields(base.arms[1], point.arms[1]) == []
+    was = cache.cached_samples(base, PANDA_RATE)
+    before = cache.cache_info()
+    got = cache.cached_samples(point, PANDA_RATE)
+    info = cache.cache_info()
+    assert info["arms_misses"] - before["arms_misses"] == 1  # the left arm: a new model
+    assert info["arms_hits"] - before["arms_hits"] == 1  # the right arm: the cached one
+    assert info["states_misses"] - before["states_misses"] == 1
+    uncached = build_samples(point, PANDA_RATE)  # models made afresh, no cache
+    assert same_samples(got, uncached)  # bit for bit
+    assert not same_samples(uncached, was)  # the field changes the arm's states
+    assert same_samples(cache.cached_samples(base, PANDA_RATE), was)  # base entry kept
+    assert cache.cache_info()["states_hits"] - info["states_hits"] == 1

@@ -10,12 +10,12 @@ traceback and leave no output behind.
 from __future__ import annotations
 
 import math
+import tomllib
 import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
-import tomllib
 
 from allocator import errors
 from allocator.arms.states import build_samples, load_arms

@@ -57,8 +57,13 @@ def test_closed_forms_equal_capability(paper_samples):
         np.testing.assert_allclose(cf.k1, capability_k1(paper_samples, rule, k0),
                                    rtol=TOL["closed_form"], atol=0)
         alpha, beta = rule_coefficients(rule, k0)
-        np.testing.assert_allclose(cf.alpha, alpha, rtol=1e-15)
-        np.testing.assert_allclose(cf.beta, beta, rtol=1e-15)
+        # k0 above agrees to a few ulp (another summation order); the rules then map it
+        # to α, β by the same arithmetic, exactly:
+        a_own, b_own = rule_coefficients(rule, cf.k0)
+        np.testing.assert_array_equal(cf.alpha, a_own)
+        np.testing.assert_array_equal(cf.beta, b_own)
+        np.testing.assert_allclose(cf.alpha, alpha, rtol=1e-12)
+        np.testing.assert_allclose(cf.beta, beta, rtol=1e-12)
         np.testing.assert_allclose(cf.t_delta, disturbance_moment(paper_samples, beta),
                                    rtol=1e-12, atol=1e-15)
 

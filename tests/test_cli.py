@@ -29,7 +29,11 @@ def test_study_writes_timeseries_summary_and_figure(tmp_path, capsys):
         assert set(m) == {"min", "mean", "max", "t_at_min", "infeasible", "unbounded"}
         assert m["infeasible"] == m["unbounded"] == 0
         assert m["min"] == cols[name].min() and m["max"] == cols[name].max()
-        assert cols["t"][np.argmin(cols[name])] == m["t_at_min"]
+        # the circle runs twice: its minimum occurs once a cycle, equal to a rounding, and
+        # t_at_min is the first sample within 1e-9 (relative) of it, whichever is lower
+        tie = cols[name] <= m["min"] + 1e-9 * max(1.0, abs(m["min"]))
+        assert m["t_at_min"] == cols["t"][np.flatnonzero(tie)[0]]
+        assert m["t_at_min"] < 5.0  # the first cycle's (the circle's period is 5 s)
     png = (tmp_path / "capability.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
     assert not list(tmp_path.glob(".*.part"))

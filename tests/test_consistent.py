@@ -8,6 +8,9 @@ below IPOPT's multi-start.
 
 from __future__ import annotations
 
+import dataclasses
+import itertools
+
 import numpy as np
 import pytest
 
@@ -39,8 +42,12 @@ def disturbance_moments(smp: Sample) -> np.ndarray:
     return -np.cross(smp.grasp_offsets, force_part(smp.wrench_object))
 
 
-def fixed_mu_lp(smp: Sample, mu: np.ndarray) -> Program:
-    """P3′ at fixed μ = T(β) (3-vector): max Σk over (k, α) with Σ(c_i − μ)k_i = 0, Σα = 1."""
+def fixed_mu_lp(smp: Sample, mu: np.ndarray, c: np.ndarray | None = None) -> Program:
+    """P3′ at fixed μ = T(β) (3-vector): max Σk over (k, α) with Σ(c_i − μ)k_i = 0, Σα = 1.
+
+    ``c`` (N, 3): the disturbance moments to use instead of the sample's own (a
+    hypothetical team, `test_p3_with_three_moment_components_beats_an_independent_search`).
+    """
     N = smp.n_arms
     layout, n = variable_layout(("k", (N,)), ("alpha", (N,)))
     bias, tmax, rows = stacked_limits(smp)
@@ -54,7 +61,7 @@ def fixed_mu_lp(smp: Sample, mu: np.ndarray) -> Program:
         T[sl, i] = J.T @ smp.wrench_object
         T[sl, N + i] = J.T @ mom
     A_ub, b_ub = torque_rows(T, bias, tmax)
-    c = disturbance_moments(smp)
+    c = disturbance_moments(smp) if c is None else np.asarray(c, float)
     D = (c - mu[None]).T  # (3, N)
     A_eq = np.zeros((4, n))
     A_eq[:3, :N] = D
@@ -329,3 +336,220 @@ def test_study_marks_samples_short_of_the_gap(paper_scenario, paper_samples, mon
     assert res.summary()["K_beta_consistent"]["gap_not_reached"] == int(short.sum())
     full = C.p3_consistent_series(sub)
     assert np.all(res.columns["K_beta_consistent"][short] <= full.value[short] + 2 * C.GAP)
+
+
+# --- p ≥ 3: the general branch of the cell numbers and of the search ----------------------
+#
+# In a Sample p ≤ 2: every c_i = −(r_i × f_o) is ⊥ f_o, so the c_i − μ₀ span at most the
+# plane ⊥ f_o (`moment_hulls` caps p at 2 and `stack` holds two columns). The cell numbers
+# and the branch and bound are written for any p (`_Cells._theta`'s last branch, `fill_many`,
+# `_Layout`, `_Search`); they are reached with p ≥ 3 only through a `_Stack` built by hand:
+# a hypothetical team whose disturbance moments c_i span ℝ³ (the same parametric LP, with
+# the c_i given instead of computed from r_i and f_o).
+
+
+def test_spatial_moments_span_at_most_a_plane_and_p_is_their_rank():
+    """The dimension p of the moment hull is the rank of the c_i − mean (SVD, recomputed):
+    2 even where the grasp offsets of six arms span ℝ³, 1 for offsets on one line, 0 for
+    offsets on the line of f_o; never 3.
+    """
+    base = random_sample(31, n_arms=6, d=6)
+    rng = np.random.default_rng(31)
+    f = force_part(base.wrench_object)
+    spread = rng.uniform(-0.3, 0.3, (6, 3))
+    assert np.linalg.matrix_rank(spread - spread.mean(axis=0)) == 3  # the offsets span ℝ³
+    line = 0.1 + np.outer(rng.uniform(-1.0, 1.0, 6), [0.2, -0.1, 0.3])
+    on_f = np.outer(rng.uniform(-1.0, 1.0, 6), f)
+    for r, want in ((spread, 2), (line, 1), (on_f, 0)):
+        smp = Sample(base.wrench_object, r, base.jacobians, base.tau_bias, base.tau_max)
+        c = disturbance_moments(smp)
+        D = c - c.mean(axis=0)
+        sv = np.linalg.svd(D, compute_uv=False)
+        rank = int(np.sum(sv > 1e-9 * np.abs(r).max() * np.linalg.norm(f)))  # |c_i| ≤ |r||f|
+        assert rank == want
+        mu0, E, U = C.moment_hull(smp)
+        assert E.shape == (want, 3) and U.shape == (6, want)
+        assert C._stack_of(smp).p[0] == want
+        np.testing.assert_allclose(mu0, c.mean(axis=0), atol=1e-12)
+        np.testing.assert_allclose(mu0[None] + U @ E, c, atol=1e-12)
+        np.testing.assert_allclose(E @ E.T, np.eye(want), atol=1e-12)
+
+
+def _general_stack(p: int, joints: tuple[int, ...], rng: np.random.Generator) -> C._Stack:
+    """A `_Stack` (one sample) with p coordinates of u: random rows, hull and box."""
+    N, nt = len(joints), sum(joints)
+    U = rng.uniform(-0.5, 0.5, (1, N, p))
+    return C._Stack(t=np.zeros(1), p=np.array([p]), mu0=rng.normal(size=(1, 3)),
+                    E=np.zeros((1, p, 3)), U=U, colk=rng.normal(size=(1, nt)),
+                    cola=rng.normal(size=(1, nt)), colw=rng.normal(size=(1, nt, p)),
+                    row_lo=np.full((1, nt), -1.0), row_hi=np.full((1, nt), 1.0),
+                    root_lo=U.min(axis=1), root_hi=U.max(axis=1),
+                    k_arm=np.full((1, N), np.inf), k_bar=np.array([np.inf]), plane=False)
+
+
+# cells with sides of both signs: lo > 0 (lo0 = 0) on some side, hi < 0 (hi0 = 0) on another
+GENERAL_CELLS = {3: ((-0.3, 0.1, -0.9), (0.2, 0.4, -0.5)),
+                 4: ((-0.3, 0.1, -0.9, -0.05), (0.2, 0.4, -0.5, 0.7))}
+
+
+@pytest.mark.parametrize("k_low", [0.0, 0.4])
+@pytest.mark.parametrize("p", [3, 4])
+def test_cell_numbers_of_a_general_cell_are_their_definition(p, k_low):
+    """θ of a p-D cell, p ≥ 3 (the general branch of `_Cells._theta`, and `fill_many`'s),
+    written out side by side from `_Layout._THETA`'s definitions: lo, hi, lo0 = min(lo, 0),
+    hi0 = max(hi, 0), K̄ lo0, K̄ hi0, −K̄ hi, −K̄ lo, −K̲ lo, −K̲ hi, then K̄, K̲ and the slack's
+    cap e_max = K̄ (1 + max |lo|, |hi|) where K̲ > 0 (else 0).
+    """
+    kb = 1.7
+    lo_t, hi_t = GENERAL_CELLS[p]
+    want: list[float] = []
+    for name in C._Layout._THETA:
+        for lw, hg in zip(lo_t, hi_t, strict=True):
+            want.append({"lo": lw, "hi": hg, "lo0": min(lw, 0.0), "hi0": max(hg, 0.0),
+                         "kb_lo0": kb * min(lw, 0.0), "kb_hi0": kb * max(hg, 0.0),
+                         "nkb_hi": -kb * hg, "nkb_lo": -kb * lw, "nkl_lo": -k_low * lw,
+                         "nkl_hi": -k_low * hg}[name])
+    span = max(abs(v) for v in lo_t + hi_t)
+    want += [kb, k_low, kb * (1.0 + span) if k_low else 0.0]
+    lo, hi = np.array(lo_t), np.array(hi_t)
+    got = C._Cells._theta(lo, hi, kb, k_low)
+    assert got.shape == (10 * p + 3,)
+    np.testing.assert_allclose(got, want, rtol=1e-15, atol=0.0)
+    # fill_many (its own θ, for a stack of cells) writes each cell's LP as `fill` does
+    joints = (3, 4, 3)
+    lay = C._Layout(joints, p)
+    cells = C._Cells(lay, stacked=_general_stack(p, joints, np.random.default_rng(p)))
+    many = np.array([lo, 0.5 * (lo + hi)]), np.array([hi, hi])
+    Am, blm, bum = cells.fill_many(*many, kb, k_low)
+    A, bl, bu = lay.A[0], lay.bl[0], lay.bu[0]
+    for j in range(2):
+        cells.fill(many[0][j], many[1][j], kb, False, A, bl, bu, k_low)
+        np.testing.assert_allclose(Am[j], A, rtol=1e-15, atol=0.0)
+        np.testing.assert_allclose(blm[j], bl, rtol=1e-15, atol=0.0)
+        np.testing.assert_allclose(bum[j], bu, rtol=1e-15, atol=0.0)
+
+
+@pytest.mark.parametrize("p", [3, 4])
+def test_general_cell_lp_holds_its_cell_and_each_mccormick_row_touches_its_corners(p):
+    """The cell LP at p ≥ 3 is the McCormick relaxation of z = u K (K ∈ [K̲, K̄]) and
+    w_i = α_i u (α_i ∈ [0, 1]) on the cell: every point of the bilinear set (z = u K,
+    w = α u exactly, e = 0) meets every McCormick row, K + e ≥ K̲ and the boxes of u, w, z;
+    and each McCormick row is tight at some corner of the set (a supporting plane, not a
+    looser valid one). Rows in `_Layout`'s documented order: torque rows, Σα = 1, Σk = K,
+    then p pairs (Σ u_i k_i = z, Σ w_i = u), then the McCormick rows, K + e ≥ K̲ last.
+    """
+    joints = (3, 4, 3)
+    N, nt = len(joints), sum(joints)
+    rng = np.random.default_rng(10 + p)
+    lay = C._Layout(joints, p)
+    cells = C._Cells(lay, stacked=_general_stack(p, joints, rng))
+    lo, hi = np.array(GENERAL_CELLS[p][0]), np.array(GENERAL_CELLS[p][1])
+    kb, kl = 2.0, 0.5
+    A, bl, bu = lay.A[0], lay.bl[0], lay.bu[0]
+    cells.fill(lo, hi, kb, False, A, bl, bu, kl)
+    n = lay.n
+    mc = np.arange(nt + 2 + 2 * p, lay.m - 1)
+    assert mc.size == 4 * p * (N + 1)
+
+    def point(u, K, alpha):
+        x = np.zeros(n)
+        x[lay.ik] = K / N
+        x[lay.iK] = K
+        x[lay.ia] = alpha
+        x[lay.iu] = u
+        x[lay.iz] = u * K
+        x[lay.iw] = np.outer(alpha, u)
+        return x
+
+    def slack(x):  # per McCormick row: the distance to its nearer finite side (< 0: broken)
+        r = A[mc] @ x
+        return np.minimum(r - bl[n + mc], bu[n + mc] - r)
+
+    cols = np.r_[lay.iu, lay.iz, lay.iw.reshape(-1), lay.iK, lay.ia]
+    for _ in range(300):
+        x = point(rng.uniform(lo, hi), rng.uniform(kl, kb), rng.uniform(0.0, 1.0, N))
+        assert slack(x).min() >= -1e-12
+        assert A[lay.r_low] @ x >= bl[n + lay.r_low] - 1e-12
+        assert np.all(x[cols] >= bl[cols] - 1e-12) and np.all(x[cols] <= bu[cols] + 1e-12)
+    corners = [point(np.where(np.array(side), hi, lo), K, np.array(a, float))
+               for side in itertools.product((False, True), repeat=p) for K in (kl, kb)
+               for a in itertools.product((0.0, 1.0), repeat=N)]
+    S = np.array([slack(x) for x in corners])  # (corners, rows)
+    assert S.min() >= -1e-12
+    np.testing.assert_allclose(np.abs(S).min(axis=0), 0.0, atol=1e-12)
+
+
+def _hypothetical(smp: Sample, c: np.ndarray) -> C._Stack:
+    """The sample's `_Stack` with its disturbance moments replaced by ``c`` (N, 3), spanning ℝ³:
+    p = 3, E = I, μ₀ the mean of the c_i, u_i = c_i − μ₀; the moment columns J_iᵀ(0, ·)/τ_max
+    recomputed from the Jacobians. K̄ is left infinite (the search bounds K by `K_CAP`).
+    """
+    st = C._stack_of(smp)
+    mu0, E = c.mean(axis=0), np.eye(3)
+    U = c - mu0
+    Mm = np.concatenate([J[3:].T / tm[:, None]
+                         for J, tm in zip(smp.jacobians, smp.tau_max, strict=True)])
+    return dataclasses.replace(st, p=np.array([3]), mu0=mu0[None], E=E[None], U=U[None],
+                               cola=(Mm @ mu0)[None], colw=(Mm @ E.T)[None],
+                               root_lo=U.min(axis=0)[None], root_hi=U.max(axis=0)[None],
+                               k_arm=np.full((1, smp.n_arms), np.inf), k_bar=np.array([np.inf]))
+
+
+TIGHT_HIGHS = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10}
+REF_TOL = 1e-8  # HiGHS' rows hold to 1e-10: its fixed-μ value may lie above V(μ) by ~|y|·1e-10
+
+
+@pytest.mark.parametrize("seed", [5, 8])
+def test_p3_with_three_moment_components_beats_an_independent_search(seed):
+    """P3′ by the branch and bound with p = 3 (a hypothetical team of four arms whose
+    moments c_i span ℝ³, `_hypothetical`), on both engines, against an independent search
+    over μ: the fixed-μ LP (`fixed_mu_lp` with those c_i, built from the sample's Jacobians,
+    solved by HiGHS) at random points of the hull of the c_i, refined by Nelder–Mead from
+    the best three. The global value must be at least every value found (less the gap and
+    HiGHS' tolerance), and its reported point must carry its value: the fixed-μ LP at the
+    reported μ gives it back, and (k, α, β) meet every row of P3′, recomputed.
+    """
+    from scipy.optimize import minimize
+
+    from allocator.errors import SolverFailed
+
+    N = 4
+    smp = random_sample(seed, n_arms=N, d=6)
+    rng = np.random.default_rng(seed)
+    c = rng.normal(0.0, 0.3, (N, 3))
+    assert np.linalg.matrix_rank(c - c.mean(axis=0)) == 3
+
+    def V(mu):
+        try:
+            return solve(fixed_mu_lp(smp, np.asarray(mu, float), c), "highs",
+                         **TIGHT_HIGHS).value
+        except SolverFailed:
+            return -np.inf
+
+    results = [C._Search(engine).solve(smp, C.GAP, C.MAX_LPS, None, _hypothetical(smp, c), 0)
+               for engine in ("daqp", "highs")]
+    mom = np.zeros(6)
+    for r in results:
+        assert r.status == "optimal" and r.certified and r.dim == 3 and r.gap <= C.GAP
+        # the reported point: the fixed-μ LP gives its value back, and it is a point of P3′
+        assert V(r.mu) == pytest.approx(r.value, abs=REF_TOL)
+        np.testing.assert_allclose(r.mu, r.beta @ c, atol=1e-9)  # μ = T(β) = Σ β_i c_i
+        np.testing.assert_allclose(r.beta * r.k.sum(), r.k, atol=1e-9)
+        mom[3:] = r.mu
+        for i, (J, b, tm) in enumerate(zip(smp.jacobians, smp.tau_bias, smp.tau_max,
+                                           strict=True)):
+            tau = b + r.k[i] * J.T @ smp.wrench_object + r.alpha[i] * J.T @ mom
+            assert np.max(np.abs(tau) / tm) <= 1.0 + 1e-8
+        assert r.alpha.min() >= -1e-12 and r.alpha.sum() == pytest.approx(1.0, abs=1e-12)
+    # the independent search: random points of the hull, then refined from the best three
+    pts = rng.dirichlet(np.full(N, 0.5), 100) @ c
+    vals = np.array([V(m) for m in pts])
+    assert np.isfinite(vals).any()
+    best = float(vals.max())
+    for j in np.argsort(vals)[::-1][:3]:
+        res = minimize(lambda m: -v if np.isfinite(v := V(m)) else 1e3, pts[j],
+                       method="Nelder-Mead",
+                       options={"xatol": 1e-10, "fatol": 1e-13, "maxfev": 300})
+        best = max(best, -float(res.fun))
+    for r in results:
+        assert r.value >= best - C.GAP - REF_TOL

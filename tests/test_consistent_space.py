@@ -8,8 +8,18 @@ of it decides (`_Search._settle`), so that
 - an incumbent above V(u) closes no cell on a value that is not there (the reported
   point, made exact at the end, would miss the gap and the sample be searched again).
 Checked with DAQP's points biased both ways, and on tri_panda_tray (three Pandas), where
-the series' LPs per sample are compared with the HiGHS-only engine's (exact points) and
-with cold per-sample searches, and every value with the fixed-μ LP at its own μ.
+every value is compared with the HiGHS-only engine's (exact points) and with the fixed-μ
+LP at its own μ.
+
+What these tests assert of the cost is what the search guarantees, not a count one
+library version gave: a branch and bound's LP count follows the vertices its LP solver
+returns, and two solvers (or two versions of one) return different vertices of a
+degenerate LP. The guarantees are (1) no stall: every sample closes its gap within the
+budget (`certified`); (2) no repeat: DAQP's inexact values decide nothing, since
+`_Search._settle` makes the incumbent exact before any bound within `PRECISE_BAND` of it
+closes a cell, so the second search with every point by HiGHS (`_Search.solve`, the
+fallback where the reported point is not exact) never runs. The counts themselves are
+figures for the benchmark (``bench/bench_consistent.py``).
 """
 
 from __future__ import annotations
@@ -48,11 +58,30 @@ def test_biased_daqp_points_neither_stall_nor_repeat_the_search(monkeypatch, bia
         return ok
 
     monkeypatch.setattr(LeanDaqpEngine, "_solve_warm", biased)
+    repeats = count_repeats(monkeypatch)
     for smp, ref in zip(smps, exact, strict=True):
         r = C.p3_consistent(smp, max_lps=BUDGET)
-        assert r.certified, f"gap {r.gap:.3g} after {r.n_lps} LPs"
+        assert r.certified, f"gap {r.gap:.3g} after {r.n_lps} LPs"  # no stall
         assert r.value == pytest.approx(ref.value, abs=C.GAP)
-        assert r.n_lps <= 2 * ref.n_lps + 10
+    assert repeats == [], f"searched again with HiGHS points at t = {repeats}"  # no repeat
+
+
+def count_repeats(monkeypatch) -> list[float]:
+    """The times of the samples searched a second time with every point by HiGHS.
+
+    `_Search.solve` calls itself with ``precise_points`` set for that second search; the
+    list fills as the searches run.
+    """
+    times: list[float] = []
+    original = C._Search.solve
+
+    def solve(self, sample, *args, **kwargs):
+        if self.precise_points:
+            times.append(float(sample.t))
+        return original(self, sample, *args, **kwargs)
+
+    monkeypatch.setattr(C._Search, "solve", solve)
+    return times
 
 
 @pytest.fixture(scope="module")
@@ -71,19 +100,20 @@ def tray() -> Samples:
                    arm_names=S.arm_names)
 
 
-def test_spatial_series_costs_what_exact_points_and_cold_searches_cost(tray):
-    """On tri_panda_tray (p = 2) the DAQP series certifies every sample within its budget,
-    at no more LPs per sample than the HiGHS-only engine (+25 %, + 10) and in all no more
-    than cold per-sample searches; its values are the HiGHS-only engine's to the gap, and
-    never above the fixed-μ LP's (built independently, solved by HiGHS) at its own μ.
+def test_spatial_series_neither_stalls_nor_repeats_and_meets_exact_points(tray,
+                                                                         monkeypatch):
+    """On tri_panda_tray (p = 2) the DAQP series certifies every sample within its budget
+    (no stall) without a second search (no repeat); its values are the HiGHS-only
+    engine's to the gap, and never above the fixed-μ LP's (built independently, solved by
+    HiGHS) at its own μ.
     """
-    ser = C.p3_consistent_series(tray, max_lps=BUDGET)
     ref = C.p3_consistent_series(tray, max_lps=BUDGET, engine="highs")
+    repeats = count_repeats(monkeypatch)
+    ser = C.p3_consistent_series(tray, max_lps=BUDGET)
     assert ser.certified.all(), f"uncertified at t = {tray.t[~ser.certified]}"
     assert ref.certified.all()
-    assert np.all(ser.n_lps <= 1.25 * ref.n_lps + 10), (ser.n_lps, ref.n_lps)
-    cold = [C.p3_consistent(tray[s], max_lps=BUDGET) for s in range(len(tray))]
-    assert ser.n_lps.sum() <= sum(c.n_lps for c in cold)
+    assert np.all(ser.n_lps <= BUDGET)  # the one bound on a sample's LPs the search sets
+    assert repeats == [], f"searched again with HiGHS points at t = {repeats}"
     np.testing.assert_allclose(ser.value, ref.value, atol=C.GAP)
     for s in range(0, len(tray), 3):  # the reported μ carries the reported value, no more
         v = solve(fixed_mu_lp(tray[s], ser.mu[s]), "highs").value

@@ -72,7 +72,9 @@ def test_draw_default_t_is_the_worst_instant_of_k1(short_paper, tmp_path, capsys
     assert main(["draw", str(short_paper), "--method", "K1", "--out",
                  str(tmp_path / "d.png")]) == 0
     printed = capsys.readouterr().out
-    assert f"at t = {samples.t[np.argmin(k1)]:.4f} s" in printed
+    # the first sample within 1e-9 (relative) of K1's minimum, as every time at a minimum
+    first = np.flatnonzero(k1 <= k1.min() + 1e-9 * max(1.0, abs(k1.min())))[0]
+    assert f"at t = {samples.t[first]:.4f} s" in printed
     assert f"K1 = {k1.min():.4f}" in printed
 
 

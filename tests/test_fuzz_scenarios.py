@@ -15,10 +15,10 @@ import copy
 import dataclasses
 import datetime
 import math
+import tomllib
 from pathlib import Path
 
 import numpy as np
-import tomllib
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 

@@ -348,12 +348,6 @@ def test_help_texts_name_min_time_goal_and_reproduce_arguments():
         assert a.help, a.dest
 
 
-def test_ci_venv_is_a_fresh_temporary_directory_removed_at_exit():
-    script = (ROOT / ".ci" / "run").read_text()
-    assert "mktemp -d" in script and re.search(r"trap 'rm -rf \"\$venv\"' EXIT", script)
-    assert "/tmp/allocator-ci-venv" not in script
-
-
 @pytest.mark.parametrize("scenario", [PAPER, PROBLEMS / "dual_panda_box.toml"],
                          ids=["planar", "spatial"])
 def test_draw_legend_does_not_hide_the_x_label(scenario):

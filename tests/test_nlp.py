@@ -213,15 +213,24 @@ def p3_consistent_fixed_beta(smp: Sample, beta: np.ndarray) -> float:
 
 
 def counterexample_sample() -> Sample:
-    """Two arms where P3′ < K1 (β ∝ k from P0, α = β): found by a seeded search."""
-    rng = np.random.default_rng(293)
-    N = int(rng.integers(2, 5))
-    J = tuple(rng.normal(0, rng.uniform(0.1, 0.6), (3, 3)) for _ in range(N))
-    bias = tuple(rng.uniform(-0.8, 0.8, 3) for _ in range(N))
-    tau_max = tuple(np.ones(3) * rng.uniform(0.5, 2) for _ in range(N))
-    h = np.array([rng.normal(0, 2), rng.uniform(-5, 5), rng.normal(0, 1)])
-    r = rng.uniform(-0.5, 0.5, (N, 3))
-    r[:, 1] = 0.0
+    """Two arms where P3′ < K1 (β ∝ k from P0, α = β): found by a seeded search.
+
+    The numbers are written out (repr of the floats, exact): numpy does not promise its
+    generators' streams across versions, so the seed (``default_rng(293)``: N, then J, τ',
+    τ_max, h and r by normal/uniform draws) that found them is not kept as their source.
+    """
+    J = (np.array([[-0.12026823696656584, 0.7086580677585164, -0.14998716115534733],
+                   [-0.20964111873322394, -0.24967186181998388, -0.1776607523024376],
+                   [0.13948053939262833, -0.17428002417495897, 0.7832670688918116]]),
+         np.array([[0.5671817165648377, 0.26310836392044534, -0.18006752877566007],
+                   [-0.44983929815842455, -0.6569800415300847, 0.31815996756785797],
+                   [-0.3532305010652268, 0.2079684402026092, -0.22510197180624425]]))
+    bias = (np.array([-0.5718514762805473, 0.67267357845799, -0.34088384880801964]),
+            np.array([-0.582320355822724, -0.4409833271017203, 0.7563585331903382]))
+    tau_max = (np.full(3, 0.8672992509215772), np.full(3, 1.1476972840441948))
+    h = np.array([1.7594361580848443, 3.7059590204537827, -1.8251655106959326])
+    r = np.array([[-0.4650150865345266, 0.0, 0.20797395171360578],
+                  [0.4322617821930216, 0.0, -0.13790802484224474]])
     return Sample(h, r, J, bias, tau_max)
 
 

@@ -12,13 +12,13 @@ zero gravity, where there is nothing to carry.
 from __future__ import annotations
 
 import dataclasses
+import tomllib
 import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
 import tomli_w
-import tomllib
 
 from allocator.arms.states import build_samples
 from allocator.cli import main

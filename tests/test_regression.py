@@ -31,19 +31,20 @@ from .problems import load_spatial
 REL = 1e-6  # relative tolerance of a pinned value (solvers agree to ~1e-9)
 T_TOL = 1e-9  # [s] a pinned time is the time of one sample
 
-# paper_omx4, 1001 samples at 100 Hz: (min, t at min [s], mean)
+# paper_omx4, 1001 samples at 100 Hz: (min, t at min [s], mean); t is the first cycle's,
+# as the summary reports it (`allocator.sample.first_minimum`)
 PAPER = {
-    "K0": (0.9898448637478203, 5.65, 1.1253954637935113),
-    "K1": (0.9791736198217809, 5.45, 1.0950651289911217),  # β ∝ k, α = β
-    "K_alpha": (1.0334240166940691, 5.89, 1.179642472987665),
-    "lambda_opt": (2.6738492417093185, 5.51, 2.9697728709797735),
-    "u_opt": (0.40148704112547623, 7.32, 0.45466561795922666),  # its max: 0.5185431880813564
+    "K0": (0.9898448637478203, 0.65, 1.1253954637935113),
+    "K1": (0.9791736198217809, 0.45, 1.0950651289911217),  # β ∝ k, α = β
+    "K_alpha": (1.0334240166940691, 0.89, 1.179642472987665),
+    "lambda_opt": (2.6738492417093185, 0.51, 2.9697728709797735),
+    "u_opt": (0.40148704112547623, 2.32, 0.45466561795922666),  # its max: 0.5185431880813564
 }
 PAPER_STUDY_ONLY = {
     "K1_prop_alpha_uniform": (0.9868752813058612, 0.60, 1.11572160590605),
-    "K1_uniform": (0.9898448637478203, 5.65, 1.1253954637935113),
+    "K1_uniform": (0.9898448637478203, 0.65, 1.1253954637935113),
     "K_alpha_free": (2.56158245513485, 0.02, 2.8545101084874704),
-    "K_alpha_beta": (1.6158329154366688, 5.28, 1.7799264009627058),
+    "K_alpha_beta": (1.6158329154366688, 0.28, 1.7799264009627058),
 }
 # (samples claiming, samples certified) of 1001
 PAPER_CERTIFICATES = {

@@ -4,9 +4,10 @@ naming the key.
 
 from __future__ import annotations
 
+import tomllib
+
 import numpy as np
 import pytest
-import tomllib
 
 from allocator.errors import ScenarioError
 from allocator.scene.scenario import load_scenario, parse_scenario
@@ -68,3 +69,90 @@ def test_malformed_toml_and_missing_file(tmp_path):
         load_scenario(bad)
     with pytest.raises(ScenarioError, match="file not found"):
         load_scenario(tmp_path / "absent.toml")
+
+
+# -- --set: one scenario key set twice is refused, whatever the spelling -----------------
+
+PANDA = PAPER.parent / "dual_panda_box.toml"  # torque limits are lists: [i] into them
+PANDA_TL = "[87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0]"
+
+# (scenario, first setting, second setting): two spellings reaching one scenario value
+OVERLAPS = {
+    "a list, then one of its entries": (PAPER, "gravity=[0.0, 0.0, -9.0]", "gravity[2]=-9.5"),
+    "an entry, then its list": (PAPER, "gravity[2]=-9.5", "gravity=[0.0, 0.0, -9.0]"),
+    "one key twice": (PAPER, "object.mass=2.5", "object.mass=3.0"),
+    "every arm, then one": (PAPER, "arms.*.torque_limit=1.2", "arms.arm3.torque_limit=1.1"),
+    "an arm by index, then by name": (PAPER, "arms[0].torque_limit=1.2",
+                                      "arms.arm1.torque_limit=1.1"),
+    "every arm's list, then an entry": (PANDA, f"arms.*.torque_limit={PANDA_TL}",
+                                        "arms.left.torque_limit[0]=80.0"),
+    "an entry, then every arm's list": (PANDA, "arms[1].torque_limit[6]=10.0",
+                                        f"arms.*.torque_limit={PANDA_TL}"),
+}
+
+
+def _key(setting: str) -> str:
+    return setting.partition("=")[0]
+
+
+@pytest.mark.parametrize("case", list(OVERLAPS))
+def test_set_refuses_a_key_set_twice_naming_both(case, tmp_path, capsys):
+    from allocator.cli import main
+
+    scenario, first, second = OVERLAPS[case]
+    out = tmp_path / "out"
+    assert main(["study", str(scenario), "--rate", "2", "--set", first, "--set", second,
+                 "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("allocator: error:"), err
+    assert f"--set {_key(second)}: sets the same scenario key as --set {_key(first)}" \
+        in err[0], err
+    assert not out.exists()  # nothing written
+
+
+@pytest.mark.parametrize("case", list(OVERLAPS))
+def test_apply_settings_refuses_overlapping_keys_and_leaves_the_data(case):
+    import copy
+
+    from allocator.scene.keys import apply_settings
+
+    scenario, first, second = OVERLAPS[case]
+    data = tomllib.loads(scenario.read_text())
+    before = copy.deepcopy(data)
+    with pytest.raises(ScenarioError) as e:
+        apply_settings(data, [first, second], path="s.toml")
+    assert e.value.key == f"--set {_key(second)}"
+    assert f"--set {_key(first)}" in str(e.value)
+    assert data == before
+    # each setting alone is accepted: it is the pair that is refused
+    for one in (first, second):
+        apply_settings(data, [one], path="s.toml")
+
+
+def test_set_accepts_different_keys_side_by_side(tmp_path, capsys):
+    from allocator.cli import main
+    from allocator.scene.keys import apply_settings
+
+    data = tomllib.loads(PAPER.read_text())
+    got = apply_settings(data, ["gravity[0]=0.5", "gravity[2]=-9.5", "arms.arm1.torque_limit=1.1",
+                                "arms[1].torque_limit=1.2", "arms.arm2.grasp.point[2]=-0.07",
+                                "arms.arm2.grasp.rpy_deg=[0.0, -85.0, 0.0]"])
+    want = tomllib.loads(PAPER.read_text())  # the same edits, by hand
+    want["gravity"] = [0.5, 0.0, -9.5]
+    want["arms"][0]["torque_limit"] = 1.1
+    want["arms"][1]["torque_limit"] = 1.2
+    want["arms"][1]["grasp"]["point"] = [0.0, 0.0, -0.07]
+    want["arms"][1]["grasp"]["rpy_deg"] = [0.0, -85.0, 0.0]
+    assert got == want
+    panda = tomllib.loads(PANDA.read_text())
+    got = apply_settings(panda, ["arms.left.torque_limit[0]=80.0",
+                                 "arms.left.torque_limit[1]=81.0",
+                                 "arms.right.torque_limit=[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]"])
+    assert [a["torque_limit"] for a in got["arms"]] == [
+        [80.0, 81.0, 87.0, 87.0, 12.0, 12.0, 12.0], [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]]
+    out = tmp_path / "out"
+    assert main(["study", str(PAPER), "--rate", "2", "--metrics", "K0",
+                 "--set", "trajectory.duration=1.0", "--set", "gravity[0]=0.5",
+                 "--set", "gravity[2]=-9.5", "--out", str(out)]) == 0
+    assert "error" not in capsys.readouterr().err
+    assert (out / "summary.json").is_file()

@@ -8,13 +8,16 @@ and their certificates decide whether the team carries the task.
 from __future__ import annotations
 
 import dataclasses
+import functools
+import re
+import tomllib
 import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
-import tomllib
 
+from allocator.arms.states import build_samples
 from allocator.cli import main
 from allocator.errors import SelfSupportWarning
 from allocator.methods.registry import METHODS, certify_method, evaluate
@@ -138,3 +141,71 @@ def test_lambda_at_least_one_does_not_decide_the_task_when_an_arm_needs_the_load
     assert c.claimed and not c.certified
     assert c.worst_utilisation == pytest.approx(1.5)
     assert evaluate(s, "u_opt").value == pytest.approx(1.5)
+
+
+# --- an arm just past its own weight: 1.00–1.05 × its limit ------------------------------
+#
+# The ratio is written out here: r_k = max_j |τ'_kj| / τ_max,j of one arm at sample k, with
+# τ' the samples' tau_bias (which the torque limit does not change) and τ_max the limit the
+# scenario gives. Arm 2's limit is set so that max_k r_k is exactly the target.
+
+WEAK_ARM = 1  # arm2: its worst joint is joint3 (not its first free joint)
+FREE_JOINTS = ("joint2", "joint3", "joint4")  # the URDF's joints less the locked ones
+SELF_RATE = 5.0  # [Hz]: 51 samples of the paper's two cycles
+
+
+@functools.cache
+def _paper_bias() -> np.ndarray:
+    """(S, n) |τ'| of the weak arm along the paper's circle, at its unscaled limits [N·m]."""
+    samples = build_samples(load_scenario(PAPER), SELF_RATE)
+    bias = np.abs(samples.tau_bias[WEAK_ARM])
+    assert bias.shape[1] == len(FREE_JOINTS)
+    return bias
+
+
+def _with_self_ratio(target: float):
+    """The paper scenario with the weak arm's scalar limit giving max_k r_k = ``target``."""
+    scenario = load_scenario(PAPER)
+    limit = float(_paper_bias().max()) / target  # [N·m]
+    arms = list(scenario.arms)
+    arms[WEAK_ARM] = dataclasses.replace(arms[WEAK_ARM], torque_limit=limit)
+    return dataclasses.replace(scenario, arms=tuple(arms)), limit
+
+
+@pytest.mark.parametrize("target", [1.001, 1.01, 1.03, 1.05])
+def test_an_arm_just_past_its_limit_is_warned_and_infeasible_there(target):
+    scenario, limit = _with_self_ratio(target)
+    bias = _paper_bias()
+    r = bias.max(axis=1) / limit  # (S,) the definition, from the unscaled run
+    weak = r > 1
+    assert 0 < weak.sum() < r.size
+    assert np.max(r) == pytest.approx(target, rel=1e-12)
+    assert np.min(np.abs(r - 1)) > 1e-6  # no sample on the edge: the split is unambiguous
+    k = int(np.argmax(r))
+    joint = FREE_JOINTS[int(np.argmax(bias[k]))]
+    assert joint == "joint3"
+    result, caught = _study(scenario, rate=SELF_RATE)
+    assert len(caught) == 1  # one line for the arm, none for the other three
+    message = str(caught[0].message)
+    assert f"arm '{scenario.arms[WEAK_ARM].name}'" in message
+    assert f"joint '{joint}'" in message
+    assert f"at {int(weak.sum())} of {r.size} samples" in message
+    need, tau_max = (float(x) for x in re.search(
+        r"needs \|τ'\| = (\S+) N·m > τ_max = (\S+) N·m", message).groups())
+    assert need == pytest.approx(bias.max(), rel=1e-3)
+    assert tau_max == pytest.approx(limit, rel=1e-3)
+    assert need / tau_max == pytest.approx(target, rel=2e-3)
+    for name in PER_ARM:
+        v = result.columns[name]
+        assert np.isnan(v[weak]).all(), name
+        assert set(result.columns[f"status_{name}"][weak]) == {"infeasible"}, name
+        assert np.isfinite(v[~weak]).all(), name  # elsewhere every arm moves itself
+
+
+def test_an_arm_just_within_its_limit_is_not_warned():
+    scenario, limit = _with_self_ratio(0.99)
+    assert np.max(_paper_bias().max(axis=1) / limit) == pytest.approx(0.99, rel=1e-12)
+    result, caught = _study(scenario, rate=SELF_RATE)
+    assert caught == []
+    for name in PER_ARM:
+        assert np.isfinite(result.columns[name]).all(), name

@@ -291,3 +291,90 @@ def test_two_pandas_in_space_track():
     r = simulate(s, DEFAULT_METHOD, rate=20.0)
     assert r.peak_position_error < 1e-2 * MM and r.saturated.sum() == 0
     assert r.weld_gap.max() < 1e-9 and r.peak_orientation_error < 1e-5
+
+
+# --- the saturated time, counted independently -------------------------------------------
+#
+# saturated_time = the integrator step × the number of integrator steps whose start has a
+# joint beyond its limit before clipping, |τ_j| > τ_max,j (1 + 1e-9). The references below
+# write that definition out: τ_max from the scenario's limits × scale, and the torque of the
+# law τ = τ_ff + K_p (q^d − q) + K_d (q̇^d − q̇) from the state each step starts from.
+
+SATURATION_SHARE = 1e-9  # the module's stated tolerance (SATURATION_TOL)
+FREE = 3  # free joints of each paper arm (joint2, joint3, joint4)
+
+
+def _limits(scenario, scale: float) -> np.ndarray:
+    """τ_max of every joint, arms stacked, at limits × ``scale`` [N·m]."""
+    return np.concatenate([np.broadcast_to(np.asarray(a.torque_limit, float) * scale, (FREE,))
+                           for a in scenario.arms])
+
+
+def _instrumented(monkeypatch, scenario, method: str, scale: float, rate: float, step: float):
+    """simulate, with every integrator step's start logged: (h, a joint saturated)."""
+    import allocator.check.simulate as module
+
+    tau_max, gains = _limits(scenario, scale), Gains()
+    log: list[tuple[float, bool]] = []
+    original = module._Team.step
+
+    def step_logged(self, k, s0, ds, h):
+        ref, tau_ff = self.plan.at(k, s0)
+        n = tau_max.size
+        q, dq = self.data.qpos[self.qadr], self.data.qvel[self.vadr]
+        raw = tau_ff + gains.kp * (ref[:n] - q) + gains.kd * (ref[n:] - dq)  # the law
+        log.append((h, bool(np.any(np.abs(raw) > tau_max * (1 + SATURATION_SHARE)))))
+        return original(self, k, s0, ds, h)
+
+    monkeypatch.setattr(module._Team, "step", step_logged)
+    r = simulate(scenario, method, scale, rate=rate, step=step)
+    n_sub = round(float(np.max(np.diff(r.t))) / r.step)
+    assert len(log) == (r.t.size - 1) * n_sub  # every step was seen
+    return r, log, n_sub
+
+
+@pytest.mark.parametrize("case, method, scale, duration", [
+    ("some", DEFAULT_METHOD, 0.7, 2.5),  # P5 short of its QP around t ≈ 1 s
+    ("none", DEFAULT_METHOD, 1.0, 1.0),
+    ("all", DEFAULT_METHOD, 0.05, 0.25),  # τ' alone is 10 × the limits
+])
+def test_saturated_time_counts_the_steps_that_start_saturated(monkeypatch, case, method,
+                                                              scale, duration):
+    from allocator.check.simulate import SATURATION_TOL
+
+    assert SATURATION_TOL == SATURATION_SHARE
+    r, log, n_sub = _instrumented(monkeypatch, paper(duration), method, scale, 20.0, 0.005)
+    assert n_sub == 10  # steps between samples: the check is finer than the samples
+    count = sum(sat for _, sat in log)
+    assert r.saturated_time == pytest.approx(sum(h for h, sat in log if sat), rel=1e-12,
+                                             abs=0.0)
+    assert r.saturated_time == pytest.approx(r.step * count, rel=1e-9, abs=0.0)
+    if case == "some":
+        assert 0 < count < len(log)
+        # not whole sample intervals: some interval has steps of both kinds
+        per_interval = np.array([s for _, s in log]).reshape(-1, n_sub).sum(axis=1)
+        assert ((per_interval > 0) & (per_interval < n_sub)).any()
+    elif case == "none":
+        assert count == 0 and r.saturated_time == 0.0
+        assert r.peak_utilisation <= 1.0
+    else:
+        assert count == len(log)
+        assert r.saturated_time == pytest.approx(r.t[-1] - r.t[0], rel=1e-9)
+        assert r.saturated_time == pytest.approx(duration, rel=1e-9)
+
+
+def test_saturated_time_from_the_published_samples_at_one_step_per_sample():
+    """Step = sample period: each step starts at a sample, whose torque the run reports.
+
+    Only the public outputs: saturated_time = step × the samples k < S − 1 whose worst
+    utilisation before clipping, max_j |τ_j| / τ_max,j, exceeds 1 + 1e-9.
+    """
+    rate = 200.0  # [Hz]: one 5 ms step per sample interval
+    r = simulate(paper(1.25), "K0", 1.0, rate=rate, step=1 / rate)
+    assert round(float(np.max(np.diff(r.t))) / r.step) == 1
+    assert r.step == pytest.approx(1 / rate, rel=1e-9)
+    worst = r.utilisation_before.max(axis=1)[:-1]  # the last sample starts no step
+    assert np.min(np.abs(worst - (1 + SATURATION_SHARE))) > 1e-9  # no start on the edge
+    starts = int(np.sum(worst > 1 + SATURATION_SHARE))
+    assert 0 < starts < worst.size
+    assert r.saturated_time == pytest.approx(r.step * starts, rel=1e-9, abs=0.0)

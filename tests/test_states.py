@@ -40,6 +40,13 @@ def _short(scenario, duration, rate):
     return dataclasses.replace(scenario, trajectory=traj)
 
 
+# Two computations of the same states by different code (batched Newton and adam/CasADi's
+# dynamics against Pinocchio's, converged to IK_TOL): their rounding differs, in another
+# order of the same products; entries reach ~10 N·m, so 1e-11 is ~100 ulp of them (the
+# largest gap measured here, 1.2e-13 at 1 kHz).
+CROSS_TOL = 1e-11
+
+
 def _gap(a, b) -> float:
     """Largest |a − b| over every per-arm array and the shared arrays of two Samples."""
     gaps = [np.abs(x - y).max() for f in FIELDS for x, y in zip(getattr(a, f), getattr(b, f))]
@@ -85,7 +92,7 @@ def test_fast_equals_reference_on_the_paper(paper_pair, no_redo):
     s, arms, ref = paper_pair
     fast = build_samples(s, arms=arms)
     assert len(fast) == len(ref) == 301
-    assert _gap(fast, ref) < 1e-12
+    assert _gap(fast, ref) < CROSS_TOL
     assert max(np.abs(dq).max() for dq in fast.dq) > 1e-2  # the arms do move
     shipped = build_samples(s, arms=arms, engine="reference")
     gap_q = max(np.abs(a - b).max() for a, b in zip(shipped.q, fast.q))
@@ -97,7 +104,7 @@ def test_fast_equals_reference_at_1khz(paper_scenario, no_redo):
     s = _short(paper_scenario, 0.5, 1000.0)
     arms = load_arms(s)
     fast = build_samples(s, arms=arms)
-    assert _gap(fast, _converged_reference(s, arms)) < 1e-12
+    assert _gap(fast, _converged_reference(s, arms)) < CROSS_TOL
     shipped = build_samples(s, arms=arms, engine="reference")
     gaps = np.max([np.abs(a - b).max(axis=1) for a, b in zip(shipped.q, fast.q)], axis=0)
     assert gaps[0] < 1e-9 and gaps[1:].max() < 1e-12  # only the LM from the seed stops early
@@ -116,7 +123,7 @@ def test_fast_equals_reference_on_six_joint_spatial_arms(no_redo):
     models = load_arms(s)
     assert [m.n for m in models] == [6, 6] and s.d == 6
     fast = build_samples(s, arms=models)
-    assert _gap(fast, _converged_reference(s, models)) < 1e-12
+    assert _gap(fast, _converged_reference(s, models)) < CROSS_TOL
     assert _gap(_concat(list(iter_samples(s, chunk=8, arms=models))), fast) < 1e-12
     assert max(np.abs(dq).max() for dq in fast.dq) > 1e-2
 
@@ -191,7 +198,7 @@ def test_chunks_concatenate_to_build_samples(paper_pair, chunk, no_redo):
     chunks = list(iter_samples(s, chunk=chunk, arms=arms))
     assert all(len(c) == chunk for c in chunks[:-1]) and 1 <= len(chunks[-1]) <= chunk
     assert sum(len(c) for c in chunks) == 301
-    assert _gap(_concat(chunks), ref) < 1e-12
+    assert _gap(_concat(chunks), ref) < CROSS_TOL
 
 
 def test_iter_samples_checks_its_arguments_at_the_call(paper_scenario):
@@ -353,5 +360,6 @@ def test_batched_rotations_are_rodrigues_per_sample():
     rng = np.random.default_rng(8)
     phi = rng.normal(size=(40, 3)) * np.r_[np.full(20, 2.0), np.full(19, 1e-13), 0.0][:, None]
     batch = _expm_so3_batch(phi)
-    assert np.abs(batch - np.array([_expm_so3(p) for p in phi])).max() < 1e-15
+    # the same formula, its norms and products in another order: a few ulp of entries ≤ 1
+    assert np.abs(batch - np.array([_expm_so3(p) for p in phi])).max() < 8 * np.finfo(float).eps
     assert np.allclose(batch[:20] @ batch[:20].transpose(0, 2, 1), np.eye(3), atol=1e-14)

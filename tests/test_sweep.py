@@ -8,12 +8,12 @@ import signal
 import subprocess
 import sys
 import time
+import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
 import tomli_w
-import tomllib
 
 from allocator.cli import main
 from allocator.errors import ScenarioError
@@ -922,7 +922,10 @@ def test_an_unbounded_point_is_the_best_and_u_star_is_judged_by_its_largest_valu
         want = run_study(_scenario_with(short, key), rate=5.0)
         u = want.columns["u_opt"]
         assert r["u_opt_max"] == pytest.approx(u.max(), abs=1e-12)
-        assert r["u_opt_t_at_max"] == want.t[int(np.argmax(u))]
+        # the first sample within 1e-9 (relative) of the largest: at a still point every
+        # sample holds the same u* to a solver's rounding, and the first one is named
+        tie = u >= u.max() - 1e-9 * max(1.0, abs(u.max()))
+        assert r["u_opt_t_at_max"] == want.t[np.flatnonzero(tie)[0]]
         if key != (0.0, 0.0):
             assert r["lambda_opt_min"] == pytest.approx(want.columns["lambda_opt"].min(),
                                                         rel=1e-12)

@@ -18,11 +18,11 @@ import numpy as np
 import pytest
 
 from allocator.cli import main
-from allocator.errors import ScenarioError
+from allocator.errors import ScenarioError, SelfSupportWarning
 from allocator.scene.scenario import load_scenario
 from allocator.sweep import load_sweep, parse_sweep, read_table, run_sweep
 from allocator.sweep.outputs import summary
-from allocator.sweep.run import failed_row
+from allocator.sweep.run import evaluate_point, failed_row
 from allocator.sweep.spec import study_inputs
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -377,6 +377,41 @@ def test_a_nan_statistic_has_its_reason_in_the_row(base_file, tmp_path):
     assert ok["reason"] == "" and ok["K1_infeasible"] == 0
     t = read_table(tmp_path / "out")
     assert t.column("reason").to_pylist() == [low["reason"], ""]
+
+
+def test_a_point_infeasible_at_some_samples_only_has_nan_worst_at_its_first_one(base_file,
+                                                                              tmp_path):
+    """arm1 at 0.4 N·m holds itself at t = 0 only: K0 and K1 are NaN from the second sample on.
+
+    The reference is the study of the same scenario edited by hand: its worst is NaN (not
+    the minimum of the finite samples), its time the first NaN sample's (not the last,
+    not t[0], not the finite minimum's), and its count the number of NaN samples.
+    """
+    from allocator.study import run_study
+
+    metrics = ("K0", "K1")
+    sp = spec(base_file, f'metrics={json.dumps(list(metrics))}\nrate=5.0\n[[axes]]\n'
+              'key="arms.arm1.torque_limit"\nvalues=[0.4]\n')
+    row = evaluate_point(sp, sp.points[0])  # its warnings go to the row's error
+    hand = tmp_path / "hand.toml"
+    hand.write_text(scenario_text(tl1="0.4"))
+    with pytest.warns(SelfSupportWarning):
+        study = run_study(load_scenario(hand), rate=5.0, metrics=metrics)
+    assert row["status"] == "ok", row["error"]
+    for m in metrics:
+        v = study.columns[m]
+        bad = np.isnan(v)
+        assert bad.any() and np.isfinite(v).any(), m  # infeasible at some samples only
+        first = int(np.flatnonzero(bad)[0])
+        # the readings a wrong rule would give all differ from the first NaN's time
+        assert first > 0 and first != int(np.flatnonzero(bad)[-1]), m
+        assert study.t[first] != study.t[int(np.nanargmin(v))], m
+        assert np.isnan(row[f"{m}_min"]), (m, row[f"{m}_min"])
+        assert row[f"{m}_t_at_min"] == float(study.t[first]), m
+        assert row[f"{m}_infeasible"] == int(bad.sum()), m
+        assert row[f"{m}_mean"] == pytest.approx(float(v[~bad].mean()), rel=1e-12), m
+        assert f"{m}: infeasible at {int(bad.sum())} of {v.size} samples, first at " \
+               f"t = {float(study.t[first]):.4g} s" in row["reason"], m
 
 
 def test_point_data_leave_the_base_scenario_untouched(base_file):

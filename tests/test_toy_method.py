@@ -9,11 +9,11 @@ scaled by 0.9 by hand.
 from __future__ import annotations
 
 import dataclasses
+import tomllib
 
 import numpy as np
 import pytest
 import tomli_w
-import tomllib
 
 from allocator.arms.states import build_samples
 from allocator.cli import main

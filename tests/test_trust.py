@@ -12,11 +12,11 @@ import io
 import os
 import signal
 import stat
+import tomllib
 
 import numpy as np
 import pinocchio as pin
 import pytest
-import tomllib
 from hypothesis import given, settings
 from hypothesis import strategies as st
 

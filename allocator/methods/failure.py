@@ -39,7 +39,7 @@ from ..fast.lp import P4Data, P5Data
 from ..fast.stacked import stack, team_of
 from ..programs.certify import Certification, certify_wrenches
 from ..programs.failure import drop_arm, limp_balance, limp_load
-from ..sample import Samples
+from ..sample import Samples, first_minimum
 from ..solvers.warm import OPTIMAL, outcome_names
 
 MODES = ("release", "limp")
@@ -153,7 +153,9 @@ def failure_summary(study: FailureStudy) -> dict[str, Any]:
     λ ≥ 1 (to `SURVIVE_TOL`) with a certified allocation; an arm whose mode is refused
     everywhere (``reason``) has ``min_lambda`` and ``survives`` None and is left out of
     the worst. The task survives a mode if it survives the failure of every arm for
-    which the mode is defined; the worst arm is an infeasible one, else the smallest λ.
+    which the mode is defined; the worst arm is an infeasible one, else the smallest λ
+    (the first of ties within `allocator.sample.TIE_TOL`, as ``t_at_min`` is the first
+    sample at the minimum: `allocator.sample.first_minimum`).
     """
     out: dict[str, Any] = {}
     for mode in MODES:
@@ -170,7 +172,8 @@ def failure_summary(study: FailureStudy) -> dict[str, Any]:
                 continue
             infeasible = np.isnan(lam) & ~undefined
             v = np.where(infeasible, -np.inf, np.where(undefined, np.inf, lam))
-            k = int(np.argmin(v))
+            k = first_minimum(v)  # the first infeasible sample, else the first at min λ
+            assert k is not None
             status = ("infeasible" if infeasible.any() else
                       "unbounded" if np.isposinf(v[k]) else "ok")
             rank[name] = float(v[k])
@@ -179,7 +182,9 @@ def failure_summary(study: FailureStudy) -> dict[str, Any]:
                           "infeasible": int(infeasible.sum()),
                           "unbounded": int(np.isposinf(lam).sum()),
                           "survives": bool(np.all(cert | undefined)), "reason": reason}
-        worst = min(rank, key=lambda a: rank[a]) if rank else None
+        # the first arm (in the team's order) at the smallest λ, ties within `TIE_TOL`
+        at = first_minimum(np.array(list(rank.values()))) if rank else None
+        worst = None if at is None else list(rank)[at]
         out[mode] = {"worst_arm": worst,
                      "min_lambda": None if worst is None else arms[worst]["min_lambda"],
                      "t_at_min": None if worst is None else arms[worst]["t_at_min"],

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ArgumentError, OutputError
-from ..sample import Samples
+from ..sample import Samples, first_minimum
 from ..scene.scenario import Scenario, rpy_matrix
 
 DEFAULT_METHOD = "lambda_opt"
@@ -135,9 +135,13 @@ def closed_form_series(samples: Samples) -> dict[str, np.ndarray]:
 
 
 def worst_instant(samples: Samples) -> int:
-    """Index of the sample where K1 is smallest (first of ties; NaN counts as worst)."""
+    """Index of the sample where K1 is smallest (NaN counts as worst; `first_minimum`).
+
+    The first of ties within `allocator.sample.TIE_TOL`, as the study's ``t_at_min``.
+    """
     k1 = closed_form_series(samples)["K1"]
-    return int(np.argmin(np.where(np.isfinite(k1), k1, -np.inf)))
+    k = first_minimum(np.where(np.isnan(k1), -np.inf, k1))
+    return 0 if k is None else k
 
 
 def team_frames(scenario: Scenario, samples: Samples, motion: Any, indices: list[int],

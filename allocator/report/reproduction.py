@@ -13,6 +13,7 @@ import numpy as np
 
 from ..methods.registry import METHODS
 from ..programs.closed_form import RULES
+from ..sample import first_maximum
 from ..scene.scenario import Scenario, load_scenario
 from ..study import StudyResult, run_study
 from .files import staged_dir, write_csv, write_json, write_text
@@ -198,7 +199,7 @@ def reproduction_markdown(scenario_path: str | Path) -> str:
             f"| `{name}` | {rule.doc} | {col.min():.4f} | {col.mean():.4f} | "
             f"{_pct(col.min(), P['K1_min'])} | {below.sum()} of {len(col)} | "
             f"{_below_intervals(res.t, below)} |")
-    worst = int(np.argmax(K0 - K1))
+    worst = first_maximum(K0 - K1) or 0  # the first cycle's, as every time at an extreme
     gap, closest = best if best is not None else (float("nan"), "none")
     lines += [
         "",

@@ -15,11 +15,10 @@ from __future__ import annotations
 
 import copy
 import re
+import tomllib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
-
-import tomllib
 
 from ..errors import ScenarioError, suggest
 

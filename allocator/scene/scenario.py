@@ -11,13 +11,13 @@ from __future__ import annotations
 import json
 import math
 import re
+import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import tomllib
 
 from ..errors import ScenarioError, close_match, suggest
 from .ranges import out_of_range

@@ -71,19 +71,37 @@ def solve(program: Program, time_limit: float | None = None, max_iter: int | Non
             h.run()
         except Exception as e:  # highspy raises HighsError on malformed models
             raise SolverFailed(NAME, type(e).__name__, program, str(e)) from e
+    either = highspy.HighsModelStatus.kUnboundedOrInfeasible
     status = h.getModelStatus()
-    if status == highspy.HighsModelStatus.kUnboundedOrInfeasible and "presolve" not in opts:
+    if status == either:
         h.setOptionValue("presolve", "off")  # presolve cannot tell the two apart; simplex can
         h.run()
         status = h.getModelStatus()
+    outcome, said = OUTCOMES.get(status), h.modelStatusToString(status)
+    if status == either:  # still undecided (the caller allowed it): the rows decide
+        outcome = _rows_feasible(h, program.n)
+        said += f" ({'rows feasible with a zero cost' if outcome == 'unbounded' else 'rows'})"
     ok = status == highspy.HighsModelStatus.kOptimal
     info = h.getInfo()
     x = np.array(h.getSolution().col_value) if ok else None
-    return finish(program, NAME, ok, h.modelStatusToString(status), x,
+    return finish(program, NAME, ok, said, x,
                   info.objective_function_value if ok else None, tb.seconds, ts.seconds,
-                  outcome=OUTCOMES.get(status),
+                  outcome=outcome,
                   iterations=info.simplex_iteration_count + info.qp_iteration_count
                   + info.ipm_iteration_count)
+
+
+def _rows_feasible(h: highspy.Highs, n: int) -> str | None:
+    """The outcome of an LP HiGHS calls "unbounded or infeasible", from its rows alone.
+
+    ``unbounded`` where its rows and bounds hold at some point (the LP with a zero cost
+    has an optimum), ``infeasible`` where they cannot, None where HiGHS cannot tell.
+    """
+    h.changeColsCost(n, np.arange(n, dtype=np.int32), np.zeros(n))
+    h.setOptionValue("allow_unbounded_or_infeasible", False)
+    h.run()
+    return {highspy.HighsModelStatus.kOptimal: "unbounded",
+            highspy.HighsModelStatus.kInfeasible: "infeasible"}.get(h.getModelStatus())
 
 
 BACKEND = Backend(NAME, frozenset({"LP", "QP"}), solve, "pip install highspy")

@@ -40,6 +40,7 @@ from typing import IO, Any
 import numpy as np
 
 from ..errors import AllocatorError, ScenarioError, SelfSupportWarning
+from ..sample import first_maximum, first_minimum
 from .outputs import Rows, worst_stat
 from .spec import Point, SweepSpec, point_scenario_data
 
@@ -143,8 +144,10 @@ def evaluate_point(spec: SweepSpec, point: Point) -> Row:
                 row[f"{m}_t_at_{w}"] = float(result.t[int(np.argmax(nan))])
             elif s.get(w) is not None:  # the study's statistic over the finite samples
                 row[f"{m}_{w}"] = float(s[w])
-                row[f"{m}_t_at_{w}"] = float(s["t_at_min"]) if w == "min" else \
-                    float(result.t[int(np.argmax(np.where(np.isfinite(v), v, -np.inf)))])
+                finite = np.where(np.isfinite(v), v, np.nan)
+                k = first_minimum(finite) if w == "min" else first_maximum(finite)
+                assert k is not None
+                row[f"{m}_t_at_{w}"] = float(result.t[k])
             else:  # ±inf at every sample (+inf: nothing limits the load)
                 row[f"{m}_{w}"] = float(v[0])
                 row[f"{m}_t_at_{w}"] = float(result.t[0])

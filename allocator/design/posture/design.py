@@ -35,6 +35,7 @@ import numpy as np
 
 from ...errors import AllocatorError, ScenarioError
 from ...methods.nlp import ACCEPTED
+from ...sample import first_minimum
 from ...scene.scenario import Scenario
 from ...scene.trajectory import object_motion
 from ..nlp import run_ipopt
@@ -301,7 +302,8 @@ def design_posture(scenario: Scenario, t: float | Sequence[float] | None = None,
         times = np.linspace(t_all[0], t_all[-1], samples)
     else:
         probe = posture_case(scenario, np.linspace(t_all[0], t_all[-1], 11), backend=backend)
-        times = probe.times[[int(np.argmin(evaluate(probe, seeds).lam))]]
+        lam = evaluate(probe, seeds).lam  # its worst instant: the first at min λ, NaN worst
+        times = probe.times[[first_minimum(np.where(np.isnan(lam), -np.inf, lam)) or 0]]
     timer: dict[str, float] = {}
     t0 = perf_counter()
     case = posture_case(scenario, times, backend=backend, bridge_dt=bridge_dt)
