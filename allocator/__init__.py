@@ -29,7 +29,7 @@ if TYPE_CHECKING:
     from .methods.compare import compare
     from .methods.failure import failure_study
     from .methods.registry import METHODS, evaluate
-    from .programs.polytope import team_polytope
+    from .polytope import team_polytope
     from .sample import Samples
     from .scene.scenario import Scenario, load_scenario, parse_scenario
     from .scene.write import write_scenario
@@ -49,7 +49,7 @@ _HOME = {
     "compare": "methods.compare",
     "StudyResult": "study", "run_study": "study",
     "batch_metrics": "fast.batch", "CapabilityMonitor": "fast.monitor",
-    "failure_study": "methods.failure", "team_polytope": "programs.polytope",
+    "failure_study": "methods.failure", "team_polytope": "polytope",
     # design, the independent check, sweeps
     "DesignResult": "design.goals", "design": "design.goals", "min_time": "design.min_time",
     "ValidationReport": "check.validate", "validate": "check.validate",

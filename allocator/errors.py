@@ -146,7 +146,7 @@ class SelfSupportWarning(UserWarning):
 
 
 class ConditioningWarning(UserWarning):
-    """An arm's grasp Jacobian is ill-conditioned (see `arms.states.WARN_CONDITION`) but usable."""
+    """An arm's grasp Jacobian is ill-conditioned (see `arms.model.WARN_CONDITION`) but usable."""
 
 
 def close_match(name: str, known: Sequence[str]) -> str | None:

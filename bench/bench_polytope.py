@@ -35,8 +35,8 @@ from pathlib import Path
 import numpy as np
 from common import ROOT, fmt, interleaved, paper_samples, ratio, save, stats
 
+from allocator.polytope import arm_polytope, minkowski_sum, team_polytope
 from allocator.programs.load import build_p4
-from allocator.programs.polytope import arm_polytope, minkowski_sum, team_polytope
 from allocator.solvers.dispatch import solve
 
 PANDA = ROOT / "problems" / "dual_panda_box.toml"
@@ -46,7 +46,7 @@ COMMAND = [str(SCRIPT), *ARGS]
 FULL = [sys.executable, "-c", """
 import sys
 from allocator.cli import main
-import allocator.programs.polytope as p
+import allocator.polytope as p
 team = p.team_polytope
 p.team_polytope = lambda s, full=None: team(s, full=True)
 sys.exit(main(sys.argv[1:]))

@@ -18,7 +18,7 @@ LAYERS = (
     {"arms"},
     {"programs"},
     {"solvers"},
-    {"fast"},
+    {"fast", "polytope"},
     {"methods"},
     {"study", "design", "check"},
     {"report"},
@@ -49,19 +49,19 @@ def _type_checking(node: ast.If) -> bool:
     return "TYPE_CHECKING" in ast.unparse(node.test)
 
 
-def _module_level_imports(tree: ast.Module):
-    """Import nodes executed when the module is imported (not in functions, not TYPE_CHECKING)."""
-    stack = list(tree.body)
+def _imports(tree: ast.Module):
+    """Every import node a module can run: at module level and inside functions and classes
+    (a lazy import is a dependency too), not those under ``if TYPE_CHECKING``.
+    """
+    stack: list[ast.AST] = [tree]
     while stack:
         node = stack.pop()
         if isinstance(node, (ast.Import, ast.ImportFrom)):
             yield node
-        elif isinstance(node, ast.If) and not _type_checking(node):
-            stack += node.body + node.orelse
-        elif isinstance(node, ast.Try):
-            stack += node.body + node.orelse + node.finalbody
-            for h in node.handlers:
-                stack += h.body
+        elif isinstance(node, ast.If) and _type_checking(node):
+            stack += node.orelse
+        else:
+            stack += ast.iter_child_nodes(node)
 
 
 def _targets(name: str, node: ast.Import | ast.ImportFrom) -> set[str]:
@@ -82,7 +82,7 @@ def _targets(name: str, node: ast.Import | ast.ImportFrom) -> set[str]:
 
 def _graph() -> dict[str, set[str]]:
     return {name: set().union(*[_targets(name, n) for n in
-                                _module_level_imports(ast.parse(path.read_text()))] or [set()])
+                                _imports(ast.parse(path.read_text()))] or [set()])
             for name, path in MODULES.items()}
 
 
@@ -200,3 +200,33 @@ def test_the_solver_rule_sees_every_form():
                 "def f():\n    import highspy.Highs"):
         assert _solver_uses(ast.parse(src)), src
     assert not _solver_uses(ast.parse("from ..solvers.warm import make_engine\nimport numpy"))
+
+
+def test_the_import_graph_sees_lazy_imports_and_skips_type_checking_ones():
+    """An import inside a function, a method or a try is an edge of the graph (it can
+    fail: the layer rule and the cycle rule read it); one under TYPE_CHECKING is not.
+    """
+    src = ("from typing import TYPE_CHECKING\n"
+           "if TYPE_CHECKING:\n    from ..study import StudyResult\n"
+           "def f():\n    from ..solvers import warm\n"
+           "class C:\n    def m(self):\n        try:\n            from ..fast import lp\n"
+           "        except ImportError:\n            pass\n")
+    found = {n.module for n in _imports(ast.parse(src)) if isinstance(n, ast.ImportFrom)}
+    assert found == {"typing", "solvers", "fast"}
+
+
+MAX_LINES = 600
+# Modules still over MAX_LINES, each at most as long as it is now: the list only shrinks.
+STILL_LONG = {"allocator/cli.py": 731, "allocator/scene/scenario.py": 640,
+              "allocator/design/min_time.py": 637, "allocator/solvers/warm.py": 820,
+              "allocator/sweep/run.py": 607, "allocator/methods/consistent.py": 1370,
+              "allocator/methods/consistent_plane.py": 904}
+
+
+def test_no_module_is_over_600_lines():
+    lines = {str(p.relative_to(LIB.parent)): len(p.read_text(encoding="utf-8").splitlines())
+             for p in LIB.rglob("*.py")}
+    long = {m: n for m, n in lines.items() if n > STILL_LONG.get(m, MAX_LINES)}
+    assert not long, f"over {MAX_LINES} lines (or longer than before): {long}"
+    done = {m for m, n in STILL_LONG.items() if lines.get(m, 0) <= MAX_LINES}
+    assert not done, f"no longer long, take them off STILL_LONG: {sorted(done)}"

@@ -28,7 +28,8 @@ from allocator.errors import ScenarioError
 from allocator.programs.certify import certify_wrenches
 from allocator.programs.closed_form import capability_k1
 from allocator.scene.scenario import ObjectSpec, load_scenario, rpy_matrix
-from allocator.scene.trajectory import law_at, law_times, path_points
+from allocator.scene.time_law import law_at, law_times
+from allocator.scene.trajectory import path_points
 from allocator.scene.write import write_scenario
 from allocator.spatial import grasp_matrix, object_wrench
 

@@ -11,7 +11,7 @@ from scipy.spatial import ConvexHull
 
 from allocator.errors import Infeasible
 from allocator.methods.registry import LP_METHODS, evaluate, series
-from allocator.programs.polytope import (
+from allocator.polytope import (
     Polytope,
     TeamSet,
     arm_polytope,
@@ -423,7 +423,7 @@ def test_flat_points_in_6d_are_no_polytope():
 
 def test_a_missed_facet_in_6d_is_an_error_not_a_smaller_polytope(monkeypatch):
     from allocator.errors import SolverFailed
-    from allocator.programs import polytope
+    from allocator.polytope import hull as polytope
 
     exact = polytope._exact_facets
 
@@ -471,7 +471,7 @@ def test_spatial_arm_sets_wait_for_first_use_but_their_errors_do_not(monkeypatch
     """In 6-D without ``full`` no W_i is enumerated until asked for; then they are
     `arm_polytope`'s, and an arm that cannot hold itself is still an error at once.
     """
-    import allocator.programs.polytope as poly
+    import allocator.polytope.team as poly
 
     s = random_sample(np.random.default_rng(501), 6, (7, 6))
     calls = []

@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from allocator.arms.states import _targets, build_samples
+from allocator.arms.states import build_samples
+from allocator.arms.tracking import _targets
 from allocator.scene.scenario import TrajectorySpec
 from allocator.scene.trajectory import object_motion
 from allocator.spatial import object_wrench

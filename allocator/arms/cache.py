@@ -109,7 +109,7 @@ def _with_spec(base: Any, spec: ArmSpec) -> Any:
 
 
 def cached_arms(scenario: Scenario, keys: list[tuple] | None = None) -> tuple[Any, ...]:
-    """`allocator.arms.states.load_arms` through the model cache (same models, same errors).
+    """`allocator.arms.tracking.load_arms` through the model cache (same models, same errors).
 
     ``keys``: the arms' `arm_key`, if already made.
     """
@@ -161,7 +161,8 @@ def cached_samples(scenario: Scenario, rate: float | None = None) -> Samples:
     Same samples and errors as `build_samples`; the warnings it gave are given again.
     """
     from ..scene.trajectory import motion_at
-    from .states import _check_finite, build_samples, check_rate
+    from .states import build_samples
+    from .tracking import _check_finite, check_rate
 
     check_rate(rate)
     keys = [arm_key(a, scenario.path, f"arms[{i}]") for i, a in enumerate(scenario.arms)]

@@ -47,7 +47,7 @@ from ..spatial import object_wrench
 from .batched import NEWTON_ACCEPT, NEWTON_ITERATIONS, NEWTON_TOL, MappedArm, log3, wrap_into_limits
 from .model import LIMIT_SLACK, SINGULAR_CONDITION, WARN_CONDITION, ArmModel
 from .posture import KKT_CONDITION
-from .states import (
+from .tracking import (
     BRANCH_JUMP,
     GraspTargets,
     _check_finite,

@@ -2,7 +2,7 @@
 
 The path x(s) is the scenario's geometry (`allocator.scene.trajectory.path_points`);
 each arm's q_i(s), q_i′, q_i″ come from the same IK and exact-rate machinery as the
-study (`allocator.arms.states.track` on the path sampled with ṡ = 1, s̈ = 0, whose
+study (`allocator.arms.tracking.track` on the path sampled with ṡ = 1, s̈ = 0, whose
 q̇, q̈ are then q′, q″). The stage constraints are `allocator.programs.min_time`'s.
 
 Three solvers of the same discretisation (K intervals, u_k = s̈ constant on each,
@@ -45,7 +45,8 @@ from ..programs.closed_form import DEFAULT_RULE
 from ..programs.min_time import PathDynamics, StageArrays, stage_arrays
 from ..sample import Samples
 from ..scene.scenario import Scenario
-from ..scene.trajectory import ObjectMotion, law_times, path_length, path_points
+from ..scene.time_law import law_times
+from ..scene.trajectory import ObjectMotion, path_length, path_points
 from ..solvers.ipopt import MIN_TIME_OPTIONS
 from ..solvers.warm import LPArrays, make_engine
 from ..spatial import object_wrench

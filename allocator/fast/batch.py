@@ -133,7 +133,7 @@ def batch_metrics(samples: Samples, rule: str = DEFAULT_RULE, chunk: int = CHUNK
 
     Args:
         samples: the trajectory (`arms.states.build_samples`, or any arrays).
-        rule: the K1 rule (capability.RULES); P2's β is the rule's β.
+        rule: the K1 rule (`closed_form.RULES`); P2's β is the rule's β.
         chunk: samples per fill of the LP data.
         backend: the LP engine, ``"auto"``, ``"daqp"`` or ``"highs"`` (`make_engine`).
         **settings: the engine's settings (DAQP's override `DAQP_SETTINGS`).

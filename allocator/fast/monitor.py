@@ -94,7 +94,7 @@ class CapabilityMonitor:
         tau_max: per arm (n_i,) [N·m].
         d: task dimension, 3 (planar) or 6 (spatial).
         arm_names: per arm, for messages.
-        rule: the K1 rule (capability.RULES); P2's β is the rule's β.
+        rule: the K1 rule (`closed_form.RULES`); P2's β is the rule's β.
         backend: the LP engine per program, ``"auto"`` (DAQP for small programs, HiGHS
             for large ones, batch.make_engine), ``"daqp"`` or ``"highs"``.
         **settings: the engine's settings (DAQP's override batch.DAQP_SETTINGS).

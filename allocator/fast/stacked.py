@@ -121,7 +121,7 @@ def stack_one(sample: Sample) -> Stacked:
 
 
 def scale_limit_segments(bias: np.ndarray, rate: np.ndarray, team: Team) -> np.ndarray:
-    """capability.scale_limit per arm over stacked joints: max k ≥ 0, |bias + k rate| ≤ τ_max.
+    """`closed_form.scale_limit` per arm over stacked joints: max k ≥ 0, |bias + k rate| ≤ τ_max.
 
     Args:
         bias: (S, Σn_i) [N·m].
@@ -135,7 +135,7 @@ def scale_limit_segments(bias: np.ndarray, rate: np.ndarray, team: Team) -> np.n
 
 
 class _Rates:
-    """The parts of capability.scale_limit that depend on the rate only, shared by P0 and P1."""
+    """The parts of `closed_form.scale_limit` that depend on the rate only, shared by P0 and P1."""
 
     def __init__(self, rate: np.ndarray) -> None:
         absr = np.abs(rate)
@@ -197,7 +197,7 @@ def self_supporting(st: Stacked, team: Team) -> np.ndarray:
 
 def closed_forms(st: Stacked, team: Team, rule: str = DEFAULT_RULE,
                  with_k1: bool = True) -> ClosedForms:
-    """k_i of P0 and of P1 (named rule of capability.RULES) at every sample of ``st``.
+    """k_i of P0 and of P1 (named rule of `closed_form.RULES`) at every sample of ``st``.
 
     P1's counter-wrench is h_Δ = (0, −t_Δ), t_Δ = (Σ β_i r_i) × f_o. Without
     ``with_k1`` only what P2 needs is computed (``k1`` is then NaN). As in

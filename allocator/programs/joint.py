@@ -55,13 +55,13 @@ def as_samples(sample: Sample) -> Samples:
 
 
 def rule_beta(sample: Sample, rule: str = DEFAULT_RULE) -> np.ndarray:
-    """β of a named rule of capability.RULES (default: β ∝ k from P0), shape (N,)."""
+    """β of a named rule of `closed_form.RULES` (default: β ∝ k from P0), shape (N,)."""
     _, beta = rule_coefficients(rule, capability_p0(as_samples(sample)))
     return beta[0]
 
 
 def t_delta(sample: Sample, beta: np.ndarray) -> np.ndarray:
-    """t_Δ = (Σ β_i r_i) × f_o, shape (3,) [N·m] (capability.disturbance_moment)."""
+    """t_Δ = (Σ β_i r_i) × f_o, shape (3,) [N·m] (`closed_form.disturbance_moment`)."""
     return disturbance_moment(as_samples(sample), np.asarray(beta, float)[None])[0]
 
 

@@ -401,7 +401,7 @@ def plot_polytope(fig: Any, tp: Any, k1: float, planar: bool, name: str = "",
     """
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-    from ..programs.polytope import coordinate_section
+    from ..polytope import coordinate_section
 
     u, lam = tp.task, tp.exit_scale
     panels = 2 if planar else 3
@@ -473,7 +473,7 @@ def plot_polytope(fig: Any, tp: Any, k1: float, planar: bool, name: str = "",
 
 def polytope_at(scenario: Scenario, t: float | None = None) -> tuple[Any, float, float]:
     """(`TeamPolytope`, K1, t [s]) at t (default: the worst instant of K1)."""
-    from ..programs.polytope import team_polytope
+    from ..polytope import team_polytope
 
     samples, _ = samples_through(scenario, t)
     k = len(samples) - 1 if t is not None else worst_instant(samples)

@@ -21,6 +21,7 @@ import numpy as np
 
 from ..errors import ScenarioError, close_match, suggest
 from .ranges import out_of_range
+from .time_law import law_times
 
 # Most samples a study may have. Measured on the 2-core machine with
 # bench/bench_sample_cost.py (results/sample_cost.json, `cap`): build_samples + run_study
@@ -466,8 +467,6 @@ def _trajectory(r: _Reader, base_dir: Path = Path(".")) -> TrajectorySpec:
     time_law = r.string("time_law", default=laws[0], choices=laws)
     law, law_file = _law_table(r, base_dir) if time_law == "table" else (None, "")
     if law is not None:
-        from .trajectory import law_times
-
         t_end = float(law_times(law)[-1])
         if r.has("duration") and abs(r.number("duration", positive=True) - t_end) > \
                 1e-6 * t_end:

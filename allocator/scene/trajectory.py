@@ -13,6 +13,7 @@ import numpy as np
 from ..errors import ScenarioError
 from ..spatial import skew
 from .scenario import TrajectorySpec, rpy_matrix, sample_count
+from .time_law import law_at
 
 _PLANE_AXES = {"xz": (0, 2), "xy": (0, 1), "yz": (1, 2)}
 
@@ -215,30 +216,6 @@ def path_points(spec: TrajectorySpec, s: np.ndarray) -> PathPoints:
         w1 = np.zeros(3)  # a line's object keeps its orientation along a tabulated law
     rotation = np.stack([_expm_so3(w1 * sk) @ R0 for sk in s])
     return PathPoints(s, p, rotation, d1, d2, np.tile(w1, (s.size, 1)))
-
-
-def law_times(law: np.ndarray) -> np.ndarray:
-    """t_k at the grid points of a tabulated law (s_k, ṡ_k, s̈_k) [s].
-
-    s̈ is constant on [s_k, s_{k+1}], so ṡ is linear in t there and the interval
-    takes Δt_k = 2 (s_{k+1} − s_k) / (ṡ_k + ṡ_{k+1}), exactly.
-    """
-    s, v = law[:, 0], law[:, 1]
-    with np.errstate(divide="ignore"):
-        dt = 2.0 * np.diff(s) / (v[:-1] + v[1:])
-    return np.concatenate([[0.0], np.cumsum(dt)])
-
-
-def law_at(law: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """s(t), ṡ(t), s̈(t) of a tabulated law at times t [s] (clipped to [0, t_end])."""
-    tk = law_times(law)
-    t = np.clip(np.asarray(t, float), 0.0, tk[-1])
-    k = np.clip(np.searchsorted(tk, t, side="right") - 1, 0, len(tk) - 2)
-    tau = t - tk[k]
-    u = law[k, 2]
-    sd = np.maximum(law[k, 1] + u * tau, 0.0)
-    s = np.minimum(law[k, 0] + law[k, 1] * tau + 0.5 * u * tau**2, law[k + 1, 0])
-    return s, sd, u
 
 
 def table_motion(spec: TrajectorySpec, t: np.ndarray) -> ObjectMotion:

@@ -243,7 +243,7 @@ def optimise_grasps(scenario: Scenario, arms: tuple[str, ...] | None = None,
         arms: names of the arms whose grasps move (default: all).
         metric: ``"lambda"`` or ``"K1"``.
         per_cycle: design samples per cycle (`cycle_scenario`).
-        rule: K1's α/β rule (capability.RULES).
+        rule: K1's α/β rule (`closed_form.RULES`).
         angle_max_deg: see `grasp_design`.
         margin: see `grasp_design`.
         grid_points: points per variable of the brute-force grid (None: no grid).
