@@ -100,11 +100,7 @@ def _with_spec(base: Any, spec: ArmSpec) -> Any:
     """The cached model with ``spec``'s torque limit and grasp (a shallow copy)."""
     arm = copy.copy(base)
     arm.spec = spec
-    tl = np.asarray(spec.torque_limit, dtype=float)
-    if tl.ndim and tl.size != arm.n:
-        raise arm._fail("torque_limit", f"has {tl.size} entries, arm '{arm.name}' has "
-                        f"{arm.n} free joints ({', '.join(arm.joint_names)})")
-    arm.tau_max = np.broadcast_to(tl, (arm.n,)).astype(float)  # [N·m]
+    arm.tau_max = arm.torque_limits(spec)  # [N·m]
     return arm
 
 

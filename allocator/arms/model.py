@@ -97,14 +97,22 @@ class ArmModel:
         self.joint_names = tuple(self.model.names[1:])
         self.lower = self.model.lowerPositionLimit.copy()
         self.upper = self.model.upperPositionLimit.copy()
+        self.tau_max = self.torque_limits(spec)  # [N·m]
+        self.rotation_base_to_world = rpy_matrix(spec.base_rpy_deg)
+        self.position_base_in_world = self._base_position(spec)
+        self._check_seed_units(spec)
+
+    def torque_limits(self, spec: ArmSpec) -> np.ndarray:
+        """τ_max [N·m] per free joint from ``spec.torque_limit`` (one value, or one a joint).
+
+        Raises:
+            ScenarioError: a list whose length is not the arm's number of free joints.
+        """
         tl = np.asarray(spec.torque_limit, dtype=float)
         if tl.ndim and tl.size != self.n:
             raise self._fail("torque_limit", f"has {tl.size} entries, arm '{self.name}' has "
                              f"{self.n} free joints ({', '.join(self.joint_names)})")
-        self.tau_max = np.broadcast_to(tl, (self.n,)).astype(float)  # [N·m]
-        self.rotation_base_to_world = rpy_matrix(spec.base_rpy_deg)
-        self.position_base_in_world = self._base_position(spec)
-        self._check_seed_units(spec)
+        return np.broadcast_to(tl, (self.n,)).astype(float)
 
     def _check_seed_units(self, spec: ArmSpec) -> None:
         """An ik_seed entry must lie in its joint's limits (up to a full turn).

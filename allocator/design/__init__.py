@@ -4,6 +4,7 @@
 - `samples`: the design samples and the capability series they are judged by;
 - `nlp`: the shared CasADi pieces (symbolic wrenches, the λ* / K1 constraints);
 - `period`: the shortest period (or highest line speed) with capability ≥ 1;
+- `min_time`: P6, the fastest time law along the path (`path`: the path's dynamics);
 - `grasp/`: grasp points on the object's boundary (`variables`, `optimise`);
 - `posture/`: redundant arms' postures (`pipeline`, `nlp`, `search`, `design`).
 

@@ -41,9 +41,9 @@ from .stacked import (
     ClosedForms,
     Stacked,
     Team,
+    arms_self_supporting,
     closed_forms,
     scale_limit_segments,
-    self_supporting,
     stack,
     stack_one,
     team_of,
@@ -144,7 +144,7 @@ def batch_metrics(samples: Samples, rule: str = DEFAULT_RULE, chunk: int = CHUNK
     times["stack"] = perf_counter() - t0
     t0 = perf_counter()
     cf = closed_forms(st, team, rule)
-    supported = np.asarray(self_supporting(st, team).all(axis=1))
+    supported = np.asarray(arms_self_supporting(st, team).all(axis=1))
     times["closed_forms"] = perf_counter() - t0
     S, size = len(st), max(1, min(chunk, len(st)))
     runs = {}

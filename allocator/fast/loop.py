@@ -40,7 +40,7 @@ from ..solvers.warm import (
     solve_rows,
 )
 from .lp import LPData, P4Data, P5Data, make_engine
-from .stacked import CHUNK, ClosedForms, Stacked, self_supporting, stack, team_of
+from .stacked import CHUNK, ClosedForms, Stacked, arms_self_supporting, stack, team_of
 
 __all__ = ["CHUNK", "LPSeries", "LambdaSeries", "lambda_allocation", "lambda_allocation_at",
            "lambda_series", "lp_series", "needs_p5", "nominal_series", "per_arm_infeasible",
@@ -223,7 +223,7 @@ def lambda_series(samples: Samples, backend: str = "auto", chunk: int = CHUNK,
     team, st = team_of(samples), stack(samples)
     S, N, d = len(samples), team.n_arms, team.d
     size = max(1, min(chunk, S))
-    supported = np.asarray(self_supporting(st, team).all(axis=1))
+    supported = np.asarray(arms_self_supporting(st, team).all(axis=1))
     d4 = P4Data(team, size)
     p4 = lp_series(d4, stacked_fill(d4, st), S, backend, **settings)
     need = needs_p5(p4.code, supported)

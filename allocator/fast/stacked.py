@@ -15,7 +15,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import AllocatorError
-from ..programs.closed_form import DEFAULT_RULE, RATE_EPS, rule_coefficients
+from ..programs.closed_form import (
+    DEFAULT_RULE,
+    RATE_EPS,
+    joints_self_supporting,
+    rule_coefficients,
+)
 from ..sample import Sample, Samples
 
 CHUNK = 2048  # samples whose LP data the fast engine holds at once (bounds memory)
@@ -160,7 +165,7 @@ class _Rates:
         k_lo = np.maximum(np.maximum.reduceat(lower, team.starts, axis=1), 0.0)
         feasible = k_hi >= k_lo
         if not self.all_active:
-            idle = ~self.active & (np.abs(bias) > team.tau_max * (1 + 1e-12))
+            idle = ~self.active & ~joints_self_supporting(bias, team.tau_max)
             feasible &= ~np.logical_or.reduceat(idle, team.starts, axis=1)
         return np.where(feasible, k_hi, np.nan)
 
@@ -173,7 +178,7 @@ class ClosedForms:
         k0, k1: (S, N) k_i of P0 and of P1 under the rule. alpha, beta: (S, N) the rule's α, β.
         rate: (S, Σn_i) a = J_iᵀ h_o^d. counter: (S, Σn_i) c = J_iᵀ h_Δ [N·m].
         t_delta: (S, 3) t_Δ = (Σ β_i r_i) × f_o [N·m].
-        supported: (S, N) bool, arm i moves itself (`self_supporting`).
+        supported: (S, N) bool, arm i moves itself (`arms_self_supporting`).
     """
 
     k0: np.ndarray
@@ -186,12 +191,9 @@ class ClosedForms:
     supported: np.ndarray
 
 
-SELF_SUPPORT_SLACK = 1e-12  # |τ'_ij| ≤ τ_max,ij (1 + this), as programs.closed_form.self_supporting
-
-
-def self_supporting(st: Stacked, team: Team) -> np.ndarray:
-    """(S, N) bool: arm i moves itself, |τ'_i| ≤ τ_max,i (programs.closed_form.self_supporting)."""
-    ok = np.abs(st.bias) <= team.tau_max * (1 + SELF_SUPPORT_SLACK)
+def arms_self_supporting(st: Stacked, team: Team) -> np.ndarray:
+    """(S, N) bool: arm i moves itself, `closed_form.joints_self_supporting` on every joint."""
+    ok = joints_self_supporting(st.bias, team.tau_max)
     return np.asarray(np.logical_and.reduceat(ok, team.starts, axis=1))
 
 
@@ -201,12 +203,12 @@ def closed_forms(st: Stacked, team: Team, rule: str = DEFAULT_RULE,
 
     P1's counter-wrench is h_Δ = (0, −t_Δ), t_Δ = (Σ β_i r_i) × f_o. Without
     ``with_k1`` only what P2 needs is computed (``k1`` is then NaN). As in
-    programs.closed_form, k_i is NaN where arm i cannot move itself (`self_supporting`).
+    programs.closed_form, k_i is NaN where arm i cannot move itself (`arms_self_supporting`).
     """
     h = st.wrench_object
     rate = (st.Jt @ h[:, :, None])[:, :, 0]  # a = J_iᵀ h_o^d [N·m]
     rates = _Rates(rate)
-    supported = self_supporting(st, team)
+    supported = arms_self_supporting(st, team)
     k0 = rates.limit(st.bias, team)
     if not supported.all():
         k0 = np.where(supported, k0, np.nan)

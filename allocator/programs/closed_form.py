@@ -21,6 +21,7 @@ from ..sample import Samples
 from ..spatial import force_part, moment_wrench
 
 RATE_EPS = 1e-12  # |a_j| below which a joint does not limit k [N·m]
+SELF_SUPPORT_SLACK = 1e-12  # |τ'_ij| ≤ τ_max,ij (1 + this): an arm at its limit moves itself
 
 
 def scale_limit(bias: np.ndarray, rate: np.ndarray, tau_max: np.ndarray) -> np.ndarray:
@@ -49,7 +50,7 @@ def scale_limit(bias: np.ndarray, rate: np.ndarray, tau_max: np.ndarray) -> np.n
         lower = np.where(active, (-tau_max - shifted) / np.abs(rate), -np.inf)
     k_hi = upper.min(axis=-1)
     k_lo = np.maximum(lower.max(axis=-1), 0.0)
-    idle_violated = np.any(~active & (np.abs(bias) > tau_max * (1 + 1e-12)), axis=-1)
+    idle_violated = np.any(~active & ~joints_self_supporting(bias, tau_max), axis=-1)
     feasible = (k_hi >= k_lo) & ~idle_violated
     return np.where(feasible, k_hi, np.nan)
 
@@ -70,8 +71,17 @@ def self_supporting(samples: Samples) -> np.ndarray:
     the arm cannot even move itself they are infeasible (FORMULATIONS.md, P0), so
     their k_i is NaN there, never 0 and never a value the task wrench props up.
     """
-    return np.stack([np.all(np.abs(b) <= tm * (1 + 1e-12), axis=1)
+    return np.stack([np.all(joints_self_supporting(b, tm), axis=1)
                      for b, tm in zip(samples.tau_bias, samples.tau_max)], axis=1)
+
+
+def joints_self_supporting(bias: np.ndarray, tau_max: np.ndarray) -> np.ndarray:
+    """Per joint, whether the arm's own motion fits its limit: |τ'| ≤ τ_max (1 + slack).
+
+    The one test of self-support (`SELF_SUPPORT_SLACK`); `self_supporting` reduces it per
+    arm, the stacked engine over its stacked joints, `SelfSupport` reports its ratio.
+    """
+    return np.abs(bias) <= tau_max * (1 + SELF_SUPPORT_SLACK)
 
 
 def capability_p0(samples: Samples) -> np.ndarray:
@@ -208,7 +218,7 @@ class SelfSupport:
 
     def cannot_move_itself(self) -> bool:
         """Whether some arm cannot move itself at some sample."""
-        return bool(np.any(self.ratio > 1 + 1e-12))
+        return bool(np.any(self.ratio > 1 + SELF_SUPPORT_SLACK))
 
     def report(self, joint_names: Sequence[Sequence[str]] | None = None) -> list[str]:
         """One line per arm that cannot move itself somewhere: the joint, the span, the need.
@@ -221,7 +231,7 @@ class SelfSupport:
         lines = []
         S = self.t.size
         for i, name in enumerate(self.arm_names):
-            bad = self.ratio[:, i] > 1 + 1e-12
+            bad = self.ratio[:, i] > 1 + SELF_SUPPORT_SLACK
             if not bad.any():
                 continue
             k = int(np.argmax(self.ratio[:, i]))

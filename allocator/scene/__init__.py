@@ -2,10 +2,12 @@
 
 - `scenario`: `load_scenario` / `parse_scenario` → `Scenario` (`ObjectSpec`,
   `TrajectorySpec`, `ArmSpec`), every check a file can fail;
+- `reader`: one TOML table read key by key, the key path in every error;
 - `keys`: key paths into a scenario's TOML (``arms.*.torque_limit``) and scenarios edited
   by them (`edit_scenario`, ``--set KEY=VALUE``), one parser for sweeps and commands;
 - `write`: a `Scenario` back to TOML (the design programs write their results so);
 - `trajectory`: `object_motion`, the object's pose, twist and acceleration per sample;
+- `time_law`: a tabulated time law's grid times and s, ṡ, s̈ at any time;
 - `models`: ``package://`` robot models shipped by packages (example-robot-data);
 - `ranges`: the physical range of every number a scenario gives;
 - `examples`: the bundled scenarios, found by name.

@@ -41,7 +41,7 @@ import numpy as np
 
 from ..errors import AllocatorError, ScenarioError, SelfSupportWarning
 from ..sample import first_maximum, first_minimum
-from .outputs import Rows, worst_stat
+from .outputs import Rows, nan_reason, worst_stat
 from .spec import Point, SweepSpec, point_scenario_data
 
 Row = dict[str, Any]
@@ -78,34 +78,6 @@ def study_point(scenario: Any, rate: float | None, metrics: tuple[str, ...]) -> 
 
     samples = cached_samples(scenario, rate)
     return run_study(scenario, rate=rate, samples=samples, metrics=metrics)
-
-
-def nan_reason(metric: str, values: np.ndarray, t: np.ndarray, samples: Any) -> str:
-    """Where a metric is not finite, by kind: how many samples, the first time, the cause.
-
-    ``infeasible`` (NaN) is no allocation within the torque limits at that sample; where
-    an arm cannot even move itself (|τ'| > τ_max) the cause names the arm and joint.
-    ``unbounded`` (+inf) is a sample where nothing limits the load.
-    """
-    parts = []
-    for kind, at in (("infeasible", np.isnan(values)), ("unbounded", np.isinf(values))):
-        if not at.any():
-            continue
-        k = int(np.argmax(at))
-        why = "no allocation within the torque limits" if kind == "infeasible" else \
-            "the task wrench loads no joint"
-        if samples is not None and kind == "infeasible":
-            from ..programs.closed_form import SelfSupport
-
-            sup = SelfSupport.of(samples)
-            if (sup.ratio[k] > 1.0).any():
-                i = int(np.argmax(sup.ratio[k]))
-                why = (f"arm '{sup.arm_names[i]}' cannot move itself: joint "
-                       f"{int(sup.joint[k, i])} needs {sup.need[k, i]:.4g} N·m, limit "
-                       f"{sup.limit[k, i]:.4g} N·m")
-        parts.append(f"{kind} at {int(at.sum())} of {values.size} samples, first at "
-                     f"t = {float(t[k]):.4g} s ({why})")
-    return f"{metric}: {'; '.join(parts)}" if parts else ""
 
 
 def _one_line(e: BaseException) -> str:
