@@ -176,7 +176,7 @@ COMMANDS = {
 @pytest.mark.parametrize("command", list(COMMANDS))
 def test_every_command_takes_set_and_gets_the_hand_edited_scenario(command, base_file,
                                                                    tmp_path, monkeypatch):
-    import allocator.cli as cli
+    import allocator.cli.commands as cli  # where the commands look `load` up
 
     seen = []
     real = cli.load

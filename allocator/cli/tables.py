@@ -1,0 +1,42 @@
+"""The command line's tables: the study summary and the task header, as aligned text."""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+def _table(rows: list[list[str]], header: list[str]) -> str:
+    widths = [max(len(r[i]) for r in [header] + rows) for i in range(len(header))]
+    fmt = "  ".join(f"{{:<{w}}}" if i == 0 else f"{{:>{w}}}" for i, w in enumerate(widths))
+    return "\n".join([fmt.format(*header)] + [fmt.format(*r) for r in rows])
+
+
+def summary_table(summary: dict[str, dict[str, float | None]],
+                  certified: dict[str, dict[str, int]] | None = None, n: int = 0) -> str:
+    """The study summary as an aligned text table.
+
+    ``certified`` ({method: {claimed, certified}}, `report.reproduction.certificate_counts`)
+    adds the samples at which each method's answer is certified, out of ``n``;
+    unbounded (+inf) and infeasible (NaN) samples are counted in columns of their own.
+    """
+    def f(x: float | None, digits: int = 4) -> str:
+        return "—" if x is None else f"{x:.{digits}f}"
+
+    certified = certified or {}
+    rows = []
+    for name, s in summary.items():
+        unb, inf = int(s.get("unbounded") or 0), int(s.get("infeasible") or 0)
+        values = [f(s["min"]), f(s["mean"]), f(s["max"]), f(s["t_at_min"], 3)]
+        if s["min"] is None and unb:
+            values = ["+inf", "+inf", "+inf", "—"] if not inf else values
+        c = certified.get(name)
+        rows.append([name, *values, "—" if c is None else f"{c['certified']}/{n}",
+                     str(unb), str(inf)])
+    return _table(rows, ["metric", "min", "mean", "max", "t_at_min [s]", "certified",
+                         "unbounded", "infeasible"])
+
+
+def task_header(scenario: Any, samples: int) -> str:
+    """``name: S samples, planar (d = 3), N arms``."""
+    space = "planar (d = 3)" if scenario.d == 3 else "spatial (d = 6)"
+    return f"{scenario.name}: {samples} samples, {space}, {len(scenario.arms)} arms"
