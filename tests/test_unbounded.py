@@ -220,7 +220,7 @@ def _highs_may_answer_either(monkeypatch) -> list[tuple[bool, object]]:
     """Every HiGHS the LP layer makes from here on may answer "infeasible or unbounded";
     returns the list the arbiter's statuses go to, as (cost nonzero, status) pairs.
     """
-    import allocator.solvers.warm as W
+    import allocator.solvers.engine as W  # where every HiGHS of the layer is made
 
     new, run = W._new_highs, W._ColdHighs._run
     seen: list[tuple[bool, object]] = []

@@ -11,7 +11,9 @@
 - `warm`: the warm LP layer every LP of the project runs on: `LPArrays` filled in place,
   `DaqpEngine` / `HighsEngine` (one base, `WarmEngine`) re-solving it warm, the
   feasibility check, the cold HiGHS that settles every other case, and the outcome of
-  each solve (`OUTCOMES`); `solve_rows` is the one loop over instances.
+  each solve (`OUTCOMES`); `solve_rows` is the one loop over instances. Its front door;
+  the policy and `LPArrays` are in `engine`, the engines beside their backends
+  (`daqp_warm` by `daqp_`, `highs_warm` by `highs_`).
 
 The backends import the program form (`allocator.programs.form`), `allocator.errors`
 and their own package only, as qpsolvers' backends import only its problem and
