@@ -1,4 +1,4 @@
-"""P3′ in the plane by its exact envelope (methods/consistent_plane.py), against others.
+"""P3′ in the plane by its exact envelope (methods/consistent/plane.py), against others.
 
 Each against an independent computation:
 
@@ -18,9 +18,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from allocator.errors import SolverFailed
+from allocator.errors import AllocatorError, SolverFailed
 from allocator.methods import consistent as C
-from allocator.methods import consistent_plane as P
+from allocator.methods.consistent import cuts as CU
+from allocator.methods.consistent import envelope as E
+from allocator.methods.consistent import plane as P
 from allocator.solvers.dispatch import solve
 
 from .problems import random_sample, random_trajectory
@@ -70,7 +72,7 @@ def test_envelope_is_never_below_a_fine_grid_and_is_reached(lower):
         F = int(rng.integers(1, 7))
         cuts = [np.append(v, cap) for v, cap in zip(_random_cuts(rng, F, lower),
                                                       (3.0, 0.0, 1.0, 0.0), strict=True)]
-        ub, at, order, active, into, _ = P.envelope(*(v[None] for v in cuts),
+        ub, at, order, active, into, _ = E.envelope(*(v[None] for v in cuts),
                                                      np.array([-1.0]), np.array([1.0]))
         best = np.max(_grid_bound(*cuts, grid))  # K ≥ 0 always holds
         assert ub[0] >= best - 1e-12
@@ -89,7 +91,7 @@ def test_envelope_is_never_below_a_fine_grid_and_is_reached(lower):
 POLE = 0.3125  # [N·m] a pole inside [−1, 1], exact in binary (5/16): c + d·POLE is 0.0 there
 
 
-def _exact_bound(a, b, c, d, s, band: float = P.ENV_TOL) -> np.ndarray:
+def _exact_bound(a, b, c, d, s, band: float = E.ENV_TOL) -> np.ndarray:
     """The pointwise bound of `envelope`'s docstring in exact rational arithmetic (the cuts'
     and the points' floats as fractions; near a pole a + b s and c + d s cancel, and floats
     would misread them): the least (a + b s)/(c + d s) over the cuts with c + d s > 0, if
@@ -151,7 +153,7 @@ def test_envelope_with_a_pole_inside_the_range(at_pole, side, scaled):
         pole_cut = base * (rng.uniform(0.2, 5.0) if scaled else 1.0)
         a0, b, c0, d = (Fraction(float(v)) for v in pole_cut)
         den = c0 + d * Fraction(POLE)
-        assert abs(den) <= Fraction(P.ENV_TOL) * (abs(c0) + abs(d) * Fraction(POLE))
+        assert abs(den) <= Fraction(E.ENV_TOL) * (abs(c0) + abs(d) * Fraction(POLE))
         rounded += den != 0  # where scaled, c + d·POLE is mostly not 0.0 any more
         F = int(rng.integers(0, 5))
         cuts = [np.r_[v, p0, cap] for v, p0, cap in zip(_random_cuts(rng, F, True), pole_cut,
@@ -167,7 +169,7 @@ def test_envelope_with_a_pole_inside_the_range(at_pole, side, scaled):
         on_near = np.maximum(_exact_bound(*cuts, near),  # the module's pole band
                              _exact_bound(*cuts, near, band=0.0))  # c + d s = 0 only
         for lo, hi in ((-1.0, 1.0), (-1.0, POLE), (POLE, 1.0), (POLE, POLE)):
-            ub, at, _, active, into, _ = P.envelope(*(v[None] for v in cuts), np.array([lo]),
+            ub, at, _, active, into, _ = E.envelope(*(v[None] for v in cuts), np.array([lo]),
                                                     np.array([hi]))
             best = max(np.max(on_grid[(grid >= lo) & (grid <= hi)], initial=-np.inf),
                        np.max(on_near[(near >= lo) & (near <= hi)]))
@@ -206,7 +208,7 @@ def test_envelope_next_to_a_removable_pole_is_its_largest_k():
     pts = np.r_[POLE, POLE + np.geomspace(1e-12, 1.0 - POLE, 200)]
     best = np.max(_exact_bound(*cuts, pts, band=0.0))
     assert best == 1.0 + 2.0 * POLE
-    ub, at, *_ = P.envelope(*(v[None] for v in cuts), np.array([POLE]), np.array([1.0]))
+    ub, at, *_ = E.envelope(*(v[None] for v in cuts), np.array([POLE]), np.array([1.0]))
     assert ub[0] >= best  # valid, today too
     assert ub[0] == pytest.approx(best, abs=1e-9)
 
@@ -224,15 +226,15 @@ def test_along_bounds_from_any_cuts_and_is_the_envelope_from_its_own():
         best = np.max(_grid_bound(*cuts, grid, lower=False))
         q = int(rng.integers(1, 5))  # any cuts
         made_of = np.unique(rng.integers(0, F + 1, q))
-        ub, *_ = P.along(*row, lo, hi, np.where(made_of == F, -2, made_of))
+        ub, *_ = E.along(*row, lo, hi, np.where(made_of == F, -2, made_of))
         assert ub[0] >= best - 1e-12
-        env = P.envelope(*row, lo, hi)
-        shape = P.shape_of(env[5][0][0], env[5][1][0], F)
+        env = E.envelope(*row, lo, hi)
+        shape = E.shape_of(env[5][0][0], env[5][1][0], F)
         if shape is None:  # a piece with no K ≥ 0: the bound is below 0 somewhere
             assert np.min(_grid_bound(*cuts, grid, lower=False)) < 1e-9
             continue
         shaped += 1
-        ub2, at2, *_ = P.along(*row, lo, hi, shape)
+        ub2, at2, *_ = E.along(*row, lo, hi, shape)
         assert ub2[0] == pytest.approx(env[0][0], abs=1e-12)
         assert ub2[0] >= best - 1e-12
     assert shaped >= 20
@@ -257,7 +259,7 @@ def test_cuts_of_any_multipliers_bound_v_and_the_m_form_is_the_alpha_form(seed):
     smp, st, data = _plane(seed, 3, load=3.0, bias=0.9)
     if not C._plane_rows(st, "daqp", "auto")[0]:
         pytest.skip("not a plane sample with a bounded K")
-    nb = P._Numbers(data, C._row_arms(smp))
+    nb = CU._Numbers(data, C._row_arms(smp))
     rng = np.random.default_rng(seed)
     lo, hi = float(data.c.min()), float(data.c.max())
     ss = np.linspace(lo, hi, 41)
@@ -295,14 +297,14 @@ def test_search_equals_the_branch_and_bound_on_random_plane_samples(monkeypatch)
     samples use a phase-1 cut (counted as the cuts added with w = 0), some are infeasible.
     """
     agree = phase1 = infeasible = 0
-    add = P._Half.add
+    add = CU._Half.add
 
     def counted(self, y, s0, w, *args, **kwargs):
         nonlocal phase1
         phase1 += w == 0.0
         return add(self, y, s0, w, *args, **kwargs)
 
-    monkeypatch.setattr(P._Half, "add", counted)
+    monkeypatch.setattr(CU._Half, "add", counted)
     for seed in range(30):
         for n_arms in (2, 3, 4):
             for load, bias in ((1.0, 0.6), (3.0, 0.9), (0.3, 1.2)):
@@ -368,5 +370,5 @@ def test_failed_lps_leave_every_sample_to_the_branch_and_bound(monkeypatch):
 
 def test_unknown_search_is_refused():
     smp = random_sample(0, n_arms=3, d=3)
-    with pytest.raises(C.AllocatorError, match="search"):
+    with pytest.raises(AllocatorError, match="search"):
         C.p3_consistent(smp, search="grid")

@@ -217,8 +217,7 @@ def test_the_import_graph_sees_lazy_imports_and_skips_type_checking_ones():
 
 MAX_LINES = 600
 # Modules still over MAX_LINES, each at most as long as it is now: the list only shrinks.
-STILL_LONG = {"allocator/methods/consistent.py": 1370,
-              "allocator/methods/consistent_plane.py": 904}
+STILL_LONG: dict[str, int] = {}
 
 
 def test_no_module_is_over_600_lines():
