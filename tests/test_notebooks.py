@@ -54,3 +54,24 @@ def test_notebook_pair_is_in_sync(path):
         return [(c.cell_type, c.source.strip()) for c in nb.cells]
 
     assert sources(jupytext.read(paired)) == sources(jupytext.read(path))
+
+
+DRAWS = ("plt.subplots(", "plt.figure(", "plt.show()")  # a cell that makes a figure
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+def test_committed_notebook_shows_every_figure_it_draws(path):
+    """What a reader opening the committed .ipynb sees: every code cell that makes a
+    matplotlib figure carries it as an image output (executed with the inline backend, not
+    one that shows nothing). Re-execute with the inline backend where this fails.
+    """
+    import json
+
+    cells = json.loads(path.with_suffix(".ipynb").read_text(encoding="utf-8"))["cells"]
+    blank = []
+    for i, c in enumerate(cells):
+        source = "".join(c.get("source", ""))
+        if c["cell_type"] == "code" and any(d in source for d in DRAWS):
+            if not any("image/png" in o.get("data", {}) for o in c.get("outputs", [])):
+                blank.append(f"cell {i}: {source.strip().splitlines()[0][:60]}")
+    assert not blank, f"{path.with_suffix('.ipynb').name}: figures missing: {blank}"
