@@ -145,6 +145,10 @@ class SelfSupportWarning(UserWarning):
     """An arm cannot move itself (|τ'_i| > τ_max,i) at some samples: P0–P3′ are infeasible there."""
 
 
+class LimitWarning(UserWarning):
+    """A torque limit above what the arm's URDF says its joint can give (``<limit effort>``)."""
+
+
 class ConditioningWarning(UserWarning):
     """An arm's grasp Jacobian is ill-conditioned (see `arms.model.WARN_CONDITION`) but usable."""
 

@@ -64,3 +64,29 @@ def test_non_finite_values_come_with_a_status_column():
     status = status_columns(cols)
     assert list(status) == ["status_K0"]
     assert status["status_K0"].tolist() == ["ok", "infeasible", "unbounded"]
+
+
+def test_a_run_with_set_writes_to_a_folder_of_its_own(tmp_path, monkeypatch, capsys):
+    """Without --out the plain study writes out/<name>/; one with --set writes elsewhere
+    (out/<name>-set-<8 hex>), the same settings to the same folder, other settings to
+    another, and the plain run's files are left as they were.
+    """
+    import hashlib
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["study", str(PAPER), "--rate", "5", "--metrics", "K0"]) == 0
+    plain = tmp_path / "out" / "paper_omx4" / "summary.json"
+    before = plain.read_bytes()
+    runs = [["object.mass=2.5"], ["object.mass=2.5"], ["object.mass=3.0"]]
+    for settings in runs:
+        argv = ["study", str(PAPER), "--rate", "5", "--metrics", "K0"]
+        for s in settings:
+            argv += ["--set", s]
+        assert main(argv) == 0
+    capsys.readouterr()
+    folders = sorted(p.name for p in (tmp_path / "out").iterdir())
+    want = {f"paper_omx4-set-{hashlib.sha256(s[0].encode()).hexdigest()[:8]}" for s in runs}
+    assert set(folders) == {"paper_omx4"} | want and len(want) == 2
+    assert plain.read_bytes() == before
+    heavy = json.loads((tmp_path / "out" / sorted(want)[0] / "summary.json").read_text())
+    assert heavy["metrics"]["K0"]["min"] != json.loads(before)["metrics"]["K0"]["min"]

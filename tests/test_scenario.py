@@ -156,3 +156,65 @@ def test_set_accepts_different_keys_side_by_side(tmp_path, capsys):
                  "--set", "gravity[2]=-9.5", "--out", str(out)]) == 0
     assert "error" not in capsys.readouterr().err
     assert (out / "summary.json").is_file()
+
+
+def test_a_number_fits_a_per_joint_list_and_nothing_else():
+    """``--set 'arms.*.torque_limit=50.0'`` on a file holding per-joint lists: every joint
+    of every arm takes 50 N·m, as one number in the file would say; a number does not fit
+    a vector that is not per joint (a grasp point), nor a list of the wrong length.
+    """
+    from allocator.scene.keys import apply_settings
+
+    data = tomllib.loads(PANDA.read_text())
+    n = [len(a["torque_limit"]) for a in data["arms"]]
+    assert all(k > 1 for k in n)
+    out = apply_settings(data, ["arms.*.torque_limit=50.0"])
+    assert [a["torque_limit"] for a in out["arms"]] == [[50.0] * k for k in n]
+    assert [len(a["torque_limit"]) for a in data["arms"]] == n  # the input is left as it was
+    s = parse_scenario(out, base_dir=PANDA.parent)
+    assert all(np.all(np.asarray(a.torque_limit) == 50.0) for a in s.arms)
+    one = apply_settings(data, ["arms.left.torque_limit=7"])
+    assert one["arms"][0]["torque_limit"] == [7.0] * n[0]
+    assert one["arms"][1]["torque_limit"] == data["arms"][1]["torque_limit"]
+    for bad in ("arms.left.grasp.point=0.1", "arms.*.torque_limit=[1.0, 2.0]"):
+        with pytest.raises(ScenarioError, match="does not fit"):
+            apply_settings(data, [bad])
+
+
+def test_a_sweep_axis_of_numbers_fits_a_per_joint_list(tmp_path):
+    from allocator.sweep import load_sweep
+    from allocator.sweep.spec import point_scenario_data
+
+    f = tmp_path / "s.toml"
+    f.write_text(f'scenario = "{PANDA}"\nmetrics = ["K0"]\nrate = 5.0\n[[axes]]\n'
+                 'key = "arms.*.torque_limit"\nvalues = [40.0, 60.0]\n')
+    spec = load_sweep(f)
+    for point, tl in zip(spec.points, (40.0, 60.0), strict=True):
+        data = point_scenario_data(spec, point)
+        assert all(a["torque_limit"] == [tl] * 7 for a in data["arms"])
+
+
+def test_a_torque_limit_above_the_urdf_effort_warns_naming_the_joints():
+    """The Panda's URDF says 87 N·m for joints 1–4 and 12 N·m for 5–7: 50 N·m everywhere
+    is above the effort of 5–7 only, and the warning names those; the URDF's own values
+    give no warning.
+    """
+    import warnings
+
+    from allocator.arms.states import load_arms
+    from allocator.errors import LimitWarning
+    from allocator.scene.keys import apply_settings
+
+    data = tomllib.loads(PANDA.read_text())
+    for setting, over in (("arms.*.torque_limit=50.0", {5, 6, 7}), (None, set())):
+        d = apply_settings(data, [setting]) if setting else data
+        s = parse_scenario(d, base_dir=PANDA.parent, path=str(PANDA))
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            load_arms(s)
+        said = [str(w.message) for w in caught if issubclass(w.category, LimitWarning)]
+        assert len(said) == (len(s.arms) if over else 0), said
+        for text in said:
+            named = {j for j in range(1, 8) if f"'panda_joint{j}'" in text}
+            assert named == over, text
+            assert "arms[" in text and "torque_limit" in text

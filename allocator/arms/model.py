@@ -27,6 +27,7 @@ from ..errors import (
     FrameNotFound,
     JointLimitViolated,
     JointNotFound,
+    LimitWarning,
     ScenarioError,
     SingularConfiguration,
     Unreachable,
@@ -112,7 +113,18 @@ class ArmModel:
         if tl.ndim and tl.size != self.n:
             raise self._fail("torque_limit", f"has {tl.size} entries, arm '{self.name}' has "
                              f"{self.n} free joints ({', '.join(self.joint_names)})")
-        return np.broadcast_to(tl, (self.n,)).astype(float)
+        tau_max = np.broadcast_to(tl, (self.n,)).astype(float)
+        effort = np.asarray(self.model.effortLimit, float)[:self.n]
+        over = (effort > 0) & (tau_max > effort * (1 + 1e-12))  # 0: the URDF says nothing
+        if over.any():
+            joints = "; ".join(f"joint '{self.joint_names[j]}' {tau_max[j]:.4g} N·m, its "
+                               f"URDF effort {effort[j]:.4g} N·m" for j in np.flatnonzero(over))
+            where = f"{self._path}: {self._where}.torque_limit" if self._path else \
+                f"arm '{self.name}': torque_limit"
+            warnings.warn(f"{where} is above the URDF's effort limit of arm '{self.name}': "
+                          f"{joints} (the study assumes the drives give it)", LimitWarning,
+                          stacklevel=3)
+        return tau_max
 
     def _check_seed_units(self, spec: ArmSpec) -> None:
         """An ik_seed entry must lie in its joint's limits (up to a full turn).

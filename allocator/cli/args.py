@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, NoReturn
 
 from ..errors import ArgumentError
@@ -88,6 +89,22 @@ def load(args: argparse.Namespace) -> Any:
     return edit_scenario(path, getattr(args, "set", None), rate=getattr(args, "rate", None))
 
 
+def default_out(args: argparse.Namespace, scenario: Any) -> Path:
+    """``out/<scenario name>``, where a command writes without ``--out``.
+
+    A run with ``--set`` edits the scenario, so its files are not the plain scenario's:
+    they go to ``out/<name>-set-<8 hex digits>``, the digits a hash of the settings in
+    their order (the same settings, the same folder), and never overwrite the plain run's.
+    """
+    settings = list(getattr(args, "set", None) or [])
+    if not settings:
+        return Path("out") / scenario.name
+    import hashlib
+
+    digest = hashlib.sha256("\n".join(settings).encode()).hexdigest()[:8]
+    return Path("out") / f"{scenario.name}-set-{digest}"
+
+
 def _check_rate(scenario, rate: float | None) -> None:
     """A ``--rate`` override, checked before any work: finite, > 0, 2 … MAX_SAMPLES samples."""
     from ..arms.states import check_rate
@@ -102,4 +119,5 @@ def add_set_flag(parser: argparse.ArgumentParser) -> None:
     """``--set KEY=VALUE`` (repeatable): edit the scenario by key path, as a sweep's axes do."""
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="set a scenario key before the run, e.g. object.mass=2.5 or "
-                        "'arms.*.torque_limit=1.2' (repeatable; key paths as in sweeps)")
+                        "'arms.*.torque_limit=1.2' (repeatable; key paths as in sweeps); "
+                        "without --out the run writes to out/<name>-set-<hash>")

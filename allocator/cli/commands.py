@@ -9,7 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from ..errors import AllocatorError, ArgumentError, suggest
-from .args import MAX_FRAMES, _check_rate, load
+from .args import MAX_FRAMES, _check_rate, default_out, load
 from .tables import _table, summary_table, task_header
 
 
@@ -22,7 +22,7 @@ def cmd_study(args: argparse.Namespace) -> int:
         from ..study import study_plan
 
         study_plan(args.metrics, "--metrics")  # checked before any work
-    out = output_dir(args.out, Path("out") / scenario.name)  # before any work
+    out = output_dir(args.out, default_out(args, scenario))  # before any work
     _check_rate(scenario, args.rate)
     from ..report.reproduction import certificate_counts, write_study
     from ..study import run_study
@@ -162,7 +162,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     scenario = load(args)
     from ..report.files import output_dir, staged_dir, write_csv, write_json
 
-    out = output_dir(args.out, Path("out") / scenario.name)  # before any work
+    out = output_dir(args.out, default_out(args, scenario))  # before any work
     _check_rate(scenario, args.rate)
     import numpy as np
 
@@ -202,7 +202,7 @@ def cmd_design(args: argparse.Namespace) -> int:
     scenario = load(args)
     from ..report.files import output_dir, staged_dir
 
-    out = output_dir(args.out, Path("out") / scenario.name)  # before any work
+    out = output_dir(args.out, default_out(args, scenario))  # before any work
     options = {}
     if args.goal == "posture":
         options = {k: v for k, v in (("t", args.t), ("samples", args.samples),
@@ -261,7 +261,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     scenario = load(args)  # read the input before importing MuJoCo
     from ..report.files import output_dir
 
-    out = output_dir(args.out, Path("out") / scenario.name)  # before any work
+    out = output_dir(args.out, default_out(args, scenario))  # before any work
     _check_rate(scenario, args.rate)
     from ..check.simulate import (
         DEFAULT_STEP,
@@ -292,7 +292,7 @@ def cmd_draw(args: argparse.Namespace) -> int:
     scenario = load(args)
     from ..report.draw import write_draw
 
-    out = Path(args.out or Path("out") / scenario.name / "draw.png")
+    out = Path(args.out or default_out(args, scenario) / "draw.png")
     frame = write_draw(scenario, out, t=args.t, method=args.method)
     print(f"{scenario.name} at t = {frame.t:.4f} s: " + ", ".join(
         f"{m} = {v:.4f}" for m, v in frame.metrics.items()))
@@ -315,7 +315,7 @@ def cmd_animate(args: argparse.Namespace) -> int:
     _check_rate(scenario, args.rate)
     from ..report.animate import write_animation
 
-    out = Path(args.out or Path("out") / scenario.name / "animation.gif")
+    out = Path(args.out or default_out(args, scenario) / "animation.gif")
     n = write_animation(scenario, out, fps=args.fps, rate=args.rate, method=args.method)
     print(f"wrote {out} ({n} frames)")
     return 0
@@ -326,7 +326,7 @@ def cmd_polytope(args: argparse.Namespace) -> int:
     scenario = load(args)
     from ..report.draw import write_polytope
 
-    out = Path(args.out or Path("out") / scenario.name / "polytope.png")
+    out = Path(args.out or default_out(args, scenario) / "polytope.png")
     tp = write_polytope(scenario, out, t=args.t)
     lam = tp.exit_scale
     exit_ = (f"the task ray leaves it at λ* = {lam:.6f}" if math.isfinite(lam) else

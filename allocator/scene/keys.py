@@ -146,6 +146,20 @@ def assign(data: Any, path: tuple[Step, ...], value: Value) -> None:
     node[path[-1][1]] = copy.deepcopy(value)
 
 
+# Keys where one number stands for every joint (`allocator.scene.scenario.ArmSpec`): a
+# number set where the file holds the per-joint list fits it, every entry taking it.
+PER_JOINT = frozenset({"torque_limit"})
+
+
+def spread(key: str, old: Any, v: Any) -> Any:
+    """``v``, or a number as the per-joint list ``old`` of a `PER_JOINT` key, every entry it."""
+    number = isinstance(v, (int, float)) and not isinstance(v, bool)
+    joints = isinstance(old, list) and bool(old) and all(
+        isinstance(x, (int, float)) and not isinstance(x, bool) for x in old)
+    name = re.split(r"[.\[]", key.rsplit(".", 1)[-1])[0]
+    return [float(v)] * len(old) if number and joints and name in PER_JOINT else v
+
+
 def same_kind(old: Any, v: Any) -> bool:
     """Whether ``v`` may replace ``old``: the same kind, lists of one length entry by entry."""
     if isinstance(old, bool) or isinstance(v, bool):
@@ -172,7 +186,11 @@ def normal(v: Any) -> Value:
 
 
 def check_value(key: str, old: Any, v: Any) -> Value:
-    """``v`` as the value of ``key`` (scenario value ``old``); ValueError if it does not fit."""
+    """``v`` as the value of ``key`` (scenario value ``old``); ValueError if it does not fit.
+
+    A number fits the per-joint list of a `PER_JOINT` key (`spread`).
+    """
+    v = spread(key, old, v)
     if not same_kind(old, v):
         raise ValueError(f"{v!r} does not fit '{key}', whose scenario value is {old!r}")
     return normal(v) if not isinstance(old, int) or isinstance(old, bool) else v

@@ -196,9 +196,10 @@ def check_sample_grid(duration: float, rate: float, path: str = "",
                             f"study needs at least 2 (sample_rate >= 1 / duration = "
                             f"{1 / duration:.4g} Hz)")
     if n > MAX_SAMPLES:
-        raise ScenarioError(path, key, f"duration × sample_rate = {duration * rate:.3g} "
-                            f"samples, more than the cap of {MAX_SAMPLES} (about 9 min at the "
-                            f"measured 2.6 ms per sample); lower the rate or the duration")
+        many = f"{n:,}" if math.isfinite(duration * rate) else "unboundedly many"
+        raise ScenarioError(path, key, f"{rate:g} Hz over {duration:g} s gives {many} samples, "
+                            f"more than the cap of {MAX_SAMPLES:,}; lower the rate or the "
+                            f"duration")
     return n
 
 

@@ -50,6 +50,7 @@ from ..scene.keys import (
     resolve_key,
     same_kind,
     set_key,
+    spread,
 )
 
 MODES = ("grid", "zip", "random")
@@ -380,6 +381,7 @@ def _axis(path: str, where: str, a: dict[str, Any], scenario: dict[str, Any],
         if len(raw) > MAX_POINTS:
             raise _fail(path, f"{where}.values", f"has {len(raw)} values, more than "
                         f"{MAX_POINTS} (the most points a sweep has)")
+        raw = [spread(key, old, v) for v in raw]  # a number fits a per-joint list
         for i, v in enumerate(raw):
             if not same_kind(old, v):
                 raise _fail(path, f"{where}.values[{i}]",
