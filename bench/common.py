@@ -21,7 +21,16 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 PAPER = ROOT / "problems" / "paper_omx4.toml"
-RESULTS = Path(os.environ.get("BENCH_RESULTS") or HERE / "results")  # bench/results/ by default
+# Where results go. The committed bench/results/ only when asked: ``--write`` (every
+# script takes it; it is taken off sys.argv here, before the script's own arguments are
+# read), as `run_all.py` asks on a full run. Without it a run writes into
+# bench/results/quick/ (git-ignored), so trying a script never changes a committed figure.
+# BENCH_RESULTS names another folder outright.
+WRITE = "--write" in sys.argv[1:]
+if WRITE:
+    sys.argv.remove("--write")
+RESULTS = Path(os.environ.get("BENCH_RESULTS")
+               or (HERE / "results" if WRITE else HERE / "results" / "quick"))
 
 sys.path.insert(0, str(ROOT))
 

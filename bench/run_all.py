@@ -5,7 +5,9 @@
     python bench/run_all.py --only naive    # the runs whose script or file contains "naive"
     python bench/run_all.py --list          # what would run
 
-Each run is a fresh subprocess (``python bench/<script> ARGS``), so one script's imports,
+Each run is a fresh subprocess (``python bench/<script> ARGS``, with ``--write`` on a full
+run: a script run by hand writes into bench/results/quick/ unless given ``--write``,
+`common.RESULTS`), so one script's imports,
 caches and memory do not touch the next. A quick run writes into bench/results/quick/
 (``BENCH_RESULTS``), never over the committed full-run files, and renders nothing; a full
 run ends with ``bench/render.py``, which rewrites the marked figures of README.md and
@@ -110,7 +112,8 @@ def main(argv: list[str] | None = None) -> int:
     failed: list[str] = []
     t_all = time.perf_counter()
     for r in runs:
-        cmd = [sys.executable, str(HERE / r.script), *(r.quick if args.quick else r.full)]
+        cmd = [sys.executable, str(HERE / r.script),
+               *(r.quick if args.quick else (*r.full, "--write"))]
         shown = " ".join(["python", f"bench/{r.script}", *cmd[2:]])
         if args.list:
             print(shown)
