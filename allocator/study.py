@@ -213,7 +213,7 @@ def run_study(scenario: Scenario, rate: float | None = None, *,
         chunks = iter_samples(scenario, rate, chunk=STREAM_CHUNK, progress=progress)
     else:
         chunks = [build_samples(scenario, rate, progress=progress, engine=engine)]
-    parts: list[Columns] = []
+    joined = _Joined()
     support: list[SelfSupport] = []
     failures: list[Any] = []
     kept: Samples | None = None
@@ -221,8 +221,9 @@ def run_study(scenario: Scenario, rate: float | None = None, *,
         kept = chunk if n == 0 else None  # a streamed study keeps no samples
         support.append(SelfSupport.of(chunk))
         columns = method_columns(chunk, plan, engine, progress)
-        failures.append(columns.pop("failure", None))
-        parts.append(columns)
+        failures.append(_slim(columns.pop("failure", None)))
+        joined.add(columns, 0 if samples is not None else _sample_total(scenario, rate))
+        del columns
     reduced = SelfSupport.concatenate(support)
     if reduced.cannot_move_itself():  # the warning names the URDF's joints, as errors do
         from .arms.states import load_arms
@@ -230,13 +231,13 @@ def run_study(scenario: Scenario, rate: float | None = None, *,
         names = [arm.joint_names for arm in load_arms(scenario)]
         for line in reduced.report(names):
             warnings.warn(line, SelfSupportWarning, stacklevel=2)
-    columns = _concatenate(parts)
+    columns = joined.columns()
     t = np.concatenate([s.t for s in support])
     metrics_found = tuple(n for n in columns if is_metric(n))
     columns.update({k: v for k, v in status_columns(columns).items() if k not in columns})
     failure = None if failures[0] is None else failure_summary(_joined_failures(failures))
     return StudyResult(scenario=scenario.name, t=t, columns=columns, metrics=metrics_found,
-                       samples=kept if len(parts) == 1 else None, failure=failure)
+                       samples=kept if joined.chunks == 1 else None, failure=failure)
 
 
 STREAM_CHUNK = CHUNK  # samples per chunk of a streamed study (`arms.stream.CHUNK`): memory
@@ -246,6 +247,58 @@ STREAM_CHUNK = CHUNK  # samples per chunk of a streamed study (`arms.stream.CHUN
 def _sample_total(scenario: Scenario, rate: float | None) -> int:
     traj = scenario.trajectory
     return sample_count(traj.duration, rate or traj.sample_rate)
+
+
+class _Joined:
+    """The columns of consecutive chunks, written into arrays of the whole length at once.
+
+    A streamed study knows its number of samples before it starts, so each chunk's
+    columns are copied into their place and dropped: the study holds its output columns
+    once (not the chunks and their concatenation side by side).
+    """
+
+    def __init__(self) -> None:
+        self.full: Columns = {}
+        self.first: Columns | None = None
+        self.at = self.chunks = 0
+
+    def add(self, columns: Columns, total: int) -> None:
+        """The next chunk's columns; ``total``: the study's samples (0: one chunk only)."""
+        self.chunks += 1
+        if self.chunks == 1:
+            self.first = columns
+            self.at = len(next(iter(columns.values()))) if columns else 0
+            return
+        if self.first is not None:  # the second chunk: the whole length, the first in place
+            if total < self.at:
+                raise AllocatorError(f"a streamed study of {total} samples has more chunks")
+            self.full = {n: np.empty((total, *v.shape[1:]), v.dtype)
+                         for n, v in self.first.items()}
+            for n, v in self.first.items():
+                self.full[n][:self.at] = v
+            self.first = None
+        k = len(next(iter(columns.values()))) if columns else 0
+        for n, v in columns.items():
+            self.full[n][self.at:self.at + k] = v
+        self.at += k
+
+    def columns(self) -> Columns:
+        """The study's columns: the one chunk's, or the whole length as filled."""
+        if self.first is not None:
+            return self.first
+        return {n: v[:self.at] for n, v in self.full.items()}
+
+
+def _slim(study: Any) -> Any:
+    """A chunk's failure study, kept only as its summary needs it (`failure_summary`).
+
+    Its λ and certificate columns, reasons and statuses; not the survivors' wrenches and
+    certifications, which are per sample and per arm and are not summarised.
+    """
+    if study is None:
+        return None
+    keep = {n: v for n, v in study.columns.items() if n.startswith(("lambda_", "certified_"))}
+    return dataclasses.replace(study, columns=keep, certifications={}, wrenches={})
 
 
 def _concatenate(parts: list[Columns]) -> Columns:

@@ -70,17 +70,41 @@ def test_failed_write_leaves_no_file_and_keeps_the_old_one(tmp_path, interrupt):
 
 
 def test_write_csv_failing_inside_the_write_leaves_nothing(tmp_path, monkeypatch):
-    real = pathlib.Path.write_text
+    """The disk fills after some blocks of rows are written: no file, no .part left."""
+    import allocator.report.files as files
 
-    def half_then_fail(self, text, *args, **kwargs):
-        real(self, text[: len(text) // 2], *args, **kwargs)
-        raise OSError(28, "No space left on device")
+    real, calls = files._column_text, []
 
-    monkeypatch.setattr(pathlib.Path, "write_text", half_then_fail)
+    def full_after_two_blocks(values):
+        calls.append(1)
+        if len(calls) > 4:  # two columns a block: the third block fails
+            raise OSError(28, "No space left on device")
+        return real(values)
+
+    monkeypatch.setattr(files, "CSV_BLOCK", 10)
+    monkeypatch.setattr(files, "_column_text", full_after_two_blocks)
     with pytest.raises(OutputError, match="timeseries.csv: No space left on device"):
         write_csv(tmp_path / "timeseries.csv", {"t": np.arange(100.0), "K0": np.ones(100)})
     monkeypatch.undo()
-    assert list(tmp_path.iterdir()) == []
+    assert len(calls) == 5 and list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("rows", [0, 1, 9, 10, 11, 35])
+def test_write_csv_in_blocks_is_the_whole_table(tmp_path, monkeypatch, rows):
+    """Rows written a block at a time read back as the columns, whatever the block size."""
+    import allocator.report.files as files
+
+    monkeypatch.setattr(files, "CSV_BLOCK", 10)
+    rng = np.random.default_rng(rows)
+    cols = {"t": np.arange(rows) * 0.1, "K0": rng.normal(size=rows),
+            "status_K0": np.array(["ok", "infeasible"] * rows, dtype=object)[:rows]}
+    write_csv(tmp_path / "x.csv", cols)
+    text = (tmp_path / "x.csv").read_text()
+    assert text.count("\n") == rows + 1 and text.splitlines()[0] == "t,K0,status_K0"
+    if rows:
+        back = files.read_csv(tmp_path / "x.csv")
+        np.testing.assert_array_equal(back["K0"], cols["K0"])  # repr round-trips exactly
+        assert list(back["status_K0"]) == list(cols["status_K0"])
 
 
 def test_unwritable_place_is_an_output_error(tmp_path):

@@ -91,13 +91,26 @@ def _column_text(values: np.ndarray) -> list[str]:
     return [v if isinstance(v, str) else format_number(v) for v in values.tolist()]
 
 
+CSV_BLOCK = 4096  # rows formatted at once by `write_csv`: its text in memory is this many rows
+
+
 def write_csv(path: str | Path, columns: dict[str, np.ndarray]) -> None:
-    """One header row, then one row per sample; numbers round-trip exactly."""
+    """One header row, then one row per sample; numbers round-trip exactly.
+
+    Written atomically, `CSV_BLOCK` rows at a time: the text of a long study's table
+    never sits in memory whole (a 200,000-sample study's is ~250 MB as text, several
+    times that as Python strings).
+    """
     names = list(columns)
-    data = [_column_text(np.asarray(columns[n])) for n in names]
-    lines = [",".join(names)]
-    lines.extend(map(",".join, zip(*data, strict=True)))
-    write_text(path, "\n".join(lines) + "\n")
+    arrays = [np.asarray(columns[n]) for n in names]
+    rows = len(arrays[0]) if arrays else 0
+    if any(len(a) != rows for a in arrays):
+        raise ValueError("write_csv: the columns differ in length")
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8", newline="") as f:
+        f.write(",".join(names) + "\n")
+        for start in range(0, rows, CSV_BLOCK):
+            block = [_column_text(a[start:start + CSV_BLOCK]) for a in arrays]
+            f.write("\n".join(map(",".join, zip(*block, strict=True))) + "\n")
 
 
 def read_csv(path: str | Path) -> dict[str, np.ndarray]:

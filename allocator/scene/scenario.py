@@ -22,12 +22,11 @@ from .ranges import out_of_range
 from .reader import _finish, _Reader, _show_key, _to_float
 from .time_law import law_times
 
-# Most samples a study may have. Measured on the 2-core machine with
-# bench/bench_sample_cost.py (results/sample_cost.json, `cap`): build_samples + run_study
-# (every method, the fast engine) per sample of the paper's four-arm scenario. A study
-# streams its samples in chunks of 10 000, so its memory is the output columns, ~1.2 kB
-# per sample: 200 000 samples (1 kHz for 200 s) take ~250 MB; 1e6 samples would take
-# ~1.2 GB of columns.
+# Most samples a study may have: its time and memory grow with them (bench/
+# bench_sample_cost.py, results/sample_cost.json, `cap`: build_samples + run_study, every
+# method, per sample of the paper's four-arm scenario). A study streams its samples in
+# chunks of 10 000 and holds its output columns once (`allocator.study._Joined`), and the
+# CSV is written a block of rows at a time, so what grows is the columns themselves.
 MAX_SAMPLES = 200_000
 MAX_NAME_BYTES = 200  # a name is a directory name: NAME_MAX (255) less room for temporary names
 
