@@ -90,3 +90,27 @@ def test_a_run_with_set_writes_to_a_folder_of_its_own(tmp_path, monkeypatch, cap
     assert plain.read_bytes() == before
     heavy = json.loads((tmp_path / "out" / sorted(want)[0] / "summary.json").read_text())
     assert heavy["metrics"]["K0"]["min"] != json.loads(before)["metrics"]["K0"]["min"]
+
+
+def test_tables_say_which_values_are_claims(tmp_path, capsys):
+    """The study table names every method certified at no sample (from summary.json's own
+    counts); `solve` names every method that claims but is not certified at its instant,
+    with the worst utilisation of its own allocation from its row.
+    """
+    assert main(["study", str(PAPER), "--rate", "5", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    certs = json.loads((tmp_path / "summary.json").read_text())["certificates"]
+    never = [m for m, c in certs.items() if c["certified"] == 0]
+    assert never and len(never) < len(certs)  # some claims only, some proven
+    lines = [ln for ln in out if ln.startswith("never certified: ")]
+    assert len(lines) == 1
+    assert lines[0].split(": ")[1].split(", ") == never
+    assert main(["solve", str(PAPER), "--t", "5.45", "--method", "all"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    head = out.index(next(ln for ln in out if ln.startswith("method ")))
+    rows = [ln.split() for ln in out[head + 1:] if ln and not ln.startswith("not ")][:8]
+    claims = {r[0]: r[2] for r in rows if r[4:6] == ["yes", "no"]}
+    note = next(ln for ln in out if ln.startswith("not certified here: "))
+    assert claims and all(f"{m} (its own allocation loads a joint to {u}×" in note
+                          for m, u in claims.items() if float(u) > 1)
+    assert all(m not in note for m in {r[0] for r in rows} - set(claims))

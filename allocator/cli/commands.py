@@ -136,6 +136,12 @@ def cmd_solve(args: argparse.Namespace) -> int:
     print(f"{scenario.name} at t = {sample.t:.4f} s, "
           f"{'planar (d = 3)' if sample.d == 3 else 'spatial (d = 6)'} (LP solver {args.solver})")
     print(_table(rows, ["method", "value", "worst util", "residual", "claims", "certified"]))
+    claims = [(row[0], row[2]) for row in rows if row[4] == "yes" and row[5] == "no"]
+    if claims:
+        print("\nnot certified here: " + ", ".join(f"{name} (its own allocation loads a joint "
+                                                 f"to {util}× its limit)" if float(util) > 1
+                                                 else f"{name}" for name, util in claims)
+              + ": the value is a claim, not a capability")
     m, r, c = detail
     print(f"\nallocation of {m} at the nominal load:")
     wrench_names = ["f_x [N]", "f_z [N]", "t_y [N·m]"] if sample.d == 3 else \

@@ -18,6 +18,8 @@ def summary_table(summary: dict[str, dict[str, float | None]],
     ``certified`` ({method: {claimed, certified}}, `report.reproduction.certificate_counts`)
     adds the samples at which each method's answer is certified, out of ``n``;
     unbounded (+inf) and infeasible (NaN) samples are counted in columns of their own.
+    A line under the table names the methods certified at no sample: their values are
+    what they claim, not what the team can do.
     """
     def f(x: float | None, digits: int = 4) -> str:
         return "—" if x is None else f"{x:.{digits}f}"
@@ -32,8 +34,15 @@ def summary_table(summary: dict[str, dict[str, float | None]],
         c = certified.get(name)
         rows.append([name, *values, "—" if c is None else f"{c['certified']}/{n}",
                      str(unb), str(inf)])
-    return _table(rows, ["metric", "min", "mean", "max", "t_at_min [s]", "certified",
-                         "unbounded", "infeasible"])
+    table = _table(rows, ["metric", "min", "mean", "max", "t_at_min [s]", "certified",
+                          "unbounded", "infeasible"])
+    never = [name for name in summary if n and (c := certified.get(name)) is not None
+             and c["certified"] == 0]
+    if never:
+        table += (f"\nnever certified: {', '.join(never)}: each value is a claim, not a "
+                  "capability (its own allocation breaks a torque limit or the object's "
+                  "balance wherever it claims)")
+    return table
 
 
 def task_header(scenario: Any, samples: int) -> str:
