@@ -254,38 +254,32 @@ class _Joined:
 
     A streamed study knows its number of samples before it starts, so each chunk's
     columns are copied into their place and dropped: the study holds its output columns
-    once (not the chunks and their concatenation side by side).
+    once (not the chunks and their concatenation side by side). A study of one chunk
+    keeps that chunk's columns as they are.
     """
 
     def __init__(self) -> None:
         self.full: Columns = {}
-        self.first: Columns | None = None
         self.at = self.chunks = 0
 
     def add(self, columns: Columns, total: int) -> None:
         """The next chunk's columns; ``total``: the study's samples (0: one chunk only)."""
-        self.chunks += 1
-        if self.chunks == 1:
-            self.first = columns
-            self.at = len(next(iter(columns.values()))) if columns else 0
-            return
-        if self.first is not None:  # the second chunk: the whole length, the first in place
-            if total < self.at:
-                raise AllocatorError(f"a streamed study of {total} samples has more chunks")
-            self.full = {n: np.empty((total, *v.shape[1:]), v.dtype)
-                         for n, v in self.first.items()}
-            for n, v in self.first.items():
-                self.full[n][:self.at] = v
-            self.first = None
         k = len(next(iter(columns.values()))) if columns else 0
+        self.chunks += 1
+        if self.chunks == 1 and total <= k:  # the whole study in one chunk
+            self.full, self.at = columns, k
+            return
+        if self.chunks == 1:
+            self.full = {n: np.empty((total, *v.shape[1:]), v.dtype) for n, v in columns.items()}
+        if self.at + k > total:
+            raise AllocatorError(f"a streamed study counted {total} samples, its chunks "
+                                 f"hold more ({self.at + k} so far)")
         for n, v in columns.items():
             self.full[n][self.at:self.at + k] = v
         self.at += k
 
     def columns(self) -> Columns:
-        """The study's columns: the one chunk's, or the whole length as filled."""
-        if self.first is not None:
-            return self.first
+        """The study's columns, as far as they are filled."""
         return {n: v[:self.at] for n, v in self.full.items()}
 
 

@@ -40,7 +40,7 @@ from typing import IO, Any
 import numpy as np
 
 from ..errors import AllocatorError, ScenarioError, SelfSupportWarning
-from ..sample import first_maximum, first_minimum
+from ..sample import first_maximum
 from .outputs import Rows, nan_reason, worst_stat
 from .spec import Point, SweepSpec, point_scenario_data
 
@@ -116,10 +116,12 @@ def evaluate_point(spec: SweepSpec, point: Point) -> Row:
                 row[f"{m}_t_at_{w}"] = float(result.t[int(np.argmax(nan))])
             elif s.get(w) is not None:  # the study's statistic over the finite samples
                 row[f"{m}_{w}"] = float(s[w])
-                finite = np.where(np.isfinite(v), v, np.nan)
-                k = first_minimum(finite) if w == "min" else first_maximum(finite)
-                assert k is not None
-                row[f"{m}_t_at_{w}"] = float(result.t[k])
+                if w == "min":  # the summary's own time (`first_minimum`)
+                    row[f"{m}_t_at_{w}"] = float(s["t_at_min"])
+                else:
+                    k = first_maximum(np.where(np.isfinite(v), v, np.nan))
+                    assert k is not None
+                    row[f"{m}_t_at_{w}"] = float(result.t[k])
             else:  # ±inf at every sample (+inf: nothing limits the load)
                 row[f"{m}_{w}"] = float(v[0])
                 row[f"{m}_t_at_{w}"] = float(result.t[0])
