@@ -19,7 +19,7 @@ from allocator.methods import consistent as C
 from allocator.methods.nlp import FEAS_TOL, solve_p3_consistent
 from allocator.programs.certify import certify_coefficients
 from allocator.programs.closed_form import capability_p0
-from allocator.programs.form import Program, stacked_limits, torque_rows, variable_layout
+from allocator.programs.form import Program, variable_layout
 from allocator.programs.joint import as_samples
 from allocator.sample import Sample
 from allocator.solvers.dispatch import solve
@@ -50,7 +50,9 @@ def fixed_mu_lp(smp: Sample, mu: np.ndarray, c: np.ndarray | None = None) -> Pro
     """
     N = smp.n_arms
     layout, n = variable_layout(("k", (N,)), ("alpha", (N,)))
-    bias, tmax, rows = stacked_limits(smp)
+    bias, tmax = np.concatenate(smp.tau_bias), np.concatenate(smp.tau_max)
+    ends = np.cumsum([b.size for b in smp.tau_bias])
+    rows = [slice(int(e - b.size), int(e)) for e, b in zip(ends, smp.tau_bias, strict=True)]
     mom = np.zeros(smp.d)
     if smp.d == 3:
         mom[2] = mu[1]
@@ -60,7 +62,7 @@ def fixed_mu_lp(smp: Sample, mu: np.ndarray, c: np.ndarray | None = None) -> Pro
     for i, (J, sl) in enumerate(zip(smp.jacobians, rows, strict=True)):
         T[sl, i] = J.T @ smp.wrench_object
         T[sl, N + i] = J.T @ mom
-    A_ub, b_ub = torque_rows(T, bias, tmax)
+    A_ub, b_ub = np.vstack([T, -T]), np.concatenate([tmax - bias, tmax + bias])  # |τ' + T x| ≤ τ_max
     c = disturbance_moments(smp) if c is None else np.asarray(c, float)
     D = (c - mu[None]).T  # (3, N)
     A_eq = np.zeros((4, n))

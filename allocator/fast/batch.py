@@ -150,13 +150,15 @@ def batch_metrics(samples: Samples, rule: str = DEFAULT_RULE, chunk: int = CHUNK
     runs = {}
     for D in (P2Data, P4Data, P5Data):
         data = D(team, size)
-        runs[D.name] = lp_series(data, stacked_fill(data, st, cf), S, backend, **settings)
-        times[D.name] = runs[D.name].seconds
+        runs[data.name] = lp_series(data, stacked_fill(data, st, cf), S, backend,
+                                     **settings)
+        times[data.name] = runs[data.name].seconds
     t0 = perf_counter()
     N, d = team.n_arms, team.d
     p2, p4, p5 = runs["P2"], runs["P4"], runs["P5"]
     K_alpha, code2 = per_arm_infeasible(p2.value, p2.code, supported)
     x2 = np.where(supported[:, None], p2.x, np.nan)
+    alpha_opt = np.where(np.isnan(x2[:, :N]), np.nan, P2Data.alpha_of(x2, cf))
     lam, u = p4.value, p5.value
     h_lam = p4.x[:, :N * d].reshape(S, N, d)
     h_u = p5.x[:, :N * d].reshape(S, N, d)
@@ -167,7 +169,7 @@ def batch_metrics(samples: Samples, rule: str = DEFAULT_RULE, chunk: int = CHUNK
     status = {"K_alpha": outcome_names(code2), "lambda_opt": p4.outcome, "u_opt": p5.outcome}
     return BatchMetrics(t=st.t, arm_names=team.arm_names, rule=rule, k0=cf.k0, k1=cf.k1,
                         alpha=cf.alpha, beta=cf.beta, K_alpha=K_alpha, k_alpha=x2[:, :N],
-                        alpha_opt=x2[:, N:], lambda_opt=lam, wrenches_lambda=h_lam, u_opt=u,
+                        alpha_opt=alpha_opt, lambda_opt=lam, wrenches_lambda=h_lam, u_opt=u,
                         wrenches_u=h_u, certification_lambda=cert_lam, certification_u=cert_u,
                         status=status, times=times,
                         iterations={n: r.iterations for n, r in runs.items()},

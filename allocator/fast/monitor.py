@@ -201,7 +201,8 @@ class CapabilityMonitor:
         x2 = self._solve(self.p2, self._p2_data, st, cf)
         K_alpha = self.p2.value if supported else np.nan
         status2 = self.p2.outcome if supported else "infeasible"
-        if not supported:
+        x2[N:] = P2Data.alpha_of(x2[None], cf)[0]
+        if not supported or np.isnan(x2[0]):
             x2[:] = np.nan
         x4 = self._solve(self.p4, self._p4_data, st, cf)
         x5 = self._solve(self.p5, self._p5_data, st, cf)
@@ -239,9 +240,9 @@ class CapabilityMonitor:
         cf = closed_forms(st, self.team, self.rule, with_k1=False)
         x = self._solve(self.p2, self._p2_data, st, cf)
         N = self.team.n_arms
-        if not cf.supported.all():
+        if not cf.supported.all() or np.isnan(x[0]):
             return np.nan, np.full(N, np.nan), np.full(N, np.nan)
-        return self.p2.value, x[:N], x[N:]
+        return self.p2.value, x[:N], P2Data.alpha_of(x[None], cf)[0]
 
     # --- internals --------------------------------------------------------------------
     def _stack(self, sample: Sample) -> Stacked:

@@ -2,7 +2,7 @@
 
 The same numbers as the reference path (`allocator.methods.registry.series` with
 ``engine="reference"``: one `Program` built and solved per method per sample), from
-LP data built once per team shape and refilled in place (`allocator.fast.lp.LPData`),
+LP data built once per team shape and refilled in place (`allocator.fast.lp.BlockLP`),
 re-solved sample after sample by warm-started engines (`allocator.fast.lp.make_engine`).
 
 This module knows no method by name. `fast_series` is handed the methods
@@ -12,7 +12,7 @@ solutions. The readouts of the registered methods are here:
 
 ========================  ==========================================================
 `read_k0`, `read_k1`      P0, P1 by their closed forms over all samples at once
-`read_p2`                 P2, β from the ``prop`` rule: LP in (k, s), `P2sData`
+`read_p2`                 P2, β from the ``prop`` rule: LP in (k, s), `P2Data`
 `read_p3`                 P3 by its exact LP(s) in (k, m, β), `P3Data`: two sign LPs
                           (m ≥ 0, m ≤ 0) in the plane, one with m_i ∈ R³ free in space
 `read_p4`                 P4, λ* (`P4Data`)
@@ -39,7 +39,6 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from ..errors import AllocatorError
 from ..programs.certify import (
     Certification,
     allocation_from_moments,
@@ -47,130 +46,19 @@ from ..programs.certify import (
     certify_wrenches,
 )
 from ..programs.closed_form import rule_coefficients, self_supporting
-from ..programs.joint import T_DELTA_EPS
+from ..programs.joint import P2Data, P3Data
+from ..programs.load import P4Data, P5Data
+from ..programs.lp import BlockLP
+from ..programs.stacked import CHUNK, ClosedForms, Team, closed_forms, stack, team_of
 from ..sample import Samples
-from ..solvers.warm import FAILED, solve_rows
-from .loop import lambda_allocation, needs_p5
-from .lp import LPData, P4Data, P5Data, make_engine
-from .stacked import CHUNK, ClosedForms, Stacked, Team, closed_forms, stack, team_of
+from ..solvers.warm import FAILED, make_engine, solve_rows
+from .loop import lambda_allocation, needs_p5, rows_of
 
 __all__ = [
-    "FastContext", "FastMethod", "FastSeries", "P2sData", "P3Data", "Readout", "fast_series",
+    "FastContext", "FastMethod", "FastSeries", "Readout", "fast_series",
     "read_k0", "read_k1", "read_p2", "read_p3", "read_p4", "read_p5",
 ]
 
-
-
-class P2sData(LPData):
-    """P2 in the reference's scaling (programs.build_p2): x = [k (N), s (N)].
-
-    s_i = α_i ‖t_Δ‖ [N·m]; rows Σ s = ‖t_Δ‖ and
-    −τ_max − τ' ≤ a k_i + u s_i ≤ τ_max − τ' with a = J_iᵀ h_o^d, u = J_iᵀ (0, −t_Δ/‖t_Δ‖);
-    k ≥ 0, s ≥ 0 (or free with ``alpha_nonneg=False``). Where ‖t_Δ‖ < T_DELTA_EPS, s = 0
-    (α has no effect; α = β). α = s / ‖t_Δ‖.
-    """
-
-    name = "P2"
-
-    def __init__(self, team: Team, size: int, alpha_nonneg: bool = True) -> None:
-        N, J = team.n_arms, team.n_total
-        super().__init__(team, 2 * N, 1 + J, size)
-        self.name = "P2" if alpha_nonneg else "P2_free"
-        self.alpha_nonneg = alpha_nonneg
-        self.f[:N] = -1.0
-        self.A[:, 0, N:] = 1.0
-        self.equalities(slice(0, 1))
-        self.bl[:, :N] = 0.0
-        rows = 1 + np.arange(J)
-        self._k_flat = rows * self.n + team.arm_of_joint
-        self._s_flat = rows * self.n + N + team.arm_of_joint
-        self.t_norm = np.zeros(size)
-
-    def fill(self, st: Stacked, cf: ClosedForms | None) -> None:
-        """See `LPData.fill`; ``cf`` gives a, c = J_iᵀ h_Δ and t_Δ."""
-        if cf is None:
-            raise AllocatorError("P2 needs the closed forms (a = J_iᵀ h_o^d, c = J_iᵀ h_Δ)")
-        S, n, N = len(st), self.n, self.team.n_arms
-        t_norm = np.linalg.norm(cf.t_delta, axis=1)  # ‖t_Δ‖ [N·m]
-        active = t_norm >= T_DELTA_EPS
-        self.t_norm[:S] = t_norm
-        inv = 1.0 / np.where(active, t_norm, 1.0)
-        self.A2[:S, self._k_flat] = cf.rate
-        # u = c / ‖t_Δ‖; 0 where s is fixed at 0 (also where β, hence t_Δ, is NaN: K0 = inf)
-        self.A2[:S, self._s_flat] = np.where(active[:, None], cf.counter * inv[:, None], 0.0)
-        rhs = np.where(active, t_norm, 0.0)
-        self.bu[:S, n] = self.bl[:S, n] = rhs
-        self.bu[:S, N:n] = np.where(active, np.inf, 0.0)[:, None]
-        self.bl[:S, N:n] = np.where(active, 0.0 if self.alpha_nonneg else -np.inf,
-                                    0.0)[:, None]
-        np.subtract(self.team.tau_max, st.bias, out=self.bu[:S, n + 1:])
-        np.subtract(-self.team.tau_max, st.bias, out=self.bl[:S, n + 1:])
-
-    def dynamic(self) -> np.ndarray:
-        """See `LPData.dynamic`."""
-        return np.concatenate([self._k_flat, self._s_flat])
-
-
-class P3Data(LPData):
-    """P3's exact LP (programs.build_p3_lp): x = [k (N), m (N·p), β (N)], p = 1 plane, 3 space.
-
-    max Σk s.t. Σ m_i + Σ β_i (r_i × f_o) = 0 (p rows; the moment rows of −t_Δ(β)), Σβ = 1,
-    −τ_max − τ' ≤ a k_i + J_{i,mom}ᵀ m_i ≤ τ_max − τ', k ≥ 0, β ≥ 0, and m ≥ 0
-    (``sign=+1``), m ≤ 0 (``sign=−1``) or m free (``sign=0``; in space an upper bound of P3).
-    """
-
-    name = "P3"
-
-    def __init__(self, team: Team, size: int, sign: int = 0) -> None:
-        N, J, d = team.n_arms, team.n_total, team.d
-        p = 1 if d == 3 else 3
-        super().__init__(team, N * (2 + p), p + 1 + J, size)
-        self.name = {1: "P3_pos", -1: "P3_neg", 0: "P3_free"}[sign]
-        self.p, self.sign = p, sign
-        self._mom = [2] if d == 3 else [3, 4, 5]  # moment rows of the task wrench
-        self.f[:N] = -1.0
-        for i in range(N):  # Σ m_i
-            self.A[:, np.arange(p), N + p * i + np.arange(p)] = 1.0
-        self.A[:, p, N + p * N:] = 1.0  # Σ β = 1
-        self.equalities(slice(0, p + 1))
-        n = self.n
-        self.bu[:, n:n + p] = self.bl[:, n:n + p] = 0.0
-        self.bu[:, n + p] = self.bl[:, n + p] = 1.0
-        self.bl[:, :N] = 0.0
-        self.bl[:, N + p * N:n] = 0.0
-        if sign > 0:
-            self.bl[:, N:N + p * N] = 0.0
-        elif sign < 0:
-            self.bu[:, N:N + p * N] = 0.0
-        row0 = p + 1
-        rows = row0 + np.arange(J)
-        self._k_flat = rows * n + team.arm_of_joint
-        self._m_flat = ((row0 + np.repeat(np.arange(J), p)) * n
-                        + N + (team.arm_of_joint[:, None] * p + np.arange(p)).reshape(-1))
-        self._rf_flat = (np.arange(p)[:, None] * n + N + p * N + np.arange(N)).reshape(-1)
-
-    def fill(self, st: Stacked, cf: ClosedForms | None) -> None:
-        """See `LPData.fill`; ``cf`` gives a = J_iᵀ h_o^d."""
-        if cf is None:
-            raise AllocatorError("P3 needs the closed forms (a = J_iᵀ h_o^d)")
-        S, n, p = len(st), self.n, self.p
-        h = st.wrench_object
-        f = np.zeros((S, 3))
-        if self.team.d == 3:
-            f[:, 0], f[:, 2] = h[:, 0], h[:, 1]
-        else:
-            f[:] = h[:, :3]
-        rf = np.cross(st.grasp_offsets, f[:, None, :])  # (S, N, 3) r_i × f_o [N·m]
-        rf = rf[:, :, [1]] if p == 1 else rf
-        self.A2[:S, self._rf_flat] = rf.transpose(0, 2, 1).reshape(S, -1)
-        self.A2[:S, self._k_flat] = cf.rate
-        self.A2[:S, self._m_flat] = st.Jt[:, :, self._mom].reshape(S, -1)
-        np.subtract(self.team.tau_max, st.bias, out=self.bu[:S, n + p + 1:])
-        np.subtract(-self.team.tau_max, st.bias, out=self.bl[:S, n + p + 1:])
-
-    def dynamic(self) -> np.ndarray:
-        """See `LPData.dynamic`."""
-        return np.concatenate([self._rf_flat, self._k_flat, self._m_flat])
 
 
 @dataclass(frozen=True)
@@ -200,7 +88,7 @@ class FastSeries:
 class _Program:
     """One LP over the trajectory: its data, its warm engine (the layer's policy), its answers."""
 
-    def __init__(self, data: LPData, backend: str, settings: dict[str, Any], S: int,
+    def __init__(self, data: BlockLP, backend: str, settings: dict[str, Any], S: int,
                  maximise: bool = True) -> None:
         data.maximise = maximise
         self.data = data
@@ -280,7 +168,7 @@ class FastContext:
         self.programs: dict[str, _Program] = {}
         self._names: dict[str, str] = {}  # repr(build) → LP name, not to build it again
 
-    def solve(self, build: Callable[[Team, int], LPData], maximise: bool = True) -> _Program:
+    def solve(self, build: Callable[[Team, int], BlockLP], maximise: bool = True) -> _Program:
         """The LP ``build(team, size)`` solved at every sample (once per LP name).
 
         The name is the built data's ``name``; a second call with the same name (or the
@@ -299,8 +187,7 @@ class FastContext:
         for start in range(0, S, self.size):
             sl = slice(start, min(S, start + self.size))
             part = st.rows(sl)
-            data.fill(part, ClosedForms(*(getattr(cf, f)[sl]
-                                          for f in ClosedForms.__dataclass_fields__)))
+            data.fill(part, rows_of(cf, sl))
             prog.solve_rows(start, sl.stop - start, part.t)
         prog.seconds += perf_counter() - t0
         self.programs[data.name] = prog
@@ -368,14 +255,11 @@ def read_k1(ctx: FastContext) -> Certification:
 
 
 def read_p2(alpha_nonneg: bool, method: str) -> Readout:
-    """P2 (β of the ``prop`` rule, α ≥ 0 or free) by `P2sData`; α = s / ‖t_Δ‖."""
+    """P2 (β of the ``prop`` rule, α ≥ 0 or free) by `P2Data`; α = s / ‖t_Δ‖."""
     def readout(ctx: FastContext) -> Certification:
-        prog = ctx.solve(partial(P2sData, alpha_nonneg=alpha_nonneg))
-        N, beta = ctx.samples.n_arms, ctx.cf.beta
-        t_norm = np.linalg.norm(ctx.cf.t_delta, axis=1)  # as `P2sData.fill`
-        with np.errstate(divide="ignore", invalid="ignore"):
-            alpha = np.where((t_norm < T_DELTA_EPS)[:, None], beta,
-                             prog.x[:, N:] / t_norm[:, None])
+        prog = ctx.solve(partial(P2Data, alpha_nonneg=alpha_nonneg))
+        beta = ctx.cf.beta
+        alpha = P2Data.alpha_of(prog.x, ctx.cf)
         alpha[np.isnan(prog.value)] = np.nan  # no solution, no allocation
         return certify_coefficients(ctx.samples, alpha, beta, prog.value, method)
     return readout

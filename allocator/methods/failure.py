@@ -35,10 +35,10 @@ from typing import Any
 import numpy as np
 
 from ..fast.loop import lp_series, stacked_fill
-from ..fast.lp import P4Data, P5Data
-from ..fast.stacked import stack, team_of
 from ..programs.certify import Certification, certify_wrenches
 from ..programs.failure import drop_arm, limp_balance, limp_load
+from ..programs.load import P4Data, P5Data
+from ..programs.stacked import stack, team_of
 from ..sample import Samples, first_minimum
 from ..solvers.warm import OPTIMAL, outcome_names
 
@@ -100,9 +100,10 @@ def failure_study(samples: Samples, backend: str = "auto") -> FailureStudy:
                 if limp.reason:
                     for c in ("lambda", "certified", "util"):
                         reasons[f"{c}_{key}"] = limp.reason
+            carried = dataclasses.replace(st, load=rhs)  # the failed arm's load moved right
             p4, p5 = P4Data(team, size), P5Data(team, size)
-            lam_run = lp_series(p4, _with_balance(p4, st, rhs, 0.0), S, backend, skip=skip)
-            u_run = lp_series(p5, _with_balance(p5, st, rhs, 1.0), S, backend, skip=skip)
+            lam_run = lp_series(p4, stacked_fill(p4, carried), S, backend, skip=skip)
+            u_run = lp_series(p5, stacked_fill(p5, carried), S, backend, skip=skip)
             lam, u = lam_run.value, u_run.value
             h_nom = u_run.x[:, :(N - 1) * d].reshape(S, N - 1, d)  # NaN where P5 has none
             target = dataclasses.replace(survivors, wrench_object=samples.wrench_object + rhs)
@@ -120,23 +121,6 @@ def failure_study(samples: Samples, backend: str = "auto") -> FailureStudy:
     return FailureStudy(t=np.asarray(samples.t, float), arm_names=tuple(samples.arm_names),
                         columns=cols, reasons=reasons, certifications=certs, wrenches=wrenches,
                         status=status)
-
-
-def _with_balance(data: P4Data | P5Data, st, rhs: np.ndarray, nominal: float):
-    """The stacked fill of P4 (``nominal`` 0) or P5 (1), the failed arm's load moved right.
-
-    The balance rows read Σ G_i h_i − λ h_o^d = −G_j h_j (P4), Σ G_i h_i = h_o^d − G_j h_j (P5).
-    """
-    fill, n, d = stacked_fill(data, st), data.n, st.wrench_object.shape[1]
-
-    def with_load(sl: slice) -> None:
-        fill(sl)
-        k = sl.stop - sl.start
-        b = rhs[sl] + nominal * st.wrench_object[sl]
-        data.bu[:k, n:n + d] = b
-        data.bl[:k, n:n + d] = b
-
-    return with_load
 
 
 def failure_summary(study: FailureStudy) -> dict[str, Any]:

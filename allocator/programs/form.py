@@ -10,9 +10,9 @@ P0–P4 maximise a capability. They are stored as the minimisation of the negate
 objective, with ``sense = "max"``: the program's value is −(cᵀx* + c0), which is
 what `Program.value` and every backend's `Solution.objective` report.
 
-The builders (:mod:`allocator.programs.joint` for P0–P3, :mod:`allocator.programs.load`
-for P4 and P5) lay out x with `variable_layout` and state the joint-torque limits
-|τ' + T x| ≤ τ_max with `torque_rows`.
+`LPArrays` holds ``size`` instances of an LP in the two-sided form the warm engines
+solve, min fᵀx s.t. bl ≤ [x; A x] ≤ bu; the programs of this project are `LPArrays` laid
+out from blocks (`allocator.programs.lp.BlockLP`), read as a `Program` one instance at a time.
 """
 
 from __future__ import annotations
@@ -23,7 +23,8 @@ from typing import Any, Literal, NamedTuple
 import numpy as np
 
 from ..errors import AllocatorError
-from ..sample import Sample
+
+EQUALITY = 5  # the sense flag of an equality row of `LPArrays` (DAQP's, which its engines take)
 
 
 class Residuals(NamedTuple):
@@ -144,22 +145,45 @@ def variable_layout(*blocks: tuple[str, tuple[int, ...]]) -> tuple[dict, int]:
     return out, start
 
 
-def joint_rows(sample: Sample) -> list[slice]:
-    """Per arm i, the slice of its n_i joints in the stacked torque vector."""
-    ends = np.cumsum([b.shape[0] for b in sample.tau_bias])
-    return [slice(int(e - b.shape[0]), int(e)) for e, b in zip(ends, sample.tau_bias, strict=True)]
+class LPArrays:
+    """``size`` instances of min fᵀx s.t. bl ≤ [x; A x] ≤ bu, filled in place by the caller.
 
+    Args:
+        n, m: variables and rows.
+        size: instances held at once (the rows of A, bl, bu).
+        maximise: the program maximises c = −f (its value is −fᵀx).
+        name: for messages.
 
-def stacked_limits(sample: Sample) -> tuple[np.ndarray, np.ndarray, list[slice]]:
-    """(τ' stacked over the arms [N·m], τ_max stacked [N·m], `joint_rows`)."""
-    return np.concatenate(sample.tau_bias), np.concatenate(sample.tau_max), joint_rows(sample)
+    Attributes: ``f`` (n,), ``A`` (size, m, n) and its flat view ``A2`` (size, m·n),
+    ``bu``, ``bl`` (size, n + m) (±inf where a side is open), ``sense`` (n + m,) DAQP's
+    flags (`equalities` marks rows with bl = bu).
+    """
 
+    name = "LP"
+    maximise = False
 
-def torque_rows(T: np.ndarray, bias: np.ndarray, tau_max: np.ndarray,
-                scale: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Rows of |bias + T x| ≤ tau_max (or ≤ u·tau_max, when ``scale`` is u's column)."""
-    A = np.vstack([T, -T])
-    if scale is None:
-        return A, np.concatenate([tau_max - bias, tau_max + bias])
-    A[:, scale] -= np.concatenate([tau_max, tau_max])
-    return A, np.concatenate([-bias, bias])
+    def __init__(self, n: int, m: int, size: int = 1, maximise: bool | None = None,
+                 name: str | None = None) -> None:
+        self.n, self.m, self.size = n, m, size
+        if maximise is not None:
+            self.maximise = maximise
+        if name is not None:
+            self.name = name
+        self.f = np.zeros(n)
+        self.A = np.zeros((size, m, n))
+        self.A2 = self.A.reshape(size, m * n)  # a view
+        self.bu = np.full((size, n + m), np.inf)
+        self.bl = np.full((size, n + m), -np.inf)
+        self.sense = np.zeros(n + m, dtype=np.intc)
+
+    def equalities(self, rows: slice) -> None:
+        """Mark ``rows`` of A as equalities (the caller writes bl = bu there)."""
+        self.sense[self.n + rows.start:self.n + rows.stop] = EQUALITY
+
+    @property
+    def pattern(self) -> np.ndarray:
+        """(m, n) bool: every entry of A that can be nonzero (here: nonzero in some instance).
+
+        A subclass that fills instances later overrides this with the entries it writes.
+        """
+        return np.asarray(np.any(self.A != 0, axis=0))

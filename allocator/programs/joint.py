@@ -1,14 +1,14 @@
-"""The allocation programs P0–P5 as plain data: build once, then hand to any backend.
+"""The capability programs P0–P3, each defined once as the blocks it stacks.
 
-Every program is a `Program` in the one minimisation form of
-:mod:`allocator.programs.form`: min ½ xᵀ P x + cᵀ x + c0 s.t. A_eq x = b_eq,
-A_ub x ≤ b_ub, lb ≤ x ≤ ub and second-order cones. P0–P3 (the capabilities) are
-built here; P4 and P5 (the load distributions, with `Friction`) are built in
-:mod:`allocator.programs.load` and importable from here too.
+Each program is a `BlockLP` (`allocator.programs.lp`): its variables, its objective and
+its blocks (`allocator.programs.blocks`). The fast engine fills ``size`` samples of it at
+once and re-solves them warm; the ``build_*`` functions fill one `Sample` and return it as
+a `Program` in the one minimisation form of :mod:`allocator.programs.form`, for any
+backend (the reference engine). P4 and P5 (the load distributions) are in
+:mod:`allocator.programs.load`.
 
-The builders take a `Sample` (arrays only). For a given number of arms, joints,
-task dimension and options, the matrix pattern of a program is the same at every
-sample: only the numbers change (dense storage, structural zeros included).
+For a given number of arms, joints, task dimension and options, the matrix pattern of a
+program is the same at every sample: only the numbers change.
 
 Notation (FORMULATIONS.md): a_i = J_iᵀ h_o^d, τ'_i the bias torque, τ_max,i the
 limits, G_i the grasp matrices, t_Δ = (Σ β_i r_i) × f_o, h_Δ = (0, −t_Δ).
@@ -20,13 +20,26 @@ import numpy as np
 
 from ..errors import AllocatorError
 from ..sample import Sample, Samples
-from ..spatial import force_part, moment_wrench
+from .blocks import (
+    T_DELTA_EPS,
+    CounterShare,
+    CounterUnit,
+    MomentArm,
+    MomentShare,
+    Rate,
+    Shift,
+    Sum,
+    Torque,
+    Variable,
+)
 from .closed_form import DEFAULT_RULE, capability_p0, disturbance_moment, rule_coefficients
-from .form import Program, stacked_limits, torque_rows, variable_layout
+from .form import Program
+from .lp import BlockLP
+from .stacked import ClosedForms, Stacked, Team, closed_forms, stack_one, team_of
 
 __all__ = [
-    "as_samples", "build_p0", "build_p1", "build_p2", "build_p3_lp", "p2_alpha", "rule_beta",
-    "t_delta",
+    "T_DELTA_EPS", "P0Data", "P1Data", "P2Data", "P3Data", "as_samples", "build_p0", "build_p1",
+    "build_p2", "build_p3_lp", "p2_alpha", "rule_beta", "t_delta",
 ]
 
 SUM_TOL = 1e-9  # accepted |Σβ − 1|, |Σα − 1|
@@ -65,87 +78,152 @@ def t_delta(sample: Sample, beta: np.ndarray) -> np.ndarray:
     return disturbance_moment(as_samples(sample), np.asarray(beta, float)[None])[0]
 
 
-# --- P0, P1, P2: capabilities with given or joint α -----------------------------------
+# --- the programs ---------------------------------------------------------------------
+
+
+class P0Data(BlockLP):
+    """P0 of every arm at once: max Σ k_i s.t. τ_lower ≤ τ'_i + k_i J_iᵀ h_o^d ≤ τ_upper, k ≥ 0.
+
+    Separable: each k_i at the optimum is arm i's P0 value. x = [k (N)].
+    """
+
+    def __init__(self, team: Team, size: int = 1) -> None:
+        N = team.n_arms
+        super().__init__(team, size, [Variable("k", (N,), 0.0)], [Torque(Rate("k"))],
+                         {"k": -1.0}, maximise=True, name="P0")
+
+
+class P1Data(BlockLP):
+    """P1 of every arm at once: max Σ k_i s.t. |τ'_i + k_i a_i + α_i J_iᵀ h_Δ| ≤ τ_max,i, k ≥ 0.
+
+    α and β are the closed forms' (``cf``, their rule or given ones). x = [k (N)].
+    """
+
+    def __init__(self, team: Team, size: int = 1) -> None:
+        N = team.n_arms
+        super().__init__(team, size, [Variable("k", (N,), 0.0)],
+                         [Torque(Rate("k"), shift=Shift())], {"k": -1.0}, maximise=True,
+                         name="P1")
+
+
+class P2Data(BlockLP):
+    """P2, joint α with β fixed (the closed forms' β): x = [k (N), s (N)].
+
+    max Σ k_i s.t. Σ s_i = ‖t_Δ‖ (`CounterShare`) and
+    τ_lower ≤ τ'_i + k_i a_i + s_i J_iᵀ (0, −t_Δ/‖t_Δ‖) ≤ τ_upper (`Torque`), k ≥ 0, and
+    s ≥ 0 unless ``alpha_nonneg=False``. s_i = α_i ‖t_Δ‖ [N·m] is the moment arm i applies
+    against t_Δ: this is P2 exactly, but scaled, since where t_Δ is tiny the α-free optimum
+    needs huge α (internal moments m_i = α_i t_Δ of ordinary size). Where
+    ‖t_Δ‖ < `T_DELTA_EPS`, h_Δ = 0 and α has no effect: s = 0 (α = β). Read α with
+    `alpha_of`.
+    """
+
+    def __init__(self, team: Team, size: int = 1, alpha_nonneg: bool = True) -> None:
+        N = team.n_arms
+        self.alpha_nonneg = alpha_nonneg
+        super().__init__(team, size, [Variable("k", (N,), 0.0), Variable("s", (N,))],
+                         [CounterShare("s", alpha_nonneg), Torque(Rate("k"), CounterUnit("s"))],
+                         {"k": -1.0}, maximise=True, name="P2" if alpha_nonneg else "P2_free")
+
+    @staticmethod
+    def alpha_of(x: np.ndarray, cf: ClosedForms) -> np.ndarray:
+        """α (S, N) of solutions x (S, 2N): s / ‖t_Δ‖, or β where t_Δ ≈ 0 (no effect there)."""
+        N = cf.beta.shape[1]
+        t_norm = np.linalg.norm(cf.t_delta, axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where((t_norm < T_DELTA_EPS)[:, None], cf.beta,
+                            x[:, N:2 * N] / t_norm[:, None])
+
+
+class P3Data(BlockLP):
+    """P3 as an LP in (k, m, β), m_i = α_i (−t_Δ(β)) the moment arm i contributes.
+
+    max Σ k_i s.t. Σ m_i + Σ β_i (r_i × f_o) = 0 (`MomentShare`), Σ β = 1 (`Sum`),
+    τ_lower ≤ τ'_i + k_i a_i + J_iᵀ (0, m_i) ≤ τ_upper (`Torque`), k ≥ 0, β ≥ 0, and
+    m ≥ 0 (``sign=+1``), m ≤ 0 (``sign=−1``) or m free (``sign=0``).
+
+    - m free: in the plane this is P3 exactly (a supremum where t_Δ = 0). In space m_i ∈ R³
+      may point anywhere, so it bounds P3 (α_i scalar) from above.
+    - α ≥ 0 (plane only): m_i has the sign of −t_Δ; the better of the two sign LPs is P3's
+      global optimum.
+
+    x = [k (N), m (N) in the plane or (N, 3) in space [N·m], β (N)].
+    """
+
+    def __init__(self, team: Team, size: int = 1, sign: int = 0) -> None:
+        if sign not in (1, -1, 0):
+            raise AllocatorError(f"sign must be +1, −1 or 0, got {sign}")
+        if sign and team.d != 3:
+            raise AllocatorError("P3 with α ≥ 0 in space is non-convex (m_i ∥ t_Δ); "
+                                 "build the α-free LP, an upper bound")
+        N = team.n_arms
+        p = 1 if team.d == 3 else 3
+        self.p, self.sign = p, sign
+        m_lo, m_hi = {1: (0.0, np.inf), -1: (-np.inf, 0.0), 0: (-np.inf, np.inf)}[sign]
+        super().__init__(team, size,
+                         [Variable("k", (N,), 0.0),
+                          Variable("m", (N,) if p == 1 else (N, 3), m_lo, m_hi),
+                          Variable("beta", (N,), 0.0)],
+                         [MomentShare("m", "beta"), Sum("beta", 1.0),
+                          Torque(Rate("k"), MomentArm("m"))],
+                         {"k": -1.0}, maximise=True,
+                         name={1: "P3_pos", -1: "P3_neg", 0: "P3_free"}[sign])
+
+
+# --- one sample as a Program (the reference engine) -------------------------------------
+
+
+def _given(sample: Sample, alpha: np.ndarray, beta: np.ndarray) -> tuple[Stacked, ClosedForms]:
+    """The sample stacked, and its closed forms with the given α and β."""
+    st = stack_one(sample)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cf = closed_forms(st, team_of(sample), with_k1=False,
+                          coefficients=(np.asarray(alpha, float)[None],
+                                        np.asarray(beta, float)[None]))
+    return st, cf
 
 
 def build_p1(sample: Sample, alpha: np.ndarray, beta: np.ndarray) -> Program:
-    """P1 for all arms at once: max Σ k_i s.t. |τ'_i + k_i a_i + α_i J_iᵀ h_Δ| ≤ τ_max,i, k ≥ 0.
+    """P1 for all arms at once (`P1Data`) with the given α and β.
 
     The program is separable, so each k_i at the optimum is arm i's P1 value. α is
     taken as given (it need not sum to 1; α = 0 gives P0). Unlike the closed form
-    (capability.capability_p1), the LP also finds k_i > 0 when k = 0 is infeasible.
+    (`closed_form.capability_p1`), the LP also finds k_i > 0 when k = 0 is infeasible.
     Variables: ``k`` (N,).
     """
     N = sample.n_arms
     beta = _coefficients(beta, N, "beta")
     alpha = np.asarray(alpha, float).reshape(N)
-    h_delta = moment_wrench(-t_delta(sample, beta), sample.d)
-    layout, n = variable_layout(("k", (N,)))
-    bias, tmax, rows = stacked_limits(sample)
-    T = np.zeros((bias.size, n))
-    bias = bias.copy()
-    for i, (J, sl) in enumerate(zip(sample.jacobians, rows, strict=True)):
-        T[sl, i] = J.T @ sample.wrench_object
-        bias[sl] += alpha[i] * (J.T @ h_delta)
-    A_ub, b_ub = torque_rows(T, bias, tmax)
-    return Program(name="P1", sense="max", c=-np.ones(n), A_eq=np.zeros((0, n)),
-                   b_eq=np.zeros(0), A_ub=A_ub, b_ub=b_ub, lb=np.zeros(n),
-                   ub=np.full(n, np.inf), layout=layout, meta={"alpha": alpha, "beta": beta})
+    lp = P1Data(team_of(sample))
+    lp.fill(*_given(sample, alpha, beta))
+    return lp.program(alpha=alpha, beta=beta)
 
 
 def build_p0(sample: Sample, arm: int) -> Program:
     """P0 of one arm, a 1-D LP: max k s.t. |τ'_i + k J_iᵀ h_o^d| ≤ τ_max,i, k ≥ 0."""
-    J, b, tm = sample.jacobians[arm], sample.tau_bias[arm], sample.tau_max[arm]
-    A_ub, b_ub = torque_rows((J.T @ sample.wrench_object)[:, None], b, tm)
-    return Program(name="P0", sense="max", c=-np.ones(1), A_eq=np.zeros((0, 1)),
-                   b_eq=np.zeros(0), A_ub=A_ub, b_ub=b_ub, lb=np.zeros(1),
-                   ub=np.full(1, np.inf), layout={"k": (slice(0, 1), ())}, meta={"arm": arm})
-
-
-T_DELTA_EPS = 1e-12  # ‖t_Δ‖ [N·m] below which h_Δ = 0 and α has no effect
+    one = Sample(wrench_object=sample.wrench_object, grasp_offsets=sample.grasp_offsets[[arm]],
+                 jacobians=(sample.jacobians[arm],), tau_bias=(sample.tau_bias[arm],),
+                 tau_max=(sample.tau_max[arm],), t=sample.t)
+    lp = P0Data(team_of(one))
+    lp.fill(stack_one(one))
+    return lp.program(arm=arm)
 
 
 def build_p2(sample: Sample, beta: np.ndarray | None = None,
              alpha_nonneg: bool = True) -> Program:
-    """P2, joint α: max Σ k_i over k ≥ 0 and α.
+    """P2 (`P2Data`), joint α: max Σ k_i over k ≥ 0 and α, β fixed.
 
-    s.t. |τ'_i + k_i J_iᵀ h_o^d + α_i J_iᵀ h_Δ| ≤ τ_max,i for every arm, Σ α_i = 1,
-    and α ≥ 0 when ``alpha_nonneg`` (else α free: opposing internal moments allowed).
-    β is fixed; None takes the default rule (β ∝ k from P0, `rule_beta`).
-
-    The variables are ``k`` (N,) and ``s`` (N,), s_i = α_i ‖t_Δ‖ [N·m], the moment
-    arm i applies against t_Δ: the counter term is s_i J_iᵀ (0, −t_Δ/‖t_Δ‖) and
-    Σ s_i = ‖t_Δ‖. This is P2 exactly, but scaled: where t_Δ is tiny the α-free
-    optimum needs huge α (internal moments m_i = α_i t_Δ of ordinary size), which
-    leaves α's program ill-conditioned. Read α with `p2_alpha`. Where
-    ‖t_Δ‖ < `T_DELTA_EPS`, h_Δ = 0 and α has no effect; s is fixed at 0 (α = β).
+    β None takes the default rule (β ∝ k from P0, `rule_beta`). Variables ``k`` (N,) and
+    ``s`` (N,), s_i = α_i ‖t_Δ‖ [N·m]; read α with `p2_alpha`.
     """
     N = sample.n_arms
     beta = _coefficients(rule_beta(sample) if beta is None else beta, N, "beta")
-    td = t_delta(sample, beta)
-    t_norm = float(np.linalg.norm(td))
-    active = t_norm >= T_DELTA_EPS
-    h_unit = moment_wrench(-td / t_norm if active else np.zeros(3), sample.d)
-    layout, n = variable_layout(("k", (N,)), ("s", (N,)))
-    bias, tmax, rows = stacked_limits(sample)
-    T = np.zeros((bias.size, n))
-    for i, (J, sl) in enumerate(zip(sample.jacobians, rows, strict=True)):
-        T[sl, i] = J.T @ sample.wrench_object
-        T[sl, N + i] = J.T @ h_unit
-    A_ub, b_ub = torque_rows(T, bias, tmax)
-    A_eq = np.concatenate([np.zeros(N), np.ones(N)])[None]
-    if active:
-        lb_s = np.zeros(N) if alpha_nonneg else np.full(N, -np.inf)
-        ub_s = np.full(N, np.inf)
-    else:
-        lb_s = ub_s = np.zeros(N)
-    lb = np.concatenate([np.zeros(N), lb_s])
-    ub = np.concatenate([np.full(N, np.inf), ub_s])
-    c = np.concatenate([-np.ones(N), np.zeros(N)])
-    return Program(name="P2" if alpha_nonneg else "P2_free", sense="max", c=c, A_eq=A_eq,
-                   b_eq=np.array([t_norm if active else 0.0]), A_ub=A_ub, b_ub=b_ub, lb=lb,
-                   ub=ub, layout=layout, meta={"beta": beta, "t_delta": td, "t_norm": t_norm,
-                         "alpha_nonneg": alpha_nonneg})
+    st, cf = _given(sample, beta, beta)
+    lp = P2Data(team_of(sample), 1, alpha_nonneg)
+    lp.fill(st, cf)
+    td = cf.t_delta[0]
+    return lp.program(beta=beta, t_delta=td, t_norm=float(np.linalg.norm(td)),
+                      alpha_nonneg=alpha_nonneg)
 
 
 def p2_alpha(program: Program, x: np.ndarray) -> np.ndarray:
@@ -156,49 +234,16 @@ def p2_alpha(program: Program, x: np.ndarray) -> np.ndarray:
     return program.part(x, "s") / t_norm
 
 
-# --- P3: joint α and β, exact LP reformulation ----------------------------------------
-
-
 def build_p3_lp(sample: Sample, alpha_nonneg: bool = False, sign: int = 1) -> Program:
-    """P3 as an LP in (k, m, β), with m_i = α_i (−t_Δ(β)) the moment arm i contributes.
-
-    max Σ k_i s.t. |τ'_i + k_i J_iᵀ h_o^d + J_iᵀ (0, m_i)| ≤ τ_max,i,
-    Σ m_i = −t_Δ(β) = −Σ β_i (r_i × f_o), Σ β = 1, β ≥ 0, k ≥ 0.
-
-    - α free: m free. In the plane this is P3 exactly (a supremum where t_Δ = 0).
-      In space m_i ∈ R³ may point anywhere, so it bounds P3 (α_i scalar) from above.
-    - α ≥ 0 (plane only): m_i has the sign of −t_Δ; ``sign = +1`` is m ≥ 0,
-      ``sign = −1`` is m ≤ 0. The better of the two LPs is P3's global optimum.
+    """P3 as an LP in (k, m, β) (`P3Data`): m free, or with α ≥ 0 (plane only) of ``sign``.
 
     Variables: ``k`` (N,), ``m`` (N,) in the plane or (N, 3) in space [N·m], ``beta`` (N,).
     """
-    N, d = sample.n_arms, sample.d
-    if alpha_nonneg and d != 3:
+    if alpha_nonneg and sample.d != 3:
         raise AllocatorError("P3 with α ≥ 0 in space is non-convex (m_i ∥ t_Δ); "
                              "build the α-free LP, an upper bound")
     if alpha_nonneg and sign not in (1, -1):
         raise AllocatorError(f"sign must be +1 or −1, got {sign}")
-    p = 1 if d == 3 else 3
-    mom_rows = [2] if d == 3 else [3, 4, 5]  # moment rows of the task wrench
-    layout, n = variable_layout(("k", (N,)), ("m", (N,) if p == 1 else (N, 3)), ("beta", (N,)))
-    bias, tmax, rows = stacked_limits(sample)
-    T = np.zeros((bias.size, n))
-    for i, (J, sl) in enumerate(zip(sample.jacobians, rows, strict=True)):
-        T[sl, i] = J.T @ sample.wrench_object
-        T[sl, N + p * i:N + p * (i + 1)] = J[mom_rows].T
-    A_ub, b_ub = torque_rows(T, bias, tmax)
-    r_cross_f = np.cross(sample.grasp_offsets, force_part(sample.wrench_object))  # (N, 3)
-    A_eq = np.zeros((p + 1, n))
-    A_eq[:p, N:N + p * N] = np.tile(np.eye(p), N)  # Σ m_i
-    A_eq[:p, N + p * N:] = (r_cross_f[:, [1]] if p == 1 else r_cross_f).T  # + t_Δ(β)
-    A_eq[p, N + p * N:] = 1.0
-    b_eq = np.concatenate([np.zeros(p), [1.0]])
-    lb = np.concatenate([np.zeros(N), np.full(p * N, -np.inf), np.zeros(N)])
-    ub = np.full(n, np.inf)
-    if alpha_nonneg:
-        (lb if sign > 0 else ub)[N:N + p * N] = 0.0
-    c = np.concatenate([-np.ones(N), np.zeros(n - N)])
-    name = "P3_free" if not alpha_nonneg else ("P3_pos" if sign > 0 else "P3_neg")
-    return Program(name=name, sense="max", c=c, A_eq=A_eq, b_eq=b_eq, A_ub=A_ub, b_ub=b_ub,
-                   lb=lb, ub=ub, layout=layout,
-                   meta={"alpha_nonneg": alpha_nonneg, "sign": sign if alpha_nonneg else 0})
+    lp = P3Data(team_of(sample), 1, sign if alpha_nonneg else 0)
+    lp.fill(stack_one(sample))
+    return lp.program(alpha_nonneg=alpha_nonneg, sign=sign if alpha_nonneg else 0)

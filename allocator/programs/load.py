@@ -1,175 +1,127 @@
-"""The load-distribution programs P4 and P5 as plain data (`Program`).
+"""The load-distribution programs P4 and P5, each defined once as the blocks it stacks.
 
 P4 is the optimal load distribution λ* = max λ, P5 the minimum utilisation u*
 (LP) and the torque-minimal distribution at the nominal load (QP). All three
 share the variables h (N, d) [N, N·m], the balance Σ_i G_i h_i = λ h_o^d (P4)
-or = h_o^d (P5), the joint-torque rows in τ'_i + J_iᵀ h_i, and optional grasp
-limits: a box |h_i| ≤ h_max and Coulomb friction cones (`Friction`). The builders take a
-`Sample` (arrays only); the notation is FORMULATIONS.md's.
+or = h_o^d (P5) (`Balance`), the joint torques τ'_i + J_iᵀ h_i (`Torque`), and
+optional grasp limits: a box |h_i| ≤ h_max (`GraspBox`) and Coulomb friction cones
+(`Friction`, `FrictionCone`). `P4Data` and `P5Data` are the programs (`BlockLP`: the
+fast engine fills chunks of samples); the ``build_*`` functions fill one `Sample` and
+return a `Program` for any backend. The notation is FORMULATIONS.md's.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
-from typing import Any, Literal
 
 import numpy as np
 
-from ..errors import AllocatorError
 from ..sample import Sample
-from ..spatial import grasp_matrix
-from .form import Program, stacked_limits, torque_rows, variable_layout
+from .blocks import Balance, Block, Friction, FrictionCone, GraspBox, Torque, Variable, Wrench
+from .form import Program
+from .lp import BlockLP
+from .stacked import Team, stack_one, team_of
+
+__all__ = ["Friction", "P4Data", "P5Data", "build_p4", "build_p5_lp", "build_p5_qp"]
 
 
-@dataclass(frozen=True)
-class Friction:
-    """Coulomb friction at every grasp, for P4 and P5.
+def _wrench_program(team: Team, scalar: str | None, grasp_box: np.ndarray | float | None,
+                    friction: Friction | None) -> tuple[list[Variable], list[Block]]:
+    """The variables and grasp blocks P4 and P5 share.
 
-    f_i, the force arm i applies to the object, with normal component
-    f_n,i = n_i·f_i and tangential part f_t,i = f_i − f_n,i n_i, must satisfy
-    ‖f_t,i‖ ≤ μ_i f_n,i (so f_n,i ≥ 0: the arm pushes along n_i). Moments are not
-    limited by friction; bound them with a grasp box. In the plane the cone is
-    |f_t| ≤ μ f_n with f = (f_x, f_z), i.e. two linear rows (the program stays
-    an LP); in space it is a second-order cone (SOCP).
+    Variables h (N, d) [, the scalar ≥ 0] [, z (N, 3) with friction in space]; blocks: the
+    grasp box and the friction cones, where asked for.
+    """
+    N, d = team.n_arms, team.d
+    variables = [Variable("h", (N, d))] + ([Variable(scalar, (), 0.0)] if scalar else [])
+    if friction is not None and d == 6:
+        variables.append(Variable("z", (N, 3)))
+    grasp: list[Block] = [] if grasp_box is None else [GraspBox("h", grasp_box)]
+    if friction is not None:
+        grasp.append(FrictionCone("h", friction))
+    return variables, grasp
 
-    Attributes:
-        normals: (N, 3) n_i, world axes, pointing into the object (normalised here).
-        mu: (N,) or scalar μ_i > 0.
+
+class P4Data(BlockLP):
+    """P4, the optimal load distribution λ*: x = [h (N·d), λ (, z)].
+
+    max λ s.t. Σ G_i h_i − λ h_o^d = 0 (`Balance`; = the carried load where the samples
+    have one), τ_lower ≤ τ'_i + J_iᵀ h_i ≤ τ_upper (`Torque`), λ ≥ 0, and optionally
+    |h_i| ≤ grasp_box and friction cones (an SOCP in space).
     """
 
-    normals: np.ndarray
-    mu: np.ndarray | float
+    def __init__(self, team: Team, size: int = 1, grasp_box: np.ndarray | float | None = None,
+                 friction: Friction | None = None) -> None:
+        variables, grasp = _wrench_program(team, "lam", grasp_box, friction)
+        super().__init__(team, size, variables,
+                         [Balance("h", scale="lam"), Torque(Wrench("h")), *grasp],
+                         {"lam": -1.0}, maximise=True, name="P4")
 
 
-def _tangents(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    e = np.eye(3)[np.argmin(np.abs(n))]
-    t1 = np.cross(n, e)
-    t1 /= np.linalg.norm(t1)
-    return t1, np.cross(n, t1)
+class P5Data(BlockLP):
+    """P5 LP, the minimum utilisation u* at the nominal load: x = [h (N·d), u (, z)].
+
+    min u s.t. Σ G_i h_i = h_o^d (`Balance`), u τ_lower ≤ τ'_i + J_iᵀ h_i ≤ u τ_upper
+    (`Torque` scaled by u), u ≥ 0, with grasp limits as in `P4Data`.
+    """
+
+    def __init__(self, team: Team, size: int = 1, grasp_box: np.ndarray | float | None = None,
+                 friction: Friction | None = None) -> None:
+        variables, grasp = _wrench_program(team, "u", grasp_box, friction)
+        super().__init__(team, size, variables,
+                         [Balance("h"), Torque(Wrench("h"), scale="u"), *grasp],
+                         {"u": 1.0}, maximise=False, name="P5")
 
 
-def _wrench_program(sample: Sample, scalar: str | None, grasp_box: np.ndarray | None,
-                    friction: Friction | None) -> dict[str, Any]:
-    """Structure shared by P4 and P5: variables h (N, d) [, scalar] [, z (N, 3) in space]."""
-    N, d = sample.n_arms, sample.d
-    space_cone = friction is not None and d == 6
-    blocks = [("h", (N, d))] + ([(scalar, ())] if scalar else [])
-    layout, n = variable_layout(*blocks, *([("z", (N, 3))] if space_cone else []))
-    bias, tmax, rows = stacked_limits(sample)
-    T = np.zeros((bias.size, n))
-    for i, (J, sl) in enumerate(zip(sample.jacobians, rows, strict=True)):
-        T[sl, i * d:(i + 1) * d] = J.T
-    A_eq = np.zeros((d, n))
-    A_eq[:, :N * d] = np.hstack([grasp_matrix(r, d) for r in sample.grasp_offsets])
-    lb, ub = np.full(n, -np.inf), np.full(n, np.inf)
-    if grasp_box is not None:
-        box = np.asarray(grasp_box, float)
-        if box.shape not in ((), (d,), (N, d)) or np.any(box < 0) or np.any(np.isnan(box)):
-            raise AllocatorError(f"grasp box must be non-negative magnitudes of shape (), "
-                                 f"({d},) or ({N}, {d}), got {box}")
-        box = np.broadcast_to(box, (N, d)).reshape(-1)
-        lb[:N * d], ub[:N * d] = -box, box
-    fr_A, fr_eq = np.zeros((0, n)), np.zeros((0, n))
-    cones: list[np.ndarray] = []
-    if friction is not None:
-        fr_A, fr_eq, cones = _friction_rows(sample, friction, n, layout)
-    return dict(layout=layout, n=n, T=T, bias=bias, tmax=tmax, A_eq=A_eq, lb=lb, ub=ub,
-                fr_A=fr_A, fr_eq=fr_eq, cones=tuple(cones))
+class _P5Torques(BlockLP):
+    """The rows of P5's QP: Σ G_i h_i = h_o^d, τ_lower ≤ τ' + J_iᵀ h_i ≤ τ_upper, grasp limits."""
+
+    def __init__(self, team: Team, grasp_box: np.ndarray | float | None,
+                 friction: Friction | None) -> None:
+        variables, grasp = _wrench_program(team, None, grasp_box, friction)
+        super().__init__(team, 1, variables, [Balance("h"), Torque(Wrench("h")), *grasp], {},
+                         maximise=False, name="P5_qp")
 
 
-def _friction_rows(sample: Sample, fr: Friction, n: int, layout: dict
-                   ) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
-    N, d = sample.n_arms, sample.d
-    normals = np.asarray(fr.normals, float).reshape(N, 3)
-    mu = np.broadcast_to(np.asarray(fr.mu, float), (N,))
-    if np.any(mu <= 0) or not np.all(np.isfinite(mu)):
-        raise AllocatorError(f"friction coefficients must be finite and > 0, got {mu}")
-    rows, eq, cones = [], [], []
-    for i in range(N):
-        nv = normals[i] if d == 6 else normals[i][[0, 2]]
-        if np.linalg.norm(nv) == 0:
-            raise AllocatorError(f"friction normal of arm {i} has no component in the task space")
-        nv = nv / np.linalg.norm(nv)
-        if d == 3:  # |t·f| ≤ μ n·f with f = (f_x, f_z), t ⟂ n
-            tv = np.array([-nv[1], nv[0]])
-            for s in (1.0, -1.0):
-                row = np.zeros(n)
-                row[i * d:i * d + 2] = s * tv - mu[i] * nv
-                rows.append(row)
-        else:  # z_i = (μ n·f, t1·f, t2·f) in the second-order cone
-            zsl = layout["z"][0].start + 3 * i
-            C = np.vstack([mu[i] * nv, *_tangents(nv)])
-            block = np.zeros((3, n))
-            block[:, i * d:i * d + 3] = -C
-            block[:, zsl:zsl + 3] = np.eye(3)
-            eq.append(block)
-            cones.append(np.arange(zsl, zsl + 3))
-    return (np.array(rows).reshape(-1, n), (np.vstack(eq) if eq else np.zeros((0, n))),
-            cones)
-
-
-def build_p4(sample: Sample, grasp_box: np.ndarray | None = None,
+def build_p4(sample: Sample, grasp_box: np.ndarray | float | None = None,
              friction: Friction | None = None) -> Program:
-    """P4, the optimal load distribution: λ* = max λ over λ ≥ 0 and h_i.
+    """P4 (`P4Data`) at one sample: λ* = max λ over λ ≥ 0 and h_i.
 
-    s.t. Σ G_i h_i = λ h_o^d, |τ'_i + J_iᵀ h_i| ≤ τ_max,i for every arm,
-    optionally |h_i| ≤ grasp_box elementwise ((d,) or (N, d) [N, N·m], inf allowed)
-    and friction cones (`Friction`; an SOCP in space).
     Variables: ``h`` (N, d) [N, N·m], ``lam``, and ``z`` (N, 3) with friction in space.
     """
-    w = _wrench_program(sample, "lam", grasp_box, friction)
-    n, lam = w["n"], w["layout"]["lam"][0].start
-    A_ub, b_ub = torque_rows(w["T"], w["bias"], w["tmax"])
-    A_eq = w["A_eq"]
-    A_eq[:, lam] = -sample.wrench_object
-    w["lb"][lam] = 0.0
-    c = np.zeros(n)
-    c[lam] = -1.0
-    return _finish("P4", "max", c, w, A_eq, np.zeros(sample.d), A_ub, b_ub)
+    lp = P4Data(team_of(sample), 1, grasp_box, friction)
+    lp.fill(stack_one(sample))
+    return lp.program()
 
 
-def build_p5_lp(sample: Sample, grasp_box: np.ndarray | None = None,
+def build_p5_lp(sample: Sample, grasp_box: np.ndarray | float | None = None,
                 friction: Friction | None = None) -> Program:
-    """P5 LP, minimum utilisation u*.
+    """P5 LP (`P5Data`) at one sample, the minimum utilisation u*.
 
-    u* = min u s.t. Σ G_i h_i = h_o^d, |τ'_i + J_iᵀ h_i| ≤ u τ_max,i, u ≥ 0, with
-    grasp limits as in `build_p4`. Variables: ``h`` (N, d), ``u``, and ``z`` with friction in space.
+    Variables: ``h`` (N, d), ``u``, and ``z`` with friction in space.
     """
-    w = _wrench_program(sample, "u", grasp_box, friction)
-    n, u = w["n"], w["layout"]["u"][0].start
-    A_ub, b_ub = torque_rows(w["T"], w["bias"], w["tmax"], scale=u)
-    w["lb"][u] = 0.0
-    c = np.zeros(n)
-    c[u] = 1.0
-    return _finish("P5", "min", c, w, w["A_eq"], sample.wrench_object.copy(), A_ub, b_ub)
+    lp = P5Data(team_of(sample), 1, grasp_box, friction)
+    lp.fill(stack_one(sample))
+    return lp.program()
 
 
-def build_p5_qp(sample: Sample, limits: bool = True, grasp_box: np.ndarray | None = None,
+def build_p5_qp(sample: Sample, limits: bool = True,
+                grasp_box: np.ndarray | float | None = None,
                 friction: Friction | None = None) -> Program:
     """P5 QP, the torque-minimal distribution at the nominal load.
 
     min Σ_i ‖(τ'_i + J_iᵀ h_i) / τ_max,i‖² s.t. Σ G_i h_i = h_o^d and, if ``limits``,
-    |τ'_i + J_iᵀ h_i| ≤ τ_max,i (grasp limits as in `build_p4`).
+    the joint-torque range (grasp limits as in `build_p4`).
 
     Stored as ½ xᵀ P x + cᵀ x + c0 with P = 2 Tᵀ W² T, c = 2 Tᵀ W² τ', c0 = ‖W τ'‖²,
-    W = diag(1/τ_max). Variables: ``h`` (N, d) [, ``z``].
+    W = diag(1/τ_max), T and τ' the `Torque` block's map. Variables: ``h`` (N, d) [, ``z``].
     """
-    w = _wrench_program(sample, None, grasp_box, friction)
-    T, bias, W2 = w["T"], w["bias"], 1.0 / w["tmax"] ** 2
-    A_ub, b_ub = torque_rows(T, bias, w["tmax"]) if limits else (np.zeros((0, w["n"])),
-                                                                  np.zeros(0))
+    lp = _P5Torques(team_of(sample), grasp_box, friction)
+    lp.fill(stack_one(sample))
+    torque = lp.block(Torque)
+    T, bias = torque.torque_map(lp)
+    W2 = 1.0 / lp.team.tau_max ** 2
     P = 2.0 * T.T @ (W2[:, None] * T)
-    prog = _finish("P5_qp", "min", 2.0 * T.T @ (W2 * bias), w, w["A_eq"],
-                   sample.wrench_object.copy(), A_ub, b_ub)
-    return dataclasses.replace(prog, P=0.5 * (P + P.T), c0=float(bias @ (W2 * bias)))
-
-
-def _finish(name: str, sense: Literal["max", "min"], c: np.ndarray, w: dict, A_eq: np.ndarray,
-            b_eq: np.ndarray, A_ub: np.ndarray, b_ub: np.ndarray) -> Program:
-    A_eq = np.vstack([A_eq, w["fr_eq"]])
-    b_eq = np.concatenate([b_eq, np.zeros(w["fr_eq"].shape[0])])
-    A_ub = np.vstack([A_ub, w["fr_A"]])
-    b_ub = np.concatenate([b_ub, np.zeros(w["fr_A"].shape[0])])
-    return Program(name=name, sense=sense, c=c, A_eq=A_eq, b_eq=b_eq, A_ub=A_ub, b_ub=b_ub,
-                   lb=w["lb"], ub=w["ub"], layout=w["layout"], cones=w["cones"])
+    prog = lp.program(without=() if limits else (torque,))
+    return dataclasses.replace(prog, c=2.0 * T.T @ (W2 * bias), P=0.5 * (P + P.T),
+                               c0=float(bias @ (W2 * bias)))

@@ -13,7 +13,7 @@ import daqp
 import numpy as np
 
 from ..errors import SolverFailed
-from ..programs.form import Program
+from ..programs.form import EQUALITY, Program
 from .base import Backend, Solution, Timer, finish
 
 NAME = "daqp"
@@ -22,7 +22,6 @@ EXIT_FLAGS = {  # DAQP exit flags (https://darnstrom.github.io/daqp/parameters)
     -4: "iteration limit", -5: "nonconvex", -6: "overdetermined initial active set",
 }
 DEFAULTS = {"primal_tol": 1e-9}  # DAQP's default 1e-6 [row units] is looser than our checks
-EQUALITY = 5  # DAQP's sense flag of an equality row
 
 
 def data(program: Program) -> tuple[Any, ...]:

@@ -1,4 +1,4 @@
-"""The warm LP layer's base: `LPArrays`, the policy every engine follows (`WarmEngine`).
+"""The warm LP layer's base: the policy every engine follows (`WarmEngine`) on an `LPArrays`.
 
 `WarmEngine` holds the policy of `allocator.solvers.warm` once: the check that an
 answer is a point of its LP (`admits`, `points_of`), the cold HiGHS dual simplex that
@@ -13,9 +13,10 @@ from typing import Any
 import highspy
 import numpy as np
 
+from ..programs.form import LPArrays
 from .base import OUTCOMES, quiet_stdout
 from .daqp_ import DEFAULTS as DAQP_DEFAULTS
-from .daqp_ import EQUALITY, EXIT_FLAGS
+from .daqp_ import EXIT_FLAGS
 
 OPTIMAL, INFEASIBLE, UNBOUNDED, FAILED = range(4)  # codes: OUTCOMES[code]
 FEAS_TOL = 1e-7  # relative violation of a bound or row above which an answer is not a point
@@ -28,50 +29,6 @@ DAQP_SETTINGS = {  # DAQP's LP mode is proximal point; these make it agree with 
 _HS = highspy.HighsModelStatus
 _DAQP_OPTIMAL = f"daqp 1 ({EXIT_FLAGS[1]})"
 _X_SUSPECT2 = X_SUSPECT * X_SUSPECT  # ‖[x; A x]‖² below which every |x_j| ≤ X_SUSPECT
-
-
-class LPArrays:
-    """``size`` instances of min fᵀx s.t. bl ≤ [x; A x] ≤ bu, filled in place by the caller.
-
-    Args:
-        n, m: variables and rows.
-        size: instances held at once (the rows of A, bl, bu).
-        maximise: the program maximises c = −f (its value is −fᵀx).
-        name: for messages.
-
-    Attributes: ``f`` (n,), ``A`` (size, m, n) and its flat view ``A2`` (size, m·n),
-    ``bu``, ``bl`` (size, n + m) (±inf where a side is open), ``sense`` (n + m,) DAQP's
-    flags (`equalities` marks rows with bl = bu).
-    """
-
-    name = "LP"
-    maximise = False
-
-    def __init__(self, n: int, m: int, size: int = 1, maximise: bool | None = None,
-                 name: str | None = None) -> None:
-        self.n, self.m, self.size = n, m, size
-        if maximise is not None:
-            self.maximise = maximise
-        if name is not None:
-            self.name = name
-        self.f = np.zeros(n)
-        self.A = np.zeros((size, m, n))
-        self.A2 = self.A.reshape(size, m * n)  # a view
-        self.bu = np.full((size, n + m), np.inf)
-        self.bl = np.full((size, n + m), -np.inf)
-        self.sense = np.zeros(n + m, dtype=np.intc)
-
-    def equalities(self, rows: slice) -> None:
-        """Mark ``rows`` of A as equalities (the caller writes bl = bu there)."""
-        self.sense[self.n + rows.start:self.n + rows.stop] = EQUALITY
-
-    @property
-    def pattern(self) -> np.ndarray:
-        """(m, n) bool: every entry of A that can be nonzero (here: nonzero in some instance).
-
-        A subclass that fills instances later overrides this with the entries it writes.
-        """
-        return np.asarray(np.any(self.A != 0, axis=0))
 
 
 class WarmEngine:

@@ -1,0 +1,254 @@
+"""The team's joints stacked, and P0 and P1 by their closed forms over many samples at once.
+
+Every program's blocks (`allocator.programs.blocks`) read samples in this form, on both
+engines (one sample for the reference engine, a chunk of them for the fast engine, one
+tick for the monitor). The joints of all arms are stacked: ``Jt`` holds J_iᵀ of every arm
+one below the other, shape (S, Σn_i, d), ``bias`` holds τ'_i, (S, Σn_i). P0 and P1 are evaluated by
+their closed form (`programs.closed_form`) over all samples at once, the per-arm minimum taken
+over joint segments (one call for all arms).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import AllocatorError
+from ..sample import Sample, Samples
+from .closed_form import (
+    DEFAULT_RULE,
+    RATE_EPS,
+    joints_self_supporting,
+    rule_coefficients,
+)
+
+CHUNK = 2048  # samples whose LP data the fast engine holds at once (bounds memory)
+
+
+@dataclass(frozen=True)
+class Team:
+    """The shape of a team: joints per arm, task dimension and torque limits.
+
+    Attributes:
+        d: task dimension, 3 or 6.
+        n_joints: n_i per arm.
+        tau_max: (Σn_i,) [N·m], stacked.
+        starts: (N,) index of each arm's first joint in the stack.
+        arm_of_joint: (Σn_i,) the arm each stacked joint belongs to.
+        arm_names: per arm.
+    """
+
+    d: int
+    n_joints: tuple[int, ...]
+    tau_max: np.ndarray
+    starts: np.ndarray
+    arm_of_joint: np.ndarray
+    arm_names: tuple[str, ...]
+
+    @classmethod
+    def of(cls, tau_max: Sequence[np.ndarray], d: int,
+           arm_names: Sequence[str] | None = None) -> Team:
+        """The team with limits ``tau_max`` (one (n_i,) array per arm) in task dimension d."""
+        if d not in (3, 6):
+            raise AllocatorError(f"task dimension must be 3 or 6, got {d}")
+        tm = [np.asarray(t, float).reshape(-1) for t in tau_max]
+        if not tm or any(t.size == 0 for t in tm):
+            raise AllocatorError("a team needs at least one arm with at least one joint")
+        if any(np.any(~(t > 0)) or not np.all(np.isfinite(t)) for t in tm):
+            raise AllocatorError("torque limits τ_max must be finite and positive")
+        n = tuple(t.size for t in tm)
+        names = tuple(arm_names) if arm_names is not None else tuple(
+            f"arm{i + 1}" for i in range(len(n)))
+        if len(names) != len(n):
+            raise AllocatorError(f"{len(names)} arm names for {len(n)} arms")
+        starts = np.concatenate([[0], np.cumsum(n)[:-1]]).astype(np.intp)
+        return cls(d, n, np.concatenate(tm), starts, np.repeat(np.arange(len(n)), n), names)
+
+    @property
+    def n_arms(self) -> int:
+        """N."""
+        return len(self.n_joints)
+
+    @property
+    def n_total(self) -> int:
+        """Σ n_i."""
+        return int(self.tau_max.size)
+
+
+@dataclass(frozen=True)
+class Stacked:
+    """Samples with the arms' joints stacked (see the module docstring).
+
+    Attributes:
+        t: (S,) [s]. wrench_object: (S, d) h_o^d [N, N·m]. grasp_offsets: (S, N, 3) r_i [m].
+        Jt: (S, Σn_i, d) J_iᵀ stacked. bias: (S, Σn_i) τ'_i [N·m].
+        tau_lower, tau_upper: (S, Σn_i) [N·m] the joint torques' range at each sample, or
+            None: the team's −τ_max … τ_max (`torque_range`).
+        load: (S, d) [N, N·m] a wrench the arms carry besides λ h_o^d (a failed arm's
+            share, `allocator.methods.failure`), or None.
+    """
+
+    t: np.ndarray
+    wrench_object: np.ndarray
+    grasp_offsets: np.ndarray
+    Jt: np.ndarray
+    bias: np.ndarray
+    tau_lower: np.ndarray | None = None
+    tau_upper: np.ndarray | None = None
+    load: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+    def rows(self, sl: slice) -> Stacked:
+        """The samples ``sl``."""
+        def part(a: np.ndarray | None) -> np.ndarray | None:
+            return None if a is None else a[sl]
+        return Stacked(self.t[sl], self.wrench_object[sl], self.grasp_offsets[sl], self.Jt[sl],
+                       self.bias[sl], part(self.tau_lower), part(self.tau_upper),
+                       part(self.load))
+
+    def torque_range(self, team: Team) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) of every joint's torque [N·m]: (S, Σn_i) or the team's (Σn_i,)."""
+        lower = -team.tau_max if self.tau_lower is None else self.tau_lower
+        upper = team.tau_max if self.tau_upper is None else self.tau_upper
+        return lower, upper
+
+
+def team_of(samples: Samples | Sample) -> Team:
+    """The `Team` of a `Samples` or a `Sample`."""
+    names = getattr(samples, "arm_names", None)
+    return Team.of(samples.tau_max, samples.d, names)
+
+
+def stack(samples: Samples) -> Stacked:
+    """A `Samples` in stacked form."""
+    return Stacked(np.asarray(samples.t, float), np.asarray(samples.wrench_object, float),
+                   np.asarray(samples.grasp_offsets, float),
+                   np.concatenate([J.transpose(0, 2, 1) for J in samples.jacobians], axis=1),
+                   np.concatenate(samples.tau_bias, axis=1))
+
+
+def stack_one(sample: Sample) -> Stacked:
+    """One `Sample` as a `Stacked` of length 1."""
+    return Stacked(np.array([sample.t], float), np.asarray(sample.wrench_object, float)[None],
+                   np.asarray(sample.grasp_offsets, float)[None],
+                   np.concatenate([J.T for J in sample.jacobians])[None],
+                   np.concatenate(sample.tau_bias)[None])
+
+
+# --- P0, P1: closed forms over joint segments -------------------------------------------
+
+
+def scale_limit_segments(bias: np.ndarray, rate: np.ndarray, team: Team) -> np.ndarray:
+    """`closed_form.scale_limit` per arm over stacked joints: max k ≥ 0, |bias + k rate| ≤ τ_max.
+
+    Args:
+        bias: (S, Σn_i) [N·m].
+        rate: (S, Σn_i) [N·m per unit k].
+        team: the arms' joint segments and τ_max.
+
+    Returns:
+        (S, N): the largest k per arm; +inf if unbounded; NaN where no k ≥ 0 is feasible.
+    """
+    return _Rates(rate).limit(bias, team)
+
+
+class _Rates:
+    """The parts of `closed_form.scale_limit` that depend on the rate only, shared by P0 and P1."""
+
+    def __init__(self, rate: np.ndarray) -> None:
+        absr = np.abs(rate)
+        self.active = absr > RATE_EPS
+        self.all_active = bool(self.active.all())
+        self.inv = 1.0 / (absr if self.all_active else np.where(self.active, absr, 1.0))
+        self.sign = np.sign(rate)
+
+    def limit(self, bias: np.ndarray, team: Team) -> np.ndarray:
+        """Largest k per arm for ``bias`` (S, Σn_i) [N·m].
+
+        Joint j allows k in [(−τ_j − sign(a_j) b_j)/|a_j|, (τ_j − sign(a_j) b_j)/|a_j|]
+        (all k or none where a_j = 0); k is the upper end if the arm's interval meets k ≥ 0.
+        """
+        shifted = self.sign * bias
+        upper = (team.tau_max - shifted) * self.inv
+        lower = (-team.tau_max - shifted) * self.inv
+        if not self.all_active:
+            upper = np.where(self.active, upper, np.inf)
+            lower = np.where(self.active, lower, -np.inf)
+        k_hi = np.minimum.reduceat(upper, team.starts, axis=1)
+        k_lo = np.maximum(np.maximum.reduceat(lower, team.starts, axis=1), 0.0)
+        feasible = k_hi >= k_lo
+        if not self.all_active:
+            idle = ~self.active & ~joints_self_supporting(bias, team.tau_max)
+            feasible &= ~np.logical_or.reduceat(idle, team.starts, axis=1)
+        return np.where(feasible, k_hi, np.nan)
+
+
+@dataclass(frozen=True)
+class ClosedForms:
+    """P0 and P1 at S samples, and the numbers P2 reuses.
+
+    Attributes:
+        k0, k1: (S, N) k_i of P0 and of P1 under the rule. alpha, beta: (S, N) the rule's α, β.
+        rate: (S, Σn_i) a = J_iᵀ h_o^d. counter: (S, Σn_i) c = J_iᵀ h_Δ [N·m].
+        t_delta: (S, 3) t_Δ = (Σ β_i r_i) × f_o [N·m].
+        supported: (S, N) bool, arm i moves itself (`arms_self_supporting`).
+    """
+
+    k0: np.ndarray
+    k1: np.ndarray
+    alpha: np.ndarray
+    beta: np.ndarray
+    rate: np.ndarray
+    counter: np.ndarray
+    t_delta: np.ndarray
+    supported: np.ndarray
+
+
+def arms_self_supporting(st: Stacked, team: Team) -> np.ndarray:
+    """(S, N) bool: arm i moves itself, `closed_form.joints_self_supporting` on every joint."""
+    ok = joints_self_supporting(st.bias, team.tau_max)
+    return np.asarray(np.logical_and.reduceat(ok, team.starts, axis=1))
+
+
+def closed_forms(st: Stacked, team: Team, rule: str = DEFAULT_RULE,
+                 with_k1: bool = True,
+                 coefficients: tuple[np.ndarray, np.ndarray] | None = None) -> ClosedForms:
+    """k_i of P0 and of P1 (named rule of `closed_form.RULES`) at every sample of ``st``.
+
+    P1's counter-wrench is h_Δ = (0, −t_Δ), t_Δ = (Σ β_i r_i) × f_o. Without
+    ``with_k1`` only what P2 needs is computed (``k1`` is then NaN). As in
+    programs.closed_form, k_i is NaN where arm i cannot move itself (`arms_self_supporting`).
+    ``coefficients`` (α, β), each (S, N), replace the rule's (a program built with a
+    given α and β: `programs.joint.build_p1`, `build_p2`).
+    """
+    h = st.wrench_object
+    rate = (st.Jt @ h[:, :, None])[:, :, 0]  # a = J_iᵀ h_o^d [N·m]
+    rates = _Rates(rate)
+    supported = arms_self_supporting(st, team)
+    k0 = rates.limit(st.bias, team)
+    if not supported.all():
+        k0 = np.where(supported, k0, np.nan)
+    alpha, beta = rule_coefficients(rule, k0) if coefficients is None else coefficients
+    delta = (beta[:, None, :] @ st.grasp_offsets)[:, 0]  # Σ β_i r_i [m]
+    if team.d == 3:  # f_o = (f_x, 0, f_z); only t_y enters the plane
+        td = np.zeros((len(st), 3))
+        td[:, 0] = delta[:, 1] * h[:, 1]
+        td[:, 1] = delta[:, 2] * h[:, 0] - delta[:, 0] * h[:, 1]
+        td[:, 2] = -delta[:, 1] * h[:, 0]
+        counter = st.Jt[:, :, 2] * -td[:, 1:2]  # c = J_iᵀ (0, 0, −t_y)
+    else:
+        f = h[:, :3]
+        td = np.stack([delta[:, 1] * f[:, 2] - delta[:, 2] * f[:, 1],
+                       delta[:, 2] * f[:, 0] - delta[:, 0] * f[:, 2],
+                       delta[:, 0] * f[:, 1] - delta[:, 1] * f[:, 0]], axis=1)
+        counter = -(st.Jt[:, :, 3:] @ td[:, :, None])[:, :, 0]  # c = J_iᵀ (0, −t_Δ)
+    k1 = (rates.limit(st.bias + alpha[:, team.arm_of_joint] * counter, team) if with_k1
+          else np.full_like(k0, np.nan))
+    if with_k1 and not supported.all():
+        k1 = np.where(supported, k1, np.nan)
+    return ClosedForms(k0, k1, alpha, beta, rate, counter, td, supported)
+
