@@ -62,7 +62,8 @@ def fixed_mu_lp(smp: Sample, mu: np.ndarray, c: np.ndarray | None = None) -> Pro
     for i, (J, sl) in enumerate(zip(smp.jacobians, rows, strict=True)):
         T[sl, i] = J.T @ smp.wrench_object
         T[sl, N + i] = J.T @ mom
-    A_ub, b_ub = np.vstack([T, -T]), np.concatenate([tmax - bias, tmax + bias])  # |τ' + T x| ≤ τ_max
+    # |τ' + T x| ≤ τ_max
+    A_ub, b_ub = np.vstack([T, -T]), np.concatenate([tmax - bias, tmax + bias])
     c = disturbance_moments(smp) if c is None else np.asarray(c, float)
     D = (c - mu[None]).T  # (3, N)
     A_eq = np.zeros((4, n))

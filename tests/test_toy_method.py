@@ -1,9 +1,10 @@
-"""A method is one entry of `METHODS`: a toy registered there reaches every command.
+"""A new method is one file: its program from blocks and its `Method` entry.
 
-The toy is λ* with a 10 % torque margin (P4 with every τ_max scaled by 0.9). Registered
-in `METHODS` alone, it is found by `run_study` on both engines, `compare`, `allocator
-solve` and a sweep, and its numbers equal λ* of the scenario whose torque limits were
-scaled by 0.9 by hand.
+The toy is λ* with a 10 % torque margin (P4 with every τ_max scaled by 0.9), written here
+as a `BlockLP` of the project's blocks and one `Method` with ``lp=``: no engine's internals.
+Registered in `METHODS` alone, it is found by `run_study` on both engines, `compare`,
+`allocator solve`, a sweep, the batch path and the monitor, and its numbers equal λ* of the
+scenario whose torque limits were scaled by 0.9 by hand.
 """
 
 from __future__ import annotations
@@ -17,17 +18,14 @@ import tomli_w
 
 from allocator.arms.states import build_samples
 from allocator.cli import main
-from allocator.fast.lp import P4Data
-from allocator.fast.series import FastContext
-from allocator.fast.stacked import Team
+from allocator.fast import CapabilityMonitor, batch_metrics
 from allocator.methods.compare import compare
-from allocator.methods.method import Method, MethodValue
+from allocator.methods.method import LPMethod, Method
 from allocator.methods.registry import METHODS
-from allocator.programs.certify import Certification, certify_wrenches
-from allocator.programs.load import build_p4
-from allocator.sample import Sample
+from allocator.programs.blocks import Balance, Torque, Variable, Wrench
+from allocator.programs.lp import BlockLP
+from allocator.programs.stacked import Team
 from allocator.scene.scenario import load_scenario
-from allocator.solvers.dispatch import solve
 from allocator.study import known_metrics, run_study
 from allocator.sweep import load_sweep, read_table, run_sweep
 
@@ -37,33 +35,29 @@ MARGIN = 0.9
 NAME = "lambda_margin"
 
 
-def _scaled(sample: Sample) -> Sample:
-    return dataclasses.replace(sample, tau_max=tuple(MARGIN * t for t in sample.tau_max))
+# --- the toy method: its program from blocks and its Method entry, nothing else ---------------
+
+class MarginP4(BlockLP):
+    """max λ s.t. Σ G_i h_i = λ h_o^d and |τ' + J_iᵀ h_i| ≤ 0.9 τ_max: P4 with a 10 % margin."""
+
+    def __init__(self, team: Team, size: int = 1) -> None:
+        N, d = team.n_arms, team.d
+        super().__init__(dataclasses.replace(team, tau_max=MARGIN * team.tau_max), size,
+                         [Variable("h", (N, d)), Variable("lam", (), 0.0)],
+                         [Balance("h", scale="lam"), Torque(Wrench("h"))],
+                         {"lam": -1.0}, maximise=True, name="P4_margin")
 
 
-def _at_instant(sample: Sample, solver: str) -> MethodValue:
-    sol = solve(build_p4(_scaled(sample)), solver)
-    lam = sol.value
-    return MethodValue(value=lam, wrenches=sol.part("h") / lam, claimed=lam >= 1)
-
-
-def _margin_data(team: Team, size: int) -> P4Data:
-    data = P4Data(dataclasses.replace(team, tau_max=MARGIN * team.tau_max), size)
-    data.name = "P4_margin"
-    return data
-
-
-def _fast(ctx: FastContext) -> Certification:
-    S, N, d = len(ctx.samples), ctx.samples.n_arms, ctx.samples.d
-    prog = ctx.solve(_margin_data)
-    lam = prog.value
-    h = prog.x[:, :N * d].reshape(S, N, d) / lam[:, None, None]
-    return certify_wrenches(ctx.samples, h, lam, NAME, claimed=lam >= 1)
+def _read(lp: BlockLP, x: np.ndarray, value: np.ndarray) -> np.ndarray:
+    """h*/λ*: the allocation at the nominal load."""
+    return lp.part(x, "h") / value[:, None, None]
 
 
 TOY = Method(name=NAME, program="P4", doc="P4 with a 10 % torque margin", solved_by="LP",
-             at_instant=_at_instant, programs=lambda s: [build_p4(_scaled(s))], fast=_fast)
+             lp=LPMethod(build=MarginP4, read=_read))
 
+
+# --- the tests ---------------------------------------------------------------------------------
 
 @pytest.fixture
 def toy(monkeypatch):
@@ -145,3 +139,16 @@ def test_the_toy_is_swept(toy, tmp_path, by_hand):
                                                rel=1e-7)
     assert row[f"{NAME}_min"] < row["lambda_opt_min"]
 
+
+def test_the_toy_is_in_the_batch_path_and_the_monitor(toy, by_hand):
+    samples = build_samples(load_scenario(PAPER), rate=5.0)
+    batch = batch_metrics(samples, methods=[toy])
+    np.testing.assert_allclose(batch.columns()[NAME], by_hand.columns["lambda_opt"], rtol=1e-7)
+    assert batch.certifications[NAME].certified.any()
+    monitor = CapabilityMonitor(samples.tau_max, samples.d, samples.arm_names, methods=[toy])
+    ticks = [monitor.tick(samples[k]) for k in range(len(samples))]
+    got = np.array([m.methods[NAME].value for m in ticks])
+    np.testing.assert_allclose(got, by_hand.columns["lambda_opt"], rtol=1e-7)
+    # a certificate of its own allocation, the same as the batch path's
+    np.testing.assert_array_equal([m.methods[NAME].certified for m in ticks],
+                                  batch.certifications[NAME].certified)

@@ -14,6 +14,7 @@ re-exported, so ``from allocator.fast.batch import P4Data`` keeps working.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from time import perf_counter
 from typing import Any
@@ -22,9 +23,20 @@ import numpy as np
 
 from ..programs.certify import Certification, certify_wrenches
 from ..programs.closed_form import DEFAULT_RULE
+from ..programs.stacked import (
+    CHUNK,
+    ClosedForms,
+    Stacked,
+    Team,
+    closed_forms,
+    scale_limit_segments,
+    stack,
+    stack_one,
+    team_of,
+)
 from ..sample import Samples
 from ..solvers.warm import outcome_names
-from .loop import lambda_allocation, lp_series, per_arm_infeasible, stacked_fill
+from .loop import lambda_allocation, per_arm_infeasible
 from .lp import (
     DAQP_SETTINGS,
     DaqpEngine,
@@ -36,18 +48,7 @@ from .lp import (
     dense_is_cheaper,
     make_engine,
 )
-from .stacked import (
-    CHUNK,
-    ClosedForms,
-    Stacked,
-    Team,
-    arms_self_supporting,
-    closed_forms,
-    scale_limit_segments,
-    stack,
-    stack_one,
-    team_of,
-)
+from .series import FastContext, FastMethod, fast_series
 
 __all__ = [
     "CHUNK", "DAQP_SETTINGS", "BatchMetrics", "ClosedForms", "DaqpEngine", "HighsEngine",
@@ -77,6 +78,7 @@ class BatchMetrics:
         iterations: solver iterations per program, summed over samples.
         backends: the engine used per program.
         fallbacks: samples per program settled by the warm layer's cold HiGHS.
+        certifications: method name → its `Certification`, for the ``methods`` asked for.
     """
 
     t: np.ndarray
@@ -100,6 +102,7 @@ class BatchMetrics:
     iterations: dict[str, int] = field(default_factory=dict)
     backends: dict[str, str] = field(default_factory=dict)
     fallbacks: dict[str, int] = field(default_factory=dict)
+    certifications: dict[str, Certification] = field(default_factory=dict)
 
     @property
     def K0(self) -> np.ndarray:
@@ -112,9 +115,13 @@ class BatchMetrics:
         return self.k1.sum(axis=1)
 
     def columns(self) -> dict[str, np.ndarray]:
-        """Study columns: K0, K1, K_alpha, lambda_opt, u_opt and per-arm k0_/k1_<arm>."""
+        """Study columns: K0, K1, K_alpha, lambda_opt, u_opt, per-arm k0_/k1_<arm>, and more.
+
+        The value of every further method asked for (``certifications``) is a column too.
+        """
         out = {"K0": self.K0, "K1": self.K1, "K_alpha": self.K_alpha,
                "lambda_opt": self.lambda_opt, "u_opt": self.u_opt}
+        out |= {name: c.value for name, c in self.certifications.items()}
         for i, name in enumerate(self.arm_names):
             out[f"k0_{name}"] = self.k0[:, i]
             out[f"k1_{name}"] = self.k1[:, i]
@@ -122,40 +129,36 @@ class BatchMetrics:
 
 
 def batch_metrics(samples: Samples, rule: str = DEFAULT_RULE, chunk: int = CHUNK,
-                  backend: str = "auto", **settings: Any) -> BatchMetrics:
+                  backend: str = "auto", methods: Sequence[FastMethod] = (),
+                  **settings: Any) -> BatchMetrics:
     """k_i, K0, K1, P2, λ*, u* and the certified allocations at every sample.
 
-    The closed forms run over all samples at once; the LPs run sample by sample on
-    warm engines (`allocator.fast.loop.lp_series`), their data filled ``chunk`` samples
-    at a time (so memory stays bounded for long trajectories). Every sample follows
-    fast.loop's policy: NaN where an LP is infeasible, +inf where it is unbounded (see
-    ``status``), never an exception.
+    The study's fast engine (`allocator.fast.series.FastContext`): the closed forms run over
+    all samples at once; the LPs run sample by sample on warm engines (the one loop,
+    `allocator.fast.loop.lp_series`), their data filled ``chunk`` samples at a time (so
+    memory stays bounded for long trajectories). Every sample follows fast.loop's policy:
+    NaN where an LP is infeasible, +inf where it is unbounded (see ``status``), never an
+    exception.
 
     Args:
         samples: the trajectory (`arms.states.build_samples`, or any arrays).
         rule: the K1 rule (`closed_form.RULES`); P2's β is the rule's β.
         chunk: samples per fill of the LP data.
         backend: the LP engine, ``"auto"``, ``"daqp"`` or ``"highs"`` (`make_engine`).
+        methods: any further methods (`allocator.methods.registry.METHODS` entries), each
+            by its fast readout on the same context: in ``certifications``.
         **settings: the engine's settings (DAQP's override `DAQP_SETTINGS`).
     """
-    team, times = team_of(samples), {}
+    times: dict[str, float] = {}
     t0 = perf_counter()
-    st = stack(samples)
-    times["stack"] = perf_counter() - t0
-    t0 = perf_counter()
-    cf = closed_forms(st, team, rule)
-    supported = np.asarray(arms_self_supporting(st, team).all(axis=1))
+    ctx = FastContext(samples, backend, chunk, rule, **settings)
     times["closed_forms"] = perf_counter() - t0
-    S, size = len(st), max(1, min(chunk, len(st)))
-    runs = {}
-    for D in (P2Data, P4Data, P5Data):
-        data = D(team, size)
-        runs[data.name] = lp_series(data, stacked_fill(data, st, cf), S, backend,
-                                     **settings)
-        times[data.name] = runs[data.name].seconds
+    cf, supported = ctx.cf, ctx.supported
+    S, N, d = len(samples), ctx.team.n_arms, ctx.team.d
+    p2, p4, p5 = ctx.solve(P2Data), ctx.solve(P4Data), ctx.solve(P5Data)
+    extra = fast_series(samples, methods, backend, chunk, context=ctx).certifications \
+        if methods else {}
     t0 = perf_counter()
-    N, d = team.n_arms, team.d
-    p2, p4, p5 = runs["P2"], runs["P4"], runs["P5"]
     K_alpha, code2 = per_arm_infeasible(p2.value, p2.code, supported)
     x2 = np.where(supported[:, None], p2.x, np.nan)
     alpha_opt = np.where(np.isnan(x2[:, :N]), np.nan, P2Data.alpha_of(x2, cf))
@@ -166,12 +169,16 @@ def batch_metrics(samples: Samples, rule: str = DEFAULT_RULE, chunk: int = CHUNK
     cert_lam = certify_wrenches(samples, alloc, lam, "lambda_opt", claimed=lam >= 1.0)
     cert_u = certify_wrenches(samples, h_u, u, "u_opt", claimed=u <= 1.0)
     times["certify"] = perf_counter() - t0
+    runs = ctx.programs
+    times |= {n: r.seconds for n, r in runs.items()}
     status = {"K_alpha": outcome_names(code2), "lambda_opt": p4.outcome, "u_opt": p5.outcome}
-    return BatchMetrics(t=st.t, arm_names=team.arm_names, rule=rule, k0=cf.k0, k1=cf.k1,
-                        alpha=cf.alpha, beta=cf.beta, K_alpha=K_alpha, k_alpha=x2[:, :N],
-                        alpha_opt=alpha_opt, lambda_opt=lam, wrenches_lambda=h_lam, u_opt=u,
-                        wrenches_u=h_u, certification_lambda=cert_lam, certification_u=cert_u,
+    return BatchMetrics(t=ctx.stacked.t, arm_names=ctx.team.arm_names, rule=rule, k0=cf.k0,
+                        k1=cf.k1, alpha=cf.alpha, beta=cf.beta, K_alpha=K_alpha,
+                        k_alpha=x2[:, :N], alpha_opt=alpha_opt, lambda_opt=lam,
+                        wrenches_lambda=h_lam, u_opt=u, wrenches_u=h_u,
+                        certification_lambda=cert_lam, certification_u=cert_u,
                         status=status, times=times,
                         iterations={n: r.iterations for n, r in runs.items()},
                         backends={n: r.backend for n, r in runs.items()},
-                        fallbacks={n: r.fallbacks for n, r in runs.items()})
+                        fallbacks={n: r.fallbacks for n, r in runs.items()},
+                        certifications=extra)

@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from ..programs.stacked import CHUNK, ClosedForms, Stacked, arms_self_supporting, stack, team_of
 from ..sample import Samples
 from ..solvers.warm import (
     FAILED,
@@ -40,7 +41,6 @@ from ..solvers.warm import (
     solve_rows,
 )
 from .lp import LPData, P4Data, P5Data, make_engine
-from .stacked import CHUNK, ClosedForms, Stacked, arms_self_supporting, stack, team_of
 
 __all__ = ["CHUNK", "LPSeries", "LambdaSeries", "lambda_allocation", "lambda_allocation_at",
            "lambda_series", "lp_series", "needs_p5", "nominal_series", "per_arm_infeasible",

@@ -24,7 +24,7 @@ from __future__ import annotations
 import gc
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -32,6 +32,7 @@ import numpy as np
 from ..errors import AllocatorError
 from ..programs.certify import RESIDUAL_TOL, UTIL_TOL, Certificate
 from ..programs.closed_form import DEFAULT_RULE
+from ..programs.stacked import ClosedForms, Stacked, Team, closed_forms, stack_one, unstack_one
 from ..sample import Sample
 from ..scene.scenario import Scenario
 from ..scene.trajectory import ObjectMotion, ObjectState
@@ -39,7 +40,7 @@ from ..solvers.warm import WarmEngine
 from ..spatial import object_wrench
 from .loop import lambda_allocation_at
 from .lp import G_ENTRIES, LPData, P2Data, P4Data, P5Data, make_engine
-from .stacked import ClosedForms, Stacked, Team, closed_forms, stack_one
+from .series import FastContext, FastMethod, Workspace, fast_series
 
 
 @dataclass(frozen=True)
@@ -56,6 +57,8 @@ class Metrics:
             arm cannot move itself or P4 is unbounded), evaluated.
         status: ``K_alpha``, ``lambda_opt``, ``u_opt`` → the outcome of its LP this tick
             (`allocator.solvers.base.OUTCOMES`).
+        methods: every further method the monitor was built with → its certified value
+            and allocation this tick (`Certificate`).
     """
 
     t: float
@@ -71,6 +74,7 @@ class Metrics:
     allocation: Certificate
     allocation_lambda: Certificate
     status: dict[str, str]
+    methods: dict[str, Certificate] = field(default_factory=dict)
 
     @property
     def K0(self) -> float:
@@ -97,13 +101,20 @@ class CapabilityMonitor:
         rule: the K1 rule (`closed_form.RULES`); P2's β is the rule's β.
         backend: the LP engine per program, ``"auto"`` (DAQP for small programs, HiGHS
             for large ones, batch.make_engine), ``"daqp"`` or ``"highs"``.
+        methods: any further methods (`allocator.methods.registry.METHODS` entries, by
+            their fast readouts: the study's fast engine on one sample, its LPs kept warm
+            from tick to tick), reported in `Metrics.methods`.
         **settings: the engine's settings (DAQP's override batch.DAQP_SETTINGS).
     """
 
     def __init__(self, tau_max: Sequence[np.ndarray], d: int,
                  arm_names: Sequence[str] | None = None, rule: str = DEFAULT_RULE,
-                 backend: str = "auto", **settings: Any) -> None:
+                 backend: str = "auto", methods: Sequence[FastMethod] = (),
+                 **settings: Any) -> None:
         self.team = Team.of(tau_max, d, arm_names)
+        self.methods = tuple(methods)
+        self._workspace = Workspace()
+        self._backend, self._settings = backend, settings
         self.rule = rule
         self._p2_data = P2Data(self.team, 1)
         self._p4_data = P4Data(self.team, 1)
@@ -118,13 +129,13 @@ class CapabilityMonitor:
     @classmethod
     def from_scenario(cls, scenario: Scenario, arms: tuple | None = None,
                       rule: str = DEFAULT_RULE, backend: str = "auto",
-                      **settings: Any) -> CapabilityMonitor:
+                      methods: Sequence[FastMethod] = (), **settings: Any) -> CapabilityMonitor:
         """A monitor for a scenario's arms (states.load_arms unless ``arms`` given) and object."""
         from ..arms.states import load_arms
 
         arms = load_arms(scenario) if arms is None else tuple(arms)
         mon = cls(tuple(a.tau_max for a in arms), scenario.d, tuple(a.name for a in arms), rule,
-                  backend, **settings)
+                  backend, methods, **settings)
         mon._robots = _Robots(scenario, arms)
         return mon
 
@@ -153,6 +164,7 @@ class CapabilityMonitor:
         """Forget the warm starts: solvers start cold, IK from each arm's seed."""
         for eng in (self.p2, self.p4, self.p5):
             eng.reset()
+        self._workspace.reset()
         if self._robots is not None:
             self._robots.reset()
 
@@ -216,7 +228,8 @@ class CapabilityMonitor:
                        lambda_opt=float(lam), u_opt=float(u), allocation=a_u,
                        allocation_lambda=a_lam,
                        status={"K_alpha": status2, "lambda_opt": self.p4.outcome,
-                               "u_opt": self.p5.outcome})
+                               "u_opt": self.p5.outcome},
+                       methods=self._methods(st) if self.methods else {})
 
     def lambda_opt(self, sample: Sample) -> tuple[float, np.ndarray]:
         """λ* of P4 alone and its h_i (N, d) at scale λ* (+inf / NaN and NaN h: see `status`)."""
@@ -245,6 +258,13 @@ class CapabilityMonitor:
         return self.p2.value, x[:N], P2Data.alpha_of(x[None], cf)[0]
 
     # --- internals --------------------------------------------------------------------
+    def _methods(self, st: Stacked) -> dict[str, Certificate]:
+        """The further methods at this tick, by the study's fast engine on one sample."""
+        one = unstack_one(st, self.team)
+        ctx = FastContext(one, self._backend, 1, self.rule, self._workspace, **self._settings)
+        certs = fast_series(one, self.methods, context=ctx).certifications
+        return {name: cert[0] for name, cert in certs.items()}
+
     def _stack(self, sample: Sample) -> Stacked:
         try:
             return stack_one(sample)

@@ -45,17 +45,17 @@ from ..programs.certify import (
     certify_coefficients,
     certify_wrenches,
 )
-from ..programs.closed_form import rule_coefficients, self_supporting
+from ..programs.closed_form import DEFAULT_RULE, rule_coefficients
 from ..programs.joint import P2Data, P3Data
 from ..programs.load import P4Data, P5Data
 from ..programs.lp import BlockLP
 from ..programs.stacked import CHUNK, ClosedForms, Team, closed_forms, stack, team_of
 from ..sample import Samples
-from ..solvers.warm import FAILED, make_engine, solve_rows
-from .loop import lambda_allocation, needs_p5, rows_of
+from ..solvers.warm import WarmEngine, make_engine
+from .loop import LPSeries, lambda_allocation, lp_series, needs_p5, stacked_fill
 
 __all__ = [
-    "FastContext", "FastMethod", "FastSeries", "Readout", "fast_series",
+    "FastContext", "FastMethod", "FastSeries", "Readout", "Workspace", "fast_series",
     "read_k0", "read_k1", "read_p2", "read_p3", "read_p4", "read_p5",
 ]
 
@@ -85,34 +85,6 @@ class FastSeries:
     method_times: dict[str, float] = field(default_factory=dict)
 
 
-class _Program:
-    """One LP over the trajectory: its data, its warm engine (the layer's policy), its answers."""
-
-    def __init__(self, data: BlockLP, backend: str, settings: dict[str, Any], S: int,
-                 maximise: bool = True) -> None:
-        data.maximise = maximise
-        self.data = data
-        self.engine = make_engine(data, backend, **settings)
-        self.x = np.full((S, data.n), np.nan)
-        self.value = np.full(S, np.nan)  # in the program's sense: +inf unbounded (max)
-        self.code = np.full(S, FAILED, dtype=np.int8)  # OUTCOMES[code]
-        self.seconds = 0.0
-
-    def solve_rows(self, start: int, count: int, t: np.ndarray) -> None:
-        """Solve rows 0…count of the data as samples start…start+count (`solve_rows`)."""
-        solve_rows(self.engine, count, start=start, x=self.x, value=self.value, code=self.code)
-
-    @property
-    def failed(self) -> list[int]:
-        """Samples whose status no solver settled (NaN there)."""
-        return np.flatnonzero(self.code == FAILED).tolist()
-
-    @property
-    def fallbacks(self) -> int:
-        """Samples settled by the layer's cold HiGHS."""
-        return self.engine.fallbacks
-
-
 Readout = Callable[["FastContext"], Certification]
 """A method on the fast engine: the solved context → its value and allocation, certified."""
 
@@ -140,35 +112,55 @@ class FastMethod(Protocol):
         ...
 
 
+class Workspace:
+    """LP data and warm engines kept from one `FastContext` to the next (a monitor's ticks).
+
+    A context built with a workspace reuses the data and engine of every LP it has held
+    (same name, same team shape and size), so each tick starts warm from the last.
+    """
+
+    def __init__(self) -> None:
+        self.held: dict[tuple, tuple[BlockLP, WarmEngine]] = {}
+
+    def reset(self) -> None:
+        """Forget the warm starts."""
+        for _, engine in self.held.values():
+            engine.reset()
+
+
 class FastContext:
     """One trajectory on the fast engine: stacked once, its closed forms, its solved LPs.
 
-    A `Readout` asks for the LPs it needs by name (`solve`); each is built once per
-    team shape, filled chunk by chunk and solved warm from sample to sample, and shared
-    by every method that asks for the same name (λ*'s nominal allocation is u*'s P5).
+    A `Readout` asks for the LPs it needs by their definition (`solve`); each is built once
+    per team shape, filled chunk by chunk and solved warm from sample to sample by the one
+    loop (`allocator.fast.loop.lp_series`), and shared by every method that asks for the same
+    program (λ*'s nominal allocation is u*'s P5).
 
     Attributes:
         samples, team, stacked: the trajectory, its team, its joints stacked.
-        cf: the closed forms P0 and P1 (rule ``prop``) and what P2 reuses.
+        cf: the closed forms P0 and P1 (rule ``rule``) and what P2 reuses.
         supported: (S,) every arm can move itself (`closed_form.self_supporting`).
-        programs: LP name → its solved `_Program`.
+        programs: LP name → its run (`LPSeries`).
+        data: LP name → its `BlockLP` (its layout, to read solutions with ``part``).
     """
 
     def __init__(self, samples: Samples, backend: str = "auto", chunk: int = CHUNK,
+                 rule: str = DEFAULT_RULE, workspace: Workspace | None = None,
                  **settings: Any) -> None:
         self.samples, self.team = samples, team_of(samples)
-        self.backend, self.settings = backend, settings
+        self.backend, self.settings, self.workspace = backend, settings, workspace
         t0 = perf_counter()
         self.stacked = stack(samples)
         with np.errstate(invalid="ignore", divide="ignore"):  # K0 = inf: β = inf/inf = NaN
-            self.cf = closed_forms(self.stacked, self.team, "prop")
+            self.cf = closed_forms(self.stacked, self.team, rule)
         self.closed_form_seconds = perf_counter() - t0
         self.size = max(1, min(chunk, len(samples)))
-        self.supported = np.asarray(self_supporting(samples).all(axis=1))
-        self.programs: dict[str, _Program] = {}
+        self.supported = np.asarray(self.cf.supported.all(axis=1))
+        self.programs: dict[str, LPSeries] = {}
+        self.data: dict[str, BlockLP] = {}
         self._names: dict[str, str] = {}  # repr(build) → LP name, not to build it again
 
-    def solve(self, build: Callable[[Team, int], BlockLP], maximise: bool = True) -> _Program:
+    def solve(self, build: Callable[[Team, int], BlockLP]) -> LPSeries:
         """The LP ``build(team, size)`` solved at every sample (once per LP name).
 
         The name is the built data's ``name``; a second call with the same name (or the
@@ -177,25 +169,32 @@ class FastContext:
         known = self._names.get(repr(build))
         if known is not None:
             return self.programs[known]
-        data = build(self.team, self.size)
+        data, engine = self._held(build)
         self._names[repr(build)] = data.name
-        if data.name in self.programs:
-            return self.programs[data.name]
-        S, st, cf = len(self.samples), self.stacked, self.cf
-        prog = _Program(data, self.backend, self.settings, S, maximise)
-        t0 = perf_counter()
-        for start in range(0, S, self.size):
-            sl = slice(start, min(S, start + self.size))
-            part = st.rows(sl)
-            data.fill(part, rows_of(cf, sl))
-            prog.solve_rows(start, sl.stop - start, part.t)
-        prog.seconds += perf_counter() - t0
-        self.programs[data.name] = prog
-        return prog
+        if data.name not in self.programs:
+            fill = stacked_fill(data, self.stacked, self.cf)
+            self.programs[data.name] = lp_series(data, fill, len(self.samples), self.backend,
+                                                 engine=engine, **self.settings)
+            self.data[data.name] = data
+        return self.programs[data.name]
+
+    def lp(self, build: Callable[[Team, int], BlockLP]) -> BlockLP:
+        """The data of the LP ``build`` (after `solve`): its layout, to read its solutions."""
+        return self.data[self._names[repr(build)]]
+
+    def _held(self, build: Callable[[Team, int], BlockLP]) -> tuple[BlockLP, WarmEngine | None]:
+        if self.workspace is None:
+            return build(self.team, self.size), None
+        key = (repr(build), self.team.n_joints, self.team.d, self.size)
+        if key not in self.workspace.held:
+            data = build(self.team, self.size)
+            self.workspace.held[key] = (data, make_engine(data, self.backend, **self.settings))
+        return self.workspace.held[key]
 
 
 def fast_series(samples: Samples, methods: Sequence[FastMethod], backend: str = "auto",
-                chunk: int = CHUNK, **settings: Any) -> FastSeries:
+                chunk: int = CHUNK, context: FastContext | None = None,
+                **settings: Any) -> FastSeries:
     """Each method at every sample, certified, on warm-started engines (see the module doc).
 
     Args:
@@ -204,9 +203,10 @@ def fast_series(samples: Samples, methods: Sequence[FastMethod], backend: str = 
             `FastMethod.fast` readout, or by its own ``series`` where it has none.
         backend: the LP engine, ``"auto"``, ``"daqp"`` or ``"highs"`` (fast.lp.make_engine).
         chunk: samples whose LP data are filled at once.
+        context: a context of these samples to reuse (its LPs already solved are shared).
         **settings: the engine's settings.
     """
-    ctx = FastContext(samples, backend, chunk, **settings)
+    ctx = FastContext(samples, backend, chunk, **settings) if context is None else context
     out: dict[str, Certification] = {}
     method_times: dict[str, float] = {}
     mask = ~ctx.supported
@@ -221,9 +221,9 @@ def fast_series(samples: Samples, methods: Sequence[FastMethod], backend: str = 
         method_times[m.name] = perf_counter() - t0 + ctx.closed_form_seconds
     programs = ctx.programs
     times = {"closed_forms": ctx.closed_form_seconds} | {n: p.seconds for n, p in programs.items()}
-    return FastSeries(out, times, {n: p.engine.iterations for n, p in programs.items()},
-                      {n: p.engine.backend for n, p in programs.items()},
-                      {n: np.array(p.failed, dtype=np.intp) for n, p in programs.items()},
+    return FastSeries(out, times, {n: p.iterations for n, p in programs.items()},
+                      {n: p.backend for n, p in programs.items()},
+                      {n: p.failed.astype(np.intp) for n, p in programs.items()},
                       {n: p.fallbacks for n, p in programs.items()}, method_times)
 
 
@@ -288,7 +288,7 @@ def read_p3(ctx: FastContext) -> Certification:
 def _nominal_allocation(ctx: FastContext) -> np.ndarray:
     """(S, N, d) P5's allocation at the nominal load (u* ≤ 1 iff the task is feasible)."""
     S, N, d = len(ctx.samples), ctx.samples.n_arms, ctx.samples.d
-    return ctx.solve(P5Data, maximise=False).x[:, :N * d].reshape(S, N, d)
+    return ctx.solve(P5Data).x[:, :N * d].reshape(S, N, d)
 
 
 def read_p4(ctx: FastContext, method: str = "lambda_opt") -> Certification:
@@ -300,7 +300,7 @@ def read_p4(ctx: FastContext, method: str = "lambda_opt") -> Certification:
     N, d = ctx.samples.n_arms, ctx.samples.d
     prog = ctx.solve(P4Data)
     lam = prog.value
-    x5 = ctx.solve(P5Data, maximise=False).x if needs_p5(prog.code, ctx.supported).any() \
+    x5 = ctx.solve(P5Data).x if needs_p5(prog.code, ctx.supported).any() \
         else None
     h = lambda_allocation(prog.x, lam, prog.code, x5, ctx.supported, N, d)
     return certify_wrenches(ctx.samples, h, lam, method, claimed=lam >= 1)
@@ -308,5 +308,5 @@ def read_p4(ctx: FastContext, method: str = "lambda_opt") -> Certification:
 
 def read_p5(ctx: FastContext) -> Certification:
     """u* (P5, `P5Data`) and its allocation."""
-    u = ctx.solve(P5Data, maximise=False).value
+    u = ctx.solve(P5Data).value
     return certify_wrenches(ctx.samples, _nominal_allocation(ctx), u, "u_opt", claimed=u <= 1)

@@ -17,14 +17,16 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ..errors import SolverFailed
-from ..fast.series import Readout
+from ..errors import AllocatorError, SolverFailed
+from ..fast.series import FastContext, Readout
 from ..programs.certify import Certification, certify_wrenches
 from ..programs.closed_form import self_supporting
 from ..programs.form import Program
 from ..programs.joint import as_samples
+from ..programs.lp import BlockLP
+from ..programs.stacked import Team, closed_forms, stack_one, team_of
 from ..sample import Sample, Samples
-from ..solvers.dispatch import DEFAULT_SOLVER
+from ..solvers.dispatch import DEFAULT_SOLVER, solve
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -45,6 +47,33 @@ class MethodValue:
     claimed: bool
     extras: dict[str, Any] = field(default_factory=dict)
     outcome: str = "optimal"
+
+
+@dataclass(frozen=True, kw_only=True)
+class LPMethod:
+    """A method that is one LP of blocks: the program, and how its solutions read.
+
+    Both engines derive the method from it: the reference engine fills one sample and
+    solves it cold by any backend (`Method.at_instant`), the fast engine fills chunks of
+    samples and re-solves them warm (`Method.fast`); `compare` hands the program to every
+    installed backend.
+
+    Attributes:
+        build: ``(team, size) -> BlockLP``, the program (a `BlockLP` subclass, or a partial).
+        read: ``(lp, x (S, n), value (S,)) -> (S, N, d)``, the allocation h_i [N, N·m] at the
+            nominal load that solutions x with values ``value`` imply (NaN where x is).
+    """
+
+    build: Callable[[Team, int], BlockLP]
+    read: Callable[[BlockLP, np.ndarray, np.ndarray], np.ndarray]
+
+    def data(self, sample: Sample) -> BlockLP:
+        """The program filled with one sample (and the closed forms, for blocks that need them)."""
+        team = team_of(sample)
+        lp, st = self.build(team, 1), stack_one(sample)
+        with np.errstate(invalid="ignore", divide="ignore"):  # K0 = inf: β = NaN
+            lp.fill(st, closed_forms(st, team, with_k1=False))
+        return lp
 
 
 Evaluate = Callable[[Sample, str], MethodValue]  # (sample, solver) → value
@@ -87,13 +116,16 @@ class Method:
             is its own warm-started loop).
         statuses: the outcome words it reports beyond ``ok``, ``infeasible`` and
             ``unbounded`` (P3′: ``gap_not_reached``), counted in the study's summary.
+        lp: the method as one LP of blocks (`LPMethod`): where given, ``at_instant``,
+            ``fast`` and ``programs`` default to its program on each engine, so a new LP
+            method is its program and this entry.
     """
 
     name: str
     program: str
     doc: str
     solved_by: str
-    at_instant: Evaluate
+    at_instant: Evaluate = None  # type: ignore[assignment]  # from ``lp`` when not given
     claim: Literal["at_least_one", "at_most_one"] = "at_least_one"
     per_arm: bool = False
     over_samples: OverSamples | None = None
@@ -106,6 +138,35 @@ class Method:
     also_metrics: tuple[str, ...] = ()
     fast: Readout | None = None
     statuses: tuple[str, ...] = ()
+    lp: LPMethod | None = None
+
+    def __post_init__(self) -> None:
+        if self.lp is not None:
+            derived = {"at_instant": self._lp_at_instant, "fast": self._lp_fast,
+                       "programs": lambda s: [self.lp.data(s).program()]}  # type: ignore
+            for key, value in derived.items():
+                if getattr(self, key) is None:
+                    object.__setattr__(self, key, value)
+        if self.at_instant is None:
+            raise AllocatorError(f"method {self.name}: give at_instant or lp")
+
+    def _lp_at_instant(self, sample: Sample, solver: str) -> MethodValue:
+        """`lp`'s program at one instant, cold, by ``solver``."""
+        assert self.lp is not None
+        lp = self.lp.data(sample)
+        sol = solve(lp.program(), solver)
+        value = float(sol.value)
+        h = self.lp.read(lp, np.asarray(sol.x, float)[None], np.array([value]))[0]
+        return MethodValue(value=value, wrenches=h, claimed=bool(self.claims(value)),
+                           extras={"solution": sol})
+
+    def _lp_fast(self, ctx: FastContext) -> Certification:
+        """`lp`'s program over the trajectory, warm, and its allocation certified."""
+        assert self.lp is not None
+        run = ctx.solve(self.lp.build)
+        h = self.lp.read(ctx.lp(self.lp.build), run.x, run.value)
+        return certify_wrenches(ctx.samples, h, run.value, self.name,
+                                claimed=self.claims(run.value))
 
     @property
     def uses_solver(self) -> bool:

@@ -24,7 +24,7 @@ import numpy as np
 from ..errors import AllocatorError
 from .blocks import Block, Torque, Variable
 from .form import EQUALITY, LPArrays, Program, variable_layout
-from .stacked import ClosedForms, Stacked, Team
+from .stacked import ClosedForms, Stacked, Team, stack_one
 
 __all__ = ["BlockLP"]
 
@@ -93,8 +93,6 @@ class BlockLP(LPArrays):
 
     def fill_sample(self, sample: Any) -> None:
         """One `Sample` into instance 0 (its shapes checked by the caller)."""
-        from .stacked import stack_one
-
         self.fill(stack_one(sample))
 
     def dynamic(self) -> np.ndarray:

@@ -139,6 +139,18 @@ def stack_one(sample: Sample) -> Stacked:
                    np.concatenate(sample.tau_bias)[None])
 
 
+def unstack_one(st: Stacked, team: Team) -> Samples:
+    """The first sample of ``st`` as a `Samples` of length 1 (the arms' blocks split again)."""
+    ends = np.append(team.starts[1:], team.n_total)
+    cuts = list(zip(team.starts, ends, strict=True))
+    return Samples(t=st.t[:1].copy(), wrench_object=st.wrench_object[:1].copy(),
+                   grasp_offsets=st.grasp_offsets[:1].copy(),
+                   jacobians=tuple(st.Jt[:1, a:b].transpose(0, 2, 1).copy() for a, b in cuts),
+                   tau_bias=tuple(st.bias[:1, a:b].copy() for a, b in cuts),
+                   tau_max=tuple(team.tau_max[a:b].copy() for a, b in cuts),
+                   arm_names=team.arm_names)
+
+
 # --- P0, P1: closed forms over joint segments -------------------------------------------
 
 
