@@ -32,7 +32,15 @@ import numpy as np
 from ..errors import AllocatorError
 from ..programs.certify import RESIDUAL_TOL, UTIL_TOL, Certificate
 from ..programs.closed_form import DEFAULT_RULE
-from ..programs.stacked import ClosedForms, Stacked, Team, closed_forms, stack_one, unstack_one
+from ..programs.stacked import (
+    T_DELTA_EPS,
+    ClosedForms,
+    Stacked,
+    Team,
+    closed_forms,
+    stack_one,
+    unstack_one,
+)
 from ..sample import Sample
 from ..scene.scenario import Scenario
 from ..scene.trajectory import ObjectMotion, ObjectState
@@ -213,9 +221,12 @@ class CapabilityMonitor:
         x2 = self._solve(self.p2, self._p2_data, st, cf)
         K_alpha = self.p2.value if supported else np.nan
         status2 = self.p2.outcome if supported else "infeasible"
-        x2[N:] = P2Data.alpha_of(x2[None], cf)[0]
         if not supported or np.isnan(x2[0]):
             x2[:] = np.nan
+        elif cf.t_norm[0] < T_DELTA_EPS:  # α has no effect: α = β (`P2Data.alpha_of`)
+            x2[N:] = cf.beta[0]
+        else:
+            x2[N:] /= cf.t_norm[0]
         x4 = self._solve(self.p4, self._p4_data, st, cf)
         x5 = self._solve(self.p5, self._p5_data, st, cf)
         lam, u = self.p4.value, self.p5.value

@@ -38,7 +38,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..errors import AllocatorError
-from .stacked import ClosedForms, Stacked
+from .stacked import T_DELTA_EPS, ClosedForms, Stacked
 
 if TYPE_CHECKING:
     from .lp import BlockLP
@@ -50,7 +50,6 @@ __all__ = [
 ]
 
 NO_INDEX = np.zeros(0, dtype=np.intp)
-T_DELTA_EPS = 1e-12  # ‖t_Δ‖ [N·m] below which h_Δ = 0 and α has no effect
 
 # G_i's entries that depend on r_i: (row, column within arm i's block, component of r, sign)
 G_ENTRIES = {3: ((2, 0, 2, 1.0), (2, 1, 0, -1.0)),  # t_y += r_z f_x − r_x f_z
@@ -78,11 +77,6 @@ def _need(cf: ClosedForms | None, what: str) -> ClosedForms:
         raise AllocatorError(f"{what} needs the closed forms (a = J_iᵀ h_o^d, t_Δ, "
                              "c = J_iᵀ h_Δ: `programs.stacked.closed_forms`)")
     return cf
-
-
-def t_norm(cf: ClosedForms) -> np.ndarray:
-    """‖t_Δ‖ (S,) [N·m] of the closed forms' β (NaN where β is: K0 = inf)."""
-    return np.linalg.norm(cf.t_delta, axis=1)
 
 
 # --- the block's interface -------------------------------------------------------------
@@ -160,11 +154,7 @@ class CounterUnit(Term):
 
     def values(self, lp: BlockLP, st: Stacked, cf: ClosedForms | None) -> np.ndarray:
         """See `Term.values`."""
-        cf = _need(cf, "P2's counter-moment")
-        norm = t_norm(cf)
-        active = norm >= T_DELTA_EPS
-        inv = 1.0 / np.where(active, norm, 1.0)
-        return np.where(active[:, None], cf.counter * inv[:, None], 0.0)
+        return _need(cf, "P2's counter-moment").counter_unit
 
 
 class MomentArm(Term):
@@ -228,10 +218,16 @@ class Torque(Block):
         super().place(lp, row0)
         J = lp.team.n_total
         rows = row0 + np.arange(J)
+        self._flats = []  # per term, its entries in each set of rows
         for term in self.terms:
             term.place(lp, rows)
+            self._flats.append((term.flat,) if self.scale is None else
+                               (term.flat, term.flat + J * lp.n))
             if self.scale is not None:  # the same entries in the second set of rows
                 term.flat = np.concatenate([term.flat, term.flat + J * lp.n])
+        self._lower, self._upper = -lp.team.tau_max, lp.team.tau_max
+        a = lp.n + row0
+        self._first, self._second = slice(a, a + J), slice(a + J, a + 2 * J)
         self._u_flat = NO_INDEX
         if self.scale is not None:
             u = int(lp.column(self.scale)[0])
@@ -241,24 +237,26 @@ class Torque(Block):
 
     def fill(self, lp: BlockLP, st: Stacked, cf: ClosedForms | None) -> None:
         """See `Block.fill`."""
-        S, n, J = len(st), lp.n, lp.team.n_total
-        for term in self.terms:
+        S = len(st)
+        A2, bu, bl = lp.A2[:S], lp.bu[:S], lp.bl[:S]
+        for term, flats in zip(self.terms, self._flats, strict=True):
             v = term.values(lp, st, cf)
-            lp.A2[:S, term.flat] = v if self.scale is None else np.concatenate([v, v], axis=1)
+            for flat in flats:
+                A2[:, flat] = v
         bias = st.bias if self.shift is None else st.bias + self.shift.torque(lp, st, cf)
         self.bias = bias
-        lower, upper = st.torque_range(lp.team)
-        a = n + self.row0
+        ranged = st.tau_lower is not None or st.tau_upper is not None
+        lower, upper = st.torque_range(lp.team) if ranged else (self._lower, self._upper)
         if self.scale is None:
-            np.subtract(upper, bias, out=lp.bu[:S, a:a + J])
-            np.subtract(lower, bias, out=lp.bl[:S, a:a + J])
+            np.subtract(upper, bias, out=bu[:, self._first])
+            np.subtract(lower, bias, out=bl[:, self._first])
             return
-        np.negative(bias, out=lp.bu[:S, a:a + J])
-        np.negative(bias, out=lp.bl[:S, a + J:a + 2 * J])
-        if st.tau_lower is not None or st.tau_upper is not None:
-            lo = np.broadcast_to(lower, (S, J))
-            hi = np.broadcast_to(upper, (S, J))
-            lp.A2[:S, self._u_flat] = -np.concatenate([hi, lo], axis=1)
+        np.negative(bias, out=bu[:, self._first])
+        np.negative(bias, out=bl[:, self._second])
+        if ranged:
+            J = lp.team.n_total
+            A2[:, self._u_flat[:J]] = -np.broadcast_to(upper, (S, J))
+            A2[:, self._u_flat[J:]] = -np.broadcast_to(lower, (S, J))
 
     def dynamic(self, lp: BlockLP) -> np.ndarray:
         """See `Block.dynamic`."""
@@ -347,7 +345,8 @@ class Sum(Block):
 class CounterShare(Block):
     """Σ s_i = ‖t_Δ‖, s ≥ 0 (or free: ``nonneg=False``): P2's α_i = s_i / ‖t_Δ‖ share t_Δ.
 
-    Where ‖t_Δ‖ < `T_DELTA_EPS` (or is NaN) α has no effect: s is fixed at 0 there.
+    Where ‖t_Δ‖ < `T_DELTA_EPS` (or is NaN) α has no effect: s = 0 there (Σ s = 0 with
+    s ≥ 0; s free is fixed by its bounds).
     """
 
     rows = 1
@@ -358,19 +357,25 @@ class CounterShare(Block):
     def place(self, lp: BlockLP, row0: int) -> None:
         """See `Block.place`."""
         super().place(lp, row0)
-        self._cols = lp.column(self.var)
-        lp.A[:, row0, self._cols] = 1.0
+        cols = lp.column(self.var)
+        self._span = slice(int(cols[0]), int(cols[-1]) + 1)
+        lp.A[:, row0, cols] = 1.0
         lp.equalities(slice(row0, row0 + 1))
+        if self.nonneg:
+            lp.bl[:, self._span] = 0.0
 
     def fill(self, lp: BlockLP, st: Stacked, cf: ClosedForms | None) -> None:
         """See `Block.fill`."""
         S, a = len(st), lp.n + self.row0
-        norm = t_norm(_need(cf, "P2's counter-moment"))
+        norm = _need(cf, "P2's counter-moment").t_norm
         active = norm >= T_DELTA_EPS
-        lp.bu[:S, a] = lp.bl[:S, a] = np.where(active, norm, 0.0)
-        c0, c1 = int(self._cols[0]), int(self._cols[-1]) + 1
-        lp.bu[:S, c0:c1] = np.where(active, np.inf, 0.0)[:, None]
-        lp.bl[:S, c0:c1] = np.where(active, 0.0 if self.nonneg else -np.inf, 0.0)[:, None]
+        total = np.where(active, norm, 0.0)
+        lp.bu[:S, a] = total
+        lp.bl[:S, a] = total
+        if not self.nonneg:
+            on = active[:, None]
+            lp.bu[:S, self._span] = np.where(on, np.inf, 0.0)
+            lp.bl[:S, self._span] = np.where(on, -np.inf, 0.0)
 
 
 class MomentShare(Block):

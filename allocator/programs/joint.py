@@ -21,7 +21,6 @@ import numpy as np
 from ..errors import AllocatorError
 from ..sample import Sample, Samples
 from .blocks import (
-    T_DELTA_EPS,
     CounterShare,
     CounterUnit,
     MomentArm,
@@ -35,7 +34,7 @@ from .blocks import (
 from .closed_form import DEFAULT_RULE, capability_p0, disturbance_moment, rule_coefficients
 from .form import Program
 from .lp import BlockLP
-from .stacked import ClosedForms, Stacked, Team, closed_forms, stack_one, team_of
+from .stacked import T_DELTA_EPS, ClosedForms, Stacked, Team, closed_forms, stack_one, team_of
 
 __all__ = [
     "T_DELTA_EPS", "P0Data", "P1Data", "P2Data", "P3Data", "as_samples", "build_p0", "build_p1",
@@ -129,10 +128,9 @@ class P2Data(BlockLP):
     def alpha_of(x: np.ndarray, cf: ClosedForms) -> np.ndarray:
         """α (S, N) of solutions x (S, 2N): s / ‖t_Δ‖, or β where t_Δ ≈ 0 (no effect there)."""
         N = cf.beta.shape[1]
-        t_norm = np.linalg.norm(cf.t_delta, axis=1)
         with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where((t_norm < T_DELTA_EPS)[:, None], cf.beta,
-                            x[:, N:2 * N] / t_norm[:, None])
+            return np.where((cf.t_norm < T_DELTA_EPS)[:, None], cf.beta,
+                            x[:, N:2 * N] / cf.t_norm[:, None])
 
 
 class P3Data(BlockLP):

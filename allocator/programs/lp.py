@@ -69,6 +69,7 @@ class BlockLP(LPArrays):
                 if np.ndim(cost) else cost
         self.cones = tuple(c for b in self.blocks for c in b.cones(self))
         self._dynamic = np.concatenate([b.dynamic(self) for b in self.blocks])
+        self._fillers = tuple(b for b in self.blocks if type(b).fill is not Block.fill)
         self.meta: dict[str, Any] = {}
 
     def column(self, name: str) -> np.ndarray:
@@ -88,7 +89,7 @@ class BlockLP(LPArrays):
         """Write the samples ``st`` into instances 0 … len(st) (``cf`` where a block needs it)."""
         if len(st) > self.size:
             raise AllocatorError(f"{len(st)} samples for a program that holds {self.size}")
-        for b in self.blocks:
+        for b in self._fillers:
             b.fill(self, st, cf)
 
     def fill_sample(self, sample: Any) -> None:

@@ -25,6 +25,7 @@ from .closed_form import (
 )
 
 CHUNK = 2048  # samples whose LP data the fast engine holds at once (bounds memory)
+T_DELTA_EPS = 1e-12  # ‖t_Δ‖ [N·m] below which h_Δ = 0 and α has no effect (P2)
 
 
 @dataclass(frozen=True)
@@ -100,7 +101,7 @@ class Stacked:
     load: np.ndarray | None = None
 
     def __len__(self) -> int:
-        return int(self.t.shape[0])
+        return self.t.shape[0]
 
     def rows(self, sl: slice) -> Stacked:
         """The samples ``sl``."""
@@ -208,6 +209,9 @@ class ClosedForms:
         rate: (S, Σn_i) a = J_iᵀ h_o^d. counter: (S, Σn_i) c = J_iᵀ h_Δ [N·m].
         t_delta: (S, 3) t_Δ = (Σ β_i r_i) × f_o [N·m].
         supported: (S, N) bool, arm i moves itself (`arms_self_supporting`).
+        t_norm: (S,) ‖t_Δ‖ [N·m] (NaN where β is: K0 = inf).
+        counter_unit: (S, Σn_i) c / ‖t_Δ‖, 0 where ‖t_Δ‖ < `T_DELTA_EPS` or is NaN (P2's
+            rows in s_i = α_i ‖t_Δ‖, `allocator.programs.blocks.CounterUnit`).
     """
 
     k0: np.ndarray
@@ -218,6 +222,8 @@ class ClosedForms:
     counter: np.ndarray
     t_delta: np.ndarray
     supported: np.ndarray
+    t_norm: np.ndarray
+    counter_unit: np.ndarray
 
 
 def arms_self_supporting(st: Stacked, team: Team) -> np.ndarray:
@@ -262,5 +268,11 @@ def closed_forms(st: Stacked, team: Team, rule: str = DEFAULT_RULE,
           else np.full_like(k0, np.nan))
     if with_k1 and not supported.all():
         k1 = np.where(supported, k1, np.nan)
-    return ClosedForms(k0, k1, alpha, beta, rate, counter, td, supported)
+    t_norm = np.sqrt(np.einsum("si,si->s", td, td))
+    active = t_norm >= T_DELTA_EPS
+    if active.all():
+        unit = counter / t_norm[:, None]
+    else:  # α has no effect there (NaN: β undefined where K0 = inf)
+        unit = counter * np.divide(1.0, t_norm, out=np.zeros_like(t_norm), where=active)[:, None]
+    return ClosedForms(k0, k1, alpha, beta, rate, counter, td, supported, t_norm, unit)
 
