@@ -42,12 +42,11 @@ def path_dynamics(scenario: Scenario, s: np.ndarray,
     arms = arms or load_arms(scenario)
     pp = path_points(tr, np.asarray(s, float))
     P, d, rows = pp.s.size, scenario.d, task_rows(scenario)
-    motion = ObjectMotion(pp.s, pp.position, pp.rotation, pp.d1, pp.d2, pp.omega1,
-                          np.zeros_like(pp.omega1))
+    motion = ObjectMotion(pp.s, pp.position, pp.rotation, pp.d1, pp.d2, pp.omega1, pp.omega2)
     Iw = pp.rotation @ scenario.object.inertia @ pp.rotation.transpose(0, 2, 1)
     m, zero = scenario.object.mass, np.zeros((P, 3))
     wa = object_wrench(m, Iw, pp.d1, zero, pp.omega1, np.zeros(3), d)
-    wb = object_wrench(m, Iw, pp.d2, pp.omega1, zero, np.zeros(3), d)
+    wb = object_wrench(m, Iw, pp.d2, pp.omega1, pp.omega2, np.zeros(3), d)
     wg = object_wrench(m, Iw, zero, zero, zero, scenario.gravity, d)
     offsets = np.einsum("sij,nj->sni", pp.rotation, np.array([a.spec.grasp_point for a in arms]))
     out: dict[str, list[np.ndarray]] = {k: [] for k in ("J", "a", "b", "g", "c", "q", "q1", "q2")}

@@ -60,7 +60,8 @@ def time_scaled(scenario: Scenario, period: float) -> Scenario:
 
     Velocities scale by κ = T_ref / period and accelerations by κ²; the duration and
     the sample rate scale too, so the samples fall on the same points of the path
-    (same count). A tabulated law scales its ṡ by κ and s̈ by κ².
+    (same count). A tabulated law scales its ṡ by κ and s̈ by κ²; waypoints and poses
+    scale their times by 1/κ (and a smoothing λ [s³] by 1/κ³, the same fit in scaled time).
     """
     if not period > 0 or not math.isfinite(period):
         raise AllocatorError(f"period must be a finite number > 0 [s], got {period}")
@@ -70,6 +71,11 @@ def time_scaled(scenario: Scenario, period: float) -> Scenario:
         law = np.asarray(tr.law, float) * np.array([1.0, kappa, kappa**2])
         return dataclasses.replace(scenario, trajectory=dataclasses.replace(
             tr, law=law, duration=tr.duration / kappa, sample_rate=tr.sample_rate * kappa))
+    if tr.spline:  # the poses at the scaled times: the same path, κ times as fast
+        assert tr.times is not None
+        return dataclasses.replace(scenario, trajectory=dataclasses.replace(
+            tr, times=tr.times / kappa, duration=tr.duration / kappa,
+            sample_rate=tr.sample_rate * kappa, smoothing=tr.smoothing / kappa**3))
     tr = dataclasses.replace(tr, duration=tr.duration / kappa, sample_rate=tr.sample_rate * kappa,
                              angular_rate=tr.angular_rate * kappa,
                              angular_velocity=np.asarray(tr.angular_velocity) * kappa)

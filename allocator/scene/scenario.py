@@ -21,6 +21,7 @@ from ..errors import ScenarioError
 from .ranges import out_of_range
 from .reader import _finish, _Reader, _show_key, _to_float
 from .time_law import law_times
+from .waypoints import read_poses, read_waypoints
 
 # Most samples a study may have: its time and memory grow with them (bench/
 # bench_sample_cost.py, results/sample_cost.json, `cap`: build_samples + run_study, every
@@ -52,6 +53,11 @@ class TrajectorySpec:
     rows (s_k, ṡ_k, s̈_k) on the path grid, s the angle swept [rad] (circle, in the
     direction of ``angular_rate``) or the distance travelled [m] (line), s̈_k the
     constant acceleration on [s_k, s_{k+1}] (see `allocator.scene.trajectory`).
+
+    ``"waypoints"`` and ``"poses"`` (`allocator.scene.waypoints`): the object passes
+    through ``positions`` (and ``quaternions``, else it keeps ``rpy_deg``) at ``times``,
+    by C² splines; ``boundary`` ``rest`` or ``natural``; ``smoothing`` λ [s³] of a
+    recorded motion, read from ``poses_file``.
     """
 
     kind: str
@@ -69,6 +75,18 @@ class TrajectorySpec:
     law_file: str = ""  # the CSV the table came from (name relative to the scenario)
     rpy_deg: np.ndarray = field(default_factory=lambda: np.zeros(3))  # [deg]
     angular_velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))  # [rad/s]
+    times: np.ndarray | None = None  # (K,) [s], waypoints and poses
+    positions: np.ndarray | None = None  # (K, 3) [m]
+    quaternions: np.ndarray | None = None  # (K, 4) w, x, y, z; None: the object keeps rpy_deg
+    boundary: str = "rest"  # waypoints: "rest" (zero velocity at both ends) or "natural"
+    smoothing: float = 0.0  # poses: λ [s³] of the positions' smoothing spline; 0 interpolates
+    poses_file: str = ""  # the CSV the poses came from (name relative to the scenario)
+    orientation_key: str = ""  # the key the orientations came from, for messages
+
+    @property
+    def spline(self) -> bool:
+        """The path is the user's (waypoints or poses), followed by splines."""
+        return self.kind in ("waypoints", "poses")
 
 
 @dataclass(frozen=True)
@@ -235,10 +253,37 @@ def _check_planar(s: Scenario) -> None:
     if tr.kind == "circle" and tr.plane != "xz":
         raise ScenarioError(s.path, "trajectory.plane", f"'{tr.plane}' leaves the x–z plane of "
                             f"a planar task; use plane = \"xz\" or task_space = \"spatial\"")
+    if tr.spline:
+        _check_planar_path(s)
     if tr.kind == "line" and tr.start[1] != tr.end[1]:
         raise ScenarioError(s.path, "trajectory.end", f"the line moves along y "
                             f"({tr.start[1]:g} → {tr.end[1]:g} m), out of a planar task's "
                             f"x–z plane")
+
+
+def _check_planar_path(s: Scenario) -> None:
+    """Waypoints or poses of a planar task: in its x–z plane, turning about y only."""
+    tr = s.trajectory
+    key = "trajectory.file" if tr.kind == "poses" else "trajectory.positions"
+    if tr.plane != "xz":
+        raise ScenarioError(s.path, "trajectory.plane", f"'{tr.plane}' leaves the x–z plane of "
+                            f"a planar task; use plane = \"xz\" or task_space = \"spatial\"")
+    assert tr.positions is not None
+    off = np.abs(tr.positions[:, 1] - tr.positions[0, 1]) > 1e-9
+    if np.any(off):
+        k = int(np.argmax(off))
+        raise ScenarioError(s.path, key, f"row {k + 1} is at y = {tr.positions[k, 1]:g} m, "
+                            f"the first at y = {tr.positions[0, 1]:g} m: it leaves the x–z "
+                            f"plane of a planar task")
+    if tr.quaternions is not None:
+        w, x, y, z = tr.quaternions.T
+        tilt = np.maximum(np.abs(x), np.abs(z)) > 1e-9  # a rotation about y: q = (c, 0, s, 0)
+        if np.any(tilt):
+            k = int(np.argmax(tilt))
+            raise ScenarioError(s.path, tr.orientation_key or key,
+                                f"row {k + 1} turns about x or z (quaternion "
+                                f"{np.round(tr.quaternions[k], 6).tolist()}); a planar task "
+                                f"turns about y only")
 
 
 def _object(r: _Reader) -> ObjectSpec:
@@ -325,8 +370,37 @@ def _law_table(r: _Reader, base_dir: Path) -> tuple[np.ndarray, str]:
     return data, name
 
 
+def _spline_trajectory(r: _Reader, kind: str, base_dir: Path) -> TrajectorySpec:
+    """A ``waypoints`` or ``poses`` trajectory (`allocator.scene.waypoints`)."""
+    fields = read_waypoints(r) if kind == "waypoints" else read_poses(r, base_dir)
+    t_end = float(fields["times"][-1])
+    # "given": the poses' own times; "table": the path run by a tabulated law s(t), s the
+    # poses' time [s] (what `design --goal min-time` writes)
+    time_law = r.string("time_law", default="given", choices=("given", "table"))
+    law, law_file = _law_table(r, base_dir) if time_law == "table" else (None, "")
+    if law is not None:
+        if abs(law[-1, 0] - t_end) > LAW_END_TOL * t_end:
+            raise r.fail("time_law_table", f"{law_file!r} ends at s = {law[-1, 0]:.6g} s, the "
+                                           f"{kind} end at {t_end:.6g} s; a time law must end "
+                                           f"exactly on its path")
+        t_end = float(law_times(law)[-1])
+    if r.has("duration") and abs(r.number("duration", positive=True) - t_end) > 1e-9 * t_end:
+        raise r.fail("duration", f"is {r.number('duration')} s, the {kind} end at {t_end!r} s")
+    r.used.add("duration")
+    spec = TrajectorySpec(kind, duration=t_end, sample_rate=r.number("sample_rate",
+                                                                       positive=True),
+                          plane=r.string("plane", default="xz", choices=("xz", "xy", "yz")),
+                          time_law=time_law, law=law, law_file=law_file, **fields)
+    own = ("times", "positions", "rpy_deg", "quaternions", "boundary") if kind == "waypoints" \
+        else ("file", "smoothing", "rpy_deg")
+    _finish(r, ("kind", "duration", "sample_rate", "plane", "time_law", "time_law_table", *own))
+    return spec
+
+
 def _trajectory(r: _Reader, base_dir: Path = Path(".")) -> TrajectorySpec:
-    kind = r.string("kind", choices=("circle", "line"))
+    kind = r.string("kind", choices=("circle", "line", "waypoints", "poses"))
+    if kind in ("waypoints", "poses"):
+        return _spline_trajectory(r, kind, base_dir)
     laws = ("constant", "table") if kind == "circle" else ("quintic", "cubic", "table")
     time_law = r.string("time_law", default=laws[0], choices=laws)
     law, law_file = _law_table(r, base_dir) if time_law == "table" else (None, "")

@@ -94,6 +94,8 @@ def motion_at(spec: TrajectorySpec, t: np.ndarray) -> ObjectMotion:
     t = np.asarray(t, float)
     if spec.time_law == "table":
         return table_motion(spec, t)
+    if spec.spline:
+        return spline_motion(spec, t)
     if spec.kind == "circle":
         p, v, a = _circle(spec, t)
     else:
@@ -161,15 +163,16 @@ class PathPoints:
     """The object's path x(s) at points s, with derivatives in s (world axes).
 
     The path parameter s is the angle swept [rad] on a circle (in the direction of
-    its ``angular_rate``) and the distance travelled [m] on a line. With a time
-    law s(t): v = x′ṡ, a = x′s̈ + x″ṡ², ω = ω′ṡ, ω̇ = ω′s̈ (the object turns about
-    a fixed axis, so ω″ = 0).
+    its ``angular_rate``), the distance travelled [m] on a line, and the time of the
+    given poses [s] on waypoints and poses. With a time law s(t): v = x′ṡ,
+    a = x′s̈ + x″ṡ², ω = ω′ṡ, ω̇ = ω′s̈ + ω″ṡ² (ω″ = 0 on a circle and a line, whose
+    object turns about a fixed axis).
 
     Attributes:
-        s: (K,) [rad or m].
+        s: (K,) [rad, m or s].
         position: (K, 3) x(s) [m]. rotation: (K, 3, 3), object frame to world.
         d1, d2: (K, 3) x′, x″ [m per unit s, per unit s²].
-        omega1: (K, 3) ω′ [rad per unit s].
+        omega1, omega2: (K, 3) ω′, ω″ [rad per unit s, per unit s²].
     """
 
     s: np.ndarray
@@ -178,6 +181,7 @@ class PathPoints:
     d1: np.ndarray
     d2: np.ndarray
     omega1: np.ndarray
+    omega2: np.ndarray
 
 
 def path_length(spec: TrajectorySpec) -> float:
@@ -187,6 +191,9 @@ def path_length(spec: TrajectorySpec) -> float:
     """
     if spec.time_law == "table" and spec.law is not None:
         return float(spec.law[-1, 0])
+    if spec.spline:  # the path parameter is the poses' own time
+        assert spec.times is not None
+        return float(spec.times[-1])
     if spec.kind == "circle":
         return abs(spec.angular_rate) * spec.duration
     return float(np.linalg.norm(np.asarray(spec.end) - np.asarray(spec.start)))
@@ -195,6 +202,10 @@ def path_length(spec: TrajectorySpec) -> float:
 def path_points(spec: TrajectorySpec, s: np.ndarray) -> PathPoints:
     """x(s), x′(s), x″(s), R(s) and ω′ at the path parameters ``s`` (see `PathPoints`)."""
     s = np.asarray(s, float)
+    if spec.spline:  # x(s) is the poses' motion at time s
+        m = spline_motion(spec, s)
+        return PathPoints(s, m.position, m.rotation, m.velocity, m.accel, m.omega,
+                          m.omega_dot)
     R0 = rpy_matrix(spec.rpy_deg)
     if spec.kind == "circle":
         i, j = _PLANE_AXES[spec.plane]
@@ -215,7 +226,7 @@ def path_points(spec: TrajectorySpec, s: np.ndarray) -> PathPoints:
         d1, d2 = np.tile(e, (s.size, 1)), np.zeros((s.size, 3))
         w1 = np.zeros(3)  # a line's object keeps its orientation along a tabulated law
     rotation = np.stack([_expm_so3(w1 * sk) @ R0 for sk in s])
-    return PathPoints(s, p, rotation, d1, d2, np.tile(w1, (s.size, 1)))
+    return PathPoints(s, p, rotation, d1, d2, np.tile(w1, (s.size, 1)), np.zeros((s.size, 3)))
 
 
 def table_motion(spec: TrajectorySpec, t: np.ndarray) -> ObjectMotion:
@@ -226,4 +237,44 @@ def table_motion(spec: TrajectorySpec, t: np.ndarray) -> ObjectMotion:
     pp = path_points(spec, s)
     return ObjectMotion(np.asarray(t, float), pp.position, pp.rotation, pp.d1 * sd[:, None],
                         pp.d1 * sdd[:, None] + pp.d2 * (sd**2)[:, None],
-                        pp.omega1 * sd[:, None], pp.omega1 * sdd[:, None])
+                        pp.omega1 * sd[:, None],
+                        pp.omega1 * sdd[:, None] + pp.omega2 * (sd**2)[:, None])
+
+
+# --- the user's path: waypoints and recorded poses ------------------------------------------
+
+
+def spline_motion(spec: TrajectorySpec, t: np.ndarray) -> ObjectMotion:
+    """The motion through the spec's poses (`allocator.scene.waypoints`), by C² splines.
+
+    Positions: scipy's cubic ``make_interp_spline`` (``rest``: zero velocity at both ends;
+    ``natural``: zero acceleration), or its ``make_smoothing_spline`` per coordinate where
+    ``smoothing`` > 0. Orientations: scipy's ``RotationSpline``, whose angular rate and
+    acceleration are in the object's frame: ω = R ω_body, ω̇ = R ω̇_body (the term
+    ω × ω vanishes). v, a, ω, ω̇ are the splines' exact derivatives.
+    """
+    from scipy.interpolate import make_interp_spline, make_smoothing_spline
+
+    assert spec.times is not None and spec.positions is not None
+    t = np.clip(np.asarray(t, float), spec.times[0], spec.times[-1])
+    if spec.smoothing > 0:
+        fits = [make_smoothing_spline(spec.times, spec.positions[:, c], lam=spec.smoothing)
+                for c in range(3)]
+        p, v, a = (np.stack([f(t, nu) for f in fits], axis=1) for nu in range(3))
+    else:
+        zero = np.zeros(3)
+        bc = ([(1, zero)], [(1, zero)]) if spec.boundary == "rest" else "natural"
+        fit = make_interp_spline(spec.times, spec.positions, k=3, bc_type=bc)
+        p, v, a = fit(t), fit(t, 1), fit(t, 2)
+    if spec.quaternions is None:
+        R = np.broadcast_to(rpy_matrix(spec.rpy_deg), (t.size, 3, 3)).copy()
+        omega = np.zeros((t.size, 3))
+        return ObjectMotion(t, p, R, v, a, omega, omega.copy())
+    from scipy.spatial.transform import Rotation, RotationSpline
+
+    rs = RotationSpline(spec.times, Rotation.from_quat(np.roll(spec.quaternions, -1, axis=1)))
+    R = rs(t).as_matrix().reshape(t.size, 3, 3)
+    w_body = np.asarray(rs(t, 1)).reshape(t.size, 3)
+    wd_body = np.asarray(rs(t, 2)).reshape(t.size, 3)
+    return ObjectMotion(t, p, R, v, a, (R @ w_body[:, :, None])[:, :, 0],
+                        (R @ wd_body[:, :, None])[:, :, 0])

@@ -26,7 +26,37 @@ def _floats(v: np.ndarray | tuple | list) -> list[float]:
     return [float(x) for x in np.asarray(v, float).ravel()]
 
 
+def _spline_trajectory(tr: TrajectorySpec) -> dict[str, Any]:
+    assert tr.times is not None and tr.positions is not None
+    out: dict[str, Any] = {"kind": tr.kind}
+    if tr.kind == "waypoints":
+        out |= {"times": _floats(tr.times), "positions": [_floats(p) for p in tr.positions],
+                "boundary": tr.boundary}
+        if tr.quaternions is not None:
+            out["quaternions"] = [_floats(q) for q in tr.quaternions]
+        else:
+            out["rpy_deg"] = _floats(tr.rpy_deg)
+    else:
+        out |= {"file": tr.poses_file or "poses.csv", "smoothing": float(tr.smoothing),
+                "rpy_deg": _floats(tr.rpy_deg)}
+    if tr.time_law == "table":
+        out |= {"time_law": "table", "time_law_table": tr.law_file or "time_law.csv"}
+    return out | {"sample_rate": float(tr.sample_rate), "plane": tr.plane}
+
+
+def poses_csv(tr: TrajectorySpec) -> str:
+    """A recorded motion as CSV text: the header t,x,y,z[,qw,qx,qy,qz], rows in exact reprs."""
+    assert tr.times is not None and tr.positions is not None
+    cols = [tr.times[:, None], tr.positions] + ([tr.quaternions] if tr.quaternions is not None
+                                                else [])
+    data = np.hstack(cols)
+    head = "t,x,y,z" + (",qw,qx,qy,qz" if tr.quaternions is not None else "")
+    return head + "\n" + "".join(",".join(repr(float(x)) for x in row) + "\n" for row in data)
+
+
 def _trajectory(tr: TrajectorySpec) -> dict[str, Any]:
+    if tr.spline:
+        return _spline_trajectory(tr)
     out: dict[str, Any] = {"kind": tr.kind}
     if tr.kind == "circle":
         out |= {"centre": _floats(tr.centre), "radius": float(tr.radius),
@@ -131,10 +161,15 @@ def write_scenario(scenario: Scenario, path: Path | str, header: str = "") -> Pa
     if tr.time_law == "table":  # the table goes beside the file, named after it
         tr = dataclasses.replace(tr, law_file=f"{path.stem}_time_law.csv")
         scenario = dataclasses.replace(scenario, trajectory=tr)
+    if tr.kind == "poses":  # so do the poses
+        tr = dataclasses.replace(tr, poses_file=f"{path.stem}_poses.csv")
+        scenario = dataclasses.replace(scenario, trajectory=tr)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         if tr.time_law == "table" and tr.law is not None:
             (path.parent / tr.law_file).write_text(law_csv(tr.law), encoding="utf-8")
+        if tr.kind == "poses":
+            (path.parent / tr.poses_file).write_text(poses_csv(tr), encoding="utf-8")
         path.write_text(scenario_toml(scenario, path.parent, header), encoding="utf-8")
     except OSError as e:
         raise ScenarioError(str(path), "", f"cannot write: {e}") from e

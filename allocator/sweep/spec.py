@@ -247,6 +247,8 @@ def read_files(scenario: Any, axes: tuple[Axis, ...] = (), base_dir: Path = Path
         found.extend(mesh_files(Path(arm.urdf)))
     if scenario.trajectory.law_file:
         found.append(base_dir / scenario.trajectory.law_file)
+    if scenario.trajectory.poses_file:
+        found.append(base_dir / scenario.trajectory.poses_file)
     for a in axes:
         for v in a.values:
             if isinstance(v, str) and v and (base_dir / v).is_file():
