@@ -299,3 +299,34 @@ def test_set_edits_a_waypoint(tmp_path):
     assert main(["study", str(path), "--rate", "10", "--metrics", "K0",
                  "--set", "trajectory.positions[1][2]=0.39", "--out", str(tmp_path / "o")]) == 0
     assert dataclasses.is_dataclass(load_scenario(path))
+
+
+def test_the_bundled_recorded_circle_is_the_paper_circle_within_its_noise():
+    """paper_omx4_poses: 0.1 mm of tracker noise, smoothed (λ = 1e-3 s³)."""
+    _close_to_within(load_scenario(PAPER), load_scenario(PROBLEMS / "paper_omx4_poses.toml"),
+                     1.0, 9.0, 20.0, 1e-2)
+    exact = dataclasses.replace(load_scenario(PROBLEMS / "paper_omx4_poses.toml"))
+    tr = dataclasses.replace(exact.trajectory, smoothing=0.0)
+    noisy = run_study(dataclasses.replace(exact, trajectory=tr), rate=20.0,
+                      metrics=["lambda_opt"])
+    plain = run_study(load_scenario(PAPER), rate=20.0, metrics=["lambda_opt"])
+    assert np.nanmax(np.abs(noisy.columns["lambda_opt"] / plain.columns["lambda_opt"] - 1)) > 0.1
+
+
+def _close_to_within(base, other, lo, hi, rate, tol):
+    a = run_study(base, rate=rate, metrics=METRICS)
+    b = run_study(other, rate=rate, metrics=METRICS)
+    mask = (a.t >= lo) & (a.t <= hi)
+    for c in METRICS:
+        assert np.abs(b.columns[c][mask] / a.columns[c][mask] - 1).max() < tol, c
+
+
+def test_the_bundled_waypoints_pass_through_their_poses():
+    sc = load_scenario(PROBLEMS / "dual_panda_waypoints.toml")
+    tr = sc.trajectory
+    at = object_motion(tr, times=tr.times)
+    np.testing.assert_allclose(at.position, tr.positions, atol=1e-12)
+    turns = Rotation.from_matrix(at.rotation).as_euler("xyz", degrees=True)
+    np.testing.assert_allclose(turns, [[0, 0, 0], [0, 0, 15], [0, 10, 15], [0, 0, 0]], atol=1e-9)
+    res = run_study(sc, rate=10.0, metrics=["lambda_opt"])
+    assert np.all(res.columns["certified_lambda_opt"] == 1)

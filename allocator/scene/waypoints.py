@@ -57,8 +57,8 @@ def _rows(r: _Reader, name: str, width: int, count: int | None) -> np.ndarray:
                 raise r.fail(name, f"row {k + 1} entry {j + 1} must be a finite number, "
                                    f"got {x!r}")
             out[k, j] = _to_float(x)
-    k, j = np.unravel_index(int(np.argmax(np.abs(out))), out.shape)
-    r.in_range(name, float(out[k, j]), f"[{k}][{j}]")
+    big = divmod(int(np.argmax(np.abs(out))), width)
+    r.in_range(name, float(out[big]), f"[{big[0]}][{big[1]}]")
     return out
 
 
