@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from .arms.collision import Clearance, team_clearance
 from .arms.states import build_samples
 from .arms.stream import CHUNK, iter_samples
 from .errors import AllocatorError, SelfSupportWarning, UnknownMetric
@@ -144,6 +145,7 @@ class StudyResult:
     metrics: tuple[str, ...]
     samples: Samples | None = field(default=None, repr=False, compare=False)
     failure: dict[str, Any] | None = None  # `methods.failure.failure_summary`, if computed
+    clearance: dict[str, Any] | None = None  # `arms.collision.Clearance.summary`, if checked
 
     def summary(self) -> dict[str, dict[str, float | None]]:
         """{metric: {min, mean, max, t_at_min, infeasible, unbounded[, gap_not_reached]}}.
@@ -216,11 +218,15 @@ def run_study(scenario: Scenario, rate: float | None = None, *,
     joined = _Joined()
     support: list[SelfSupport] = []
     failures: list[Any] = []
+    clear: list[Clearance] = []
     kept: Samples | None = None
     for n, chunk in enumerate(chunks):  # one chunk unless the study streams
         kept = chunk if n == 0 else None  # a streamed study keeps no samples
         support.append(SelfSupport.of(chunk))
         columns = method_columns(chunk, plan, engine, progress)
+        if chunk.q:  # the joint states are known: can the team follow the path at all?
+            clear.append(team_clearance(scenario, _arms_of(scenario), chunk.t, chunk.q))
+            columns |= _clearance_columns(clear[-1], columns)
         failures.append(_slim(columns.pop("failure", None)))
         joined.add(columns, 0 if samples is not None else _sample_total(scenario, rate))
         del columns
@@ -237,7 +243,32 @@ def run_study(scenario: Scenario, rate: float | None = None, *,
     columns.update({k: v for k, v in status_columns(columns).items() if k not in columns})
     failure = None if failures[0] is None else failure_summary(_joined_failures(failures))
     return StudyResult(scenario=scenario.name, t=t, columns=columns, metrics=metrics_found,
-                       samples=kept if joined.chunks == 1 else None, failure=failure)
+                       samples=kept if joined.chunks == 1 else None, failure=failure,
+                       clearance=Clearance.join(clear).summary() if clear else None)
+
+
+def _arms_of(scenario: Scenario) -> tuple[Any, ...]:
+    """The scenario's arm models, from the worker's cache (`arms.cache`)."""
+    from .arms.cache import cached_arms
+
+    return cached_arms(scenario)
+
+
+def _clearance_columns(clear: Clearance, columns: Columns) -> Columns:
+    """``clearance`` [m] and ``collision`` (1 where two bodies intersect), certificates withheld.
+
+    Every ``certified_<m>`` is 0 where bodies intersect: an allocation along a path the
+    team cannot follow certifies nothing.
+    """
+    out: Columns = {}
+    if clear.pairs:
+        out["clearance"] = clear.clearance
+        out["collision"] = clear.collided.astype(float)
+        if clear.collided.any():
+            for name, v in columns.items():
+                if name.startswith("certified_"):
+                    out[name] = np.where(clear.collided, 0.0, v)
+    return out
 
 
 STREAM_CHUNK = CHUNK  # samples per chunk of a streamed study (`arms.stream.CHUNK`): memory

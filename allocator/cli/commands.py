@@ -10,7 +10,7 @@ from pathlib import Path
 
 from ..errors import AllocatorError, ArgumentError, suggest
 from .args import MAX_FRAMES, _check_rate, default_out, load
-from .tables import _table, summary_table, task_header
+from .tables import _table, clearance_line, summary_table, task_header, unchecked_line
 
 
 def cmd_study(args: argparse.Namespace) -> int:
@@ -31,6 +31,8 @@ def cmd_study(args: argparse.Namespace) -> int:
                        engine=args.engine)
     write_study(result, out, scenario)
     print(task_header(scenario, len(result.t)))
+    if result.clearance is not None and clearance_line(result.clearance):
+        print(clearance_line(result.clearance))  # before any capability
     summary = result.summary()
     print(summary_table(summary, certificate_counts(result), len(result.t)))
     for name, s in summary.items():
@@ -46,6 +48,8 @@ def cmd_study(args: argparse.Namespace) -> int:
             print(f"worst single failure ({mode}): {worst['worst_arm']}, {where} at t = "
                   f"{worst['t_at_min']:.3f} s; the task "
                   f"{'survives' if worst['survives'] else 'does NOT survive'}")
+    if result.clearance is not None and unchecked_line(result.clearance):
+        print(unchecked_line(result.clearance))
     written = [out / n for n in ("timeseries.csv", "summary.json", "capability.png",
                                  "certificates.png") if (out / n).is_file()]
     print("wrote " + ", ".join(str(p) for p in written))

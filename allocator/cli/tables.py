@@ -49,3 +49,24 @@ def task_header(scenario: Any, samples: int) -> str:
     """``name: S samples, planar (d = 3), N arms``."""
     space = "planar (d = 3)" if scenario.d == 3 else "spatial (d = 6)"
     return f"{scenario.name}: {samples} samples, {space}, {len(scenario.arms)} arms"
+
+
+def clearance_line(c: dict) -> str:
+    """Whether the team can follow the path (`arms.collision.Clearance.summary`), or ""."""
+    if c.get("first_collision"):
+        first = c["first_collision"]
+        return (f"COLLISION: {first['pair']} at t = {first['t']:.3f} s ({c['collisions']} "
+                f"samples); no capability is certified where bodies intersect")
+    if "min_m" in c:
+        return (f"clearance: {1e3 * c['min_m']:.1f} mm at t = {c['t_at_min']:.3f} s "
+                f"({c['pair']}), no collision ({c['pairs']} body pairs checked)")
+    return ""
+
+
+def unchecked_line(c: dict) -> str:
+    """The arms whose collisions were not checked (no collision geometry), or ""."""
+    arms = c.get("unchecked") or []
+    if not arms:
+        return ""
+    return (f"collisions not checked for {', '.join(arms)}: "
+            f"{'its URDF has' if len(arms) == 1 else 'their URDFs have'} no collision geometry")

@@ -52,6 +52,7 @@ def _write_study_files(result: StudyResult, out: Path, scenario: Scenario) -> No
         "metrics": result.summary(),
         "certificates": certificate_counts(result),
         **({"failure": result.failure} if result.failure is not None else {}),
+        **({"clearance": result.clearance} if result.clearance is not None else {}),
     })
     # the paper's Figure 4 (K0, K1); a study without them shows the capabilities it has
     shown: list[str] = [m for m in ("K0", "K1") if m in result.columns] or [
