@@ -120,8 +120,9 @@ def _assert_valid(s: Scenario) -> None:
         assert a.urdf.is_file() and isinstance(a.ee_frame, str)
         for v in (a.position, a.base_rpy_deg, a.grasp_point, a.grasp_rpy_deg):
             assert v.shape == (3,) and np.all(np.isfinite(v))
-        tl = np.asarray(a.torque_limit, float)
-        assert tl.size and np.all(np.isfinite(tl)) and np.all(tl > 0)
+        if a.torque_limit is not None:  # None: each joint's URDF effort (`ArmModel.torque_limits`)
+            tl = np.asarray(a.torque_limit, float)
+            assert tl.size and np.all(np.isfinite(tl)) and np.all(tl > 0)
         assert all(math.isfinite(v) for v in a.locked_joints.values())
 
 

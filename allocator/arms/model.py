@@ -106,15 +106,28 @@ class ArmModel:
     def torque_limits(self, spec: ArmSpec) -> np.ndarray:
         """τ_max [N·m] per free joint from ``spec.torque_limit`` (one value, or one a joint).
 
+        Without ``torque_limit``, each free joint's URDF ``effort``.
+
         Raises:
-            ScenarioError: a list whose length is not the arm's number of free joints.
+            ScenarioError: a list whose length is not the arm's number of free joints, or
+                no ``torque_limit`` and a joint whose URDF gives no effort (or 0).
         """
+        effort = np.asarray(self.model.effortLimit, float)[:self.n]
+        if spec.torque_limit is None:
+            missing = [j for j in range(self.n) if not effort[j] > 0 or
+                       not np.isfinite(effort[j])]
+            if missing:
+                names = ", ".join(f"'{self.joint_names[j]}'" for j in missing)
+                plural = "s" if len(missing) > 1 else ""
+                raise self._fail("torque_limit", f"is not given and the URDF of arm "
+                                 f"'{self.name}' has no effort limit for joint{plural} "
+                                 f"{names}; set torque_limit [N·m]")
+            return effort.copy()
         tl = np.asarray(spec.torque_limit, dtype=float)
         if tl.ndim and tl.size != self.n:
             raise self._fail("torque_limit", f"has {tl.size} entries, arm '{self.name}' has "
                              f"{self.n} free joints ({', '.join(self.joint_names)})")
         tau_max = np.broadcast_to(tl, (self.n,)).astype(float)
-        effort = np.asarray(self.model.effortLimit, float)[:self.n]
         over = (effort > 0) & (tau_max > effort * (1 + 1e-12))  # 0: the URDF says nothing
         if over.any():
             joints = "; ".join(f"joint '{self.joint_names[j]}' {tau_max[j]:.4g} N·m, its "

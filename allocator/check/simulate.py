@@ -60,7 +60,7 @@ from ..errors import AllocatorError, ScenarioError, SolverFailed
 from ..methods.registry import METHODS
 from ..programs.certify import joint_torques
 from ..sample import Samples
-from ..scene.scenario import Scenario
+from ..scene.scenario import ArmSpec, Scenario
 from ..scene.trajectory import ObjectMotion, object_motion
 from .model import MujocoSettings, TeamModel, build_model
 from .validate import p5_lp_allocation, p5_qp_allocation, set_state
@@ -159,9 +159,17 @@ def scale_limits(scenario: Scenario, scale: float) -> Scenario:
     s = check_scale(scale)
     if s == 1.0:
         return scenario
-    arms = tuple(dataclasses.replace(a, torque_limit=np.asarray(a.torque_limit, float) * s)
+    arms = tuple(dataclasses.replace(a, torque_limit=_limits_of(scenario, a) * s)
                  for a in scenario.arms)
     return dataclasses.replace(scenario, arms=arms)
+
+
+def _limits_of(scenario: Scenario, arm: ArmSpec) -> np.ndarray:
+    """The arm's τ_max [N·m]: its ``torque_limit``, or its URDF's efforts where it has none."""
+    if arm.torque_limit is not None:
+        return np.asarray(arm.torque_limit, float)
+    k = scenario.arms.index(arm)
+    return ArmModel(arm, path=scenario.path, where=f"arms[{k}]").tau_max
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -46,9 +46,14 @@ def summary_table(summary: dict[str, dict[str, float | None]],
 
 
 def task_header(scenario: Any, samples: int) -> str:
-    """``name: S samples, planar (d = 3), N arms``."""
+    """``name: S samples, planar (d = 3), N arms`` (and whose torque limits are the URDF's)."""
     space = "planar (d = 3)" if scenario.d == 3 else "spatial (d = 6)"
-    return f"{scenario.name}: {samples} samples, {space}, {len(scenario.arms)} arms"
+    head = f"{scenario.name}: {samples} samples, {space}, {len(scenario.arms)} arms"
+    urdf = [a.name for a in scenario.arms if a.torque_limit is None]
+    if urdf:
+        head += ("; torque limits: URDF effort" if len(urdf) == len(scenario.arms) else
+                 f"; torque limits: URDF effort for {', '.join(urdf)}")
+    return head
 
 
 def clearance_line(c: dict) -> str:

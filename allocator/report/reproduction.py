@@ -53,6 +53,8 @@ def _write_study_files(result: StudyResult, out: Path, scenario: Scenario) -> No
         "certificates": certificate_counts(result),
         **({"failure": result.failure} if result.failure is not None else {}),
         **({"clearance": result.clearance} if result.clearance is not None else {}),
+        "torque_limits": {a.name: "URDF effort" if a.torque_limit is None else "torque_limit"
+                          for a in scenario.arms},
     })
     # the paper's Figure 4 (K0, K1); a study without them shows the capabilities it has
     shown: list[str] = [m for m in ("K0", "K1") if m in result.columns] or [

@@ -102,7 +102,7 @@ class ArmSpec:
     base_rpy_deg: np.ndarray  # (3,) [deg], roll-pitch-yaw about fixed x, y, z
     grasp_point: np.ndarray  # (3,) [m], object frame, from the CoM
     grasp_rpy_deg: np.ndarray  # (3,) [deg], grasp frame in the object frame
-    torque_limit: np.ndarray | float  # [N·m], scalar or per joint
+    torque_limit: np.ndarray | float | None  # [N·m], scalar or per joint; None: URDF effort
     damping: bool = True
     ik_seed: np.ndarray | None = None  # [rad]
     massless_links: tuple[str, ...] = ()
@@ -486,9 +486,11 @@ def _arm(r: _Reader, base_dir: Path) -> ArmSpec:
     grasp_point = g.vector("point")
     grasp_rpy = g.vector("rpy_deg", default=np.zeros(3))
     _finish(g, ("point", "rpy_deg"))
-    tl = r.raw("torque_limit")
-    torque: np.ndarray | float
-    if isinstance(tl, list):
+    tl = r.raw("torque_limit", default=None)
+    torque: np.ndarray | float | None
+    if tl is None:  # each joint's URDF effort (`ArmModel.torque_limits`)
+        torque = None
+    elif isinstance(tl, list):
         torque = r.vector("torque_limit", n=None)
         if np.any(torque <= 0):
             raise r.fail("torque_limit", f"every entry must be > 0, got {torque.tolist()}")

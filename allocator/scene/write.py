@@ -95,15 +95,16 @@ def _arm(a: ArmSpec, base_dir: Path | None) -> dict[str, Any]:
                                  "rpy_deg": _floats(a.base_rpy_deg)}
     if a.placement_joint is not None:
         placement = {"joint": a.placement_joint} | placement
-    tl = np.asarray(a.torque_limit, float)
+    tl = None if a.torque_limit is None else np.asarray(a.torque_limit, float)
     out: dict[str, Any] = {
         "name": a.name, "urdf": _urdf(Path(a.urdf), base_dir), "ee_frame": a.ee_frame,
         "locked_joints": {j: float(v) for j, v in a.locked_joints.items()},
         "placement": placement,
         "grasp": {"point": _floats(a.grasp_point), "rpy_deg": _floats(a.grasp_rpy_deg)},
-        "torque_limit": float(tl) if tl.ndim == 0 else _floats(tl),  # [N·m]
         "damping": bool(a.damping),
     }
+    if tl is not None:  # without it, the URDF's effort
+        out["torque_limit"] = float(tl) if tl.ndim == 0 else _floats(tl)  # [N·m]
     if a.ik_seed is not None:
         out["ik_seed"] = _floats(a.ik_seed)  # [rad]
     if a.massless_links:
