@@ -8,8 +8,9 @@ worker process per tree, in rotating order, so the machine's load hits both alik
 worker times, after one warm-up call:
 
 - ``study``: the whole study of ``paper_omx4`` at 100 Hz (`run_study`, every method and
-  certificate; the arm states come from the samples built once before, so what is timed
-  is the programs);
+  certificate; the arm states come from the samples built once before, without their
+  joint states, so what is timed is the programs: the clearance check that joint states
+  bring is timed by ``bench_clearance.py``);
 - ``study_space``: the same for ``dual_panda_box`` at 20 Hz, the methods of the fast
   engine (K0, K1, K_alpha, K_alpha_beta, lambda_opt, u_opt);
 - ``tick``: one `CapabilityMonitor.tick` of the paper team, the median over 1001 samples;
@@ -37,7 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import ROOT, save  # noqa: E402
 
 WORKER = r'''
-import json, sys, time
+import dataclasses, json, sys, time
 import numpy as np
 from allocator import load_scenario, run_study
 from allocator.arms.states import build_samples
@@ -56,9 +57,12 @@ def timed(f, n):
 
 paper = load_scenario(f"{problems}/paper_omx4.toml")
 samples = build_samples(paper, rate=100.0)
+# the programs only: without joint states the study checks no clearance (a later feature,
+# timed by bench_clearance.py), so both trees do the same work
+samples = dataclasses.replace(samples, q=(), dq=(), ddq=())
 out["study"] = timed(lambda: run_study(paper, rate=100.0, samples=samples), 3)
 space = load_scenario(f"{problems}/dual_panda_box.toml")
-s_space = build_samples(space, rate=20.0)
+s_space = dataclasses.replace(build_samples(space, rate=20.0), q=(), dq=(), ddq=())
 fast = ["K0", "K1", "K_alpha", "K_alpha_beta", "lambda_opt", "u_opt"]
 out["study_space"] = timed(lambda: run_study(space, rate=20.0, samples=s_space,
                                              metrics=fast), 3)

@@ -134,21 +134,39 @@ class TeamGeometry:
         return [base * gd.oMg[g] for g in range(gm.ngeoms)]
 
     def clearance(self, q: list[np.ndarray], object_pose: pin.SE3 | None) -> tuple[float, str]:
-        """The smallest distance over the pairs at joint states q (one (n_i,) per arm)."""
+        """The smallest distance over the pairs at joint states q (one (n_i,) per arm).
+
+        Consecutive calls are one path: a pair's distance can have shrunk since it was last
+        computed by at most the travel of its two bodies since then (each body's centre
+        displacement plus its rotation angle times its radius, summed over the calls), so
+        each pair's lower bound is the larger of that and the bounding spheres' gap.
+        """
         poses: list[pin.SE3] = []
         for arm, gm, gd, qi in zip(self.arms, self.models, self.datas, q, strict=True):
             if gm is not None:
                 poses.extend(self._world(arm, gm, gd, qi))
         if self.object is not None:
             poses.append(object_pose if object_pose is not None else pin.SE3.Identity())
-        centres = np.array([p.act(b.centre) for p, b in zip(poses, self._all, strict=True)])
+        rot = np.array([p.rotation for p in poses])
+        centres = np.einsum("bij,bj->bi", rot, self._local) + np.array(
+            [p.translation for p in poses])
+        if self._last_rot is not None:  # the travel bound since the last call
+            cos = (np.einsum("bij,bij->b", rot, self._last_rot) - 1.0) / 2.0
+            angle = np.arccos(np.clip(cos, -1.0, 1.0))
+            self._travel += np.linalg.norm(centres - self._last_centres, axis=1) + \
+                angle * self._radius
+        self._last_rot, self._last_centres = rot, centres
         gap = np.sqrt(((centres[self._ia] - centres[self._ib]) ** 2).sum(axis=1)) - self._r
+        moved = self._d - (self._travel[self._ia] - self._ta) - (self._travel[self._ib] - self._tb)
+        bound = np.maximum(gap, moved)
         best, name = np.inf, ""
-        for k in np.argsort(gap):
-            if gap[k] >= best:
+        for k in np.argsort(bound):
+            if bound[k] >= best:
                 break
-            a, b = self._all[self._ia[k]], self._all[self._ib[k]]
-            d = _distance(a, poses[self._ia[k]], b, poses[self._ib[k]])
+            ia, ib = self._ia[k], self._ib[k]
+            a, b = self._all[ia], self._all[ib]
+            d = _distance(a, poses[ia], b, poses[ib])
+            self._d[k], self._ta[k], self._tb[k] = d, self._travel[ia], self._travel[ib]
             if d < best:
                 best, name = d, f"{a.name} – {b.name}"
         return max(best, 0.0), name
@@ -159,8 +177,16 @@ class TeamGeometry:
         at = {id(b): k for k, b in enumerate(self._all)}
         self._ia = np.array([at[id(a)] for a, _ in self.pairs], dtype=np.intp)
         self._ib = np.array([at[id(b)] for _, b in self.pairs], dtype=np.intp)
-        radius = np.array([b.radius for b in self._all])
-        self._r = radius[self._ia] + radius[self._ib]
+        self._radius = np.array([b.radius for b in self._all])
+        self._local = np.array([b.centre for b in self._all])
+        self._r = self._radius[self._ia] + self._radius[self._ib]
+        # the path so far: each body's travel, each pair's last distance and the travels then
+        self._travel = np.zeros(len(self._all))
+        self._last_rot: np.ndarray | None = None
+        self._last_centres = np.zeros((len(self._all), 3))
+        self._d = np.full(len(self.pairs), -np.inf)
+        self._ta = np.zeros(len(self.pairs))
+        self._tb = np.zeros(len(self.pairs))
 
 
 def _link(geometry_name: str) -> str:
@@ -219,10 +245,14 @@ def _transform(p: pin.SE3) -> coal.Transform3s:
     return coal.Transform3s(p.rotation, p.translation)
 
 
+_REQUEST = coal.DistanceRequest()  # exact (abs_err = rel_err = 0), no nearest points needed
+_REQUEST.enable_nearest_points = False
+
+
 def _distance(a: _Body, pa: pin.SE3, b: _Body, pb: pin.SE3) -> float:
-    req, res = coal.DistanceRequest(), coal.DistanceResult()
-    return float(coal.distance(a.geometry, _transform(pa), b.geometry, _transform(pb), req,
-                               res))
+    res = coal.DistanceResult()
+    return float(coal.distance(a.geometry, _transform(pa), b.geometry, _transform(pb),
+                               _REQUEST, res))
 
 
 def team_clearance(scenario: Scenario, arms: tuple[ArmModel, ...], t: np.ndarray,
