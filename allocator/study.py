@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from .arms.collision import Clearance, team_clearance
+from .arms.collision import Clearance, team_clearance, unchecked_team
 from .arms.states import build_samples
 from .arms.stream import CHUNK, iter_samples
 from .errors import AllocatorError, SelfSupportWarning, UnknownMetric
@@ -225,7 +225,9 @@ def run_study(scenario: Scenario, rate: float | None = None, *,
         support.append(SelfSupport.of(chunk))
         columns = method_columns(chunk, plan, engine, progress)
         if chunk.q:  # the joint states are known: can the team follow the path at all?
-            clear.append(team_clearance(scenario, _arms_of(scenario), chunk.t, chunk.q))
+            bare = unchecked_team(scenario)  # no geometry anywhere: nothing to load
+            clear.append(team_clearance(scenario, _arms_of(scenario), chunk.t, chunk.q)
+                         if bare is None else bare)
             columns |= _clearance_columns(clear[-1], columns)
         failures.append(_slim(columns.pop("failure", None)))
         joined.add(columns, 0 if samples is not None else _sample_total(scenario, rate))
@@ -264,6 +266,9 @@ def _clearance_columns(clear: Clearance, columns: Columns) -> Columns:
     if clear.pairs:
         out["clearance"] = clear.clearance
         out["collision"] = clear.collided.astype(float)
+        status = np.full(clear.t.shape, "ok", dtype=object)
+        status[clear.collided] = ["collision: " + p for p in clear.pair[clear.collided]]
+        out["status_clearance"] = status
         if clear.collided.any():
             for name, v in columns.items():
                 if name.startswith("certified_"):

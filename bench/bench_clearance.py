@@ -38,9 +38,10 @@ def main() -> None:
         arms = load_arms(sc)
         s = build_samples(sc, rate=args.rate, arms=arms)
         bare = dataclasses.replace(s, q=(), dq=(), ddq=())
-        times = interleaved({"clearance": lambda: team_clearance(sc, arms, s.t, s.q),
-                             "study": lambda: run_study(sc, rate=args.rate, samples=bare)},
-                            args.repeats)
+        times = interleaved(
+            {"clearance": lambda sc=sc, arms=arms, s=s: team_clearance(sc, arms, s.t, s.q),
+             "study": lambda sc=sc, bare=bare: run_study(sc, rate=args.rate, samples=bare)},
+            args.repeats)
         S = len(s)
         res = {"samples": S, "ms_per_sample": {k: stats(v / S * 1e3) for k, v in times.items()},
                "clearance_over_study": ratio(times, "clearance", "study"),

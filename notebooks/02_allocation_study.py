@@ -122,3 +122,28 @@ ax.set_xlabel("grasp moment limit t_max [N·m]")
 ax.set_ylabel("min λ* [-]")
 ax.legend(fontsize="small")
 plt.show()
+
+# %% [markdown]
+# ## The same team on a recorded path
+#
+# `paper_omx4_poses` replays the paper circle as a tracker would record it: the CoM at
+# 100 Hz with 0.1 mm of noise, read from a CSV and fitted by a smoothing spline
+# (λ = 1e-3 s³). Its capability follows the circle's; interpolated exactly, the noise's
+# accelerations would move it by more than 10 %.
+
+# %%
+recorded = load_scenario(root / "problems" / "paper_omx4_poses.toml")
+rec = run_study(recorded, rate=20.0, metrics=["K0", "K1", "lambda_opt"])
+fig, ax = plt.subplots(figsize=(8, 4))
+for m, style in (("K1", "-"), ("lambda_opt", "-")):
+    ax.plot(t, cols[m], style, lw=2, alpha=0.5, label=f"{m}, circle")
+    ax.plot(rec.t, rec.columns[m], "--", label=f"{m}, recorded poses")
+ax.axhline(1.0, color="k", ls=":", lw=1)
+ax.set_xlabel("time t [s]")
+ax.set_ylabel("capability [-]")
+ax.legend(fontsize="small", ncol=2)
+plt.show()
+inner = (t >= 1) & (t <= 9)
+for m in ("K0", "K1", "lambda_opt"):
+    gap = np.max(np.abs(rec.columns[m][inner] / cols[m][inner] - 1))
+    print(f"{m:10s} largest relative gap to the circle for 1 s ≤ t ≤ 9 s: {gap:.2%}")

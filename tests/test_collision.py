@@ -9,6 +9,8 @@
 
 from __future__ import annotations
 
+import tomllib
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -17,7 +19,9 @@ from allocator import load_scenario, run_study
 from allocator.arms.collision import TeamGeometry, _distance, team_clearance
 from allocator.arms.states import build_samples, load_arms
 from allocator.cli import main
+from allocator.errors import ScenarioError
 from allocator.scene.keys import edit_scenario
+from allocator.scene.scenario import parse_scenario
 from allocator.scene.trajectory import object_motion
 
 from .problems import PROBLEMS
@@ -103,3 +107,34 @@ def test_an_arm_without_collision_geometry_is_unchecked(capsys):
     assert main(["study", str(PROBLEMS / "paper_omx4.toml"), "--rate", "5", "--metrics", "K0",
                  "--out", "/tmp/allocator-test-unchecked"]) == 0
     assert "collisions not checked for arm1, arm2, arm3, arm4" in capsys.readouterr().out
+
+
+def _wide_box(holding=None, arm=None):
+    """dual_panda_box with its box reaching into the wrists, and ``holding_links`` set."""
+    data = tomllib.loads(DUAL.read_text(encoding="utf-8"))
+    data["object"]["box"] = [0.3, 0.9, 0.2]
+    for a in data["arms"]:
+        if holding is not None and (arm is None or a["name"] == arm):
+            a["holding_links"] = holding
+    return parse_scenario(data, PROBLEMS, str(DUAL))
+
+
+def test_holding_links_name_the_links_left_out_of_the_object_pairs():
+    by_default = run_study(_wide_box(), rate=10.0, metrics=["K0"]).clearance
+    assert "panda_link6 – object" in by_default["first_collision"]["pair"]
+    held = _wide_box(["panda_link6", "panda_link7", "panda_hand", "panda_leftfinger",
+                      "panda_rightfinger"])
+    c = run_study(held, rate=10.0, metrics=["K0"]).clearance
+    assert "link6 – object" not in str(c.get("first_collision", ""))
+    with pytest.raises(ScenarioError, match="'panda_link9' is not a link") as e:
+        run_study(_wide_box(["panda_link9"], "left"), rate=5.0, metrics=["K0"])
+    assert e.value.key == "arms[0].holding_links"
+
+
+def test_the_status_names_the_bodies_at_each_colliding_sample():
+    res = run_study(_edited("object.box=[0.3, 0.9, 0.2]"), rate=10.0, metrics=["K0"])
+    hit = res.columns["collision"] == 1
+    assert hit.any()
+    assert all(s.startswith("collision: ") and " – " in s
+               for s in res.columns["status_clearance"][hit])
+    assert all(s == "ok" for s in res.columns["status_clearance"][~hit])

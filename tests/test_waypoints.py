@@ -330,3 +330,21 @@ def test_the_bundled_waypoints_pass_through_their_poses():
     np.testing.assert_allclose(turns, [[0, 0, 0], [0, 0, 15], [0, 10, 15], [0, 0, 0]], atol=1e-9)
     res = run_study(sc, rate=10.0, metrics=["lambda_opt"])
     assert np.all(res.columns["certified_lambda_opt"] == 1)
+
+
+def test_a_sweep_axis_moves_the_waypoint_times(tmp_path):
+    from allocator.sweep import load_sweep, read_table, run_sweep
+
+    (tmp_path / "wp.toml").write_text(tomli_w.dumps(_turning_waypoints()))
+    (tmp_path / "s.toml").write_text(
+        'scenario = "wp.toml"\nmetrics = ["lambda_opt"]\nrate = 10.0\n'
+        '[[axes]]\nkey = "trajectory.times"\nvalues = [[0.0, 0.7, 1.5, 2.0], '
+        '[0.0, 1.4, 3.0, 4.0]]\n')
+    run_sweep(load_sweep(tmp_path / "s.toml"), tmp_path / "out", workers=0)
+    rows = read_table(tmp_path / "out").to_pylist()
+    assert [r["status"] for r in rows] == ["ok", "ok"]
+    slow = run_study(time_scaled(_scenario(_turning_waypoints()), 4.0), rate=10.0,
+                     metrics=["lambda_opt"])
+    assert rows[1]["lambda_opt_min"] == pytest.approx(float(slow.columns["lambda_opt"].min()),
+                                                      rel=1e-9)
+    assert rows[1]["lambda_opt_min"] != rows[0]["lambda_opt_min"]  # the times matter

@@ -4,8 +4,8 @@ From the URDFs' collision geometry (Pinocchio's ``buildGeomFromUrdf``, distances
 which ``pin`` installs) and the object as its box, at every sample of the joint states:
 
 - every link of one arm against every link of another;
-- every link against the object, except the links that hold it (by default those moved by
-  the arm's last moving joint: the hand and what is fixed to it);
+- every link against the object, except the links that hold it: the arm's ``holding_links``,
+  by default those moved by its last moving joint (the hand and what is fixed to it);
 - an arm's links against its own, except pairs on one body or on bodies joined by a joint
   (adjacent), and pairs already within `SELF_TOUCH` [m] at the arm's reference posture
   (its ``ik_seed``, else the neutral one), which touch by design as an SRDF would list;
@@ -19,12 +19,15 @@ passes the best distance found, so the result is the exact minimum.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
+from pathlib import Path
 
 import coal
 import numpy as np
 import pinocchio as pin
 
+from ..errors import ScenarioError
 from ..scene.scenario import Scenario
 from ..scene.trajectory import object_motion
 from .model import ArmModel
@@ -96,6 +99,18 @@ class _Body:
 class TeamGeometry:
     """The team's collision bodies and the pairs to check (module docstring)."""
 
+    _last_rot: np.ndarray | None
+    _last_centres: np.ndarray
+    _travel: np.ndarray
+    _d: np.ndarray
+    _ta: np.ndarray
+    _tb: np.ndarray
+    _ia: np.ndarray
+    _ib: np.ndarray
+    _r: np.ndarray
+    _radius: np.ndarray
+    _local: np.ndarray
+
     def __init__(self, scenario: Scenario, arms: tuple[ArmModel, ...]) -> None:
         self.arms = arms
         self.models: list[pin.GeometryModel | None] = []
@@ -115,6 +130,14 @@ class TeamGeometry:
             self.datas.append(pin.GeometryData(gm))
             mine = [_Body(f"{arm.name}/{_link(obj.name)}", obj.geometry, i, g,
                           int(obj.parentJoint)) for g, obj in enumerate(gm.geometryObjects)]
+            links = {b.name.split("/", 1)[1] for b in mine}
+            unknown = [n for n in arm.spec.holding_links if n not in links]
+            if unknown:
+                raise ScenarioError(scenario.path, f"arms[{i}].holding_links",
+                                    f"{', '.join(repr(n) for n in unknown)} "
+                                    f"{'is' if len(unknown) == 1 else 'are'} not a link with "
+                                    f"collision geometry of arm '{arm.name}' (those are "
+                                    f"{', '.join(sorted(links))})")
             self.pairs += [(a, b) for a in self.bodies for b in mine]  # with every other arm
             self.pairs += [(mine[g], mine[h]) for g, h in self_pairs]
             self.bodies += mine
@@ -122,9 +145,19 @@ class TeamGeometry:
         box = scenario.object.size
         self.object = None if box is None else _Body(OBJECT, coal.Box(*box), -1, -1, -1)
         if self.object is not None:
-            self.pairs += [(a, self.object) for a in self.bodies
-                           if a.joint != self.arms[a.arm].model.njoints - 1]  # not the hand
+            self.pairs += [(a, self.object) for a in self.bodies if not self._holds(a)]
         self._index_pairs()
+
+    def _holds(self, body: _Body) -> bool:
+        """The body is one of its arm's links that hold the object.
+
+        Its ``holding_links``, else those moved by the arm's last moving joint (the hand).
+        """
+        arm = self.arms[body.arm]
+        named = arm.spec.holding_links
+        if named:
+            return body.name.split("/", 1)[1] in named
+        return body.joint == arm.model.njoints - 1
 
     @staticmethod
     def _world(arm: ArmModel, gm: pin.GeometryModel, gd: pin.GeometryData,
@@ -182,7 +215,7 @@ class TeamGeometry:
         self._r = self._radius[self._ia] + self._radius[self._ib]
         # the path so far: each body's travel, each pair's last distance and the travels then
         self._travel = np.zeros(len(self._all))
-        self._last_rot: np.ndarray | None = None
+        self._last_rot = None
         self._last_centres = np.zeros((len(self._all), 3))
         self._d = np.full(len(self.pairs), -np.inf)
         self._ta = np.zeros(len(self.pairs))
@@ -228,10 +261,27 @@ def _arm_geometry(arm: ArmModel) -> tuple[pin.GeometryModel, list[tuple[int, int
     return arm.cache["collision"]  # type: ignore[return-value]
 
 
+@functools.lru_cache(maxsize=256)
+def _declares_collision(urdf: Path, stamp: int) -> bool:
+    """Whether the URDF has any ``<collision>`` element (cached per file and mtime)."""
+    return "<collision" in urdf.read_text(encoding="utf-8")
+
+
+def unchecked_team(scenario: Scenario) -> Clearance | None:
+    """The clearance of a team none of whose URDFs has collision geometry, without loading it.
+
+    None where some arm has geometry (then `team_clearance` checks it).
+    """
+    if any(_declares_collision(a.urdf, a.urdf.stat().st_mtime_ns) for a in scenario.arms):
+        return None
+    return Clearance(np.zeros(0), np.zeros(0), np.zeros(0, dtype=object),
+                     tuple(a.name for a in scenario.arms), 0)
+
+
 def _collision_model(arm: ArmModel) -> pin.GeometryModel | None:
     """The arm's collision geometry on its (reduced) model, or None if the URDF has none."""
-    text = arm.spec.urdf.read_text(encoding="utf-8")
-    if "<collision" not in text:
+    urdf = arm.spec.urdf
+    if not _declares_collision(urdf, urdf.stat().st_mtime_ns):
         return None
     dirs = [str(p) for p in arm.spec.urdf.parents]  # package:// resolved above the URDF
     import warnings

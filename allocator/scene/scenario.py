@@ -106,6 +106,7 @@ class ArmSpec:
     damping: bool = True
     ik_seed: np.ndarray | None = None  # [rad]
     massless_links: tuple[str, ...] = ()
+    holding_links: tuple[str, ...] = ()  # links left out of the object's collision pairs
 
 
 @dataclass(frozen=True)
@@ -505,11 +506,19 @@ def _arm(r: _Reader, base_dir: Path) -> ArmSpec:
         placement_joint=placement_joint, position=position, base_rpy_deg=base_rpy,
         grasp_point=grasp_point, grasp_rpy_deg=grasp_rpy, torque_limit=torque,
         damping=r.boolean("damping", default=True), ik_seed=seed,
-        massless_links=tuple(massless),
+        massless_links=tuple(massless), holding_links=_names(r, "holding_links"),
     )
     _finish(r, ("name", "urdf", "ee_frame", "locked_joints", "placement", "grasp",
-                "torque_limit", "damping", "ik_seed", "massless_links"))
+                "torque_limit", "damping", "ik_seed", "massless_links", "holding_links"))
     return spec
+
+
+def _names(r: _Reader, key: str) -> tuple[str, ...]:
+    """A list of names (default empty)."""
+    raw = r.raw(key, default=[])
+    if not isinstance(raw, list) or not all(isinstance(x, str) and x for x in raw):
+        raise r.fail(key, "must be a list of link names")
+    return tuple(raw)
 
 
 PACKAGE_PREFIX = "package://example-robot-data/robots/"

@@ -109,6 +109,8 @@ def _arm(a: ArmSpec, base_dir: Path | None) -> dict[str, Any]:
         out["ik_seed"] = _floats(a.ik_seed)  # [rad]
     if a.massless_links:
         out["massless_links"] = list(a.massless_links)
+    if a.holding_links:
+        out["holding_links"] = list(a.holding_links)
     return out
 
 
