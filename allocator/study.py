@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from .arms.collision import Clearance, team_clearance, unchecked_team
+from .arms.speed import JointSpeed, joint_speed
 from .arms.states import build_samples
 from .arms.stream import CHUNK, iter_samples
 from .errors import AllocatorError, SelfSupportWarning, UnknownMetric
@@ -146,6 +147,7 @@ class StudyResult:
     samples: Samples | None = field(default=None, repr=False, compare=False)
     failure: dict[str, Any] | None = None  # `methods.failure.failure_summary`, if computed
     clearance: dict[str, Any] | None = None  # `arms.collision.Clearance.summary`, if checked
+    joint_speed: dict[str, Any] | None = None  # `arms.speed.JointSpeed.summary`, if over
 
     def summary(self) -> dict[str, dict[str, float | None]]:
         """{metric: {min, mean, max, t_at_min, infeasible, unbounded[, gap_not_reached]}}.
@@ -161,8 +163,11 @@ class StudyResult:
         for name in self.metrics:
             v = self.columns[name]
             ok = np.isfinite(v)
-            counts = {"infeasible": int(np.isnan(v).sum()), "unbounded": int(np.isinf(v).sum())}
             own = self.columns.get(f"status_{name}")
+            fast = np.zeros(v.shape, bool) if own is None else own == "joint_speed"
+            counts = {"infeasible": int(np.isnan(v).sum()), "unbounded": int(np.isinf(v).sum())}
+            if fast.any():  # of the infeasible ones, those where a joint is too fast
+                counts["joint_speed"] = int(fast.sum())
             words = METHODS[name].statuses if name in METHODS else ()
             for word in words:
                 counts[word] = 0 if own is None else int(np.sum(own == word))
@@ -219,11 +224,15 @@ def run_study(scenario: Scenario, rate: float | None = None, *,
     support: list[SelfSupport] = []
     failures: list[Any] = []
     clear: list[Clearance] = []
+    speeds: list[JointSpeed] = []
     kept: Samples | None = None
     for n, chunk in enumerate(chunks):  # one chunk unless the study streams
         kept = chunk if n == 0 else None  # a streamed study keeps no samples
         support.append(SelfSupport.of(chunk))
         columns = method_columns(chunk, plan, engine, progress)
+        if chunk.dq:  # a joint faster than its limit: infeasible, whatever the split
+            speeds.append(joint_speed(_arms_of(scenario), chunk.t, chunk.dq))
+            columns |= _joint_speed_columns(speeds[-1], columns, plan.methods)
         if chunk.q:  # the joint states are known: can the team follow the path at all?
             bare = unchecked_team(scenario)  # no geometry anywhere: nothing to load
             clear.append(team_clearance(scenario, _arms_of(scenario), chunk.t, chunk.q)
@@ -246,7 +255,8 @@ def run_study(scenario: Scenario, rate: float | None = None, *,
     failure = None if failures[0] is None else failure_summary(_joined_failures(failures))
     return StudyResult(scenario=scenario.name, t=t, columns=columns, metrics=metrics_found,
                        samples=kept if joined.chunks == 1 else None, failure=failure,
-                       clearance=Clearance.join(clear).summary() if clear else None)
+                       clearance=Clearance.join(clear).summary() if clear else None,
+                       joint_speed=_joined_speed(speeds))
 
 
 def _arms_of(scenario: Scenario) -> tuple[Any, ...]:
@@ -254,6 +264,46 @@ def _arms_of(scenario: Scenario) -> tuple[Any, ...]:
     from .arms.cache import cached_arms
 
     return cached_arms(scenario)
+
+
+def _joint_speed_columns(speed: JointSpeed, columns: Columns, methods: Iterable[str]) -> Columns:
+    """Every method NaN (status ``joint_speed``) and uncertified where a joint is too fast."""
+    out: Columns = {}
+    if not speed.over.any():
+        return out
+    values = dict.fromkeys([*methods, *(c for c in columns if is_metric(c) or c.startswith(
+        ("k0_", "k1_", "lambda_release_", "lambda_limp_")))])
+    for c, v in columns.items():
+        if c.startswith("certified_"):
+            out[c] = np.where(speed.over, 0.0, v)
+    for m in values:
+        v = np.where(speed.over, np.nan, columns[m])
+        status = columns.get(f"status_{m}")
+        if status is None:
+            status = np.full(v.shape, "ok", dtype=object)
+            status[np.isnan(columns[m])] = "infeasible"
+            status[np.isinf(columns[m])] = "unbounded"
+        status = np.where(speed.over, "joint_speed", status).astype(object)
+        out |= {m: v, f"status_{m}": status}
+    return out
+
+
+def _joined_speed(parts: list[JointSpeed]) -> dict[str, Any] | None:
+    """The summary of the chunks' joint speeds, if some joint is over its limit somewhere."""
+    if not parts or not any(p.over.any() for p in parts):
+        return None
+    joined: dict[tuple[str, str], list[Any]] = {}
+    for p in parts:
+        for arm, joint, t0, peak, limit, n in p.worst:
+            if (arm, joint) in joined:
+                w = joined[(arm, joint)]
+                w[3], w[5] = max(w[3], peak), w[5] + n
+            else:
+                joined[(arm, joint)] = [arm, joint, t0, peak, limit, n]
+    t = np.concatenate([p.t for p in parts])
+    over = np.concatenate([p.over for p in parts])
+    return JointSpeed(t, over, tuple(tuple(w) for w in joined.values())).summary() | {
+        "lines": JointSpeed(t, over, tuple(tuple(w) for w in joined.values())).lines()}
 
 
 def _clearance_columns(clear: Clearance, columns: Columns) -> Columns:

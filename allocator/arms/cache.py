@@ -101,6 +101,7 @@ def _with_spec(base: Any, spec: ArmSpec) -> Any:
     arm = copy.copy(base)
     arm.spec = spec
     arm.tau_max = arm.torque_limits(spec)  # [N·m]
+    arm.velocity_max = arm.velocity_limits(spec)  # [rad/s]
     return arm
 
 

@@ -99,6 +99,7 @@ class ArmModel:
         self.lower = self.model.lowerPositionLimit.copy()
         self.upper = self.model.upperPositionLimit.copy()
         self.tau_max = self.torque_limits(spec)  # [N·m]
+        self.velocity_max = self.velocity_limits(spec)  # [rad/s], inf: no limit
         self.rotation_base_to_world = rpy_matrix(spec.base_rpy_deg)
         self.position_base_in_world = self._base_position(spec)
         self._check_seed_units(spec)
@@ -138,6 +139,26 @@ class ArmModel:
                           f"{joints} (the study assumes the drives give it)", LimitWarning,
                           stacklevel=3)
         return tau_max
+
+    def velocity_limits(self, spec: ArmSpec) -> np.ndarray:
+        """|q̇| limits [rad/s] per free joint from ``spec.velocity_limit`` (inf: none).
+
+        None: no limit; ``"urdf"``: each joint's URDF ``velocity`` (inf where it gives none,
+        or 0); else one value, or one a joint.
+
+        Raises:
+            ScenarioError: a list whose length is not the arm's number of free joints.
+        """
+        if spec.velocity_limit is None:
+            return np.full(self.n, np.inf)
+        if isinstance(spec.velocity_limit, str):
+            urdf = np.asarray(self.model.velocityLimit, float)[:self.n]
+            return np.where(urdf > 0, urdf, np.inf)
+        vl = np.asarray(spec.velocity_limit, dtype=float)
+        if vl.ndim and vl.size != self.n:
+            raise self._fail("velocity_limit", f"has {vl.size} entries, arm '{self.name}' has "
+                             f"{self.n} free joints ({', '.join(self.joint_names)})")
+        return np.broadcast_to(vl, (self.n,)).astype(float)
 
     def _check_seed_units(self, spec: ArmSpec) -> None:
         """An ik_seed entry must lie in its joint's limits (up to a full turn).

@@ -33,6 +33,8 @@ def cmd_study(args: argparse.Namespace) -> int:
     print(task_header(scenario, len(result.t)))
     if result.clearance is not None and clearance_line(result.clearance):
         print(clearance_line(result.clearance))  # before any capability
+    for line in (result.joint_speed or {}).get("lines", []):
+        print(f"joint speed: {line}")
     summary = result.summary()
     print(summary_table(summary, certificate_counts(result), len(result.t)))
     for name, s in summary.items():

@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from ..arms.speed import SPEED_SLACK, speed_ratio
 from ..errors import AllocatorError, Infeasible, SolverFailed
 from ..fast.loop import lambda_series as fast_lambda_series
 from ..fast.loop import nominal_series
@@ -159,13 +160,14 @@ def reachability(dyn: PathDynamics, limit_scale: float = 1.0) -> TimeLaw:
     ctrl = np.zeros((K + 1, 2))
     c_x = np.zeros(n)
     c_x[1] = 1.0
+    cap = np.minimum(dyn.speed_cap, X_CAP)  # the joint speed limits on ṡ²
     for k in range(K - 1, -1, -1):
         nxt = (ctrl[k + 1, 0], ctrl[k + 1, 1])
-        hi = lp.solve(k, c_x, (0.0, X_CAP), nxt, dyn.s[k])
+        hi = lp.solve(k, c_x, (0.0, cap[k]), nxt, dyn.s[k])
         if hi is None:
             raise Infeasible(f"P6: no feasible state on the interval at s = {dyn.s[k]:.4g} that "
                              f"can still stop at the end (torque limits × {limit_scale:.6g})")
-        lo = lp.solve(k, -c_x, (0.0, X_CAP), nxt, dyn.s[k])
+        lo = lp.solve(k, -c_x, (0.0, cap[k]), nxt, dyn.s[k])
         ctrl[k] = (max(0.0, lo[1]) if lo is not None else 0.0, hi[1])
     if ctrl[0, 0] > 1e-12:
         raise Infeasible(f"P6: the motion cannot start from rest (ṡ² ≥ {ctrl[0, 0]:.3g})")
@@ -232,8 +234,8 @@ def transcription(dyn: PathDynamics, start: TimeLaw, damping: bool = True,
     x0 = np.concatenate([start.sd, start.u, h0.T.ravel()])
     lbx = np.concatenate([[0.0], np.zeros(K - 1), [0.0], np.full(K, -np.inf),
                           np.full(h0.size, -np.inf)])
-    ubx = np.concatenate([[0.0], np.full(K - 1, np.inf), [0.0], np.full(K, np.inf),
-                          np.full(h0.size, np.inf)])
+    ubx = np.concatenate([[0.0], np.sqrt(dyn.speed_cap[1:K]), [0.0], np.full(K, np.inf),
+                          np.full(h0.size, np.inf)])  # ṡ within the joint speed limits
     res = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
     status = solver.stats()["return_status"]
     sol = np.asarray(res["x"]).ravel()
@@ -329,6 +331,7 @@ def rule_reachability(dyn: PathDynamics, rule: str = DEFAULT_RULE, damping: bool
             mid = 0.5 * (a + b)
             a, b = (mid, b) if ok(k, np.array([mid]))[0] else (a, mid)
         xmax[k] = a
+    xmax = np.minimum(xmax, dyn.speed_cap)  # the joint speed limits on ṡ²
     x, u = np.zeros(K + 1), np.zeros(K)
 
     def best_u(k: int, xk: float, n: int) -> float | None:
@@ -509,6 +512,10 @@ def _next_scale(tried: list[tuple[float, float]]) -> float:
     return s0 * (1.0 + (g0 - goal) / 2.0)  # λ* moves ≈ 2× the limits' scale (measured)
 
 
+MAX_SPEED_STEPS = 4  # re-solves with the joint speed caps tightened (samples between points)
+SPEED_MARGIN = 1e-3  # relative room left under a speed limit when the caps are tightened
+
+
 def min_time(scenario: Scenario, metric: str = "lambda", intervals: int = 200,
              rule: str = DEFAULT_RULE, check: bool = True, backend: str = "auto") -> MinTimeResult:
     """P6 on the scenario's path, from rest to rest, written as a table law and checked.
@@ -534,7 +541,8 @@ def min_time(scenario: Scenario, metric: str = "lambda", intervals: int = 200,
     tried: list[tuple[float, float]] = []  # (limit scale, study min − 1)
     best: tuple[TimeLaw, TimeLaw | None, Scenario, float, float] | None = None
     scale = 1.0
-    for _ in range(MAX_MARGIN_STEPS + 1):
+    v_limits, scale_v, speed_steps = dyn.velocity_max, 1.0, 0
+    for _ in range(MAX_MARGIN_STEPS + MAX_SPEED_STEPS + 1):
         try:
             law, free = solve_law(dyn, metric, rule, scale)
         except Infeasible:
@@ -547,7 +555,16 @@ def min_time(scenario: Scenario, metric: str = "lambda", intervals: int = 200,
         if not check:
             best = (law, free, after, math.nan, math.nan)
             break
+        speed = speed_ratio(after)  # the limits hold at the grid; between its points?
+        if speed > 1 + SPEED_SLACK and speed_steps < MAX_SPEED_STEPS:
+            speed_steps += 1  # the caps tightened by what the samples between exceed
+            scale_v *= (1 - SPEED_MARGIN) / speed
+            dyn = dataclasses.replace(dyn, velocity_max=tuple(v * scale_v for v in v_limits))
+            tried, scale = [], 1.0  # another problem: its margins start again
+            continue
         t, c = study_values(after, metric, rule, backend)
+        if speed > 1 + SPEED_SLACK:  # still too fast between the grid's points
+            c = np.full_like(c, np.nan)
         low = -math.inf if np.any(np.isnan(c)) else float(c.min())
         k = np.clip(np.searchsorted(law.t, t, side="right") - 1, 0, intervals - 1)
         lows = np.full(intervals, np.inf)
@@ -559,7 +576,7 @@ def min_time(scenario: Scenario, metric: str = "lambda", intervals: int = 200,
             best = (law, free, after, low, saturated)
         if best is not None and best[3] <= 1 + MARGIN_TARGET:
             break
-        scale = _next_scale(tried)
+        scale = min(1.0, _next_scale(tried))
     if best is None:
         seen = [g + 1 for _, g in tried if np.isfinite(g)]
         raise SolverFailed("P6", "check failed", why=(

@@ -71,4 +71,5 @@ def path_dynamics(scenario: Scenario, s: np.ndarray,
     tup = {k: tuple(v) for k, v in out.items()}
     return PathDynamics(pp.s, wa, wb, wg, offsets, tup["J"], tup["a"], tup["b"], tup["g"],
                         tup["c"], tuple(a.tau_max for a in arms), tuple(a.name for a in arms),
-                        tup["q"], tup["q1"], tup["q2"])
+                        tup["q"], tup["q1"], tup["q2"],
+                        tuple(np.asarray(a.velocity_max, float) for a in arms))

@@ -32,6 +32,8 @@ from typing import Any
 import casadi as cs
 import numpy as np
 
+from ..arms.cache import cached_arms
+from ..arms.speed import joint_speed
 from ..arms.states import build_samples
 from ..errors import AllocatorError, Infeasible, SolverFailed
 from ..methods.nlp import ACCEPTED, FEAS_TOL
@@ -86,9 +88,13 @@ def min_capability(scenario: Scenario, period: float, metric: str = "lambda",
                    rule: str = DEFAULT_RULE, solver: str = "highs") -> float:
     """Min over the scenario's samples of λ* or K1 at cycle time ``period`` [s].
 
-    −inf if a program is infeasible at some sample.
+    −inf if a program is infeasible at some sample, or a joint is faster than its limit
+    (`allocator.arms.speed`).
     """
-    S = build_samples(time_scaled(scenario, period))
+    scaled = time_scaled(scenario, period)
+    S = build_samples(scaled)
+    if S.dq and joint_speed(cached_arms(scaled), S.t, S.dq).over.any():
+        return -math.inf  # a joint faster than its limit: infeasible whatever the split
     return worst(capability_series(S, metric, rule, solver))
 
 

@@ -65,6 +65,22 @@ class PathDynamics:
     q: tuple[np.ndarray, ...] = ()
     dq_ds: tuple[np.ndarray, ...] = ()
     ddq_ds: tuple[np.ndarray, ...] = ()
+    velocity_max: tuple[np.ndarray, ...] = ()  # per arm (n_i,) [rad/s], |q̇| = |q′| ṡ
+
+    @property
+    def speed_cap(self) -> np.ndarray:
+        """(K + 1,) the largest ṡ² [per unit s²] the joint speed limits allow at each point.
+
+        |q̇_j| = |q′_j| ṡ ≤ v_j for every joint of every arm: ṡ² ≤ min_j (v_j / |q′_j|)²
+        (inf where no joint moves or none is limited).
+        """
+        cap = np.full(self.s.size, np.inf)
+        for q1, v in zip(self.dq_ds, self.velocity_max, strict=False):
+            rate = np.abs(np.asarray(q1, float))
+            with np.errstate(divide="ignore"):
+                cap = np.minimum(cap, np.min(np.where(rate > 0, (np.asarray(v) / rate) ** 2,
+                                                      np.inf), axis=1))
+        return cap
 
     @property
     def d(self) -> int:

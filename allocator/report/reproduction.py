@@ -53,6 +53,7 @@ def _write_study_files(result: StudyResult, out: Path, scenario: Scenario) -> No
         "certificates": certificate_counts(result),
         **({"failure": result.failure} if result.failure is not None else {}),
         **({"clearance": result.clearance} if result.clearance is not None else {}),
+        **({"joint_speed": result.joint_speed} if result.joint_speed is not None else {}),
         "torque_limits": {a.name: "URDF effort" if a.torque_limit is None else "torque_limit"
                           for a in scenario.arms},
     })

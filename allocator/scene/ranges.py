@@ -85,6 +85,8 @@ RANGES: dict[str, Range] = {
     "arms[].torque_limit": Range(1e-3, 1e5, "N·m", (("N·mm", 1e-3), ("N·cm", 1e-2),
                                                     ("kN·m", 1e3))),
     "arms[].locked_joints": _JOINT,
+    "arms[].velocity_limit": Range(1e-3, 1e3, "rad/s", (("deg/s", math.pi / 180),
+                                                         ("rpm", math.pi / 30))),
     "arms[].ik_seed": _JOINT,
     "trajectory.time_law_table.s_dot": Range(0.0, 1e3, "m/s or rad/s", zero=True),
     "trajectory.time_law_table.s_ddot": Range(0.0, 1e5, "m/s² or rad/s²", zero=True),

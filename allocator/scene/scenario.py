@@ -21,7 +21,7 @@ from ..errors import ScenarioError
 from .ranges import out_of_range
 from .reader import _finish, _Reader, _show_key, _to_float
 from .time_law import law_times
-from .waypoints import read_poses, read_waypoints
+from .waypoints import check_planar_path, read_poses, read_waypoints
 
 # Most samples a study may have: its time and memory grow with them (bench/
 # bench_sample_cost.py, results/sample_cost.json, `cap`: build_samples + run_study, every
@@ -107,6 +107,8 @@ class ArmSpec:
     ik_seed: np.ndarray | None = None  # [rad]
     massless_links: tuple[str, ...] = ()
     holding_links: tuple[str, ...] = ()  # links left out of the object's collision pairs
+    velocity_limit: np.ndarray | float | str | None = None  # [rad/s] |q̇| per joint, or
+    # "urdf" (the URDF's velocity); None: no speed limit
 
 
 @dataclass(frozen=True)
@@ -255,36 +257,11 @@ def _check_planar(s: Scenario) -> None:
         raise ScenarioError(s.path, "trajectory.plane", f"'{tr.plane}' leaves the x–z plane of "
                             f"a planar task; use plane = \"xz\" or task_space = \"spatial\"")
     if tr.spline:
-        _check_planar_path(s)
+        check_planar_path(s.path, tr)
     if tr.kind == "line" and tr.start[1] != tr.end[1]:
         raise ScenarioError(s.path, "trajectory.end", f"the line moves along y "
                             f"({tr.start[1]:g} → {tr.end[1]:g} m), out of a planar task's "
                             f"x–z plane")
-
-
-def _check_planar_path(s: Scenario) -> None:
-    """Waypoints or poses of a planar task: in its x–z plane, turning about y only."""
-    tr = s.trajectory
-    key = "trajectory.file" if tr.kind == "poses" else "trajectory.positions"
-    if tr.plane != "xz":
-        raise ScenarioError(s.path, "trajectory.plane", f"'{tr.plane}' leaves the x–z plane of "
-                            f"a planar task; use plane = \"xz\" or task_space = \"spatial\"")
-    assert tr.positions is not None
-    off = np.abs(tr.positions[:, 1] - tr.positions[0, 1]) > 1e-9
-    if np.any(off):
-        k = int(np.argmax(off))
-        raise ScenarioError(s.path, key, f"row {k + 1} is at y = {tr.positions[k, 1]:g} m, "
-                            f"the first at y = {tr.positions[0, 1]:g} m: it leaves the x–z "
-                            f"plane of a planar task")
-    if tr.quaternions is not None:
-        w, x, y, z = tr.quaternions.T
-        tilt = np.maximum(np.abs(x), np.abs(z)) > 1e-9  # a rotation about y: q = (c, 0, s, 0)
-        if np.any(tilt):
-            k = int(np.argmax(tilt))
-            raise ScenarioError(s.path, tr.orientation_key or key,
-                                f"row {k + 1} turns about x or z (quaternion "
-                                f"{np.round(tr.quaternions[k], 6).tolist()}); a planar task "
-                                f"turns about y only")
 
 
 def _object(r: _Reader) -> ObjectSpec:
@@ -497,6 +474,18 @@ def _arm(r: _Reader, base_dir: Path) -> ArmSpec:
             raise r.fail("torque_limit", f"every entry must be > 0, got {torque.tolist()}")
     else:
         torque = r.number("torque_limit", positive=True)
+    vl = r.raw("velocity_limit", default=None)
+    velocity: np.ndarray | float | str | None
+    if vl is None:  # no speed limit (`ArmModel.velocity_limits`)
+        velocity = None
+    elif isinstance(vl, str):
+        velocity = r.string("velocity_limit", choices=("urdf",))  # each joint's URDF velocity
+    elif isinstance(vl, list):
+        velocity = r.vector("velocity_limit", n=None)
+        if np.any(velocity <= 0):
+            raise r.fail("velocity_limit", f"every entry must be > 0, got {velocity.tolist()}")
+    else:
+        velocity = r.number("velocity_limit", positive=True)
     seed = r.vector("ik_seed", n=None, default=None) if r.has("ik_seed") else None
     massless = r.raw("massless_links", default=[])
     if not isinstance(massless, list) or not all(isinstance(x, str) for x in massless):
@@ -507,9 +496,11 @@ def _arm(r: _Reader, base_dir: Path) -> ArmSpec:
         grasp_point=grasp_point, grasp_rpy_deg=grasp_rpy, torque_limit=torque,
         damping=r.boolean("damping", default=True), ik_seed=seed,
         massless_links=tuple(massless), holding_links=_names(r, "holding_links"),
+        velocity_limit=velocity,
     )
     _finish(r, ("name", "urdf", "ee_frame", "locked_joints", "placement", "grasp",
-                "torque_limit", "damping", "ik_seed", "massless_links", "holding_links"))
+                "torque_limit", "damping", "ik_seed", "massless_links", "holding_links",
+                "velocity_limit"))
     return spec
 
 

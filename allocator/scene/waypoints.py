@@ -26,12 +26,16 @@ import csv
 import io
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..errors import ScenarioError
 from .ranges import out_of_range
 from .reader import _kind, _Reader, _to_float
+
+if TYPE_CHECKING:
+    from .scenario import TrajectorySpec
 
 QUAT_TOL = 1e-6  # |‖q‖ − 1| normalised silently; beyond, refused
 BOUNDARIES = ("rest", "natural")
@@ -175,3 +179,27 @@ def read_pose_csv(path: Path, fail: Any, name: str
     if all(has_q):
         quats = unit_quaternions(data[:, 4:8], fail, f"{name!r}")
     return t, data[:, 1:4].copy(), quats
+
+
+def check_planar_path(path: str, tr: TrajectorySpec) -> None:
+    """Waypoints or poses of a planar task: in its x–z plane, turning about y only."""
+    key = "trajectory.file" if tr.kind == "poses" else "trajectory.positions"
+    if tr.plane != "xz":
+        raise ScenarioError(path, "trajectory.plane", f"'{tr.plane}' leaves the x–z plane of "
+                            f"a planar task; use plane = \"xz\" or task_space = \"spatial\"")
+    assert tr.positions is not None
+    off = np.abs(tr.positions[:, 1] - tr.positions[0, 1]) > 1e-9
+    if np.any(off):
+        k = int(np.argmax(off))
+        raise ScenarioError(path, key, f"row {k + 1} is at y = {tr.positions[k, 1]:g} m, "
+                            f"the first at y = {tr.positions[0, 1]:g} m: it leaves the x–z "
+                            f"plane of a planar task")
+    if tr.quaternions is not None:
+        w, x, y, z = tr.quaternions.T
+        tilt = np.maximum(np.abs(x), np.abs(z)) > 1e-9  # a rotation about y: q = (c, 0, s, 0)
+        if np.any(tilt):
+            k = int(np.argmax(tilt))
+            raise ScenarioError(path, tr.orientation_key or key,
+                                f"row {k + 1} turns about x or z (quaternion "
+                                f"{np.round(tr.quaternions[k], 6).tolist()}); a planar task "
+                                f"turns about y only")

@@ -111,6 +111,11 @@ def _arm(a: ArmSpec, base_dir: Path | None) -> dict[str, Any]:
         out["massless_links"] = list(a.massless_links)
     if a.holding_links:
         out["holding_links"] = list(a.holding_links)
+    if isinstance(a.velocity_limit, str):
+        out["velocity_limit"] = a.velocity_limit  # "urdf"
+    elif a.velocity_limit is not None:
+        vl = np.asarray(a.velocity_limit, float)
+        out["velocity_limit"] = float(vl) if vl.ndim == 0 else _floats(vl)  # [rad/s]
     return out
 
 
