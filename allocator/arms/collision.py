@@ -295,8 +295,7 @@ def _transform(p: pin.SE3) -> coal.Transform3s:
     return coal.Transform3s(p.rotation, p.translation)
 
 
-_REQUEST = coal.DistanceRequest()  # exact (abs_err = rel_err = 0), no nearest points needed
-_REQUEST.enable_nearest_points = False
+_REQUEST = coal.DistanceRequest()  # exact: abs_err = rel_err = 0
 
 
 def _distance(a: _Body, pa: pin.SE3, b: _Body, pb: pin.SE3) -> float:
