@@ -29,6 +29,9 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
 from ..errors import Infeasible
+from ..programs.blocks import Balance, Torque
+from ..programs.load import P4Data
+from ..programs.stacked import stack_one, team_of
 from ..sample import Sample
 from ..solvers.warm import LPArrays, make_engine
 from ..spatial import grasp_matrix
@@ -146,18 +149,20 @@ class TeamSet:
 
     @classmethod
     def of(cls, sample: Sample) -> TeamSet:
-        """The team set of one sample."""
-        d, N = sample.d, sample.n_arms
-        G = np.hstack([grasp_matrix(np.asarray(r, float), d) for r in sample.grasp_offsets])
-        n = [np.asarray(J).shape[1] for J in sample.jacobians]
-        rows = np.zeros((sum(n), N * d))
-        at = 0
-        for i, J in enumerate(sample.jacobians):
-            rows[at:at + n[i], i * d:(i + 1) * d] = np.asarray(J, float).T
-            at += n[i]
-        bias = np.concatenate([np.asarray(b, float) for b in sample.tau_bias])
-        tmax = np.concatenate([np.asarray(t, float) for t in sample.tau_max])
-        return cls(d=d, G=G, rows=rows, lower=-tmax - bias, upper=tmax - bias)
+        """The team set of one sample: the rows of P4's `Balance` and `Torque` blocks on h.
+
+        Read from the program's own blocks (`allocator.programs.load.P4Data`), so the
+        polytope and λ* stand on the same rows.
+        """
+        lp = P4Data(team_of(sample))
+        lp.fill(stack_one(sample))
+        h, n = lp.column("h"), lp.n
+        bal, tq = lp.block(Balance), lp.block(Torque)
+        torque = slice(tq.row0, tq.row0 + tq.rows)
+        return cls(d=sample.d, G=lp.A[0, bal.row0:bal.row0 + bal.rows][:, h].copy(),
+                   rows=lp.A[0, torque][:, h].copy(),
+                   lower=lp.bl[0, n + tq.row0:n + tq.row0 + tq.rows].copy(),
+                   upper=lp.bu[0, n + tq.row0:n + tq.row0 + tq.rows].copy())
 
     def support(self, directions: np.ndarray) -> np.ndarray:
         """The support max c·w over w ∈ T, per row c of directions (M, d); NaN if T is empty."""
