@@ -348,3 +348,30 @@ def test_a_sweep_axis_moves_the_waypoint_times(tmp_path):
     assert rows[1]["lambda_opt_min"] == pytest.approx(float(slow.columns["lambda_opt"].min()),
                                                       rel=1e-9)
     assert rows[1]["lambda_opt_min"] != rows[0]["lambda_opt_min"]  # the times matter
+
+
+def test_mujoco_agrees_with_the_plan_on_a_waypoint_path():
+    """MuJoCo as the judge: the spline's accelerations and the grasp wrenches, replayed."""
+    from allocator.check.validate import validate
+
+    report = validate(load_scenario(PROBLEMS / "dual_panda_waypoints.toml"), samples=4)
+    assert report.max_relative <= report.tolerance
+
+
+def test_min_time_on_recorded_poses_keeps_the_path_and_is_feasible():
+    from allocator.design.min_time import min_time
+
+    sc = load_scenario(PROBLEMS / "paper_omx4_poses.toml")
+    res = min_time(sc, intervals=60)
+    after = res.scenario
+    assert after.trajectory.kind == "poses" and after.trajectory.time_law == "table"
+    np.testing.assert_array_equal(after.trajectory.positions, sc.trajectory.positions)
+    assert res.duration < sc.trajectory.duration
+    study = run_study(after, metrics=["lambda_opt"])
+    assert np.nanmin(study.columns["lambda_opt"]) >= 1 - 1e-6
+    # the path is the poses' own: every point of the new motion lies on the old path
+    moved = object_motion(after.trajectory, times=np.linspace(0.0, res.duration, 41)).position
+    path = path_points(sc.trajectory, np.linspace(0.0, sc.trajectory.duration, 20001)).position
+    gap = np.sqrt(((moved[:, None, :] - path[None, :, :]) ** 2).sum(axis=2)).min(axis=1)
+    spacing = np.sqrt((np.diff(path, axis=0) ** 2).sum(axis=1)).max()  # ≈ 3e-5 m
+    assert gap.max() <= spacing / 2 + 1e-9  # on the path, to the dense grid's resolution
