@@ -64,10 +64,11 @@ def _solver(plugin: str, program: Program, opts: dict[str, Any]) -> ca.Function:
 MUTANTS: tuple[Mutant, ...] = (
     # --- the closed forms P0 / P1 -----------------------------------------------------
     Mutant("p0_sign_flipped", "allocator/programs/closed_form.py",
-           "shifted = np.sign(rate) * bias", "shifted = -np.sign(rate) * bias",
-           ("tests/test_capability.py",)),
+           "shifted = self.sign * bias", "shifted = -self.sign * bias",
+           ("tests/test_capability.py", "tests/test_batch.py")),
     Mutant("p0_lower_end_not_clipped_at_zero", "allocator/programs/closed_form.py",
-           "k_lo = np.maximum(lower.max(axis=-1), 0.0)", "k_lo = lower.max(axis=-1)",
+           "k_lo = np.maximum(np.maximum.reduceat(lower, starts, axis=1), 0.0)",
+           "k_lo = np.maximum.reduceat(lower, starts, axis=1)",
            ("tests/test_capability.py",)),
     Mutant("rate_eps_loosened", "allocator/programs/closed_form.py",
            "RATE_EPS = 1e-12", "RATE_EPS = 5e-3", ("tests/test_capability.py",)),
@@ -79,9 +80,6 @@ MUTANTS: tuple[Mutant, ...] = (
            "np.where(positive, k0 / np.where(positive, total, 1.0), 1.0 / k0.shape[1])",
            "np.where(positive, k0[:, ::-1] / np.where(positive, total, 1.0), 1.0 / k0.shape[1])",
            ("tests/test_capability.py", "tests/test_regression.py")),
-    Mutant("fast_p0_sign_flipped", "allocator/programs/stacked.py",
-           "shifted = self.sign * bias", "shifted = -self.sign * bias",
-           ("tests/test_batch.py",), "closed_forms"),
     # --- wrench algebra and the LPs ---------------------------------------------------
     Mutant("planar_grasp_matrix_sign", "allocator/spatial.py",
            "[r[2], -r[0], 1.0]", "[-r[2], r[0], 1.0]",
@@ -130,8 +128,8 @@ MUTANTS: tuple[Mutant, ...] = (
            "lp.bu[:, cols] = flat", "lp.bu[:, cols] = 2 * flat",
            ("tests/test_programs.py",), "grasp_box"),
     Mutant("idle_joint_check_loosened", "allocator/programs/closed_form.py",
-           "~active & ~joints_self_supporting(bias, tau_max)",
-           "~active & (np.abs(bias) > 2 * tau_max)",
+           "~self.active & ~joints_self_supporting(bias, tau_max)",
+           "~self.active & (np.abs(bias) > 2 * tau_max)",
            ("tests/test_capability.py",)),
     # --- arm dynamics -----------------------------------------------------------------
     Mutant("damping_dropped", "allocator/arms/model.py",

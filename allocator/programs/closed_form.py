@@ -25,7 +25,7 @@ SELF_SUPPORT_SLACK = 1e-12  # |τ'_ij| ≤ τ_max,ij (1 + this): an arm at its l
 
 
 def scale_limit(bias: np.ndarray, rate: np.ndarray, tau_max: np.ndarray) -> np.ndarray:
-    """Max k ≥ 0 with |bias + k·rate| ≤ tau_max, over the last axis.
+    """Max k ≥ 0 with |bias + k·rate| ≤ tau_max, over the last axis (`Rates`, one segment).
 
     Each joint allows an interval of k; for rate_j ≠ 0 it is
     [(−τ_j − sign(a_j) b_j)/|a_j|, (τ_j − sign(a_j) b_j)/|a_j|], and for rate_j = 0
@@ -42,17 +42,50 @@ def scale_limit(bias: np.ndarray, rate: np.ndarray, tau_max: np.ndarray) -> np.n
     Returns:
         (...,) the largest k; +inf if unbounded; NaN where no k ≥ 0 is feasible.
     """
-    bias, rate = np.asarray(bias, float), np.asarray(rate, float)
-    active = np.abs(rate) > RATE_EPS
-    shifted = np.sign(rate) * bias
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        upper = np.where(active, (tau_max - shifted) / np.abs(rate), np.inf)
-        lower = np.where(active, (-tau_max - shifted) / np.abs(rate), -np.inf)
-    k_hi = upper.min(axis=-1)
-    k_lo = np.maximum(lower.max(axis=-1), 0.0)
-    idle_violated = np.any(~active & ~joints_self_supporting(bias, tau_max), axis=-1)
-    feasible = (k_hi >= k_lo) & ~idle_violated
-    return np.where(feasible, k_hi, np.nan)
+    bias, rate = np.broadcast_arrays(np.asarray(bias, float), np.asarray(rate, float))
+    n = bias.shape[-1]
+    k = Rates(rate.reshape(-1, n)).limit(bias.reshape(-1, n), np.asarray(tau_max, float),
+                                         np.zeros(1, dtype=np.intp))
+    return k.reshape(bias.shape[:-1])
+
+
+class Rates:
+    """The 1-D LP max k ≥ 0 s.t. |b + k a| ≤ τ per joint, over joint segments: the one closed form.
+
+    The parts that depend on the rate a only are computed once (P0 and P1 share them);
+    `limit` then takes the bias. `scale_limit` (one segment, any leading axes) and the
+    stacked closed forms (`programs.stacked.closed_forms`, one segment per arm) both use it.
+    """
+
+    def __init__(self, rate: np.ndarray) -> None:
+        absr = np.abs(rate)
+        self.active = absr > RATE_EPS
+        self.all_active = bool(self.active.all())
+        self.inv = 1.0 / (absr if self.all_active else np.where(self.active, absr, 1.0))
+        self.sign = np.sign(rate)
+
+    def limit(self, bias: np.ndarray, tau_max: np.ndarray, starts: np.ndarray) -> np.ndarray:
+        """Largest k per segment for ``bias`` (S, n) [N·m], limits ``tau_max`` (n,) [N·m].
+
+        ``starts``: the first joint of each segment (an arm). Joint j allows k in
+        [(−τ_j − sign(a_j) b_j)/|a_j|, (τ_j − sign(a_j) b_j)/|a_j|] (all k or none where
+        a_j = 0); k is the upper end if the segment's interval meets k ≥ 0, +inf if no
+        joint limits it, NaN where no k ≥ 0 is feasible.
+        """
+        shifted = self.sign * bias
+        with np.errstate(over="ignore", invalid="ignore"):  # absurd inputs: ±inf, not warnings
+            upper = (tau_max - shifted) * self.inv
+            lower = (-tau_max - shifted) * self.inv
+        if not self.all_active:
+            upper = np.where(self.active, upper, np.inf)
+            lower = np.where(self.active, lower, -np.inf)
+        k_hi = np.minimum.reduceat(upper, starts, axis=1)
+        k_lo = np.maximum(np.maximum.reduceat(lower, starts, axis=1), 0.0)
+        feasible = k_hi >= k_lo
+        if not self.all_active:
+            idle = ~self.active & ~joints_self_supporting(bias, tau_max)
+            feasible &= ~np.logical_or.reduceat(idle, starts, axis=1)
+        return np.where(feasible, k_hi, np.nan)
 
 
 def torque_rates(samples: Samples, wrench: np.ndarray) -> list[np.ndarray]:

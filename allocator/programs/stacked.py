@@ -17,12 +17,7 @@ import numpy as np
 
 from ..errors import AllocatorError
 from ..sample import Sample, Samples
-from .closed_form import (
-    DEFAULT_RULE,
-    RATE_EPS,
-    joints_self_supporting,
-    rule_coefficients,
-)
+from .closed_form import DEFAULT_RULE, Rates, joints_self_supporting, rule_coefficients
 
 CHUNK = 2048  # samples whose LP data the fast engine holds at once (bounds memory)
 T_DELTA_EPS = 1e-12  # ‖t_Δ‖ [N·m] below which h_Δ = 0 and α has no effect (P2)
@@ -166,38 +161,7 @@ def scale_limit_segments(bias: np.ndarray, rate: np.ndarray, team: Team) -> np.n
     Returns:
         (S, N): the largest k per arm; +inf if unbounded; NaN where no k ≥ 0 is feasible.
     """
-    return _Rates(rate).limit(bias, team)
-
-
-class _Rates:
-    """The parts of `closed_form.scale_limit` that depend on the rate only, shared by P0 and P1."""
-
-    def __init__(self, rate: np.ndarray) -> None:
-        absr = np.abs(rate)
-        self.active = absr > RATE_EPS
-        self.all_active = bool(self.active.all())
-        self.inv = 1.0 / (absr if self.all_active else np.where(self.active, absr, 1.0))
-        self.sign = np.sign(rate)
-
-    def limit(self, bias: np.ndarray, team: Team) -> np.ndarray:
-        """Largest k per arm for ``bias`` (S, Σn_i) [N·m].
-
-        Joint j allows k in [(−τ_j − sign(a_j) b_j)/|a_j|, (τ_j − sign(a_j) b_j)/|a_j|]
-        (all k or none where a_j = 0); k is the upper end if the arm's interval meets k ≥ 0.
-        """
-        shifted = self.sign * bias
-        upper = (team.tau_max - shifted) * self.inv
-        lower = (-team.tau_max - shifted) * self.inv
-        if not self.all_active:
-            upper = np.where(self.active, upper, np.inf)
-            lower = np.where(self.active, lower, -np.inf)
-        k_hi = np.minimum.reduceat(upper, team.starts, axis=1)
-        k_lo = np.maximum(np.maximum.reduceat(lower, team.starts, axis=1), 0.0)
-        feasible = k_hi >= k_lo
-        if not self.all_active:
-            idle = ~self.active & ~joints_self_supporting(bias, team.tau_max)
-            feasible &= ~np.logical_or.reduceat(idle, team.starts, axis=1)
-        return np.where(feasible, k_hi, np.nan)
+    return Rates(rate).limit(bias, team.tau_max, team.starts)
 
 
 @dataclass(frozen=True)
@@ -245,9 +209,9 @@ def closed_forms(st: Stacked, team: Team, rule: str = DEFAULT_RULE,
     """
     h = st.wrench_object
     rate = (st.Jt @ h[:, :, None])[:, :, 0]  # a = J_iᵀ h_o^d [N·m]
-    rates = _Rates(rate)
+    rates = Rates(rate)
     supported = arms_self_supporting(st, team)
-    k0 = rates.limit(st.bias, team)
+    k0 = rates.limit(st.bias, team.tau_max, team.starts)
     if not supported.all():
         k0 = np.where(supported, k0, np.nan)
     alpha, beta = rule_coefficients(rule, k0) if coefficients is None else coefficients
@@ -264,7 +228,8 @@ def closed_forms(st: Stacked, team: Team, rule: str = DEFAULT_RULE,
                        delta[:, 2] * f[:, 0] - delta[:, 0] * f[:, 2],
                        delta[:, 0] * f[:, 1] - delta[:, 1] * f[:, 0]], axis=1)
         counter = -(st.Jt[:, :, 3:] @ td[:, :, None])[:, :, 0]  # c = J_iᵀ (0, −t_Δ)
-    k1 = (rates.limit(st.bias + alpha[:, team.arm_of_joint] * counter, team) if with_k1
+    k1 = (rates.limit(st.bias + alpha[:, team.arm_of_joint] * counter, team.tau_max,
+                      team.starts) if with_k1
           else np.full_like(k0, np.nan))
     if with_k1 and not supported.all():
         k1 = np.where(supported, k1, np.nan)
