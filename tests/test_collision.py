@@ -138,3 +138,16 @@ def test_the_status_names_the_bodies_at_each_colliding_sample():
     assert all(s.startswith("collision: ") and " – " in s
                for s in res.columns["status_clearance"][hit])
     assert all(s == "ok" for s in res.columns["status_clearance"][~hit])
+
+
+def test_a_sweep_point_names_its_collision(tmp_path):
+    from allocator.sweep import load_sweep, read_table, run_sweep
+
+    (tmp_path / "s.toml").write_text(
+        f'scenario = "{DUAL.as_posix()}"\nmetrics = ["lambda_opt"]\nrate = 5.0\n'
+        '[[axes]]\nkey = "object.box"\nvalues = [[0.3, 0.3, 0.2], [0.3, 0.9, 0.2]]\n')
+    run_sweep(load_sweep(tmp_path / "s.toml"), tmp_path / "out", workers=0)
+    rows = read_table(tmp_path / "out").to_pylist()
+    assert [r["status"] for r in rows] == ["ok", "ok"]
+    assert "collision" not in rows[0]["reason"]
+    assert rows[1]["reason"].startswith("collision: ") and "– object at t = " in rows[1]["reason"]

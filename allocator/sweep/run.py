@@ -127,6 +127,12 @@ def evaluate_point(spec: SweepSpec, point: Point) -> Row:
                 row[f"{m}_t_at_{w}"] = float(result.t[0])
             if not np.isfinite(v).all():
                 reasons.append(nan_reason(m, v, result.t, result.samples))
+        hit = (result.clearance or {}).get("first_collision")
+        if hit:  # the team cannot follow the path there: nothing is certified
+            reasons.append(f"collision: {hit['pair']} at t = {hit['t']:.4g} s "
+                           f"({result.clearance['collisions']} samples)")
+        reasons += [f"joint speed: {line}" for line in (result.joint_speed or {}).get(
+            "lines", [])]
         row["status"] = "ok"
         row["reason"] = "; ".join(reasons)
         row["error"] = " ".join(f"warning: {_one_line(Exception(str(w.message)))}"
