@@ -230,12 +230,13 @@ def run_study(scenario: Scenario, rate: float | None = None, *,
         kept = chunk if n == 0 else None  # a streamed study keeps no samples
         support.append(SelfSupport.of(chunk))
         columns = method_columns(chunk, plan, engine, progress)
-        if chunk.dq:  # a joint faster than its limit: infeasible, whatever the split
-            speeds.append(joint_speed(_arms_of(scenario), chunk.t, chunk.dq))
-            columns |= _joint_speed_columns(speeds[-1], columns, plan.methods)
         if chunk.q:  # the joint states are known: can the team follow the path at all?
-            bare = unchecked_team(scenario)  # no geometry anywhere: nothing to load
-            clear.append(team_clearance(scenario, _arms_of(scenario), chunk.t, chunk.q)
+            arms = _arms_of(scenario)
+            # a joint faster than its limit: infeasible, whatever the split
+            speeds.append(joint_speed(arms, chunk.t, chunk.dq))
+            columns |= _joint_speed_columns(speeds[-1], columns, plan.methods)
+            bare = unchecked_team(scenario)  # no geometry anywhere: no distances to take
+            clear.append(team_clearance(scenario, arms, chunk.t, chunk.q)
                          if bare is None else bare)
             columns |= _clearance_columns(clear[-1], columns)
         failures.append(_slim(columns.pop("failure", None)))
@@ -279,10 +280,9 @@ def _joint_speed_columns(speed: JointSpeed, columns: Columns, methods: Iterable[
     for m in values:
         v = np.where(speed.over, np.nan, columns[m])
         status = columns.get(f"status_{m}")
-        if status is None:
-            status = np.full(v.shape, "ok", dtype=object)
-            status[np.isnan(columns[m])] = "infeasible"
-            status[np.isinf(columns[m])] = "unbounded"
+        if status is None:  # its outcome words as `status_columns` gives them, else ok
+            status = status_columns({m: columns[m]}).get(
+                f"status_{m}", np.full(v.shape, "ok", dtype=object))
         status = np.where(speed.over, "joint_speed", status).astype(object)
         out |= {m: v, f"status_{m}": status}
     return out
@@ -300,10 +300,10 @@ def _joined_speed(parts: list[JointSpeed]) -> dict[str, Any] | None:
                 w[3], w[5] = max(w[3], peak), w[5] + n
             else:
                 joined[(arm, joint)] = [arm, joint, t0, peak, limit, n]
-    t = np.concatenate([p.t for p in parts])
-    over = np.concatenate([p.over for p in parts])
-    return JointSpeed(t, over, tuple(tuple(w) for w in joined.values())).summary() | {
-        "lines": JointSpeed(t, over, tuple(tuple(w) for w in joined.values())).lines()}
+    whole = JointSpeed(np.concatenate([p.t for p in parts]),
+                       np.concatenate([p.over for p in parts]),
+                       tuple(tuple(w) for w in joined.values()))
+    return whole.summary() | {"lines": whole.lines()}
 
 
 def _clearance_columns(clear: Clearance, columns: Columns) -> Columns:

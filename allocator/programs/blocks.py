@@ -222,9 +222,7 @@ class Torque(Block):
         for term in self.terms:
             term.place(lp, rows)
             self._flats.append((term.flat,) if self.scale is None else
-                               (term.flat, term.flat + J * lp.n))
-            if self.scale is not None:  # the same entries in the second set of rows
-                term.flat = np.concatenate([term.flat, term.flat + J * lp.n])
+                               (term.flat, term.flat + J * lp.n))  # and in the second set
         self._lower, self._upper = -lp.team.tau_max, lp.team.tau_max
         a = lp.n + row0
         self._first, self._second = slice(a, a + J), slice(a + J, a + 2 * J)
@@ -260,7 +258,7 @@ class Torque(Block):
 
     def dynamic(self, lp: BlockLP) -> np.ndarray:
         """See `Block.dynamic`."""
-        return np.concatenate([t.flat for t in self.terms] + [self._u_flat])
+        return np.concatenate([f for flats in self._flats for f in flats] + [self._u_flat])
 
     def torque_map(self, lp: BlockLP, k: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """(T (Σn_i, n), τ' (Σn_i,)) of instance k after `fill`: the joint torques are τ' + T x."""

@@ -464,28 +464,12 @@ def _arm(r: _Reader, base_dir: Path) -> ArmSpec:
     grasp_point = g.vector("point")
     grasp_rpy = g.vector("rpy_deg", default=np.zeros(3))
     _finish(g, ("point", "rpy_deg"))
-    tl = r.raw("torque_limit", default=None)
-    torque: np.ndarray | float | None
-    if tl is None:  # each joint's URDF effort (`ArmModel.torque_limits`)
-        torque = None
-    elif isinstance(tl, list):
-        torque = r.vector("torque_limit", n=None)
-        if np.any(torque <= 0):
-            raise r.fail("torque_limit", f"every entry must be > 0, got {torque.tolist()}")
-    else:
-        torque = r.number("torque_limit", positive=True)
-    vl = r.raw("velocity_limit", default=None)
+    torque = _per_joint(r, "torque_limit")  # None: each joint's URDF effort
     velocity: np.ndarray | float | str | None
-    if vl is None:  # no speed limit (`ArmModel.velocity_limits`)
-        velocity = None
-    elif isinstance(vl, str):
-        velocity = r.string("velocity_limit", choices=("urdf",))  # each joint's URDF velocity
-    elif isinstance(vl, list):
-        velocity = r.vector("velocity_limit", n=None)
-        if np.any(velocity <= 0):
-            raise r.fail("velocity_limit", f"every entry must be > 0, got {velocity.tolist()}")
+    if isinstance(r.raw("velocity_limit", default=None), str):  # each joint's URDF velocity
+        velocity = r.string("velocity_limit", choices=("urdf",))
     else:
-        velocity = r.number("velocity_limit", positive=True)
+        velocity = _per_joint(r, "velocity_limit")  # None: no speed limit
     seed = r.vector("ik_seed", n=None, default=None) if r.has("ik_seed") else None
     massless = r.raw("massless_links", default=[])
     if not isinstance(massless, list) or not all(isinstance(x, str) for x in massless):
@@ -502,6 +486,19 @@ def _arm(r: _Reader, base_dir: Path) -> ArmSpec:
                 "torque_limit", "damping", "ik_seed", "massless_links", "holding_links",
                 "velocity_limit"))
     return spec
+
+
+def _per_joint(r: _Reader, key: str) -> np.ndarray | float | None:
+    """A limit > 0: one number for every joint, a list of one per joint, or None if absent."""
+    raw = r.raw(key, default=None)
+    if raw is None:
+        return None
+    if not isinstance(raw, list):
+        return r.number(key, positive=True)
+    values = r.vector(key, n=None)
+    if np.any(values <= 0):
+        raise r.fail(key, f"every entry must be > 0, got {values.tolist()}")
+    return values
 
 
 def _names(r: _Reader, key: str) -> tuple[str, ...]:
