@@ -29,6 +29,8 @@ class Sample:
         tau_bias: τ'_i, each (n_i,) [N·m], torque arm i needs to move itself.
         tau_max: each (n_i,) [N·m], symmetric torque limits.
         t: time [s], for messages only.
+        tau_centre, tau_scale: each (n_i,), as `Samples.tau_centre` and ``tau_scale`` at
+            this instant, or empty.
     """
 
     wrench_object: np.ndarray
@@ -37,6 +39,8 @@ class Sample:
     tau_bias: tuple[np.ndarray, ...]
     tau_max: tuple[np.ndarray, ...]
     t: float = 0.0
+    tau_centre: tuple[np.ndarray, ...] = ()
+    tau_scale: tuple[np.ndarray, ...] = ()
 
     @property
     def d(self) -> int:
@@ -63,6 +67,10 @@ class Samples:
         arm_names: per arm.
         q, dq, ddq: per arm joint states, shape (S, n_i) [rad, rad/s, rad/s²],
             kept for checks; empty when the samples were not made from robots.
+        tau_centre, tau_scale: per arm, shape (S, n_i): the middle c [N·m] of each joint's
+            torque range and its row scale σ [-], where `allocator.drives.with_drives` wrote
+            the samples for ranges that are not symmetric constants (then ``tau_bias`` is
+            (τ' − c)/σ and ``jacobians`` are J/σ); empty otherwise.
     """
 
     t: np.ndarray
@@ -75,6 +83,8 @@ class Samples:
     q: tuple[np.ndarray, ...] = field(default=())
     dq: tuple[np.ndarray, ...] = field(default=())
     ddq: tuple[np.ndarray, ...] = field(default=())
+    tau_centre: tuple[np.ndarray, ...] = field(default=())
+    tau_scale: tuple[np.ndarray, ...] = field(default=())
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
@@ -97,6 +107,8 @@ class Samples:
             tau_bias=tuple(b[k] for b in self.tau_bias),
             tau_max=self.tau_max,
             t=float(self.t[k]),
+            tau_centre=tuple(c[k] for c in self.tau_centre),
+            tau_scale=tuple(s[k] for s in self.tau_scale),
         )
 
 

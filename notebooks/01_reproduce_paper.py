@@ -80,3 +80,46 @@ plt.show()
 for name in result.metrics:
     if name.startswith("K1_"):
         print(f"{name:24s} min {summary[name]['min']:.4f}  mean {summary[name]['mean']:.4f}")
+
+# %% [markdown]
+# ## The servo's torque falls with speed
+#
+# The paper's ±1 N·m holds at rest. A Dynamixel servo gives less torque the faster it turns:
+# along its torque–speed line the limit in the direction of motion falls to 0 at the no-load
+# speed ω₀. ROBOTIS's model gives each joint a speed limit of 4.8 rad/s, the servo's no-load
+# speed; `torque_speed = { no_load_speed = 4.8 }` on every arm states it (against the motion
+# the full 1 N·m stays). The same study with it:
+
+# %%
+import dataclasses
+
+from allocator.design.period import shortest_period
+
+servo = dataclasses.replace(scenario, arms=tuple(
+    dataclasses.replace(arm, no_load_speed=4.8) for arm in scenario.arms))  # [rad/s]
+at_speed = run_study(servo, metrics="K0,K1,lambda_opt")
+fig, ax = plt.subplots(figsize=(9, 3.4))
+for name, ls in (("K0", "-"), ("K1", "--"), ("lambda_opt", "-.")):
+    line, = ax.plot(result.t, result.columns[name], ls=ls, lw=1.0, label=f"{name}, constant")
+    ax.plot(at_speed.t, at_speed.columns[name], ls=ls, lw=1.8, color=line.get_color(),
+            alpha=0.55, label=f"{name}, torque–speed line")
+ax.axhline(1.0, color="0.3", lw=0.7)
+ax.set_xlabel("time t [s]")
+ax.set_ylabel("capability [-]")
+ax.legend(ncol=3, fontsize="small")
+plt.show()
+slow = at_speed.summary()
+for name in ("K0", "K1", "lambda_opt"):
+    a, b = summary[name]["min"], slow[name]["min"]
+    print(f"{name:10s} min: constant {a:.4f}, with the speed line {b:.4f} "
+          f"({100 * (b - a) / a:+.1f} %)")
+
+# %% [markdown]
+# The faster the circle, the more the line takes away. The shortest period at which the
+# team still carries the plate (λ* ≥ 1 everywhere, `design --goal period`):
+
+# %%
+fast_constant = shortest_period(scenario, "lambda").period
+fast_servo = shortest_period(servo, "lambda").period
+print(f"shortest period: constant limits {fast_constant:.3f} s, with the torque–speed line "
+      f"{fast_servo:.3f} s ({fast_servo / fast_constant:.2f}×)")

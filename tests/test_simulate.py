@@ -83,7 +83,7 @@ def test_rigid_accelerations_are_validates_refined_solve():
     motion = object_motion(sc.trajectory, 20.0)
     z = np.zeros((2, 1, 1))
     sim = _Team(team, _Plan(t=np.zeros(2), ref=z[0], coefficients=z, tau=z[0],
-                            tau_coefficients=z), Gains(), plan.tau_max)
+                            tau_coefficients=z), Gains(), [a.drive for a in arms])
     for k in (3, 31):
         tau = joint_torques(plan[k], p5_qp_allocation(plan[k]))
         q, dq = tuple(x[k] for x in plan.q), tuple(x[k] for x in plan.dq)

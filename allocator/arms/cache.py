@@ -34,6 +34,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from ..drives import with_drives
 from ..sample import Samples
 from ..scene.scenario import ArmSpec, Scenario
 
@@ -100,8 +101,7 @@ def _with_spec(base: Any, spec: ArmSpec) -> Any:
     """The cached model with ``spec``'s torque limit and grasp (a shallow copy)."""
     arm = copy.copy(base)
     arm.spec = spec
-    arm.tau_max = arm.torque_limits(spec)  # [N·m]
-    arm.velocity_max = arm.velocity_limits(spec)  # [rad/s]
+    arm.set_limits(spec)
     return arm
 
 
@@ -169,14 +169,14 @@ def cached_samples(scenario: Scenario, rate: float | None = None) -> Samples:
         arms = cached_arms(scenario, keys)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            samples = build_samples(scenario, rate, arms=arms)
+            samples = build_samples(scenario, rate, arms=arms, drives=False)
         for w in caught:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
         if len(samples) <= MAX_STATE_SAMPLES:
             with np.errstate(all="ignore"):
                 motion = motion_at(scenario.trajectory, samples.t)  # as build_samples
             _STATES.put(key, _States(samples, motion, list(caught)))
-        return samples
+        return with_drives(samples, [a.drive for a in arms])
     for w in hit.caught:
         warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     m = hit.motion
@@ -188,8 +188,8 @@ def cached_samples(scenario: Scenario, rate: float | None = None) -> Samples:
                                m.omega_dot, scenario.gravity, scenario.d)
     _check_finite(scenario, hit.samples.t, "object wrench h_o^d", wrench)
     arms = cached_arms(scenario, keys)  # the limits' checks, and τ_max
-    return dataclasses.replace(hit.samples, wrench_object=wrench,
-                               tau_max=tuple(a.tau_max for a in arms))
+    return with_drives(dataclasses.replace(hit.samples, wrench_object=wrench),
+                       [a.drive for a in arms])
 
 
 def cache_info() -> dict[str, int]:

@@ -9,6 +9,7 @@ orientation.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import sys
@@ -22,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from ..drives import Drive
 from ..errors import (
     ConditioningWarning,
     FrameNotFound,
@@ -32,7 +34,7 @@ from ..errors import (
     SingularConfiguration,
     Unreachable,
 )
-from ..scene.scenario import ArmSpec, rpy_matrix
+from ..scene.scenario import ArmSpec, Scenario, rpy_matrix
 from .urdf import UrdfText, check_mimics, read_urdf_text
 
 IK_TOL = 1e-11  # ‖log6‖ at which IK stops [m, rad]
@@ -98,23 +100,39 @@ class ArmModel:
         self.joint_names = tuple(self.model.names[1:])
         self.lower = self.model.lowerPositionLimit.copy()
         self.upper = self.model.upperPositionLimit.copy()
-        self.tau_max = self.torque_limits(spec)  # [N·m]
-        self.velocity_max = self.velocity_limits(spec)  # [rad/s], inf: no limit
+        self.set_limits(spec)
         self.rotation_base_to_world = rpy_matrix(spec.base_rpy_deg)
         self.position_base_in_world = self._base_position(spec)
         self._check_seed_units(spec)
 
-    def torque_limits(self, spec: ArmSpec) -> np.ndarray:
-        """τ_max [N·m] per free joint from ``spec.torque_limit`` (one value, or one a joint).
+    def set_limits(self, spec: ArmSpec) -> None:
+        """The drive, τ_max (its half-range [N·m]) and the speed limits [rad/s] from ``spec``."""
+        self.drive = self.drive_of(spec)
+        self.tau_max = self.drive.half_range  # [N·m] about drive.centre
+        self.velocity_max = self.velocity_limits(spec)  # [rad/s], inf: no limit
 
-        Without ``torque_limit``, each free joint's URDF ``effort``.
+    def drive_of(self, spec: ArmSpec) -> Drive:
+        """The joints' torque ranges (`allocator.drives.Drive`) from the arm's spec.
+
+        ``torque_range`` ([lower, upper] per free joint, or one pair), else ``torque_limit`` τ
+        (one value, or one a joint: the range [−τ, τ]), else each free joint's URDF
+        ``effort``; ``torque_speed.no_load_speed`` ω₀ (one value, or one a joint).
 
         Raises:
-            ScenarioError: a list whose length is not the arm's number of free joints, or
-                no ``torque_limit`` and a joint whose URDF gives no effort (or 0).
+            ScenarioError: a list whose length is not the arm's number of free joints; no
+                limit given and a joint whose URDF gives no effort (or 0); a torque–speed line
+                on a joint whose range does not hold 0 strictly inside.
         """
         effort = np.asarray(self.model.effortLimit, float)[:self.n]
-        if spec.torque_limit is None:
+        if spec.torque_range is not None:
+            tr = np.asarray(spec.torque_range, float).reshape(-1, 2)
+            if tr.shape[0] not in (1, self.n):
+                raise self._fail("torque_range", f"has {tr.shape[0]} pairs, arm '{self.name}' "
+                                 f"has {self.n} free joints ({', '.join(self.joint_names)})")
+            tr = np.broadcast_to(tr, (self.n, 2))
+            lower, upper = tr[:, 0].copy(), tr[:, 1].copy()
+            self._warn_over_effort("torque_range", np.maximum(-lower, upper), effort)
+        elif spec.torque_limit is None:
             missing = [j for j in range(self.n) if not effort[j] > 0 or
                        not np.isfinite(effort[j])]
             if missing:
@@ -123,22 +141,42 @@ class ArmModel:
                 raise self._fail("torque_limit", f"is not given and the URDF of arm "
                                  f"'{self.name}' has no effort limit for joint{plural} "
                                  f"{names}; set torque_limit [N·m]")
-            return effort.copy()
-        tl = np.asarray(spec.torque_limit, dtype=float)
-        if tl.ndim and tl.size != self.n:
-            raise self._fail("torque_limit", f"has {tl.size} entries, arm '{self.name}' has "
-                             f"{self.n} free joints ({', '.join(self.joint_names)})")
-        tau_max = np.broadcast_to(tl, (self.n,)).astype(float)
-        over = (effort > 0) & (tau_max > effort * (1 + 1e-12))  # 0: the URDF says nothing
+            lower, upper = -effort, effort.copy()
+        else:
+            tl = np.asarray(spec.torque_limit, dtype=float)
+            if tl.ndim and tl.size != self.n:
+                raise self._fail("torque_limit", f"has {tl.size} entries, arm '{self.name}' "
+                                 f"has {self.n} free joints ({', '.join(self.joint_names)})")
+            upper = np.broadcast_to(tl, (self.n,)).astype(float)
+            lower = -upper
+            self._warn_over_effort("torque_limit", upper, effort)
+        w0 = np.full(self.n, np.inf)
+        if spec.no_load_speed is not None:
+            v = np.asarray(spec.no_load_speed, dtype=float)
+            if v.ndim and v.size != self.n:
+                raise self._fail("torque_speed.no_load_speed", f"has {v.size} entries, arm "
+                                 f"'{self.name}' has {self.n} free joints "
+                                 f"({', '.join(self.joint_names)})")
+            w0 = np.broadcast_to(v, (self.n,)).astype(float)
+            bad = [j for j in range(self.n) if not lower[j] < 0 < upper[j]]
+            if bad:
+                joints = "; ".join(f"joint '{self.joint_names[j]}' [{lower[j]:.4g}, "
+                                   f"{upper[j]:.4g}] N·m" for j in bad)
+                raise self._fail("torque_speed", f"needs each joint's torque range to hold 0 "
+                                 f"strictly inside (the drive turns both ways): {joints}")
+        return Drive(lower=lower, upper=upper, no_load_speed=w0)
+
+    def _warn_over_effort(self, key: str, limit: np.ndarray, effort: np.ndarray) -> None:
+        """A `LimitWarning` where ``limit`` [N·m] is above a joint's URDF effort."""
+        over = (effort > 0) & (limit > effort * (1 + 1e-12))  # 0: the URDF says nothing
         if over.any():
-            joints = "; ".join(f"joint '{self.joint_names[j]}' {tau_max[j]:.4g} N·m, its "
+            joints = "; ".join(f"joint '{self.joint_names[j]}' {limit[j]:.4g} N·m, its "
                                f"URDF effort {effort[j]:.4g} N·m" for j in np.flatnonzero(over))
-            where = f"{self._path}: {self._where}.torque_limit" if self._path else \
-                f"arm '{self.name}': torque_limit"
+            where = f"{self._path}: {self._where}.{key}" if self._path else \
+                f"arm '{self.name}': {key}"
             warnings.warn(f"{where} is above the URDF's effort limit of arm '{self.name}': "
                           f"{joints} (the study assumes the drives give it)", LimitWarning,
-                          stacklevel=3)
-        return tau_max
+                          stacklevel=5)
 
     def velocity_limits(self, spec: ArmSpec) -> np.ndarray:
         """|q̇| limits [rad/s] per free joint from ``spec.velocity_limit`` (inf: none).
@@ -472,3 +510,24 @@ def _condition_and_pinv(J: np.ndarray) -> tuple[float, np.ndarray | None]:
     if not sv[-1] > 0:
         return float("inf"), None
     return float(sv[0] / sv[-1]), (Vt.T / sv) @ U.T
+
+
+def scaled_limits(scenario: Scenario, s: float) -> Scenario:
+    """The scenario with every arm's torque range multiplied by ``s`` > 0 about 0.
+
+    The range is an arm's ``torque_range``, ``torque_limit``, or its URDF's efforts; the
+    no-load speeds stay.
+    """
+    if s == 1.0:
+        return scenario
+    arms = []
+    for k, arm in enumerate(scenario.arms):
+        if arm.torque_range is not None:
+            arm = dataclasses.replace(arm, torque_range=np.asarray(arm.torque_range, float) * s)
+        elif arm.torque_limit is not None:
+            arm = dataclasses.replace(arm, torque_limit=np.asarray(arm.torque_limit, float) * s)
+        else:
+            effort = ArmModel(arm, path=scenario.path, where=f"arms[{k}]").tau_max
+            arm = dataclasses.replace(arm, torque_limit=effort * s)
+        arms.append(arm)
+    return dataclasses.replace(scenario, arms=tuple(arms))

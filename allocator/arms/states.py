@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..drives import with_drives
 from ..errors import AllocatorError
 from ..progress import progress_bar
 from ..sample import Samples
@@ -43,7 +44,8 @@ __all__ = ["BRANCH_JUMP", "GraspTargets", "build_samples", "check_arm", "check_r
 
 def build_samples(scenario: Scenario, rate: float | None = None,
                   arms: tuple[ArmModel, ...] | None = None, progress: bool = False,
-                  engine: str = "fast", times: np.ndarray | None = None) -> Samples:
+                  engine: str = "fast", times: np.ndarray | None = None,
+                  drives: bool = True) -> Samples:
     """Everything the programs need, at every sample of the scenario's trajectory.
 
     Args:
@@ -61,6 +63,8 @@ def build_samples(scenario: Scenario, rate: float | None = None,
             Levenberg–Marquardt stops at ‖log6‖ < ``IK_TOL`` = 1e-11, which leaves
             q up to ~1e-10 rad from the limit the fast IK reaches (‖e‖ ≤ 1e-14);
             run to convergence, the reference agrees to 1e-12.
+        drives: write the samples for the arms' torque ranges (`allocator.drives`); False:
+            τ' as the arms need it, τ_max the half-ranges (for the caches).
 
     Raises:
         ScenarioError: bad rate, too many samples, or values that overflow.
@@ -70,11 +74,14 @@ def build_samples(scenario: Scenario, rate: float | None = None,
     if engine == "fast" and times is None:
         check_rate(rate)
         S = _sample_count(scenario, rate)
-        return next(iter(stream_samples(scenario, rate, max(S, 1), arms, progress)))
+        return next(iter(stream_samples(scenario, rate, max(S, 1), arms, progress,
+                                        drives=drives)))
     if engine not in ("fast", "reference"):
         raise AllocatorError(f"build_samples: unknown engine {engine!r}; "
                              "use 'fast' or 'reference'")
-    return _build_samples_reference(scenario, rate, arms, progress, times)
+    arms = arms or load_arms(scenario)
+    raw = _build_samples_reference(scenario, rate, arms, progress, times)
+    return with_drives(raw, [a.drive for a in arms]) if drives else raw
 
 
 

@@ -38,6 +38,7 @@ from collections.abc import Iterator
 import numpy as np
 import pinocchio as pin
 
+from ..drives import with_drives
 from ..errors import AllocatorError
 from ..progress import progress_bar
 from ..sample import Samples
@@ -100,8 +101,11 @@ def iter_samples(scenario: Scenario, rate: float | None = None, chunk: int = CHU
 
 def stream_samples(scenario: Scenario, rate: float | None, chunk: int,
                    arms: tuple[ArmModel, ...] | None = None, progress: bool = False,
-                   total: int | None = None) -> Iterator[Samples]:
-    """The generator behind :func:`iter_samples` (inputs already checked)."""
+                   total: int | None = None, drives: bool = True) -> Iterator[Samples]:
+    """The generator behind :func:`iter_samples` (inputs already checked).
+
+    ``drives``: each chunk written for the arms' torque ranges (`allocator.drives`).
+    """
     traj = scenario.trajectory
     hz = rate or traj.sample_rate  # [Hz]
     S = total if total is not None else sample_count(traj.duration, hz)
@@ -137,13 +141,14 @@ def stream_samples(scenario: Scenario, rate: float | None, chunk: int,
                 tick(stop - start)
                 if stop == S:
                     stream.warn()
-            yield Samples(t=t, wrench_object=wrench, grasp_offsets=offsets,
+            raw = Samples(t=t, wrench_object=wrench, grasp_offsets=offsets,
                           jacobians=tuple(c[3] for c in columns),
                           tau_bias=tuple(c[4] for c in columns),
                           tau_max=tuple(a.tau_max for a in arms),
                           arm_names=tuple(a.name for a in arms),
                           q=tuple(c[0] for c in columns), dq=tuple(c[1] for c in columns),
                           ddq=tuple(c[2] for c in columns))
+            yield with_drives(raw, [a.drive for a in arms]) if drives else raw
 
 
 class _Redo(Exception):

@@ -44,9 +44,9 @@ saturated time counts the integrator steps that start with a saturated joint.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import numbers
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import mujoco
@@ -54,13 +54,14 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.linalg import lu_factor, lu_solve
 
-from ..arms.model import ArmModel
+from ..arms.model import ArmModel, scaled_limits
 from ..arms.states import build_samples, check_rate
+from ..drives import Drive, range_use
 from ..errors import AllocatorError, ScenarioError, SolverFailed
 from ..methods.registry import METHODS
 from ..programs.certify import joint_torques
 from ..sample import Samples
-from ..scene.scenario import ArmSpec, Scenario
+from ..scene.scenario import Scenario
 from ..scene.trajectory import ObjectMotion, object_motion
 from .model import MujocoSettings, TeamModel, build_model
 from .validate import p5_lp_allocation, p5_qp_allocation, set_state
@@ -132,6 +133,11 @@ def parse_number(text: str, key: str) -> float:
         raise ScenarioError("", key, f"must be a number, got {text!r}") from e
 
 
+def scale_limits(scenario: Scenario, scale: float) -> Scenario:
+    """The scenario with every arm's torque range multiplied by ``scale`` (> 0) about 0."""
+    return scaled_limits(scenario, check_scale(scale))
+
+
 def check_scale(scale: float) -> float:
     """A torque-limit scale must be a finite number > 0."""
     if not _finite_number(scale) or scale <= 0:
@@ -152,24 +158,6 @@ def check_step(step: float) -> float:
     if not _finite_number(step) or step <= 0:
         raise ScenarioError("", "step", f"must be a finite number > 0 [s], got {step!r}")
     return float(step)
-
-
-def scale_limits(scenario: Scenario, scale: float) -> Scenario:
-    """The scenario with every arm's torque limits multiplied by ``scale`` (> 0)."""
-    s = check_scale(scale)
-    if s == 1.0:
-        return scenario
-    arms = tuple(dataclasses.replace(a, torque_limit=_limits_of(scenario, a) * s)
-                 for a in scenario.arms)
-    return dataclasses.replace(scenario, arms=arms)
-
-
-def _limits_of(scenario: Scenario, arm: ArmSpec) -> np.ndarray:
-    """The arm's τ_max [N·m]: its ``torque_limit``, or its URDF's efforts where it has none."""
-    if arm.torque_limit is not None:
-        return np.asarray(arm.torque_limit, float)
-    k = scenario.arms.index(arm)
-    return ArmModel(arm, path=scenario.path, where=f"arms[{k}]").tau_max
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -236,8 +224,9 @@ class SimulationResult:
         t: (S,) [s].
         position_error: (S,) ‖p − p^d‖ of the object's CoM [m].
         orientation_error: (S,) rotation angle of R^dᵀ R [rad].
-        utilisation_before, utilisation_after: (S, N) max_j |τ_j| / τ_max,j of each arm
-            before and after clipping.
+        utilisation_before, utilisation_after: (S, N) max_j |τ_j − c_j| / r_j of each arm
+            before and after clipping (`allocator.drives.range_use`: |τ_j| / τ_max,j for a
+            symmetric range).
         saturated: (S,) joints beyond their limit before clipping.
         weld_gap: (S,) largest distance between an end effector and its grasp [m].
         capability: (S,) the method's number (λ* for ``P5_qp``); capability_label its name.
@@ -380,32 +369,40 @@ class _Team:
     """
 
     def __init__(self, team: TeamModel, plan: _Plan, gains: Gains,
-                 tau_max: tuple[np.ndarray, ...]) -> None:
+                 drives: Sequence[Drive]) -> None:
         self.team, self.m, self.plan, self.gains = team, team.model, plan, gains
         self.data = mujoco.MjData(team.model)
         self.qadr = np.concatenate(team.qpos_adr)
         self.vadr = np.concatenate(team.dof_adr)
-        self.tau_max = np.concatenate(tau_max)  # [N·m]
-        self.split = np.cumsum([len(x) for x in tau_max])[:-1]
+        self.drive = Drive(lower=np.concatenate([x.lower for x in drives]),
+                           upper=np.concatenate([x.upper for x in drives]),
+                           no_load_speed=np.concatenate([x.no_load_speed for x in drives]))
+        self.split = np.cumsum([len(x.lower) for x in drives])[:-1]
         self.sites = [(self.m.site(f"{a}/grasp").id, self.m.site(f"grasp/{a}").id)
                       for a in team.arm_names]
         self.peak, self.saturated_time = 0.0, 0.0
+        self.range = self.drive.bounds(np.zeros(self.vadr.size))
 
     def command(self, k: int, s: float) -> tuple[np.ndarray, np.ndarray]:
         """τ before and after clipping at fraction s of [t_k, t_k+1], at the state in data.
 
-        τ = τ_ff + K_p (q^d − q) + K_d (q̇^d − q̇), then clipped to ±τ_max.
+        τ = τ_ff + K_p (q^d − q) + K_d (q̇^d − q̇), then clipped to the drives' range at the
+        joints' speeds in data (`allocator.drives.Drive.bounds`).
         """
         ref, tau_ff = self.plan.at(k, s)
         d, n = self.data, self.qadr.size
         raw = tau_ff + self.gains.kp * (ref[:n] - d.qpos[self.qadr]) + \
             self.gains.kd * (ref[n:] - d.qvel[self.vadr])
-        self.peak = max(self.peak, float(np.max(np.abs(raw) / self.tau_max)))
-        return raw, np.clip(raw, -self.tau_max, self.tau_max)
+        self.range = self.drive.bounds(d.qvel[self.vadr])
+        self.peak = max(self.peak, float(np.max(range_use(raw, *self.range))))
+        return raw, np.clip(raw, *self.range)
 
     def saturated(self, raw: np.ndarray) -> int:
-        """How many joints of ``raw`` are beyond their limit (1e-9 of τ_max spared)."""
-        return int(np.sum(np.abs(raw) > self.tau_max * (1 + SATURATION_TOL)))
+        """How many joints of ``raw`` are beyond their range at the last `command`.
+
+        1e-9 of each half-width is spared.
+        """
+        return int(np.sum(range_use(raw, *self.range) > 1 + SATURATION_TOL))
 
     def accel(self, tau: np.ndarray) -> np.ndarray:
         """q̈ under joint torques ``tau`` with the welds rigid, at the state in data."""
@@ -465,11 +462,8 @@ class _Team:
         raw, clipped = self.command(k - 1 if last else k, 1.0 if last else 0.0)
         mujoco.mj_kinematics(self.m, self.data)
         dp, dR = _object_errors(self.team, self.data, motion, k)
-        before = [float(np.max(np.abs(x) / tm)) for x, tm in
-                  zip(np.split(raw, self.split), np.split(self.tau_max, self.split), strict=True)]
-        after = [float(np.max(np.abs(x) / tm)) for x, tm in
-                 zip(np.split(clipped, self.split), np.split(self.tau_max, self.split),
-                     strict=True)]
+        before = [float(np.max(x)) for x in np.split(range_use(raw, *self.range), self.split)]
+        after = [float(np.max(x)) for x in np.split(range_use(clipped, *self.range), self.split)]
         return dp, dR, before, after, self.saturated(raw), self.weld_gap()
 
     def loop_rate(self) -> float:
@@ -562,7 +556,7 @@ def simulate(scenario: Scenario, method: str = DEFAULT_METHOD, scale: float = 1.
     team = build_model(scaled, arms, settings)
     between = _Plan.build(plan.t, np.hstack(plan.q), np.hstack(plan.dq), np.hstack(plan.ddq),
                           np.hstack(ff.torques))
-    sim = _Team(team, between, gains, plan.tau_max)
+    sim = _Team(team, between, gains, [a.drive for a in arms])
     rho = 0.0
     for k in np.unique(np.linspace(0, S - 1, STABILITY_SAMPLES).round().astype(int)):
         set_state(team, sim.data, tuple(x[k] for x in plan.q), tuple(x[k] for x in plan.dq),
@@ -583,7 +577,7 @@ def simulate(scenario: Scenario, method: str = DEFAULT_METHOD, scale: float = 1.
             sim.step(k, j / n_sub, 1 / n_sub, h)
     rows.append(sim.record(S - 1, motion))
     dp, dR, before, after, sat, gap = (np.array(c) for c in zip(*rows, strict=True))
-    tau_ff = np.hstack(ff.torques) / sim.tau_max
+    tau_ff = range_use(np.hstack(ff.torques), *sim.drive.bounds(np.hstack(plan.dq)))
     return SimulationResult(
         scenario=scenario.name, method=method, scale=float(scale), gains=gains,
         step=h_used, loop_rate=rho, t=plan.t.copy(),

@@ -49,11 +49,21 @@ def task_header(scenario: Any, samples: int) -> str:
     """``name: S samples, planar (d = 3), N arms`` (and whose torque limits are the URDF's)."""
     space = "planar (d = 3)" if scenario.d == 3 else "spatial (d = 6)"
     head = f"{scenario.name}: {samples} samples, {space}, {len(scenario.arms)} arms"
-    urdf = [a.name for a in scenario.arms if a.torque_limit is None]
-    if urdf:
-        head += ("; torque limits: URDF effort" if len(urdf) == len(scenario.arms) else
-                 f"; torque limits: URDF effort for {', '.join(urdf)}")
+    head += _limits_part(scenario, "torque limits: URDF effort",
+                         lambda a: a.torque_limit is None and a.torque_range is None)
+    head += _limits_part(scenario, "torque range", lambda a: a.torque_range is not None)
+    head += _limits_part(scenario, "torque falls with speed (no-load speed ω₀)",
+                         lambda a: a.no_load_speed is not None)
     return head
+
+
+def _limits_part(scenario: Any, what: str, has: Any) -> str:
+    """``; what`` for every arm, ``; what for a, b`` for some, "" for none."""
+    names = [a.name for a in scenario.arms if has(a)]
+    if not names:
+        return ""
+    return f"; {what}" if len(names) == len(scenario.arms) else \
+        f"; {what} for {', '.join(names)}"
 
 
 def clearance_line(c: dict) -> str:

@@ -264,9 +264,7 @@ def _k1_feasible(dyn: PathDynamics, k: int, u: np.ndarray, x: np.ndarray, rule: 
     P = u.size
     pts = np.concatenate([np.full(P, k), np.full(P, k + 1)])
     S = dyn.samples(np.sqrt(np.maximum(np.concatenate([x, x1]), 0.0)), np.concatenate([u, u]),
-                    damping=damping, points=pts)
-    if limit_scale != 1.0:
-        S = dataclasses.replace(S, tau_max=tuple(t * limit_scale for t in S.tau_max))
+                    damping=damping, points=pts, limit_scale=limit_scale)
     with np.errstate(invalid="ignore", divide="ignore"):
         k1 = np.nan_to_num(capability_k1(S, rule).sum(axis=1), nan=-1.0)
     return (x1 >= 0) & (k1[:P] >= floor) & (k1[P:] >= floor)

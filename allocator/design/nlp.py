@@ -27,7 +27,7 @@ import numpy as np
 
 from ..arms.states import load_arms, task_rows
 from ..arms.symbolic import SymbolicArm, symbolic_arm
-from ..errors import AllocatorError, SolverFailed
+from ..errors import AllocatorError, ScenarioError, SolverFailed
 from ..methods.nlp import ACCEPTED, FEAS_TOL  # noqa: F401  IPOPT statuses and violation every NLP accepts
 from ..programs.closed_form import DEFAULT_RULE, RATE_EPS, RULES, capability_k1
 from ..sample import Samples
@@ -139,6 +139,11 @@ def sample_block(scenario: Scenario, free: tuple[int, ...], metric: str = "lambd
             raise AllocatorError(
                 f"arm '{models[i].name}' has {models[i].n} joints for a {d}-D task: its "
                 f"posture is not fixed by the grasp (design the posture instead)")
+    for i in free:
+        if not models[i].drive.speed_free:
+            raise ScenarioError(scenario.path, f"arms[{i}].torque_speed",
+                                f"arm '{models[i].name}': the grasp design's program does not "
+                                f"take torque that falls with speed yet; remove torque_speed")
     N = len(models)
     n_joints = tuple(m.n for m in models)
     x_arm = [cs.SX.sym(f"x_{models[i].name}", 3 * models[i].n) for i in free]
@@ -158,7 +163,9 @@ def sample_block(scenario: Scenario, free: tuple[int, ...], metric: str = "lambd
         f = arm_sample_function(symbolic_arm(models[i], scenario.gravity, backend), rows)
         e, tau, J, r = f(x_arm[j], grasp[12 * j:12 * (j + 1)], mo)
         eq.append(e)
-        taus[i], Js[i], rs[i] = tau, cs.reshape(J, d, n_joints[i]), r
+        # about the middle of the range, as the fixed arms' samples (`allocator.drives`)
+        taus[i] = tau - cs.DM(models[i].drive.centre)
+        Js[i], rs[i] = cs.reshape(J, d, n_joints[i]), r
         if max_condition is not None:
             cond.append(conditioning_rows(Js[i], max_condition))
     at = 0

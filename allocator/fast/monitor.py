@@ -21,6 +21,7 @@ the previous tick's active set. The values equal the reference path
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -29,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from ..drives import Drive, stacked_form, team_drive
 from ..errors import AllocatorError
 from ..programs.certify import RESIDUAL_TOL, UTIL_TOL, Certificate
 from ..programs.closed_form import DEFAULT_RULE
@@ -100,10 +102,11 @@ class CapabilityMonitor:
 
     Build it from arrays (``tau_max`` per arm and the task dimension) for
     `tick`; `from_scenario` also attaches the arms' models and the object, for
-    `tick_joints` and `tick_object`.
+    `tick_joints` and `tick_object`, and their drives' ranges (`allocator.drives`).
 
     Args:
-        tau_max: per arm (n_i,) [N·m].
+        tau_max: per arm (n_i,) [N·m], the symmetric limits; with ``drives`` the monitor
+            takes their half-ranges instead.
         d: task dimension, 3 (planar) or 6 (spatial).
         arm_names: per arm, for messages.
         rule: the K1 rule (`closed_form.RULES`); P2's β is the rule's β.
@@ -112,13 +115,20 @@ class CapabilityMonitor:
         methods: any further methods (`allocator.methods.registry.METHODS` entries, by
             their fast readouts: the study's fast engine on one sample, its LPs kept warm
             from tick to tick), reported in `Metrics.methods`.
+        drives: per arm, its torque ranges (`allocator.drives.Drive`): every tick's τ' and J
+            as the arms need them are written for them (with a torque–speed line, a tick
+            needs the joint speeds: `tick_joints`, `tick_object`).
         **settings: the engine's settings (DAQP's override batch.DAQP_SETTINGS).
     """
 
     def __init__(self, tau_max: Sequence[np.ndarray], d: int,
                  arm_names: Sequence[str] | None = None, rule: str = DEFAULT_RULE,
                  backend: str = "auto", methods: Sequence[FastMethod] = (),
-                 **settings: Any) -> None:
+                 drives: Sequence[Drive] | None = None, **settings: Any) -> None:
+        if drives is not None:
+            tau_max = tuple(x.half_range for x in drives)
+        self.drive = None if drives is None or all(x.is_symmetric for x in drives) else \
+            team_drive(drives)
         self.team = Team.of(tau_max, d, arm_names)
         self.methods = tuple(methods)
         self._workspace = Workspace()
@@ -143,8 +153,8 @@ class CapabilityMonitor:
 
         arms = load_arms(scenario) if arms is None else tuple(arms)
         mon = cls(tuple(a.tau_max for a in arms), scenario.d, tuple(a.name for a in arms), rule,
-                  backend, methods, **settings)
-        mon._robots = _Robots(scenario, arms)
+                  backend, methods, drives=tuple(a.drive for a in arms), **settings)
+        mon._robots = _Robots(scenario, arms, mon.drive)
         return mon
 
     @contextmanager
@@ -212,7 +222,10 @@ class CapabilityMonitor:
         return tuple(self._need_robots().q)
 
     def tick_stacked(self, st: Stacked) -> Metrics:
-        """Every metric at one instant in stacked form (batch.Stacked of length 1)."""
+        """Every metric at one instant in stacked form (batch.Stacked of length 1).
+
+        Written for the drives (`allocator.drives`) as `tick` and `tick_joints` write it.
+        """
         t = float(st.t[0])
         self._check(st)
         cf = closed_forms(st, self.team, self.rule)
@@ -278,9 +291,14 @@ class CapabilityMonitor:
 
     def _stack(self, sample: Sample) -> Stacked:
         try:
-            return stack_one(sample)
+            st = stack_one(sample)
         except ValueError as e:  # arms' J_i of different task dimensions
             raise AllocatorError(f"tick data do not fit the team: {e}") from e
+        if self.drive is None or st.tau_centre is not None:  # written for the drives already
+            return st
+        self._check(st)
+        bias, Jt, centre = stacked_form(self.drive, st.bias, st.Jt, None)
+        return dataclasses.replace(st, bias=bias, Jt=Jt, tau_centre=centre)
 
     def _solve(self, eng: WarmEngine, data: LPData, st: Stacked,
                cf: ClosedForms | None) -> np.ndarray:
@@ -374,10 +392,10 @@ class _Evaluation:
 class _Robots:
     """The arms' models and the object, turning joint or object states into `Stacked`."""
 
-    def __init__(self, scenario: Scenario, arms: tuple) -> None:
+    def __init__(self, scenario: Scenario, arms: tuple, drive: Drive | None) -> None:
         from ..arms.states import task_rows
 
-        self.scenario, self.arms = scenario, arms
+        self.scenario, self.arms, self.drive = scenario, arms, drive
         self.rows = list(task_rows(scenario))
         self.grasp_points = np.array([a.spec.grasp_point for a in arms])  # object frame [m]
         self.reset()
@@ -405,7 +423,11 @@ class _Robots:
         bias = np.concatenate([arm.bias_torque(qi, dqi, ddqi, g)
                                for arm, qi, dqi, ddqi in zip(self.arms, q, dq, ddq, strict=True)])
         h_o, r = self._object(obj, t)
-        return Stacked(np.array([t], float), h_o[None], r[None], Jt[None], bias[None])
+        if self.drive is None:
+            return Stacked(np.array([t], float), h_o[None], r[None], Jt[None], bias[None])
+        bias, Jt, centre = stacked_form(self.drive, bias[None], Jt[None],
+                                        np.concatenate(dq)[None])
+        return Stacked(np.array([t], float), h_o[None], r[None], Jt, bias, tau_centre=centre)
 
     def from_joints(self, q, dq, ddq, obj: ObjectState, t: float) -> Stacked:
         if not len(q) == len(dq) == len(ddq) == len(self.arms):

@@ -242,9 +242,15 @@ class Torque(Block):
             for flat in flats:
                 A2[:, flat] = v
         bias = st.bias if self.shift is None else st.bias + self.shift.torque(lp, st, cf)
-        self.bias = bias
         ranged = st.tau_lower is not None or st.tau_upper is not None
         lower, upper = st.torque_range(lp.team) if ranged else (self._lower, self._upper)
+        if self.scale is not None and st.tau_centre is not None:
+            # u scales the range about 0, not about its middle c/σ: τ' and the range move
+            # back by c/σ (`allocator.drives`)
+            bias = bias + st.tau_centre
+            lower, upper = lower + st.tau_centre, upper + st.tau_centre
+            ranged = True
+        self.bias = bias
         if self.scale is None:
             np.subtract(upper, bias, out=bu[:, self._first])
             np.subtract(lower, bias, out=bl[:, self._first])

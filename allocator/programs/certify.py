@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..drives import arm_torques
 from ..errors import AllocatorError
 from ..sample import Samples
 from ..spatial import moment_wrench
@@ -128,7 +129,18 @@ def net_wrench(samples: Samples, wrenches: np.ndarray) -> np.ndarray:
 
 
 def joint_torques(samples: Samples, wrenches: np.ndarray) -> tuple[np.ndarray, ...]:
-    """τ_i = τ'_i + J_iᵀ h_i per arm, each (S, n_i) [N·m], for wrenches (S, N, d)."""
+    """τ_i = τ'_i + J_iᵀ h_i per arm, each (S, n_i) [N·m], for wrenches (S, N, d).
+
+    The torques the drives give, whatever form `allocator.drives` wrote the samples in.
+    """
+    return tuple(arm_torques(samples, i, wrenches[:, i]) for i in range(samples.n_arms))
+
+
+def form_torques(samples: Samples, wrenches: np.ndarray) -> tuple[np.ndarray, ...]:
+    """τ'_i + J_iᵀ h_i as the samples hold them, each (S, n_i): what ±τ_max bounds.
+
+    About the ranges' middles, rows scaled (`allocator.drives`).
+    """
     return tuple(b + np.einsum("sdn,sd->sn", J, wrenches[:, i])
                  for i, (J, b) in enumerate(zip(samples.jacobians, samples.tau_bias, strict=True)))
 
@@ -182,7 +194,7 @@ def certify_wrenches(samples: Samples, wrenches: np.ndarray, value: np.ndarray,
     value = np.broadcast_to(np.asarray(value, float), (S,))
     if any(np.any(tm <= 0) for tm in samples.tau_max):
         raise AllocatorError("torque limits τ_max must be positive")
-    torques = joint_torques(samples, wrenches)
+    torques = form_torques(samples, wrenches)
     util = np.stack([np.max(np.abs(tau) / tm, axis=1)
                      for tau, tm in zip(torques, samples.tau_max, strict=True)], axis=1)  # (S, N)
     worst = util.max(axis=1)

@@ -48,7 +48,8 @@ def drop_arm(samples: Samples, j: int) -> Samples:
                    grasp_offsets=samples.grasp_offsets[:, keep], jacobians=pick(samples.jacobians),
                    tau_bias=pick(samples.tau_bias), tau_max=pick(samples.tau_max),
                    arm_names=pick(samples.arm_names), q=pick(samples.q), dq=pick(samples.dq),
-                   ddq=pick(samples.ddq))
+                   ddq=pick(samples.ddq), tau_centre=pick(samples.tau_centre),
+                   tau_scale=pick(samples.tau_scale))
 
 
 @dataclass(frozen=True)
@@ -76,6 +77,8 @@ def limp_load(samples: Samples, j: int) -> LimpLoad:
     is singular (cond(J_j) > `LIMP_CONDITION`).
     """
     J, tau = samples.jacobians[j], samples.tau_bias[j]  # (S, d, n), (S, n)
+    if samples.tau_centre:  # τ_j = 0 in the drives' form (`allocator.drives`)
+        tau = tau + samples.tau_centre[j] / samples.tau_scale[j]
     S, d, n = J.shape
     name = samples.arm_names[j]
     if n != d:

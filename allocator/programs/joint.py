@@ -63,7 +63,9 @@ def as_samples(sample: Sample) -> Samples:
                    grasp_offsets=sample.grasp_offsets[None],
                    jacobians=tuple(J[None] for J in sample.jacobians),
                    tau_bias=tuple(b[None] for b in sample.tau_bias), tau_max=sample.tau_max,
-                   arm_names=tuple(f"arm{i + 1}" for i in range(sample.n_arms)))
+                   arm_names=tuple(f"arm{i + 1}" for i in range(sample.n_arms)),
+                   tau_centre=tuple(c[None] for c in sample.tau_centre),
+                   tau_scale=tuple(s[None] for s in sample.tau_scale))
 
 
 def rule_beta(sample: Sample, rule: str = DEFAULT_RULE) -> np.ndarray:

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..drives import Drive, with_drives
 from ..errors import AllocatorError
 from ..sample import Samples
 from ..spatial import grasp_matrix
@@ -66,6 +67,16 @@ class PathDynamics:
     dq_ds: tuple[np.ndarray, ...] = ()
     ddq_ds: tuple[np.ndarray, ...] = ()
     velocity_max: tuple[np.ndarray, ...] = ()  # per arm (n_i,) [rad/s], |q̇| = |q′| ṡ
+    drives: tuple[Drive, ...] = ()  # per arm, its torque range (`allocator.drives`), speed-free;
+    # empty: ±tau_max
+
+    def torque_range(self, limit_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) [N·m] of every joint, stacked (Σn_i,), times ``limit_scale``."""
+        if self.drives:
+            return (np.concatenate([d.lower for d in self.drives]) * limit_scale,
+                    np.concatenate([d.upper for d in self.drives]) * limit_scale)
+        tmax = np.concatenate(self.tau_max) * limit_scale
+        return -tmax, tmax
 
     @property
     def speed_cap(self) -> np.ndarray:
@@ -98,10 +109,12 @@ class PathDynamics:
         return any(np.any(c != 0) for c in self.tau_damping)
 
     def samples(self, sd: np.ndarray, sdd: np.ndarray, t: np.ndarray | None = None,
-                damping: bool = True, points: np.ndarray | None = None) -> Samples:
+                damping: bool = True, points: np.ndarray | None = None,
+                limit_scale: float = 1.0) -> Samples:
         """The `Samples` for speeds ṡ and accelerations s̈ at grid points.
 
-        h_o^d = w_a s̈ + w_b ṡ² + w_g and τ'_i = a_i s̈ + b_i ṡ² + g_i (+ c_i ṡ).
+        h_o^d = w_a s̈ + w_b ṡ² + w_g and τ'_i = a_i s̈ + b_i ṡ² + g_i (+ c_i ṡ), written for
+        the drives' ranges times ``limit_scale`` (`allocator.drives.with_drives`).
 
         Args:
             sd: (P,) ṡ [per s], one per sample.
@@ -109,6 +122,7 @@ class PathDynamics:
             t: (P,) times for messages (default: s at the points).
             damping: include c_i ṡ.
             points: (P,) grid indices of the samples (default: every point, P = K + 1).
+            limit_scale: the drives' ranges times this (about 0).
         """
         idx = np.arange(self.s.size) if points is None else np.asarray(points, int)
         sd, sdd = np.asarray(sd, float)[:, None], np.asarray(sdd, float)[:, None]
@@ -117,10 +131,15 @@ class PathDynamics:
         bias = tuple(a[idx] * sdd + b[idx] * sd**2 + g[idx] + (c[idx] * sd if damping else 0.0)
                      for a, b, g, c in zip(self.tau_accel, self.tau_speed, self.tau_static,
                                            self.tau_damping, strict=True))
-        return Samples(t=self.s[idx].copy() if t is None else np.asarray(t, float),
-                       wrench_object=wrench, grasp_offsets=self.grasp_offsets[idx],
-                       jacobians=tuple(J[idx] for J in self.jacobians), tau_bias=bias,
-                       tau_max=self.tau_max, arm_names=self.arm_names)
+        raw = Samples(t=self.s[idx].copy() if t is None else np.asarray(t, float),
+                      wrench_object=wrench, grasp_offsets=self.grasp_offsets[idx],
+                      jacobians=tuple(J[idx] for J in self.jacobians), tau_bias=bias,
+                      tau_max=tuple(t * limit_scale for t in self.tau_max),
+                      arm_names=self.arm_names)
+        if not self.drives:
+            return raw
+        return with_drives(raw, [Drive(lower=d.lower * limit_scale, upper=d.upper * limit_scale,
+                                       no_load_speed=d.no_load_speed) for d in self.drives])
 
 
 @dataclass(frozen=True)
@@ -160,7 +179,8 @@ def stage_arrays(dyn: PathDynamics, limit_scale: float = 1.0) -> StageArrays:
 
     Row by row, at the interval's start point p = k (u, x) and end point p = k + 1
     (u, x + 2Δ_k u): balance −w_a u − w_b x′ + [G] h = w_g, and torques
-    −τ_max − g_i ≤ a_i u + b_i x′ + J_iᵀ h_i ≤ τ_max − g_i, with x′ = x or x + 2Δ_k u.
+    τ_lower − g_i ≤ a_i u + b_i x′ + J_iᵀ h_i ≤ τ_upper − g_i, with x′ = x or x + 2Δ_k u
+    (`PathDynamics.torque_range`, scaled about 0).
     """
     if not 0 < limit_scale <= 1:
         raise AllocatorError(f"limit_scale must be in (0, 1], got {limit_scale}")
@@ -175,7 +195,7 @@ def stage_arrays(dyn: PathDynamics, limit_scale: float = 1.0) -> StageArrays:
     A = np.zeros((K, m, n))
     lo, hi = np.zeros((K, m)), np.zeros((K, m))
     G = _grasp_block(dyn.grasp_offsets, d)  # (K + 1, d, N·d)
-    tmax = np.concatenate(dyn.tau_max) * limit_scale
+    lower, upper = dyn.torque_range(limit_scale)
     ta = np.concatenate(dyn.tau_accel, axis=1)  # (K + 1, J)
     tb = np.concatenate(dyn.tau_speed, axis=1)
     tg = np.concatenate(dyn.tau_static, axis=1)
@@ -195,6 +215,6 @@ def stage_arrays(dyn: PathDynamics, limit_scale: float = 1.0) -> StageArrays:
             A[:, row:row + nj[i], hcol.start + i * d:hcol.start + (i + 1) * d] = \
                 Ji[pts].transpose(0, 2, 1)
             row += nj[i]
-        hi[:, trow:trow + J] = tmax - tg[pts]
-        lo[:, trow:trow + J] = -tmax - tg[pts]
+        hi[:, trow:trow + J] = upper - tg[pts]
+        lo[:, trow:trow + J] = lower - tg[pts]
     return StageArrays(A, lo, hi, step)

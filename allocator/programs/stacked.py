@@ -84,6 +84,9 @@ class Stacked:
             None: the team's −τ_max … τ_max (`torque_range`).
         load: (S, d) [N, N·m] a wrench the arms carry besides λ h_o^d (a failed arm's
             share, `allocator.methods.failure`), or None.
+        tau_centre: (S, Σn_i) [N·m] c/σ, the middle of each joint's range in the samples' row
+            scale (`allocator.drives`), or None (0): τ' and the range ±τ_max are about it, so
+            only a program that scales the range (P5's u) reads it.
     """
 
     t: np.ndarray
@@ -94,6 +97,7 @@ class Stacked:
     tau_lower: np.ndarray | None = None
     tau_upper: np.ndarray | None = None
     load: np.ndarray | None = None
+    tau_centre: np.ndarray | None = None
 
     def __len__(self) -> int:
         return self.t.shape[0]
@@ -104,7 +108,7 @@ class Stacked:
             return None if a is None else a[sl]
         return Stacked(self.t[sl], self.wrench_object[sl], self.grasp_offsets[sl], self.Jt[sl],
                        self.bias[sl], part(self.tau_lower), part(self.tau_upper),
-                       part(self.load))
+                       part(self.load), part(self.tau_centre))
 
     def torque_range(self, team: Team) -> tuple[np.ndarray, np.ndarray]:
         """(lower, upper) of every joint's torque [N·m]: (S, Σn_i) or the team's (Σn_i,)."""
@@ -124,7 +128,10 @@ def stack(samples: Samples) -> Stacked:
     return Stacked(np.asarray(samples.t, float), np.asarray(samples.wrench_object, float),
                    np.asarray(samples.grasp_offsets, float),
                    np.concatenate([J.transpose(0, 2, 1) for J in samples.jacobians], axis=1),
-                   np.concatenate(samples.tau_bias, axis=1))
+                   np.concatenate(samples.tau_bias, axis=1),
+                   tau_centre=np.concatenate([c / s for c, s in zip(
+                       samples.tau_centre, samples.tau_scale, strict=True)], axis=1)
+                   if samples.tau_centre else None)
 
 
 def stack_one(sample: Sample) -> Stacked:
@@ -132,7 +139,10 @@ def stack_one(sample: Sample) -> Stacked:
     return Stacked(np.array([sample.t], float), np.asarray(sample.wrench_object, float)[None],
                    np.asarray(sample.grasp_offsets, float)[None],
                    np.concatenate([J.T for J in sample.jacobians])[None],
-                   np.concatenate(sample.tau_bias)[None])
+                   np.concatenate(sample.tau_bias)[None],
+                   tau_centre=np.concatenate([c / s for c, s in zip(
+                       sample.tau_centre, sample.tau_scale, strict=True)])[None]
+                   if sample.tau_centre else None)
 
 
 def unstack_one(st: Stacked, team: Team) -> Samples:

@@ -54,8 +54,13 @@ def _write_study_files(result: StudyResult, out: Path, scenario: Scenario) -> No
         **({"failure": result.failure} if result.failure is not None else {}),
         **({"clearance": result.clearance} if result.clearance is not None else {}),
         **({"joint_speed": result.joint_speed} if result.joint_speed is not None else {}),
-        "torque_limits": {a.name: "URDF effort" if a.torque_limit is None else "torque_limit"
+        "torque_limits": {a.name: "torque_range" if a.torque_range is not None else
+                          "URDF effort" if a.torque_limit is None else "torque_limit"
                           for a in scenario.arms},
+        **({"torque_speed": {a.name: {"no_load_speed": np.asarray(a.no_load_speed,
+                                                                   float).tolist()}
+                             for a in scenario.arms if a.no_load_speed is not None}}
+           if any(a.no_load_speed is not None for a in scenario.arms) else {}),
     })
     # the paper's Figure 4 (K0, K1); a study without them shows the capabilities it has
     shown: list[str] = [m for m in ("K0", "K1") if m in result.columns] or [

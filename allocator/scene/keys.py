@@ -148,16 +148,30 @@ def assign(data: Any, path: tuple[Step, ...], value: Value) -> None:
 
 # Keys where one number stands for every joint (`allocator.scene.scenario.ArmSpec`): a
 # number set where the file holds the per-joint list fits it, every entry taking it.
-PER_JOINT = frozenset({"torque_limit"})
+PER_JOINT = frozenset({"torque_limit", "velocity_limit", "no_load_speed"})
+PER_JOINT_PAIRS = frozenset({"torque_range"})  # one [lower, upper] fits the list of pairs
 
 
 def spread(key: str, old: Any, v: Any) -> Any:
-    """``v``, or a number as the per-joint list ``old`` of a `PER_JOINT` key, every entry it."""
+    """``v``, or one value as the per-joint list ``old`` of a `PER_JOINT` key, every entry it.
+
+    For a `PER_JOINT_PAIRS` key the one value is a pair (``[l, u]`` or ``[[l, u]]``).
+    """
+    name = re.split(r"[.\[]", key.rsplit(".", 1)[-1])[0]
+    if name in PER_JOINT_PAIRS and isinstance(old, list) and old and all(
+            _numbers(p, 2) for p in old):
+        pair = v[0] if isinstance(v, list) and len(v) == 1 and isinstance(v[0], list) else v
+        return [[float(x) for x in pair]] * len(old) if _numbers(pair, 2) else v
     number = isinstance(v, (int, float)) and not isinstance(v, bool)
     joints = isinstance(old, list) and bool(old) and all(
         isinstance(x, (int, float)) and not isinstance(x, bool) for x in old)
-    name = re.split(r"[.\[]", key.rsplit(".", 1)[-1])[0]
     return [float(v)] * len(old) if number and joints and name in PER_JOINT else v
+
+
+def _numbers(v: Any, n: int) -> bool:
+    """Whether ``v`` is a list of ``n`` numbers."""
+    return isinstance(v, list) and len(v) == n and all(
+        isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)
 
 
 def same_kind(old: Any, v: Any) -> bool:

@@ -152,3 +152,51 @@ def _suggest(name: str, known: tuple[str, ...]) -> str:
 def _finish(reader: _Reader, known: tuple[str, ...]) -> None:
     reader.known = known
     reader.done()
+
+
+def per_joint(r: _Reader, key: str) -> np.ndarray | float | None:
+    """A limit > 0: one number for every joint, a list of one per joint, or None if absent."""
+    raw = r.raw(key, default=None)
+    if raw is None:
+        return None
+    if not isinstance(raw, list):
+        return r.number(key, positive=True)
+    values = r.vector(key, n=None)
+    if np.any(values <= 0):
+        raise r.fail(key, f"every entry must be > 0, got {values.tolist()}")
+    return values
+
+
+def names(r: _Reader, key: str) -> tuple[str, ...]:
+    """A list of names (default empty)."""
+    raw = r.raw(key, default=[])
+    if not isinstance(raw, list) or not all(isinstance(x, str) and x for x in raw):
+        raise r.fail(key, "must be a list of link names")
+    return tuple(raw)
+
+
+def torque_pairs(r: _Reader) -> np.ndarray | None:
+    """``torque_range``: [[lower, upper], ...] per joint, or one pair, lower < upper [N·m].
+
+    Returns (n, 2), (1, 2) for one pair, or None if absent.
+    """
+    raw = r.raw("torque_range", default=None)
+    if raw is None:
+        return None
+    pairs = [raw] if isinstance(raw, list) and len(raw) == 2 and not any(
+        isinstance(x, list) for x in raw) else raw
+    if not isinstance(pairs, list) or not pairs or not all(
+            isinstance(p, list) and len(p) == 2 for p in pairs):
+        raise r.fail("torque_range", "must be [[lower, upper], ...] (one pair a joint) or one "
+                                     "[lower, upper] for every joint [N·m]")
+    out = np.empty((len(pairs), 2))
+    for j, p in enumerate(pairs):
+        for e, x in enumerate(p):
+            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+                raise r.fail("torque_range", f"entry {j} must hold two finite numbers, got {p!r}")
+            out[j, e] = _to_float(x)
+            r.in_range("torque_range", abs(out[j, e]), f"[{j}][{e}]")
+        if not out[j, 0] < out[j, 1]:
+            raise r.fail("torque_range", f"entry {j} must have lower < upper, got "
+                                         f"[{out[j, 0]:g}, {out[j, 1]:g}]")
+    return out

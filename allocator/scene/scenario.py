@@ -19,7 +19,7 @@ import numpy as np
 
 from ..errors import ScenarioError
 from .ranges import out_of_range
-from .reader import _finish, _Reader, _show_key, _to_float
+from .reader import _finish, _Reader, _show_key, _to_float, names, per_joint, torque_pairs
 from .time_law import law_times
 from .waypoints import check_planar_path, read_poses, read_waypoints
 
@@ -109,6 +109,10 @@ class ArmSpec:
     holding_links: tuple[str, ...] = ()  # links left out of the object's collision pairs
     velocity_limit: np.ndarray | float | str | None = None  # [rad/s] |q̇| per joint, or
     # "urdf" (the URDF's velocity); None: no speed limit
+    torque_range: np.ndarray | None = None  # (n, 2) or (1, 2) [N·m] [lower, upper] per joint,
+    # in place of torque_limit
+    no_load_speed: np.ndarray | float | None = None  # [rad/s] ω₀ of `torque_speed`; None:
+    # the torque does not fall with speed
 
 
 @dataclass(frozen=True)
@@ -464,12 +468,23 @@ def _arm(r: _Reader, base_dir: Path) -> ArmSpec:
     grasp_point = g.vector("point")
     grasp_rpy = g.vector("rpy_deg", default=np.zeros(3))
     _finish(g, ("point", "rpy_deg"))
-    torque = _per_joint(r, "torque_limit")  # None: each joint's URDF effort
+    torque = per_joint(r, "torque_limit")  # None: each joint's URDF effort
+    pairs = torque_pairs(r)
+    if torque is not None and pairs is not None:
+        raise r.fail("torque_range", "replaces torque_limit: give one of them, not both")
+    no_load_speed = None
+    if r.has("torque_speed"):
+        ts = r.sub("torque_speed")
+        no_load_speed = per_joint(ts, "no_load_speed")
+        if no_load_speed is None:
+            raise ts.fail("no_load_speed", "missing: the joint speed [rad/s] at which the "
+                                           "drive's torque falls to 0")
+        _finish(ts, ("no_load_speed",))
     velocity: np.ndarray | float | str | None
     if isinstance(r.raw("velocity_limit", default=None), str):  # each joint's URDF velocity
         velocity = r.string("velocity_limit", choices=("urdf",))
     else:
-        velocity = _per_joint(r, "velocity_limit")  # None: no speed limit
+        velocity = per_joint(r, "velocity_limit")  # None: no speed limit
     seed = r.vector("ik_seed", n=None, default=None) if r.has("ik_seed") else None
     massless = r.raw("massless_links", default=[])
     if not isinstance(massless, list) or not all(isinstance(x, str) for x in massless):
@@ -479,34 +494,13 @@ def _arm(r: _Reader, base_dir: Path) -> ArmSpec:
         placement_joint=placement_joint, position=position, base_rpy_deg=base_rpy,
         grasp_point=grasp_point, grasp_rpy_deg=grasp_rpy, torque_limit=torque,
         damping=r.boolean("damping", default=True), ik_seed=seed,
-        massless_links=tuple(massless), holding_links=_names(r, "holding_links"),
-        velocity_limit=velocity,
+        massless_links=tuple(massless), holding_links=names(r, "holding_links"),
+        velocity_limit=velocity, torque_range=pairs, no_load_speed=no_load_speed,
     )
     _finish(r, ("name", "urdf", "ee_frame", "locked_joints", "placement", "grasp",
                 "torque_limit", "damping", "ik_seed", "massless_links", "holding_links",
-                "velocity_limit"))
+                "velocity_limit", "torque_range", "torque_speed"))
     return spec
-
-
-def _per_joint(r: _Reader, key: str) -> np.ndarray | float | None:
-    """A limit > 0: one number for every joint, a list of one per joint, or None if absent."""
-    raw = r.raw(key, default=None)
-    if raw is None:
-        return None
-    if not isinstance(raw, list):
-        return r.number(key, positive=True)
-    values = r.vector(key, n=None)
-    if np.any(values <= 0):
-        raise r.fail(key, f"every entry must be > 0, got {values.tolist()}")
-    return values
-
-
-def _names(r: _Reader, key: str) -> tuple[str, ...]:
-    """A list of names (default empty)."""
-    raw = r.raw(key, default=[])
-    if not isinstance(raw, list) or not all(isinstance(x, str) and x for x in raw):
-        raise r.fail(key, "must be a list of link names")
-    return tuple(raw)
 
 
 PACKAGE_PREFIX = "package://example-robot-data/robots/"

@@ -111,6 +111,11 @@ def _arm(a: ArmSpec, base_dir: Path | None) -> dict[str, Any]:
         out["massless_links"] = list(a.massless_links)
     if a.holding_links:
         out["holding_links"] = list(a.holding_links)
+    if a.torque_range is not None:
+        out["torque_range"] = [_floats(p) for p in np.asarray(a.torque_range, float)]  # [N·m]
+    if a.no_load_speed is not None:
+        w0 = np.asarray(a.no_load_speed, float)
+        out["torque_speed"] = {"no_load_speed": float(w0) if w0.ndim == 0 else _floats(w0)}
     if isinstance(a.velocity_limit, str):
         out["velocity_limit"] = a.velocity_limit  # "urdf"
     elif a.velocity_limit is not None:

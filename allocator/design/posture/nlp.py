@@ -37,6 +37,7 @@ import numpy as np
 
 from ...arms.posture import PostureRule
 from ...arms.symbolic import SymbolicArm
+from ...drives import Drive
 from ...errors import AllocatorError
 from ...programs.form import variable_layout
 from ...solvers.ipopt import POSTURE_OPTIONS
@@ -55,11 +56,11 @@ def _target_part(target: tuple, k: int) -> np.ndarray:
     return (pose.translation, pose.rotation, twist, accel)[k]
 
 
-def _arm_block(sym: SymbolicArm, rule: PostureRule, tau_max: np.ndarray) -> cs.Function:
+def _arm_block(sym: SymbolicArm, rule: PostureRule, drive: Drive) -> cs.Function:
     """The rows of one arm at one sample, as a CasADi function.
 
     (q, q_ref, μ, q̇, μ̇, q̈, μ̈, h, z, p_t, R_t, v, a) -> (equalities,
-    (τ' + Jᵀh)/τ_max, trace(R_tᵀ R), zᵀ(I − g_q)z).
+    (τ' + Jᵀh − c)/r (the drive's middle and half-range), trace(R_tᵀ R), zᵀ(I − g_q)z).
 
     z is a unit vector of the null space of J (J z = 0, zᵀz = 1); zᵀ(I − g_q)z is
     the curvature of ½‖q − q_ref‖² along the self-motion. For n = 6 there is no
@@ -88,7 +89,8 @@ def _arm_block(sym: SymbolicArm, rule: PostureRule, tau_max: np.ndarray) -> cs.F
     curvature = cs.mtimes([z.T, A, z]) if redundant else cs.SX(1.0)
     return cs.Function(f"{sym.name}_posture_block",
                        [q, q_ref, mu, dq, dmu, ddq, ddmu, h, z, p_t, R_t, v, a],
-                       [cs.vertcat(*eq), tau / cs.DM(tau_max), cs.trace(E), curvature],
+                       [cs.vertcat(*eq), (tau - cs.DM(drive.centre)) / cs.DM(drive.half_range),
+                        cs.trace(E), curvature],
                        {"cse": True})
 
 
@@ -178,7 +180,7 @@ def build_posture_nlp(case: PostureCase, smooth_weight: float = SMOOTH_WEIGHT) -
             return cs.horzcat(*(cs.DM(_target_part(case.targets[p][i], k)) for p in ps))
 
         out: list[tuple | None] = [None, None]
-        for g_i, (ps, block) in enumerate(((where[0], _arm_block(sy, ru, arm.tau_max)),
+        for g_i, (ps, block) in enumerate(((where[0], _arm_block(sy, ru, arm.drive)),
                                            (where[1], _bridge_block(sy, ru)))):
             if not ps:
                 continue

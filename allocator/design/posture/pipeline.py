@@ -27,7 +27,7 @@ from ...arms.model import ArmModel
 from ...arms.posture import PostureRule, RuleStates, follow_rule, posture_rule
 from ...arms.states import grasp_targets, load_arms
 from ...arms.symbolic import SymbolicArm, symbolic_arm
-from ...errors import AllocatorError
+from ...errors import AllocatorError, ScenarioError
 from ...programs.load import build_p4
 from ...sample import Sample
 from ...scene.scenario import Scenario
@@ -103,6 +103,11 @@ def posture_case(scenario: Scenario, times: Sequence[float] | np.ndarray,
         raise AllocatorError(f"posture design needs a spatial task (d = 6); "
                              f"'{scenario.name}' is {scenario.task_space}")
     arms = arms or load_arms(scenario)
+    for k, arm in enumerate(arms):
+        if not arm.drive.speed_free:
+            raise ScenarioError(scenario.path, f"arms[{k}].torque_speed",
+                                f"arm '{arm.name}': the posture design does not take torque "
+                                f"that falls with speed yet; remove torque_speed")
     for a in arms:
         if a.n < 6:
             raise AllocatorError(f"arm '{a.name}' has {a.n} free joints; posture design "
@@ -193,7 +198,9 @@ def evaluate(case: PostureCase, q_refs: Sequence[np.ndarray],
     lam, hs, samples = np.empty(S), np.empty((S, N, 6)), []
     for s, p in enumerate(case.design_at):
         sample = Sample(case.wrench_object[s], case.grasp_offsets[s],
-                        tuple(a.jacobian[p] for a in states), tuple(a.tau_bias[p] for a in states),
+                        tuple(a.jacobian[p] for a in states),
+                        tuple(a.tau_bias[p] - arm.drive.centre  # `allocator.drives`
+                              for a, arm in zip(states, case.arms, strict=True)),
                         tuple(a.tau_max for a in case.arms), float(case.times[s]))
         program = build_p4(sample)
         sol = solve(program, solver="highs")
