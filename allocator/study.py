@@ -260,6 +260,20 @@ def run_study(scenario: Scenario, rate: float | None = None, *,
                        joint_speed=_joined_speed(speeds))
 
 
+def certificate_counts(result: StudyResult) -> dict[str, dict[str, int]]:
+    """Per method: at how many samples it claims feasibility, and how many are certified."""
+    out = {}
+    for m in result.metrics:
+        cert = result.columns.get(f"certified_{m}")
+        if cert is None:
+            continue
+        v = result.columns[m]
+        claimed = METHODS[m].claims(v) if m in METHODS else v >= 1.0
+        out[m] = {"samples": int(v.size), "claimed": int(claimed.sum()),
+                  "certified": int((cert > 0.5).sum())}
+    return out
+
+
 def _arms_of(scenario: Scenario) -> tuple[Any, ...]:
     """The scenario's arm models, from the worker's cache (`arms.cache`)."""
     from .arms.cache import cached_arms

@@ -27,10 +27,15 @@ def cmd_study(args: argparse.Namespace) -> int:
     from ..report.reproduction import certificate_counts, write_study
     from ..study import run_study
 
+    if args.html:
+        from ..report.page import check_page
+
+        check_page(scenario, args.rate)  # before any work
     result = run_study(scenario, rate=args.rate, metrics=args.metrics, progress=True,
                        engine=args.engine)
-    write_study(result, out, scenario)
-    print(task_header(scenario, len(result.t)))
+    header = task_header(scenario, len(result.t))
+    write_study(result, out, scenario, header if args.html else None)
+    print(header)
     if result.clearance is not None and clearance_line(result.clearance):
         print(clearance_line(result.clearance))  # before any capability
     for line in (result.joint_speed or {}).get("lines", []):
@@ -53,7 +58,8 @@ def cmd_study(args: argparse.Namespace) -> int:
     if result.clearance is not None and unchecked_line(result.clearance):
         print(unchecked_line(result.clearance))
     written = [out / n for n in ("timeseries.csv", "summary.json", "capability.png",
-                                 "certificates.png") if (out / n).is_file()]
+                                 "certificates.png", "report.html")
+               if (out / n).is_file() and (n != "report.html" or args.html)]
     print("wrote " + ", ".join(str(p) for p in written))
     return 0
 
@@ -362,6 +368,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     spec = load_sweep(path)
     out = output_dir(args.out, Path("out") / Path(args.sweep).stem)  # before any work
+    if args.html:
+        from ..sweep.page import check_atlas
+
+        check_atlas(spec)
 
     def terminate(signum: int, frame: object) -> None:
         raise KeyboardInterrupt
@@ -379,5 +389,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     counts = ", ".join(f"{n} {s}" for s, n in sorted(result.counts.items()))
     print(f"{path.name}: {len(result.rows)} points ({counts}); "
           f"{result.computed} computed now")
-    print("wrote " + ", ".join(str(p) for p in result.files))
+    files = list(result.files)
+    if args.html:
+        from ..sweep.page import write_atlas
+
+        files.append(write_atlas(spec, out))
+    print("wrote " + ", ".join(str(p) for p in files))
     return 0

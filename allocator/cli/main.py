@@ -52,15 +52,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"allocator {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    s = _scenario_command(sub, "study", "every metric along a scenario's trajectory", cmd_study)
-    s.add_argument("--out", help="output directory (default: out/<scenario name>)")
-    s.add_argument("--rate", type=_rate, help="sample rate [Hz] (default: the scenario's)")
-    s.add_argument("--engine", default="fast", choices=("fast", "reference"),
-                   help="fast (default): LP data built once, warm-started; reference: one "
-                   "program per method per sample")
-    s.add_argument("--metrics", help="comma-separated metrics to compute (default: all), "
-                   "e.g. K0,lambda_opt; 'failure' adds the single-arm failure columns "
-                   "(lambda_release_<arm>, lambda_limp_<arm>)")
+    for name, help, page in (
+            ("study", "every metric along a scenario's trajectory", False),
+            ("report", "the study and one HTML page to open offline: capability, "
+                       "utilisation, certificates, the team on a time slider, failures, "
+                       "the polytope", True)):
+        s = _scenario_command(sub, name, help, cmd_study)
+        s.add_argument("--out", help="output directory (default: out/<scenario name>)")
+        s.add_argument("--rate", type=_rate, help="sample rate [Hz] (default: the scenario's)")
+        s.add_argument("--engine", default="fast", choices=("fast", "reference"),
+                       help="fast (default): LP data built once, warm-started; reference: one "
+                       "program per method per sample")
+        s.add_argument("--metrics", help="comma-separated metrics to compute (default: all), "
+                       "e.g. K0,lambda_opt; 'failure' adds the single-arm failure columns "
+                       "(lambda_release_<arm>, lambda_limp_<arm>)")
+        if page:
+            s.set_defaults(html=True)
+        else:
+            s.add_argument("--html", action="store_true", help="also write report.html "
+                           "(what `allocator report` writes)")
 
     so = _scenario_command(sub, "solve", "every method at one instant, with its allocation, "
                            "and whether each answer is certified", cmd_solve)
@@ -149,6 +159,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "scheduler file")
     sw.add_argument("--resume", action="store_true",
                     help="keep the finished points of an interrupted run; compute the rest")
+    sw.add_argument("--html", action="store_true", help="also write atlas.html: the atlas "
+                    "as a page to open offline, a click showing a point's numbers")
     sw.set_defaults(run=cmd_sweep)
 
     r = sub.add_parser("reproduce", help="regenerate docs/reproduction.md from the paper study")

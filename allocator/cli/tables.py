@@ -15,7 +15,7 @@ def summary_table(summary: dict[str, dict[str, float | None]],
                   certified: dict[str, dict[str, int]] | None = None, n: int = 0) -> str:
     """The study summary as an aligned text table.
 
-    ``certified`` ({method: {claimed, certified}}, `report.reproduction.certificate_counts`)
+    ``certified`` ({method: {claimed, certified}}, `allocator.study.certificate_counts`)
     adds the samples at which each method's answer is certified, out of ``n``;
     unbounded (+inf) and infeasible (NaN) samples are counted in columns of their own.
     A line under the table names the methods certified at no sample: their values are

@@ -77,7 +77,9 @@ class Certification:
     Attributes:
         method: as in `Certificate`.
         t: (S,) [s]. value: (S,). wrenches: (S, N, d) [N, N·m].
-        torques: per arm (S, n_i) [N·m]. utilisation: (S, N). worst_utilisation: (S,).
+        torques: per arm (S, n_i) [N·m], the joints' torques (`joint_torques`).
+        utilisation: (S, N) max_j |τ_ij − c_ij| / r_ij, of each joint's range (|τ|/τ_max for
+        a symmetric range). worst_utilisation: (S,).
         residual: (S,) [N, N·m]. claimed, certified: (S,) bool.
         status: (S,) the method's own outcome per sample where it reports one (P3′:
             ``ok``, ``infeasible``, ``unbounded`` or ``gap_not_reached``); None otherwise.
@@ -204,7 +206,8 @@ def certify_wrenches(samples: Samples, wrenches: np.ndarray, value: np.ndarray,
     ok = (worst <= 1.0 + UTIL_TOL) & (residual <= RESIDUAL_TOL * scale)
     # an unbounded value (+inf: nothing limits the load) is certified by its allocation too
     return Certification(method=method, t=samples.t, value=value.copy(), wrenches=wrenches,
-                         torques=torques, utilisation=util, worst_utilisation=worst,
+                         torques=joint_torques(samples, wrenches) if samples.tau_centre
+                         else torques, utilisation=util, worst_utilisation=worst,
                          residual=residual, claimed=claim.copy(),
                          certified=claim & ok & ~np.isnan(value))
 

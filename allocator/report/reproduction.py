@@ -15,7 +15,7 @@ from ..methods.registry import METHODS
 from ..programs.closed_form import RULES
 from ..sample import first_maximum
 from ..scene.scenario import Scenario, load_scenario
-from ..study import StudyResult, run_study
+from ..study import StudyResult, certificate_counts, run_study
 from .files import staged_dir, write_csv, write_json, write_text
 
 PUBLISHED = {"K0_min": 0.9955, "K1_min": 1.0586, "improvement_percent": 5.86}
@@ -24,15 +24,22 @@ PUBLISHED = {"K0_min": 0.9955, "K1_min": 1.0586, "improvement_percent": 5.86}
 STUDY_FILES = ("timeseries.csv", "summary.json", "capability.png", "certificates.png")
 
 
-def write_study(result: StudyResult, out: Path, scenario: Scenario) -> None:
+def write_study(result: StudyResult, out: Path, scenario: Scenario,
+                report_header: str | None = None) -> None:
     """timeseries.csv, summary.json, capability.png (and certificates.png) in ``out``.
 
+    With ``report_header`` (the page's first line) also report.html (`page.write_report`).
     The files are drawn and written into a temporary directory beside ``out``
     and moved in together (`files.staged_dir`): an error or a signal while
     writing leaves ``out`` as it was, never new CSV and JSON beside old PNGs.
     """
-    with staged_dir(out, STUDY_FILES) as stage:
+    from .page import FILE, write_report
+
+    names = STUDY_FILES + ((FILE,) if report_header is not None else ())
+    with staged_dir(out, names) as stage:
         _write_study_files(result, stage, scenario)
+        if report_header is not None:
+            write_report(scenario, result, stage / FILE, report_header)
 
 
 def _write_study_files(result: StudyResult, out: Path, scenario: Scenario) -> None:
@@ -82,20 +89,6 @@ def _write_study_files(result: StudyResult, out: Path, scenario: Scenario) -> No
             save_figure(fig, str(out / "certificates.png"))
         finally:
             plt.close(fig)
-
-
-def certificate_counts(result: StudyResult) -> dict[str, dict[str, int]]:
-    """Per method: at how many samples it claims feasibility, and how many are certified."""
-    out = {}
-    for m in result.metrics:
-        cert = result.columns.get(f"certified_{m}")
-        if cert is None:
-            continue
-        v = result.columns[m]
-        claimed = METHODS[m].claims(v) if m in METHODS else v >= 1.0
-        out[m] = {"samples": int(v.size), "claimed": int(claimed.sum()),
-                  "certified": int((cert > 0.5).sum())}
-    return out
 
 
 # --- assumptions the paper leaves open ------------------------------------------------
