@@ -195,20 +195,31 @@ class Activity:
                 self.stages.remove(st)
 
     def line(self) -> str:
-        """What the run is doing now, as one line (without the ``allocator:`` prefix)."""
+        """What the run is doing now, as one line (without the ``allocator:`` prefix).
+
+        Every loop counting now, outermost first (``grasp candidates 40 % (10/25), about
+        12 s left › arm states 50 % (48/96)``): a loop inside another restarts at 0 for
+        each step of the outer one, so the estimate is the outermost's that has counted.
+        """
         now = self.clock()
         elapsed = now - self.start  # [s]
         head = f"{self.desc}: " if self.desc else ""
         stages = list(self.stages)
         if not stages:
             return f"{head}working, {elapsed:.0f} s"
-        st = stages[-1]
-        spent = now - st.start  # [s] in this loop
-        left = spent * (st.total - st.done) / st.done if st.done else float("nan")
-        eta = f", about {left:.0f} s left" if st.done < st.total and left == left else ""
-        what = f"{st.desc} " if st.desc else ""
-        return (f"{head}{what}{100 * st.done // st.total} % ({st.done}/{st.total}), "
-                f"{elapsed:.0f} s{eta}")
+        timed = next((st for st in stages if st.done), stages[-1])
+        parts = []
+        for st in stages:
+            what = f"{st.desc} " if st.desc else ""
+            part = f"{what}{100 * st.done // st.total} % ({st.done}/{st.total})"
+            if st is timed:
+                part += f", {elapsed:.0f} s"
+                spent = now - st.start  # [s] in this loop
+                left = spent * (st.total - st.done) / st.done if st.done else float("nan")
+                if st.done < st.total and left == left:
+                    part += f", about {left:.0f} s left"
+            parts.append(part)
+        return head + " › ".join(parts)
 
     def report(self) -> None:
         """Print (or draw) the current line if the run is past ``quiet`` seconds.

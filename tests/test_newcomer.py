@@ -54,6 +54,21 @@ def test_activity_line_says_done_total_elapsed_and_estimate():
                      "allocator: design: working, 16 s"]
 
 
+def test_nested_loops_show_every_count_and_the_outer_estimate():
+    from allocator.progress import Activity
+
+    now = [0.0]
+    act = Activity("design", io.StringIO(), bar=False, clock=lambda: now[0])
+    with act.stage(25, "grasp grid") as outer:
+        now[0] = 10.0
+        outer(10)  # 10 of 25 in 10 s: 15 s left
+        with act.stage(96, "arm states") as inner:
+            inner(48)
+            assert act.line() == ("design: grasp grid 40 % (10/25), 10 s, about 15 s left"
+                                  " › arm states 50 % (48/96)")
+        assert act.line() == "design: grasp grid 40 % (10/25), 10 s, about 15 s left"
+
+
 def test_library_loops_report_to_the_commands_activity():
     from allocator.progress import _ACTIVE, Activity, progress_bar
 

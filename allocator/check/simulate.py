@@ -60,6 +60,7 @@ from ..drives import Drive, range_use
 from ..errors import AllocatorError, ScenarioError, SolverFailed
 from ..methods.registry import METHODS
 from ..programs.certify import joint_torques
+from ..progress import progress_bar
 from ..sample import Samples
 from ..scene.scenario import Scenario
 from ..scene.trajectory import ObjectMotion, object_motion
@@ -570,11 +571,13 @@ def simulate(scenario: Scenario, method: str = DEFAULT_METHOD, scale: float = 1.
     set_state(team, sim.data, tuple(x[0] for x in plan.q), tuple(x[0] for x in plan.dq),
               motion, 0)
     rows = []
-    for k in range(S - 1):
-        rows.append(sim.record(k, motion))
-        h = float(plan.t[k + 1] - plan.t[k]) / n_sub
-        for j in range(n_sub):
-            sim.step(k, j / n_sub, 1 / n_sub, h)
+    with progress_bar((S - 1) * n_sub, "closed loop (RK4 steps)", enabled=False) as tick:
+        for k in range(S - 1):
+            rows.append(sim.record(k, motion))
+            h = float(plan.t[k + 1] - plan.t[k]) / n_sub
+            for j in range(n_sub):
+                sim.step(k, j / n_sub, 1 / n_sub, h)
+            tick(n_sub)
     rows.append(sim.record(S - 1, motion))
     dp, dR, before, after, sat, gap = (np.array(c) for c in zip(*rows, strict=True))
     tau_ff = range_use(np.hstack(ff.torques), *sim.drive.bounds(np.hstack(plan.dq)))

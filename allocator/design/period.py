@@ -168,11 +168,14 @@ def _narrow(c, lo: float, hi: float, c_lo: float, c_hi: float, rtol: float
     from ..progress import progress_bar
 
     f_lo, f_hi, side, step = c_lo - 1, c_hi - 1, 0, 0
-    bound = 3 * max(1, math.ceil(math.log2(max((hi - lo) / (rtol * hi), 1.0))))  # steps, at most
-    with progress_bar(bound, "period search", enabled=False) as tick:  # the CLI shows it
+    # counted in halvings of the bracket: done = log2(first width / width), of the number
+    # a bisection needs (regula falsi's steps shrink it faster: the count jumps)
+    width0 = hi - lo
+    total = max(1, math.ceil(math.log2(max(width0 / (rtol * hi), 1.0))))
+    done = 0
+    with progress_bar(total, "period search (bracket halvings)", enabled=False) as tick:
         while hi - lo > rtol * hi:
             step += 1
-            tick(1)
             if np.isfinite(f_lo) and step % 3 and f_hi > f_lo:
                 T = hi - f_hi * (hi - lo) / (f_hi - f_lo)
                 T = min(max(T, lo + 1e-3 * (hi - lo)), hi - 1e-3 * (hi - lo))
@@ -187,6 +190,9 @@ def _narrow(c, lo: float, hi: float, c_lo: float, c_hi: float, rtol: float
                 lo, f_lo = T, f
                 f_hi = f_hi / 2 if side == -1 else f_hi
                 side = -1
+            now = min(total, int(math.log2(width0 / max(hi - lo, 1e-300))))
+            tick(max(0, now - done))
+            done = max(done, now)
     return lo, hi, f_lo + 1, f_hi + 1
 
 
@@ -243,7 +249,13 @@ def shortest_period(scenario: Scenario, metric: str = "lambda", per_cycle: int |
         lo, hi, c_lo, c_hi = _bracket(c, T_ref, c_ref, metric)
     lo, hi, c_lo, c_hi = _narrow(c, lo, hi, c_lo, c_hi, rtol)
     Ts = np.unique(np.concatenate([np.geomspace(hi / 2, 2 * max(hi, T_ref), n_check), [lo, hi]]))
-    vals = np.array([c_lo if T == lo else c_hi if T == hi else c(T) for T in Ts])
+    from ..progress import progress_bar
+
+    vals = np.empty(Ts.size)
+    with progress_bar(len(Ts), "monotonicity check", enabled=False) as tick:
+        for j, T in enumerate(Ts):
+            vals[j] = c_lo if T == lo else c_hi if T == hi else c(T)
+            tick(1)
     finite = np.where(np.isfinite(vals), vals, -1e300)
     monotone = bool(np.all(np.diff(finite) >= -1e-9 * np.maximum(1.0, np.abs(finite[1:]))))
     return PeriodResult(metric, rule, hi, (lo, hi), c_hi, T_ref, c_ref, (Ts, vals), monotone,
@@ -290,6 +302,17 @@ def shortest_period_nlp(scenario: Scenario, metric: str = "lambda", per_cycle: i
         Infeasible: the capability is < 1 at ``start_period``.
         SolverFailed: IPOPT did not converge to a feasible point.
     """
+    from ..progress import progress_bar
+
+    with progress_bar(4, "CasADi period (start, NLP, IPOPT, check)", enabled=False) as tick:
+        return _period_nlp(scenario, metric, per_cycle, rule, start_period, backend, solver,
+                           tick)
+
+
+def _period_nlp(scenario: Scenario, metric: str, per_cycle: int | None, rule: str,
+                start_period: float | None, backend: str | None, solver: str,
+                tick: Any) -> PeriodNlpResult:
+    """`shortest_period_nlp`, ticking ``tick`` once per phase."""
     t0 = perf_counter()
     sc = scenario if per_cycle is None else cycle_scenario(scenario, per_cycle)
     T_ref = cycle_time(sc)
@@ -304,6 +327,7 @@ def shortest_period_nlp(scenario: Scenario, metric: str = "lambda", per_cycle: i
             raise Infeasible(f"{metric} < 1 at the start period {T_start:.4g} s "
                              f"(min {worst(c0):.4g})")
         T_start *= 2
+    tick(1)
     block = sample_block(sc, free, metric, rule, backend, limit_margin=0.0, max_condition=None)
     motion = object_motion(sc.trajectory)
     K = motion.t.size
@@ -324,12 +348,14 @@ def shortest_period_nlp(scenario: Scenario, metric: str = "lambda", per_cycle: i
     nlp: dict[str, Any] = {"x": cs.vertcat(kappa, cs.vec(X), cs.vec(L)), "f": T_ref / kappa,
                            "g": cs.vec(G)}
     ipopt = cs.nlpsol("period", "ipopt", nlp, IPOPT_OPTIONS)
+    tick(1)
     n_lam = K if metric == "lambda" else 0
     x0 = np.concatenate([[T_ref / T_start], np.vstack([arm_states(S, free), w0]).T.ravel(),
                          c0[:n_lam]])
     lbx = np.concatenate([[KAPPA_BOUNDS[0]], np.tile(block.lbx, K), np.ones(n_lam)])
     ubx = np.concatenate([[KAPPA_BOUNDS[1]], np.tile(block.ubx, K), np.full(n_lam, np.inf)])
     x, status, viol = run_ipopt(ipopt, x0, lbx, ubx, np.tile(block.lbg, K), np.tile(block.ubg, K))
+    tick(1)
     if status not in ACCEPTED or viol > FEAS_TOL:
         raise SolverFailed("ipopt", status, nlp, f"time scaling: violation {viol:.3g}")
     T = T_ref / float(x[0])

@@ -21,6 +21,7 @@ from ..fast.series import fast_series
 from ..programs.closed_form import self_supporting
 from ..programs.form import Program
 from ..programs.load import build_p5_qp
+from ..progress import progress_bar
 from ..sample import Sample, Samples
 from ..solvers.dispatch import installed_solvers, solve
 from .registry import METHODS, series
@@ -154,9 +155,41 @@ def _nlp_values(samples: Samples, value: Callable[[Sample], float],
     column holds the proven outcome. A failure anywhere else raises.
     """
     out = np.empty(len(samples))
-    for s in range(len(samples)):
-        out[s] = value(samples[s]) if proven is None or np.isfinite(proven[s]) else proven[s]
+    with progress_bar(len(samples), "IPOPT", enabled=False) as tick:
+        for s in range(len(samples)):
+            out[s] = value(samples[s]) if proven is None or np.isfinite(proven[s]) else \
+                proven[s]
+            tick(1)
     return out
+
+
+def _compare_one(samples: Samples, method: str, entry: Any, solvers: list[str] | None,
+                 supported: np.ndarray) -> MethodComparison:
+    """One method on every installed solver of its class, at every sample."""
+    build, combine = entry
+    S = len(samples)
+    kind = build(samples[0])[0].kind
+    names = [s for s in (solvers or installed_solvers(kind)) if s in installed_solvers(kind)]
+    mc = MethodComparison(method, kind)
+    # a per-arm method is infeasible where an arm cannot move itself, whatever its
+    # program says (`Method.evaluate`): the backends answer the same question there
+    skip: np.ndarray = ~supported if method in METHODS and METHODS[method].per_arm \
+        else np.zeros(S, bool)
+    progs = []
+    with progress_bar(S, f"{method}: programs", enabled=False) as tick:
+        for s in range(S):
+            progs.append(None if skip[s] else build(samples[s]))
+            tick(1)
+    for name in names:
+        vals = np.full(S, np.nan)
+        t0 = perf_counter()
+        with progress_bar(S, f"{method} on {name}", enabled=False) as tick:
+            for s, ps in enumerate(progs):
+                if ps is not None:
+                    vals[s] = _combine([_value(p, name) for p in ps], combine)
+                tick(1)
+        mc.values[name], mc.seconds[name] = vals, perf_counter() - t0
+    return mc
 
 
 def compare(samples: Samples, methods: tuple[str, ...] | None = None,
@@ -167,28 +200,14 @@ def compare(samples: Samples, methods: tuple[str, ...] | None = None,
     With ``fast``, the fast engine is one more column (``fast``) beside the backends.
     """
     out: dict[str, MethodComparison] = {}
-    S = len(samples)
     table = programs()
     # (S,) where every arm moves itself
     supported = np.asarray(self_supporting(samples).all(axis=1), bool)
-    for method in methods or tuple(table):
-        build, combine = table[method]
-        kind = build(samples[0])[0].kind
-        names = [s for s in (solvers or installed_solvers(kind)) if s in installed_solvers(kind)]
-        mc = MethodComparison(method, kind)
-        # a per-arm method is infeasible where an arm cannot move itself, whatever its
-        # program says (`Method.evaluate`): the backends answer the same question there
-        skip: np.ndarray = ~supported if method in METHODS and METHODS[method].per_arm \
-            else np.zeros(S, bool)
-        progs = [None if skip[s] else build(samples[s]) for s in range(S)]
-        for name in names:
-            vals = np.full(S, np.nan)
-            t0 = perf_counter()
-            for s, ps in enumerate(progs):
-                if ps is not None:
-                    vals[s] = _combine([_value(p, name) for p in ps], combine)
-            mc.values[name], mc.seconds[name] = vals, perf_counter() - t0
-        out[method] = mc
+    chosen = methods or tuple(table)
+    with progress_bar(len(chosen), "methods", enabled=False) as done:  # the CLI reports it
+        for method in chosen:
+            out[method] = _compare_one(samples, method, table[method], solvers, supported)
+            done(1)
     if fast:
         _add_fast_engine(samples, out)
     for m, mc in out.items():  # a closed form is the reference of its LPs

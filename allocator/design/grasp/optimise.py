@@ -46,6 +46,7 @@ from ...arms.states import build_samples, load_arms
 from ...errors import AllocatorError, SolverFailed
 from ...methods.nlp import ACCEPTED, FEAS_TOL
 from ...programs.closed_form import DEFAULT_RULE
+from ...progress import progress_bar
 from ...sample import Samples
 from ...scene.scenario import Scenario
 from ...scene.trajectory import object_motion
@@ -157,9 +158,13 @@ def grid_search(scenario: Scenario, design: GraspDesign, points: int = 5,
     t0 = perf_counter()
     axes = [np.linspace(a, b, points) for a, b in zip(lo, hi, strict=True)]
     grid = np.array(list(itertools.product(*axes)))
-    evals = [evaluate_grasp(scenario, design, z, rule=rule, metrics=metrics, solver=solver,
-                            limit_margin=limit_margin, max_condition=max_condition)
-             for z in grid]
+    evals = []
+    with progress_bar(len(grid), "grasp grid", enabled=False) as tick:  # the CLI reports it
+        for z in grid:
+            evals.append(evaluate_grasp(scenario, design, z, rule=rule, metrics=metrics,
+                                        solver=solver, limit_margin=limit_margin,
+                                        max_condition=max_condition))
+            tick(1)
     return GridResult(grid, np.array([e.value("lambda") if "lambda" in metrics else np.nan
                                       for e in evals]),
                       np.array([e.value("K1") if "K1" in metrics else np.nan for e in evals]),
@@ -291,12 +296,16 @@ def optimise_grasps(scenario: Scenario, arms: tuple[str, ...] | None = None,
             break
         K *= 2
         candidates = [(f"refined@{K}", z), ("scenario", z_before)]
-    check = evaluate_grasp(sc, design, z, seeds, rule=rule, solver=solver)
-    before = evaluate_grasp(sc, design, z_before, rule=rule, solver=solver).value(metric)
-    grid_at = -math.inf
-    if grid is not None:
-        grid_at = (grid.best(metric)[1] if K == per_cycle else
-                   evaluate_grasp(sc, design, grid.best(metric)[0], **opts).value(metric))
+    with progress_bar(3, "final checks", enabled=False) as tick:
+        check = evaluate_grasp(sc, design, z, seeds, rule=rule, solver=solver)
+        tick(1)
+        before = evaluate_grasp(sc, design, z_before, rule=rule, solver=solver).value(metric)
+        tick(1)
+        grid_at = -math.inf
+        if grid is not None:
+            grid_at = (grid.best(metric)[1] if K == per_cycle else
+                       evaluate_grasp(sc, design, grid.best(metric)[0], **opts).value(metric))
+        tick(1)
     return GraspResult(
         metric, rule, design, design.labels(), z_before, z, value, check.value(metric), before,
         {m: full_b.value(m) for m in METRICS}, {m: full_a.value(m) for m in METRICS},
@@ -315,13 +324,19 @@ def _solve_round(sc: Scenario, design: GraspDesign, candidates: list[tuple[str, 
     lo, hi = design.bounds()
     free = tuple(e.arm for e in design.edges)
     fixed = [i for i in range(len(sc.arms)) if i not in free]
-    block = sample_block(sc, free, metric, rule, backend, opts["limit_margin"],
-                         opts["max_condition"])
+    with progress_bar(1, "building the grasp NLP's samples", enabled=False) as tick:
+        block = sample_block(sc, free, metric, rule, backend, opts["limit_margin"],
+                             opts["max_condition"])
+        tick(1)
     motion = object_motion(sc.trajectory)
     K = motion.t.size
     nx = block.lbx.size
     z_s, X, lam = cs.MX.sym("z", design.n), cs.MX.sym("X", nx, K), cs.MX.sym("lam")
-    evals = [evaluate_grasp(sc, design, z0, **opts) for _, z0 in candidates]
+    evals = []
+    with progress_bar(len(candidates), "grasp starts checked", enabled=False) as tick:
+        for _, z0 in candidates:
+            evals.append(evaluate_grasp(sc, design, z0, **opts))
+            tick(1)
     ok = [e for e in evals if not e.error]
     if not ok:  # no start the numeric pipeline accepts: try without the margins
         ok = [e for e in (evaluate_grasp(sc, design, z0, rule=rule, solver=solver)
@@ -332,27 +347,33 @@ def _solve_round(sc: Scenario, design: GraspDesign, candidates: list[tuple[str, 
     first = ok[0].samples
     if first is None:
         raise AllocatorError("internal: an accepted evaluation without samples")
-    G = block.fn.map(K)(X, cs.repmat(lam, 1, K), cs.repmat(design.symbolic_grasps(sc, z_s), 1, K),
-                        motion_parameters(motion), object_wrenches(sc, motion).T,
-                        fixed_parameters(first, fixed))
-    nlp: dict[str, Any] = {"x": cs.vertcat(z_s, cs.vec(X), lam), "f": -lam, "g": cs.vec(G)}
-    ipopt = cs.nlpsol("grasp", "ipopt", nlp, IPOPT_OPTIONS)
+    with progress_bar(1, "building the grasp NLP", enabled=False) as tick:
+        G = block.fn.map(K)(X, cs.repmat(lam, 1, K),
+                            cs.repmat(design.symbolic_grasps(sc, z_s), 1, K),
+                            motion_parameters(motion), object_wrenches(sc, motion).T,
+                            fixed_parameters(first, fixed))
+        nlp: dict[str, Any] = {"x": cs.vertcat(z_s, cs.vec(X), lam), "f": -lam,
+                               "g": cs.vec(G)}
+        ipopt = cs.nlpsol("grasp", "ipopt", nlp, IPOPT_OPTIONS)
+        tick(1)
     lbx = np.concatenate([lo, np.tile(block.lbx, K), [0.0 if metric == "lambda" else -np.inf]])
     ubx = np.concatenate([hi, np.tile(block.ubx, K), [np.inf]])
     lbg, ubg = np.tile(block.lbg, K), np.tile(block.ubg, K)
     records, best = [], None
-    for (name, z0), ev in zip(candidates, evals, strict=True):
-        v0 = ev.value(metric)
-        # a start the numeric pipeline cannot follow starts IPOPT infeasible, from the
-        # joint states of the first start that it can follow
-        x0 = _start_point(ev if np.isfinite(v0) else ok[0], free, metric, rule, solver, z0)
-        t0 = perf_counter()
-        x, status, viol = run_ipopt(ipopt, x0, lbx, ubx, lbg, ubg)
-        value = float(x[-1]) if status in ACCEPTED and viol <= FEAS_TOL else math.nan
-        records.append(StartRecord(name, z0, v0, x[:design.n], value, status,
-                                   perf_counter() - t0, K))
-        if np.isfinite(value) and (best is None or value > best[0]):
-            best = (value, x)
+    with progress_bar(len(candidates), "IPOPT starts", enabled=False) as tick:
+        for (name, z0), ev in zip(candidates, evals, strict=True):
+            v0 = ev.value(metric)
+            # a start the numeric pipeline cannot follow starts IPOPT infeasible, from the
+            # joint states of the first start that it can follow
+            x0 = _start_point(ev if np.isfinite(v0) else ok[0], free, metric, rule, solver, z0)
+            t0 = perf_counter()
+            x, status, viol = run_ipopt(ipopt, x0, lbx, ubx, lbg, ubg)
+            value = float(x[-1]) if status in ACCEPTED and viol <= FEAS_TOL else math.nan
+            records.append(StartRecord(name, z0, v0, x[:design.n], value, status,
+                                       perf_counter() - t0, K))
+            if np.isfinite(value) and (best is None or value > best[0]):
+                best = (value, x)
+            tick(1)
     if best is None:
         raise SolverFailed("ipopt", records[0].status, nlp, "grasp design: no start reached "
                            "a feasible optimum (" + ", ".join(r.status for r in records) + ")")
