@@ -108,8 +108,12 @@ class ProgressLines:
 @contextmanager
 def progress_bar(total: int, desc: str = "", enabled: bool = True,
                  stream: IO[str] | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> Iterator[Tick]:
+                 clock: Callable[[], float] = time.monotonic,
+                 phases: bool = False) -> Iterator[Tick]:
     """Yield ``tick(n)``, which advances a progress display of ``total`` steps by n.
+
+    ``phases``: the steps are phases of unequal length (a search, its checks, …): counted,
+    but no time left is estimated from them.
 
     On ``stream`` (default: stderr): a tqdm bar if :func:`bar_wanted`, removed
     when the block ends (also on an exception or Ctrl-C, so it never mixes with
@@ -119,7 +123,7 @@ def progress_bar(total: int, desc: str = "", enabled: bool = True,
     stream = sys.stderr if stream is None else stream
     act = _ACTIVE.get()
     if act is not None:
-        with act.stage(total, desc) as tick:
+        with act.stage(total, desc, phases) as tick:
             yield tick
         return
     if not enabled:
@@ -151,9 +155,10 @@ def every_seconds() -> float:
 class _Stage:
     """One counting loop inside an activity: what it counts, how far it is."""
 
-    def __init__(self, total: int, desc: str, clock: Callable[[], float]) -> None:
+    def __init__(self, total: int, desc: str, clock: Callable[[], float],
+                 phases: bool = False) -> None:
         self.total, self.desc, self.done = max(int(total), 1), desc, 0
-        self.start = clock()
+        self.start, self.phases = clock(), phases
 
     def tick(self, n: int = 1) -> None:
         self.done = min(self.done + n, self.total)
@@ -183,9 +188,9 @@ class Activity:
         self._lock = threading.Lock()
 
     @contextmanager
-    def stage(self, total: int, desc: str) -> Iterator[Tick]:
-        """A counting loop of ``total`` steps; yields its ``tick(n)``."""
-        st = _Stage(total, desc, self.clock)
+    def stage(self, total: int, desc: str, phases: bool = False) -> Iterator[Tick]:
+        """A counting loop of ``total`` steps (``phases``: of unequal length); its ``tick(n)``."""
+        st = _Stage(total, desc, self.clock, phases)
         self.stages.append(st)
         self.counted = True
         try:
@@ -199,7 +204,8 @@ class Activity:
 
         Every loop counting now, outermost first (``grasp candidates 40 % (10/25), about
         12 s left › arm states 50 % (48/96)``): a loop inside another restarts at 0 for
-        each step of the outer one, so the estimate is the outermost's that has counted.
+        each step of the outer one, so the estimate is the outermost's that has counted
+        (and whose steps are not phases of unequal length).
         """
         now = self.clock()
         elapsed = now - self.start  # [s]
@@ -207,13 +213,17 @@ class Activity:
         stages = list(self.stages)
         if not stages:
             return f"{head}working, {elapsed:.0f} s"
-        timed = next((st for st in stages if st.done), stages[-1])
+        timed = next((st for st in stages if st.done and not st.phases),
+                     next((st for st in reversed(stages) if not st.phases), stages[-1]))
         parts = []
         for st in stages:
             what = f"{st.desc} " if st.desc else ""
             part = f"{what}{100 * st.done // st.total} % ({st.done}/{st.total})"
             if st is timed:
                 part += f", {elapsed:.0f} s"
+                if st.phases:
+                    parts.append(part)
+                    continue
                 spent = now - st.start  # [s] in this loop
                 left = spent * (st.total - st.done) / st.done if st.done else float("nan")
                 if st.done < st.total and left == left:

@@ -287,3 +287,22 @@ def test_simulate_clips_to_the_range_at_the_simulated_speed(paper):
     assert np.max(sim.feedforward_utilisation) > np.max(plain.feedforward_utilisation) * 1.05
     far = simulate(_arms(short, no_load_speed=1e4), "lambda_opt", 1.0, rate=20.0, step=0.005)
     np.testing.assert_allclose(far.position_error, plain.position_error, rtol=1e-3, atol=1e-9)
+
+
+def test_min_time_holds_a_torque_speed_line_and_takes_longer():
+    from allocator.design.min_time import lambda_series, min_time
+    from allocator.design.path import path_dynamics
+
+    line = load_scenario(PROBLEMS / "paper_omx4_line.toml")
+    servo = _arms(line, no_load_speed=4.8)  # [rad/s] the servo's, binding on this line
+    plain = min_time(line, intervals=40)
+    slow = min_time(servo, intervals=40)
+    assert slow.duration > 1.2 * plain.duration  # the line costs time
+    assert slow.study_min >= 1 - 1e-6  # the written law's study, drives read at its speeds
+    # at the grid points, independently: the law's own speeds, the drives' exact bounds
+    dyn = path_dynamics(servo, slow.law.s)
+    u = np.append(slow.law.u, slow.law.u[-1])
+    samples = dyn.samples(slow.law.sd, u)
+    assert samples.tau_centre  # written for the speed line
+    lam = lambda_series(samples)
+    assert np.nanmin(lam[1:-1]) >= 1 - 1e-6

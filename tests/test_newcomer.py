@@ -67,6 +67,13 @@ def test_nested_loops_show_every_count_and_the_outer_estimate():
             assert act.line() == ("design: grasp grid 40 % (10/25), 10 s, about 15 s left"
                                   " › arm states 50 % (48/96)")
         assert act.line() == "design: grasp grid 40 % (10/25), 10 s, about 15 s left"
+    with act.stage(3, "design (search, checks)", phases=True) as phase:
+        phase(1)  # phases of unequal length: counted, no estimate from them
+        with act.stage(4, "IPOPT starts") as inner:
+            now[0] = 14.0
+            inner(1)
+            assert act.line() == ("design: design (search, checks) 33 % (1/3) › "
+                                  "IPOPT starts 25 % (1/4), 14 s, about 12 s left")
 
 
 def test_library_loops_report_to_the_commands_activity():

@@ -352,13 +352,20 @@ def design(scenario: Scenario, goal: str, metric: str = "lambda", out: Path | st
         labels = " or ".join(METRICS[m] for m in g.metrics)
         raise AllocatorError(f"{goal} design maximises {labels}; use metric '{g.metrics[0]}'")
     _check_loaded(scenario)
+    from ..progress import progress_bar
+
     t0 = perf_counter()
-    details = g.run(scenario, metric, rule, options)
-    extra, rows_extra = g.summary(scenario, details, metric, rule, check)
-    suffix = "" if metric == "lambda" else f"_{metric}"
-    after = dataclasses.replace(g.after(scenario, details), name=f"{scenario.name}_{goal}{suffix}",
-                                path="")
-    rows, numbers = compare_scenarios(scenario, after, rule)
+    with progress_bar(3, f"{goal} design (search, its checks, before/after)",
+                      enabled=False, phases=True) as phase:  # the CLI reports it, nested loops beside it
+        details = g.run(scenario, metric, rule, options)
+        phase(1)
+        extra, rows_extra = g.summary(scenario, details, metric, rule, check)
+        phase(1)
+        suffix = "" if metric == "lambda" else f"_{metric}"
+        after = dataclasses.replace(g.after(scenario, details),
+                                    name=f"{scenario.name}_{goal}{suffix}", path="")
+        rows, numbers = compare_scenarios(scenario, after, rule)
+        phase(1)
     numbers |= {"goal": goal, "metric": metric, "rule": rule, "details": extra}
     result = DesignResult(goal, metric, scenario, after, rows + tuple(rows_extra), numbers,
                           details, perf_counter() - t0)

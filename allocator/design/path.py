@@ -40,12 +40,6 @@ def path_dynamics(scenario: Scenario, s: np.ndarray,
         raise ScenarioError(scenario.path, "trajectory.angular_velocity",
                             "must be zero for a time law along a line's path")
     arms = arms or load_arms(scenario)
-    for k, arm in enumerate(arms):
-        if not arm.drive.speed_free:  # a bound in ṡ, not in ṡ²: the LPs in (s̈, ṡ²) lose it
-            raise ScenarioError(scenario.path, f"arms[{k}].torque_speed",
-                                f"arm '{arm.name}': a time law along the path (design --goal "
-                                f"min-time) does not take torque that falls with speed yet; "
-                                f"remove torque_speed, or use --goal period")
     pp = path_points(tr, np.asarray(s, float))
     P, d, rows = pp.s.size, scenario.d, task_rows(scenario)
     motion = ObjectMotion(pp.s, pp.position, pp.rotation, pp.d1, pp.d2, pp.omega1, pp.omega2)

@@ -304,7 +304,8 @@ def shortest_period_nlp(scenario: Scenario, metric: str = "lambda", per_cycle: i
     """
     from ..progress import progress_bar
 
-    with progress_bar(4, "CasADi period (start, NLP, IPOPT, check)", enabled=False) as tick:
+    with progress_bar(4, "CasADi period (start, NLP, IPOPT, check)", enabled=False,
+                      phases=True) as tick:
         return _period_nlp(scenario, metric, per_cycle, rule, start_period, backend, solver,
                            tick)
 

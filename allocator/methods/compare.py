@@ -204,7 +204,8 @@ def compare(samples: Samples, methods: tuple[str, ...] | None = None,
     # (S,) where every arm moves itself
     supported = np.asarray(self_supporting(samples).all(axis=1), bool)
     chosen = methods or tuple(table)
-    with progress_bar(len(chosen), "methods", enabled=False) as done:  # the CLI reports it
+    with progress_bar(len(chosen), "methods", enabled=False,
+                      phases=True) as done:  # the CLI reports it
         for method in chosen:
             out[method] = _compare_one(samples, method, table[method], solvers, supported)
             done(1)

@@ -67,16 +67,27 @@ class PathDynamics:
     dq_ds: tuple[np.ndarray, ...] = ()
     ddq_ds: tuple[np.ndarray, ...] = ()
     velocity_max: tuple[np.ndarray, ...] = ()  # per arm (n_i,) [rad/s], |q̇| = |q′| ṡ
-    drives: tuple[Drive, ...] = ()  # per arm, its torque range (`allocator.drives`), speed-free;
-    # empty: ±tau_max
+    drives: tuple[Drive, ...] = ()  # per arm, its torque range (`allocator.drives`); empty:
+    # ±tau_max
+    speed: np.ndarray | None = None  # (K + 1,) ṡ [per s] at which a torque–speed line is
+    # read (q̇ = q′ ṡ); None: at rest
 
     def torque_range(self, limit_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-        """(lower, upper) [N·m] of every joint, stacked (Σn_i,), times ``limit_scale``."""
-        if self.drives:
+        """(lower, upper) [N·m] of every joint, times ``limit_scale``.
+
+        Stacked (Σn_i,); (K + 1, Σn_i) per grid point where a drive's torque falls with
+        speed, read at ``speed`` (`allocator.drives.Drive.bounds`).
+        """
+        if not self.drives:
+            tmax = np.concatenate(self.tau_max) * limit_scale
+            return -tmax, tmax
+        if self.speed is None or all(d.speed_free for d in self.drives):
             return (np.concatenate([d.lower for d in self.drives]) * limit_scale,
                     np.concatenate([d.upper for d in self.drives]) * limit_scale)
-        tmax = np.concatenate(self.tau_max) * limit_scale
-        return -tmax, tmax
+        sd = np.asarray(self.speed, float)[:, None]
+        parts = [d.bounds(q1 * sd) for d, q1 in zip(self.drives, self.dq_ds, strict=True)]
+        return (np.concatenate([lo for lo, _ in parts], axis=1) * limit_scale,
+                np.concatenate([up for _, up in parts], axis=1) * limit_scale)
 
     @property
     def speed_cap(self) -> np.ndarray:
@@ -135,7 +146,8 @@ class PathDynamics:
                       wrench_object=wrench, grasp_offsets=self.grasp_offsets[idx],
                       jacobians=tuple(J[idx] for J in self.jacobians), tau_bias=bias,
                       tau_max=tuple(t * limit_scale for t in self.tau_max),
-                      arm_names=self.arm_names)
+                      arm_names=self.arm_names,
+                      dq=tuple(q1[idx] * sd for q1 in self.dq_ds) if self.dq_ds else ())
         if not self.drives:
             return raw
         return with_drives(raw, [Drive(lower=d.lower * limit_scale, upper=d.upper * limit_scale,
@@ -215,6 +227,8 @@ def stage_arrays(dyn: PathDynamics, limit_scale: float = 1.0) -> StageArrays:
             A[:, row:row + nj[i], hcol.start + i * d:hcol.start + (i + 1) * d] = \
                 Ji[pts].transpose(0, 2, 1)
             row += nj[i]
-        hi[:, trow:trow + J] = upper - tg[pts]
-        lo[:, trow:trow + J] = lower - tg[pts]
+        up = upper[pts] if upper.ndim == 2 else upper  # per point: read at `speed`
+        low = lower[pts] if lower.ndim == 2 else lower
+        hi[:, trow:trow + J] = up - tg[pts]
+        lo[:, trow:trow + J] = low - tg[pts]
     return StageArrays(A, lo, hi, step)

@@ -296,7 +296,7 @@ def optimise_grasps(scenario: Scenario, arms: tuple[str, ...] | None = None,
             break
         K *= 2
         candidates = [(f"refined@{K}", z), ("scenario", z_before)]
-    with progress_bar(3, "final checks", enabled=False) as tick:
+    with progress_bar(3, "final checks", enabled=False, phases=True) as tick:
         check = evaluate_grasp(sc, design, z, seeds, rule=rule, solver=solver)
         tick(1)
         before = evaluate_grasp(sc, design, z_before, rule=rule, solver=solver).value(metric)
