@@ -355,8 +355,9 @@ def design(scenario: Scenario, goal: str, metric: str = "lambda", out: Path | st
     from ..progress import progress_bar
 
     t0 = perf_counter()
+    # the CLI reports it, the loops inside beside it
     with progress_bar(3, f"{goal} design (search, its checks, before/after)",
-                      enabled=False, phases=True) as phase:  # the CLI reports it, nested loops beside it
+                      enabled=False, phases=True) as phase:
         details = g.run(scenario, metric, rule, options)
         phase(1)
         extra, rows_extra = g.summary(scenario, details, metric, rule, check)
