@@ -217,7 +217,8 @@ def run_study(scenario: Scenario, rate: float | None = None, *,
     if samples is not None:
         chunks: Iterable[Samples] = [samples]
     elif engine == "fast" and _sample_total(scenario, rate) > STREAM_CHUNK:
-        chunks = iter_samples(scenario, rate, chunk=STREAM_CHUNK, progress=progress)
+        chunks = iter_samples(scenario, rate, chunk=min(STREAM_PIECE, STREAM_CHUNK),
+                              progress=progress)
     else:
         chunks = [build_samples(scenario, rate, progress=progress, engine=engine)]
     joined = _Joined()
@@ -253,7 +254,8 @@ def run_study(scenario: Scenario, rate: float | None = None, *,
     t = np.concatenate([s.t for s in support])
     metrics_found = tuple(n for n in columns if is_metric(n))
     columns.update({k: v for k, v in status_columns(columns).items() if k not in columns})
-    failure = None if failures[0] is None else failure_summary(_joined_failures(failures))
+    failure = None if failures[0] is None else \
+        failure_summary(_joined_failures(failures, columns, t))
     return StudyResult(scenario=scenario.name, t=t, columns=columns, metrics=metrics_found,
                        samples=kept if joined.chunks == 1 else None, failure=failure,
                        clearance=Clearance.join(clear).summary() if clear else None,
@@ -340,8 +342,10 @@ def _clearance_columns(clear: Clearance, columns: Columns) -> Columns:
     return out
 
 
-STREAM_CHUNK = CHUNK  # samples per chunk of a streamed study (`arms.stream.CHUNK`): memory
-# is bounded by it
+STREAM_CHUNK = CHUNK  # a study of more samples streams (`arms.stream.CHUNK`); one of at most
+# this many keeps its samples (`StudyResult.samples`)
+STREAM_PIECE = 2_000  # samples a streamed study computes at once: its working memory beside
+# its output columns (bench/bench_memory.py --cli)
 
 
 def _sample_total(scenario: Scenario, rate: float | None) -> int:
@@ -386,29 +390,19 @@ class _Joined:
 def _slim(study: Any) -> Any:
     """A chunk's failure study, kept only as its summary needs it (`failure_summary`).
 
-    Its λ and certificate columns, reasons and statuses; not the survivors' wrenches and
-    certifications, which are per sample and per arm and are not summarised.
+    Its reasons and statuses; not its columns, which the study's own columns hold (and
+    `_joined_failures` takes back), nor the survivors' wrenches and certifications, which
+    are per sample and per arm and are not summarised.
     """
     if study is None:
         return None
-    keep = {n: v for n, v in study.columns.items() if n.startswith(("lambda_", "certified_"))}
-    return dataclasses.replace(study, columns=keep, certifications={}, wrenches={})
+    names = {n: np.zeros(0) for n in study.columns if n.startswith(("lambda_", "certified_"))}
+    return dataclasses.replace(study, columns=names, certifications={}, wrenches={}, status={})
 
 
-def _concatenate(parts: list[Columns]) -> Columns:
-    """The columns of consecutive chunks, joined (one chunk: as it is)."""
-    if len(parts) == 1:
-        return parts[0]
-    return {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
-
-
-def _joined_failures(parts: list[Any]) -> Any:
-    """The failure studies of consecutive chunks, as one (for its summary)."""
-    if len(parts) == 1:
-        return parts[0]
-    first = parts[0]
-    return dataclasses.replace(first, t=np.concatenate([p.t for p in parts]),
-                               columns=_concatenate([p.columns for p in parts]))
+def _joined_failures(parts: list[Any], columns: Columns, t: np.ndarray) -> Any:
+    """The failure studies of consecutive chunks as one, its columns the study's."""
+    return dataclasses.replace(parts[0], t=t, columns={n: columns[n] for n in parts[0].columns})
 
 
 def status_columns(columns: Columns) -> Columns:

@@ -1,7 +1,14 @@
-"""Peak memory: the full paper study at 1 kHz (10,001 samples), and a sweep's client.
+"""Peak memory: the full paper study at 1 kHz (10,001 samples), a sweep's client, the CLI.
 
     python bench/bench_memory.py [--rate 1000]
     python bench/bench_memory.py --sweep [--points 2000 20000 100000]
+    python bench/bench_memory.py --cli [--rates 10 1999.9 19999]
+
+``--cli`` (bench/results/memory_cli.json): the user's command itself, ``allocator study
+paper_omx4 --rate R --out <tmp>`` in a fresh process for each rate (19,999 Hz: 199,991
+samples, every method and the single failures, the files written), its peak resident set
+size (``VmHWM`` of the child, by ``resource.getrusage(RUSAGE_CHILDREN)``) and wall time;
+the growth per 10⁵ samples between the first and the last rate.
 
 Each measurement runs in a fresh subprocess and reports its peak resident set size
 (``resource.getrusage(RUSAGE_SELF).ru_maxrss``):
@@ -32,7 +39,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from common import HERE, save
+from common import HERE, PAPER, save
 
 CHILD = r"""
 import json, pickle, resource, sys, tracemalloc
@@ -142,13 +149,52 @@ def run(mode: str, rate: float, path: str) -> dict:
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
+def cli_memory(rates: list[float]) -> dict:
+    """Peak RSS [MB] and wall time [s] of `allocator study` at each rate, a process each."""
+    import time
+
+    runs = []
+    for rate in rates:
+        with tempfile.TemporaryDirectory() as tmp:
+            code = ("import resource, subprocess, sys, json, time; t0 = time.perf_counter(); "
+                    "subprocess.run(sys.argv[1:], check=True, stdout=subprocess.DEVNULL, "
+                    "stderr=subprocess.DEVNULL); print(json.dumps({'seconds': "
+                    "time.perf_counter() - t0, 'maxrss_mb': resource.getrusage("
+                    "resource.RUSAGE_CHILDREN).ru_maxrss / 1024}))")
+            t0 = time.perf_counter()
+            res = subprocess.run([sys.executable, "-c", code, sys.executable, "-m",
+                                  "allocator.cli", "study", str(PAPER), "--rate",
+                                  f"{rate:g}", "--out", str(Path(tmp) / "out")],
+                                 check=True, capture_output=True, text=True)
+            r = json.loads(res.stdout.strip().splitlines()[-1])
+            with open(Path(tmp) / "out" / "summary.json") as f:
+                r["samples"] = json.load(f)["n_samples"]
+            r["rate_hz"] = rate
+            runs.append(r)
+            print(f"  {rate:9g} Hz: {r['samples']:7,d} samples, peak {r['maxrss_mb']:.0f} MB, "
+                  f"{r['seconds']:.1f} s (wall {time.perf_counter() - t0:.1f} s)")
+    lo, hi = runs[0], runs[-1]
+    per = 1e5 / max(hi["samples"] - lo["samples"], 1)
+    return {"runs": runs, "largest": hi,
+            "growth_mb_per_1e5_samples": (hi["maxrss_mb"] - lo["maxrss_mb"]) * per}
+
+
 def main() -> None:
     """Run and print the measurements."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rate", type=float, default=1000.0)
     ap.add_argument("--sweep", action="store_true", help="the memory of a sweep's client")
     ap.add_argument("--points", type=int, nargs="+", default=[2000, 20000, 100000])
+    ap.add_argument("--cli", action="store_true", help="`allocator study` itself, per rate")
+    ap.add_argument("--rates", type=float, nargs="+", default=[10.0, 1999.9, 19999.0])
     args = ap.parse_args()
+    if args.cli:
+        res = cli_memory(args.rates)
+        print(f"largest: {res['largest']['samples']:,d} samples, peak "
+              f"{res['largest']['maxrss_mb']:.0f} MB; "
+              f"{res['growth_mb_per_1e5_samples']:+.0f} MB per 10^5 samples")
+        print(f"written {save('memory_cli', {'rates': args.rates, **res})}")
+        return
     if args.sweep:
         res = sweep_memory(args.points)
         for where, r in res.items():

@@ -70,6 +70,7 @@ RUNS: tuple[Run, ...] = (
     Run("bench_memory.py", (), ("--rate", "50"), ("memory",)),
     Run("bench_memory.py", ("--sweep",), ("--sweep", "--points", "500", "2000"),
         ("memory_sweep",)),
+    Run("bench_memory.py", ("--cli",), ("--cli", "--rates", "10", "200"), ("memory_cli",)),
     Run("bench_min_time.py", ("--repeats", "7", "--intervals", "100"),
         ("--repeats", "1", "--intervals", "20"), ("min_time",)),
     Run("bench_casadi.py", ("--repeats", "7"), ("--repeats", "1", "--programs", "5"), ("casadi",)),

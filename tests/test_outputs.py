@@ -275,3 +275,21 @@ def test_build_samples_progress_changes_nothing_but_stderr(short_paper, monkeypa
     for a, b in zip((*quiet.tau_bias, *quiet.jacobians), (*shown.tau_bias, *shown.jacobians),
                     strict=True):
         assert a.tobytes() == b.tobytes()
+
+
+def test_a_long_series_is_drawn_by_its_envelope_extremes_and_gaps_kept():
+    from allocator.report.plots import envelope
+
+    rng = np.random.default_rng(5)
+    t = np.arange(200_001) / 1e4
+    y = np.cumsum(rng.normal(size=t.size))
+    y[1234:1300] = np.nan  # a gap
+    te, ye = envelope(t, y, buckets=500)
+    assert te.size <= 2 * 500 + 2 and np.all(np.diff(te) >= 0)
+    assert np.nanmin(ye) == np.nanmin(y) and np.nanmax(ye) == np.nanmax(y)
+    gap = np.flatnonzero(np.isnan(ye))
+    assert gap.size >= 1 and np.all((te[gap] >= t[1234]) & (te[gap] < t[1300]))
+    for k in np.flatnonzero(~np.isnan(ye)):  # every point drawn is a sample
+        assert y[int(round(te[k] * 1e4))] == ye[k]
+    short_t, short_y = envelope(t[:800], y[:800], buckets=500)
+    assert short_t is not None and np.array_equal(short_y, y[:800], equal_nan=True)

@@ -48,6 +48,7 @@ from ..scene.time_law import law_times
 from ..solvers.ipopt import MIN_TIME_OPTIONS
 from ..solvers.warm import LPArrays, make_engine
 from .path import path_dynamics, path_grid
+from .speed_law import solve_drive_law
 
 X_CAP = 1e8  # upper bound on ṡ² [per s²] where nothing limits the speed
 STUDY_TOL = 1e-6  # the written scenario's study must have λ* ≥ 1 − this
@@ -494,65 +495,6 @@ def solve_law(dyn: PathDynamics, metric: str = "lambda", rule: str = DEFAULT_RUL
     return transcription(dyn, free, True, margin), free
 
 
-DRIVE_STEPS = 16  # solves of the torque–speed search (`solve_drive_law`) after the first
-DRIVE_TOL = 1e-3  # its bracket on the speed cap c, relative
-
-
-def solve_drive_law(dyn: PathDynamics, metric: str = "lambda", rule: str = DEFAULT_RULE,
-                    margin: float = 1.0) -> tuple[TimeLaw, TimeLaw | None]:
-    """`solve_law` where a drive's torque falls with speed (else `solve_law` itself).
-
-    The LPs in (s̈, ṡ²) cannot state a bound in ṡ. It is read at a speed profile ṡ_ref
-    instead (``PathDynamics.speed``). A law whose speed stays at or below ṡ_ref holds the
-    true bounds, which are looser at its own lower speeds. With ṡ_fast the law with the
-    bounds at rest (the fastest: every bound read at a speed is tighter), the profiles
-    tried are ṡ_ref = min(ṡ_fast, c): a law is below ṡ_fast everywhere, so it holds where
-    it stays below the cap c. A cap too low gives a law too fast for it, one too high may
-    read bounds that cannot carry the path; between, the law holds. Bisection on c finds
-    such a cap, then the lowest it can, to `DRIVE_TOL`; the law of the lowest is returned.
-
-    K1's search reads the bounds at each candidate's own speed (`PathDynamics.samples`):
-    exact, so it is `solve_law` itself.
-
-    Raises:
-        Infeasible: no cap gives a law that holds the drives' bounds.
-    """
-    if metric == "K1" or not dyn.drives or all(d.speed_free for d in dyn.drives):
-        return solve_law(dyn, metric, rule, margin)
-    fast, _ = solve_law(dataclasses.replace(dyn, speed=None), metric, rule, margin)
-
-    def attempt(c: float) -> tuple[str, tuple[TimeLaw, TimeLaw | None] | None]:
-        ref = np.minimum(fast.sd, c)
-        try:
-            got = solve_law(dataclasses.replace(dyn, speed=ref), metric, rule, margin)
-        except (Infeasible, SolverFailed):
-            return "cannot carry", None  # the bounds read this fast cannot carry the path
-        holds = np.all(got[0].sd <= ref * (1 + 1e-9) + 1e-12)
-        return ("holds", got) if holds else ("too fast", None)
-
-    lo, top = 0.0, float(fast.sd.max())  # lo: a cap whose law is too fast for it
-    held: tuple[float, tuple[TimeLaw, TimeLaw | None]] | None = None
-    word, got = attempt(top)
-    if got is not None:
-        held = (top, got)
-    for _ in range(DRIVE_STEPS):
-        hi = held[0] if held is not None else top
-        if held is not None and hi - lo <= DRIVE_TOL * hi:
-            break
-        mid = 0.5 * (lo + hi)
-        word, got = attempt(mid)
-        if got is not None:
-            held = (mid, got)
-        elif word == "too fast" or held is not None:
-            lo = mid
-        else:
-            top = mid  # cannot carry: lower the caps still to try
-    if held is None:
-        raise Infeasible("P6 with torque that falls with speed: no speed cap gives a law "
-                         "that holds the drives' bounds")
-    return held[1]
-
-
 def _next_scale(tried: list[tuple[float, float]]) -> float:
     """The next torque-limit scale: regula falsi on (study min − 1) toward + MARGIN_TARGET / 2."""
     goal = MARGIN_TARGET / 2
@@ -601,7 +543,7 @@ def min_time(scenario: Scenario, metric: str = "lambda", intervals: int = 200,
     v_limits, scale_v, speed_steps = dyn.velocity_max, 1.0, 0
     for _ in range(MAX_MARGIN_STEPS + MAX_SPEED_STEPS + 1):
         try:
-            law, free = solve_drive_law(dyn, metric, rule, scale)
+            law, free = solve_drive_law(solve_law, dyn, metric, rule, scale)
         except Infeasible:
             if scale == 1.0:
                 raise

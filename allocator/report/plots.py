@@ -17,11 +17,40 @@ MARKERS = ("o", "s", "^", "v", "D", "x", "+", "*")
 SERIES_STYLES = tuple(x for x in LINE_STYLES if x != "--")  # "--" is the line K = 1
 
 
+BUCKETS = 2000  # a figure's series above 2 × this many samples is drawn by its envelope
+
+
+def envelope(t: np.ndarray, y: np.ndarray, buckets: int = BUCKETS
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """(t, y) with at most ``2 · buckets`` points that draw the same picture.
+
+    A longer series is cut into ``buckets`` runs of consecutive samples; each keeps its
+    minimum, its maximum and its first NaN (a gap stays a gap), in time order. A figure a few thousand pixels wide shows no more, and the
+    extremes, where capability is lowest, are kept exactly.
+    """
+    t, y = np.asarray(t, float), np.asarray(y, float)
+    n = t.size
+    if n <= 2 * buckets:
+        return t, y
+    edges = np.linspace(0, n, buckets + 1).astype(int)
+    out_t, out_y = [], []
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        seg = y[a:b]
+        ok = ~np.isnan(seg)
+        keep = {a + int(np.nanargmin(seg)), a + int(np.nanargmax(seg))} if ok.any() else set()
+        if not ok.all():
+            keep.add(a + int(np.argmax(~ok)))  # its first NaN, in its place in time
+        for k in sorted(keep):
+            out_t.append(t[k])
+            out_y.append(y[k])
+    return np.array(out_t), np.array(out_y)
+
+
 def plot_capability(ax: Any, t: np.ndarray, series: dict[str, np.ndarray],
                     title: str = "") -> Any:
-    """K over time in the paper's Figure 4 form, with the line K = 1 marked."""
+    """K over time in the paper's Figure 4 form, with the line K = 1 marked (`envelope`)."""
     for k, (name, values) in enumerate(series.items()):
-        ax.plot(t, values, label=name, **PAPER_STYLE.get(
+        ax.plot(*envelope(t, values), label=name, **PAPER_STYLE.get(
             name, dict(lw=1.2, ls=SERIES_STYLES[k % len(SERIES_STYLES)])))
     ax.axhline(1.0, color="k", ls="--", lw=1.0, label="K = 1")
     ax.set_xlabel("time t [s]")
@@ -83,9 +112,10 @@ def plot_certificates(fig: Any, t: np.ndarray, columns: dict[str, np.ndarray],
                             hspace=0.12)
     ax, rax = fig.add_subplot(grid[0]), None
     rax = fig.add_subplot(grid[1], sharex=ax)
-    every = max(1, t.size // 12)
     for k, name in enumerate(methods):
-        ax.plot(t, columns[name], lw=1.2, ls=LINE_STYLES[k % len(LINE_STYLES)],
+        te, ye = envelope(t, columns[name])
+        every = max(1, te.size // 12)
+        ax.plot(te, ye, lw=1.2, ls=LINE_STYLES[k % len(LINE_STYLES)],
                 marker=MARKERS[k % len(MARKERS)], markevery=(k * every // max(1, len(methods)),
                                                               every), ms=4, label=name)
     ax.axhline(1.0, color="k", ls="--", lw=1.0, label="1")
@@ -95,7 +125,8 @@ def plot_certificates(fig: Any, t: np.ndarray, columns: dict[str, np.ndarray],
     ax.tick_params(labelbottom=False)
     states = np.array([certificate_states(columns, m) for m in methods])
     dt = float(t[1] - t[0]) if t.size > 1 else 1.0
-    rax.imshow(states, aspect="auto", interpolation="nearest", vmin=0, vmax=2,
+    stride = max(1, t.size // (2 * BUCKETS))  # the raster as Agg draws it: nearest columns
+    rax.imshow(states[:, ::stride], aspect="auto", interpolation="nearest", vmin=0, vmax=2,
                cmap=ListedColormap(CERT_COLOURS),
                extent=(float(t[0]) - dt / 2, float(t[-1]) + dt / 2, len(methods) - 0.5, -0.5))
     rax.set_yticks(range(len(methods)))
