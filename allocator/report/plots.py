@@ -25,8 +25,9 @@ def envelope(t: np.ndarray, y: np.ndarray, buckets: int = BUCKETS
     """(t, y) with at most ``2 · buckets`` points that draw the same picture.
 
     A longer series is cut into ``buckets`` runs of consecutive samples; each keeps its
-    minimum, its maximum and its first NaN (a gap stays a gap), in time order. A figure a few thousand pixels wide shows no more, and the
-    extremes, where capability is lowest, are kept exactly.
+    minimum, its maximum and its first NaN (a gap stays a gap), in time order. A figure a
+    few thousand pixels wide shows no more, and the extremes, where capability is lowest,
+    are kept exactly.
     """
     t, y = np.asarray(t, float), np.asarray(y, float)
     n = t.size
