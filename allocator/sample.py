@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .contacts import Contacts
+
 PLANAR_ROWS = (0, 2, 4)  # x, z, ω_y of a 6-D world-aligned twist or wrench
 
 
@@ -31,6 +33,8 @@ class Sample:
         t: time [s], for messages only.
         tau_centre, tau_scale: each (n_i,), as `Samples.tau_centre` and ``tau_scale`` at
             this instant, or empty.
+        contacts: the grasps' contacts at this instant (`allocator.contacts.Contacts`,
+            normals (N, 3)), or None: every grasp a weld.
     """
 
     wrench_object: np.ndarray
@@ -41,6 +45,7 @@ class Sample:
     t: float = 0.0
     tau_centre: tuple[np.ndarray, ...] = ()
     tau_scale: tuple[np.ndarray, ...] = ()
+    contacts: Contacts | None = None
 
     @property
     def d(self) -> int:
@@ -71,6 +76,8 @@ class Samples:
             torque range and its row scale σ [-], where `allocator.drives.with_drives` wrote
             the samples for ranges that are not symmetric constants (then ``tau_bias`` is
             (τ' − c)/σ and ``jacobians`` are J/σ); empty otherwise.
+        contacts: the grasps' contacts (`allocator.contacts.Contacts`), or None: every grasp
+            a weld.
     """
 
     t: np.ndarray
@@ -85,6 +92,7 @@ class Samples:
     ddq: tuple[np.ndarray, ...] = field(default=())
     tau_centre: tuple[np.ndarray, ...] = field(default=())
     tau_scale: tuple[np.ndarray, ...] = field(default=())
+    contacts: Contacts | None = None
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
@@ -109,6 +117,7 @@ class Samples:
             t=float(self.t[k]),
             tau_centre=tuple(c[k] for c in self.tau_centre),
             tau_scale=tuple(s[k] for s in self.tau_scale),
+            contacts=None if self.contacts is None else self.contacts.at(k),
         )
 
 

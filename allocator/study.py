@@ -106,15 +106,43 @@ def method_columns(samples: Samples, plan: StudyPlan, engine: str = "fast",
         columns = METHODS[m].study_columns
         if columns is not None:
             out.update(columns(samples))
+    slips = {m: certs[m].slip for m in plan.methods if certs[m].slip is not None}
     for m in plan.methods:
         c = certs[m]
         if c.status is not None and np.any(c.status != "ok"):  # its own outcome (P3′)
             out[f"status_{m}"] = c.status
+        if c.slip is not None:  # how many grasps its allocation would let slip
+            out[f"slips_{m}"] = c.slip.sum(axis=1).astype(float)
         out[f"certified_{m}"] = c.certified.astype(float)
         out[f"util_{m}"] = c.worst_utilisation
         out[f"residual_{m}"] = c.residual
     if plan.failure:
         out.update(failure_metrics(samples))
+    if slips:
+        out["contact_slips"] = slips  # type: ignore[assignment]  # taken out by run_study
+    return out
+
+
+def slip_summary(t: np.ndarray, slips: dict[str, np.ndarray],
+                 arm_names: tuple[str, ...]) -> dict[str, Any]:
+    """Per method, per arm where its allocation leaves the contact: samples and spans [s].
+
+    ``slips``: method → (S, N) bool (`Certification.slip`). Methods whose allocation keeps
+    every contact are left out; the spans are at most six, with how many more.
+    """
+    out: dict[str, Any] = {}
+    for m, slip in slips.items():
+        arms = {}
+        for i, name in enumerate(arm_names):
+            mask = slip[:, i]
+            if not mask.any():
+                continue
+            edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(int), [0]])))
+            spans = [[float(t[a]), float(t[b - 1])] for a, b in zip(edges[::2], edges[1::2])]
+            arms[name] = {"samples": int(mask.sum()), "spans_s": spans[:6],
+                          "more_spans": max(0, len(spans) - 6)}
+        if arms:
+            out[m] = arms
     return out
 
 
@@ -148,6 +176,7 @@ class StudyResult:
     failure: dict[str, Any] | None = None  # `methods.failure.failure_summary`, if computed
     clearance: dict[str, Any] | None = None  # `arms.collision.Clearance.summary`, if checked
     joint_speed: dict[str, Any] | None = None  # `arms.speed.JointSpeed.summary`, if over
+    contacts: dict[str, Any] | None = None  # `slip_summary`, where grasps can slip
 
     def summary(self) -> dict[str, dict[str, float | None]]:
         """{metric: {min, mean, max, t_at_min, infeasible, unbounded[, gap_not_reached]}}.
@@ -226,6 +255,8 @@ def run_study(scenario: Scenario, rate: float | None = None, *,
     failures: list[Any] = []
     clear: list[Clearance] = []
     speeds: list[JointSpeed] = []
+    slips: dict[str, list[np.ndarray]] = {}
+    arm_names: tuple[str, ...] = ()
     kept: Samples | None = None
     for n, chunk in enumerate(chunks):  # one chunk unless the study streams
         kept = chunk if n == 0 else None  # a streamed study keeps no samples
@@ -241,6 +272,9 @@ def run_study(scenario: Scenario, rate: float | None = None, *,
                          if bare is None else bare)
             columns |= _clearance_columns(clear[-1], columns)
         failures.append(_slim(columns.pop("failure", None)))
+        for m, slip in columns.pop("contact_slips", {}).items():  # type: ignore[union-attr]
+            slips.setdefault(m, []).append(slip)
+        arm_names = chunk.arm_names
         joined.add(columns, 0 if samples is not None else _sample_total(scenario, rate))
         del columns
     reduced = SelfSupport.concatenate(support)
@@ -259,7 +293,9 @@ def run_study(scenario: Scenario, rate: float | None = None, *,
     return StudyResult(scenario=scenario.name, t=t, columns=columns, metrics=metrics_found,
                        samples=kept if joined.chunks == 1 else None, failure=failure,
                        clearance=Clearance.join(clear).summary() if clear else None,
-                       joint_speed=_joined_speed(speeds))
+                       joint_speed=_joined_speed(speeds),
+                       contacts=slip_summary(t, {m: np.concatenate(v) for m, v in
+                                                 slips.items()}, arm_names) if slips else None)
 
 
 def certificate_counts(result: StudyResult) -> dict[str, dict[str, int]]:

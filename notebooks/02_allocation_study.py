@@ -147,3 +147,32 @@ inner = (t >= 1) & (t <= 9)
 for m in ("K0", "K1", "lambda_opt"):
     gap = np.max(np.abs(rec.columns[m][inner] / cols[m][inner] - 1))
     print(f"{m:10s} largest relative gap to the circle for 1 s ≤ t ≤ 9 s: {gap:.2%}")
+
+# %% [markdown]
+# ## Grasps that can slip: four point contacts
+#
+# `paper_omx4_pads` holds the same plate by four point contacts instead of welds: each
+# gripper presses on a face, pushes but cannot pull, holds sideways by friction (μ = 0.6)
+# and grips with at most 30 N. λ* keeps every contact inside its cone; the paper's K1 is
+# computed as the paper does, and its certificate says where its allocation would let a
+# grasp slip.
+
+# %%
+pads = load_scenario(root / "problems" / "paper_omx4_pads.toml")
+held = run_study(pads, rate=20.0, metrics=["K1", "lambda_opt"])
+fig, ax = plt.subplots(figsize=(8, 4))
+ax.plot(t, cols["lambda_opt"], lw=2, alpha=0.5, label="λ*, welded grasps")
+ax.plot(held.t, held.columns["lambda_opt"], label="λ*, point contacts (μ 0.6, 30 N)")
+ax.plot(held.t, held.columns["K1"], "--", label="K1 (the paper's rule; its grasps slip)")
+ax.axhline(1.0, color="k", ls=":", lw=1)
+ax.set_xlabel("time t [s]")
+ax.set_ylabel("capability [-]")
+ax.legend(fontsize="small")
+plt.show()
+lam_weld, lam_pads = np.nanmin(cols["lambda_opt"]), np.nanmin(held.columns["lambda_opt"])
+print(f"min λ*: welded {lam_weld:.3f}, point contacts {lam_pads:.3f} "
+      f"({100 * (lam_pads / lam_weld - 1):+.0f} %); λ* ≥ 1 at "
+      f"{int(np.sum(held.columns['lambda_opt'] >= 1))} of {held.t.size} samples")
+first = min(((a["spans_s"][0][0], arm) for arm, a in held.contacts["K1"].items()))
+print(f"under K1's rule the first grasp to slip is {first[1]}'s, at t = {first[0]:.2f} s; "
+      f"K1's allocation slips at {', '.join(held.contacts['K1'])}")

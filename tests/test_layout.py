@@ -13,7 +13,7 @@ import allocator
 LIB = Path(allocator.__file__).resolve().parent
 # Bottom to top: a package may import only packages in its own layer or below.
 LAYERS = (
-    {"errors", "spatial", "sample", "drives", "progress"},
+    {"errors", "spatial", "sample", "drives", "contacts", "progress"},
     {"scene"},
     {"arms"},
     {"programs"},

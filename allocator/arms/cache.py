@@ -36,6 +36,7 @@ import numpy as np
 
 from ..drives import with_drives
 from ..sample import Samples
+from ..scene.contact import team_contacts
 from ..scene.scenario import ArmSpec, Scenario
 
 MAX_ARMS = 64  # arm models kept
@@ -188,7 +189,8 @@ def cached_samples(scenario: Scenario, rate: float | None = None) -> Samples:
                                m.omega_dot, scenario.gravity, scenario.d)
     _check_finite(scenario, hit.samples.t, "object wrench h_o^d", wrench)
     arms = cached_arms(scenario, keys)  # the limits' checks, and τ_max
-    return with_drives(dataclasses.replace(hit.samples, wrench_object=wrench),
+    contacts = team_contacts(scenario.arms, m.rotation)  # not in the key: made again
+    return with_drives(dataclasses.replace(hit.samples, wrench_object=wrench, contacts=contacts),
                        [a.drive for a in arms])
 
 

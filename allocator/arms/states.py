@@ -16,6 +16,7 @@ from ..drives import with_drives
 from ..errors import AllocatorError
 from ..progress import progress_bar
 from ..sample import Samples
+from ..scene.contact import team_contacts
 from ..scene.scenario import Scenario, check_sample_grid
 from ..scene.trajectory import object_motion
 from ..spatial import object_wrench
@@ -125,5 +126,6 @@ def _build_samples_reference(scenario: Scenario, rate: float | None = None,
     return Samples(t=motion.t, wrench_object=wrench, grasp_offsets=offsets, jacobians=tuple(jac),
                    tau_bias=tuple(bias), tau_max=tuple(a.tau_max for a in arms),
                    arm_names=tuple(a.name for a in arms), q=tuple(qs), dq=tuple(dqs),
-                   ddq=tuple(ddqs))
+                   ddq=tuple(ddqs),
+                   contacts=team_contacts([a.spec for a in arms], motion.rotation))
 

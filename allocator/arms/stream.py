@@ -42,6 +42,7 @@ from ..drives import with_drives
 from ..errors import AllocatorError
 from ..progress import progress_bar
 from ..sample import Samples
+from ..scene.contact import team_contacts
 from ..scene.scenario import Scenario, sample_count
 from ..scene.trajectory import motion_at
 from ..spatial import object_wrench
@@ -147,7 +148,8 @@ def stream_samples(scenario: Scenario, rate: float | None, chunk: int,
                           tau_max=tuple(a.tau_max for a in arms),
                           arm_names=tuple(a.name for a in arms),
                           q=tuple(c[0] for c in columns), dq=tuple(c[1] for c in columns),
-                          ddq=tuple(c[2] for c in columns))
+                          ddq=tuple(c[2] for c in columns),
+                          contacts=team_contacts([a.spec for a in arms], motion.rotation))
             yield with_drives(raw, [a.drive for a in arms]) if drives else raw
 
 

@@ -7,10 +7,18 @@ import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from ..errors import AllocatorError, ArgumentError, suggest
 from .args import MAX_FRAMES, _check_rate, default_out, load
-from .tables import _table, clearance_line, summary_table, task_header, unchecked_line
+from .tables import (
+    _table,
+    clearance_line,
+    slip_lines,
+    summary_table,
+    task_header,
+    unchecked_line,
+)
 
 
 def cmd_study(args: argparse.Namespace) -> int:
@@ -42,6 +50,8 @@ def cmd_study(args: argparse.Namespace) -> int:
         print(f"joint speed: {line}")
     summary = result.summary()
     print(summary_table(summary, certificate_counts(result), len(result.t)))
+    for line in slip_lines(result.contacts):
+        print(line)
     for name, s in summary.items():
         if s.get("gap_not_reached"):
             print(f"{name}: the global search stopped short of its gap at "
@@ -271,7 +281,17 @@ def cmd_validate(args: argparse.Namespace) -> int:
     report = validate(scenario, samples=args.samples, rate=args.rate,
                       allocation=ALLOCATIONS[args.allocation])
     print(report.summary())
+    _welds_note(scenario)
     return 0 if report.passed else 1
+
+
+def _welds_note(scenario: Any) -> None:
+    """MuJoCo holds every grasp as a weld: say so where some grasp could slip."""
+    slipping = [a.name for a in scenario.arms if a.contact is not None]
+    if slipping:
+        print(f"note: MuJoCo holds the grasps of {', '.join(slipping)} as welds (their "
+              f"contacts are not simulated yet): whether they slip is the certificates' "
+              f"word (allocator study)")
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -301,6 +321,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
     files = write_simulation(result, out)
     print(result.summary())
+    _welds_note(scenario)
     print("wrote " + ", ".join(str(p) for p in files))
     return 0
 

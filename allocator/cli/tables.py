@@ -40,8 +40,8 @@ def summary_table(summary: dict[str, dict[str, float | None]],
              and c["certified"] == 0]
     if never:
         table += (f"\nnever certified: {', '.join(never)}: each value is a claim, not a "
-                  "capability (its own allocation breaks a torque limit or the object's "
-                  "balance wherever it claims)")
+                  "capability (its own allocation breaks a torque limit, the object's "
+                  "balance or a contact wherever it claims)")
     return table
 
 
@@ -54,6 +54,9 @@ def task_header(scenario: Any, samples: int) -> str:
     head += _limits_part(scenario, "torque range", lambda a: a.torque_range is not None)
     head += _limits_part(scenario, "torque falls with speed (no-load speed ω₀)",
                          lambda a: a.no_load_speed is not None)
+    for kind in ("point", "soft"):
+        head += _limits_part(scenario, f"{kind} contacts",
+                             lambda a, k=kind: a.contact is not None and a.contact.kind == k)
     return head
 
 
@@ -64,6 +67,21 @@ def _limits_part(scenario: Any, what: str, has: Any) -> str:
         return ""
     return f"; {what}" if len(names) == len(scenario.arms) else \
         f"; {what} for {', '.join(names)}"
+
+
+def slip_lines(contacts: dict | None) -> list[str]:
+    """One line per method whose allocation leaves a contact (`study.slip_summary`)."""
+    lines = []
+    for m, arms in (contacts or {}).items():
+        parts = []
+        for arm, a in arms.items():
+            spans = ", ".join(f"{t0:.2f}–{t1:.2f}" if t1 > t0 else f"{t0:.2f}"
+                              for t0, t1 in a["spans_s"])
+            more = f" (+{a['more_spans']} more)" if a["more_spans"] else ""
+            parts.append(f"{arm} at t = {spans} s{more} ({a['samples']} samples)")
+        lines.append(f"{m}: its allocation leaves a contact (slips): {'; '.join(parts)}; "
+                     f"not certified there")
+    return lines
 
 
 def clearance_line(c: dict) -> str:

@@ -31,6 +31,7 @@ from ..errors import AllocatorError, ScenarioError, SolverFailed
 from ..methods.nlp import ACCEPTED, FEAS_TOL  # noqa: F401  IPOPT statuses and violation every NLP accepts
 from ..programs.closed_form import DEFAULT_RULE, RATE_EPS, RULES, capability_k1
 from ..sample import Samples
+from ..scene.contact import refuse_contacts
 from ..scene.scenario import Scenario
 from ..scene.trajectory import ObjectMotion
 from ..solvers.ipopt import DESIGN_OPTIONS
@@ -132,6 +133,7 @@ def sample_block(scenario: Scenario, free: tuple[int, ...], metric: str = "lambd
     """
     if metric not in METRICS:
         raise AllocatorError(f"metric must be one of {', '.join(METRICS)}, got '{metric}'")
+    refuse_contacts(scenario, "the design programs in CasADi")
     models = load_arms(scenario)
     d, rows = scenario.d, task_rows(scenario)
     for i in free:

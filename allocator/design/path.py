@@ -14,6 +14,7 @@ from ..arms.model import ArmModel
 from ..arms.states import load_arms, task_rows, track
 from ..errors import AllocatorError, ScenarioError
 from ..programs.min_time import PathDynamics
+from ..scene.contact import refuse_contacts
 from ..scene.scenario import Scenario
 from ..scene.trajectory import ObjectMotion, path_length, path_points
 from ..spatial import object_wrench
@@ -39,6 +40,7 @@ def path_dynamics(scenario: Scenario, s: np.ndarray,
     if tr.kind == "line" and np.any(np.asarray(tr.angular_velocity) != 0):
         raise ScenarioError(scenario.path, "trajectory.angular_velocity",
                             "must be zero for a time law along a line's path")
+    refuse_contacts(scenario, "a time law along the path (design --goal min-time)")
     arms = arms or load_arms(scenario)
     pp = path_points(tr, np.asarray(s, float))
     P, d, rows = pp.s.size, scenario.d, task_rows(scenario)

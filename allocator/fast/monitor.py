@@ -30,10 +30,12 @@ from typing import Any
 
 import numpy as np
 
+from ..contacts import ContactModel, Contacts
 from ..drives import Drive, stacked_form, team_drive
 from ..errors import AllocatorError
 from ..programs.certify import RESIDUAL_TOL, UTIL_TOL, Certificate
 from ..programs.closed_form import DEFAULT_RULE
+from ..programs.contact import contact_slip
 from ..programs.stacked import (
     T_DELTA_EPS,
     ClosedForms,
@@ -44,6 +46,7 @@ from ..programs.stacked import (
     unstack_one,
 )
 from ..sample import Sample
+from ..scene.contact import team_contacts
 from ..scene.scenario import Scenario
 from ..scene.trajectory import ObjectMotion, ObjectState
 from ..solvers.warm import WarmEngine
@@ -118,29 +121,38 @@ class CapabilityMonitor:
         drives: per arm, its torque ranges (`allocator.drives.Drive`): every tick's τ' and J
             as the arms need them are written for them (with a torque–speed line, a tick
             needs the joint speeds: `tick_joints`, `tick_object`).
+        contacts: the grasps' contacts (`allocator.contacts.ContactModel`): λ* and u* keep
+            them, their certificates check them. A monitor built without takes the
+            contacts of the first tick that brings some (its programs built again, once).
         **settings: the engine's settings (DAQP's override batch.DAQP_SETTINGS).
     """
 
     def __init__(self, tau_max: Sequence[np.ndarray], d: int,
                  arm_names: Sequence[str] | None = None, rule: str = DEFAULT_RULE,
                  backend: str = "auto", methods: Sequence[FastMethod] = (),
-                 drives: Sequence[Drive] | None = None, **settings: Any) -> None:
+                 drives: Sequence[Drive] | None = None,
+                 contacts: ContactModel | None = None, **settings: Any) -> None:
         if drives is not None:
             tau_max = tuple(x.half_range for x in drives)
         self.drive = None if drives is None or all(x.is_symmetric for x in drives) else \
             team_drive(drives)
-        self.team = Team.of(tau_max, d, arm_names)
         self.methods = tuple(methods)
-        self._workspace = Workspace()
         self._backend, self._settings = backend, settings
         self.rule = rule
+        self._robots: _Robots | None = None
+        self._build(Team.of(tau_max, d, arm_names, contacts))
+
+    def _build(self, team: Team) -> None:
+        """The programs of ``team``, once (and again where a tick brings contacts)."""
+        backend, settings = self._backend, self._settings
+        self.team = team
+        self._workspace = Workspace()
         self._p2_data = P2Data(self.team, 1)
         self._p4_data = P4Data(self.team, 1)
         self._p5_data = P5Data(self.team, 1)
         self.p2 = make_engine(self._p2_data, backend, **settings)
         self.p4 = make_engine(self._p4_data, backend, **settings)
         self.p5 = make_engine(self._p5_data, backend, **settings)
-        self._robots: _Robots | None = None
         self._shapes = tuple((self.team.d, n) for n in self.team.n_joints)
         self._eval = _Evaluation(self.team)
 
@@ -152,8 +164,10 @@ class CapabilityMonitor:
         from ..arms.states import load_arms
 
         arms = load_arms(scenario) if arms is None else tuple(arms)
+        contacts = team_contacts(scenario.arms, np.eye(3)[None])
         mon = cls(tuple(a.tau_max for a in arms), scenario.d, tuple(a.name for a in arms), rule,
-                  backend, methods, drives=tuple(a.drive for a in arms), **settings)
+                  backend, methods, drives=tuple(a.drive for a in arms),
+                  contacts=None if contacts is None else contacts.model, **settings)
         mon._robots = _Robots(scenario, arms, mon.drive)
         return mon
 
@@ -294,6 +308,11 @@ class CapabilityMonitor:
             st = stack_one(sample)
         except ValueError as e:  # arms' J_i of different task dimensions
             raise AllocatorError(f"tick data do not fit the team: {e}") from e
+        if sample.contacts is not None and self.team.contacts is None and \
+                sample.contacts.model.any:  # grasps that can slip: their rows, from now on
+            self._build(Team.of(tuple(self.team.tau_max[a:a + n] for a, n in
+                                      zip(self.team.starts, self.team.n_joints, strict=True)),
+                                self.team.d, self.team.arm_names, sample.contacts.model))
         if self.drive is None or st.tau_centre is not None:  # written for the drives already
             return st
         self._check(st)
@@ -331,17 +350,21 @@ class CapabilityMonitor:
         h_o = st.wrench_object[0]
         residual = np.sqrt((res * res).sum(axis=1))
         tol = RESIDUAL_TOL * max(1.0, float(np.sqrt(h_o @ h_o)))
+        slip = None
+        if team.contacts is not None and st.contact_frames is not None:
+            slip = contact_slip(Contacts(team.contacts, st.contact_frames[:1].repeat(2, 0)),
+                                np.nan_to_num(h).reshape(2, team.n_arms, d), d)  # (2, N)
         out = []
         for k, method in enumerate(("u_opt", "lambda_opt")):
             ok = bool(claimed[k] and worst[k] <= 1.0 + UTIL_TOL and residual[k] <= tol
-                      and not np.isnan(values[k]))
+                      and not np.isnan(values[k]) and (slip is None or not slip[k].any()))
             tk = tau[k]
             out.append(Certificate(method=method, t=float(st.t[0]), value=float(values[k]),
                                    wrenches=h[k].reshape(team.n_arms, d),
                                    torques=tuple(tk[sl] for sl in ev.arm_slices),
                                    utilisation=util[k], worst_utilisation=float(worst[k]),
                                    residual=float(residual[k]), claimed=bool(claimed[k]),
-                                   certified=ok))
+                                   certified=ok, slip=None if slip is None else slip[k]))
         return out[0], out[1]
 
     def _need_robots(self) -> _Robots:
@@ -423,11 +446,15 @@ class _Robots:
         bias = np.concatenate([arm.bias_torque(qi, dqi, ddqi, g)
                                for arm, qi, dqi, ddqi in zip(self.arms, q, dq, ddq, strict=True)])
         h_o, r = self._object(obj, t)
+        contacts = team_contacts(self.scenario.arms, np.asarray(obj.rotation, float)[None])
+        frames = None if contacts is None else contacts.frames
         if self.drive is None:
-            return Stacked(np.array([t], float), h_o[None], r[None], Jt[None], bias[None])
+            return Stacked(np.array([t], float), h_o[None], r[None], Jt[None], bias[None],
+                           contact_frames=frames)
         bias, Jt, centre = stacked_form(self.drive, bias[None], Jt[None],
                                         np.concatenate(dq)[None])
-        return Stacked(np.array([t], float), h_o[None], r[None], Jt, bias, tau_centre=centre)
+        return Stacked(np.array([t], float), h_o[None], r[None], Jt, bias, tau_centre=centre,
+                       contact_frames=frames)
 
     def from_joints(self, q, dq, ddq, obj: ObjectState, t: float) -> Stacked:
         if not len(q) == len(dq) == len(ddq) == len(self.arms):

@@ -28,7 +28,7 @@ from functools import cached_property
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
-from ..errors import Infeasible
+from ..errors import AllocatorError, Infeasible
 from ..programs.blocks import Balance, Torque
 from ..programs.load import P4Data
 from ..programs.stacked import stack_one, team_of
@@ -289,6 +289,10 @@ def team_polytope(sample: Sample, full: bool | None = None) -> TeamPolytope:
     refitted to its vertices (`from_vertices`): its force section equals the LP section.
     Raises :class:`Infeasible` (naming the arm and t) when an arm's set is empty or flat.
     """
+    if sample.contacts is not None and sample.contacts.model.any:
+        raise AllocatorError("the team polytope does not take grasps that can slip yet "
+                             "(point and soft contacts make each arm's wrench set flat); "
+                             "λ* and u* of the study do take them")
     d = sample.d
     full = d == 3 if full is None else full
     eager = full or d != 6  # in space, the sections and the exit are LPs: W_i wait

@@ -36,6 +36,7 @@ from .closed_form import (
     disturbance_moment,
     rule_coefficients,
 )
+from .contact import contact_slip
 
 UTIL_TOL = 1e-6  # accepted worst utilisation above 1 (torque limits hold to 1e-6 τ_max)
 RESIDUAL_TOL = 1e-6  # accepted ‖Σ G_i h_i − h_o^d‖, relative to max(1, ‖h_o^d‖)
@@ -55,7 +56,10 @@ class Certificate:
         worst_utilisation: max over arms.
         residual: ‖Σ_i G_i h_i − h_o^d‖ [N, N·m].
         claimed: the method claims the task is feasible (value ≥ 1; u* ≤ 1).
-        certified: claimed, torques within limits and the object wrench balanced.
+        certified: claimed, torques within limits, the object wrench balanced and every
+            contact inside its cone (`slip`).
+        slip: (N,) bool, where the grasps can slip: arm i's h_i leaves its contact
+            (`allocator.programs.contact.contact_slip`); None: every grasp a weld.
     """
 
     method: str
@@ -68,6 +72,7 @@ class Certificate:
     residual: float
     claimed: bool
     certified: bool
+    slip: np.ndarray | None = None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -83,6 +88,7 @@ class Certification:
         residual: (S,) [N, N·m]. claimed, certified: (S,) bool.
         status: (S,) the method's own outcome per sample where it reports one (P3′:
             ``ok``, ``infeasible``, ``unbounded`` or ``gap_not_reached``); None otherwise.
+        slip: (S, N) bool where arm i's allocation leaves its contact, or None (welds).
     """
 
     method: str
@@ -96,6 +102,7 @@ class Certification:
     claimed: np.ndarray
     certified: np.ndarray
     status: np.ndarray | None = None
+    slip: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
@@ -107,7 +114,8 @@ class Certification:
                            utilisation=self.utilisation[s],
                            worst_utilisation=float(self.worst_utilisation[s]),
                            residual=float(self.residual[s]), claimed=bool(self.claimed[s]),
-                           certified=bool(self.certified[s]))
+                           certified=bool(self.certified[s]),
+                           slip=None if self.slip is None else self.slip[s])
 
     @property
     def n_claimed(self) -> int:
@@ -204,12 +212,16 @@ def certify_wrenches(samples: Samples, wrenches: np.ndarray, value: np.ndarray,
     scale = np.maximum(1.0, np.linalg.norm(samples.wrench_object, axis=1))
     claim = (value >= 1.0) if claimed is None else np.broadcast_to(np.asarray(claimed, bool), (S,))
     ok = (worst <= 1.0 + UTIL_TOL) & (residual <= RESIDUAL_TOL * scale)
+    slip = None
+    if samples.contacts is not None and samples.contacts.model.any:
+        slip = contact_slip(samples.contacts, wrenches, d)
+        ok &= ~slip.any(axis=1)
     # an unbounded value (+inf: nothing limits the load) is certified by its allocation too
     return Certification(method=method, t=samples.t, value=value.copy(), wrenches=wrenches,
                          torques=joint_torques(samples, wrenches) if samples.tau_centre
                          else torques, utilisation=util, worst_utilisation=worst,
                          residual=residual, claimed=claim.copy(),
-                         certified=claim & ok & ~np.isnan(value))
+                         certified=claim & ok & ~np.isnan(value), slip=slip)
 
 
 def certify_coefficients(samples: Samples, alpha: np.ndarray | None, beta: np.ndarray,

@@ -49,7 +49,8 @@ def drop_arm(samples: Samples, j: int) -> Samples:
                    tau_bias=pick(samples.tau_bias), tau_max=pick(samples.tau_max),
                    arm_names=pick(samples.arm_names), q=pick(samples.q), dq=pick(samples.dq),
                    ddq=pick(samples.ddq), tau_centre=pick(samples.tau_centre),
-                   tau_scale=pick(samples.tau_scale))
+                   tau_scale=pick(samples.tau_scale),
+                   contacts=None if samples.contacts is None else samples.contacts.subset(keep))
 
 
 @dataclass(frozen=True)
@@ -125,7 +126,8 @@ def build_p7(sample: Sample, j: int, mode: str, load: np.ndarray | None = None) 
     reduced = Sample(wrench_object=sample.wrench_object, grasp_offsets=sample.grasp_offsets[keep],
                      jacobians=tuple(sample.jacobians[i] for i in keep),
                      tau_bias=tuple(sample.tau_bias[i] for i in keep),
-                     tau_max=tuple(sample.tau_max[i] for i in keep), t=sample.t)
+                     tau_max=tuple(sample.tau_max[i] for i in keep), t=sample.t,
+                     contacts=None if sample.contacts is None else sample.contacts.subset(keep))
     prog = build_p4(reduced)
     if mode == "release":
         return dataclasses.replace(prog, name="P7_release")

@@ -65,7 +65,8 @@ def as_samples(sample: Sample) -> Samples:
                    tau_bias=tuple(b[None] for b in sample.tau_bias), tau_max=sample.tau_max,
                    arm_names=tuple(f"arm{i + 1}" for i in range(sample.n_arms)),
                    tau_centre=tuple(c[None] for c in sample.tau_centre),
-                   tau_scale=tuple(s[None] for s in sample.tau_scale))
+                   tau_scale=tuple(s[None] for s in sample.tau_scale),
+                   contacts=None if sample.contacts is None else sample.contacts.stacked())
 
 
 def rule_beta(sample: Sample, rule: str = DEFAULT_RULE) -> np.ndarray:

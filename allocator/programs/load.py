@@ -18,6 +18,7 @@ import numpy as np
 
 from ..sample import Sample
 from .blocks import Balance, Block, Friction, FrictionCone, GraspBox, Torque, Variable, Wrench
+from .contact import ContactRows
 from .form import Program
 from .lp import BlockLP
 from .stacked import Team, stack_one, team_of
@@ -30,7 +31,7 @@ def _wrench_program(team: Team, scalar: str | None, grasp_box: np.ndarray | floa
     """The variables and grasp blocks P4 and P5 share.
 
     Variables h (N, d) [, the scalar ≥ 0] [, z (N, 3) with friction in space]; blocks: the
-    grasp box and the friction cones, where asked for.
+    grasp box and the friction cones, where asked for, and the team's contacts.
     """
     N, d = team.n_arms, team.d
     variables = [Variable("h", (N, d))] + ([Variable(scalar, (), 0.0)] if scalar else [])
@@ -39,6 +40,8 @@ def _wrench_program(team: Team, scalar: str | None, grasp_box: np.ndarray | floa
     grasp: list[Block] = [] if grasp_box is None else [GraspBox("h", grasp_box)]
     if friction is not None:
         grasp.append(FrictionCone("h", friction))
+    if team.contacts is not None:  # the grasps that can slip (`allocator.programs.contact`)
+        grasp.append(ContactRows("h"))
     return variables, grasp
 
 

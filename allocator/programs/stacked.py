@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..contacts import ContactModel, Contacts
 from ..errors import AllocatorError
 from ..sample import Sample, Samples
 from .closed_form import DEFAULT_RULE, Rates, joints_self_supporting, rule_coefficients
@@ -34,6 +35,8 @@ class Team:
         starts: (N,) index of each arm's first joint in the stack.
         arm_of_joint: (Σn_i,) the arm each stacked joint belongs to.
         arm_names: per arm.
+        contacts: the grasps' contact kinds and constants (`allocator.contacts`), or None:
+            every grasp a weld. The programs on wrenches (P4, P5, P7) add its rows.
     """
 
     d: int
@@ -42,10 +45,12 @@ class Team:
     starts: np.ndarray
     arm_of_joint: np.ndarray
     arm_names: tuple[str, ...]
+    contacts: ContactModel | None = None
 
     @classmethod
     def of(cls, tau_max: Sequence[np.ndarray], d: int,
-           arm_names: Sequence[str] | None = None) -> Team:
+           arm_names: Sequence[str] | None = None,
+           contacts: ContactModel | None = None) -> Team:
         """The team with limits ``tau_max`` (one (n_i,) array per arm) in task dimension d."""
         if d not in (3, 6):
             raise AllocatorError(f"task dimension must be 3 or 6, got {d}")
@@ -60,7 +65,10 @@ class Team:
         if len(names) != len(n):
             raise AllocatorError(f"{len(names)} arm names for {len(n)} arms")
         starts = np.concatenate([[0], np.cumsum(n)[:-1]]).astype(np.intp)
-        return cls(d, n, np.concatenate(tm), starts, np.repeat(np.arange(len(n)), n), names)
+        if contacts is not None and len(contacts.kind) != len(n):
+            raise AllocatorError(f"{len(contacts.kind)} contacts for {len(n)} arms")
+        return cls(d, n, np.concatenate(tm), starts, np.repeat(np.arange(len(n)), n), names,
+                   contacts if contacts is not None and contacts.any else None)
 
     @property
     def n_arms(self) -> int:
@@ -87,6 +95,8 @@ class Stacked:
         tau_centre: (S, Σn_i) [N·m] c/σ, the middle of each joint's range in the samples' row
             scale (`allocator.drives`), or None (0): τ' and the range ±τ_max are about it, so
             only a program that scales the range (P5's u) reads it.
+        contact_frames: (S, N, 3, 3) each grasp's contact frame (n, t1, t2), world axes
+            (`allocator.contacts.Contacts`, `Team.contacts`), or None.
     """
 
     t: np.ndarray
@@ -98,6 +108,7 @@ class Stacked:
     tau_upper: np.ndarray | None = None
     load: np.ndarray | None = None
     tau_centre: np.ndarray | None = None
+    contact_frames: np.ndarray | None = None
 
     def __len__(self) -> int:
         return self.t.shape[0]
@@ -108,7 +119,7 @@ class Stacked:
             return None if a is None else a[sl]
         return Stacked(self.t[sl], self.wrench_object[sl], self.grasp_offsets[sl], self.Jt[sl],
                        self.bias[sl], part(self.tau_lower), part(self.tau_upper),
-                       part(self.load), part(self.tau_centre))
+                       part(self.load), part(self.tau_centre), part(self.contact_frames))
 
     def torque_range(self, team: Team) -> tuple[np.ndarray, np.ndarray]:
         """(lower, upper) of every joint's torque [N·m]: (S, Σn_i) or the team's (Σn_i,)."""
@@ -120,7 +131,8 @@ class Stacked:
 def team_of(samples: Samples | Sample) -> Team:
     """The `Team` of a `Samples` or a `Sample`."""
     names = getattr(samples, "arm_names", None)
-    return Team.of(samples.tau_max, samples.d, names)
+    contacts = samples.contacts.model if samples.contacts is not None else None
+    return Team.of(samples.tau_max, samples.d, names, contacts)
 
 
 def stack(samples: Samples) -> Stacked:
@@ -131,7 +143,9 @@ def stack(samples: Samples) -> Stacked:
                    np.concatenate(samples.tau_bias, axis=1),
                    tau_centre=np.concatenate([c / s for c, s in zip(
                        samples.tau_centre, samples.tau_scale, strict=True)], axis=1)
-                   if samples.tau_centre else None)
+                   if samples.tau_centre else None,
+                   contact_frames=None if samples.contacts is None else
+                   samples.contacts.frames)
 
 
 def stack_one(sample: Sample) -> Stacked:
@@ -142,7 +156,9 @@ def stack_one(sample: Sample) -> Stacked:
                    np.concatenate(sample.tau_bias)[None],
                    tau_centre=np.concatenate([c / s for c, s in zip(
                        sample.tau_centre, sample.tau_scale, strict=True)])[None]
-                   if sample.tau_centre else None)
+                   if sample.tau_centre else None,
+                   contact_frames=None if sample.contacts is None else
+                   sample.contacts.frames[None])
 
 
 def unstack_one(st: Stacked, team: Team) -> Samples:
@@ -154,7 +170,9 @@ def unstack_one(st: Stacked, team: Team) -> Samples:
                    jacobians=tuple(st.Jt[:1, a:b].transpose(0, 2, 1).copy() for a, b in cuts),
                    tau_bias=tuple(st.bias[:1, a:b].copy() for a, b in cuts),
                    tau_max=tuple(team.tau_max[a:b].copy() for a, b in cuts),
-                   arm_names=team.arm_names)
+                   arm_names=team.arm_names,
+                   contacts=None if team.contacts is None or st.contact_frames is None else
+                   Contacts(team.contacts, st.contact_frames[:1].copy()))
 
 
 # --- P0, P1: closed forms over joint segments -------------------------------------------

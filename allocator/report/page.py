@@ -127,7 +127,7 @@ def report_figures(scenario: Scenario, result: StudyResult, samples: Samples,
     cap.update_layout(shapes=[s if s.name != "instant" else _instant_line(start)
                               for s in cap.layout.shapes])
     figures = {"capability": cap, "utilisation": util, "team": team}
-    if polytope:
+    if polytope and samples.contacts is None:  # the polytope takes no contacts yet
         figures["polytope"] = polytope_figure(samples)
     return figures
 
@@ -338,6 +338,11 @@ team.on("plotly_sliderchange", (e) => {
 """
 
 
+def scenario_has_contacts(scenario: Scenario) -> bool:
+    """Whether some grasp is a point or soft contact."""
+    return any(a.contact is not None for a in scenario.arms)
+
+
 def _plain(x: Any) -> Any:
     """JSON data with NaN and ±inf as null (as summary.json)."""
     if isinstance(x, dict):
@@ -374,7 +379,10 @@ def report_html(scenario: Scenario, result: StudyResult, figures: dict[str, Any]
     failure = _table(fails, {"arm": "failed arm", "mode": "mode", "min_lambda": "min λ*",
                              "t_at_min": "t at min [s]"}, "failures") if fails else \
         "<p>The single failures were not computed (ask for them with --metrics).</p>"
-    poly = parts.get("polytope", "<p>The polytope was not drawn.</p>")
+    poly = parts.get("polytope", "<p>The polytope was not drawn: "
+                     "the team's grasps can slip (point or soft contacts), which the polytope "
+                     "does not take yet.</p>" if scenario_has_contacts(scenario) else
+                     "<p>The polytope was not drawn.</p>")
     title = html.escape(f"{scenario.name}: allocator report")
     summary = json.dumps(_plain(result.summary())).replace("</", "<\\/")  # in a <script>
     return f"""<!DOCTYPE html>

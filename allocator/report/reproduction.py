@@ -61,6 +61,9 @@ def _write_study_files(result: StudyResult, out: Path, scenario: Scenario) -> No
         **({"failure": result.failure} if result.failure is not None else {}),
         **({"clearance": result.clearance} if result.clearance is not None else {}),
         **({"joint_speed": result.joint_speed} if result.joint_speed is not None else {}),
+        **({"contacts": {"kinds": {a.name: "rigid" if a.contact is None else a.contact.kind
+                                   for a in scenario.arms},
+                         "slips": result.contacts}} if result.contacts is not None else {}),
         "torque_limits": {a.name: "torque_range" if a.torque_range is not None else
                           "URDF effort" if a.torque_limit is None else "torque_limit"
                           for a in scenario.arms},

@@ -18,6 +18,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import ScenarioError
+from .contact import KEYS as CONTACT_KEYS
+from .contact import ContactSpec, read_contact
 from .ranges import out_of_range
 from .reader import _finish, _Reader, _show_key, _to_float, names, per_joint, torque_pairs
 from .time_law import law_times
@@ -113,6 +115,7 @@ class ArmSpec:
     # in place of torque_limit
     no_load_speed: np.ndarray | float | None = None  # [rad/s] ω₀ of `torque_speed`; None:
     # the torque does not fall with speed
+    contact: ContactSpec | None = None  # the grasp's contact (`scene.contact`); None: a weld
 
 
 @dataclass(frozen=True)
@@ -183,7 +186,8 @@ def parse_scenario(data: dict[str, Any], base_dir: Path | str = ".", path: str =
     if not isinstance(arms_raw, list) or not arms_raw:
         raise top.fail("arms", "must be a non-empty array of tables ([[arms]])")
     arms = tuple(
-        _arm(_Reader(path, a, f"arms[{i}]"), Path(base_dir)) for i, a in enumerate(arms_raw)
+        _arm(_Reader(path, a, f"arms[{i}]"), Path(base_dir), obj.size)
+        for i, a in enumerate(arms_raw)
     )
     names = [a.name for a in arms]
     for i, n in enumerate(names):
@@ -195,6 +199,11 @@ def parse_scenario(data: dict[str, Any], base_dir: Path | str = ".", path: str =
     _check_duplicate_arms(scenario)
     if task_space == "planar":
         _check_planar(scenario)
+        for i, a in enumerate(arms):
+            if a.contact is not None and abs(a.contact.normal[1]) > 1e-9:
+                raise ScenarioError(path, f"arms[{i}].grasp.normal",
+                                    f"a planar task's contact normal lies in the object's x–z "
+                                    f"plane, got {a.contact.normal.round(6).tolist()}")
     return scenario
 
 
@@ -441,7 +450,7 @@ def _trajectory(r: _Reader, base_dir: Path = Path(".")) -> TrajectorySpec:
     return spec
 
 
-def _arm(r: _Reader, base_dir: Path) -> ArmSpec:
+def _arm(r: _Reader, base_dir: Path, box: tuple[float, float, float] | None) -> ArmSpec:
     name = r.string("name")
     if not name or not name.replace("_", "").replace("-", "").isalnum():
         raise r.fail("name", f"must be letters, digits, '_' or '-', got {name!r}")
@@ -467,7 +476,8 @@ def _arm(r: _Reader, base_dir: Path) -> ArmSpec:
     g = r.sub("grasp")
     grasp_point = g.vector("point")
     grasp_rpy = g.vector("rpy_deg", default=np.zeros(3))
-    _finish(g, ("point", "rpy_deg"))
+    contact = read_contact(g, grasp_point, box)
+    _finish(g, ("point", "rpy_deg", *CONTACT_KEYS))
     torque = per_joint(r, "torque_limit")  # None: each joint's URDF effort
     pairs = torque_pairs(r)
     if torque is not None and pairs is not None:
@@ -496,6 +506,7 @@ def _arm(r: _Reader, base_dir: Path) -> ArmSpec:
         damping=r.boolean("damping", default=True), ik_seed=seed,
         massless_links=tuple(massless), holding_links=names(r, "holding_links"),
         velocity_limit=velocity, torque_range=pairs, no_load_speed=no_load_speed,
+        contact=contact,
     )
     _finish(r, ("name", "urdf", "ee_frame", "locked_joints", "placement", "grasp",
                 "torque_limit", "damping", "ik_seed", "massless_links", "holding_links",

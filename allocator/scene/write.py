@@ -100,7 +100,8 @@ def _arm(a: ArmSpec, base_dir: Path | None) -> dict[str, Any]:
         "name": a.name, "urdf": _urdf(Path(a.urdf), base_dir), "ee_frame": a.ee_frame,
         "locked_joints": {j: float(v) for j, v in a.locked_joints.items()},
         "placement": placement,
-        "grasp": {"point": _floats(a.grasp_point), "rpy_deg": _floats(a.grasp_rpy_deg)},
+        "grasp": {"point": _floats(a.grasp_point), "rpy_deg": _floats(a.grasp_rpy_deg),
+                  **_contact(a.contact)},
         "damping": bool(a.damping),
     }
     if tl is not None:  # without it, the URDF's effort
@@ -121,6 +122,20 @@ def _arm(a: ArmSpec, base_dir: Path | None) -> dict[str, Any]:
     elif a.velocity_limit is not None:
         vl = np.asarray(a.velocity_limit, float)
         out["velocity_limit"] = float(vl) if vl.ndim == 0 else _floats(vl)  # [rad/s]
+    return out
+
+
+def _contact(c: Any) -> dict[str, Any]:
+    """A grasp's contact keys (nothing for a weld); the normal as read (unit)."""
+    if c is None:
+        return {}
+    out: dict[str, Any] = {"contact": c.kind, "mu": float(c.mu), "normal": _floats(c.normal)}
+    if np.isfinite(c.normal_force_max):
+        out["normal_force_max"] = float(c.normal_force_max)  # [N]
+    if c.kind == "soft":
+        out["torsion"] = float(c.torsion)  # [m]
+    if c.cone_sides != 8:
+        out["cone_sides"] = int(c.cone_sides)
     return out
 
 

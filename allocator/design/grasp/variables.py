@@ -22,6 +22,7 @@ import numpy as np
 
 from ...arms.symbolic import rpy_matrix_sx
 from ...errors import AllocatorError
+from ...scene.contact import refuse_contacts
 from ...scene.scenario import Scenario, rpy_matrix
 
 ON_FACE_TOL = 1e-6  # |r_j| ≥ (1 − tol) · half_j: the grasp point is on that face
@@ -147,6 +148,7 @@ def grasp_design(scenario: Scenario, arms: tuple[str, ...] | None = None,
     Raises:
         AllocatorError: no box, a grasp not on a face or on a corner, unknown arm.
     """
+    refuse_contacts(scenario, "the grasp design (design --goal grasp)")
     if scenario.object.size is None:
         raise AllocatorError("grasp design needs the object as a box ([object] box = ...)")
     half = np.array(scenario.object.size) / 2  # [m]

@@ -30,6 +30,7 @@ from ...arms.symbolic import SymbolicArm, symbolic_arm
 from ...errors import AllocatorError, ScenarioError
 from ...programs.load import build_p4
 from ...sample import Sample
+from ...scene.contact import refuse_contacts
 from ...scene.scenario import Scenario
 from ...scene.trajectory import ObjectMotion, object_motion
 from ...solvers.dispatch import solve
@@ -103,6 +104,7 @@ def posture_case(scenario: Scenario, times: Sequence[float] | np.ndarray,
         raise AllocatorError(f"posture design needs a spatial task (d = 6); "
                              f"'{scenario.name}' is {scenario.task_space}")
     arms = arms or load_arms(scenario)
+    refuse_contacts(scenario, "the posture design (design --goal posture)")
     for k, arm in enumerate(arms):
         if not arm.drive.speed_free:
             raise ScenarioError(scenario.path, f"arms[{k}].torque_speed",

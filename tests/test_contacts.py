@@ -1,0 +1,244 @@
+"""Grasps that can slip: point and soft contacts in the programs and the certificates.
+
+λ* and u* with contacts are checked against LPs written here from the arms' own τ', J and
+the contact normals (scipy's HiGHS); in space the fast LP's pyramid is bracketed by the
+exact cone (an SOCP through cvxpy and Clarabel) at μ and at μ cos(π/m).
+"""
+
+from __future__ import annotations
+
+import tomllib
+
+import cvxpy as cp
+import numpy as np
+import pytest
+from scipy.optimize import linprog
+
+from allocator.arms.states import build_samples, load_arms
+from allocator.cli import main
+from allocator.errors import ScenarioError
+from allocator.programs.contact import contact_slip
+from allocator.scene.scenario import parse_scenario
+from allocator.spatial import grasp_matrix
+from allocator.study import run_study
+
+from .problems import PAPER, PROBLEMS
+
+DUAL = PROBLEMS / "dual_panda_box.toml"
+MU, FMAX = 0.6, 30.0  # [-], [N]
+
+
+def _with(path, **grasp):
+    data = tomllib.loads(path.read_text(encoding="utf-8"))
+    for a in data["arms"]:
+        a["grasp"].update(grasp)
+    return parse_scenario(data, path.parent, str(path))
+
+
+@pytest.fixture(scope="module")
+def pads():
+    return _with(PAPER, contact="point", mu=MU, normal_force_max=FMAX)
+
+
+def test_a_rigid_contact_changes_nothing():
+    plain = run_study(_with(PAPER), 5.0)
+    rigid = run_study(_with(PAPER, contact="rigid"), 5.0)
+    assert plain.columns.keys() == rigid.columns.keys()
+    for k, v in plain.columns.items():
+        np.testing.assert_array_equal(np.asarray(rigid.columns[k]), np.asarray(v), err_msg=k)
+    assert rigid.contacts is None
+
+
+def test_the_default_normals_are_the_box_faces(pads):
+    normals = [a.contact.normal.tolist() for a in pads.arms]
+    assert normals == [[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]]
+
+
+def _plane_lp(samples, k, scale_u=False):
+    """λ* (or u*) at sample k with point contacts, written out: x = [h_1 … h_N, s]."""
+    N, d = samples.n_arms, 3
+    n = N * d + 1
+    A_eq, b_eq, A_ub, b_ub = [], [], [], []
+    G = np.zeros((d, n))
+    for i in range(N):
+        G[:, i * d:(i + 1) * d] = grasp_matrix(samples.grasp_offsets[k, i], d)
+    if scale_u:
+        A_eq.append(G)
+        b_eq.append(samples.wrench_object[k])
+    else:
+        G[:, -1] = -samples.wrench_object[k]
+        A_eq.append(G)
+        b_eq.append(np.zeros(d))
+    for i in range(N):
+        Jt, b = samples.jacobians[i][k].T, samples.tau_bias[i][k]
+        tm = samples.tau_max[i]
+        row = np.zeros((Jt.shape[0], n))
+        row[:, i * d:(i + 1) * d] = Jt
+        if scale_u:  # |τ' + Jᵀh| ≤ u τ_max
+            row_u = row.copy()
+            row_u[:, -1] = -tm
+            A_ub += [row_u, -row - np.c_[np.zeros((Jt.shape[0], n - 1)), tm]]
+            b_ub += [-b, b]
+        else:
+            A_ub += [row, -row]
+            b_ub += [tm - b, tm + b]
+        nrm = samples.contacts.normals[k, i][[0, 2]]
+        tan = np.array([-nrm[1], nrm[0]])
+        for coef, rhs in ((-nrm, 0.0), (nrm, FMAX), (tan - MU * nrm, 0.0),
+                          (-tan - MU * nrm, 0.0)):
+            r = np.zeros(n)
+            r[i * d:i * d + 2] = coef
+            A_ub.append(r[None])
+            b_ub.append([rhs])
+        r = np.zeros(n)
+        r[i * d + 2] = 1.0  # no moment at a point contact
+        A_eq.append(r[None])
+        b_eq.append([0.0])
+    c = np.zeros(n)
+    c[-1] = 1.0 if scale_u else -1.0
+    res = linprog(c, A_ub=np.vstack(A_ub), b_ub=np.concatenate(b_ub), A_eq=np.vstack(A_eq),
+                  b_eq=np.concatenate(b_eq), bounds=[(None, None)] * (n - 1) + [(0, None)],
+                  method="highs")
+    return res.x[-1] if res.status == 0 else np.nan
+
+
+def test_plane_lambda_and_u_equal_an_lp_written_out(pads):
+    samples = build_samples(pads, 5.0)
+    out = run_study(pads, 5.0, metrics="lambda_opt,u_opt", samples=samples)
+    lam, u = out.columns["lambda_opt"], out.columns["u_opt"]
+    weld = run_study(_with(PAPER), 5.0, metrics="lambda_opt").columns["lambda_opt"]
+    for k in range(len(samples)):
+        assert lam[k] == pytest.approx(_plane_lp(samples, k), rel=1e-8)
+        assert u[k] == pytest.approx(_plane_lp(samples, k, True), rel=1e-8)
+    assert np.all(lam <= weld + 1e-9) and np.min(lam) < 0.5 * np.min(weld)  # friction costs
+
+
+def test_fast_and_reference_engines_agree_with_contacts(pads):
+    fast = run_study(pads, 5.0)
+    ref = run_study(pads, 5.0, engine="reference")
+    for k, v in fast.columns.items():
+        a = np.asarray(v)
+        if a.dtype.kind == "f":
+            np.testing.assert_allclose(a, np.asarray(ref.columns[k]), rtol=1e-6, atol=1e-7,
+                                       err_msg=k)
+    assert fast.contacts == ref.contacts
+
+
+def test_certificates_check_the_exact_cone(pads):
+    out = run_study(pads, 5.0)
+    samples = build_samples(pads, 5.0)
+    from allocator.methods.registry import series
+
+    certs = series(samples, ["lambda_opt", "K1"])
+    lam = certs["lambda_opt"]
+    assert not lam.slip[lam.certified].any()  # a certified allocation keeps every contact
+    # written out here: n·f ≥ 0, |t·f| ≤ μ n·f, n·f ≤ f_max, no moment
+    h = certs["K1"].wrenches
+    nrm = samples.contacts.normals  # (S, N, 3), in the x–z plane
+    fn = h[..., 0] * nrm[..., 0] + h[..., 1] * nrm[..., 2]
+    ft = np.abs(-h[..., 0] * nrm[..., 2] + h[..., 1] * nrm[..., 0])
+    outside = (fn < -1e-7) | (ft > MU * fn + 1e-6) | (fn > FMAX + 1e-6) | \
+        (np.abs(h[..., 2]) > 1e-7)
+    np.testing.assert_array_equal(contact_slip(samples.contacts, h, 3), outside)
+    assert out.columns["certified_K1"].sum() == 0 and "K1" in out.contacts
+
+
+def _space_socp(samples, k, mu, fmax):
+    """λ* at sample k with point contacts and the exact cone (Clarabel)."""
+    N, d = samples.n_arms, 6
+    h, lam = cp.Variable((N, d)), cp.Variable()
+    cons = [sum(grasp_matrix(samples.grasp_offsets[k, i], d) @ h[i] for i in range(N))
+            == lam * samples.wrench_object[k], lam >= 0]
+    for i in range(N):
+        tau = samples.tau_bias[i][k] + samples.jacobians[i][k].T @ h[i]
+        cons += [cp.abs(tau) <= samples.tau_max[i]]
+        n_, t1, t2 = samples.contacts.frames[k, i]
+        f = h[i, :3]
+        cons += [h[i, 3:] == 0, n_ @ f <= fmax,
+                 cp.SOC(mu * (n_ @ f), cp.hstack([t1 @ f, t2 @ f]))]
+    cp.Problem(cp.Maximize(lam), cons).solve(solver=cp.CLARABEL)
+    return float(lam.value)
+
+
+def test_space_pyramid_is_bracketed_by_the_exact_cone():
+    fmax = 400.0  # [N]
+    sc = _with(DUAL, contact="point", mu=MU, normal_force_max=fmax)
+    samples = build_samples(sc, 5.0)
+    lam = run_study(sc, 5.0, metrics="lambda_opt", samples=samples).columns["lambda_opt"]
+    shrink = np.cos(np.pi / 8)  # the inscribed pyramid holds the cone of μ cos(π/8)
+    for k in range(0, len(samples), 3):
+        outer = _space_socp(samples, k, MU, fmax)
+        inner = _space_socp(samples, k, MU * shrink, fmax)
+        assert inner - 1e-6 * max(1, inner) <= lam[k] <= outer + 1e-6 * max(1, outer)
+        assert outer > inner  # the bracket is not empty: the cone binds
+    assert np.all(np.isfinite(lam))
+
+
+def _parse_arm(path, **grasp):
+    data = tomllib.loads(path.read_text(encoding="utf-8"))
+    data["arms"][1]["grasp"].update(grasp)
+    return parse_scenario(data, path.parent, str(path))
+
+
+@pytest.mark.parametrize("grasp, words", [
+    (dict(contact="point"), "grasp.mu: missing"),
+    (dict(mu=0.5), "is for a contact that can slip"),
+    (dict(contact="point", mu=0.5, torsion=0.01), "is for a soft contact"),
+    (dict(contact="point", mu=-1.0), "must be > 0"),
+    (dict(contact="point", mu=0.5, cone_sides=2), "3 … 64"),
+    (dict(contact="point", mu=0.5, point=[0.05, 0.0, 0.0]), "lies on no face"),
+    (dict(contact="point", mu=0.5, point=[0.1, 0.0, -0.075]), "on an edge"),
+    (dict(contact="point", mu=0.5, normal=[0.0, 1.0, 0.0]), "x–z plane"),
+    (dict(contact="slide", mu=0.5), "must be one of"),
+])
+def test_bad_contacts_are_errors_naming_the_key(grasp, words):
+    with pytest.raises(ScenarioError) as e:
+        _parse_arm(PAPER, **grasp)
+    assert "arms[1]" in str(e.value) and words in str(e.value)
+
+
+def test_the_cli_names_the_grasps_that_slip_and_set_changes_mu(tmp_path, capsys):
+    import tomli_w
+
+    data = tomllib.loads(PAPER.read_text(encoding="utf-8"))
+    for a in data["arms"]:
+        a["grasp"].update(contact="point", mu=MU, normal_force_max=FMAX)
+    path = tmp_path / "pads.toml"
+    path.write_text(tomli_w.dumps(data), encoding="utf-8")
+    (tmp_path / "robots").symlink_to(PROBLEMS / "robots")
+    assert main(["study", str(path), "--rate", "5", "--metrics", "K1,lambda_opt",
+                 "--out", str(tmp_path / "a")]) == 0
+    text = capsys.readouterr().out
+    assert "point contacts" in text.splitlines()[0]
+    assert "K1: its allocation leaves a contact (slips): arm1 at t = " in text
+    assert main(["study", str(path), "--rate", "5", "--metrics", "lambda_opt",
+                 "--set", "arms.*.grasp.mu=1.5", "--out", str(tmp_path / "b")]) == 0
+    import json
+
+    a = json.loads((tmp_path / "a" / "summary.json").read_text())
+    b = json.loads((tmp_path / "b" / "summary.json").read_text())
+    assert b["metrics"]["lambda_opt"]["min"] > a["metrics"]["lambda_opt"]["min"]  # more grip
+    assert a["contacts"]["kinds"] == {f"arm{i}": "point" for i in range(1, 5)}
+    arms = load_arms(parse_scenario(data, PROBLEMS, str(PAPER)))
+    assert len(arms) == 4
+
+
+def test_the_monitor_keeps_the_contacts_tick_by_tick(pads):
+    from allocator.fast.monitor import CapabilityMonitor
+    from allocator.scene.trajectory import ObjectState, object_motion
+
+    samples = build_samples(pads, 5.0)
+    study = run_study(pads, 5.0, metrics="lambda_opt,u_opt", samples=samples)
+    bare = CapabilityMonitor(samples.tau_max, samples.d)  # takes the contacts of its ticks
+    robots = CapabilityMonitor.from_scenario(pads)
+    motion = object_motion(pads.trajectory, 5.0)
+    for k in range(0, len(samples), 5):
+        a = bare.tick(samples[k])
+        b = robots.tick_joints([q[k] for q in samples.q], [v[k] for v in samples.dq],
+                               [x[k] for x in samples.ddq], ObjectState.from_motion(motion, k),
+                               float(samples.t[k]))
+        for m in (a, b):
+            assert m.lambda_opt == pytest.approx(study.columns["lambda_opt"][k], rel=1e-7)
+            assert m.u_opt == pytest.approx(study.columns["u_opt"][k], rel=1e-7)
+            assert bool(m.allocation_lambda.certified) == bool(
+                study.columns["certified_lambda_opt"][k])
