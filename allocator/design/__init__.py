@@ -4,7 +4,8 @@
 - `samples`: the design samples and the capability series they are judged by;
 - `nlp`: the shared CasADi pieces (symbolic wrenches, the λ* / K1 constraints);
 - `period`: the shortest period (or highest line speed) with capability ≥ 1;
-- `min_time`: P6, the fastest time law along the path (`path`: the path's dynamics);
+- `min_time`: P6, the fastest time law along the path (`path`: the path's dynamics;
+  `speed_law`: its search where torque falls with speed);
 - `grasp/`: grasp points on the object's boundary (`variables`, `optimise`);
 - `posture/`: redundant arms' postures (`pipeline`, `nlp`, `search`, `design`).
 

@@ -10,10 +10,12 @@ any backend of :mod:`allocator.solvers`. Members:
 - `lp`: `BlockLP`, a program as its variables, blocks and objective, for both engines;
 - `joint`: P0–P3 as block programs (the joint α program P2, P3's exact LP reformulation);
 - `load`: P4 (λ*) and P5 (u*, and the torque-minimal QP), with optional friction cones;
+- `contact`: the rows of grasps that can slip (`ContactRows`) and their check (`contact_slip`);
 - `nlp`: P3 and P3′ as CasADi NLPs for IPOPT;
 - `certify`: the allocation a method implies at the nominal load, checked honestly.
 
-May import: `allocator.errors`, `allocator.sample`, `allocator.spatial`, numpy and casadi.
+May import: `allocator.errors`, `allocator.sample`, `allocator.spatial`, `allocator.drives`,
+`allocator.contacts`, numpy and casadi.
 Never the solvers, the arms, the scene or anything above them: the backends import this.
 """
 

@@ -10,9 +10,11 @@
 - `time_law`: a tabulated time law's grid times and s, ṡ, s̈ at any time;
 - `models`: ``package://`` robot models shipped by packages (example-robot-data);
 - `ranges`: the physical range of every number a scenario gives;
-- `examples`: the bundled scenarios, found by name.
+- `examples`: the bundled scenarios, found by name;
+- `contact`: a grasp's contact keys (`ContactSpec`) and the team's contacts along a run.
 
-May import: `allocator.errors`, `allocator.spatial`, numpy, tomllib/tomli-w. Nothing
+May import: `allocator.errors`, `allocator.spatial`, `allocator.sample`, `allocator.contacts`,
+numpy, tomllib/tomli-w. Nothing
 that knows about robots' dynamics or programs.
 """
 

@@ -14,7 +14,8 @@ What lives here:
 - `allocator.sweep.run`: one point (`evaluate_point`), a batch of points, the part store
   that keeps finished points on disk, and `run_sweep` (in-process, a `LocalCluster`,
   or a running Dask cluster);
-- `allocator.sweep.outputs`: ``sweep.parquet``, ``sweep.json`` and ``sweep.png``.
+- `allocator.sweep.outputs`: ``sweep.parquet``, ``sweep.json`` and ``sweep.png``;
+- `allocator.sweep.page`: ``atlas.html``, the atlas as a page (``--html``).
 
 Imports: the scene loader, `allocator.study`, `allocator.report` (atomic files and
 plot helpers) and `allocator.errors`; Dask, pyarrow and matplotlib inside the functions
