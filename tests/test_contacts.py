@@ -242,3 +242,26 @@ def test_the_monitor_keeps_the_contacts_tick_by_tick(pads):
             assert m.u_opt == pytest.approx(study.columns["u_opt"][k], rel=1e-7)
             assert bool(m.allocation_lambda.certified) == bool(
                 study.columns["certified_lambda_opt"][k])
+
+
+def test_a_soft_contact_lies_between_a_point_contact_and_a_weld():
+    def lam(**grasp):
+        sc = _with(DUAL, **grasp) if grasp else _with(DUAL)
+        return run_study(sc, 5.0, metrics="lambda_opt").columns["lambda_opt"]
+
+    point = lam(contact="point", mu=MU)
+    no_torsion = lam(contact="soft", mu=MU, torsion=0.0)
+    soft = lam(contact="soft", mu=MU, torsion=0.02)
+    weld = lam()
+    np.testing.assert_allclose(no_torsion, point, rtol=1e-7)  # γ = 0: a point contact
+    assert np.all(point <= soft + 1e-9) and np.all(soft <= weld + 1e-9)
+    assert np.any(weld > soft * 1.01)  # the welds' moments are worth something here
+
+
+def test_the_report_page_says_where_each_rule_slips(pads):
+    from allocator.report.page import certificate_rows
+
+    out = run_study(pads, 5.0, metrics="K1,lambda_opt")
+    rows = {r["method"]: r["verdict"] for r in certificate_rows(out)}
+    assert "its allocation slips at arm1" in rows["K1"]
+    assert "slips" not in rows["lambda_opt"]  # λ* keeps every contact

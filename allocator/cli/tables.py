@@ -57,6 +57,10 @@ def task_header(scenario: Any, samples: int) -> str:
     for kind in ("point", "soft"):
         head += _limits_part(scenario, f"{kind} contacts",
                              lambda a, k=kind: a.contact is not None and a.contact.kind == k)
+    sides = [a.contact.cone_sides for a in scenario.arms if a.contact is not None]
+    if sides and scenario.d == 6:  # the LPs' cone in space, a certified lower bound
+        head += (f" (λ*, u*: the pyramid of {max(sides)} faces inscribed in each friction "
+                 f"cone, a lower bound of the exact cone's)")
     return head
 
 

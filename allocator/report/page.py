@@ -292,6 +292,10 @@ def certificate_rows(result: StudyResult) -> list[dict[str, Any]]:
             verdict = "never certified: each value is a claim, not a capability"
         else:
             verdict = f"a claim at {c['claimed'] - c['certified']} samples"
+        slips = (result.contacts or {}).get(m)
+        if slips:
+            verdict += "; its allocation slips at " + ", ".join(
+                f"{arm} ({a['samples']} samples)" for arm, a in slips.items())
         rows.append({"method": m, "min": s.get("min"), "t_at_min": s.get("t_at_min"),
                      "claimed": c["claimed"], "certified": c["certified"],
                      "samples": c["samples"], "verdict": verdict})
