@@ -265,3 +265,19 @@ def test_the_report_page_says_where_each_rule_slips(pads):
     rows = {r["method"]: r["verdict"] for r in certificate_rows(out)}
     assert "its allocation slips at arm1" in rows["K1"]
     assert "slips" not in rows["lambda_opt"]  # λ* keeps every contact
+
+
+def test_a_limp_arm_whose_grasp_would_slip_comes_off(pads):
+    from allocator.programs.contact import contact_slip
+    from allocator.programs.failure import limp_load
+
+    samples = build_samples(pads, 5.0)
+    cols = run_study(pads, 5.0, metrics="failure", samples=samples).columns
+    for j, arm in enumerate(samples.arm_names):
+        limp = limp_load(samples, j)
+        off = np.all(limp.wrench == 0, axis=1)
+        kept = limp.defined & ~off
+        assert not contact_slip(samples.contacts.subset([j]), limp.wrench[:, None],
+                                3)[kept, 0].any()  # what it still applies, its contact holds
+        lam_l, lam_r = cols[f"lambda_limp_{arm}"], cols[f"lambda_release_{arm}"]
+        np.testing.assert_allclose(lam_l[off], lam_r[off], rtol=1e-9)  # off: a release

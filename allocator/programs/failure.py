@@ -76,6 +76,10 @@ def limp_load(samples: Samples, j: int) -> LimpLoad:
     Refused (``defined`` False, NaN wrench, a one-line ``reason``) where J_j is
     not square (a redundant arm's τ_j = 0 is n_j > d equations in d unknowns) or
     is singular (cond(J_j) > `LIMP_CONDITION`).
+
+    A grasp that can slip (`allocator.contacts`) transmits h_j only inside its contact:
+    where h_j leaves it (a limp arm would pull on the face, or slide), the arm comes off
+    the object, and h_j = 0 there (its release).
     """
     J, tau = samples.jacobians[j], samples.tau_bias[j]  # (S, d, n), (S, n)
     if samples.tau_centre:  # τ_j = 0 in the drives' form (`allocator.drives`)
@@ -91,6 +95,11 @@ def limp_load(samples: Samples, j: int) -> LimpLoad:
     h = np.full((S, d), np.nan)
     if ok.any():
         h[ok] = -np.linalg.solve(J[ok].transpose(0, 2, 1), tau[ok][..., None])[..., 0]
+    if samples.contacts is not None and samples.contacts.model.kind[j] != "rigid" and ok.any():
+        from .contact import contact_slip
+
+        off = ok & contact_slip(samples.contacts.subset([j]), np.nan_to_num(h)[:, None], d)[:, 0]
+        h[off] = 0.0  # it comes off: released there
     reason = ""
     if not ok.all():
         k = int(np.argmax(~ok))
