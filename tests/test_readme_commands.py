@@ -29,7 +29,7 @@ def test_readme_shows_every_subcommand():
     from allocator.cli import build_parser
 
     sub = next(a for a in build_parser()._actions if a.dest == "command")
-    shown = {shlex.split(c)[1] for c in readme_commands()}
+    shown = {shlex.split(c, comments=True)[1] for c in readme_commands()}
     assert set(sub.choices) <= shown, sorted(set(sub.choices) - shown)
 
 
@@ -38,7 +38,7 @@ def test_readme_shows_every_subcommand():
 def test_readme_command_runs(command, tmp_path):
     (tmp_path / "problems").symlink_to(ROOT / "problems")
     env = dict(os.environ, MPLBACKEND="Agg", PYTHONPATH=str(ROOT))
-    args = shlex.split(command)[1:]
+    args = shlex.split(command, comments=True)[1:]  # a shell line: its comment is no argument
     done = subprocess.run([sys.executable, "-m", "allocator.cli", *args], cwd=tmp_path,
                           env=env, capture_output=True, text=True, timeout=1200)
     assert done.returncode == 0, done.stderr
