@@ -477,7 +477,10 @@ def test_a_killed_worker_is_retried_then_recorded(short, tmp_path, monkeypatch):
     cloudpickle.register_pickle_by_value(sys.modules[__name__])
     spec = load_sweep(sweep_file(tmp_path, short, DETERMINISM.replace("lambda_opt", "K1_uniform")
                                  .replace("batch = 2", "batch = 4")))
-    with dask.config.set({"distributed.scheduler.allowed-failures": 1}), \
+    # every task queued on a worker at once: a dying worker takes the scheduler's blame
+    # for the tasks behind the killer too, which must not be recorded as killing
+    with dask.config.set({"distributed.scheduler.allowed-failures": 1,
+                          "distributed.scheduler.worker-saturation": "inf"}), \
             LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1",
                          dashboard_address="127.0.0.1:0") as cluster, Client(cluster) as client:
         res = run_sweep(spec, tmp_path / "out", client=client, evaluate=die)

@@ -523,9 +523,12 @@ def _on_dask(client: Any, spec: SweepSpec, batches: Iterator[list[Point]], store
     A window slides over ``batches``: each stored batch lets the next one in, so the
     client holds a bounded number of futures and points whatever the sweep's size. A
     batch whose worker died is split into one task per point (to find the point that
-    kills). Workers that die may take the scattered spec with them: from the first
-    death on, tasks carry the spec themselves, and a task cancelled for lost data is
-    submitted again once.
+    kills). The scheduler blames every task a dying worker held, the one queued behind
+    the killer too, so a point is recorded as killing only once it has killed with
+    nothing else in the cluster: a point blamed beside others waits until the cluster is
+    empty and runs alone. Workers that die may take the scattered spec with them: from
+    the first death on, tasks carry the spec themselves, and a task cancelled for lost
+    data is submitted again once.
     """
     import itertools
     import uuid
@@ -536,20 +539,26 @@ def _on_dask(client: Any, spec: SweepSpec, batches: Iterator[list[Point]], store
     window = in_flight(_n_workers(client))
     tag = f"{spec.fingerprint()}-{uuid.uuid4().hex[:8]}"  # one run's keys, never reused
     seq = itertools.count()
-    live: dict[str, tuple[Any, list[Point], bool]] = {}  # key: (future, points, resent)
+    live: dict[str, tuple[Any, list[Point], bool, bool]] = {}  # key: (future, points,
+    #                                                      resent, alone)
+    suspects: list[Point] = []  # blamed for a death beside other tasks: to run alone
     # the spec goes to every worker once, without its points (each task carries its own)
     bare = dataclasses.replace(spec, points=())
     [shared] = client.scatter([bare], broadcast=True)
     state = {"spec": shared}
     ac = as_completed()
 
-    def submit(points: list[Point], resent: bool = False) -> None:
+    def submit(points: list[Point], resent: bool = False, alone: bool = False) -> None:
         key = f"sweep-{tag}-{points[0].index}-{len(points)}-{next(seq)}"
         fut = client.submit(run_batch, state["spec"], points, evaluate, key=key, pure=False)
-        live[fut.key] = (fut, points, resent)
+        live[fut.key] = (fut, points, resent, alone)
         ac.add(fut)
 
     def refill() -> None:
+        if suspects:  # nothing new until each suspect has run with the cluster empty
+            if not live:
+                submit([suspects.pop(0)], alone=True)
+            return
         while len(live) < window:
             points = next(batches, None)
             if points is None:
@@ -559,7 +568,7 @@ def _on_dask(client: Any, spec: SweepSpec, batches: Iterator[list[Point]], store
     refill()
     try:
         for fut in ac:
-            _, points, resent = live.pop(fut.key)
+            _, points, resent, alone = live.pop(fut.key)
             try:
                 rows = fut.result()
             except KilledWorker as e:
@@ -568,11 +577,15 @@ def _on_dask(client: Any, spec: SweepSpec, batches: Iterator[list[Point]], store
                     for p in points:
                         submit([p])
                     continue
+                if not alone:  # perhaps queued behind the killer: try it by itself
+                    suspects.append(points[0])
+                    refill()
+                    continue
                 rows = [failed_row(spec, points[0], KILLED, _one_line(e))]
             except FutureCancelledError as e:  # not by this loop: its input was lost
                 if not resent:
                     state["spec"] = bare
-                    submit(points, resent=True)
+                    submit(points, resent=True, alone=alone)
                     continue
                 rows = [failed_row(spec, p, type(e).__name__, _one_line(e)) for p in points]
             except Exception as e:  # noqa: BLE001 - e.g. a lost connection: record it
@@ -584,4 +597,4 @@ def _on_dask(client: Any, spec: SweepSpec, batches: Iterator[list[Point]], store
             refill()
     finally:  # Ctrl-C, SIGTERM or an error: drop what is still queued
         if live:
-            client.cancel([f for f, _, _ in live.values()])
+            client.cancel([f for f, *_ in live.values()])
