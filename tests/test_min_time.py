@@ -27,6 +27,7 @@ from allocator.design.min_time import (
 from allocator.errors import ScenarioError
 from allocator.programs.certify import certify_wrenches
 from allocator.programs.closed_form import capability_k1
+from allocator.programs.min_time import stage_arrays
 from allocator.scene.scenario import ObjectSpec, load_scenario, rpy_matrix
 from allocator.scene.time_law import law_at, law_times
 from allocator.scene.trajectory import path_points
@@ -80,6 +81,48 @@ def test_path_dynamics_are_affine_in_the_time_law(line):
                       pp.d2 * sd[:, None] ** 2, np.zeros((21, 3)), np.zeros((21, 3)),
                       line.gravity, 3)
     np.testing.assert_allclose(S.wrench_object, h, atol=1e-12)
+
+
+@pytest.mark.parametrize("scale", [1.0, 0.8])
+def test_stage_rows_are_the_team_dynamics_at_both_ends(line, scale):
+    """P6's rows on blocks, at random (s̈, ṡ², h): balance and torques as the samples give them.
+
+    At an interval's start the state is (u, x), at its end (u, x + 2Δu); the rows' values
+    must be Σ G_i h_i − h_o^d + w_g and τ'_i + J_iᵀ h_i − g_i of `PathDynamics.samples`
+    (written independently by RNEA's coefficients and `grasp_matrix`), the bounds the
+    drives' range (here with a torque–speed line read at a speed profile) minus g_i.
+    """
+    sc = dataclasses.replace(line, arms=tuple(dataclasses.replace(
+        a, damping=False, no_load_speed=3.0) for a in line.arms))
+    dyn = path_dynamics(sc, path_grid(sc, 12))
+    K, d, N = dyn.s.size - 1, dyn.d, dyn.n_arms
+    dyn = dataclasses.replace(dyn, speed=np.linspace(0.1, 0.6, K + 1))
+    arr = stage_arrays(dyn, scale)
+    rng = np.random.default_rng(5)
+    u, x = rng.uniform(-1, 1, K), rng.uniform(0.05, 0.4, K)
+    h = rng.normal(size=(K, 2, N, d))
+    z = np.column_stack([u, x, h.reshape(K, -1)])
+    val = np.einsum("kmn,kn->km", arr.A, z)
+    step = np.diff(dyn.s)
+    lower, upper = dyn.torque_range(scale)
+    J = sum(t.size for t in dyn.tau_max)
+    g = np.concatenate(dyn.tau_static, axis=1)
+    for end, (pts, xe) in enumerate(((np.arange(K), x), (np.arange(1, K + 1), x + 2 * step * u))):
+        S = dyn.samples(np.sqrt(xe), u, damping=False, points=pts)
+        G = [np.hstack([grasp_matrix(r, d) for r in S.grasp_offsets[k]]) for k in range(K)]
+        net = np.stack([G[k] @ h[k, end].reshape(-1) for k in range(K)]) - S.wrench_object
+        rows = slice(end * d, end * d + d)
+        np.testing.assert_allclose(val[:, rows] - arr.lo[:, rows], net, atol=1e-12)
+        np.testing.assert_array_equal(arr.lo[:, rows], arr.hi[:, rows])
+        # the samples' rows are about the drives' middle c, divided by σ (`allocator.drives`)
+        tau = np.concatenate([S.tau_scale[i] * (S.tau_bias[i] + np.einsum(
+            "kdn,kd->kn", S.jacobians[i], h[:, end, i])) + S.tau_centre[i]
+            for i in range(N)], axis=1)
+        rows = slice(2 * d + end * J, 2 * d + (end + 1) * J)
+        np.testing.assert_allclose(val[:, rows] + g[pts], tau, atol=1e-12)
+        np.testing.assert_allclose(arr.hi[:, rows] + g[pts], upper[pts], atol=1e-13)
+        np.testing.assert_allclose(arr.lo[:, rows] + g[pts], lower[pts], atol=1e-13)
+    assert upper.ndim == 2 and np.ptp(upper, axis=0).max() > 0  # the bounds do vary
 
 
 def _one_arm(line):

@@ -13,7 +13,8 @@ fills a chunk of samples and re-solves them warm. Neither has a copy of a row.
                           (or u τ_lower ≤ … ≤ u τ_upper with a scale variable u). The only
                           place where τ', Jᵀ and the limits meet. Its terms say how each
                           variable moves the torques: `Rate` (k_i a_i), `CounterUnit`
-                          (s_i J_iᵀ ĥ_Δ), `MomentArm` (J_iᵀ (0, m_i)), `Wrench` (J_iᵀ h_i);
+                          (s_i J_iᵀ ĥ_Δ), `MomentArm` (J_iᵀ (0, m_i)), `Wrench` (J_iᵀ h_i),
+                          `Given` (a scalar's coefficients the caller knows: P6's s̈, ṡ²);
                           `Shift` adds α_i J_iᵀ h_Δ to τ' (P1)
 `Balance`                 the object's wrench balance Σ G_i h_i = λ h_o^d (+ a carried load)
 `Sum`                     Σ of a variable = a constant (Σ β = 1)
@@ -45,8 +46,8 @@ if TYPE_CHECKING:
 
 __all__ = [
     "G_ENTRIES", "Balance", "Block", "CounterShare", "CounterUnit", "Friction", "FrictionCone",
-    "GraspBox", "MomentArm", "MomentShare", "Rate", "Shift", "Sum", "Term", "Torque", "Variable",
-    "Wrench",
+    "Given", "GraspBox", "MomentArm", "MomentShare", "Rate", "Shift", "Sum", "Term", "Torque",
+    "Variable", "Wrench",
 ]
 
 NO_INDEX = np.zeros(0, dtype=np.intp)
@@ -187,6 +188,27 @@ class Wrench(Term):
         return st.Jt.reshape(len(st), -1)
 
 
+class Given(Term):
+    """v c_r: a scalar variable v whose coefficient in each of the block's rows is the caller's.
+
+    ``values`` (S, rows) per instance: P6's s̈ and ṡ² move the joint torques (a_i s̈ + b_i ṡ²)
+    and the object's wrench (w_a s̈ + w_b ṡ²) by numbers known before the program is built
+    (`allocator.programs.min_time`). It serves `Torque` and `Balance`.
+    """
+
+    def __init__(self, var: str, values: np.ndarray) -> None:
+        super().__init__(var)
+        self.given = np.asarray(values, float)
+
+    def place(self, lp: BlockLP, rows: np.ndarray) -> None:
+        """See `Term.place`."""
+        self.flat = rows * lp.n + int(lp.column(self.var)[0])
+
+    def values(self, lp: BlockLP, st: Stacked, cf: ClosedForms | None) -> np.ndarray:
+        """See `Term.values`."""
+        return self.given[:len(st)]
+
+
 class Shift:
     """α_i c_j added to τ' (P1: arm i carries α_i of the counter-wrench h_Δ; α from ``cf``)."""
 
@@ -281,11 +303,13 @@ class Balance(Block):
     """Σ_i G_i h_i − λ h_o^d = load (with ``scale`` λ, P4) or Σ_i G_i h_i = h_o^d + load (P5).
 
     G_i = [[I, 0], [S(r_i), I]] (the planar rows x, z, ω_y); ``load`` is `Stacked.load`
-    where the samples carry one (a failed arm's share), else 0.
+    where the samples carry one (a failed arm's share), else 0. ``terms`` (`Given`) add
+    variables whose coefficients the caller knows (P6: Σ G_i h_i − w_a s̈ − w_b ṡ² = w_g).
     """
 
-    def __init__(self, var: str, scale: str | None = None) -> None:
-        self.var, self.scale = var, scale
+    def __init__(self, var: str, scale: str | None = None, terms: tuple[Given, ...] = ()
+                 ) -> None:
+        self.var, self.scale, self.terms = var, scale, terms
 
     def size(self, lp: BlockLP) -> int:
         """See `Block.size`."""
@@ -308,6 +332,8 @@ class Balance(Block):
         self._s_flat = NO_INDEX
         if self.scale is not None:
             self._s_flat = (row0 + np.arange(d)) * n + int(lp.column(self.scale)[0])
+        for term in self.terms:
+            term.place(lp, row0 + np.arange(d))
         lp.equalities(slice(row0, row0 + d))
         lp.bu[:, n + row0:n + row0 + d] = lp.bl[:, n + row0:n + row0 + d] = 0.0
 
@@ -315,6 +341,8 @@ class Balance(Block):
         """See `Block.fill`."""
         S, d, a = len(st), lp.team.d, lp.n + self.row0
         lp.A2[:S, self._g_flat] = self._g_sign * st.grasp_offsets.reshape(S, -1)[:, self._g_src]
+        for term in self.terms:
+            lp.A2[:S, term.flat] = term.values(lp, st, cf)
         if self.scale is not None:
             lp.A2[:S, self._s_flat] = -st.wrench_object
             if st.load is None:
@@ -327,7 +355,7 @@ class Balance(Block):
 
     def dynamic(self, lp: BlockLP) -> np.ndarray:
         """See `Block.dynamic`."""
-        return np.concatenate([self._g_flat, self._s_flat])
+        return np.concatenate([self._g_flat, self._s_flat, *(t.flat for t in self.terms)])
 
 
 class Sum(Block):

@@ -18,8 +18,10 @@ and h_b (at s_{k+1}, with (u_k, x_{k+1})) with
 
     Σ_i G_i h_i = h_o^d,   |τ'_i + J_iᵀ h_i| ≤ τ_max,i.
 
-`stage_arrays` writes these rows over z = [u, x, h_a (N·d), h_b (N·d)] for every
-interval at once (damping left out: `c_i` enters only the CasADi transcription).
+`StageLP` states these rows on the blocks every program stacks (`Balance`, `Torque`,
+the path's terms as `Given` coefficients) over z = [u, x, h_a (N·d), h_b (N·d)], one
+instance per interval; `stage_arrays` hands them on as arrays (damping left out: `c_i`
+enters only the CasADi transcription).
 """
 
 from __future__ import annotations
@@ -31,7 +33,9 @@ import numpy as np
 from ..drives import Drive, with_drives
 from ..errors import AllocatorError
 from ..sample import Samples
-from ..spatial import grasp_matrix
+from .blocks import Balance, Given, Torque, Variable, Wrench
+from .lp import BlockLP
+from .stacked import Stacked, Team
 
 
 @dataclass(frozen=True)
@@ -176,14 +180,49 @@ class StageArrays:
         return int(self.A.shape[2])
 
 
-def _grasp_block(offsets: np.ndarray, d: int) -> np.ndarray:
-    """[G_1 … G_N] at every point, (P, d, N·d)."""
-    P, N, _ = offsets.shape
-    return np.stack([np.hstack([grasp_matrix(r, d) for r in offsets[p]]) for p in range(P)])
+class StageLP(BlockLP):
+    """P6's rows of every interval as a program on blocks: instance k is interval k.
+
+    Variables z = [u, x, h_a (N·d), h_b (N·d)]; rows `Balance` and `Torque` at the
+    interval's start (u, x) and end (u, x + 2Δ_k u), the path's terms as `Given`
+    coefficients of u and x: Σ G_i h_i − (w_a + 2Δ_k w_b [end]) u − w_b x = w_g and
+    τ_lower − g_i ≤ (a_i + 2Δ_k b_i [end]) u + b_i x + J_iᵀ h_i ≤ τ_upper − g_i.
+    """
+
+    def __init__(self, dyn: PathDynamics, limit_scale: float = 1.0) -> None:
+        s = dyn.s
+        K, d, N = s.size - 1, dyn.d, dyn.n_arms
+        step = np.diff(s)
+        lower, upper = dyn.torque_range(limit_scale)
+        ta = np.concatenate(dyn.tau_accel, axis=1)  # (K + 1, J)
+        tb = np.concatenate(dyn.tau_speed, axis=1)
+        Jt = np.concatenate([J.transpose(0, 2, 1) for J in dyn.jacobians], axis=1)
+        balances, torques, self.ends = [], [], []
+        for end, (pts, h) in enumerate(((slice(0, K), "h_a"), (slice(1, K + 1), "h_b"))):
+            shift = (2 * step if end else np.zeros(K))[:, None]  # x′ = x + shift · u
+            wa, wb = dyn.wrench_accel[pts], dyn.wrench_speed[pts]
+            balances.append(Balance(h, terms=(Given("u", -(wa + wb * shift)),
+                                              Given("x", -wb))))
+            torques.append(Torque(Wrench(h), Given("u", ta[pts] + tb[pts] * shift),
+                                  Given("x", tb[pts])))
+            J = Jt.shape[1]
+            self.ends.append((balances[-1], torques[-1], Stacked(
+                s[pts], dyn.wrench_static[pts], dyn.grasp_offsets[pts], Jt[pts],
+                np.concatenate(dyn.tau_static, axis=1)[pts],
+                tau_lower=np.broadcast_to(lower[pts] if lower.ndim == 2 else lower, (K, J)),
+                tau_upper=np.broadcast_to(upper[pts] if upper.ndim == 2 else upper, (K, J)))))
+        team = Team.of(dyn.tau_max, d, dyn.arm_names)
+        super().__init__(team, K, [Variable("u", ()), Variable("x", ()),
+                                   Variable("h_a", (N, d)), Variable("h_b", (N, d))],
+                         [*balances, *torques], {}, maximise=True, name="P6 stage")
+        for balance, torque, st in self.ends:
+            balance.fill(self, st, None)
+            torque.fill(self, st, None)
+        self.step = step
 
 
 def stage_arrays(dyn: PathDynamics, limit_scale: float = 1.0) -> StageArrays:
-    """The damping-free P6 rows of every interval (see the module).
+    """The damping-free P6 rows of every interval (see the module), from `StageLP`.
 
     Args:
         dyn: the path's dynamics.
@@ -196,39 +235,8 @@ def stage_arrays(dyn: PathDynamics, limit_scale: float = 1.0) -> StageArrays:
     """
     if not 0 < limit_scale <= 1:
         raise AllocatorError(f"limit_scale must be in (0, 1], got {limit_scale}")
-    s = dyn.s
-    K, d, N = s.size - 1, dyn.d, dyn.n_arms
-    if K < 1 or np.any(np.diff(s) <= 0):
+    if dyn.s.size < 2 or np.any(np.diff(dyn.s) <= 0):
         raise AllocatorError("the path grid needs ≥ 2 increasing points")
-    step = np.diff(s)
-    nj = [t.size for t in dyn.tau_max]
-    J = sum(nj)
-    n, m = 2 + 2 * N * d, 2 * d + 2 * J
-    A = np.zeros((K, m, n))
-    lo, hi = np.zeros((K, m)), np.zeros((K, m))
-    G = _grasp_block(dyn.grasp_offsets, d)  # (K + 1, d, N·d)
-    lower, upper = dyn.torque_range(limit_scale)
-    ta = np.concatenate(dyn.tau_accel, axis=1)  # (K + 1, J)
-    tb = np.concatenate(dyn.tau_speed, axis=1)
-    tg = np.concatenate(dyn.tau_static, axis=1)
-    for end, (pts, hcol, brow, trow) in enumerate((
-            (slice(0, K), slice(2, 2 + N * d), 0, 2 * d),
-            (slice(1, K + 1), slice(2 + N * d, n), d, 2 * d + J))):
-        shift = 2 * step if end else np.zeros(K)  # x′ = x + shift · u
-        wa, wb = dyn.wrench_accel[pts], dyn.wrench_speed[pts]
-        A[:, brow:brow + d, 0] = -(wa + wb * shift[:, None])
-        A[:, brow:brow + d, 1] = -wb
-        A[:, brow:brow + d, hcol] = G[pts]
-        lo[:, brow:brow + d] = hi[:, brow:brow + d] = dyn.wrench_static[pts]
-        A[:, trow:trow + J, 0] = ta[pts] + tb[pts] * shift[:, None]
-        A[:, trow:trow + J, 1] = tb[pts]
-        row = trow
-        for i, Ji in enumerate(dyn.jacobians):
-            A[:, row:row + nj[i], hcol.start + i * d:hcol.start + (i + 1) * d] = \
-                Ji[pts].transpose(0, 2, 1)
-            row += nj[i]
-        up = upper[pts] if upper.ndim == 2 else upper  # per point: read at `speed`
-        low = lower[pts] if lower.ndim == 2 else lower
-        hi[:, trow:trow + J] = up - tg[pts]
-        lo[:, trow:trow + J] = low - tg[pts]
-    return StageArrays(A, lo, hi, step)
+    lp = StageLP(dyn, limit_scale)
+    n = lp.n
+    return StageArrays(lp.A.copy(), lp.bl[:, n:].copy(), lp.bu[:, n:].copy(), lp.step)
