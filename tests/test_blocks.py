@@ -141,3 +141,35 @@ def test_an_unknown_variable_is_named():
     team = Team.of([np.ones(3)], 3)
     with pytest.raises(AllocatorError, match="no variable 'q'"):
         load.P4Data(team, 1).column("q")
+
+
+@pytest.mark.parametrize("d", [3, 6])
+def test_p3_fixed_moment_rows_are_the_torques_of_its_point(d):
+    """P3′'s torque rows at a fixed moment: τ' + k_i J_iᵀ h_o^d + J_iᵀ (0, α_i μ₀ + Σ w_iq E_q).
+
+    At random (k, α, w) and a random hull (μ₀, E) the rows' value must be the joint torques
+    written out from the samples, within the rows' bounds ±τ_max − τ' (the cell LP's
+    numbers, `methods.consistent.layout.stack`, are these rows).
+    """
+    samples = random_trajectory(seed=11, n_arms=3, d=d, S=5)
+    team, st = team_of(samples), stack(samples)
+    lp = joint.P3FixedMoment(team, size=len(st))
+    rng = np.random.default_rng(2)
+    S, N = len(st), team.n_arms
+    mu0, E = rng.normal(size=(S, 3)), rng.normal(size=(S, 2, 3))
+    colk, cola, colw, lower, upper = lp.torque_rows(st, mu0, E)
+    k, alpha, w = rng.uniform(0, 1, (S, N)), rng.uniform(0, 1, (S, N)), rng.normal(size=(S, N, 2))
+    arm = team.arm_of_joint
+    rows = colk * k[:, arm] + cola * alpha[:, arm] + np.einsum("sjq,sjq->sj", colw, w[:, arm])
+    for s in range(S):
+        for i in range(N):
+            J = samples.jacobians[i][s]
+            moment = alpha[s, i] * mu0[s] + w[s, i] @ E[s]  # (3,) world axes
+            h = k[s, i] * samples.wrench_object[s]
+            if d == 3:
+                h = h + np.array([0.0, 0.0, moment[1]])
+            else:
+                h = h + np.concatenate([np.zeros(3), moment])
+            np.testing.assert_allclose(rows[s, arm == i], J.T @ h, atol=1e-12)
+    np.testing.assert_allclose(upper, team.tau_max - st.bias, atol=1e-14)
+    np.testing.assert_allclose(lower, -team.tau_max - st.bias, atol=1e-14)

@@ -12,7 +12,8 @@ fills a chunk of samples and re-solves them warm. Neither has a copy of a row.
 `Torque`                  the joint torques: τ_lower ≤ τ' + Σ terms ≤ τ_upper at every joint
                           (or u τ_lower ≤ … ≤ u τ_upper with a scale variable u). The only
                           place where τ', Jᵀ and the limits meet. Its terms say how each
-                          variable moves the torques: `Rate` (k_i a_i), `CounterUnit`
+                          variable moves the torques: `Rate` (k_i a_i), `Along` (J_iᵀ
+                          (0, v_i e), e given per sample: P3′), `CounterUnit`
                           (s_i J_iᵀ ĥ_Δ), `MomentArm` (J_iᵀ (0, m_i)), `Wrench` (J_iᵀ h_i),
                           `Given` (a scalar's coefficients the caller knows: P6's s̈, ṡ²);
                           `Shift` adds α_i J_iᵀ h_Δ to τ' (P1)
@@ -45,9 +46,9 @@ if TYPE_CHECKING:
     from .lp import BlockLP
 
 __all__ = [
-    "G_ENTRIES", "Balance", "Block", "CounterShare", "CounterUnit", "Friction", "FrictionCone",
-    "Given", "GraspBox", "MomentArm", "MomentShare", "Rate", "Shift", "Sum", "Term", "Torque",
-    "Variable", "Wrench",
+    "G_ENTRIES", "Along", "Balance", "Block", "CounterShare", "CounterUnit", "Friction",
+    "FrictionCone", "Given", "GraspBox", "MomentArm", "MomentShare", "Rate", "Shift", "Sum",
+    "Term", "Torque", "Variable", "Wrench",
 ]
 
 NO_INDEX = np.zeros(0, dtype=np.intp)
@@ -172,6 +173,37 @@ class MomentArm(Term):
     def values(self, lp: BlockLP, st: Stacked, cf: ClosedForms | None) -> np.ndarray:
         """See `Term.values`."""
         return st.Jt[:, :, self.moments].reshape(len(st), -1)
+
+
+class Along(Term):
+    """J_iᵀ (0, v_i e): arm i adds the moment v_i e, e a direction of the sample (P3′).
+
+    ``directions``: (S, 3) for a variable of shape (N,), (S, p, 3) for one of shape
+    (N, p), world axes (in the plane only e_y acts), set before each `Block.fill` (P3′ at
+    a fixed moment: α_i along μ₀, w_iq along E_q, `allocator.programs.joint.P3FixedMoment`).
+    """
+
+    def __init__(self, var: str) -> None:
+        super().__init__(var)
+        self.directions = np.zeros((0, 3))
+
+    def place(self, lp: BlockLP, rows: np.ndarray) -> None:
+        """See `Term.place`."""
+        team = lp.team
+        cols = lp.column(self.var).reshape(team.n_arms, -1)
+        self.flat = (rows[:, None] * lp.n + cols[team.arm_of_joint]).reshape(-1)
+
+    def values(self, lp: BlockLP, st: Stacked, cf: ClosedForms | None) -> np.ndarray:
+        """See `Term.values`."""
+        S, e = len(st), self.directions[:len(st)]
+        if lp.team.d == 3:
+            M = np.zeros(st.Jt.shape[:2] + (3,))
+            M[..., 1] = st.Jt[..., 2]  # the plane's moment is the y component
+        else:
+            M = st.Jt[..., 3:]
+        if e.ndim == 2:
+            return np.einsum("snk,sk->sn", M, e)
+        return np.einsum("snk,sqk->snq", M, e).reshape(S, -1)
 
 
 class Wrench(Term):

@@ -21,6 +21,7 @@ import numpy as np
 from ..errors import AllocatorError
 from ..sample import Sample, Samples
 from .blocks import (
+    Along,
     CounterShare,
     CounterUnit,
     MomentArm,
@@ -37,8 +38,8 @@ from .lp import BlockLP
 from .stacked import T_DELTA_EPS, ClosedForms, Stacked, Team, closed_forms, stack_one, team_of
 
 __all__ = [
-    "T_DELTA_EPS", "P0Data", "P1Data", "P2Data", "P3Data", "as_samples", "build_p0", "build_p1",
-    "build_p2", "build_p3_lp", "p2_alpha", "rule_beta", "t_delta",
+    "T_DELTA_EPS", "P0Data", "P1Data", "P2Data", "P3Data", "P3FixedMoment", "as_samples",
+    "build_p0", "build_p1", "build_p2", "build_p3_lp", "p2_alpha", "rule_beta", "t_delta",
 ]
 
 SUM_TOL = 1e-9  # accepted |Σβ − 1|, |Σα − 1|
@@ -172,6 +173,50 @@ class P3Data(BlockLP):
 
 
 # --- one sample as a Program (the reference engine) -------------------------------------
+
+
+class P3FixedMoment(BlockLP):
+    """P3′'s joint torques at a fixed moment μ = μ₀ + Eᵀu, in its lifted form (FORMULATIONS.md).
+
+    |τ'_i + k_i a_i + α_i J_iᵀ (0, μ₀) + Σ_q w_iq J_iᵀ (0, E_q)| ≤ τ_max,i over k (N),
+    α (N) and w (N, p), w_i = α_i u. The cell LP of `allocator.methods.consistent` adds its
+    sharing rows, its McCormick rows and its cell bounds to these rows (`torque_rows`) and
+    keeps its own multipliers; the rows themselves are the `Torque` block's.
+    """
+
+    def __init__(self, team: Team, size: int = 1, p: int = 2) -> None:
+        N = team.n_arms
+        self.mu0, self.E = Along("alpha"), Along("w")
+        super().__init__(team, size, [Variable("k", (N,)), Variable("alpha", (N,)),
+                                      Variable("w", (N, p))],
+                         [Torque(Rate("k"), self.mu0, self.E)], {}, maximise=True,
+                         name="P3′ fixed moment")
+
+    def torque_rows(self, st: Stacked, mu0: np.ndarray, E: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The rows at S ≤ size samples: coefficients of k_i, α_i, w_i (per joint) and bounds.
+
+        Args:
+            st: the samples.
+            mu0: (S, 3) μ₀ [N·m].
+            E: (S, p, 3) the hull's basis.
+
+        Returns:
+            colk (S, Σn_i), cola (S, Σn_i), colw (S, Σn_i, p), lower and upper (S, Σn_i):
+            lower ≤ colk_j k_i + cola_j α_i + colw_j · w_i ≤ upper at joint j of arm i.
+        """
+        S, n, arm = len(st), self.n, self.team.arm_of_joint
+        self.mu0.directions, self.E.directions = mu0, E
+        self.fill(st)
+        torque = self.blocks[0]
+        rows = self.A[:S, torque.row0:torque.row0 + self.team.n_total]
+        joints = np.arange(self.team.n_total)
+        colk = rows[:, joints, self.column("k")[arm]]
+        cola = rows[:, joints, self.column("alpha")[arm]]
+        colw = rows[:, joints[:, None], self.column("w").reshape(self.team.n_arms, -1)[arm]]
+        a = n + torque.row0
+        return (colk, cola, colw, self.bl[:S, a:a + self.team.n_total],
+                self.bu[:S, a:a + self.team.n_total])
 
 
 def _given(sample: Sample, alpha: np.ndarray, beta: np.ndarray) -> tuple[Stacked, ClosedForms]:

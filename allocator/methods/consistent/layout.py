@@ -6,11 +6,14 @@ a whole stack of samples (`stack`, `_Stack`).
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from ...programs.joint import P3FixedMoment
+from ...programs.stacked import Stacked, Team
 from ...sample import Sample
 from ...solvers.warm import LPArrays
 from ...spatial import force_part
@@ -368,17 +371,14 @@ def stack(wrench: np.ndarray, offsets: np.ndarray, jacobians: tuple[np.ndarray, 
     mu0, E, U, p = moment_hulls(wrench, offsets)
     S, d = wrench.shape
     tm = np.concatenate(tau_max)
+    # the rows scaled by 1/τ_max: the unit team's `Torque` rows of P3′ at a fixed moment
     Js = np.concatenate([np.swapaxes(J, 1, 2) for J in jacobians], axis=1) / tm[:, None]
     b = np.concatenate(tau_bias, axis=1) / tm  # (S, nt)
-    if d == 3:
-        Mm = np.zeros(Js.shape[:2] + (3,))
-        Mm[..., 1] = Js[..., 2]  # the plane's moment is the y component
-    else:
-        Mm = Js[..., 3:]
-    colk = np.einsum("snd,sd->sn", Js, wrench)  # per unit k
-    cola = np.einsum("snk,sk->sn", Mm, mu0)
-    colw = np.einsum("snk,sqk->snq", Mm, E)
-    row_lo, row_hi = -1.0 - b, 1.0 - b
+    lp = _fixed_moment(tuple(J.shape[2] for J in jacobians), d, S)
+    colk, cola, colw, row_lo, row_hi = lp.torque_rows(
+        Stacked(np.asarray(t, float), wrench, offsets, Js, b), mu0, E)
+    colk, cola, colw = colk.copy(), cola.copy(), colw.copy()
+    row_lo, row_hi = row_lo.copy(), row_hi.copy()
     has = np.arange(2)[None, :] < p[:, None]  # (S, 2) coordinates in use
     root_lo = np.where(has, U.min(axis=1), 0.0)
     root_hi = np.where(has, U.max(axis=1), 0.0)
@@ -400,6 +400,20 @@ def stack(wrench: np.ndarray, offsets: np.ndarray, jacobians: tuple[np.ndarray, 
     return _Stack(t=np.asarray(t, float), p=p, mu0=mu0, E=E, U=U, colk=colk, cola=cola,
                   colw=colw, row_lo=row_lo, row_hi=row_hi, root_lo=root_lo, root_hi=root_hi,
                   k_arm=k_arm, k_bar=k_arm.sum(axis=1), plane=d == 3)
+
+
+_FIXED = threading.local()  # per thread (a Dask worker's threads fill their own arrays)
+
+
+def _fixed_moment(joints: tuple[int, ...], d: int, size: int) -> P3FixedMoment:
+    """The unit team's (τ_max = 1) `P3FixedMoment` for ``size`` samples, kept per team shape."""
+    kept: dict[tuple[tuple[int, ...], int], P3FixedMoment] = _FIXED.__dict__.setdefault(
+        "programs", {})
+    lp = kept.get((joints, d))
+    if lp is None or lp.size < size:
+        team = Team.of([np.ones(n) for n in joints], d)
+        lp = kept[joints, d] = P3FixedMoment(team, max(size, STACK))
+    return lp
 
 
 def _stack_of(sample: Sample) -> _Stack:
