@@ -27,6 +27,7 @@ import copy
 import dataclasses
 import hashlib
 import os
+import threading
 import warnings
 from collections import OrderedDict
 from pathlib import Path
@@ -106,24 +107,34 @@ def _with_spec(base: Any, spec: ArmSpec) -> Any:
     return arm
 
 
+_LAST = threading.local()  # the last scenario's arms, per thread (a study asks twice)
+
+
 def cached_arms(scenario: Scenario, keys: list[tuple] | None = None) -> tuple[Any, ...]:
     """`allocator.arms.tracking.load_arms` through the model cache (same models, same errors).
 
-    ``keys``: the arms' `arm_key`, if already made.
+    ``keys``: the arms' `arm_key`, if already made. The same scenario object (frozen) asked
+    again gets the same arms: a sweep point's states and its study ask once each.
     """
     from .model import ArmModel
     from .states import check_arm
 
+    keys = keys or [arm_key(a, scenario.path, f"arms[{i}]") for i, a in enumerate(scenario.arms)]
+    last = getattr(_LAST, "arms", None)
+    if last is not None and last[0] is scenario and last[1] == keys:
+        _ARMS.hits += len(keys)
+        return last[2]
     out = []
     for i, spec in enumerate(scenario.arms):
         where = f"arms[{i}]"
-        key = keys[i] if keys else arm_key(spec, scenario.path, where)
+        key = keys[i]
         base = _ARMS.get(key)
         if base is None:
             base = ArmModel(spec, path=scenario.path, where=where)
             _ARMS.put(key, base)
         out.append(check_arm(scenario, i, _with_spec(base, spec)))  # as load_arms checks
-    return tuple(out)
+    _LAST.arms = (scenario, keys, tuple(out))
+    return _LAST.arms[2]
 
 
 def _trajectory_key(scenario: Scenario) -> tuple:
@@ -206,3 +217,5 @@ def clear() -> None:
         c.items.clear()
         c.hits = c.misses = 0
     _DIGESTS.clear()
+    _LAST.__dict__.clear()
+    _LAST.__dict__.clear()
