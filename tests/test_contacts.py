@@ -16,7 +16,7 @@ from scipy.optimize import linprog
 
 from allocator.arms.states import build_samples, load_arms
 from allocator.cli import main
-from allocator.errors import ScenarioError
+from allocator.errors import AllocatorError, ScenarioError
 from allocator.programs.contact import contact_slip
 from allocator.scene.scenario import parse_scenario
 from allocator.spatial import grasp_matrix
@@ -281,3 +281,103 @@ def test_a_limp_arm_whose_grasp_would_slip_comes_off(pads):
                                 3)[kept, 0].any()  # what it still applies, its contact holds
         lam_l, lam_r = cols[f"lambda_limp_{arm}"], cols[f"lambda_release_{arm}"]
         np.testing.assert_allclose(lam_l[off], lam_r[off], rtol=1e-9)  # off: a release
+
+
+def test_min_time_keeps_every_contact_and_takes_longer_than_welds(pads):
+    """P6 with contacts: the fastest law's wrenches stay inside every cone at both ends.
+
+    The contact rows are the study's (`ContactRows` on both ends' wrenches); whatever the
+    LP says, each interval's h_a, h_b are checked against the exact cone with the contact
+    frames at its points, and a welded team (a superset of allocations) is never slower.
+    Torque limits of 2 N·m: at 1 N·m the pads cannot even hold the plate everywhere.
+    """
+    import dataclasses
+
+    from allocator.design.min_time import path_dynamics, path_grid, reachability
+
+    strong = dataclasses.replace(pads, arms=tuple(
+        dataclasses.replace(a, torque_limit=2.0, damping=False) for a in pads.arms))
+    welded = dataclasses.replace(strong, arms=tuple(
+        dataclasses.replace(a, contact=None) for a in strong.arms))
+    dyn = path_dynamics(strong, path_grid(strong, 40))
+    assert dyn.contacts is not None and dyn.contacts.model.any
+    law = reachability(dyn)
+    K, N = law.wrenches.shape[0], len(strong.arms)
+    assert law.wrenches.shape == (K, 2, N, 3)
+    for end in (0, 1):  # h_a at the interval's start point, h_b at its end point
+        slip = contact_slip(dyn.contacts.rows(slice(end, K + end)), law.wrenches[:, end], 3)
+        assert not slip.any(), np.argwhere(slip)
+    free = reachability(path_dynamics(welded, path_grid(welded, 40)))
+    assert law.duration > 1.5 * free.duration  # friction and no moments: slower here
+
+
+def _plane_support(samples, k, c):
+    """Max c·Σ G_i h_i over the arms' torque limits and point contacts, written out."""
+    N, d = samples.n_arms, 3
+    G = np.hstack([grasp_matrix(samples.grasp_offsets[k, i], d) for i in range(N)])
+    A_ub, b_ub, A_eq, b_eq = [], [], [], []
+    for i in range(N):
+        Jt, b, tm = samples.jacobians[i][k].T, samples.tau_bias[i][k], samples.tau_max[i]
+        row = np.zeros((Jt.shape[0], N * d))
+        row[:, i * d:(i + 1) * d] = Jt
+        A_ub += [row, -row]
+        b_ub += [tm - b, tm + b]
+        nrm = samples.contacts.normals[k, i][[0, 2]]
+        tan = np.array([-nrm[1], nrm[0]])
+        for coef, rhs in ((-nrm, 0.0), (nrm, FMAX), (tan - MU * nrm, 0.0),
+                          (-tan - MU * nrm, 0.0)):
+            r = np.zeros(N * d)
+            r[i * d:i * d + 2] = coef
+            A_ub.append(r[None])
+            b_ub.append([rhs])
+        r = np.zeros(N * d)
+        r[i * d + 2] = 1.0
+        A_eq.append(r[None])
+        b_eq.append([0.0])
+    res = linprog(-(c @ G), A_ub=np.vstack(A_ub), b_ub=np.concatenate(b_ub),
+                  A_eq=np.vstack(A_eq), b_eq=np.concatenate(b_eq),
+                  bounds=[(None, None)] * (N * d), method="highs")
+    assert res.status == 0
+    return -res.fun
+
+
+def test_the_team_polytope_with_contacts_is_the_set_written_out(pads):
+    """T with point contacts (flat W_i): its exit is λ*, its support the set's own.
+
+    T comes from the lifted set's support LPs; its vertices must give, in random
+    directions, the support of the set written out from τ', J and the normals, and the
+    task ray must leave it at λ* (the LP written out).
+    """
+    from allocator.polytope import team_polytope
+
+    samples = build_samples(pads, 5.0)
+    rng = np.random.default_rng(4)
+    for k in (0, 20):
+        tp = team_polytope(samples[k])
+        assert tp.exit_scale == pytest.approx(_plane_lp(samples, k), rel=1e-8)
+        V = tp.team.vertices
+        for c in rng.normal(size=(6, 3)):
+            assert (V @ c).max() == pytest.approx(_plane_support(samples, k, c), rel=1e-7,
+                                                  abs=1e-9)
+        with pytest.raises(AllocatorError, match="flat"):
+            tp.arms  # noqa: B018 - a point contact's own set has no volume
+
+
+@pytest.mark.parametrize("grasp", [dict(contact="point", mu=0.8, normal_force_max=200.0),
+                                   dict(contact="soft", mu=0.8, torsion=0.02)])
+def test_the_spatial_polytope_with_contacts_leaves_at_lambda(grasp):
+    """In space the ray leaves T (the pyramid's rows) at λ*; two point contacts make no
+    moment about the line through them, so that section is flat and left out, a soft
+    contact's torsion makes it whole.
+    """
+    from allocator.polytope import team_polytope
+
+    sc = _with(DUAL, **grasp)
+    samples = build_samples(sc, 2.0)
+    lam = run_study(sc, 2.0, samples=samples, metrics="lambda_opt").columns["lambda_opt"]
+    for k in (0, 3):
+        tp = team_polytope(samples[k])
+        assert tp.exit_scale == pytest.approx(lam[k], rel=1e-7)
+        assert set(tp.sections) == ({"forces"} if grasp["contact"] == "point"
+                                    else {"forces", "moments"})
+        assert tp.flat == (("moments",) if grasp["contact"] == "point" else ())

@@ -222,7 +222,8 @@ def transcription(dyn: PathDynamics, start: TimeLaw, damping: bool = True,
         z = cs.vertcat(u[k], x[k], H[:, k])
         row = cs.mtimes(cs.DM(arr.A[k]), z)
         extra = cs.vertcat(cs.DM.zeros(2 * d, 1), cs.DM(damp[k]) * v[k],
-                           cs.DM(damp[k + 1]) * v[k + 1])
+                           cs.DM(damp[k + 1]) * v[k + 1],
+                           cs.DM.zeros(m - 2 * d - 2 * J, 1))  # the contacts' rows
         g += [row + extra, x[k + 1] - x[k] - 2 * arr.step[k] * u[k]]
         lbg += [arr.lo[k], [0.0]]
         ubg += [arr.hi[k], [0.0]]

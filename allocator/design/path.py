@@ -14,7 +14,7 @@ from ..arms.model import ArmModel
 from ..arms.states import load_arms, task_rows, track
 from ..errors import AllocatorError, ScenarioError
 from ..programs.min_time import PathDynamics
-from ..scene.contact import refuse_contacts
+from ..scene.contact import team_contacts
 from ..scene.scenario import Scenario
 from ..scene.trajectory import ObjectMotion, path_length, path_points
 from ..spatial import object_wrench
@@ -40,7 +40,6 @@ def path_dynamics(scenario: Scenario, s: np.ndarray,
     if tr.kind == "line" and np.any(np.asarray(tr.angular_velocity) != 0):
         raise ScenarioError(scenario.path, "trajectory.angular_velocity",
                             "must be zero for a time law along a line's path")
-    refuse_contacts(scenario, "a time law along the path (design --goal min-time)")
     arms = arms or load_arms(scenario)
     pp = path_points(tr, np.asarray(s, float))
     P, d, rows = pp.s.size, scenario.d, task_rows(scenario)
@@ -75,4 +74,5 @@ def path_dynamics(scenario: Scenario, s: np.ndarray,
                         tup["c"], tuple(a.tau_max for a in arms), tuple(a.name for a in arms),
                         tup["q"], tup["q1"], tup["q2"],
                         tuple(np.asarray(a.velocity_max, float) for a in arms),
-                        tuple(a.drive for a in arms))
+                        tuple(a.drive for a in arms),
+                        contacts=team_contacts(scenario.arms, pp.rotation))

@@ -30,6 +30,7 @@ from scipy.spatial import ConvexHull, QhullError
 
 from ..errors import AllocatorError, Infeasible
 from ..programs.blocks import Balance, Torque
+from ..programs.contact import ContactRows
 from ..programs.load import P4Data
 from ..programs.stacked import stack_one, team_of
 from ..sample import Sample
@@ -152,17 +153,19 @@ class TeamSet:
         """The team set of one sample: the rows of P4's `Balance` and `Torque` blocks on h.
 
         Read from the program's own blocks (`allocator.programs.load.P4Data`), so the
-        polytope and λ* stand on the same rows.
+        polytope and λ* stand on the same rows. Where grasps can slip, the contacts' rows
+        (`allocator.programs.contact.ContactRows`: no moment at a point contact, the cone's
+        rays or pyramid, the grip bound) are rows of the set too.
         """
         lp = P4Data(team_of(sample))
         lp.fill(stack_one(sample))
         h, n = lp.column("h"), lp.n
-        bal, tq = lp.block(Balance), lp.block(Torque)
-        torque = slice(tq.row0, tq.row0 + tq.rows)
+        bal = lp.block(Balance)
+        blocks = [lp.block(Torque)] + [b for b in lp.blocks if isinstance(b, ContactRows)]
+        rows = np.concatenate([np.arange(b.row0, b.row0 + b.rows) for b in blocks])
         return cls(d=sample.d, G=lp.A[0, bal.row0:bal.row0 + bal.rows][:, h].copy(),
-                   rows=lp.A[0, torque][:, h].copy(),
-                   lower=lp.bl[0, n + tq.row0:n + tq.row0 + tq.rows].copy(),
-                   upper=lp.bu[0, n + tq.row0:n + tq.row0 + tq.rows].copy())
+                   rows=lp.A[0, rows][:, h].copy(), lower=lp.bl[0, n + rows].copy(),
+                   upper=lp.bu[0, n + rows].copy())
 
     def support(self, directions: np.ndarray) -> np.ndarray:
         """The support max c·w over w ∈ T, per row c of directions (M, d); NaN if T is empty."""
@@ -249,7 +252,8 @@ class TeamPolytope:
         exit_scale: s* = max s with s h_o^d ∈ T; equals P4's λ*. NaN if the ray misses T.
         lifted: T by its lifted H-representation (LPs: support, ray exit, sections).
         sections: in space, ``"forces"`` (the forces at zero moment) and ``"moments"``
-            (the moments at zero force), exact, from LPs; empty in the plane.
+            (the moments at zero force), exact, from LPs; empty in the plane. A section
+            with no volume (``flat``) is left out.
     """
 
     team: Polytope | None
@@ -258,6 +262,8 @@ class TeamPolytope:
     lifted: TeamSet
     sections: dict[str, Polytope]
     sample: Sample  # the instant's arrays, the arms' sets built from them
+    flat: tuple[str, ...] = ()  # sections with no volume (point contacts: moments about
+    # the line through two contacts cannot be made), left out of ``sections``
 
     @cached_property
     def arms(self) -> tuple[Polytope, ...]:
@@ -274,9 +280,11 @@ class TeamPolytope:
         if self.team is not None:
             return (f"team polytope with {self.team.vertices.shape[0]} vertices and "
                     f"{self.team.A.shape[0]} facets")
-        parts = [f"{name} {p.vertices.shape[0]} vertices, {p.A.shape[0]} facets"
-                 for name, p in (("forces at zero moment:", self.sections["forces"]),
-                                 ("moments at zero force:", self.sections["moments"]))]
+        words = {"forces": "forces at zero moment:", "moments": "moments at zero force:"}
+        parts = [f"{words[name]} {p.vertices.shape[0]} vertices, {p.A.shape[0]} facets"
+                 for name, p in self.sections.items()]
+        parts += [f"{words[name]} flat (the contacts cannot make every moment)"
+                  for name in self.flat]
         return f"team polytope in {self.task.size}-D drawn by its sections ({'; '.join(parts)})"
 
 
@@ -289,35 +297,58 @@ def team_polytope(sample: Sample, full: bool | None = None) -> TeamPolytope:
     refitted to its vertices (`from_vertices`): its force section equals the LP section.
     Raises :class:`Infeasible` (naming the arm and t) when an arm's set is empty or flat.
     """
-    if sample.contacts is not None and sample.contacts.model.any:
-        raise AllocatorError("the team polytope does not take grasps that can slip yet "
-                             "(point and soft contacts make each arm's wrench set flat); "
-                             "λ* and u* of the study do take them")
     d = sample.d
     full = d == 3 if full is None else full
-    eager = full or d != 6  # in space, the sections and the exit are LPs: W_i wait
-    arms = _arm_polytopes(sample, check_only=not eager)
     lifted = TeamSet.of(sample)
     task = np.asarray(sample.wrench_object, float)
-    team = minkowski_sum(arms) if full else None
+    contacts = sample.contacts is not None and sample.contacts.model.any
+    if contacts:
+        # a point contact's W_i is flat (no moment): T from the lifted set's support LPs
+        eager = False
+        team = _from_support(lifted, sample) if full else None
+    else:
+        eager = full or d != 6  # in space, the sections and the exit are LPs: W_i wait
+        arms = _arm_polytopes(sample, check_only=not eager)
+        team = minkowski_sum(arms) if full else None
     sections: dict[str, Polytope] = {}
+    flat: list[str] = []
     if d == 6:
         for name, rows in (("forces", FORCE_ROWS[6]), ("moments", MOMENT_ROWS[6])):
             try:
                 sections[name] = lifted.section(np.zeros(6), np.eye(6)[:, list(rows)])
             except Infeasible as e:
+                if contacts and name == "moments" and "flat" in str(e):
+                    flat.append(name)  # e.g. two point contacts: no moment about their axis
+                    continue
                 raise Infeasible(f"the team's {name} section at t = {sample.t:.4f} s: "
                                  f"{e}") from e
     exit_scale = team.ray_exit(task) if team is not None else lifted.ray_exit(task)
     tp = TeamPolytope(team=team, task=task, exit_scale=exit_scale, lifted=lifted,
-                      sections=sections, sample=sample)
+                      sections=sections, sample=sample, flat=tuple(flat))
     if eager:
         tp.__dict__["arms"] = arms  # the cached property's value, already built
     return tp
 
 
+def _from_support(lifted: TeamSet, sample: Sample) -> Polytope:
+    """T itself from the lifted set's support LPs (`hull_from_support`), naming t if empty."""
+    try:
+        return hull_from_support(_SupportLP(lifted, np.zeros(lifted.d), np.eye(lifted.d)),
+                                 lifted.d)
+    except Infeasible as e:
+        raise Infeasible(f"the team's wrench set at t = {sample.t:.4f} s: {e} (an arm that "
+                         "cannot hold itself, or contacts that leave no wrench)") from e
+
+
 def _arm_polytopes(sample: Sample, check_only: bool) -> tuple[Polytope, ...]:
-    """W_i of every arm, or (``check_only``) only their errors, naming the arm and t."""
+    """W_i of every arm, or (``check_only``) only their errors, naming the arm and t.
+
+    Where grasps can slip a point contact's W_i is flat: an `AllocatorError` says so.
+    """
+    if sample.contacts is not None and sample.contacts.model.any:
+        raise AllocatorError("each arm's own wrench set W_i is flat where its grasp is a "
+                             "point or soft contact: the team's set T (`TeamPolytope.team`, "
+                             "`lifted`, `sections`) is built without it")
     out: list[Polytope] = []
     for i in range(sample.n_arms):
         try:

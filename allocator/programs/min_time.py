@@ -30,10 +30,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..contacts import Contacts
 from ..drives import Drive, with_drives
 from ..errors import AllocatorError
 from ..sample import Samples
-from .blocks import Balance, Given, Torque, Variable, Wrench
+from .blocks import Balance, Block, Given, Torque, Variable, Wrench
+from .contact import ContactRows
 from .lp import BlockLP
 from .stacked import Stacked, Team
 
@@ -75,6 +77,8 @@ class PathDynamics:
     # ±tau_max
     speed: np.ndarray | None = None  # (K + 1,) ṡ [per s] at which a torque–speed line is
     # read (q̇ = q′ ṡ); None: at rest
+    contacts: Contacts | None = None  # the grasps that can slip, their frames at the K + 1
+    # points (`allocator.contacts`); None: every grasp a weld
 
     def torque_range(self, limit_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
         """(lower, upper) [N·m] of every joint, times ``limit_scale``.
@@ -151,7 +155,9 @@ class PathDynamics:
                       jacobians=tuple(J[idx] for J in self.jacobians), tau_bias=bias,
                       tau_max=tuple(t * limit_scale for t in self.tau_max),
                       arm_names=self.arm_names,
-                      dq=tuple(q1[idx] * sd for q1 in self.dq_ds) if self.dq_ds else ())
+                      dq=tuple(q1[idx] * sd for q1 in self.dq_ds) if self.dq_ds else (),
+                      contacts=None if self.contacts is None else
+                      Contacts(self.contacts.model, self.contacts.frames[idx]))
         if not self.drives:
             return raw
         return with_drives(raw, [Drive(lower=d.lower * limit_scale, upper=d.upper * limit_scale,
@@ -163,8 +169,9 @@ class StageArrays:
     """The rows of every interval, lo ≤ A z ≤ hi over z = [u, x, h_a (N·d), h_b (N·d)].
 
     Attributes:
-        A: (K, m, n) with m = 2d + 2Σn_i: balance at s_k (d rows), balance at
-            s_{k+1} (d), torques at s_k (Σn_i), torques at s_{k+1} (Σn_i).
+        A: (K, m, n) with m = 2d + 2Σn_i (+ 2c): balance at s_k (d rows), balance at
+            s_{k+1} (d), torques at s_k (Σn_i), torques at s_{k+1} (Σn_i), then where
+            grasps can slip their c contact rows at s_k and at s_{k+1}.
         lo, hi: (K, m); the balance rows are equalities (lo = hi).
         step: (K,) Δ_k = s_{k+1} − s_k.
     """
@@ -186,7 +193,9 @@ class StageLP(BlockLP):
     Variables z = [u, x, h_a (N·d), h_b (N·d)]; rows `Balance` and `Torque` at the
     interval's start (u, x) and end (u, x + 2Δ_k u), the path's terms as `Given`
     coefficients of u and x: Σ G_i h_i − (w_a + 2Δ_k w_b [end]) u − w_b x = w_g and
-    τ_lower − g_i ≤ (a_i + 2Δ_k b_i [end]) u + b_i x + J_iᵀ h_i ≤ τ_upper − g_i.
+    τ_lower − g_i ≤ (a_i + 2Δ_k b_i [end]) u + b_i x + J_iᵀ h_i ≤ τ_upper − g_i; where the
+    grasps can slip, their contact rows (`allocator.programs.contact.ContactRows`) on h_a
+    and h_b, with the contact frames at each end.
     """
 
     def __init__(self, dyn: PathDynamics, limit_scale: float = 1.0) -> None:
@@ -197,27 +206,37 @@ class StageLP(BlockLP):
         ta = np.concatenate(dyn.tau_accel, axis=1)  # (K + 1, J)
         tb = np.concatenate(dyn.tau_speed, axis=1)
         Jt = np.concatenate([J.transpose(0, 2, 1) for J in dyn.jacobians], axis=1)
-        balances, torques, self.ends = [], [], []
+        model = None if dyn.contacts is None else dyn.contacts.model
+        frames = None if dyn.contacts is None else dyn.contacts.frames
+        balances: list[Block] = []
+        torques: list[Block] = []
+        grips: list[Block] = []
+        self.ends: list[tuple[list[Block], Stacked]] = []
         for end, (pts, h) in enumerate(((slice(0, K), "h_a"), (slice(1, K + 1), "h_b"))):
             shift = (2 * step if end else np.zeros(K))[:, None]  # x′ = x + shift · u
             wa, wb = dyn.wrench_accel[pts], dyn.wrench_speed[pts]
-            balances.append(Balance(h, terms=(Given("u", -(wa + wb * shift)),
-                                              Given("x", -wb))))
-            torques.append(Torque(Wrench(h), Given("u", ta[pts] + tb[pts] * shift),
-                                  Given("x", tb[pts])))
+            blocks: list[Block] = [
+                Balance(h, terms=(Given("u", -(wa + wb * shift)), Given("x", -wb))),
+                Torque(Wrench(h), Given("u", ta[pts] + tb[pts] * shift), Given("x", tb[pts]))]
+            balances.append(blocks[0])
+            torques.append(blocks[1])
+            if model is not None:
+                blocks.append(ContactRows(h))
+                grips.append(blocks[2])
             J = Jt.shape[1]
-            self.ends.append((balances[-1], torques[-1], Stacked(
+            self.ends.append((blocks, Stacked(
                 s[pts], dyn.wrench_static[pts], dyn.grasp_offsets[pts], Jt[pts],
                 np.concatenate(dyn.tau_static, axis=1)[pts],
                 tau_lower=np.broadcast_to(lower[pts] if lower.ndim == 2 else lower, (K, J)),
-                tau_upper=np.broadcast_to(upper[pts] if upper.ndim == 2 else upper, (K, J)))))
-        team = Team.of(dyn.tau_max, d, dyn.arm_names)
+                tau_upper=np.broadcast_to(upper[pts] if upper.ndim == 2 else upper, (K, J)),
+                contact_frames=None if frames is None else frames[pts])))
+        team = Team.of(dyn.tau_max, d, dyn.arm_names, model)
         super().__init__(team, K, [Variable("u", ()), Variable("x", ()),
                                    Variable("h_a", (N, d)), Variable("h_b", (N, d))],
-                         [*balances, *torques], {}, maximise=True, name="P6 stage")
-        for balance, torque, st in self.ends:
-            balance.fill(self, st, None)
-            torque.fill(self, st, None)
+                         [*balances, *torques, *grips], {}, maximise=True, name="P6 stage")
+        for blocks, st in self.ends:
+            for b in blocks:
+                b.fill(self, st, None)
         self.step = step
 
 

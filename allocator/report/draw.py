@@ -410,9 +410,12 @@ def plot_polytope(fig: Any, tp: Any, k1: float, planar: bool, name: str = "",
                    "team wrench set T = ⊕ G_i W_i")]
     else:
         bodies = [(tp.sections["forces"], u[:3],
-                   ("f_x [N]", "f_y [N]", "f_z [N]"), "team forces at zero moment"),
-                  (tp.sections["moments"], u[3:],
-                   ("t_x [N·m]", "t_y [N·m]", "t_z [N·m]"), "team moments at zero force")]
+                   ("f_x [N]", "f_y [N]", "f_z [N]"), "team forces at zero moment")]
+        if "moments" in tp.sections:  # flat where point contacts cannot make every moment
+            bodies.append((tp.sections["moments"], u[3:],
+                           ("t_x [N·m]", "t_y [N·m]", "t_z [N·m]"),
+                           "team moments at zero force"))
+        panels = len(bodies) + 1
     for p, (body, ray, labels, title) in enumerate(bodies):
         ax = fig.add_subplot(1, panels, p + 1, projection="3d")
         ax.add_collection3d(Poly3DCollection(body.faces(), facecolor="0.8", edgecolor="0.45",
