@@ -32,6 +32,10 @@ class ContactModel:
         normal_force_max: (N,) f_max,i [N], inf: no grip bound.
         torsion: (N,) γ_i [m], |m_n| ≤ γ f_n of a soft contact (0 otherwise).
         cone_sides: faces of the pyramid inscribed in each cone in space (the LPs').
+        normal_force_min: (N,) a least grip f_min,i ≤ n·f [N] the programs ask for, or
+            None (0: a contact may carry nothing). No scenario key sets it: the closed
+            loop with contacts (`allocator.check.contact_sim`) plans its feed-forward
+            with one.
     """
 
     kind: tuple[str, ...]
@@ -39,6 +43,7 @@ class ContactModel:
     normal_force_max: np.ndarray
     torsion: np.ndarray
     cone_sides: int = 8
+    normal_force_min: np.ndarray | None = None
 
     @property
     def any(self) -> bool:
@@ -50,7 +55,9 @@ class ContactModel:
         keep = list(keep)
         return ContactModel(kind=tuple(self.kind[i] for i in keep), mu=self.mu[keep],
                             normal_force_max=self.normal_force_max[keep],
-                            torsion=self.torsion[keep], cone_sides=self.cone_sides)
+                            torsion=self.torsion[keep], cone_sides=self.cone_sides,
+                            normal_force_min=None if self.normal_force_min is None else
+                            self.normal_force_min[keep])
 
 
 @dataclass(frozen=True)

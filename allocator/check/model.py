@@ -178,13 +178,24 @@ def build_model(scenario: Scenario, arms: tuple[ArmModel, ...] | None = None,
                 settings: MujocoSettings | None = None) -> TeamModel:
     """Build and compile the MuJoCo model of ``scenario`` (see the module docstring)."""
     settings = settings or MujocoSettings()
+    arms = arms or tuple(ArmModel(a) for a in scenario.arms)
+    spec = team_spec(scenario, arms, settings)
+    return compile_team(scenario, spec, arms, settings)
+
+
+def team_spec(scenario: Scenario, arms: tuple[ArmModel, ...], settings: MujocoSettings,
+              welded: tuple[bool, ...] | None = None) -> mujoco.MjSpec:
+    """The team's `mujoco.MjSpec`: the arms, the object, the grasp sites and the welds.
+
+    ``welded``: per arm, whether its grasp is a weld (default: every arm's).
+    """
     if _version(mujoco.__version__) < (3, 7):
         raise AllocatorError(f"MuJoCo {mujoco.__version__} omits the J̇ q̇ term of weld "
                              f"constraints, so its accelerations are biased; install mujoco>=3.7")
-    arms = arms or tuple(ArmModel(a) for a in scenario.arms)
     if settings.integrator.upper() == "DISCRETE":
         raise ScenarioError("", "mujoco.integrator", "DISCRETE makes qacc a step map, not the "
                             "acceleration; use RK4, EULER, IMPLICIT or IMPLICITFAST")
+    welded = welded or tuple(True for _ in arms)
     spec = mujoco.MjSpec()
     spec.option.gravity = np.asarray(scenario.gravity, float)  # [m/s²]
     for i, arm in enumerate(arms):
@@ -198,13 +209,20 @@ def build_model(scenario: Scenario, arms: tuple[ArmModel, ...] | None = None,
     body = spec.worldbody.add_body(name="object", mass=o.mass, ipos=[0, 0, 0], iquat=[1, 0, 0, 0],
                                    fullinertia=full, explicitinertial=True)
     body.add_freejoint(name="object")
-    for arm in arms:
+    for arm, weld in zip(arms, welded, strict=True):
         body.add_site(name=f"grasp/{arm.name}", pos=arm.spec.grasp_point,
                       quat=quat_from_matrix(rpy_matrix(arm.spec.grasp_rpy_deg)))
-        spec.add_equality(name=f"weld/{arm.name}", type=mujoco.mjtEq.mjEQ_WELD,
-                          objtype=mujoco.mjtObj.mjOBJ_SITE, name1=f"{arm.name}/grasp",
-                          name2=f"grasp/{arm.name}", solref=list(settings.solref),
-                          solimp=list(settings.solimp))
+        if weld:
+            spec.add_equality(name=f"weld/{arm.name}", type=mujoco.mjtEq.mjEQ_WELD,
+                              objtype=mujoco.mjtObj.mjOBJ_SITE, name1=f"{arm.name}/grasp",
+                              name2=f"grasp/{arm.name}", solref=list(settings.solref),
+                              solimp=list(settings.solimp))
+    return spec
+
+
+def compile_team(scenario: Scenario, spec: mujoco.MjSpec, arms: tuple[ArmModel, ...],
+                 settings: MujocoSettings) -> TeamModel:
+    """Compile ``spec`` (`team_spec`) with the options of ``settings``; weld id −1: none."""
     try:
         model = spec.compile()
     except ValueError as e:
@@ -215,9 +233,10 @@ def build_model(scenario: Scenario, arms: tuple[ArmModel, ...] | None = None,
     vadr = tuple(np.array([model.jnt_dofadr[model.joint(f"{a.name}/{n}").id]
                            for n in a.joint_names]) for a in arms)
     jo = model.joint("object").id
+    welds = {model.equality(e).name: e for e in range(model.neq)}
     return TeamModel(model, tuple(a.name for a in arms), qadr, vadr, int(model.jnt_qposadr[jo]),
                      int(model.jnt_dofadr[jo]),
-                     tuple(model.equality(f"weld/{a.name}").id for a in arms), settings)
+                     tuple(welds.get(f"weld/{a.name}", -1) for a in arms), settings)
 
 
 def _version(v: str) -> tuple[int, ...]:

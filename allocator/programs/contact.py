@@ -5,15 +5,16 @@
 (world axes, at each sample) and h_i = (f, m) the wrench the arm applies at its grasp:
 
 ==========  ========================================================================
-plane       t_y = 0 (a point contact transmits no moment), 0 ≤ n·f ≤ f_max, and the
+plane       t_y = 0 (a point contact transmits no moment), f_min ≤ n·f ≤ f_max, and the
             cone's two rays ±t·f − μ n·f ≤ 0 (t ⟂ n in the x–z plane); a soft contact is
             a point contact there (its torsion is about n, which lies in the plane)
-space       point: m = 0; 0 ≤ n·f ≤ f_max; the pyramid of m faces inscribed in the cone,
+space       point: m = 0; f_min ≤ n·f ≤ f_max; the pyramid of m faces inscribed in the cone,
             d_k·f ≤ μ cos(π/m) n·f, d_k = cos φ_k t1 + sin φ_k t2, φ_k = (2k + 1) π / m.
             soft: t1·m = t2·m = 0 and ±n·m − γ n·f ≤ 0 besides
 ==========  ========================================================================
 
-The pyramid lies inside the cone, so an LP's optimum is a certified lower bound of the
+f_min is 0 unless `ContactModel.normal_force_min` asks for a least grip. The pyramid
+lies inside the cone, so an LP's optimum is a certified lower bound of the
 cone's. `contact_slip` checks an allocation against the exact cone (every certificate's
 contact part).
 """
@@ -75,6 +76,7 @@ class ContactRows(Block):
             if not rows:
                 continue
             kind = model.kind[i]
+            low = 0.0 if model.normal_force_min is None else model.normal_force_min[i]
             self._plan.append((i, row, kind))
             f, m = (h[i, :2], h[i, 2:]) if d == 3 else (h[i, :3], h[i, 3:])
             bu, bl = lp.bu[:, n + row:n + row + rows], lp.bl[:, n + row:n + row + rows]
@@ -82,7 +84,7 @@ class ContactRows(Block):
                 lp.A[:, row, m[0]] = 1.0
                 lp.equalities(slice(row, row + 1))
                 bl[:, 0] = bu[:, 0] = 0.0
-                bl[:, 1], bu[:, 1] = 0.0, model.normal_force_max[i]
+                bl[:, 1], bu[:, 1] = low, model.normal_force_max[i]
                 bu[:, 2:4] = 0.0
                 flats += [(row + r) * n + f for r in (1, 2, 3)]
             elif kind == "point":  # m = 0; 0 ≤ n·f ≤ f_max; the pyramid
@@ -90,14 +92,14 @@ class ContactRows(Block):
                     lp.A[:, row + r, m[r]] = 1.0
                 lp.equalities(slice(row, row + 3))
                 bl[:, :3] = bu[:, :3] = 0.0
-                bl[:, 3], bu[:, 3] = 0.0, model.normal_force_max[i]
+                bl[:, 3], bu[:, 3] = low, model.normal_force_max[i]
                 bu[:, 4:] = 0.0
                 flats += [(row + r) * n + f for r in range(3, rows)]
             else:  # soft: t1·m = t2·m = 0; ±n·m − γ n·f ≤ 0; 0 ≤ n·f ≤ f_max; the pyramid
                 lp.equalities(slice(row, row + 2))
                 bl[:, :2] = bu[:, :2] = 0.0
                 bu[:, 2:4] = 0.0
-                bl[:, 4], bu[:, 4] = 0.0, model.normal_force_max[i]
+                bl[:, 4], bu[:, 4] = low, model.normal_force_max[i]
                 bu[:, 5:] = 0.0
                 flats += [(row + r) * n + m for r in range(2)]
                 flats += [(row + r) * n + np.concatenate([m, f]) for r in (2, 3)]
