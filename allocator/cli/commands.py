@@ -286,23 +286,35 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 
 def _welds_note(scenario: Any) -> None:
-    """MuJoCo holds every grasp as a weld: say so where some grasp could slip."""
+    """`validate` holds every grasp as a weld: say so where some grasp could slip."""
     slipping = [a.name for a in scenario.arms if a.contact is not None]
     if slipping:
-        print(f"note: MuJoCo holds the grasps of {', '.join(slipping)} as welds (their "
-              f"contacts are not simulated yet): whether they slip is the certificates' "
+        print(f"note: validate holds the grasps of {', '.join(slipping)} as welds (allocator "
+              f"simulate runs them with MuJoCo's contacts): whether they slip is the certificates' "
               f"word (allocator study)")
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    """`allocator simulate`: the team in closed loop in MuJoCo along the trajectory."""
+    """`allocator simulate`: the team in closed loop in MuJoCo along the trajectory.
+
+    A scenario with grasps that can slip runs with MuJoCo's contacts
+    (`allocator.check.contact_sim.simulate_contacts`) and prints the slip line too.
+    """
     scenario = load(args)  # read the input before importing MuJoCo
     from ..report.files import output_dir
 
+    contacts = any(a.contact is not None for a in scenario.arms)
+    extra = {"--friction-margin": args.friction_margin, "--grip": args.grip}
+    for flag, value in extra.items():
+        if value is not None and not contacts:
+            raise ArgumentError(flag, f"is for grasps that can slip; every grasp of "
+                                      f"{scenario.name} is a weld")
     out = output_dir(args.out, default_out(args, scenario))  # before any work
     _check_rate(scenario, args.rate)
+    from ..check.contact_sim import check_grip, check_margin, simulate_contacts
     from ..check.simulate import (
         DEFAULT_STEP,
+        SimulationResult,
         check_method,
         check_scale,
         check_step,
@@ -315,15 +327,34 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     scale = check_scale(parse_number(args.scale_limits, "--scale-limits"))
     step = DEFAULT_STEP if args.step is None else check_step(parse_number(args.step, "--step"))
     gains = parse_gains(args.gains) if args.gains is not None else None
-    result = simulate(scenario, method=args.method, scale=scale, gains=gains, rate=args.rate,
-                      step=step)
+    result: SimulationResult
+    if contacts:
+        margin = _option(check_margin, args.friction_margin, "--friction-margin")
+        grip = _option(check_grip, args.grip, "--grip")
+        result = simulate_contacts(scenario, method=args.method, scale=scale, gains=gains,
+                                   rate=args.rate, step=step, friction_margin=margin, grip=grip)
+    else:
+        result = simulate(scenario, method=args.method, scale=scale, gains=gains,
+                          rate=args.rate, step=step)
     from ..report.simulation import write_simulation
 
     files = write_simulation(result, out)
     print(result.summary())
-    _welds_note(scenario)
     print("wrote " + ", ".join(str(p) for p in files))
     return 0
+
+
+def _option(check: Any, text: str | None, flag: str) -> float:
+    """``text`` as a number checked by ``check`` (0 when not given); errors name ``flag``."""
+    from ..check.simulate import parse_number
+    from ..errors import ScenarioError
+
+    if text is None:
+        return 0.0
+    try:
+        return float(check(parse_number(text, flag)))
+    except ScenarioError as e:
+        raise ScenarioError("", flag, e.why) from e
 
 
 def cmd_draw(args: argparse.Namespace) -> int:

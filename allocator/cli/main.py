@@ -124,7 +124,12 @@ def build_parser() -> argparse.ArgumentParser:
                     "(default 20,0.5)")
     si.add_argument("--rate", type=_rate, help="plan sample rate [Hz] (default: the "
                     "scenario's)")
-    si.add_argument("--step", help="largest integrator step [s] (default 0.002)")
+    si.add_argument("--step", help="largest integrator step [s] (default 0.002; with "
+                    "contacts at most 0.00025)")
+    si.add_argument("--friction-margin", dest="friction_margin", help="contacts only: plan "
+                    "the feed-forward on cones narrowed to μ (1 − M) (default 0)")
+    si.add_argument("--grip", help="contacts only: the feed-forward presses every contact "
+                    "with at least F [N] (default 0)")
     si.add_argument("--out", help="output directory (default: out/<scenario name>)")
 
     dr = _scenario_command(sub, "draw", "the arms, the object and an allocation at one "
