@@ -26,20 +26,24 @@ a contact therefore penetrates by r ≈ (1 − d) / d · a₀ / k, and the frict
 have no position term, creep at v ≈ (1 − d) / d · a₀ / b, the friction's (1 − d) divided
 by ``impratio``. The defaults make both small:
 
-- ``solimp = (0.9999, 0.9999, 0.001, 0.5, 2)``: d = 0.9999 at any depth, the largest
-  impedance MuJoCo allows (``mjMAXIMP``);
 - ``solref = (2 h, 1)`` with h = `ContactSettings.timestep` = 0.25 ms: the smallest time
   constant MuJoCo accepts without its ``refsafe`` clamp (τ ≥ 2 h), critically damped, so
   k = 4e6 /s², b = 4000 /s;
+- ``solimp = (0.99, 0.99, 0.001, 0.5, 2)``: d = 0.99 at any depth. Not MuJoCo's largest
+  (0.9999): with four pads squeezing one box through arms that repeat constraint rows,
+  d = 0.9999 made the normal force chatter from step to step (0 to 3 × its mean on the
+  paper plate), and a pad that lets go for a step slides; at 0.99 it stays within 0.1 %;
 - ``impratio = 100``: friction a hundred times stiffer than the normal;
 - ``integrator = "IMPLICITFAST"`` (MuJoCo's implicit-in-velocity Euler, stable with
   the URDF damping and the stiff contacts), the Newton solver to a tolerance of 1e-12.
 
-With a₀ ~ 100 m/s² (an arm of a few hundred grams pushed by its 30 N grip), these give a
-penetration near 1e-8 m and a creep near 1e-10 m/s, far below the 0.1 mm a slip is judged
-against; what `allocator.check.contact_sim` measures on the bundled scenarios is in
-README.md. MuJoCo's ``margin`` and ``gap`` stay 0: a contact acts where the pad's sphere
-and the box overlap (a margin would move the contact's surface out by that much).
+With a₀ ~ 100 m/s² (an arm of a few hundred grams pushed by its grip), these give a
+penetration near 0.25 µm (measured: at most 1.6 µm on the paper plate) and a creep near
+2.5e-6 m/s (13 µm over a 5 s cycle; measured: 6 µm), below the 0.1 mm a slip is judged
+against; what
+`allocator.check.contact_sim` measures on the bundled scenarios is in README.md. MuJoCo's
+``margin`` and ``gap`` stay 0: a contact acts where the pad's sphere and the box overlap
+(a margin would move the contact's surface out by that much).
 """
 
 from __future__ import annotations
