@@ -220,6 +220,22 @@ def test_cli_prints_the_slip_line_and_writes_its_columns(tmp_path, capsys):
     table = read_csv(tmp_path / "o" / "simulate.csv")
     assert table["slip_arm1"].shape == table["t"].shape
     assert table["slip_arm1"].max() < SLIP_LIMIT and (table["held_arm3"] == 1).all()
+    png = (tmp_path / "o" / "simulate.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_figure_has_a_slip_row_for_contacts():
+    from allocator.report.simulation import simulation_figure
+
+    fig = simulation_figure([run("P5_qp", 1.0)])
+    try:
+        assert len(fig.axes) == 4  # tracking (and its twin), drives, slip
+        slip = next(ax for ax in fig.axes if ax.get_ylabel().startswith("slip"))
+        assert slip.get_yscale() == "log" and len(slip.get_lines()) == 5  # 4 arms, 0.1 mm
+    finally:
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
 
 
 @pytest.mark.parametrize("args", [("--friction-margin", "1"), ("--friction-margin", "x"),

@@ -1,8 +1,9 @@
 """The closed-loop run's files and pictures: ``simulate.csv`` and ``simulate.png``.
 
-`plot_tracking` and `plot_drive` take an ``ax`` and return it; `simulation_figure` puts
-one run (or several side by side) on a figure; `write_simulation` writes both files of
-``allocator simulate`` together (`files.staged_dir`).
+`plot_tracking`, `plot_drive` and `plot_slip` (a run with contacts) take an ``ax`` and
+return it; `simulation_figure` puts one run (or several side by side) on a figure;
+`write_simulation` writes both files of ``allocator simulate`` together
+(`files.staged_dir`).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from ..check.contact_sim import SLIP_LIMIT, ContactSimulationResult
 from ..check.simulate import SimulationResult
 from .files import staged_dir, write_csv
 
@@ -65,12 +67,35 @@ def plot_drive(ax: Any, result: SimulationResult) -> Any:
     return ax
 
 
+def plot_slip(ax: Any, result: ContactSimulationResult) -> Any:
+    """Each contact's slip [mm] on a log axis, the 0.1 mm it is judged by, where it was lost."""
+    floor = 1e-6  # [mm]
+    for j, name in enumerate(result.contact_names):
+        line, = ax.semilogy(result.t, np.maximum(result.slip[:, j] * 1e3, floor), lw=1.0,
+                            label=name)
+        if result.lost_at[j] is not None:
+            ax.axvline(result.lost_at[j], color=line.get_color(), ls=":", lw=1.0)
+    ax.axhline(SLIP_LIMIT * 1e3, color="k", ls="--", lw=1.0, label="0.1 mm")
+    ax.set_xlabel("time t [s]")
+    ax.set_ylabel("slip on the face [mm] (dotted: lost)")
+    ax.set_xlim(float(result.t[0]), float(result.t[-1]))
+    ax.grid(True, alpha=0.3, which="both")
+    ax.legend(loc="lower right", fontsize="x-small", ncol=3)
+    return ax
+
+
 def simulation_figure(results: Sequence[SimulationResult]) -> Any:
-    """One column per run: tracking error with capability above, drive utilisation below."""
+    """One column per run: tracking error with capability above, drive utilisation below.
+
+    Runs with contacts get a third row, their slip (`plot_slip`).
+    """
     import matplotlib.pyplot as plt
 
     n = len(results)
-    fig, axes = plt.subplots(2, n, figsize=(6.2 * n, 6.4), squeeze=False, sharex="col")
+    slips = any(isinstance(r, ContactSimulationResult) for r in results)
+    rows = 3 if slips else 2
+    fig, axes = plt.subplots(rows, n, figsize=(6.2 * n, 3.2 * rows), squeeze=False,
+                             sharex="col")
     top = max(float(r.position_error.max()) for r in results) * 1e3
     for j, r in enumerate(results):
         plot_tracking(axes[0, j], r)
@@ -79,6 +104,12 @@ def simulation_figure(results: Sequence[SimulationResult]) -> Any:
         axes[0, j].tick_params(labelbottom=False)
         axes[0, j].set_xlabel("")
         plot_drive(axes[1, j], r)
+        if isinstance(r, ContactSimulationResult):
+            axes[1, j].tick_params(labelbottom=False)
+            axes[1, j].set_xlabel("")
+            plot_slip(axes[2, j], r)
+        elif slips:
+            axes[2, j].set_axis_off()
     fig.tight_layout()
     return fig
 
