@@ -101,6 +101,10 @@ def simulate(scenario: Scenario, method: str = DEFAULT_METHOD, scale: float = 1.
              ) -> SimulationResult:
     """Run the team in closed loop along the whole trajectory (see the module docstring).
 
+    A scenario with a grasp that can slip runs `simulate_contacts` instead (MuJoCo's
+    contacts at its default `ContactSettings`; ``settings`` is for welds only) and
+    returns its `ContactSimulationResult`, the slips included.
+
     Args:
         scenario: the study.
         method: ``P5_qp`` (default) or a name in `METHODS`: the feed-forward allocation.
