@@ -64,18 +64,24 @@ class Rates:
         self.inv = 1.0 / (absr if self.all_active else np.where(self.active, absr, 1.0))
         self.sign = np.sign(rate)
 
-    def limit(self, bias: np.ndarray, tau_max: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    def limit(self, bias: np.ndarray, tau_max: np.ndarray, starts: np.ndarray,
+              quiet: bool = False) -> np.ndarray:
         """Largest k per segment for ``bias`` (S, n) [N·m], limits ``tau_max`` (n,) [N·m].
 
         ``starts``: the first joint of each segment (an arm). Joint j allows k in
         [(−τ_j − sign(a_j) b_j)/|a_j|, (τ_j − sign(a_j) b_j)/|a_j|] (all k or none where
         a_j = 0); k is the upper end if the segment's interval meets k ≥ 0, +inf if no
-        joint limits it, NaN where no k ≥ 0 is feasible.
+        joint limits it, NaN where no k ≥ 0 is feasible. ``quiet``: the caller has silenced
+        numpy's warnings already.
         """
         shifted = self.sign * bias
-        with np.errstate(over="ignore", invalid="ignore"):  # absurd inputs: ±inf, not warnings
+        if quiet:
             upper = (tau_max - shifted) * self.inv
             lower = (-tau_max - shifted) * self.inv
+        else:
+            with np.errstate(over="ignore", invalid="ignore"):  # absurd inputs: ±inf
+                upper = (tau_max - shifted) * self.inv
+                lower = (-tau_max - shifted) * self.inv
         if not self.all_active:
             upper = np.where(self.active, upper, np.inf)
             lower = np.where(self.active, lower, -np.inf)

@@ -235,11 +235,17 @@ def closed_forms(st: Stacked, team: Team, rule: str = DEFAULT_RULE,
     ``coefficients`` (α, β), each (S, N), replace the rule's (a program built with a
     given α and β: `programs.joint.build_p1`, `build_p2`).
     """
+    with np.errstate(over="ignore", invalid="ignore"):  # absurd inputs: ±inf, not warnings
+        return _closed_forms(st, team, rule, with_k1, coefficients)
+
+
+def _closed_forms(st: Stacked, team: Team, rule: str, with_k1: bool,
+                  coefficients: tuple[np.ndarray, np.ndarray] | None) -> ClosedForms:
     h = st.wrench_object
     rate = (st.Jt @ h[:, :, None])[:, :, 0]  # a = J_iᵀ h_o^d [N·m]
     rates = Rates(rate)
     supported = arms_self_supporting(st, team)
-    k0 = rates.limit(st.bias, team.tau_max, team.starts)
+    k0 = rates.limit(st.bias, team.tau_max, team.starts, quiet=True)
     if not supported.all():
         k0 = np.where(supported, k0, np.nan)
     alpha, beta = rule_coefficients(rule, k0) if coefficients is None else coefficients
@@ -257,11 +263,11 @@ def closed_forms(st: Stacked, team: Team, rule: str = DEFAULT_RULE,
                        delta[:, 0] * f[:, 1] - delta[:, 1] * f[:, 0]], axis=1)
         counter = -(st.Jt[:, :, 3:] @ td[:, :, None])[:, :, 0]  # c = J_iᵀ (0, −t_Δ)
     k1 = (rates.limit(st.bias + alpha[:, team.arm_of_joint] * counter, team.tau_max,
-                      team.starts) if with_k1
+                      team.starts, quiet=True) if with_k1
           else np.full_like(k0, np.nan))
     if with_k1 and not supported.all():
         k1 = np.where(supported, k1, np.nan)
-    t_norm = np.sqrt(np.einsum("si,si->s", td, td))
+    t_norm = np.sqrt((td * td).sum(axis=1))
     active = t_norm >= T_DELTA_EPS
     if active.all():
         unit = counter / t_norm[:, None]
