@@ -289,12 +289,13 @@ class Torque(Block):
 
     def fill(self, lp: BlockLP, st: Stacked, cf: ClosedForms | None) -> None:
         """See `Block.fill`."""
-        S = len(st)
-        A2, bu, bl = lp.A2[:S], lp.bu[:S], lp.bl[:S]
+        S = st.t.shape[0]
+        A2 = lp.A2
         for term, flats in zip(self.terms, self._flats, strict=True):
             v = term.values(lp, st, cf)
             for flat in flats:
-                A2[:, flat] = v
+                A2[:S, flat] = v
+        bu, bl = lp.bu[:S], lp.bl[:S]
         bias = st.bias if self.shift is None else st.bias + self.shift.torque(lp, st, cf)
         ranged = st.tau_lower is not None or st.tau_upper is not None
         lower, upper = st.torque_range(lp.team) if ranged else (self._lower, self._upper)
@@ -363,7 +364,8 @@ class Balance(Block):
         self._g_sign = np.tile([e[3] for e in ent], N)
         self._s_flat = NO_INDEX
         if self.scale is not None:
-            self._s_flat = (row0 + np.arange(d)) * n + int(lp.column(self.scale)[0])
+            self._s_col = int(lp.column(self.scale)[0])
+            self._s_flat = (row0 + np.arange(d)) * n + self._s_col
         for term in self.terms:
             term.place(lp, row0 + np.arange(d))
         lp.equalities(slice(row0, row0 + d))
@@ -375,8 +377,8 @@ class Balance(Block):
         lp.A2[:S, self._g_flat] = self._g_sign * st.grasp_offsets.reshape(S, -1)[:, self._g_src]
         for term in self.terms:
             lp.A2[:S, term.flat] = term.values(lp, st, cf)
-        if self.scale is not None:
-            lp.A2[:S, self._s_flat] = -st.wrench_object
+        if self.scale is not None:  # −h_o^d under λ: a strided view, no gather
+            np.negative(st.wrench_object, out=lp.A[:S, self.row0:self.row0 + d, self._s_col])
             if st.load is None:
                 return
             rhs = st.load
@@ -430,10 +432,10 @@ class CounterShare(Block):
 
     def fill(self, lp: BlockLP, st: Stacked, cf: ClosedForms | None) -> None:
         """See `Block.fill`."""
-        S, a = len(st), lp.n + self.row0
+        S, a = st.t.shape[0], lp.n + self.row0
         norm = _need(cf, "P2's counter-moment").t_norm
         active = norm >= T_DELTA_EPS
-        total = np.where(active, norm, 0.0)
+        total = norm if self.nonneg and active.all() else np.where(active, norm, 0.0)
         lp.bu[:S, a] = total
         lp.bl[:S, a] = total
         if not self.nonneg:
