@@ -298,6 +298,27 @@ def run_study(scenario: Scenario, rate: float | None = None, *,
                                                  slips.items()}, arm_names) if slips else None)
 
 
+def cone_summary(result: StudyResult) -> dict[str, Any] | None:
+    """λ* with the pyramid (``lambda_opt``) beside the exact cones' (``lambda_cone``), or None.
+
+    Only where the study has both (grasps that can slip, in space): each one's minimum
+    over the finite samples and its time, and the largest gap cone − pyramid (≥ 0 up to
+    the solvers' tolerance: the pyramid lies inside the cone).
+    """
+    cone, pyr = result.columns.get("lambda_cone"), result.columns.get("lambda_opt")
+    if cone is None or pyr is None:
+        return None
+    out: dict[str, Any] = {}
+    for name, v in (("pyramid", pyr), ("cone", cone)):
+        ok = np.isfinite(v)
+        k = int(np.flatnonzero(ok)[np.argmin(v[ok])]) if ok.any() else None
+        out[name] = {"min": None if k is None else float(v[k]),
+                     "t_at_min": None if k is None else float(result.t[k])}
+    both = np.isfinite(cone) & np.isfinite(pyr)
+    out["largest_gap"] = float(np.max(cone[both] - pyr[both])) if both.any() else None
+    return out
+
+
 def certificate_counts(result: StudyResult) -> dict[str, dict[str, int]]:
     """Per method: at how many samples it claims feasibility, and how many are certified."""
     out = {}

@@ -381,3 +381,47 @@ def test_the_spatial_polytope_with_contacts_leaves_at_lambda(grasp):
         assert set(tp.sections) == ({"forces"} if grasp["contact"] == "point"
                                     else {"forces", "moments"})
         assert tp.flat == (("moments",) if grasp["contact"] == "point" else ())
+
+
+def test_the_exact_cone_is_clarabels_socp_and_the_pyramids_converge_to_it():
+    """In space ``lambda_cone`` (the second-order cones, Clarabel) is the cone's λ* written
+    in cvxpy (1e-6), and the pyramids of 4, 8 and 32 faces (nested: each inscribed polygon's
+    vertices are the next one's) rise towards it from below.
+    """
+    fmax = 400.0  # [N]
+    lam = {}
+    for m in (4, 8, 32):
+        sc = _with(DUAL, contact="point", mu=MU, normal_force_max=fmax, cone_sides=m)
+        samples = build_samples(sc, 5.0)
+        out = run_study(sc, 5.0, metrics="lambda_opt", samples=samples).columns
+        lam[m] = out["lambda_opt"]
+    cone = out["lambda_cone"]
+    for k in range(0, len(samples), 3):
+        assert cone[k] == pytest.approx(_space_socp(samples, k, MU, fmax), rel=1e-6)
+    tol = 1e-7 * np.maximum(1.0, cone)
+    assert np.all(lam[4] <= lam[8] + tol) and np.all(lam[8] <= lam[32] + tol)
+    assert np.all(lam[32] <= cone + tol)
+    gap = {m: cone - lam[m] for m in lam}
+    binds = gap[4] > 1e-4  # where the cone limits λ*
+    assert binds.any()
+    assert np.all(gap[32][binds] < gap[8][binds]) and np.all(gap[8][binds] < gap[4][binds])
+    assert np.max(gap[32] / cone) < 5e-3  # within (1 − cos(π/32)) μ's effect
+
+
+def test_lambda_cone_is_written_only_where_the_pyramid_is_not_exact(pads, tmp_path):
+    """The plane's two rays are the cone: no ``lambda_cone`` there, nor without contacts;
+    in space the summary says both, the cone's at least the pyramid's.
+    """
+    import json
+
+    assert "lambda_cone" not in run_study(pads, 2.0, metrics="lambda_opt").columns
+    assert "lambda_cone" not in run_study(_with(DUAL), 2.0, metrics="lambda_opt").columns
+    path = tmp_path / "dual_pts.toml"
+    text = DUAL.read_text(encoding="utf-8").replace(
+        "grasp = {", 'grasp = { contact = "point", mu = 0.6, normal_force_max = 400.0,')
+    path.write_text(text, encoding="utf-8")  # its URDFs are package:// paths
+    assert main(["study", str(path), "--rate", "2", "--metrics", "lambda_opt",
+                 "--out", str(tmp_path / "out")]) == 0
+    cones = json.loads((tmp_path / "out" / "summary.json").read_text())["exact_cone"]
+    assert cones["cone"]["min"] >= cones["pyramid"]["min"] - 1e-7
+    assert cones["largest_gap"] > 0

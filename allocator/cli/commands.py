@@ -33,7 +33,7 @@ def cmd_study(args: argparse.Namespace) -> int:
     out = output_dir(args.out, default_out(args, scenario))  # before any work
     _check_rate(scenario, args.rate)
     from ..report.reproduction import certificate_counts, write_study
-    from ..study import run_study
+    from ..study import cone_summary, run_study
 
     if args.html:
         from ..report.page import check_page
@@ -52,6 +52,12 @@ def cmd_study(args: argparse.Namespace) -> int:
     print(summary_table(summary, certificate_counts(result), len(result.t)))
     for line in slip_lines(result.contacts):
         print(line)
+    cones = cone_summary(result)
+    if cones is not None and cones["cone"]["min"] is not None:
+        print(f"lambda_opt takes the contacts' inscribed pyramid (an LP, a certified lower "
+              f"bound): min {cones['pyramid']['min']:.4f}; the exact cones (Clarabel's SOCP, "
+              f"column lambda_cone): min {cones['cone']['min']:.4f} at t = "
+              f"{cones['cone']['t_at_min']:.2f} s, at most {cones['largest_gap']:.4f} above")
     for name, s in summary.items():
         if s.get("gap_not_reached"):
             print(f"{name}: the global search stopped short of its gap at "

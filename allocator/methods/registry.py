@@ -179,6 +179,26 @@ def _u_at(sample: Sample, solver: str) -> MethodValue:
                        extras={"solution": sol})
 
 
+def _cone_columns(samples: Samples) -> dict[str, np.ndarray]:
+    """``lambda_cone``: λ* with the contacts' exact cones (an SOCP, Clarabel), in space.
+
+    Written only where some grasp can slip in space: there ``lambda_opt`` takes the
+    inscribed pyramid (an LP, a certified lower bound), this the second-order cones
+    themselves. NaN where P4 is infeasible, +inf where it is unbounded.
+    """
+    if samples.d != 6 or samples.contacts is None or not samples.contacts.model.any:
+        return {}
+    out = np.empty(len(samples))
+    for k in range(len(samples)):
+        try:
+            out[k] = solve(build_p4(samples[k], exact_cones=True), "clarabel").value
+        except SolverFailed as e:
+            if e.outcome not in ("infeasible", "unbounded"):
+                raise
+            out[k] = np.nan if e.outcome == "infeasible" else np.inf
+    return {"lambda_cone": out}
+
+
 def _k0_columns(samples: Samples) -> dict[str, np.ndarray]:
     """K0 and k0_<arm> (P0's per-arm capability)."""
     k0 = capability_p0(samples)
@@ -232,7 +252,7 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            kind="global", statuses=("gap_not_reached",)),
     Method(name="lambda_opt", program="P4", doc="P4, optimal load distribution λ*",
            solved_by="LP", at_instant=_lambda_at, programs=lambda s: [build_p4(s)],
-           fast=read_p4),
+           fast=read_p4, study_columns=_cone_columns),
     Method(name="u_opt", program="P5", doc="P5, minimum utilisation u* (claims when ≤ 1)",
            solved_by="LP", at_instant=_u_at, claim="at_most_one",
            programs=lambda s: [build_p5_lp(s)], fast=read_p5),

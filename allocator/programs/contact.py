@@ -42,10 +42,18 @@ def _pyramid(sides: int) -> tuple[np.ndarray, float]:
 
 
 class ContactRows(Block):
-    """The grasps' contact rows on the wrench variable ``var`` (module docstring)."""
+    """The grasps' contact rows on the wrench variable ``var`` (module docstring).
 
-    def __init__(self, var: str = "h") -> None:
-        self.var = var
+    ``cone``: in space, the name of a variable (N, 3) that takes the exact cone instead of
+    the pyramid: z_i = (μ n·f, t1·f, t2·f) (three equality rows) with z_i in a
+    second-order cone (`Block.cones`, for a conic backend: Clarabel); a weld's z_i is 0.
+    """
+
+    def __init__(self, var: str = "h", cone: str | None = None) -> None:
+        self.var, self.cone = var, cone
+
+    def _exact(self, lp: BlockLP) -> bool:
+        return self.cone is not None and lp.team.d == 6
 
     def _arm_rows(self, lp: BlockLP, i: int) -> int:
         model, d = lp.team.contacts, lp.team.d
@@ -55,7 +63,7 @@ class ContactRows(Block):
             return 0
         if d == 3:
             return 4
-        return (4 if kind == "point" else 5) + model.cone_sides
+        return (4 if kind == "point" else 5) + (3 if self._exact(lp) else model.cone_sides)
 
     def size(self, lp: BlockLP) -> int:
         """See `Block.size`."""
@@ -68,14 +76,24 @@ class ContactRows(Block):
         model, d, n = lp.team.contacts, lp.team.d, lp.n
         assert model is not None
         h = lp.column(self.var).reshape(lp.team.n_arms, d)
+        exact = self._exact(lp)
+        z = lp.column(self.cone).reshape(lp.team.n_arms, 3) if exact and self.cone else None
+        self._cones: list[np.ndarray] = []
         self._plan: list[tuple[int, int, str]] = []  # (arm, first row, kind)
         flats: list[np.ndarray] = []
         row = row0
         for i in range(lp.team.n_arms):
             rows = self._arm_rows(lp, i)
             if not rows:
+                if z is not None:  # a weld has no cone: its z is 0
+                    lp.bl[:, z[i]] = lp.bu[:, z[i]] = 0.0
                 continue
             kind = model.kind[i]
+            if z is not None:  # the last three rows: z_i − (μ n·f, t1·f, t2·f) = 0
+                last = row + rows - 3 + np.arange(3)
+                lp.A[:, last, z[i]] = 1.0
+                lp.equalities(slice(int(last[0]), int(last[-1]) + 1))
+                self._cones.append(z[i].copy())
             low = 0.0 if model.normal_force_min is None else model.normal_force_min[i]
             self._plan.append((i, row, kind))
             f, m = (h[i, :2], h[i, 2:]) if d == 3 else (h[i, :3], h[i, 3:])
@@ -104,8 +122,14 @@ class ContactRows(Block):
                 flats += [(row + r) * n + m for r in range(2)]
                 flats += [(row + r) * n + np.concatenate([m, f]) for r in (2, 3)]
                 flats += [(row + r) * n + f for r in range(4, rows)]
+            if z is not None:  # its rows' bounds are 0: equalities, not the pyramid's ≤ 0
+                lp.bl[:, n + row + rows - 3:n + row + rows] = 0.0
             row += rows
         self._flat = np.concatenate(flats) if flats else np.zeros(0, np.intp)
+
+    def cones(self, lp: BlockLP) -> tuple[np.ndarray, ...]:
+        """See `Block.cones`: z_i0 ≥ ‖(z_i1, z_i2)‖ per contact, with ``cone``."""
+        return tuple(self._cones)
 
     def fill(self, lp: BlockLP, st: Stacked, cf: ClosedForms | None) -> None:
         """See `Block.fill`: every entry that holds a normal or a tangent."""
@@ -127,8 +151,11 @@ class ContactRows(Block):
                 tv = np.stack([-nv[:, 1], nv[:, 0]], axis=1)
                 parts += [nv, tv - mu * nv, -tv - mu * nv]
                 continue
-            dirs, shrink = _pyramid(model.cone_sides)
-            pyramid = [a * t1 + b * t2 - mu * shrink * nrm for a, b in dirs]
+            if self._exact(lp):  # z_i − (μ n·f, t1·f, t2·f) = 0
+                pyramid = [-mu * nrm, -t1, -t2]
+            else:
+                dirs, shrink = _pyramid(model.cone_sides)
+                pyramid = [a * t1 + b * t2 - mu * shrink * nrm for a, b in dirs]
             if kind == "point":
                 parts += [nrm, *pyramid]
             else:

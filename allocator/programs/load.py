@@ -27,21 +27,27 @@ __all__ = ["Friction", "P4Data", "P5Data", "build_p4", "build_p5_lp", "build_p5_
 
 
 def _wrench_program(team: Team, scalar: str | None, grasp_box: np.ndarray | float | None,
-                    friction: Friction | None) -> tuple[list[Variable], list[Block]]:
+                    friction: Friction | None, exact_cones: bool = False
+                    ) -> tuple[list[Variable], list[Block]]:
     """The variables and grasp blocks P4 and P5 share.
 
-    Variables h (N, d) [, the scalar ≥ 0] [, z (N, 3) with friction in space]; blocks: the
-    grasp box and the friction cones, where asked for, and the team's contacts.
+    Variables h (N, d) [, the scalar ≥ 0] [, z (N, 3) with friction in space] [, zc (N, 3)
+    with the contacts' exact cones in space]; blocks: the grasp box and the friction cones,
+    where asked for, and the team's contacts (the pyramid, or with ``exact_cones`` in space
+    the second-order cones, an SOCP).
     """
     N, d = team.n_arms, team.d
     variables = [Variable("h", (N, d))] + ([Variable(scalar, (), 0.0)] if scalar else [])
     if friction is not None and d == 6:
         variables.append(Variable("z", (N, 3)))
+    exact = exact_cones and team.contacts is not None and d == 6
+    if exact:
+        variables.append(Variable("zc", (N, 3)))
     grasp: list[Block] = [] if grasp_box is None else [GraspBox("h", grasp_box)]
     if friction is not None:
         grasp.append(FrictionCone("h", friction))
     if team.contacts is not None:  # the grasps that can slip (`allocator.programs.contact`)
-        grasp.append(ContactRows("h"))
+        grasp.append(ContactRows("h", cone="zc" if exact else None))
     return variables, grasp
 
 
@@ -54,8 +60,8 @@ class P4Data(BlockLP):
     """
 
     def __init__(self, team: Team, size: int = 1, grasp_box: np.ndarray | float | None = None,
-                 friction: Friction | None = None) -> None:
-        variables, grasp = _wrench_program(team, "lam", grasp_box, friction)
+                 friction: Friction | None = None, exact_cones: bool = False) -> None:
+        variables, grasp = _wrench_program(team, "lam", grasp_box, friction, exact_cones)
         super().__init__(team, size, variables,
                          [Balance("h", scale="lam"), Torque(Wrench("h")), *grasp],
                          {"lam": -1.0}, maximise=True, name="P4")
@@ -87,12 +93,13 @@ class _P5Torques(BlockLP):
 
 
 def build_p4(sample: Sample, grasp_box: np.ndarray | float | None = None,
-             friction: Friction | None = None) -> Program:
+             friction: Friction | None = None, exact_cones: bool = False) -> Program:
     """P4 (`P4Data`) at one sample: λ* = max λ over λ ≥ 0 and h_i.
 
-    Variables: ``h`` (N, d) [N, N·m], ``lam``, and ``z`` (N, 3) with friction in space.
+    Variables: ``h`` (N, d) [N, N·m], ``lam``, ``z`` (N, 3) with friction in space, ``zc``
+    (N, 3) with ``exact_cones`` (the contacts' second-order cones in space: an SOCP).
     """
-    lp = P4Data(team_of(sample), 1, grasp_box, friction)
+    lp = P4Data(team_of(sample), 1, grasp_box, friction, exact_cones)
     lp.fill(stack_one(sample))
     return lp.program()
 

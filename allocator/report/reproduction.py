@@ -15,7 +15,7 @@ from ..methods.registry import METHODS
 from ..programs.closed_form import RULES
 from ..sample import first_maximum
 from ..scene.scenario import Scenario, load_scenario
-from ..study import StudyResult, certificate_counts, run_study
+from ..study import StudyResult, certificate_counts, cone_summary, run_study
 from .files import staged_dir, write_csv, write_json, write_text
 
 PUBLISHED = {"K0_min": 0.9955, "K1_min": 1.0586, "improvement_percent": 5.86}
@@ -64,6 +64,7 @@ def _write_study_files(result: StudyResult, out: Path, scenario: Scenario) -> No
         **({"contacts": {"kinds": {a.name: "rigid" if a.contact is None else a.contact.kind
                                    for a in scenario.arms},
                          "slips": result.contacts}} if result.contacts is not None else {}),
+        **({"exact_cone": cones} if (cones := cone_summary(result)) is not None else {}),
         "torque_limits": {a.name: "torque_range" if a.torque_range is not None else
                           "URDF effort" if a.torque_limit is None else "torque_limit"
                           for a in scenario.arms},
