@@ -78,6 +78,8 @@ RUNS: tuple[Run, ...] = (
     Run("bench_waypoints.py", ("--repeats", "7"), ("--repeats", "1", "--rate", "20"),
         ("waypoints",)),
     Run("bench_refactor.py", ("--repeats", "5"), None, ("refactor",)),
+    Run("bench_contacts.py", ("--repeats", "5"), ("--repeats", "1", "--rate", "20"),
+        ("contacts",)),
     Run("bench_clearance.py", ("--repeats", "5"), ("--repeats", "1", "--rate", "20"),
         ("clearance",)),
     Run("bench_sweep.py", ("--repeats", "3", "--points", "36", "--dask-points", "400"),
