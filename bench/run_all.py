@@ -80,6 +80,8 @@ RUNS: tuple[Run, ...] = (
     Run("bench_refactor.py", ("--repeats", "5"), None, ("refactor",)),
     Run("bench_contacts.py", ("--repeats", "5"), ("--repeats", "1", "--rate", "20"),
         ("contacts",)),
+    Run("bench_study_space.py", ("--repeats", "3"), ("--repeats", "1", "--rates", "5", "10"),
+        ("study_space",)),
     Run("bench_clearance.py", ("--repeats", "5"), ("--repeats", "1", "--rate", "20"),
         ("clearance",)),
     Run("bench_sweep.py", ("--repeats", "3", "--points", "36", "--dask-points", "400"),

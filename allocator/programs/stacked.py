@@ -81,7 +81,7 @@ class Team:
         return int(self.tau_max.size)
 
 
-@dataclass(frozen=True)
+@dataclass  # not frozen: built at every tick, and a frozen record sets each field slowly
 class Stacked:
     """Samples with the arms' joints stacked (see the module docstring).
 
@@ -192,7 +192,7 @@ def scale_limit_segments(bias: np.ndarray, rate: np.ndarray, team: Team) -> np.n
     return Rates(rate).limit(bias, team.tau_max, team.starts)
 
 
-@dataclass(frozen=True)
+@dataclass  # not frozen, as `Stacked`: made at every tick
 class ClosedForms:
     """P0 and P1 at S samples, and the numbers P2 reuses.
 
