@@ -479,6 +479,53 @@ def _object_errors(team: TeamModel, data: mujoco.MjData, motion: ObjectMotion,
     return dp, math.atan2(s, c)
 
 
+@dataclass(frozen=True)
+class RunPlan:
+    """What a run is built from, its inputs checked (`plan_run`).
+
+    The scenario at its limits, the gains, the arms, the plan's samples, the largest step
+    and the integrator steps of each plan interval.
+    """
+
+    scaled: Scenario
+    gains: Gains
+    arms: tuple
+    plan: Samples
+    step: float  # [s] the largest step asked for (capped)
+    substeps: int
+
+
+def plan_run(scenario: Scenario, method: str, scale: float, gains: Gains | None,
+             rate: float | None, step: float, cap: float = math.inf) -> RunPlan:
+    """The checks and the plan every closed loop starts from (welds and contacts alike).
+
+    ``cap``: the step is at most this [s] (a run with contacts: MuJoCo's timestep).
+
+    Raises:
+        ScenarioError: unknown method, scale ≤ 0, bad gains, rate or step, or more than
+            `MAX_STEPS` integrator steps.
+    """
+    from ..arms.model import ArmModel
+    from ..arms.states import build_samples, check_rate
+
+    check_method(method)
+    scaled = scale_limits(scenario, scale)
+    gains = Gains() if gains is None else gains
+    if not isinstance(gains, Gains):
+        raise ScenarioError("", "gains", f"must be Gains, got {type(gains).__name__}")
+    check_rate(rate)
+    step = min(check_step(step), cap)
+    arms = tuple(ArmModel(a) for a in scaled.arms)
+    plan = build_samples(scaled, rate, arms)
+    n_sub = _substeps(plan.t, step)
+    if (len(plan) - 1) * n_sub > MAX_STEPS:
+        raise ScenarioError(scenario.path, "step", f"{step:g} s needs "
+                            f"{(len(plan) - 1) * n_sub} steps, more than {MAX_STEPS}; "
+                            f"use a larger step")
+    return RunPlan(scaled=scaled, gains=gains, arms=arms, plan=plan, step=step,
+                   substeps=n_sub)
+
+
 def _substeps(t: np.ndarray, step: float) -> int:
     """Integrator steps per sample interval: the longest interval over ``step``, rounded up."""
     interval = float(np.max(np.diff(t))) if t.size > 1 else 0.0

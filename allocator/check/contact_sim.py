@@ -41,7 +41,6 @@ import mujoco
 import numpy as np
 
 from ..arms.model import ArmModel
-from ..arms.states import build_samples, check_rate
 from ..drives import range_use
 from ..errors import AllocatorError, ScenarioError
 from ..progress import progress_bar
@@ -51,17 +50,14 @@ from ..scene.trajectory import object_motion
 from .closed_loop import (
     DEFAULT_METHOD,
     DEFAULT_STEP,
-    MAX_STEPS,
     FeedForward,
     Gains,
     SimulationResult,
     _Plan,
-    _substeps,
     _Team,
     check_method,
-    check_step,
     feed_forward,
-    scale_limits,
+    plan_run,
 )
 from .contact_model import ContactSettings, ContactTeam, build_contact_model
 from .validate import set_state
@@ -261,18 +257,9 @@ def simulate_contacts(scenario: Scenario, method: str = DEFAULT_METHOD, scale: f
     check_method(method)
     margin, grip = check_margin(friction_margin), check_grip(grip)
     settings = settings or ContactSettings()
-    scaled = scale_limits(scenario, scale)
-    gains = Gains() if gains is None else gains
-    if not isinstance(gains, Gains):
-        raise ScenarioError("", "gains", f"must be Gains, got {type(gains).__name__}")
-    check_rate(rate)
-    step = min(check_step(step), settings.timestep)
-    arms = tuple(ArmModel(a) for a in scaled.arms)
-    plan = build_samples(scaled, rate, arms)
-    S, n_sub = len(plan), _substeps(plan.t, step)
-    if (S - 1) * n_sub > MAX_STEPS:
-        raise ScenarioError(scenario.path, "step", f"{step:g} s needs {(S - 1) * n_sub} steps, "
-                            f"more than {MAX_STEPS}; use a larger step")
+    run = plan_run(scenario, method, scale, gains, rate, step, cap=settings.timestep)
+    scaled, gains, arms, plan, step = run.scaled, run.gains, run.arms, run.plan, run.step
+    S, n_sub = len(plan), run.substeps
     h = float(np.max(np.diff(plan.t))) / n_sub if S > 1 else step
     if S > 1 and np.ptp(np.diff(plan.t)) > 1e-9 * h:
         raise ScenarioError(scenario.path, "rate", "a run with contacts needs evenly spaced "

@@ -47,8 +47,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..arms.model import ArmModel
-from ..arms.states import build_samples, check_rate
 from ..drives import range_use
 from ..errors import ScenarioError
 from ..progress import progress_bar
@@ -81,6 +79,7 @@ from .closed_loop import (
     methods,
     parse_gains,
     parse_number,
+    plan_run,
     scale_limits,
 )
 from .contact_sim import simulate_contacts
@@ -119,19 +118,9 @@ def simulate(scenario: Scenario, method: str = DEFAULT_METHOD, scale: float = 1.
     """
     if any(a.contact is not None for a in scenario.arms):  # MuJoCo's own contacts
         return simulate_contacts(scenario, method, scale, gains, rate, step)
-    check_method(method)
-    scaled = scale_limits(scenario, scale)
-    gains = Gains() if gains is None else gains
-    if not isinstance(gains, Gains):
-        raise ScenarioError("", "gains", f"must be Gains, got {type(gains).__name__}")
-    check_rate(rate)
-    step = check_step(step)
-    arms = tuple(ArmModel(a) for a in scaled.arms)
-    plan = build_samples(scaled, rate, arms)
-    S, n_sub = len(plan), _substeps(plan.t, step)
-    if (S - 1) * n_sub > MAX_STEPS:
-        raise ScenarioError(scenario.path, "step", f"{step:g} s needs {(S - 1) * n_sub} steps, "
-                            f"more than {MAX_STEPS}; use a larger step")
+    run = plan_run(scenario, method, scale, gains, rate, step)
+    scaled, gains, arms, plan, step = run.scaled, run.gains, run.arms, run.plan, run.step
+    S, n_sub = len(plan), run.substeps
     ff = feed_forward(plan, method)
     motion = object_motion(scaled.trajectory, rate)
     team = build_model(scaled, arms, settings)
