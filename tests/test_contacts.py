@@ -54,6 +54,24 @@ def test_the_default_normals_are_the_box_faces(pads):
     assert normals == [[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]]
 
 
+def _point_contact_rows(samples, k, i, n, A_ub, b_ub, A_eq, b_eq):
+    """Arm i's point contact in the plane over x of length n (its h at i·3): no moment,
+    0 ≤ n·f ≤ FMAX and the cone's two rays, written out from the normal.
+    """
+    d = 3
+    nrm = samples.contacts.normals[k, i][[0, 2]]
+    tan = np.array([-nrm[1], nrm[0]])
+    for coef, rhs in ((-nrm, 0.0), (nrm, FMAX), (tan - MU * nrm, 0.0), (-tan - MU * nrm, 0.0)):
+        r = np.zeros(n)
+        r[i * d:i * d + 2] = coef
+        A_ub.append(r[None])
+        b_ub.append([rhs])
+    r = np.zeros(n)
+    r[i * d + 2] = 1.0  # no moment at a point contact
+    A_eq.append(r[None])
+    b_eq.append([0.0])
+
+
 def _plane_lp(samples, k, scale_u=False):
     """λ* (or u*) at sample k with point contacts, written out: x = [h_1 … h_N, s]."""
     N, d = samples.n_arms, 3
@@ -82,18 +100,7 @@ def _plane_lp(samples, k, scale_u=False):
         else:
             A_ub += [row, -row]
             b_ub += [tm - b, tm + b]
-        nrm = samples.contacts.normals[k, i][[0, 2]]
-        tan = np.array([-nrm[1], nrm[0]])
-        for coef, rhs in ((-nrm, 0.0), (nrm, FMAX), (tan - MU * nrm, 0.0),
-                          (-tan - MU * nrm, 0.0)):
-            r = np.zeros(n)
-            r[i * d:i * d + 2] = coef
-            A_ub.append(r[None])
-            b_ub.append([rhs])
-        r = np.zeros(n)
-        r[i * d + 2] = 1.0  # no moment at a point contact
-        A_eq.append(r[None])
-        b_eq.append([0.0])
+        _point_contact_rows(samples, k, i, n, A_ub, b_ub, A_eq, b_eq)
     c = np.zeros(n)
     c[-1] = 1.0 if scale_u else -1.0
     res = linprog(c, A_ub=np.vstack(A_ub), b_ub=np.concatenate(b_ub), A_eq=np.vstack(A_eq),
@@ -322,18 +329,7 @@ def _plane_support(samples, k, c):
         row[:, i * d:(i + 1) * d] = Jt
         A_ub += [row, -row]
         b_ub += [tm - b, tm + b]
-        nrm = samples.contacts.normals[k, i][[0, 2]]
-        tan = np.array([-nrm[1], nrm[0]])
-        for coef, rhs in ((-nrm, 0.0), (nrm, FMAX), (tan - MU * nrm, 0.0),
-                          (-tan - MU * nrm, 0.0)):
-            r = np.zeros(N * d)
-            r[i * d:i * d + 2] = coef
-            A_ub.append(r[None])
-            b_ub.append([rhs])
-        r = np.zeros(N * d)
-        r[i * d + 2] = 1.0
-        A_eq.append(r[None])
-        b_eq.append([0.0])
+        _point_contact_rows(samples, k, i, N * d, A_ub, b_ub, A_eq, b_eq)
     res = linprog(-(c @ G), A_ub=np.vstack(A_ub), b_ub=np.concatenate(b_ub),
                   A_eq=np.vstack(A_eq), b_eq=np.concatenate(b_eq),
                   bounds=[(None, None)] * (N * d), method="highs")
