@@ -128,3 +128,20 @@ def point_contact_sample(wrench_object: np.ndarray, grasp_offsets: np.ndarray,
     return Sample(wrench_object=h, grasp_offsets=r, jacobians=tuple(eye for _ in r),
                   tau_bias=tuple(np.zeros(h.size) for _ in r),
                   tau_max=tuple(np.full(h.size, float(tau_max)) for _ in r), t=0.0)
+
+
+def assert_engines_agree(scenario, rate: float):
+    """The whole study on the fast and the reference engines: every float column agrees.
+
+    Returns the two `StudyResult`s (fast, reference) for further checks.
+    """
+    from allocator.study import run_study
+
+    fast = run_study(scenario, rate)
+    ref = run_study(scenario, rate, engine="reference")
+    for k, v in fast.columns.items():
+        a = np.asarray(v)
+        if a.dtype.kind == "f":
+            np.testing.assert_allclose(a, np.asarray(ref.columns[k]), rtol=1e-6, atol=1e-7,
+                                       err_msg=k)
+    return fast, ref

@@ -22,7 +22,7 @@ from allocator.scene.scenario import parse_scenario
 from allocator.spatial import grasp_matrix
 from allocator.study import run_study
 
-from .problems import PAPER, PROBLEMS
+from .problems import PAPER, PROBLEMS, assert_engines_agree
 
 DUAL = PROBLEMS / "dual_panda_box.toml"
 MU, FMAX = 0.6, 30.0  # [-], [N]
@@ -121,13 +121,7 @@ def test_plane_lambda_and_u_equal_an_lp_written_out(pads):
 
 
 def test_fast_and_reference_engines_agree_with_contacts(pads):
-    fast = run_study(pads, 5.0)
-    ref = run_study(pads, 5.0, engine="reference")
-    for k, v in fast.columns.items():
-        a = np.asarray(v)
-        if a.dtype.kind == "f":
-            np.testing.assert_allclose(a, np.asarray(ref.columns[k]), rtol=1e-6, atol=1e-7,
-                                       err_msg=k)
+    fast, ref = assert_engines_agree(pads, 5.0)
     assert fast.contacts == ref.contacts
 
 

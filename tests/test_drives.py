@@ -24,7 +24,7 @@ from allocator.scene.keys import check_value
 from allocator.scene.scenario import parse_scenario
 from allocator.spatial import grasp_matrix, moment_wrench
 
-from .problems import PROBLEMS
+from .problems import PROBLEMS, assert_engines_agree
 
 PAPER = PROBLEMS / "paper_omx4.toml"
 RATE = 20.0  # [Hz] 41 samples of the paper circle
@@ -161,14 +161,7 @@ def test_capabilities_equal_independent_lps(paper, speed):
 
 
 def test_the_fast_and_reference_engines_agree_on_every_method(paper):
-    sc = _speed_team(paper)
-    fast = run_study(sc, 5.0)
-    ref = run_study(sc, 5.0, engine="reference")
-    for k, v in fast.columns.items():
-        a = np.asarray(v)
-        if a.dtype.kind == "f":
-            np.testing.assert_allclose(a, np.asarray(ref.columns[k]), rtol=1e-6, atol=1e-7,
-                                       err_msg=k)
+    assert_engines_agree(_speed_team(paper), 5.0)
 
 
 def _data():

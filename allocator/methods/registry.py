@@ -44,7 +44,8 @@ from ..programs.joint import (
     p2_alpha,
     rule_beta,
 )
-from ..programs.load import build_p4, build_p5_lp
+from ..programs.load import P4Data, build_p4, build_p5_lp
+from ..programs.stacked import stack, team_of
 from ..progress import progress_bar
 from ..sample import Sample, Samples
 from ..solvers.dispatch import solve
@@ -188,10 +189,12 @@ def _cone_columns(samples: Samples) -> dict[str, np.ndarray]:
     """
     if samples.d != 6 or samples.contacts is None or not samples.contacts.model.any:
         return {}
+    lp, st = P4Data(team_of(samples), 1, exact_cones=True), stack(samples)  # built once
     out = np.empty(len(samples))
     for k in range(len(samples)):
+        lp.fill(st.rows(slice(k, k + 1)))
         try:
-            out[k] = solve(build_p4(samples[k], exact_cones=True), "clarabel").value
+            out[k] = solve(lp.program(), "clarabel").value
         except SolverFailed as e:
             if e.outcome not in ("infeasible", "unbounded"):
                 raise
